@@ -1,0 +1,14 @@
+"""armsim: a MuJoCo single-link arm driven by a DC-motor electrical model.
+
+Importing armsim sets ``MUJOCO_GL=egl`` (headless rendering) unless the user has set it; it
+must happen before ``mujoco`` is first imported.
+"""
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from armsim.params import ArmParams, MotorParams, ParamError, SensorParams, SimConfig  # noqa: E402
+
+__version__ = "0.1.0"
+__all__ = ["ArmParams", "MotorParams", "ParamError", "SensorParams", "SimConfig"]

@@ -1,0 +1,201 @@
+"""Physical parameters and simulation settings, in SI units, validated on construction.
+
+Every default cites its source. One source per number: the MJCF in ``arm_models/`` carries the
+same nominal values, and ``tests/test_params.py`` checks that the two agree.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+GRAVITY_M_S2 = 9.81  # matches <option gravity="0 0 -9.81"> in arm_models/arm.xml
+
+
+class ParamError(ValueError):
+    """A parameter is out of its allowed range (the message says which and what is allowed)."""
+
+
+def _check(name: str, value: float, *, low: float = 0.0, low_open: bool = True,
+           high: float = math.inf) -> None:
+    if not isinstance(value, int | float) or isinstance(value, bool) or not math.isfinite(value):
+        raise ParamError(f"{name} must be a finite number, got {value!r}")
+    bad_low = value <= low if low_open else value < low
+    if bad_low or value > high:
+        lo = "(" if low_open else "["
+        raise ParamError(f"{name} must be in {lo}{low}, {high}], got {value!r}")
+
+
+class _Params:
+    """Mixin: dict view for manifests."""
+
+    def to_dict(self) -> dict:
+        return asdict(self)  # type: ignore[call-overload]
+
+    @classmethod
+    def from_dict(cls, d: dict):
+        names = {f.name for f in fields(cls)}  # type: ignore[arg-type]
+        unknown = set(d) - names
+        if unknown:
+            raise ParamError(f"unknown {cls.__name__} field(s): {', '.join(sorted(unknown))}; "
+                             f"allowed: {', '.join(sorted(names))}")
+        return cls(**d)
+
+
+@dataclass(frozen=True)
+class MotorParams(_Params):
+    """Brushed DC motor with a gearhead and a current-limited voltage drive.
+
+    Defaults: maxon RE 40, 150 W, graphite brushes, 24 V winding (order no. 148877), maxon
+    catalogue data sheet, with a maxon GP 42 C planetary gearhead 43:1 (3 stages, 3.5^3, maximum
+    efficiency 72 %). A 24 V supply and a 10 A drive current limit (between the motor's maximum
+    continuous current, about 5.8 A, and the 15 A peak of a typical 50 V/5 A servo amplifier).
+
+    At 5.77 A continuous the output holds 43 * 0.72 * 0.0302 * 5.77 = 5.4 N*m, against 3.2 N*m
+    needed to hold the default link with a 1 kg payload horizontally (margin 1.65).
+    """
+
+    resistance_ohm: float = 0.299  # terminal resistance, data sheet line 10
+    inductance_h: float = 0.082e-3  # terminal inductance 0.082 mH, line 11
+    torque_constant_nm_per_a: float = 0.0302  # 30.2 mN*m/A, line 12
+    back_emf_constant_v_s_per_rad: float = 0.0302  # = 1/(317 rpm/V) in SI; equals Kt in SI
+    rotor_inertia_kg_m2: float = 142e-7  # 142 g*cm^2, line 16
+    gear_ratio: float = 43.0  # GP 42 C, 3.5^3:1
+    gear_efficiency: float = 0.72  # GP 42 C 3-stage maximum efficiency
+    supply_voltage_v: float = 24.0  # nominal voltage of the winding
+    current_limit_a: float = 10.0  # drive current limit (see class docstring)
+
+    def __post_init__(self) -> None:
+        _check("resistance_ohm", self.resistance_ohm)
+        _check("inductance_h", self.inductance_h)
+        _check("torque_constant_nm_per_a", self.torque_constant_nm_per_a)
+        _check("back_emf_constant_v_s_per_rad", self.back_emf_constant_v_s_per_rad)
+        _check("rotor_inertia_kg_m2", self.rotor_inertia_kg_m2)
+        _check("gear_ratio", self.gear_ratio, low=1.0, low_open=False)
+        _check("gear_efficiency", self.gear_efficiency, high=1.0)
+        _check("supply_voltage_v", self.supply_voltage_v, high=1000.0)
+        _check("current_limit_a", self.current_limit_a)
+
+    @property
+    def electrical_time_constant_s(self) -> float:
+        """L/R (s)."""
+        return self.inductance_h / self.resistance_ohm
+
+    @property
+    def reflected_inertia_kg_m2(self) -> float:
+        """Rotor inertia seen at the joint, N^2 * J_rotor (kg*m^2)."""
+        return self.gear_ratio**2 * self.rotor_inertia_kg_m2
+
+    @property
+    def joint_torque_per_amp_nm_per_a(self) -> float:
+        """N * efficiency * Kt (N*m/A at the joint)."""
+        return self.gear_ratio * self.gear_efficiency * self.torque_constant_nm_per_a
+
+    @property
+    def no_load_speed_rad_s(self) -> float:
+        """Joint speed at supply voltage with no load torque, V/(Ke*N) (rad/s)."""
+        return self.supply_voltage_v / (self.back_emf_constant_v_s_per_rad * self.gear_ratio)
+
+    @property
+    def stall_current_a(self) -> float:
+        """V/R at the supply voltage (A), before the drive's current limit."""
+        return self.supply_voltage_v / self.resistance_ohm
+
+
+@dataclass(frozen=True)
+class ArmParams(_Params):
+    """Single-link arm on a horizontal hinge; angle 0 hangs straight down.
+
+    Defaults: a 0.3 m aluminium tube link of 0.2 kg (a thin rod, I_com = m*l^2/12), a payload
+    modelled as a solid sphere of radius 0.025 m at the tip (I_com = 2/5*m*r^2). The Coulomb
+    friction is the motor's no-load current (137 mA, RE 40 data sheet line 3) times Kt, times
+    N, referred to the joint: 0.137 * 0.0302 * 43 = 0.18 N*m. The viscous damping is a small
+    bearing term, 0.01 N*m*s/rad, an assumption (the data sheet gives none).
+    """
+
+    link_length_m: float = 0.3
+    link_mass_kg: float = 0.2
+    payload_kg: float = 0.5
+    payload_radius_m: float = 0.025
+    viscous_damping_nm_s_per_rad: float = 0.01
+    coulomb_friction_nm: float = 0.18
+
+    def __post_init__(self) -> None:
+        _check("link_length_m", self.link_length_m, high=10.0)
+        _check("link_mass_kg", self.link_mass_kg, high=100.0)
+        _check("payload_kg", self.payload_kg, low_open=False, high=100.0)
+        _check("payload_radius_m", self.payload_radius_m, high=1.0)
+        _check("viscous_damping_nm_s_per_rad", self.viscous_damping_nm_s_per_rad,
+               low_open=False, high=1e3)
+        _check("coulomb_friction_nm", self.coulomb_friction_nm, low_open=False, high=1e3)
+
+    def payload_inertia_kg_m2(self, payload_kg: float | None = None) -> float:
+        """Payload inertia about its own centre, 2/5*m*r^2 (kg*m^2)."""
+        m = self.payload_kg if payload_kg is None else payload_kg
+        return 0.4 * m * self.payload_radius_m**2
+
+    def link_inertia_about_joint_kg_m2(self, payload_kg: float | None = None) -> float:
+        """Link + payload inertia about the hinge axis, without the motor (kg*m^2)."""
+        m = self.payload_kg if payload_kg is None else payload_kg
+        link = self.link_mass_kg * self.link_length_m**2 / 3.0
+        return link + m * self.link_length_m**2 + self.payload_inertia_kg_m2(m)
+
+    def gravity_moment_nm(self, payload_kg: float | None = None) -> float:
+        """m*g*l_c summed over link and payload: the holding torque with the arm horizontal."""
+        m = self.payload_kg if payload_kg is None else payload_kg
+        return GRAVITY_M_S2 * (self.link_mass_kg * self.link_length_m / 2.0
+                               + m * self.link_length_m)
+
+
+@dataclass(frozen=True)
+class SensorParams(_Params):
+    """Joint angle measurement: an incremental encoder on the motor shaft, optional noise.
+
+    Default: 512 counts per turn in quadrature (2048 edges per motor revolution, maxon encoder
+    MR type ML), i.e. 2048 * 43 = 88064 counts per joint revolution.
+    """
+
+    counts_per_rev: int = 2048 * 43  # at the joint; 0 = no quantisation
+    noise_std_rad: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.counts_per_rev, int) or self.counts_per_rev < 0:
+            raise ParamError(f"counts_per_rev must be an integer >= 0, got {self.counts_per_rev!r}")
+        _check("noise_std_rad", self.noise_std_rad, low_open=False, high=1.0)
+
+    @property
+    def resolution_rad(self) -> float:
+        return 2 * math.pi / self.counts_per_rev if self.counts_per_rev else 0.0
+
+
+@dataclass(frozen=True)
+class SimConfig(_Params):
+    """Time stepping: the physics step and a control period that is a whole multiple of it."""
+
+    physics_dt_s: float = 1e-3
+    control_dt_s: float = 1e-3
+    duration_s: float = 8.0
+    initial_angle_rad: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        _check("physics_dt_s", self.physics_dt_s, high=0.1)
+        _check("control_dt_s", self.control_dt_s, high=10.0)
+        _check("duration_s", self.duration_s, high=1e5)
+        _check("initial_angle_rad", self.initial_angle_rad, low=-math.pi, low_open=False,
+               high=math.pi)
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
+            raise ParamError(f"seed must be an integer >= 0, got {self.seed!r}")
+        ratio = self.control_dt_s / self.physics_dt_s
+        if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
+            raise ParamError(
+                f"control_dt_s ({self.control_dt_s}) must be a whole multiple of physics_dt_s "
+                f"({self.physics_dt_s}); ratio is {ratio:.6g}")
+
+    @property
+    def steps_per_control(self) -> int:
+        return round(self.control_dt_s / self.physics_dt_s)
+
+    @property
+    def n_steps(self) -> int:
+        return round(self.duration_s / self.physics_dt_s)

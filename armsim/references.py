@@ -1,0 +1,146 @@
+"""Reference angle signals: a step, seeded random steps, and a CSV file."""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from armsim.params import ParamError, _check
+
+
+class ReferenceFileError(ValueError):
+    """A reference CSV that cannot be used (the message names the file and the problem)."""
+
+
+@dataclass(frozen=True)
+class StepReference:
+    """``initial_rad`` until ``time_s``, then ``final_rad``."""
+
+    initial_rad: float = 0.0
+    final_rad: float = 0.5
+    time_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name in ("initial_rad", "final_rad"):
+            _check(name, getattr(self, name), low=-math.pi, low_open=False, high=math.pi)
+        _check("step time_s", self.time_s, low_open=False, high=1e5)
+
+    def sample(self, t_s: np.ndarray) -> np.ndarray:
+        return np.where(np.asarray(t_s) >= self.time_s, self.final_rad, self.initial_rad)
+
+    def describe(self) -> dict:
+        return {"kind": "step", "initial_rad": self.initial_rad, "final_rad": self.final_rad,
+                "time_s": self.time_s}
+
+
+@dataclass(frozen=True)
+class RandomStepsReference:
+    """Random levels, uniform in [low_rad, high_rad], each held for a random interval.
+
+    Like the study's (and MATLAB's model-reference example's) random steps held for 0.1-2 s;
+    here held for [min_hold_s, max_hold_s]. The first level is ``initial_rad`` for the first
+    hold. The same seed gives the same signal.
+    """
+
+    seed: int = 0
+    low_rad: float = -0.7
+    high_rad: float = 0.7
+    min_hold_s: float = 1.0
+    max_hold_s: float = 3.0
+    initial_rad: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("low_rad", "high_rad", "initial_rad"):
+            _check(name, getattr(self, name), low=-math.pi, low_open=False, high=math.pi)
+        if self.low_rad >= self.high_rad:
+            raise ParamError(f"random steps need low_rad < high_rad, got {self.low_rad} and "
+                             f"{self.high_rad}")
+        _check("min_hold_s", self.min_hold_s, high=1e4)
+        _check("max_hold_s", self.max_hold_s, low=self.min_hold_s, low_open=False, high=1e4)
+
+    def levels(self, duration_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Switching times (s, starting at 0) and the level held from each."""
+        rng = np.random.default_rng(self.seed)
+        times, values, t = [0.0], [self.initial_rad], 0.0
+        while True:
+            t += rng.uniform(self.min_hold_s, self.max_hold_s)
+            if t >= duration_s:
+                break
+            times.append(t)
+            values.append(rng.uniform(self.low_rad, self.high_rad))
+        return np.array(times), np.array(values)
+
+    def sample(self, t_s: np.ndarray) -> np.ndarray:
+        t_s = np.asarray(t_s, dtype=float)
+        end = float(t_s.max()) + 1e-9 if t_s.size else 0.0
+        times, values = self.levels(end)
+        return values[np.searchsorted(times, t_s, side="right") - 1]
+
+    def describe(self) -> dict:
+        return {"kind": "random_steps", "seed": self.seed, "low_rad": self.low_rad,
+                "high_rad": self.high_rad, "min_hold_s": self.min_hold_s,
+                "max_hold_s": self.max_hold_s, "initial_rad": self.initial_rad}
+
+
+class CsvReference:
+    """Reference from a CSV with columns ``time_s,reference_rad`` (linear in between, held
+    at the ends). Times must be finite and strictly increasing; angles finite, within +-pi.
+    """
+
+    def __init__(self, path: Path | str) -> None:
+        self.path = Path(path)
+        self.times_s, self.values_rad = self._read(self.path)
+
+    @staticmethod
+    def _read(path: Path) -> tuple[np.ndarray, np.ndarray]:
+        def fail(msg: str) -> ReferenceFileError:
+            return ReferenceFileError(f"{path}: {msg}")
+
+        if not path.is_file():
+            raise fail("reference file not found")
+        try:
+            with path.open(newline="") as fh:
+                rows = list(csv.reader(fh))
+        except (OSError, UnicodeDecodeError) as exc:
+            raise fail(f"cannot read: {exc}") from None
+        if not rows:
+            raise fail("empty file; expected a header 'time_s,reference_rad'")
+        header = [h.strip() for h in rows[0]]
+        for col in ("time_s", "reference_rad"):
+            if col not in header:
+                raise fail(f"missing column '{col}'; the header must name time_s and "
+                           f"reference_rad (found: {','.join(header)})")
+        it, ir = header.index("time_s"), header.index("reference_rad")
+        t, r = [], []
+        for line_no, row in enumerate(rows[1:], start=2):
+            if not row or all(not c.strip() for c in row):
+                continue
+            try:
+                tv, rv = float(row[it]), float(row[ir])
+            except (ValueError, IndexError):
+                raise fail(f"line {line_no}: not a number: {','.join(row)}") from None
+            if not (math.isfinite(tv) and math.isfinite(rv)):
+                raise fail(f"line {line_no}: NaN or infinite value: {','.join(row)}")
+            if abs(rv) > math.pi:
+                raise fail(f"line {line_no}: reference {rv} rad is outside [-pi, pi]")
+            t.append(tv)
+            r.append(rv)
+        if not t:
+            raise fail("no data rows")
+        times = np.array(t)
+        if np.any(np.diff(times) <= 0):
+            k = int(np.argmax(np.diff(times) <= 0))
+            kind = "duplicate" if times[k + 1] == times[k] else "unsorted"
+            raise fail(f"{kind} time {times[k + 1]} s after {times[k]} s; times must strictly "
+                       f"increase")
+        return times, np.array(r)
+
+    def sample(self, t_s: np.ndarray) -> np.ndarray:
+        return np.interp(np.asarray(t_s, dtype=float), self.times_s, self.values_rad)
+
+    def describe(self) -> dict:
+        return {"kind": "csv", "path": str(self.path), "rows": int(self.times_s.size)}

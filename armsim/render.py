@@ -1,0 +1,87 @@
+"""Off-screen rendering of recorded trajectories to MP4 (no display needed).
+
+Frames are rendered after the run, by replaying the recorded angle, reference (ghost) and
+payload at the video's frame times, so rendering never slows or perturbs the physics.
+Shadows and multisampling are off (see arm_models/scene.xml): about 80 frames/s at 640x480
+in software GL instead of about 11.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from armsim.sim import CAMERA, ArmSim, Trajectory
+
+
+def frame_indices(t: np.ndarray, fps: float) -> np.ndarray:
+    """Trajectory rows nearest to each frame time 0, 1/fps, ... within the run."""
+    duration = t[-1] - t[0] + (t[1] - t[0] if len(t) > 1 else 0.0)
+    n_frames = max(1, int(np.floor(duration * fps + 1e-9)))
+    times = t[0] + np.arange(n_frames) / fps
+    return np.clip(np.searchsorted(t, times - 1e-12), 0, len(t) - 1)
+
+
+def render_frames(sim: ArmSim, traj: Trajectory, fps: float = 30.0, width: int = 640,
+                  height: int = 480):
+    """Yield RGB frames (height, width, 3) of the arm replaying ``traj``."""
+    model, data = sim.model, mujoco.MjData(sim.model)
+    saved_payload = sim.payload_kg
+    cam = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, CAMERA)
+    renderer = mujoco.Renderer(model, height=height, width=width)
+    try:
+        last_payload = None
+        for k in frame_indices(traj.time_s, fps):
+            p = float(traj.payload_kg[k])
+            if p != last_payload:
+                sim.set_payload(p)  # shows or hides the payload sphere
+                last_payload = p
+            data.qpos[sim._qadr] = traj.angle_rad[k]
+            r = traj.reference_rad[k]
+            data.mocap_quat[sim._ghost_mocap] = (np.cos(r / 2), 0.0, np.sin(r / 2), 0.0)
+            mujoco.mj_kinematics(model, data)
+            mujoco.mj_camlight(model, data)  # camera and light poses
+            renderer.update_scene(data, camera=cam)
+            renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+            yield renderer.render()
+    finally:
+        renderer.close()
+        sim.set_payload(saved_payload)
+
+
+def write_mp4(frames, path: Path | str, fps: float = 30.0) -> int:
+    """Encode frames to an H.264 MP4, atomically (temp file, then rename). Returns the count."""
+    import imageio.v2 as imageio
+
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".mp4")
+    os.close(fd)
+    n = 0
+    try:
+        with imageio.get_writer(tmp, fps=fps, codec="libx264", quality=7,
+                                macro_block_size=1, ffmpeg_log_level="error") as writer:
+            for frame in frames:
+                writer.append_data(frame)
+                n += 1
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return n
+
+
+def side_by_side(*streams: Sequence) -> "object":
+    """Join frame streams horizontally (for comparing controllers)."""
+    for frames in zip(*streams, strict=True):
+        yield np.concatenate(frames, axis=1)
+
+
+def render_video(sim: ArmSim, traj: Trajectory, path: Path | str, fps: float = 30.0,
+                 width: int = 640, height: int = 480) -> int:
+    """Render ``traj`` to an MP4 at ``path``; returns the number of frames."""
+    return write_mp4(render_frames(sim, traj, fps, width, height), path, fps)
