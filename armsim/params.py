@@ -9,10 +9,12 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, fields
 
+from armsim.errors import UserError
+
 GRAVITY_M_S2 = 9.81  # matches <option gravity="0 0 -9.81"> in arm_models/arm.xml
 
 
-class ParamError(ValueError):
+class ParamError(UserError):
     """A parameter is out of its allowed range (the message says which and what is allowed)."""
 
 

@@ -37,7 +37,7 @@ class ReferenceModel:
         return ct.c2d(self.continuous(), dt_s, method="zoh")
 
     def simulate(self, r: np.ndarray, dt_s: float, y0: float | None = None) -> np.ndarray:
-        """Model output for a reference sampled every dt_s, starting at rest at y0 (default r[0])."""
+        """Model output for r sampled every dt_s, from rest at y0 (default r[0])."""
         r = np.asarray(r, dtype=float)
         sysd = self.discrete(dt_s)
         a, b, c = np.asarray(sysd.A), np.asarray(sysd.B).ravel(), np.asarray(sysd.C).ravel()

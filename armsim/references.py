@@ -9,10 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
+from armsim.errors import UserError
 from armsim.params import ParamError, _check
 
 
-class ReferenceFileError(ValueError):
+class ReferenceFileError(UserError):
     """A reference CSV that cannot be used (the message names the file and the problem)."""
 
 

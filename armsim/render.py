@@ -75,7 +75,7 @@ def write_mp4(frames, path: Path | str, fps: float = 30.0) -> int:
     return n
 
 
-def side_by_side(*streams: Sequence) -> "object":
+def side_by_side(*streams: Sequence) -> object:
     """Join frame streams horizontally (for comparing controllers)."""
     for frames in zip(*streams, strict=True):
         yield np.concatenate(frames, axis=1)

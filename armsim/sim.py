@@ -17,6 +17,7 @@ from typing import Protocol
 import mujoco
 import numpy as np
 
+from armsim.errors import UserError
 from armsim.motor import DCMotor
 from armsim.params import ArmParams, MotorParams, ParamError, SensorParams, SimConfig
 
@@ -30,7 +31,7 @@ COLUMNS = ("time_s", "reference_rad", "angle_rad", "velocity_rad_s", "voltage_v"
            "torque_nm", "payload_kg")
 
 
-class ModelError(ValueError):
+class ModelError(UserError):
     """The MJCF file is missing, does not parse, or lacks a named element armsim needs."""
 
 
@@ -71,9 +72,9 @@ class Trajectory:
         raise AttributeError(name)
 
     def to_csv(self, path: Path) -> None:
-        from armsim.results import atomic_write_text
-
         import io
+
+        from armsim.results import atomic_write_text
 
         buf = io.StringIO()
         np.savetxt(buf, self.data, delimiter=",", header=",".join(COLUMNS), comments="",
@@ -213,6 +214,8 @@ class ArmSim:
             if not (0 <= t_s < cfg.duration_s):
                 raise ParamError(f"payload event time must be in [0, {cfg.duration_s}) s, "
                                  f"got {t_s!r}")
+            if not (math.isfinite(kg) and 0 <= kg <= 100):
+                raise ParamError(f"payload event mass must be in [0, 100] kg, got {kg!r}")
         initial_payload = self.arm.payload_kg
         self.set_payload(initial_payload)
         self.reset()

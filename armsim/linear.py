@@ -1,0 +1,53 @@
+"""Linear model of motor + arm from the same parameters, for python-control.
+
+Linearised about the hanging rest position (angle 0, sin(theta) ~ theta), Coulomb friction
+left out (it is not linear), current limit and voltage saturation not active:
+
+    J w' = N eta Kt i - b w - m g l_c theta,   L i' = v - R i - Ke N w,   theta' = w
+
+with J the total inertia about the joint (link, payload, reflected rotor inertia).
+"""
+
+from __future__ import annotations
+
+import control as ct
+import numpy as np
+
+from armsim.params import ArmParams, MotorParams
+
+
+def plant_ss(arm: ArmParams, motor: MotorParams) -> ct.StateSpace:
+    """Voltage (V) -> angle (rad); states theta (rad), omega (rad/s), current (A)."""
+    j = arm.link_inertia_about_joint_kg_m2() + motor.reflected_inertia_kg_m2
+    k_g = arm.gravity_moment_nm()  # N*m/rad at small angles
+    b = arm.viscous_damping_nm_s_per_rad
+    kt = motor.joint_torque_per_amp_nm_per_a
+    ke = motor.back_emf_constant_v_s_per_rad * motor.gear_ratio
+    r, ind = motor.resistance_ohm, motor.inductance_h
+    a = np.array([[0.0, 1.0, 0.0], [-k_g / j, -b / j, kt / j], [0.0, -ke / ind, -r / ind]])
+    return ct.ss(a, [[0.0], [0.0], [1.0 / ind]], [[1.0, 0.0, 0.0]], 0.0)
+
+
+def pid_closed_loop(plant: ct.LTI, kp: float, ki: float, kd: float, tau_d: float,
+                    dt_s: float | None = None) -> ct.StateSpace:
+    """Reference -> angle with u = (kp + ki/s) e - kd s/(tau_d s + 1) y.
+
+    With ``dt_s`` the loop is discrete: the plant under zero-order hold, the integral by
+    forward rectangles and the filtered derivative by backward Euler, as ``controllers.PID``.
+    """
+    if dt_s is None:
+        s = ct.tf("s")
+        c_pi, c_d = kp + ki / s, kd * s / (tau_d * s + 1)
+        p = plant
+    else:
+        z = ct.tf([1.0, 0.0], [1.0], dt_s)
+        # PID.compute: I_k = I_{k-1} + ki e_k dt, output uses I_k (integral includes e_k)
+        c_pi = kp + ki * dt_s * z / (z - 1)
+        a = tau_d / (tau_d + dt_s)
+        c_d = kd / (tau_d + dt_s) * (z - 1) / (z - a)
+        p = ct.c2d(plant, dt_s, method="zoh")
+    # y/r = P C_pi / (1 + P (C_pi + C_d)), built in state space: polynomial algebra on
+    # transfer functions with poles near z = 1 loses all accuracy.
+    c_all = ct.tf2ss(ct.minreal(c_pi + c_d, verbose=False))
+    loop = ct.feedback(p * c_all, 1)
+    return loop * ct.tf2ss(ct.minreal(c_pi / (c_pi + c_d), verbose=False))

@@ -1,0 +1,165 @@
+#!/usr/bin/env python
+"""Run one closed-loop experiment of the DC-motor arm and write its results folder.
+
+Examples:
+    python scripts/run_arm.py --controller pid --payload 0.5
+    python scripts/run_arm.py --controller ann --payload 0.5 --reference random --duration 20
+    python scripts/run_arm.py --controller voltage --voltage 6 --duration 2 --no-video
+    python scripts/run_arm.py --config my_experiment.json --kp 30
+
+Writes to --out (default: a new timestamped folder under runs/): trajectory.csv, metrics.json,
+response.png, arm.mp4 (unless --no-video) and manifest.json.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from armsim.cli import ArgumentParser, number, run_main, writable_dir  # noqa: E402
+from armsim.results import new_run_dir  # noqa: E402
+
+PROG = "run_arm.py"
+
+
+def build_parser() -> ArgumentParser:
+    p = ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0],
+                       epilog="Settings not given keep the --config file's value, else the "
+                              "default (maxon RE 40 + GP 42 C 43:1 motor, 0.3 m link; see "
+                              "arm_models/README.md).")
+    p.add_argument("--controller", choices=["pid", "voltage", "ann"], default=None,
+                   help="pid (study gains P=25 I=17 D=11), voltage (open loop), ann (neural "
+                        "model-reference controller). Default: pid")
+    p.add_argument("--config", type=Path, help="JSON file with any of: controller, arm, motor, "
+                   "sensor, sim, pid, volts, checkpoint, reference, payload_events")
+    g = p.add_argument_group("plant")
+    g.add_argument("--payload", type=number(0, 100), metavar="KG",
+                   help="tip payload in kg, 0-100 (default 0.5)")
+    g.add_argument("--payload-change", action="append", default=None, metavar="T:KG",
+                   help="change the payload to KG at time T s during the run (repeatable), "
+                        "e.g. --payload-change 3:1.5 --payload-change 6:0")
+    g.add_argument("--noise-std", type=number(0, 1), metavar="RAD",
+                   help="Gaussian angle-measurement noise, rad (default 0)")
+    g.add_argument("--encoder-counts", type=number(0, 1e9, integer=True), metavar="N",
+                   help="encoder counts per joint revolution, 0 = exact (default 88064)")
+    g = p.add_argument_group("timing")
+    g.add_argument("--duration", type=number(0, 3600, low_open=True), metavar="S",
+                   help="run length in s (default 8)")
+    g.add_argument("--physics-dt", type=number(1e-5, 0.01), metavar="S",
+                   help="physics step in s (default 0.001)")
+    g.add_argument("--control-dt", type=number(1e-5, 1.0), metavar="S",
+                   help="control period in s, a whole multiple of the physics step "
+                        "(default 0.001)")
+    g.add_argument("--initial-angle", type=number(-math.pi, math.pi), metavar="RAD",
+                   help="initial angle, rad; 0 hangs down (default 0)")
+    g.add_argument("--seed", type=number(0, 2**32 - 1, integer=True),
+                   help="seed for the sensor noise and the random reference (default 0)")
+    g = p.add_argument_group("reference")
+    g.add_argument("--reference", default=None, metavar="{step,random,FILE.csv}",
+                   help="a step (default), random steps, or a CSV with columns "
+                        "time_s,reference_rad")
+    g.add_argument("--step-from", type=number(-math.pi, math.pi), default=0.0, metavar="RAD")
+    g.add_argument("--step-to", type=number(-math.pi, math.pi), default=0.5, metavar="RAD",
+                   help="step target, rad (default 0.5)")
+    g.add_argument("--step-time", type=number(0, 3600), default=0.5, metavar="S")
+    g.add_argument("--ref-range", type=number(-math.pi, math.pi), nargs=2, default=[-0.7, 0.7],
+                   metavar=("LO", "HI"), help="random-step levels, rad (default -0.7 0.7)")
+    g.add_argument("--ref-hold", type=number(0.01, 1000), nargs=2, default=[1.0, 3.0],
+                   metavar=("MIN", "MAX"), help="random-step hold times, s (default 1 3)")
+    g = p.add_argument_group("controllers")
+    g.add_argument("--kp", type=number(0, 1e4), help="PID proportional gain, V/rad (25)")
+    g.add_argument("--ki", type=number(0, 1e4), help="PID integral gain, V/(rad*s) (17)")
+    g.add_argument("--kd", type=number(0, 1e4), help="PID derivative gain, V/(rad/s) (11)")
+    g.add_argument("--voltage", type=number(-1000, 1000), metavar="V",
+                   help="open-loop voltage for --controller voltage (default 0)")
+    g.add_argument("--checkpoint", type=Path, help="ANN checkpoint (default: the shipped one)")
+    g = p.add_argument_group("output")
+    g.add_argument("--out", type=Path, metavar="DIR",
+                   help="results folder (default: a new timestamped folder under runs/)")
+    g.add_argument("--no-video", action="store_true", help="skip arm.mp4")
+    g.add_argument("--fps", type=number(1, 240), default=30.0, help="video frame rate (30)")
+    g.add_argument("--width", type=number(16, 1920, integer=True), default=640,
+                   help="video width, px (640)")
+    g.add_argument("--height", type=number(16, 1080, integer=True), default=480,
+                   help="video height, px (480)")
+    return p
+
+
+def parse_payload_change(text: str) -> tuple[float, float]:
+    from armsim.errors import UserError
+
+    try:
+        t, kg = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise UserError(f"--payload-change {text!r}: expected T:KG, e.g. 3:1.5") from None
+    if not (math.isfinite(t) and math.isfinite(kg) and t >= 0 and 0 <= kg <= 100):
+        raise UserError(f"--payload-change {text!r}: need T >= 0 s and KG in [0, 100]")
+    return t, kg
+
+
+def config_from_args(args):
+    from controllers.experiment import ExperimentConfig
+
+    cfg = ExperimentConfig.from_file(args.config) if args.config else ExperimentConfig()
+    rep = dataclasses.replace
+    if args.controller:
+        cfg.controller = args.controller
+    if args.payload is not None:
+        cfg.arm = rep(cfg.arm, payload_kg=args.payload)
+    sensor = {k: v for k, v in (("noise_std_rad", args.noise_std),
+                                ("counts_per_rev", args.encoder_counts)) if v is not None}
+    cfg.sensor = rep(cfg.sensor, **sensor)
+    sim = {k: v for k, v in (("duration_s", args.duration), ("physics_dt_s", args.physics_dt),
+                             ("control_dt_s", args.control_dt),
+                             ("initial_angle_rad", args.initial_angle),
+                             ("seed", args.seed)) if v is not None}
+    if "physics_dt_s" in sim and "control_dt_s" not in sim and args.control_dt is None \
+            and cfg.sim.control_dt_s == cfg.sim.physics_dt_s:
+        sim["control_dt_s"] = sim["physics_dt_s"]
+    cfg.sim = rep(cfg.sim, **sim)
+    cfg.pid = {**cfg.pid, **{k: v for k, v in (("kp", args.kp), ("ki", args.ki),
+                                               ("kd", args.kd)) if v is not None}}
+    if args.voltage is not None:
+        cfg.volts = args.voltage
+    if args.checkpoint is not None:
+        cfg.checkpoint = str(args.checkpoint)
+    if args.reference == "step" or (args.reference is None and not args.config):
+        cfg.reference = {"kind": "step", "initial_rad": args.step_from,
+                         "final_rad": args.step_to, "time_s": args.step_time}
+    elif args.reference == "random":
+        cfg.reference = {"kind": "random_steps", "seed": cfg.sim.seed,
+                         "low_rad": args.ref_range[0], "high_rad": args.ref_range[1],
+                         "min_hold_s": args.ref_hold[0], "max_hold_s": args.ref_hold[1]}
+    elif args.reference is not None:
+        cfg.reference = {"kind": "csv", "path": args.reference}
+    if args.payload_change:
+        cfg.payload_events = [parse_payload_change(x) for x in args.payload_change]
+    return cfg
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    cfg = config_from_args(args)  # validates every parameter (dataclasses check themselves)
+    from controllers.experiment import make_reference, metrics_table, run_experiment, write_results
+
+    make_reference(cfg.reference)  # a bad CSV fails before any work
+    out = writable_dir(args.out) if args.out else new_run_dir("runs", prefix=f"{cfg.controller}-")
+    t0 = time.perf_counter()
+    result = run_experiment(cfg)
+    t_sim = time.perf_counter() - t0
+    print(f"{cfg.controller} at {cfg.arm.payload_kg:g} kg, {cfg.sim.duration_s:g} s simulated "
+          f"in {t_sim:.2f} s ({cfg.sim.n_steps / t_sim:,.0f} physics steps/s)")
+    print(metrics_table(result))
+    files = write_results(result, out, video=not args.no_video, fps=args.fps,
+                          width=args.width, height=args.height)
+    print(f"\nwrote {len(files)} files to {out}/: " + ", ".join(f.name for f in files))
+    return 0
+
+
+if __name__ == "__main__":
+    run_main(main, PROG)
