@@ -71,3 +71,31 @@ def run_main(main: Callable[[list[str] | None], int], prog: str,
         print(f"{prog}: interrupted; finished results are kept", file=sys.stderr)
         code = 130
     sys.exit(code)
+
+
+def output_dir(path: Path | None, prefix: str, overwrite: bool = False) -> Path:
+    """The results folder: ``path`` (refused if it holds files, unless ``overwrite``), or a new
+    timestamped folder under ``runs/``."""
+    from armsim.results import new_run_dir
+
+    if path is None:
+        return new_run_dir("runs", prefix=prefix)
+    if path.is_dir() and any(path.iterdir()) and not overwrite:
+        raise UserError(f"output folder {path} already holds files; pass --overwrite to "
+                        f"replace them, or choose another --out")
+    return writable_dir(path)
+
+
+def add_output_args(p: argparse.ArgumentParser, video: bool = True) -> None:
+    g = p.add_argument_group("output")
+    g.add_argument("--out", type=Path, metavar="DIR",
+                   help="results folder (default: a new timestamped folder under runs/)")
+    g.add_argument("--overwrite", action="store_true",
+                   help="allow --out to be a folder that already holds results")
+    if video:
+        g.add_argument("--no-video", action="store_true", help="skip the MP4")
+        g.add_argument("--fps", type=number(1, 240), default=30.0, help="video frames/s (30)")
+        g.add_argument("--width", type=number(16, 1920, integer=True), default=640,
+                       help="video width, px (640)")
+        g.add_argument("--height", type=number(16, 1080, integer=True), default=480,
+                       help="video height, px (480)")

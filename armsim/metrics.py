@@ -3,8 +3,9 @@
 Step metrics use python-control's ``step_info`` on the recorded data (RiseTime 10-90 %,
 SettlingTime into a 2 % band, Overshoot in %), measured relative to the *reference* target of
 each step, so a steady-state error shows as such. For a reference with several steps the step
-metrics are the mean over the steps; a step that never reaches 90 % gives NaN for its rise and
-settling time.
+metrics are the median over the steps (robust to tiny steps, whose relative overshoot is
+large), ignoring steps that never reach 90 % or never settle before the next step (NaN for
+those); ``Steps`` counts the steps and ``StepsSettled`` those that settled.
 """
 
 from __future__ import annotations
@@ -67,8 +68,10 @@ def tracking_metrics(t: np.ndarray, r: np.ndarray, y: np.ndarray, v: np.ndarray 
         per = [_one_step(t[a:b], y[a:b], r0, r1) for a, b, r0, r1 in segs if b - a > 2]
         for key in ("RiseTime", "SettlingTime", "Overshoot", "SteadyStateError"):
             vals = [p[key] for p in per]
-            out[key] = float(np.mean(vals)) if vals else math.nan
+            vals = [v for v in vals if not math.isnan(v)]
+            out[key] = float(np.median(vals)) if vals else math.nan
         out["Steps"] = len(per)
+        out["StepsSettled"] = sum(not math.isnan(p["SettlingTime"]) for p in per)
     out["IAE"] = float(np.sum(np.abs(e)) * dt)
     out["ISE"] = float(np.sum(e**2) * dt)
     out["MSE"] = float(np.mean(e**2))

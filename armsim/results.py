@@ -96,3 +96,40 @@ def new_run_dir(root: Path | str = "runs", prefix: str = "") -> Path:
         k += 1
     path.mkdir(parents=True)
     return path
+
+
+def write_table(rows: list[dict], stem: Path | str, title: str = "") -> list[Path]:
+    """Write rows (dicts with the same keys) as ``stem.md``, ``stem.csv`` and ``stem.json``."""
+    import csv
+    import io
+    import math
+
+    stem = Path(stem)
+    keys = list(rows[0]) if rows else []
+    md = ([f"### {title}", ""] if title else []) + [markdown_table(rows)]
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=keys)
+    w.writeheader()
+    w.writerows(rows)
+    paths = [stem.with_suffix(".md"), stem.with_suffix(".csv"), stem.with_suffix(".json")]
+    atomic_write_text(paths[0], "\n".join(md) + "\n")
+    atomic_write_text(paths[1], buf.getvalue())
+    atomic_write_json(paths[2], [{k: (None if isinstance(v, float) and math.isnan(v) else v)
+                                  for k, v in r.items()} for r in rows])
+    return paths
+
+
+def markdown_table(rows: list[dict]) -> str:
+    """The same table as ``write_table``'s .md, as a string."""
+    import math
+
+    keys = list(rows[0]) if rows else []
+
+    def cell(v):
+        if isinstance(v, float):
+            return "n/a" if math.isnan(v) else f"{v:.4g}"
+        return str(v)
+
+    lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+    lines += ["| " + " | ".join(cell(r.get(k, "")) for k in keys) + " |" for r in rows]
+    return "\n".join(lines)

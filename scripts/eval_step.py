@@ -1,0 +1,80 @@
+#!/usr/bin/env python
+"""Step tracking: PID and ANN on the same references (a single step and random steps).
+
+    python scripts/eval_step.py                      # pid and ann, default references
+    python scripts/eval_step.py --payload 1.0 --random-duration 40
+
+Writes to --out: step_metrics.{md,csv,json} (one table: RiseTime, SettlingTime, Overshoot,
+steady-state error, IAE, ISE, MSE, ReferenceModelMSE, peak voltage and current), overlay_step.png,
+overlay_random.png, step_side_by_side.mp4 (left to right in --controllers order, each arm with
+its green ghost reference) and manifest.json.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from armsim.cli import ArgumentParser, add_output_args, number, output_dir, run_main  # noqa: E402
+
+PROG = "eval_step.py"
+
+
+def build_parser() -> ArgumentParser:
+    p = ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    p.add_argument("--controllers", nargs="+", choices=["pid", "ann"], default=["pid", "ann"])
+    p.add_argument("--config", type=Path, help="JSON experiment config (see run_arm.py --help)")
+    p.add_argument("--payload", type=number(0, 100), default=0.5, metavar="KG")
+    p.add_argument("--checkpoint", type=Path, help="ANN checkpoint (default: the shipped one)")
+    p.add_argument("--step-to", type=number(-3.14, 3.14), default=0.5, metavar="RAD")
+    p.add_argument("--step-duration", type=number(1, 3600), default=8.0, metavar="S")
+    p.add_argument("--random-duration", type=number(1, 3600), default=30.0, metavar="S")
+    p.add_argument("--ref-seed", type=number(0, 2**32 - 1, integer=True), default=2024,
+                   help="seed of the random-step reference (default 2024, not a training seed)")
+    p.add_argument("--video-reference", choices=["step", "random"], default="random",
+                   help="which reference the side-by-side video shows (default random)")
+    add_output_args(p)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    from armsim.results import atomic_write_json, manifest, write_table
+    from controllers.evaluate import (STEP_REFERENCE, compare_on_references, metric_row,
+                                      plot_overlay, random_reference, side_by_side_video)
+    from controllers.experiment import ExperimentConfig
+
+    base = ExperimentConfig.from_file(args.config) if args.config else ExperimentConfig()
+    base.arm = dataclasses.replace(base.arm, payload_kg=args.payload)
+    if args.checkpoint:
+        base.checkpoint = str(args.checkpoint)
+    out = output_dir(args.out, "eval_step-", args.overwrite)
+    refs = {"step": ({**STEP_REFERENCE, "final_rad": args.step_to}, args.step_duration),
+            "random": (random_reference(args.ref_seed), args.random_duration)}
+    results = compare_on_references(base, args.controllers, refs)
+    rows = [metric_row(res, reference=ref, controller=c)
+            for ref, by_c in results.items() for c, res in by_c.items()]
+    files = write_table(rows, out / "step_metrics",
+                        title=f"step tracking at {args.payload:g} kg")
+    print((out / "step_metrics.md").read_text())
+    for ref, by_c in results.items():
+        files.append(out / f"overlay_{ref}.png")
+        plot_overlay(by_c, files[-1], f"{' vs '.join(by_c)} on the {ref} reference, "
+                                      f"{args.payload:g} kg")
+    if not args.no_video:
+        files.append(out / f"{args.video_reference}_side_by_side.mp4")
+        side_by_side_video(results[args.video_reference], files[-1], args.fps, args.width,
+                           args.height)
+    files.append(out / "manifest.json")
+    atomic_write_json(files[-1], manifest(
+        {"args": vars(args), "base": base.to_dict(), "references": refs},
+        controllers={c: r.controller.describe() for c, r in results["step"].items()}))
+    print(f"wrote {len(files)} files to {out}/")
+    return 0
+
+
+if __name__ == "__main__":
+    run_main(main, PROG)
