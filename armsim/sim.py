@@ -82,9 +82,8 @@ class Trajectory:
         atomic_write_text(path, buf.getvalue())
 
 
-def build_model(arm: ArmParams, motor: MotorParams, physics_dt_s: float,
-                xml_path: Path | str = DEFAULT_XML) -> mujoco.MjModel:
-    """Compile the MJCF with every physical number taken from the parameters."""
+def load_spec(xml_path: Path | str = DEFAULT_XML) -> mujoco.MjSpec:
+    """Parse the MJCF and check that it has every named element armsim needs."""
     xml_path = Path(xml_path)
     if not xml_path.is_file():
         raise ModelError(f"{xml_path}: MJCF file not found")
@@ -100,29 +99,38 @@ def build_model(arm: ArmParams, motor: MotorParams, physics_dt_s: float,
     for what, (find, name) in named.items():
         if find(name) is None:
             raise ModelError(f"{xml_path}: lacks the {what} named '{name}'")
+    return spec
+
+
+def apply_params(spec: mujoco.MjSpec, arm: ArmParams, motor: MotorParams,
+                 physics_dt_s: float, prefix: str = "") -> None:
+    """Write every physical number of the parameters into the spec (names with ``prefix``)."""
     length = arm.link_length_m
-    link = spec.body(LINK)
+    link = spec.body(prefix + LINK)
     link.mass = arm.link_mass_kg
     link.ipos = [0.0, 0.0, -length / 2]
     rod = arm.link_mass_kg * length**2 / 12.0
     link.inertia = [rod, rod, 1e-6]
-    spec.body(PAYLOAD).pos = [0.0, 0.0, -length]
-    _set_payload_spec(spec.body(PAYLOAD), arm, arm.payload_kg)
-    spec.geom(PAYLOAD_GEOM).size = [arm.payload_radius_m, 0, 0]
+    payload = spec.body(prefix + PAYLOAD)
+    payload.pos = [0.0, 0.0, -length]
+    payload.mass = arm.payload_kg
+    payload.inertia = [arm.payload_inertia_kg_m2()] * 3
+    spec.geom(prefix + PAYLOAD_GEOM).size = [arm.payload_radius_m, 0, 0]
     for g in (LINK_GEOM, GHOST_GEOM):
-        spec.geom(g).fromto = [0, 0, 0, 0, 0, -length]
-    joint = spec.joint(JOINT)
+        spec.geom(prefix + g).fromto = [0, 0, 0, 0, 0, -length]
+    joint = spec.joint(prefix + JOINT)
     joint.armature = motor.reflected_inertia_kg_m2
     joint.damping = [arm.viscous_damping_nm_s_per_rad, 0.0, 0.0]  # linear term only
     joint.frictionloss = arm.coulomb_friction_nm
     spec.option.timestep = physics_dt_s
-    model = spec.compile()
-    return model
 
 
-def _set_payload_spec(body, arm: ArmParams, payload_kg: float) -> None:
-    body.mass = payload_kg
-    body.inertia = [arm.payload_inertia_kg_m2(payload_kg)] * 3
+def build_model(arm: ArmParams, motor: MotorParams, physics_dt_s: float,
+                xml_path: Path | str = DEFAULT_XML) -> mujoco.MjModel:
+    """Compile the MJCF with every physical number taken from the parameters."""
+    spec = load_spec(xml_path)
+    apply_params(spec, arm, motor, physics_dt_s)
+    return spec.compile()
 
 
 class ArmSim:

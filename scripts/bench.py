@@ -74,7 +74,7 @@ def main(argv=None) -> int:
     rows["bare mj_step loop"] = (bare, "steps/s", 1.0)
     pid = bench_pid(args.steps, args.repeats)
     rows["coupled loop, PID"] = (pid, "steps/s", pid / bare)
-    print(f"| benchmark | rate | unit | x bare mj_step |\n|---|---:|---|---:|")
+    print("| benchmark | rate | unit | x bare mj_step |\n|---|---:|---|---:|")
     for name, (rate, unit, ratio) in rows.items():
         print(f"| {name} | {rate:,.0f} | {unit} | {ratio:.3f} |")
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -51,9 +51,15 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     from armsim.errors import UserError
     from armsim.results import atomic_write_json, manifest, write_table
-    from controllers.evaluate import (STEP_REFERENCE, change_response, payload_grid,
-                                      plot_payload_change, plot_payload_grid,
-                                      side_by_side_video, with_controller)
+    from controllers.evaluate import (
+        STEP_REFERENCE,
+        change_response,
+        payload_grid,
+        plot_payload_change,
+        plot_payload_grid,
+        side_by_side_video,
+        with_controller,
+    )
     from controllers.experiment import ExperimentConfig, run_experiment
 
     (t_pick, kg_pick), t_drop = args.pick_up, args.drop_at

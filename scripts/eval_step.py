@@ -43,8 +43,14 @@ def build_parser() -> ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     from armsim.results import atomic_write_json, manifest, write_table
-    from controllers.evaluate import (STEP_REFERENCE, compare_on_references, metric_row,
-                                      plot_overlay, random_reference, side_by_side_video)
+    from controllers.evaluate import (
+        STEP_REFERENCE,
+        compare_on_references,
+        metric_row,
+        plot_overlay,
+        random_reference,
+        side_by_side_video,
+    )
     from controllers.experiment import ExperimentConfig
 
     base = ExperimentConfig.from_file(args.config) if args.config else ExperimentConfig()

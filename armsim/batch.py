@@ -1,0 +1,237 @@
+"""Many arms in ONE MuJoCo model, stepped by one ``mj_step``, with the motor vectorised.
+
+Arm k of a batch is the single-arm model of ``armsim.sim`` attached under the name prefix
+``a{k}_`` (arm 0 keeps the plain names), each with its own payload, motor current, reference,
+sensor noise seed and controller state. The arms share the arm and motor parameters except
+the payload. The per-step arithmetic is the scalar loop's, done elementwise in numpy, so arm k
+reproduces a single-arm run with the same settings (tests/test_batch.py).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import mujoco
+import numpy as np
+
+from armsim.params import ArmParams, MotorParams, ParamError, SensorParams, SimConfig
+from armsim.sim import (
+    ACTUATOR,
+    DEFAULT_XML,
+    GHOST,
+    JOINT,
+    PAYLOAD,
+    PAYLOAD_GEOM,
+    PAYLOAD_RGBA,
+    DivergenceError,
+    Reference,
+    apply_params,
+    load_spec,
+)
+
+
+class BatchController(Protocol):
+    def reset(self) -> None: ...
+
+    def compute(self, t_s: float, reference_rad: np.ndarray, measured_rad: np.ndarray
+                ) -> np.ndarray:
+        """Volts for every arm."""
+        ...
+
+
+def prefix(k: int) -> str:
+    return "" if k == 0 else f"a{k}_"
+
+
+def build_batch_model(n_arms: int, arm: ArmParams, motor: MotorParams, physics_dt_s: float,
+                      xml_path: Path | str = DEFAULT_XML, spacing_m: float = 0.8
+                      ) -> mujoco.MjModel:
+    """The scene with ``n_arms`` copies of the arm, ``spacing_m`` apart along x."""
+    spec = load_spec(xml_path)
+    source = load_spec(xml_path)
+    for k in range(1, n_arms):
+        child = source.copy()
+        frame = spec.worldbody.add_frame(pos=[spacing_m * k, 0.0, 0.0])
+        for body in ("base", GHOST):
+            frame.attach_body(child.body(body), prefix(k), "")
+    for k in range(n_arms):
+        apply_params(spec, arm, motor, physics_dt_s, prefix(k))
+    return spec.compile()
+
+
+@dataclass
+class BatchTrajectory:
+    """Per-column arrays of shape (n_steps, n_arms); rows as in ``armsim.sim.Trajectory``."""
+
+    time_s: np.ndarray
+    reference_rad: np.ndarray
+    angle_rad: np.ndarray
+    velocity_rad_s: np.ndarray
+    voltage_v: np.ndarray
+    current_a: np.ndarray
+    torque_nm: np.ndarray
+    payload_kg: np.ndarray
+
+    def arm(self, k: int) -> np.ndarray:
+        """Arm k as the (n_steps, 8) array of a single-arm ``Trajectory.data``."""
+        cols = [self.time_s] + [getattr(self, c)[:, k] for c in (
+            "reference_rad", "angle_rad", "velocity_rad_s", "voltage_v", "current_a",
+            "torque_nm", "payload_kg")]
+        return np.column_stack(cols)
+
+
+class BatchSim:
+    """N arms, their motors and sensors, in one model.
+
+    Args:
+        payloads_kg: one payload per arm (its length sets N).
+        arm, motor, sensor, config: shared parameters (``arm.payload_kg`` is ignored).
+        seeds: per-arm sensor-noise seeds (default: ``config.seed`` for every arm).
+    """
+
+    def __init__(self, payloads_kg: Sequence[float], arm: ArmParams | None = None,
+                 motor: MotorParams | None = None, sensor: SensorParams | None = None,
+                 config: SimConfig | None = None, seeds: Sequence[int] | None = None,
+                 xml_path: Path | str = DEFAULT_XML) -> None:
+        self.n = len(payloads_kg)
+        if self.n < 1:
+            raise ParamError("a batch needs at least one arm")
+        self.arm = arm or ArmParams()
+        self.motor_params = motor or MotorParams()
+        self.sensor = sensor or SensorParams()
+        self.config = config or SimConfig()
+        self.seeds = list(seeds) if seeds is not None else [self.config.seed] * self.n
+        if len(self.seeds) != self.n:
+            raise ParamError(f"need one seed per arm: {len(self.seeds)} seeds, {self.n} arms")
+        self.model = build_batch_model(self.n, self.arm, self.motor_params,
+                                       self.config.physics_dt_s, xml_path)
+        self.data = mujoco.MjData(self.model)
+        self._scratch = mujoco.MjData(self.model)
+        m = self.model
+
+        def ids(kind, name):
+            return np.array([mujoco.mj_name2id(m, kind, prefix(k) + name) for k in range(self.n)])
+
+        jnt = ids(mujoco.mjtObj.mjOBJ_JOINT, JOINT)
+        self._qadr, self._dadr = m.jnt_qposadr[jnt], m.jnt_dofadr[jnt]
+        self._act = ids(mujoco.mjtObj.mjOBJ_ACTUATOR, ACTUATOR)
+        self._pid = ids(mujoco.mjtObj.mjOBJ_BODY, PAYLOAD)
+        self._pgeom = ids(mujoco.mjtObj.mjOBJ_GEOM, PAYLOAD_GEOM)
+        # contiguous addresses let the loop use views instead of fancy indexing
+        ar = np.arange(self.n)
+        if not (np.array_equal(self._qadr, ar) and np.array_equal(self._dadr, ar)
+                and np.array_equal(self._act, ar)):
+            raise RuntimeError("batched arms' joints and actuators are not contiguous")
+        self.initial_payloads = np.array(payloads_kg, dtype=float)
+        self.set_payloads(self.initial_payloads)
+        self.max_speed_rad_s = 10.0 * self.motor_params.no_load_speed_rad_s
+
+    def set_payloads(self, payloads_kg: np.ndarray) -> None:
+        p = np.broadcast_to(np.asarray(payloads_kg, dtype=float), (self.n,))
+        if not np.all(np.isfinite(p) & (p >= 0) & (p <= 100)):
+            raise ParamError("payloads must be finite masses in [0, 100] kg")
+        m = self.model
+        m.body_mass[self._pid] = p
+        m.body_inertia[self._pid] = (0.4 * p * self.arm.payload_radius_m**2)[:, None]
+        m.geom_rgba[self._pgeom] = np.where(p[:, None] > 0, PAYLOAD_RGBA, 0.0)
+        mujoco.mj_setConst(m, self._scratch)
+        self.payloads_kg = p.copy()
+
+    def run(self, controller: BatchController, references: Sequence[Reference] | np.ndarray,
+            payload_events: Sequence[tuple[float, np.ndarray | float]] = ()
+            ) -> BatchTrajectory:
+        """Run every arm for ``config.duration_s``.
+
+        Args:
+            controller: vectorised controller (volts for all arms from all measurements).
+            references: one Reference per arm, or an array (n_steps, n_arms).
+            payload_events: ``(time_s, payloads)`` with a payload per arm or one for all.
+        """
+        cfg = self.config
+        dt, n_steps, spc, n = cfg.physics_dt_s, cfg.n_steps, cfg.steps_per_control, self.n
+        times = np.arange(n_steps) * dt
+        if isinstance(references, np.ndarray):
+            ref = np.asarray(references, dtype=float)
+        else:
+            if len(references) != n:
+                raise ParamError(f"need one reference per arm: {len(references)} for {n} arms")
+            ref = np.column_stack([np.asarray(r.sample(times), dtype=float) for r in references])
+        if ref.shape != (n_steps, n) or not np.all(np.isfinite(ref)):
+            raise ValueError(f"references must be finite, shape ({n_steps}, {n})")
+        events = sorted((round(t / dt), np.broadcast_to(np.asarray(p, float), (n,)).copy())
+                        for t, p in payload_events)
+        self.set_payloads(self.initial_payloads)
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        d.qpos[:n] = cfg.initial_angle_rad
+        mujoco.mj_forward(m, d)
+        controller.reset()
+
+        n_ctrl = (n_steps + spc - 1) // spc
+        sigma = self.sensor.noise_std_rad
+        noise = (np.column_stack([np.random.default_rng(s).normal(0.0, sigma, n_ctrl)
+                                  for s in self.seeds]) if sigma > 0
+                 else np.zeros((n_ctrl, n)))
+        res = self.sensor.resolution_rad
+
+        p = self.motor_params
+        tau = p.electrical_time_constant_s
+        decay = math.exp(-dt / tau)
+        mean_gain = tau / dt * (1.0 - decay)
+        ke_n, r_ohm = p.back_emf_constant_v_s_per_rad * p.gear_ratio, p.resistance_ohm
+        kt, vmax, ilim = p.joint_torque_per_amp_nm_per_a, p.supply_voltage_v, p.current_limit_a
+
+        cols = {c: np.empty((n_steps, n)) for c in ("angle_rad", "velocity_rad_s", "voltage_v",
+                                                     "current_a", "torque_nm", "payload_kg")}
+        qpos, qvel, ctrl = d.qpos[:n], d.qvel[:n], d.ctrl[:n]
+        current = np.zeros(n)
+        payload = self.payloads_kg.copy()
+        v_cmd = np.zeros(n)
+        wmax = self.max_speed_rad_s
+        step = mujoco.mj_step
+        next_event = events.pop(0) if events else None
+        for k in range(n_steps):
+            if next_event is not None and k >= next_event[0]:
+                self.set_payloads(next_event[1])
+                payload = next_event[1]
+                next_event = events.pop(0) if events else None
+            th, w = qpos.copy(), qvel.copy()
+            if not np.all(np.abs(w) < wmax) or not np.all(np.isfinite(th)):
+                bad = np.nonzero(~(np.abs(w) < wmax) | ~np.isfinite(th))[0]
+                self.set_payloads(self.initial_payloads)
+                raise DivergenceError(
+                    f"simulation diverged at t = {k * dt:.4f} s in arm(s) "
+                    f"{', '.join(map(str, bad[:10]))}: speed {w[bad[0]]:.4g} rad/s "
+                    f"(bound {wmax:.4g} rad/s)")
+            if k % spc == 0:
+                y = th + noise[k // spc]
+                if res:
+                    y = np.floor(y / res + 0.5) * res
+                v_cmd = np.asarray(controller.compute(k * dt, ref[k], y), dtype=float)
+            # the motor: DCMotor.step, elementwise
+            v = np.minimum(np.maximum(v_cmd, -vmax), vmax)
+            emf = ke_n * w
+            i_ss = (v - emf) / r_ohm
+            i1 = i_ss + (current - i_ss) * decay
+            i_mean = i_ss + (current - i_ss) * mean_gain
+            hit = (i1 > ilim) | (i1 < -ilim) | (i_mean > ilim) | (i_mean < -ilim)
+            if hit.any():
+                i1 = np.where(hit, np.where(i1 > 0, ilim, -ilim), i1)
+                i_mean = np.where(hit, np.minimum(np.maximum(i_mean, -ilim), ilim), i_mean)
+                v = np.where(hit, np.minimum(np.maximum(r_ohm * i1 + emf, -vmax), vmax), v)
+            torque = kt * i_mean
+            cols["angle_rad"][k] = th
+            cols["velocity_rad_s"][k] = w
+            cols["voltage_v"][k] = v
+            cols["current_a"][k] = current
+            cols["torque_nm"][k] = torque
+            cols["payload_kg"][k] = payload
+            current = i1
+            ctrl[:] = torque
+            step(m, d)
+        self.set_payloads(self.initial_payloads)
+        return BatchTrajectory(time_s=times, reference_rad=ref, **cols)
