@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Benchmarks, measured side by side in one run (medians of repeats), printed and saved as JSON.
 
-    python scripts/bench.py               # all benchmarks
+    python scripts/bench.py               # all benchmarks, about a minute
     python scripts/bench.py --repeats 7   # more repeats
 
 Ratios are computed within this run only: these machines vary about 20 % from run to run.
@@ -9,6 +9,7 @@ Ratios are computed within this run only: these machines vary about 20 % from ru
 
 from __future__ import annotations
 
+import math
 import statistics
 import sys
 import time
@@ -33,6 +34,7 @@ def median_rate(fn, units: float, repeats: int) -> float:
 
 
 def bench_bare(steps: int, repeats: int) -> float:
+    """The engine's limit from Python: mj_step of the single-arm model in a tight loop."""
     import mujoco
 
     from armsim.sim import ArmSim
@@ -48,38 +50,112 @@ def bench_bare(steps: int, repeats: int) -> float:
     return median_rate(loop, steps, repeats)
 
 
-def bench_pid(steps: int, repeats: int) -> float:
+def _single(controller, steps: int, repeats: int) -> float:
     from armsim.params import SimConfig
     from armsim.references import StepReference
     from armsim.sim import ArmSim
-    from controllers import PID
 
     sim = ArmSim(config=SimConfig(duration_s=steps * 1e-3))
-    pid = PID(1e-3, sim.motor_params.supply_voltage_v)
     ref = StepReference(0.0, 0.5, 0.1)
-    return median_rate(lambda: sim.run(pid, ref), steps, repeats)
+    return median_rate(lambda: sim.run(controller, ref), steps, repeats)
+
+
+def bench_pid(steps: int, repeats: int) -> float:
+    from controllers import PID
+
+    return _single(PID(1e-3, 24.0), steps, repeats)
+
+
+def bench_ann(steps: int, repeats: int) -> float | None:
+    try:
+        from controllers.ann import load_controller
+    except ImportError:
+        return None
+    return _single(load_controller(), steps, repeats)
+
+
+def bench_batch(n_arms: int, steps: int, repeats: int) -> float:
+    """Arm-steps per second of N arms in one model, a PID on every arm."""
+    import numpy as np
+
+    from armsim.batch import BatchSim
+    from armsim.params import SimConfig
+    from controllers.batch import BatchPID
+
+    cfg = SimConfig(duration_s=steps * 1e-3)
+    sim = BatchSim([0.5] * n_arms, config=cfg)
+    refs = np.full((cfg.n_steps, n_arms), 0.5)
+    ctrl = BatchPID(n_arms, 1e-3, sim.motor_params.supply_voltage_v)
+    return median_rate(lambda: sim.run(ctrl, refs), steps * n_arms, repeats)
+
+
+def bench_render(frames: int, repeats: int) -> float:
+    """Off-screen render + H.264 encode at 640x480, frames per second."""
+    import tempfile
+
+    from armsim.params import SimConfig
+    from armsim.references import StepReference
+    from armsim.render import render_video
+    from armsim.sim import ArmSim
+    from controllers import PID
+
+    sim = ArmSim(config=SimConfig(duration_s=frames / 30.0))
+    traj = sim.run(PID(1e-3, 24.0), StepReference(0.0, 1.0, 0.2))
+    with tempfile.TemporaryDirectory() as tmp:
+        return median_rate(lambda: render_video(sim, traj, f"{tmp}/b.mp4", 30.0, 640, 480),
+                           frames, repeats)
+
+
+def bench_ann_epoch(repeats: int) -> float | None:
+    """Seconds per controller-training epoch at the default settings."""
+    try:
+        from controllers.ann.train import time_controller_epoch
+    except ImportError:
+        return None
+    return statistics.median(time_controller_epoch() for _ in range(repeats))
 
 
 def main(argv=None) -> int:
     p = ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
     p.add_argument("--repeats", type=number(1, 100, integer=True), default=5)
     p.add_argument("--steps", type=number(1000, 10**7, integer=True), default=20000,
-                   help="physics steps per timed loop (default 20000)")
+                   help="physics steps per timed single-arm loop (default 20000)")
+    p.add_argument("--batch-sizes", type=number(1, 4096, integer=True), nargs="+",
+                   default=[1, 16, 256, 1024], help="arms per batched model (1 16 256 1024)")
     p.add_argument("--out", type=Path, default=Path("runs") / "bench.json")
     args = p.parse_args(argv)
     from armsim.results import atomic_write_json, manifest
 
-    rows = {}
-    bare = bench_bare(args.steps, args.repeats)
-    rows["bare mj_step loop"] = (bare, "steps/s", 1.0)
-    pid = bench_pid(args.steps, args.repeats)
+    r, st = args.repeats, args.steps
+    rows: dict[str, tuple[float, str, float]] = {}
+    bare = bench_bare(st, r)
+    rows["bare mj_step loop, one arm"] = (bare, "steps/s", 1.0)
+    pid = bench_pid(st, r)
     rows["coupled loop, PID"] = (pid, "steps/s", pid / bare)
-    print("| benchmark | rate | unit | x bare mj_step |\n|---|---:|---|---:|")
-    for name, (rate, unit, ratio) in rows.items():
-        print(f"| {name} | {rate:,.0f} | {unit} | {ratio:.3f} |")
+    ann = bench_ann(st, r)
+    if ann is not None:
+        rows["coupled loop, ANN"] = (ann, "steps/s", ann / bare)
+    for n in args.batch_sizes:
+        rate = bench_batch(n, max(500, 16 * st // max(16, n)), r)
+        rows[f"batched PID, N={n}"] = (rate, "arm-steps/s", rate / bare)
+    rows["real-time factor, 10 s episode, one arm PID"] = (
+        bench_pid(10000, max(1, r // 2)) * 1e-3, "x real time", math.nan)
+    big = max(args.batch_sizes)
+    rows[f"real-time factor, 10 s episode, N={big} batched PID"] = (
+        bench_batch(big, 10000, 1) * 1e-3, "arm-seconds per s", math.nan)
+    rows["render + encode, 640x480"] = (bench_render(90, r), "frames/s", math.nan)
+    epoch = bench_ann_epoch(min(r, 3))
+    if epoch is not None:
+        rows["ANN controller training (default size)"] = (epoch, "s/epoch", math.nan)
+
+    print("| benchmark | value | unit | x bare mj_step |\n|---|---:|---|---:|")
+    for name, (value, unit, ratio) in rows.items():
+        ratio_text = "" if math.isnan(ratio) else f"{ratio:.3f}"
+        print(f"| {name} | {value:,.4g} | {unit} | {ratio_text} |")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_json(args.out, manifest(vars(args), results={
-        k: {"rate": r, "unit": u, "ratio_to_bare": x} for k, (r, u, x) in rows.items()}))
+        k: {"value": v, "unit": u, "ratio_to_bare": None if math.isnan(x) else x}
+        for k, (v, u, x) in rows.items()}))
     print(f"\nwrote {args.out}")
     return 0
 
