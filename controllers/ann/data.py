@@ -1,0 +1,256 @@
+"""Identification data for the plant model: the real ``ArmSim`` driven at the controller's
+sample time by a stabilising PID with random gains and added voltage perturbations.
+
+Each episode draws a payload uniformly in the payload range, a PID (gains drawn per episode),
+a reference of random steps (half of the episodes pass the steps through the reference model
+first, so the data also holds the smooth motions the trained controller will ask for) and a
+perturbation voltage of random levels held for random intervals. The PID and the perturbation
+run at ``sample_time_s`` (the simulation's ``control_dt_s``), so the voltage is held between
+samples exactly as the neural controller's will be.
+
+The dataset is one array per signal, shape ``(n_episodes, n_samples)``, sampled at the sample
+instants: ``angle_rad[e, k]`` is the angle at ``k * Ts`` and ``voltage_v[e, k]`` the commanded
+voltage held over ``[k Ts, (k + 1) Ts)``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from armsim.params import ArmParams, MotorParams, ParamError, SimConfig
+from armsim.reference_model import ReferenceModel
+from armsim.results import atomic_write_bytes, atomic_write_json, manifest
+from armsim.sim import ArmSim
+from controllers.base import Controller
+from controllers.pid import PID
+
+DATASET_ARRAYS = ("angle_rad", "voltage_v", "reference_rad", "payload_kg")
+
+
+class DatasetError(ValueError):
+    """A dataset file that cannot be used (the message names the file and the problem)."""
+
+
+@dataclass(frozen=True)
+class ExcitationConfig:
+    """How the identification data are collected.
+
+    Attributes:
+        sample_time_s: controller sample time Ts (s); a whole multiple of the physics step.
+        n_episodes: number of simulated episodes.
+        episode_s: length of each episode (s).
+        payload_range_kg: each episode's payload is uniform in this range (kg).
+        reference_range_rad: random step levels are uniform in +-this (rad).
+        hold_range_s: each reference level is held for a time uniform in this range (s).
+        smooth_fraction: fraction of episodes whose steps are first filtered by the reference
+            model (wn = 3 rad/s, zeta = 1).
+        kp_range, ki_range, kd_range: the PID's gains, uniform per episode (V/rad,
+            V/(rad*s), V/(rad/s)). Kd is kept small: at Ts = 20 ms a Kd of 11 V/(rad/s) is
+            eight times the motor's own back-EMF damping and the loop chatters.
+        perturbation_v: the perturbation's amplitude is uniform in [0, this] per episode (V).
+        perturbation_hold_s: each perturbation level is held for a time uniform in this range.
+        seed: the numpy Generator seed; the same seed gives the same dataset.
+    """
+
+    sample_time_s: float = 0.02
+    n_episodes: int = 40
+    episode_s: float = 20.0
+    payload_range_kg: tuple[float, float] = (0.0, 1.0)
+    reference_range_rad: float = 0.9
+    hold_range_s: tuple[float, float] = (0.2, 2.5)
+    smooth_fraction: float = 0.5
+    kp_range: tuple[float, float] = (10.0, 40.0)
+    ki_range: tuple[float, float] = (0.0, 20.0)
+    kd_range: tuple[float, float] = (0.3, 3.0)
+    perturbation_v: float = 3.0
+    perturbation_hold_s: tuple[float, float] = (0.02, 0.5)
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        def pair(name: str, lo_min: float = 0.0) -> None:
+            lo, hi = getattr(self, name)
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo_min <= lo <= hi):
+                raise ParamError(f"{name} must be (low, high) with {lo_min} <= low <= high, "
+                                 f"got {getattr(self, name)!r}")
+
+        if not (math.isfinite(self.sample_time_s) and 1e-3 <= self.sample_time_s <= 1.0):
+            raise ParamError(f"sample_time_s must be in [0.001, 1] s, got {self.sample_time_s!r}")
+        if not (isinstance(self.n_episodes, int) and self.n_episodes >= 2):
+            raise ParamError(f"n_episodes must be an integer >= 2, got {self.n_episodes!r}")
+        if not (math.isfinite(self.episode_s) and self.episode_s >= 10 * self.sample_time_s):
+            raise ParamError(f"episode_s must be at least 10 samples long, got {self.episode_s!r}")
+        for name in ("payload_range_kg", "hold_range_s", "kp_range", "ki_range", "kd_range",
+                     "perturbation_hold_s"):
+            pair(name)
+        if self.payload_range_kg[1] > 100.0:
+            raise ParamError(f"payload_range_kg must lie in [0, 100] kg, got "
+                             f"{self.payload_range_kg!r}")
+        if self.hold_range_s[0] <= 0 or self.perturbation_hold_s[0] <= 0:
+            raise ParamError("hold times must be > 0 s")
+        if not 0 < self.reference_range_rad <= math.pi:
+            raise ParamError(f"reference_range_rad must be in (0, pi], got "
+                             f"{self.reference_range_rad!r}")
+        if not 0 <= self.smooth_fraction <= 1:
+            raise ParamError(f"smooth_fraction must be in [0, 1], got {self.smooth_fraction!r}")
+        if not 0 <= self.perturbation_v <= 24.0:
+            raise ParamError(f"perturbation_v must be in [0, 24] V, got {self.perturbation_v!r}")
+        if not (isinstance(self.seed, int) and self.seed >= 0):
+            raise ParamError(f"seed must be an integer >= 0, got {self.seed!r}")
+
+    @property
+    def n_samples(self) -> int:
+        """Samples per episode."""
+        return round(self.episode_s / self.sample_time_s)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def random_steps(rng: np.random.Generator, n: int, dt_s: float, level_rad: float,
+                 hold_range_s: tuple[float, float], initial: float = 0.0) -> np.ndarray:
+    """Random levels uniform in +-level_rad, each held uniform in hold_range_s; n samples."""
+    out = np.empty(n)
+    k, value = 0, initial
+    while k < n:
+        hold = max(1, round(rng.uniform(*hold_range_s) / dt_s))
+        out[k:k + hold] = value
+        k += hold
+        value = rng.uniform(-level_rad, level_rad)
+    return out
+
+
+class SampledReference:
+    """A reference given at evenly spaced samples, held between them (for ``ArmSim.run``)."""
+
+    def __init__(self, values_rad: np.ndarray, dt_s: float) -> None:
+        self.values_rad = np.asarray(values_rad, dtype=float)
+        self.dt_s = float(dt_s)
+
+    def sample(self, t_s: np.ndarray) -> np.ndarray:
+        k = np.floor(np.asarray(t_s, dtype=float) / self.dt_s + 1e-6).astype(int)
+        return self.values_rad[np.clip(k, 0, len(self.values_rad) - 1)]
+
+
+class ExcitationController(Controller):
+    """A PID plus a perturbation voltage given per sample; records what it commands.
+
+    Args:
+        dt_s: sample time (s); the simulation must call it at exactly this period.
+        voltage_limit_v: supply (V); the sum is clipped to it.
+        pid: the stabilising controller, at the same sample time.
+        perturbation_v: one perturbation voltage per sample (V).
+    """
+
+    name = "excitation"
+
+    def __init__(self, dt_s: float, voltage_limit_v: float, pid: PID,
+                 perturbation_v: np.ndarray) -> None:
+        super().__init__(dt_s, voltage_limit_v)
+        self.pid = pid
+        self.perturbation_v = np.asarray(perturbation_v, dtype=float)
+        self.reset()
+
+    def reset(self) -> None:
+        self.pid.reset()
+        self.commanded_v: list[float] = []
+
+    def compute(self, t_s: float, reference_rad: float, measured_rad: float) -> float:
+        k = min(len(self.commanded_v), len(self.perturbation_v) - 1)
+        u = self.pid.compute(t_s, reference_rad, measured_rad) + self.perturbation_v[k]
+        u = max(-self.voltage_limit_v, min(self.voltage_limit_v, u))
+        self.commanded_v.append(u)
+        return u
+
+
+def collect_dataset(config: ExcitationConfig, arm: ArmParams | None = None,
+                    motor: MotorParams | None = None, progress: bool = False) -> dict:
+    """Simulate the episodes; returns the arrays of ``DATASET_ARRAYS`` (see module doc)."""
+    motor = motor or MotorParams()
+    ts, n = config.sample_time_s, config.n_samples
+    sim = ArmSim(arm=arm, motor=motor,
+                 config=SimConfig(control_dt_s=ts, duration_s=config.episode_s, seed=config.seed))
+    spc = sim.config.steps_per_control
+    rng = np.random.default_rng(config.seed)
+    refmodel = ReferenceModel()
+    out = {name: np.empty((config.n_episodes, n)) for name in DATASET_ARRAYS[:3]}
+    out["payload_kg"] = np.empty(config.n_episodes)
+    episodes = range(config.n_episodes)
+    if progress:
+        from tqdm import tqdm
+
+        episodes = tqdm(episodes, desc="identification data", unit="episode")
+    for e in episodes:
+        payload = rng.uniform(*config.payload_range_kg)
+        steps = random_steps(rng, n, ts, config.reference_range_rad, config.hold_range_s)
+        r = refmodel.simulate(steps, ts) if rng.uniform() < config.smooth_fraction else steps
+        pid = PID(ts, motor.supply_voltage_v, kp=rng.uniform(*config.kp_range),
+                  ki=rng.uniform(*config.ki_range), kd=rng.uniform(*config.kd_range))
+        amp = rng.uniform(0.0, config.perturbation_v)
+        perturb = amp * random_steps(rng, n, ts, 1.0, config.perturbation_hold_s,
+                                     initial=rng.uniform(-1.0, 1.0))
+        ctrl = ExcitationController(ts, motor.supply_voltage_v, pid, perturb)
+        traj = sim.run(ctrl, SampledReference(r, ts), payload_events=[(0.0, payload)])
+        out["angle_rad"][e] = traj.angle_rad[::spc][:n]
+        out["voltage_v"][e] = np.asarray(ctrl.commanded_v)[:n]
+        out["reference_rad"][e] = r
+        out["payload_kg"][e] = payload
+    return out
+
+
+def dataset_sha256(data: dict) -> str:
+    """A hash of the arrays' values (float64, C order), independent of the file format."""
+    h = hashlib.sha256()
+    for name in DATASET_ARRAYS:
+        h.update(name.encode())
+        h.update(np.ascontiguousarray(data[name], dtype=np.float64).tobytes())
+    return h.hexdigest()
+
+
+def dataset_summary(data: dict) -> dict:
+    """Sizes and ranges covered (for manifests and reports)."""
+    a, v, p = data["angle_rad"], data["voltage_v"], data["payload_kg"]
+    return {"n_episodes": int(a.shape[0]), "samples_per_episode": int(a.shape[1]),
+            "n_samples": int(a.size),
+            "angle_range_rad": [float(a.min()), float(a.max())],
+            "angle_p1_p99_rad": [float(np.percentile(a, 1)), float(np.percentile(a, 99))],
+            "voltage_range_v": [float(v.min()), float(v.max())],
+            "payload_range_kg": [float(p.min()), float(p.max())],
+            "sha256": dataset_sha256(data)}
+
+
+def save_dataset(path: Path | str, data: dict, config: ExcitationConfig) -> dict:
+    """Write ``path`` (npz, no pickles) and ``path`` with suffix ``.json`` (its manifest)."""
+    import io
+
+    path = Path(path)
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **{k: data[k] for k in DATASET_ARRAYS})
+    atomic_write_bytes(path, buf.getvalue())
+    info = manifest(config.to_dict(), kind="armsim-ann-identification-data",
+                    dataset=dataset_summary(data))
+    atomic_write_json(path.with_suffix(".json"), info)
+    return info
+
+
+def load_dataset(path: Path | str) -> dict:
+    """Read a dataset written by :func:`save_dataset`; raises :class:`DatasetError`."""
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"{path}: dataset file not found")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: np.array(z[k]) for k in DATASET_ARRAYS}
+    except KeyError as exc:
+        raise DatasetError(f"{path}: missing array {exc}") from None
+    except Exception as exc:  # zipfile / numpy errors for a file that is not an npz
+        raise DatasetError(f"{path}: not a readable npz dataset ({type(exc).__name__})") from None
+    shape = data["angle_rad"].shape
+    if (len(shape) != 2 or data["voltage_v"].shape != shape
+            or data["payload_kg"].shape != (shape[0],)):
+        raise DatasetError(f"{path}: inconsistent array shapes")
+    return data
