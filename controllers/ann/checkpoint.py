@@ -1,0 +1,187 @@
+"""Checkpoints: weights in an npz (no pickles) beside a JSON file of metadata.
+
+A checkpoint named ``NAME`` is the pair ``NAME.json`` + ``NAME.npz``. The JSON says what the
+weights are (architecture, delays, input scaling, sample time, reference model), how they were
+made (training configuration, dataset hash, versions) and the SHA-256 of the npz, so a
+truncated or swapped weights file is caught on load. Both files are written atomically, the
+weights first and the JSON last: a JSON always describes a complete weights file.
+
+Loading numpy only (no torch import) keeps ``load_controller`` fast.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from armsim.params import ParamError
+from armsim.reference_model import ReferenceModel
+from armsim.results import atomic_write_bytes, atomic_write_json
+from controllers.ann.policy import ACTIVATIONS, ANNController
+
+FORMAT = "armsim-ann-controller"
+FORMAT_VERSION = 1
+DEFAULT_NAME = "controller"
+CONTROLLER_ARRAYS = ("controller.w1", "controller.b1", "controller.w2", "controller.b2")
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be used; the one-line message names the file and the problem."""
+
+
+def checkpoint_paths(path: Path | str) -> tuple[Path, Path]:
+    """(json, npz) of a checkpoint given as ``NAME.json``, ``NAME.npz``, ``NAME`` or a folder
+    (then ``folder/controller.*``)."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / DEFAULT_NAME
+    if path.suffix in (".json", ".npz"):
+        path = path.with_suffix("")
+    return Path(f"{path}.json"), Path(f"{path}.npz")
+
+
+def save_checkpoint(path: Path | str, arrays: dict[str, np.ndarray], meta: dict) -> Path:
+    """Write the weights and the metadata; returns the JSON path.
+
+    Args:
+        path: see :func:`checkpoint_paths`; a folder is created if the name has no suffix
+            and ends in a path separator or names an existing folder.
+        arrays: name -> array (float64), at least ``CONTROLLER_ARRAYS``.
+        meta: metadata (JSON-serialisable); ``format``, ``format_version``, ``weights_file``
+            and ``weights_sha256`` are set here (any such keys in ``meta`` are replaced).
+    """
+    json_path, npz_path = checkpoint_paths(path)
+    json_path.parent.mkdir(parents=True, exist_ok=True)
+    buf = io.BytesIO()
+    np.savez(buf, **{k: np.asarray(v, dtype=np.float64) for k, v in arrays.items()})
+    blob = buf.getvalue()
+    atomic_write_bytes(npz_path, blob)
+    reserved = ("format", "format_version", "weights_file", "weights_sha256")
+    meta = {"format": FORMAT, "format_version": FORMAT_VERSION,
+            **{k: v for k, v in meta.items() if k not in reserved},
+            "weights_file": npz_path.name, "weights_sha256": hashlib.sha256(blob).hexdigest()}
+    atomic_write_json(json_path, meta)
+    return json_path
+
+
+def read_checkpoint(path: Path | str) -> tuple[dict, dict[str, np.ndarray], Path]:
+    """Read and validate a checkpoint; returns (metadata, arrays, json path).
+
+    Raises:
+        CheckpointError: missing file, bad JSON, not a checkpoint, other format version,
+            weights that are missing, truncated, altered, or of shapes the metadata rule out.
+    """
+    json_path, _ = checkpoint_paths(path)
+
+    def fail(msg: str, where: Path = json_path) -> CheckpointError:
+        return CheckpointError(f"{where}: {msg}")
+
+    if not json_path.is_file():
+        raise fail("checkpoint not found (expected this JSON beside its .npz weights)")
+    try:
+        meta = json.loads(json_path.read_text())
+    except UnicodeDecodeError:
+        raise fail("not a checkpoint (not a UTF-8 JSON file)") from None
+    except json.JSONDecodeError as exc:
+        raise fail(f"bad JSON at line {exc.lineno} column {exc.colno}: {exc.msg} "
+                   f"(truncated?)") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise fail(f"not a checkpoint (no \"format\": \"{FORMAT}\")")
+    if meta.get("format_version") != FORMAT_VERSION:
+        raise fail(f"format_version {meta.get('format_version')!r} is not supported "
+                   f"(this version reads {FORMAT_VERSION})")
+    for key in ("weights_file", "weights_sha256", "controller", "sample_time_s",
+                "reference_model"):
+        if key not in meta:
+            raise fail(f"metadata lacks '{key}'")
+    npz_path = json_path.parent / str(meta["weights_file"])
+    if not npz_path.is_file():
+        raise fail("weights file not found", npz_path)
+    blob = npz_path.read_bytes()
+    if hashlib.sha256(blob).hexdigest() != meta["weights_sha256"]:
+        raise fail(f"weights do not match the SHA-256 in {json_path.name} (truncated or "
+                   f"replaced; {len(blob)} bytes)", npz_path)
+    try:
+        with np.load(io.BytesIO(blob), allow_pickle=False) as z:
+            arrays = {k: np.array(z[k]) for k in z.files}
+    except Exception as exc:  # zipfile/numpy raise several types for a damaged archive
+        raise fail(f"not a readable npz ({type(exc).__name__})", npz_path) from None
+    _check_controller(meta, arrays, fail)
+    return meta, arrays, json_path
+
+
+def _check_controller(meta: dict, arrays: dict, fail) -> None:
+    c = meta["controller"]
+    if not isinstance(c, dict):
+        raise fail("'controller' must be an object")
+    try:
+        hidden = int(c["hidden"])
+        delays = tuple(int(c["delays"][k]) for k in ("reference", "output", "control"))
+        activation = c["activation"]
+        supply = float(c["supply_voltage_v"])
+        m = np.asarray(c["input_matrix"], dtype=float)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise fail(f"controller metadata is incomplete or malformed ({exc!r})") from None
+    n = sum(delays)
+    if activation not in ACTIVATIONS:
+        raise fail(f"activation {activation!r} is not one of {', '.join(ACTIVATIONS)}")
+    if hidden < 1 or min(delays) < 0 or delays[0] < 1 or delays[1] < 1:
+        raise fail(f"bad architecture: hidden {hidden}, delays {delays}")
+    if not (math.isfinite(supply) and supply > 0):
+        raise fail(f"bad supply_voltage_v {supply!r}")
+    ts = meta["sample_time_s"]
+    if not (isinstance(ts, int | float) and math.isfinite(ts) and 0 < ts <= 10):
+        raise fail(f"bad sample_time_s {ts!r}")
+    try:
+        ReferenceModel(**meta["reference_model"])
+    except (TypeError, ParamError) as exc:
+        raise fail(f"bad reference_model: {exc}") from None
+    expect = {"controller.w1": (hidden, n), "controller.b1": (hidden,),
+              "controller.w2": (1, hidden), "controller.b2": (1,)}
+    if m.shape != (n, n):
+        raise fail(f"input_matrix has shape {m.shape}, expected {(n, n)} for delays {delays}")
+    for name, shape in expect.items():
+        if name not in arrays:
+            raise fail(f"weights lack '{name}' (another architecture?)")
+        if arrays[name].shape != shape:
+            raise fail(f"'{name}' has shape {arrays[name].shape}, but the metadata "
+                       f"(hidden {hidden}, {n} inputs) needs {shape}")
+        if not np.all(np.isfinite(arrays[name])):
+            raise fail(f"'{name}' holds NaN or infinite values")
+
+
+def summary(meta: dict) -> dict:
+    """The few metadata fields a run manifest needs."""
+    keys = ("created_utc", "git_commit", "sample_time_s", "reference_model", "dataset_sha256",
+            "payload_range_kg", "seed", "weights_sha256")
+    out = {k: meta[k] for k in keys if k in meta}
+    c = meta["controller"]
+    out["controller"] = {k: c[k] for k in ("hidden", "activation", "delays") if k in c}
+    if "final_losses" in meta:
+        out["final_losses"] = meta["final_losses"]
+    return out
+
+
+def controller_from_checkpoint(path: Path | str, voltage_limit_v: float | None = None,
+                               dt_s: float | None = None) -> ANNController:
+    """An :class:`ANNController` with the checkpoint's weights (see ``load_controller``)."""
+    meta, arrays, json_path = read_checkpoint(path)
+    c = meta["controller"]
+    ts = float(meta["sample_time_s"])
+    if dt_s is not None and abs(dt_s - ts) > 1e-9:
+        raise CheckpointError(f"{json_path}: trained at a sample time of {ts} s; its weights do "
+                              f"not fit dt_s = {dt_s} s (the simulation may call it more often: "
+                              f"it holds its output between samples)")
+    m = np.asarray(c["input_matrix"], dtype=float)
+    w1 = arrays["controller.w1"] @ m
+    delays = tuple(int(c["delays"][k]) for k in ("reference", "output", "control"))
+    info = {"checkpoint": str(json_path), "checkpoint_meta": summary(meta)}
+    return ANNController(w1, arrays["controller.b1"], arrays["controller.w2"][0],
+                         float(arrays["controller.b2"][0]), delays, c["activation"], ts,
+                         float(c["supply_voltage_v"]), voltage_limit_v,
+                         ReferenceModel(**meta["reference_model"]), info)

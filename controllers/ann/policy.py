@@ -1,0 +1,125 @@
+"""The neural controller at run time: plain numpy, no torch, sampled at its own period.
+
+The network (the study's equation 4, one hidden layer) maps the tapped delays
+
+    x = [r[k], ..., r[k-nr+1], y[k], ..., y[k-ny+1], u[k-1], ..., u[k-nu]]
+
+(reference and measured angle in rad, past commands in V) to the armature voltage
+
+    u[k] = supply * tanh(w2 . act(W1 (M x) + b1) + b2),   act = sigmoid (or tanh),
+
+where M is a fixed, invertible scaling map stored in the checkpoint (see
+``controllers.ann.train.input_matrix``). At load, M is folded into W1, so one small matrix
+product per sample remains.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from armsim.reference_model import ReferenceModel
+from controllers.base import Controller
+
+ACTIVATIONS = ("sigmoid", "tanh")
+SAMPLE_EPS_S = 1e-6  # a call within this of the next sample instant counts as on it
+
+
+def activate(z: np.ndarray, activation: str) -> np.ndarray:
+    if activation == "sigmoid":
+        return 0.5 * (1.0 + np.tanh(0.5 * z))  # = 1/(1+exp(-z)), without overflow
+    return np.tanh(z)
+
+
+class ANNController(Controller):
+    """Neural voltage controller; recomputes only at its sample instants, holds in between.
+
+    The simulation may call :meth:`compute` at any period that divides the sample time (1 ms,
+    or the sample time itself): a call at ``t`` computes a new voltage only once ``t`` reaches
+    the next sample instant ``k * sample_time_s`` (within ``SAMPLE_EPS_S``), and otherwise
+    returns the held voltage.
+
+    Args:
+        w1, b1, w2, b2: weights of the network acting on the raw delays (M folded in):
+            shapes (H, n), (H,), (H,), ().
+        delays: (nr, ny, nu).
+        activation: "sigmoid" or "tanh".
+        sample_time_s: the controller's sample time (s).
+        supply_voltage_v: the output bound the network was trained with (V).
+        voltage_limit_v: output clip (V); defaults to the supply.
+        reference_model: the model it was trained to follow.
+        info: what :meth:`describe` adds (checkpoint path, metadata summary).
+    """
+
+    name = "ann"
+
+    def __init__(self, w1: np.ndarray, b1: np.ndarray, w2: np.ndarray, b2: float,
+                 delays: tuple[int, int, int], activation: str, sample_time_s: float,
+                 supply_voltage_v: float, voltage_limit_v: float | None = None,
+                 reference_model: ReferenceModel | None = None, info: dict | None = None
+                 ) -> None:
+        super().__init__(sample_time_s, voltage_limit_v or supply_voltage_v)
+        if activation not in ACTIVATIONS:
+            raise ValueError(f"activation must be one of {ACTIVATIONS}, got {activation!r}")
+        self.nr, self.ny, self.nu = (int(d) for d in delays)
+        n = self.nr + self.ny + self.nu
+        self.w1 = np.asarray(w1, dtype=float)
+        self.b1 = np.asarray(b1, dtype=float).ravel()
+        self.w2 = np.asarray(w2, dtype=float).ravel()
+        self.b2 = float(b2)
+        h = self.b1.size
+        if self.w1.shape != (h, n) or self.w2.shape != (h,):
+            raise ValueError(f"weight shapes {self.w1.shape}, {self.b1.shape}, {self.w2.shape} "
+                             f"do not fit {h} hidden units and {n} inputs")
+        self.activation = activation
+        self.sample_time_s = float(sample_time_s)
+        self.supply_voltage_v = float(supply_voltage_v)
+        self.reference_model = reference_model or ReferenceModel()
+        self.info = dict(info or {})
+        self.reset()
+
+    @property
+    def hidden(self) -> int:
+        return self.b1.size
+
+    def reset(self) -> None:
+        self._r: list[float] | None = None  # newest first
+        self._y: list[float] | None = None
+        self._u = [0.0] * self.nu
+        self._k = 0  # index of the next sample
+        self._held_v = 0.0
+
+    def network(self, x: np.ndarray) -> float:
+        """The voltage (V, before the clip) for one raw delay vector x."""
+        z = self.w1 @ x + self.b1
+        return self.supply_voltage_v * math.tanh(float(self.w2 @ activate(z, self.activation))
+                                                 + self.b2)
+
+    def compute(self, t_s: float, reference_rad: float, measured_rad: float) -> float:
+        if t_s < self._k * self.sample_time_s - SAMPLE_EPS_S:
+            return self._held_v
+        # Sample instants are k * Ts; a late call (a call period that does not divide Ts)
+        # takes the sample now and skips any instant it passed.
+        self._k = max(self._k + 1, math.floor(t_s / self.sample_time_s + 1e-9) + 1)
+        r, y = float(reference_rad), float(measured_rad)
+        if self._r is None:  # at rest before the first sample
+            self._r, self._y = [r] * self.nr, [y] * self.ny
+        else:
+            self._r = [r, *self._r[:-1]]
+            self._y = [y, *self._y[:-1]]
+        x = np.array(self._r + self._y + self._u)
+        u = self.network(x)
+        vmax = self.voltage_limit_v
+        u = vmax if u > vmax else (-vmax if u < -vmax else u)
+        if self.nu:
+            self._u = [u, *self._u[:-1]]
+        self._held_v = u
+        return u
+
+    def describe(self) -> dict:
+        return {**super().describe(), "sample_time_s": self.sample_time_s,
+                "hidden": self.hidden, "activation": self.activation,
+                "delays": {"reference": self.nr, "output": self.ny, "control": self.nu},
+                "supply_voltage_v": self.supply_voltage_v,
+                "reference_model": self.reference_model.to_dict(), **self.info}

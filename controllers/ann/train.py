@@ -1,0 +1,428 @@
+"""Model-reference training of the neural controller, the way MATLAB's neural "model reference
+control" does it: identify the plant with a NARX network, freeze it, chain the controller
+network in front of it into one recurrent network, and train the controller by
+backpropagation through time so that the plant model's output follows the reference model's
+output on random step references.
+
+Choices for this plant (documented in ``TrainConfig``):
+
+* Sample time 20 ms. The motor and arm's mechanical time constant J/B is about 19 ms at
+  0.5 kg (the electrical one 0.27 ms is far below a sample, so the current is quasi-static);
+  the reference model (wn = 3 rad/s) rises in about 1 s, i.e. 50 samples. A shorter sample
+  time costs BPTT length for no gain in following a 0.5 Hz model; a longer one (MATLAB's
+  50 ms) is 2.6 mechanical time constants, and the loop then acts on stale speed.
+* Random step references uniform in +-0.8 rad (a margin on the study's +-0.7), held 0.2-3 s,
+  each sequence starting at rest hanging down, with a payload per sequence uniform in the
+  payload range. The plant model takes the payload as an input; the controller does not see
+  it, so it must follow the model at any payload in the range (it has no integrator, so a
+  payload-dependent gravity error of a few mrad remains).
+* Controller delays as MATLAB's example: 2 references, 2 plant outputs, 1 past command.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from armsim.params import ArmParams, MotorParams, SimConfig
+from armsim.reference_model import ReferenceModel
+from armsim.results import atomic_savefig, atomic_write_json, manifest
+from controllers.ann.checkpoint import save_checkpoint
+from controllers.ann.data import (
+    ExcitationConfig,
+    collect_dataset,
+    random_steps,
+    save_dataset,
+)
+from controllers.ann.plant import NarxPlant, PlantConfig, train_plant
+from controllers.ann.policy import ACTIVATIONS
+
+ANGLE_SCALE_RAD = 0.5  # typical angle and tracking error
+STEP_SCALE_RAD = 0.5  # typical reference step between samples
+INCREMENT_SCALE_RAD = 0.03  # typical angle change per sample (1.5 rad/s * 20 ms)
+
+
+def input_matrix(delays: tuple[int, int, int], supply_v: float) -> np.ndarray:
+    """The fixed map M from raw delays to the network's scaled inputs (see ``policy``).
+
+    Rows: the error r[k] - y[k]; the reference steps r[k-j] - r[k-j-1]; y[k]; the angle
+    increments y[k-j] - y[k-j-1]; the past commands u[k-j] / supply. Each is divided by its
+    typical size. M is invertible, so the network on M x is the network on the raw delays.
+    """
+    nr, ny, nu = delays
+    n = nr + ny + nu
+    m = np.zeros((n, n))
+    m[0, 0], m[0, nr] = 1 / ANGLE_SCALE_RAD, -1 / ANGLE_SCALE_RAD
+    row = 1
+    for j in range(nr - 1):
+        m[row, j], m[row, j + 1] = 1 / STEP_SCALE_RAD, -1 / STEP_SCALE_RAD
+        row += 1
+    m[row, nr] = 1 / ANGLE_SCALE_RAD
+    row += 1
+    for j in range(ny - 1):
+        m[row, nr + j], m[row, nr + j + 1] = 1 / INCREMENT_SCALE_RAD, -1 / INCREMENT_SCALE_RAD
+        row += 1
+    for j in range(nu):
+        m[row, nr + ny + j] = 1 / supply_v
+        row += 1
+    return m
+
+
+class ControllerNet(nn.Module):
+    """u = supply * tanh(w2 . act(W1 M x + b1) + b2) on raw delays x (B, n)."""
+
+    def __init__(self, hidden: int, delays: tuple[int, int, int], activation: str,
+                 supply_v: float) -> None:
+        super().__init__()
+        if activation not in ACTIVATIONS:
+            raise ValueError(f"activation must be one of {ACTIVATIONS}, got {activation!r}")
+        self.delays, self.activation, self.supply_v = delays, activation, supply_v
+        n = sum(delays)
+        self.register_buffer("m", torch.as_tensor(input_matrix(delays, supply_v)))
+        self.hidden = nn.Linear(n, hidden)
+        self.out = nn.Linear(hidden, 1)
+        self.act = torch.sigmoid if activation == "sigmoid" else torch.tanh
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        z = self.hidden(x @ self.m.T)
+        return self.supply_v * torch.tanh(self.out(self.act(z)))[:, 0]
+
+    @classmethod
+    def from_checkpoint(cls, meta: dict, arrays: dict[str, np.ndarray]) -> ControllerNet:
+        """The torch network of a checkpoint (the reference for the numpy run time)."""
+        c = meta["controller"]
+        delays = tuple(int(c["delays"][k]) for k in ("reference", "output", "control"))
+        net = cls(int(c["hidden"]), delays, c["activation"], float(c["supply_voltage_v"]))
+        net = net.double()
+        with torch.no_grad():
+            net.m.copy_(torch.as_tensor(np.asarray(c["input_matrix"], dtype=float)))
+            net.hidden.weight.copy_(torch.as_tensor(arrays["controller.w1"]))
+            net.hidden.bias.copy_(torch.as_tensor(arrays["controller.b1"]))
+            net.out.weight.copy_(torch.as_tensor(arrays["controller.w2"]))
+            net.out.bias.copy_(torch.as_tensor(arrays["controller.b2"]))
+        return net
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {"controller.w1": self.hidden.weight.detach().numpy(),
+                "controller.b1": self.hidden.bias.detach().numpy(),
+                "controller.w2": self.out.weight.detach().numpy(),
+                "controller.b2": self.out.bias.detach().numpy()}
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """The whole default training: data, plant model, controller.
+
+    Attributes:
+        hidden: controller hidden units.
+        activation: controller hidden activation ("sigmoid" as the study's equation 4).
+        epochs: controller epochs (passes over the training references).
+        sample_time_s: the controller's (and the data's) sample time (s).
+        payload_range_kg: payloads of the data and of the controller's training sequences.
+        seed: seeds numpy and torch; the same seed gives the same numbers.
+        reference_delays, output_delays, control_delays: the controller's tapped delays.
+        n_sequences: training reference sequences; ``batch_size`` of them per step.
+        sequence_s: length of each sequence (s), i.e. the BPTT horizon.
+        reference_range_rad: step levels uniform in +-this.
+        hold_range_s: each level held uniform in this range (s).
+        learning_rate: Adam's step size (cosine-decayed to a twentieth).
+        grad_clip: clip on the gradient norm.
+        n_validation: validation reference sequences (other seed).
+        excitation, plant: the identification data and the plant model.
+    """
+
+    hidden: int = 15
+    activation: str = "sigmoid"
+    epochs: int = 500
+    sample_time_s: float = 0.02
+    payload_range_kg: tuple[float, float] = (0.0, 1.0)
+    seed: int = 0
+    reference_delays: int = 2
+    output_delays: int = 2
+    control_delays: int = 1
+    n_sequences: int = 256
+    batch_size: int = 256
+    sequence_s: float = 6.0
+    reference_range_rad: float = 0.8
+    hold_range_s: tuple[float, float] = (0.2, 3.0)
+    learning_rate: float = 1e-2
+    grad_clip: float = 1.0
+    n_validation: int = 64
+    excitation: ExcitationConfig = field(default_factory=ExcitationConfig)
+    plant: PlantConfig = field(default_factory=PlantConfig)
+
+    def __post_init__(self) -> None:
+        for name in ("hidden", "epochs", "n_sequences", "batch_size", "n_validation",
+                     "reference_delays", "output_delays"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
+                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+        if not (isinstance(self.control_delays, int) and self.control_delays >= 0):
+            raise ValueError(f"control_delays must be an integer >= 0, got "
+                             f"{self.control_delays!r}")
+        if self.activation not in ACTIVATIONS:
+            raise ValueError(f"activation must be one of {', '.join(ACTIVATIONS)}, got "
+                             f"{self.activation!r}")
+        lo, hi = self.payload_range_kg
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi <= 100):
+            raise ValueError(f"payload range must satisfy 0 <= low <= high <= 100 kg, got "
+                             f"{lo} {hi}")
+        if not (isinstance(self.seed, int) and self.seed >= 0):
+            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        if not (math.isfinite(self.sequence_s)
+                and self.sequence_s >= 10 * self.sample_time_s):
+            raise ValueError(f"sequence_s must be at least 10 samples, got {self.sequence_s!r}")
+        for name in ("learning_rate", "grad_clip", "reference_range_rad"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be > 0, got {v!r}")
+        if abs(self.excitation.sample_time_s - self.sample_time_s) > 1e-12:
+            raise ValueError("the data's sample time must equal the controller's")
+
+    @property
+    def delays(self) -> tuple[int, int, int]:
+        return (self.reference_delays, self.output_delays, self.control_delays)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def reference_sequences(n: int, cfg: TrainConfig, rng: np.random.Generator
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """n random step sequences (n, T) starting at 0, and payloads (n,)."""
+    t = round(cfg.sequence_s / cfg.sample_time_s)
+    r = np.stack([random_steps(rng, t, cfg.sample_time_s, cfg.reference_range_rad,
+                               cfg.hold_range_s) for _ in range(n)])
+    return r, rng.uniform(*cfg.payload_range_kg, size=n)
+
+
+def model_reference_targets(r: np.ndarray, ts: float, refmodel: ReferenceModel) -> np.ndarray:
+    """Reference-model output y_m[k] for k = 1..T (it responds to r up to k-1)."""
+    sysd = refmodel.discrete(ts)
+    a, b, c = np.asarray(sysd.A), np.asarray(sysd.B).ravel(), np.asarray(sysd.C).ravel()
+    x = np.zeros((r.shape[0], len(b)))  # at rest at 0, as the sequences start
+    out = np.empty_like(r)
+    for k in range(r.shape[1]):
+        x = x @ a.T + r[:, k:k + 1] * b
+        out[:, k] = x @ c
+    return out
+
+
+def closed_loop(ctrl: ControllerNet, plant: NarxPlant, r: torch.Tensor, payload: torch.Tensor
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Controller + plant model over r (B, T) from rest at 0: angles y[1..T] and volts u[0..T-1].
+
+    Before the first sample the references and angles are held at their first values and the
+    past commands are 0, as :class:`~controllers.ann.policy.ANNController` assumes.
+    """
+    nr, ny, nu = ctrl.delays
+    bsz, t = r.shape
+    zeros = torch.zeros(bsz, dtype=r.dtype)
+    r_hist = [r[:, 0]] * nr
+    y_hist = [zeros] * max(ny, plant.angle_delays)  # plant at rest hanging down
+    u_hist = [zeros] * max(nu, plant.voltage_delays)
+    ys, us = [], []
+    for k in range(t):
+        r_hist = [r[:, k], *r_hist[:-1]]
+        x = torch.stack(r_hist + y_hist[:ny] + u_hist[:nu], dim=1)
+        u = ctrl(x)
+        u_hist = [u, *u_hist[:-1]]
+        y = plant(torch.stack(y_hist[:plant.angle_delays], dim=1),
+                  torch.stack(u_hist[:plant.voltage_delays], dim=1), payload)
+        y_hist = [y, *y_hist[:-1]]
+        ys.append(y)
+        us.append(u)
+    return torch.stack(ys, dim=1), torch.stack(us, dim=1)
+
+
+def train_controller(plant: NarxPlant, cfg: TrainConfig, progress: bool = False
+                     ) -> tuple[ControllerNet, dict]:
+    """BPTT through the frozen plant model; returns the controller and its loss history."""
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng([cfg.seed, 1])
+    val_rng = np.random.default_rng([cfg.seed, 2])
+    refmodel = ReferenceModel()
+    supply = MotorParams().supply_voltage_v
+    ctrl = ControllerNet(cfg.hidden, cfg.delays, cfg.activation, supply).double()
+    r_np, p_np = reference_sequences(cfg.n_sequences, cfg, rng)
+    vr_np, vp_np = reference_sequences(cfg.n_validation, cfg, val_rng)
+    r, p = torch.as_tensor(r_np), torch.as_tensor(p_np)
+    target = torch.as_tensor(model_reference_targets(r_np, cfg.sample_time_s, refmodel))
+    vr, vp = torch.as_tensor(vr_np), torch.as_tensor(vp_np)
+    vtarget = torch.as_tensor(model_reference_targets(vr_np, cfg.sample_time_s, refmodel))
+    opt = torch.optim.Adam(ctrl.parameters(), lr=cfg.learning_rate)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.epochs,
+                                                       eta_min=cfg.learning_rate / 20)
+    history = {"epoch": [], "train_loss": [], "val_loss": []}
+    epochs = range(cfg.epochs)
+    if progress:
+        from tqdm import tqdm
+
+        epochs = tqdm(epochs, desc="controller", unit="epoch")
+    best = (math.inf, None)
+    for epoch in epochs:
+        perm = torch.as_tensor(rng.permutation(cfg.n_sequences))
+        losses = []
+        for b in range(0, cfg.n_sequences, cfg.batch_size):
+            idx = perm[b:b + cfg.batch_size]
+            y, _ = closed_loop(ctrl, plant, r[idx], p[idx])
+            loss = ((y - target[idx]) ** 2).mean()
+            opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(ctrl.parameters(), cfg.grad_clip)
+            opt.step()
+            losses.append(loss.item())
+        sched.step()
+        with torch.no_grad():
+            vy, _ = closed_loop(ctrl, plant, vr, vp)
+            val = ((vy - vtarget) ** 2).mean().item()
+        if val < best[0]:
+            best = (val, {k: v.clone() for k, v in ctrl.state_dict().items()})
+        history["epoch"].append(epoch + 1)
+        history["train_loss"].append(float(np.mean(losses)))
+        history["val_loss"].append(float(val))
+        if progress:
+            epochs.set_postfix(train=f"{np.mean(losses):.3g}", val=f"{val:.3g}")
+    ctrl.load_state_dict(best[1])
+    report = {"history": history, "loss_units": "rad^2 (plant model vs reference model)",
+              "best_val_loss": best[0],
+              "best_epoch": int(history["epoch"][int(np.argmin(history["val_loss"]))])}
+    return ctrl, report
+
+
+def plot_losses(plant_report: dict, ctrl_report: dict, path: Path) -> None:
+    """Loss curves of both networks, one PNG, written atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.8))
+    h = plant_report["history"]
+    ax[0].semilogy(h["epoch"], h["train_loss"], label="train")
+    ax[0].semilogy(h["epoch"], h["val_loss"], label="validation")
+    n1 = h["phase"].count("one-step")
+    if 0 < n1 < len(h["epoch"]):
+        ax[0].axvline(n1 + 0.5, color="gray", ls=":", lw=1)
+    ax[0].set_title("plant model (one-step, then free-run loss)")
+    h = ctrl_report["history"]
+    ax[1].semilogy(h["epoch"], h["train_loss"], label="train")
+    ax[1].semilogy(h["epoch"], h["val_loss"], label="validation")
+    ax[1].set_title("controller: MSE to the reference model (rad$^2$)")
+    for a in ax:
+        a.set_xlabel("epoch")
+        a.grid(alpha=0.3)
+        a.legend()
+    fig.tight_layout()
+    atomic_savefig(fig, path, dpi=90)
+    plt.close(fig)
+
+
+def mujoco_comparison(controller, payload_kg: float = 0.5, seed: int = 12345,
+                      duration_s: float = 20.0) -> dict:
+    """ReferenceModelMSE in the MuJoCo loop (1 ms control calls) of the given controller and
+    of the study-gain PID, on ``RandomStepsReference(seed)`` at one payload."""
+    from armsim.metrics import tracking_metrics
+    from armsim.references import RandomStepsReference
+    from armsim.sim import ArmSim
+    from controllers.pid import PID
+
+    sim = ArmSim(arm=ArmParams(payload_kg=payload_kg), config=SimConfig(duration_s=duration_s))
+    ref = RandomStepsReference(seed=seed)
+    out = {"payload_kg": payload_kg, "reference": ref.describe(), "duration_s": duration_s}
+    for name, c in (("ann", controller), ("pid", PID(1e-3, 24.0))):
+        tr = sim.run(c, ref)
+        ym = ReferenceModel().simulate(tr.reference_rad, sim.config.physics_dt_s)
+        m = tracking_metrics(tr.time_s, tr.reference_rad, tr.angle_rad, tr.voltage_v,
+                             tr.current_a, ym)
+        out[name] = {k: m[k] for k in ("ReferenceModelMSE", "MSE", "SteadyStateError",
+                                       "Overshoot", "PeakVoltage", "PeakCurrent")}
+    return out
+
+
+def run_training(cfg: TrainConfig, checkpoint: Path, run_dir: Path, progress: bool = True,
+                 log=print) -> dict:
+    """Data, plant model, controller; writes the dataset, reports and the checkpoint.
+
+    Args:
+        cfg: the configuration.
+        checkpoint: checkpoint path (see ``checkpoint_paths``).
+        run_dir: folder for the dataset, loss histories and the loss-curve PNG.
+        progress: tqdm bars.
+        log: where one-line messages go.
+
+    Returns:
+        The summary also written to ``run_dir/training.json``.
+    """
+    from controllers.ann.checkpoint import controller_from_checkpoint
+
+    t0 = time.perf_counter()
+    run_dir.mkdir(parents=True, exist_ok=True)
+    exc = cfg.excitation
+    data = collect_dataset(exc, progress=progress)
+    info = save_dataset(run_dir / "dataset.npz", data, exc)
+    ds = info["dataset"]
+    log(f"identification data: {ds['n_samples']} samples, angle range "
+        f"[{ds['angle_range_rad'][0]:.3f}, {ds['angle_range_rad'][1]:.3f}] rad, payload "
+        f"[{ds['payload_range_kg'][0]:.2f}, {ds['payload_range_kg'][1]:.2f}] kg")
+    t_data = time.perf_counter() - t0
+    plant, plant_report = train_plant(data, cfg.plant, cfg.seed, progress=progress)
+    v = plant_report["validation"]
+    log(f"plant model (held-out): one-step RMSE {v['one_step_rmse_rad']:.2e} rad "
+        f"(hold last angle {v['one_step_hold_rmse_rad']:.2e}); free run "
+        f"{v['free_run_horizon_samples']} samples {v['free_run_rmse_rad']:.2e} rad "
+        f"(hold {v['free_run_hold_rmse_rad']:.2e})")
+    t_plant = time.perf_counter() - t0 - t_data
+    ctrl, ctrl_report = train_controller(plant, cfg, progress=progress)
+    h = ctrl_report["history"]
+    log(f"controller: train loss {h['train_loss'][0]:.3g} -> {h['train_loss'][-1]:.3g}, "
+        f"validation {h['val_loss'][0]:.3g} -> best {ctrl_report['best_val_loss']:.3g} "
+        f"(epoch {ctrl_report['best_epoch']}) rad^2")
+    t_ctrl = time.perf_counter() - t0 - t_data - t_plant
+    arrays = {**ctrl.arrays(),
+              **{f"plant.{k}": v.numpy() for k, v in plant.state_dict().items()}}
+    meta = manifest(cfg.to_dict(), kind="armsim-ann-checkpoint")
+    meta.update({
+        "controller": {"hidden": cfg.hidden, "activation": cfg.activation,
+                       "delays": {"reference": cfg.reference_delays,
+                                  "output": cfg.output_delays, "control": cfg.control_delays},
+                       "input_order": "r[k..k-nr+1], y[k..k-ny+1], u[k-1..k-nu] (rad, V)",
+                       "input_matrix": input_matrix(cfg.delays, ctrl.supply_v).tolist(),
+                       "output": "supply_voltage_v * tanh(w2 . act(W1 M x + b1) + b2)",
+                       "supply_voltage_v": ctrl.supply_v},
+        "plant": {"kind": "NARX, tanh hidden layer + linear bypass", **cfg.plant.to_dict(),
+                  "inputs": "theta[k], theta diffs, u[k..k-nu+1], payload (standardised)",
+                  "validation": plant_report["validation"]},
+        "sample_time_s": cfg.sample_time_s,
+        "reference_model": ReferenceModel().to_dict(),
+        "payload_range_kg": list(cfg.payload_range_kg), "seed": cfg.seed,
+        "dataset_sha256": ds["sha256"], "dataset": ds,
+        "final_losses": {"controller_train": h["train_loss"][-1],
+                         "controller_val_best": ctrl_report["best_val_loss"],
+                         "plant_train": plant_report["history"]["train_loss"][-1],
+                         "plant_val": plant_report["history"]["val_loss"][-1]},
+    })
+    json_path = save_checkpoint(checkpoint, arrays, meta)
+    loaded = controller_from_checkpoint(json_path)
+    check = mujoco_comparison(loaded)
+    log(f"MuJoCo check (payload 0.5 kg, RandomStepsReference(seed=12345), 20 s): "
+        f"ReferenceModelMSE ANN {check['ann']['ReferenceModelMSE']:.3g}, PID "
+        f"{check['pid']['ReferenceModelMSE']:.3g} rad^2")
+    total = time.perf_counter() - t0
+    summary = {"checkpoint": str(json_path), "dataset": str(run_dir / "dataset.npz"),
+               "timing_s": {"data": t_data, "plant": t_plant, "controller": t_ctrl,
+                            "total": total},
+               "dataset_summary": ds, "plant_validation": plant_report["validation"],
+               "controller_best_val_loss": ctrl_report["best_val_loss"],
+               "mujoco_check": check}
+    atomic_write_json(run_dir / "losses.json", {"plant": plant_report, "controller": ctrl_report})
+    plot_losses(plant_report, ctrl_report, run_dir / "losses.png")
+    atomic_write_json(run_dir / "training.json", manifest(cfg.to_dict(), **summary))
+    log(f"wrote {json_path} and reports in {run_dir} ({total:.0f} s)")
+    return summary
