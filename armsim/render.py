@@ -68,6 +68,7 @@ def write_mp4(frames, path: Path | str, fps: float = 30.0) -> int:
             for frame in frames:
                 writer.append_data(frame)
                 n += 1
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from armsim.errors import UserError
 from armsim.params import ParamError
 from armsim.reference_model import ReferenceModel
 from armsim.results import atomic_write_bytes, atomic_write_json
@@ -30,7 +31,7 @@ DEFAULT_NAME = "controller"
 CONTROLLER_ARRAYS = ("controller.w1", "controller.b1", "controller.w2", "controller.b2")
 
 
-class CheckpointError(ValueError):
+class CheckpointError(UserError):
     """A checkpoint that cannot be used; the one-line message names the file and the problem."""
 
 

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from armsim.errors import UserError
 from armsim.params import ArmParams, MotorParams, ParamError, SimConfig
 from armsim.reference_model import ReferenceModel
 from armsim.results import atomic_write_bytes, atomic_write_json, manifest
@@ -32,7 +33,7 @@ from controllers.pid import PID
 DATASET_ARRAYS = ("angle_rad", "voltage_v", "reference_rad", "payload_kg")
 
 
-class DatasetError(ValueError):
+class DatasetError(UserError):
     """A dataset file that cannot be used (the message names the file and the problem)."""
 
 
