@@ -346,45 +346,34 @@ def mujoco_comparison(controller, payload_kg: float = 0.5, seed: int = 12345,
     return out
 
 
-def run_training(cfg: TrainConfig, checkpoint: Path, run_dir: Path, progress: bool = True,
-                 log=print) -> dict:
-    """Data, plant model, controller; writes the dataset, reports and the checkpoint.
-
-    Args:
-        cfg: the configuration.
-        checkpoint: checkpoint path (see ``checkpoint_paths``).
-        run_dir: folder for the dataset, loss histories and the loss-curve PNG.
-        progress: tqdm bars.
-        log: where one-line messages go.
-
-    Returns:
-        The summary also written to ``run_dir/training.json``.
-    """
-    from controllers.ann.checkpoint import controller_from_checkpoint
-
-    t0 = time.perf_counter()
-    run_dir.mkdir(parents=True, exist_ok=True)
+def identify_plant(cfg: TrainConfig, run_dir: Path | None, progress: bool = False,
+                   log=print) -> tuple[NarxPlant, dict, dict]:
+    """Identification data and the NARX plant model. Returns (plant, plant report, dataset
+    summary); with ``run_dir`` the dataset and its manifest are written there."""
     exc = cfg.excitation
     data = collect_dataset(exc, progress=progress)
-    info = save_dataset(run_dir / "dataset.npz", data, exc)
-    ds = info["dataset"]
+    if run_dir is not None:
+        ds = save_dataset(run_dir / "dataset.npz", data, exc)["dataset"]
+    else:
+        from controllers.ann.data import dataset_summary
+
+        ds = dataset_summary(data)
     log(f"identification data: {ds['n_samples']} samples, angle range "
         f"[{ds['angle_range_rad'][0]:.3f}, {ds['angle_range_rad'][1]:.3f}] rad, payload "
         f"[{ds['payload_range_kg'][0]:.2f}, {ds['payload_range_kg'][1]:.2f}] kg")
-    t_data = time.perf_counter() - t0
     plant, plant_report = train_plant(data, cfg.plant, cfg.seed, progress=progress)
     v = plant_report["validation"]
     log(f"plant model (held-out): one-step RMSE {v['one_step_rmse_rad']:.2e} rad "
         f"(hold last angle {v['one_step_hold_rmse_rad']:.2e}); free run "
         f"{v['free_run_horizon_samples']} samples {v['free_run_rmse_rad']:.2e} rad "
         f"(hold {v['free_run_hold_rmse_rad']:.2e})")
-    t_plant = time.perf_counter() - t0 - t_data
-    ctrl, ctrl_report = train_controller(plant, cfg, progress=progress)
+    return plant, plant_report, ds
+
+
+def save_trained(checkpoint: Path, cfg: TrainConfig, ctrl: ControllerNet, plant: NarxPlant,
+                 plant_report: dict, ctrl_report: dict, ds: dict) -> Path:
+    """Write the checkpoint (controller + frozen plant weights, metadata); returns its JSON."""
     h = ctrl_report["history"]
-    log(f"controller: train loss {h['train_loss'][0]:.3g} -> {h['train_loss'][-1]:.3g}, "
-        f"validation {h['val_loss'][0]:.3g} -> best {ctrl_report['best_val_loss']:.3g} "
-        f"(epoch {ctrl_report['best_epoch']}) rad^2")
-    t_ctrl = time.perf_counter() - t0 - t_data - t_plant
     arrays = {**ctrl.arrays(),
               **{f"plant.{k}": v.numpy() for k, v in plant.state_dict().items()}}
     meta = manifest(cfg.to_dict(), kind="armsim-ann-checkpoint")
@@ -408,7 +397,36 @@ def run_training(cfg: TrainConfig, checkpoint: Path, run_dir: Path, progress: bo
                          "plant_train": plant_report["history"]["train_loss"][-1],
                          "plant_val": plant_report["history"]["val_loss"][-1]},
     })
-    json_path = save_checkpoint(checkpoint, arrays, meta)
+    return save_checkpoint(checkpoint, arrays, meta)
+
+
+def run_training(cfg: TrainConfig, checkpoint: Path, run_dir: Path, progress: bool = True,
+                 log=print) -> dict:
+    """Data, plant model, controller; writes the dataset, reports and the checkpoint.
+
+    Args:
+        cfg: the configuration.
+        checkpoint: checkpoint path (see ``checkpoint_paths``).
+        run_dir: folder for the dataset, loss histories and the loss-curve PNG.
+        progress: tqdm bars.
+        log: where one-line messages go.
+
+    Returns:
+        The summary also written to ``run_dir/training.json``.
+    """
+    from controllers.ann.checkpoint import controller_from_checkpoint
+
+    t0 = time.perf_counter()
+    run_dir.mkdir(parents=True, exist_ok=True)
+    plant, plant_report, ds = identify_plant(cfg, run_dir, progress, log)
+    t_plant = time.perf_counter() - t0
+    ctrl, ctrl_report = train_controller(plant, cfg, progress=progress)
+    h = ctrl_report["history"]
+    log(f"controller: train loss {h['train_loss'][0]:.3g} -> {h['train_loss'][-1]:.3g}, "
+        f"validation {h['val_loss'][0]:.3g} -> best {ctrl_report['best_val_loss']:.3g} "
+        f"(epoch {ctrl_report['best_epoch']}) rad^2")
+    t_ctrl = time.perf_counter() - t0 - t_plant
+    json_path = save_trained(checkpoint, cfg, ctrl, plant, plant_report, ctrl_report, ds)
     loaded = controller_from_checkpoint(json_path)
     check = mujoco_comparison(loaded)
     log(f"MuJoCo check (payload 0.5 kg, RandomStepsReference(seed=12345), 20 s): "
@@ -416,8 +434,7 @@ def run_training(cfg: TrainConfig, checkpoint: Path, run_dir: Path, progress: bo
         f"{check['pid']['ReferenceModelMSE']:.3g} rad^2")
     total = time.perf_counter() - t0
     summary = {"checkpoint": str(json_path), "dataset": str(run_dir / "dataset.npz"),
-               "timing_s": {"data": t_data, "plant": t_plant, "controller": t_ctrl,
-                            "total": total},
+               "timing_s": {"data_and_plant": t_plant, "controller": t_ctrl, "total": total},
                "dataset_summary": ds, "plant_validation": plant_report["validation"],
                "controller_best_val_loss": ctrl_report["best_val_loss"],
                "mujoco_check": check}
@@ -426,3 +443,17 @@ def run_training(cfg: TrainConfig, checkpoint: Path, run_dir: Path, progress: bo
     atomic_write_json(run_dir / "training.json", manifest(cfg.to_dict(), **summary))
     log(f"wrote {json_path} and reports in {run_dir} ({total:.0f} s)")
     return summary
+
+
+def time_controller_epoch(cfg: TrainConfig | None = None) -> float:
+    """Seconds for one controller-training epoch at ``cfg`` (default settings), with an
+    untrained plant model of the default size (the cost does not depend on its weights)."""
+    cfg = cfg or TrainConfig(epochs=1)
+    cfg = TrainConfig(**{**cfg.__dict__, "epochs": 1})
+    plant = NarxPlant(cfg.plant.hidden, cfg.plant.angle_delays, cfg.plant.voltage_delays)
+    plant = plant.double()
+    for prm in plant.parameters():
+        prm.requires_grad_(False)
+    t0 = time.perf_counter()
+    train_controller(plant, cfg)
+    return time.perf_counter() - t0

@@ -1,0 +1,325 @@
+"""The network-size sweep (the study's Table 2): hidden sizes x seeds at a number of epochs.
+
+Plan: for each seed, one identification data set and one NARX plant model (stage 1), reused
+by every hidden size of that seed; then each (hidden size, seed) point trains its controller
+through that frozen plant model (stage 2). So seeds vary the data, the plant model and the
+controller's initial weights; within a seed only the network size changes.
+
+Each point reports the MSE in the plant model (the controller's best validation loss: plant
+model output against reference-model output, rad^2, the quantity the study's Table 2 lists)
+and in the MuJoCo closed loop (ReferenceModelMSE on random-step references it was not trained
+on, rad^2). Points write their files themselves; ``result.json`` is written last and marks
+a point finished, so a rerun skips it and an interrupted run loses nothing finished.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from armsim.errors import UserError
+from armsim.results import atomic_savefig, atomic_write_json
+
+STUDY_TABLE2 = {5: 4.34, 10: 0.21, 15: 0.0015}  # hidden neurons -> MSE at 500 epochs
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """What the sweep trains and how it is evaluated (defaults: the study's Table 2)."""
+
+    hidden_sizes: tuple[int, ...] = (5, 10, 15)
+    epochs: int = 500
+    seeds: tuple[int, ...] = (0, 1, 2)
+    activation: str = "sigmoid"
+    n_sequences: int = 256  # controller training sequences (TrainConfig)
+    n_episodes: int = 40  # identification episodes (ExcitationConfig)
+    plant_epochs: int = 40
+    plant_rollout_epochs: int = 20
+    eval_payload_kg: float = 0.5
+    eval_reference_seeds: tuple[int, ...] = (12345, 23456, 34567)
+    eval_duration_s: float = 20.0
+    extra: dict = field(default_factory=dict)  # recorded, not used
+
+    def __post_init__(self) -> None:
+        if not self.hidden_sizes or any(not (isinstance(h, int) and 1 <= h <= 1000)
+                                        for h in self.hidden_sizes):
+            raise UserError(f"hidden sizes must be integers in [1, 1000], got "
+                            f"{self.hidden_sizes}")
+        if not self.seeds or any(not (isinstance(s, int) and s >= 0) for s in self.seeds):
+            raise UserError(f"seeds must be integers >= 0, got {self.seeds}")
+        if not (isinstance(self.epochs, int) and 1 <= self.epochs <= 100000):
+            raise UserError(f"epochs must be an integer in [1, 100000], got {self.epochs}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def train_config(self, hidden: int, seed: int):
+        from controllers.ann.data import ExcitationConfig
+        from controllers.ann.plant import PlantConfig
+        from controllers.ann.train import TrainConfig
+
+        return TrainConfig(hidden=hidden, activation=self.activation, epochs=self.epochs,
+                           seed=seed, n_sequences=self.n_sequences,
+                           batch_size=min(256, self.n_sequences),
+                           excitation=ExcitationConfig(n_episodes=self.n_episodes, seed=seed),
+                           plant=PlantConfig(epochs=self.plant_epochs,
+                                             rollout_epochs=self.plant_rollout_epochs))
+
+
+def plant_dir(out: Path, seed: int) -> Path:
+    return out / "plants" / f"seed{seed}"
+
+
+def point_dir(out: Path, hidden: int, seed: int) -> Path:
+    return out / "points" / f"h{hidden}-s{seed}"
+
+
+# -- the two kinds of point (top-level functions: they run in worker processes) ---------
+def plant_point(spec: dict) -> dict:
+    """Identify the plant of one seed; writes plants/seed{s}/plant.npz and plant.json."""
+    import torch
+
+    from armsim.results import atomic_write_bytes
+
+    cfg = SweepConfig(**_tuples(spec["sweep"]))
+    out, seed = Path(spec["out"]), int(spec["seed"])
+    d = plant_dir(out, seed)
+    d.mkdir(parents=True, exist_ok=True)
+    from controllers.ann.train import identify_plant
+
+    t0 = time.perf_counter()
+    tcfg = cfg.train_config(cfg.hidden_sizes[0], seed)
+    plant, report, ds = identify_plant(tcfg, None, log=lambda *_: None)
+    import io
+
+    buf = io.BytesIO()
+    np.savez(buf, **{k: v.numpy() for k, v in plant.state_dict().items()})
+    atomic_write_bytes(d / "plant.npz", buf.getvalue())
+    record = {"seed": seed, "plant": tcfg.plant.to_dict(), "report": report, "dataset": ds,
+              "seconds": time.perf_counter() - t0, "torch_threads": torch.get_num_threads()}
+    atomic_write_json(d / "plant.json", record)  # written last: marks the plant finished
+    return {"seed": seed, "validation": report["validation"], "seconds": record["seconds"]}
+
+
+def load_plant(out: Path, seed: int):
+    import torch
+
+    from controllers.ann.plant import NarxPlant
+
+    d = plant_dir(out, seed)
+    meta = json.loads((d / "plant.json").read_text())
+    p = meta["plant"]
+    plant = NarxPlant(int(p["hidden"]), int(p["angle_delays"]), int(p["voltage_delays"]))
+    plant = plant.double()
+    with np.load(d / "plant.npz") as z:
+        plant.load_state_dict({k: torch.as_tensor(z[k]) for k in z.files})
+    plant.eval()
+    for prm in plant.parameters():
+        prm.requires_grad_(False)
+    return plant, meta
+
+
+def controller_point(spec: dict) -> dict:
+    """Train one (hidden, seed) controller through its seed's plant; evaluate; write files."""
+    from controllers.ann import load_controller
+    from controllers.ann.train import save_trained, train_controller
+
+    cfg = SweepConfig(**_tuples(spec["sweep"]))
+    out, hidden, seed = Path(spec["out"]), int(spec["hidden"]), int(spec["seed"])
+    d = point_dir(out, hidden, seed)
+    d.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    plant, pmeta = load_plant(out, seed)
+    tcfg = cfg.train_config(hidden, seed)
+    ctrl, report = train_controller(plant, tcfg)
+    t_train = time.perf_counter() - t0
+    ckpt = save_trained(d / "controller.json", tcfg, ctrl, plant, pmeta["report"], report,
+                        pmeta["dataset"])
+    mujoco = mujoco_mse(load_controller(ckpt), cfg)
+    record = {"hidden": hidden, "seed": seed, "epochs": cfg.epochs,
+              "plant_model_mse": report["best_val_loss"], "best_epoch": report["best_epoch"],
+              "mujoco_reference_model_mse": mujoco["mean"], "mujoco_per_reference": mujoco,
+              "train_seconds": t_train, "checkpoint": str(ckpt.relative_to(out))}
+    atomic_write_json(d / "losses.json", report["history"])
+    atomic_write_json(d / "result.json", record)  # written last: marks the point finished
+    return record
+
+
+def mujoco_mse(controller, cfg: SweepConfig) -> dict:
+    """ReferenceModelMSE (rad^2) of a controller in the MuJoCo loop, on each evaluation
+    reference, and their mean."""
+    from armsim.metrics import tracking_metrics
+    from armsim.params import ArmParams, SimConfig
+    from armsim.reference_model import ReferenceModel
+    from armsim.references import RandomStepsReference
+    from armsim.sim import ArmSim
+
+    sim = ArmSim(ArmParams(payload_kg=cfg.eval_payload_kg),
+                 config=SimConfig(duration_s=cfg.eval_duration_s))
+    rm = getattr(controller, "reference_model", None) or ReferenceModel()
+    vals = {}
+    for s in cfg.eval_reference_seeds:
+        tr = sim.run(controller, RandomStepsReference(seed=s))
+        ym = rm.simulate(tr.reference_rad, sim.config.physics_dt_s)
+        vals[str(s)] = tracking_metrics(tr.time_s, tr.reference_rad, tr.angle_rad,
+                                        y_model=ym)["ReferenceModelMSE"]
+    return {**vals, "mean": float(np.mean(list(vals.values())))}
+
+
+def _tuples(d: dict) -> dict:
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+
+
+# -- the driver ---------------------------------------------------------------------------
+def check_or_write_config(out: Path, cfg: SweepConfig) -> bool:
+    """True when ``out`` already holds this sweep (resume); raises if it holds another."""
+    path = out / "sweep_config.json"
+    want = json.loads(json.dumps(cfg.to_dict()))
+    if path.is_file():
+        have = json.loads(path.read_text())
+        if have != want:
+            diff = sorted(k for k in set(have) | set(want) if have.get(k) != want.get(k))
+            raise UserError(f"{out} holds a sweep with other settings ({', '.join(diff)}); "
+                            f"use another --out, or --overwrite to start it afresh")
+        return True
+    atomic_write_json(path, want)
+    return False
+
+
+def run_sweep(cfg: SweepConfig, out: Path, executor, progress: bool = True, log=print) -> dict:
+    """Run (or resume) the sweep into ``out``; returns the summary also written there."""
+    out.mkdir(parents=True, exist_ok=True)
+    resumed = check_or_write_config(out, cfg)
+    sweep = json.loads(json.dumps(cfg.to_dict()))
+    t0 = time.perf_counter()
+    todo_plants = [{"sweep": sweep, "out": str(out), "seed": s} for s in cfg.seeds
+                   if not (plant_dir(out, s) / "plant.json").is_file()]
+    points = [(h, s) for s in cfg.seeds for h in cfg.hidden_sizes]
+    done = {(h, s) for h, s in points if (point_dir(out, h, s) / "result.json").is_file()}
+    todo = [{"sweep": sweep, "out": str(out), "hidden": h, "seed": s}
+            for h, s in points if (h, s) not in done]
+    log(f"sweep: {len(points)} points ({len(done)} already finished"
+        f"{', resuming' if resumed else ''}), {len(todo_plants)} plant model(s) to identify, "
+        f"executor {executor.name} with {getattr(executor, 'jobs', '?')} job(s)")
+    failures = []
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(todo_plants) + len(todo), desc="sweep", unit="point")
+    for stage, fn, specs in (("plant", plant_point, todo_plants),
+                             ("controller", controller_point, todo)):
+        for _spec, rec in executor.run(fn, specs):
+            if bar is not None:
+                bar.update(1)
+            if isinstance(rec, Exception):
+                failures.append(str(rec))
+                log(f"{stage} point failed (after a retry): {rec}")
+            elif stage == "controller":
+                write_summary(cfg, out)  # partial tables as points finish
+                if bar is not None:
+                    bar.set_postfix(h=rec["hidden"], s=rec["seed"],
+                                    mse=f"{rec['plant_model_mse']:.3g}")
+    if bar is not None:
+        bar.close()
+    summary = write_summary(cfg, out)
+    summary["wall_seconds_this_run"] = time.perf_counter() - t0
+    summary["failures"] = failures
+    return summary
+
+
+def collect(cfg: SweepConfig, out: Path) -> list[dict]:
+    recs = []
+    for s in cfg.seeds:
+        for h in cfg.hidden_sizes:
+            p = point_dir(out, h, s) / "result.json"
+            if p.is_file():
+                recs.append(json.loads(p.read_text()))
+    return recs
+
+
+def table_rows(cfg: SweepConfig, recs: list[dict]) -> list[dict]:
+    """Rows in the form of the study's Table 2, ours beside the study's."""
+    rows = []
+    for h in cfg.hidden_sizes:
+        sel = [r for r in recs if r["hidden"] == h]
+        pm = np.array([r["plant_model_mse"] for r in sel])
+        mj = np.array([r["mujoco_reference_model_mse"] for r in sel])
+
+        def pm_sd(a):
+            if a.size == 0:
+                return "n/a"
+            return f"{a.mean():.3g} +- {a.std(ddof=1) if a.size > 1 else 0.0:.2g}"
+
+        study = STUDY_TABLE2.get(h) if cfg.epochs == 500 else None
+        rows.append({"network size": h, "epochs": cfg.epochs, "seeds": len(sel),
+                     "MSE in plant model (rad^2)": pm_sd(pm),
+                     "MSE in MuJoCo loop (rad^2)": pm_sd(mj),
+                     "study MSE": "n/a" if study is None else f"{study:g}"})
+    return rows
+
+
+def write_summary(cfg: SweepConfig, out: Path) -> dict:
+    from armsim.results import markdown_table, write_table
+
+    recs = collect(cfg, out)
+    if not recs:
+        return {"points": []}
+    rows = table_rows(cfg, recs)
+    write_table(rows, out / "table2", title="network size against MSE (the study's Table 2)")
+    flat = [{k: r[k] for k in ("hidden", "seed", "epochs", "plant_model_mse",
+                               "mujoco_reference_model_mse", "best_epoch", "train_seconds")}
+            for r in recs]
+    write_table(flat, out / "points")
+    plot_sweep(cfg, recs, out / "table2.png")
+    return {"points": flat, "table": rows, "markdown": markdown_table(rows),
+            "trend_holds": trend_holds(cfg, recs)}
+
+
+def trend_holds(cfg: SweepConfig, recs: list[dict]) -> dict:
+    """Does a larger network give a lower mean MSE (the study's trend), in each setting?"""
+    out = {}
+    for key in ("plant_model_mse", "mujoco_reference_model_mse"):
+        means = [np.mean([r[key] for r in recs if r["hidden"] == h]) for h in cfg.hidden_sizes
+                 if any(r["hidden"] == h for r in recs)]
+        out[key] = bool(len(means) > 1 and all(b < a for a, b in zip(means, means[1:],
+                                                                       strict=False)))
+    return out
+
+
+def plot_sweep(cfg: SweepConfig, recs: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    hs = list(cfg.hidden_sizes)
+    for key, label, color in (("plant_model_mse", "ours, in the plant model", "tab:blue"),
+                              ("mujoco_reference_model_mse", "ours, in the MuJoCo loop",
+                               "tab:orange")):
+        for r in recs:
+            ax.scatter(r["hidden"], r[key], color=color, alpha=0.4, s=14)
+        means = [np.mean([r[key] for r in recs if r["hidden"] == h]) if any(
+            r["hidden"] == h for r in recs) else math.nan for h in hs]
+        ax.plot(hs, means, "o-", color=color, label=label)
+    if cfg.epochs == 500:
+        study = [(h, STUDY_TABLE2[h]) for h in hs if h in STUDY_TABLE2]
+        if study:
+            ax.plot(*zip(*study, strict=True), "s--", color="gray", label="the study (MATLAB)")
+    ax.set_yscale("log")
+    ax.set_xlabel("hidden neurons")
+    ax.set_ylabel("MSE (rad$^2$; the study's units unstated)")
+    ax.set_xticks(hs)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    ax.set_title(f"network size sweep, {cfg.epochs} epochs, {len(cfg.seeds)} seed(s)")
+    fig.tight_layout()
+    atomic_savefig(fig, path, dpi=110)
+    plt.close(fig)
+

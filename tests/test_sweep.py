@@ -1,0 +1,96 @@
+"""The network-size sweep on a tiny scenario: files, resume, and SIGINT losing nothing."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+SCRIPT = ROOT / "scripts" / "sweep_network_size.py"
+TINY = ["--hidden", "2", "4", "--epochs", "4", "--seeds", "2", "--sequences", "8",
+        "--episodes", "4", "--plant-epochs", "2", "--plant-rollout-epochs", "1", "--quiet"]
+
+
+def sweep(out, *extra, jobs=1, **kw):
+    return subprocess.run([sys.executable, str(SCRIPT), *TINY, "--jobs", str(jobs), "--out",
+                           str(out), *extra], capture_output=True, text=True, timeout=600, **kw)
+
+
+def mses(out: Path) -> dict:
+    rows = json.loads((out / "points.json").read_text())
+    return {(r["hidden"], r["seed"]): (r["plant_model_mse"], r["mujoco_reference_model_mse"])
+            for r in rows}
+
+
+@pytest.fixture(scope="module")
+def reference_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sweep") / "ref"
+    p = sweep(out, jobs=2)
+    assert p.returncode == 0, p.stderr
+    return out, p
+
+
+def test_sweep_writes_table_points_and_plot(reference_run):
+    out, p = reference_run
+    for name in ("table2.md", "table2.csv", "table2.json", "table2.png", "points.csv",
+                 "manifest.json", "sweep_config.json"):
+        assert (out / name).is_file(), name
+    table = json.loads((out / "table2.json").read_text())
+    assert [r["network size"] for r in table] == [2, 4]
+    assert all(r["seeds"] == 2 for r in table)
+    for pm, mj in mses(out).values():
+        assert pm > 0 and mj > 0
+    assert "| network size | epochs |" in p.stdout
+    for h in (2, 4):
+        for s in (0, 1):
+            assert (out / "points" / f"h{h}-s{s}" / "controller.json").is_file()
+
+
+def test_rerun_skips_finished_points(reference_run):
+    out, _ = reference_run
+    before = {p: p.stat().st_mtime_ns for p in out.glob("points/*/result.json")}
+    p = sweep(out)
+    assert p.returncode == 0, p.stderr
+    assert "4 already finished" in p.stdout
+    assert before == {p: p.stat().st_mtime_ns for p in out.glob("points/*/result.json")}
+
+
+def test_other_settings_in_the_same_folder_are_refused(reference_run):
+    out, _ = reference_run
+    p = subprocess.run([sys.executable, str(SCRIPT), *TINY, "--epochs", "5", "--out", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2
+    assert "other settings (epochs)" in p.stderr and "Traceback" not in p.stderr
+
+
+@pytest.mark.slow
+def test_sigint_keeps_finished_points_and_resume_gives_the_same_results(tmp_path,
+                                                                        reference_run):
+    ref_out, _ = reference_run
+    out = tmp_path / "interrupted"
+    proc = subprocess.Popen([sys.executable, str(SCRIPT), *TINY, "--jobs", "1", "--out",
+                             str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    deadline = time.monotonic() + 300
+    while not list(out.glob("points/*/result.json")):
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    finished = list(out.glob("points/*/result.json"))
+    if proc.returncode == 0:  # the sweep ended before the signal landed: nothing to test
+        pytest.skip("sweep finished before SIGINT arrived")
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    assert 1 <= len(finished) < 4
+    assert not list(out.rglob("*.tmp"))  # no half-written files
+    p = sweep(out)
+    assert p.returncode == 0, p.stderr
+    assert f"{len(finished)} already finished" in p.stdout
+    assert mses(out) == mses(ref_out)  # same numbers as the uninterrupted run
