@@ -69,3 +69,50 @@ class Stacked:
         for p, s in zip(self.parts, self._slices, strict=True):
             out[s] = p.compute(t_s, reference_rad[s], measured_rad[s])
         return out
+
+
+class BatchANN:
+    """N copies of one neural controller (``controllers.ann.policy.ANNController``), each
+    with its own delay lines, recomputing at the controller's sample instants, vectorised."""
+
+    name = "ann"
+
+    def __init__(self, n: int, controller) -> None:
+        from controllers.ann.policy import SAMPLE_EPS_S
+
+        self.n, self.c, self._eps = n, controller, SAMPLE_EPS_S
+        self.dt_s = controller.dt_s
+        self.reset()
+
+    def reset(self) -> None:
+        c = self.c
+        self._r = self._y = None
+        self._u = np.zeros((self.n, c.nu))
+        self._k = 0
+        self._held = np.zeros(self.n)
+
+    def compute(self, t_s: float, reference_rad: np.ndarray, measured_rad: np.ndarray
+                ) -> np.ndarray:
+        import math
+
+        c = self.c
+        if t_s < self._k * c.sample_time_s - self._eps:
+            return self._held
+        self._k = max(self._k + 1, math.floor(t_s / c.sample_time_s + 1e-9) + 1)
+        r, y = np.asarray(reference_rad, float), np.asarray(measured_rad, float)
+        if self._r is None:
+            self._r = np.repeat(r[:, None], c.nr, axis=1)
+            self._y = np.repeat(y[:, None], c.ny, axis=1)
+        else:
+            self._r = np.concatenate([r[:, None], self._r[:, :-1]], axis=1)
+            self._y = np.concatenate([y[:, None], self._y[:, :-1]], axis=1)
+        x = np.concatenate([self._r, self._y, self._u], axis=1)
+        z = x @ c.w1.T + c.b1
+        from controllers.ann.policy import activate
+
+        u = c.supply_voltage_v * np.tanh(activate(z, c.activation) @ c.w2 + c.b2)
+        u = np.clip(u, -c.voltage_limit_v, c.voltage_limit_v)
+        if c.nu:
+            self._u = np.concatenate([u[:, None], self._u[:, :-1]], axis=1)
+        self._held = u
+        return u

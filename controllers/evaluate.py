@@ -96,15 +96,47 @@ def side_by_side_video(results: dict[str, Result], path: Path, fps: float = 30.0
 
 
 # -- load robustness ----------------------------------------------------------------------
+def batch_controller(cfg: ExperimentConfig, name: str, n: int):
+    """The vectorised form of the controller ``name`` of an experiment config."""
+    from controllers.batch import BatchANN, BatchPID
+    from controllers.experiment import make_controller
+
+    if name == "pid":
+        return BatchPID(n, cfg.sim.control_dt_s, cfg.motor.supply_voltage_v, **cfg.pid)
+    if name == "ann":
+        return BatchANN(n, make_controller(with_controller(cfg, "ann")))
+    raise ValueError(f"no batched form of controller {name!r}")
+
+
 def payload_grid(base: ExperimentConfig, controllers: list[str],
                  payloads_kg: list[float]) -> list[dict]:
-    """Each controller (trained once, at its defaults) on the same step at every payload."""
+    """Each controller (trained once, at its defaults) on the same step at every payload.
+
+    All (controller, payload) arms run side by side in one batched MuJoCo model
+    (``armsim.batch``), which gives the same numbers as separate runs (tests/test_batch.py).
+    """
+    from armsim.batch import BatchSim
+    from armsim.metrics import tracking_metrics
+    from controllers.batch import Stacked
+    from controllers.experiment import make_reference, reference_model_for
+
+    n = len(payloads_kg)
+    sim = BatchSim([float(kg) for kg in payloads_kg] * len(controllers), base.arm, base.motor,
+                   base.sensor, base.sim)
+    ctrl = Stacked([batch_controller(base, c, n) for c in controllers])
+    ref = make_reference(base.reference)
+    bt = sim.run(ctrl, [ref] * (n * len(controllers)))
     rows = []
-    for c in controllers:
-        for kg in payloads_kg:
-            cfg = with_controller(base, c)
-            cfg.arm = dataclasses.replace(cfg.arm, payload_kg=float(kg))
-            rows.append(metric_row(run_experiment(cfg), controller=c, payload_kg=float(kg)))
+    for j, c in enumerate(controllers):
+        rm = reference_model_for(base, ctrl.parts[j].c if c == "ann" else None)
+        for i, kg in enumerate(payloads_kg):
+            k = j * n + i
+            y = bt.angle_rad[:, k]
+            y_model = rm.simulate(bt.reference_rad[:, k], base.sim.physics_dt_s, y0=float(y[0]))
+            m = tracking_metrics(bt.time_s, bt.reference_rad[:, k], y, bt.voltage_v[:, k],
+                                 bt.current_a[:, k], y_model)
+            rows.append({"controller": c, "payload_kg": float(kg),
+                         **{key: m.get(key, math.nan) for key in TABLE_METRICS}})
     return rows
 
 

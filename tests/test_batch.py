@@ -51,3 +51,17 @@ def test_bad_batch_settings():
         BatchSim([0.5, 0.5], seeds=[1])
     with pytest.raises(ParamError, match="payloads"):
         BatchSim([0.5, -1.0])
+
+
+def test_batched_ann_matches_single_arm_runs():
+    from controllers.ann import load_controller
+    from controllers.batch import BatchANN
+
+    cfg = SimConfig(duration_s=2.0)
+    payloads = [0.0, 0.7, 1.5]
+    refs = [RandomStepsReference(seed=s, min_hold_s=0.3, max_hold_s=0.8) for s in (3, 4, 5)]
+    bt = BatchSim(payloads, config=cfg).run(BatchANN(3, load_controller()), refs)
+    for k in range(3):
+        tr = ArmSim(ArmParams(payload_kg=payloads[k]), config=cfg).run(load_controller(),
+                                                                       refs[k])
+        np.testing.assert_allclose(bt.arm(k), tr.data, rtol=0, atol=1e-9)
