@@ -131,9 +131,9 @@ def markdown_table(rows: list[dict]) -> str:
     keys = list(rows[0]) if rows else []
 
     def cell(v):
-        if isinstance(v, float):
-            return "n/a" if math.isnan(v) else f"{v:.4g}"
-        return str(v)
+        if v is None or (isinstance(v, float) and math.isnan(v)):
+            return "n/a"
+        return f"{v:.4g}" if isinstance(v, float) else str(v)
 
     lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
     lines += ["| " + " | ".join(cell(r.get(k, "")) for k in keys) + " |" for r in rows]

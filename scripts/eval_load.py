@@ -8,7 +8,8 @@ Each controller is trained once, at its defaults (the ANN's shipped checkpoint w
 0-1 kg: the grid goes beyond it on purpose). Writes to --out: payload_grid.{md,csv,json},
 payload_grid.png, payload_change.{md,csv,json}, payload_change.png,
 payload_change_side_by_side.mp4 (the payload sphere appears when picked up and vanishes when
-dropped) and manifest.json.
+dropped) and manifest.json. Fault flags (--supply-sag, --torque-impulse, ...; none by default)
+apply to every run; scripts/eval_faults.py compares the faults one by one.
 """
 
 from __future__ import annotations
@@ -20,7 +21,16 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from armsim.cli import ArgumentParser, add_output_args, number, output_dir, run_main  # noqa: E402
+from armsim.cli import (  # noqa: E402
+    ArgumentParser,
+    add_fault_args,
+    add_output_args,
+    check_fault_flags,
+    faults_from_args,
+    number,
+    output_dir,
+    run_main,
+)
 
 PROG = "eval_load.py"
 
@@ -43,6 +53,8 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--drop-at", type=number(0, 3600), default=9.0, metavar="T",
                    help="drop the payload at T s (default 9)")
     p.add_argument("--change-duration", type=number(1, 3600), default=14.0, metavar="S")
+    add_fault_args(p, payload=False,
+                   title="plant faults in every run (off by default; repeatable)")
     add_output_args(p)
     return p
 
@@ -60,7 +72,7 @@ def main(argv=None) -> int:
         side_by_side_video,
         with_controller,
     )
-    from controllers.experiment import ExperimentConfig, run_experiment
+    from controllers.experiment import ExperimentConfig, check_experiment, run_experiment
 
     (t_pick, kg_pick), t_drop = args.pick_up, args.drop_at
     if not (0 < t_pick < t_drop < args.change_duration):
@@ -71,6 +83,11 @@ def main(argv=None) -> int:
         base.checkpoint = str(args.checkpoint)
     base.reference = {**STEP_REFERENCE, "final_rad": args.step_to}
     base.sim = dataclasses.replace(base.sim, duration_s=args.grid_duration)
+    check_fault_flags(args, min(args.grid_duration, args.change_duration),
+                      base.motor.supply_voltage_v, run="--grid-duration/--change-duration")
+    base.faults = base.faults + faults_from_args(args)
+    for c in args.controllers:  # a bad checkpoint, config or fault fails before any output
+        check_experiment(with_controller(base, c))
     out = output_dir(args.out, "eval_load-", args.overwrite)
 
     rows = payload_grid(base, args.controllers, args.payloads)
@@ -81,7 +98,7 @@ def main(argv=None) -> int:
         from controllers.experiment import make_controller
 
         meta = make_controller(with_controller(base, "ann")).describe()
-        train_range = meta.get("payload_range_kg")
+        train_range = meta.get("checkpoint_meta", {}).get("payload_range_kg")
     files.append(out / "payload_grid.png")
     plot_payload_grid(rows, files[-1], train_range)
 

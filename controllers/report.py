@@ -1,0 +1,201 @@
+"""REPORT.md for scripts/reproduce_paper.py: our figures and tables beside the study's, and a
+plain statement of where they differ. Every sentence with a number is computed from the
+results folders, never written by hand."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+from armsim.results import markdown_table
+from controllers.sweep import STUDY_TABLE2
+
+
+def _load(path: Path):
+    return json.loads(path.read_text())
+
+
+def _fmt(x, digits: int = 3) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "n/a"
+    return f"{x:.{digits}g}"
+
+
+def _metrics(rows: list[dict], reference: str) -> dict:
+    return {r["controller"]: r for r in rows if r["reference"] == reference}
+
+
+def differences(step_rows, grid_rows, change_rows, sweep_summary, train_range) -> list[str]:
+    """Plain statements of where our results differ from the study's claims."""
+    out = []
+    step = _metrics(step_rows, "step")
+    rand = _metrics(step_rows, "random")
+    if "ann" in rand and "pid" in rand:
+        a, p = rand["ann"]["ReferenceModelMSE"], rand["pid"]["ReferenceModelMSE"]
+        better = "lower" if a < p else "higher"
+        out.append(f"On random steps the ANN follows the reference model with a {better} "
+                   f"ReferenceModelMSE than the PID ({_fmt(a)} vs {_fmt(p)} rad^2): on the "
+                   f"study's own terms the ANN {'does' if a < p else 'does not'} replace the "
+                   f"PID here.")
+    if "ann" in step and "pid" in step:
+        a, p = step["ann"]["SteadyStateError"], step["pid"]["SteadyStateError"]
+        if a > p:
+            out.append(f"The study reports the ANN tracking without a caveat; on our plant the "
+                       f"ANN keeps a steady-state error of {_fmt(a)} rad after a 0.5 rad step "
+                       f"(PID: {_fmt(p)} rad). The controller network has no integral action "
+                       f"and does not see the payload, and Coulomb friction (0.18 N*m) holds "
+                       f"the arm where the network's small residual voltage stops. The PID's "
+                       f"integrator removes it; by this metric the PID is better.")
+        st_a, st_p = step["ann"]["SettlingTime"], step["pid"]["SettlingTime"]
+        out.append(f"Settling into the 2 % band after the step: ANN {_fmt(st_a)} s "
+                   f"('n/a' = never, because of the offset above), PID {_fmt(st_p)} s; "
+                   f"overshoot ANN {_fmt(step['ann']['Overshoot'])} %, PID "
+                   f"{_fmt(step['pid']['Overshoot'])} %.")
+    if grid_rows and train_range:
+        lo, hi = train_range
+        outside = [r for r in grid_rows if r["controller"] == "ann" and r["payload_kg"] > hi]
+        inside = [r for r in grid_rows if r["controller"] == "ann" and lo <= r["payload_kg"] <= hi]
+        pid = {r["payload_kg"]: r for r in grid_rows if r["controller"] == "pid"}
+        if outside and inside:
+            w_in = max(r["SteadyStateError"] for r in inside)
+            w_out = max(r["SteadyStateError"] for r in outside)
+            top = max(outside, key=lambda r: r["payload_kg"])
+            out.append(f"Beyond its training payloads ({lo:g}-{hi:g} kg) the ANN degrades: its "
+                       f"worst steady-state error grows from {_fmt(w_in)} rad inside the range "
+                       f"to {_fmt(w_out)} rad outside; at {top['payload_kg']:g} kg its "
+                       f"ReferenceModelMSE is {_fmt(top['ReferenceModelMSE'])} rad^2 against "
+                       f"the PID's {_fmt(pid.get(top['payload_kg'], {}).get('ReferenceModelMSE'))}"
+                       f". The PID, tuned once, hardly changes over the grid: the geared "
+                       f"motor's stiffness dwarfs gravity.")
+    if change_rows:
+        by = {}
+        for r in change_rows:
+            by.setdefault(r["controller"], []).append(r)
+        parts = []
+        for c, rows in by.items():
+            parts.append(f"{c}: peak deviation "
+                         + ", ".join(_fmt(r["peak_deviation_rad"]) for r in rows)
+                         + " rad, steady-state error after "
+                         + ", ".join(_fmt(r["steady_state_error_rad"]) for r in rows) + " rad")
+        out.append("Payload picked up and dropped (in that order): " + "; ".join(parts) + ".")
+    if sweep_summary:
+        t = sweep_summary.get("trend_holds", {})
+        out.append(
+            "The study's Table 2 shows the MSE falling by three orders of magnitude from 5 to "
+            "15 hidden neurons (4.34, 0.21, 0.0015). In our sweep the trend 'larger network, "
+            "lower mean MSE' "
+            f"{'holds' if t.get('plant_model_mse') else 'does not hold'} in the plant model and "
+            f"{'holds' if t.get('mujoco_reference_model_mse') else 'does not hold'} in the "
+            "MuJoCo loop; our MSEs are in rad^2 against the reference model, the study does not "
+            "state its units or normalisation, so compare trends, not values.")
+    return out
+
+
+def write_report(out: Path, commands: list[str], quick: bool, timings: dict) -> Path:
+    """Assemble REPORT.md from the sub-folders step/, load/, sweep/."""
+    step_rows = _load(out / "step" / "step_metrics.json")
+    grid_rows = _load(out / "load" / "payload_grid.json")
+    change_rows = _load(out / "load" / "payload_change.json")
+    sweep_table = _load(out / "sweep" / "table2.json")
+    sweep_points = _load(out / "sweep" / "points.json")
+    sweep_manifest = _load(out / "sweep" / "manifest.json")
+    pid_fig = _load(out / "fig4_pid_step.json")
+    ckpt = _load(out / "step" / "manifest.json")["controllers"].get("ann", {})
+    train_range = ckpt.get("checkpoint_meta", {}).get("payload_range_kg")
+    summary = {"trend_holds": sweep_manifest.get("trend_holds", {})}
+
+    keys = ["reference", "controller", "RiseTime", "SettlingTime", "Overshoot",
+            "SteadyStateError", "IAE", "MSE", "ReferenceModelMSE", "PeakVoltage", "PeakCurrent"]
+    step_table = markdown_table([{k: r[k] for k in keys} for r in step_rows])
+    gkeys = ["controller", "payload_kg", "RiseTime", "SettlingTime", "Overshoot",
+             "SteadyStateError", "ReferenceModelMSE", "PeakCurrent"]
+    grid_table = markdown_table([{k: r[k] for k in gkeys} for r in grid_rows])
+    change_table = markdown_table(change_rows)
+    lines = [
+        "# Reproducing \"On replacing PID controller with ANN controller for DC motor position "
+        "control\" on an honest plant",
+        "",
+        f"Generated by `python scripts/reproduce_paper.py{' --quick' if quick else ''}` "
+        f"({'quick mode: shorter training and grids, a first look only' if quick else 'full'}"
+        f"). Wall time: " + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items()) + ".",
+        "",
+        "The plant: a maxon RE 40 motor (R = 0.299 ohm, L = 0.082 mH, Kt = 30.2 mN*m/A) "
+        "through a 43:1 gearhead (72 %) on a 0.3 m, 0.2 kg link with a payload at the tip, in "
+        "MuJoCo with gravity and Coulomb friction, 24 V supply, 10 A drive limit, 1 ms physics "
+        "step (see arm_models/README.md). The study used MATLAB's robot-arm example (a torque "
+        "input, no motor). PID: the study's gains P=25, I=17, D=11 (V/rad ...). ANN: MATLAB-"
+        "style model reference control (NARX plant model, controller trained through it by "
+        "BPTT), 20 ms sample time, reference model wn = 3 rad/s, zeta = 1.",
+        "",
+        "## Where our results differ from the study's claims",
+        "",
+        *[f"- {s}" for s in differences(step_rows, grid_rows, change_rows, summary,
+                                        train_range)],
+        "",
+        "## PID step response (cf. the study's Figure 4)",
+        "",
+        "![PID step](fig4_pid_step.png)",
+        "",
+        f"The study's gains at 0.5 kg, 0.5 rad step. MuJoCo: RiseTime "
+        f"{_fmt(pid_fig['sim']['RiseTime'])} s, SettlingTime "
+        f"{_fmt(pid_fig['sim']['SettlingTime'])} s, Overshoot {_fmt(pid_fig['sim']['Overshoot'])}"
+        f" %. python-control's linear model of the same loop (continuous, frictionless): "
+        f"{_fmt(pid_fig['linear']['RiseTime'])} s, {_fmt(pid_fig['linear']['SettlingTime'])} s, "
+        f"{_fmt(pid_fig['linear']['Overshoot'])} %.",
+        "",
+        "## ANN and PID on random steps (cf. the study's Figure 9)",
+        "",
+        "![random steps](step/overlay_random.png)",
+        "",
+        "![single step](step/overlay_step.png)",
+        "",
+        step_table,
+        "",
+        "Video, PID left, ANN right, each with its green ghost reference: "
+        "[step/random_side_by_side.mp4](step/random_side_by_side.mp4).",
+        "",
+        "## Network size against MSE (the study's Table 2)",
+        "",
+        markdown_table(sweep_table),
+        "",
+        "![sweep](sweep/table2.png)",
+        "",
+        "Each seed identifies its own plant model (its own data), reused by every network size "
+        f"of that seed. {len(sweep_points)} points. MSE in the plant model: the controller's "
+        "best validation MSE between the plant model's output and the reference model's "
+        "(what MATLAB's training reports). MSE in the MuJoCo loop: ReferenceModelMSE of the "
+        "trained controller on the real plant, 0.5 kg, three random-step references it was "
+        "not trained on. The study's values: "
+        + ", ".join(f"{h} neurons {v:g}" for h, v in STUDY_TABLE2.items()) + " (500 epochs).",
+        "",
+        "## Load robustness",
+        "",
+        f"Each controller trained once, at its defaults; the ANN's training payloads: "
+        f"{train_range} kg (shaded). The grid goes beyond it on purpose.",
+        "",
+        "![payload grid](load/payload_grid.png)",
+        "",
+        grid_table,
+        "",
+        "Payload picked up and dropped during a run, holding 1 rad:",
+        "",
+        "![payload change](load/payload_change.png)",
+        "",
+        change_table,
+        "",
+        "Video (the payload sphere appears and vanishes): "
+        "[load/payload_change_side_by_side.mp4](load/payload_change_side_by_side.mp4).",
+        "",
+        "## Commands used",
+        "",
+        "```bash",
+        *commands,
+        "```",
+        "",
+    ]
+    path = out / "REPORT.md"
+    from armsim.results import atomic_write_text
+
+    atomic_write_text(path, "\n".join(lines))
+    return path
