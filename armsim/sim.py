@@ -18,6 +18,7 @@ import mujoco
 import numpy as np
 
 from armsim.errors import UserError
+from armsim.faults import Faults
 from armsim.motor import DCMotor
 from armsim.params import ArmParams, MotorParams, ParamError, SensorParams, SimConfig
 
@@ -36,7 +37,8 @@ class ModelError(UserError):
 
 
 class DivergenceError(RuntimeError):
-    """The simulation blew up (NaN/inf or a speed beyond the physical bound)."""
+    """The simulation blew up (NaN/inf state, a speed beyond the physical bound, or a
+    controller that returned a non-finite voltage); the message names the time."""
 
 
 class Controller(Protocol):
@@ -130,7 +132,10 @@ def build_model(arm: ArmParams, motor: MotorParams, physics_dt_s: float,
     """Compile the MJCF with every physical number taken from the parameters."""
     spec = load_spec(xml_path)
     apply_params(spec, arm, motor, physics_dt_s)
-    return spec.compile()
+    try:
+        return spec.compile()
+    except ValueError as exc:  # e.g. an element with impossible attributes
+        raise ModelError(f"{xml_path}: does not compile: {str(exc).splitlines()[0]}") from None
 
 
 class ArmSim:
@@ -198,7 +203,8 @@ class ArmSim:
 
     # -- the loop --------------------------------------------------------------------------
     def run(self, controller: Controller, reference: Reference,
-            payload_events: Sequence[tuple[float, float]] = ()) -> Trajectory:
+            payload_events: Sequence[tuple[float, float]] = (),
+            faults: Faults | None = None) -> Trajectory:
         """Run one closed-loop episode of ``config.duration_s``.
 
         Args:
@@ -207,9 +213,12 @@ class ArmSim:
             reference: reference angle as a function of time.
             payload_events: ``(time_s, payload_kg)`` pairs; each takes effect at the first
                 physics step at or after its time.
+            faults: plant faults for this run (``armsim.faults``); None or empty for none.
 
         Raises:
-            DivergenceError: NaN/inf state or a speed beyond ``max_speed_rad_s``, naming the time.
+            DivergenceError: NaN/inf state, a speed beyond ``max_speed_rad_s``, or a
+                non-finite voltage from the controller, naming the time.
+            ParamError: a payload event or fault outside the run, or out of range.
         """
         cfg = self.config
         dt, n, spc = cfg.physics_dt_s, cfg.n_steps, cfg.steps_per_control
@@ -217,13 +226,17 @@ class ArmSim:
         ref = np.asarray(reference.sample(times), dtype=float)
         if ref.shape != (n,) or not np.all(np.isfinite(ref)):
             raise ValueError("reference must give one finite angle per time step")
-        events = sorted((round(t / dt), float(kg)) for t, kg in payload_events)
+        faults = faults or Faults()
+        sched = (faults.schedule(n, dt, spc, self.motor_params.supply_voltage_v, cfg.seed)
+                 if faults else None)
+        payload_events = list(payload_events) + list(sched.payload_events if sched else ())
         for t_s, kg in payload_events:
-            if not (0 <= t_s < cfg.duration_s):
+            if not (isinstance(t_s, int | float) and 0 <= t_s < cfg.duration_s):
                 raise ParamError(f"payload event time must be in [0, {cfg.duration_s}) s, "
                                  f"got {t_s!r}")
-            if not (math.isfinite(kg) and 0 <= kg <= 100):
+            if not (isinstance(kg, int | float) and math.isfinite(kg) and 0 <= kg <= 100):
                 raise ParamError(f"payload event mass must be in [0, 100] kg, got {kg!r}")
+        events = sorted((round(t / dt), float(kg)) for t, kg in payload_events)
         initial_payload = self.arm.payload_kg
         self.set_payload(initial_payload)
         self.reset()
@@ -234,37 +247,61 @@ class ArmSim:
         noise = (rng.normal(0.0, self.sensor.noise_std_rad, n_ctrl)
                  if self.sensor.noise_std_rad > 0 else np.zeros(n_ctrl))
         res = self.sensor.resolution_rad
+        faulty = sched is not None
+        if faulty:
+            noise = noise + sched.noise_rad
+            fresh, stuck = sched.fresh, sched.stuck_rad
+            supply, disturbance = sched.supply_v, sched.torque_nm
+        y_good = math.nan  # the last reading that was not dropped
 
         m, d, motor = self.model, self.data, self.motor
-        qpos, qvel, ctrl = d.qpos, d.qvel, d.ctrl
+        qpos, qvel, ctrl, qfrc = d.qpos, d.qvel, d.ctrl, d.qfrc_applied
         qa, da = self._qadr, self._dadr
         wmax = self.max_speed_rad_s
         out = np.empty((n, len(COLUMNS)))
         payload = self.payload_kg
         next_event = events.pop(0) if events else None
-        step, compute = mujoco.mj_step, controller.compute
+        step, compute, motor_step = mujoco.mj_step, controller.compute, motor.step
+        ref_list, noise_list = ref.tolist(), noise.tolist()  # Python floats: faster to index
         v_cmd = 0.0
-        for k in range(n):
-            if next_event is not None and k >= next_event[0]:
-                self.set_payload(next_event[1])
-                payload = next_event[1]
-                next_event = events.pop(0) if events else None
-            th, w = qpos[qa], qvel[da]
-            if not abs(w) < wmax or not math.isfinite(th):
-                self.set_payload(initial_payload)
-                raise DivergenceError(
-                    f"simulation diverged at t = {k * dt:.4f} s: angle {th:.4g} rad, speed "
-                    f"{w:.4g} rad/s (bound {wmax:.4g} rad/s)")
-            t = k * dt
-            if k % spc == 0:
-                y = th + noise[k // spc]
-                if res:
-                    y = math.floor(y / res + 0.5) * res
-                v_cmd = compute(t, ref[k], y)
-            i0 = motor.current_a
-            tau = motor.step(v_cmd, w)
-            ctrl[0] = tau
-            out[k] = (t, ref[k], th, w, motor.voltage_v, i0, tau, payload)
-            step(m, d)
-        self.set_payload(initial_payload)
+        try:
+            for k in range(n):
+                if next_event is not None and k >= next_event[0]:
+                    self.set_payload(next_event[1])
+                    payload = next_event[1]
+                    next_event = events.pop(0) if events else None
+                th, w = qpos[qa], qvel[da]
+                if not abs(w) < wmax or not math.isfinite(th):
+                    raise DivergenceError(
+                        f"simulation diverged at t = {k * dt:.4f} s: angle {th:.4g} rad, speed "
+                        f"{w:.4g} rad/s (bound {wmax:.4g} rad/s)")
+                t = k * dt
+                if k % spc == 0:
+                    j = k // spc
+                    y = th + noise[j]
+                    if res:
+                        y = math.floor(y / res + 0.5) * res
+                    if faulty:
+                        if fresh[j] or y_good != y_good:  # no good reading yet: take this one
+                            y_good = y
+                        if not fresh[j]:
+                            y = y_good if stuck[j] != stuck[j] else stuck[j]
+                    v_cmd = compute(t, ref[k], y)
+                    if not -math.inf < v_cmd < math.inf:
+                        raise DivergenceError(
+                            f"controller {getattr(controller, 'name', type(controller).__name__)}"
+                            f" returned a non-finite voltage ({v_cmd!r} V) at t = {t:.4f} s "
+                            f"(reference {ref[k]:.4g} rad, measured {y:.4g} rad)")
+                if faulty:
+                    motor.supply_voltage_v = supply[k]
+                    qfrc[da] = disturbance[k]
+                i0 = motor.current_a
+                tau = motor.step(v_cmd, w)
+                ctrl[0] = tau
+                out[k] = (t, ref[k], th, w, motor.voltage_v, i0, tau, payload)
+                step(m, d)
+        finally:
+            self.set_payload(initial_payload)
+            qfrc[da] = 0.0
+            motor.supply_voltage_v = self.motor_params.supply_voltage_v
         return Trajectory(out)
