@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 
 
 def _init_worker() -> None:
@@ -49,28 +50,42 @@ class LocalExecutor:
             for spec in specs:
                 yield spec, _attempt_serial(fn, spec, retries)
             return
-        with ProcessPoolExecutor(self.jobs, initializer=_init_worker) as pool:
-            pending: dict[Future, tuple[dict, int]] = {
-                pool.submit(fn, s): (s, 0) for s in specs}
-            try:
-                while pending:
-                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                    for fut in done:
-                        spec, tries = pending.pop(fut)
-                        try:
-                            yield spec, fut.result()
-                        except KeyboardInterrupt:
-                            raise
-                        except Exception as exc:  # noqa: BLE001 - reported, then retried
-                            if tries < retries:
-                                pending[pool.submit(fn, spec)] = (spec, tries + 1)
-                            else:
-                                yield spec, PointFailed(spec, exc)
-            except BaseException:
-                for fut in pending:
-                    fut.cancel()
-                pool.shutdown(wait=False, cancel_futures=True)
-                raise
+        pending = [(s, 0) for s in specs]
+        while pending:
+            # A worker that dies (killed, out of memory) breaks the whole pool: every point
+            # still in it is charged one try and resubmitted to a fresh pool.
+            pending = yield from self._pool_round(fn, pending, retries)
+
+    def _pool_round(self, fn, queue, retries):
+        retry = []
+        pool = ProcessPoolExecutor(self.jobs, initializer=_init_worker)
+        futures: dict[Future, tuple[dict, int]] = {pool.submit(fn, s): (s, t) for s, t in queue}
+        try:
+            while futures:
+                done, _ = wait(futures, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    spec, tries = futures.pop(fut)
+                    try:
+                        yield spec, fut.result()
+                        continue
+                    except BrokenProcessPool as exc:
+                        error: Exception = exc
+                        broken = True
+                    except Exception as exc:  # noqa: BLE001 - reported, then retried
+                        error, broken = exc, False
+                    if tries >= retries:
+                        yield spec, PointFailed(spec, error)
+                    elif broken:
+                        retry.append((spec, tries + 1))
+                    else:
+                        futures[pool.submit(fn, spec)] = (spec, tries + 1)
+        except BaseException:
+            for fut in futures:
+                fut.cancel()
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown(wait=True)
+        return retry
 
 
 def _attempt_serial(fn, spec: dict, retries: int):
@@ -85,7 +100,74 @@ def _attempt_serial(fn, spec: dict, retries: int):
     raise AssertionError("unreachable")
 
 
-def make_executor(name: str = "local", jobs: int = 1, **kwargs):
+class RayExecutor:
+    """Points as Ray tasks, on a running cluster (``address``: "auto" or "HOST:PORT") or, with
+    no address, on a local Ray instance started here with ``jobs`` CPUs. Only the specs and
+    the small records travel through Ray; the points write their files into the results
+    folder, which must be a path every node sees (a shared file system)."""
+
+    name = "ray"
+
+    def __init__(self, jobs: int = 1, address: str | None = None) -> None:
+        try:
+            import ray
+        except ImportError:
+            from armsim.errors import UserError
+
+            raise UserError("--executor ray needs Ray: pip install -e '.[ray]'") from None
+        self.ray, self.jobs, self.address = ray, max(1, int(jobs)), address
+
+    def _start(self) -> None:
+        ray = self.ray
+        if ray.is_initialized():
+            return
+        env = {"env_vars": {"OMP_NUM_THREADS": "1"}}
+        if self.address:
+            ray.init(address=self.address, runtime_env=env, log_to_driver=False)
+        else:
+            ray.init(num_cpus=self.jobs, runtime_env=env, include_dashboard=False,
+                     log_to_driver=False)
+
+    def run(self, fn: Callable[[dict], dict], specs: Iterable[dict], retries: int = 1
+            ) -> Iterator[tuple[dict, dict | PointFailed]]:
+        ray = self.ray
+        self._start()
+        task = ray.remote(num_cpus=1, max_retries=0)(_ray_call)
+        pending = {task.remote(fn, s): (s, 0) for s in specs}
+        try:
+            while pending:
+                done, _ = ray.wait(list(pending), num_returns=1)
+                ref = done[0]
+                spec, tries = pending.pop(ref)
+                try:
+                    yield spec, ray.get(ref)
+                except (ray.exceptions.RayTaskError, ray.exceptions.RayError) as exc:
+                    if tries < retries:  # a raised error or a dead worker: one more try
+                        pending[task.remote(fn, spec)] = (spec, tries + 1)
+                    else:
+                        yield spec, PointFailed(spec, exc)
+        except BaseException:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+            raise
+
+    def shutdown(self) -> None:
+        if self.ray.is_initialized():
+            self.ray.shutdown()
+
+
+def _ray_call(fn, spec):
+    _init_worker()
+    return fn(spec)
+
+
+EXECUTORS = ("local", "ray")
+
+
+def make_executor(name: str = "local", jobs: int = 1, address: str | None = None):
+    """``local`` (a process pool of ``jobs``) or ``ray`` (see :class:`RayExecutor`)."""
     if name == "local":
         return LocalExecutor(jobs)
-    raise ValueError(f"unknown executor {name!r}; allowed: local")
+    if name == "ray":
+        return RayExecutor(jobs, address)
+    raise ValueError(f"unknown executor {name!r}; allowed: {', '.join(EXECUTORS)}")

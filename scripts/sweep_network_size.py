@@ -44,7 +44,13 @@ def build_parser() -> ArgumentParser:
                    help="plant-model one-step epochs (default 40)")
     p.add_argument("--plant-rollout-epochs", type=number(0, 10000, integer=True), default=20)
     p.add_argument("--jobs", type=number(1, 256, integer=True), default=2,
-                   help="parallel worker processes (default 2)")
+                   help="parallel worker processes (default 2); with --executor ray and no "
+                        "address, the CPUs of the local Ray instance")
+    p.add_argument("--executor", choices=["local", "ray"], default="local",
+                   help="local: a process pool on this machine (default); ray: Ray tasks")
+    p.add_argument("--ray-address", default=None, metavar="auto|HOST:PORT",
+                   help="a running Ray cluster (default: start a local Ray instance); the "
+                        "--out folder must be shared by every node")
     p.add_argument("--out", type=Path, default=Path("runs") / "sweep_network_size",
                    help="results folder; rerunning with the same folder resumes "
                         "(default runs/sweep_network_size)")
@@ -74,7 +80,16 @@ def main(argv=None) -> int:
     if args.overwrite and args.out.exists():
         shutil.rmtree(args.out)
     out = writable_dir(args.out)
-    summary = run_sweep(cfg, out, make_executor("local", args.jobs), progress=not args.quiet)
+    if args.ray_address and args.executor != "ray":
+        from armsim.errors import UserError
+
+        raise UserError("--ray-address needs --executor ray")
+    executor = make_executor(args.executor, args.jobs, args.ray_address)
+    try:
+        summary = run_sweep(cfg, out.resolve(), executor, progress=not args.quiet)
+    finally:
+        if hasattr(executor, "shutdown"):
+            executor.shutdown()
     atomic_write_json(out / "manifest.json", manifest(
         cfg.to_dict(), args={k: str(v) for k, v in vars(args).items()},
         wall_seconds_last_run=summary.get("wall_seconds_this_run"),

@@ -94,3 +94,14 @@ def test_sigint_keeps_finished_points_and_resume_gives_the_same_results(tmp_path
     assert p.returncode == 0, p.stderr
     assert f"{len(finished)} already finished" in p.stdout
     assert mses(out) == mses(ref_out)  # same numbers as the uninterrupted run
+
+
+@pytest.mark.slow
+def test_ray_executor_gives_the_same_table(tmp_path, reference_run):
+    pytest.importorskip("ray", reason="the ray extra is not installed (pip install -e '.[ray]')")
+    ref_out, _ = reference_run
+    out = tmp_path / "ray"
+    p = sweep(out, "--executor", "ray", jobs=2)
+    assert p.returncode == 0, p.stderr
+    assert mses(out) == mses(ref_out)
+    assert (out / "table2.md").read_text() == (ref_out / "table2.md").read_text()

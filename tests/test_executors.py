@@ -1,0 +1,80 @@
+"""Executors: local pool and Ray give the same records; a killed worker is retried once; a
+point that keeps failing is reported with its config and loses no other point."""
+
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+from controllers.executors import LocalExecutor, PointFailed, make_executor
+
+
+def square(spec: dict) -> dict:
+    return {"x": spec["x"], "y": spec["x"] ** 2}
+
+
+def crash_once(spec: dict) -> dict:
+    """Kills its worker process the first time it sees a point (a marker file remembers)."""
+    marker = Path(spec["dir"]) / f"seen-{spec['x']}"
+    if spec["x"] == 2 and not marker.exists():
+        marker.write_text("")
+        os._exit(1)  # the worker dies, as on OOM or kill -9
+    return square(spec)
+
+
+def always_fails(spec: dict) -> dict:
+    if spec["x"] == 1:
+        raise ValueError("bad point")
+    return square(spec)
+
+
+def _results(executor, fn, specs):
+    return {s["x"]: r for s, r in executor.run(fn, specs)}
+
+
+def test_local_pool_retries_a_killed_worker(tmp_path):
+    specs = [{"x": x, "dir": str(tmp_path)} for x in range(4)]
+    out = _results(LocalExecutor(2), crash_once, specs)
+    assert {x: r["y"] for x, r in out.items()} == {0: 0, 1: 1, 2: 4, 3: 9}
+    assert (tmp_path / "seen-2").exists()  # it did die once
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_failing_point_is_reported_and_others_finish(jobs):
+    out = _results(LocalExecutor(jobs), always_fails, [{"x": x} for x in range(3)])
+    assert isinstance(out[1], PointFailed) and "{'x': 1}" in str(out[1])
+    assert out[0]["y"] == 0 and out[2]["y"] == 4
+
+
+def test_unknown_executor():
+    with pytest.raises(ValueError, match="allowed: local, ray"):
+        make_executor("slurm")
+
+
+ray = pytest.importorskip("ray", reason="the ray extra is not installed (pip install -e '.[ray]')")
+
+
+@pytest.fixture(scope="module")
+def ray_executor():
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    ex = make_executor("ray", jobs=2)
+    yield ex
+    ex.shutdown()
+
+
+def test_ray_gives_the_local_records(ray_executor):
+    specs = [{"x": x} for x in range(5)]
+    assert _results(ray_executor, square, specs) == _results(LocalExecutor(2), square, specs)
+
+
+def test_ray_retries_a_killed_worker(ray_executor, tmp_path):
+    specs = [{"x": x, "dir": str(tmp_path)} for x in range(4)]
+    out = _results(ray_executor, crash_once, specs)
+    assert {x: r["y"] for x, r in out.items()} == {0: 0, 1: 1, 2: 4, 3: 9}
+    assert (tmp_path / "seen-2").exists()
+
+
+def test_ray_reports_a_failing_point(ray_executor):
+    out = _results(ray_executor, always_fails, [{"x": x} for x in range(3)])
+    assert isinstance(out[1], PointFailed) and out[0]["y"] == 0 and out[2]["y"] == 4
