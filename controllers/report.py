@@ -81,14 +81,27 @@ def differences(step_rows, grid_rows, change_rows, sweep_summary, train_range) -
         out.append("Payload picked up and dropped (in that order): " + "; ".join(parts) + ".")
     if sweep_summary:
         t = sweep_summary.get("trend_holds", {})
+
+        def verdict(key: str) -> str:
+            if not t.get(key):
+                return "does not hold"
+            ratio = t.get(key + "_ratio_smallest_to_largest")
+            size = f" (largest over smallest network: x{ratio:.2f})" if ratio else ""
+            if t.get(key + "_beyond_spread"):
+                return "holds" + size
+            return ("holds in the mean" + size + " but each step is smaller than the spread "
+                    "over seeds, so it is not a clear effect")
+
         out.append(
             "The study's Table 2 shows the MSE falling by three orders of magnitude from 5 to "
             "15 hidden neurons (4.34, 0.21, 0.0015). In our sweep the trend 'larger network, "
-            "lower mean MSE' "
-            f"{'holds' if t.get('plant_model_mse') else 'does not hold'} in the plant model and "
-            f"{'holds' if t.get('mujoco_reference_model_mse') else 'does not hold'} in the "
-            "MuJoCo loop; our MSEs are in rad^2 against the reference model, the study does not "
-            "state its units or normalisation, so compare trends, not values.")
+            f"lower MSE' {verdict('plant_model_mse')} in the plant model, and "
+            f"{verdict('mujoco_reference_model_mse')} in the MuJoCo loop. Even 5 neurons "
+            "follow the reference model closely here: the task (a stiff geared motor, a "
+            "second-order reference model) needs little capacity, and 500 epochs of BPTT with "
+            "Adam train every size to a similar floor. Our MSEs are in rad^2 against the "
+            "reference model; the study states no units or normalisation, so compare trends, "
+            "not values.")
     return out
 
 

@@ -282,13 +282,22 @@ def write_summary(cfg: SweepConfig, out: Path) -> dict:
 
 
 def trend_holds(cfg: SweepConfig, recs: list[dict]) -> dict:
-    """Does a larger network give a lower mean MSE (the study's trend), in each setting?"""
+    """Does a larger network give a lower mean MSE (the study's trend), in each setting, and
+    is each decrease larger than the spread over seeds (the larger of the two standard
+    deviations)?"""
     out = {}
     for key in ("plant_model_mse", "mujoco_reference_model_mse"):
-        means = [np.mean([r[key] for r in recs if r["hidden"] == h]) for h in cfg.hidden_sizes
-                 if any(r["hidden"] == h for r in recs)]
+        groups = [np.array([r[key] for r in recs if r["hidden"] == h]) for h in cfg.hidden_sizes]
+        groups = [g for g in groups if g.size]
+        means = [float(g.mean()) for g in groups]
+        stds = [float(g.std(ddof=1)) if g.size > 1 else 0.0 for g in groups]
         out[key] = bool(len(means) > 1 and all(b < a for a, b in zip(means, means[1:],
                                                                        strict=False)))
+        out[key + "_beyond_spread"] = bool(len(means) > 1 and all(
+            a - b > max(sa, sb) for a, b, sa, sb in zip(means, means[1:], stds, stds[1:],
+                                                         strict=False)))
+        out[key + "_ratio_smallest_to_largest"] = (means[-1] / means[0] if len(means) > 1
+                                                   and means[0] > 0 else None)
     return out
 
 

@@ -97,9 +97,11 @@ def main(argv=None) -> int:
     if summary.get("markdown"):
         print(summary["markdown"])
         t = summary["trend_holds"]
-        print(f"\nlarger network, lower mean MSE: in the plant model "
-              f"{'yes' if t['plant_model_mse'] else 'no'}; in the MuJoCo loop "
-              f"{'yes' if t['mujoco_reference_model_mse'] else 'no'}")
+        for key, where in (("plant_model_mse", "in the plant model"),
+                           ("mujoco_reference_model_mse", "in the MuJoCo loop")):
+            spread = "beyond" if t[key + "_beyond_spread"] else "not beyond"
+            print(f"larger network, lower mean MSE {where}: {'yes' if t[key] else 'no'} "
+                  f"({spread} the spread over seeds)")
     print(f"sweep took {summary['wall_seconds_this_run']:.0f} s; results in {out}/")
     return 1 if summary.get("failures") else 0
 
