@@ -60,7 +60,16 @@ def build_batch_model(n_arms: int, arm: ArmParams, motor: MotorParams, physics_d
             frame.attach_body(child.body(body), prefix(k), "")
     for k in range(n_arms):
         apply_params(spec, arm, motor, physics_dt_s, prefix(k))
-    return spec.compile()
+    model = spec.compile()
+    # The arms never interact, so every arm is its own constraint island; building and solving
+    # hundreds of one-row islands costs about twice one Newton solve over all the friction
+    # rows at once. That solve shares one line search across arms, so it is run to a tighter
+    # tolerance (1e-10 instead of 1e-8) to give each arm its own forces within 1e-9
+    # (tests/test_batch.py).
+    if n_arms > 1:
+        model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_ISLAND
+        model.opt.tolerance = min(model.opt.tolerance, 1e-10)
+    return model
 
 
 @dataclass
