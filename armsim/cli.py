@@ -54,7 +54,8 @@ def writable_dir(path: Path) -> Path:
 
 def run_main(main: Callable[[list[str] | None], int], prog: str,
              argv: list[str] | None = None) -> None:
-    """Run ``main``; a UserError becomes one line on stderr and exit code 2; Ctrl-C exits 130."""
+    """Run ``main``; a UserError becomes one line on stderr and exit code 2, a
+    DivergenceError one line and exit code 1; Ctrl-C (SIGINT) one line and exit code 130."""
     try:
         code = main(argv)
     except UserError as exc:
@@ -67,8 +68,8 @@ def run_main(main: Callable[[list[str] | None], int], prog: str,
             raise
         print(f"{prog}: error: {exc}", file=sys.stderr)
         code = 1
-    except KeyboardInterrupt:
-        print(f"{prog}: interrupted; finished results are kept", file=sys.stderr)
+    except KeyboardInterrupt as exc:  # a script may raise one with a message of its own
+        print(f"{prog}: {str(exc) or 'interrupted; finished results are kept'}", file=sys.stderr)
         code = 130
     sys.exit(code)
 
@@ -79,11 +80,105 @@ def output_dir(path: Path | None, prefix: str, overwrite: bool = False) -> Path:
     from armsim.results import new_run_dir
 
     if path is None:
-        return new_run_dir("runs", prefix=prefix)
+        try:
+            return new_run_dir("runs", prefix=prefix)
+        except OSError as exc:
+            raise UserError(f"cannot create a results folder under runs/: "
+                            f"{exc.strerror or exc}; pass --out DIR") from None
+    check_output_dir(path, overwrite)
+    return writable_dir(path)
+
+
+def check_output_dir(path: Path, overwrite: bool = False) -> None:
+    """The rule of :func:`output_dir`, without creating anything."""
+    if path.exists() and not path.is_dir():
+        raise UserError(f"output folder {path} is a file; choose another --out")
     if path.is_dir() and any(path.iterdir()) and not overwrite:
         raise UserError(f"output folder {path} already holds files; pass --overwrite to "
                         f"replace them, or choose another --out")
-    return writable_dir(path)
+
+
+def fault_flag(kind: str) -> Callable[[str], object]:
+    """An argparse type for one fault in its command-line form (``armsim.faults.FLAG_FORMS``)."""
+    from armsim.faults import parse_fault_flag
+    from armsim.params import ParamError
+
+    def parse(text: str):
+        try:
+            return parse_fault_flag(kind, text)
+        except ParamError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    parse.__name__ = kind
+    return parse
+
+
+def payload_change(text: str) -> tuple[float, float]:
+    """An argparse type for ``T:KG`` (a payload change at T s to KG kg)."""
+    try:
+        t, kg = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected T:KG, e.g. 3:1.5, got {text!r}") from None
+    if not (math.isfinite(t) and math.isfinite(kg) and 0 <= t <= 1e5 and 0 <= kg <= 100):
+        raise argparse.ArgumentTypeError(f"{text!r}: need T in [0, 1e5] s and KG in [0, 100]")
+    return t, kg
+
+
+FAULT_FLAGS = {"--noise-burst": "sensor_noise", "--encoder-dropout": "encoder_dropout",
+               "--supply-sag": "supply_sag", "--torque-impulse": "torque_impulse"}
+
+
+def add_fault_args(p: argparse.ArgumentParser, payload: bool = True,
+                   title: str = "plant faults (each repeatable; times in s from the start)"
+                   ) -> None:
+    """Flags for the faults of ``armsim.faults``; :func:`faults_from_args` collects them."""
+    from armsim.faults import FLAG_FORMS
+
+    g = p.add_argument_group(title)
+    helps = {"sensor_noise": "extra Gaussian angle noise of STD rad for DUR s from T",
+             "encoder_dropout": "encoder readings dropped for DUR s from T: the controller sees "
+                                "the last good reading (or RAD, a frozen reading)",
+             "supply_sag": "supply voltage drops to V volts for DUR s from T",
+             "torque_impulse": "external torque of NM N*m on the link for DUR s from T"}
+    for flag, kind in FAULT_FLAGS.items():
+        form = FLAG_FORMS[kind][0].split(" (")[0]
+        g.add_argument(flag, type=fault_flag(kind), action="append", default=None,
+                       metavar=form.split(" or ")[0], help=f"{helps[kind]}; {form}")
+    if payload:
+        g.add_argument("--payload-change", type=payload_change, action="append", default=None,
+                       metavar="T:KG", help="the payload becomes KG kg at T s, e.g. 3:1.5")
+
+
+def faults_from_args(args: argparse.Namespace):
+    """The ``armsim.faults.Faults`` of the flags of :func:`add_fault_args` (payload changes
+    included when the parser has ``--payload-change``)."""
+    from armsim.faults import Faults, PayloadChange
+
+    events = [f for flag in FAULT_FLAGS for f in getattr(args, flag[2:].replace("-", "_")) or ()]
+    events += [PayloadChange(t, kg) for t, kg in getattr(args, "payload_change", None) or ()]
+    return Faults(tuple(events))
+
+
+def check_fault_flags(args: argparse.Namespace, duration_s: float, supply_v: float,
+                      run: str = "--duration") -> None:
+    """Each fault flag must start inside the run and a sag stay within the supply; the
+    message names the flag (``run`` names what sets the duration)."""
+    from armsim.faults import Faults
+    from armsim.params import ParamError
+
+    for flag in FAULT_FLAGS:
+        for f in getattr(args, flag[2:].replace("-", "_")) or ():
+            if not f.start_s < duration_s:
+                raise UserError(f"{flag} starts at {f.start_s:g} s, after the run ends "
+                                f"({duration_s:g} s, {run}); allowed: [0, {duration_s:g}) s")
+            try:
+                Faults((f,)).schedule(2, duration_s / 2, 1, supply_v)
+            except ParamError as exc:
+                raise UserError(f"{flag}: {exc}") from None
+    for t, kg in getattr(args, "payload_change", None) or ():
+        if not t < duration_s:
+            raise UserError(f"--payload-change {t:g}:{kg:g} is at {t:g} s, after the run ends "
+                            f"({duration_s:g} s, {run}); allowed: [0, {duration_s:g}) s")
 
 
 def add_output_args(p: argparse.ArgumentParser, video: bool = True) -> None:

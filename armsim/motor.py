@@ -11,7 +11,10 @@ impulse delivered to the arm exact too:
 
     mean(i) = i_ss + (i(t) - i_ss) * (L/(R h)) * (1 - exp(-h R/L))
 
-Voltage saturates at +-supply. The drive limits the current to +-I_max: when the exact update
+Voltage saturates at +-supply (``DCMotor.supply_voltage_v``: the parameters' supply, lowered
+for a supply-sag fault). A non-finite voltage command (NaN, inf) is refused with a
+ValueError: NaN would otherwise pass every comparison and reach MuJoCo, which silently zeroes
+a NaN actuator input. The drive limits the current to +-I_max: when the exact update
 would pass it, the current is held at the limit and the voltage reported is the one that holds
 it there (R I_max + Ke N omega, itself within the supply).
 """
@@ -43,16 +46,24 @@ class DCMotor:
         self.current_a = 0.0
         self.voltage_v = 0.0  # voltage actually applied over the last step
         self.torque_nm = 0.0  # joint torque over the last step
+        self.supply_voltage_v = p.supply_voltage_v  # the supply now (a sag lowers it)
 
     def reset(self, current_a: float = 0.0) -> None:
         self.current_a = current_a
         self.voltage_v = 0.0
         self.torque_nm = 0.0
+        self.supply_voltage_v = self.params.supply_voltage_v
 
     def step(self, voltage_v: float, omega_rad_s: float) -> float:
-        """Advance one physics step; returns the joint torque (N*m) to apply over it."""
+        """Advance one physics step; returns the joint torque (N*m) to apply over it.
+
+        Raises:
+            ValueError: ``voltage_v`` is NaN or infinite.
+        """
+        if not -math.inf < voltage_v < math.inf:
+            raise ValueError(f"motor voltage command must be finite, got {voltage_v!r} V")
         p = self.params
-        vmax = p.supply_voltage_v
+        vmax = self.supply_voltage_v
         v = vmax if voltage_v > vmax else (-vmax if voltage_v < -vmax else voltage_v)
         emf = self._ke_n * omega_rad_s
         i0 = self.current_a

@@ -170,6 +170,9 @@ class SensorParams(_Params):
         return 2 * math.pi / self.counts_per_rev if self.counts_per_rev else 0.0
 
 
+MAX_STEPS = 20_000_000  # physics steps of one run (5.5 h at 1 ms; 64 bytes a step recorded)
+
+
 @dataclass(frozen=True)
 class SimConfig(_Params):
     """Time stepping: the physics step and a control period that is a whole multiple of it."""
@@ -188,6 +191,9 @@ class SimConfig(_Params):
                high=math.pi)
         if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
             raise ParamError(f"seed must be an integer >= 0, got {self.seed!r}")
+        if not 2 <= self.n_steps <= MAX_STEPS:
+            raise ParamError(f"duration_s {self.duration_s:g} s is {self.n_steps} physics steps "
+                             f"of {self.physics_dt_s:g} s; allowed: 2 to {MAX_STEPS:.0e} steps")
         ratio = self.control_dt_s / self.physics_dt_s
         if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
             raise ParamError(

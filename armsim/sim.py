@@ -258,6 +258,7 @@ class ArmSim:
         qpos, qvel, ctrl, qfrc = d.qpos, d.qvel, d.ctrl, d.qfrc_applied
         qa, da = self._qadr, self._dadr
         wmax = self.max_speed_rad_s
+        half_dt = 0.5 * dt  # d.time runs with k * dt unless MuJoCo resets the data
         out = np.empty((n, len(COLUMNS)))
         payload = self.payload_kg
         next_event = events.pop(0) if events else None
@@ -271,14 +272,18 @@ class ArmSim:
                     payload = next_event[1]
                     next_event = events.pop(0) if events else None
                 th, w = qpos[qa], qvel[da]
-                if not abs(w) < wmax or not math.isfinite(th):
-                    raise DivergenceError(
-                        f"simulation diverged at t = {k * dt:.4f} s: angle {th:.4g} rad, speed "
-                        f"{w:.4g} rad/s (bound {wmax:.4g} rad/s)")
                 t = k * dt
+                if not abs(w) < wmax or not math.isfinite(th) or d.time < t - half_dt:
+                    if d.time < t - half_dt:  # mj_step found NaN/inf/huge values and reset
+                        raise DivergenceError(
+                            f"simulation diverged at t = {t - dt:.4f} s: MuJoCo found NaN, inf "
+                            f"or huge values in the state and reset it")
+                    raise DivergenceError(
+                        f"simulation diverged at t = {t:.4f} s: angle {th:.4g} rad, speed "
+                        f"{w:.4g} rad/s (bound {wmax:.4g} rad/s)")
                 if k % spc == 0:
                     j = k // spc
-                    y = th + noise[j]
+                    y = th + noise_list[j]
                     if res:
                         y = math.floor(y / res + 0.5) * res
                     if faulty:
@@ -286,19 +291,19 @@ class ArmSim:
                             y_good = y
                         if not fresh[j]:
                             y = y_good if stuck[j] != stuck[j] else stuck[j]
-                    v_cmd = compute(t, ref[k], y)
+                    v_cmd = compute(t, ref_list[k], y)
                     if not -math.inf < v_cmd < math.inf:
                         raise DivergenceError(
                             f"controller {getattr(controller, 'name', type(controller).__name__)}"
                             f" returned a non-finite voltage ({v_cmd!r} V) at t = {t:.4f} s "
-                            f"(reference {ref[k]:.4g} rad, measured {y:.4g} rad)")
+                            f"(reference {ref_list[k]:.4g} rad, measured {y:.4g} rad)")
                 if faulty:
                     motor.supply_voltage_v = supply[k]
                     qfrc[da] = disturbance[k]
                 i0 = motor.current_a
-                tau = motor.step(v_cmd, w)
+                tau = motor_step(v_cmd, w)
                 ctrl[0] = tau
-                out[k] = (t, ref[k], th, w, motor.voltage_v, i0, tau, payload)
+                out[k] = (t, ref_list[k], th, w, motor.voltage_v, i0, tau, payload)
                 step(m, d)
         finally:
             self.set_payload(initial_payload)

@@ -13,17 +13,23 @@ from pathlib import Path
 import numpy as np
 
 from armsim.errors import UserError
+from armsim.faults import Faults
 from armsim.metrics import format_table, tracking_metrics
-from armsim.params import ArmParams, MotorParams, ParamError, SensorParams, SimConfig
+from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
 from armsim.reference_model import ReferenceModel
 from armsim.references import CsvReference, RandomStepsReference, StepReference
 from armsim.results import atomic_savefig, atomic_write_json, manifest
-from armsim.sim import ArmSim, Trajectory
+from armsim.sim import DEFAULT_XML, ArmSim, Trajectory, load_spec
 from controllers.base import Controller
 from controllers.pid import PID
 from controllers.voltage import OpenLoopVoltage
 
 CONTROLLERS = ("pid", "voltage", "ann")
+PID_KEYS = ("kp", "ki", "kd", "derivative_filter_s")
+REFERENCE_FIELDS = {"step": ("initial_rad", "final_rad", "time_s"),
+                    "random_steps": ("seed", "low_rad", "high_rad", "min_hold_s", "max_hold_s",
+                                     "initial_rad"),
+                    "csv": ("path",)}
 
 
 class UsageError(UserError):
@@ -47,6 +53,8 @@ class ExperimentConfig:
                                                      "final_rad": 0.5, "time_s": 0.5})
     payload_events: list = field(default_factory=list)
     reference_model: dict | None = None  # None: the ANN checkpoint's, or the default
+    model_xml: str | None = None  # MJCF scene; None: arm_models/scene.xml
+    faults: Faults = field(default_factory=Faults)
 
     def to_dict(self) -> dict:
         return {"controller": self.controller, "arm": self.arm.to_dict(),
@@ -54,10 +62,17 @@ class ExperimentConfig:
                 "sim": self.sim.to_dict(), "pid": dict(self.pid), "volts": self.volts,
                 "checkpoint": self.checkpoint, "reference": dict(self.reference),
                 "payload_events": [list(e) for e in self.payload_events],
-                "reference_model": self.reference_model}
+                "reference_model": self.reference_model, "model_xml": self.model_xml,
+                "faults": self.faults.to_list()}
 
     @classmethod
     def from_dict(cls, d: dict) -> ExperimentConfig:
+        """A config from a dict of the ``to_dict`` shape (any subset of keys).
+
+        Raises:
+            UsageError / ParamError: an unknown key, a value of the wrong type or out of range
+                (the message names the key and what is allowed).
+        """
         allowed = set(cls().to_dict())
         unknown = set(d) - allowed
         if unknown:
@@ -70,13 +85,42 @@ class ExperimentConfig:
             if key in kinds:
                 base = getattr(cfg, key).to_dict()
                 if not isinstance(value, dict):
-                    raise UsageError(f"config '{key}' must be an object of fields")
+                    raise UsageError(f"config '{key}' must be an object of fields, got "
+                                     f"{value!r}")
                 setattr(cfg, key, kinds[key].from_dict({**base, **value}))
             elif key == "pid":
-                setattr(cfg, key, {**cfg.pid, **value})
-            else:
+                cfg.pid = {**cfg.pid, **_pid_settings(value)}
+            elif key == "controller":
+                if value not in CONTROLLERS:
+                    raise UsageError(f"config 'controller' must be one of "
+                                     f"{', '.join(CONTROLLERS)}, got {value!r}")
+                cfg.controller = value
+            elif key == "volts":
+                _number("volts", value, -1000.0, 1000.0)
+                cfg.volts = float(value)
+            elif key in ("checkpoint", "model_xml"):
+                if value is not None and not (isinstance(value, str) and value):
+                    raise UsageError(f"config '{key}' must be a file path (a string) or null, "
+                                     f"got {value!r}")
                 setattr(cfg, key, value)
-        return cfg
+            elif key == "reference":
+                cfg.reference = _reference_spec(value)
+            elif key == "payload_events":
+                cfg.payload_events = _payload_events(value)
+            elif key == "reference_model":
+                if value is not None:
+                    if not isinstance(value, dict):
+                        raise UsageError(f"config 'reference_model' must be an object or null, "
+                                         f"got {value!r}")
+                    try:
+                        ReferenceModel(**value)
+                    except TypeError:
+                        raise UsageError(f"config 'reference_model' takes natural_frequency_"
+                                         f"rad_s and damping_ratio, got {value!r}") from None
+                cfg.reference_model = value
+            elif key == "faults":
+                cfg.faults = Faults.from_list(value)
+        return cfg  # times against the duration: check_experiment (flags may change it)
 
     @classmethod
     def from_file(cls, path: Path | str) -> ExperimentConfig:
@@ -91,14 +135,74 @@ class ExperimentConfig:
             raise UsageError(f"{path}: a config must be a JSON object")
         try:
             return cls.from_dict(d)
-        except (ParamError, TypeError) as exc:
+        except (UserError, TypeError) as exc:
             raise UsageError(f"{path}: {exc}") from None
+
+
+def _number(name: str, value, low: float, high: float) -> None:
+    ok = isinstance(value, int | float) and not isinstance(value, bool) \
+        and math.isfinite(value) and low <= value <= high
+    if not ok:
+        raise UsageError(f"config '{name}' must be a number in [{low:g}, {high:g}], got "
+                         f"{value!r}")
+
+
+def _pid_settings(value) -> dict:
+    if not isinstance(value, dict):
+        raise UsageError(f"config 'pid' must be an object with any of {', '.join(PID_KEYS)}, "
+                         f"got {value!r}")
+    unknown = sorted(set(value) - set(PID_KEYS))
+    if unknown:
+        raise UsageError(f"unknown pid key(s) {', '.join(unknown)}; allowed: "
+                         f"{', '.join(PID_KEYS)}")
+    for k, v in value.items():
+        _number(f"pid.{k}", v, 0.0, 1e4 if k != "derivative_filter_s" else 10.0)
+    return dict(value)
+
+
+def _reference_spec(value) -> dict:
+    """Check a reference description (the csv file itself is read by ``make_reference``)."""
+    if not isinstance(value, dict):
+        raise UsageError(f"config 'reference' must be an object with a 'kind', got {value!r}")
+    kind = value.get("kind")
+    if kind not in REFERENCE_FIELDS:
+        raise UsageError(f"unknown reference kind {kind!r}; allowed: "
+                         f"{', '.join(REFERENCE_FIELDS)}")
+    unknown = sorted(set(value) - {"kind", *REFERENCE_FIELDS[kind]})
+    if unknown:
+        raise UsageError(f"unknown {kind} reference field(s) {', '.join(unknown)}; allowed: "
+                         f"{', '.join(REFERENCE_FIELDS[kind])}")
+    if kind == "csv":
+        if not (isinstance(value.get("path"), str) and value["path"]):
+            raise UsageError(f"a csv reference needs a 'path' (a string), got {value!r}")
+    else:
+        make_reference(value)  # checks every value
+    return dict(value)
+
+
+def _payload_events(value) -> list:
+    form = "a list of [time_s, payload_kg] pairs"
+    if not isinstance(value, list):
+        raise UsageError(f"config 'payload_events' must be {form}, got {value!r}")
+    events = []
+    for e in value:
+        if not (isinstance(e, list | tuple) and len(e) == 2):
+            raise UsageError(f"config 'payload_events' must be {form}; bad entry {e!r}")
+        _number("payload_events time_s", e[0], 0.0, 1e5)
+        _number("payload_events payload_kg", e[1], 0.0, 100.0)
+        events.append((float(e[0]), float(e[1])))
+    return events
 
 
 def make_reference(spec: dict):
     """A reference object from its description (``describe()`` output)."""
     spec = dict(spec)
     kind = spec.pop("kind", None)
+    if kind in REFERENCE_FIELDS:
+        unknown = sorted(set(spec) - set(REFERENCE_FIELDS[kind]) - {"rows"})
+        if unknown:
+            raise UsageError(f"unknown {kind} reference field(s) {', '.join(unknown)}; "
+                             f"allowed: {', '.join(REFERENCE_FIELDS[kind])}")
     try:
         if kind == "step":
             return StepReference(**spec)
@@ -106,8 +210,8 @@ def make_reference(spec: dict):
             return RandomStepsReference(**spec)
         if kind == "csv":
             return CsvReference(spec["path"])
-    except TypeError as exc:
-        raise UsageError(f"bad reference settings: {exc}") from None
+    except (TypeError, KeyError) as exc:
+        raise UsageError(f"bad {kind} reference settings: {exc}") from None
     raise UsageError(f"unknown reference kind {kind!r}; allowed: step, random_steps, csv")
 
 
@@ -116,10 +220,13 @@ def make_controller(cfg: ExperimentConfig) -> Controller:
     if cfg.controller == "pid":
         try:
             return PID(dt, vmax, **cfg.pid)
-        except TypeError as exc:
+        except (TypeError, ValueError) as exc:
             raise UsageError(f"bad pid settings: {exc}") from None
     if cfg.controller == "voltage":
-        return OpenLoopVoltage(dt, vmax, volts=cfg.volts)
+        try:
+            return OpenLoopVoltage(dt, vmax, volts=cfg.volts)
+        except ValueError as exc:
+            raise UsageError(f"bad voltage settings: {exc}") from None
     if cfg.controller == "ann":
         from controllers import ann
 
@@ -146,12 +253,35 @@ class Result:
     metrics: dict
 
 
+def model_path(cfg: ExperimentConfig) -> Path:
+    return DEFAULT_XML if cfg.model_xml is None else Path(cfg.model_xml)
+
+
+def check_experiment(cfg: ExperimentConfig) -> None:
+    """Fail fast, before any output is written: the reference (a CSV is read), the controller
+    (a checkpoint is loaded), the MJCF (parsed and its names checked), and that every payload
+    event and fault lies inside the run.
+
+    Raises:
+        UserError: with a one-line message naming the file or setting and the problem.
+    """
+    make_reference(cfg.reference)
+    make_controller(cfg)
+    load_spec(model_path(cfg))
+    cfg.faults.schedule(cfg.sim.n_steps, cfg.sim.physics_dt_s, cfg.sim.steps_per_control,
+                        cfg.motor.supply_voltage_v)
+    for t, _ in cfg.payload_events:
+        if not 0 <= t < cfg.sim.duration_s:
+            raise UsageError(f"payload change at {t:g} s is not inside the run "
+                             f"[0, {cfg.sim.duration_s:g}) s")
+
+
 def run_experiment(cfg: ExperimentConfig) -> Result:
     """Build the simulation and the controller, run, and measure."""
-    sim = ArmSim(cfg.arm, cfg.motor, cfg.sensor, cfg.sim)
+    sim = ArmSim(cfg.arm, cfg.motor, cfg.sensor, cfg.sim, xml_path=model_path(cfg))
     controller = make_controller(cfg)
     reference = make_reference(cfg.reference)
-    traj = sim.run(controller, reference, cfg.payload_events)
+    traj = sim.run(controller, reference, cfg.payload_events, faults=cfg.faults)
     rm = reference_model_for(cfg, controller)
     y_model = rm.simulate(traj.reference_rad, cfg.sim.physics_dt_s, y0=float(traj.angle_rad[0]))
     metrics = tracking_metrics(traj.time_s, traj.reference_rad, traj.angle_rad, traj.voltage_v,
