@@ -7,7 +7,8 @@
 Writes to --out: step_metrics.{md,csv,json} (one table: RiseTime, SettlingTime, Overshoot,
 steady-state error, IAE, ISE, MSE, ReferenceModelMSE, peak voltage and current), overlay_step.png,
 overlay_random.png, step_side_by_side.mp4 (left to right in --controllers order, each arm with
-its green ghost reference) and manifest.json.
+its green ghost reference) and manifest.json. Fault flags (--supply-sag, --torque-impulse, ...;
+none by default) apply to every run; scripts/eval_faults.py compares the faults one by one.
 """
 
 from __future__ import annotations
@@ -18,7 +19,16 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from armsim.cli import ArgumentParser, add_output_args, number, output_dir, run_main  # noqa: E402
+from armsim.cli import (  # noqa: E402
+    ArgumentParser,
+    add_fault_args,
+    add_output_args,
+    check_fault_flags,
+    faults_from_args,
+    number,
+    output_dir,
+    run_main,
+)
 
 PROG = "eval_step.py"
 
@@ -36,6 +46,7 @@ def build_parser() -> ArgumentParser:
                    help="seed of the random-step reference (default 2024, not a training seed)")
     p.add_argument("--video-reference", choices=["step", "random"], default="random",
                    help="which reference the side-by-side video shows (default random)")
+    add_fault_args(p, title="plant faults in every run (off by default; repeatable)")
     add_output_args(p)
     return p
 
@@ -50,13 +61,19 @@ def main(argv=None) -> int:
         plot_overlay,
         random_reference,
         side_by_side_video,
+        with_controller,
     )
-    from controllers.experiment import ExperimentConfig
+    from controllers.experiment import ExperimentConfig, check_experiment
 
     base = ExperimentConfig.from_file(args.config) if args.config else ExperimentConfig()
     base.arm = dataclasses.replace(base.arm, payload_kg=args.payload)
     if args.checkpoint:
         base.checkpoint = str(args.checkpoint)
+    check_fault_flags(args, min(args.step_duration, args.random_duration),
+                      base.motor.supply_voltage_v, run="--step-duration/--random-duration")
+    base.faults = base.faults + faults_from_args(args)
+    for c in args.controllers:  # a bad checkpoint, config or fault fails before any output
+        check_experiment(with_controller(base, c))
     out = output_dir(args.out, "eval_step-", args.overwrite)
     refs = {"step": ({**STEP_REFERENCE, "final_rad": args.step_to}, args.step_duration),
             "random": (random_reference(args.ref_seed), args.random_duration)}

@@ -7,8 +7,11 @@ Examples:
     python scripts/run_arm.py --controller voltage --voltage 6 --duration 2 --no-video
     python scripts/run_arm.py --config my_experiment.json --kp 30
 
-Writes to --out (default: a new timestamped folder under runs/): trajectory.csv, metrics.json,
-response.png, arm.mp4 (unless --no-video) and manifest.json.
+Writes to --out (default: a new timestamped folder under runs/; a folder that already holds
+files is refused unless --overwrite): trajectory.csv, metrics.json, response.png, arm.mp4
+(unless --no-video) and manifest.json. Plant faults (--noise-burst, --encoder-dropout,
+--supply-sag, --torque-impulse, --payload-change) are switched on per run; see armsim/faults.py.
+Every setting is checked before any work: a bad one exits with status 2 and one line.
 """
 
 from __future__ import annotations
@@ -21,8 +24,18 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from armsim.cli import ArgumentParser, number, run_main, writable_dir  # noqa: E402
-from armsim.results import new_run_dir  # noqa: E402
+from armsim.cli import (  # noqa: E402
+    ArgumentParser,
+    add_fault_args,
+    add_output_args,
+    check_fault_flags,
+    faults_from_args,
+    number,
+    output_dir,
+    payload_change,
+    run_main,
+)
+from armsim.errors import UserError  # noqa: E402
 
 PROG = "run_arm.py"
 
@@ -36,11 +49,16 @@ def build_parser() -> ArgumentParser:
                    help="pid (study gains P=25 I=17 D=11), voltage (open loop), ann (neural "
                         "model-reference controller). Default: pid")
     p.add_argument("--config", type=Path, help="JSON file with any of: controller, arm, motor, "
-                   "sensor, sim, pid, volts, checkpoint, reference, payload_events")
+                   "sensor, sim, pid, volts, checkpoint, reference, payload_events, "
+                   "reference_model, model_xml, faults")
+    p.add_argument("--model", type=Path, metavar="MJCF",
+                   help="MJCF scene with the joint 'shoulder', bodies 'link', 'payload', "
+                        "'ghost', actuator 'motor', camera 'side' (default arm_models/scene.xml)")
     g = p.add_argument_group("plant")
     g.add_argument("--payload", type=number(0, 100), metavar="KG",
                    help="tip payload in kg, 0-100 (default 0.5)")
-    g.add_argument("--payload-change", action="append", default=None, metavar="T:KG",
+    g.add_argument("--payload-change", type=payload_change, action="append", default=None,
+                   metavar="T:KG",
                    help="change the payload to KG at time T s during the run (repeatable), "
                         "e.g. --payload-change 3:1.5 --payload-change 6:0")
     g.add_argument("--noise-std", type=number(0, 1), metavar="RAD",
@@ -66,7 +84,8 @@ def build_parser() -> ArgumentParser:
     g.add_argument("--step-from", type=number(-math.pi, math.pi), default=0.0, metavar="RAD")
     g.add_argument("--step-to", type=number(-math.pi, math.pi), default=0.5, metavar="RAD",
                    help="step target, rad (default 0.5)")
-    g.add_argument("--step-time", type=number(0, 3600), default=0.5, metavar="S")
+    g.add_argument("--step-time", type=number(0, 3600), default=None, metavar="S",
+                   help="time of the step, s, inside the run (default 0.5)")
     g.add_argument("--ref-range", type=number(-math.pi, math.pi), nargs=2, default=[-0.7, 0.7],
                    metavar=("LO", "HI"), help="random-step levels, rad (default -0.7 0.7)")
     g.add_argument("--ref-hold", type=number(0.01, 1000), nargs=2, default=[1.0, 3.0],
@@ -78,42 +97,45 @@ def build_parser() -> ArgumentParser:
     g.add_argument("--voltage", type=number(-1000, 1000), metavar="V",
                    help="open-loop voltage for --controller voltage (default 0)")
     g.add_argument("--checkpoint", type=Path, help="ANN checkpoint (default: the shipped one)")
-    g = p.add_argument_group("output")
-    g.add_argument("--out", type=Path, metavar="DIR",
-                   help="results folder (default: a new timestamped folder under runs/)")
-    g.add_argument("--no-video", action="store_true", help="skip arm.mp4")
-    g.add_argument("--fps", type=number(1, 240), default=30.0, help="video frame rate (30)")
-    g.add_argument("--width", type=number(16, 1920, integer=True), default=640,
-                   help="video width, px (640)")
-    g.add_argument("--height", type=number(16, 1080, integer=True), default=480,
-                   help="video height, px (480)")
+    add_fault_args(p, payload=False)
+    add_output_args(p)
     return p
 
 
-def parse_payload_change(text: str) -> tuple[float, float]:
-    from armsim.errors import UserError
-
+def _set(flags: str, make):
+    """Build a parameter object from flags; a range error names the flags."""
     try:
-        t, kg = (float(x) for x in text.split(":"))
-    except ValueError:
-        raise UserError(f"--payload-change {text!r}: expected T:KG, e.g. 3:1.5") from None
-    if not (math.isfinite(t) and math.isfinite(kg) and t >= 0 and 0 <= kg <= 100):
-        raise UserError(f"--payload-change {text!r}: need T >= 0 s and KG in [0, 100]")
-    return t, kg
+        return make()
+    except UserError as exc:
+        raise UserError(f"{flags}: {exc}") from None
+
+
+def _given(args, pairs) -> str:
+    return ", ".join(f"{flag} {getattr(args, dest)}" for flag, dest in pairs
+                     if getattr(args, dest) is not None) or f"--config {args.config}"
 
 
 def config_from_args(args):
+    """The experiment of the flags over the --config file; every check names its flag."""
     from controllers.experiment import ExperimentConfig
 
     cfg = ExperimentConfig.from_file(args.config) if args.config else ExperimentConfig()
     rep = dataclasses.replace
     if args.controller:
         cfg.controller = args.controller
+    for flags, wants in ((("--kp", "--ki", "--kd"), "pid"), (("--voltage",), "voltage"),
+                         (("--checkpoint",), "ann")):
+        used = [f for f in flags if getattr(args, f[2:]) is not None]
+        if used and cfg.controller != wants:
+            raise UserError(f"{'/'.join(used)} applies to --controller {wants} only; the "
+                            f"controller is {cfg.controller}")
     if args.payload is not None:
         cfg.arm = rep(cfg.arm, payload_kg=args.payload)
     sensor = {k: v for k, v in (("noise_std_rad", args.noise_std),
                                 ("counts_per_rev", args.encoder_counts)) if v is not None}
-    cfg.sensor = rep(cfg.sensor, **sensor)
+    cfg.sensor = _set(_given(args, [("--noise-std", "noise_std"),
+                                    ("--encoder-counts", "encoder_counts")]),
+                      lambda: rep(cfg.sensor, **sensor))
     sim = {k: v for k, v in (("duration_s", args.duration), ("physics_dt_s", args.physics_dt),
                              ("control_dt_s", args.control_dt),
                              ("initial_angle_rad", args.initial_angle),
@@ -121,34 +143,59 @@ def config_from_args(args):
     if "physics_dt_s" in sim and "control_dt_s" not in sim and args.control_dt is None \
             and cfg.sim.control_dt_s == cfg.sim.physics_dt_s:
         sim["control_dt_s"] = sim["physics_dt_s"]
-    cfg.sim = rep(cfg.sim, **sim)
+    cfg.sim = _set(_given(args, [("--duration", "duration"), ("--physics-dt", "physics_dt"),
+                                 ("--control-dt", "control_dt")]),
+                   lambda: rep(cfg.sim, **sim))
     cfg.pid = {**cfg.pid, **{k: v for k, v in (("kp", args.kp), ("ki", args.ki),
                                                ("kd", args.kd)) if v is not None}}
     if args.voltage is not None:
         cfg.volts = args.voltage
     if args.checkpoint is not None:
         cfg.checkpoint = str(args.checkpoint)
+    if args.model is not None:
+        cfg.model_xml = str(args.model)
     if args.reference == "step" or (args.reference is None and not args.config):
+        if args.step_time is not None and not args.step_time < cfg.sim.duration_s:
+            raise UserError(f"--step-time {args.step_time:g} s is not inside the run "
+                            f"(--duration {cfg.sim.duration_s:g} s); allowed: "
+                            f"[0, {cfg.sim.duration_s:g}) s")
         cfg.reference = {"kind": "step", "initial_rad": args.step_from,
-                         "final_rad": args.step_to, "time_s": args.step_time}
+                         "final_rad": args.step_to,
+                         "time_s": 0.5 if args.step_time is None else args.step_time}
     elif args.reference == "random":
-        cfg.reference = {"kind": "random_steps", "seed": cfg.sim.seed,
-                         "low_rad": args.ref_range[0], "high_rad": args.ref_range[1],
-                         "min_hold_s": args.ref_hold[0], "max_hold_s": args.ref_hold[1]}
+        (lo, hi), (hmin, hmax) = args.ref_range, args.ref_hold
+        if not lo < hi:
+            raise UserError(f"--ref-range {lo:g} {hi:g}: LO must be below HI")
+        if not hmin <= hmax:
+            raise UserError(f"--ref-hold {hmin:g} {hmax:g}: MIN must not exceed MAX")
+        cfg.reference = {"kind": "random_steps", "seed": cfg.sim.seed, "low_rad": lo,
+                         "high_rad": hi, "min_hold_s": hmin, "max_hold_s": hmax}
     elif args.reference is not None:
+        if not (args.reference.lower().endswith(".csv") or Path(args.reference).is_file()):
+            raise UserError(f"--reference {args.reference!r}: expected step, random or a "
+                            f"FILE.csv with columns time_s,reference_rad")
         cfg.reference = {"kind": "csv", "path": args.reference}
     if args.payload_change:
-        cfg.payload_events = [parse_payload_change(x) for x in args.payload_change]
+        cfg.payload_events = list(args.payload_change)
+    check_fault_flags(args, cfg.sim.duration_s, cfg.motor.supply_voltage_v)
+    flag_faults = faults_from_args(args)
+    if flag_faults:
+        cfg.faults = cfg.faults + flag_faults
     return cfg
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     cfg = config_from_args(args)  # validates every parameter (dataclasses check themselves)
-    from controllers.experiment import make_reference, metrics_table, run_experiment, write_results
+    from controllers.experiment import (
+        check_experiment,
+        metrics_table,
+        run_experiment,
+        write_results,
+    )
 
-    make_reference(cfg.reference)  # a bad CSV fails before any work
-    out = writable_dir(args.out) if args.out else new_run_dir("runs", prefix=f"{cfg.controller}-")
+    check_experiment(cfg)  # a bad CSV, checkpoint or MJCF fails before any output
+    out = output_dir(args.out, f"{cfg.controller}-", args.overwrite)
     t0 = time.perf_counter()
     result = run_experiment(cfg)
     t_sim = time.perf_counter() - t0
@@ -157,6 +204,8 @@ def main(argv: list[str] | None = None) -> int:
     print(metrics_table(result))
     files = write_results(result, out, video=not args.no_video, fps=args.fps,
                           width=args.width, height=args.height)
+    if cfg.faults:
+        print(f"faults: {', '.join(e['kind'] for e in cfg.faults.to_list())}")
     print(f"\nwrote {len(files)} files to {out}/: " + ", ".join(f.name for f in files))
     return 0
 

@@ -1,14 +1,17 @@
+#!/usr/bin/env python
 """Train the neural controller: identification data, NARX plant model, model-reference
 controller. The logic lives in ``controllers.ann.train``; this parses arguments and reports.
 
-The shipped default checkpoint was made by:
+The shipped default checkpoint was made by (``--overwrite`` now that it exists):
 
     python scripts/train_ann.py --out controllers/ann/checkpoints/default.json
 
 Outputs: the checkpoint (``NAME.json`` + ``NAME.npz``) at ``--out`` and, in the run folder
 (``--run-dir``; default: ``--out`` when it is a folder, else a new folder under ``runs/``),
 ``dataset.npz`` + ``dataset.json``, ``losses.json``, ``losses.png`` and ``training.json``.
-Bad input exits with status 2 and a one-line message.
+An existing checkpoint, or a folder that already holds files, is refused unless
+``--overwrite``. Bad input exits with status 2 and a one-line message; Ctrl-C exits with
+status 130 and writes no checkpoint (it is written, atomically, only at the end).
 """
 
 from __future__ import annotations
@@ -18,48 +21,70 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # one line, no usage block
-        self.exit(2, f"{self.prog}: error: {message}\n")
+from armsim.cli import (  # noqa: E402
+    ArgumentParser,
+    check_output_dir,
+    number,
+    output_dir,
+    run_main,
+    writable_dir,
+)
+from armsim.errors import UserError  # noqa: E402
+
+PROG = "train_ann.py"
+
+
+def _int(low: int, high: int):
+    return number(low, high, integer=True)
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    p = _Parser(prog="train_ann.py", description=__doc__.split("\n\n")[0])
-    p.add_argument("--hidden", type=int, default=15, help="controller hidden units (15)")
+    p = ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    p.add_argument("--hidden", type=_int(1, 1000), default=15,
+                   help="controller hidden units, 1-1000 (15)")
     p.add_argument("--activation", choices=["sigmoid", "tanh"], default="sigmoid",
                    help="controller hidden activation (sigmoid, the study's equation 4)")
-    p.add_argument("--epochs", type=int, default=500, help="controller epochs (500)")
-    p.add_argument("--plant-epochs", type=int, default=None,
+    p.add_argument("--epochs", type=_int(1, 100_000), default=500,
+                   help="controller epochs, 1-100000 (500)")
+    p.add_argument("--plant-epochs", type=_int(0, 100_000), default=None,
                    help="plant one-step epochs (40); a free-run phase follows")
-    p.add_argument("--plant-rollout-epochs", type=int, default=None,
+    p.add_argument("--plant-rollout-epochs", type=_int(0, 100_000), default=None,
                    help="plant free-run (multi-step loss) epochs (20)")
-    p.add_argument("--plant-hidden", type=int, default=None, help="plant hidden units (24)")
-    p.add_argument("--episodes", type=int, default=None,
-                   help="identification episodes of 20 s (40)")
-    p.add_argument("--sequences", type=int, default=None,
+    p.add_argument("--plant-hidden", type=_int(1, 1000), default=None,
+                   help="plant hidden units (24)")
+    p.add_argument("--episodes", type=_int(2, 10_000), default=None,
+                   help="identification episodes of 20 s, 2-10000 (40)")
+    p.add_argument("--sequences", type=_int(1, 100_000), default=None,
                    help="controller training reference sequences of 6 s (256)")
-    p.add_argument("--batch-size", type=int, default=None, help="sequences per step (256)")
-    p.add_argument("--payload-range", nargs=2, type=float, metavar=("LO", "HI"),
-                   default=(0.0, 1.0), help="payload range in kg (0 1)")
-    p.add_argument("--seed", type=int, default=0, help="seed for numpy and torch (0)")
+    p.add_argument("--batch-size", type=_int(1, 100_000), default=None,
+                   help="sequences per step (256)")
+    p.add_argument("--payload-range", nargs=2, type=number(0, 100), metavar=("LO", "HI"),
+                   default=(0.0, 1.0), help="payload range in kg, 0 <= LO <= HI <= 100 (0 1)")
+    p.add_argument("--seed", type=_int(0, 2**32 - 1), default=0,
+                   help="seed for numpy and torch (0)")
     p.add_argument("--out", type=Path, default=None,
                    help="checkpoint NAME.json or a folder (default: a new folder in runs/)")
     p.add_argument("--run-dir", type=Path, default=None,
                    help="folder for dataset, losses and plots (see above)")
-    p.add_argument("--threads", "--jobs", type=int, default=1, dest="threads",
-                   help="torch threads (1 is fastest for these tiny networks)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="allow replacing an existing checkpoint or a folder's files")
+    p.add_argument("--threads", "--jobs", type=_int(1, 256), default=1, dest="threads",
+                   help="torch threads, 1-256 (1 is fastest for these tiny networks)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     return p.parse_args(argv)
 
 
 def build_config(args: argparse.Namespace):
-    """TrainConfig from the arguments (raises ValueError on bad values)."""
+    """TrainConfig from the arguments (raises UserError on bad values)."""
     from controllers.ann.data import ExcitationConfig
     from controllers.ann.plant import PlantConfig
     from controllers.ann.train import TrainConfig
 
     lo, hi = args.payload_range
+    if not lo <= hi:
+        raise UserError(f"--payload-range {lo:g} {hi:g}: LO must not exceed HI")
     exc_kw = {"payload_range_kg": (lo, hi), "seed": args.seed}
     if args.episodes is not None:
         exc_kw["n_episodes"] = args.episodes
@@ -73,48 +98,56 @@ def build_config(args: argparse.Namespace):
         kw["n_sequences"] = args.sequences
     if args.batch_size is not None:
         kw["batch_size"] = args.batch_size
-    if args.threads < 1:
-        raise ValueError(f"--threads must be >= 1, got {args.threads}")
-    return TrainConfig(hidden=args.hidden, activation=args.activation, epochs=args.epochs,
-                       payload_range_kg=(lo, hi), seed=args.seed,
-                       excitation=ExcitationConfig(**exc_kw),
-                       plant=replace(PlantConfig(), **plant_kw), **kw)
+    try:
+        return TrainConfig(hidden=args.hidden, activation=args.activation, epochs=args.epochs,
+                           payload_range_kg=(lo, hi), seed=args.seed,
+                           excitation=ExcitationConfig(**exc_kw),
+                           plant=replace(PlantConfig(), **plant_kw), **kw)
+    except ValueError as exc:  # the configs' own checks (ValueError or ParamError)
+        raise UserError(str(exc)) from None
 
 
-def output_paths(out: Path | None, run_dir: Path | None) -> tuple[Path, Path]:
-    """(checkpoint, run folder) following the rules in the module docstring."""
-    from armsim.results import new_run_dir
+def output_paths(out: Path | None, run_dir: Path | None, overwrite: bool = False
+                 ) -> tuple[Path, Path]:
+    """(checkpoint, run folder) following the rules in the module docstring; creates the
+    folders. An existing checkpoint or a folder holding files needs ``overwrite``."""
+    from controllers.ann.checkpoint import checkpoint_paths
 
-    if out is not None and out.suffix not in (".json", ".npz"):
+    ckpt = None
+    if out is not None and out.suffix in (".json", ".npz"):
+        ckpt = out
+        existing = [p for p in checkpoint_paths(out) if p.exists()]
+        if existing and not overwrite:
+            raise UserError(f"checkpoint {existing[0]} already exists; pass --overwrite to "
+                            f"replace it, or choose another --out")
+        writable_dir(out.parent)
+    elif out is not None:
         run_dir = run_dir or out
-        out = out / "controller.json"
-    if run_dir is None:
-        run_dir = new_run_dir("runs", prefix="ann-")
-    return (out or run_dir / "controller.json"), run_dir
+        if run_dir.resolve() != out.resolve():
+            if run_dir is not None:
+                check_output_dir(run_dir, overwrite)  # both checked before either is made
+            output_dir(out, "ann-", overwrite)
+        ckpt = out / "controller.json"
+    run_dir = output_dir(run_dir, "ann-", overwrite)
+    return (ckpt or run_dir / "controller.json"), run_dir
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    try:
-        cfg = build_config(args)
-    except ValueError as exc:
-        print(f"train_ann.py: error: {exc}", file=sys.stderr)
-        return 2
+    cfg = build_config(args)
     import torch
 
     from controllers.ann.train import run_training
 
     torch.set_num_threads(args.threads)
+    checkpoint, run_dir = output_paths(args.out, args.run_dir, args.overwrite)
     try:
-        checkpoint, run_dir = output_paths(args.out, args.run_dir)
-        run_dir.mkdir(parents=True, exist_ok=True)
-        checkpoint.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        print(f"train_ann.py: error: cannot create the output folder: {exc}", file=sys.stderr)
-        return 2
-    run_training(cfg, checkpoint, run_dir, progress=not args.quiet)
+        run_training(cfg, checkpoint, run_dir, progress=not args.quiet)
+    except KeyboardInterrupt:
+        raise KeyboardInterrupt(f"interrupted; no checkpoint written (finished files in "
+                                f"{run_dir}/ are complete)") from None
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    run_main(main, PROG)

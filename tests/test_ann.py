@@ -356,8 +356,7 @@ def test_checkpoint_error_is_a_value_error():
 def test_cli_bad_input_exits_2_with_one_line(argv, word, capsys, tmp_path):
     mod = _train_script()
     with pytest.raises(SystemExit) as e:
-        rc = mod.main([*argv, "--out", str(tmp_path / "x")])
-        raise SystemExit(rc)
+        mod.run_main(mod.main, mod.PROG, [*argv, "--out", str(tmp_path / "x")])
     assert e.value.code == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and word in err and "Traceback" not in err
