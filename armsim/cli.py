@@ -149,14 +149,29 @@ def add_fault_args(p: argparse.ArgumentParser, payload: bool = True,
                        metavar="T:KG", help="the payload becomes KG kg at T s, e.g. 3:1.5")
 
 
-def faults_from_args(args: argparse.Namespace):
-    """The ``armsim.faults.Faults`` of the flags of :func:`add_fault_args` (payload changes
-    included when the parser has ``--payload-change``)."""
+def faults_from_args(args: argparse.Namespace, payload: bool = True):
+    """The ``armsim.faults.Faults`` of the flags of :func:`add_fault_args` (with ``payload``,
+    the ``--payload-change`` flags too, where the parser has them)."""
     from armsim.faults import Faults, PayloadChange
 
     events = [f for flag in FAULT_FLAGS for f in getattr(args, flag[2:].replace("-", "_")) or ()]
-    events += [PayloadChange(t, kg) for t, kg in getattr(args, "payload_change", None) or ()]
+    if payload:
+        events += [PayloadChange(t, kg) for t, kg in getattr(args, "payload_change", None) or ()]
     return Faults(tuple(events))
+
+
+def args_for_manifest(args: argparse.Namespace) -> dict:
+    """``vars(args)`` with faults as dicts and paths as strings (JSON-ready)."""
+    from dataclasses import asdict, is_dataclass
+
+    def plain(v):
+        if is_dataclass(v):
+            return {"kind": getattr(v, "kind", type(v).__name__), **asdict(v)}
+        if isinstance(v, list | tuple):
+            return [plain(x) for x in v]
+        return str(v) if isinstance(v, Path) else v
+
+    return {k: plain(v) for k, v in vars(args).items()}
 
 
 def check_fault_flags(args: argparse.Namespace, duration_s: float, supply_v: float,

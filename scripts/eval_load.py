@@ -25,6 +25,7 @@ from armsim.cli import (  # noqa: E402
     ArgumentParser,
     add_fault_args,
     add_output_args,
+    args_for_manifest,
     check_fault_flags,
     faults_from_args,
     number,
@@ -124,7 +125,7 @@ def main(argv=None) -> int:
         files.append(out / "payload_change_side_by_side.mp4")
         side_by_side_video(change, files[-1], args.fps, args.width, args.height)
     files.append(out / "manifest.json")
-    atomic_write_json(files[-1], manifest({"args": vars(args), "base": base.to_dict(),
+    atomic_write_json(files[-1], manifest({"args": args_for_manifest(args), "base": base.to_dict(),
                                            "events": events}))
     print(f"wrote {len(files)} files to {out}/")
     return 0

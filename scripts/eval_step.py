@@ -23,6 +23,7 @@ from armsim.cli import (  # noqa: E402
     ArgumentParser,
     add_fault_args,
     add_output_args,
+    args_for_manifest,
     check_fault_flags,
     faults_from_args,
     number,
@@ -93,7 +94,7 @@ def main(argv=None) -> int:
                            args.height)
     files.append(out / "manifest.json")
     atomic_write_json(files[-1], manifest(
-        {"args": vars(args), "base": base.to_dict(), "references": refs},
+        {"args": args_for_manifest(args), "base": base.to_dict(), "references": refs},
         controllers={c: r.controller.describe() for c, r in results["step"].items()}))
     print(f"wrote {len(files)} files to {out}/")
     return 0

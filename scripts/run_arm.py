@@ -178,7 +178,7 @@ def config_from_args(args):
     if args.payload_change:
         cfg.payload_events = list(args.payload_change)
     check_fault_flags(args, cfg.sim.duration_s, cfg.motor.supply_voltage_v)
-    flag_faults = faults_from_args(args)
+    flag_faults = faults_from_args(args, payload=False)  # --payload-change: payload_events
     if flag_faults:
         cfg.faults = cfg.faults + flag_faults
     return cfg

@@ -1,0 +1,139 @@
+"""Scripts end to end under faults: the fault-scenario evaluation, Ctrl-C during training,
+results folders that are never silently overwritten, an MJCF given on the command line."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from armsim.cli import run_main
+from armsim.sim import MODEL_DIR
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def script(name: str):
+    spec = importlib.util.spec_from_file_location(f"_rel_{name}", ROOT / "scripts" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def call(name: str, argv: list[str]) -> int:
+    mod = script(name)
+    with pytest.raises(SystemExit) as exc:
+        run_main(mod.main, mod.PROG, [str(a) for a in argv])
+    return exc.value.code
+
+
+def test_eval_faults_default_scenarios_short_run(tmp_path, capsys):
+    out = tmp_path / "faults"
+    assert call("eval_faults", ["--duration", "2.5", "--step-time", "0.2", "--out", out]) == 0
+    rows = json.loads((out / "fault_response.json").read_text())
+    scenarios = {r["scenario"] for r in rows}
+    assert scenarios == {"none", "sensor_noise", "encoder_dropout", "supply_sag",
+                         "torque_impulse", "payload_change"}
+    assert {r["controller"] for r in rows} == {"pid", "ann"}
+    for r in rows:
+        assert set(r) >= {"peak_deviation_rad", "recovery_time_s", "steady_state_error_rad",
+                          "rides_through", "fault_start_s"}
+        if r["scenario"] == "none":
+            assert r["peak_deviation_rad"] == 0.0 and r["recovery_time_s"] == 0.0
+        else:
+            assert r["peak_deviation_rad"] > 0.0
+    for name in ("fault_response.md", "fault_response.csv", "fault_response.png",
+                 "manifest.json"):
+        assert (out / name).is_file(), name
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["config"]["scenarios"]["supply_sag"][0]["kind"] == "supply_sag"
+    assert "| encoder_dropout | pid |" in capsys.readouterr().out
+
+
+def test_eval_faults_one_scenario_per_flag(tmp_path):
+    out = tmp_path / "f"
+    assert call("eval_faults", ["--controllers", "pid", "--duration", "1.5", "--step-time",
+                                "0.2", "--torque-impulse", "0.8:0.05:3", "--torque-impulse",
+                                "1.0:0.05:-3", "--supply-sag", "0.2:0.5:1", "--out", out]) == 0
+    rows = json.loads((out / "fault_response.json").read_text())
+    assert [r["scenario"] for r in rows] == ["none", "supply_sag_1", "torque_impulse_2",
+                                             "torque_impulse_3"]  # in the flags' group order
+
+
+def test_eval_step_with_a_fault_and_existing_output_rules(tmp_path):
+    out = tmp_path / "s"
+    argv = ["--controllers", "pid", "--step-duration", "1", "--random-duration", "1",
+            "--no-video", "--torque-impulse", "0.6:0.05:2", "--out", out]
+    assert call("eval_step", argv) == 0
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["config"]["base"]["faults"][0]["kind"] == "torque_impulse"
+    assert call("eval_step", argv) == 2  # holds files now
+    assert call("eval_step", [*argv, "--overwrite"]) == 0
+
+
+def test_run_arm_refuses_a_full_folder_but_allows_an_empty_one(tmp_path):
+    base = ["--controller", "voltage", "--voltage", "2", "--duration", "0.2", "--no-video"]
+    assert call("run_arm", [*base, "--out", tmp_path]) == 0  # exists, empty: allowed
+    before = (tmp_path / "trajectory.csv").read_bytes()
+    assert call("run_arm", [*base, "--voltage", "4", "--out", tmp_path]) == 2
+    assert (tmp_path / "trajectory.csv").read_bytes() == before
+    assert call("run_arm", [*base, "--voltage", "4", "--out", tmp_path, "--overwrite"]) == 0
+    assert (tmp_path / "trajectory.csv").read_bytes() != before
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_run_arm_with_faults_and_a_copied_mjcf(tmp_path):
+    mj = tmp_path / "model"
+    mj.mkdir()
+    for f in ("scene.xml", "arm.xml"):
+        shutil.copy(MODEL_DIR / f, mj / f)
+    out = tmp_path / "o"
+    assert call("run_arm", ["--duration", "1", "--no-video", "--model", mj / "scene.xml",
+                            "--supply-sag", "0.5:0.2:1", "--encoder-dropout", "0.6:0.1",
+                            "--noise-burst", "0.1:0.2:0.01", "--torque-impulse", "0.8:0.02:1",
+                            "--payload-change", "0.9:1", "--out", out]) == 0
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["config"]["model_xml"] == str(mj / "scene.xml")
+    assert [f["kind"] for f in man["config"]["faults"]] == [
+        "sensor_noise", "encoder_dropout", "supply_sag", "torque_impulse"]
+
+
+def test_run_arm_divergence_exits_1_with_one_line(tmp_path, capsys):
+    code = call("run_arm", ["--duration", "1", "--no-video", "--torque-impulse", "0.5:0.2:900",
+                            "--out", tmp_path / "d"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1 and len(err) == 1
+    assert "simulation diverged at t = 0.5" in err[0] and "Traceback" not in err[0]
+
+
+@pytest.mark.slow
+def test_train_ann_sigint_exits_130_and_writes_no_checkpoint(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, str(ROOT / "scripts" / "train_ann.py"), "--episodes", "2",
+         "--plant-epochs", "100000", "--quiet", "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
+    deadline = time.monotonic() + 120
+    while not (out / "dataset.json").exists():  # data written: now training the plant model
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    time.sleep(0.3)
+    os.kill(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert "interrupted; no checkpoint written" in lines[0]
+    assert not (out / "controller.json").exists() and not (out / "controller.npz").exists()
+    assert not list(out.glob(".*.tmp"))
+    json.loads((out / "dataset.json").read_text())  # what was written is complete
