@@ -209,6 +209,10 @@ class BatchSim:
                 payload = next_event[1]
                 next_event = events.pop(0) if events else None
             th, w = qpos.copy(), qvel.copy()
+            if d.time < (k - 0.5) * dt:  # mj_step found NaN/inf/huge values and reset
+                self.set_payloads(self.initial_payloads)
+                raise DivergenceError(f"simulation diverged at t = {(k - 1) * dt:.4f} s: MuJoCo "
+                                      f"found NaN, inf or huge values in the state and reset it")
             if not np.all(np.abs(w) < wmax) or not np.all(np.isfinite(th)):
                 bad = np.nonzero(~(np.abs(w) < wmax) | ~np.isfinite(th))[0]
                 self.set_payloads(self.initial_payloads)
@@ -221,6 +225,12 @@ class BatchSim:
                 if res:
                     y = np.floor(y / res + 0.5) * res
                 v_cmd = np.asarray(controller.compute(k * dt, ref[k], y), dtype=float)
+                if not np.all(np.isfinite(v_cmd)):
+                    bad = np.nonzero(~np.isfinite(v_cmd))[0]
+                    self.set_payloads(self.initial_payloads)
+                    raise DivergenceError(
+                        f"controller returned a non-finite voltage at t = {k * dt:.4f} s in "
+                        f"arm(s) {', '.join(map(str, bad[:10]))} ({v_cmd[bad[0]]!r} V)")
             # the motor: DCMotor.step, elementwise
             v = np.minimum(np.maximum(v_cmd, -vmax), vmax)
             emf = ke_n * w

@@ -245,9 +245,6 @@ class _BatchReturns(BatchPID):
         return u
 
 
-@pytest.mark.xfail(reason="armsim/batch.py does not yet check the controller's volts: a NaN "
-                          "becomes a NaN current, and MuJoCo silently zeroes every arm's ctrl "
-                          "(see the reliability report)", strict=False)
 def test_batch_nan_voltage_is_caught(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # MuJoCo writes MUJOCO_LOG.TXT into the working folder
     batch = BatchSim([0.5, 0.5], config=SimConfig(duration_s=0.5))
@@ -255,9 +252,7 @@ def test_batch_nan_voltage_is_caught(tmp_path, monkeypatch):
         batch.run(_BatchReturns(math.nan), np.full((500, 2), 0.3))
 
 
-def test_batch_inf_voltage_saturates_at_the_supply():
-    """Today's batched behaviour for inf: the vectorised clip holds it at +-supply (the
-    single-arm loop refuses it instead)."""
+def test_batch_inf_voltage_is_refused_like_a_single_run():
     batch = BatchSim([0.5, 0.5], config=SimConfig(duration_s=0.5))
-    bt = batch.run(_BatchReturns(math.inf), np.full((500, 2), 0.3))
-    assert np.all(np.isfinite(bt.current_a)) and np.max(np.abs(bt.voltage_v)) <= 24.0
+    with pytest.raises(DivergenceError, match=r"non-finite voltage .* arm\(s\) 1"):
+        batch.run(_BatchReturns(math.inf), np.full((500, 2), 0.3))
