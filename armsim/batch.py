@@ -22,7 +22,6 @@ from armsim.params import ArmParams, MotorParams, ParamError, SensorParams, SimC
 from armsim.sim import (
     ACTUATOR,
     DEFAULT_XML,
-    GHOST,
     JOINT,
     PAYLOAD,
     PAYLOAD_GEOM,
@@ -56,10 +55,9 @@ def build_batch_model(n_arms: int, arm: ArmParams, motor: MotorParams, physics_d
     for k in range(1, n_arms):
         child = source.copy()
         frame = spec.worldbody.add_frame(pos=[spacing_m * k, 0.0, 0.0])
-        for body in ("base", GHOST):
-            frame.attach_body(child.body(body), prefix(k), "")
+        frame.attach_body(child.body("base"), prefix(k), "")  # no ghost: batches never render
     for k in range(n_arms):
-        apply_params(spec, arm, motor, physics_dt_s, prefix(k))
+        apply_params(spec, arm, motor, physics_dt_s, prefix(k), ghost=k == 0)
     model = spec.compile()
     # The arms never interact, so every arm is its own constraint island; building and solving
     # hundreds of one-row islands costs about twice one Newton solve over all the friction
@@ -197,6 +195,7 @@ class BatchSim:
         cols = {c: np.empty((n_steps, n)) for c in ("angle_rad", "velocity_rad_s", "voltage_v",
                                                      "current_a", "torque_nm", "payload_kg")}
         qpos, qvel, ctrl = d.qpos[:n], d.qvel[:n], d.ctrl[:n]
+        angle, speed = cols["angle_rad"], cols["velocity_rad_s"]
         current = np.zeros(n)
         payload = self.payloads_kg.copy()
         v_cmd = np.zeros(n)
@@ -208,12 +207,14 @@ class BatchSim:
                 self.set_payloads(next_event[1])
                 payload = next_event[1]
                 next_event = events.pop(0) if events else None
-            th, w = qpos.copy(), qvel.copy()
+            th, w = angle[k], speed[k]  # record the state in place, then use the rows
+            th[:] = qpos
+            w[:] = qvel
             if d.time < (k - 0.5) * dt:  # mj_step found NaN/inf/huge values and reset
                 self.set_payloads(self.initial_payloads)
                 raise DivergenceError(f"simulation diverged at t = {(k - 1) * dt:.4f} s: MuJoCo "
                                       f"found NaN, inf or huge values in the state and reset it")
-            if not np.all(np.abs(w) < wmax) or not np.all(np.isfinite(th)):
+            if not (np.abs(w).max() < wmax and np.abs(th).max() < math.inf):  # NaN fails too
                 bad = np.nonzero(~(np.abs(w) < wmax) | ~np.isfinite(th))[0]
                 self.set_payloads(self.initial_payloads)
                 raise DivergenceError(
@@ -237,14 +238,12 @@ class BatchSim:
             i_ss = (v - emf) / r_ohm
             i1 = i_ss + (current - i_ss) * decay
             i_mean = i_ss + (current - i_ss) * mean_gain
-            hit = (i1 > ilim) | (i1 < -ilim) | (i_mean > ilim) | (i_mean < -ilim)
-            if hit.any():
+            if np.abs(i1).max() > ilim or np.abs(i_mean).max() > ilim:
+                hit = (np.abs(i1) > ilim) | (np.abs(i_mean) > ilim)
                 i1 = np.where(hit, np.where(i1 > 0, ilim, -ilim), i1)
                 i_mean = np.where(hit, np.minimum(np.maximum(i_mean, -ilim), ilim), i_mean)
                 v = np.where(hit, np.minimum(np.maximum(r_ohm * i1 + emf, -vmax), vmax), v)
             torque = kt * i_mean
-            cols["angle_rad"][k] = th
-            cols["velocity_rad_s"][k] = w
             cols["voltage_v"][k] = v
             cols["current_a"][k] = current
             cols["torque_nm"][k] = torque

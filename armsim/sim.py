@@ -105,7 +105,7 @@ def load_spec(xml_path: Path | str = DEFAULT_XML) -> mujoco.MjSpec:
 
 
 def apply_params(spec: mujoco.MjSpec, arm: ArmParams, motor: MotorParams,
-                 physics_dt_s: float, prefix: str = "") -> None:
+                 physics_dt_s: float, prefix: str = "", ghost: bool = True) -> None:
     """Write every physical number of the parameters into the spec (names with ``prefix``)."""
     length = arm.link_length_m
     link = spec.body(prefix + LINK)
@@ -118,7 +118,7 @@ def apply_params(spec: mujoco.MjSpec, arm: ArmParams, motor: MotorParams,
     payload.mass = arm.payload_kg
     payload.inertia = [arm.payload_inertia_kg_m2()] * 3
     spec.geom(prefix + PAYLOAD_GEOM).size = [arm.payload_radius_m, 0, 0]
-    for g in (LINK_GEOM, GHOST_GEOM):
+    for g in (LINK_GEOM, GHOST_GEOM) if ghost else (LINK_GEOM,):
         spec.geom(prefix + g).fromto = [0, 0, 0, 0, 0, -length]
     joint = spec.joint(prefix + JOINT)
     joint.armature = motor.reflected_inertia_kg_m2
