@@ -54,31 +54,39 @@ def differences(step_rows, grid_rows, change_rows, sweep_summary, train_range) -
                    f"{_fmt(step['pid']['Overshoot'])} %.")
     if grid_rows and train_range:
         lo, hi = train_range
-        outside = [r for r in grid_rows if r["controller"] == "ann" and r["payload_kg"] > hi]
-        inside = [r for r in grid_rows if r["controller"] == "ann" and lo <= r["payload_kg"] <= hi]
+        ann = [r for r in grid_rows if r["controller"] == "ann"]
         pid = {r["payload_kg"]: r for r in grid_rows if r["controller"] == "pid"}
-        if outside and inside:
-            w_in = max(r["SteadyStateError"] for r in inside)
-            w_out = max(r["SteadyStateError"] for r in outside)
+        inside = [r for r in ann if lo <= r["payload_kg"] <= hi]
+        outside = [r for r in ann if r["payload_kg"] > hi]
+        if inside and outside:
+            rm_in = [r["ReferenceModelMSE"] for r in inside]
+            best = min(inside, key=lambda r: r["ReferenceModelMSE"])
             top = max(outside, key=lambda r: r["payload_kg"])
-            out.append(f"Beyond its training payloads ({lo:g}-{hi:g} kg) the ANN degrades: its "
-                       f"worst steady-state error grows from {_fmt(w_in)} rad inside the range "
-                       f"to {_fmt(w_out)} rad outside; at {top['payload_kg']:g} kg its "
-                       f"ReferenceModelMSE is {_fmt(top['ReferenceModelMSE'])} rad^2 against "
-                       f"the PID's {_fmt(pid.get(top['payload_kg'], {}).get('ReferenceModelMSE'))}"
-                       f". The PID, tuned once, hardly changes over the grid: the geared "
-                       f"motor's stiffness dwarfs gravity.")
+            sse = sorted(ann, key=lambda r: r["SteadyStateError"])
+            out.append(
+                f"Over the payload grid the ANN's ReferenceModelMSE is {_fmt(min(rm_in))}-"
+                f"{_fmt(max(rm_in))} rad^2 inside its training payloads ({lo:g}-{hi:g} kg; "
+                f"best at {best['payload_kg']:g} kg) and rises to "
+                f"{_fmt(top['ReferenceModelMSE'])} rad^2 at {top['payload_kg']:g} kg, where the "
+                f"PID has {_fmt(pid.get(top['payload_kg'], {}).get('ReferenceModelMSE'))}. "
+                f"Its steady-state error depends on the payload, from "
+                f"{_fmt(sse[0]['SteadyStateError'])} rad at {sse[0]['payload_kg']:g} kg to "
+                f"{_fmt(sse[-1]['SteadyStateError'])} rad at {sse[-1]['payload_kg']:g} kg: it "
+                f"has learned one gravity compensation. The PID, tuned once, hardly changes "
+                f"over the grid: its integrator absorbs gravity, and with a motor this strong the "
+                f"loop's slow poles are set by the gains (11 s^2 + 25 s + 17), not the inertia.")
     if change_rows:
-        by = {}
+        by: dict[str, list] = {}
         for r in change_rows:
             by.setdefault(r["controller"], []).append(r)
         parts = []
         for c, rows in by.items():
-            parts.append(f"{c}: peak deviation "
-                         + ", ".join(_fmt(r["peak_deviation_rad"]) for r in rows)
-                         + " rad, steady-state error after "
-                         + ", ".join(_fmt(r["steady_state_error_rad"]) for r in rows) + " rad")
-        out.append("Payload picked up and dropped (in that order): " + "; ".join(parts) + ".")
+            parts.append(f"{c} " + "; ".join(
+                (f"picks up {r['payload_to_kg']:g} kg" if r["payload_to_kg"] > 0 else "drops it")
+                + f": peak deviation {_fmt(r['peak_deviation_rad'])} rad, "
+                f"then {_fmt(r['steady_state_error_rad'])} rad off" for r in rows))
+        out.append("Payload picked up and dropped while holding an angle: " + "; ".join(parts)
+                   + ".")
     if sweep_summary:
         t = sweep_summary.get("trend_holds", {})
 
@@ -86,7 +94,8 @@ def differences(step_rows, grid_rows, change_rows, sweep_summary, train_range) -
             if not t.get(key):
                 return "does not hold"
             ratio = t.get(key + "_ratio_smallest_to_largest")
-            size = f" (largest over smallest network: x{ratio:.2f})" if ratio else ""
+            size = (f" (MSE of the largest over the smallest network: x{ratio:.2f})" if ratio
+                    else "")
             if t.get(key + "_beyond_spread"):
                 return "holds" + size
             return ("holds in the mean" + size + " but each step is smaller than the spread "
