@@ -1,10 +1,10 @@
 """Many arms in ONE MuJoCo model, stepped by one ``mj_step``, with the motor vectorised.
 
-Arm k of a batch is the single-arm model of ``armsim.sim`` (without its visual ghost) under the prefix
-``a{k}_`` (arm 0 keeps the plain names), each with its own payload, motor current, reference,
-sensor noise seed and controller state. The arms share the arm and motor parameters except
-the payload. The per-step arithmetic is the scalar loop's, done elementwise in numpy, so arm k
-reproduces a single-arm run with the same settings (tests/test_batch.py).
+Arm k of a batch is the single-arm model of ``armsim.sim`` (without its visual ghost) under
+the prefix ``a{k}_`` (arm 0 keeps the plain names), each with its own payload, motor current,
+reference, sensor noise seed and controller state. The arms share the arm and motor
+parameters except the payload. The per-step arithmetic is the scalar loop's, done elementwise
+in numpy, so arm k reproduces a single-arm run with the same settings (tests/test_batch.py).
 """
 
 from __future__ import annotations

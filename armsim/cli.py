@@ -209,3 +209,11 @@ def add_output_args(p: argparse.ArgumentParser, video: bool = True) -> None:
                        help="video width, px (640)")
         g.add_argument("--height", type=number(16, 1080, integer=True), default=480,
                        help="video height, px (480)")
+
+
+def add_comparison_args(p: argparse.ArgumentParser) -> None:
+    """The flags every controller-comparison script shares."""
+    p.add_argument("--controllers", nargs="+", choices=["pid", "ann"], default=["pid", "ann"],
+                   help="controllers to compare, in this order (default: pid ann)")
+    p.add_argument("--config", type=Path, help="JSON experiment config (see run_arm.py --help)")
+    p.add_argument("--checkpoint", type=Path, help="ANN checkpoint (default: the shipped one)")

@@ -359,3 +359,13 @@ def write_results(result: Result, out: Path, video: bool = True, fps: float = 30
 
 def metrics_table(result: Result) -> str:
     return format_table({result.controller.name: result.metrics})
+
+
+def base_config(config_path: Path | None = None, checkpoint: Path | None = None
+                ) -> ExperimentConfig:
+    """The starting configuration of a comparison script: the file's, or the defaults, with
+    the ANN checkpoint set when given."""
+    cfg = ExperimentConfig.from_file(config_path) if config_path else ExperimentConfig()
+    if checkpoint:
+        cfg.checkpoint = str(checkpoint)
+    return cfg

@@ -23,6 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from armsim.cli import (  # noqa: E402
     ArgumentParser,
+    add_comparison_args,
     add_fault_args,
     add_output_args,
     args_for_manifest,
@@ -38,9 +39,7 @@ PROG = "eval_faults.py"
 
 def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
-    p.add_argument("--controllers", nargs="+", choices=["pid", "ann"], default=["pid", "ann"])
-    p.add_argument("--config", type=Path, help="JSON experiment config (see run_arm.py --help)")
-    p.add_argument("--checkpoint", type=Path, help="ANN checkpoint (default: the shipped one)")
+    add_comparison_args(p)
     p.add_argument("--payload", type=number(0, 100), default=0.5, metavar="KG",
                    help="tip payload, kg (0.5)")
     p.add_argument("--step-to", type=number(-math.pi, math.pi), default=0.5, metavar="RAD",
@@ -62,7 +61,7 @@ def main(argv=None) -> int:
     from armsim.errors import UserError
     from armsim.faults import Faults
     from armsim.results import atomic_write_json, manifest, write_table
-    from controllers.experiment import ExperimentConfig, check_experiment
+    from controllers.experiment import base_config, check_experiment
     from controllers.faults_eval import (
         BASELINE,
         default_scenarios,
@@ -75,13 +74,11 @@ def main(argv=None) -> int:
     if not args.step_time < args.duration:
         raise UserError(f"--step-time {args.step_time:g} s must be inside the run "
                         f"(--duration {args.duration:g} s)")
-    base = ExperimentConfig.from_file(args.config) if args.config else ExperimentConfig()
+    base = base_config(args.config, args.checkpoint)
     base.arm = dataclasses.replace(base.arm, payload_kg=args.payload)
     base.sim = dataclasses.replace(base.sim, duration_s=args.duration, initial_angle_rad=0.0)
     base.reference = {"kind": "step", "initial_rad": 0.0, "final_rad": args.step_to,
                       "time_s": args.step_time}
-    if args.checkpoint:
-        base.checkpoint = str(args.checkpoint)
     check_fault_flags(args, args.duration, base.motor.supply_voltage_v)
     chosen = faults_from_args(args)
     scenarios = ({scenario_name(Faults((e,))): Faults((e,)) for e in chosen.events} if chosen

@@ -23,6 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from armsim.cli import (  # noqa: E402
     ArgumentParser,
+    add_comparison_args,
     add_fault_args,
     add_output_args,
     args_for_manifest,
@@ -38,9 +39,7 @@ PROG = "eval_load.py"
 
 def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
-    p.add_argument("--controllers", nargs="+", choices=["pid", "ann"], default=["pid", "ann"])
-    p.add_argument("--config", type=Path, help="JSON experiment config (see run_arm.py --help)")
-    p.add_argument("--checkpoint", type=Path, help="ANN checkpoint (default: the shipped one)")
+    add_comparison_args(p)
     p.add_argument("--payloads", type=number(0, 100), nargs="+", metavar="KG",
                    default=[0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0],
                    help="payload grid, kg (default 0 to 2 in 0.25 steps)")
@@ -73,15 +72,13 @@ def main(argv=None) -> int:
         side_by_side_video,
         with_controller,
     )
-    from controllers.experiment import ExperimentConfig, check_experiment, run_experiment
+    from controllers.experiment import base_config, check_experiment, run_experiment
 
     (t_pick, kg_pick), t_drop = args.pick_up, args.drop_at
     if not (0 < t_pick < t_drop < args.change_duration):
         raise UserError(f"need 0 < pick-up time ({t_pick}) < --drop-at ({t_drop}) < "
                         f"--change-duration ({args.change_duration})")
-    base = ExperimentConfig.from_file(args.config) if args.config else ExperimentConfig()
-    if args.checkpoint:
-        base.checkpoint = str(args.checkpoint)
+    base = base_config(args.config, args.checkpoint)
     base.reference = {**STEP_REFERENCE, "final_rad": args.step_to}
     base.sim = dataclasses.replace(base.sim, duration_s=args.grid_duration)
     check_fault_flags(args, min(args.grid_duration, args.change_duration),

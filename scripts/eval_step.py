@@ -21,6 +21,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from armsim.cli import (  # noqa: E402
     ArgumentParser,
+    add_comparison_args,
     add_fault_args,
     add_output_args,
     args_for_manifest,
@@ -36,10 +37,8 @@ PROG = "eval_step.py"
 
 def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
-    p.add_argument("--controllers", nargs="+", choices=["pid", "ann"], default=["pid", "ann"])
-    p.add_argument("--config", type=Path, help="JSON experiment config (see run_arm.py --help)")
+    add_comparison_args(p)
     p.add_argument("--payload", type=number(0, 100), default=0.5, metavar="KG")
-    p.add_argument("--checkpoint", type=Path, help="ANN checkpoint (default: the shipped one)")
     p.add_argument("--step-to", type=number(-3.14, 3.14), default=0.5, metavar="RAD")
     p.add_argument("--step-duration", type=number(1, 3600), default=8.0, metavar="S")
     p.add_argument("--random-duration", type=number(1, 3600), default=30.0, metavar="S")
@@ -64,12 +63,10 @@ def main(argv=None) -> int:
         side_by_side_video,
         with_controller,
     )
-    from controllers.experiment import ExperimentConfig, check_experiment
+    from controllers.experiment import base_config, check_experiment
 
-    base = ExperimentConfig.from_file(args.config) if args.config else ExperimentConfig()
+    base = base_config(args.config, args.checkpoint)
     base.arm = dataclasses.replace(base.arm, payload_kg=args.payload)
-    if args.checkpoint:
-        base.checkpoint = str(args.checkpoint)
     check_fault_flags(args, min(args.step_duration, args.random_duration),
                       base.motor.supply_voltage_v, run="--step-duration/--random-duration")
     base.faults = base.faults + faults_from_args(args)
