@@ -42,10 +42,10 @@ class BatchPID:
         inc = self.ki * e * self.dt_s
         u = self.kp * e + self._integral + inc + self._d
         vmax = self.voltage_limit_v
-        high, low = u > vmax, u < -vmax
-        grow = ~(high | low) | (high & (inc < 0)) | (low & (inc > 0))
-        self._integral = np.where(grow, self._integral + inc, self._integral)
-        return np.where(high, vmax, np.where(low, -vmax, u))
+        # conditional integration, as PID.compute: no growth deeper into a saturation
+        blocked = (np.abs(u) > vmax) & (inc * u > 0)
+        self._integral = self._integral + np.where(blocked, 0.0, inc)
+        return np.minimum(np.maximum(u, -vmax), vmax)
 
 
 class Stacked:
