@@ -23,6 +23,7 @@ from armsim.sim import (
     ACTUATOR,
     DEFAULT_XML,
     JOINT,
+    LINK,
     PAYLOAD,
     PAYLOAD_GEOM,
     PAYLOAD_RGBA,
@@ -49,15 +50,21 @@ def prefix(k: int) -> str:
 def build_batch_model(n_arms: int, arm: ArmParams, motor: MotorParams, physics_dt_s: float,
                       xml_path: Path | str = DEFAULT_XML, spacing_m: float = 0.8
                       ) -> mujoco.MjModel:
-    """The scene with ``n_arms`` copies of the arm, ``spacing_m`` apart along x."""
+    """The scene with ``n_arms`` copies of the arm, ``spacing_m`` apart along x.
+
+    Arm 0 is the scene's own arm. Arms 1.. are its physics only: the link and payload bodies
+    with their inertials, joint and actuator, and no geoms or static bodies (all visual here),
+    which halves the kinematics MuJoCo computes per arm. Batches are never rendered.
+    """
     spec = load_spec(xml_path)
-    source = load_spec(xml_path)
+    apply_params(spec, arm, motor, physics_dt_s)
+    physics = spec.copy()
+    for geom in list(physics.body(LINK).find_all(mujoco.mjtObj.mjOBJ_GEOM)):
+        physics.delete(geom)
+    base_pos = np.asarray(physics.body(LINK).parent.pos, dtype=float)
     for k in range(1, n_arms):
-        child = source.copy()
-        frame = spec.worldbody.add_frame(pos=[spacing_m * k, 0.0, 0.0])
-        frame.attach_body(child.body("base"), prefix(k), "")  # no ghost: batches never render
-    for k in range(n_arms):
-        apply_params(spec, arm, motor, physics_dt_s, prefix(k), ghost=k == 0)
+        frame = spec.worldbody.add_frame(pos=list(base_pos + [spacing_m * k, 0.0, 0.0]))
+        frame.attach_body(physics.copy().body(LINK), prefix(k), "")
     model = spec.compile()
     # The arms never interact, so every arm is its own constraint island; building and solving
     # hundreds of one-row islands costs about twice one Newton solve over all the friction
@@ -127,7 +134,7 @@ class BatchSim:
         self._qadr, self._dadr = m.jnt_qposadr[jnt], m.jnt_dofadr[jnt]
         self._act = ids(mujoco.mjtObj.mjOBJ_ACTUATOR, ACTUATOR)
         self._pid = ids(mujoco.mjtObj.mjOBJ_BODY, PAYLOAD)
-        self._pgeom = ids(mujoco.mjtObj.mjOBJ_GEOM, PAYLOAD_GEOM)
+        self._pgeom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, PAYLOAD_GEOM)  # arm 0's
         # contiguous addresses let the loop use views instead of fancy indexing
         ar = np.arange(self.n)
         if not (np.array_equal(self._qadr, ar) and np.array_equal(self._dadr, ar)
@@ -144,7 +151,7 @@ class BatchSim:
         m = self.model
         m.body_mass[self._pid] = p
         m.body_inertia[self._pid] = (0.4 * p * self.arm.payload_radius_m**2)[:, None]
-        m.geom_rgba[self._pgeom] = np.where(p[:, None] > 0, PAYLOAD_RGBA, 0.0)
+        m.geom_rgba[self._pgeom] = PAYLOAD_RGBA if p[0] > 0 else (0.0, 0.0, 0.0, 0.0)
         mujoco.mj_setConst(m, self._scratch)
         self.payloads_kg = p.copy()
 

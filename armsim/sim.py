@@ -105,22 +105,22 @@ def load_spec(xml_path: Path | str = DEFAULT_XML) -> mujoco.MjSpec:
 
 
 def apply_params(spec: mujoco.MjSpec, arm: ArmParams, motor: MotorParams,
-                 physics_dt_s: float, prefix: str = "", ghost: bool = True) -> None:
-    """Write every physical number of the parameters into the spec (names with ``prefix``)."""
+                 physics_dt_s: float) -> None:
+    """Write every physical number of the parameters into the spec."""
     length = arm.link_length_m
-    link = spec.body(prefix + LINK)
+    link = spec.body(LINK)
     link.mass = arm.link_mass_kg
     link.ipos = [0.0, 0.0, -length / 2]
     rod = arm.link_mass_kg * length**2 / 12.0
     link.inertia = [rod, rod, 1e-6]
-    payload = spec.body(prefix + PAYLOAD)
+    payload = spec.body(PAYLOAD)
     payload.pos = [0.0, 0.0, -length]
     payload.mass = arm.payload_kg
     payload.inertia = [arm.payload_inertia_kg_m2()] * 3
-    spec.geom(prefix + PAYLOAD_GEOM).size = [arm.payload_radius_m, 0, 0]
-    for g in (LINK_GEOM, GHOST_GEOM) if ghost else (LINK_GEOM,):
-        spec.geom(prefix + g).fromto = [0, 0, 0, 0, 0, -length]
-    joint = spec.joint(prefix + JOINT)
+    spec.geom(PAYLOAD_GEOM).size = [arm.payload_radius_m, 0, 0]
+    for g in (LINK_GEOM, GHOST_GEOM):
+        spec.geom(g).fromto = [0, 0, 0, 0, 0, -length]
+    joint = spec.joint(JOINT)
     joint.armature = motor.reflected_inertia_kg_m2
     joint.damping = [arm.viscous_damping_nm_s_per_rad, 0.0, 0.0]  # linear term only
     joint.frictionloss = arm.coulomb_friction_nm
