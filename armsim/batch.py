@@ -203,6 +203,9 @@ class BatchSim:
                                                      "current_a", "torque_nm", "payload_kg")}
         qpos, qvel, ctrl = d.qpos[:n], d.qvel[:n], d.ctrl[:n]
         angle, speed = cols["angle_rad"], cols["velocity_rad_s"]
+        volts, amps, torques = cols["voltage_v"], cols["current_a"], cols["torque_nm"]
+        payload_col = cols["payload_kg"]
+        payload_from = 0  # the payload column is filled per interval between events
         current = np.zeros(n)
         payload = self.payloads_kg.copy()
         v_cmd = np.zeros(n)
@@ -211,6 +214,8 @@ class BatchSim:
         next_event = events.pop(0) if events else None
         for k in range(n_steps):
             if next_event is not None and k >= next_event[0]:
+                payload_col[payload_from:k] = payload
+                payload_from = k
                 self.set_payloads(next_event[1])
                 payload = next_event[1]
                 next_event = events.pop(0) if events else None
@@ -251,12 +256,12 @@ class BatchSim:
                 i_mean = np.where(hit, np.minimum(np.maximum(i_mean, -ilim), ilim), i_mean)
                 v = np.where(hit, np.minimum(np.maximum(r_ohm * i1 + emf, -vmax), vmax), v)
             torque = kt * i_mean
-            cols["voltage_v"][k] = v
-            cols["current_a"][k] = current
-            cols["torque_nm"][k] = torque
-            cols["payload_kg"][k] = payload
+            volts[k] = v
+            amps[k] = current
+            torques[k] = torque
             current = i1
             ctrl[:] = torque
             step(m, d)
+        payload_col[payload_from:] = payload
         self.set_payloads(self.initial_payloads)
         return BatchTrajectory(time_s=times, reference_rad=ref, **cols)

@@ -38,7 +38,7 @@ class BatchPID:
         e = reference_rad - measured_rad
         y_prev = measured_rad if self._y_prev is None else self._y_prev
         self._d = self._d_keep * self._d - self._d_gain * (measured_rad - y_prev)
-        self._y_prev = measured_rad.copy()
+        self._y_prev = measured_rad  # the simulation passes a fresh array each sample
         inc = self.ki * e * self.dt_s
         u = self.kp * e + self._integral + inc + self._d
         vmax = self.voltage_limit_v
