@@ -248,10 +248,12 @@ class BatchSim:
             v = np.minimum(np.maximum(v_cmd, -vmax), vmax)
             emf = ke_n * w
             i_ss = (v - emf) / r_ohm
-            i1 = i_ss + (current - i_ss) * decay
-            i_mean = i_ss + (current - i_ss) * mean_gain
-            if np.abs(i1).max() > ilim or np.abs(i_mean).max() > ilim:
-                hit = (np.abs(i1) > ilim) | (np.abs(i_mean) > ilim)
+            gap = current - i_ss
+            i1 = i_ss + gap * decay
+            i_mean = i_ss + gap * mean_gain
+            # the mean lies between i(t) and i(t+h), and |i(t)| <= ilim: checking i1 suffices
+            if np.abs(i1).max() > ilim:
+                hit = np.abs(i1) > ilim
                 i1 = np.where(hit, np.where(i1 > 0, ilim, -ilim), i1)
                 i_mean = np.where(hit, np.minimum(np.maximum(i_mean, -ilim), ilim), i_mean)
                 v = np.where(hit, np.minimum(np.maximum(r_ohm * i1 + emf, -vmax), vmax), v)
