@@ -234,7 +234,7 @@ class BatchSim:
                     f"{', '.join(map(str, bad[:10]))}: speed {w[bad[0]]:.4g} rad/s "
                     f"(bound {wmax:.4g} rad/s)")
             if k % spc == 0:
-                y = th + noise[k // spc]
+                y = th + noise[k // spc] if sigma > 0 else th.copy()  # + 0.0 changes nothing
                 if res:
                     y = np.floor(y / res + 0.5) * res
                 v_cmd = np.asarray(controller.compute(k * dt, ref[k], y), dtype=float)
