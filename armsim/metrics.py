@@ -97,4 +97,7 @@ def format_table(rows: dict[str, dict], keys: list[str] | None = None) -> str:
             cells.append("n/a" if val is None or (isinstance(val, float) and math.isnan(val))
                          else f"{val:.4g}")
         lines.append(f"| {k} | {METRIC_UNITS.get(k, '')} | " + " | ".join(cells) + " |")
+    if any("n/a" in line for line in lines[2:]):
+        lines.append("\nn/a: not reached (RiseTime: never 90 % of the step; SettlingTime: never "
+                     "inside the 2 % band to the end of the step)")
     return "\n".join(lines)
