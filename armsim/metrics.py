@@ -16,6 +16,8 @@ import warnings
 import control as ct
 import numpy as np
 
+from armsim.results import format_cell
+
 METRIC_UNITS = {
     "RiseTime": "s", "SettlingTime": "s", "Overshoot": "%", "SteadyStateError": "rad",
     "IAE": "rad*s", "ISE": "rad^2*s", "MSE": "rad^2", "ReferenceModelMSE": "rad^2",
@@ -91,11 +93,7 @@ def format_table(rows: dict[str, dict], keys: list[str] | None = None) -> str:
     lines = ["| metric | unit | " + " | ".join(names) + " |",
              "|---|---|" + "---:|" * len(names)]
     for k in keys:
-        cells = []
-        for n in names:
-            val = rows[n].get(k, math.nan)
-            cells.append("n/a" if val is None or (isinstance(val, float) and math.isnan(val))
-                         else f"{val:.4g}")
+        cells = [format_cell(rows[n].get(k, math.nan)) for n in names]
         lines.append(f"| {k} | {METRIC_UNITS.get(k, '')} | " + " | ".join(cells) + " |")
     if any("n/a" in line for line in lines[2:]):
         lines.append("\nn/a: not reached (RiseTime: never 90 % of the step; SettlingTime: never "

@@ -124,17 +124,19 @@ def write_table(rows: list[dict], stem: Path | str, title: str = "") -> list[Pat
     return paths
 
 
-def markdown_table(rows: list[dict]) -> str:
-    """The same table as ``write_table``'s .md, as a string."""
+def format_cell(v) -> str:
+    """A table cell: floats to 4 significant digits, NaN and None as 'n/a'."""
     import math
 
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "n/a"
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
+def markdown_table(rows: list[dict]) -> str:
+    """The same table as ``write_table``'s .md, as a string."""
+
     keys = list(rows[0]) if rows else []
-
-    def cell(v):
-        if v is None or (isinstance(v, float) and math.isnan(v)):
-            return "n/a"
-        return f"{v:.4g}" if isinstance(v, float) else str(v)
-
     lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
-    lines += ["| " + " | ".join(cell(r.get(k, "")) for k in keys) + " |" for r in rows]
+    lines += ["| " + " | ".join(format_cell(r.get(k, "")) for k in keys) + " |" for r in rows]
     return "\n".join(lines)

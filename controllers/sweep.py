@@ -107,20 +107,12 @@ def plant_point(spec: dict) -> dict:
 
 
 def load_plant(out: Path, seed: int):
-    import torch
-
-    from controllers.ann.plant import NarxPlant
+    from controllers.ann.plant import frozen_plant
 
     d = plant_dir(out, seed)
     meta = json.loads((d / "plant.json").read_text())
-    p = meta["plant"]
-    plant = NarxPlant(int(p["hidden"]), int(p["angle_delays"]), int(p["voltage_delays"]))
-    plant = plant.double()
     with np.load(d / "plant.npz") as z:
-        plant.load_state_dict({k: torch.as_tensor(z[k]) for k in z.files})
-    plant.eval()
-    for prm in plant.parameters():
-        prm.requires_grad_(False)
+        plant = frozen_plant(meta["plant"], {k: z[k] for k in z.files})
     return plant, meta
 
 

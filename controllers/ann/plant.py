@@ -275,14 +275,19 @@ def train_plant(data: dict, cfg: PlantConfig, seed: int, progress: bool = False
     return model, report
 
 
-def plant_from_checkpoint(meta: dict, arrays: dict[str, np.ndarray]) -> NarxPlant:
-    """The frozen plant model stored in a checkpoint (arrays named ``plant.*``)."""
-    p = meta["plant"]
-    model = NarxPlant(int(p["hidden"]), int(p["angle_delays"]), int(p["voltage_delays"]))
-    model = model.double()
-    model.load_state_dict({k.removeprefix("plant."): torch.as_tensor(v)
-                           for k, v in arrays.items() if k.startswith("plant.")})
+def frozen_plant(plant_cfg: dict, state: dict[str, np.ndarray]) -> NarxPlant:
+    """A NARX plant model (float64, eval mode, no gradients) from its architecture fields
+    (``hidden``, ``angle_delays``, ``voltage_delays``) and its state dict."""
+    model = NarxPlant(int(plant_cfg["hidden"]), int(plant_cfg["angle_delays"]),
+                      int(plant_cfg["voltage_delays"])).double()
+    model.load_state_dict({k: torch.as_tensor(v) for k, v in state.items()})
     model.eval()
     for prm in model.parameters():
         prm.requires_grad_(False)
     return model
+
+
+def plant_from_checkpoint(meta: dict, arrays: dict[str, np.ndarray]) -> NarxPlant:
+    """The frozen plant model stored in a checkpoint (arrays named ``plant.*``)."""
+    return frozen_plant(meta["plant"], {k.removeprefix("plant."): v for k, v in arrays.items()
+                                        if k.startswith("plant.")})

@@ -40,7 +40,7 @@ from controllers.ann.data import (
     random_steps,
     save_dataset,
 )
-from controllers.ann.plant import NarxPlant, PlantConfig, train_plant
+from controllers.ann.plant import NarxPlant, PlantConfig, frozen_plant, train_plant
 from controllers.ann.policy import ACTIVATIONS
 
 ANGLE_SCALE_RAD = 0.5  # typical angle and tracking error
@@ -450,10 +450,8 @@ def time_controller_epoch(cfg: TrainConfig | None = None) -> float:
     untrained plant model of the default size (the cost does not depend on its weights)."""
     cfg = cfg or TrainConfig(epochs=1)
     cfg = TrainConfig(**{**cfg.__dict__, "epochs": 1})
-    plant = NarxPlant(cfg.plant.hidden, cfg.plant.angle_delays, cfg.plant.voltage_delays)
-    plant = plant.double()
-    for prm in plant.parameters():
-        prm.requires_grad_(False)
+    untrained = NarxPlant(cfg.plant.hidden, cfg.plant.angle_delays, cfg.plant.voltage_delays)
+    plant = frozen_plant(cfg.plant.to_dict(), untrained.double().state_dict())
     t0 = time.perf_counter()
     train_controller(plant, cfg)
     return time.perf_counter() - t0
