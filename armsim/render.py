@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import mujoco
@@ -76,7 +76,7 @@ def write_mp4(frames, path: Path | str, fps: float = 30.0) -> int:
     return n
 
 
-def side_by_side(*streams: Sequence) -> object:
+def side_by_side(*streams: Iterable[np.ndarray]) -> Iterator[np.ndarray]:
     """Join frame streams horizontally (for comparing controllers)."""
     for frames in zip(*streams, strict=True):
         yield np.concatenate(frames, axis=1)
