@@ -1,5 +1,6 @@
 """Plant fault scenarios: sensor noise bursts, encoder dropouts, supply sags, torque impulses
-and sudden payload changes, switched on for one run by ``ArmSim.run(..., faults=...)``.
+and sudden payload changes, switched on for one episode by ``Plant.reset(faults=...)`` or
+``Plant.run(..., faults=...)``.
 
 Each fault is a small frozen dataclass with SI units in its field names, validated on
 construction; :class:`Faults` holds a list of them. Windows are half-open, ``[start_s,
@@ -104,7 +105,7 @@ class TorqueImpulse:
 
 @dataclass(frozen=True)
 class PayloadChange:
-    """The payload becomes ``payload_kg`` at ``time_s`` (as ``ArmSim.run``'s payload_events)."""
+    """The payload becomes ``payload_kg`` at ``time_s`` (as ``Plant.run``'s payload_events)."""
 
     time_s: float
     payload_kg: float
@@ -216,8 +217,9 @@ class Faults:
         """
         dt, spc = physics_dt_s, steps_per_control
         self.check_within(n_steps * dt)
-        n_ctrl = (n_steps + spc - 1) // spc
-        sample_step = np.arange(n_ctrl) * spc  # physics step of each control sample
+        # control samples at steps 0, spc, 2 spc, ... and one at the end (the last state)
+        n_ctrl = (n_steps + spc - 1) // spc + 1
+        sample_step = np.minimum(np.arange(n_ctrl) * spc, n_steps)
         noise = np.zeros(n_ctrl)
         fresh = np.ones(n_ctrl, dtype=bool)
         stuck = np.full(n_ctrl, math.nan)

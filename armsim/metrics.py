@@ -16,8 +16,6 @@ import warnings
 import control as ct
 import numpy as np
 
-from armsim.results import format_cell
-
 METRIC_UNITS = {
     "RiseTime": "s", "SettlingTime": "s", "Overshoot": "%", "SteadyStateError": "rad",
     "IAE": "rad*s", "ISE": "rad^2*s", "MSE": "rad^2", "ReferenceModelMSE": "rad^2",
@@ -99,3 +97,10 @@ def format_table(rows: dict[str, dict], keys: list[str] | None = None) -> str:
         lines.append("\nn/a: not reached (RiseTime: never 90 % of the step; SettlingTime: never "
                      "inside the 2 % band to the end of the step)")
     return "\n".join(lines)
+
+
+def format_cell(v) -> str:
+    """A table cell: floats to 4 significant digits, NaN and None as 'n/a'."""
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "n/a"
+    return f"{v:.4g}" if isinstance(v, float) else str(v)

@@ -1,11 +1,17 @@
-"""Reference angle signals: a step, seeded random steps, and a CSV file."""
+"""Reference angle signals: a step, seeded random steps, and a CSV file.
+
+Each is a frozen dataclass tagged by its ``kind`` (the config's ``"reference": {"kind":
+"step", ...}``), with ``sample(t_s)`` giving the angle (rad) at each time and ``describe()``
+its settings.
+"""
 
 from __future__ import annotations
 
 import csv
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
@@ -24,6 +30,7 @@ class StepReference:
     initial_rad: float = 0.0
     final_rad: float = 0.5
     time_s: float = 0.5
+    kind: ClassVar[str] = "step"
 
     def __post_init__(self) -> None:
         for name in ("initial_rad", "final_rad"):
@@ -53,8 +60,12 @@ class RandomStepsReference:
     min_hold_s: float = 1.0
     max_hold_s: float = 3.0
     initial_rad: float = 0.0
+    kind: ClassVar[str] = "random_steps"
 
     def __post_init__(self) -> None:
+        if not (isinstance(self.seed, int) and not isinstance(self.seed, bool)
+                and 0 <= self.seed < 2**63):
+            raise ParamError(f"random steps seed must be an integer >= 0, got {self.seed!r}")
         for name in ("low_rad", "high_rad", "initial_rad"):
             _check(name, getattr(self, name), low=-math.pi, low_open=False, high=math.pi)
         if self.low_rad >= self.high_rad:
@@ -87,14 +98,24 @@ class RandomStepsReference:
                 "max_hold_s": self.max_hold_s, "initial_rad": self.initial_rad}
 
 
+@dataclass(frozen=True)
 class CsvReference:
     """Reference from a CSV with columns ``time_s,reference_rad`` (linear in between, held
     at the ends). Times must be finite and strictly increasing; angles finite, within +-pi.
+    The file is read (and checked) when the object is made.
     """
 
-    def __init__(self, path: Path | str) -> None:
-        self.path = Path(path)
-        self.times_s, self.values_rad = self._read(self.path)
+    path: str
+    times_s: np.ndarray = field(init=False, repr=False, compare=False)
+    values_rad: np.ndarray = field(init=False, repr=False, compare=False)
+    kind: ClassVar[str] = "csv"
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.path, str | Path) and str(self.path)):
+            raise ParamError(f"a csv reference needs a 'path' (a string), got {self.path!r}")
+        times, values = self._read(Path(self.path))
+        object.__setattr__(self, "times_s", times)
+        object.__setattr__(self, "values_rad", values)
 
     @staticmethod
     def _read(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -144,4 +165,8 @@ class CsvReference:
         return np.interp(np.asarray(t_s, dtype=float), self.times_s, self.values_rad)
 
     def describe(self) -> dict:
-        return {"kind": "csv", "path": str(self.path), "rows": int(self.times_s.size)}
+        return {"kind": "csv", "path": str(self.path)}
+
+
+Reference = StepReference | RandomStepsReference | CsvReference
+REFERENCE_TYPES = {c.kind: c for c in (StepReference, RandomStepsReference, CsvReference)}

@@ -16,7 +16,9 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from armsim.sim import CAMERA, ArmSim, Trajectory
+from armsim.model import CAMERA
+from armsim.plant import Plant
+from armsim.trajectory import Trajectory
 
 
 def frame_indices(t: np.ndarray, fps: float) -> np.ndarray:
@@ -27,7 +29,7 @@ def frame_indices(t: np.ndarray, fps: float) -> np.ndarray:
     return np.clip(np.searchsorted(t, times - 1e-12), 0, len(t) - 1)
 
 
-def render_frames(sim: ArmSim, traj: Trajectory, fps: float = 30.0, width: int = 640,
+def render_frames(sim: Plant, traj: Trajectory, fps: float = 30.0, width: int = 640,
                   height: int = 480):
     """Yield RGB frames (height, width, 3) of the arm replaying ``traj``."""
     model, data = sim.model, mujoco.MjData(sim.model)
@@ -82,7 +84,7 @@ def side_by_side(*streams: Iterable[np.ndarray]) -> Iterator[np.ndarray]:
         yield np.concatenate(frames, axis=1)
 
 
-def render_video(sim: ArmSim, traj: Trajectory, path: Path | str, fps: float = 30.0,
+def render_video(sim: Plant, traj: Trajectory, path: Path | str, fps: float = 30.0,
                  width: int = 640, height: int = 480) -> int:
     """Render ``traj`` to an MP4 at ``path``; returns the number of frames."""
     return write_mp4(render_frames(sim, traj, fps, width, height), path, fps)

@@ -1,4 +1,13 @@
-"""The common controller interface: ``reset()`` and volts from reference and measurement."""
+"""The controller interface.
+
+A controller is sampled every ``dt_s`` by the plant's rollout (``armsim.plant.Plant.run``):
+``compute(t_s, reference_rad, measured_rad)`` returns the armature voltage, held until the
+next sample. For one arm the arguments and the result are floats. A controller that accepts
+``n_arms=N`` in its constructor is vectorised: it takes and returns (N,) arrays and drives N
+arms of one batched plant at once. The experiment layer runs one copy per arm of any other
+(``armsim.experiments.registry.PerArm``). The laws of this package are written with
+``armsim.ops`` so that the same code serves both (``controllers.pid``).
+"""
 
 from __future__ import annotations
 
@@ -6,20 +15,20 @@ import abc
 
 
 class Controller(abc.ABC):
-    """A voltage controller sampled every ``dt_s`` by the simulation.
+    """A voltage controller sampled every ``dt_s``.
 
     Args:
-        dt_s: sample time (s); the simulation calls :meth:`compute` at this period and holds
-            the voltage in between.
+        dt_s: sample time (s); the plant calls :meth:`compute` at this period and holds the
+            voltage in between.
         voltage_limit_v: the supply voltage; outputs are clipped to +-this.
     """
 
     name = "controller"
 
     def __init__(self, dt_s: float, voltage_limit_v: float) -> None:
-        if not dt_s > 0:
+        if not (isinstance(dt_s, int | float) and dt_s > 0):
             raise ValueError(f"controller dt_s must be > 0, got {dt_s!r}")
-        if not voltage_limit_v > 0:
+        if not (isinstance(voltage_limit_v, int | float) and voltage_limit_v > 0):
             raise ValueError(f"voltage_limit_v must be > 0, got {voltage_limit_v!r}")
         self.dt_s = float(dt_s)
         self.voltage_limit_v = float(voltage_limit_v)
@@ -29,7 +38,7 @@ class Controller(abc.ABC):
         """Forget all internal state (integrators, filters, delays)."""
 
     @abc.abstractmethod
-    def compute(self, t_s: float, reference_rad: float, measured_rad: float) -> float:
+    def compute(self, t_s: float, reference_rad, measured_rad):
         """Armature voltage (V), within +-voltage_limit_v."""
 
     def describe(self) -> dict:

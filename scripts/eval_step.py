@@ -1,101 +1,15 @@
 #!/usr/bin/env python
 """Step tracking: PID and ANN on the same references (a single step and random steps).
 
-    python scripts/eval_step.py                      # pid and ann, default references
-    python scripts/eval_step.py --payload 1.0 --random-duration 40
-
-Writes to --out: step_metrics.{md,csv,json} (one table: RiseTime, SettlingTime, Overshoot,
-steady-state error, IAE, ISE, MSE, ReferenceModelMSE, peak voltage and current), overlay_step.png,
-overlay_random.png, step_side_by_side.mp4 (left to right in --controllers order, each arm with
-its green ghost reference) and manifest.json. Fault flags (--supply-sag, --torque-impulse, ...;
-none by default) apply to every run; scripts/eval_faults.py compares the faults one by one.
+A thin shell: the command lives in armsim.experiments.commands.eval_step (see --help).
 """
 
-from __future__ import annotations
-
-import dataclasses
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a clone, too
 
-from armsim.cli import (  # noqa: E402
-    ArgumentParser,
-    add_comparison_args,
-    add_fault_args,
-    add_output_args,
-    args_for_manifest,
-    check_fault_flags,
-    faults_from_args,
-    number,
-    output_dir,
-    run_main,
-)
-
-PROG = "eval_step.py"
-
-
-def build_parser() -> ArgumentParser:
-    p = ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
-    add_comparison_args(p)
-    p.add_argument("--payload", type=number(0, 100), default=0.5, metavar="KG")
-    p.add_argument("--step-to", type=number(-3.14, 3.14), default=0.5, metavar="RAD")
-    p.add_argument("--step-duration", type=number(1, 3600), default=8.0, metavar="S")
-    p.add_argument("--random-duration", type=number(1, 3600), default=30.0, metavar="S")
-    p.add_argument("--ref-seed", type=number(0, 2**32 - 1, integer=True), default=2024,
-                   help="seed of the random-step reference (default 2024, not a training seed)")
-    p.add_argument("--video-reference", choices=["step", "random"], default="random",
-                   help="which reference the side-by-side video shows (default random)")
-    add_fault_args(p, title="plant faults in every run (off by default; repeatable)")
-    add_output_args(p)
-    return p
-
-
-def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    from armsim.results import atomic_write_json, manifest, write_table
-    from controllers.evaluate import (
-        STEP_REFERENCE,
-        compare_on_references,
-        metric_row,
-        plot_overlay,
-        random_reference,
-        side_by_side_video,
-        with_controller,
-    )
-    from controllers.experiment import base_config, check_experiment
-
-    base = base_config(args.config, args.checkpoint)
-    base.arm = dataclasses.replace(base.arm, payload_kg=args.payload)
-    check_fault_flags(args, min(args.step_duration, args.random_duration),
-                      base.motor.supply_voltage_v, run="--step-duration/--random-duration")
-    base.faults = base.faults + faults_from_args(args)
-    for c in args.controllers:  # a bad checkpoint, config or fault fails before any output
-        check_experiment(with_controller(base, c))
-    out = output_dir(args.out, "eval_step-", args.overwrite)
-    refs = {"step": ({**STEP_REFERENCE, "final_rad": args.step_to}, args.step_duration),
-            "random": (random_reference(args.ref_seed), args.random_duration)}
-    results = compare_on_references(base, args.controllers, refs)
-    rows = [metric_row(res, reference=ref, controller=c)
-            for ref, by_c in results.items() for c, res in by_c.items()]
-    files = write_table(rows, out / "step_metrics",
-                        title=f"step tracking at {args.payload:g} kg")
-    print((out / "step_metrics.md").read_text())
-    for ref, by_c in results.items():
-        files.append(out / f"overlay_{ref}.png")
-        plot_overlay(by_c, files[-1], f"{' vs '.join(by_c)} on the {ref} reference, "
-                                      f"{args.payload:g} kg")
-    if not args.no_video:
-        files.append(out / f"{args.video_reference}_side_by_side.mp4")
-        side_by_side_video(results[args.video_reference], files[-1], args.fps, args.width,
-                           args.height)
-    files.append(out / "manifest.json")
-    atomic_write_json(files[-1], manifest(
-        {"args": args_for_manifest(args), "base": base.to_dict(), "references": refs},
-        controllers={c: r.controller.describe() for c, r in results["step"].items()}))
-    print(f"wrote {len(files)} files to {out}/")
-    return 0
-
+from armsim.experiments.commands.eval_step import cli  # noqa: E402
 
 if __name__ == "__main__":
-    run_main(main, PROG)
+    cli()

@@ -6,7 +6,6 @@ tiny configurations. Nothing is written outside tmp_path.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 from pathlib import Path
@@ -15,9 +14,9 @@ import numpy as np
 import pytest
 
 from armsim.params import ArmParams, ParamError, SimConfig
+from armsim.plant import Plant
 from armsim.reference_model import ReferenceModel
 from armsim.references import RandomStepsReference, StepReference
-from armsim.sim import ArmSim
 from controllers.ann import DEFAULT_CHECKPOINT, ANNController, CheckpointError, load_controller
 from controllers.ann.checkpoint import read_checkpoint, save_checkpoint
 from controllers.ann.data import (
@@ -35,10 +34,9 @@ TINY_DATA = ExcitationConfig(n_episodes=3, episode_s=2.0, seed=3)
 
 
 def _train_script():
-    spec = importlib.util.spec_from_file_location("train_ann", REPO / "scripts" / "train_ann.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    from armsim.experiments.commands import train_ann
+
+    return train_ann
 
 
 # -- identification data -------------------------------------------------------------------
@@ -71,7 +69,7 @@ def test_dataset_voltage_is_the_held_command():
     d = collect_dataset(cfg)
     ts = cfg.sample_time_s
     profile = [(k * ts, v) for k, v in enumerate(d["voltage_v"][0])]
-    sim = ArmSim(config=SimConfig(duration_s=2.0, control_dt_s=ts))
+    sim = Plant(config=SimConfig(duration_s=2.0, control_dt_s=ts))
     tr = sim.run(OpenLoopVoltage(ts, 24.0, profile=profile), SampledReference(np.zeros(100), ts))
     np.testing.assert_allclose(tr.angle_rad[::20], d["angle_rad"][0], atol=1e-9)
 
@@ -193,8 +191,8 @@ def test_controller_holds_between_samples():
     """Called every 1 ms or every sample time, the loop is the same."""
     ctrl = load_controller()
     ref = StepReference(0.0, 0.4, 0.3)
-    fast = ArmSim(config=SimConfig(duration_s=2.0)).run(ctrl, ref)
-    slow = ArmSim(config=SimConfig(duration_s=2.0, control_dt_s=ctrl.sample_time_s)).run(ctrl, ref)
+    fast = Plant(config=SimConfig(duration_s=2.0)).run(ctrl, ref)
+    slow = Plant(config=SimConfig(duration_s=2.0, control_dt_s=ctrl.sample_time_s)).run(ctrl, ref)
     np.testing.assert_allclose(fast.data, slow.data, atol=1e-12)
     v = fast.voltage_v[:400]
     n = round(ctrl.sample_time_s / 1e-3)
@@ -222,7 +220,7 @@ def test_default_checkpoint_loads_and_describes():
 
 def test_default_controller_follows_a_step_in_mujoco():
     ctrl = load_controller()
-    sim = ArmSim(arm=ArmParams(payload_kg=0.5), config=SimConfig(duration_s=6.0))
+    sim = Plant(arm=ArmParams(payload_kg=0.5), config=SimConfig(duration_s=6.0))
     tr = sim.run(ctrl, StepReference(0.0, 0.5, 0.5))
     y_model = ctrl.reference_model.simulate(tr.reference_rad, 1e-3)
     assert abs(tr.angle_rad[-1] - 0.5) < 0.03
@@ -232,7 +230,7 @@ def test_default_controller_follows_a_step_in_mujoco():
 
 def test_default_controller_beats_pid_against_the_reference_model():
     """The acceptance figure: RandomStepsReference(seed=12345), 20 s, 0.5 kg."""
-    sim = ArmSim(arm=ArmParams(payload_kg=0.5), config=SimConfig(duration_s=20.0))
+    sim = Plant(arm=ArmParams(payload_kg=0.5), config=SimConfig(duration_s=20.0))
     ref = RandomStepsReference(seed=12345)
     mse = {}
     for name, ctrl in (("ann", load_controller()), ("pid", PID(1e-3, 24.0))):
@@ -341,8 +339,16 @@ def test_mismatched_architecture(tmp_path):
     assert "controller.w2" in _one_line(e, "ck2.json")
 
 
-def test_checkpoint_error_is_a_value_error():
-    assert issubclass(CheckpointError, ValueError)
+def test_non_finite_weights_are_refused_at_load(tmp_path):
+    meta, arrays, _ = read_checkpoint(DEFAULT_CHECKPOINT)
+    for k in ("format", "format_version", "weights_file", "weights_sha256"):
+        meta.pop(k)
+    arrays["controller.w1"] = arrays["controller.w1"].copy()
+    arrays["controller.w1"][0, 0] = math.nan
+    path = save_checkpoint(tmp_path / "nan", arrays, meta)
+    with pytest.raises(CheckpointError) as e:
+        load_controller(path)
+    assert "NaN" in _one_line(e, "nan.json")
 
 
 # -- command line --------------------------------------------------------------------------

@@ -4,29 +4,22 @@ the whole table takes a few seconds; every error fires before any simulation or 
 
 from __future__ import annotations
 
-import importlib.util
+import importlib
 import json
 import shutil
 from pathlib import Path
 
 import pytest
 
-from armsim.cli import run_main
-from armsim.sim import MODEL_DIR
+from armsim.experiments.cli import run_main
+from armsim.model import MODEL_DIR
 from controllers.ann import DEFAULT_CHECKPOINT
 
 ROOT = Path(__file__).resolve().parent.parent
-_MODULES: dict[str, object] = {}
 
 
 def script(name: str):
-    if name not in _MODULES:
-        spec = importlib.util.spec_from_file_location(f"_script_{name}",
-                                                      ROOT / "scripts" / f"{name}.py")
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
-        _MODULES[name] = mod
-    return _MODULES[name]
+    return importlib.import_module(f"armsim.experiments.commands.{name}")
 
 
 def make_files(d: Path) -> dict[str, Path]:
@@ -74,9 +67,10 @@ def make_files(d: Path) -> dict[str, Path]:
         "cfg_field": {"motor": {"supply_volts": 12}},
         "cfg_range": {"motor": {"supply_voltage_v": -12}},
         "cfg_string": {"arm": {"payload_kg": "heavy"}},
-        "cfg_pid_key": {"pid": {"kq": 1}},
-        "cfg_pid_value": {"pid": {"kp": -5}},
-        "cfg_pid_type": {"pid": [1, 2]},
+        "cfg_pid_key": {"options": {"kq": 1}},
+        "cfg_pid_value": {"options": {"kp": -5}},
+        "cfg_pid_type": {"options": [1, 2]},
+        "cfg_pid_bool": {"options": {"kp": True}},
         "cfg_ref_kind": {"reference": {"kind": "sine"}},
         "cfg_ref_field": {"reference": {"kind": "step", "amplitude": 1}},
         "cfg_ref_value": {"reference": {"kind": "step", "final_rad": "half"}},
@@ -86,7 +80,7 @@ def make_files(d: Path) -> dict[str, Path]:
         "cfg_faults_value": {"faults": [{"kind": "supply_sag", "start_s": 0.1,
                                          "duration_s": 0.1, "voltage_v": -3}]},
         "cfg_controller": {"controller": "lqr"},
-        "cfg_volts": {"volts": "six"},
+        "cfg_volts": {"controller": "voltage", "options": {"volts": "six"}},
         "cfg_model": {"model_xml": 5},
         "cfg_seed": {"sim": {"seed": 1.5}},
         "cfg_array": [1, 2],
@@ -139,6 +133,8 @@ CASES = {
     "run: ref hold reversed": ("run_arm", ["--reference", "random", "--ref-hold", "3", "1"],
                                "--ref-hold 3 1"),
     "run: step after the end": ("run_arm", ["--step-time", "5"], "--step-time 5 s is not inside"),
+    "run: default step after a short run": ("run_arm", ["--duration", "0.3"],
+                                            "the step at 0.5 s is not inside the run"),
     "run: unknown controller": ("run_arm", ["--controller", "lqr"], "--controller"),
     "run: gain for the ann": ("run_arm", ["--controller", "ann", "--kd", "3"],
                               "--kd applies to --controller pid only"),
@@ -148,6 +144,15 @@ CASES = {
     "run: payload change malformed": ("run_arm", ["--payload-change", "abc"], "T:KG"),
     "run: payload change after the end": ("run_arm", ["--payload-change", "3:1"],
                                           "--payload-change 3:1 is at 3 s, after the run ends"),
+    "run: option malformed": ("run_arm", ["--option", "kp"], "--option 'kp': expected NAME="),
+    "run: option unknown": ("run_arm", ["--option", "kq=3"],
+                            "controller pid has no option 'kq'"),
+    "run: option out of range": ("run_arm", ["--option", "kp=-3"],
+                                 "kp must be a finite gain in [0, 10000], got -3"),
+    "run: plug-in missing": ("run_arm", ["--controller", "nowhere.py:Ctrl"],
+                             "controller file nowhere.py not found"),
+    "run: plug-in not importable": ("run_arm", ["--controller", "no_such_pkg.mod:Ctrl"],
+                                    "cannot import no_such_pkg.mod"),
     "run: payload change too heavy": ("run_arm", ["--payload-change", "0.05:500"],
                                       "--payload-change"),
     # -- run_arm.py: faults -------------------------------------------------------------
@@ -196,39 +201,47 @@ CASES = {
                          "scene.xml: lacks the payload body named 'payload'"),
     # -- run_arm.py: config files -------------------------------------------------------
     "cfg: missing": ("run_arm", ["--config", "none.json"], "none.json: config file not found"),
-    "cfg: bad json": ("run_arm", ["--config", "{cfg_json}"], "cfg_json.json: not a readable JSON"),
-    "cfg: not an object": ("run_arm", ["--config", "{cfg_array}"], "must be a JSON object"),
-    "cfg: unknown key": ("run_arm", ["--config", "{cfg_unknown}"], "unknown config key(s) motr"),
+    "cfg: bad json": ("run_arm", ["--config", "{cfg_json}"], "cfg_json.json: not valid JSON"),
+    "cfg: not an object": ("run_arm", ["--config", "{cfg_array}"],
+                           "the config must be an object of fields, got [1, 2]"),
+    "cfg: unknown key": ("run_arm", ["--config", "{cfg_unknown}"], "unknown key(s) 'motr'"),
     "cfg: section not an object": ("run_arm", ["--config", "{cfg_type}"],
-                                   "config 'arm' must be an object"),
+                                   "'arm' must be an object of fields, got 3"),
     "cfg: unknown field": ("run_arm", ["--config", "{cfg_field}"],
-                           "unknown MotorParams field(s): supply_volts"),
-    "cfg: out of range": ("run_arm", ["--config", "{cfg_range}"], "supply_voltage_v must be in"),
+                           "'motor': unknown key(s) 'supply_volts'; allowed: resistance_ohm"),
+    "cfg: out of range": ("run_arm", ["--config", "{cfg_range}"],
+                          "'motor': supply_voltage_v must be in"),
     "cfg: wrong type": ("run_arm", ["--config", "{cfg_string}"],
-                        "payload_kg must be a finite number, got 'heavy'"),
-    "cfg: pid key": ("run_arm", ["--config", "{cfg_pid_key}"], "unknown pid key(s) kq"),
-    "cfg: pid value": ("run_arm", ["--config", "{cfg_pid_value}"], "'pid.kp' must be a number"),
+                        "'arm.payload_kg' must be a number, got 'heavy'"),
+    "cfg: pid key": ("run_arm", ["--config", "{cfg_pid_key}"],
+                     "controller pid has no option 'kq'; its options: kp, ki, kd"),
+    "cfg: pid value": ("run_arm", ["--config", "{cfg_pid_value}"],
+                       "kp must be a finite gain in [0, 10000], got -5"),
     "cfg: pid not an object": ("run_arm", ["--config", "{cfg_pid_type}"],
-                               "config 'pid' must be an object"),
+                               "'options' must be an object, got [1, 2]"),
+    "cfg: a boolean gain": ("run_arm", ["--config", "{cfg_pid_bool}"],
+                            "option kp of controller pid must be a finite number, got True"),
     "cfg: reference kind": ("run_arm", ["--config", "{cfg_ref_kind}"],
-                            "unknown reference kind 'sine'"),
+                            "'reference': unknown kind 'sine'; allowed: step, random_steps, csv"),
     "cfg: reference field": ("run_arm", ["--config", "{cfg_ref_field}"],
-                             "unknown step reference field(s) amplitude"),
+                             "'reference': unknown key(s) 'amplitude'"),
     "cfg: reference value": ("run_arm", ["--config", "{cfg_ref_value}"],
-                             "final_rad must be a finite number"),
+                             "'reference.final_rad' must be a number, got 'half'"),
     "cfg: payload events": ("run_arm", ["--config", "{cfg_events}"],
-                            "config 'payload_events' must be a list of [time_s, payload_kg]"),
+                            "'payload_events[0]' must be a list of 2 values"),
     "cfg: payload event late": ("run_arm", ["--config", "{cfg_events_late}", "--duration",
                                             "0.2"], "payload change at 9 s is not inside"),
     "cfg: fault kind": ("run_arm", ["--config", "{cfg_faults_kind}"],
-                        "unknown fault kind 'earthquake'"),
-    "cfg: fault value": ("run_arm", ["--config", "{cfg_faults_value}"], "voltage_v must be in"),
+                        "'faults[0]': unknown kind 'earthquake'; allowed: sensor_noise"),
+    "cfg: fault value": ("run_arm", ["--config", "{cfg_faults_value}"],
+                         "'faults[0]': supply_sag voltage_v must be in"),
     "cfg: controller": ("run_arm", ["--config", "{cfg_controller}"],
-                        "config 'controller' must be one of pid, voltage, ann"),
-    "cfg: volts": ("run_arm", ["--config", "{cfg_volts}"], "config 'volts' must be a number"),
+                        "unknown controller 'lqr'; registered: pid, voltage, ann"),
+    "cfg: volts": ("run_arm", ["--config", "{cfg_volts}"],
+                   "option volts of controller voltage must be a finite number, got 'six'"),
     "cfg: model path": ("run_arm", ["--config", "{cfg_model}"],
-                        "config 'model_xml' must be a file path"),
-    "cfg: seed": ("run_arm", ["--config", "{cfg_seed}"], "seed must be an integer >= 0"),
+                        "'model_xml' must be a string, got 5"),
+    "cfg: seed": ("run_arm", ["--config", "{cfg_seed}"], "'sim.seed' must be an integer"),
     # -- run_arm.py: output -------------------------------------------------------------
     "out: a file": ("run_arm", ["--out", "{a_file}"], "a_file is a file"),
     "out: under a file": ("run_arm", ["--out", "{a_file}/sub"], "is not writable"),
@@ -261,7 +274,7 @@ CASES = {
     "step: checkpoint": ("eval_step", ["--checkpoint", "{ck_not}"], "not a checkpoint"),
     "step: sag late": ("eval_step", ["--supply-sag", "9:1:5"],
                        "--supply-sag starts at 9 s, after the run ends (8 s"),
-    "step: config": ("eval_step", ["--config", "{cfg_unknown}"], "unknown config key(s)"),
+    "step: config": ("eval_step", ["--config", "{cfg_unknown}"], "unknown key(s) 'motr'"),
     "load: pick-up order": ("eval_load", ["--pick-up", "10", "1", "--drop-at", "9"],
                             "pick-up time"),
     "load: payload grid": ("eval_load", ["--payloads", "0", "-1"], "--payloads"),
@@ -278,7 +291,7 @@ CASES = {
 }
 
 # flags every case gets unless it sets them (short runs, nothing written into the repository)
-DEFAULTS = {"run_arm": [("--duration", "0.1"), ("--no-video", None)],
+DEFAULTS = {"run_arm": [("--duration", "1"), ("--no-video", None)],
             "eval_step": [("--no-video", None)], "eval_load": [("--no-video", None)],
             "train_ann": [("--quiet", None)], "eval_faults": []}
 
@@ -296,10 +309,6 @@ def _argv(name: str, argv: list[str], files: dict, out: Path) -> list[str]:
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):
     return make_files(tmp_path_factory.mktemp("bad_inputs"))
-
-
-def test_the_table_is_large_enough():
-    assert len(CASES) >= 40
 
 
 @pytest.mark.parametrize("case", list(CASES))

@@ -50,7 +50,7 @@ def test_pid_run_writes_five_files_and_a_decodable_video(tmp_path):
 
 def test_voltage_controller_and_payload_change_without_video(tmp_path):
     p = run("--controller", "voltage", "--voltage", "3", "--duration", "0.5", "--no-video",
-            "--payload-change", "0.25:1.0", "--out", tmp_path)
+            "--step-time", "0", "--payload-change", "0.25:1.0", "--out", tmp_path)
     assert p.returncode == 0, p.stderr
     with (tmp_path / "trajectory.csv").open() as fh:
         rows = list(csv.DictReader(fh))
@@ -60,13 +60,17 @@ def test_voltage_controller_and_payload_change_without_video(tmp_path):
 
 def test_config_file_sets_the_motor_and_flags_override_it(tmp_path):
     cfg = tmp_path / "cfg.json"
-    cfg.write_text(json.dumps({"motor": {"supply_voltage_v": 12.0}, "pid": {"kp": 30.0},
-                               "sim": {"duration_s": 0.3}}))
+    cfg.write_text(json.dumps({"motor": {"supply_voltage_v": 12.0}, "options": {"kp": 30.0,
+                                                                              "ki": 5.0},
+                               "sim": {"duration_s": 0.3}, "reference": {"kind": "step",
+                                                                         "time_s": 0.1}}))
     p = run("--config", cfg, "--kp", "20", "--no-video", "--out", tmp_path / "o")
     assert p.returncode == 0, p.stderr
     man = json.loads((tmp_path / "o" / "manifest.json").read_text())
     assert man["config"]["motor"]["supply_voltage_v"] == 12.0
-    assert man["controller"]["kp_v_per_rad"] == 20.0
+    assert man["controller"]["kp_v_per_rad"] == 20.0  # the flag wins
+    assert man["controller"]["ki_v_per_rad_s"] == 5.0  # the file's, where no flag is given
+    assert man["controller"]["voltage_limit_v"] == 12.0  # the configured supply
     assert man["config"]["sim"]["duration_s"] == 0.3
 
 
@@ -91,7 +95,7 @@ def _bad_cases(tmp_path):
 @pytest.mark.parametrize("case", list(_bad_cases(Path("/tmp"))))
 def test_bad_input_exits_2_with_one_line(tmp_path, case):
     args, needle = _bad_cases(tmp_path)[case]
-    defaults = {"--duration": "0.1", "--out": tmp_path / "out"}
+    defaults = {"--duration": "1", "--out": tmp_path / "out"}
     for flag, value in defaults.items():
         if flag not in args:
             args = [*args, flag, value]

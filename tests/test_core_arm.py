@@ -2,14 +2,15 @@
 
 import math
 import re
-from pathlib import Path
 
 import mujoco
 import numpy as np
 import pytest
 
+from armsim.model import DEFAULT_XML, MODEL_DIR
 from armsim.params import GRAVITY_M_S2, ArmParams, MotorParams, SensorParams, SimConfig
-from armsim.sim import DEFAULT_XML, MODEL_DIR, ArmSim
+from armsim.plant import Plant
+from armsim.references import StepReference
 from controllers import PID
 
 FRICTIONLESS = ArmParams(viscous_damping_nm_s_per_rad=0.0, coulomb_friction_nm=0.0)
@@ -19,9 +20,10 @@ FRICTIONLESS = ArmParams(viscous_damping_nm_s_per_rad=0.0, coulomb_friction_nm=0
 def test_small_angle_period(payload):
     arm = ArmParams(payload_kg=payload, viscous_damping_nm_s_per_rad=0.0,
                     coulomb_friction_nm=0.0)
-    sim = ArmSim(arm, config=SimConfig(physics_dt_s=1e-4))
+    sim = Plant(arm, config=SimConfig(physics_dt_s=1e-4))
     m, d = sim.model, sim.data
     sim.reset(angle_rad=0.02)
+    assert d.qpos[0] == 0.02
     n = int(6.0 / 1e-4)
     th = np.empty(n)
     for k in range(n):
@@ -39,7 +41,7 @@ def test_small_angle_period(payload):
 
 @pytest.mark.parametrize("payload", [0.0, 0.5, 1.0, 2.0])
 def test_holding_torque_is_m_g_lc(payload):
-    sim = ArmSim(FRICTIONLESS)
+    sim = Plant(FRICTIONLESS)
     sim.set_payload(payload)
     m, d = sim.model, sim.data
     d.qpos[0] = math.pi / 2
@@ -52,12 +54,12 @@ def test_holding_torque_is_m_g_lc(payload):
 
 
 def test_payload_change_refreshes_derived_constants():
-    sim = ArmSim(FRICTIONLESS)
+    sim = Plant(FRICTIONLESS)
     sim.set_payload(1.7)
     pid = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_BODY, "payload")
     assert sim.model.body_mass[pid] == 1.7
     assert sim.model.body_subtreemass[1] == pytest.approx(FRICTIONLESS.link_mass_kg + 1.7)
-    fresh = ArmSim(ArmParams(payload_kg=1.7, viscous_damping_nm_s_per_rad=0.0,
+    fresh = Plant(ArmParams(payload_kg=1.7, viscous_damping_nm_s_per_rad=0.0,
                              coulomb_friction_nm=0.0))
     np.testing.assert_allclose(sim.model.actuator_acc0, fresh.model.actuator_acc0, rtol=1e-12)
     np.testing.assert_allclose(sim.model.dof_invweight0, fresh.model.dof_invweight0, rtol=1e-12)
@@ -66,15 +68,11 @@ def test_payload_change_refreshes_derived_constants():
 def test_payload_change_takes_effect_mid_run():
     """Holding the arm horizontal, the steady current follows m*g*l_c / (N*eta*Kt) before and
     after the payload is picked up (frictionless arm, so the current is determined)."""
-    cfg = SimConfig(duration_s=12.0)
-    sim = ArmSim(FRICTIONLESS, sensor=SensorParams(counts_per_rev=0), config=cfg)
-
-    class Horizontal:
-        def sample(self, t):
-            return np.full_like(t, math.pi / 2)
-
-    sim.reset(angle_rad=math.pi / 2)
-    traj = sim.run(PID(1e-3, 24.0), Horizontal(), payload_events=[(6.0, 1.5)])
+    cfg = SimConfig(duration_s=12.0, initial_angle_rad=math.pi / 2)
+    sim = Plant(FRICTIONLESS, sensor=SensorParams(counts_per_rev=0), config=cfg)
+    traj = sim.run(PID(1e-3, 24.0), StepReference(math.pi / 2, math.pi / 2, 0.0),
+                   payload_events=[(6.0, 1.5)])
+    assert traj.angle_rad[0] == math.pi / 2  # starts where it is held
     kt = MotorParams().joint_torque_per_amp_nm_per_a
     before = traj.current_a[(traj.time_s > 5.0) & (traj.time_s < 6.0)].mean()
     after = traj.current_a[traj.time_s > 11.0].mean()
@@ -88,7 +86,7 @@ def test_payload_change_takes_effect_mid_run():
 def test_mjcf_numbers_agree_with_parameter_defaults():
     """One source per number: the MJCF's nominal values are the dataclass defaults."""
     raw = mujoco.MjModel.from_xml_path(str(DEFAULT_XML))
-    built = ArmSim().model
+    built = Plant().model
     for name in ("body_mass", "body_ipos", "body_inertia", "dof_armature", "dof_damping",
                  "dof_frictionloss", "geom_size", "body_pos"):
         np.testing.assert_allclose(getattr(raw, name), getattr(built, name), rtol=1e-6,
@@ -105,7 +103,7 @@ def test_readme_table_matches_code():
 
 
 def test_model_has_no_warnings_after_stepping():
-    sim = ArmSim()
+    sim = Plant()
     for _ in range(2000):
         sim.data.ctrl[0] = 1.0
         mujoco.mj_step(sim.model, sim.data)
@@ -116,4 +114,4 @@ def test_hinge_axis_is_horizontal():
     m = mujoco.MjModel.from_xml_path(str(DEFAULT_XML))
     axis = m.jnt_axis[0]
     assert abs(axis @ np.array([0, 0, 1.0])) < 1e-12
-    assert Path(DEFAULT_XML).parent == MODEL_DIR
+    assert abs(np.linalg.norm(axis) - 1.0) < 1e-12

@@ -4,11 +4,12 @@ import control as ct
 import numpy as np
 import pytest
 
+from armsim.errors import DivergenceError
 from armsim.linear import pid_closed_loop, plant_ss
 from armsim.metrics import tracking_metrics
 from armsim.params import ArmParams, SensorParams, SimConfig
+from armsim.plant import Plant
 from armsim.references import RandomStepsReference, StepReference
-from armsim.sim import ArmSim, DivergenceError
 from controllers import PID
 
 AMP = 0.05  # rad: 25 V/rad * 0.05 = 1.25 V, 4 A peak: no voltage or current saturation
@@ -17,15 +18,15 @@ AMP = 0.05  # rad: 25 V/rad * 0.05 = 1.25 V, 4 A peak: no voltage or current sat
 @pytest.fixture(scope="module")
 def small_step():
     arm = ArmParams(coulomb_friction_nm=0.0)  # Coulomb friction has no linear model
-    sim = ArmSim(arm, sensor=SensorParams(counts_per_rev=0), config=SimConfig(duration_s=8.0))
+    sim = Plant(arm, sensor=SensorParams(counts_per_rev=0), config=SimConfig(duration_s=8.0))
     traj = sim.run(PID(1e-3, 24.0), StepReference(0.0, AMP, 0.0))
     return arm, sim, traj
 
 
 def test_small_step_stays_linear(small_step):
     _, sim, traj = small_step
-    assert np.max(np.abs(traj.voltage_v)) < sim.motor_params.supply_voltage_v
-    assert np.max(np.abs(traj.current_a)) < sim.motor_params.current_limit_a
+    assert np.max(np.abs(traj.voltage_v)) < sim.motors[0].supply_voltage_v
+    assert np.max(np.abs(traj.current_a)) < sim.motors[0].current_limit_a
 
 
 @pytest.mark.parametrize("dt_s,tol", [(1e-3, 0.01), (None, 0.01)])
@@ -39,13 +40,14 @@ def test_pid_step_matches_python_control(small_step, dt_s, tol):
     torque constant moves the response by several percent.
     """
     arm, sim, traj = small_step
-    loop = pid_closed_loop(plant_ss(arm, sim.motor_params), 25.0, 17.0, 11.0, 0.005, dt_s)
+    pid = PID(1e-3, 24.0)  # the study's gains
+    loop = pid_closed_loop(plant_ss(arm, sim.motors[0]), pid.kp, pid.ki, pid.kd, pid.tau_d, dt_s)
     y = AMP * np.squeeze(ct.step_response(loop, T=traj.time_s).outputs)
     assert np.max(np.abs(y - traj.angle_rad)) < tol * AMP
 
 
 def test_study_gains_at_half_kg_settle_and_overshoot_is_bounded():
-    sim = ArmSim(ArmParams(payload_kg=0.5), config=SimConfig(duration_s=8.0))
+    sim = Plant(ArmParams(payload_kg=0.5), config=SimConfig(duration_s=8.0))
     traj = sim.run(PID(1e-3, 24.0), StepReference(0.0, 0.5, 0.5))
     m = tracking_metrics(traj.time_s, traj.reference_rad, traj.angle_rad)
     assert m["Overshoot"] < 20.0
@@ -55,7 +57,7 @@ def test_study_gains_at_half_kg_settle_and_overshoot_is_bounded():
 
 def test_same_seed_same_trajectory_and_other_seed_differs():
     def run(seed):
-        sim = ArmSim(sensor=SensorParams(noise_std_rad=1e-3),
+        sim = Plant(sensor=SensorParams(noise_std_rad=1e-3),
                      config=SimConfig(duration_s=3.0, seed=seed))
         return sim.run(PID(1e-3, 24.0), RandomStepsReference(seed=seed, min_hold_s=0.5,
                                                              max_hold_s=1.0)).data
@@ -66,7 +68,7 @@ def test_same_seed_same_trajectory_and_other_seed_differs():
 
 
 def test_control_period_holds_voltage():
-    sim = ArmSim(config=SimConfig(control_dt_s=5e-3, duration_s=1.0))
+    sim = Plant(config=SimConfig(control_dt_s=5e-3, duration_s=1.0))
     traj = sim.run(PID(5e-3, 24.0, kd=0.0), StepReference(0.0, 0.02, 0.0))
     v = traj.voltage_v.reshape(-1, 5)
     assert np.all(v == v[:, :1])  # constant within each control period (no current limit hit)
@@ -80,7 +82,7 @@ def test_divergence_names_the_time():
         def compute(self, t, r, y):
             return 1e9  # saturates at the supply: never diverges by itself
 
-    sim = ArmSim(config=SimConfig(duration_s=1.0))
+    sim = Plant(config=SimConfig(duration_s=1.0))
     sim.max_speed_rad_s = 1.0  # a tight bound makes the run "diverge" at a known time
     with pytest.raises(DivergenceError, match=r"t = 0\.\d+ s"):
         sim.run(Runaway(), StepReference())

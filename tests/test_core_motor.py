@@ -2,7 +2,6 @@
 
 import math
 
-import numpy as np
 import pytest
 
 from armsim.motor import DCMotor
@@ -42,15 +41,18 @@ def test_mean_current_torque_gives_the_exact_impulse():
 
 
 def test_explicit_euler_would_diverge_but_zoh_does_not():
+    """At a step 100x L/R, explicit Euler on L di/dt = v - R i - Ke N w multiplies the error
+    by (1 - h R/L) = -99 per step; the exact ZOH update settles on the steady current."""
     dt = 100 * TAU
     m = DCMotor(P, dt)
-    for _ in range(100):
+    ke_n = P.back_emf_constant_v_s_per_rad * P.gear_ratio
+    steady = (24.0 - ke_n * 1.0) / P.resistance_ohm
+    euler = 0.0
+    for _ in range(20):
         m.step(24.0, 1.0)
-    assert np.isfinite(m.current_a)
-    assert m.current_a == pytest.approx((24.0 - P.back_emf_constant_v_s_per_rad
-                                         * P.gear_ratio) / P.resistance_ohm, rel=1e-12)
-    # explicit Euler at this step: i <- i + dt/L (v - R i): factor (1 - dt R/L) = -99
-    assert abs(1 - dt / TAU) > 1
+        euler += dt / P.inductance_h * (24.0 - P.resistance_ohm * euler - ke_n * 1.0)
+    assert m.current_a == pytest.approx(steady, rel=1e-12)
+    assert abs(euler - steady) > 1e30 * steady
 
 
 def test_no_load_speed():

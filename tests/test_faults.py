@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from armsim.batch import BatchSim
+from armsim.errors import DivergenceError
 from armsim.faults import (
     EncoderDropout,
     Faults,
@@ -19,10 +19,9 @@ from armsim.faults import (
 )
 from armsim.motor import DCMotor
 from armsim.params import ArmParams, MotorParams, ParamError, SensorParams, SimConfig
+from armsim.plant import Plant
 from armsim.references import StepReference
-from armsim.sim import ArmSim, DivergenceError
 from controllers import PID
-from controllers.batch import BatchPID
 from controllers.voltage import OpenLoopVoltage
 
 HOLD = StepReference(0.0, 0.0, 0.0)
@@ -62,7 +61,7 @@ class Returns:
 
 @pytest.fixture(scope="module")
 def sim():
-    return ArmSim(config=SimConfig(duration_s=1.0))
+    return Plant(config=SimConfig(duration_s=1.0))
 
 
 # -- the fault objects ---------------------------------------------------------------------
@@ -158,7 +157,7 @@ def test_encoder_dropout_holds_the_last_reading_or_a_stuck_value(sim):
 
 
 def test_sensor_noise_burst_only_in_its_window_and_keeps_the_baseline_noise():
-    sim = ArmSim(sensor=SensorParams(noise_std_rad=1e-3, counts_per_rev=0),
+    sim = Plant(sensor=SensorParams(noise_std_rad=1e-3, counts_per_rev=0),
                  config=SimConfig(duration_s=0.5, seed=4))
     quiet, noisy = Recorder(PID(1e-3, 24.0)), Recorder(PID(1e-3, 24.0))
     sim.run(quiet, HOLD)
@@ -224,17 +223,18 @@ def test_nan_state_reset_by_mujoco_is_caught(sim, tmp_path, monkeypatch):
 
 
 def test_batch_runaway_speed_names_the_arm_and_time():
-    batch = BatchSim([0.5, 0.0], arm=ArmParams(), config=SimConfig(duration_s=0.5))
-    batch.max_speed_rad_s = 3.0
+    batch = Plant([ArmParams(payload_kg=0.5), ArmParams(payload_kg=0.0)],
+                  config=SimConfig(duration_s=0.5))
+    batch.max_speed_rad_s = np.array([3.0, 3.0])
     refs = np.zeros((500, 2))
     refs[100:, 1] = 1.5
     with pytest.raises(DivergenceError, match=r"t = 0\.1\d+ s in arm\(s\) 1"):
-        batch.run(BatchPID(2, 1e-3, 24.0), refs)
+        batch.run(PID(1e-3, 24.0, n_arms=2), refs)
 
 
-class _BatchReturns(BatchPID):
+class _BatchReturns(PID):
     def __init__(self, value):
-        super().__init__(2, 1e-3, 24.0)
+        super().__init__(1e-3, 24.0, n_arms=2)
         self.value = value
 
     def compute(self, t, r, y):
@@ -247,12 +247,12 @@ class _BatchReturns(BatchPID):
 
 def test_batch_nan_voltage_is_caught(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # MuJoCo writes MUJOCO_LOG.TXT into the working folder
-    batch = BatchSim([0.5, 0.5], config=SimConfig(duration_s=0.5))
+    batch = Plant(config=SimConfig(duration_s=0.5), n_arms=2)
     with pytest.raises(DivergenceError, match=r"arm\(s\) 1"):
         batch.run(_BatchReturns(math.nan), np.full((500, 2), 0.3))
 
 
 def test_batch_inf_voltage_is_refused_like_a_single_run():
-    batch = BatchSim([0.5, 0.5], config=SimConfig(duration_s=0.5))
+    batch = Plant(config=SimConfig(duration_s=0.5), n_arms=2)
     with pytest.raises(DivergenceError, match=r"non-finite voltage .* arm\(s\) 1"):
         batch.run(_BatchReturns(math.inf), np.full((500, 2), 0.3))

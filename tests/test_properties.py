@@ -28,8 +28,8 @@ from hypothesis import strategies as st
 from armsim.faults import EncoderDropout, Faults, SensorNoise, SupplySag, TorqueImpulse
 from armsim.motor import DCMotor
 from armsim.params import MotorParams, SensorParams, SimConfig
+from armsim.plant import Plant
 from armsim.references import RandomStepsReference
-from armsim.sim import ArmSim
 from controllers import PID
 
 FAST = settings(max_examples=60, derandomize=True, deadline=None,
@@ -148,12 +148,12 @@ def test_pid_output_stays_within_saturation(dt, vmax, kp, ki, kd, tau_d, seq):
 @given(st.integers(0, 2**32 - 1), st.floats(0.0, 0.01), st.booleans())
 def test_same_seed_same_trajectory(seed, noise, faulty):
     cfg = SimConfig(duration_s=0.4, seed=seed)
-    sim = ArmSim(sensor=SensorParams(noise_std_rad=noise), config=cfg)
+    sim = Plant(sensor=SensorParams(noise_std_rad=noise), config=cfg)
     faults = Faults((SensorNoise(0.05, 0.1, 0.02), EncoderDropout(0.2, 0.03),
                      SupplySag(0.1, 0.1, 3.0), TorqueImpulse(0.3, 0.02, 1.0))) if faulty \
         else Faults()
     ref = RandomStepsReference(seed=seed, min_hold_s=0.05, max_hold_s=0.2)
     a = sim.run(PID(1e-3, 24.0), ref, faults=faults).data
-    b = ArmSim(sensor=SensorParams(noise_std_rad=noise), config=cfg).run(
+    b = Plant(sensor=SensorParams(noise_std_rad=noise), config=cfg).run(
         PID(1e-3, 24.0), ref, faults=faults).data
     assert np.array_equal(a, b)

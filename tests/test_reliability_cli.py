@@ -3,7 +3,8 @@ results folders that are never silently overwritten, an MJCF given on the comman
 
 from __future__ import annotations
 
-import importlib.util
+import csv
+import importlib
 import json
 import os
 import shutil
@@ -15,17 +16,20 @@ from pathlib import Path
 
 import pytest
 
-from armsim.cli import run_main
-from armsim.sim import MODEL_DIR
+from armsim.experiments.cli import run_main
+from armsim.model import MODEL_DIR
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def script(name: str):
-    spec = importlib.util.spec_from_file_location(f"_rel_{name}", ROOT / "scripts" / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return importlib.import_module(f"armsim.experiments.commands.{name}")
+
+
+def trajectory(folder: Path) -> dict[str, list[float]]:
+    with (folder / "trajectory.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    return {k: [float(r[k]) for r in rows] for k in rows[0]}
 
 
 def call(name: str, argv: list[str]) -> int:
@@ -80,7 +84,8 @@ def test_eval_step_with_a_fault_and_existing_output_rules(tmp_path):
 
 
 def test_run_arm_refuses_a_full_folder_but_allows_an_empty_one(tmp_path):
-    base = ["--controller", "voltage", "--voltage", "2", "--duration", "0.2", "--no-video"]
+    base = ["--controller", "voltage", "--voltage", "2", "--duration", "0.2", "--step-time", "0",
+            "--no-video"]
     assert call("run_arm", [*base, "--out", tmp_path]) == 0  # exists, empty: allowed
     before = (tmp_path / "trajectory.csv").read_bytes()
     assert call("run_arm", [*base, "--voltage", "4", "--out", tmp_path]) == 2
@@ -90,20 +95,37 @@ def test_run_arm_refuses_a_full_folder_but_allows_an_empty_one(tmp_path):
     assert not list(tmp_path.glob(".*.tmp"))
 
 
-def test_run_arm_with_faults_and_a_copied_mjcf(tmp_path):
+def test_run_arm_with_faults_and_an_mjcf_of_its_own(tmp_path):
+    """The MJCF given is the one simulated (its gravity differs), and every fault and the
+    payload change reach the run."""
     mj = tmp_path / "model"
     mj.mkdir()
-    for f in ("scene.xml", "arm.xml"):
-        shutil.copy(MODEL_DIR / f, mj / f)
+    shutil.copy(MODEL_DIR / "arm.xml", mj / "arm.xml")
+    scene = (MODEL_DIR / "scene.xml").read_text().replace('gravity="0 0 -9.81"',
+                                                           'gravity="0 0 -3.0"')
+    (mj / "scene.xml").write_text(scene)
+    faults = ["--supply-sag", "0.5:0.2:1", "--encoder-dropout", "0.6:0.1", "--noise-burst",
+              "0.1:0.2:0.01", "--torque-impulse", "0.8:0.02:1"]
+    common = ["--duration", "1", "--no-video", "--step-time", "0.1"]
+    assert call("run_arm", [*common, "--out", tmp_path / "plain"]) == 0
+    assert call("run_arm", [*common, "--model", mj / "scene.xml", "--out",
+                            tmp_path / "mj"]) == 0
     out = tmp_path / "o"
-    assert call("run_arm", ["--duration", "1", "--no-video", "--model", mj / "scene.xml",
-                            "--supply-sag", "0.5:0.2:1", "--encoder-dropout", "0.6:0.1",
-                            "--noise-burst", "0.1:0.2:0.01", "--torque-impulse", "0.8:0.02:1",
+    assert call("run_arm", [*common, "--model", mj / "scene.xml", *faults,
                             "--payload-change", "0.9:1", "--out", out]) == 0
     man = json.loads((out / "manifest.json").read_text())
     assert man["config"]["model_xml"] == str(mj / "scene.xml")
     assert [f["kind"] for f in man["config"]["faults"]] == [
         "sensor_noise", "encoder_dropout", "supply_sag", "torque_impulse"]
+    plain, own, faulty = (trajectory(tmp_path / n) for n in ("plain", "mj", "o"))
+    # lower gravity: the same PID holds the step with less current
+    assert abs(own["current_a"][-1]) < 0.5 * abs(plain["current_a"][-1])
+    t = faulty["time_s"]
+    assert all(p == 0.5 for ti, p in zip(t, faulty["payload_kg"], strict=True) if ti < 0.9)
+    assert all(p == 1.0 for ti, p in zip(t, faulty["payload_kg"], strict=True) if ti >= 0.9)
+    sag = [abs(v) for ti, v in zip(t, faulty["voltage_v"], strict=True) if 0.5 <= ti < 0.7]
+    assert max(sag) <= 1.0 + 1e-9  # the sag to 1 V
+    assert faulty["angle_rad"] != own["angle_rad"]
 
 
 def test_run_arm_divergence_exits_1_with_one_line(tmp_path, capsys):

@@ -84,8 +84,7 @@ def test_sigint_keeps_finished_points_and_resume_gives_the_same_results(tmp_path
     os.kill(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     finished = list(out.glob("points/*/result.json"))
-    if proc.returncode == 0:  # the sweep ended before the signal landed: nothing to test
-        pytest.skip("sweep finished before SIGINT arrived")
+    # three points of a second or more each were left when the signal was sent
     assert proc.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err
     assert 1 <= len(finished) < 4

@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from armsim.errors import UserError
+from armsim.io import atomic_write_bytes, atomic_write_json
 from armsim.params import ParamError
 from armsim.reference_model import ReferenceModel
-from armsim.results import atomic_write_bytes, atomic_write_json
 from controllers.ann.policy import ACTIVATIONS, ANNController
 
 FORMAT = "armsim-ann-controller"
@@ -169,7 +169,7 @@ def summary(meta: dict) -> dict:
 
 
 def controller_from_checkpoint(path: Path | str, voltage_limit_v: float | None = None,
-                               dt_s: float | None = None) -> ANNController:
+                               dt_s: float | None = None, n_arms: int = 1) -> ANNController:
     """An :class:`ANNController` with the checkpoint's weights (see ``load_controller``)."""
     meta, arrays, json_path = read_checkpoint(path)
     c = meta["controller"]
@@ -185,4 +185,4 @@ def controller_from_checkpoint(path: Path | str, voltage_limit_v: float | None =
     return ANNController(w1, arrays["controller.b1"], arrays["controller.w2"][0],
                          float(arrays["controller.b2"][0]), delays, c["activation"], ts,
                          float(c["supply_voltage_v"]), voltage_limit_v,
-                         ReferenceModel(**meta["reference_model"]), info)
+                         ReferenceModel(**meta["reference_model"]), info, n_arms=n_arms)

@@ -1,5 +1,6 @@
-"""Identification data for the plant model: the real ``ArmSim`` driven at the controller's
-sample time by a stabilising PID with random gains and added voltage perturbations.
+"""Identification data for the plant model: the real plant (``armsim.plant.Plant``) driven at
+the controller's sample time by a stabilising PID with random gains and added voltage
+perturbations.
 
 Each episode draws a payload uniformly in the payload range, a PID (gains drawn per episode),
 a reference of random steps (half of the episodes pass the steps through the reference model
@@ -23,10 +24,10 @@ from pathlib import Path
 import numpy as np
 
 from armsim.errors import UserError
+from armsim.io import atomic_write_bytes, atomic_write_json
 from armsim.params import ArmParams, MotorParams, ParamError, SimConfig
+from armsim.plant import Plant
 from armsim.reference_model import ReferenceModel
-from armsim.results import atomic_write_bytes, atomic_write_json, manifest
-from armsim.sim import ArmSim
 from controllers.base import Controller
 from controllers.pid import PID
 
@@ -98,8 +99,9 @@ class ExcitationConfig:
                              f"{self.reference_range_rad!r}")
         if not 0 <= self.smooth_fraction <= 1:
             raise ParamError(f"smooth_fraction must be in [0, 1], got {self.smooth_fraction!r}")
-        if not 0 <= self.perturbation_v <= 24.0:
-            raise ParamError(f"perturbation_v must be in [0, 24] V, got {self.perturbation_v!r}")
+        if not (math.isfinite(self.perturbation_v) and 0 <= self.perturbation_v <= 1000.0):
+            raise ParamError(f"perturbation_v must be in [0, 1000] V (it is clipped to the "
+                             f"supply), got {self.perturbation_v!r}")
         if not (isinstance(self.seed, int) and self.seed >= 0):
             raise ParamError(f"seed must be an integer >= 0, got {self.seed!r}")
 
@@ -126,7 +128,7 @@ def random_steps(rng: np.random.Generator, n: int, dt_s: float, level_rad: float
 
 
 class SampledReference:
-    """A reference given at evenly spaced samples, held between them (for ``ArmSim.run``)."""
+    """A reference given at evenly spaced samples, held between them (for ``Plant.run``)."""
 
     def __init__(self, values_rad: np.ndarray, dt_s: float) -> None:
         self.values_rad = np.asarray(values_rad, dtype=float)
@@ -173,8 +175,8 @@ def collect_dataset(config: ExcitationConfig, arm: ArmParams | None = None,
     """Simulate the episodes; returns the arrays of ``DATASET_ARRAYS`` (see module doc)."""
     motor = motor or MotorParams()
     ts, n = config.sample_time_s, config.n_samples
-    sim = ArmSim(arm=arm, motor=motor,
-                 config=SimConfig(control_dt_s=ts, duration_s=config.episode_s, seed=config.seed))
+    sim = Plant(arm=arm, motor=motor,
+                config=SimConfig(control_dt_s=ts, duration_s=config.episode_s, seed=config.seed))
     spc = sim.config.steps_per_control
     rng = np.random.default_rng(config.seed)
     refmodel = ReferenceModel()
@@ -224,16 +226,18 @@ def dataset_summary(data: dict) -> dict:
             "sha256": dataset_sha256(data)}
 
 
-def save_dataset(path: Path | str, data: dict, config: ExcitationConfig) -> dict:
-    """Write ``path`` (npz, no pickles) and ``path`` with suffix ``.json`` (its manifest)."""
+def save_dataset(path: Path | str, data: dict, config: ExcitationConfig,
+                 provenance: dict | None = None) -> dict:
+    """Write ``path`` (npz, no pickles) and ``path`` with suffix ``.json`` (its manifest:
+    ``provenance`` (creation time, versions, commit: the caller's), the config, a summary)."""
     import io
 
     path = Path(path)
     buf = io.BytesIO()
     np.savez_compressed(buf, **{k: data[k] for k in DATASET_ARRAYS})
     atomic_write_bytes(path, buf.getvalue())
-    info = manifest(config.to_dict(), kind="armsim-ann-identification-data",
-                    dataset=dataset_summary(data))
+    info = {**(provenance or {}), "kind": "armsim-ann-identification-data",
+            "config": config.to_dict(), "dataset": dataset_summary(data)}
     atomic_write_json(path.with_suffix(".json"), info)
     return info
 

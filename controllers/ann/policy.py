@@ -35,10 +35,11 @@ def activate(z: np.ndarray, activation: str) -> np.ndarray:
 class ANNController(Controller):
     """Neural voltage controller; recomputes only at its sample instants, holds in between.
 
-    The simulation may call :meth:`compute` at any period that divides the sample time (1 ms,
-    or the sample time itself): a call at ``t`` computes a new voltage only once ``t`` reaches
+    The plant may call :meth:`compute` at any period that divides the sample time (1 ms, or
+    the sample time itself): a call at ``t`` computes a new voltage only once ``t`` reaches
     the next sample instant ``k * sample_time_s`` (within ``SAMPLE_EPS_S``), and otherwise
-    returns the held voltage.
+    returns the held voltage. With ``n_arms`` > 1 every arm has its own delay lines and the
+    network runs on all of them in one matrix product.
 
     Args:
         w1, b1, w2, b2: weights of the network acting on the raw delays (M folded in):
@@ -50,6 +51,7 @@ class ANNController(Controller):
         voltage_limit_v: output clip (V); defaults to the supply.
         reference_model: the model it was trained to follow.
         info: what :meth:`describe` adds (checkpoint path, metadata summary).
+        n_arms: arms driven at once.
     """
 
     name = "ann"
@@ -57,8 +59,8 @@ class ANNController(Controller):
     def __init__(self, w1: np.ndarray, b1: np.ndarray, w2: np.ndarray, b2: float,
                  delays: tuple[int, int, int], activation: str, sample_time_s: float,
                  supply_voltage_v: float, voltage_limit_v: float | None = None,
-                 reference_model: ReferenceModel | None = None, info: dict | None = None
-                 ) -> None:
+                 reference_model: ReferenceModel | None = None, info: dict | None = None,
+                 n_arms: int = 1) -> None:
         super().__init__(sample_time_s, voltage_limit_v or supply_voltage_v)
         if activation not in ACTIVATIONS:
             raise ValueError(f"activation must be one of {ACTIVATIONS}, got {activation!r}")
@@ -77,6 +79,7 @@ class ANNController(Controller):
         self.supply_voltage_v = float(supply_voltage_v)
         self.reference_model = reference_model or ReferenceModel()
         self.info = dict(info or {})
+        self.n_arms = int(n_arms)
         self.reset()
 
     @property
@@ -84,38 +87,38 @@ class ANNController(Controller):
         return self.b1.size
 
     def reset(self) -> None:
-        self._r: list[float] | None = None  # newest first
-        self._y: list[float] | None = None
-        self._u = [0.0] * self.nu
+        self._r: np.ndarray | None = None  # (N, nr), newest first
+        self._y: np.ndarray | None = None  # (N, ny)
+        self._u = np.zeros((self.n_arms, self.nu))  # (N, nu)
         self._k = 0  # index of the next sample
-        self._held_v = 0.0
+        self._held = 0.0 if self.n_arms == 1 else np.zeros(self.n_arms)
 
-    def network(self, x: np.ndarray) -> float:
-        """The voltage (V, before the clip) for one raw delay vector x."""
-        z = self.w1 @ x + self.b1
-        return self.supply_voltage_v * math.tanh(float(self.w2 @ activate(z, self.activation))
-                                                 + self.b2)
+    def network(self, x: np.ndarray) -> np.ndarray:
+        """The voltage (V, before the clip) for raw delay vectors x of shape (N, n): the one
+        numpy form of the network (``controllers.ann.train.ControllerNet`` is its torch twin,
+        tested equal)."""
+        z = x @ self.w1.T + self.b1
+        return self.supply_voltage_v * np.tanh(activate(z, self.activation) @ self.w2 + self.b2)
 
-    def compute(self, t_s: float, reference_rad: float, measured_rad: float) -> float:
+    def compute(self, t_s: float, reference_rad, measured_rad):
         if t_s < self._k * self.sample_time_s - SAMPLE_EPS_S:
-            return self._held_v
+            return self._held
         # Sample instants are k * Ts; a late call (a call period that does not divide Ts)
         # takes the sample now and skips any instant it passed.
         self._k = max(self._k + 1, math.floor(t_s / self.sample_time_s + 1e-9) + 1)
-        r, y = float(reference_rad), float(measured_rad)
+        r = np.asarray(reference_rad, dtype=float).reshape(-1, 1)
+        y = np.asarray(measured_rad, dtype=float).reshape(-1, 1)
         if self._r is None:  # at rest before the first sample
-            self._r, self._y = [r] * self.nr, [y] * self.ny
+            self._r, self._y = np.repeat(r, self.nr, axis=1), np.repeat(y, self.ny, axis=1)
         else:
-            self._r = [r, *self._r[:-1]]
-            self._y = [y, *self._y[:-1]]
-        x = np.array(self._r + self._y + self._u)
-        u = self.network(x)
-        vmax = self.voltage_limit_v
-        u = vmax if u > vmax else (-vmax if u < -vmax else u)
+            self._r = np.concatenate([r, self._r[:, :-1]], axis=1)
+            self._y = np.concatenate([y, self._y[:, :-1]], axis=1)
+        u = self.network(np.concatenate([self._r, self._y, self._u], axis=1))
+        u = np.clip(u, -self.voltage_limit_v, self.voltage_limit_v)
         if self.nu:
-            self._u = [u, *self._u[:-1]]
-        self._held_v = u
-        return u
+            self._u = np.concatenate([u[:, None], self._u[:, :-1]], axis=1)
+        self._held = float(u[0]) if self.n_arms == 1 else u
+        return self._held
 
     def describe(self) -> dict:
         return {**super().describe(), "sample_time_s": self.sample_time_s,

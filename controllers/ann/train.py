@@ -30,13 +30,13 @@ import numpy as np
 import torch
 from torch import nn
 
-from armsim.params import ArmParams, MotorParams, SimConfig
+from armsim.params import ArmParams, MotorParams
 from armsim.reference_model import ReferenceModel
-from armsim.results import atomic_savefig, atomic_write_json, manifest
-from controllers.ann.checkpoint import save_checkpoint
+from controllers.ann.checkpoint import checkpoint_paths, save_checkpoint  # noqa: F401 (the API)
 from controllers.ann.data import (
     ExcitationConfig,
     collect_dataset,
+    dataset_summary,
     random_steps,
     save_dataset,
 )
@@ -135,6 +135,8 @@ class TrainConfig:
         grad_clip: clip on the gradient norm.
         n_validation: validation reference sequences (other seed).
         excitation, plant: the identification data and the plant model.
+        arm, motor: the plant the controller is trained for (the data come from it; the
+            network's output bound is the motor's supply).
     """
 
     hidden: int = 15
@@ -156,6 +158,8 @@ class TrainConfig:
     n_validation: int = 64
     excitation: ExcitationConfig = field(default_factory=ExcitationConfig)
     plant: PlantConfig = field(default_factory=PlantConfig)
+    arm: ArmParams = field(default_factory=ArmParams)
+    motor: MotorParams = field(default_factory=MotorParams)
 
     def __post_init__(self) -> None:
         for name in ("hidden", "epochs", "n_sequences", "batch_size", "n_validation",
@@ -248,7 +252,7 @@ def train_controller(plant: NarxPlant, cfg: TrainConfig, progress: bool = False
     rng = np.random.default_rng([cfg.seed, 1])
     val_rng = np.random.default_rng([cfg.seed, 2])
     refmodel = ReferenceModel()
-    supply = MotorParams().supply_voltage_v
+    supply = cfg.motor.supply_voltage_v
     ctrl = ControllerNet(cfg.hidden, cfg.delays, cfg.activation, supply).double()
     r_np, p_np = reference_sequences(cfg.n_sequences, cfg, rng)
     vr_np, vp_np = reference_sequences(cfg.n_validation, cfg, val_rng)
@@ -296,67 +300,16 @@ def train_controller(plant: NarxPlant, cfg: TrainConfig, progress: bool = False
     return ctrl, report
 
 
-def plot_losses(plant_report: dict, ctrl_report: dict, path: Path) -> None:
-    """Loss curves of both networks, one PNG, written atomically."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(1, 2, figsize=(10, 3.8))
-    h = plant_report["history"]
-    ax[0].semilogy(h["epoch"], h["train_loss"], label="train")
-    ax[0].semilogy(h["epoch"], h["val_loss"], label="validation")
-    n1 = h["phase"].count("one-step")
-    if 0 < n1 < len(h["epoch"]):
-        ax[0].axvline(n1 + 0.5, color="gray", ls=":", lw=1)
-    ax[0].set_title("plant model (one-step, then free-run loss)")
-    h = ctrl_report["history"]
-    ax[1].semilogy(h["epoch"], h["train_loss"], label="train")
-    ax[1].semilogy(h["epoch"], h["val_loss"], label="validation")
-    ax[1].set_title("controller: MSE to the reference model (rad$^2$)")
-    for a in ax:
-        a.set_xlabel("epoch")
-        a.grid(alpha=0.3)
-        a.legend()
-    fig.tight_layout()
-    atomic_savefig(fig, path, dpi=90)
-    plt.close(fig)
-
-
-def mujoco_comparison(controller, payload_kg: float = 0.5, seed: int = 12345,
-                      duration_s: float = 20.0) -> dict:
-    """ReferenceModelMSE in the MuJoCo loop (1 ms control calls) of the given controller and
-    of the study-gain PID, on ``RandomStepsReference(seed)`` at one payload."""
-    from armsim.metrics import tracking_metrics
-    from armsim.references import RandomStepsReference
-    from armsim.sim import ArmSim
-    from controllers.pid import PID
-
-    sim = ArmSim(arm=ArmParams(payload_kg=payload_kg), config=SimConfig(duration_s=duration_s))
-    ref = RandomStepsReference(seed=seed)
-    out = {"payload_kg": payload_kg, "reference": ref.describe(), "duration_s": duration_s}
-    for name, c in (("ann", controller), ("pid", PID(1e-3, 24.0))):
-        tr = sim.run(c, ref)
-        ym = ReferenceModel().simulate(tr.reference_rad, sim.config.physics_dt_s)
-        m = tracking_metrics(tr.time_s, tr.reference_rad, tr.angle_rad, tr.voltage_v,
-                             tr.current_a, ym)
-        out[name] = {k: m[k] for k in ("ReferenceModelMSE", "MSE", "SteadyStateError",
-                                       "Overshoot", "PeakVoltage", "PeakCurrent")}
-    return out
-
-
 def identify_plant(cfg: TrainConfig, run_dir: Path | None, progress: bool = False,
-                   log=print) -> tuple[NarxPlant, dict, dict]:
+                   log=print, provenance: dict | None = None) -> tuple[NarxPlant, dict, dict]:
     """Identification data and the NARX plant model. Returns (plant, plant report, dataset
-    summary); with ``run_dir`` the dataset and its manifest are written there."""
+    summary); with ``run_dir`` the dataset and its manifest (``provenance`` added) are written
+    there."""
     exc = cfg.excitation
-    data = collect_dataset(exc, progress=progress)
+    data = collect_dataset(exc, arm=cfg.arm, motor=cfg.motor, progress=progress)
     if run_dir is not None:
-        ds = save_dataset(run_dir / "dataset.npz", data, exc)["dataset"]
+        ds = save_dataset(run_dir / "dataset.npz", data, exc, provenance)["dataset"]
     else:
-        from controllers.ann.data import dataset_summary
-
         ds = dataset_summary(data)
     log(f"identification data: {ds['n_samples']} samples, angle range "
         f"[{ds['angle_range_rad'][0]:.3f}, {ds['angle_range_rad'][1]:.3f}] rad, payload "
@@ -371,12 +324,14 @@ def identify_plant(cfg: TrainConfig, run_dir: Path | None, progress: bool = Fals
 
 
 def save_trained(checkpoint: Path, cfg: TrainConfig, ctrl: ControllerNet, plant: NarxPlant,
-                 plant_report: dict, ctrl_report: dict, ds: dict) -> Path:
-    """Write the checkpoint (controller + frozen plant weights, metadata); returns its JSON."""
+                 plant_report: dict, ctrl_report: dict, ds: dict,
+                 provenance: dict | None = None) -> Path:
+    """Write the checkpoint (controller + frozen plant weights, metadata; ``provenance``:
+    creation time, versions and commit, from the caller); returns its JSON."""
     h = ctrl_report["history"]
     arrays = {**ctrl.arrays(),
               **{f"plant.{k}": v.numpy() for k, v in plant.state_dict().items()}}
-    meta = manifest(cfg.to_dict(), kind="armsim-ann-checkpoint")
+    meta = {**(provenance or {}), "config": cfg.to_dict(), "kind": "armsim-ann-checkpoint"}
     meta.update({
         "controller": {"hidden": cfg.hidden, "activation": cfg.activation,
                        "delays": {"reference": cfg.reference_delays,
@@ -398,51 +353,6 @@ def save_trained(checkpoint: Path, cfg: TrainConfig, ctrl: ControllerNet, plant:
                          "plant_val": plant_report["history"]["val_loss"][-1]},
     })
     return save_checkpoint(checkpoint, arrays, meta)
-
-
-def run_training(cfg: TrainConfig, checkpoint: Path, run_dir: Path, progress: bool = True,
-                 log=print) -> dict:
-    """Data, plant model, controller; writes the dataset, reports and the checkpoint.
-
-    Args:
-        cfg: the configuration.
-        checkpoint: checkpoint path (see ``checkpoint_paths``).
-        run_dir: folder for the dataset, loss histories and the loss-curve PNG.
-        progress: tqdm bars.
-        log: where one-line messages go.
-
-    Returns:
-        The summary also written to ``run_dir/training.json``.
-    """
-    from controllers.ann.checkpoint import controller_from_checkpoint
-
-    t0 = time.perf_counter()
-    run_dir.mkdir(parents=True, exist_ok=True)
-    plant, plant_report, ds = identify_plant(cfg, run_dir, progress, log)
-    t_plant = time.perf_counter() - t0
-    ctrl, ctrl_report = train_controller(plant, cfg, progress=progress)
-    h = ctrl_report["history"]
-    log(f"controller: train loss {h['train_loss'][0]:.3g} -> {h['train_loss'][-1]:.3g}, "
-        f"validation {h['val_loss'][0]:.3g} -> best {ctrl_report['best_val_loss']:.3g} "
-        f"(epoch {ctrl_report['best_epoch']}) rad^2")
-    t_ctrl = time.perf_counter() - t0 - t_plant
-    json_path = save_trained(checkpoint, cfg, ctrl, plant, plant_report, ctrl_report, ds)
-    loaded = controller_from_checkpoint(json_path)
-    check = mujoco_comparison(loaded)
-    log(f"MuJoCo check (payload 0.5 kg, RandomStepsReference(seed=12345), 20 s): "
-        f"ReferenceModelMSE ANN {check['ann']['ReferenceModelMSE']:.3g}, PID "
-        f"{check['pid']['ReferenceModelMSE']:.3g} rad^2")
-    total = time.perf_counter() - t0
-    summary = {"checkpoint": str(json_path), "dataset": str(run_dir / "dataset.npz"),
-               "timing_s": {"data_and_plant": t_plant, "controller": t_ctrl, "total": total},
-               "dataset_summary": ds, "plant_validation": plant_report["validation"],
-               "controller_best_val_loss": ctrl_report["best_val_loss"],
-               "mujoco_check": check}
-    atomic_write_json(run_dir / "losses.json", {"plant": plant_report, "controller": ctrl_report})
-    plot_losses(plant_report, ctrl_report, run_dir / "losses.png")
-    atomic_write_json(run_dir / "training.json", manifest(cfg.to_dict(), **summary))
-    log(f"wrote {json_path} and reports in {run_dir} ({total:.0f} s)")
-    return summary
 
 
 def time_controller_epoch(cfg: TrainConfig | None = None) -> float:

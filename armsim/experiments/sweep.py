@@ -23,7 +23,11 @@ from pathlib import Path
 import numpy as np
 
 from armsim.errors import UserError
-from armsim.results import atomic_savefig, atomic_write_json
+from armsim.experiments import registry
+from armsim.experiments.results import provenance
+from armsim.io import atomic_savefig, atomic_write_json
+
+CONTROLLER = "ann"  # the study's controller, whose trainer the sweep runs
 
 STUDY_TABLE2 = {5: 4.34, 10: 0.21, 15: 0.0015}  # hidden neurons -> MSE at 500 epochs
 
@@ -59,16 +63,14 @@ class SweepConfig:
         return asdict(self)
 
     def train_config(self, hidden: int, seed: int):
-        from controllers.ann.data import ExcitationConfig
-        from controllers.ann.plant import PlantConfig
-        from controllers.ann.train import TrainConfig
-
-        return TrainConfig(hidden=hidden, activation=self.activation, epochs=self.epochs,
-                           seed=seed, n_sequences=self.n_sequences,
-                           batch_size=min(256, self.n_sequences),
-                           excitation=ExcitationConfig(n_episodes=self.n_episodes, seed=seed),
-                           plant=PlantConfig(epochs=self.plant_epochs,
-                                             rollout_epochs=self.plant_rollout_epochs))
+        t = registry.trainer(CONTROLLER)
+        return t.TrainConfig(hidden=hidden, activation=self.activation, epochs=self.epochs,
+                             seed=seed, n_sequences=self.n_sequences,
+                             batch_size=min(256, self.n_sequences),
+                             excitation=t.ExcitationConfig(n_episodes=self.n_episodes,
+                                                           seed=seed),
+                             plant=t.PlantConfig(epochs=self.plant_epochs,
+                                                 rollout_epochs=self.plant_rollout_epochs))
 
 
 def plant_dir(out: Path, seed: int) -> Path:
@@ -84,17 +86,16 @@ def plant_point(spec: dict) -> dict:
     """Identify the plant of one seed; writes plants/seed{s}/plant.npz and plant.json."""
     import torch
 
-    from armsim.results import atomic_write_bytes
+    from armsim.io import atomic_write_bytes
 
     cfg = SweepConfig(**_tuples(spec["sweep"]))
     out, seed = Path(spec["out"]), int(spec["seed"])
     d = plant_dir(out, seed)
     d.mkdir(parents=True, exist_ok=True)
-    from controllers.ann.train import identify_plant
-
     t0 = time.perf_counter()
     tcfg = cfg.train_config(cfg.hidden_sizes[0], seed)
-    plant, report, ds = identify_plant(tcfg, None, log=lambda *_: None)
+    plant, report, ds = registry.trainer(CONTROLLER).identify_plant(tcfg, None,
+                                                                    log=lambda *_: None)
     import io
 
     buf = io.BytesIO()
@@ -107,20 +108,17 @@ def plant_point(spec: dict) -> dict:
 
 
 def load_plant(out: Path, seed: int):
-    from controllers.ann.plant import frozen_plant
-
     d = plant_dir(out, seed)
     meta = json.loads((d / "plant.json").read_text())
     with np.load(d / "plant.npz") as z:
-        plant = frozen_plant(meta["plant"], {k: z[k] for k in z.files})
+        plant = registry.trainer(CONTROLLER).frozen_plant(meta["plant"],
+                                                          {k: z[k] for k in z.files})
     return plant, meta
 
 
 def controller_point(spec: dict) -> dict:
     """Train one (hidden, seed) controller through its seed's plant; evaluate; write files."""
-    from controllers.ann import load_controller
-    from controllers.ann.train import save_trained, train_controller
-
+    trainer = registry.trainer(CONTROLLER)
     cfg = SweepConfig(**_tuples(spec["sweep"]))
     out, hidden, seed = Path(spec["out"]), int(spec["hidden"]), int(spec["seed"])
     d = point_dir(out, hidden, seed)
@@ -128,11 +126,12 @@ def controller_point(spec: dict) -> dict:
     t0 = time.perf_counter()
     plant, pmeta = load_plant(out, seed)
     tcfg = cfg.train_config(hidden, seed)
-    ctrl, report = train_controller(plant, tcfg)
+    ctrl, report = trainer.train_controller(plant, tcfg)
     t_train = time.perf_counter() - t0
-    ckpt = save_trained(d / "controller.json", tcfg, ctrl, plant, pmeta["report"], report,
-                        pmeta["dataset"])
-    mujoco = mujoco_mse(load_controller(ckpt), cfg)
+    ckpt = trainer.save_trained(d / "controller.json", tcfg, ctrl, plant, pmeta["report"],
+                                report, pmeta["dataset"], provenance=provenance())
+    mujoco = mujoco_mse(registry.make_controller(CONTROLLER, 1e-3, tcfg.motor.supply_voltage_v,
+                                                 options={"checkpoint": str(ckpt)}), cfg)
     record = {"hidden": hidden, "seed": seed, "epochs": cfg.epochs,
               "plant_model_mse": report["best_val_loss"], "best_epoch": report["best_epoch"],
               "mujoco_reference_model_mse": mujoco["mean"], "mujoco_per_reference": mujoco,
@@ -147,12 +146,12 @@ def mujoco_mse(controller, cfg: SweepConfig) -> dict:
     reference, and their mean."""
     from armsim.metrics import tracking_metrics
     from armsim.params import ArmParams, SimConfig
+    from armsim.plant import Plant
     from armsim.reference_model import ReferenceModel
     from armsim.references import RandomStepsReference
-    from armsim.sim import ArmSim
 
-    sim = ArmSim(ArmParams(payload_kg=cfg.eval_payload_kg),
-                 config=SimConfig(duration_s=cfg.eval_duration_s))
+    sim = Plant(ArmParams(payload_kg=cfg.eval_payload_kg),
+                config=SimConfig(duration_s=cfg.eval_duration_s))
     rm = getattr(controller, "reference_model", None) or ReferenceModel()
     vals = {}
     for s in cfg.eval_reference_seeds:
@@ -257,7 +256,7 @@ def table_rows(cfg: SweepConfig, recs: list[dict]) -> list[dict]:
 
 
 def write_summary(cfg: SweepConfig, out: Path) -> dict:
-    from armsim.results import markdown_table, write_table
+    from armsim.experiments.results import markdown_table, write_table
 
     recs = collect(cfg, out)
     if not recs:

@@ -9,7 +9,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
-from armsim.errors import UserError
+from armsim.errors import DivergenceError, UserError
 
 
 class ArgumentParser(argparse.ArgumentParser):
@@ -61,11 +61,7 @@ def run_main(main: Callable[[list[str] | None], int], prog: str,
     except UserError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         code = 2
-    except RuntimeError as exc:
-        from armsim.sim import DivergenceError
-
-        if not isinstance(exc, DivergenceError):
-            raise
+    except DivergenceError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         code = 1
     except KeyboardInterrupt as exc:  # a script may raise one with a message of its own
@@ -77,7 +73,7 @@ def run_main(main: Callable[[list[str] | None], int], prog: str,
 def output_dir(path: Path | None, prefix: str, overwrite: bool = False) -> Path:
     """The results folder: ``path`` (refused if it holds files, unless ``overwrite``), or a new
     timestamped folder under ``runs/``."""
-    from armsim.results import new_run_dir
+    from armsim.experiments.results import new_run_dir
 
     if path is None:
         try:
@@ -211,9 +207,22 @@ def add_output_args(p: argparse.ArgumentParser, video: bool = True) -> None:
                        help="video height, px (480)")
 
 
+def controller_name(text: str) -> str:
+    """An argparse type: a registered controller name or an entry point ``module:Class``."""
+    from armsim.experiments import registry
+
+    try:
+        registry.spec(text)
+    except UserError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
 def add_comparison_args(p: argparse.ArgumentParser) -> None:
     """The flags every controller-comparison script shares."""
-    p.add_argument("--controllers", nargs="+", choices=["pid", "ann"], default=["pid", "ann"],
-                   help="controllers to compare, in this order (default: pid ann)")
+    p.add_argument("--controllers", nargs="+", type=controller_name, default=["pid", "ann"],
+                   metavar="NAME",
+                   help="controllers to compare, in this order: registered names or entry "
+                        "points 'module:Class' / 'file.py:Class' (default: pid ann)")
     p.add_argument("--config", type=Path, help="JSON experiment config (see run_arm.py --help)")
     p.add_argument("--checkpoint", type=Path, help="ANN checkpoint (default: the shipped one)")

@@ -8,8 +8,9 @@ import json
 import math
 from pathlib import Path
 
-from armsim.results import markdown_table
-from controllers.sweep import STUDY_TABLE2
+from armsim.experiments.results import markdown_table
+from armsim.experiments.sweep import STUDY_TABLE2
+from armsim.io import atomic_write_text
 
 
 def _load(path: Path):
@@ -217,7 +218,5 @@ def write_report(out: Path, commands: list[str], quick: bool, timings: dict) -> 
         "",
     ]
     path = out / "REPORT.md"
-    from armsim.results import atomic_write_text
-
     atomic_write_text(path, "\n".join(lines))
     return path

@@ -1,65 +1,20 @@
-"""Results folders: atomic writes, manifests (configuration, versions, git commit)."""
+"""Results folders, manifests (configuration, versions, git commit) and tables; every file is
+written atomically (``armsim.io``)."""
 
 from __future__ import annotations
 
 import datetime as _dt
-import json
-import os
 import platform
 import subprocess
-import tempfile
 from importlib import metadata
 from pathlib import Path
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
+from armsim.io import atomic_write_json, atomic_write_text
+from armsim.metrics import format_cell
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
 _PACKAGES = ("armsim", "mujoco", "numpy", "torch", "control", "scipy", "matplotlib", "imageio",
              "imageio-ffmpeg")
-
-
-_UMASK = os.umask(0)
-os.umask(_UMASK)
-
-
-def atomic_write_bytes(path: Path | str, data: bytes) -> None:
-    """Write to a temporary file in the same folder, then rename over ``path``."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the usual permissions
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def atomic_write_text(path: Path | str, text: str) -> None:
-    atomic_write_bytes(path, text.encode())
-
-
-def atomic_write_json(path: Path | str, obj) -> None:
-    atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=False, default=_jsonable) + "\n")
-
-
-def _jsonable(x):
-    if hasattr(x, "tolist"):
-        return x.tolist()
-    if isinstance(x, Path):
-        return str(x)
-    raise TypeError(f"not JSON serialisable: {type(x).__name__}")
-
-
-def atomic_savefig(fig, path: Path | str, **kwargs) -> None:
-    """Save a matplotlib figure atomically (format from the suffix)."""
-    import io
-
-    path = Path(path)
-    buf = io.BytesIO()
-    fig.savefig(buf, format=path.suffix.lstrip("."), **kwargs)
-    atomic_write_bytes(path, buf.getvalue())
 
 
 def git_commit() -> str:
@@ -84,10 +39,15 @@ def versions() -> dict:
     return out
 
 
-def manifest(config: dict, **extra) -> dict:
-    """A manifest: the configuration, extra fields, versions and git commit, with a timestamp."""
+def provenance() -> dict:
+    """When, with what and from which commit: the head of every manifest and checkpoint."""
     return {"created_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-            "git_commit": git_commit(), "versions": versions(), "config": config, **extra}
+            "git_commit": git_commit(), "versions": versions()}
+
+
+def manifest(config: dict, **extra) -> dict:
+    """A manifest: :func:`provenance`, the configuration and extra fields."""
+    return {**provenance(), "config": config, **extra}
 
 
 def new_run_dir(root: Path | str = "runs", prefix: str = "") -> Path:
@@ -122,15 +82,6 @@ def write_table(rows: list[dict], stem: Path | str, title: str = "") -> list[Pat
     atomic_write_json(paths[2], [{k: (None if isinstance(v, float) and math.isnan(v) else v)
                                   for k, v in r.items()} for r in rows])
     return paths
-
-
-def format_cell(v) -> str:
-    """A table cell: floats to 4 significant digits, NaN and None as 'n/a'."""
-    import math
-
-    if v is None or (isinstance(v, float) and math.isnan(v)):
-        return "n/a"
-    return f"{v:.4g}" if isinstance(v, float) else str(v)
 
 
 def markdown_table(rows: list[dict]) -> str:

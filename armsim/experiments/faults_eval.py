@@ -21,12 +21,13 @@ Per controller and scenario (:func:`fault_response`):
 
 from __future__ import annotations
 
-import copy
 import math
 from pathlib import Path
 
 import numpy as np
 
+from armsim.experiments.config import ExperimentConfig
+from armsim.experiments.run import Result, for_controller, run_experiment
 from armsim.faults import (
     EncoderDropout,
     Faults,
@@ -35,8 +36,7 @@ from armsim.faults import (
     SupplySag,
     TorqueImpulse,
 )
-from armsim.results import atomic_savefig
-from controllers.experiment import ExperimentConfig, Result, run_experiment
+from armsim.io import atomic_savefig
 
 BASELINE = "none"
 RESPONSE_KEYS = ("peak_deviation_rad", "recovery_time_s", "band_rad", "steady_state_error_rad",
@@ -92,7 +92,8 @@ def fault_response(result: Result, baseline: Result, start_s: float,
 
 
 def run_fault_scenarios(base: ExperimentConfig, controllers: list[str],
-                        scenarios: dict[str, Faults]) -> dict[str, dict[str, Result]]:
+                        scenarios: dict[str, Faults], checkpoint=None
+                        ) -> dict[str, dict[str, Result]]:
     """``{scenario: {controller: Result}}``; the baseline scenario is always run first. The
     scenario's faults come on top of any in ``base.faults``."""
     scenarios = {BASELINE: Faults(), **scenarios}
@@ -100,9 +101,7 @@ def run_fault_scenarios(base: ExperimentConfig, controllers: list[str],
     for name, faults in scenarios.items():
         out[name] = {}
         for c in controllers:
-            cfg = copy.deepcopy(base)
-            cfg.controller = c
-            cfg.faults = base.faults + faults
+            cfg = for_controller(base, c, checkpoint, faults=base.faults + faults.events)
             out[name][c] = run_experiment(cfg)
     return out
 

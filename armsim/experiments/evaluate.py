@@ -3,26 +3,36 @@ controllers on the same references, a payload grid, and payload changes during a
 
 from __future__ import annotations
 
-import copy
-import dataclasses
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+from armsim.experiments.config import ExperimentConfig
+from armsim.experiments.registry import Stacked
+from armsim.experiments.run import (
+    Result,
+    for_controller,
+    make_controller,
+    measure,
+    model_path,
+    run_experiment,
+)
+from armsim.io import atomic_savefig
 from armsim.metrics import METRIC_UNITS
-from armsim.results import atomic_savefig
-from controllers.experiment import ExperimentConfig, Result, run_experiment
+from armsim.plant import Plant
+from armsim.references import RandomStepsReference, StepReference
 
 TABLE_METRICS = ("RiseTime", "SettlingTime", "Overshoot", "SteadyStateError", "IAE", "ISE",
                  "MSE", "ReferenceModelMSE", "PeakVoltage", "PeakCurrent")
-STEP_REFERENCE = {"kind": "step", "initial_rad": 0.0, "final_rad": 0.5, "time_s": 0.5}
+STEP_REFERENCE = StepReference(0.0, 0.5, 0.5)
 
 
-def random_reference(seed: int = 2024) -> dict:
+def random_reference(seed: int = 2024) -> RandomStepsReference:
     """The evaluation's random steps: levels in +-0.7 rad held 1-3 s (seed not used in training)."""
-    return {"kind": "random_steps", "seed": seed, "low_rad": -0.7, "high_rad": 0.7,
-            "min_hold_s": 1.0, "max_hold_s": 3.0}
+    return RandomStepsReference(seed=seed, low_rad=-0.7, high_rad=0.7, min_hold_s=1.0,
+                                max_hold_s=3.0)
 
 
 def _plt():
@@ -34,28 +44,21 @@ def _plt():
     return plt
 
 
-def with_controller(base: ExperimentConfig, controller: str, **changes) -> ExperimentConfig:
-    cfg = copy.deepcopy(base)
-    cfg.controller = controller
-    for k, v in changes.items():
-        setattr(cfg, k, v)
-    return cfg
-
-
 def metric_row(result: Result, **labels) -> dict:
     return {**labels, **{k: result.metrics.get(k, math.nan) for k in TABLE_METRICS}}
 
 
 def compare_on_references(base: ExperimentConfig, controllers: list[str],
-                          references: dict[str, tuple[dict, float]]) -> dict:
-    """Run each controller on each named reference (spec, duration_s). Returns
+                          references: dict[str, tuple], checkpoint: Path | None = None
+                          ) -> dict:
+    """Run each controller on each named reference ``(reference, duration_s)``. Returns
     ``{reference: {controller: Result}}``."""
     out: dict[str, dict[str, Result]] = {}
-    for ref_name, (spec, duration) in references.items():
+    for ref_name, (ref, duration) in references.items():
         out[ref_name] = {}
         for c in controllers:
-            cfg = with_controller(base, c, reference=spec)
-            cfg.sim = dataclasses.replace(cfg.sim, duration_s=duration)
+            cfg = for_controller(base, c, checkpoint, reference=ref,
+                                 sim={"duration_s": duration})
             out[ref_name][c] = run_experiment(cfg)
     return out
 
@@ -91,50 +94,30 @@ def side_by_side_video(results: dict[str, Result], path: Path, fps: float = 30.0
     from armsim.render import render_frames, side_by_side, write_mp4
 
     w = max(16, width // len(results))
-    streams = [render_frames(r.sim, r.trajectory, fps, w, height) for r in results.values()]
+    streams = [render_frames(r.plant, r.trajectory, fps, w, height) for r in results.values()]
     return write_mp4(side_by_side(*streams), path, fps)
 
 
 # -- load robustness ----------------------------------------------------------------------
-def batch_controller(cfg: ExperimentConfig, name: str, n: int):
-    """The vectorised form of the controller ``name`` of an experiment config."""
-    from controllers.batch import BatchANN, BatchPID
-    from controllers.experiment import make_controller
+def payload_grid(base: ExperimentConfig, controllers: list[str], payloads_kg: list[float],
+                 checkpoint: Path | None = None) -> list[dict]:
+    """Each controller (trained once, at its defaults) on the base's reference, faults and
+    payload events at every payload.
 
-    if name == "pid":
-        return BatchPID(n, cfg.sim.control_dt_s, cfg.motor.supply_voltage_v, **cfg.pid)
-    if name == "ann":
-        return BatchANN(n, make_controller(with_controller(cfg, "ann")))
-    raise ValueError(f"no batched form of controller {name!r}")
-
-
-def payload_grid(base: ExperimentConfig, controllers: list[str],
-                 payloads_kg: list[float]) -> list[dict]:
-    """Each controller (trained once, at its defaults) on the same step at every payload.
-
-    All (controller, payload) arms run side by side in one batched MuJoCo model
-    (``armsim.batch``), which gives the same numbers as separate runs (tests/test_batch.py).
+    All (controller, payload) arms run side by side in one batched plant, which gives the
+    numbers of separate runs (tests/test_plant.py); faults, payload events and a custom MJCF
+    apply to every arm as to a single run (tests/test_evaluate.py).
     """
-    from armsim.batch import BatchSim
-    from armsim.metrics import tracking_metrics
-    from controllers.batch import Stacked
-    from controllers.experiment import make_reference, reference_model_for
-
     n = len(payloads_kg)
-    sim = BatchSim([float(kg) for kg in payloads_kg] * len(controllers), base.arm, base.motor,
-                   base.sensor, base.sim)
-    ctrl = Stacked([batch_controller(base, c, n) for c in controllers])
-    ref = make_reference(base.reference)
-    bt = sim.run(ctrl, [ref] * (n * len(controllers)))
+    cfgs = [for_controller(base, c, checkpoint) for c in controllers]
+    arms = [replace(base.arm, payload_kg=float(kg)) for kg in payloads_kg] * len(controllers)
+    plant = Plant(arms, base.motor, base.sensor, base.sim, model_path(base))
+    parts = [make_controller(cfg, n) for cfg in cfgs]
+    traj = plant.run(Stacked(parts, [n] * len(parts)), base.reference, faults=base.all_faults)
     rows = []
-    for j, c in enumerate(controllers):
-        rm = reference_model_for(base, ctrl.parts[j].c if c == "ann" else None)
+    for j, (c, cfg, part) in enumerate(zip(controllers, cfgs, parts, strict=True)):
         for i, kg in enumerate(payloads_kg):
-            k = j * n + i
-            y = bt.angle_rad[:, k]
-            y_model = rm.simulate(bt.reference_rad[:, k], base.sim.physics_dt_s, y0=float(y[0]))
-            m = tracking_metrics(bt.time_s, bt.reference_rad[:, k], y, bt.voltage_v[:, k],
-                                 bt.current_a[:, k], y_model)
+            _, m = measure(cfg, part, traj.arm(j * n + i))
             rows.append({"controller": c, "payload_kg": float(kg),
                          **{key: m.get(key, math.nan) for key in TABLE_METRICS}})
     return rows

@@ -1,0 +1,161 @@
+"""Benchmarks, measured side by side in one run (medians of repeats), printed and saved as JSON.
+
+    python scripts/bench.py               # all benchmarks, about a minute
+    python scripts/bench.py --repeats 7   # more repeats
+
+Ratios are computed within this run only: these machines vary about 20 % from run to run.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+import time
+from pathlib import Path
+
+from armsim.experiments.cli import ArgumentParser, number, run_main
+
+PROG = "bench.py"
+
+
+def median_rate(fn, units: float, repeats: int) -> float:
+    """Median of units/second over ``repeats`` calls of fn (after one warm-up call)."""
+    fn()
+    rates = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        rates.append(units / (time.perf_counter() - t0))
+    return statistics.median(rates)
+
+
+def controller(name: str, n_arms: int = 1, **options):
+    """A registered controller at the default 1 ms period and 24 V supply."""
+    from armsim.experiments import registry
+
+    return registry.make_controller(name, 1e-3, 24.0, n_arms, options)
+
+
+def bench_bare(steps: int, repeats: int) -> float:
+    """The engine's limit from Python: mj_step of the single-arm model in a tight loop."""
+    import mujoco
+
+    from armsim.plant import Plant
+
+    sim = Plant()
+    m, d = sim.model, sim.data
+
+    def loop():
+        step = mujoco.mj_step
+        for _ in range(steps):
+            step(m, d)
+
+    return median_rate(loop, steps, repeats)
+
+
+def _single(controller, steps: int, repeats: int) -> float:
+    from armsim.params import SimConfig
+    from armsim.plant import Plant
+    from armsim.references import StepReference
+
+    sim = Plant(config=SimConfig(duration_s=steps * 1e-3))
+    ref = StepReference(0.0, 0.5, 0.1)
+    return median_rate(lambda: sim.run(controller, ref), steps, repeats)
+
+
+def bench_pid(steps: int, repeats: int) -> float:
+    return _single(controller("pid"), steps, repeats)
+
+
+def bench_ann(steps: int, repeats: int) -> float:
+    return _single(controller("ann"), steps, repeats)
+
+
+def bench_batch(n_arms: int, steps: int, repeats: int) -> float:
+    """Arm-steps per second of N arms in one model, a PID on every arm."""
+    import numpy as np
+
+    from armsim.params import SimConfig
+    from armsim.plant import Plant
+
+    cfg = SimConfig(duration_s=steps * 1e-3)
+    sim = Plant(config=cfg, n_arms=n_arms)
+    refs = np.full((cfg.n_steps, n_arms), 0.5)
+    ctrl = controller("pid", n_arms)
+    return median_rate(lambda: sim.run(ctrl, refs), steps * n_arms, repeats)
+
+
+def bench_render(frames: int, repeats: int) -> float:
+    """Off-screen render + H.264 encode at 640x480, frames per second."""
+    import tempfile
+
+    from armsim.params import SimConfig
+    from armsim.plant import Plant
+    from armsim.references import StepReference
+    from armsim.render import render_video
+
+    sim = Plant(config=SimConfig(duration_s=frames / 30.0))
+    traj = sim.run(controller("pid"), StepReference(0.0, 1.0, 0.2))
+    with tempfile.TemporaryDirectory() as tmp:
+        return median_rate(lambda: render_video(sim, traj, f"{tmp}/b.mp4", 30.0, 640, 480),
+                           frames, repeats)
+
+
+def bench_ann_epoch(repeats: int) -> float:
+    """Seconds per controller-training epoch at the default settings."""
+    from armsim.experiments import registry
+
+    epoch = registry.trainer("ann").time_controller_epoch
+    return statistics.median(epoch() for _ in range(repeats))
+
+
+def main(argv=None) -> int:
+    p = ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    p.add_argument("--repeats", type=number(1, 100, integer=True), default=5)
+    p.add_argument("--steps", type=number(1000, 10**7, integer=True), default=20000,
+                   help="physics steps per timed single-arm loop (default 20000)")
+    p.add_argument("--batch-sizes", type=number(1, 4096, integer=True), nargs="+",
+                   default=[1, 16, 256, 1024], help="arms per batched model (1 16 256 1024)")
+    p.add_argument("--out", type=Path, default=Path("runs") / "bench.json")
+    args = p.parse_args(argv)
+    from armsim.experiments.results import manifest
+    from armsim.io import atomic_write_json
+
+    r, st = args.repeats, args.steps
+    rows: dict[str, tuple[float, str, float]] = {}
+    bare = bench_bare(st, r)
+    rows["bare mj_step loop, one arm"] = (bare, "steps/s", 1.0)
+    pid = bench_pid(st, r)
+    rows["coupled loop, PID"] = (pid, "steps/s", pid / bare)
+    ann = bench_ann(st, r)
+    rows["coupled loop, ANN"] = (ann, "steps/s", ann / bare)
+    for n in args.batch_sizes:
+        rate = bench_batch(n, max(500, 16 * st // max(16, n)), r)
+        rows[f"batched PID, N={n}"] = (rate, "arm-steps/s", rate / bare)
+    rows["real-time factor, 10 s episode, one arm PID"] = (
+        bench_pid(10000, max(1, r // 2)) * 1e-3, "x real time", math.nan)
+    big = max(args.batch_sizes)
+    rows[f"real-time factor, 10 s episode, N={big} batched PID"] = (
+        bench_batch(big, 10000, 1) * 1e-3, "arm-seconds per s", math.nan)
+    rows["render + encode, 640x480"] = (bench_render(90, r), "frames/s", math.nan)
+    rows["ANN controller training (default size)"] = (bench_ann_epoch(min(r, 3)), "s/epoch",
+                                                       math.nan)
+
+    print("| benchmark | value | unit | x bare mj_step |\n|---|---:|---|---:|")
+    for name, (value, unit, ratio) in rows.items():
+        ratio_text = "" if math.isnan(ratio) else f"{ratio:.3f}"
+        print(f"| {name} | {value:,.4g} | {unit} | {ratio_text} |")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(args.out, manifest(vars(args), results={
+        k: {"value": v, "unit": u, "ratio_to_bare": None if math.isnan(x) else x}
+        for k, (v, u, x) in rows.items()}))
+    print(f"\nwrote {args.out}")
+    return 0
+
+
+def cli() -> None:
+    run_main(main, PROG)
+
+
+if __name__ == "__main__":
+    cli()

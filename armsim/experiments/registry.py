@@ -1,0 +1,313 @@
+"""Controllers by name: a registry of entry points, as Gymnasium's ``make`` finds environments.
+
+A controller is named by a registered name (``pid``, ``ann``, ...) or by an entry point
+``"package.module:Attr"`` or ``"path/to/file.py:Attr"``; ``Attr`` is a Controller class or a
+factory function. It is called with keyword arguments::
+
+    Attr(dt_s=..., voltage_limit_v=..., [n_arms=N,] **options)
+
+``options`` are the controller's own settings (the config's ``options``, ``run_arm.py
+--option NAME=VALUE``, and shorthands such as ``--kp``); they are checked against its
+signature before anything runs. An entry point that accepts ``n_arms`` is vectorised: one
+object drives N arms with (N,) arrays; any other gets one copy per arm
+(``controllers.base.PerArm``).
+
+Other packages register controllers with a Python entry point in the group
+``armsim.controllers`` (``name = "package.module:Attr"``) or by calling :func:`register`.
+This module never imports ``controllers``: the built-in entry points are strings resolved on
+first use, so the plant layer stays below the control laws.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import inspect
+import sys
+import typing
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from armsim.errors import UserError
+
+ENTRY_POINT_GROUP = "armsim.controllers"
+_RESERVED = ("dt_s", "voltage_limit_v", "n_arms")
+
+
+class RegistryError(UserError):
+    """An unknown controller name, an entry point that cannot be loaded, or a bad option."""
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """A registered controller.
+
+    Attributes:
+        name: the name users type.
+        entry_point: ``"module:Attr"`` (or ``"file.py:Attr"``) of a class or factory.
+        summary: one line for ``--help`` and tables.
+        trainer: ``"module"`` offering this controller's training API, if it is trained.
+    """
+
+    name: str
+    entry_point: str
+    summary: str = ""
+    trainer: str | None = None
+
+
+_REGISTRY: dict[str, ControllerSpec] = {}
+_PLUGINS_LOADED = False
+
+
+def register(name: str, entry_point: str, summary: str = "", trainer: str | None = None
+             ) -> ControllerSpec:
+    """Register (or replace) a controller under ``name``."""
+    if not name or ":" in name or name != name.strip():
+        raise RegistryError(f"a controller name must be a plain word, got {name!r}")
+    spec = ControllerSpec(name, entry_point, summary, trainer)
+    _REGISTRY[name] = spec
+    return spec
+
+
+register("pid", "controllers.pid:PID",
+         "PID on the measured angle, the study's gains P=25 I=17 D=11 by default")
+register("voltage", "controllers.voltage:OpenLoopVoltage",
+         "open-loop voltage: a constant (--voltage V) or a profile")
+register("ann", "controllers.ann:from_checkpoint",
+         "the study's neural model-reference controller (NARX plant model + BPTT)",
+         trainer="controllers.ann.train")
+
+
+def _load_plugins() -> None:
+    global _PLUGINS_LOADED
+    if _PLUGINS_LOADED:
+        return
+    _PLUGINS_LOADED = True
+    from importlib.metadata import entry_points
+
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        _REGISTRY.setdefault(ep.name, ControllerSpec(ep.name, ep.value, "plug-in"))
+
+
+def names() -> list[str]:
+    """Registered controller names."""
+    _load_plugins()
+    return list(_REGISTRY)
+
+
+def spec(name: str) -> ControllerSpec:
+    """The spec of a registered name, or an ad-hoc one for an entry point ``"x:Attr"``."""
+    _load_plugins()
+    if name in _REGISTRY:
+        return _REGISTRY[name]
+    if ":" in name:
+        return ControllerSpec(name, name, "plug-in")
+    raise RegistryError(f"unknown controller {name!r}; registered: {', '.join(names())}; "
+                        f"or give an entry point 'package.module:Class' or 'file.py:Class'")
+
+
+def resolve(entry_point: str):
+    """The object an entry point names (its module imported on first use)."""
+    module_name, sep, attr = entry_point.partition(":")
+    if not (sep and module_name and attr):
+        raise RegistryError(f"entry point {entry_point!r} must look like 'package.module:Attr'"
+                            f" or 'path/to/file.py:Attr'")
+    if module_name.endswith(".py"):
+        module = _module_from_file(Path(module_name))
+    else:
+        try:
+            module = importlib.import_module(module_name)
+        except ImportError as exc:
+            raise RegistryError(f"entry point {entry_point!r}: cannot import {module_name} "
+                                f"({exc})") from None
+    obj = module
+    for part in attr.split("."):
+        if not hasattr(obj, part):
+            raise RegistryError(f"entry point {entry_point!r}: {module_name} has no {attr}")
+        obj = getattr(obj, part)
+    if not callable(obj):
+        raise RegistryError(f"entry point {entry_point!r} is not a class or function")
+    return obj
+
+
+def _module_from_file(path: Path):
+    if not path.is_file():
+        raise RegistryError(f"controller file {path} not found")
+    name = f"armsim_plugin_{abs(hash(str(path.resolve())))}"
+    if name in sys.modules:
+        return sys.modules[name]
+    spec_ = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec_)
+    sys.modules[name] = module
+    try:
+        spec_.loader.exec_module(module)
+    except Exception as exc:  # a user's file: report it on one line
+        del sys.modules[name]
+        raise RegistryError(f"controller file {path} failed to import: "
+                            f"{type(exc).__name__}: {exc}") from None
+    return module
+
+
+def trainer(name: str):
+    """The training API module of a registered controller (e.g. the ANN's)."""
+    s = spec(name)
+    if s.trainer is None:
+        raise RegistryError(f"controller {name!r} is not trained (no trainer registered)")
+    return importlib.import_module(s.trainer)
+
+
+def _signature(factory) -> inspect.Signature:
+    target = factory.__init__ if inspect.isclass(factory) else factory
+    return inspect.signature(target)
+
+
+def options_of(name: str) -> dict[str, inspect.Parameter]:
+    """The options a controller takes: its keyword parameters other than dt_s,
+    voltage_limit_v and n_arms."""
+    params = _signature(resolve(spec(name).entry_point)).parameters
+    return {k: p for k, p in params.items() if k not in (*_RESERVED, "self")
+            and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)}
+
+
+def is_vectorized(name: str) -> bool:
+    return "n_arms" in _signature(resolve(spec(name).entry_point)).parameters
+
+
+def check_options(name: str, options: dict) -> None:
+    """Every option must be a parameter of the controller, of a plain JSON type fitting its
+    annotation (numbers for float and int, strings for str and paths)."""
+    known = options_of(name)
+    factory = resolve(spec(name).entry_point)
+    target = factory.__init__ if inspect.isclass(factory) else factory
+    try:
+        hints = typing.get_type_hints(target)
+    except Exception:  # noqa: BLE001 - a user's annotations we cannot evaluate: skip types
+        hints = {}
+    for key, value in options.items():
+        if key not in known:
+            allowed = ", ".join(known) or "none"
+            raise RegistryError(f"controller {name} has no option {key!r}; its options: "
+                                f"{allowed}")
+        want = hints.get(key)
+        if want is not None and not _fits(value, want):
+            raise RegistryError(f"option {key} of controller {name} must be "
+                                f"{_describe(want)}, got {_short(value)}")
+
+
+def _fits(value, tp) -> bool:
+    import math
+
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
+        return any(_fits(value, a) for a in typing.get_args(tp))
+    if tp is type(None):
+        return value is None
+    if tp is float:
+        return isinstance(value, int | float) and not isinstance(value, bool) \
+            and math.isfinite(value)
+    if tp is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if tp is bool:
+        return isinstance(value, bool)
+    if tp in (str, Path) or (inspect.isclass(tp) and issubclass(tp, Path)):
+        return isinstance(value, str | Path)
+    return True  # anything richer: the controller checks it
+
+
+def _describe(tp) -> str:
+    names_ = {float: "a finite number", int: "an integer", bool: "true or false",
+              str: "a string", Path: "a file path", type(None): "null"}
+    args = typing.get_args(tp) or (tp,)
+    return " or ".join(names_.get(a, getattr(a, "__name__", str(a))) for a in args)
+
+
+def _short(value, limit: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
+def make_controller(name: str, dt_s: float, voltage_limit_v: float, n_arms: int = 1,
+                    options: dict | None = None):
+    """The controller ``name`` for N arms, with its options.
+
+    Raises:
+        RegistryError: unknown name, bad entry point or option (a UserError); the
+            controller's own ValueError for a bad value becomes one too.
+    """
+    s = spec(name)
+    options = dict(options or {})
+    check_options(name, options)
+    factory = resolve(s.entry_point)
+
+    def build(n: int | None):
+        kwargs = {"dt_s": dt_s, "voltage_limit_v": voltage_limit_v, **options}
+        if n is not None:
+            kwargs["n_arms"] = n
+        try:
+            return factory(**kwargs)
+        except UserError:
+            raise
+        except (TypeError, ValueError) as exc:
+            raise RegistryError(f"controller {name}: {exc}") from None
+
+    if is_vectorized(name):
+        return build(n_arms)
+    if n_arms == 1:
+        return build(None)
+    return PerArm([build(None) for _ in range(n_arms)])
+
+
+# -- many arms ---------------------------------------------------------------------------
+class PerArm:
+    """N single-arm controllers side by side: arm k's values go to copy k."""
+
+
+    def __init__(self, controllers: Sequence) -> None:
+        self.parts = list(controllers)
+        self.n = len(self.parts)
+        self.name = getattr(self.parts[0], "name", type(self.parts[0]).__name__)
+
+    def reset(self) -> None:
+        for c in self.parts:
+            c.reset()
+
+    def compute(self, t_s: float, reference_rad, measured_rad) -> np.ndarray:
+        r = np.broadcast_to(reference_rad, (self.n,))
+        y = np.broadcast_to(measured_rad, (self.n,))
+        return np.array([float(c.compute(t_s, float(r[k]), float(y[k])))
+                         for k, c in enumerate(self.parts)])
+
+    def describe(self) -> dict:
+        first = self.parts[0]
+        return first.describe() if hasattr(first, "describe") else {"name": self.name}
+
+
+class Stacked:
+    """Several controllers side by side, each driving a contiguous block of arms (``n`` arms
+    each; a controller of one arm gets floats)."""
+
+
+    def __init__(self, parts: Sequence, sizes: Sequence[int]) -> None:
+        self.parts, self.sizes = list(parts), [int(s) for s in sizes]
+        if len(self.parts) != len(self.sizes) or min(self.sizes, default=0) < 1:
+            raise ValueError("need one size >= 1 per controller")
+        self.n = sum(self.sizes)
+        bounds = np.cumsum([0, *self.sizes])
+        self._slices = [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:],
+                                                              strict=True)]
+        self.name = "+".join(getattr(p, "name", type(p).__name__) for p in self.parts)
+
+    def reset(self) -> None:
+        for p in self.parts:
+            p.reset()
+
+    def compute(self, t_s: float, reference_rad, measured_rad) -> np.ndarray:
+        out = np.empty(self.n)
+        for p, s, size in zip(self.parts, self._slices, self.sizes, strict=True):
+            r, y = reference_rad[s], measured_rad[s]
+            out[s] = p.compute(t_s, float(r[0]), float(y[0])) if size == 1 else \
+                p.compute(t_s, r, y)
+        return out

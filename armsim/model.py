@@ -1,0 +1,129 @@
+"""The MJCF model: load a scene, check that it has what armsim needs, write the parameters into
+it, and compile one arm or N arms side by side in one model.
+
+Elements are reached by name (``JOINT``, ``LINK``, ...), never by index. The MJCF in
+``arm_models/`` carries the nominal values of ``armsim.params``; :func:`apply_params` writes
+the parameters of a run over them, so the dataclasses are the one source of every number a
+run uses (``tests/test_core_arm.py`` checks that the MJCF's nominal values equal them).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from armsim.errors import UserError
+from armsim.params import ArmParams, MotorParams
+
+MODEL_DIR = Path(__file__).resolve().parent.parent / "arm_models"
+DEFAULT_XML = MODEL_DIR / "scene.xml"
+JOINT, LINK, PAYLOAD, ACTUATOR, GHOST = "shoulder", "link", "payload", "motor", "ghost"
+PAYLOAD_GEOM, LINK_GEOM, GHOST_GEOM, CAMERA = "payload_geom", "link_geom", "ghost_link", "side"
+PAYLOAD_RGBA = (0.15, 0.4, 0.85, 1.0)
+ARM_SPACING_M = 0.8  # between the hinges of batched arms, along x
+
+
+class ModelError(UserError):
+    """The MJCF file is missing, does not parse, or lacks a named element armsim needs."""
+
+
+def load_spec(xml_path: Path | str = DEFAULT_XML) -> mujoco.MjSpec:
+    """Parse the MJCF and check that it has every named element armsim needs."""
+    xml_path = Path(xml_path)
+    if not xml_path.is_file():
+        raise ModelError(f"{xml_path}: MJCF file not found")
+    try:
+        spec = mujoco.MjSpec.from_file(str(xml_path))
+    except Exception as exc:  # mujoco raises ValueError with a multi-line text
+        raise ModelError(f"{xml_path}: does not parse: {str(exc).splitlines()[0]}") from None
+    named = {"joint": (spec.joint, JOINT), "body": (spec.body, LINK),
+             "payload body": (spec.body, PAYLOAD), "actuator": (spec.actuator, ACTUATOR),
+             "ghost body": (spec.body, GHOST), "payload geom": (spec.geom, PAYLOAD_GEOM),
+             "link geom": (spec.geom, LINK_GEOM), "ghost geom": (spec.geom, GHOST_GEOM),
+             "camera": (spec.camera, CAMERA)}
+    for what, (find, name) in named.items():
+        if find(name) is None:
+            raise ModelError(f"{xml_path}: lacks the {what} named '{name}'")
+    return spec
+
+
+def apply_params(spec: mujoco.MjSpec, arm: ArmParams, motor: MotorParams,
+                 physics_dt_s: float) -> None:
+    """Write every physical number of the parameters into the spec (geoms only if present)."""
+    length = arm.link_length_m
+    link = spec.body(LINK)
+    link.mass = arm.link_mass_kg
+    link.ipos = [0.0, 0.0, -length / 2]
+    rod = arm.link_mass_kg * length**2 / 12.0
+    link.inertia = [rod, rod, 1e-6]
+    payload = spec.body(PAYLOAD)
+    payload.pos = [0.0, 0.0, -length]
+    payload.mass = arm.payload_kg
+    payload.inertia = [arm.payload_inertia_kg_m2()] * 3
+    if spec.geom(PAYLOAD_GEOM) is not None:
+        spec.geom(PAYLOAD_GEOM).size = [arm.payload_radius_m, 0, 0]
+    for name in (LINK_GEOM, GHOST_GEOM):
+        if spec.geom(name) is not None:
+            spec.geom(name).fromto = [0, 0, 0, 0, 0, -length]
+    joint = spec.joint(JOINT)
+    joint.armature = motor.reflected_inertia_kg_m2
+    joint.damping = [arm.viscous_damping_nm_s_per_rad, 0.0, 0.0]  # linear term only
+    joint.frictionloss = arm.coulomb_friction_nm
+    spec.option.timestep = physics_dt_s
+
+
+def prefix(k: int) -> str:
+    """Name prefix of arm k in a batched model (arm 0 keeps the plain names)."""
+    return "" if k == 0 else f"a{k}_"
+
+
+def _compile(spec: mujoco.MjSpec, xml_path: Path | str) -> mujoco.MjModel:
+    try:
+        return spec.compile()
+    except ValueError as exc:  # e.g. an element with impossible attributes
+        raise ModelError(f"{xml_path}: does not compile: {str(exc).splitlines()[0]}") from None
+
+
+def build_model(arms: Sequence[ArmParams], motors: Sequence[MotorParams], physics_dt_s: float,
+                xml_path: Path | str = DEFAULT_XML) -> mujoco.MjModel:
+    """The scene with one arm per entry of ``arms`` (and of ``motors``, the same length).
+
+    Arm 0 is the scene's own arm, with its geoms, ghost and camera. Arms 1.. are its physics
+    only, ``ARM_SPACING_M`` apart along x: the link and payload bodies with their inertials,
+    joint and actuator, and no geoms or static bodies (all visual here), which halves the
+    kinematics MuJoCo computes per arm. Only arm 0 is ever rendered.
+    """
+    if len(arms) != len(motors) or not arms:
+        raise ValueError("need as many motors as arms, at least one")
+    spec = load_spec(xml_path)
+    apply_params(spec, arms[0], motors[0], physics_dt_s)
+    if len(arms) == 1:
+        return _compile(spec, xml_path)
+    template = spec.copy()
+
+    def physics_only(arm: ArmParams, motor: MotorParams) -> mujoco.MjSpec:
+        copy = template.copy()
+        apply_params(copy, arm, motor, physics_dt_s)
+        for geom in list(copy.body(LINK).find_all(mujoco.mjtObj.mjOBJ_GEOM)):
+            copy.delete(geom)
+        return copy
+
+    shared = physics_only(arms[0], motors[0])
+    base_pos = np.asarray(shared.body(LINK).parent.pos, dtype=float)
+    for k in range(1, len(arms)):
+        same = arms[k] == arms[0] and motors[k] == motors[0]
+        source = shared.copy() if same else physics_only(arms[k], motors[k])
+        frame = spec.worldbody.add_frame(pos=list(base_pos + [ARM_SPACING_M * k, 0.0, 0.0]))
+        frame.attach_body(source.body(LINK), prefix(k), "")
+    model = _compile(spec, xml_path)
+    # The arms never interact, so every arm is its own constraint island; building and solving
+    # hundreds of one-row islands costs about twice one Newton solve over all the friction
+    # rows at once. That solve shares one line search across arms, so it is run to a tighter
+    # tolerance (1e-10 instead of 1e-8) to give each arm its own forces within 1e-9
+    # (tests/test_plant.py).
+    model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_ISLAND
+    model.opt.tolerance = min(model.opt.tolerance, 1e-10)
+    return model

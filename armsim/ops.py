@@ -1,0 +1,78 @@
+"""The few operations a law needs beyond arithmetic, for one arm (Python floats) or N arms
+(numpy arrays of shape (N,)).
+
+Every physical and control law of armsim and controllers is written once, with arithmetic,
+comparisons, ``&``/``|`` on the comparisons' results, ``abs`` and these helpers. Given floats
+it runs as plain Python (fast for one arm: no numpy call per step); given arrays it runs
+elementwise. :data:`SCALAR` and :data:`ARRAY` give the same results to the last bit on the same
+inputs (``tests/test_ops.py``), so an arm of a batch follows exactly the law of a single arm.
+"""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+
+
+def _clip(x: float, low: float, high: float) -> float:
+    return low if x < low else (high if x > high else x)
+
+
+def _where(condition: bool, a: float, b: float) -> float:
+    return a if condition else b
+
+
+def _finite(x: float) -> bool:
+    return -math.inf < x < math.inf
+
+
+def _array_clip(x, low, high):
+    return np.minimum(np.maximum(x, low), high)
+
+
+def _array_finite(x) -> bool:
+    return bool(np.all(np.isfinite(x)))
+
+
+def _any(x) -> bool:
+    return bool(np.any(x))
+
+
+SCALAR = SimpleNamespace(
+    name="scalar",
+    clip=_clip,  # x clipped to [low, high]
+    where=_where,  # a where condition, else b
+    floor=math.floor,
+    all_finite=_finite,  # every value finite (NaN and inf fail)
+    any=bool,  # any of the conditions true
+    zeros=lambda n: 0.0,
+    full=lambda n, value: float(value),
+)
+ARRAY = SimpleNamespace(
+    name="array",
+    clip=_array_clip,
+    where=np.where,
+    floor=np.floor,
+    all_finite=_array_finite,
+    any=_any,
+    zeros=lambda n: np.zeros(n),
+    full=lambda n, value: np.full(n, value, dtype=float),
+)
+
+
+def ops_for(n_arms: int) -> SimpleNamespace:
+    """:data:`SCALAR` for one arm, :data:`ARRAY` for more."""
+    return SCALAR if n_arms == 1 else ARRAY
+
+
+def per_arm(value, n_arms: int, name: str = "value"):
+    """A float for one arm, else an array of N (``value`` a scalar or one per arm)."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        return float(arr) if n_arms == 1 else np.full(n_arms, float(arr))
+    if arr.shape != (n_arms,):
+        raise ValueError(f"{name}: need one value or one per arm ({n_arms}), got shape "
+                         f"{arr.shape}")
+    return float(arr[0]) if n_arms == 1 else arr.copy()

@@ -1,0 +1,517 @@
+"""The plant: N >= 1 arms in one MuJoCo model, each with its DC motor and encoder, stepped one
+control period at a time.
+
+Every run uses this one class: a single arm (N = 1, the scene with its geoms, ghost and
+camera) or a batch (arms 1.. physics only, see ``armsim.model``). Each physics step of length
+h, for every arm at once::
+
+    payload events due now  ->  state (angle, speed)  ->  divergence checks
+    -> [control sample: encoder reading -> controller -> voltage, held for the period]
+    -> supply and external torque (faults)  ->  motor step at the joint speed (exact ZOH for
+       the circuit, the speed held over the step)  ->  joint torque into the actuator
+    -> record the row  ->  mj_step
+
+The laws are those of ``armsim.motor`` and ``armsim.sensor`` written once for floats and
+arrays (``armsim.ops``): one arm runs on Python floats (fast), N arms on numpy arrays, and arm
+k of a batch matches a single-arm run of the same settings to 1e-9 (``tests/test_plant.py``).
+
+Two ways in:
+
+* :meth:`Plant.reset` then :meth:`Plant.step` ``(volts) -> Observation``, for a loop of
+  your own (an RL agent, MPC, the Gymnasium environment);
+* :meth:`Plant.run` ``(controller, reference) -> Trajectory``, the rollout every script uses:
+  the same stepping with the controller sampled at each control instant.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import mujoco
+import numpy as np
+
+from armsim.errors import DivergenceError
+from armsim.faults import Faults
+from armsim.model import (
+    ACTUATOR,
+    DEFAULT_XML,
+    GHOST,
+    JOINT,
+    PAYLOAD,
+    PAYLOAD_GEOM,
+    PAYLOAD_RGBA,
+    build_model,
+    prefix,
+)
+from armsim.motor import DCMotor
+from armsim.ops import ops_for
+from armsim.params import ArmParams, MotorParams, ParamError, SensorParams, SimConfig
+from armsim.sensor import Encoder
+from armsim.trajectory import ARM_COLUMNS, Trajectory
+
+MAX_PAYLOAD_KG = 100.0
+
+
+class Controller(Protocol):
+    """What a run needs of a controller (``controllers.base.Controller`` implements it): volts
+    from the reference and the measured angle, floats for one arm, (N,) arrays for N arms."""
+
+    def reset(self) -> None: ...
+
+    def compute(self, t_s: float, reference_rad, measured_rad): ...
+
+
+class Reference(Protocol):
+    def sample(self, t_s: np.ndarray) -> np.ndarray:
+        """Reference angle (rad) at each time (s)."""
+        ...
+
+
+@dataclass(frozen=True)
+class Observation:
+    """The plant at a control instant: what a controller may use (``measured_rad``: the
+    encoder reading with noise, quantisation and sensor faults) and the true state (for
+    logging, rewards and privileged observations). Floats for one arm, (N,) arrays for N."""
+
+    time_s: float
+    measured_rad: float | np.ndarray
+    angle_rad: float | np.ndarray
+    velocity_rad_s: float | np.ndarray
+    current_a: float | np.ndarray
+    payload_kg: float | np.ndarray
+
+
+def _per_arm(value, n: int, kind: type, name: str) -> list:
+    values = [value] if isinstance(value, kind) else list(value)
+    if len(values) == 1:
+        values = values * n
+    if len(values) != n:
+        raise ParamError(f"need one {name} or one per arm ({n}), got {len(values)}")
+    return values
+
+
+class Plant:
+    """N arms, their motors and encoders, in one MuJoCo model. Build once, reset and run many
+    times.
+
+    Args:
+        arm, motor, sensor: parameters, each one for all arms or a sequence of one per arm
+            (defaults: the datasheet arm of ``armsim.params``). The arm's ``payload_kg`` is
+            the payload each episode starts with.
+        config: physics step, control period, episode length, initial angle and seed.
+        xml_path: MJCF scene with the named joint, bodies, actuator, ghost and camera.
+        n_arms: N >= 1 (default: the length of the parameter sequences given, else 1).
+        seeds: per-arm seeds of the sensor noise (default ``config.seed`` for every arm).
+    """
+
+    def __init__(self, arm: ArmParams | Sequence[ArmParams] | None = None,
+                 motor: MotorParams | Sequence[MotorParams] | None = None,
+                 sensor: SensorParams | Sequence[SensorParams] | None = None,
+                 config: SimConfig | None = None, xml_path: Path | str = DEFAULT_XML, *,
+                 n_arms: int | None = None, seeds: Sequence[int] | None = None) -> None:
+        if n_arms is None:
+            lengths = {len(v) for v in (arm, motor, sensor)
+                       if v is not None and not isinstance(v, ArmParams | MotorParams |
+                                                           SensorParams)}
+            if len(lengths) > 1:
+                raise ParamError(f"per-arm parameters of different lengths: {sorted(lengths)}")
+            n_arms = lengths.pop() if lengths else 1
+        if not (isinstance(n_arms, int) and n_arms >= 1):
+            raise ParamError(f"a plant needs at least one arm, got n_arms={n_arms!r}")
+        n = self.n_arms = n_arms
+        self.arms = _per_arm(arm or ArmParams(), n, ArmParams, "ArmParams")
+        self.motors = _per_arm(motor or MotorParams(), n, MotorParams, "MotorParams")
+        self.config = config or SimConfig()
+        self.seeds = [self.config.seed] * n if seeds is None else list(seeds)
+        if len(self.seeds) != n:
+            raise ParamError(f"need one seed per arm: {len(self.seeds)} seeds, {n} arms")
+        self.xml_path = Path(xml_path)
+        self.model = build_model(self.arms, self.motors, self.config.physics_dt_s, xml_path)
+        self.data = mujoco.MjData(self.model)
+        self._scratch = mujoco.MjData(self.model)  # mj_setConst resets qpos: never the live data
+        m = self.model
+
+        def ids(kind, name) -> np.ndarray:
+            return np.array([mujoco.mj_name2id(m, kind, prefix(k) + name) for k in range(n)])
+
+        jnt = ids(mujoco.mjtObj.mjOBJ_JOINT, JOINT)
+        qadr, dadr = m.jnt_qposadr[jnt], m.jnt_dofadr[jnt]
+        act = ids(mujoco.mjtObj.mjOBJ_ACTUATOR, ACTUATOR)
+        self._payload_body = ids(mujoco.mjtObj.mjOBJ_BODY, PAYLOAD)
+        self._payload_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, PAYLOAD_GEOM)
+        self._ghost_mocap = m.body_mocapid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, GHOST)]
+        if n == 1:  # plain indices: a float per read
+            self._qadr, self._dadr, self._act = int(qadr[0]), int(dadr[0]), int(act[0])
+        else:  # contiguous addresses let the loop use views instead of fancy indexing
+            first = (qadr[0], dadr[0], act[0])
+            if not all(np.array_equal(a, a[0] + np.arange(n)) for a in (qadr, dadr, act)):
+                raise RuntimeError("batched arms' joints and actuators are not contiguous")
+            self._qadr, self._dadr, self._act = (slice(int(a), int(a) + n) for a in first)
+        self._ops = ops_for(n)
+        self.motor = DCMotor(self.motors if n > 1 else self.motors[0],
+                             self.config.physics_dt_s, n)
+        self.encoder = Encoder(sensor or SensorParams(), n)
+        # A physical bound on the joint speed: ten times the no-load speed.
+        self.max_speed_rad_s = self._per_arm_value(
+            [10.0 * p.no_load_speed_rad_s for p in self.motors])
+        self._episode: Iterator | None = None
+        self._record: list | np.ndarray | None = None
+        self.set_payload(self._per_arm_value([a.payload_kg for a in self.arms]))
+
+    def _per_arm_value(self, values: Sequence[float]):
+        return float(values[0]) if self.n_arms == 1 else np.array(values, dtype=float)
+
+    # -- payload and visuals -----------------------------------------------------------------
+    @property
+    def initial_payload_kg(self) -> float | np.ndarray:
+        """The payload every episode starts with (the arm parameters')."""
+        return self._per_arm_value([a.payload_kg for a in self.arms])
+
+    def set_payload(self, payload_kg) -> None:
+        """Change the tip mass now, without rebuilding the model (kg, 0 allowed; one value for
+        every arm or one per arm)."""
+        p = np.broadcast_to(np.asarray(payload_kg, dtype=float), (self.n_arms,))
+        if not np.all(np.isfinite(p) & (p >= 0) & (p <= MAX_PAYLOAD_KG)):
+            raise ParamError(f"payload must be a finite mass in [0, {MAX_PAYLOAD_KG:g}] kg, "
+                             f"got {payload_kg!r}")
+        m = self.model
+        m.body_mass[self._payload_body] = p
+        m.body_inertia[self._payload_body] = np.array(
+            [a.payload_inertia_kg_m2(float(pk)) for a, pk in zip(self.arms, p, strict=True)]
+        )[:, None]
+        m.geom_rgba[self._payload_geom] = PAYLOAD_RGBA if p[0] > 0 else (0.0, 0.0, 0.0, 0.0)
+        # Derived constants (body_subtreemass, actuator_acc0, ...) follow the new mass.
+        mujoco.mj_setConst(m, self._scratch)
+        self.payload_kg = self._per_arm_value(p)
+
+    @property
+    def total_inertia_kg_m2(self) -> float | np.ndarray:
+        """Link + payload + reflected rotor inertia about each joint (kg*m^2)."""
+        payloads = np.broadcast_to(self.payload_kg, (self.n_arms,))
+        return self._per_arm_value([a.link_inertia_about_joint_kg_m2(float(pk))
+                                    + mp.reflected_inertia_kg_m2
+                                    for a, mp, pk in zip(self.arms, self.motors, payloads,
+                                                         strict=True)])
+
+    def set_ghost(self, angle_rad: float) -> None:
+        """Rotate the visual-only ghost link (arm 0's commanded angle)."""
+        self.data.mocap_quat[self._ghost_mocap] = (math.cos(angle_rad / 2), 0.0,
+                                                   math.sin(angle_rad / 2), 0.0)
+
+    # -- episodes ----------------------------------------------------------------------------
+    def reset(self, *, reference: Reference | np.ndarray | Sequence[Reference] | None = None,
+              faults: Faults | Sequence[Faults] | None = None,
+              payload_events: Sequence[tuple[float, object]] = (),
+              seed: int | Sequence[int] | None = None, angle_rad=None,
+              duration_s: float | None = None, record: bool = True) -> Observation:
+        """Start an episode: the arms at rest at ``angle_rad`` (default the config's initial
+        angle), the starting payload, motors and controllers' inputs fresh.
+
+        Args:
+            reference: what to record in the reference column: a Reference (all arms), one
+                per arm, or an array (n_steps,) or (n_steps, N); None records NaN.
+            faults: plant faults (``armsim.faults``), one Faults for every arm or one per arm.
+            payload_events: ``(time_s, payload_kg)`` pairs, a payload for every arm or one
+                per arm; each takes effect at the first physics step at or after its time.
+            seed: sensor-noise seed(s) for this episode (default: the plant's ``seeds``).
+            angle_rad: initial angle(s), rad.
+            duration_s: the episode's horizon (default ``config.duration_s``); stepping past
+                it raises.
+            record: keep every physics step for :meth:`trajectory`.
+
+        Raises:
+            ParamError: a payload event or fault outside the episode or out of range.
+        """
+        if self._episode is not None:
+            self._episode.close()
+            self._episode = None
+        cfg, n = self.config, self.n_arms
+        dt, spc = cfg.physics_dt_s, cfg.steps_per_control
+        duration = cfg.duration_s if duration_s is None else duration_s
+        if not (isinstance(duration, int | float) and 0 < duration <= 1e5):
+            raise ParamError(f"episode duration must be in (0, 1e5] s, got {duration!r}")
+        n_steps = max(1, round(duration / dt))
+        n_samples = (n_steps + spc - 1) // spc + 1  # the last: the state at the end
+        seeds = ([seed] * n if isinstance(seed, int) else list(seed)) if seed is not None \
+            else self.seeds
+        if len(seeds) != n:
+            raise ParamError(f"need one seed per arm: {len(seeds)} seeds, {n} arms")
+        fault_list = _per_arm(faults or Faults(), n, Faults, "Faults")
+        supply = [mp.supply_voltage_v for mp in self.motors]
+        scheds = [f.schedule(n_steps, dt, spc, v, s) if f else None
+                  for f, v, s in zip(fault_list, supply, seeds, strict=True)]
+        noise = self.encoder.noise(n_samples, seeds)
+        fresh = stuck = None
+        supply_rows = torque_rows = None
+        events = [list(payload_events)] * n
+        if any(scheds):
+            def column(attr, default):
+                return np.column_stack([getattr(s, attr) if s else default for s in scheds])
+
+            noise = noise + column("noise_rad", np.zeros(n_samples))
+            fresh = column("fresh", np.ones(n_samples, dtype=bool))
+            stuck = column("stuck_rad", np.full(n_samples, np.nan))
+            sup = np.column_stack([s.supply_v if s else np.full(n_steps, v)
+                                   for s, v in zip(scheds, supply, strict=True)])
+            tor = column("torque_nm", np.zeros(n_steps))
+            if np.any(sup != np.asarray(supply)):
+                supply_rows = sup[:, 0].tolist() if n == 1 else sup
+            if np.any(tor != 0.0):
+                torque_rows = tor[:, 0].tolist() if n == 1 else tor
+            events = [list(payload_events) + list(s.payload_events if s else ())
+                      for s in scheds]
+        self.encoder.start(noise, fresh, stuck)
+        schedule = self._payload_schedule(events, n_steps, duration)
+        self._ref = ref = self._reference_rows(reference, n_steps)
+
+        self.set_payload(self.initial_payload_kg)
+        d = self.data
+        mujoco.mj_resetData(self.model, d)
+        angle = cfg.initial_angle_rad if angle_rad is None else angle_rad
+        d.qpos[self._qadr] = angle
+        mujoco.mj_forward(self.model, d)
+        self.motor.reset()
+        self.n_steps = n_steps
+        self._record = ([] if n == 1 else np.empty((len(ARM_COLUMNS), n_steps, n))) \
+            if record else None
+        self._n_recorded = 0
+        self._controller_name = "controller"
+        self._episode = self._steps(n_steps, ref, supply_rows, torque_rows, schedule)
+        self._measured = next(self._episode)
+        return self.observe()
+
+    def _payload_schedule(self, events: list[list], n_steps: int, duration_s: float
+                          ) -> list[tuple[int, object]]:
+        """``(physics step, payload of every arm from then on)`` for each step with a change."""
+        n = self.n_arms
+        for arm_events in events:
+            for t_s, kg in arm_events:
+                if not (isinstance(t_s, int | float) and 0 <= t_s < duration_s):
+                    raise ParamError(f"payload event time must be in [0, {duration_s:g}) s, "
+                                     f"got {t_s!r}")
+                kgs = np.broadcast_to(np.asarray(kg, dtype=float), (n,))
+                if not np.all(np.isfinite(kgs) & (kgs >= 0) & (kgs <= MAX_PAYLOAD_KG)):
+                    raise ParamError(f"payload event mass must be in [0, {MAX_PAYLOAD_KG:g}] "
+                                     f"kg, got {kg!r}")
+        dt = self.config.physics_dt_s
+        # per arm: (step, kg), sorted; an event for all arms counts for each
+        per_arm = [sorted((round(t / dt), float(np.broadcast_to(np.asarray(kg, float),
+                                                                (n,))[k]))
+                          for t, kg in arm_events) for k, arm_events in enumerate(events)]
+        steps = sorted({s for arm in per_arm for s, _ in arm})
+        payload = np.broadcast_to(np.asarray(self.initial_payload_kg, float), (n,)).copy()
+        out = []
+        for s in steps:
+            for k, arm in enumerate(per_arm):
+                for step, kg in arm:
+                    if step == s:
+                        payload[k] = kg
+            out.append((s, self._per_arm_value(payload)))
+        return out
+
+    def _reference_rows(self, reference, n_steps: int):
+        n = self.n_arms
+        times = np.arange(n_steps) * self.config.physics_dt_s
+        if reference is None:
+            ref = np.full((n_steps, n), np.nan)
+        elif isinstance(reference, np.ndarray):
+            ref = np.asarray(reference, dtype=float).reshape(n_steps, -1)
+            ref = np.broadcast_to(ref, (n_steps, n))
+        else:
+            refs = [reference] if hasattr(reference, "sample") else list(reference)
+            if len(refs) not in (1, n):
+                raise ParamError(f"need one reference per arm: {len(refs)} for {n} arms")
+            cols = [np.asarray(r.sample(times), dtype=float) for r in refs]
+            ref = np.broadcast_to(np.column_stack(cols), (n_steps, n))
+        if ref.shape != (n_steps, n) or (reference is not None and not np.all(np.isfinite(ref))):
+            raise ValueError(f"references must be finite, one angle per step and arm "
+                             f"({n_steps}, {n})")
+        return ref[:, 0].tolist() if n == 1 else np.ascontiguousarray(ref)
+
+    def _steps(self, n_steps: int, ref, supply_rows, torque_rows, schedule
+               ) -> Iterator:
+        """The episode as a generator: yields the encoder reading at each control instant and
+        receives the voltage to hold until the next (see the module docstring)."""
+        m, d, cfg, n = self.model, self.data, self.config, self.n_arms
+        dt, spc = cfg.physics_dt_s, cfg.steps_per_control
+        ops, motor, read_encoder = self._ops, self.motor, self.encoder.read
+        qa, da, act = self._qadr, self._dadr, self._act
+        qpos, qvel, ctrl, qfrc = d.qpos, d.qvel, d.ctrl, d.qfrc_applied
+        state = float if n == 1 else np.array  # a copy: never a view into MjData
+        all_true, all_finite = (bool if n == 1 else np.all), ops.all_finite
+        motor_step, mj_step = motor.advance, mujoco.mj_step  # volts checked at each sample
+        wmax, half_dt, inf = self.max_speed_rad_s, 0.5 * dt, math.inf
+        rec = self._record
+        record = None if rec is None else (rec.extend if n == 1 else self._row_writer(rec))
+        schedule = list(schedule)
+        next_event = schedule[0][0] if schedule else n_steps + 1
+        payload = self.payload_kg
+        k = j = 0
+        while True:
+            # a control instant at step k (the last one, k = n_steps, ends the episode)
+            if k >= next_event:
+                payload = self._apply_event(schedule)
+                next_event = schedule[0][0] if schedule else n_steps + 1
+            th, w = state(qpos[qa]), state(qvel[da])
+            if not (d.time > k * dt - half_dt and all_true((abs(w) < wmax) & (abs(th) < inf))):
+                self._diverged(k, th, w)
+            y = read_encoder(j, th)
+            v_cmd = yield y
+            if k >= n_steps:
+                raise RuntimeError(f"the episode's horizon of {n_steps * dt:g} s is over; "
+                                   f"reset() the plant (or reset with a longer duration_s)")
+            if not all_finite(v_cmd):
+                self._bad_voltage(k, v_cmd, ref[k], y)
+            end = k + spc if k + spc < n_steps else n_steps
+            while True:
+                if supply_rows is not None:
+                    motor.supply_voltage_v = supply_rows[k]
+                if torque_rows is not None:
+                    qfrc[da] = torque_rows[k]
+                i0 = motor.current_a
+                tau = motor_step(v_cmd, w)
+                ctrl[act] = tau
+                if record is not None:
+                    record((ref[k], th, w, motor.voltage_v, i0, tau, payload))
+                mj_step(m, d)
+                k += 1
+                if k >= end:
+                    break
+                if k >= next_event:
+                    payload = self._apply_event(schedule)
+                    next_event = schedule[0][0] if schedule else n_steps + 1
+                th, w = state(qpos[qa]), state(qvel[da])
+                if not (d.time > k * dt - half_dt
+                        and all_true((abs(w) < wmax) & (abs(th) < inf))):
+                    self._diverged(k, th, w)
+            self._n_recorded = k
+            j += 1
+
+    @staticmethod
+    def _row_writer(rec: np.ndarray):
+        counter = iter(range(rec.shape[1]))
+
+        def write(row) -> None:
+            rec[:, next(counter)] = row
+
+        return write
+
+    def _apply_event(self, schedule: list) -> object:
+        _, payload = schedule.pop(0)
+        self.set_payload(payload)
+        return self.payload_kg
+
+    def _arms(self, bad) -> str:
+        if self.n_arms == 1:
+            return ""
+        idx = np.nonzero(np.broadcast_to(bad, (self.n_arms,)))[0]
+        return f" in arm(s) {', '.join(map(str, idx[:10]))}"
+
+    def _diverged(self, k: int, th, w):
+        dt = self.config.physics_dt_s
+        if self.data.time < k * dt - 0.5 * dt:  # mj_step found NaN/inf/huge values and reset
+            raise DivergenceError(
+                f"simulation diverged at t = {(k - 1) * dt:.4f} s: MuJoCo found NaN, inf or "
+                f"huge values in the state and reset it")
+        bad = ~((np.abs(w) < self.max_speed_rad_s) & np.isfinite(th))
+        first = int(np.argmax(np.broadcast_to(bad, (self.n_arms,))))
+        th0, w0 = (np.broadcast_to(x, (self.n_arms,))[first] for x in (th, w))
+        wmax = np.broadcast_to(self.max_speed_rad_s, (self.n_arms,))[first]
+        raise DivergenceError(
+            f"simulation diverged at t = {k * dt:.4f} s{self._arms(bad)}: angle {th0:.4g} rad, "
+            f"speed {w0:.4g} rad/s (bound {wmax:.4g} rad/s)")
+
+    def _bad_voltage(self, k: int, v, r, y):
+        bad = ~np.isfinite(np.asarray(v, dtype=float))
+        first = int(np.argmax(np.broadcast_to(bad, (self.n_arms,))))
+        v0 = np.broadcast_to(v, (self.n_arms,))[first]
+        r0 = np.broadcast_to(r, (self.n_arms,))[first]
+        y0 = np.broadcast_to(y, (self.n_arms,))[first]
+        raise DivergenceError(
+            f"controller {self._controller_name} returned a non-finite voltage ({float(v0)!r} "
+            f"V) at t = {k * self.config.physics_dt_s:.4f} s{self._arms(bad)} (reference "
+            f"{float(r0):.4g} rad, measured {float(y0):.4g} rad)")
+
+    # -- the step API ------------------------------------------------------------------------
+    def observe(self) -> Observation:
+        """The plant now (at the last control instant)."""
+        d, st = self.data, (float if self.n_arms == 1 else np.array)
+        return Observation(time_s=self._n_recorded * self.config.physics_dt_s,
+                           measured_rad=self._measured, angle_rad=st(d.qpos[self._qadr]),
+                           velocity_rad_s=st(d.qvel[self._dadr]),
+                           current_a=self.motor.current_a, payload_kg=self.payload_kg)
+
+    def step(self, volts) -> Observation:
+        """Hold ``volts`` (V; a float, or one per arm) for one control period.
+
+        Raises:
+            DivergenceError: non-finite volts, a NaN/inf state or a speed beyond the bound.
+            RuntimeError: no episode (call :meth:`reset`), or its horizon is over.
+        """
+        if self._episode is None:
+            raise RuntimeError("no episode: call reset() first")
+        try:
+            self._measured = self._episode.send(volts)
+        except BaseException:
+            self._episode = None
+            raise
+        return self.observe()
+
+    @property
+    def time_s(self) -> float:
+        """Simulated time of the episode (s)."""
+        return self._n_recorded * self.config.physics_dt_s
+
+    def trajectory(self) -> Trajectory:
+        """The physics steps recorded so far in this episode."""
+        if self._record is None:
+            raise RuntimeError("nothing recorded: reset(record=True) first")
+        k, n = self._n_recorded, self.n_arms
+        if n == 1:
+            rows = np.array(self._record, dtype=float).reshape(-1, len(ARM_COLUMNS))
+            cols = {c: rows[:k, i:i + 1] for i, c in enumerate(ARM_COLUMNS)}
+        else:
+            cols = {c: self._record[i, :k] for i, c in enumerate(ARM_COLUMNS)}
+        return Trajectory(np.arange(k) * self.config.physics_dt_s, cols)
+
+    # -- the rollout -------------------------------------------------------------------------
+    def run(self, controller: Controller, reference: Reference | np.ndarray |
+            Sequence[Reference], payload_events: Sequence[tuple[float, object]] = (),
+            faults: Faults | Sequence[Faults] | None = None,
+            seed: int | Sequence[int] | None = None) -> Trajectory:
+        """One closed-loop episode of ``config.duration_s``: :meth:`reset`, then the
+        controller sampled every ``config.control_dt_s`` with its voltage held in between.
+
+        Args:
+            controller: volts from (t, reference, measured angle) (arrays for N arms).
+            reference: a Reference for every arm, one per arm, or an array (n_steps[, N]).
+            payload_events, faults, seed: as for :meth:`reset`.
+
+        Raises:
+            DivergenceError: NaN/inf state, a speed beyond ``max_speed_rad_s``, or a
+                non-finite voltage from the controller, naming the time (and the arm).
+            ParamError: a payload event or fault outside the run, or out of range.
+        """
+        self.reset(reference=reference, faults=faults, payload_events=payload_events,
+                   seed=seed)
+        self._controller_name = getattr(controller, "name", type(controller).__name__)
+        controller.reset()
+        cfg = self.config
+        dt, spc = cfg.physics_dt_s, cfg.steps_per_control
+        ref = self._ref
+        compute, send = controller.compute, self._episode.send
+        y = self._measured
+        try:
+            for k in range(0, self.n_steps, spc):
+                y = send(compute(k * dt, ref[k], y))
+            self._measured = y
+            return self.trajectory()
+        finally:
+            self._episode.close()
+            self._episode = None
+            self.data.qfrc_applied[self._dadr] = 0.0
+            self.set_payload(self.initial_payload_kg)

@@ -1,0 +1,68 @@
+"""The record of a run of N >= 1 arms, one row per physics step (one record type for all)."""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from armsim.io import atomic_write_text
+
+COLUMNS = ("time_s", "reference_rad", "angle_rad", "velocity_rad_s", "voltage_v", "current_a",
+           "torque_nm", "payload_kg")
+ARM_COLUMNS = COLUMNS[1:]  # one value per arm and step
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Recorded run: ``time_s`` (n_steps,) and every other column (n_steps, n_arms).
+
+    Row k holds the state at ``time_s[k]`` (angle, velocity, current at that instant), the
+    reference at that time, and the voltage applied and mean joint torque delivered over
+    ``[time_s[k], time_s[k] + dt)``. As python-control squeezes single-input responses, a
+    column of a one-arm trajectory reads as a 1-D array (``traj.angle_rad[k]``); ``arm(k)``
+    gives arm k of a batch as a one-arm trajectory.
+    """
+
+    time_s: np.ndarray
+    columns: dict[str, np.ndarray]
+
+    def __post_init__(self) -> None:
+        n = self.time_s.shape[0]
+        for name in ARM_COLUMNS:
+            if self.columns[name].shape[0] != n or self.columns[name].ndim != 2:
+                raise ValueError(f"column {name} must have shape ({n}, n_arms)")
+
+    @property
+    def n_arms(self) -> int:
+        return self.columns["angle_rad"].shape[1]
+
+    @property
+    def n_steps(self) -> int:
+        return self.time_s.shape[0]
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        if name in ARM_COLUMNS:
+            col = self.columns[name]
+            return col[:, 0] if col.shape[1] == 1 else col
+        raise AttributeError(name)
+
+    def arm(self, k: int) -> Trajectory:
+        """Arm k as a one-arm trajectory (views, no copies)."""
+        return Trajectory(self.time_s, {c: v[:, k:k + 1] for c, v in self.columns.items()})
+
+    @property
+    def data(self) -> np.ndarray:
+        """A one-arm trajectory as one (n_steps, len(COLUMNS)) array, in ``COLUMNS`` order."""
+        if self.n_arms != 1:
+            raise ValueError("data is one arm's table: use arm(k).data for a batch")
+        return np.column_stack([self.time_s] + [self.columns[c][:, 0] for c in ARM_COLUMNS])
+
+    def to_csv(self, path: Path | str) -> None:
+        """Write a one-arm trajectory as CSV with a header of ``COLUMNS`` (atomically)."""
+        buf = io.StringIO()
+        np.savetxt(buf, self.data, delimiter=",", header=",".join(COLUMNS), comments="",
+                   fmt="%.9g")
+        atomic_write_text(path, buf.getvalue())
