@@ -1,7 +1,7 @@
 <!-- Single-link arm on a horizontal hinge, driven through a gearmotor.
      Every number here is the nominal default of armsim.params (ArmParams, MotorParams);
-     armsim.sim overwrites them from the parameters when it builds the model, and
-     tests/test_params.py checks that the two agree. Sources: arm_models/README.md. -->
+     armsim.model overwrites them from the parameters when it builds the model, and
+     tests/test_core_arm.py checks that the two agree. Sources: arm_models/README.md. -->
 <mujoco model="arm">
   <compiler angle="radian" autolimits="true" inertiafromgeom="auto"/>
 

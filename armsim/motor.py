@@ -76,11 +76,15 @@ class DCMotor:
         self.reset()
 
     def reset(self, current_a: float | np.ndarray = 0.0) -> None:
+        """Zero the record of the last step; the current starts at ``current_a`` (A), within
+        the drive's limit."""
+        if np.any(np.abs(current_a) > self._limit):
+            raise ValueError(f"initial current {current_a!r} A is beyond the drive's limit")
         zeros = self._ops.zeros(self.n)
         self.current_a = zeros + current_a
         self.voltage_v = zeros  # voltage actually applied over the last step
         self.torque_nm = zeros  # joint torque over the last step
-        self.supply_voltage_v = zeros + self._supply  # the supply now (a sag lowers it)
+        self.supply_voltage_v = self._supply  # the supply now (a sag lowers it)
 
     def step(self, voltage_v, omega_rad_s):
         """Advance one physics step; returns the joint torque (N*m) to apply over it.
@@ -108,7 +112,9 @@ class DCMotor:
         i1 = i_ss + gap * self._decay
         i_mean = i_ss + gap * self._mean_gain
         ilim = self._limit
-        hit = (abs(i1) > ilim) | (abs(i_mean) > ilim)
+        # The mean lies between i(t) and i(t+h), and |i(t)| <= I_max (reset() and this step
+        # keep it so): checking the end current suffices.
+        hit = abs(i1) > ilim
         if ops.any(hit):  # the drive holds the current at its limit
             held = ops.where(i1 > 0, ilim, -ilim)
             i_mean = ops.where(hit, ops.clip(i_mean, -ilim, ilim), i_mean)

@@ -33,11 +33,7 @@ def _array_clip(x, low, high):
 
 
 def _array_finite(x) -> bool:
-    return bool(np.all(np.isfinite(x)))
-
-
-def _any(x) -> bool:
-    return bool(np.any(x))
+    return bool(np.isfinite(x).all())
 
 
 SCALAR = SimpleNamespace(
@@ -46,6 +42,7 @@ SCALAR = SimpleNamespace(
     where=_where,  # a where condition, else b
     floor=math.floor,
     all_finite=_finite,  # every value finite (NaN and inf fail)
+    all=bool,  # every condition true
     any=bool,  # any of the conditions true
     zeros=lambda n: 0.0,
     full=lambda n, value: float(value),
@@ -56,7 +53,8 @@ ARRAY = SimpleNamespace(
     where=np.where,
     floor=np.floor,
     all_finite=_array_finite,
-    any=_any,
+    all=np.ndarray.all,
+    any=np.ndarray.any,
     zeros=lambda n: np.zeros(n),
     full=lambda n, value: np.full(n, value, dtype=float),
 )

@@ -1,7 +1,7 @@
 """Physical parameters and simulation settings, in SI units, validated on construction.
 
 Every default cites its source. One source per number: the MJCF in ``arm_models/`` carries the
-same nominal values, and ``tests/test_params.py`` checks that the two agree.
+same nominal values, and ``tests/test_core_arm.py`` checks that the two agree.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from dataclasses import asdict, dataclass, fields
 
 from armsim.errors import UserError
 
-GRAVITY_M_S2 = 9.81  # matches <option gravity="0 0 -9.81"> in arm_models/arm.xml
+GRAVITY_M_S2 = 9.81  # matches <option gravity="0 0 -9.81"> in arm_models/scene.xml
 
 
 class ParamError(UserError):

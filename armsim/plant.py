@@ -53,6 +53,8 @@ from armsim.params import ArmParams, MotorParams, ParamError, SensorParams, SimC
 from armsim.sensor import Encoder
 from armsim.trajectory import ARM_COLUMNS, Trajectory
 
+RECORDED = ("angle_rad", "velocity_rad_s", "voltage_v", "current_a", "torque_nm")
+
 MAX_PAYLOAD_KG = 100.0
 
 
@@ -265,7 +267,7 @@ class Plant:
             events = [list(payload_events) + list(s.payload_events if s else ())
                       for s in scheds]
         self.encoder.start(noise, fresh, stuck)
-        schedule = self._payload_schedule(events, n_steps, duration)
+        schedule = self._payloads = self._payload_schedule(events, n_steps, duration)
         self._ref = ref = self._reference_rows(reference, n_steps)
 
         self.set_payload(self.initial_payload_kg)
@@ -276,7 +278,7 @@ class Plant:
         mujoco.mj_forward(self.model, d)
         self.motor.reset()
         self.n_steps = n_steps
-        self._record = ([] if n == 1 else np.empty((len(ARM_COLUMNS), n_steps, n))) \
+        self._record = ([] if n == 1 else np.empty((len(RECORDED), n_steps, n))) \
             if record else None
         self._n_recorded = 0
         self._controller_name = "controller"
@@ -342,22 +344,22 @@ class Plant:
         qa, da, act = self._qadr, self._dadr, self._act
         qpos, qvel, ctrl, qfrc = d.qpos, d.qvel, d.ctrl, d.qfrc_applied
         state = float if n == 1 else np.array  # a copy: never a view into MjData
-        all_true, all_finite = (bool if n == 1 else np.all), ops.all_finite
+        all_true, all_finite = ops.all, ops.all_finite
         motor_step, mj_step = motor.advance, mujoco.mj_step  # volts checked at each sample
-        wmax, half_dt, inf = self.max_speed_rad_s, 0.5 * dt, math.inf
+        # NaN or inf in the state: mj_step resets the data (time goes back), caught below
+        wmax, half_dt = self.max_speed_rad_s, 0.5 * dt
         rec = self._record
         record = None if rec is None else (rec.extend if n == 1 else self._row_writer(rec))
         schedule = list(schedule)
         next_event = schedule[0][0] if schedule else n_steps + 1
-        payload = self.payload_kg
         k = j = 0
         while True:
             # a control instant at step k (the last one, k = n_steps, ends the episode)
             if k >= next_event:
-                payload = self._apply_event(schedule)
+                self._apply_event(schedule)
                 next_event = schedule[0][0] if schedule else n_steps + 1
             th, w = state(qpos[qa]), state(qvel[da])
-            if not (d.time > k * dt - half_dt and all_true((abs(w) < wmax) & (abs(th) < inf))):
+            if not (d.time > k * dt - half_dt and all_true(abs(w) < wmax)):
                 self._diverged(k, th, w)
             y = read_encoder(j, th)
             v_cmd = yield y
@@ -376,17 +378,16 @@ class Plant:
                 tau = motor_step(v_cmd, w)
                 ctrl[act] = tau
                 if record is not None:
-                    record((ref[k], th, w, motor.voltage_v, i0, tau, payload))
+                    record((th, w, motor.voltage_v, i0, tau))
                 mj_step(m, d)
                 k += 1
                 if k >= end:
                     break
                 if k >= next_event:
-                    payload = self._apply_event(schedule)
+                    self._apply_event(schedule)
                     next_event = schedule[0][0] if schedule else n_steps + 1
                 th, w = state(qpos[qa]), state(qvel[da])
-                if not (d.time > k * dt - half_dt
-                        and all_true((abs(w) < wmax) & (abs(th) < inf))):
+                if not (d.time > k * dt - half_dt and all_true(abs(w) < wmax)):
                     self._diverged(k, th, w)
             self._n_recorded = k
             j += 1
@@ -394,16 +395,17 @@ class Plant:
     @staticmethod
     def _row_writer(rec: np.ndarray):
         counter = iter(range(rec.shape[1]))
+        a, b, c, e, f = rec
 
         def write(row) -> None:
-            rec[:, next(counter)] = row
+            j = next(counter)
+            a[j], b[j], c[j], e[j], f[j] = row
 
         return write
 
-    def _apply_event(self, schedule: list) -> object:
+    def _apply_event(self, schedule: list) -> None:
         _, payload = schedule.pop(0)
         self.set_payload(payload)
-        return self.payload_kg
 
     def _arms(self, bad) -> str:
         if self.n_arms == 1:
@@ -467,16 +469,24 @@ class Plant:
         return self._n_recorded * self.config.physics_dt_s
 
     def trajectory(self) -> Trajectory:
-        """The physics steps recorded so far in this episode."""
+        """The physics steps recorded so far in this episode (the reference and payload
+        columns from the episode's reference and payload schedule)."""
         if self._record is None:
             raise RuntimeError("nothing recorded: reset(record=True) first")
         k, n = self._n_recorded, self.n_arms
         if n == 1:
-            rows = np.array(self._record, dtype=float).reshape(-1, len(ARM_COLUMNS))
-            cols = {c: rows[:k, i:i + 1] for i, c in enumerate(ARM_COLUMNS)}
+            rows = np.array(self._record, dtype=float).reshape(-1, len(RECORDED))[:k]
+            cols = {c: rows[:, i:i + 1] for i, c in enumerate(RECORDED)}
         else:
-            cols = {c: self._record[i, :k] for i, c in enumerate(ARM_COLUMNS)}
-        return Trajectory(np.arange(k) * self.config.physics_dt_s, cols)
+            cols = {c: self._record[i, :k] for i, c in enumerate(RECORDED)}
+        ref = np.asarray(self._ref, dtype=float).reshape(len(self._ref), -1)[:k]
+        payload = np.empty((k, n))
+        payload[:] = self.initial_payload_kg
+        for step, kgs in self._payloads:
+            payload[step:] = kgs
+        cols = {"reference_rad": ref, **cols, "payload_kg": payload}
+        return Trajectory(np.arange(k) * self.config.physics_dt_s,
+                          {c: cols[c] for c in ARM_COLUMNS})
 
     # -- the rollout -------------------------------------------------------------------------
     def run(self, controller: Controller, reference: Reference | np.ndarray |

@@ -304,10 +304,11 @@ class Stacked:
         for p in self.parts:
             p.reset()
 
-    def compute(self, t_s: float, reference_rad, measured_rad) -> np.ndarray:
+    def compute(self, t_s: float, reference_rad, measured_rad):
         out = np.empty(self.n)
+        r = np.broadcast_to(reference_rad, (self.n,))
+        y = np.broadcast_to(measured_rad, (self.n,))
         for p, s, size in zip(self.parts, self._slices, self.sizes, strict=True):
-            r, y = reference_rad[s], measured_rad[s]
-            out[s] = p.compute(t_s, float(r[0]), float(y[0])) if size == 1 else \
-                p.compute(t_s, r, y)
-        return out
+            out[s] = p.compute(t_s, float(r[s][0]), float(y[s][0])) if size == 1 else \
+                p.compute(t_s, r[s], y[s])
+        return float(out[0]) if self.n == 1 else out

@@ -87,9 +87,8 @@ class ANNController(Controller):
         return self.b1.size
 
     def reset(self) -> None:
-        self._r: np.ndarray | None = None  # (N, nr), newest first
-        self._y: np.ndarray | None = None  # (N, ny)
-        self._u = np.zeros((self.n_arms, self.nu))  # (N, nu)
+        # (N, nr + ny + nu): r[k..k-nr+1], y[k..k-ny+1], u[k-1..k-nu], newest first
+        self._x: np.ndarray | None = None
         self._k = 0  # index of the next sample
         self._held = 0.0 if self.n_arms == 1 else np.zeros(self.n_arms)
 
@@ -106,17 +105,21 @@ class ANNController(Controller):
         # Sample instants are k * Ts; a late call (a call period that does not divide Ts)
         # takes the sample now and skips any instant it passed.
         self._k = max(self._k + 1, math.floor(t_s / self.sample_time_s + 1e-9) + 1)
-        r = np.asarray(reference_rad, dtype=float).reshape(-1, 1)
-        y = np.asarray(measured_rad, dtype=float).reshape(-1, 1)
-        if self._r is None:  # at rest before the first sample
-            self._r, self._y = np.repeat(r, self.nr, axis=1), np.repeat(y, self.ny, axis=1)
-        else:
-            self._r = np.concatenate([r, self._r[:, :-1]], axis=1)
-            self._y = np.concatenate([y, self._y[:, :-1]], axis=1)
-        u = self.network(np.concatenate([self._r, self._y, self._u], axis=1))
-        u = np.clip(u, -self.voltage_limit_v, self.voltage_limit_v)
+        nr, ny = self.nr, self.ny
+        x = self._x
+        if x is None:  # at rest before the first sample: the delays hold the first values
+            x = self._x = np.zeros((self.n_arms, nr + ny + self.nu))
+            x[:, :nr] = np.reshape(reference_rad, (-1, 1))
+            x[:, nr:nr + ny] = np.reshape(measured_rad, (-1, 1))
+        else:  # shift each delay line by one (numpy copies overlapping slices safely)
+            x[:, 1:nr] = x[:, :nr - 1]
+            x[:, 0] = reference_rad
+            x[:, nr + 1:nr + ny] = x[:, nr:nr + ny - 1]
+            x[:, nr] = measured_rad
+        u = np.clip(self.network(x), -self.voltage_limit_v, self.voltage_limit_v)
         if self.nu:
-            self._u = np.concatenate([u[:, None], self._u[:, :-1]], axis=1)
+            x[:, nr + ny + 1:] = x[:, nr + ny:-1]
+            x[:, nr + ny] = u
         self._held = float(u[0]) if self.n_arms == 1 else u
         return self._held
 
