@@ -1,7 +1,6 @@
 """The batched evaluations give the numbers of single runs, faults and all."""
 
 import json
-import math
 
 import pytest
 
@@ -42,4 +41,5 @@ def test_eval_load_with_a_fault_flag_reports_the_faulted_numbers(tmp_path, capsy
     clean = grid(tmp_path / "clean")
     sagged = grid(tmp_path / "sag", "--supply-sag", "0:2:0")
     assert clean["PeakVoltage"] > 3 and sagged["PeakVoltage"] == 0.0
-    assert sagged["MSE"] > 10 * clean["MSE"] and math.isfinite(sagged["MSE"])
+    assert sagged["MSE"] == pytest.approx(0.1875)  # held at 0 rad under a 0.5 rad step
+    assert clean["MSE"] < 0.03
