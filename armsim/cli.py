@@ -209,6 +209,9 @@ def add_output_args(p: argparse.ArgumentParser, video: bool = True) -> None:
                        help="video width, px (640)")
         g.add_argument("--height", type=number(16, 1080, integer=True), default=480,
                        help="video height, px (480)")
+        g.add_argument("--live-plot", action="store_true",
+                       help="add a strip under each view with the angle and the reference over "
+                            "the last 4 s (off by default)")
 
 
 def add_comparison_args(p: argparse.ArgumentParser) -> None:

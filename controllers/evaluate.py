@@ -85,14 +85,15 @@ def plot_overlay(results: dict[str, Result], path: Path, title: str) -> None:
 
 
 def side_by_side_video(results: dict[str, Result], path: Path, fps: float = 30.0,
-                       width: int = 640, height: int = 480) -> int:
+                       width: int = 640, height: int = 480, live_plot: bool = False) -> int:
     """One MP4, the controllers' arms side by side (left to right in ``results`` order), each
-    with its ghost reference; each panel is width/len(results) wide."""
-    from armsim.render import render_frames, side_by_side, write_mp4
+    with its ghost reference and its name (the key, upper case) over its panel; each panel is
+    width/len(results) wide."""
+    from armsim.render import ArmTrack, render_side_by_side_video
 
-    w = max(16, width // len(results))
-    streams = [render_frames(r.sim, r.trajectory, fps, w, height) for r in results.values()]
-    return write_mp4(side_by_side(*streams), path, fps)
+    panels = [(r.sim.model, ArmTrack.from_trajectory(r.trajectory, name.upper()))
+              for name, r in results.items()]
+    return render_side_by_side_video(panels, path, fps, width, height, live_plot=live_plot)
 
 
 # -- load robustness ----------------------------------------------------------------------

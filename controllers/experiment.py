@@ -335,8 +335,9 @@ def plot_response(result: Result, path: Path, title: str = "") -> None:
 
 
 def write_results(result: Result, out: Path, video: bool = True, fps: float = 30.0,
-                  width: int = 640, height: int = 480) -> list[Path]:
-    """Write trajectory.csv, metrics.json, response.png, arm.mp4 and manifest.json to out."""
+                  width: int = 640, height: int = 480, live_plot: bool = False) -> list[Path]:
+    """Write trajectory.csv, metrics.json, response.png, arm.mp4 and manifest.json to out;
+    the video is labelled with the controller's name, ``live_plot`` adds the plot strip."""
     out = Path(out)
     files = [out / "trajectory.csv", out / "metrics.json", out / "response.png"]
     result.trajectory.to_csv(files[0])
@@ -347,13 +348,15 @@ def write_results(result: Result, out: Path, video: bool = True, fps: float = 30
         from armsim.render import render_video
 
         files.append(out / "arm.mp4")
-        render_video(result.sim, result.trajectory, files[-1], fps, width, height)
+        render_video(result.sim, result.trajectory, files[-1], fps, width, height,
+                     label=result.controller.name.upper(), live_plot=live_plot)
     files.append(out / "manifest.json")
     atomic_write_json(files[-1], manifest(
         result.config.to_dict(), controller=result.controller.describe(),
         reference_model=reference_model_for(result.config, result.controller).to_dict(),
         derived=derived_values(result.sim),
-        video={"enabled": video, "fps": fps, "width": width, "height": height}))
+        video={"enabled": video, "fps": fps, "width": width, "height": height,
+               "live_plot": live_plot}))
     return files
 
 

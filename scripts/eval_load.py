@@ -120,7 +120,8 @@ def main(argv=None) -> int:
     plot_payload_change(change, events[1:], files[-1])
     if not args.no_video:
         files.append(out / "payload_change_side_by_side.mp4")
-        side_by_side_video(change, files[-1], args.fps, args.width, args.height)
+        side_by_side_video(change, files[-1], args.fps, args.width, args.height,
+                           live_plot=args.live_plot)
     files.append(out / "manifest.json")
     atomic_write_json(files[-1], manifest({"args": args_for_manifest(args), "base": base.to_dict(),
                                            "events": events}))

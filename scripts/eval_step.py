@@ -88,7 +88,7 @@ def main(argv=None) -> int:
     if not args.no_video:
         files.append(out / f"{args.video_reference}_side_by_side.mp4")
         side_by_side_video(results[args.video_reference], files[-1], args.fps, args.width,
-                           args.height)
+                           args.height, live_plot=args.live_plot)
     files.append(out / "manifest.json")
     atomic_write_json(files[-1], manifest(
         {"args": args_for_manifest(args), "base": base.to_dict(), "references": refs},

@@ -203,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
           f"in {t_sim:.2f} s ({cfg.sim.n_steps / t_sim:,.0f} physics steps/s)")
     print(metrics_table(result))
     files = write_results(result, out, video=not args.no_video, fps=args.fps,
-                          width=args.width, height=args.height)
+                          width=args.width, height=args.height, live_plot=args.live_plot)
     if cfg.faults:
         print(f"faults: {', '.join(e['kind'] for e in cfg.faults.to_list())}")
     print(f"\nwrote {len(files)} files to {out}/: " + ", ".join(f.name for f in files))
