@@ -289,7 +289,6 @@ class ArmView:
         pos = place(far)[0]
         body = int(m.cam_bodyid[self.camera_id])
         m.cam_pos[self.camera_id] = d.xmat[body].reshape(3, 3).T @ (pos - d.xpos[body])
-        self.box_tan = box
 
     # -- posing --------------------------------------------------------------------------
     def pose(self, data: mujoco.MjData, angle_rad: float, reference_rad: float,
@@ -308,12 +307,10 @@ class ArmView:
 # -- text and the live plot --------------------------------------------------------------------
 @lru_cache(maxsize=8)
 def _font(px: int):
+    """Pillow's bundled scalable font (Pillow >= 10.1 with FreeType, as its wheels are)."""
     from PIL import ImageFont
 
-    try:
-        return ImageFont.load_default(size=px)
-    except (TypeError, ImportError, OSError):  # old Pillow or no FreeType: fixed bitmap font
-        return ImageFont.load_default()
+    return ImageFont.load_default(size=px)
 
 
 def _darken(region: np.ndarray) -> None:
