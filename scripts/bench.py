@@ -89,8 +89,23 @@ def bench_batch(n_arms: int, steps: int, repeats: int) -> float:
     return median_rate(lambda: sim.run(ctrl, refs), steps * n_arms, repeats)
 
 
-def bench_render(frames: int, repeats: int) -> float:
-    """Off-screen render + H.264 encode at 640x480, frames per second."""
+def median_rates(fns: dict, units: float, repeats: int) -> dict:
+    """Median units/second of each fn, the fns called in turn in every repeat (after one
+    warm-up round), so that drifts of the machine's speed hit them alike."""
+    for fn in fns.values():
+        fn()
+    rates: dict = {name: [] for name in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            rates[name].append(units / (time.perf_counter() - t0))
+    return {name: statistics.median(r) for name, r in rates.items()}
+
+
+def bench_render(frames: int, repeats: int) -> dict[str, float]:
+    """Off-screen render + H.264 encode at 640x480, frames per second, of the same frames with
+    the on-screen text, without it, and with the text and the live plot strip."""
     import tempfile
 
     from armsim.params import SimConfig
@@ -102,8 +117,12 @@ def bench_render(frames: int, repeats: int) -> float:
     sim = ArmSim(config=SimConfig(duration_s=frames / 30.0))
     traj = sim.run(PID(1e-3, 24.0), StepReference(0.0, 1.0, 0.2))
     with tempfile.TemporaryDirectory() as tmp:
-        return median_rate(lambda: render_video(sim, traj, f"{tmp}/b.mp4", 30.0, 640, 480),
-                           frames, repeats)
+        def video(**kw):
+            return lambda: render_video(sim, traj, f"{tmp}/b.mp4", 30.0, 640, 480, label="PID",
+                                        **kw)
+
+        return median_rates({"text": video(), "none": video(overlay=False),
+                             "text + plot": video(live_plot=True)}, frames, repeats)
 
 
 def bench_ann_epoch(repeats: int) -> float | None:
@@ -143,7 +162,15 @@ def main(argv=None) -> int:
     big = max(args.batch_sizes)
     rows[f"real-time factor, 10 s episode, N={big} batched PID"] = (
         bench_batch(big, 10000, 1) * 1e-3, "arm-seconds per s", math.nan)
-    rows["render + encode, 640x480"] = (bench_render(90, r), "frames/s", math.nan)
+    render = bench_render(90, r)
+    rows["render + encode, 640x480, no overlays"] = (render["none"], "frames/s", math.nan)
+    rows["render + encode, 640x480, with on-screen text"] = (render["text"], "frames/s", math.nan)
+    rows["render + encode, 640x480, text + live plot"] = (render["text + plot"], "frames/s",
+                                                          math.nan)
+    rows["render + encode, text / no overlays"] = (render["text"] / render["none"], "ratio",
+                                                   math.nan)
+    rows["render + encode, text + live plot / no overlays"] = (
+        render["text + plot"] / render["none"], "ratio", math.nan)
     epoch = bench_ann_epoch(min(r, 3))
     if epoch is not None:
         rows["ANN controller training (default size)"] = (epoch, "s/epoch", math.nan)
