@@ -9,7 +9,9 @@ the integrator does not grow in the direction that deepens the saturation.
 Discretely, at each sample (the integral includes the current error, forward rectangles)::
 
     D_k = a D_{k-1} - kd / (tau_d + dt) (y_k - y_{k-1}),   a = tau_d / (tau_d + dt)
-    u_k = kp e_k + I_{k-1} + ki e_k dt + D_k,   I_k = I_{k-1} + ki e_k dt unless blocked
+    u_k = kp e_k + I_{k-1} + ki e_k dt + D_k (+ F_k),   I_k = I_{k-1} + ki e_k dt unless blocked
+
+(F_k: an optional feedforward voltage, zero here; ``controllers.pid2dof`` passes one.)
 
 One law for one arm (floats) and for N arms (arrays, gains may differ per arm): the tuner
 evaluates many gain sets in one batched plant with it.
@@ -73,14 +75,16 @@ class PID(Controller):
         self._d = self._ops.zeros(self.n_arms)  # V
         self._y_prev = None
 
-    def compute(self, t_s: float, reference_rad, measured_rad):
+    def compute(self, t_s: float, reference_rad, measured_rad, feedforward_v=0.0):
+        """The voltage for one sample; ``feedforward_v`` (V, default 0) is added before the
+        saturation, so the anti-windup sees it (``controllers.pid2dof`` uses it)."""
         ops = self._ops
         e = reference_rad - measured_rad
         y_prev = measured_rad if self._y_prev is None else self._y_prev
         self._d = self._d_keep * self._d - self._d_gain * (measured_rad - y_prev)
         self._y_prev = measured_rad
         inc = self.ki * e * self.dt_s
-        u = self.kp * e + self._integral + inc + self._d
+        u = self.kp * e + self._integral + inc + self._d + feedforward_v
         vmax = self.voltage_limit_v
         blocked = (abs(u) > vmax) & (inc * u > 0)  # would deepen the saturation
         self._integral = self._integral + ops.where(blocked, 0.0, inc)

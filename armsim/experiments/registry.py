@@ -79,6 +79,9 @@ register("voltage", "controllers.voltage:OpenLoopVoltage",
 register("ann", "controllers.ann:from_checkpoint",
          "the study's neural model-reference controller (NARX plant model + BPTT)",
          trainer="controllers.ann.train")
+register("pid2dof", "controllers.pid2dof:PID2DOF",
+         "2-DOF PID: the reference model filters the setpoint, a PID follows it "
+         "(study gains by default; tuned: --gains pid2dof-tuned)")
 
 
 def _load_plugins() -> None:
@@ -230,17 +233,31 @@ def _short(value, limit: int = 60) -> str:
 
 
 def make_controller(name: str, dt_s: float, voltage_limit_v: float, n_arms: int = 1,
-                    options: dict | None = None):
+                    options: dict | None = None, per_arm: dict | None = None):
     """The controller ``name`` for N arms, with its options.
+
+    Args:
+        per_arm: options with one value per arm (arrays of length ``n_arms``, e.g. a gain
+            for each candidate of a tuner's population), for a vectorised controller; the
+            controller checks them itself.
 
     Raises:
         RegistryError: unknown name, bad entry point or option (a UserError); the
-            controller's own ValueError for a bad value becomes one too.
+            controller's own ValueError for a bad value becomes one too; per-arm options for
+            a controller that is not vectorised.
     """
     s = spec(name)
     options = dict(options or {})
     check_options(name, options)
     factory = resolve(s.entry_point)
+    if per_arm:
+        unknown = set(per_arm) - set(options_of(name))
+        if unknown:
+            raise RegistryError(f"controller {name} has no option(s) {', '.join(sorted(unknown))}")
+        if not is_vectorized(name):
+            raise RegistryError(f"controller {name} is not vectorised: it takes no per-arm "
+                                f"options")
+        options.update(per_arm)
 
     def build(n: int | None):
         kwargs = {"dt_s": dt_s, "voltage_limit_v": voltage_limit_v, **options}

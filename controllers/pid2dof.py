@@ -1,0 +1,136 @@
+"""Two-degree-of-freedom PID: the reference model filters the setpoint, a PID follows it.
+
+    r --> [reference model M(s)] --> y_m --> PID (derivative on y) --> u --> plant --> y
+                        |                                             ^
+                        +--> feedforward  kff_vel y_m' + kff_acc y_m'' +
+
+The reference model is the one the study's neural controller is trained to follow
+(``armsim.reference_model.ReferenceModel``, y'' = -2 zeta wn y' - wn^2 y + wn^2 r, by default
+wn = 3 rad/s, zeta = 1). Filtering the setpoint through it is the standard way to make a
+feedback loop follow a model: the feedback gains then only have to reject what the model
+does not predict (gravity, friction, payload), and no reference step ever reaches them.
+This is the baseline a model-reference neural controller has to beat.
+
+The prefilter is discretised exactly at the control period (zero-order hold on r, by
+python-control's ``c2d`` of the model's own state space, ``ReferenceModel.discrete``), and
+at sample k it gives the setpoint y_m[k] = C x_k and then steps x_{k+1} = A x_k + B r_k: the
+same recursion as ``ReferenceModel.simulate``, which ReferenceModelMSE is measured against,
+so the setpoint *is* the model output the metric uses (at a control period equal to the
+physics step; ``tests/test_pid2dof.py``). Its state starts at rest at the first measured
+angle, as the metric's model starts at the first angle.
+
+The feedback is :class:`controllers.pid.PID` itself (composed, not copied): derivative on
+the measurement through its filter, conditional-integration anti-windup, the same gains and
+options. The optional feedforward adds kff_vel * y_m' + kff_acc * y_m'' (the model's own
+velocity and acceleration, from its state: y_m' = C A_c x, y_m'' = C A_c^2 x + C A_c B_c r
+for the continuous realization (A_c, B_c, C), since C B_c = 0) before the saturation, so the
+anti-windup sees it. It is off by default. With kff_vel = kd the derivative acts on the
+error y_m - y instead of on -y (up to its filter).
+
+Defaults: the study's gains behind the prefilter (``STUDY_GAINS``). The tuned gains ship in
+``controllers/gains/pid2dof-tuned.json`` (``scripts/tune_pid.py``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from armsim.ops import per_arm
+from armsim.reference_model import ReferenceModel
+from controllers.base import Controller
+from controllers.pid import DERIVATIVE_FILTER_S, PID, STUDY_GAINS, check_gain
+
+
+class PID2DOF(Controller):
+    """PID on the reference model's output (a setpoint prefilter), optional feedforward.
+
+    Args:
+        dt_s: sample time (s); the prefilter is discretised at it.
+        voltage_limit_v: output saturation (V).
+        kp, ki, kd, derivative_filter_s: the PID's (``controllers.pid.PID``); defaults the
+            study's 25, 17, 11 and 5 ms. A value for every arm or one per arm.
+        kff_vel: feedforward of the model's velocity, V/(rad/s) (default 0: off).
+        kff_acc: feedforward of the model's acceleration, V/(rad/s^2) (default 0: off).
+        model_wn_rad_s, model_zeta: the reference model (default wn = 3 rad/s, zeta = 1, the
+            ANN's).
+        n_arms: arms driven at once ((n_arms,) arrays in and out if > 1).
+    """
+
+    name = "pid2dof"
+
+    def __init__(self, dt_s: float, voltage_limit_v: float, kp: float = STUDY_GAINS["kp"],
+                 ki: float = STUDY_GAINS["ki"], kd: float = STUDY_GAINS["kd"],
+                 derivative_filter_s: float = DERIVATIVE_FILTER_S, kff_vel: float = 0.0,
+                 kff_acc: float = 0.0, model_wn_rad_s: float = 3.0, model_zeta: float = 1.0,
+                 n_arms: int = 1) -> None:
+        super().__init__(dt_s, voltage_limit_v)
+        self.pid = PID(dt_s, voltage_limit_v, kp, ki, kd, derivative_filter_s, n_arms)
+        for n, g in (("kff_vel", kff_vel), ("kff_acc", kff_acc)):
+            check_gain(n, g)
+        self.n_arms = n_arms
+        self.kff_vel = per_arm(kff_vel, n_arms, "kff_vel")
+        self.kff_acc = per_arm(kff_acc, n_arms, "kff_acc")
+        self._feedforward = bool(np.any(np.asarray(self.kff_vel) != 0)
+                                 or np.any(np.asarray(self.kff_acc) != 0))
+        self.reference_model = ReferenceModel(model_wn_rad_s, model_zeta)
+        sysd = self.reference_model.discrete(self.dt_s)
+        a, b = np.asarray(sysd.A, dtype=float), np.asarray(sysd.B, dtype=float).ravel()
+        c = np.asarray(sysd.C, dtype=float).ravel()
+        if a.shape != (2, 2):
+            raise RuntimeError(f"the reference model's realization has {a.shape[0]} states")
+        cont = self.reference_model.continuous()
+        ac, bc = np.asarray(cont.A, dtype=float), np.asarray(cont.B, dtype=float).ravel()
+        cc = np.asarray(cont.C, dtype=float).ravel()
+        # plain floats: the recursion below runs on floats (one arm) or arrays (N arms)
+        (self._a00, self._a01), (self._a10, self._a11) = a.tolist()
+        self._b0, self._b1 = b.tolist()
+        self._c0, self._c1 = c.tolist()
+        self._cv0, self._cv1 = (cc @ ac).tolist()  # y' = C A_c x
+        self._ca0, self._ca1 = (cc @ ac @ ac).tolist()  # y'' = C A_c^2 x + C A_c B_c r
+        self._car = float(cc @ ac @ bc)
+        self._s0, self._s1 = np.linalg.solve(np.eye(2) - a, b).tolist()  # rest at y: s * y
+        self.reset()
+
+    kp = property(lambda self: self.pid.kp)
+    ki = property(lambda self: self.pid.ki)
+    kd = property(lambda self: self.pid.kd)
+    tau_d = property(lambda self: self.pid.tau_d)
+
+    def reset(self) -> None:
+        self.pid.reset()
+        self._x0 = self._x1 = None  # the prefilter's state; at rest at the first reading
+
+    def setpoint(self, reference_rad, measured_rad) -> tuple:
+        """Advance the prefilter by one sample.
+
+        Returns:
+            (y_m, feedforward volts) at this sample: the model output (rad) and
+            kff_vel y_m' + kff_acc y_m'' (0.0 when the feedforward is off).
+        """
+        if self._x0 is None:
+            self._x0, self._x1 = self._s0 * measured_rad, self._s1 * measured_rad
+        x0, x1 = self._x0, self._x1
+        y_m = self._c0 * x0 + self._c1 * x1
+        ff = 0.0
+        if self._feedforward:
+            v_m = self._cv0 * x0 + self._cv1 * x1
+            a_m = self._ca0 * x0 + self._ca1 * x1 + self._car * reference_rad
+            ff = self.kff_vel * v_m + self.kff_acc * a_m
+        self._x0 = self._a00 * x0 + self._a01 * x1 + self._b0 * reference_rad
+        self._x1 = self._a10 * x0 + self._a11 * x1 + self._b1 * reference_rad
+        return y_m, ff
+
+    def compute(self, t_s: float, reference_rad, measured_rad):
+        y_m, ff = self.setpoint(reference_rad, measured_rad)
+        return self.pid.compute(t_s, y_m, measured_rad, ff)
+
+    def describe(self) -> dict:
+        def plain(g):
+            return g if isinstance(g, float) else np.asarray(g).tolist()
+
+        return {**self.pid.describe(), "name": self.name,
+                "setpoint_prefilter": {"reference_model": self.reference_model.to_dict(),
+                                       "discretisation": f"zero-order hold at {self.dt_s:g} s"},
+                "kff_vel_v_s_per_rad": plain(self.kff_vel),
+                "kff_acc_v_s2_per_rad": plain(self.kff_acc),
+                "reference_model": self.reference_model.to_dict()}
