@@ -23,9 +23,12 @@ from armsim.io import atomic_savefig
 from armsim.metrics import METRIC_UNITS
 from armsim.plant import Plant
 from armsim.references import RandomStepsReference, StepReference
+from armsim.trajectory import Trajectory
 
-TABLE_METRICS = ("RiseTime", "SettlingTime", "Overshoot", "SteadyStateError", "IAE", "ISE",
-                 "MSE", "ReferenceModelMSE", "PeakVoltage", "PeakCurrent")
+TABLE_METRICS = ("RiseTime", "SettlingTime", "SettledFraction", "Overshoot", "SteadyStateError",
+                 "IAE", "ISE", "MSE", "ReferenceModelMSE", "HoldOffset", "WrongWayKick",
+                 "WrongWayFraction", "PeakVoltage", "VoltageTotalVariation", "PeakCurrent",
+                 "RMSCurrent", "TimeAtCurrentLimit", "LimitCycleFraction")
 STEP_REFERENCE = StepReference(0.0, 0.5, 0.5)
 
 
@@ -145,19 +148,21 @@ def plot_payload_grid(rows: list[dict], path: Path, train_range: tuple | None = 
     plt.close(fig)
 
 
-def change_response(result: Result, events: list[tuple[float, float]],
-                    band_fraction: float = 0.02) -> list[dict]:
+def change_response(result: Result | Trajectory, events: list[tuple[float, float]],
+                    band_fraction: float = 0.02, band_rad: float | None = None) -> list[dict]:
     """For each payload change: peak deviation from the reference after it, recovery time into
-    the band (band_fraction of |reference|, at least 1 mrad) and steady-state error (mean |e|
-    over the last 10 % of the interval before the next change or the end)."""
-    tr = result.trajectory
+    the band (``band_rad``, else band_fraction of |reference|, at least 1 mrad) and
+    steady-state error (mean |e| over the last 10 % of the interval before the next change or
+    the end). ``result``: a run's Result or a one-arm Trajectory."""
+    tr = getattr(result, "trajectory", result)
     t, e = tr.time_s, tr.reference_rad - tr.angle_rad
     ends = [ev[0] for ev in events[1:]] + [t[-1] + (t[1] - t[0])]
     rows = []
     for (t0, kg), t1 in zip(events, ends, strict=True):
         sel = (t >= t0) & (t < t1)
         ts, es = t[sel], e[sel]
-        band = max(1e-3, band_fraction * float(np.max(np.abs(tr.reference_rad[sel]))))
+        band = band_rad if band_rad is not None else \
+            max(1e-3, band_fraction * float(np.max(np.abs(tr.reference_rad[sel]))))
         outside = np.nonzero(np.abs(es) > band)[0]
         if outside.size == 0:
             recovery = 0.0

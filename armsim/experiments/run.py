@@ -76,7 +76,7 @@ def measure(cfg: ExperimentConfig, controller, traj: Trajectory) -> tuple[np.nda
     rm = reference_model_for(cfg, controller)
     y_model = rm.simulate(traj.reference_rad, cfg.sim.physics_dt_s, y0=float(traj.angle_rad[0]))
     metrics = tracking_metrics(traj.time_s, traj.reference_rad, traj.angle_rad, traj.voltage_v,
-                               traj.current_a, y_model)
+                               traj.current_a, y_model, current_limit_a=cfg.motor.current_limit_a)
     return y_model, metrics
 
 
@@ -186,8 +186,16 @@ def base_config(config_path: Path | None = None, checkpoint: Path | None = None
 def for_controller(base: ExperimentConfig, name: str, checkpoint: Path | None = None,
                    **changes) -> ExperimentConfig:
     """``base`` with the controller ``name``: its options kept if it is the base's
-    controller, else none (a checkpoint for a controller that takes one)."""
-    options = dict(base.options) if name == base.controller else {}
+    controller, else none (a checkpoint for a controller that takes one). ``name`` may also
+    be a gains file (a path ``*.json`` or a shipped name such as ``pid-tuned``,
+    ``armsim.experiments.gains``): its controller with its options."""
+    from armsim.experiments import gains
+
+    g = gains.lookup(name)
+    if g is not None:
+        name, options = g.controller, dict(g.options)
+    else:
+        options = dict(base.options) if name == base.controller else {}
     if checkpoint is not None and "checkpoint" in registry.options_of(name):
         options["checkpoint"] = str(checkpoint)
     return base.with_(controller=name, options=options, **changes)

@@ -72,7 +72,7 @@ def mujoco_comparison(checkpoint: Path, arm: ArmParams | None = None, motor=None
         rm = getattr(c, "reference_model", None)
         ym = (rm or ReferenceModel()).simulate(tr.reference_rad, plant.config.physics_dt_s)
         m = tracking_metrics(tr.time_s, tr.reference_rad, tr.angle_rad, tr.voltage_v,
-                             tr.current_a, ym)
+                             tr.current_a, ym, current_limit_a=plant.motors[0].current_limit_a)
         out[name] = {k: m[k] for k in ("ReferenceModelMSE", "MSE", "SteadyStateError",
                                        "Overshoot", "PeakVoltage", "PeakCurrent")}
     return out
