@@ -218,11 +218,67 @@ def controller_name(text: str) -> str:
     return text
 
 
+def controller_choice(text: str) -> str:
+    """An argparse type: a controller name or entry point (:func:`controller_name`), or a
+    gains file (a path ``*.json`` or a shipped name such as ``pid-tuned``), read and checked."""
+    from armsim.experiments import gains
+
+    try:
+        if gains.lookup(text) is not None:
+            return text
+    except UserError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return controller_name(text)
+
+
+def gains_file(text: str) -> str:
+    """An argparse type: a gains file (a path, or a shipped name), read and checked."""
+    from armsim.experiments import gains
+
+    path = gains.path_of(text)
+    if path is None:
+        path = Path(text)
+    try:
+        gains.read(path)
+    except UserError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return str(path) if text not in gains.shipped() else text
+
+
 def add_comparison_args(p: argparse.ArgumentParser) -> None:
     """The flags every controller-comparison script shares."""
-    p.add_argument("--controllers", nargs="+", type=controller_name, default=["pid", "ann"],
+    p.add_argument("--controllers", nargs="+", type=controller_choice, default=["pid", "ann"],
                    metavar="NAME",
-                   help="controllers to compare, in this order: registered names or entry "
-                        "points 'module:Class' / 'file.py:Class' (default: pid ann)")
+                   help="controllers to compare, in this order: registered names, entry "
+                        "points 'module:Class' / 'file.py:Class', or gains files (a path, or a "
+                        "shipped name such as pid-tuned) (default: pid ann)")
+    p.add_argument("--gains", nargs="+", type=gains_file, default=[], metavar="FILE",
+                   help="gains files (scripts/tune_pid.py) to compare after --controllers")
     p.add_argument("--config", type=Path, help="JSON experiment config (see run_arm.py --help)")
     p.add_argument("--checkpoint", type=Path, help="ANN checkpoint (default: the shipped one)")
+
+
+def comparison_controllers(args: argparse.Namespace) -> list[str]:
+    """--controllers then --gains, each once."""
+    return list(dict.fromkeys(list(args.controllers) + list(getattr(args, "gains", []) or [])))
+
+
+OUTPUT_FLAGS = ("--out", "--overwrite", "--quiet")
+
+
+def command_line(script: str, argv: list[str], drop: tuple[str, ...] = OUTPUT_FLAGS) -> str:
+    """``python scripts/SCRIPT ARGS`` without the flags in ``drop`` (and the value of
+    ``--out``): the command that regenerates a result, wherever it is written."""
+    import shlex
+
+    kept, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+            continue
+        flag = a.split("=", 1)[0]
+        if flag in drop:
+            skip = flag == "--out" and "=" not in a
+            continue
+        kept.append(a)
+    return " ".join(["python", f"scripts/{script}", *map(shlex.quote, kept)])

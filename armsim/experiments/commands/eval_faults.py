@@ -22,6 +22,7 @@ from armsim.experiments.cli import (
     add_output_args,
     args_for_manifest,
     check_fault_flags,
+    comparison_controllers,
     faults_from_args,
     number,
     output_dir,
@@ -52,6 +53,7 @@ def build_parser() -> ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    controllers = comparison_controllers(args)
     from armsim.errors import UserError
     from armsim.experiments.faults_eval import (
         BASELINE,
@@ -81,13 +83,13 @@ def main(argv=None) -> int:
     if len(scenarios) < len(chosen.events):  # the same kind twice: number them
         scenarios = {f"{e.kind}_{k + 1}": Faults((e,)) for k, e in enumerate(chosen.events)}
     scenarios.pop(BASELINE, None)
-    for c in args.controllers:  # a bad checkpoint, config or fault fails before any output
+    for c in controllers:  # a bad checkpoint, config or fault fails before any output
         for faults in scenarios.values():
             for_controller(base, c, args.checkpoint, faults=base.faults + faults.events)
         prepare(for_controller(base, c, args.checkpoint))
     out = output_dir(args.out, "eval_faults-", args.overwrite)
 
-    results = run_fault_scenarios(base, args.controllers, scenarios, args.checkpoint)
+    results = run_fault_scenarios(base, controllers, scenarios, args.checkpoint)
     scenarios = {BASELINE: Faults(), **scenarios}
     rows = response_rows(results, scenarios, args.step_time, args.band)
     files = write_table(rows, out / "fault_response",

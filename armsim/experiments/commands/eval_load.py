@@ -22,6 +22,7 @@ from armsim.experiments.cli import (
     add_output_args,
     args_for_manifest,
     check_fault_flags,
+    comparison_controllers,
     faults_from_args,
     number,
     output_dir,
@@ -55,6 +56,7 @@ def build_parser() -> ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    controllers = comparison_controllers(args)
     from armsim.errors import UserError
     from armsim.experiments.evaluate import (
         STEP_REFERENCE,
@@ -92,16 +94,16 @@ def main(argv=None) -> int:
                                      reference=hold, arm={"payload_kg": 0.0},
                                      sim={"duration_s": args.change_duration,
                                           "initial_angle_rad": args.hold_angle})
-                   for c in args.controllers}
-    for c in args.controllers:  # a bad checkpoint, config or fault fails before any output
+                   for c in controllers}
+    for c in controllers:  # a bad checkpoint, config or fault fails before any output
         prepare(for_controller(base, c, args.checkpoint))
     out = output_dir(args.out, "eval_load-", args.overwrite)
 
-    rows = payload_grid(base, args.controllers, args.payloads, args.checkpoint)
+    rows = payload_grid(base, controllers, args.payloads, args.checkpoint)
     files = write_table(rows, out / "payload_grid", title="metrics against payload")
     print((out / "payload_grid.md").read_text())
     train_range = None
-    if "ann" in args.controllers:
+    if "ann" in controllers:
         meta = describe(make_controller(for_controller(base, "ann", args.checkpoint)))
         train_range = meta.get("checkpoint_meta", {}).get("payload_range_kg")
     files.append(out / "payload_grid.png")

@@ -19,6 +19,7 @@ from armsim.experiments.cli import (
     add_output_args,
     args_for_manifest,
     check_fault_flags,
+    comparison_controllers,
     faults_from_args,
     number,
     output_dir,
@@ -46,6 +47,7 @@ def build_parser() -> ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    controllers = comparison_controllers(args)
     from armsim.experiments.evaluate import (
         STEP_REFERENCE,
         compare_on_references,
@@ -66,13 +68,13 @@ def main(argv=None) -> int:
     refs = {"step": (STEP_REFERENCE.__class__(0.0, args.step_to, STEP_REFERENCE.time_s),
                      args.step_duration),
             "random": (random_reference(args.ref_seed), args.random_duration)}
-    for c in args.controllers:  # a bad checkpoint, config or fault fails before any output
+    for c in controllers:  # a bad checkpoint, config or fault fails before any output
         for ref, duration in refs.values():
             for_controller(base, c, args.checkpoint, reference=ref,
                            sim={"duration_s": duration})
         prepare(for_controller(base, c, args.checkpoint))
     out = output_dir(args.out, "eval_step-", args.overwrite)
-    results = compare_on_references(base, args.controllers, refs, args.checkpoint)
+    results = compare_on_references(base, controllers, refs, args.checkpoint)
     rows = [metric_row(res, reference=ref, controller=c)
             for ref, by_c in results.items() for c, res in by_c.items()]
     files = write_table(rows, out / "step_metrics",

@@ -5,6 +5,7 @@ Examples:
     python scripts/run_arm.py --controller ann --payload 0.5 --reference random --duration 20
     python scripts/run_arm.py --controller voltage --voltage 6 --duration 2 --no-video
     python scripts/run_arm.py --config my_experiment.json --kp 30
+    python scripts/run_arm.py --gains pid2dof-tuned --reference random --duration 20
 
 Writes to --out (default: a new timestamped folder under runs/; a folder that already holds
 files is refused unless --overwrite): trajectory.csv, metrics.json, response.png, arm.mp4
@@ -29,6 +30,7 @@ from armsim.experiments.cli import (
     check_fault_flags,
     controller_name,
     faults_from_args,
+    gains_file,
     number,
     output_dir,
     payload_change,
@@ -47,6 +49,10 @@ def build_parser() -> ArgumentParser:
                    help="; ".join(f"{s.name}: {s.summary}" for s in map(registry.spec,
                                                                         registry.names()))
                    + "; or your own as 'package.module:Class' or 'file.py:Class'. Default: pid")
+    p.add_argument("--gains", type=gains_file, metavar="FILE",
+                   help="a gains file (scripts/tune_pid.py; a path, or a shipped name such as "
+                        "pid-tuned): its controller and options; flags such as --kp override "
+                        "them")
     p.add_argument("--config", type=Path, help="JSON file with any of: controller, options, "
                    "arm, motor, sensor, sim, reference, payload_events, faults, "
                    "reference_model, model_xml")
@@ -142,6 +148,14 @@ def config_from_args(args):
     from armsim.references import CsvReference, RandomStepsReference, StepReference
 
     cfg = ExperimentConfig.from_file(args.config) if args.config else ExperimentConfig()
+    if args.gains is not None:
+        from armsim.experiments import gains
+
+        g = gains.lookup(args.gains) or gains.read(args.gains)
+        if args.controller is not None and args.controller != g.controller:
+            raise UserError(f"--gains {args.gains} holds gains of {g.controller}, not of "
+                            f"--controller {args.controller}")
+        cfg = cfg.with_(controller=g.controller, options=g.options)
     controller = args.controller or cfg.controller
     options = dict(cfg.options) if controller == cfg.controller else {}
     known = registry.options_of(controller)
