@@ -1,0 +1,639 @@
+"""The controller scoreboard: every controller on one fixed suite of held-out cases.
+
+The suite (:class:`Suite`) is the one place the benchmark is defined:
+
+* **References.** ``RandomStepsReference(seed)`` with levels uniform in +-0.7 rad held
+  1-3 s (the study's random steps, held long enough for this arm to settle), 20 s each.
+  Seeds are split once: :data:`TRAIN_SEEDS` are the only references tuning (and any future
+  training on random steps) may use (``armsim.experiments.tuning`` refuses others);
+  :data:`TEST_SEEDS` are the suite's. The two are disjoint, and neither holds a seed used
+  anywhere else in the project (:data:`USED_ELSEWHERE`: ``RandomStepsReference``'s default
+  0, eval_step's 2024, the ANN trainer's MuJoCo check 12345, the sweep's evaluation 12345,
+  23456, 34567). The ANN's own training references come from its trainer's generator, not
+  from these seeds. ``scoreboard.py --seeds`` replaces the test seeds, so anyone can check
+  the table on references nobody tuned to.
+* **Payloads** 0-1.5 kg in 0.25 kg steps (the ANN was trained on 0-1 kg: the top two are
+  outside its training range on purpose).
+* **Variants** (:data:`VARIANTS`): the nominal plant; sensor noise of 1e-3 and 5e-3 rad (std,
+  on every reading, seeded by the reference seed, so every controller sees the same noise);
+  Coulomb and viscous friction x2; winding resistance +30 % (a hot motor); both together.
+  Every (variant, seed, payload) is one case; every case runs for every controller.
+* **Hold** (:class:`HoldCase`): hold 0.6 rad from rest, empty; 1.2 kg picked up at 2 s and
+  dropped at 6 s (to 0 kg), 10 s; per change, the peak deviation from 0.6 rad, the time back
+  into a 2 mrad band for good (NaN: never) and the mean error at the end of the interval.
+
+All cases of one controller run side by side in one batched plant (one MuJoCo model, one
+arm per case, per-arm arm, motor and sensor parameters); the plant is built once and reused
+for every controller. Every metric of ``armsim.metrics.tracking_metrics`` (with the drive's
+current limit, and the reference model of the controller, else wn = 3 rad/s, zeta = 1) is
+computed for every arm, then summarised per controller and variant over the seeds and
+payloads: the **mean** (over the cases where the metric is defined, e.g. SettlingTime only
+where a step settled) and the **worst** case (the largest; the smallest for
+:data:`HIGHER_IS_BETTER`). ``Steps`` and ``StepsSettled`` are left out of the summary
+(SettledFraction carries them), but kept in the per-case rows.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from armsim.errors import UserError
+from armsim.experiments.config import ExperimentConfig
+from armsim.experiments.registry import Stacked
+from armsim.experiments.run import describe, for_controller, make_controller, reference_model_for
+from armsim.metrics import METRIC_DESCRIPTIONS, METRIC_UNITS, format_cell, tracking_metrics
+from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
+from armsim.plant import Plant
+from armsim.references import RandomStepsReference, StepReference
+
+TRAIN_SEEDS = tuple(range(100, 116))  # the only references tuning may use
+TEST_SEEDS = (900, 901, 902, 903)  # the suite's held-out references
+USED_ELSEWHERE = (0, 2024, 12345, 23456, 34567)  # seeds other parts of the project use
+PAYLOADS_KG = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5)
+DURATION_S = 20.0
+REFERENCE_RANGE_RAD = (-0.7, 0.7)
+REFERENCE_HOLD_S = (1.0, 3.0)
+STUDY_ANN = "ann"  # the registered name of the study's neural controller
+DEFAULT_CONTROLLERS = ("pid", "pid-tuned", "pid2dof-tuned", STUDY_ANN)
+HIGHER_IS_BETTER = frozenset({"SettledFraction"})
+METRICS = tuple(k for k in METRIC_UNITS if k not in ("Steps", "StepsSettled"))
+
+assert not set(TRAIN_SEEDS) & set(TEST_SEEDS), "train and test seeds must be disjoint"
+assert not set(TRAIN_SEEDS + TEST_SEEDS) & set(USED_ELSEWHERE)
+
+
+def suite_reference(seed: int) -> RandomStepsReference:
+    """The suite's (and the tuner's) reference for one seed."""
+    return RandomStepsReference(seed=seed, low_rad=REFERENCE_RANGE_RAD[0],
+                                high_rad=REFERENCE_RANGE_RAD[1], min_hold_s=REFERENCE_HOLD_S[0],
+                                max_hold_s=REFERENCE_HOLD_S[1])
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A plant variant: the nominal plant with some parameters changed.
+
+    Attributes:
+        name: the name on the command line and in tables.
+        description: one line for the report.
+        noise_std_rad: Gaussian noise on every angle reading (rad, std).
+        friction_factor: Coulomb and viscous friction times this.
+        resistance_factor: winding resistance times this.
+    """
+
+    name: str
+    description: str
+    noise_std_rad: float = 0.0
+    friction_factor: float = 1.0
+    resistance_factor: float = 1.0
+
+    def params(self, arm: ArmParams, motor: MotorParams, sensor: SensorParams
+               ) -> tuple[ArmParams, MotorParams, SensorParams]:
+        f = self.friction_factor
+        return (replace(arm, coulomb_friction_nm=f * arm.coulomb_friction_nm,
+                        viscous_damping_nm_s_per_rad=f * arm.viscous_damping_nm_s_per_rad),
+                replace(motor, resistance_ohm=self.resistance_factor * motor.resistance_ohm),
+                replace(sensor, noise_std_rad=self.noise_std_rad))
+
+
+VARIANTS = (
+    Variant("nominal", "the nominal plant (armsim.params defaults)"),
+    Variant("noise-1e-3", "sensor noise, 1e-3 rad std on every reading", noise_std_rad=1e-3),
+    Variant("noise-5e-3", "sensor noise, 5e-3 rad std on every reading", noise_std_rad=5e-3),
+    Variant("friction-x2", "Coulomb and viscous friction x2", friction_factor=2.0),
+    Variant("resistance+30%", "winding resistance +30 %", resistance_factor=1.3),
+    Variant("friction-x2+resistance+30%", "friction x2 and resistance +30 %",
+            friction_factor=2.0, resistance_factor=1.3),
+)
+VARIANT_BY_NAME = {v.name: v for v in VARIANTS}
+
+
+@dataclass(frozen=True)
+class HoldCase:
+    """Hold ``angle_rad`` from rest with no payload; pick up ``pick_up_kg`` at ``pick_up_s``,
+    drop it (to 0 kg) at ``drop_s``; recovery is measured into ``band_rad``."""
+
+    angle_rad: float = 0.6
+    pick_up_s: float = 2.0
+    pick_up_kg: float = 1.2
+    drop_s: float = 6.0
+    duration_s: float = 10.0
+    band_rad: float = 2e-3
+
+    def __post_init__(self) -> None:
+        if not 0 < self.pick_up_s < self.drop_s < self.duration_s:
+            raise UserError(f"hold case: need 0 < pick-up ({self.pick_up_s:g} s) < drop "
+                            f"({self.drop_s:g} s) < duration ({self.duration_s:g} s)")
+
+    @property
+    def events(self) -> list[tuple[float, float]]:
+        return [(self.pick_up_s, self.pick_up_kg), (self.drop_s, 0.0)]
+
+    def to_dict(self) -> dict:
+        return {"angle_rad": self.angle_rad, "pick_up_s": self.pick_up_s,
+                "pick_up_kg": self.pick_up_kg, "drop_s": self.drop_s,
+                "duration_s": self.duration_s, "band_rad": self.band_rad}
+
+
+@dataclass(frozen=True)
+class Case:
+    variant: Variant
+    seed: int
+    payload_kg: float
+
+
+@dataclass(frozen=True)
+class Suite:
+    """The benchmark: reference seeds x payloads x variants, plus the hold case."""
+
+    seeds: tuple[int, ...] = TEST_SEEDS
+    payloads_kg: tuple[float, ...] = PAYLOADS_KG
+    variants: tuple[Variant, ...] = VARIANTS
+    duration_s: float = DURATION_S
+    hold: HoldCase | None = field(default_factory=HoldCase)
+
+    def __post_init__(self) -> None:
+        if not self.seeds or len(set(self.seeds)) != len(self.seeds) or any(
+                not (isinstance(s, int) and 0 <= s < 2**63) for s in self.seeds):
+            raise UserError(f"seeds must be distinct integers >= 0, got {list(self.seeds)}")
+        if not self.payloads_kg or any(not 0 <= p <= 100 for p in self.payloads_kg):
+            raise UserError(f"payloads must be in [0, 100] kg, got {list(self.payloads_kg)}")
+        if not self.variants or len({v.name for v in self.variants}) != len(self.variants):
+            raise UserError("need at least one variant, each once")
+        SimConfig(duration_s=self.duration_s)  # checks the duration
+
+    @property
+    def cases(self) -> list[Case]:
+        """Every (variant, seed, payload), variant-major: the arms of the batched plant."""
+        return [Case(v, s, float(p)) for v in self.variants for s in self.seeds
+                for p in self.payloads_kg]
+
+    @property
+    def uses_train_seeds(self) -> list[int]:
+        return sorted(set(self.seeds) & set(TRAIN_SEEDS))
+
+    def to_dict(self) -> dict:
+        return {"seeds": list(self.seeds), "train_seeds": list(TRAIN_SEEDS),
+                "reference": {**suite_reference(0).describe(), "seed": "each of seeds"},
+                "duration_s": self.duration_s, "payloads_kg": list(self.payloads_kg),
+                "variants": [{"name": v.name, "description": v.description,
+                              "noise_std_rad": v.noise_std_rad,
+                              "friction_factor": v.friction_factor,
+                              "resistance_factor": v.resistance_factor}
+                             for v in self.variants],
+                "hold": None if self.hold is None else self.hold.to_dict()}
+
+
+# -- running ---------------------------------------------------------------------------------
+@dataclass
+class Entry:
+    """One controller's results on the suite."""
+
+    label: str
+    choice: str
+    config: ExperimentConfig
+    description: dict
+    cases: list[dict]
+    hold: list[dict]
+    traces: dict
+    wall_s: float
+
+
+@dataclass
+class Board:
+    suite: Suite
+    entries: list[Entry]
+    wall_s: float = 0.0
+
+    def summary(self) -> dict:
+        return {e.label: summarize(e.cases, self.suite) for e in self.entries}
+
+
+def _labels(choices: Sequence[str]) -> list[str]:
+    from armsim.experiments import gains
+
+    labels = [gains.label(c) for c in choices]
+    return [lab if labels.count(lab) == 1 else c for lab, c in zip(labels, choices, strict=True)]
+
+
+def suite_plant(suite: Suite, base: ExperimentConfig) -> Plant:
+    """The batched plant of the suite: one arm per case, in ``suite.cases`` order."""
+    params = [c.variant.params(replace(base.arm, payload_kg=c.payload_kg), base.motor,
+                               base.sensor) for c in suite.cases]
+    arms, motors, sensors = (list(x) for x in zip(*params, strict=True))
+    return Plant(arms, motors, sensors, replace(base.sim, duration_s=suite.duration_s,
+                                                initial_angle_rad=0.0),
+                 seeds=[c.seed for c in suite.cases])
+
+
+def reference_rows(suite: Suite, n_steps: int, dt_s: float) -> tuple[dict, np.ndarray]:
+    """Each seed's reference sampled at the physics steps, and the (n_steps, cases) array."""
+    t = np.arange(n_steps) * dt_s
+    per_seed = {s: suite_reference(s).sample(t) for s in suite.seeds}
+    return per_seed, np.column_stack([per_seed[c.seed] for c in suite.cases])
+
+
+def _trace(traj, k: int, y_model: np.ndarray) -> dict:
+    a = traj.arm(k)
+    return {"time_s": a.time_s, "reference_rad": a.reference_rad.copy(),
+            "angle_rad": a.angle_rad.copy(), "model_rad": y_model,
+            "voltage_v": a.voltage_v.copy(), "current_a": a.current_a.copy()}
+
+
+def trace_cases(suite: Suite) -> dict[str, int]:
+    """The arms kept for the step figure: the first seed, nominal (or the first variant), at
+    0.5 kg (the nearest payload) and at the lightest payload."""
+    cases = suite.cases
+    v0 = VARIANT_BY_NAME["nominal"] if VARIANT_BY_NAME["nominal"] in suite.variants \
+        else suite.variants[0]
+    s0 = suite.seeds[0]
+    mid = min(suite.payloads_kg, key=lambda p: abs(p - 0.5))
+    light = min(suite.payloads_kg)
+    find = {c: k for k, c in enumerate(cases)}
+    return {"mid": find[Case(v0, s0, float(mid))], "light": find[Case(v0, s0, float(light))]}
+
+
+def run_board(choices: Sequence[str], suite: Suite | None = None, *,
+              checkpoint: Path | None = None, base: ExperimentConfig | None = None,
+              log: Callable[[str], None] = print) -> Board:
+    """Every controller choice (a registered name, an entry point or a gains file) on the
+    suite. Builds every controller first, so a bad choice fails before anything runs.
+
+    Raises:
+        UserError: a bad controller, option, checkpoint or gains file.
+    """
+    t0 = time.perf_counter()
+    suite = suite or Suite()
+    base = base or ExperimentConfig()
+    cases = suite.cases
+    n = len(cases)
+    cfgs = [for_controller(base, c, checkpoint) for c in choices]
+    # built now, a bad option or checkpoint fails before anything runs; described for one arm
+    descriptions = [describe(make_controller(cfg, 1)) for cfg in cfgs]
+    labels = _labels(choices)
+    log(f"scoreboard: {len(choices)} controllers x {n} cases ({len(suite.seeds)} reference "
+        f"seeds x {len(suite.payloads_kg)} payloads x {len(suite.variants)} variants, "
+        f"{suite.duration_s:g} s each) + the hold case")
+    plant = suite_plant(suite, base)
+    dt = plant.config.physics_dt_s
+    per_seed, refs = reference_rows(suite, plant.config.n_steps, dt)
+    limits = [m.current_limit_a for m in plant.motors]
+    keep = trace_cases(suite)
+    model_cache: dict = {}
+    entries = []
+    for j, (choice, label, cfg) in enumerate(zip(choices, labels, cfgs, strict=True)):
+        t1 = time.perf_counter()
+        ctrl = make_controller(cfg, n)
+        traj = plant.run(ctrl, refs)
+        t_sim = time.perf_counter() - t1
+        rm = reference_model_for(cfg, ctrl)
+        for s in suite.seeds:
+            if (rm, s) not in model_cache:
+                model_cache[(rm, s)] = rm.simulate(per_seed[s], dt, y0=0.0)
+        rows = []
+        for k, c in enumerate(cases):
+            a = traj.arm(k)
+            m = tracking_metrics(a.time_s, a.reference_rad, a.angle_rad, a.voltage_v,
+                                 a.current_a, model_cache[(rm, c.seed)],
+                                 current_limit_a=limits[k])
+            rows.append({"controller": label, "variant": c.variant.name, "seed": c.seed,
+                         "payload_kg": c.payload_kg, **m})
+        traces = {key: _trace(traj, k, model_cache[(rm, cases[k].seed)])
+                  for key, k in keep.items()}
+        del traj
+        entries.append(Entry(label, choice, cfg, descriptions[j], rows, [], traces,
+                             time.perf_counter() - t1))
+        log(f"[{j + 1}/{len(choices)}] {label}: simulated in {t_sim:.1f} s, measured in "
+            f"{time.perf_counter() - t1 - t_sim:.1f} s")
+    if suite.hold is not None:
+        t1 = time.perf_counter()
+        for e, rows in zip(entries, run_hold(cfgs, suite.hold, base), strict=True):
+            e.hold = rows
+        log(f"hold case: {len(cfgs)} controllers in {time.perf_counter() - t1:.1f} s")
+    return Board(suite, entries, time.perf_counter() - t0)
+
+
+def run_hold(cfgs: Sequence[ExperimentConfig], hold: HoldCase, base: ExperimentConfig
+             ) -> list[list[dict]]:
+    """The hold case for every controller, side by side in one plant (one arm each)."""
+    from armsim.experiments.evaluate import change_response
+
+    plant = Plant(replace(base.arm, payload_kg=0.0), base.motor, base.sensor,
+                  replace(base.sim, duration_s=hold.duration_s,
+                          initial_angle_rad=hold.angle_rad), n_arms=len(cfgs))
+    parts = [make_controller(cfg, 1) for cfg in cfgs]
+    controller = Stacked(parts, [1] * len(parts)) if len(parts) > 1 else parts[0]
+    traj = plant.run(controller, StepReference(hold.angle_rad, hold.angle_rad, 0.0),
+                     payload_events=hold.events)
+    out = []
+    for k in range(len(cfgs)):
+        rows = change_response(traj.arm(k), [(0.0, 0.0), *hold.events], band_rad=hold.band_rad)
+        out.append([{"event": "pick-up" if r["payload_to_kg"] > 0 else "drop", **r}
+                    for r in rows[1:]])
+    return out
+
+
+# -- summaries -------------------------------------------------------------------------------
+def worst_of(metric: str, values: np.ndarray) -> float:
+    """The worst of the finite values (the largest; the smallest if higher is better)."""
+    v = values[np.isfinite(values)]
+    if not v.size:
+        return math.nan
+    return float(v.min() if metric in HIGHER_IS_BETTER else v.max())
+
+
+def aggregate(rows: list[dict], metric: str) -> dict:
+    v = np.array([r.get(metric, math.nan) for r in rows], dtype=float)
+    finite = v[np.isfinite(v)]
+    return {"mean": float(finite.mean()) if finite.size else math.nan,
+            "worst": worst_of(metric, v), "defined": int(finite.size), "cases": len(rows)}
+
+
+def summarize(rows: list[dict], suite: Suite) -> dict:
+    """``{variant: {metric: {mean, worst, defined, cases}}}`` over seeds and payloads, and
+    ``"all variants"`` over every case."""
+    out = {}
+    for v in suite.variants:
+        sel = [r for r in rows if r["variant"] == v.name]
+        out[v.name] = {m: aggregate(sel, m) for m in METRICS}
+    out["all variants"] = {m: aggregate(rows, m) for m in METRICS}
+    return out
+
+
+HEADLINE = (  # (column, metric, variant, statistic)
+    ("ReferenceModelMSE (rad^2)", "ReferenceModelMSE", "nominal", "mean"),
+    ("worst case, any variant (rad^2)", "ReferenceModelMSE", "all variants", "worst"),
+    ("HoldOffset (rad)", "HoldOffset", "nominal", "mean"),
+    ("MSE to the reference (rad^2)", "MSE", "nominal", "mean"),
+    ("WrongWayFraction", "WrongWayFraction", "nominal", "mean"),
+    ("WrongWayKick, worst (rad)", "WrongWayKick", "nominal", "worst"),
+    ("VoltageTotalVariation (V/s)", "VoltageTotalVariation", "nominal", "mean"),
+    ("PeakCurrent (A)", "PeakCurrent", "nominal", "worst"),
+    ("TimeAtCurrentLimit", "TimeAtCurrentLimit", "nominal", "mean"),
+    ("LimitCycleFraction", "LimitCycleFraction", "nominal", "mean"),
+)
+
+
+def headline_rows(board: Board) -> list[dict]:
+    """The headline table: one row per controller (nominal means unless the column says)."""
+    summary = board.summary()
+    variant0 = "nominal" if "nominal" in summary[board.entries[0].label] \
+        else board.suite.variants[0].name
+    best = min((summary[e.label][variant0]["ReferenceModelMSE"]["mean"]
+                for e in board.entries), default=math.nan)
+    rows = []
+    for e in board.entries:
+        s = summary[e.label]
+        row = {"controller": e.label}
+        for col, metric, variant, stat in HEADLINE:
+            row[col] = s[variant0 if variant == "nominal" else variant][metric][stat]
+            if col.startswith("ReferenceModelMSE"):
+                row["x best"] = row[col] / best if best > 0 else math.nan
+        for h in e.hold:
+            row[f"{h['event']}: peak deviation (rad)"] = h["peak_deviation_rad"]
+            row[f"{h['event']}: recovery into {board.suite.hold.band_rad * 1e3:g} mrad (s)"] = \
+                h["recovery_time_s"]
+        rows.append(row)
+    return rows
+
+
+# -- writing ---------------------------------------------------------------------------------
+def _plain(x):
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _plain(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_plain(v) for v in x]
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.floating):
+        return _plain(float(x))
+    return x
+
+
+def metrics_markdown() -> str:
+    """The table of every metric with its unit and definition (the README embeds it:
+    ``tests/test_scoreboard.py`` checks that it is the same)."""
+    lines = ["| metric | unit | definition |", "|---|---|---|"]
+    lines += [f"| {k} | {METRIC_UNITS[k]} | {METRIC_DESCRIPTIONS[k].replace('|', chr(92) + '|')} |"
+              for k in METRIC_UNITS]  # a | inside a cell is written \|
+    return "\n".join(lines)
+
+
+def markdown(board: Board, command: str = "python scripts/scoreboard.py") -> str:
+    """The scoreboard as markdown: the headline table, every metric per variant (mean / worst),
+    the hold case and the definitions."""
+    from armsim.experiments.results import markdown_table
+
+    suite, summary = board.suite, board.summary()
+    labels = [e.label for e in board.entries]
+    lines = [
+        "# Controller scoreboard", "",
+        f"`{command}` ({board.wall_s:.0f} s). Held-out references: `RandomStepsReference` "
+        f"seeds {', '.join(map(str, suite.seeds))} (levels +-0.7 rad held 1-3 s, "
+        f"{suite.duration_s:g} s each); payloads {', '.join(f'{p:g}' for p in suite.payloads_kg)}"
+        f" kg; {len(suite.variants)} plant variants; {len(suite.cases)} cases per controller. "
+        f"Tuning may only use the training seeds {TRAIN_SEEDS[0]}-{TRAIN_SEEDS[-1]}.", ""]
+    if suite.uses_train_seeds:
+        lines += [f"**Warning: seeds {suite.uses_train_seeds} are training seeds; tuned "
+                  f"controllers have seen them.**", ""]
+    lines += ["## Headline (nominal plant, mean over seeds and payloads, unless the column "
+              "says otherwise)", "", markdown_table(headline_rows(board)), ""]
+    lines += ["## Controllers", ""]
+    for e in board.entries:
+        opts = ", ".join(f"{k}={format_cell(v)}" for k, v in e.config.options.items())
+        lines.append(f"- **{e.label}**: `{e.config.controller}`"
+                     + (f" ({opts})" if opts else "")
+                     + (f", from `{e.choice}`" if e.choice != e.label else ""))
+    lines += ["", "## Plant variants", ""]
+    lines += [f"- `{v.name}`: {v.description}" for v in suite.variants]
+    lines += ["", "## Every metric, per variant: mean / worst case over seeds and payloads", "",
+              "Worst: the largest value (the smallest for SettledFraction). Means over the "
+              "cases where a metric is defined (e.g. SettlingTime where a step settled).", ""]
+    variants = [v.name for v in suite.variants] + ["all variants"]
+    for m in METRICS:
+        lines += [f"### {m} ({METRIC_UNITS[m]}): {METRIC_DESCRIPTIONS[m]}", "",
+                  "| controller | " + " | ".join(variants) + " |",
+                  "|---|" + "---:|" * len(variants)]
+        for lab in labels:
+            cells = [f"{format_cell(summary[lab][v][m]['mean'])} / "
+                     f"{format_cell(summary[lab][v][m]['worst'])}" for v in variants]
+            lines.append(f"| {lab} | " + " | ".join(cells) + " |")
+        lines.append("")
+    if suite.hold is not None:
+        h = suite.hold
+        lines += [f"## Hold at {h.angle_rad:g} rad: {h.pick_up_kg:g} kg picked up at "
+                  f"{h.pick_up_s:g} s, dropped at {h.drop_s:g} s", "",
+                  markdown_table([{"controller": e.label, **r} for e in board.entries
+                                  for r in e.hold]),
+                  "", f"Recovery: back inside {h.band_rad * 1e3:g} mrad of the reference for "
+                  f"good (n/a: never before the next change).", ""]
+    lines += ["![scoreboard](scoreboard.png)", "", "![after a step](step_detail.png)", ""]
+    return "\n".join(lines)
+
+
+def write_board(board: Board, out: Path, command: str = "python scripts/scoreboard.py",
+                extra_manifest: dict | None = None, figures: bool = True) -> list[Path]:
+    """scoreboard.{md,csv,json}, cases.{csv,json}, scoreboard.png, step_detail.png and
+    manifest.json in ``out``."""
+    import csv
+    import io
+
+    from armsim.experiments.results import manifest
+    from armsim.io import atomic_write_json, atomic_write_text
+
+    out = Path(out)
+    summary = board.summary()
+    files = [out / "scoreboard.md", out / "scoreboard.csv", out / "scoreboard.json",
+             out / "cases.csv", out / "cases.json"]
+    atomic_write_text(files[0], markdown(board, command))
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["controller", "variant", "metric", "unit", "mean", "worst", "defined", "cases"])
+    for lab, by_v in summary.items():
+        for v, by_m in by_v.items():
+            for m, a in by_m.items():
+                w.writerow([lab, v, m, METRIC_UNITS[m], repr(a["mean"]), repr(a["worst"]),
+                            a["defined"], a["cases"]])
+    atomic_write_text(files[1], buf.getvalue())
+    atomic_write_json(files[2], _plain({
+        "command": command, "wall_s": board.wall_s, "suite": board.suite.to_dict(),
+        "metrics": {m: {"unit": METRIC_UNITS[m], "description": METRIC_DESCRIPTIONS[m]}
+                    for m in METRICS},
+        "controllers": {e.label: {"choice": e.choice, "controller": e.config.controller,
+                                  "options": e.config.options, "describe": e.description}
+                        for e in board.entries},
+        "headline": headline_rows(board), "summary": summary,
+        "hold": {e.label: e.hold for e in board.entries}}))
+    rows = [r for e in board.entries for r in e.cases]
+    keys = list(rows[0]) if rows else []
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=keys)
+    w.writeheader()
+    w.writerows(rows)
+    atomic_write_text(files[3], buf.getvalue())
+    atomic_write_json(files[4], _plain(rows))
+    if figures:
+        files += [out / "scoreboard.png", out / "step_detail.png"]
+        plot_board(board, files[-2])
+        plot_step_detail(board, files[-1])
+    files.append(out / "manifest.json")
+    atomic_write_json(files[-1], _plain(manifest({"command": command,
+                                                  "suite": board.suite.to_dict()},
+                                                 **(extra_manifest or {}))))
+    return files
+
+
+# -- figures ---------------------------------------------------------------------------------
+PANELS = (("ReferenceModelMSE", True), ("HoldOffset", True), ("WrongWayFraction", False),
+          ("VoltageTotalVariation", True), ("TimeAtCurrentLimit", False),
+          ("LimitCycleFraction", False))
+
+
+def plot_board(board: Board, path: Path) -> None:
+    """Grouped bars per metric: x = plant variants, one bar per controller (the mean over
+    seeds and payloads), a black tick at the worst case."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from armsim.io import atomic_savefig
+
+    summary = board.summary()
+    variants = [v.name for v in board.suite.variants]
+    labels = [e.label for e in board.entries]
+    fig, axes = plt.subplots(2, 3, figsize=(15, 7.5))
+    width = 0.8 / max(1, len(labels))
+    x = np.arange(len(variants))
+    for ax, (metric, log) in zip(axes.ravel(), PANELS, strict=True):
+        floor = 0.0
+        if log:
+            vals = [summary[lab][v][metric][s] for lab in labels for v in variants
+                    for s in ("mean", "worst")]
+            pos = [v for v in vals if math.isfinite(v) and v > 0]
+            floor = min(pos) / 3 if pos else 1e-12
+        for j, lab in enumerate(labels):
+            mean = np.array([summary[lab][v][metric]["mean"] for v in variants], float)
+            worst = np.array([summary[lab][v][metric]["worst"] for v in variants], float)
+            mean, worst = (np.nan_to_num(a, nan=floor) for a in (mean, worst))
+            if log:
+                mean, worst = np.maximum(mean, floor), np.maximum(worst, floor)
+            xs = x - 0.4 + width * (j + 0.5)
+            ax.bar(xs, mean - floor if log else mean, width, bottom=floor if log else 0.0,
+                   label=lab, color=f"C{j}")
+            ax.plot(xs, worst, "_", color="k", ms=10, mew=1.5)
+        if log:
+            ax.set_yscale("log")
+        ax.set_xticks(x, variants, rotation=25, ha="right", fontsize=8)
+        ax.set_title(f"{metric} ({METRIC_UNITS[metric]})", fontsize=10)
+        ax.grid(alpha=0.3, axis="y")
+    handles, names = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, names, loc="upper center", ncol=len(labels), fontsize=9,
+               bbox_to_anchor=(0.5, 0.955), frameon=False)
+    fig.suptitle(f"scoreboard: bars = mean over {len(board.suite.seeds)} held-out references x "
+                 f"{len(board.suite.payloads_kg)} payloads, black ticks = worst case "
+                 f"(lower is better)", fontsize=11)
+    fig.tight_layout(rect=(0, 0, 1, 0.93))
+    atomic_savefig(fig, path, dpi=100)
+    plt.close(fig)
+
+
+def first_big_step(r: np.ndarray, min_rad: float = 0.3) -> int:
+    """Index of the first reference jump larger than ``min_rad`` (else the largest jump)."""
+    d = np.abs(np.diff(r))
+    big = np.nonzero(d > min_rad)[0]
+    return int(big[0] + 1 if big.size else np.argmax(d) + 1)
+
+
+def plot_step_detail(board: Board, path: Path, window_s: tuple[float, float] = (-0.1, 0.8)
+                     ) -> None:
+    """Angle (against the reference model), voltage and current of every controller right
+    after a step: at 0.5 kg (left) and at the lightest payload (right), first seed, nominal."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from armsim.io import atomic_savefig
+
+    keys = [("mid", "payload near 0.5 kg"), ("light", "lightest payload")]
+    fig, axes = plt.subplots(3, 2, figsize=(13, 8), sharex="col")
+    cases = board.suite.cases
+    where = trace_cases(board.suite)
+    for col, (key, title) in enumerate(keys):
+        first = board.entries[0].traces[key]
+        t = first["time_s"]
+        k0 = first_big_step(first["reference_rad"])
+        sel = (t >= t[k0] + window_s[0]) & (t <= t[k0] + window_s[1])
+        ts = t[sel] - t[k0]
+        ax = axes[:, col]
+        ax[0].plot(ts, first["reference_rad"][sel], "k--", lw=1, label="reference")
+        ax[0].plot(ts, first["model_rad"][sel], color="gray", lw=2, alpha=0.5,
+                   label="reference model")
+        for j, e in enumerate(board.entries):
+            tr = e.traces[key]
+            ax[0].plot(ts, tr["angle_rad"][sel], color=f"C{j}", lw=1.2, label=e.label)
+            ax[1].plot(ts, tr["voltage_v"][sel], color=f"C{j}", lw=0.9)
+            ax[2].plot(ts, tr["current_a"][sel], color=f"C{j}", lw=0.9)
+        c = cases[where[key]]
+        ax[0].set_title(f"{title}: {c.payload_kg:g} kg, seed {c.seed}, {c.variant.name}; "
+                        f"step at t = {t[k0]:.2f} s", fontsize=10)
+        ax[0].set_ylabel("angle (rad)")
+        ax[1].set_ylabel("voltage (V)")
+        ax[2].set_ylabel("current (A)")
+        ax[2].set_xlabel("time after the step (s)")
+        for a in ax:
+            a.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle("right after a reference step", fontsize=11)
+    fig.tight_layout()
+    atomic_savefig(fig, path, dpi=100)
+    plt.close(fig)
