@@ -27,32 +27,38 @@ def _metrics(rows: list[dict], reference: str) -> dict:
     return {r["controller"]: r for r in rows if r["reference"] == reference}
 
 
-def differences(step_rows, grid_rows, change_rows, sweep_summary, train_range) -> list[str]:
-    """Plain statements of where our results differ from the study's claims."""
+def differences(step_rows, grid_rows, change_rows, sweep_summary, train_range,
+                context: dict | None = None) -> list[str]:
+    """Plain statements of where our results differ from the study's claims, from eval_step
+    and eval_load; each names the metric, the cases and the baseline (the PID with the
+    study's gains, which is what those scripts compare by default)."""
+    ctx = context or {}
+    payload = ctx.get("payload_kg", 0.5)
+    rseed, rdur = ctx.get("random_seed", "?"), ctx.get("random_duration_s", "?")
+    study_pid = "the PID with the study's gains (25/17/11)"
     out = []
     step = _metrics(step_rows, "step")
     rand = _metrics(step_rows, "random")
     if "ann" in rand and "pid" in rand:
         a, p = rand["ann"]["ReferenceModelMSE"], rand["pid"]["ReferenceModelMSE"]
-        better = "lower" if a < p else "higher"
-        out.append(f"On random steps the ANN follows the reference model with a {better} "
-                   f"ReferenceModelMSE than the PID ({_fmt(a)} vs {_fmt(p)} rad^2): on the "
-                   f"study's own terms the ANN {'does' if a < p else 'does not'} replace the "
-                   f"PID here.")
+        out.append(f"On one random-step reference (seed {rseed}, {rdur} s, {payload:g} kg; "
+                   f"eval_step.py) the ANN's ReferenceModelMSE is {_fmt(a)} rad^2, "
+                   f"{study_pid}'s {_fmt(p)}: the ANN is {'lower' if a < p else 'higher'}, "
+                   f"{_fmt(max(a, p) / min(a, p), 2)}x. The scoreboard below makes the same "
+                   f"comparison against tuned baselines on held-out references.")
     if "ann" in step and "pid" in step:
         a, p = step["ann"]["SteadyStateError"], step["pid"]["SteadyStateError"]
         if a > p:
-            out.append(f"The study reports the ANN tracking without a caveat; on our plant the "
-                       f"ANN keeps a steady-state error of {_fmt(a)} rad after a 0.5 rad step "
-                       f"(PID: {_fmt(p)} rad). The controller network has no integral action "
-                       f"and does not see the payload, and Coulomb friction (0.18 N*m) holds "
-                       f"the arm where the network's small residual voltage stops. The PID's "
-                       f"integrator removes it; by this metric the PID is better.")
+            out.append(f"After a 0.5 rad step at {payload:g} kg (eval_step.py), the ANN keeps a "
+                       f"steady-state error of {_fmt(a)} rad (SteadyStateError), {study_pid} "
+                       f"{_fmt(p)} rad: on this metric and case the PID beats the ANN. The "
+                       f"controller network has no integral action and does not see the "
+                       f"payload, and Coulomb friction (0.18 N*m) holds the arm where the "
+                       f"network's small residual voltage stops.")
         st_a, st_p = step["ann"]["SettlingTime"], step["pid"]["SettlingTime"]
-        out.append(f"Settling into the 2 % band after the step: ANN {_fmt(st_a)} s "
-                   f"('n/a' = never, because of the offset above), PID {_fmt(st_p)} s; "
-                   f"overshoot ANN {_fmt(step['ann']['Overshoot'])} %, PID "
-                   f"{_fmt(step['pid']['Overshoot'])} %.")
+        out.append(f"Same step: SettlingTime (2 % band) ANN {_fmt(st_a)} s ('n/a' = never, "
+                   f"because of the offset above), {study_pid} {_fmt(st_p)} s; Overshoot ANN "
+                   f"{_fmt(step['ann']['Overshoot'])} %, PID {_fmt(step['pid']['Overshoot'])} %.")
     if grid_rows and train_range:
         lo, hi = train_range
         ann = [r for r in grid_rows if r["controller"] == "ann"]
@@ -65,17 +71,16 @@ def differences(step_rows, grid_rows, change_rows, sweep_summary, train_range) -
             top = max(outside, key=lambda r: r["payload_kg"])
             sse = sorted(ann, key=lambda r: r["SteadyStateError"])
             out.append(
-                f"Over the payload grid the ANN's ReferenceModelMSE is {_fmt(min(rm_in))}-"
-                f"{_fmt(max(rm_in))} rad^2 inside its training payloads ({lo:g}-{hi:g} kg; "
-                f"best at {best['payload_kg']:g} kg) and rises to "
-                f"{_fmt(top['ReferenceModelMSE'])} rad^2 at {top['payload_kg']:g} kg, where the "
-                f"PID has {_fmt(pid.get(top['payload_kg'], {}).get('ReferenceModelMSE'))}. "
-                f"Its steady-state error depends on the payload, from "
+                f"Over the payload grid (a 0.5 rad step, eval_load.py), the ANN's "
+                f"ReferenceModelMSE is {_fmt(min(rm_in))}-{_fmt(max(rm_in))} rad^2 inside its "
+                f"training payloads ({lo:g}-{hi:g} kg; best at {best['payload_kg']:g} kg) and "
+                f"{_fmt(top['ReferenceModelMSE'])} rad^2 at {top['payload_kg']:g} kg, where "
+                f"{study_pid} has {_fmt(pid.get(top['payload_kg'], {}).get('ReferenceModelMSE'))}."
+                f" Its SteadyStateError depends on the payload, from "
                 f"{_fmt(sse[0]['SteadyStateError'])} rad at {sse[0]['payload_kg']:g} kg to "
                 f"{_fmt(sse[-1]['SteadyStateError'])} rad at {sse[-1]['payload_kg']:g} kg: it "
-                f"has learned one gravity compensation. The PID, tuned once, hardly changes "
-                f"over the grid: its integrator absorbs gravity, and with a motor this strong the "
-                f"loop's slow poles are set by the gains (11 s^2 + 25 s + 17), not the inertia.")
+                f"has learned one gravity compensation; the PID's integrator absorbs gravity "
+                f"at every payload.")
     if change_rows:
         by: dict[str, list] = {}
         for r in change_rows:
@@ -86,37 +91,21 @@ def differences(step_rows, grid_rows, change_rows, sweep_summary, train_range) -
                 (f"picks up {r['payload_to_kg']:g} kg" if r["payload_to_kg"] > 0 else "drops it")
                 + f": peak deviation {_fmt(r['peak_deviation_rad'])} rad, "
                 f"then {_fmt(r['steady_state_error_rad'])} rad off" for r in rows))
-        out.append("Payload picked up and dropped while holding an angle: " + "; ".join(parts)
-                   + ".")
-    if sweep_summary:
-        t = sweep_summary.get("trend_holds", {})
-
-        def verdict(key: str) -> str:
-            if not t.get(key):
-                return "does not hold"
-            ratio = t.get(key + "_ratio_smallest_to_largest")
-            size = (f" (MSE of the largest over the smallest network: x{ratio:.2f})" if ratio
-                    else "")
-            if t.get(key + "_beyond_spread"):
-                return "holds" + size
-            return ("holds in the mean" + size + " but each step is smaller than the spread "
-                    "over seeds, so it is not a clear effect")
-
-        out.append(
-            "The study's Table 2 shows the MSE falling by three orders of magnitude from 5 to "
-            "15 hidden neurons (4.34, 0.21, 0.0015). In our sweep the trend 'larger network, "
-            f"lower MSE' {verdict('plant_model_mse')} in the plant model, and "
-            f"{verdict('mujoco_reference_model_mse')} in the MuJoCo loop. Even 5 neurons "
-            "follow the reference model closely here: the task (a stiff geared motor, a "
-            "second-order reference model) needs little capacity, and 500 epochs of BPTT with "
-            "Adam train every size to a similar floor. Our MSEs are in rad^2 against the "
-            "reference model; the study states no units or normalisation, so compare trends, "
-            "not values.")
+        out.append("Payload picked up and dropped while holding an angle (eval_load.py, the "
+                   "PID with the study's gains): " + "; ".join(parts) + ".")
     return out
 
 
 def write_report(out: Path, commands: list[str], quick: bool, timings: dict) -> Path:
-    """Assemble REPORT.md from the sub-folders step/, load/, sweep/."""
+    """Assemble REPORT.md from the sub-folders scoreboard/, step/, load/, sweep/."""
+    from armsim.experiments.claims import (
+        Board,
+        ann_faults,
+        baselines_text,
+        comparisons,
+        study_claims,
+    )
+
     step_rows = _load(out / "step" / "step_metrics.json")
     grid_rows = _load(out / "load" / "payload_grid.json")
     change_rows = _load(out / "load" / "payload_change.json")
@@ -124,9 +113,15 @@ def write_report(out: Path, commands: list[str], quick: bool, timings: dict) -> 
     sweep_points = _load(out / "sweep" / "points.json")
     sweep_manifest = _load(out / "sweep" / "manifest.json")
     pid_fig = _load(out / "fig4_pid_step.json")
-    ckpt = _load(out / "step" / "manifest.json")["controllers"].get("ann", {})
+    step_manifest = _load(out / "step" / "manifest.json")
+    ckpt = step_manifest["controllers"].get("ann", {})
     train_range = ckpt.get("checkpoint_meta", {}).get("payload_range_kg")
     summary = {"trend_holds": sweep_manifest.get("trend_holds", {})}
+    rand = step_manifest["config"]["references"]["random"]
+    context = {"payload_kg": step_manifest["config"]["base"]["arm"]["payload_kg"],
+               "random_seed": rand["reference"]["seed"], "random_duration_s": rand["duration_s"]}
+    board = Board(out / "scoreboard")
+    claims = study_claims(board, summary["trend_holds"], train_range)
 
     keys = ["reference", "controller", "RiseTime", "SettlingTime", "Overshoot",
             "SteadyStateError", "IAE", "MSE", "ReferenceModelMSE", "PeakVoltage", "PeakCurrent"]
@@ -147,14 +142,47 @@ def write_report(out: Path, commands: list[str], quick: bool, timings: dict) -> 
         "through a 43:1 gearhead (72 %) on a 0.3 m, 0.2 kg link with a payload at the tip, in "
         "MuJoCo with gravity and Coulomb friction, 24 V supply, 10 A drive limit, 1 ms physics "
         "step (see arm_models/README.md). The study used MATLAB's robot-arm example (a torque "
-        "input, no motor). PID: the study's gains P=25, I=17, D=11 (V/rad ...). ANN: MATLAB-"
-        "style model reference control (NARX plant model, controller trained through it by "
-        "BPTT), 20 ms sample time, reference model wn = 3 rad/s, zeta = 1.",
+        "input, no motor). Baselines: the PID with the study's gains P=25, I=17, D=11 (V/rad, "
+        "V/(rad s), V/(rad/s)); the PID and the 2-DOF PID (the reference model as setpoint "
+        "prefilter) tuned on training references only (`scripts/tune_pid.py`, "
+        "`controllers/gains/`). ANN: MATLAB-style model reference control (NARX plant model, "
+        "controller trained through it by BPTT), 20 ms sample time, reference model "
+        "wn = 3 rad/s, zeta = 1.",
         "",
-        "## Where our results differ from the study's claims",
+        "## The scoreboard (held-out references)",
+        "",
+        f"`{board.data['command']}`: every controller on the same "
+        f"{len(board.suite['seeds'])} held-out reference seeds x "
+        f"{len(board.suite['payloads_kg'])} payloads x {len(board.suite['variants'])} plant "
+        f"variants, and a pick-up/drop hold; nominal means unless a column says otherwise. "
+        f"Every metric, variant and worst case: [scoreboard/scoreboard.md]"
+        f"(scoreboard/scoreboard.md).",
+        "",
+        markdown_table(board.data["headline"]),
+        "",
+        "![scoreboard](scoreboard/scoreboard.png)",
+        "",
+        "## The study's claims, one by one",
+        "",
+        *[f"{k + 1}. *{c['claim']}* **{c['verdict'].capitalize()} on this plant.** "
+          f"{c['evidence']}" for k, c in enumerate(claims)],
+        "",
+        "## The baselines against the ANN",
+        "",
+        *[f"- {s}" for s in baselines_text(board)],
+        "",
+        *[f"- {s}" for s in comparisons(board)],
+        "",
+        "## What the ANN does that no tracking table shows",
+        "",
+        *[f"- {s}" for s in ann_faults(board)],
+        "",
+        "![after a step](scoreboard/step_detail.png)",
+        "",
+        "## Where our results differ from the study's claims (study PID gains, eval scripts)",
         "",
         *[f"- {s}" for s in differences(step_rows, grid_rows, change_rows, summary,
-                                        train_range)],
+                                        train_range, context)],
         "",
         "## PID step response (cf. the study's Figure 4)",
         "",

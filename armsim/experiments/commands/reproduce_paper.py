@@ -4,8 +4,10 @@ REPORT.md that embeds them, puts the study's numbers beside ours and says where 
     python scripts/reproduce_paper.py            # full: about 9 minutes on 2 cores
     python scripts/reproduce_paper.py --quick    # a first look in a few minutes
 
-It runs, and lists in the report: eval_step.py (PID step, cf. Figure 4; ANN on random steps,
-cf. Figure 9), sweep_network_size.py (Table 2) and eval_load.py (load robustness). The sweep
+It runs, and lists in the report: scoreboard.py (every controller, the study PID, the tuned
+PID and 2-DOF PID and the ANN, on held-out references; the study's claims are judged from
+it), eval_step.py (PID step, cf. Figure 4; ANN on random steps, cf. Figure 9),
+sweep_network_size.py (Table 2) and eval_load.py (load robustness). The sweep
 is resumable: rerunning with the same --out skips what is finished.
 """
 
@@ -94,6 +96,7 @@ def main(argv=None) -> int:
     load = ["eval_load.py", "--out", f"{out}/load", "--overwrite", *video]
     sweep = ["sweep_network_size.py", "--out", f"{out}/sweep", "--jobs", str(args.jobs),
              "--quiet"]
+    board = ["scoreboard.py", "--out", f"{out}/scoreboard", "--overwrite"]
     if args.quick:
         step += ["--random-duration", "20"]
         load += ["--payloads", "0", "0.5", "1", "1.5", "2"]
@@ -107,11 +110,12 @@ def main(argv=None) -> int:
                  "--height", "120"]
         sweep += ["--hidden", "2", "3", "--epochs", "2", "--seeds", "1", "--sequences", "4",
                   "--episodes", "3", "--plant-epochs", "1", "--plant-rollout-epochs", "1"]
+        board += ["--seeds", "900", "--payloads", "0", "1.5", "--duration", "3"]
     commands, timings = [], {}
     t0 = time.perf_counter()
     pid_figure(out)
     timings["PID figure"] = time.perf_counter() - t0
-    for name, cmd in (("step", step), ("sweep", sweep), ("load", load)):
+    for name, cmd in (("scoreboard", board), ("step", step), ("sweep", sweep), ("load", load)):
         line = "python " + " ".join(shlex.quote(c) for c in [f"scripts/{cmd[0]}", *cmd[1:]])
         commands.append(line)
         print(f"\n== {line}", flush=True)
