@@ -88,6 +88,9 @@ def make_files(d: Path) -> dict[str, Path]:
     for name, body in configs.items():
         text(f"{name}.json", json.dumps(body))
         f[name] = d / f"{name}.json"
+    text("gains_bad.json", json.dumps({"format": "armsim-gains/1", "controller": "pid",
+                                       "options": {"kq": 1}}))
+    f["gains_bad"] = d / "gains_bad.json"
     text("cfg_json.json", '{"arm": {"payload_kg": 1.0,}')
     f["cfg_json"] = d / "cfg_json.json"
     # output folders
@@ -137,7 +140,7 @@ CASES = {
                                             "the step at 0.5 s is not inside the run"),
     "run: unknown controller": ("run_arm", ["--controller", "lqr"], "--controller"),
     "run: gain for the ann": ("run_arm", ["--controller", "ann", "--kd", "3"],
-                              "--kd applies to --controller pid only"),
+                              "--kd applies to --controller pid/pid2dof only"),
     "run: checkpoint for the pid": ("run_arm", ["--checkpoint", "x.json"],
                                     "--checkpoint applies to --controller ann only"),
     "run: reference typo": ("run_arm", ["--reference", "stpe"], "--reference 'stpe'"),
@@ -155,6 +158,14 @@ CASES = {
                                     "cannot import no_such_pkg.mod"),
     "run: payload change too heavy": ("run_arm", ["--payload-change", "0.05:500"],
                                       "--payload-change"),
+    "run: gains missing": ("run_arm", ["--gains", "gone.json"],
+                           "--gains: gone.json: gains file not found"),
+    "run: gains not a gains file": ("run_arm", ["--gains", "{ck_not}"], "not a gains file"),
+    "run: gains bad option": ("run_arm", ["--gains", "{gains_bad}"],
+                              "controller pid has no option 'kq'"),
+    "run: gains of another controller": ("run_arm", ["--gains", "pid-tuned", "--controller",
+                                                     "ann"],
+                                         "holds gains of pid, not of --controller ann"),
     # -- run_arm.py: faults -------------------------------------------------------------
     "run: sag above the supply": ("run_arm", ["--supply-sag", "0.01:0.05:30"],
                                   "--supply-sag: supply_sag voltage_v 30 V is above the supply"),
@@ -288,12 +299,47 @@ CASES = {
                                   "--torque-impulse: expected T:DUR:NM"),
     "faults: sag above supply": ("eval_faults", ["--supply-sag", "1:1:48"], "above the supply"),
     "faults: checkpoint": ("eval_faults", ["--checkpoint", "{ck_arch}"], "has shape"),
+    "step: gains missing": ("eval_step", ["--gains", "gone.json"], "gains file not found"),
+    "load: controllers gains bad": ("eval_load", ["--controllers", "{gains_bad}"],
+                                    "has no option 'kq'"),
+    # -- tune_pid.py ----------------------------------------------------------------------------
+    "tune: range reversed": ("tune_pid", ["--kp-range", "5", "1"],
+                             "--kp-range 5 1: LO must not exceed HI"),
+    "tune: range negative": ("tune_pid", ["--kd-range", "-1", "1"], "--kd-range"),
+    "tune: a test seed": ("tune_pid", ["--seeds", "100", "900"],
+                          "seeds [900] are the scoreboard's test seeds"),
+    "tune: not a training seed": ("tune_pid", ["--seeds", "5"], "are not training seeds"),
+    "tune: unknown metric": ("tune_pid", ["--metric", "Speed"], "unknown metric 'Speed'"),
+    "tune: not a pid": ("tune_pid", ["--controller", "ann"], "--controller: invalid choice"),
+    "tune: feedforward of a pid": ("tune_pid", ["--kff-vel-range", "0", "1"],
+                                   "--kff-vel-range applies to --controller pid2dof only"),
+    "tune: popsize zero": ("tune_pid", ["--popsize", "0"], "--popsize"),
+    "tune: too big a population": ("tune_pid", ["--popsize", "1000"], "more than 20000 arms"),
+    "tune: nothing to tune": ("tune_pid", ["--kp-range", "1", "1", "--ki-range", "0", "0",
+                                           "--kd-range", "0", "0"], "nothing to tune"),
+    "tune: out not json": ("tune_pid", ["--out", "gains.txt"], "must end in .json"),
+    "tune: out exists": ("tune_pid", ["--out", "{ck_not}"], "already exists; pass --overwrite"),
+    "tune: duration": ("tune_pid", ["--duration", "0.5"], "--duration"),
+    # -- scoreboard.py --------------------------------------------------------------------------
+    "board: seed negative": ("scoreboard", ["--seeds", "-1"], "--seeds"),
+    "board: seed twice": ("scoreboard", ["--seeds", "3", "3"], "--seeds: each seed once"),
+    "board: payload": ("scoreboard", ["--payloads", "-1"], "--payloads"),
+    "board: controller": ("scoreboard", ["--controllers", "lqr"], "--controllers"),
+    "board: gains missing": ("scoreboard", ["--gains", "gone.json"],
+                             "gone.json: gains file not found"),
+    "board: not a gains file": ("scoreboard", ["--gains", "{cfg_unknown}"], "not a gains file"),
+    "board: gains bad option": ("scoreboard", ["--gains", "{gains_bad}"], "has no option 'kq'"),
+    "board: variant": ("scoreboard", ["--variants", "windy"], "unknown variant 'windy'"),
+    "board: duration": ("scoreboard", ["--duration", "0"], "--duration"),
+    "board: checkpoint": ("scoreboard", ["--checkpoint", "{ck_not}"], "not a checkpoint"),
+    "board: out holds files": ("scoreboard", ["--out", "{full}"], "already holds files"),
 }
 
 # flags every case gets unless it sets them (short runs, nothing written into the repository)
 DEFAULTS = {"run_arm": [("--duration", "1"), ("--no-video", None)],
             "eval_step": [("--no-video", None)], "eval_load": [("--no-video", None)],
-            "train_ann": [("--quiet", None)], "eval_faults": []}
+            "train_ann": [("--quiet", None)], "eval_faults": [], "tune_pid": [("--quiet", None)],
+            "scoreboard": [("--no-figures", None)]}
 
 
 def _argv(name: str, argv: list[str], files: dict, out: Path) -> list[str]:
@@ -301,8 +347,8 @@ def _argv(name: str, argv: list[str], files: dict, out: Path) -> list[str]:
     for flag, value in DEFAULTS[name]:
         if flag not in argv:
             argv += [flag] + ([value] if value else [])
-    if "--out" not in argv:
-        argv += ["--out", str(out)]
+    if "--out" not in argv:  # a gains file for tune_pid.py, a folder for the others
+        argv += ["--out", str(out) + (".json" if name == "tune_pid" else "")]
     return argv
 
 
@@ -327,4 +373,5 @@ def test_bad_input_exits_2_with_one_line(case, files, tmp_path, capsys, monkeypa
     assert lines[0].startswith(f"{mod.PROG}: error: ")
     assert needle in lines[0], lines[0]
     assert not (tmp_path / "out").exists()  # refused before any output
+    assert not (tmp_path / "out.json").exists()
     assert (files["full"] / "old.txt").read_text() == "keep me"

@@ -81,8 +81,12 @@ def test_reproduce_paper_smoke(tmp_path):
     for needle in ("## Where our results differ", "Figure 4", "Figure 9", "Table 2",
                    "## Load robustness", "## Commands used", "fig4_pid_step.png",
                    "step/overlay_random.png", "sweep/table2.png", "load/payload_grid.png",
-                   "4.34", "python scripts/eval_step.py"):
+                   "4.34", "python scripts/eval_step.py", "## The scoreboard",
+                   "## The study's claims, one by one", "on this plant.**",
+                   "python scripts/scoreboard.py", "scoreboard/step_detail.png",
+                   "WrongWayFraction", "pid2dof-tuned"):
         assert needle in report, needle
     for rel in ("fig4_pid_step.png", "step/overlay_random.png", "sweep/table2.png",
-                "load/payload_grid.png", "load/payload_change.png"):
+                "load/payload_grid.png", "load/payload_change.png",
+                "scoreboard/scoreboard.png", "scoreboard/step_detail.png"):
         assert (out / rel).is_file(), rel

@@ -1,0 +1,192 @@
+"""The scoreboard on a tiny suite: every controller and variant in every output, --seeds
+replaces the test seeds, the summaries are those of the per-case rows, and the suite's
+batched cases are the single runs they stand for."""
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+
+from armsim.experiments import scoreboard as sb
+from armsim.experiments.cli import run_main
+from armsim.experiments.commands import scoreboard as cmd
+
+TINY = ["--payloads", "0", "0.8", "--duration", "3"]
+
+
+def _board(tmp_path, *extra):
+    out = tmp_path / "board"
+    with pytest.raises(SystemExit) as exc:
+        run_main(cmd.main, cmd.PROG, [*TINY, *extra, "--out", str(out)])
+    assert exc.value.code == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def board(tmp_path_factory):
+    """The default controllers on one seed, two payloads, every variant, 3 s."""
+    return _board(tmp_path_factory.mktemp("sb"), "--seeds", "900")
+
+
+def test_every_controller_and_variant_in_every_output(board):
+    labels = ["pid", "pid-tuned", "pid2dof-tuned", "ann"]
+    variants = [v.name for v in sb.VARIANTS]
+    for name in ("scoreboard.md", "scoreboard.csv", "scoreboard.json", "cases.csv",
+                 "cases.json", "scoreboard.png", "step_detail.png", "manifest.json"):
+        assert (board / name).stat().st_size > 0, name
+    data = json.loads((board / "scoreboard.json").read_text())
+    assert list(data["controllers"]) == labels
+    assert [r["controller"] for r in data["headline"]] == labels
+    for lab in labels:
+        assert list(data["summary"][lab]) == [*variants, "all variants"]
+        for v in variants:
+            assert set(data["summary"][lab][v]) == set(sb.METRICS)
+        assert [h["event"] for h in data["hold"][lab]] == ["pick-up", "drop"]
+    rows = list(csv.DictReader((board / "scoreboard.csv").open()))
+    assert len(rows) == len(labels) * (len(variants) + 1) * len(sb.METRICS)
+    cases = json.loads((board / "cases.json").read_text())
+    assert len(cases) == len(labels) * len(variants) * 2
+    md = (board / "scoreboard.md").read_text()
+    for lab in labels:
+        assert f"| {lab} |" in md
+    for v in variants:
+        assert v in md
+    for m in sb.METRICS:
+        assert f"### {m} (" in md
+    assert data["suite"]["seeds"] == [900]
+    # the tuned controllers come from the shipped gains files
+    assert data["controllers"]["pid2dof-tuned"]["controller"] == "pid2dof"
+
+
+def test_summary_is_mean_and_worst_of_the_cases(board):
+    data = json.loads((board / "scoreboard.json").read_text())
+    cases = json.loads((board / "cases.json").read_text())
+    for lab in ("pid", "ann"):
+        for v in ("nominal", "noise-5e-3"):
+            sel = [c for c in cases if c["controller"] == lab and c["variant"] == v]
+            for m in ("ReferenceModelMSE", "SettledFraction", "PeakCurrent"):
+                vals = [c[m] for c in sel if c[m] is not None]
+                s = data["summary"][lab][v][m]
+                assert s["mean"] == pytest.approx(np.mean(vals), rel=1e-12)
+                worst = min(vals) if m in sb.HIGHER_IS_BETTER else max(vals)
+                assert s["worst"] == pytest.approx(worst, rel=1e-12)
+                assert s["cases"] == 2
+
+
+def test_seeds_replace_the_test_seeds(tmp_path):
+    out = _board(tmp_path, "--seeds", "7", "8", "--controllers", "pid", "--variants", "nominal",
+                 "--no-hold", "--no-figures")
+    data = json.loads((out / "scoreboard.json").read_text())
+    assert data["suite"]["seeds"] == [7, 8]
+    cases = json.loads((out / "cases.json").read_text())
+    assert sorted({c["seed"] for c in cases}) == [7, 8]
+    assert "--seeds 7 8" in (out / "scoreboard.md").read_text()
+
+
+def test_batched_cases_equal_single_runs():
+    """A case of the batched suite is the single run of its reference, payload and variant."""
+    from dataclasses import replace
+
+    from armsim.experiments.config import ExperimentConfig
+    from armsim.experiments.run import run_experiment
+    from armsim.params import SimConfig
+
+    suite = sb.Suite(seeds=(901,), payloads_kg=(0.25, 1.5), duration_s=3.0, hold=None,
+                     variants=(sb.VARIANT_BY_NAME["noise-5e-3"],
+                               sb.VARIANT_BY_NAME["friction-x2+resistance+30%"]))
+    board = sb.run_board(["pid-tuned"], suite, log=lambda s: None)
+    for row, case in zip(board.entries[0].cases, suite.cases, strict=True):
+        base = ExperimentConfig()
+        arm, motor, sensor = case.variant.params(replace(base.arm, payload_kg=case.payload_kg),
+                                                 base.motor, base.sensor)
+        from armsim.experiments.gains import lookup
+
+        g = lookup("pid-tuned")
+        cfg = ExperimentConfig(controller=g.controller, options=g.options, arm=arm,
+                               motor=motor, sensor=sensor,
+                               sim=SimConfig(duration_s=3.0, seed=case.seed),
+                               reference=sb.suite_reference(case.seed))
+        single = run_experiment(cfg).metrics
+        for m in ("ReferenceModelMSE", "HoldOffset", "VoltageTotalVariation", "RMSCurrent"):
+            assert row[m] == pytest.approx(single[m], rel=1e-5, abs=1e-12), (case, m)
+
+
+def test_train_and_test_seeds_are_disjoint_and_unused_elsewhere():
+    assert not set(sb.TRAIN_SEEDS) & set(sb.TEST_SEEDS)
+    assert not set(sb.TRAIN_SEEDS + sb.TEST_SEEDS) & set(sb.USED_ELSEWHERE)
+    from armsim.experiments.evaluate import random_reference
+    from armsim.experiments.sweep import SweepConfig
+    from armsim.experiments.training import CHECK_REFERENCE_SEED
+
+    used = {random_reference().seed, CHECK_REFERENCE_SEED, *SweepConfig().eval_reference_seeds,
+            sb.suite_reference(0).__class__().seed}
+    assert used <= set(sb.USED_ELSEWHERE)
+
+
+def test_training_seeds_are_flagged(tmp_path, capsys):
+    out = _board(tmp_path, "--seeds", str(sb.TRAIN_SEEDS[0]), "--controllers", "pid",
+                 "--variants", "nominal", "--no-hold", "--no-figures")
+    assert "training seeds" in capsys.readouterr().err
+    assert "Warning" in (out / "scoreboard.md").read_text()
+
+
+def test_worst_is_the_largest_except_where_higher_is_better():
+    v = np.array([0.2, math.nan, 0.9, 0.5])
+    assert sb.worst_of("ReferenceModelMSE", v) == 0.9
+    assert sb.worst_of("SettledFraction", v) == 0.2
+    assert math.isnan(sb.worst_of("HoldOffset", np.array([math.nan])))
+
+
+def test_readme_documents_every_metric():
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    assert sb.metrics_markdown() in readme
+
+
+def test_claims_name_metric_cases_and_baseline(board):
+    from armsim.experiments.claims import Board, ann_faults, comparisons, study_claims
+
+    b = Board(board)
+    sentences = comparisons(b)
+    assert sentences
+    for s in sentences:
+        assert "beats" in s or "tie" in s
+        assert any(m in s for m in ("ReferenceModelMSE", "HoldOffset", "MSE"))
+        assert "cases" in s
+        assert "the study's ANN" in s
+    assert any("tuned on ReferenceModelMSE (training seeds" in s for s in sentences)
+    faults = ann_faults(b)
+    assert any("WrongWayFraction" in s for s in faults)
+    assert any("LimitCycleFraction" in s for s in faults)
+    trend = {"plant_model_mse": True, "plant_model_mse_beyond_spread": False,
+             "mujoco_reference_model_mse": False}
+    claims = study_claims(b, trend, (0.0, 1.0))
+    assert len(claims) == 3
+    for c in claims:
+        assert c["verdict"] in ("holds", "does not hold") and c["evidence"]
+    assert claims[2]["verdict"] == "does not hold"
+
+
+def test_a_plug_in_controller_runs_on_the_board(tmp_path):
+    """A user's controller file, not vectorised (one copy per arm), sits beside ours."""
+    plug = tmp_path / "mine.py"
+    plug.write_text(
+        "from controllers.base import Controller\n"
+        "class P(Controller):\n"
+        "    name = 'p-only'\n"
+        "    def __init__(self, dt_s, voltage_limit_v, kp: float = 40.0):\n"
+        "        super().__init__(dt_s, voltage_limit_v)\n"
+        "        self.kp = kp\n"
+        "    def reset(self):\n"
+        "        pass\n"
+        "    def compute(self, t_s, reference_rad, measured_rad):\n"
+        "        u = self.kp * (reference_rad - measured_rad)\n"
+        "        return max(-self.voltage_limit_v, min(self.voltage_limit_v, u))\n")
+    out = _board(tmp_path, "--seeds", "7", "--controllers", "pid", f"{plug}:P", "--variants",
+                 "nominal", "--no-figures", "--payloads", "0.5")
+    data = json.loads((out / "scoreboard.json").read_text())
+    assert list(data["controllers"]) == ["pid", f"{plug}:P"]
+    assert data["summary"][f"{plug}:P"]["nominal"]["ReferenceModelMSE"]["mean"] > 0

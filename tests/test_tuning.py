@@ -1,0 +1,152 @@
+"""The tuner: deterministic (same command, same file, byte for byte), training seeds only, a
+real optimiser over a batched population, and gains files every script reads."""
+
+import json
+
+import numpy as np
+import pytest
+
+from armsim.errors import UserError
+from armsim.experiments import gains, tuning
+from armsim.experiments.cli import run_main
+from armsim.experiments.commands import tune_pid
+from armsim.experiments.scoreboard import TEST_SEEDS, TRAIN_SEEDS
+from armsim.experiments.tuning import Objective, TuningSpec, tune
+
+# seed 113 steps at 1.14 s (the training seeds' first steps come at 1.1-3 s)
+TINY = ["--seeds", "113", "--payloads", "0.5", "--duration", "2.5", "--maxiter", "2",
+        "--popsize", "3", "--quiet"]
+
+
+def _run(argv):
+    with pytest.raises(SystemExit) as exc:
+        run_main(tune_pid.main, tune_pid.PROG, argv)
+    return exc.value.code
+
+
+def test_same_command_same_file_byte_for_byte(tmp_path):
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    assert _run(["--controller", "pid2dof", *TINY, "--out", str(a)]) == 0
+    assert _run(["--controller", "pid2dof", *TINY, "--out", str(b)]) == 0
+    assert a.read_bytes() == b.read_bytes()
+    data = json.loads(a.read_text())
+    # the command recorded is the one that regenerates it (wherever --out points)
+    assert data["command"] == ("python scripts/tune_pid.py --controller pid2dof "
+                               + " ".join(TINY[:-1]))  # --out, --quiet: not part of it
+    assert set(data["options"]) == {"kp", "ki", "kd"}
+    assert data["training_cases"]["seeds"] == [113]
+    assert data["optimiser"]["method"] == "scipy.optimize.differential_evolution"
+    assert "created_utc" not in a.read_text() and "git_commit" not in a.read_text()
+
+
+def test_the_optimiser_improves_and_reports_the_best_candidate():
+    spec = TuningSpec("pid", seeds=(113,), payloads_kg=(0.5,), duration_s=2.5, maxiter=3,
+                      popsize=4)
+    res = tune(spec, log=None)
+    assert [h["generation"] for h in res.history] == [1, 2, 3]
+    best = [h["best"] for h in res.history]
+    assert all(b2 <= b1 for b1, b2 in zip(best, best[1:], strict=False))
+    for k, (lo, hi) in spec.bounds.items():
+        assert lo <= res.options[k] <= hi
+    # the reported value is the objective of the reported gains
+    x = np.array([[res.options[k]] for k in spec.tuned])
+    again = Objective(spec)(np.repeat(x, spec.population, axis=1))  # same batch size
+    assert again[0] == pytest.approx(res.value, rel=1e-9)
+
+
+def test_a_population_runs_in_one_batched_plant():
+    spec = TuningSpec("pid", seeds=(100, 101), payloads_kg=(0.0, 1.0), duration_s=1.0,
+                      maxiter=1, popsize=2)
+    obj = Objective(spec)
+    x = np.array([[10.0, 25.0, 40.0], [5.0, 17.0, 30.0], [1.0, 11.0, 3.0]])
+    m = obj.metrics(x)
+    assert m.shape == (3, 4) and obj.calls == 1
+    assert obj.plant(3).n_arms == 12
+    # candidate 1 is the study PID: its cost equals the study PID's own runs, case by case
+    from armsim.experiments import registry
+    from armsim.experiments.scoreboard import suite_reference
+    from armsim.metrics import tracking_metrics
+    from armsim.params import ArmParams, SimConfig
+    from armsim.plant import Plant
+    from armsim.reference_model import ReferenceModel
+
+    for j, (s, p) in enumerate(obj.cases):
+        plant = Plant(ArmParams(payload_kg=p), config=SimConfig(duration_s=1.0))
+        tr = plant.run(registry.make_controller("pid", 1e-3, 24.0), suite_reference(s))
+        ym = ReferenceModel().simulate(tr.reference_rad, 1e-3, y0=0.0)
+        want = tracking_metrics(tr.time_s, tr.reference_rad, tr.angle_rad, y_model=ym)
+        assert m[1, j] == pytest.approx(want["ReferenceModelMSE"], rel=1e-6)
+
+
+def test_tuning_never_sees_a_test_seed(monkeypatch):
+    with pytest.raises(UserError, match="test seeds"):
+        TuningSpec(seeds=(100, TEST_SEEDS[0]))
+    with pytest.raises(UserError, match="not training seeds"):
+        TuningSpec(seeds=(5,))
+    # and the references actually run are training seeds only
+    seen = []
+    real = tuning.suite_reference
+
+    def spy(seed):
+        seen.append(seed)
+        return real(seed)
+
+    monkeypatch.setattr(tuning, "suite_reference", spy)
+    tune(TuningSpec(seeds=(102, 103), payloads_kg=(0.5,), duration_s=1.0, maxiter=1,
+                    popsize=2), log=None)
+    assert seen and set(seen) <= set(TRAIN_SEEDS) and not set(seen) & set(TEST_SEEDS)
+
+
+def test_spec_checks():
+    with pytest.raises(UserError, match="unknown metric"):
+        TuningSpec(metric="Happiness")
+    with pytest.raises(UserError, match="has no option 'kff_vel'"):
+        TuningSpec("pid", bounds={"kff_vel": (0, 1)})
+    with pytest.raises(UserError, match="not vectorised"):
+        TuningSpec("voltage", bounds={"volts": (0, 1)})
+    with pytest.raises(UserError, match="nothing to tune"):
+        TuningSpec(bounds={"kp": (3, 3)})
+    s = TuningSpec("pid2dof", bounds={"kp": (0, 100), "ki": (0, 100), "kd": (0, 0)})
+    assert s.tuned == ["kp", "ki"] and s.fixed_bounds == {"kd": 0.0}
+
+
+def test_maximised_metric_is_negated():
+    spec = TuningSpec("pid", metric="SettledFraction", seeds=(113,), payloads_kg=(0.5,),
+                      duration_s=2.5, maxiter=1, popsize=2)
+    obj = Objective(spec)
+    cost = obj(np.array([[25.0, 100.0], [17.0, 200.0], [11.0, 0.0]]))
+    assert np.all(np.isfinite(obj.last))
+    np.testing.assert_array_equal(cost, -obj.last[:, 0])
+
+
+def test_gains_file_read_by_every_script(tmp_path, capsys):
+    f = tmp_path / "g.json"
+    assert _run(["--controller", "pid", *TINY, "--name", "mine", "--out", str(f)]) == 0
+    g = gains.read(f)
+    assert (g.name, g.controller) == ("mine", "pid")
+    from armsim.experiments.commands import run_arm
+
+    out = tmp_path / "run"
+    with pytest.raises(SystemExit) as exc:
+        run_main(run_arm.main, run_arm.PROG, ["--gains", str(f), "--duration", "1",
+                                              "--no-video", "--out", str(out)])
+    assert exc.value.code == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["config"]["options"] == g.options
+    assert "HoldOffset" in json.loads((out / "metrics.json").read_text())
+
+
+def test_shipped_gains_files_are_valid_and_say_how_they_were_made():
+    shipped = gains.shipped()
+    assert {"pid-tuned", "pid2dof-tuned"} <= set(shipped)
+    budgets = set()
+    for name in ("pid-tuned", "pid2dof-tuned"):
+        g = gains.read(shipped[name])
+        d = g.data
+        assert g.name == name and d["metric"] == "ReferenceModelMSE"
+        assert d["command"].startswith("python scripts/tune_pid.py")
+        assert set(d["training_cases"]["seeds"]) <= set(TRAIN_SEEDS)
+        budgets.add((json.dumps(d["bounds"]), d["optimiser"]["maxiter"],
+                     d["optimiser"]["popsize"], d["optimiser"]["seed"],
+                     json.dumps(d["training_cases"])))
+    assert len(budgets) == 1  # the same budget, bounds and cases for both: a fair comparison
