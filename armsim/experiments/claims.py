@@ -63,9 +63,9 @@ class Board:
         n = len(s) * len(p)
         pay = (f"{min(p):g}-{max(p):g} kg" if len(p) > 2 else
                " and ".join(f"{x:g}" for x in p) + " kg")
-        return (f"{n} held-out cases of the {variant} plant (random-step reference seeds "
+        return (f"{n} held-out cases of the {variant} plant: random-step reference seeds "
                 f"{', '.join(map(str, s))} x payloads {pay}, {self.suite['duration_s']:g} s "
-                f"each)")
+                f"each")
 
     def gains(self, label: str):
         from armsim.experiments import gains
@@ -177,7 +177,7 @@ def comparisons(b: Board) -> list[str]:
     return out
 
 
-def ann_faults(b: Board) -> list[str]:
+def ann_faults(b: Board, figure: bool = True) -> list[str]:
     """What the ANN does that no tracking table shows, with the 2-DOF PID's numbers beside."""
     ann, two = ROLES["ann"], ROLES["tuned_2dof"]
     if not b.has(ann):
@@ -194,7 +194,7 @@ def ann_faults(b: Board) -> list[str]:
         w2 = sum(round(r["WrongWayFraction"] * r["Steps"]) for r in r2
                  if r["WrongWayFraction"] is not None)
         other = f" (the tuned 2-DOF PID: {w2} of {sum(r['Steps'] for r in r2)})"
-    out = [f"Wrong-way kick (WrongWayFraction, {b.cases_text()}): on {wrong} of {steps} "
+    out = [f"Wrong-way kick (WrongWayFraction; {b.cases_text()}): on {wrong} of {steps} "
            f"reference steps the ANN first moves away from the new target by more than 1 mrad"
            f"{other}; the median of the per-case median kicks is {fmt(med * 1e3)} mrad and the "
            f"largest kick {fmt(b.stat(ann, 'WrongWayKick', which='worst') * 1e3)} mrad."]
@@ -206,8 +206,8 @@ def ann_faults(b: Board) -> list[str]:
         text += (f"; the tuned 2-DOF PID: {fmt(b.stat(two, 'VoltageTotalVariation'))} V/s and "
                  f"{fmt(100 * b.stat(two, 'TimeAtCurrentLimit'))} %, peak current "
                  f"{fmt(b.stat(two, 'PeakCurrent', which='worst'))} A")
-    out.append(text + ". The figure below shows the ANN's voltage and current right after a "
-               "step.")
+    out.append(text + (". The figure below shows the ANN's voltage and current right after a "
+                       "step." if figure else "."))
     light = min(b.suite["payloads_kg"])
     lc = b.mean(ann, "LimitCycleFraction", payloads=[light])
     freq = b.mean(ann, "LimitCycleFrequency", payloads=[light])
@@ -222,7 +222,8 @@ def ann_faults(b: Board) -> list[str]:
                    if b.has(two) else "") + ".")
     sf = b.stat(ann, "SettledFraction")
     out.append(f"SettlingTime describes only the settled steps: {fmt(100 * sf)} % of the ANN's "
-               f"steps settle into the 2 % band ({b.cases_text()})" + (
+               f"steps settle into the 2 % band before the next step (SettledFraction; "
+               f"{b.cases_text()})" + (
                    f"; the tuned 2-DOF PID's {fmt(100 * b.stat(two, 'SettledFraction'))} %"
                    if b.has(two) else "") + ".")
     return out
@@ -240,15 +241,18 @@ def study_claims(b: Board, sweep_trend: dict | None = None, train_range=None) ->
         within = {lab: a <= TIE * b.stat(lab, "ReferenceModelMSE") for lab in baselines}
         holds = all(within.values())
         ok = [nm[lab] for lab, w in within.items() if w]
+        worse = [f"{nm[lab]} ({times(a / b.stat(lab, 'ReferenceModelMSE'))}x lower than the "
+                 f"ANN)" for lab, w in within.items() if not w]
         evidence = "; ".join(f"{nm[lab]} {fmt(b.stat(lab, 'ReferenceModelMSE'))}"
                              for lab in baselines)
         out.append({
             "claim": "The ANN controller performs comparably to (can replace) the PID.",
             "verdict": "holds" if holds else "does not hold",
-            "evidence": (f"ReferenceModelMSE over the {b.cases_text()}: the ANN {fmt(a)} "
-                         f"rad^2; {evidence}. The ANN is comparable or better (within "
-                         f"{TIE - 1:.0%}) against " + (", ".join(ok) if ok else "none of them")
-                         + (" only" if ok and not holds else "") + ".")})
+            "evidence": (f"ReferenceModelMSE over the {b.cases_text()}. The ANN {fmt(a)} "
+                         f"rad^2; {evidence}. The ANN is as good (within {TIE - 1:.0%}) or "
+                         f"better than " + ("; ".join(ok) if ok else "none of them") + "."
+                         + (" It is not as good as " + "; ".join(worse) + "." if worse
+                            else ""))})
     if b.has(ann) and baselines:
         variants = [v for v in CHANGED_DYNAMICS if v in b.summary[ann]]
         lo, hi = train_range or (0.0, 1.0)
@@ -262,7 +266,7 @@ def study_claims(b: Board, sweep_trend: dict | None = None, train_range=None) ->
             nominal_all = b.mean(lab, "ReferenceModelMSE")
             scores[lab] = np.nanmean([changed, heavy])
             parts.append(f"{nm[lab]} {fmt(changed)} with changed friction/resistance "
-                         f"(x{times(changed / nominal_all)} its nominal plant's), "
+                         f"(x{changed / nominal_all:.2f} its nominal plant's), "
                          f"{fmt(heavy)} at payloads outside the ANN's training range "
                          f"({', '.join(f'{p:g}' for p in outside)} kg), {fmt(nominal)} on the "
                          f"nominal plant inside it")
@@ -306,3 +310,38 @@ def headline_markdown(folder: Path | str) -> str:
 
     b = Board(folder)
     return markdown_table(b.data["headline"])
+
+
+README_COLUMNS = ("controller", "ReferenceModelMSE (rad^2)", "x best",
+                  "worst case, any variant (rad^2)", "HoldOffset (rad)",
+                  "MSE to the reference (rad^2)", "WrongWayFraction",
+                  "VoltageTotalVariation (V/s)", "TimeAtCurrentLimit", "LimitCycleFraction")
+
+
+def readme_headline(folder: Path | str, others: dict[str, Path] | None = None) -> str:
+    """The README's headline block from a scoreboard folder: the headline table (the main
+    columns; every column and metric in the folder's scoreboard.md), the study's first two
+    claims judged, the ReferenceModelMSE comparisons and the ANN's faults. ``others``: more
+    scoreboard folders (e.g. ``--seeds`` runs), each a short table under its command."""
+    from armsim.experiments.results import markdown_table
+
+    b = Board(folder)
+
+    def table(board: Board) -> str:
+        return markdown_table([{k: r[k] for k in README_COLUMNS if k in r}
+                               for r in board.data["headline"]])
+
+    lines = [f"**The controller scoreboard** (`{b.data['command']}`, {b.data['wall_s']:.0f} s): "
+             f"every controller on the same {b.cases_text()}, and on five plant variants; "
+             f"nominal means unless a column says otherwise (all metrics, variants and worst "
+             f"cases: the run's `scoreboard.md`).", "", table(b), ""]
+    for c in study_claims(b, None)[:2]:
+        lines.append(f"- *{c['claim']}* **{c['verdict'].capitalize()} on this plant.** "
+                     f"{c['evidence']}")
+    lines += [f"- {s}" for s in comparisons(b)[:3]]
+    lines += [f"- {s}" for s in ann_faults(b, figure=False)]
+    for command, path in (others or {}).items():
+        o = Board(path)
+        lines += ["", f"The same on other references (`{o.data['command']}`, "
+                      f"{o.data['wall_s']:.0f} s):", "", table(o)]
+    return "\n".join(lines)

@@ -81,6 +81,7 @@ def build_parser() -> ArgumentParser:
 
 
 def main(argv=None) -> int:
+    t0 = time.perf_counter()
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
     from armsim.errors import UserError
@@ -110,9 +111,9 @@ def main(argv=None) -> int:
     for c in choices:  # a bad checkpoint, option or gains file fails before any output
         make_controller(for_controller(ExperimentConfig(), c, args.checkpoint))
     out = output_dir(args.out, "scoreboard-", args.overwrite)
-    t0 = time.perf_counter()
     board = run_board(choices, suite, checkpoint=args.checkpoint,
                       log=lambda s: print(s, flush=True))
+    board.wall_s = time.perf_counter() - t0  # the whole command, imports included
     command = command_line(PROG, argv)
     files = write_board(board, out, command, {"args": {k: str(v) if isinstance(v, Path) else v
                                                        for k, v in vars(args).items()}},
