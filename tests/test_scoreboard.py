@@ -154,7 +154,8 @@ def test_claims_name_metric_cases_and_baseline(board):
     assert sentences
     for s in sentences:
         assert "beats" in s or "tie" in s
-        assert any(m in s for m in ("ReferenceModelMSE", "HoldOffset", "MSE"))
+        assert any(m in s for m in ("ReferenceModelMSE", "HoldOffset", "MSE",
+                                    "VoltageTotalVariation"))
         assert "cases" in s
         assert "the study's ANN" in s
     assert any("tuned on ReferenceModelMSE (training seeds" in s for s in sentences)

@@ -174,6 +174,17 @@ def comparisons(b: Board) -> list[str]:
                        b.stat(ann, "ReferenceModelMSE", "all variants", "worst"),
                        b.stat(lab, "ReferenceModelMSE", "all variants", "worst"),
                        nm[ann], nm[lab]) + ".")
+    noisy = "noise-5e-3"
+    if noisy in b.summary[ann]:
+        for lab in baselines:
+            tv_a = b.stat(ann, "VoltageTotalVariation", noisy)
+            tv_b = b.stat(lab, "VoltageTotalVariation", noisy)
+            out.append(f"With 5e-3 rad of sensor noise ({b.cases_text(noisy)}), on voltage "
+                       f"chatter (VoltageTotalVariation, V/s) " + versus(tv_a, tv_b, nm[ann],
+                                                                        nm[lab])
+                       + f"; time at the current limit (TimeAtCurrentLimit): the ANN "
+                       f"{fmt(100 * b.stat(ann, 'TimeAtCurrentLimit', noisy))} %, "
+                       f"{nm[lab]} {fmt(100 * b.stat(lab, 'TimeAtCurrentLimit', noisy))} %.")
     return out
 
 
@@ -318,7 +329,7 @@ README_COLUMNS = ("controller", "ReferenceModelMSE (rad^2)", "x best",
                   "VoltageTotalVariation (V/s)", "TimeAtCurrentLimit", "LimitCycleFraction")
 
 
-def readme_headline(folder: Path | str, others: dict[str, Path] | None = None) -> str:
+def readme_headline(folder: Path | str, others: list[Path] | None = None) -> str:
     """The README's headline block from a scoreboard folder: the headline table (the main
     columns; every column and metric in the folder's scoreboard.md), the study's first two
     claims judged, the ReferenceModelMSE comparisons and the ANN's faults. ``others``: more
@@ -338,9 +349,10 @@ def readme_headline(folder: Path | str, others: dict[str, Path] | None = None) -
     for c in study_claims(b, None)[:2]:
         lines.append(f"- *{c['claim']}* **{c['verdict'].capitalize()} on this plant.** "
                      f"{c['evidence']}")
-    lines += [f"- {s}" for s in comparisons(b)[:3]]
+    lines += [f"- {s}" for s in comparisons(b)
+              if s.startswith(("On ReferenceModelMSE", "With 5e-3"))]
     lines += [f"- {s}" for s in ann_faults(b, figure=False)]
-    for command, path in (others or {}).items():
+    for path in others or ():
         o = Board(path)
         lines += ["", f"The same on other references (`{o.data['command']}`, "
                       f"{o.data['wall_s']:.0f} s):", "", table(o)]
