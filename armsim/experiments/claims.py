@@ -92,8 +92,9 @@ class Board:
             fixed = ", ".join(f"{k[:2]} {fmt(d[k], 4)}" for k in
                               ("kp_v_per_rad", "ki_v_per_rad_s", "kd_v_s_per_rad") if k in d)
             if "hidden" in d:
-                fixed = (f"{d.get('checkpoint', 'the shipped checkpoint')}: {d['hidden']} "
-                         f"hidden neurons, {fmt(d.get('sample_time_s'))} s sample time")
+                ckpt = Path(d["checkpoint"]).name if d.get("checkpoint") else "checkpoint"
+                fixed = (f"{ckpt}, {d['hidden']} hidden neurons, "
+                         f"{fmt(d.get('sample_time_s'))} s sample time")
             return f"`{c['controller']}`" + (f" ({opts})" if opts else
                                              f" (its defaults{': ' + fixed if fixed else ''})")
         d, tc = g.data, g.data.get("training_cases", {})

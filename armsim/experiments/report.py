@@ -41,10 +41,10 @@ def differences(step_rows, grid_rows, change_rows, sweep_summary, train_range,
     rand = _metrics(step_rows, "random")
     if "ann" in rand and "pid" in rand:
         a, p = rand["ann"]["ReferenceModelMSE"], rand["pid"]["ReferenceModelMSE"]
-        out.append(f"On one random-step reference (seed {rseed}, {rdur} s, {payload:g} kg; "
-                   f"eval_step.py) the ANN's ReferenceModelMSE is {_fmt(a)} rad^2, "
-                   f"{study_pid}'s {_fmt(p)}: the ANN is {'lower' if a < p else 'higher'}, "
-                   f"{_fmt(max(a, p) / min(a, p), 2)}x. The scoreboard below makes the same "
+        out.append(f"On one random-step reference (seed {rseed}, {rdur:g} s, {payload:g} kg; "
+                   f"eval_step.py) the ANN's ReferenceModelMSE is {_fmt(a)} rad^2 against "
+                   f"{_fmt(p)} for {study_pid}: the ANN is {'lower' if a < p else 'higher'}, "
+                   f"{_fmt(max(a, p) / min(a, p), 2)}x. The scoreboard above makes the same "
                    f"comparison against tuned baselines on held-out references.")
     if "ann" in step and "pid" in step:
         a, p = step["ann"]["SteadyStateError"], step["pid"]["SteadyStateError"]
