@@ -1,12 +1,14 @@
 """armsim: a MuJoCo single-link arm driven by a DC-motor electrical model.
 
-Importing armsim sets ``MUJOCO_GL=egl`` (headless rendering) unless the user has set it; it
-must happen before ``mujoco`` is first imported.
+Importing armsim sets ``MUJOCO_GL=egl`` (headless rendering) unless the user has set it (an
+empty value counts as unset: MuJoCo would take it for glfw, which needs a display); it must
+happen before ``mujoco`` is first imported.
 """
 
 import os
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+if not os.environ.get("MUJOCO_GL", "").strip():
+    os.environ["MUJOCO_GL"] = "egl"
 
 from armsim.params import ArmParams, MotorParams, ParamError, SensorParams, SimConfig  # noqa: E402
 

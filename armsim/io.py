@@ -1,32 +1,120 @@
-"""Atomic file writes: a temporary file in the same folder, flushed and synced, then renamed
-over the target, so a reader never sees a half-written file and an interrupted write leaves
-the old file (or none) in place."""
+"""File input and output that never leaves a corrupt or half-written result.
+
+Writes are atomic: a temporary file in the same folder, flushed and synced, then renamed over
+the target, so a reader never sees a half-written file, and an interrupted or failed write
+(Ctrl-C, SIGTERM, a full disk, a file-size limit) leaves the old file (or none) in place and
+no temporary file behind. A write that fails raises :class:`~armsim.errors.OutputError`
+naming the file (``cannot write PATH: No space left on device``).
+
+Reads of user files (:func:`read_json`, :func:`input_file`) turn every problem (missing, a
+folder, a name too long, not UTF-8, bad JSON, duplicate keys, too large, nested too deeply)
+into one error of the caller's type that names the file.
+"""
 
 from __future__ import annotations
 
 import json
 import os
+import signal
 import tempfile
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+
+from armsim.errors import OutputError, UserError, cut, short
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)
+MAX_JSON_BYTES = 10_000_000  # a config or checkpoint metadata file is far smaller
+TEMP_SUFFIX = ".tmp"  # every temporary file is ".NAME.XXXXXXXX.tmp" beside its target
+
+_written: list[Path] | None = None  # final paths written while tracking is on (run_main)
+
+
+def track_writes(on: bool) -> list[Path]:
+    """Start (``on``) or stop recording the final path of every file written; returns the
+    paths recorded so far (``run_main`` removes them when a run fails part-way)."""
+    global _written
+    done = list(_written or ())
+    _written = [] if on else None
+    return done
+
+
+def written() -> list[Path]:
+    """The files written since :func:`track_writes` was turned on."""
+    return list(_written or ())
+
+
+def _record(path: Path) -> None:
+    if _written is not None:
+        _written.append(path)
+
+
+@contextmanager
+def signals_deferred() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM back during the body (main thread only): a temporary file is
+    created and known to its cleanup before a signal can interrupt; a signal that arrives
+    meanwhile is delivered at the end of the body."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def write_failed(path: Path | str, exc: OSError) -> OutputError:
+    """The one-line error for a write of ``path`` that failed with ``exc``."""
+    return OutputError(f"cannot write {cut(path)}: {exc.strerror or exc}")
+
+
+def temp_path(path: Path | str, suffix: str = TEMP_SUFFIX) -> tuple[Path, int]:
+    """A new temporary file beside ``path`` (hidden: ``.NAME.XXXXXXXX`` + suffix) and its
+    open descriptor. Call inside :func:`signals_deferred` and remove it on any failure."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
+    return Path(tmp), fd
+
+
+def publish(tmp: Path, path: Path | str) -> None:
+    """Give a complete, synced temporary file its final name (the usual permissions)."""
+    os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600
+    os.replace(tmp, path)
+    _record(Path(path))
+
+
+@contextmanager
+def atomic_writer(path: Path | str, text: bool = False) -> Iterator:
+    """A file object to write ``path`` through: a temporary file, synced and renamed over
+    ``path`` when the body ends without an exception; removed on any exception (signals
+    included). A failed write raises OutputError naming ``path``."""
+    path = Path(path)
+    tmp = None
+    try:
+        with signals_deferred():
+            tmp, fd = temp_path(path)
+            fh = os.fdopen(fd, "w" if text else "wb", **({"encoding": "utf-8", "newline": ""}
+                                                         if text else {}))
+        with fh:
+            yield fh
+            fh.flush()
+            os.fsync(fh.fileno())
+        publish(tmp, path)
+        tmp = None
+    except OSError as exc:
+        raise write_failed(path, exc) from None
+    finally:
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
 
 
 def atomic_write_bytes(path: Path | str, data: bytes) -> None:
     """Write to a temporary file in the same folder, then rename over ``path``."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the usual permissions
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_writer(path) as fh:
+        fh.write(data)
 
 
 def atomic_write_text(path: Path | str, text: str) -> None:
@@ -53,3 +141,55 @@ def atomic_savefig(fig, path: Path | str, **kwargs) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format=path.suffix.lstrip("."), **kwargs)
     atomic_write_bytes(path, buf.getvalue())
+
+
+# -- reading user files -----------------------------------------------------------------------
+def input_file(path: Path | str, what: str = "file", error: type[UserError] = UserError,
+               max_bytes: int | None = None) -> Path:
+    """``path`` if it names a readable regular file, else ``error`` naming the file and the
+    problem (not found, a folder, a name too long, larger than ``max_bytes``)."""
+    path = Path(path)
+    shown = cut(path)
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        raise error(f"{shown}: {what} not found") from None
+    except OSError as exc:  # ENAMETOOLONG, ENOTDIR, ELOOP, EACCES, ...
+        raise error(f"{shown}: cannot read the {what}: {exc.strerror or exc}") from None
+    if path.is_dir():
+        raise error(f"{shown}: a folder, not a {what}")
+    if max_bytes is not None and st.st_size > max_bytes:
+        raise error(f"{shown}: larger than {max_bytes / 1e6:g} MB; not a {what}")
+    return path
+
+
+def read_json(path: Path | str, error: type[UserError] = UserError, what: str = "JSON file",
+              invalid: str = "not valid JSON", max_bytes: int = MAX_JSON_BYTES):
+    """A JSON file's value; every problem is one ``error`` naming the file: missing, a
+    folder, too large, not UTF-8 (a byte-order mark is fine), bad JSON, a key twice in one
+    object, nested too deeply, an integer of more than 4300 digits."""
+    path = input_file(path, what, error, max_bytes)
+    shown = cut(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise error(f"{shown}: cannot read: {getattr(exc, 'strerror', None) or exc}") from None
+
+    def no_duplicates(pairs):
+        keys = [k for k, _ in pairs]
+        dup = next((k for k in keys if keys.count(k) > 1), None)
+        if dup is not None:
+            raise error(f"{shown}: the key {short(dup)} appears twice in one object")
+        return dict(pairs)
+
+    try:
+        return json.loads(text, object_pairs_hook=no_duplicates)
+    except json.JSONDecodeError as exc:
+        raise error(f"{shown}: {invalid}: {exc.msg} at line {exc.lineno} column "
+                    f"{exc.colno}") from None
+    except RecursionError:
+        raise error(f"{shown}: nested too deeply to be a {what}") from None
+    except UserError:
+        raise
+    except ValueError as exc:  # e.g. an integer of more than 4300 digits
+        raise error(f"{shown}: {str(exc).splitlines()[0]}") from None

@@ -9,13 +9,14 @@ in software GL instead of about 11.
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
+from armsim.errors import OutputError, cut
+from armsim.io import publish, signals_deferred, temp_path, write_failed
 from armsim.model import CAMERA
 from armsim.plant import Plant
 from armsim.trajectory import Trajectory
@@ -57,25 +58,89 @@ def render_frames(sim: Plant, traj: Trajectory, fps: float = 30.0, width: int = 
 
 
 def write_mp4(frames, path: Path | str, fps: float = 30.0) -> int:
-    """Encode frames to an H.264 MP4, atomically (temp file, then rename). Returns the count."""
+    """Encode frames to an H.264 MP4, atomically, and check it: the temporary file is decoded
+    and its frames counted before it takes its final name. Returns the count.
+
+    Raises:
+        OutputError: the encoder failed (a full disk, a file-size limit) or the file does not
+            decode to the frames given; no file is left at ``path`` or beside it.
+    """
     import imageio.v2 as imageio
 
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".mp4")
-    os.close(fd)
+    tmp = None
     n = 0
     try:
-        with imageio.get_writer(tmp, fps=fps, codec="libx264", quality=7,
-                                macro_block_size=1, ffmpeg_log_level="error") as writer:
+        with signals_deferred():
+            tmp, fd = temp_path(path, suffix=".mp4")
+            os.close(fd)
+        writer = imageio.get_writer(tmp, fps=fps, codec="libx264", quality=7,
+                                    macro_block_size=1, ffmpeg_log_level="error")
+        finished = False
+        shape = None
+        try:
             for frame in frames:
-                writer.append_data(frame)
+                shape = np.shape(frame)
+                try:
+                    writer.append_data(frame)
+                except OSError as exc:  # ffmpeg stopped: a full disk, a file-size limit
+                    raise _mp4_failed(path, f"the encoder stopped after {n} frames", exc
+                                      ) from None
                 n += 1
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+            finished = True
+        finally:
+            try:
+                writer.close()
+            except (OSError, RuntimeError) as exc:
+                if finished:  # else the error on its way out says more
+                    raise _mp4_failed(path, "the encoder did not finish", exc) from None
+        _check_mp4(tmp, path, n, shape)
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        publish(tmp, path)
+        tmp = None
+    except OSError as exc:
+        raise write_failed(path, exc) from None
+    finally:
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
     return n
+
+
+def _mp4_failed(path: Path, what: str, exc: BaseException | None = None) -> OutputError:
+    text = str(exc or "").strip()
+    detail = ""
+    if "moov atom" in text:
+        detail = " (no moov atom: the encoder did not finish the file)"
+    elif text:
+        detail = f" ({cut(text.splitlines()[0], 120)})"
+    return OutputError(f"cannot write {cut(path)}: {what}{detail}; no video was kept")
+
+
+def _check_mp4(tmp: Path, path: Path, n_frames: int, shape) -> None:
+    """The encoded file decodes to ``n_frames`` frames of ``shape``, else OutputError."""
+    import imageio.v2 as imageio
+
+    if n_frames == 0:
+        raise _mp4_failed(path, "no frames to encode")
+    count = 0
+    try:
+        with imageio.get_reader(tmp, format="FFMPEG") as reader:
+            for frame in reader:
+                if frame.shape != tuple(shape):
+                    raise _mp4_failed(path, f"frame {count} decodes as {frame.shape}, "
+                                            f"expected {tuple(shape)}")
+                count += 1
+    except OutputError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - any failure to decode: the file is broken
+        raise _mp4_failed(path, "the encoded file does not decode (incomplete?)", exc
+                          ) from None
+    if count != n_frames:
+        raise _mp4_failed(path, f"the encoded file holds {count} of {n_frames} frames")
 
 
 def side_by_side(*streams: Iterable[np.ndarray]) -> Iterator[np.ndarray]:

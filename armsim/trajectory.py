@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import io
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from armsim.io import atomic_write_text
+from armsim.io import atomic_writer
 
 COLUMNS = ("time_s", "reference_rad", "angle_rad", "velocity_rad_s", "voltage_v", "current_a",
            "torque_nm", "payload_kg")
@@ -61,8 +60,10 @@ class Trajectory:
         return np.column_stack([self.time_s] + [self.columns[c][:, 0] for c in ARM_COLUMNS])
 
     def to_csv(self, path: Path | str) -> None:
-        """Write a one-arm trajectory as CSV with a header of ``COLUMNS`` (atomically)."""
-        buf = io.StringIO()
-        np.savetxt(buf, self.data, delimiter=",", header=",".join(COLUMNS), comments="",
-                   fmt="%.9g")
-        atomic_write_text(path, buf.getvalue())
+        """Write a one-arm trajectory as CSV with a header of ``COLUMNS`` (atomically, streamed
+        to the file in blocks of rows: a long run needs no second copy in memory)."""
+        data = self.data
+        with atomic_writer(path, text=True) as fh:
+            fh.write(",".join(COLUMNS) + "\n")
+            for start in range(0, len(data), 100_000):
+                np.savetxt(fh, data[start:start + 100_000], delimiter=",", fmt="%.9g")

@@ -1,22 +1,54 @@
-"""Shared command-line plumbing: one-line errors with exit code 2, no tracebacks for user
-mistakes, and checked argument types."""
+"""Shared command-line plumbing: one-line errors, exit codes, signals and results folders,
+the same for every script (``run_main``, ``output_dir``).
+
+Exit codes: 0 done; 1 a failure (a diverged simulation, a full disk, a file that could not be
+written completely, out of memory), with nothing partial left; 2 bad input (a flag, config
+value or file), nothing simulated or written; 130 Ctrl-C (SIGINT), 143 SIGTERM, finished files
+kept and no temporary file left. Always one line on stderr, never a traceback for any of
+these (a programming error keeps its traceback, so a bug stays visible).
+"""
 
 from __future__ import annotations
 
 import argparse
+import datetime as _dt
+import errno
+import fcntl
+import json
 import math
+import os
+import re
+import shutil
+import signal
 import sys
+import threading
+import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
-from armsim.errors import DivergenceError, UserError
+from armsim import io as _io
+from armsim.errors import DivergenceError, OutputError, UserError, cut, short
+
+MAX_MESSAGE = 2000  # characters of an error line; a long value inside is cut to its start
+MARKER = ".armsim-run.json"  # in every results folder: which script writes it, and its lock
+MUJOCO_GL_VALUES = ("", "egl", "osmesa", "glfw", "glx", "enable", "enabled", "on", "true",
+                    "1", "disable", "disabled", "off", "false", "0")
+
+
+def one_line(message: str) -> str:
+    """``message`` on one line, each run of over 200 non-blank characters (a huge value) cut,
+    and at most ``MAX_MESSAGE`` characters in all."""
+    text = " ".join(str(message).split())
+    text = re.sub(r"\S{201,}", lambda m: cut(m.group(0), 60), text)
+    return cut(text, MAX_MESSAGE)
 
 
 class ArgumentParser(argparse.ArgumentParser):
     """argparse, but a usage error is one line (``prog: error: ...``) and exit code 2."""
 
     def error(self, message: str):  # type: ignore[override]
-        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+        self.exit(2, f"{self.prog}: error: {one_line(message)} (see --help)\n")
 
 
 def number(low: float = -math.inf, high: float = math.inf, *, low_open: bool = False,
@@ -28,70 +60,402 @@ def number(low: float = -math.inf, high: float = math.inf, *, low_open: bool = F
             value = int(text) if integer else float(text)
         except ValueError:
             kind = "an integer" if integer else "a number"
-            raise argparse.ArgumentTypeError(f"{text!r} is not {kind}") from None
+            raise argparse.ArgumentTypeError(f"{short(text)} is not {kind}") from None
         if not math.isfinite(value):
-            raise argparse.ArgumentTypeError(f"{text!r} must be finite")
+            raise argparse.ArgumentTypeError(f"{short(text)} must be finite")
         if (value <= low if low_open else value < low) or value > high:
             lo = "(" if low_open else "["
-            raise argparse.ArgumentTypeError(f"{text} is outside {lo}{low:g}, {high:g}]")
+            raise argparse.ArgumentTypeError(f"{cut(text, 60)} is outside {lo}{low:g}, "
+                                             f"{high:g}]")
         return value
 
     parse.__name__ = "integer" if integer else "number"
     return parse
 
 
+def path_problem(path: Path | str) -> str | None:
+    """Why ``path`` can never name a file here (a NUL byte, a name or path too long), or
+    None."""
+    text = str(path)
+    if "\0" in text:
+        return "a path cannot hold a NUL byte"
+    try:
+        name_max = os.pathconf("/", "PC_NAME_MAX")
+        path_max = os.pathconf("/", "PC_PATH_MAX")
+    except (OSError, ValueError):
+        name_max, path_max = 255, 4096
+    if len(os.fsencode(text)) >= path_max:
+        return f"the path is {len(text)} characters long (the limit is {path_max - 1} bytes)"
+    long = [p for p in Path(text).parts if len(os.fsencode(p)) > name_max]
+    if long:
+        return (f"the name {cut(long[0], 40)} is {len(long[0])} characters long (the limit "
+                f"is {name_max} bytes)")
+    return None
+
+
+def path_arg(text: str) -> Path:
+    """An argparse type for a file or folder path (refuses what no file system takes)."""
+    problem = path_problem(text)
+    if problem:
+        raise argparse.ArgumentTypeError(f"{cut(text, 60)}: {problem}")
+    return Path(text)
+
+
 def writable_dir(path: Path) -> Path:
     """Create ``path`` (and parents) and check that a file can be written there."""
+    problem = path_problem(path)
+    if problem:
+        raise UserError(f"output folder {cut(path)}: {problem}")
     try:
         path.mkdir(parents=True, exist_ok=True)
-        probe = path / ".write-test"
-        probe.write_bytes(b"")
-        probe.unlink()
+        with _io.signals_deferred():
+            tmp, fd = _io.temp_path(path / "write-test")
+            os.close(fd)
+        tmp.unlink()
     except OSError as exc:
-        raise UserError(f"output folder {path} is not writable: {exc.strerror or exc}") from None
+        raise UserError(f"output folder {cut(path)} is not writable: {exc.strerror or exc}"
+                        ) from None
     return path
+
+
+# -- run_main: exit codes, signals, cleanup ------------------------------------------------
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM arrived (raised by the handlers ``run_main`` installs, so the same
+    cleanup runs for both: ``except KeyboardInterrupt`` catches it)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__()
+        self.signum = signum
+
+
+@dataclass
+class _Claim:
+    """A results folder this run writes: it holds the folder's lock while the run lasts."""
+
+    path: Path
+    created: bool  # the folder did not exist before this run
+    lock_fd: int | None
+    keep: bool  # a resumable folder: what was written stays after a failure
+
+
+class _State:
+    prog = "armsim"
+    signum: int | None = None
+    signal_time = 0.0
+    claims: list[_Claim] = []
+
+
+_state = _State()
+REPEAT_GRACE_S = 10.0  # a repeated signal within this of the first is ignored (cleaning up)
+
+
+def _on_signal(signum, frame) -> None:
+    if _state.signum is not None and time.monotonic() - _state.signal_time < REPEAT_GRACE_S:
+        return  # the first one is being handled: let its cleanup finish
+    _state.signum, _state.signal_time = signum, time.monotonic()
+    raise Interrupted(signum)
+
+
+def received_signal() -> int | None:
+    """The signal (SIGINT or SIGTERM) this run was stopped by, if any."""
+    return _state.signum
+
+
+class _QuietPipe:
+    """stdout that goes quiet when its reader has gone (``| head``): the run still finishes
+    and writes its files, and no BrokenPipeError ends it."""
+
+    def __init__(self, stream) -> None:
+        self._stream = stream
+
+    def _drop(self) -> None:
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            try:
+                os.dup2(devnull, self._stream.fileno())
+            finally:
+                os.close(devnull)
+        except (OSError, ValueError, AttributeError):
+            pass
+
+    def write(self, text):
+        try:
+            return self._stream.write(text)
+        except BrokenPipeError:
+            self._drop()
+            return len(text)
+
+    def flush(self) -> None:
+        try:
+            self._stream.flush()
+        except BrokenPipeError:
+            self._drop()
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
+def check_environment() -> None:
+    """Environment variables armsim reads, checked before any work (``MUJOCO_GL``)."""
+    gl = os.environ.get("MUJOCO_GL", "")
+    if gl.strip().lower() not in MUJOCO_GL_VALUES:
+        raise UserError(f"MUJOCO_GL={short(gl)} is not a rendering backend MuJoCo knows; use "
+                        f"egl (the default), osmesa or glfw, or leave it unset")
 
 
 def run_main(main: Callable[[list[str] | None], int], prog: str,
              argv: list[str] | None = None) -> None:
-    """Run ``main``; a UserError becomes one line on stderr and exit code 2, a
-    DivergenceError one line and exit code 1; Ctrl-C (SIGINT) one line and exit code 130."""
+    """Run ``main`` as a script: every outcome is one line on stderr and an exit code (see
+    the module docstring). A failure removes what the run wrote into its results folders
+    (a folder it created goes entirely; a resumable sweep keeps its finished points); a
+    signal keeps finished files. SIGTERM is handled as SIGINT is; SIGXFSZ (a file-size limit)
+    is ignored, so the write fails and is reported instead of killing the process."""
+    _state.prog, _state.signum, _state.claims = prog, None, []
+    handlers = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            handlers[sig] = signal.signal(sig, _on_signal)
+        if hasattr(signal, "SIGXFSZ"):
+            handlers[signal.SIGXFSZ] = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    stdout = sys.stdout
+    sys.stdout = _QuietPipe(stdout)
+    _io.track_writes(True)
+    failed = False
     try:
-        code = main(argv)
-    except UserError as exc:
-        print(f"{prog}: error: {exc}", file=sys.stderr)
-        code = 2
-    except DivergenceError as exc:
-        print(f"{prog}: error: {exc}", file=sys.stderr)
-        code = 1
+        try:
+            check_environment()
+            code = main(argv)
+        except KeyboardInterrupt:
+            raise
+        except BaseException:
+            if _state.signum is not None:  # an error caused by the signal: report the signal
+                raise Interrupted(_state.signum) from None
+            raise
     except KeyboardInterrupt as exc:  # a script may raise one with a message of its own
-        print(f"{prog}: {str(exc) or 'interrupted; finished results are kept'}", file=sys.stderr)
-        code = 130
+        signum = _state.signum or getattr(exc, "signum", None) or signal.SIGINT
+        default = ("terminated (SIGTERM)" if signum == signal.SIGTERM else "interrupted") + \
+            "; finished results are kept"
+        message = str(exc) if str(exc) else default
+        if signum == signal.SIGTERM and str(exc):
+            message = message.replace("interrupted", "terminated (SIGTERM)", 1)
+        _say(prog, message, error=False)
+        code = 128 + int(signum)
+    except UserError as exc:
+        failed, code = True, 2
+        _say(prog, str(exc))
+    except (DivergenceError, OutputError) as exc:
+        failed, code = True, 1
+        _say(prog, str(exc))
+    except MemoryError:
+        failed, code = True, 1
+        _say(prog, "out of memory; shorten the run (--duration) or use fewer arms or points")
+    except OSError as exc:  # a file that could not be read or written
+        failed, code = True, 1
+        where = f"{cut(exc.filename)}: " if getattr(exc, "filename", None) else ""
+        _say(prog, f"{where}{exc.strerror or exc}")
+    finally:
+        sys.stdout = stdout
+        try:
+            if failed:
+                _discard_partial()
+        finally:
+            _release_claims()
+            _io.track_writes(False)
+            for sig, old in handlers.items():
+                signal.signal(sig, old)
     sys.exit(code)
 
 
-def output_dir(path: Path | None, prefix: str, overwrite: bool = False) -> Path:
-    """The results folder: ``path`` (refused if it holds files, unless ``overwrite``), or a new
-    timestamped folder under ``runs/``."""
+def _say(prog: str, message: str, error: bool = True) -> None:
+    try:
+        print(f"{prog}: {'error: ' if error else ''}{one_line(message)}", file=sys.stderr)
+    except (BrokenPipeError, ValueError):
+        pass
+
+
+def _discard_partial() -> None:
+    """After a failure: remove the files this run wrote (none under a resumable folder), a
+    results folder it created, and its marker in a folder that is empty again."""
+    written = _io.written()
+    keep = [c.path.resolve() for c in _state.claims if c.keep]
+    for path in written:
+        try:
+            real = path.resolve()
+            if not any(real.is_relative_to(k) for k in keep):
+                path.unlink(missing_ok=True)
+        except OSError:
+            pass
+    for c in _state.claims:
+        if c.keep:
+            continue
+        try:
+            if c.created:
+                shutil.rmtree(c.path, ignore_errors=True)
+            elif [e.name for e in c.path.iterdir()] == [MARKER]:
+                (c.path / MARKER).unlink(missing_ok=True)
+        except OSError:
+            pass
+
+
+def _release_claims() -> None:
+    for c in _state.claims:
+        if c.lock_fd is not None:
+            try:
+                os.close(c.lock_fd)
+            except OSError:
+                pass
+    _state.claims = []
+
+
+# -- results folders --------------------------------------------------------------------------
+def output_dir(path: Path | None, prefix: str, overwrite: bool = False, *,
+               resume: Callable[[dict | None, Path], bool] | None = None) -> Path:
+    """The results folder of this run, locked for it until the run ends: ``path``, or a new
+    timestamped folder under ``runs/``.
+
+    Rules (checked in this order; call it only after every flag has been checked):
+
+    * a file, or a symbolic link with ``overwrite``, is refused;
+    * a folder another live run writes (its lock is held) is refused;
+    * a folder that holds files is refused, unless ``resume(marker, path)`` says it is this
+      script's own to continue (sweeps), or ``overwrite``: then, if an armsim run wrote it
+      (its marker, or an armsim manifest.json), everything in it is removed first; a folder
+      armsim did not write is never emptied.
+
+    The folder gets a marker file (``.armsim-run.json``: script, process, start time) that
+    names its writer and carries the lock.
+    """
     from armsim.experiments.results import new_run_dir
 
     if path is None:
         try:
-            return new_run_dir("runs", prefix=prefix)
+            path = new_run_dir("runs", prefix=prefix)
         except OSError as exc:
             raise UserError(f"cannot create a results folder under runs/: "
                             f"{exc.strerror or exc}; pass --out DIR") from None
+        return _claim(path, created=True, overwrite=False, resume=None)
     check_output_dir(path, overwrite)
-    return writable_dir(path)
+    created = not path.exists()
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"output folder {cut(path)} is not writable: {exc.strerror or exc}"
+                        ) from None
+    return _claim(path, created, overwrite, resume)
 
 
 def check_output_dir(path: Path, overwrite: bool = False) -> None:
-    """The rule of :func:`output_dir`, without creating anything."""
+    """The rules of :func:`output_dir` that need no lock, without creating anything."""
+    problem = path_problem(path)
+    if problem:
+        raise UserError(f"output folder {cut(path)}: {problem}")
+    if overwrite and path.is_symlink():
+        raise UserError(f"output folder {cut(path)} is a symbolic link; --overwrite never "
+                        f"empties a folder through a link: give the folder itself")
     if path.exists() and not path.is_dir():
-        raise UserError(f"output folder {path} is a file; choose another --out")
-    if path.is_dir() and any(path.iterdir()) and not overwrite:
-        raise UserError(f"output folder {path} already holds files; pass --overwrite to "
+        raise UserError(f"output folder {cut(path)} is a file; choose another --out")
+    if path.is_dir() and not overwrite and _entries(path) and not _is_locked(path):
+        raise UserError(f"output folder {cut(path)} already holds files; pass --overwrite to "
                         f"replace them, or choose another --out")
+
+
+def _entries(path: Path) -> list[Path]:
+    try:
+        return [e for e in path.iterdir() if e.name != MARKER]
+    except OSError as exc:
+        raise UserError(f"output folder {cut(path)} cannot be read: {exc.strerror or exc}"
+                        ) from None
+
+
+def read_marker(path: Path) -> dict | None:
+    """The marker of a results folder (which script wrote it), or None."""
+    try:
+        data = json.loads((path / MARKER).read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def _is_locked(path: Path) -> bool:
+    try:
+        fd = os.open(path / MARKER, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        return False
+    except OSError as exc:
+        return exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN)
+    finally:
+        os.close(fd)
+
+
+def is_armsim_folder(path: Path) -> bool:
+    """A results folder some armsim run wrote: its marker, or a manifest.json of ours."""
+    if (path / MARKER).is_file():
+        return True
+    try:
+        man = json.loads((path / "manifest.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(man, dict) and {"created_utc", "git_commit", "versions"} <= set(man)
+
+
+def _claim(path: Path, created: bool, overwrite: bool,
+           resume: Callable[[dict | None, Path], bool] | None) -> Path:
+    """Lock ``path`` for this run and apply the rules of :func:`output_dir`."""
+    fd, made_marker = None, False
+    marker_path = path / MARKER
+    try:
+        previous = read_marker(path)
+        with _io.signals_deferred():
+            try:
+                fd = os.open(marker_path, os.O_RDWR | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW,
+                             0o666)
+                made_marker = True
+            except FileExistsError:
+                fd = os.open(marker_path, os.O_RDWR | os.O_NOFOLLOW)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
+                who = (f" ({previous.get('script', '?')}, process {previous.get('pid', '?')}, "
+                       f"since {previous.get('started_utc', '?')})") if previous else ""
+                raise UserError(f"output folder {cut(path)} is being written by another "
+                                f"run{who}; wait for it to finish, or choose another --out"
+                                ) from None
+            # a file system without locks (some network mounts): go on without one
+        entries = _entries(path)
+        if entries and not (resume is not None and resume(previous, path)):
+            if not overwrite:
+                raise UserError(f"output folder {cut(path)} already holds files; pass "
+                                f"--overwrite to replace them, or choose another --out")
+            if not (previous or not made_marker or is_armsim_folder(path)):
+                raise UserError(f"output folder {cut(path)} holds files that no armsim run "
+                                f"wrote (no {MARKER} or manifest.json); --overwrite only "
+                                f"replaces an armsim results folder: empty it yourself or "
+                                f"choose another --out")
+            for e in entries:
+                if e.is_dir() and not e.is_symlink():
+                    shutil.rmtree(e)
+                else:
+                    e.unlink()
+        marker = {"script": _state.prog, "pid": os.getpid(),
+                  "started_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")}
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, (json.dumps(marker) + "\n").encode(), 0)
+    except BaseException as exc:
+        if fd is not None:
+            os.close(fd)
+        if created:
+            shutil.rmtree(path, ignore_errors=True)
+        elif made_marker:
+            marker_path.unlink(missing_ok=True)
+        if isinstance(exc, OSError):
+            raise UserError(f"output folder {cut(path)}: {exc.strerror or exc}") from None
+        raise
+    _state.claims.append(_Claim(path, created, fd, keep=resume is not None))
+    return path
 
 
 def fault_flag(kind: str) -> Callable[[str], object]:
@@ -194,7 +558,7 @@ def check_fault_flags(args: argparse.Namespace, duration_s: float, supply_v: flo
 
 def add_output_args(p: argparse.ArgumentParser, video: bool = True) -> None:
     g = p.add_argument_group("output")
-    g.add_argument("--out", type=Path, metavar="DIR",
+    g.add_argument("--out", type=path_arg, metavar="DIR",
                    help="results folder (default: a new timestamped folder under runs/)")
     g.add_argument("--overwrite", action="store_true",
                    help="allow --out to be a folder that already holds results")
@@ -224,5 +588,7 @@ def add_comparison_args(p: argparse.ArgumentParser) -> None:
                    metavar="NAME",
                    help="controllers to compare, in this order: registered names or entry "
                         "points 'module:Class' / 'file.py:Class' (default: pid ann)")
-    p.add_argument("--config", type=Path, help="JSON experiment config (see run_arm.py --help)")
-    p.add_argument("--checkpoint", type=Path, help="ANN checkpoint (default: the shipped one)")
+    p.add_argument("--config", type=path_arg,
+                   help="JSON experiment config (see run_arm.py --help)")
+    p.add_argument("--checkpoint", type=path_arg,
+                   help="ANN checkpoint (default: the shipped one)")

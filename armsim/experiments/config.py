@@ -13,7 +13,6 @@ checked when the config is made, so an ``ExperimentConfig`` is always valid; cha
 
 from __future__ import annotations
 
-import json
 import math
 import types
 import typing
@@ -21,28 +20,20 @@ from dataclasses import MISSING, dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from armsim.errors import UserError
+from armsim.errors import MAX_TEXT, UserError, cut, short  # noqa: F401 (the API)
 from armsim.faults import Fault, Faults, PayloadChange
+from armsim.io import MAX_JSON_BYTES
+from armsim.io import read_json as _read_json
 from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
 from armsim.reference_model import ReferenceModel
 from armsim.references import Reference, StepReference
 
-MAX_CONFIG_BYTES = 10_000_000
-MAX_TEXT = 60  # characters of a value quoted in an error message
+MAX_CONFIG_BYTES = MAX_JSON_BYTES
 
 
 class ConfigError(UserError):
     """A configuration value that is missing, of the wrong type or out of range; the message
     names the field."""
-
-
-def short(value, limit: int = MAX_TEXT) -> str:
-    """``repr(value)`` cut to ``limit`` characters (errors never echo a huge value)."""
-    try:
-        text = repr(value)
-    except Exception:  # noqa: BLE001 - a value whose repr fails: say what it is
-        text = f"<{type(value).__name__}>"
-    return text if len(text) <= limit else text[:limit] + f"... ({len(text)} characters)"
 
 
 @dataclass(frozen=True)
@@ -153,41 +144,13 @@ class ExperimentConfig:
         try:
             return cls.from_dict(data)
         except ConfigError as exc:
-            raise ConfigError(f"{path}: {exc}") from None
+            raise ConfigError(f"{cut(path)}: {exc}") from None
 
 
 def read_json(path: Path | str):
-    """A JSON file's value; every problem is one ConfigError naming the file."""
-    path = Path(path)
-    try:
-        if path.is_dir():
-            raise ConfigError(f"{path}: a folder, not a JSON config file")
-        if path.stat().st_size > MAX_CONFIG_BYTES:
-            raise ConfigError(f"{path}: larger than {MAX_CONFIG_BYTES // 10**6} MB; not a "
-                              f"config file")
-        text = path.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: config file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read: {getattr(exc, 'strerror', None) or exc}"
-                          ) from None
-
-    def no_duplicates(pairs):
-        keys = [k for k, _ in pairs]
-        dup = next((k for k in keys if keys.count(k) > 1), None)
-        if dup is not None:
-            raise ConfigError(f"{path}: the key {short(dup)} appears twice in one object")
-        return dict(pairs)
-
-    try:
-        return json.loads(text, object_pairs_hook=no_duplicates)
-    except json.JSONDecodeError as exc:
-        raise ConfigError(f"{path}: not valid JSON: {exc.msg} at line {exc.lineno} column "
-                          f"{exc.colno}") from None
-    except RecursionError:
-        raise ConfigError(f"{path}: nested too deeply to be a config") from None
-    except ValueError as exc:  # e.g. an integer of more than 4300 digits
-        raise ConfigError(f"{path}: {str(exc).splitlines()[0]}") from None
+    """A JSON config file's value; every problem is one ConfigError naming the file
+    (``armsim.io.read_json``: duplicate keys, huge or deeply nested files refused)."""
+    return _read_json(path, ConfigError, what="config file")
 
 
 # -- the one validator ------------------------------------------------------------------------

@@ -1,0 +1,79 @@
+"""Memory and disk estimates, checked before a run starts: a run too large for this machine is
+refused with one line that says how much it needs and has, instead of ending in a
+MemoryError, the kernel's out-of-memory killer or a full disk half-way through.
+
+The limits: a run may plan to use up to ``MEMORY_FRACTION`` of the memory available now
+(``MemAvailable`` in /proc/meminfo, and what an address-space limit, ``ulimit -v``, still
+allows), and its files must fit in the free space of the output folder's file system.
+"""
+
+from __future__ import annotations
+
+import os
+import resource
+import shutil
+from pathlib import Path
+
+from armsim.errors import OutputError, UserError, cut
+
+MEMORY_FRACTION = 0.5
+
+
+class ResourceError(UserError):
+    """A run that needs more memory than this machine has available (exit status 2: shorten
+    the run or use fewer arms)."""
+
+
+def gigabytes(nbytes: float) -> str:
+    return f"{nbytes / 1e9:.3g} GB"
+
+
+def available_memory_bytes() -> int | None:
+    """Memory this process may still take: MemAvailable, capped by RLIMIT_AS; None when
+    unknown."""
+    avail = None
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    avail = int(line.split()[1]) * 1024
+                    break
+    except (OSError, ValueError, IndexError):
+        pass
+    if avail is None:
+        try:
+            avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (OSError, ValueError, AttributeError):
+            avail = None
+    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    if soft != resource.RLIM_INFINITY:
+        try:
+            with open("/proc/self/statm") as fh:
+                used = int(fh.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+        except (OSError, ValueError, IndexError):
+            used = 0
+        room = max(0, soft - used)
+        avail = room if avail is None else min(avail, room)
+    return avail
+
+
+def check_memory(nbytes: float, what: str, hint: str = "shorten the run") -> None:
+    """Refuse (ResourceError) a plan of ``nbytes`` above ``MEMORY_FRACTION`` of the memory
+    available; ``what`` says what needs it."""
+    avail = available_memory_bytes()
+    if avail is not None and nbytes > MEMORY_FRACTION * avail:
+        raise ResourceError(f"{what} needs about {gigabytes(nbytes)} of memory, more than "
+                            f"{MEMORY_FRACTION:.0%} of the {gigabytes(avail)} available; "
+                            f"{hint}")
+
+
+def check_disk(folder: Path | str, nbytes: float, what: str) -> None:
+    """Refuse (OutputError, exit status 1) writing about ``nbytes`` into ``folder`` when its
+    file system has less free space."""
+    try:
+        free = shutil.disk_usage(folder).free
+    except OSError:
+        return
+    if nbytes > free:
+        raise OutputError(f"{what} needs about {gigabytes(nbytes)} in {cut(folder)}, but only "
+                          f"{gigabytes(free)} is free; nothing was written")
