@@ -15,7 +15,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from armsim.errors import UserError
+from armsim.errors import UserError, cut
+from armsim.io import input_file
 from armsim.params import ArmParams, MotorParams
 
 MODEL_DIR = Path(__file__).resolve().parent.parent / "arm_models"
@@ -32,13 +33,12 @@ class ModelError(UserError):
 
 def load_spec(xml_path: Path | str = DEFAULT_XML) -> mujoco.MjSpec:
     """Parse the MJCF and check that it has every named element armsim needs."""
-    xml_path = Path(xml_path)
-    if not xml_path.is_file():
-        raise ModelError(f"{xml_path}: MJCF file not found")
+    xml_path = input_file(xml_path, "MJCF file", ModelError)
     try:
         spec = mujoco.MjSpec.from_file(str(xml_path))
     except Exception as exc:  # mujoco raises ValueError with a multi-line text
-        raise ModelError(f"{xml_path}: does not parse: {str(exc).splitlines()[0]}") from None
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise ModelError(f"{cut(xml_path)}: does not parse: {cut(first, 200)}") from None
     named = {"joint": (spec.joint, JOINT), "body": (spec.body, LINK),
              "payload body": (spec.body, PAYLOAD), "actuator": (spec.actuator, ACTUATOR),
              "ghost body": (spec.body, GHOST), "payload geom": (spec.geom, PAYLOAD_GEOM),
@@ -46,7 +46,7 @@ def load_spec(xml_path: Path | str = DEFAULT_XML) -> mujoco.MjSpec:
              "camera": (spec.camera, CAMERA)}
     for what, (find, name) in named.items():
         if find(name) is None:
-            raise ModelError(f"{xml_path}: lacks the {what} named '{name}'")
+            raise ModelError(f"{cut(xml_path)}: lacks the {what} named '{name}'")
     return spec
 
 
@@ -84,7 +84,83 @@ def _compile(spec: mujoco.MjSpec, xml_path: Path | str) -> mujoco.MjModel:
     try:
         return spec.compile()
     except ValueError as exc:  # e.g. an element with impossible attributes
-        raise ModelError(f"{xml_path}: does not compile: {str(exc).splitlines()[0]}") from None
+        first = (str(exc).strip().splitlines() or ["ValueError"])[0]
+        raise ModelError(f"{cut(xml_path)}: does not compile: {cut(first, 200)}") from None
+
+
+def check_model(model: mujoco.MjModel, xml_path: Path | str = DEFAULT_XML) -> None:
+    """The named elements must be what the plant assumes, or a run would silently simulate
+    other physics: the joint a hinge of the link, the only joint of the link; the payload a
+    body fixed to the link; the ghost a mocap body; the actuator a plain motor (gain 1, no
+    dynamics, bias or limits) on the joint with gear 1 (armsim's motor model computes the
+    joint torque itself, the gearbox included: ``MotorParams.gear_ratio``), and the only
+    actuator on that joint.
+
+    Raises:
+        ModelError: naming the file, the element and what is required.
+    """
+    def fail(msg: str) -> ModelError:
+        return ModelError(f"{cut(xml_path)}: {msg}")
+
+    obj = mujoco.mjtObj
+
+    def idx(kind, name: str) -> int:
+        return mujoco.mj_name2id(model, kind, name)
+
+    joint, link = idx(obj.mjOBJ_JOINT, JOINT), idx(obj.mjOBJ_BODY, LINK)
+    payload, ghost = idx(obj.mjOBJ_BODY, PAYLOAD), idx(obj.mjOBJ_BODY, GHOST)
+    act = idx(obj.mjOBJ_ACTUATOR, ACTUATOR)
+    jtype = mujoco.mjtJoint(int(model.jnt_type[joint])).name.removeprefix("mjJNT_").lower()
+    if jtype != "hinge":
+        raise fail(f"the joint '{JOINT}' must be a hinge, not a {jtype} joint")
+    if model.jnt_bodyid[joint] != link:
+        raise fail(f"the joint '{JOINT}' must belong to the body '{LINK}'")
+    if model.body_jntnum[link] != 1:
+        raise fail(f"the body '{LINK}' must have one joint, '{JOINT}'; it has "
+                   f"{int(model.body_jntnum[link])}")
+    if model.body_parentid[payload] != link or model.body_jntnum[payload] != 0:
+        raise fail(f"the body '{PAYLOAD}' must be a child of '{LINK}' without a joint of its "
+                   f"own (the payload hangs on the link)")
+    if model.body_mocapid[ghost] < 0:
+        raise fail(f"the body '{GHOST}' must be a mocap body (mocap=\"true\"): it shows the "
+                   f"reference and must not take part in the physics")
+    if model.actuator_trntype[act] != mujoco.mjtTrn.mjTRN_JOINT or \
+            model.actuator_trnid[act, 0] != joint:
+        raise fail(f"the actuator '{ACTUATOR}' must drive the joint '{JOINT}'")
+    gear = model.actuator_gear[act]
+    if gear[0] != 1.0 or np.any(gear[1:] != 0.0):
+        raise fail(f"the actuator '{ACTUATOR}' must have gear=\"1\" (the motor model gives "
+                   f"the joint torque, gearbox included: motor.gear_ratio), got gear "
+                   f"{gear[0]:g}")
+    plain = (model.actuator_dyntype[act] == mujoco.mjtDyn.mjDYN_NONE
+             and model.actuator_gaintype[act] == mujoco.mjtGain.mjGAIN_FIXED
+             and model.actuator_gainprm[act, 0] == 1.0
+             and model.actuator_biastype[act] == mujoco.mjtBias.mjBIAS_NONE)
+    if not plain:
+        raise fail(f"the actuator '{ACTUATOR}' must be a plain <motor> (torque = control; "
+                   f"no gain, bias or dynamics of its own)")
+    if model.actuator_ctrllimited[act] or model.actuator_forcelimited[act]:
+        raise fail(f"the actuator '{ACTUATOR}' must not limit its control or force "
+                   f"(ctrlrange, forcerange): the drive's current limit is motor."
+                   f"current_limit_a")
+    for k in range(model.nu):
+        if k != act and model.actuator_trntype[k] == mujoco.mjtTrn.mjTRN_JOINT and \
+                model.actuator_trnid[k, 0] == joint:
+            other = mujoco.mj_id2name(model, obj.mjOBJ_ACTUATOR, k) or f"#{k}"
+            raise fail(f"only the actuator '{ACTUATOR}' may drive the joint '{JOINT}'; "
+                       f"'{cut(other, 40)}' drives it too")
+
+
+def check_offscreen(model: mujoco.MjModel, width: int, height: int,
+                    xml_path: Path | str = DEFAULT_XML, flags: str = "--width/--height"
+                    ) -> None:
+    """A video of ``width`` x ``height`` must fit the model's offscreen framebuffer
+    (``<visual><global offwidth=... offheight=...>``); checked before a run, not after."""
+    ow, oh = int(model.vis.global_.offwidth), int(model.vis.global_.offheight)
+    if width > ow or height > oh:
+        raise ModelError(f"{cut(xml_path)}: a video of {width}x{height} does not fit its "
+                         f"offscreen framebuffer of {ow}x{oh}; lower {flags} or raise "
+                         f"<visual><global offwidth/offheight> in the MJCF")
 
 
 def build_model(arms: Sequence[ArmParams], motors: Sequence[MotorParams], physics_dt_s: float,
@@ -101,7 +177,10 @@ def build_model(arms: Sequence[ArmParams], motors: Sequence[MotorParams], physic
     spec = load_spec(xml_path)
     apply_params(spec, arms[0], motors[0], physics_dt_s)
     if len(arms) == 1:
-        return _compile(spec, xml_path)
+        model = _compile(spec, xml_path)
+        check_model(model, xml_path)
+        return model
+    check_model(_compile(spec.copy(), xml_path), xml_path)  # arm 0; the others are copies
     template = spec.copy()
 
     def physics_only(arm: ArmParams, motor: MotorParams) -> mujoco.MjSpec:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, fields
 
-from armsim.errors import UserError
+from armsim.errors import UserError, short
 
 GRAVITY_M_S2 = 9.81  # matches <option gravity="0 0 -9.81"> in arm_models/scene.xml
 
@@ -20,12 +20,16 @@ class ParamError(UserError):
 
 def _check(name: str, value: float, *, low: float = 0.0, low_open: bool = True,
            high: float = math.inf) -> None:
-    if not isinstance(value, int | float) or isinstance(value, bool) or not math.isfinite(value):
-        raise ParamError(f"{name} must be a finite number, got {value!r}")
+    try:
+        finite = math.isfinite(value)
+    except (TypeError, OverflowError):  # not a number, or an int too large for a float
+        finite = False
+    if not isinstance(value, int | float) or isinstance(value, bool) or not finite:
+        raise ParamError(f"{name} must be a finite number, got {short(value)}")
     bad_low = value <= low if low_open else value < low
     if bad_low or value > high:
         lo = "(" if low_open else "["
-        raise ParamError(f"{name} must be in {lo}{low}, {high}], got {value!r}")
+        raise ParamError(f"{name} must be in {lo}{low}, {high}], got {short(value)}")
 
 
 class _Params:
@@ -149,6 +153,9 @@ class ArmParams(_Params):
                                + m * self.link_length_m)
 
 
+MAX_COUNTS_PER_REV = 10**12  # far beyond any encoder; a larger int overflows a float
+
+
 @dataclass(frozen=True)
 class SensorParams(_Params):
     """Joint angle measurement: an incremental encoder on the motor shaft, optional noise.
@@ -161,8 +168,10 @@ class SensorParams(_Params):
     noise_std_rad: float = 0.0
 
     def __post_init__(self) -> None:
-        if not isinstance(self.counts_per_rev, int) or self.counts_per_rev < 0:
-            raise ParamError(f"counts_per_rev must be an integer >= 0, got {self.counts_per_rev!r}")
+        c = self.counts_per_rev
+        if not isinstance(c, int) or isinstance(c, bool) or not 0 <= c <= MAX_COUNTS_PER_REV:
+            raise ParamError(f"counts_per_rev must be an integer in [0, 1e12], got "
+                             f"{short(c)}")
         _check("noise_std_rad", self.noise_std_rad, low_open=False, high=1.0)
 
     @property

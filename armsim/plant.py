@@ -50,12 +50,20 @@ from armsim.model import (
 from armsim.motor import DCMotor
 from armsim.ops import ops_for
 from armsim.params import ArmParams, MotorParams, ParamError, SensorParams, SimConfig
+from armsim.resources import check_memory
 from armsim.sensor import Encoder
 from armsim.trajectory import ARM_COLUMNS, Trajectory
 
 RECORDED = ("angle_rad", "velocity_rad_s", "voltage_v", "current_a", "torque_nm")
 
 MAX_PAYLOAD_KG = 100.0
+MAX_TORQUE_NM = mujoco.mjMAXVAL  # 1e10: MuJoCo zeroes a larger control (a "huge value" warning)
+# Memory of a recorded episode, per physics step: one arm keeps its record as Python floats
+# (5 x 32 bytes) and its reference rows (32), then the trajectory's 8 columns and the
+# metrics' working arrays (about 20 x 8); N arms keep numpy rows (5 x 8 + 8 per arm) and
+# the same columns and working arrays per arm.
+BYTES_PER_STEP_ONE_ARM = 5 * 32 + 32 + 20 * 8 + 8 * 8
+BYTES_PER_ARM_STEP = 5 * 8 + 8 + 20 * 8 + 8 * 8
 
 
 class Controller(Protocol):
@@ -157,12 +165,38 @@ class Plant:
         self.motor = DCMotor(self.motors if n > 1 else self.motors[0],
                              self.config.physics_dt_s, n)
         self.encoder = Encoder(sensor or SensorParams(), n)
+        for k, mp in enumerate(self.motors):  # MuJoCo zeroes a control above mjMAXVAL
+            peak = mp.joint_torque_per_amp_nm_per_a * mp.current_limit_a
+            if not peak < MAX_TORQUE_NM:
+                raise ParamError(f"the motor's peak joint torque (gear_ratio * gear_efficiency "
+                                 f"* torque_constant_nm_per_a * current_limit_a = {peak:.3g} "
+                                 f"N*m{self._arm_label(k)}) must be below {MAX_TORQUE_NM:g} "
+                                 f"N*m, the largest control MuJoCo accepts")
         # A physical bound on the joint speed: ten times the no-load speed.
         self.max_speed_rad_s = self._per_arm_value(
             [10.0 * p.no_load_speed_rad_s for p in self.motors])
         self._episode: Iterator | None = None
         self._record: list | np.ndarray | None = None
         self.set_payload(self._per_arm_value([a.payload_kg for a in self.arms]))
+
+    def _arm_label(self, k: int) -> str:
+        return "" if self.n_arms == 1 else f", arm {k}"
+
+    def record_bytes(self, n_steps: int | None = None) -> int:
+        """Memory an episode of ``n_steps`` (default: the config's) needs for its record, the
+        trajectory made from it and the metrics computed on it (bytes, an estimate)."""
+        n_steps = self.config.n_steps if n_steps is None else n_steps
+        per_step = BYTES_PER_STEP_ONE_ARM if self.n_arms == 1 else \
+            BYTES_PER_ARM_STEP * self.n_arms
+        return int(n_steps * per_step)
+
+    def check_memory(self, n_steps: int | None = None) -> None:
+        """Refuse (``ResourceError``, a UserError) an episode whose record would take more
+        than half the memory available now (``armsim.resources``)."""
+        n_steps = self.config.n_steps if n_steps is None else n_steps
+        check_memory(self.record_bytes(n_steps),
+                     f"a run of {n_steps:,} physics steps x {self.n_arms} arm(s)",
+                     "shorten the run (duration_s, --duration) or use fewer arms")
 
     def _per_arm_value(self, values: Sequence[float]):
         return float(values[0]) if self.n_arms == 1 else np.array(values, dtype=float)
@@ -278,6 +312,8 @@ class Plant:
         mujoco.mj_forward(self.model, d)
         self.motor.reset()
         self.n_steps = n_steps
+        if record:
+            self.check_memory(n_steps)
         self._record = ([] if n == 1 else np.empty((len(RECORDED), n_steps, n))) \
             if record else None
         self._n_recorded = 0
@@ -348,6 +384,9 @@ class Plant:
         motor_step, mj_step = motor.advance, mujoco.mj_step  # volts checked at each sample
         # NaN or inf in the state: mj_step resets the data (time goes back), caught below
         wmax, half_dt = self.max_speed_rad_s, 0.5 * dt
+        # MuJoCo zeroes a huge or NaN control and goes on, with only a warning: a failure here
+        warnings = d.warning.number  # a live view of the warning counters
+        bad_ctrl = int(mujoco.mjtWarning.mjWARN_BADCTRL)
         rec = self._record
         record = None if rec is None else (rec.extend if n == 1 else self._row_writer(rec))
         schedule = list(schedule)
@@ -359,7 +398,8 @@ class Plant:
                 self._apply_event(schedule)
                 next_event = schedule[0][0] if schedule else n_steps + 1
             th, w = state(qpos[qa]), state(qvel[da])
-            if not (d.time > k * dt - half_dt and all_true(abs(w) < wmax)):
+            if not (d.time > k * dt - half_dt and all_true(abs(w) < wmax)) or \
+                    warnings[bad_ctrl]:
                 self._diverged(k, th, w)
             y = read_encoder(j, th)
             v_cmd = yield y
@@ -415,6 +455,13 @@ class Plant:
 
     def _diverged(self, k: int, th, w):
         dt = self.config.physics_dt_s
+        bad_ctrl = int(mujoco.mjtWarning.mjWARN_BADCTRL)
+        if self.data.warning.number[bad_ctrl]:
+            act = int(self.data.warning.lastinfo[bad_ctrl])
+            name = mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_ACTUATOR, act) or act
+            raise DivergenceError(
+                f"simulation diverged by t = {k * dt:.4f} s: MuJoCo found a NaN, infinite or "
+                f"huge (> {MAX_TORQUE_NM:g}) control of actuator {name!r} and zeroed it")
         if self.data.time < k * dt - 0.5 * dt:  # mj_step found NaN/inf/huge values and reset
             raise DivergenceError(
                 f"simulation diverged at t = {(k - 1) * dt:.4f} s: MuJoCo found NaN, inf or "

@@ -15,8 +15,11 @@ from typing import ClassVar
 
 import numpy as np
 
-from armsim.errors import UserError
+from armsim.errors import UserError, cut
+from armsim.io import input_file
 from armsim.params import ParamError, _check
+
+MAX_CSV_BYTES = 200_000_000  # a reference of 1e7 rows is about 200 MB
 
 
 class ReferenceFileError(UserError):
@@ -120,22 +123,23 @@ class CsvReference:
     @staticmethod
     def _read(path: Path) -> tuple[np.ndarray, np.ndarray]:
         def fail(msg: str) -> ReferenceFileError:
-            return ReferenceFileError(f"{path}: {msg}")
+            return ReferenceFileError(f"{cut(path)}: {msg}")
 
-        if not path.is_file():
-            raise fail("reference file not found")
-        try:
-            with path.open(newline="") as fh:
+        input_file(path, "reference file", ReferenceFileError, MAX_CSV_BYTES)
+        try:  # utf-8-sig: a byte-order mark (spreadsheets write one) is not part of the header
+            with path.open(newline="", encoding="utf-8-sig") as fh:
                 rows = list(csv.reader(fh))
         except (OSError, UnicodeDecodeError) as exc:
-            raise fail(f"cannot read: {exc}") from None
+            raise fail(f"cannot read: {getattr(exc, 'strerror', None) or exc}") from None
+        except csv.Error as exc:  # e.g. a field longer than the csv module's limit
+            raise fail(f"not a CSV table: {cut(exc, 100)}") from None
         if not rows:
             raise fail("empty file; expected a header 'time_s,reference_rad'")
         header = [h.strip() for h in rows[0]]
         for col in ("time_s", "reference_rad"):
             if col not in header:
                 raise fail(f"missing column '{col}'; the header must name time_s and "
-                           f"reference_rad (found: {','.join(header)})")
+                           f"reference_rad (found: {cut(','.join(header), 100)})")
         it, ir = header.index("time_s"), header.index("reference_rad")
         t, r = [], []
         for line_no, row in enumerate(rows[1:], start=2):
@@ -144,9 +148,9 @@ class CsvReference:
             try:
                 tv, rv = float(row[it]), float(row[ir])
             except (ValueError, IndexError):
-                raise fail(f"line {line_no}: not a number: {','.join(row)}") from None
+                raise fail(f"line {line_no}: not a number: {cut(','.join(row), 100)}") from None
             if not (math.isfinite(tv) and math.isfinite(rv)):
-                raise fail(f"line {line_no}: NaN or infinite value: {','.join(row)}")
+                raise fail(f"line {line_no}: NaN or infinite value: {cut(','.join(row), 100)}")
             if abs(rv) > math.pi:
                 raise fail(f"line {line_no}: reference {rv} rad is outside [-pi, pi]")
             t.append(tv)

@@ -79,7 +79,7 @@ def write_mp4(frames, path: Path | str, fps: float = 30.0) -> int:
         finished = False
         shape = None
         try:
-            for frame in frames:
+            for frame in _rendered(frames, path):
                 shape = np.shape(frame)
                 try:
                     writer.append_data(frame)
@@ -108,6 +108,19 @@ def write_mp4(frames, path: Path | str, fps: float = 30.0) -> int:
         if tmp is not None:
             tmp.unlink(missing_ok=True)
     return n
+
+
+def _rendered(frames, path: Path):
+    """The frames; a MuJoCo rendering failure (no OpenGL context) becomes an OutputError."""
+    it = iter(frames)
+    while True:
+        try:
+            frame = next(it)
+        except StopIteration:
+            return
+        except mujoco.FatalError as exc:
+            raise _mp4_failed(path, "rendering failed (check MUJOCO_GL)", exc) from None
+        yield frame
 
 
 def _mp4_failed(path: Path, what: str, exc: BaseException | None = None) -> OutputError:

@@ -317,10 +317,11 @@ def output_dir(path: Path | None, prefix: str, overwrite: bool = False, *,
 
     * a file, or a symbolic link with ``overwrite``, is refused;
     * a folder another live run writes (its lock is held) is refused;
-    * a folder that holds files is refused, unless ``resume(marker, path)`` says it is this
-      script's own to continue (sweeps), or ``overwrite``: then, if an armsim run wrote it
-      (its marker, or an armsim manifest.json), everything in it is removed first; a folder
-      armsim did not write is never emptied.
+    * a folder that holds files is refused, unless ``overwrite``: then, if an armsim run wrote
+      it (its marker, or an armsim manifest.json), everything in it is removed first (a
+      folder armsim did not write is never emptied); or unless ``resume(marker, path)`` says
+      it is this script's own to continue (a sweep; it may raise a UserError of its own).
+      A resumable folder keeps what was written when the run fails.
 
     The folder gets a marker file (``.armsim-run.json``: script, process, start time) that
     names its writer and carries the lock.
@@ -334,7 +335,7 @@ def output_dir(path: Path | None, prefix: str, overwrite: bool = False, *,
             raise UserError(f"cannot create a results folder under runs/: "
                             f"{exc.strerror or exc}; pass --out DIR") from None
         return _claim(path, created=True, overwrite=False, resume=None)
-    check_output_dir(path, overwrite)
+    check_output_dir(path, overwrite, full_ok=resume is not None)
     created = not path.exists()
     try:
         path.mkdir(parents=True, exist_ok=True)
@@ -344,8 +345,27 @@ def output_dir(path: Path | None, prefix: str, overwrite: bool = False, *,
     return _claim(path, created, overwrite, resume)
 
 
-def check_output_dir(path: Path, overwrite: bool = False) -> None:
-    """The rules of :func:`output_dir` that need no lock, without creating anything."""
+def own_folder(legacy: str) -> Callable[[dict | None, Path], bool]:
+    """A ``resume`` rule for :func:`output_dir`: a folder this script wrote is continued; one
+    holding another script's results is refused (``legacy``: a file only this script writes,
+    for a folder from before the marker)."""
+
+    def resume(marker: dict | None, path: Path) -> bool:
+        if marker and marker.get("script") == _state.prog:
+            return True
+        if marker is None and (path / legacy).is_file():
+            return True
+        what = (f"the results of {cut(marker.get('script', 'another script'), 60)}"
+                if marker else "files that are not this script's")
+        raise UserError(f"output folder {cut(path)} holds {what}; choose another --out (or "
+                        f"pass --overwrite to replace them)")
+
+    return resume
+
+
+def check_output_dir(path: Path, overwrite: bool = False, full_ok: bool = False) -> None:
+    """The rules of :func:`output_dir` that need no lock, without creating anything
+    (``full_ok``: a folder holding files is left to the resume rule)."""
     problem = path_problem(path)
     if problem:
         raise UserError(f"output folder {cut(path)}: {problem}")
@@ -354,7 +374,7 @@ def check_output_dir(path: Path, overwrite: bool = False) -> None:
                         f"empties a folder through a link: give the folder itself")
     if path.exists() and not path.is_dir():
         raise UserError(f"output folder {cut(path)} is a file; choose another --out")
-    if path.is_dir() and not overwrite and _entries(path) and not _is_locked(path):
+    if path.is_dir() and not (overwrite or full_ok) and _entries(path) and not _is_locked(path):
         raise UserError(f"output folder {cut(path)} already holds files; pass --overwrite to "
                         f"replace them, or choose another --out")
 
@@ -426,10 +446,10 @@ def _claim(path: Path, created: bool, overwrite: bool,
                                 ) from None
             # a file system without locks (some network mounts): go on without one
         entries = _entries(path)
-        if entries and not (resume is not None and resume(previous, path)):
-            if not overwrite:
-                raise UserError(f"output folder {cut(path)} already holds files; pass "
-                                f"--overwrite to replace them, or choose another --out")
+        if entries and not overwrite and not (resume is not None and resume(previous, path)):
+            raise UserError(f"output folder {cut(path)} already holds files; pass "
+                            f"--overwrite to replace them, or choose another --out")
+        if entries and overwrite:
             if not (previous or not made_marker or is_armsim_folder(path)):
                 raise UserError(f"output folder {cut(path)} holds files that no armsim run "
                                 f"wrote (no {MARKER} or manifest.json); --overwrite only "

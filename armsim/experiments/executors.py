@@ -8,20 +8,86 @@ small record. Records stream back as points finish, in completion order.
 from __future__ import annotations
 
 import os
+import signal
+import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 
 
-def _init_worker() -> None:
+def _init_worker(parent_pid: int | None = None) -> None:
     # tiny networks train fastest on one thread; one process per core
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    if parent_pid is not None:  # a pool worker: it must never outlive its parent
+        _die_with_parent(parent_pid)
+        # The parent decides what a Ctrl-C means (it stops its workers with SIGTERM); a
+        # SIGTERM unwinds the point (its temporary files are removed), then the worker exits.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, _stop_worker)
     try:
         import torch
 
         torch.set_num_threads(1)
     except ImportError:
         pass
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """Ask Linux to send this process SIGTERM when its parent dies (PR_SET_PDEATHSIG), even
+    when the parent is killed with SIGKILL; elsewhere the parent's own cleanup remains."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM, 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent_pid:  # the parent died before the request took effect
+        os._exit(128 + signal.SIGTERM)
+
+
+class _WorkerStopped(BaseException):
+    """SIGTERM in a pool worker: unwinds the point it runs (finally blocks, temp files)."""
+
+
+_in_point = False
+
+
+def _stop_worker(signum, frame) -> None:
+    if _in_point:
+        raise _WorkerStopped()
+    os._exit(128 + signum)  # idle: nothing to clean up
+
+
+def _run_point(fn: Callable[[dict], dict], spec: dict) -> dict:
+    """``fn(spec)`` in a pool worker; a SIGTERM ends the worker once the point has unwound."""
+    global _in_point
+    _in_point = True
+    try:
+        return fn(spec)
+    except _WorkerStopped:
+        os._exit(128 + signal.SIGTERM)
+    finally:
+        _in_point = False
+
+
+def _stop_pool(pool: ProcessPoolExecutor, futures, grace_s: float = 10.0) -> None:
+    """Stop a pool now: cancel what has not started, SIGTERM every worker (each removes its
+    temporary files and exits), wait for them (SIGKILL after ``grace_s``), so that no worker
+    outlives this call and no point writes anything afterwards."""
+    for fut in futures:
+        fut.cancel()
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
+    deadline = time.monotonic() + grace_s
+    for p in procs:
+        p.join(max(0.0, deadline - time.monotonic()))
+        if p.is_alive():
+            p.kill()
+            p.join(5.0)
+    pool.shutdown(wait=False, cancel_futures=True)
 
 
 class PointFailed(RuntimeError):
@@ -58,9 +124,12 @@ class LocalExecutor:
 
     def _pool_round(self, fn, queue, retries):
         retry = []
-        pool = ProcessPoolExecutor(self.jobs, initializer=_init_worker)
-        futures: dict[Future, tuple[dict, int]] = {pool.submit(fn, s): (s, t) for s, t in queue}
+        pool = ProcessPoolExecutor(self.jobs, initializer=_init_worker,
+                                   initargs=(os.getpid(),))
+        futures: dict[Future, tuple[dict, int]] = {}
         try:
+            for s, t in queue:
+                futures[pool.submit(_run_point, fn, s)] = (s, t)
             while futures:
                 done, _ = wait(futures, return_when=FIRST_COMPLETED)
                 for fut in done:
@@ -78,11 +147,9 @@ class LocalExecutor:
                     elif broken:
                         retry.append((spec, tries + 1))
                     else:
-                        futures[pool.submit(fn, spec)] = (spec, tries + 1)
-        except BaseException:
-            for fut in futures:
-                fut.cancel()
-            pool.shutdown(wait=False, cancel_futures=True)
+                        futures[pool.submit(_run_point, fn, spec)] = (spec, tries + 1)
+        except BaseException:  # Ctrl-C, SIGTERM, or the caller stopped the generator
+            _stop_pool(pool, futures)
             raise
         pool.shutdown(wait=True)
         return retry

@@ -68,7 +68,29 @@ def prepare(cfg: ExperimentConfig) -> Prepared:
         UserError: a bad MJCF, checkpoint or controller option (one line naming it).
     """
     plant = Plant(cfg.arm, cfg.motor, cfg.sensor, cfg.sim, model_path(cfg))
+    plant.check_memory()  # a run too long for this machine is refused now, not half-way
     return Prepared(cfg, plant, make_controller(cfg))
+
+
+def check_video(prepared: Prepared, width: int, height: int, panels: int = 1) -> None:
+    """The video (``panels`` side by side, each ``width // panels`` wide) fits the model's
+    offscreen framebuffer: checked before a run rather than after its other files."""
+    from armsim.model import check_offscreen
+
+    check_offscreen(prepared.plant.model, max(16, width // panels), height,
+                    model_path(prepared.config))
+
+
+CSV_BYTES_PER_STEP = 140  # 8 columns of up to 16 characters and a comma
+PNG_BYTES = 300_000
+
+
+def output_bytes(cfg: ExperimentConfig, video: bool, fps: float, width: int, height: int
+                 ) -> int:
+    """An upper estimate of the bytes :func:`write_results` writes for ``cfg``."""
+    frames = cfg.sim.duration_s * fps if video else 0
+    return int(cfg.sim.n_steps * CSV_BYTES_PER_STEP + PNG_BYTES + frames * width * height
+               * 0.05)
 
 
 def measure(cfg: ExperimentConfig, controller, traj: Trajectory) -> tuple[np.ndarray, dict]:

@@ -14,6 +14,7 @@ a point finished, so a rerun skips it and an interrupted run loses nothing finis
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import time
@@ -22,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from armsim.errors import UserError
+from armsim.errors import UserError, cut
 from armsim.experiments import registry
 from armsim.experiments.results import provenance
 from armsim.io import atomic_savefig, atomic_write_json
@@ -168,30 +169,56 @@ def _tuples(d: dict) -> dict:
 
 # -- the driver ---------------------------------------------------------------------------
 def check_or_write_config(out: Path, cfg: SweepConfig) -> bool:
-    """True when ``out`` already holds this sweep (resume); raises if it holds another."""
+    """True when ``out`` already holds this sweep (resume); raises if it holds another, or a
+    sweep_config.json that is damaged."""
+    from armsim.io import read_json
+
     path = out / "sweep_config.json"
     want = json.loads(json.dumps(cfg.to_dict()))
-    if path.is_file():
-        have = json.loads(path.read_text())
+    if path.exists():
+        have = read_json(path, what="sweep configuration")
+        if not isinstance(have, dict):
+            raise UserError(f"{path}: not a sweep configuration (a JSON object); use "
+                            f"--overwrite to start the sweep afresh, or another --out")
         if have != want:
             diff = sorted(k for k in set(have) | set(want) if have.get(k) != want.get(k))
-            raise UserError(f"{out} holds a sweep with other settings ({', '.join(diff)}); "
-                            f"use another --out, or --overwrite to start it afresh")
+            raise UserError(f"{out} holds a sweep with other settings "
+                            f"({', '.join(cut(k, 40) for k in diff[:10])}); use another --out, "
+                            f"or --overwrite to start it afresh")
         return True
     atomic_write_json(path, want)
     return False
 
 
+def finished(path: Path, keys: tuple[str, ...] = ()) -> dict | None:
+    """The record a finished point (or plant) wrote at ``path``, or None when there is none
+    or it is damaged (then the point runs again and replaces it)."""
+    try:
+        rec = json.loads(path.read_text())
+    except (OSError, ValueError, RecursionError):
+        return None
+    if not isinstance(rec, dict) or any(k not in rec for k in keys):
+        return None
+    return rec
+
+
+RESULT_KEYS = ("hidden", "seed", "epochs", "plant_model_mse", "mujoco_reference_model_mse",
+               "best_epoch", "train_seconds")
+PLANT_KEYS = ("seed", "plant", "report", "dataset")
+
+
 def run_sweep(cfg: SweepConfig, out: Path, executor, progress: bool = True, log=print) -> dict:
-    """Run (or resume) the sweep into ``out``; returns the summary also written there."""
+    """Run (or resume) the sweep into ``out``; returns the summary also written there.
+    Finished points are skipped; a point or plant whose record is damaged runs again."""
     out.mkdir(parents=True, exist_ok=True)
     resumed = check_or_write_config(out, cfg)
     sweep = json.loads(json.dumps(cfg.to_dict()))
     t0 = time.perf_counter()
     todo_plants = [{"sweep": sweep, "out": str(out), "seed": s} for s in cfg.seeds
-                   if not (plant_dir(out, s) / "plant.json").is_file()]
+                   if finished(plant_dir(out, s) / "plant.json", PLANT_KEYS) is None]
     points = [(h, s) for s in cfg.seeds for h in cfg.hidden_sizes]
-    done = {(h, s) for h, s in points if (point_dir(out, h, s) / "result.json").is_file()}
+    done = {(h, s) for h, s in points
+            if finished(point_dir(out, h, s) / "result.json", RESULT_KEYS) is not None}
     todo = [{"sweep": sweep, "out": str(out), "hidden": h, "seed": s}
             for h, s in points if (h, s) not in done]
     log(f"sweep: {len(points)} points ({len(done)} already finished"
@@ -205,17 +232,19 @@ def run_sweep(cfg: SweepConfig, out: Path, executor, progress: bool = True, log=
         bar = tqdm(total=len(todo_plants) + len(todo), desc="sweep", unit="point")
     for stage, fn, specs in (("plant", plant_point, todo_plants),
                              ("controller", controller_point, todo)):
-        for _spec, rec in executor.run(fn, specs):
-            if bar is not None:
-                bar.update(1)
-            if isinstance(rec, Exception):
-                failures.append(str(rec))
-                log(f"{stage} point failed (after a retry): {rec}")
-            elif stage == "controller":
-                write_summary(cfg, out)  # partial tables as points finish
+        # closing(): an exception here (Ctrl-C, SIGTERM) stops the executor's workers now
+        with contextlib.closing(executor.run(fn, specs)) as records:
+            for _spec, rec in records:
                 if bar is not None:
-                    bar.set_postfix(h=rec["hidden"], s=rec["seed"],
-                                    mse=f"{rec['plant_model_mse']:.3g}")
+                    bar.update(1)
+                if isinstance(rec, Exception):
+                    failures.append(str(rec))
+                    log(f"{stage} point failed (after a retry): {rec}")
+                elif stage == "controller":
+                    write_summary(cfg, out)  # partial tables as points finish
+                    if bar is not None:
+                        bar.set_postfix(h=rec["hidden"], s=rec["seed"],
+                                        mse=f"{rec['plant_model_mse']:.3g}")
     if bar is not None:
         bar.close()
     summary = write_summary(cfg, out)
@@ -228,9 +257,9 @@ def collect(cfg: SweepConfig, out: Path) -> list[dict]:
     recs = []
     for s in cfg.seeds:
         for h in cfg.hidden_sizes:
-            p = point_dir(out, h, s) / "result.json"
-            if p.is_file():
-                recs.append(json.loads(p.read_text()))
+            rec = finished(point_dir(out, h, s) / "result.json", RESULT_KEYS)
+            if rec is not None:
+                recs.append(rec)
     return recs
 
 

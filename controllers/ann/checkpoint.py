@@ -13,14 +13,13 @@ from __future__ import annotations
 
 import hashlib
 import io
-import json
 import math
 from pathlib import Path
 
 import numpy as np
 
-from armsim.errors import UserError
-from armsim.io import atomic_write_bytes, atomic_write_json
+from armsim.errors import UserError, cut, short
+from armsim.io import atomic_write_bytes, atomic_write_json, input_file, read_json
 from armsim.params import ParamError
 from armsim.reference_model import ReferenceModel
 from controllers.ann.policy import ACTIVATIONS, ANNController
@@ -29,6 +28,8 @@ FORMAT = "armsim-ann-controller"
 FORMAT_VERSION = 1
 DEFAULT_NAME = "controller"
 CONTROLLER_ARRAYS = ("controller.w1", "controller.b1", "controller.w2", "controller.b2")
+TRAINING_PHYSICS_DT_S = 1e-3  # the physics step of the identification data (data.py)
+MAX_WEIGHTS_BYTES = 500_000_000
 
 
 class CheckpointError(UserError):
@@ -80,17 +81,16 @@ def read_checkpoint(path: Path | str) -> tuple[dict, dict[str, np.ndarray], Path
     json_path, _ = checkpoint_paths(path)
 
     def fail(msg: str, where: Path = json_path) -> CheckpointError:
-        return CheckpointError(f"{where}: {msg}")
+        return CheckpointError(f"{cut(where)}: {msg}")
 
-    if not json_path.is_file():
-        raise fail("checkpoint not found (expected this JSON beside its .npz weights)")
     try:
-        meta = json.loads(json_path.read_text())
-    except UnicodeDecodeError:
-        raise fail("not a checkpoint (not a UTF-8 JSON file)") from None
-    except json.JSONDecodeError as exc:
-        raise fail(f"bad JSON at line {exc.lineno} column {exc.colno}: {exc.msg} "
-                   f"(truncated?)") from None
+        json_path.stat()
+    except FileNotFoundError:
+        raise fail("checkpoint not found (expected this JSON beside its .npz weights)"
+                   ) from None
+    except OSError:
+        pass  # read_json names the problem
+    meta = read_json(json_path, CheckpointError, what="checkpoint", invalid="bad JSON")
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise fail(f"not a checkpoint (no \"format\": \"{FORMAT}\")")
     if meta.get("format_version") != FORMAT_VERSION:
@@ -100,10 +100,17 @@ def read_checkpoint(path: Path | str) -> tuple[dict, dict[str, np.ndarray], Path
                 "reference_model"):
         if key not in meta:
             raise fail(f"metadata lacks '{key}'")
-    npz_path = json_path.parent / str(meta["weights_file"])
-    if not npz_path.is_file():
-        raise fail("weights file not found", npz_path)
-    blob = npz_path.read_bytes()
+    name = meta["weights_file"]
+    if not (isinstance(name, str) and name and Path(name).name == name):
+        raise fail(f"weights_file must be a file name beside the JSON, got {short(name)}")
+    npz_path = json_path.parent / name
+    try:
+        input_file(npz_path, "weights file", CheckpointError, MAX_WEIGHTS_BYTES)
+        blob = npz_path.read_bytes()
+    except CheckpointError:
+        raise fail("weights file not found or not readable", npz_path) from None
+    except OSError as exc:
+        raise fail(f"cannot read: {exc.strerror or exc}", npz_path) from None
     if hashlib.sha256(blob).hexdigest() != meta["weights_sha256"]:
         raise fail(f"weights do not match the SHA-256 in {json_path.name} (truncated or "
                    f"replaced; {len(blob)} bytes)", npz_path)
@@ -120,28 +127,51 @@ def _check_controller(meta: dict, arrays: dict, fail) -> None:
     c = meta["controller"]
     if not isinstance(c, dict):
         raise fail("'controller' must be an object")
+
+    def integer(value, name: str) -> int:
+        if not (isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= 10**6):
+            raise fail(f"'{name}' must be an integer in [0, 1e6], got {short(value)}")
+        return value
+
     try:
-        hidden = int(c["hidden"])
-        delays = tuple(int(c["delays"][k]) for k in ("reference", "output", "control"))
+        hidden = integer(c["hidden"], "controller.hidden")
+        if not isinstance(c["delays"], dict):
+            raise TypeError("'delays' must be an object")
+        delays = tuple(integer(c["delays"][k], f"controller.delays.{k}")
+                       for k in ("reference", "output", "control"))
         activation = c["activation"]
-        supply = float(c["supply_voltage_v"])
+        supply = c["supply_voltage_v"]
+        if not (isinstance(supply, int | float) and not isinstance(supply, bool)):
+            raise fail(f"'controller.supply_voltage_v' must be a number, got {short(supply)}")
         m = np.asarray(c["input_matrix"], dtype=float)
-    except (KeyError, TypeError, ValueError) as exc:
-        raise fail(f"controller metadata is incomplete or malformed ({exc!r})") from None
+    except (KeyError, TypeError, ValueError, OverflowError) as exc:
+        if isinstance(exc, CheckpointError):
+            raise
+        raise fail(f"controller metadata is incomplete or malformed ({cut(repr(exc), 100)})"
+                   ) from None
+    if not np.all(np.isfinite(m)):
+        raise fail("'controller.input_matrix' holds NaN or infinite values")
     n = sum(delays)
-    if activation not in ACTIVATIONS:
-        raise fail(f"activation {activation!r} is not one of {', '.join(ACTIVATIONS)}")
+    if not (isinstance(activation, str) and activation in ACTIVATIONS):
+        raise fail(f"activation {short(activation)} is not one of {', '.join(ACTIVATIONS)}")
     if hidden < 1 or min(delays) < 0 or delays[0] < 1 or delays[1] < 1:
         raise fail(f"bad architecture: hidden {hidden}, delays {delays}")
     if not (math.isfinite(supply) and supply > 0):
         raise fail(f"bad supply_voltage_v {supply!r}")
     ts = meta["sample_time_s"]
-    if not (isinstance(ts, int | float) and math.isfinite(ts) and 0 < ts <= 10):
-        raise fail(f"bad sample_time_s {ts!r}")
+    if not (isinstance(ts, int | float) and not isinstance(ts, bool) and math.isfinite(ts)
+            and 0 < ts <= 10):
+        raise fail(f"bad sample_time_s {short(ts)}: a number of seconds in (0, 10]")
+    ratio = ts / TRAINING_PHYSICS_DT_S
+    if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+        raise fail(f"sample_time_s {ts:g} s is not a whole multiple of the "
+                   f"{TRAINING_PHYSICS_DT_S:g} s physics step the network was trained at")
+    if not isinstance(meta["reference_model"], dict):
+        raise fail(f"bad reference_model: an object, got {short(meta['reference_model'])}")
     try:
         ReferenceModel(**meta["reference_model"])
     except (TypeError, ParamError) as exc:
-        raise fail(f"bad reference_model: {exc}") from None
+        raise fail(f"bad reference_model: {cut(exc, 200)}") from None
     expect = {"controller.w1": (hidden, n), "controller.b1": (hidden,),
               "controller.w2": (1, hidden), "controller.b2": (1,)}
     if m.shape != (n, n):

@@ -3,6 +3,10 @@
     python scripts/bench.py               # all benchmarks, about a minute
     python scripts/bench.py --repeats 7   # more repeats
 
+Writes bench.json (the table and a manifest) to --out (default: a new timestamped folder
+under runs/; a folder that already holds files is refused unless --overwrite), as every
+script does.
+
 Ratios are computed within this run only: these machines vary about 20 % from run to run.
 """
 
@@ -13,7 +17,7 @@ import statistics
 import time
 from pathlib import Path
 
-from armsim.experiments.cli import ArgumentParser, number, run_main
+from armsim.experiments.cli import ArgumentParser, add_output_args, number, output_dir, run_main
 
 PROG = "bench.py"
 
@@ -116,10 +120,12 @@ def main(argv=None) -> int:
                    help="physics steps per timed single-arm loop (default 20000)")
     p.add_argument("--batch-sizes", type=number(1, 4096, integer=True), nargs="+",
                    default=[1, 16, 256, 1024], help="arms per batched model (1 16 256 1024)")
-    p.add_argument("--out", type=Path, default=Path("runs") / "bench.json")
+    add_output_args(p, video=False)
     args = p.parse_args(argv)
     from armsim.experiments.results import manifest
     from armsim.io import atomic_write_json
+
+    out = output_dir(args.out, "bench-", args.overwrite)  # before the minutes of timing
 
     r, st = args.repeats, args.steps
     rows: dict[str, tuple[float, str, float]] = {}
@@ -145,11 +151,11 @@ def main(argv=None) -> int:
     for name, (value, unit, ratio) in rows.items():
         ratio_text = "" if math.isnan(ratio) else f"{ratio:.3f}"
         print(f"| {name} | {value:,.4g} | {unit} | {ratio_text} |")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(args.out, manifest(vars(args), results={
-        k: {"value": v, "unit": u, "ratio_to_bare": None if math.isnan(x) else x}
-        for k, (v, u, x) in rows.items()}))
-    print(f"\nwrote {args.out}")
+    atomic_write_json(out / "bench.json", manifest(
+        {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}, results={
+            k: {"value": v, "unit": u, "ratio_to_bare": None if math.isnan(x) else x}
+            for k, (v, u, x) in rows.items()}))
+    print(f"\nwrote {out / 'bench.json'}")
     return 0
 
 

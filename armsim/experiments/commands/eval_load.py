@@ -67,6 +67,7 @@ def main(argv=None) -> int:
     from armsim.experiments.results import manifest, write_table
     from armsim.experiments.run import (
         base_config,
+        check_video,
         describe,
         for_controller,
         make_controller,
@@ -94,7 +95,9 @@ def main(argv=None) -> int:
                                           "initial_angle_rad": args.hold_angle})
                    for c in args.controllers}
     for c in args.controllers:  # a bad checkpoint, config or fault fails before any output
-        prepare(for_controller(base, c, args.checkpoint))
+        prepared = prepare(for_controller(base, c, args.checkpoint))
+        if not args.no_video:
+            check_video(prepared, args.width, args.height, panels=len(args.controllers))
     out = output_dir(args.out, "eval_load-", args.overwrite)
 
     rows = payload_grid(base, args.controllers, args.payloads, args.checkpoint)

@@ -55,7 +55,13 @@ def main(argv=None) -> int:
         side_by_side_video,
     )
     from armsim.experiments.results import manifest, write_table
-    from armsim.experiments.run import base_config, describe, for_controller, prepare
+    from armsim.experiments.run import (
+        base_config,
+        check_video,
+        describe,
+        for_controller,
+        prepare,
+    )
     from armsim.io import atomic_write_json
 
     base = base_config(args.config)
@@ -70,7 +76,9 @@ def main(argv=None) -> int:
         for ref, duration in refs.values():
             for_controller(base, c, args.checkpoint, reference=ref,
                            sim={"duration_s": duration})
-        prepare(for_controller(base, c, args.checkpoint))
+        prepared = prepare(for_controller(base, c, args.checkpoint))
+        if not args.no_video:
+            check_video(prepared, args.width, args.height, panels=len(args.controllers))
     out = output_dir(args.out, "eval_step-", args.overwrite)
     results = compare_on_references(base, args.controllers, refs, args.checkpoint)
     rows = [metric_row(res, reference=ref, controller=c)

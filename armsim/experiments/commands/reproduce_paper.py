@@ -13,12 +13,20 @@ from __future__ import annotations
 
 import argparse
 import shlex
+import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-from armsim.experiments.cli import ArgumentParser, number, run_main, writable_dir
+from armsim.experiments.cli import (
+    ArgumentParser,
+    number,
+    output_dir,
+    own_folder,
+    path_arg,
+    run_main,
+)
 
 PROG = "reproduce_paper.py"
 
@@ -27,7 +35,7 @@ def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true",
                    help="short training (50 epochs, 1 seed, fewer sequences), coarse grids")
-    p.add_argument("--out", type=Path, default=None,
+    p.add_argument("--out", type=path_arg, default=None,
                    help="results folder (default runs/paper, or runs/paper-quick)")
     p.add_argument("--jobs", type=number(1, 256, integer=True), default=2,
                    help="parallel processes for the sweep (default 2)")
@@ -82,13 +90,32 @@ def pid_figure(out: Path) -> None:
                                                    "linear": {k: m_lin[k] for k in keep}})
 
 
+def run_child(cmd: list[str], grace_s: float = 30.0) -> int:
+    """Run one command and return its exit code. Ctrl-C or SIGTERM here is passed on to it
+    (it cleans up as any script does) and waited for, so no child outlives this script."""
+    proc = subprocess.Popen(cmd)
+    try:
+        return proc.wait()
+    except KeyboardInterrupt:
+        from armsim.experiments.cli import received_signal
+
+        try:
+            proc.send_signal(received_signal() or signal.SIGINT)
+            proc.wait(grace_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        raise
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     from armsim.experiments.report import write_report
     from armsim.experiments.results import manifest
     from armsim.io import atomic_write_json
 
-    out = writable_dir(args.out or Path("runs") / ("paper-quick" if args.quick else "paper"))
+    out = output_dir(args.out or Path("runs") / ("paper-quick" if args.quick else "paper"),
+                     "paper-", resume=own_folder("REPORT.md"))
     video = ["--no-video"] if args.no_video else []
     step = ["eval_step.py", "--out", f"{out}/step", "--overwrite", *video]
     load = ["eval_load.py", "--out", f"{out}/load", "--overwrite", *video]
@@ -117,7 +144,7 @@ def main(argv=None) -> int:
         print(f"\n== {line}", flush=True)
         t = time.perf_counter()
         module = f"armsim.experiments.commands.{cmd[0].removesuffix('.py')}"
-        rc = subprocess.call([sys.executable, "-m", module, *cmd[1:]])
+        rc = run_child([sys.executable, "-m", module, *cmd[1:]])
         timings[name] = time.perf_counter() - t
         if rc != 0:
             print(f"{PROG}: error: {cmd[0]} exited {rc}; the report is not written",

@@ -20,7 +20,7 @@ import math
 import time
 from pathlib import Path
 
-from armsim.errors import UserError
+from armsim.errors import UserError, short
 from armsim.experiments import registry
 from armsim.experiments.cli import (
     ArgumentParser,
@@ -31,6 +31,7 @@ from armsim.experiments.cli import (
     faults_from_args,
     number,
     output_dir,
+    path_arg,
     payload_change,
     run_main,
 )
@@ -47,10 +48,10 @@ def build_parser() -> ArgumentParser:
                    help="; ".join(f"{s.name}: {s.summary}" for s in map(registry.spec,
                                                                         registry.names()))
                    + "; or your own as 'package.module:Class' or 'file.py:Class'. Default: pid")
-    p.add_argument("--config", type=Path, help="JSON file with any of: controller, options, "
+    p.add_argument("--config", type=path_arg, help="JSON file with any of: controller, options, "
                    "arm, motor, sensor, sim, reference, payload_events, faults, "
                    "reference_model, model_xml")
-    p.add_argument("--model", type=Path, metavar="MJCF",
+    p.add_argument("--model", type=path_arg, metavar="MJCF",
                    help="MJCF scene with the joint 'shoulder', bodies 'link', 'payload', "
                         "'ghost', actuator 'motor', camera 'side' (default arm_models/scene.xml)")
     g = p.add_argument_group("plant")
@@ -95,7 +96,7 @@ def build_parser() -> ArgumentParser:
     g.add_argument("--kd", type=number(0, 1e4), help="PID derivative gain, V/(rad/s) (11)")
     g.add_argument("--voltage", type=number(-1000, 1000), metavar="V",
                    help="open-loop voltage for --controller voltage (default 0)")
-    g.add_argument("--checkpoint", type=Path, help="ANN checkpoint (default: the shipped one)")
+    g.add_argument("--checkpoint", type=path_arg, help="ANN checkpoint (default: the shipped one)")
     g.add_argument("--option", action="append", default=None, metavar="NAME=VALUE",
                    help="any option of the controller (a keyword argument of its class), "
                         "VALUE as JSON (a number, true, \"text\") or else a string; "
@@ -113,12 +114,19 @@ def option(text: str) -> tuple[str, object]:
     """``NAME=VALUE`` of ``--option``: the value as JSON, else as a string."""
     name, sep, raw = text.partition("=")
     if not (sep and name.strip()):
-        raise UserError(f"--option {text!r}: expected NAME=VALUE, e.g. --option kp=30")
+        raise UserError(f"--option {short(text)}: expected NAME=VALUE, e.g. --option kp=30")
     try:
         value = json.loads(raw)
     except ValueError:
         value = raw
     return name.strip(), value
+
+
+def _is_file(text: str) -> bool:
+    try:
+        return Path(text).is_file()
+    except (OSError, ValueError):  # a name too long, a NUL byte
+        return False
 
 
 def _given(args, pairs) -> str:
@@ -191,8 +199,8 @@ def config_from_args(args):
         reference = RandomStepsReference(seed=sim.seed, low_rad=lo, high_rad=hi,
                                          min_hold_s=hmin, max_hold_s=hmax)
     elif args.reference is not None:
-        if not (args.reference.lower().endswith(".csv") or Path(args.reference).is_file()):
-            raise UserError(f"--reference {args.reference!r}: expected step, random or a "
+        if not (args.reference.lower().endswith(".csv") or _is_file(args.reference)):
+            raise UserError(f"--reference {short(args.reference)}: expected step, random or a "
                             f"FILE.csv with columns time_s,reference_rad")
         reference = CsvReference(args.reference)
     if isinstance(reference, StepReference) and not reference.time_s < sim.duration_s:
@@ -210,11 +218,23 @@ def config_from_args(args):
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     cfg = config_from_args(args)  # validates every parameter (dataclasses check themselves)
-    from armsim.experiments.run import metrics_table, prepare, run, write_results
+    from armsim.experiments.run import (
+        check_video,
+        metrics_table,
+        output_bytes,
+        prepare,
+        run,
+        write_results,
+    )
+    from armsim.resources import check_disk
 
     prepared = prepare(cfg)  # a bad MJCF, checkpoint or option fails before any output
+    if not args.no_video:
+        check_video(prepared, args.width, args.height)
     out = output_dir(args.out, f"{cfg.controller.replace(':', '-').replace('/', '-')}-",
                      args.overwrite)
+    check_disk(out, output_bytes(cfg, not args.no_video, args.fps, args.width, args.height),
+               "this run's files")
     t0 = time.perf_counter()
     result = run(prepared)
     t_sim = time.perf_counter() - t0

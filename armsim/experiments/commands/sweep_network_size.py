@@ -14,10 +14,9 @@ command resumes.
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
-from armsim.experiments.cli import ArgumentParser, number, run_main, writable_dir
+from armsim.experiments.cli import ArgumentParser, number, path_arg, run_main
 
 PROG = "sweep_network_size.py"
 
@@ -47,11 +46,12 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--ray-address", default=None, metavar="auto|HOST:PORT",
                    help="a running Ray cluster (default: start a local Ray instance); the "
                         "--out folder must be shared by every node")
-    p.add_argument("--out", type=Path, default=Path("runs") / "sweep_network_size",
+    p.add_argument("--out", type=path_arg, default=Path("runs") / "sweep_network_size",
                    help="results folder; rerunning with the same folder resumes "
                         "(default runs/sweep_network_size)")
     p.add_argument("--overwrite", action="store_true",
-                   help="delete --out first and start the sweep afresh")
+                   help="empty --out first (an armsim results folder) and start the sweep "
+                        "afresh")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
@@ -68,20 +68,19 @@ def sweep_config(args):
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    from armsim.errors import UserError
+    from armsim.experiments.cli import output_dir, own_folder
     from armsim.experiments.executors import make_executor
     from armsim.experiments.results import manifest
     from armsim.experiments.sweep import run_sweep
     from armsim.io import atomic_write_json
 
-    cfg = sweep_config(args)
-    if args.overwrite and args.out.exists():
-        shutil.rmtree(args.out)
-    out = writable_dir(args.out)
+    cfg = sweep_config(args)  # every flag is checked before any file is touched
     if args.ray_address and args.executor != "ray":
-        from armsim.errors import UserError
-
         raise UserError("--ray-address needs --executor ray")
     executor = make_executor(args.executor, args.jobs, args.ray_address)
+    out = output_dir(args.out, "sweep-", args.overwrite,
+                     resume=own_folder("sweep_config.json"))
     try:
         summary = run_sweep(cfg, out.resolve(), executor, progress=not args.quiet)
     finally:

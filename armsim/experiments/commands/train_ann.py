@@ -25,6 +25,7 @@ from armsim.experiments.cli import (
     check_output_dir,
     number,
     output_dir,
+    path_arg,
     run_main,
     writable_dir,
 )
@@ -60,9 +61,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    default=(0.0, 1.0), help="payload range in kg, 0 <= LO <= HI <= 100 (0 1)")
     p.add_argument("--seed", type=_int(0, 2**32 - 1), default=0,
                    help="seed for numpy and torch (0)")
-    p.add_argument("--out", type=Path, default=None,
+    p.add_argument("--out", type=path_arg, default=None,
                    help="checkpoint NAME.json or a folder (default: a new folder in runs/)")
-    p.add_argument("--run-dir", type=Path, default=None,
+    p.add_argument("--run-dir", type=path_arg, default=None,
                    help="folder for dataset, losses and plots (see above)")
     p.add_argument("--overwrite", action="store_true",
                    help="allow replacing an existing checkpoint or a folder's files")
