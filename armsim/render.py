@@ -74,8 +74,9 @@ def write_mp4(frames, path: Path | str, fps: float = 30.0) -> int:
         with signals_deferred():
             tmp, fd = temp_path(path, suffix=".mp4")
             os.close(fd)
+        # "fatal": a failure is reported once, by the check below, not by ffmpeg as well
         writer = imageio.get_writer(tmp, fps=fps, codec="libx264", quality=7,
-                                    macro_block_size=1, ffmpeg_log_level="error")
+                                    macro_block_size=1, ffmpeg_log_level="fatal")
         finished = False
         shape = None
         try:

@@ -24,8 +24,12 @@ class ResourceError(UserError):
     the run or use fewer arms)."""
 
 
-def gigabytes(nbytes: float) -> str:
-    return f"{nbytes / 1e9:.3g} GB"
+def size(nbytes: float) -> str:
+    """``nbytes`` in kB, MB or GB, three digits."""
+    for unit, scale in (("GB", 1e9), ("MB", 1e6)):
+        if nbytes >= scale:
+            return f"{nbytes / scale:.3g} {unit}"
+    return f"{nbytes / 1e3:.3g} kB"
 
 
 def available_memory_bytes() -> int | None:
@@ -62,8 +66,8 @@ def check_memory(nbytes: float, what: str, hint: str = "shorten the run") -> Non
     available; ``what`` says what needs it."""
     avail = available_memory_bytes()
     if avail is not None and nbytes > MEMORY_FRACTION * avail:
-        raise ResourceError(f"{what} needs about {gigabytes(nbytes)} of memory, more than "
-                            f"{MEMORY_FRACTION:.0%} of the {gigabytes(avail)} available; "
+        raise ResourceError(f"{what} needs about {size(nbytes)} of memory, more than "
+                            f"{MEMORY_FRACTION:.0%} of the {size(avail)} available; "
                             f"{hint}")
 
 
@@ -75,5 +79,5 @@ def check_disk(folder: Path | str, nbytes: float, what: str) -> None:
     except OSError:
         return
     if nbytes > free:
-        raise OutputError(f"{what} needs about {gigabytes(nbytes)} in {cut(folder)}, but only "
-                          f"{gigabytes(free)} is free; nothing was written")
+        raise OutputError(f"{what} need about {size(nbytes)} in {cut(folder)}, but only "
+                          f"{size(free)} is free; nothing was written")

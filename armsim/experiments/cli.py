@@ -31,6 +31,7 @@ from armsim import io as _io
 from armsim.errors import DivergenceError, OutputError, UserError, cut, short
 
 MAX_MESSAGE = 2000  # characters of an error line; a long value inside is cut to its start
+DISK_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
 MARKER = ".armsim-run.json"  # in every results folder: which script writes it, and its lock
 MUJOCO_GL_VALUES = ("", "egl", "osmesa", "glfw", "glx", "enable", "enabled", "on", "true",
                     "1", "disable", "disabled", "off", "false", "0")
@@ -142,6 +143,7 @@ class _State:
     prog = "armsim"
     signum: int | None = None
     signal_time = 0.0
+    closing = False
     claims: list[_Claim] = []
 
 
@@ -150,6 +152,9 @@ REPEAT_GRACE_S = 10.0  # a repeated signal within this of the first is ignored (
 
 
 def _on_signal(signum, frame) -> None:
+    if _state.closing:  # run_main is reporting and cleaning up: note it, finish the cleanup
+        _state.signum = _state.signum or signum
+        return
     if _state.signum is not None and time.monotonic() - _state.signal_time < REPEAT_GRACE_S:
         return  # the first one is being handled: let its cleanup finish
     _state.signum, _state.signal_time = signum, time.monotonic()
@@ -210,7 +215,7 @@ def run_main(main: Callable[[list[str] | None], int], prog: str,
     (a folder it created goes entirely; a resumable sweep keeps its finished points); a
     signal keeps finished files. SIGTERM is handled as SIGINT is; SIGXFSZ (a file-size limit)
     is ignored, so the write fails and is reported instead of killing the process."""
-    _state.prog, _state.signum, _state.claims = prog, None, []
+    _state.prog, _state.signum, _state.claims, _state.closing = prog, None, [], False
     handlers = {}
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -220,7 +225,7 @@ def run_main(main: Callable[[list[str] | None], int], prog: str,
     stdout = sys.stdout
     sys.stdout = _QuietPipe(stdout)
     _io.track_writes(True)
-    failed = False
+    failed: str | None = None  # the message of a failure
     try:
         try:
             check_environment()
@@ -232,6 +237,7 @@ def run_main(main: Callable[[list[str] | None], int], prog: str,
                 raise Interrupted(_state.signum) from None
             raise
     except KeyboardInterrupt as exc:  # a script may raise one with a message of its own
+        _state.closing = True
         signum = _state.signum or getattr(exc, "signum", None) or signal.SIGINT
         default = ("terminated (SIGTERM)" if signum == signal.SIGTERM else "interrupted") + \
             "; finished results are kept"
@@ -241,23 +247,26 @@ def run_main(main: Callable[[list[str] | None], int], prog: str,
         _say(prog, message, error=False)
         code = 128 + int(signum)
     except UserError as exc:
-        failed, code = True, 2
-        _say(prog, str(exc))
+        _state.closing = True
+        failed, code = str(exc), 2
     except (DivergenceError, OutputError) as exc:
-        failed, code = True, 1
-        _say(prog, str(exc))
+        _state.closing = True
+        failed, code = str(exc), 1
     except MemoryError:
-        failed, code = True, 1
-        _say(prog, "out of memory; shorten the run (--duration) or use fewer arms or points")
+        _state.closing = True
+        failed, code = "out of memory; shorten the run (--duration) or use fewer arms", 1
     except OSError as exc:  # a file that could not be read or written
-        failed, code = True, 1
+        _state.closing = True
         where = f"{cut(exc.filename)}: " if getattr(exc, "filename", None) else ""
-        _say(prog, f"{where}{exc.strerror or exc}")
+        failed, code = f"{where}{exc.strerror or exc}", 1
     finally:
+        _state.closing = True  # a signal now is noted, not raised: the cleanup runs to its end
         sys.stdout = stdout
         try:
-            if failed:
-                _discard_partial()
+            if failed is not None:
+                removed = _discard_partial()
+                _say(prog, failed + ("; the files this run had written were removed"
+                                     if removed else ""))
         finally:
             _release_claims()
             _io.track_writes(False)
@@ -273,16 +282,19 @@ def _say(prog: str, message: str, error: bool = True) -> None:
         pass
 
 
-def _discard_partial() -> None:
+def _discard_partial() -> int:
     """After a failure: remove the files this run wrote (none under a resumable folder), a
-    results folder it created, and its marker in a folder that is empty again."""
+    results folder it created, and its marker in a folder that is empty again. Returns the
+    number of files removed."""
     written = _io.written()
     keep = [c.path.resolve() for c in _state.claims if c.keep]
-    for path in written:
+    removed = 0
+    for path in dict.fromkeys(written):
         try:
             real = path.resolve()
-            if not any(real.is_relative_to(k) for k in keep):
-                path.unlink(missing_ok=True)
+            if not any(real.is_relative_to(k) for k in keep) and path.exists():
+                path.unlink()
+                removed += 1
         except OSError:
             pass
     for c in _state.claims:
@@ -295,6 +307,7 @@ def _discard_partial() -> None:
                 (c.path / MARKER).unlink(missing_ok=True)
         except OSError:
             pass
+    return removed
 
 
 def _release_claims() -> None:
@@ -472,7 +485,8 @@ def _claim(path: Path, created: bool, overwrite: bool,
         elif made_marker:
             marker_path.unlink(missing_ok=True)
         if isinstance(exc, OSError):
-            raise UserError(f"output folder {cut(path)}: {exc.strerror or exc}") from None
+            kind = OutputError if exc.errno in DISK_FULL else UserError
+            raise kind(f"output folder {cut(path)}: {exc.strerror or exc}") from None
         raise
     _state.claims.append(_Claim(path, created, fd, keep=resume is not None))
     return path

@@ -71,12 +71,12 @@ def _run_point(fn: Callable[[dict], dict], spec: dict) -> dict:
         _in_point = False
 
 
-def _stop_pool(pool: ProcessPoolExecutor, futures, grace_s: float = 10.0) -> None:
-    """Stop a pool now: cancel what has not started, SIGTERM every worker (each removes its
-    temporary files and exits), wait for them (SIGKILL after ``grace_s``), so that no worker
-    outlives this call and no point writes anything afterwards."""
-    for fut in futures:
-        fut.cancel()
+def _stop_pool(pool: ProcessPoolExecutor, grace_s: float = 10.0) -> None:
+    """Stop a pool now: SIGTERM every worker (each removes its temporary files and exits),
+    wait for them (SIGKILL after ``grace_s``), so that no worker outlives this call and no
+    point writes anything afterwards. (Futures are not cancelled here: the pool's manager
+    thread fails them itself once it sees its workers gone, and cancelling them first makes
+    it raise InvalidStateError.)"""
     procs = list((getattr(pool, "_processes", None) or {}).values())
     for p in procs:
         if p.is_alive():
@@ -87,7 +87,7 @@ def _stop_pool(pool: ProcessPoolExecutor, futures, grace_s: float = 10.0) -> Non
         if p.is_alive():
             p.kill()
             p.join(5.0)
-    pool.shutdown(wait=False, cancel_futures=True)
+    pool.shutdown(wait=True)
 
 
 class PointFailed(RuntimeError):
@@ -149,7 +149,7 @@ class LocalExecutor:
                     else:
                         futures[pool.submit(_run_point, fn, spec)] = (spec, tries + 1)
         except BaseException:  # Ctrl-C, SIGTERM, or the caller stopped the generator
-            _stop_pool(pool, futures)
+            _stop_pool(pool)
             raise
         pool.shutdown(wait=True)
         return retry

@@ -81,16 +81,17 @@ def check_video(prepared: Prepared, width: int, height: int, panels: int = 1) ->
                     model_path(prepared.config))
 
 
-CSV_BYTES_PER_STEP = 140  # 8 columns of up to 16 characters and a comma
-PNG_BYTES = 300_000
+CSV_BYTES_PER_STEP = 100  # 8 columns of %.9g (about 50 bytes a row is typical)
+PNG_BYTES = 150_000
+VIDEO_BYTES_PER_PIXEL = 0.01  # per frame; H.264 of this scene needs about a third of it
 
 
 def output_bytes(cfg: ExperimentConfig, video: bool, fps: float, width: int, height: int
                  ) -> int:
     """An upper estimate of the bytes :func:`write_results` writes for ``cfg``."""
     frames = cfg.sim.duration_s * fps if video else 0
-    return int(cfg.sim.n_steps * CSV_BYTES_PER_STEP + PNG_BYTES + frames * width * height
-               * 0.05)
+    return int(cfg.sim.n_steps * CSV_BYTES_PER_STEP + PNG_BYTES
+               + frames * width * height * VIDEO_BYTES_PER_PIXEL)
 
 
 def measure(cfg: ExperimentConfig, controller, traj: Trajectory) -> tuple[np.ndarray, dict]:

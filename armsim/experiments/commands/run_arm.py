@@ -234,7 +234,7 @@ def main(argv: list[str] | None = None) -> int:
     out = output_dir(args.out, f"{cfg.controller.replace(':', '-').replace('/', '-')}-",
                      args.overwrite)
     check_disk(out, output_bytes(cfg, not args.no_video, args.fps, args.width, args.height),
-               "this run's files")
+               "the results")
     t0 = time.perf_counter()
     result = run(prepared)
     t_sim = time.perf_counter() - t0
