@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -100,7 +101,146 @@ def make_files(d: Path) -> dict[str, Path]:
     for suffix in (".json", ".npz"):
         shutil.copy(DEFAULT_CHECKPOINT.with_suffix(suffix), d / "ckpt_exists" / f"c{suffix}")
     f["ckpt_exists"] = d / "ckpt_exists" / "c.json"
+    make_reliability_files(d, f, text)
     return f
+
+
+_HELD: list[int] = []  # lock descriptors the "busy" folder's fake run holds
+
+
+def make_reliability_files(d: Path, f: dict, text) -> None:
+    """The files of the reliability cases (issue: no input silently corrupts a result)."""
+    import fcntl
+
+    import numpy as np
+
+    def raw(name: str, body: bytes) -> None:
+        f[name.split(".")[0]] = d / name
+        (d / name).write_bytes(body)
+
+    # results folders: an armsim run's, one held by a live run, a link, damaged sweeps
+    run = d / "armsim_run"
+    run.mkdir()
+    (run / ".armsim-run.json").write_text(json.dumps({"script": "run_arm.py", "pid": 1}))
+    (run / "manifest.json").write_text(json.dumps({"created_utc": "x", "git_commit": "x",
+                                                   "versions": {}}))
+    (run / "trajectory.csv").write_text("keep me")
+    f["armsim_run"] = run
+    busy = d / "busy"
+    busy.mkdir()
+    (busy / ".armsim-run.json").write_text(json.dumps({"script": "run_arm.py", "pid": 1}))
+    fd = os.open(busy / ".armsim-run.json", os.O_RDWR)
+    fcntl.flock(fd, fcntl.LOCK_EX)
+    _HELD.append(fd)
+    f["busy"] = busy
+    (d / "link_target").mkdir()
+    (d / "link_dir").symlink_to(d / "link_target")
+    f["link_dir"], f["link_target"] = d / "link_dir", d / "link_target"
+    for name, body in (("sweep_damaged", '{"hidden_sizes": [5, 10'), ("sweep_list", "[1, 2]")):
+        sw = d / name
+        sw.mkdir()
+        (sw / ".armsim-run.json").write_text(json.dumps({"script": "sweep_network_size.py"}))
+        (sw / "sweep_config.json").write_text(body)
+        f[name] = sw
+    # MJCF variants of arm_models/ (scene.xml includes arm.xml)
+    arm_xml = (MODEL_DIR / "arm.xml").read_text()
+    scene_xml = (MODEL_DIR / "scene.xml").read_text()
+
+    def mjcf(name: str, arm: str = arm_xml, scene: str = scene_xml) -> None:
+        folder = d / name
+        folder.mkdir()
+        (folder / "arm.xml").write_text(arm)
+        (folder / "scene.xml").write_text(scene)
+        f[name] = folder / "scene.xml"
+
+    def arm_with(old: str, new: str) -> str:
+        assert old in arm_xml, old
+        return arm_xml.replace(old, new)
+
+    motor = '<motor name="motor" joint="shoulder" gear="1"/>'
+    spinner = ('<body name="spinner" pos="1 0 0.5"><joint name="elbow" axis="0 1 0"/>'
+               '<inertial pos="0 0 0" mass="0.1" diaginertia="1e-4 1e-4 1e-4"/></body>\n'
+               '    <body name="ghost"')
+    mjcf("mj_gear", arm_with(motor, motor.replace('gear="1"', 'gear="100"')))
+    mjcf("mj_slide", arm_with('type="hinge"', 'type="slide"'))
+    mjcf("mj_payload_joint", arm_with('<body name="payload" pos="0 0 -0.3">',
+                                      '<body name="payload" pos="0 0 -0.3"><joint name="swing"/>'))
+    mjcf("mj_payload_world", arm_with('<body name="payload" pos="0 0 -0.3">',
+                                      '<body name="tip" pos="0 0 -0.3">').replace(
+        '    <body name="ghost"', '<body name="payload" pos="0 0 0.2"><inertial pos="0 0 0" '
+        'mass="0.5" diaginertia="1e-4 1e-4 1e-4"/></body>\n    <body name="ghost"'))
+    mjcf("mj_ghost", arm_with('mocap="true"', 'mocap="false"'))
+    mjcf("mj_position", arm_with(motor, '<position name="motor" joint="shoulder" kp="10"/>'))
+    mjcf("mj_ctrlrange", arm_with(motor, motor.replace("/>", ' ctrlrange="-1 1"/>')))
+    mjcf("mj_two_actuators", arm_with(motor, motor + '\n    <motor name="helper" '
+                                                     'joint="shoulder"/>'))
+    mjcf("mj_other_joint", arm_with('    <body name="ghost"', spinner).replace(
+        motor, '<motor name="motor" joint="elbow" gear="1"/>'))
+    mjcf("mj_two_joints", arm_with('<joint class="gearmotor" name="shoulder"/>',
+                                   '<joint class="gearmotor" name="shoulder"/>'
+                                   '<joint name="twist" axis="1 0 0"/>'))
+    mjcf("mj_offscreen", scene=scene_xml.replace('offwidth="1920" offheight="1080"',
+                                                 'offwidth="320" offheight="240"'))
+    text("cfg_offscreen.json", json.dumps({"model_xml": str(f["mj_offscreen"])}))
+    laughs = "".join(f'<!ENTITY l{k} "{f"&l{k - 1};" * 10}">' for k in range(1, 10))
+    text("mj_laughs.xml", f'<?xml version="1.0"?><!DOCTYPE m [<!ENTITY l0 "ha">{laughs}]>'
+                          f'<mujoco model="&l9;"><worldbody/></mujoco>')
+    text("mj_system.xml", '<mujoco><include file="/etc/passwd"/><worldbody/></mujoco>')
+    # configs
+    for name, body in {
+        "cfg_counts_true": '{"sensor": {"counts_per_rev": true}}',
+        "cfg_payload_true": '{"arm": {"payload_kg": true}}',
+        "cfg_dup": '{"arm": {"payload_kg": 1.0, "payload_kg": 2.0}}',
+        "cfg_step_late": '{"reference": {"kind": "step", "time_s": 5}}',
+        "cfg_deep": "[" * 100_000 + "]" * 100_000,
+        "cfg_bigint": '{"sim": {"seed": 1' + "0" * 5000 + "}}",
+        "cfg_counts_huge": '{"sensor": {"counts_per_rev": 1' + "0" * 400 + "}}",
+        "cfg_counts_inf": '{"sensor": {"counts_per_rev": 1e400}}',
+        "cfg_payload_inf": '{"arm": {"payload_kg": 1e400}}',
+        "cfg_rand_neg": '{"reference": {"kind": "random_steps", "seed": -1}}',
+        "cfg_rand_frac": '{"reference": {"kind": "random_steps", "seed": 1.5}}',
+        "cfg_torque": '{"motor": {"torque_constant_nm_per_a": 1e30}}',
+        "cfg_huge_value": json.dumps({"arm": {"payload_kg": "x" * 5_000_000}}),
+        "cfg_nan": '{"arm": {"payload_kg": NaN}}',
+    }.items():
+        text(f"{name}.json", body)
+    raw("cfg_latin1.json", b'{"controller": "p\xe9d"}')
+    # reference CSVs
+    text("csv_field.csv", "time_s,reference_rad\n0,0\n1," + '"' + "1" * 200_000 + '"\n')
+    raw("csv_latin1.csv", b"time_s,reference_rad\n0,0\n1,0.1 \xe9\n")
+    (d / "dir.csv").mkdir()
+    f["csv_dir"] = d / "dir.csv"
+    # checkpoints: the shipped one with one thing changed
+    meta = json.loads(DEFAULT_CHECKPOINT.read_text())
+    shutil.copy(DEFAULT_CHECKPOINT.with_suffix(".npz"), d / "ck_base.npz")
+
+    def ck(name: str, changes: dict | None = None, body: str | None = None,
+           controller: dict | None = None) -> None:
+        m = {**meta, "weights_file": "ck_base.npz", **(changes or {})}
+        if controller:
+            m["controller"] = {**meta["controller"], **controller}
+        text(f"{name}.json", body if body is not None else json.dumps(m))
+
+    ck("ck_ts_true", {"sample_time_s": True})
+    ck("ck_ts_15", {"sample_time_s": 0.0015})
+    ck("ck_hidden_float", controller={"hidden": 15.0})
+    ck("ck_hidden_true", controller={"hidden": True})
+    ck("ck_supply_text", controller={"supply_voltage_v": "24"})
+    ck("ck_path", {"weights_file": "../" + DEFAULT_CHECKPOINT.with_suffix(".npz").name})
+    ck("ck_dup", body=DEFAULT_CHECKPOINT.read_text().replace(
+        '"format": ', '"seed": 3, "seed": 4, "format": ', 1))
+    ck("ck_deep", body='{"format": ' + "[" * 100_000 + "]" * 100_000 + "}")
+    with np.load(DEFAULT_CHECKPOINT.with_suffix(".npz")) as z:
+        arrays = {k: np.array(z[k]) for k in z.files}
+    arrays["controller.w1"][0, 0] = np.nan
+    import hashlib
+    import io as _io
+
+    buf = _io.BytesIO()
+    np.savez(buf, **arrays)
+    (d / "ck_nan.npz").write_bytes(buf.getvalue())
+    ck("ck_nan", {"weights_file": "ck_nan.npz",
+                  "weights_sha256": hashlib.sha256(buf.getvalue()).hexdigest()})
 
 
 # (script, argv, the text the one stderr line must contain); {name} is a file of make_files
@@ -290,16 +430,193 @@ CASES = {
     "faults: checkpoint": ("eval_faults", ["--checkpoint", "{ck_arch}"], "has shape"),
 }
 
+LONG = "p" * 5000  # a path beyond every file system's limits
+HUGE = "x" * 5_000_000  # a value that must not come back whole in a message
+
+# The reliability issue's families (no input silently corrupts, loses or falsifies a result;
+# no traceback from any input). Family 1 (media) and 2 (signals) need a disk or a process:
+# tests/test_reliability.py and tests/test_signals.py.
+RELIABILITY_CASES = {
+    # -- 3: output folders: every flag checked before any file is touched -----------------
+    "out: overwrite onto a symlink": ("run_arm", ["--out", "{link_dir}", "--overwrite"],
+                                      "is a symbolic link; --overwrite never empties"),
+    "out: overwrite onto a file": ("run_arm", ["--out", "{a_file}", "--overwrite"],
+                                   "a_file is a file"),
+    "out: overwrite a folder armsim did not write": (
+        "run_arm", ["--out", "{full}", "--overwrite"], "holds files that no armsim run wrote"),
+    "out: a folder another run writes": ("run_arm", ["--out", "{busy}"],
+                                         "is being written by another run (run_arm.py"),
+    "out: a folder another run writes, overwrite": (
+        "run_arm", ["--out", "{busy}", "--overwrite"], "is being written by another run"),
+    "out: name too long": ("run_arm", ["--out", LONG], "--out: pppp"),
+    "out: NUL in the name": ("run_arm", ["--out", "a\0b"], "cannot hold a NUL byte"),
+    "sweep: ray address without ray, overwrite": (
+        "sweep_network_size", ["--overwrite", "--ray-address", "auto", "--out", "{armsim_run}"],
+        "--ray-address needs --executor ray"),
+    "sweep: another script's folder": ("sweep_network_size", ["--out", "{armsim_run}"],
+                                       "holds the results of run_arm.py"),
+    "sweep: a folder armsim did not write": ("sweep_network_size", ["--out", "{full}"],
+                                             "holds files that are not this script's"),
+    "sweep: overwrite a folder armsim did not write": (
+        "sweep_network_size", ["--out", "{full}", "--overwrite"], "no armsim run wrote"),
+    "sweep: overwrite onto a symlink": ("sweep_network_size", ["--out", "{link_dir}",
+                                                               "--overwrite"], "symbolic link"),
+    "sweep: a folder another run writes": ("sweep_network_size", ["--out", "{busy}"],
+                                           "is being written by another run"),
+    "reproduce: another script's folder": ("reproduce_paper", ["--out", "{armsim_run}"],
+                                           "holds the results of run_arm.py"),
+    "reproduce: a folder another run writes": ("reproduce_paper", ["--out", "{busy}"],
+                                               "is being written by another run"),
+    "bench: out holds files": ("bench", ["--out", "{full}"], "already holds files"),
+    "bench: out is a file": ("bench", ["--out", "{a_file}"], "a_file is a file"),
+    "bench: out another run writes": ("bench", ["--out", "{busy}"], "being written by another"),
+    "step: out another run writes": ("eval_step", ["--out", "{busy}"], "being written by"),
+    "load: overwrite onto a symlink": ("eval_load", ["--out", "{link_dir}", "--overwrite"],
+                                       "symbolic link"),
+    "faults: overwrite a folder armsim did not write": (
+        "eval_faults", ["--out", "{full}", "--overwrite"], "no armsim run wrote"),
+    "train: overwrite onto a symlink": ("train_ann", ["--out", "{link_dir}", "--overwrite"],
+                                        "symbolic link"),
+    "train: run dir another run writes": ("train_ann", ["--run-dir", "{busy}"],
+                                          "being written by another run"),
+    # -- 4: a custom MJCF that would run other physics --------------------------------------
+    "mjcf: gear 100": ("run_arm", ["--model", "{mj_gear}"],
+                       "the actuator 'motor' must have gear=\"1\""),
+    "mjcf: slide joint": ("run_arm", ["--model", "{mj_slide}"],
+                          "the joint 'shoulder' must be a hinge, not a slide joint"),
+    "mjcf: payload with a joint": ("run_arm", ["--model", "{mj_payload_joint}"],
+                                   "the body 'payload' must be a child of 'link'"),
+    "mjcf: payload not on the link": ("run_arm", ["--model", "{mj_payload_world}"],
+                                      "the body 'payload' must be a child of 'link'"),
+    "mjcf: ghost not mocap": ("run_arm", ["--model", "{mj_ghost}"],
+                              "the body 'ghost' must be a mocap body"),
+    "mjcf: position actuator": ("run_arm", ["--model", "{mj_position}"],
+                                "must be a plain <motor>"),
+    "mjcf: control range": ("run_arm", ["--model", "{mj_ctrlrange}"],
+                            "must not limit its control or force"),
+    "mjcf: a second actuator on the joint": ("run_arm", ["--model", "{mj_two_actuators}"],
+                                             "'helper' drives it too"),
+    "mjcf: motor on another joint": ("run_arm", ["--model", "{mj_other_joint}"],
+                                     "the actuator 'motor' must drive the joint 'shoulder'"),
+    "mjcf: two joints on the link": ("run_arm", ["--model", "{mj_two_joints}"],
+                                     "the body 'link' must have one joint"),
+    "mjcf: framebuffer smaller than the video": (
+        "run_arm", ["--model", "{mj_offscreen}", "--with-video"],
+        "a video of 640x480 does not fit its offscreen framebuffer of 320x240"),
+    "mjcf: framebuffer, side by side": (
+        "eval_step", ["--config", "{cfg_offscreen}", "--with-video", "--width", "1280"],
+        "a video of 640x480 does not fit"),
+    "mjcf: torque constant 1e30": ("run_arm", ["--config", "{cfg_torque}"],
+                                   "peak joint torque"),
+    "mjcf: billion laughs": ("run_arm", ["--model", "{mj_laughs}"], "mj_laughs.xml: "),
+    "mjcf: include of a system file": ("run_arm", ["--model", "{mj_system}"],
+                                       "mj_system.xml: does not parse"),
+    "mjcf: name too long": ("run_arm", ["--model", LONG + ".xml"], "--model: pppp"),
+    # -- 5: values accepted but wrong ---------------------------------------------------
+    "cfg: counts per rev true": ("run_arm", ["--config", "{cfg_counts_true}"],
+                                 "'sensor.counts_per_rev' must be an integer, got True"),
+    "cfg: payload true": ("run_arm", ["--config", "{cfg_payload_true}"],
+                          "'arm.payload_kg' must be a number, got True"),
+    "cfg: duplicate keys": ("run_arm", ["--config", "{cfg_dup}"],
+                            "the key 'payload_kg' appears twice in one object"),
+    "cfg: NaN": ("run_arm", ["--config", "{cfg_nan}"], "'arm.payload_kg' must be a finite"),
+    "cfg: configured step after the end": ("run_arm", ["--config", "{cfg_step_late}"],
+                                           "the step at 5 s is not inside the run"),
+    "run: option true as a gain": ("run_arm", ["--option", "kp=true"],
+                                   "option kp of controller pid must be a finite number"),
+    "ann: control period not dividing": ("run_arm", ["--controller", "ann", "--control-dt",
+                                                     "0.03"],
+                                         "the control period 0.03 s does not divide"),
+    "ckpt: sample time true": ("run_arm", ["--controller", "ann", "--checkpoint",
+                                           "{ck_ts_true}"], "bad sample_time_s True"),
+    "ckpt: sample time 1.5 ms": ("run_arm", ["--controller", "ann", "--checkpoint",
+                                             "{ck_ts_15}"],
+                                 "sample_time_s 0.0015 s is not a whole multiple of the 0.001"),
+    "ckpt: NaN weights": ("run_arm", ["--controller", "ann", "--checkpoint", "{ck_nan}"],
+                          "'controller.w1' holds NaN or infinite values"),
+    "ckpt: hidden a float": ("run_arm", ["--controller", "ann", "--checkpoint",
+                                         "{ck_hidden_float}"],
+                             "'controller.hidden' must be an integer in [0, 1e6], got 15.0"),
+    "ckpt: hidden true": ("run_arm", ["--controller", "ann", "--checkpoint", "{ck_hidden_true}"],
+                          "'controller.hidden' must be an integer"),
+    "ckpt: supply a string": ("run_arm", ["--controller", "ann", "--checkpoint",
+                                          "{ck_supply_text}"],
+                              "'controller.supply_voltage_v' must be a number, got '24'"),
+    "ckpt: weights outside its folder": ("run_arm", ["--controller", "ann", "--checkpoint",
+                                                     "{ck_path}"],
+                                         "weights_file must be a file name beside the JSON"),
+    "ckpt: duplicate keys": ("run_arm", ["--controller", "ann", "--checkpoint", "{ck_dup}"],
+                             "the key 'seed' appears twice"),
+    "ckpt: nested deeply": ("run_arm", ["--controller", "ann", "--checkpoint", "{ck_deep}"],
+                            "nested too deeply"),
+    # -- 6: what used to end in a traceback ----------------------------------------------
+    "cfg: nested 100000 deep": ("run_arm", ["--config", "{cfg_deep}"],
+                                "cfg_deep.json: nested too deeply to be a config file"),
+    "cfg: 5000-digit integer": ("run_arm", ["--config", "{cfg_bigint}"],
+                                "Exceeds the limit (4300 digits)"),
+    "cfg: 10^400 counts per rev": ("run_arm", ["--config", "{cfg_counts_huge}"],
+                                   "'sensor.counts_per_rev' must be an integer below 2^63"),
+    "cfg: 1e400 counts per rev": ("run_arm", ["--config", "{cfg_counts_inf}"],
+                                  "'sensor.counts_per_rev' must be an integer, got inf"),
+    "cfg: 1e400 payload": ("run_arm", ["--config", "{cfg_payload_inf}"],
+                           "'arm.payload_kg' must be a finite number, got inf"),
+    "cfg: random steps seed -1": ("run_arm", ["--config", "{cfg_rand_neg}"],
+                                  "random steps seed must be an integer >= 0, got -1"),
+    "cfg: random steps seed 1.5": ("run_arm", ["--config", "{cfg_rand_frac}"],
+                                   "'reference.seed' must be an integer, got 1.5"),
+    "cfg: not UTF-8": ("run_arm", ["--config", "{cfg_latin1}"], "cfg_latin1.json: cannot read"),
+    "cfg: name too long": ("run_arm", ["--config", LONG + ".json"], "--config: pppp"),
+    "cfg: a folder": ("run_arm", ["--config", "{full}"], "a folder, not a config file"),
+    "ckpt: name too long": ("run_arm", ["--controller", "ann", "--checkpoint", LONG],
+                            "--checkpoint: pppp"),
+    "csv: name too long": ("run_arm", ["--reference", LONG + ".csv"],
+                           "cannot read the reference file: File name too long"),
+    "csv: field beyond the csv limit": ("run_arm", ["--reference", "{csv_field}"],
+                                        "csv_field.csv: not a CSV table: field larger than"),
+    "csv: not UTF-8": ("run_arm", ["--reference", "{csv_latin1}"],
+                       "csv_latin1.csv: cannot read"),
+    "csv: a folder": ("run_arm", ["--reference", "{csv_dir}"],
+                      "dir.csv: a folder, not a reference file"),
+    "sweep: damaged sweep_config.json": ("sweep_network_size", ["--out", "{sweep_damaged}"],
+                                         "sweep_config.json: not valid JSON"),
+    "sweep: sweep_config.json not an object": ("sweep_network_size", ["--out", "{sweep_list}"],
+                                               "not a sweep configuration"),
+    "sweep: out name too long": ("sweep_network_size", ["--out", LONG], "--out: pppp"),
+    "train: out name too long": ("train_ann", ["--out", LONG + ".json"], "--out: pppp"),
+    "env: MUJOCO_GL unknown": ("run_arm", [], "MUJOCO_GL='sdl' is not a rendering backend",
+                               {"env": {"MUJOCO_GL": "sdl"}}),
+    "env: a run larger than the memory": (
+        "run_arm", ["--duration", "100"], "of memory, more than 50% of the 1 MB available; "
+        "shorten the run", {"memory": 1_000_000}),
+    "env: a batch larger than the memory": (
+        "eval_load", ["--controllers", "pid"], "physics steps x 9 arm(s) needs about",
+        {"memory": 20_000_000}),
+    # -- 7: messages: values cut --------------------------------------------------------
+    "msg: huge --reference": ("run_arm", ["--reference", HUGE],
+                              "--reference 'xxxxxxxx"),
+    "msg: huge --controller": ("run_arm", ["--controller", HUGE], "characters)"),
+    "msg: huge --option": ("run_arm", ["--option", "kp=" + HUGE], "characters)"),
+    "msg: huge --payload": ("run_arm", ["--payload", HUGE], "characters) is not a number"),
+    "msg: huge config value": ("run_arm", ["--config", "{cfg_huge_value}"],
+                               "must be a number, got 'xxxxxxxx"),
+    "msg: huge --activation": ("train_ann", ["--activation", HUGE], "characters)"),
+}
+CASES.update(RELIABILITY_CASES)
+
 # flags every case gets unless it sets them (short runs, nothing written into the repository)
 DEFAULTS = {"run_arm": [("--duration", "1"), ("--no-video", None)],
             "eval_step": [("--no-video", None)], "eval_load": [("--no-video", None)],
-            "train_ann": [("--quiet", None)], "eval_faults": []}
+            "train_ann": [("--quiet", None)], "eval_faults": [],
+            "sweep_network_size": [("--quiet", None)], "reproduce_paper": [("--no-video", None)],
+            "bench": []}
 
 
 def _argv(name: str, argv: list[str], files: dict, out: Path) -> list[str]:
-    argv = [a.format(**files) for a in argv]
+    argv = [a.format(**files) if len(a) < 10_000 else a for a in argv]
+    video = "--with-video" in argv  # the case needs the video: no --no-video
+    argv = [a for a in argv if a != "--with-video"]
     for flag, value in DEFAULTS[name]:
-        if flag not in argv:
+        if flag not in argv and not (video and flag == "--no-video"):
             argv += [flag] + ([value] if value else [])
     if "--out" not in argv:
         argv += ["--out", str(out)]
@@ -314,7 +631,15 @@ def files(tmp_path_factory):
 @pytest.mark.parametrize("case", list(CASES))
 def test_bad_input_exits_2_with_one_line(case, files, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)  # relative paths in the table resolve here
-    name, argv, needle = CASES[case]
+    name, argv, needle, *extra = CASES[case]
+    setup = extra[0] if extra else {}
+    for key, value in setup.get("env", {}).items():
+        monkeypatch.setenv(key, value)
+    if "memory" in setup:
+        import armsim.resources
+
+        monkeypatch.setattr(armsim.resources, "available_memory_bytes",
+                            lambda: setup["memory"])
     argv = _argv(name, argv, files, tmp_path / "out")
     mod = script(name)
     with pytest.raises(SystemExit) as exc:
@@ -325,6 +650,11 @@ def test_bad_input_exits_2_with_one_line(case, files, tmp_path, capsys, monkeypa
     lines = err.strip().splitlines()
     assert len(lines) == 1, err
     assert lines[0].startswith(f"{mod.PROG}: error: ")
-    assert needle in lines[0], lines[0]
+    assert needle in lines[0], lines[0][:300]
+    assert len(lines[0]) < 2200  # a huge value never comes back whole
+    assert "root:" not in lines[0] and "hahaha" not in lines[0]  # no file leaked, no entities
     assert not (tmp_path / "out").exists()  # refused before any output
     assert (files["full"] / "old.txt").read_text() == "keep me"
+    assert (files["armsim_run"] / "trajectory.csv").read_text() == "keep me"
+    assert sorted(p.name for p in files["busy"].iterdir()) == [".armsim-run.json"]
+    assert not list(files["link_target"].iterdir())

@@ -38,10 +38,10 @@ MUJOCO_GL_VALUES = ("", "egl", "osmesa", "glfw", "glx", "enable", "enabled", "on
 
 
 def one_line(message: str) -> str:
-    """``message`` on one line, each run of over 200 non-blank characters (a huge value) cut,
+    """``message`` on one line, each run of over 300 non-blank characters (a huge value) cut,
     and at most ``MAX_MESSAGE`` characters in all."""
     text = " ".join(str(message).split())
-    text = re.sub(r"\S{201,}", lambda m: cut(m.group(0), 60), text)
+    text = re.sub(r"\S{301,}", lambda m: cut(m.group(0), 60), text)
     return cut(text, MAX_MESSAGE)
 
 
@@ -425,8 +425,10 @@ def _is_locked(path: Path) -> bool:
 
 def is_armsim_folder(path: Path) -> bool:
     """A results folder some armsim run wrote: its marker, or a manifest.json of ours."""
-    if (path / MARKER).is_file():
-        return True
+    return (path / MARKER).is_file() or _armsim_manifest(path)
+
+
+def _armsim_manifest(path: Path) -> bool:
     try:
         man = json.loads((path / "manifest.json").read_text())
     except (OSError, ValueError):
@@ -463,7 +465,7 @@ def _claim(path: Path, created: bool, overwrite: bool,
             raise UserError(f"output folder {cut(path)} already holds files; pass "
                             f"--overwrite to replace them, or choose another --out")
         if entries and overwrite:
-            if not (previous or not made_marker or is_armsim_folder(path)):
+            if made_marker and not _armsim_manifest(path):  # no marker before this run
                 raise UserError(f"output folder {cut(path)} holds files that no armsim run "
                                 f"wrote (no {MARKER} or manifest.json); --overwrite only "
                                 f"replaces an armsim results folder: empty it yourself or "

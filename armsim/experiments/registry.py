@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from armsim.errors import UserError
+from armsim.errors import UserError, short
 
 ENTRY_POINT_GROUP = "armsim.controllers"
 _RESERVED = ("dt_s", "voltage_limit_v", "n_arms")
@@ -225,8 +225,7 @@ def _describe(tp) -> str:
 
 
 def _short(value, limit: int = 60) -> str:
-    text = repr(value)
-    return text if len(text) <= limit else text[:limit] + "..."
+    return short(value, limit)
 
 
 def make_controller(name: str, dt_s: float, voltage_limit_v: float, n_arms: int = 1,
