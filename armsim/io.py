@@ -17,9 +17,6 @@ import json
 import os
 import signal
 import tempfile
-import threading
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
 from armsim.errors import OutputError, UserError, cut, short
@@ -51,19 +48,43 @@ def _record(path: Path) -> None:
         _written.append(path)
 
 
-@contextmanager
-def signals_deferred() -> Iterator[None]:
-    """Hold SIGINT and SIGTERM back during the body (main thread only): a temporary file is
-    created and known to its cleanup before a signal can interrupt; a signal that arrives
-    meanwhile is delivered at the end of the body."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+class _Deferral:
+    depth = 0
+    pending: int | None = None
+
+
+_deferral = _Deferral()
+
+
+def defer_signal(signum: int) -> bool:
+    """For a signal handler: True (and the signal kept for later) while a
+    :func:`signals_deferred` block runs; the block's end calls the handler again."""
+    if _deferral.depth > 0:
+        _deferral.pending = _deferral.pending or signum
+        return True
+    return False
+
+
+class signals_deferred:  # noqa: N801 - used as a function: ``with signals_deferred():``
+    """A block during which a signal handler that asks :func:`defer_signal` waits: a
+    temporary file is created and known to its cleanup before a signal can interrupt; a
+    signal that arrived meanwhile is handled (its handler called) when the block ends.
+
+    A class, not a generator: a generator-based context manager can be interrupted after its
+    ``yield`` and before the ``with`` body starts, and then its exit never runs. (Blocking
+    the signal with ``pthread_sigmask`` is not enough either: another thread may receive it,
+    and Python runs the handler in the main thread regardless.)"""
+
+    def __enter__(self) -> None:
+        _deferral.depth += 1
+
+    def __exit__(self, *exc) -> None:
+        _deferral.depth -= 1
+        if _deferral.depth == 0 and _deferral.pending is not None:
+            signum, _deferral.pending = _deferral.pending, None
+            handler = signal.getsignal(signum)
+            if callable(handler):
+                handler(signum, None)  # raises (KeyboardInterrupt and the like)
 
 
 def write_failed(path: Path | str, exc: OSError) -> OutputError:
@@ -86,29 +107,55 @@ def publish(tmp: Path, path: Path | str) -> None:
     _record(Path(path))
 
 
-@contextmanager
-def atomic_writer(path: Path | str, text: bool = False) -> Iterator:
+class atomic_writer:  # noqa: N801 - used as a function: ``with atomic_writer(p) as fh:``
     """A file object to write ``path`` through: a temporary file, synced and renamed over
     ``path`` when the body ends without an exception; removed on any exception (signals
-    included). A failed write raises OutputError naming ``path``."""
-    path = Path(path)
-    tmp = None
-    try:
-        with signals_deferred():
-            tmp, fd = temp_path(path)
-            fh = os.fdopen(fd, "w" if text else "wb", **({"encoding": "utf-8", "newline": ""}
-                                                         if text else {}))
-        with fh:
-            yield fh
-            fh.flush()
-            os.fsync(fh.fileno())
-        publish(tmp, path)
-        tmp = None
-    except OSError as exc:
-        raise write_failed(path, exc) from None
-    finally:
-        if tmp is not None:
-            tmp.unlink(missing_ok=True)
+    included). A failed write raises OutputError naming ``path``. (A class rather than a
+    generator, see :class:`signals_deferred`.)"""
+
+    def __init__(self, path: Path | str, text: bool = False) -> None:
+        self.path, self.text = Path(path), text
+        self.tmp: Path | None = None
+        self.fh = None
+
+    def __enter__(self):
+        try:
+            with signals_deferred():
+                self.tmp, fd = temp_path(self.path)
+                kwargs = {"encoding": "utf-8", "newline": ""} if self.text else {}
+                self.fh = os.fdopen(fd, "w" if self.text else "wb", **kwargs)
+        except BaseException as exc:
+            self._discard()
+            if isinstance(exc, OSError):
+                raise write_failed(self.path, exc) from None
+            raise
+        return self.fh
+
+    def __exit__(self, typ, exc, tb) -> bool:
+        try:
+            if typ is None:
+                self.fh.flush()
+                os.fsync(self.fh.fileno())
+                self.fh.close()
+                publish(self.tmp, self.path)
+                self.tmp = None
+        except OSError as err:
+            raise write_failed(self.path, err) from None
+        finally:
+            self._discard()
+        if isinstance(exc, OSError) and not isinstance(exc, OutputError):
+            raise write_failed(self.path, exc) from None
+        return False
+
+    def _discard(self) -> None:
+        if self.fh is not None:
+            try:
+                self.fh.close()
+            except OSError:
+                pass
+        if self.tmp is not None:
+            self.tmp.unlink(missing_ok=True)
+            self.tmp = None
 
 
 def atomic_write_bytes(path: Path | str, data: bytes) -> None:

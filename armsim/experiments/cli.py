@@ -152,6 +152,8 @@ REPEAT_GRACE_S = 10.0  # a repeated signal within this of the first is ignored (
 
 
 def _on_signal(signum, frame) -> None:
+    if _io.defer_signal(signum):  # a temporary file is being made: handled when it is known
+        return
     if _state.closing:  # run_main is reporting and cleaning up: note it, finish the cleanup
         _state.signum = _state.signum or signum
         return
@@ -230,6 +232,8 @@ def run_main(main: Callable[[list[str] | None], int], prog: str,
         try:
             check_environment()
             code = main(argv)
+            if _state.signum is not None:  # swallowed on its way (raised in a finalizer)
+                raise Interrupted(_state.signum)
         except KeyboardInterrupt:
             raise
         except BaseException:
@@ -246,6 +250,7 @@ def run_main(main: Callable[[list[str] | None], int], prog: str,
             message = message.replace("interrupted", "terminated (SIGTERM)", 1)
         _say(prog, message, error=False)
         code = 128 + int(signum)
+        _discard_empty()
     except UserError as exc:
         _state.closing = True
         failed, code = str(exc), 2
@@ -310,6 +315,19 @@ def _discard_partial() -> int:
     return removed
 
 
+def _discard_empty() -> None:
+    """After a signal: a results folder that holds nothing but its marker goes (a folder
+    this run created), or loses the marker (one that was empty before)."""
+    for c in _state.claims:
+        try:
+            if [e.name for e in c.path.iterdir()] == [MARKER]:
+                (c.path / MARKER).unlink(missing_ok=True)
+                if c.created:
+                    c.path.rmdir()
+        except OSError:
+            pass
+
+
 def _release_claims() -> None:
     for c in _state.claims:
         if c.lock_fd is not None:
@@ -341,21 +359,23 @@ def output_dir(path: Path | None, prefix: str, overwrite: bool = False, *,
     """
     from armsim.experiments.results import new_run_dir
 
-    if path is None:
+    if path is not None:
+        check_output_dir(path, overwrite, full_ok=resume is not None)
+    with _io.signals_deferred():  # a folder made here is claimed (and known) before a signal
+        if path is None:
+            try:
+                path = new_run_dir("runs", prefix=prefix)
+            except OSError as exc:
+                raise UserError(f"cannot create a results folder under runs/: "
+                                f"{exc.strerror or exc}; pass --out DIR") from None
+            return _claim(path, created=True, overwrite=False, resume=None)
+        created = not path.exists()
         try:
-            path = new_run_dir("runs", prefix=prefix)
+            path.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise UserError(f"cannot create a results folder under runs/: "
-                            f"{exc.strerror or exc}; pass --out DIR") from None
-        return _claim(path, created=True, overwrite=False, resume=None)
-    check_output_dir(path, overwrite, full_ok=resume is not None)
-    created = not path.exists()
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserError(f"output folder {cut(path)} is not writable: {exc.strerror or exc}"
-                        ) from None
-    return _claim(path, created, overwrite, resume)
+            raise UserError(f"output folder {cut(path)} is not writable: "
+                            f"{exc.strerror or exc}") from None
+        return _claim(path, created, overwrite, resume)
 
 
 def own_folder(legacy: str) -> Callable[[dict | None, Path], bool]:

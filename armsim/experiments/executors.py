@@ -54,6 +54,10 @@ _in_point = False
 
 
 def _stop_worker(signum, frame) -> None:
+    from armsim.io import defer_signal
+
+    if defer_signal(signum):  # a temporary file is being made: stop once it is known
+        return
     if _in_point:
         raise _WorkerStopped()
     os._exit(128 + signum)  # idle: nothing to clean up
