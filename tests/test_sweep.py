@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -104,3 +105,19 @@ def test_ray_executor_gives_the_same_table(tmp_path, reference_run):
     assert p.returncode == 0, p.stderr
     assert mses(out) == mses(ref_out)
     assert (out / "table2.md").read_text() == (ref_out / "table2.md").read_text()
+
+
+@pytest.mark.slow
+def test_a_damaged_result_is_run_again_on_resume(tmp_path, reference_run):
+    """A truncated result.json (a disk that filled, a hand edit) is not a finished point: the
+    rerun computes it again, to the same numbers, and the table is whole."""
+    ref_out, _ = reference_run
+    out = tmp_path / "copy"
+    shutil.copytree(ref_out, out)
+    damaged = out / "points" / "h4-s1" / "result.json"
+    damaged.write_text(damaged.read_text()[:40])
+    p = sweep(out)
+    assert p.returncode == 0, p.stderr
+    assert "3 already finished" in p.stdout
+    json.loads(damaged.read_text())
+    assert mses(out) == mses(ref_out)
