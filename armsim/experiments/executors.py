@@ -188,16 +188,33 @@ class RayExecutor:
             raise UserError("--executor ray needs Ray: pip install -e '.[ray]'") from None
         self.ray, self.jobs, self.address = ray, max(1, int(jobs)), address
 
-    def _start(self) -> None:
+    def start(self) -> None:
+        """Connect to the cluster (or start the local instance) now, so that an address that
+        does not answer is reported before any file is touched.
+
+        Raises:
+            UserError: the cluster cannot be reached (one line).
+        """
         ray = self.ray
         if ray.is_initialized():
             return
         env = {"env_vars": {"OMP_NUM_THREADS": "1"}}
-        if self.address:
-            ray.init(address=self.address, runtime_env=env, log_to_driver=False)
-        else:
-            ray.init(num_cpus=self.jobs, runtime_env=env, include_dashboard=False,
-                     log_to_driver=False)
+        try:
+            if self.address:
+                ray.init(address=self.address, runtime_env=env, log_to_driver=False)
+            else:
+                ray.init(num_cpus=self.jobs, runtime_env=env, include_dashboard=False,
+                         log_to_driver=False)
+        except (ConnectionError, RuntimeError, ValueError, TimeoutError) as exc:
+            from armsim.errors import UserError, cut
+
+            where = f"the Ray cluster at {cut(self.address, 80)}" if self.address else \
+                "a local Ray instance"
+            first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+            raise UserError(f"--executor ray: cannot start or reach {where}: "
+                            f"{cut(first, 200)}") from None
+
+    _start = start
 
     def run(self, fn: Callable[[dict], dict], specs: Iterable[dict], retries: int = 1
             ) -> Iterator[tuple[dict, dict | PointFailed]]:

@@ -79,9 +79,11 @@ def main(argv=None) -> int:
     if args.ray_address and args.executor != "ray":
         raise UserError("--ray-address needs --executor ray")
     executor = make_executor(args.executor, args.jobs, args.ray_address)
-    out = output_dir(args.out, "sweep-", args.overwrite,
-                     resume=own_folder("sweep_config.json"))
     try:
+        if hasattr(executor, "start"):  # a cluster that does not answer: before any file
+            executor.start()
+        out = output_dir(args.out, "sweep-", args.overwrite,
+                         resume=own_folder("sweep_config.json"))
         summary = run_sweep(cfg, out.resolve(), executor, progress=not args.quiet)
     finally:
         if hasattr(executor, "shutdown"):
