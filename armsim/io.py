@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import stat
 import tempfile
 from pathlib import Path
 
@@ -194,7 +195,8 @@ def atomic_savefig(fig, path: Path | str, **kwargs) -> None:
 def input_file(path: Path | str, what: str = "file", error: type[UserError] = UserError,
                max_bytes: int | None = None) -> Path:
     """``path`` if it names a readable regular file, else ``error`` naming the file and the
-    problem (not found, a folder, a name too long, larger than ``max_bytes``)."""
+    problem (not found, a folder, a device or pipe, a name too long, larger than
+    ``max_bytes``)."""
     path = Path(path)
     shown = cut(path)
     try:
@@ -203,8 +205,12 @@ def input_file(path: Path | str, what: str = "file", error: type[UserError] = Us
         raise error(f"{shown}: {what} not found") from None
     except OSError as exc:  # ENAMETOOLONG, ENOTDIR, ELOOP, EACCES, ...
         raise error(f"{shown}: cannot read the {what}: {exc.strerror or exc}") from None
-    if path.is_dir():
+    except ValueError:  # an embedded NUL byte
+        raise error(f"{shown}: a path cannot hold a NUL byte") from None
+    if stat.S_ISDIR(st.st_mode):
         raise error(f"{shown}: a folder, not a {what}")
+    if not stat.S_ISREG(st.st_mode):  # a device or a pipe (/dev/zero would never end)
+        raise error(f"{shown}: not a regular file; a {what} must be one")
     if max_bytes is not None and st.st_size > max_bytes:
         raise error(f"{shown}: larger than {max_bytes / 1e6:g} MB; not a {what}")
     return path

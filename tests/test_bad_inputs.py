@@ -205,10 +205,16 @@ def make_reliability_files(d: Path, f: dict, text) -> None:
     }.items():
         text(f"{name}.json", body)
     raw("cfg_latin1.json", b'{"controller": "p\xe9d"}')
+    text("cfg_ckpt_long.json", json.dumps({"controller": "ann",
+                                           "options": {"checkpoint": "c" * 5000}}))
+    text("cfg_model_nul.json", json.dumps({"model_xml": "scene\0.xml"}))
+    text("cfg_csv_long.json", json.dumps({"reference": {"kind": "csv", "path": "r" * 5000}}))
     # reference CSVs
     text("csv_field.csv", "time_s,reference_rad\n0,0\n1," + '"' + "1" * 200_000 + '"\n')
     raw("csv_latin1.csv", b"time_s,reference_rad\n0,0\n1,0.1 \xe9\n")
     (d / "dir.csv").mkdir()
+    os.mkfifo(d / "fifo.csv")  # reading it would wait forever
+    f["csv_fifo"] = d / "fifo.csv"
     f["csv_dir"] = d / "dir.csv"
     # checkpoints: the shipped one with one thing changed
     meta = json.loads(DEFAULT_CHECKPOINT.read_text())
@@ -567,6 +573,16 @@ RELIABILITY_CASES = {
     "cfg: not UTF-8": ("run_arm", ["--config", "{cfg_latin1}"], "cfg_latin1.json: cannot read"),
     "cfg: name too long": ("run_arm", ["--config", LONG + ".json"], "--config: pppp"),
     "cfg: a folder": ("run_arm", ["--config", "{full}"], "a folder, not a config file"),
+    "cfg: a device": ("run_arm", ["--config", "/dev/zero"],
+                      "/dev/zero: not a regular file; a config file must be one"),
+    "cfg: checkpoint name too long": ("run_arm", ["--config", "{cfg_ckpt_long}"],
+                                      "cannot read the checkpoint: File name too long"),
+    "cfg: NUL in the model path": ("run_arm", ["--config", "{cfg_model_nul}"],
+                                   "a path cannot hold a NUL byte"),
+    "cfg: reference name too long": ("run_arm", ["--config", "{cfg_csv_long}"],
+                                     "cannot read the reference file: File name too long"),
+    "csv: a pipe": ("run_arm", ["--reference", "{csv_fifo}"],
+                    "fifo.csv: not a regular file; a reference file must be one"),
     "ckpt: name too long": ("run_arm", ["--controller", "ann", "--checkpoint", LONG],
                             "--checkpoint: pppp"),
     "csv: name too long": ("run_arm", ["--reference", LONG + ".csv"],

@@ -109,10 +109,10 @@ def writable_dir(path: Path) -> Path:
         raise UserError(f"output folder {cut(path)}: {problem}")
     try:
         path.mkdir(parents=True, exist_ok=True)
-        with _io.signals_deferred():
+        with _io.signals_deferred():  # made and removed before a signal can cut in
             tmp, fd = _io.temp_path(path / "write-test")
             os.close(fd)
-        tmp.unlink()
+            tmp.unlink()
     except OSError as exc:
         raise UserError(f"output folder {cut(path)} is not writable: {exc.strerror or exc}"
                         ) from None

@@ -40,8 +40,11 @@ def checkpoint_paths(path: Path | str) -> tuple[Path, Path]:
     """(json, npz) of a checkpoint given as ``NAME.json``, ``NAME.npz``, ``NAME`` or a folder
     (then ``folder/controller.*``)."""
     path = Path(path)
-    if path.is_dir():
-        path = path / DEFAULT_NAME
+    try:
+        if path.is_dir():
+            path = path / DEFAULT_NAME
+    except (OSError, ValueError):  # a name too long, a NUL byte: reading it will say so
+        pass
     if path.suffix in (".json", ".npz"):
         path = path.with_suffix("")
     return Path(f"{path}.json"), Path(f"{path}.npz")
@@ -88,7 +91,7 @@ def read_checkpoint(path: Path | str) -> tuple[dict, dict[str, np.ndarray], Path
     except FileNotFoundError:
         raise fail("checkpoint not found (expected this JSON beside its .npz weights)"
                    ) from None
-    except OSError:
+    except (OSError, ValueError):
         pass  # read_json names the problem
     meta = read_json(json_path, CheckpointError, what="checkpoint", invalid="bad JSON")
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
