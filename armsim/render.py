@@ -83,7 +83,11 @@ def write_mp4(frames, path: Path | str, fps: float = 30.0) -> int:
             for frame in _rendered(frames, path):
                 shape = np.shape(frame)
                 try:
-                    writer.append_data(frame)
+                    if n == 0:  # starts ffmpeg: no signal between its start and its cleanup,
+                        with signals_deferred():  # or it would write the file after it went
+                            writer.append_data(frame)
+                    else:
+                        writer.append_data(frame)
                 except OSError as exc:  # ffmpeg stopped: a full disk, a file-size limit
                     raise _mp4_failed(path, f"the encoder stopped after {n} frames", exc
                                       ) from None
