@@ -93,12 +93,18 @@ def pid_figure(out: Path) -> None:
 def run_child(cmd: list[str], grace_s: float = 30.0) -> int:
     """Run one command and return its exit code. Ctrl-C or SIGTERM here is passed on to it
     (it cleans up as any script does) and waited for, so no child outlives this script."""
-    proc = subprocess.Popen(cmd)
+    from armsim.io import signals_deferred
+
+    proc = None
     try:
+        with signals_deferred():  # known to the cleanup below before a signal can cut in
+            proc = subprocess.Popen(cmd)
         return proc.wait()
     except KeyboardInterrupt:
         from armsim.experiments.cli import received_signal
 
+        if proc is None:
+            raise
         try:
             proc.send_signal(received_signal() or signal.SIGINT)
             proc.wait(grace_s)
