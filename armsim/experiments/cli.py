@@ -225,7 +225,7 @@ def run_main(main: Callable[[list[str] | None], int], prog: str,
         if hasattr(signal, "SIGXFSZ"):
             handlers[signal.SIGXFSZ] = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     stdout = sys.stdout
-    sys.stdout = _QuietPipe(stdout)
+    sys.stdout = quiet = _QuietPipe(stdout)
     _io.track_writes(True)
     failed: str | None = None  # the message of a failure
     try:
@@ -266,6 +266,7 @@ def run_main(main: Callable[[list[str] | None], int], prog: str,
         failed, code = f"{where}{exc.strerror or exc}", 1
     finally:
         _state.closing = True  # a signal now is noted, not raised: the cleanup runs to its end
+        quiet.flush()  # while a closed pipe is still quieted (else exit status 120)
         sys.stdout = stdout
         try:
             if failed is not None:
