@@ -9,7 +9,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a clone, too
 
-from armsim.experiments.commands.train_ann import cli  # noqa: E402
+from armsim.experiments.launch import launch  # noqa: E402
 
 if __name__ == "__main__":
-    cli()
+    launch("train_ann")

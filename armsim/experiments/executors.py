@@ -8,20 +8,90 @@ small record. Records stream back as points finish, in completion order.
 from __future__ import annotations
 
 import os
+import signal
+import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 
 
-def _init_worker() -> None:
+def _init_worker(parent_pid: int | None = None) -> None:
     # tiny networks train fastest on one thread; one process per core
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    if parent_pid is not None:  # a pool worker: it must never outlive its parent
+        _die_with_parent(parent_pid)
+        # The parent decides what a Ctrl-C means (it stops its workers with SIGTERM); a
+        # SIGTERM unwinds the point (its temporary files are removed), then the worker exits.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, _stop_worker)
     try:
         import torch
 
         torch.set_num_threads(1)
     except ImportError:
         pass
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """Ask Linux to send this process SIGTERM when its parent dies (PR_SET_PDEATHSIG), even
+    when the parent is killed with SIGKILL; elsewhere the parent's own cleanup remains."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM, 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent_pid:  # the parent died before the request took effect
+        os._exit(128 + signal.SIGTERM)
+
+
+class _WorkerStopped(BaseException):
+    """SIGTERM in a pool worker: unwinds the point it runs (finally blocks, temp files)."""
+
+
+_in_point = False
+
+
+def _stop_worker(signum, frame) -> None:
+    from armsim.io import defer_signal
+
+    if defer_signal(signum):  # a temporary file is being made: stop once it is known
+        return
+    if _in_point:
+        raise _WorkerStopped()
+    os._exit(128 + signum)  # idle: nothing to clean up
+
+
+def _run_point(fn: Callable[[dict], dict], spec: dict) -> dict:
+    """``fn(spec)`` in a pool worker; a SIGTERM ends the worker once the point has unwound."""
+    global _in_point
+    _in_point = True
+    try:
+        return fn(spec)
+    except _WorkerStopped:
+        os._exit(128 + signal.SIGTERM)
+    finally:
+        _in_point = False
+
+
+def _stop_pool(pool: ProcessPoolExecutor, grace_s: float = 10.0) -> None:
+    """Stop a pool now: SIGTERM every worker (each removes its temporary files and exits),
+    wait for them (SIGKILL after ``grace_s``), so that no worker outlives this call and no
+    point writes anything afterwards. (Futures are not cancelled here: the pool's manager
+    thread fails them itself once it sees its workers gone, and cancelling them first makes
+    it raise InvalidStateError.)"""
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
+    deadline = time.monotonic() + grace_s
+    for p in procs:
+        p.join(max(0.0, deadline - time.monotonic()))
+        if p.is_alive():
+            p.kill()
+            p.join(5.0)
+    pool.shutdown(wait=True)
 
 
 class PointFailed(RuntimeError):
@@ -58,9 +128,12 @@ class LocalExecutor:
 
     def _pool_round(self, fn, queue, retries):
         retry = []
-        pool = ProcessPoolExecutor(self.jobs, initializer=_init_worker)
-        futures: dict[Future, tuple[dict, int]] = {pool.submit(fn, s): (s, t) for s, t in queue}
+        pool = ProcessPoolExecutor(self.jobs, initializer=_init_worker,
+                                   initargs=(os.getpid(),))
+        futures: dict[Future, tuple[dict, int]] = {}
         try:
+            for s, t in queue:
+                futures[pool.submit(_run_point, fn, s)] = (s, t)
             while futures:
                 done, _ = wait(futures, return_when=FIRST_COMPLETED)
                 for fut in done:
@@ -78,11 +151,9 @@ class LocalExecutor:
                     elif broken:
                         retry.append((spec, tries + 1))
                     else:
-                        futures[pool.submit(fn, spec)] = (spec, tries + 1)
-        except BaseException:
-            for fut in futures:
-                fut.cancel()
-            pool.shutdown(wait=False, cancel_futures=True)
+                        futures[pool.submit(_run_point, fn, spec)] = (spec, tries + 1)
+        except BaseException:  # Ctrl-C, SIGTERM, or the caller stopped the generator
+            _stop_pool(pool)
             raise
         pool.shutdown(wait=True)
         return retry
@@ -117,16 +188,33 @@ class RayExecutor:
             raise UserError("--executor ray needs Ray: pip install -e '.[ray]'") from None
         self.ray, self.jobs, self.address = ray, max(1, int(jobs)), address
 
-    def _start(self) -> None:
+    def start(self) -> None:
+        """Connect to the cluster (or start the local instance) now, so that an address that
+        does not answer is reported before any file is touched.
+
+        Raises:
+            UserError: the cluster cannot be reached (one line).
+        """
         ray = self.ray
         if ray.is_initialized():
             return
         env = {"env_vars": {"OMP_NUM_THREADS": "1"}}
-        if self.address:
-            ray.init(address=self.address, runtime_env=env, log_to_driver=False)
-        else:
-            ray.init(num_cpus=self.jobs, runtime_env=env, include_dashboard=False,
-                     log_to_driver=False)
+        try:
+            if self.address:
+                ray.init(address=self.address, runtime_env=env, log_to_driver=False)
+            else:
+                ray.init(num_cpus=self.jobs, runtime_env=env, include_dashboard=False,
+                         log_to_driver=False)
+        except (ConnectionError, RuntimeError, ValueError, TimeoutError) as exc:
+            from armsim.errors import UserError, cut
+
+            where = f"the Ray cluster at {cut(self.address, 80)}" if self.address else \
+                "a local Ray instance"
+            first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+            raise UserError(f"--executor ray: cannot start or reach {where}: "
+                            f"{cut(first, 200)}") from None
+
+    _start = start
 
     def run(self, fn: Callable[[dict], dict], specs: Iterable[dict], retries: int = 1
             ) -> Iterator[tuple[dict, dict | PointFailed]]:
