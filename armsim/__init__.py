@@ -1,7 +1,8 @@
 """armsim: a MuJoCo single-link arm driven by a DC-motor electrical model.
 
 Importing armsim sets ``MUJOCO_GL=egl`` (headless rendering) unless the user has set it; it
-must happen before ``mujoco`` is first imported.
+must happen before ``mujoco`` is first imported. Where gymnasium is installed (the ``rl``
+extra) it also registers ``armsim/ArmPosition-v0`` (``armsim.envs``).
 """
 
 import os
@@ -11,4 +12,16 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from armsim.params import ArmParams, MotorParams, ParamError, SensorParams, SimConfig  # noqa: E402
 
 __version__ = "0.1.0"
+
+
+def _register_envs() -> None:
+    import importlib.util
+
+    if importlib.util.find_spec("gymnasium") is not None:
+        from armsim.envs import register
+
+        register()
+
+
+_register_envs()
 __all__ = ["ArmParams", "MotorParams", "ParamError", "SensorParams", "SimConfig"]

@@ -1,0 +1,502 @@
+"""The arm-position task, written once for one arm (floats) and N arms (arrays): its settings,
+the episode draw, the observation, the reward, and the stepping of one :class:`Plant`.
+
+The Gymnasium environments (``armsim.envs.arm_position``, ``armsim.envs.vector``) are thin
+shells over :class:`ArmTask`, and the RL controller (``controllers.rl``) builds its input with
+the same :class:`Observer` from what any controller gets (time, reference, measured angle),
+so a policy sees at run time exactly what it saw in training. Arm k of an N-arm task follows
+a one-arm task with the same draws to 1e-9 (the plant's guarantee, ``tests/test_env.py``).
+
+Nothing here imports gymnasium.
+
+The observation at control sample k (the reference model runs at the control period T, exact
+zero-order hold on r; ``z = (y_m, y_m')`` its state)::
+
+    e_k     = y_m[k] - y[k]                       model error now (rad)
+    I_k     = clip(I_{k-1} + e_k T, +-I_max)      its integral (rad*s), I_0 = 0
+    z[k+1]  = A_d z[k] + B_d r[k]                 the model's next sample (known at k)
+    obs_k   = (y[k], r[k], y_m[k+1], y_m'[k+1], y_m[k+1] - y[k], (y[k] - y[k-1]) / T,
+               u[k-1], I_k)  [+ (true speed, current) if privileged]
+
+and the reward of the step from k to k+1 (u the normalised action, theta the true angle)::
+
+    reward = -((theta[k+1] - y_m[k+1]) / error_scale)^2 - effort_weight u_k^2
+             - rate_weight (u_k - u_{k-1})^2
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field, fields, replace
+
+import numpy as np
+
+from armsim.errors import UserError
+from armsim.faults import Faults, PayloadChange, fault_from_dict
+from armsim.ops import ops_for
+from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
+from armsim.plant import MAX_PAYLOAD_KG, Plant
+from armsim.reference_model import ReferenceModel
+from armsim.references import (
+    REFERENCE_TYPES,
+    CsvReference,
+    RandomStepsReference,
+    StepReference,
+)
+
+ENV_NAME = "ArmPosition-v0"
+REFERENCE_KINDS = ("random_steps", "step")
+# (name, unit, meaning) of each observation entry, in order; the env's docstring table
+OBS_FEATURES = (
+    ("angle_rad", "rad", "measured (encoder) angle y[k]"),
+    ("reference_rad", "rad", "reference r[k]"),
+    ("model_next_rad", "rad", "reference-model output at the next sample y_m[k+1]"),
+    ("model_next_rad_s", "rad/s", "reference-model speed at the next sample y_m'[k+1]"),
+    ("model_error_rad", "rad", "y_m[k+1] - y[k]"),
+    ("speed_estimate_rad_s", "rad/s", "(y[k] - y[k-1]) / T from the encoder"),
+    ("previous_action", "1", "u[k-1], the last action (voltage / supply)"),
+    ("error_integral_rad_s", "rad*s", "I[k], clipped integral of y_m - y"),
+)
+PRIVILEGED_FEATURES = (
+    ("true_speed_rad_s", "rad/s", "joint speed from the simulator (privileged)"),
+    ("current_a", "A", "armature current from the simulator (privileged)"),
+)
+
+
+class EnvConfigError(UserError):
+    """A bad option of ArmPosition-v0 (one line: which option, what is allowed)."""
+
+
+def _fail(msg: str) -> EnvConfigError:
+    return EnvConfigError(f"{ENV_NAME}: {msg}")
+
+
+def _number(name: str, value, low: float = -math.inf, high: float = math.inf,
+            low_open: bool = False) -> float:
+    ok = isinstance(value, int | float) and not isinstance(value, bool) \
+        and math.isfinite(value) and (value > low if low_open else value >= low) \
+        and value <= high
+    if not ok:
+        lo = "(" if low_open else "["
+        raise _fail(f"{name} must be a number in {lo}{low:g}, {high:g}], got {value!r}")
+    return float(value)
+
+
+def _pair(name: str, value, low: float, high: float, what: str) -> tuple[float, float]:
+    if not (isinstance(value, Sequence) and not isinstance(value, str) and len(value) == 2):
+        raise _fail(f"{name} must be a pair (LO, HI) of {what} in [{low:g}, {high:g}], "
+                    f"got {value!r}")
+    lo, hi = (_number(name, v, low, high) for v in value)
+    if lo > hi:
+        raise _fail(f"{name} must have LO <= HI, got {value!r}")
+    return lo, hi
+
+
+@dataclass(frozen=True)
+class ObservationSpec:
+    """What decides the observation (stored with a trained policy, so its controller rebuilds
+    the same :class:`Observer`).
+
+    Attributes:
+        sample_time_s: the control period T (s).
+        reference_model: the second-order model the arm should follow.
+        integral_limit_rad_s: bound on the error integral I (rad*s).
+        privileged: append the true speed and current (a real controller has neither).
+    """
+
+    sample_time_s: float = 0.02
+    reference_model: ReferenceModel = field(default_factory=ReferenceModel)
+    integral_limit_rad_s: float = 0.2
+    privileged: bool = False
+
+    @property
+    def features(self) -> tuple[tuple[str, str, str], ...]:
+        return OBS_FEATURES + (PRIVILEGED_FEATURES if self.privileged else ())
+
+    @property
+    def size(self) -> int:
+        return len(self.features)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["features"] = [f[0] for f in self.features]
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ObservationSpec:
+        d = {k: v for k, v in d.items() if k != "features"}
+        d["reference_model"] = ReferenceModel(**d.get("reference_model", {}))
+        return cls(**d)
+
+
+class Observer:
+    """The observation of one arm (floats) or N arms (arrays) from the reference, the
+    encoder reading and the controller's own past action (see the module docstring).
+
+    Call :meth:`reset` at the start of an episode, :meth:`observe` once at every control
+    sample, and :meth:`act` with the action chosen from that observation.
+    """
+
+    def __init__(self, spec: ObservationSpec, n_arms: int = 1) -> None:
+        self.spec, self.n_arms = spec, n_arms
+        self.dt = spec.sample_time_s
+        self._ops = ops_for(n_arms)
+        # The project's ZOH discretisation, in the coordinates (y_m, y_m'): z = T x with
+        # T = [C; C A_c] (C B_c = 0: the model has relative degree two).
+        sysd = spec.reference_model.discrete(self.dt)
+        sysc = spec.reference_model.continuous()
+        c, ac = np.asarray(sysc.C), np.asarray(sysc.A)
+        t = np.vstack([c, c @ ac])
+        a = t @ np.asarray(sysd.A) @ np.linalg.inv(t)
+        b = (t @ np.asarray(sysd.B)).ravel()
+        self._a = tuple(float(x) for x in a.ravel())
+        self._b = tuple(float(x) for x in b)
+        self.reset(0.0)
+
+    def reset(self, measured_rad) -> None:
+        """A new episode: the arm at rest, the reference model at rest at the reading."""
+        zero = self._ops.zeros(self.n_arms)
+        self.model_rad = measured_rad + zero  # y_m[k] (a copy), then y_m[k+1] after observe
+        self.model_rad_s = zero
+        self._y_prev = measured_rad + zero
+        self.previous_action = zero
+        self.integral = zero
+        self._first = True
+
+    def observe(self, reference_rad, measured_rad, true_speed_rad_s=None, current_a=None
+                ) -> np.ndarray:
+        """The observation at this sample, (n,) for one arm, (N, n) for N; advances the
+        reference model by one sample."""
+        dt, lim = self.dt, self.spec.integral_limit_rad_s
+        a00, a01, a10, a11 = self._a
+        b0, b1 = self._b
+        y, r, ym, vm = measured_rad, reference_rad, self.model_rad, self.model_rad_s
+        self.integral = self._ops.clip(self.integral + (ym - y) * dt, -lim, lim)
+        speed = (y - self._y_prev) / dt
+        self.model_rad = ym_next = a00 * ym + a01 * vm + b0 * r
+        self.model_rad_s = vm_next = a10 * ym + a11 * vm + b1 * r
+        self._y_prev = y
+        values = [y, r, ym_next, vm_next, ym_next - y, speed, self.previous_action,
+                  self.integral]
+        if self.spec.privileged:
+            if true_speed_rad_s is None or current_a is None:
+                raise ValueError("a privileged observation needs the true speed and current")
+            values += [true_speed_rad_s, current_a]
+        return np.ascontiguousarray(np.array(values, dtype=np.float64).T)
+
+    def act(self, action) -> None:
+        """Record the (clipped, normalised) action taken after the last observation."""
+        self.previous_action = action
+
+
+@dataclass(frozen=True)
+class EpisodeDraw:
+    """What varies between episodes of one arm: drawn from the env's ``np_random``."""
+
+    payload_kg: float
+    reference: object  # a Reference
+    noise_seed: int
+
+
+def _reference_option(value):
+    if isinstance(value, str):
+        if value not in REFERENCE_KINDS:
+            raise _fail(f"reference must be one of {', '.join(REFERENCE_KINDS)} or a "
+                        f"Reference object (armsim.references), got {value!r}")
+        return value
+    if isinstance(value, StepReference | RandomStepsReference | CsvReference):
+        return value
+    if isinstance(value, dict):
+        kind = value.get("kind")
+        if kind not in REFERENCE_TYPES:
+            raise _fail(f"reference dict needs a 'kind' in {', '.join(REFERENCE_TYPES)}, got "
+                        f"{kind!r}")
+        try:
+            return REFERENCE_TYPES[kind](**{k: v for k, v in value.items() if k != "kind"})
+        except (TypeError, ValueError) as exc:
+            raise _fail(f"reference: {exc}") from None
+    raise _fail(f"reference must be one of {', '.join(REFERENCE_KINDS)} or a Reference "
+                f"object, got {value!r}")
+
+
+def _params(cls, value, name: str):
+    if value is None:
+        return cls()
+    if isinstance(value, cls):
+        return value
+    if isinstance(value, dict):
+        try:
+            return cls.from_dict(value)
+        except (TypeError, ValueError) as exc:
+            raise _fail(f"{name}: {exc}") from None
+    raise _fail(f"{name} must be a {cls.__name__} or a dict of its fields, got {value!r}")
+
+
+@dataclass(frozen=True)
+class ArmPositionConfig:
+    """The options of ``ArmPosition-v0``, checked on construction (see the env's docstring
+    for each one's meaning). Bad values raise :class:`EnvConfigError` with one line."""
+
+    payload_kg: float | tuple[float, float] = (0.0, 1.0)
+    reference: object = "random_steps"
+    reference_range_rad: tuple[float, float] = (-0.7, 0.7)
+    reference_hold_s: tuple[float, float] = (1.0, 3.0)
+    duration_s: float = 10.0
+    control_dt_s: float = 0.02
+    physics_dt_s: float = 0.001
+    noise_std_rad: float = 0.0
+    encoder_counts: int = SensorParams().counts_per_rev
+    faults: object = ()
+    initial_angle_rad: float = 0.0
+    privileged: bool = False
+    error_scale_rad: float = 0.1
+    effort_weight: float = 0.01
+    rate_weight: float = 0.0
+    integral_limit_rad_s: float = 0.2
+    reference_model: object = field(default_factory=ReferenceModel)
+    arm: object = None
+    motor: object = None
+
+    def __post_init__(self) -> None:
+        def put(name, value):
+            object.__setattr__(self, name, value)
+
+        p = self.payload_kg
+        if isinstance(p, int | float) and not isinstance(p, bool):
+            put("payload_kg", _number("payload_kg", p, 0.0, MAX_PAYLOAD_KG))
+        else:
+            put("payload_kg", _pair("payload_kg", p, 0.0, MAX_PAYLOAD_KG,
+                                    "masses (kg), or one mass,"))
+        put("reference", _reference_option(self.reference))
+        put("reference_range_rad", _pair("reference_range_rad", self.reference_range_rad,
+                                         -math.pi, math.pi, "angles (rad)"))
+        if self.reference_range_rad[0] == self.reference_range_rad[1]:
+            raise _fail(f"reference_range_rad must have LO < HI, got "
+                        f"{self.reference_range_rad!r}")
+        put("reference_hold_s", _pair("reference_hold_s", self.reference_hold_s, 1e-3, 1e4,
+                                      "hold times (s)"))
+        put("physics_dt_s", _number("physics_dt_s", self.physics_dt_s, 1e-5, 0.01))
+        put("control_dt_s", _number("control_dt_s", self.control_dt_s, self.physics_dt_s, 1.0))
+        ratio = self.control_dt_s / self.physics_dt_s
+        if abs(ratio - round(ratio)) > 1e-6:
+            raise _fail(f"control_dt_s ({self.control_dt_s:g} s) must be a whole multiple of "
+                        f"physics_dt_s ({self.physics_dt_s:g} s)")
+        put("duration_s", _number("duration_s", self.duration_s, 0.0, 3600.0, low_open=True))
+        periods = self.duration_s / self.control_dt_s
+        if periods < 1 - 1e-9 or abs(periods - round(periods)) > 1e-6:
+            raise _fail(f"duration_s ({self.duration_s:g} s) must be a whole number (>= 1) of "
+                        f"control periods ({self.control_dt_s:g} s)")
+        put("noise_std_rad", _number("noise_std_rad", self.noise_std_rad, 0.0, 1.0))
+        if not (isinstance(self.encoder_counts, int) and not isinstance(self.encoder_counts, bool)
+                and 0 <= self.encoder_counts <= 10**9):
+            raise _fail(f"encoder_counts must be an integer in [0, 1e9] (0: exact), got "
+                        f"{self.encoder_counts!r}")
+        put("initial_angle_rad", _number("initial_angle_rad", self.initial_angle_rad,
+                                         -math.pi, math.pi))
+        if not isinstance(self.privileged, bool):
+            raise _fail(f"privileged must be true or false, got {self.privileged!r}")
+        put("error_scale_rad", _number("error_scale_rad", self.error_scale_rad, 0.0, 10.0,
+                                       low_open=True))
+        for name in ("effort_weight", "rate_weight"):
+            put(name, _number(name, getattr(self, name), 0.0, 1e3))
+        put("integral_limit_rad_s", _number("integral_limit_rad_s",
+                                            self.integral_limit_rad_s, 0.0, 100.0))
+        rm = self.reference_model
+        if isinstance(rm, dict):
+            try:
+                rm = ReferenceModel(**rm)
+            except (TypeError, ValueError) as exc:
+                raise _fail(f"reference_model: {exc}") from None
+        if not isinstance(rm, ReferenceModel):
+            raise _fail(f"reference_model must be a ReferenceModel or a dict of its fields, "
+                        f"got {rm!r}")
+        put("reference_model", rm)
+        put("arm", _params(ArmParams, self.arm, "arm"))
+        put("motor", _params(MotorParams, self.motor, "motor"))
+        f = self.faults
+        try:
+            if isinstance(f, Faults):
+                faults = f
+            elif isinstance(f, list | tuple):
+                faults = Faults(tuple(fault_from_dict(x) if isinstance(x, dict) else x
+                                      for x in f))
+            else:
+                raise ValueError(f"expected a Faults, or a list of faults or fault dicts, "
+                                 f"got {f!r}")
+            faults.check_within(self.duration_s)
+            faults.schedule(2, self.duration_s / 2, 1, self.motor.supply_voltage_v)
+        except (TypeError, ValueError) as exc:
+            raise _fail(f"faults: {exc}") from None
+        if any(isinstance(e, PayloadChange) and e.time_s == 0 for e in faults.events):
+            raise _fail("faults: a payload change at 0 s; set the starting payload with "
+                        "payload_kg")
+        put("faults", faults)
+        try:
+            self.sim_config  # noqa: B018 - SimConfig checks the steps
+        except ValueError as exc:
+            raise _fail(str(exc)) from None
+
+    @classmethod
+    def from_options(cls, options: dict) -> ArmPositionConfig:
+        """From keyword options; an unknown name is one line listing the allowed ones."""
+        names = [f.name for f in fields(cls)]
+        unknown = sorted(set(options) - set(names))
+        if unknown:
+            raise _fail(f"unknown option(s) {', '.join(unknown)}; allowed: {', '.join(names)}")
+        return cls(**options)
+
+    def with_(self, **changes) -> ArmPositionConfig:
+        return replace(self, **changes)
+
+    @property
+    def sim_config(self) -> SimConfig:
+        return SimConfig(physics_dt_s=self.physics_dt_s, control_dt_s=self.control_dt_s,
+                         duration_s=self.duration_s, initial_angle_rad=self.initial_angle_rad)
+
+    @property
+    def observation_spec(self) -> ObservationSpec:
+        return ObservationSpec(self.control_dt_s, self.reference_model,
+                               self.integral_limit_rad_s, self.privileged)
+
+    @property
+    def n_controls(self) -> int:
+        """Control steps per episode."""
+        return round(self.duration_s / self.control_dt_s)
+
+    def describe(self) -> dict:
+        """JSON-ready settings (for manifests and the policy file)."""
+        ref = self.reference if isinstance(self.reference, str) else self.reference.describe()
+        return {"payload_kg": self.payload_kg, "reference": ref,
+                "reference_range_rad": list(self.reference_range_rad),
+                "reference_hold_s": list(self.reference_hold_s), "duration_s": self.duration_s,
+                "control_dt_s": self.control_dt_s, "physics_dt_s": self.physics_dt_s,
+                "noise_std_rad": self.noise_std_rad, "encoder_counts": self.encoder_counts,
+                "faults": self.faults.to_list(), "initial_angle_rad": self.initial_angle_rad,
+                "privileged": self.privileged, "error_scale_rad": self.error_scale_rad,
+                "effort_weight": self.effort_weight, "rate_weight": self.rate_weight,
+                "integral_limit_rad_s": self.integral_limit_rad_s,
+                "reference_model": self.reference_model.to_dict(),
+                "arm": self.arm.to_dict(), "motor": self.motor.to_dict()}
+
+
+RESET_OPTIONS = ("payload_kg", "reference")
+
+
+def check_reset_options(options: dict | None) -> dict:
+    """``reset(options=...)``: ``payload_kg`` (this episode's payload) and ``reference``
+    (this episode's reference: a Reference or a kind)."""
+    if options is None:
+        return {}
+    if not isinstance(options, dict):
+        raise _fail(f"reset options must be a dict, got {options!r}")
+    unknown = sorted(set(options) - set(RESET_OPTIONS))
+    if unknown:
+        raise _fail(f"unknown reset option(s) {', '.join(unknown)}; allowed: "
+                    f"{', '.join(RESET_OPTIONS)}")
+    out = {}
+    if "payload_kg" in options:
+        out["payload_kg"] = _number("reset option payload_kg", options["payload_kg"], 0.0,
+                                    MAX_PAYLOAD_KG)
+    if "reference" in options:
+        out["reference"] = _reference_option(options["reference"])
+    return out
+
+
+def draw_episode(rng: np.random.Generator, config: ArmPositionConfig,
+                 options: dict | None = None) -> EpisodeDraw:
+    """One arm's episode from its generator: payload (uniform in the range, or fixed), then
+    the reference (random steps: a seed; a step: its level and time), then the noise seed."""
+    options = options or {}
+    p = options.get("payload_kg", config.payload_kg)
+    payload = float(rng.uniform(*p)) if isinstance(p, tuple) else p
+    kind = options.get("reference", config.reference)
+    (lo, hi), (h0, h1) = config.reference_range_rad, config.reference_hold_s
+    a0 = config.initial_angle_rad
+    if kind == "random_steps":
+        ref = RandomStepsReference(seed=int(rng.integers(2**62)), low_rad=lo, high_rad=hi,
+                                   min_hold_s=h0, max_hold_s=h1, initial_rad=a0)
+    elif kind == "step":
+        level = float(rng.uniform(lo, hi))
+        t_step = min(float(rng.uniform(h0, h1)), 0.5 * config.duration_s)
+        ref = StepReference(a0, level, t_step)
+    else:
+        ref = kind
+    return EpisodeDraw(payload, ref, int(rng.integers(2**31)))
+
+
+class ArmTask:
+    """N >= 1 arms of the task in one :class:`Plant`, all on the same clock: the episodes of
+    all arms start and end together (fixed length, no termination).
+
+    Args:
+        config: the task's settings.
+        n_arms: N (1: floats, else (N,) arrays).
+        record: keep every physics step (for rendering and tests).
+    """
+
+    def __init__(self, config: ArmPositionConfig, n_arms: int = 1, record: bool = False
+                 ) -> None:
+        self.config, self.n_arms, self.record = config, n_arms, record
+        sensor = SensorParams(counts_per_rev=config.encoder_counts,
+                              noise_std_rad=config.noise_std_rad)
+        self.plant = Plant(config.arm, config.motor, sensor, config.sim_config, n_arms=n_arms)
+        self.observer = Observer(config.observation_spec, n_arms)
+        self.supply_v = config.motor.supply_voltage_v
+        self._ops = ops_for(n_arms)
+        self._j = self.n_controls = config.n_controls
+        self._times = np.arange(0, config.sim_config.n_steps + 1,
+                                config.sim_config.steps_per_control) * config.physics_dt_s
+
+    def reset(self, draws: Sequence[EpisodeDraw]) -> tuple[np.ndarray, dict]:
+        """Start an episode of every arm (one draw per arm)."""
+        n = self.n_arms
+        if len(draws) != n:
+            raise ValueError(f"need one episode draw per arm ({n}), got {len(draws)}")
+        cfg = self.config
+        refs = [d.reference for d in draws]
+        cols = np.column_stack([np.asarray(r.sample(self._times), dtype=float) for r in refs])
+        self._refs = cols[:, 0].tolist() if n == 1 else cols
+        payload = draws[0].payload_kg if n == 1 else np.array([d.payload_kg for d in draws])
+        seeds = draws[0].noise_seed if n == 1 else [d.noise_seed for d in draws]
+        ob = self.plant.reset(reference=refs[0] if n == 1 else refs, faults=cfg.faults,
+                              payload_events=[(0.0, payload)], seed=seeds,
+                              record=self.record)
+        self._j = 0
+        self.observer.reset(ob.measured_rad)
+        obs = self._observe(ob)
+        return obs, {"payload_kg": ob.payload_kg}
+
+    def _observe(self, ob) -> np.ndarray:
+        return self.observer.observe(self._refs[self._j], ob.measured_rad, ob.velocity_rad_s,
+                                     ob.current_a)
+
+    def actions(self, action):
+        """Normalised actions in [-1, 1]: a float for one arm, (N,) for N."""
+        a = np.asarray(action, dtype=np.float64)
+        if self.n_arms == 1:
+            if a.size != 1:
+                raise ValueError(f"expected one action, got shape {a.shape}")
+            return self._ops.clip(float(a.reshape(())), -1.0, 1.0)
+        return np.clip(a.reshape(self.n_arms), -1.0, 1.0)
+
+    def step(self, action) -> tuple[np.ndarray, object, bool, dict]:
+        """Hold the action for one control period: (obs, reward, truncated, info)."""
+        if self._j >= self.n_controls:
+            raise RuntimeError(f"{ENV_NAME}: the episode is over (truncated at "
+                               f"{self.config.duration_s:g} s); call reset()")
+        cfg = self.config
+        u = self.actions(action)
+        u_before = self.observer.previous_action
+        self.observer.act(u)
+        volts = u * self.supply_v
+        ob = self.plant.step(volts)
+        self._j += 1
+        target = self.observer.model_rad
+        e = (ob.angle_rad - target) / cfg.error_scale_rad
+        du = u - u_before
+        reward = -(e * e) - cfg.effort_weight * (u * u) - cfg.rate_weight * (du * du)
+        info = {"time_s": ob.time_s, "angle_rad": ob.angle_rad, "model_rad": target,
+                "voltage_v": volts}
+        obs = self._observe(ob)
+        return obs, reward, self._j >= self.n_controls, info
