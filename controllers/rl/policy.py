@@ -1,0 +1,243 @@
+"""The RL policy at run time: plain numpy (no torch, no stable-baselines3), sampled at its own
+period, its observation built by ``armsim.envs.task.Observer`` exactly as in training.
+
+The network is the deterministic actor of the trained agent (for PPO: the mean of its
+Gaussian), applied to the observation normalised with the training statistics::
+
+    x = clip((obs - mean) / sqrt(var + eps), -clip_obs, clip_obs)
+    h = act(W_i h + b_i) for each hidden layer (act: tanh, or relu),  a = W_out h + b_out
+    u = clip(a, -1, 1)            (or tanh(a) for a squashed actor such as SAC's)
+    volts = clip(u * supply, -voltage_limit, +voltage_limit)
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from armsim.envs.task import ObservationSpec, Observer
+from armsim.errors import UserError
+from armsim.io import atomic_write_bytes, atomic_write_json
+from controllers.base import Controller
+
+FORMAT = "armsim-rl-policy"
+FORMAT_VERSION = 1
+SAMPLE_EPS_S = 1e-6  # a call within this of the next sample instant counts as on it
+OUTPUTS = ("clip", "tanh")
+ACTIVATIONS = {"tanh": np.tanh, "relu": lambda x: np.maximum(x, 0.0)}
+
+
+class PolicyError(UserError):
+    """A policy file that cannot be used (one line: the file and the problem)."""
+
+
+@dataclass(frozen=True)
+class MLPPolicy:
+    """A deterministic MLP actor with its observation normalisation (see the module
+    docstring). ``weights[i]`` has shape (out, in)."""
+
+    obs_mean: np.ndarray
+    obs_var: np.ndarray
+    weights: tuple[np.ndarray, ...]
+    biases: tuple[np.ndarray, ...]
+    epsilon: float = 1e-8
+    clip_obs: float = 10.0
+    output: str = "clip"
+    activation: str = "tanh"
+
+    def __post_init__(self) -> None:
+        if self.output not in OUTPUTS:
+            raise ValueError(f"output must be one of {OUTPUTS}, got {self.output!r}")
+        if self.activation not in ACTIVATIONS:
+            raise ValueError(f"activation must be one of {', '.join(ACTIVATIONS)}, got "
+                             f"{self.activation!r}")
+        n = self.obs_mean.shape[0]
+        if self.obs_var.shape != (n,) or not self.weights:
+            raise ValueError("observation statistics and layers do not fit")
+        for w, b in zip(self.weights, self.biases, strict=True):
+            if w.ndim != 2 or w.shape[1] != n or b.shape != (w.shape[0],):
+                raise ValueError(f"layer shapes {w.shape}, {b.shape} do not follow {n} inputs")
+            n = w.shape[0]
+        if n != 1:
+            raise ValueError(f"the last layer must give one action, gives {n}")
+        object.__setattr__(self, "_scale", 1.0 / np.sqrt(self.obs_var + self.epsilon))
+
+    @property
+    def n_inputs(self) -> int:
+        return self.obs_mean.shape[0]
+
+    @property
+    def hidden(self) -> list[int]:
+        return [w.shape[0] for w in self.weights[:-1]]
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """Actions in [-1, 1], (N,) for observations (N, n) (or (1,) for one of (n,))."""
+        x = np.clip((np.atleast_2d(obs) - self.obs_mean) * self._scale, -self.clip_obs,
+                    self.clip_obs)
+        act = ACTIVATIONS[self.activation]
+        for w, b in zip(self.weights[:-1], self.biases[:-1], strict=True):
+            x = act(x @ w.T + b)
+        a = (x @ self.weights[-1].T + self.biases[-1])[:, 0]
+        return np.tanh(a) if self.output == "tanh" else np.clip(a, -1.0, 1.0)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        out = {"obs_mean": self.obs_mean, "obs_var": self.obs_var}
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            out[f"w{i}"], out[f"b{i}"] = w, b
+        return out
+
+
+def policy_paths(path: Path | str) -> tuple[Path, Path]:
+    """(json, npz) of a policy given as ``NAME.json``, ``NAME.npz``, ``NAME`` or a folder
+    (then ``folder/policy.*``)."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "policy"
+    if path.suffix in (".json", ".npz"):
+        path = path.with_suffix("")
+    return Path(f"{path}.json"), Path(f"{path}.npz")
+
+
+def save_policy(path: Path | str, policy: MLPPolicy, spec: ObservationSpec,
+                supply_voltage_v: float, meta: dict) -> Path:
+    """Write the weights (npz, no pickles) and then the metadata (JSON with the npz's
+    SHA-256), each atomically; returns the JSON path."""
+    json_path, npz_path = policy_paths(path)
+    json_path.parent.mkdir(parents=True, exist_ok=True)
+    buf = io.BytesIO()
+    np.savez(buf, **{k: np.asarray(v, dtype=np.float64) for k, v in policy.arrays().items()})
+    blob = buf.getvalue()
+    atomic_write_bytes(npz_path, blob)
+    atomic_write_json(json_path, {
+        "format": FORMAT, "format_version": FORMAT_VERSION,
+        "observation": spec.to_dict(), "supply_voltage_v": float(supply_voltage_v),
+        "network": {"hidden": policy.hidden, "activation": policy.activation,
+                    "output": policy.output,
+                    "epsilon": policy.epsilon, "clip_obs": policy.clip_obs,
+                    "layers": len(policy.weights)},
+        **{k: v for k, v in meta.items() if k not in ("format", "format_version")},
+        "weights_file": npz_path.name, "weights_sha256": hashlib.sha256(blob).hexdigest()})
+    return json_path
+
+
+def load_policy(path: Path | str) -> tuple[MLPPolicy, ObservationSpec, dict]:
+    """Read and check a policy file: (network, observation spec, metadata).
+
+    Raises:
+        PolicyError: missing, damaged or altered files, or not an armsim RL policy.
+    """
+    json_path, _ = policy_paths(path)
+
+    def fail(msg: str) -> PolicyError:
+        return PolicyError(f"{json_path}: {msg}")
+
+    try:
+        meta = json.loads(json_path.read_text())
+    except FileNotFoundError:
+        raise fail("policy file not found") from None
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise fail(f"cannot read the policy: {exc}") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise fail(f"not an armsim RL policy (format {FORMAT!r} expected)")
+    if meta.get("format_version") != FORMAT_VERSION:
+        raise fail(f"policy format version {meta.get('format_version')!r}; this armsim "
+                   f"reads version {FORMAT_VERSION}")
+    npz_path = json_path.parent / str(meta.get("weights_file", ""))
+    try:
+        blob = npz_path.read_bytes()
+    except OSError:
+        raise fail(f"weights file {npz_path.name} not found") from None
+    if hashlib.sha256(blob).hexdigest() != meta.get("weights_sha256"):
+        raise fail(f"weights file {npz_path.name} does not match its SHA-256 (truncated or "
+                   f"replaced)")
+    try:
+        net = meta["network"]
+        with np.load(io.BytesIO(blob), allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+        n = int(net["layers"])
+        policy = MLPPolicy(arrays["obs_mean"], arrays["obs_var"],
+                           tuple(arrays[f"w{i}"] for i in range(n)),
+                           tuple(arrays[f"b{i}"] for i in range(n)),
+                           float(net["epsilon"]), float(net["clip_obs"]), net["output"],
+                           net["activation"])
+        spec = ObservationSpec.from_dict(meta["observation"])
+        supply = float(meta["supply_voltage_v"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise fail(f"damaged policy: {type(exc).__name__}: {exc}") from None
+    if spec.size != policy.n_inputs:
+        raise fail(f"the network takes {policy.n_inputs} inputs, the observation has "
+                   f"{spec.size}")
+    if not (math.isfinite(supply) and supply > 0):
+        raise fail(f"supply_voltage_v must be > 0, got {supply!r}")
+    return policy, spec, {**meta, "policy_file": str(json_path)}
+
+
+class RLController(Controller):
+    """A trained policy as a voltage controller; recomputes only at its sample instants and
+    holds its voltage in between (the plant may call it at any period that divides the
+    sample time). With ``n_arms`` > 1 each arm has its own observer state and the network
+    runs on all of them in one matrix product.
+
+    Args:
+        policy: the network.
+        spec: the observation it was trained on (``sample_time_s`` is the controller's).
+        supply_voltage_v: the voltage of action 1 in training (V).
+        voltage_limit_v: output clip (V); defaults to the supply.
+        info: what :meth:`describe` adds.
+        n_arms: arms driven at once.
+
+    Raises:
+        PolicyError: a policy trained on privileged observations (true speed and current),
+            which a controller does not get.
+    """
+
+    name = "rl"
+
+    def __init__(self, policy: MLPPolicy, spec: ObservationSpec, supply_voltage_v: float,
+                 voltage_limit_v: float | None = None, info: dict | None = None,
+                 n_arms: int = 1) -> None:
+        super().__init__(spec.sample_time_s, voltage_limit_v or supply_voltage_v)
+        if spec.privileged:
+            raise PolicyError("this policy was trained with privileged observations (true "
+                              "speed and current); a controller sees only the encoder")
+        if policy.n_inputs != spec.size:
+            raise PolicyError(f"the network takes {policy.n_inputs} inputs, the observation "
+                              f"has {spec.size}")
+        self.policy, self.spec = policy, spec
+        self.sample_time_s = spec.sample_time_s
+        self.supply_voltage_v = float(supply_voltage_v)
+        self.reference_model = spec.reference_model
+        self.info = dict(info or {})
+        self.n_arms = int(n_arms)
+        self.observer = Observer(spec, self.n_arms)
+        self.reset()
+
+    def reset(self) -> None:
+        self._k = 0  # index of the next sample
+        self._held = 0.0 if self.n_arms == 1 else np.zeros(self.n_arms)
+
+    def compute(self, t_s: float, reference_rad, measured_rad):
+        if t_s < self._k * self.sample_time_s - SAMPLE_EPS_S:
+            return self._held
+        if self._k == 0:
+            self.observer.reset(measured_rad)
+        self._k = max(self._k + 1, math.floor(t_s / self.sample_time_s + 1e-9) + 1)
+        u = self.policy(self.observer.observe(reference_rad, measured_rad))
+        if self.n_arms == 1:
+            u = float(u[0])
+        self.observer.act(u)
+        vmax = self.voltage_limit_v
+        volts = np.clip(u * self.supply_voltage_v, -vmax, vmax)
+        self._held = float(volts) if self.n_arms == 1 else volts
+        return self._held
+
+    def describe(self) -> dict:
+        return {**super().describe(), "sample_time_s": self.sample_time_s,
+                "hidden": self.policy.hidden, "supply_voltage_v": self.supply_voltage_v,
+                "observation": self.spec.to_dict(), **self.info}
