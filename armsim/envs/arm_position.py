@@ -100,8 +100,9 @@ class ArmPositionEnv(gym.Env):
 
     The arm at rest at `initial_angle_rad` (default 0, hanging), the motor current zero, the
     reference model at rest at the first reading. Per episode, from `np_random`: the payload
-    (uniform in `payload_kg` when a range), the reference (random steps: a new seed; a step:
-    its level and time) and the seed of the encoder noise.
+    (uniform in `payload_kg` when a range), the reference (random steps: a new seed, at
+    least 2^32, so never one of the project's held-out references; a step: its level and
+    time) and the seed of the encoder noise.
 
     ## Episode End
 

@@ -381,6 +381,9 @@ class ArmPositionConfig:
 
 
 RESET_OPTIONS = ("payload_kg", "reference")
+# Random-step seeds drawn for episodes are >= 2^32, so an episode never replays a held-out
+# reference of the project's evaluations (their seeds are small integers).
+TRAIN_SEED_LOW = 2**32
 
 
 def check_reset_options(options: dict | None) -> dict:
@@ -406,7 +409,8 @@ def check_reset_options(options: dict | None) -> dict:
 def draw_episode(rng: np.random.Generator, config: ArmPositionConfig,
                  options: dict | None = None) -> EpisodeDraw:
     """One arm's episode from its generator: payload (uniform in the range, or fixed), then
-    the reference (random steps: a seed; a step: its level and time), then the noise seed."""
+    the reference (random steps: a seed of at least ``TRAIN_SEED_LOW``; a step: its level
+    and time), then the noise seed."""
     options = options or {}
     p = options.get("payload_kg", config.payload_kg)
     payload = float(rng.uniform(*p)) if isinstance(p, tuple) else p
@@ -414,7 +418,8 @@ def draw_episode(rng: np.random.Generator, config: ArmPositionConfig,
     (lo, hi), (h0, h1) = config.reference_range_rad, config.reference_hold_s
     a0 = config.initial_angle_rad
     if kind == "random_steps":
-        ref = RandomStepsReference(seed=int(rng.integers(2**62)), low_rad=lo, high_rad=hi,
+        ref = RandomStepsReference(seed=int(rng.integers(TRAIN_SEED_LOW, 2**62)), low_rad=lo,
+                                   high_rad=hi,
                                    min_hold_s=h0, max_hold_s=h1, initial_rad=a0)
     elif kind == "step":
         level = float(rng.uniform(lo, hi))
