@@ -101,6 +101,37 @@ def bench_render(frames: int, repeats: int) -> float:
                            frames, repeats)
 
 
+def bench_envs(n_arms: int, steps: int, repeats: int) -> tuple[float, float] | None:
+    """Arm-steps per second (one step: one 20 ms control period) of ArmPosition-v0 in its
+    native vector environment (N arms per mj_step) and in ``SyncVectorEnv`` over N single
+    environments, both made by ``gymnasium.make_vec``, the same actions, timed in turn
+    (medians). None without gymnasium (the rl extra)."""
+    try:
+        import gymnasium as gym
+    except ImportError:
+        return None
+    import numpy as np
+
+    from armsim.envs import ENV_ID, register
+
+    register()
+    envs = [gym.make_vec(ENV_ID, num_envs=n_arms, vectorization_mode=mode)
+            for mode in ("vector_entry_point", "sync")]
+    acts = np.random.default_rng(0).uniform(-0.3, 0.3, (steps, n_arms, 1)).astype(np.float32)
+    rates: list[list[float]] = [[], []]
+    for rep in range(repeats + 1):  # the first round warms up
+        for env, out in zip(envs, rates, strict=True):
+            env.reset(seed=rep)
+            t0 = time.perf_counter()
+            for a in acts:
+                env.step(a)
+            if rep:
+                out.append(steps * n_arms / (time.perf_counter() - t0))
+    for env in envs:
+        env.close()
+    return statistics.median(rates[0]), statistics.median(rates[1])
+
+
 def bench_ann_epoch(repeats: int) -> float:
     """Seconds per controller-training epoch at the default settings."""
     from armsim.experiments import registry
@@ -116,6 +147,8 @@ def main(argv=None) -> int:
                    help="physics steps per timed single-arm loop (default 20000)")
     p.add_argument("--batch-sizes", type=number(1, 4096, integer=True), nargs="+",
                    default=[1, 16, 256, 1024], help="arms per batched model (1 16 256 1024)")
+    p.add_argument("--env-arms", type=number(1, 4096, integer=True), default=64,
+                   help="arms of the Gymnasium vector environments (64)")
     p.add_argument("--out", type=Path, default=Path("runs") / "bench.json")
     args = p.parse_args(argv)
     from armsim.experiments.results import manifest
@@ -137,6 +170,14 @@ def main(argv=None) -> int:
     big = max(args.batch_sizes)
     rows[f"real-time factor, 10 s episode, N={big} batched PID"] = (
         bench_batch(big, 10000, 1) * 1e-3, "arm-seconds per s", math.nan)
+    envs = bench_envs(args.env_arms, 200, r)
+    if envs is not None:
+        n = args.env_arms
+        rows[f"ArmPosition-v0 native VectorEnv, {n} arms"] = (envs[0], "arm-steps/s (20 ms)",
+                                                               math.nan)
+        rows[f"ArmPosition-v0 SyncVectorEnv of {n} envs"] = (envs[1], "arm-steps/s (20 ms)",
+                                                              math.nan)
+        rows[f"native / SyncVectorEnv, {n} arms"] = (envs[0] / envs[1], "x", math.nan)
     rows["render + encode, 640x480"] = (bench_render(90, r), "frames/s", math.nan)
     rows["ANN controller training (default size)"] = (bench_ann_epoch(min(r, 3)), "s/epoch",
                                                        math.nan)
