@@ -1,15 +1,16 @@
-"""From a trained stable-baselines3 agent to the numpy network of ``controllers.rl.policy``
-(the ``rl`` extra). PPO's actor (``mlp_extractor.policy_net`` + ``action_net``, the mean of
-its Gaussian, clipped to [-1, 1] as ``predict(deterministic=True)`` does) and SAC's (``latent_pi``
-+ ``mu``, squashed by tanh), with the observation statistics of a ``VecNormalize``."""
+"""The RL controller's training API (``registry.trainer("rl")``): a trained stable-baselines3
+agent to the numpy network of ``controllers.rl.policy`` (the ``rl`` extra), and the policy
+files. PPO's actor (``mlp_extractor.policy_net`` + ``action_net``, the mean of its Gaussian,
+clipped to [-1, 1] as ``predict(deterministic=True)`` does) and SAC's (``latent_pi`` + ``mu``,
+squashed by tanh), with the observation statistics of a ``VecNormalize``."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from controllers.rl.policy import MLPPolicy, save_policy
+from controllers.rl.policy import MLPPolicy, policy_paths, save_policy
 
-__all__ = ["export_sb3", "save_policy"]
+__all__ = ["export_sb3", "policy_paths", "save_policy"]
 
 
 def _linear_stack(modules) -> tuple[list, str]:

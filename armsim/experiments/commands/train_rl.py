@@ -105,8 +105,9 @@ def build_config(args: argparse.Namespace):
 def output_paths(out: Path | None, run_dir: Path | None, overwrite: bool = False
                  ) -> tuple[Path, Path]:
     """(policy json, run folder): as train_ann.py's rules, for ``NAME.json`` policies."""
-    from controllers.rl.policy import policy_paths
+    from armsim.experiments import registry
 
+    policy_paths = registry.trainer("rl").policy_paths
     if out is not None and out.suffix in (".json", ".npz"):
         existing = [p for p in policy_paths(out) if p.exists()]
         if existing and not overwrite:
