@@ -310,3 +310,10 @@ def test_train_rl_command_writes_a_policy_that_runs(tmp_path):
     assert (tmp_path / "run" / "training.json").is_file()
     with pytest.raises(armsim.errors.UserError, match="already exists"):
         main(["--timesteps", "1000", "--out", str(out)])
+
+
+def test_bench_rows_time_both_vector_envs():
+    from armsim.experiments.commands.bench import bench_envs
+
+    native, sync = bench_envs(4, 5, 1)
+    assert native > 0 and sync > 0

@@ -247,7 +247,8 @@ def train(cfg: RLTrainConfig, policy_path: Path, run_dir: Path, progress: bool =
                                        "training_s": round(t_train, 1), "command": command,
                                        "training": cfg.to_dict(),
                                        "return_history": callback.history,
-                                       "provenance": provenance()})
+                                       "provenance": provenance(),
+                                       "rl_packages": _rl_versions()})
     log(f"wrote {json_path} (trained {t_train:.0f} s, {model.num_timesteps} steps)")
     summary = {"policy": str(json_path), "training_s": t_train,
                "total_timesteps": int(model.num_timesteps),
@@ -259,6 +260,14 @@ def train(cfg: RLTrainConfig, policy_path: Path, run_dir: Path, progress: bool =
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_json(run_dir / "training.json", manifest(cfg.to_dict(), **summary))
     return summary
+
+
+def _rl_versions() -> dict:
+    import gymnasium
+    import stable_baselines3
+
+    return {"gymnasium": gymnasium.__version__,
+            "stable_baselines3": stable_baselines3.__version__}
 
 
 def evaluate_held_out(controllers: dict[str, dict], seeds=HELD_OUT_SEEDS,
