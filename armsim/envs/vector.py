@@ -112,10 +112,10 @@ class ArmPositionVectorEnv(VectorEnv):
     def _infos(self, info: dict) -> dict:
         n = self.num_envs
         out = {}
+        mask = np.ones(n, dtype=bool)
         for k, v in info.items():
-            out[k] = np.array(self._cut(np.broadcast_to(v, (self.task.n_arms,))),
-                              dtype=np.float64)
-            out[f"_{k}"] = np.ones(n, dtype=bool)
+            out[k] = np.full(n, float(v)) if np.ndim(v) == 0 else np.array(v[:n], np.float64)
+            out[f"_{k}"] = mask.copy()
         return out
 
     def reset(self, *, seed=None, options: dict | None = None):
