@@ -30,6 +30,10 @@ FORMAT = "armsim-rl-policy"
 FORMAT_VERSION = 1
 SAMPLE_EPS_S = 1e-6  # a call within this of the next sample instant counts as on it
 OUTPUTS = ("clip", "tanh")
+# Rows per matrix product: a (168, 64) x (64, 64) product made OpenBLAS start its threads,
+# and on a busy 2-core machine that took 2-15 ms instead of 0.1 ms; blocks of 16 rows stay
+# single-threaded.
+ROW_BLOCK = 16
 ACTIVATIONS = {"tanh": np.tanh, "relu": lambda x: np.maximum(x, 0.0)}
 
 
@@ -78,8 +82,11 @@ class MLPPolicy:
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """Actions in [-1, 1], (N,) for observations (N, n) (or (1,) for one of (n,))."""
-        x = np.clip((np.atleast_2d(obs) - self.obs_mean) * self._scale, -self.clip_obs,
-                    self.clip_obs)
+        x = np.atleast_2d(obs)
+        if x.shape[0] > ROW_BLOCK:
+            return np.concatenate([self(x[i:i + ROW_BLOCK])
+                                   for i in range(0, x.shape[0], ROW_BLOCK)])
+        x = np.clip((x - self.obs_mean) * self._scale, -self.clip_obs, self.clip_obs)
         act = ACTIVATIONS[self.activation]
         for w, b in zip(self.weights[:-1], self.biases[:-1], strict=True):
             x = act(x @ w.T + b)
