@@ -295,15 +295,18 @@ def test_shipped_policy_runs_in_run_arm(tmp_path):
     assert manifest["controller"]["name"] == "rl"
 
 
-def test_train_rl_command_writes_a_policy_that_runs(tmp_path):
+def test_train_rl_command_writes_a_policy_that_runs_and_the_same_seed_gives_the_same(tmp_path):
     pytest.importorskip("stable_baselines3")
     from armsim.experiments.commands.train_rl import main
 
     out = tmp_path / "pol.json"
-    assert main(["--timesteps", "1000", "--envs", "4", "--n-steps", "32", "--batch-size",
-                 "64", "--epochs", "1", "--duration", "0.4", "--hidden", "8", "--no-eval",
-                 "--quiet", "--out", str(out), "--run-dir", str(tmp_path / "run")]) == 0
+    args = ["--timesteps", "1000", "--envs", "4", "--n-steps", "32", "--batch-size", "64",
+            "--epochs", "2", "--duration", "0.4", "--hidden", "8", "--no-eval", "--quiet"]
+    assert main([*args, "--out", str(out), "--run-dir", str(tmp_path / "run")]) == 0
+    again = tmp_path / "again.json"
+    assert main([*args, "--out", str(again), "--run-dir", str(tmp_path / "run2")]) == 0
     meta = json.loads(out.read_text())
+    assert meta["weights_sha256"] == json.loads(again.read_text())["weights_sha256"]
     assert meta["algorithm"].startswith("PPO") and meta["total_timesteps"] >= 1000
     ctrl = from_policy(1e-3, 24.0, str(out))
     assert math.isfinite(ctrl.compute(0.0, 0.2, 0.0))
@@ -317,3 +320,21 @@ def test_bench_rows_time_both_vector_envs():
 
     native, sync = bench_envs(4, 5, 1)
     assert native > 0 and sync > 0
+
+
+def test_armsim_and_the_rl_controller_work_without_gymnasium_or_torch():
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = ("import sys; sys.modules['gymnasium'] = None\n"  # as if not installed
+            "import armsim\n"
+            "from controllers.rl import load_controller\n"
+            "c = load_controller(); v = c.compute(0.0, 0.3, 0.0)\n"
+            "from armsim.envs import register\n"
+            "assert not register() and abs(v) <= 24.0\n"
+            "assert 'torch' not in sys.modules and 'stable_baselines3' not in sys.modules\n")
+    root = Path(__file__).resolve().parent.parent
+    p = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 0, p.stderr
