@@ -35,8 +35,9 @@ def make_config(config: ArmPositionConfig | None, options: dict) -> ArmPositionC
     if config is None:
         return ArmPositionConfig.from_options(options)
     if not isinstance(config, ArmPositionConfig):
-        raise EnvConfigError(f"config must be an ArmPositionConfig, got {config!r}")
-    ArmPositionConfig.from_options(options)  # names checked
+        raise EnvConfigError(f"ArmPosition-v0: config must be an ArmPositionConfig, got "
+                             f"{config!r}")
+    ArmPositionConfig.check_names(options)
     return config.with_(**options) if options else config
 
 
@@ -87,6 +88,9 @@ class ArmPositionEnv(gym.Env):
     | 7 | error integral I[k] = clip(I[k-1] + (y_m[k] - y[k]) T, +-integral_limit_rad_s) | rad*s |
     | 8 | true joint speed (only with `privileged=True`) | rad/s |
     | 9 | armature current (only with `privileged=True`) | A |
+
+    `info`: at reset `payload_kg`; at each step `time_s`, the true `angle_rad`, the
+    reference model's `model_rad` the reward compares it with, and `voltage_v` applied.
 
     ## Rewards
 
@@ -188,8 +192,7 @@ class ArmPositionEnv(gym.Env):
         from armsim.render import render_frames
 
         ob = self.plant.observe()
-        j = min(self.task._j, self.task.n_controls)
-        r = self.task._refs[j] if self._draw is not None else 0.0
+        r = self.task.reference_rad if self._draw is not None else 0.0
         row = {"reference_rad": r, "angle_rad": ob.angle_rad, "velocity_rad_s":
                ob.velocity_rad_s, "voltage_v": 0.0, "current_a": ob.current_a,
                "torque_nm": 0.0, "payload_kg": ob.payload_kg}

@@ -338,12 +338,17 @@ class ArmPositionConfig:
             raise _fail(str(exc)) from None
 
     @classmethod
-    def from_options(cls, options: dict) -> ArmPositionConfig:
-        """From keyword options; an unknown name is one line listing the allowed ones."""
+    def check_names(cls, options: dict) -> None:
+        """An unknown option name is one line listing the allowed ones."""
         names = [f.name for f in fields(cls)]
         unknown = sorted(set(options) - set(names))
         if unknown:
             raise _fail(f"unknown option(s) {', '.join(unknown)}; allowed: {', '.join(names)}")
+
+    @classmethod
+    def from_options(cls, options: dict) -> ArmPositionConfig:
+        """From keyword options (names checked first)."""
+        cls.check_names(options)
         return cls(**options)
 
     def with_(self, **changes) -> ArmPositionConfig:
@@ -471,6 +476,11 @@ class ArmTask:
         self.observer.reset(ob.measured_rad)
         obs = self._observe(ob)
         return obs, {"payload_kg": ob.payload_kg}
+
+    @property
+    def reference_rad(self):
+        """The reference at the current control instant (float, or (N,))."""
+        return self._refs[min(self._j, self.n_controls)]
 
     def _observe(self, ob) -> np.ndarray:
         return self.observer.observe(self._refs[self._j], ob.measured_rad, ob.velocity_rad_s,

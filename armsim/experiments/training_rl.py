@@ -14,7 +14,6 @@ as ``armsim.experiments.training`` reaches the ANN's trainer.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -319,7 +318,3 @@ def format_held_out(table: dict[str, dict]) -> str:
     for name, row in table.items():
         lines.append(f"| {name} | " + " | ".join(format_cell(row[k]) for k in keys) + " |")
     return "\n".join(lines)
-
-
-def seconds(x: float) -> str:
-    return f"{x:.0f} s" if math.isfinite(x) else "n/a"
