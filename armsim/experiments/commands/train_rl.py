@@ -2,7 +2,7 @@
 environment armsim/ArmPosition-v0, export it to a numpy policy and measure it beside the PID
 on held-out random steps. The logic lives in ``armsim.experiments.training_rl``.
 
-The shipped policy was made by (about 6 minutes on 2 cores; ``--overwrite`` now that it
+The shipped policy was made by (509 s of training on 2 shared cores; ``--overwrite`` now it
 exists):
 
     python scripts/train_rl.py --out controllers/rl/policies/default.json
