@@ -338,3 +338,15 @@ def test_armsim_and_the_rl_controller_work_without_gymnasium_or_torch():
     p = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True,
                        timeout=120)
     assert p.returncode == 0, p.stderr
+
+
+def test_the_readme_example_runs():
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    section = text.split("## Gymnasium environment", 1)[1]
+    code = section.split("```python\n", 1)[1].split("```", 1)[0]
+    assert 8 <= len(code.strip().splitlines()) <= 12
+    scope: dict = {}
+    exec(compile(code, "README.md", "exec"), scope)  # noqa: S102 - the README's own example
+    assert scope["truncated"] and scope["envs"].num_envs == 64

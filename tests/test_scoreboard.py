@@ -31,7 +31,7 @@ def board(tmp_path_factory):
 
 
 def test_every_controller_and_variant_in_every_output(board):
-    labels = ["pid", "pid-tuned", "pid2dof-tuned", "ann"]
+    labels = ["pid", "pid-tuned", "pid2dof-tuned", "ann", "rl"]
     variants = [v.name for v in sb.VARIANTS]
     for name in ("scoreboard.md", "scoreboard.csv", "scoreboard.json", "cases.csv",
                  "cases.json", "scoreboard.png", "step_detail.png", "manifest.json"):

@@ -79,12 +79,12 @@ register("voltage", "controllers.voltage:OpenLoopVoltage",
 register("ann", "controllers.ann:from_checkpoint",
          "the study's neural model-reference controller (NARX plant model + BPTT)",
          trainer="controllers.ann.train")
-register("rl", "controllers.rl:from_policy",
-         "a PPO policy trained by reward on armsim/ArmPosition-v0 (numpy inference, 20 ms)",
-         trainer="controllers.rl.export")
 register("pid2dof", "controllers.pid2dof:PID2DOF",
          "2-DOF PID: the reference model filters the setpoint, a PID follows it "
          "(study gains by default; tuned: --gains pid2dof-tuned)")
+register("rl", "controllers.rl:from_policy",
+         "a PPO policy trained by reward on armsim/ArmPosition-v0 (numpy inference, 20 ms)",
+         trainer="controllers.rl.export")
 
 
 def _load_plugins() -> None:

@@ -60,7 +60,8 @@ DURATION_S = 20.0
 REFERENCE_RANGE_RAD = (-0.7, 0.7)
 REFERENCE_HOLD_S = (1.0, 3.0)
 STUDY_ANN = "ann"  # the registered name of the study's neural controller
-DEFAULT_CONTROLLERS = ("pid", "pid-tuned", "pid2dof-tuned", STUDY_ANN)
+RL = "rl"  # the registered name of the reinforcement-learning policy (controllers.rl)
+DEFAULT_CONTROLLERS = ("pid", "pid-tuned", "pid2dof-tuned", STUDY_ANN, RL)
 HIGHER_IS_BETTER = frozenset({"SettledFraction"})
 METRICS = tuple(k for k in METRIC_UNITS if k not in ("Steps", "StepsSettled"))
 
