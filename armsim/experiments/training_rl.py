@@ -22,19 +22,18 @@ import numpy as np
 
 from armsim.envs.task import ArmPositionConfig
 from armsim.errors import UserError
-from armsim.experiments import registry
+from armsim.experiments import registry, scoreboard
 from armsim.experiments.results import manifest, provenance
 from armsim.io import atomic_write_json
 from armsim.metrics import tracking_metrics
 from armsim.params import ArmParams, SimConfig
 from armsim.plant import Plant
-from armsim.references import RandomStepsReference
 
 # The scoreboard's nominal cases (its test seeds, payloads and length): training draws only
 # seeds >= 2^32 (armsim.envs.task.TRAIN_SEED_LOW), so these are held out by construction.
-HELD_OUT_SEEDS = (900, 901, 902, 903)
-HELD_OUT_PAYLOADS_KG = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5)  # > 1 kg: beyond training
-HELD_OUT_DURATION_S = 20.0
+HELD_OUT_SEEDS = scoreboard.TEST_SEEDS
+HELD_OUT_PAYLOADS_KG = scoreboard.PAYLOADS_KG  # > 1 kg: beyond the training range
+HELD_OUT_DURATION_S = scoreboard.DURATION_S
 # The training's reward adds a rate term to the env's default: without it the policy
 # chattered (about 280 V/s of voltage total variation on the held-out cases, against 3 V/s
 # with it, at a lower ReferenceModelMSE).
@@ -278,14 +277,14 @@ def evaluate_held_out(controllers: dict[str, dict], seeds=HELD_OUT_SEEDS,
     reference model wn = 3 rad/s, zeta = 1; the mean over the arms of each, and the worst
     ReferenceModelMSE.
 
-    Until the scoreboard (``scripts/scoreboard.py``) carries the ``rl`` controller, this is
-    where its numbers come from.
+    The quick check ``train_rl.py`` prints after training: the scoreboard's nominal plant
+    only (``scripts/scoreboard.py`` adds its variants and the hold case).
     """
     from armsim.reference_model import ReferenceModel
 
     cases = [(s, p) for s in seeds for p in payloads_kg]
     arms = [ArmParams(payload_kg=p) for _, p in cases]
-    refs = [RandomStepsReference(seed=s) for s, _ in cases]
+    refs = [scoreboard.suite_reference(s) for s, _ in cases]
     plant = Plant(arms, config=SimConfig(duration_s=duration_s, control_dt_s=control_dt_s))
     supply = plant.motors[0].supply_voltage_v
     model = ReferenceModel()
