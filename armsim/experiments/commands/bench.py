@@ -123,8 +123,8 @@ def bench_render(frames: int, repeats: int) -> dict[str, float]:
 def bench_envs(n_arms: int, steps: int, repeats: int) -> tuple[float, float] | None:
     """Arm-steps per second (one step: one 20 ms control period) of ArmPosition-v0 in its
     native vector environment (N arms per mj_step) and in ``SyncVectorEnv`` over N single
-    environments, both made by ``gymnasium.make_vec``, the same actions, timed in turn
-    (medians). None without gymnasium (the rl extra)."""
+    environments, both made by ``gymnasium.make_vec``, the same actions, timed in
+    alternating chunks (medians over repeats). None without gymnasium (the rl extra)."""
     try:
         import gymnasium as gym
     except ImportError:
@@ -137,15 +137,21 @@ def bench_envs(n_arms: int, steps: int, repeats: int) -> tuple[float, float] | N
     envs = [gym.make_vec(ENV_ID, num_envs=n_arms, vectorization_mode=mode)
             for mode in ("vector_entry_point", "sync")]
     acts = np.random.default_rng(0).uniform(-0.3, 0.3, (steps, n_arms, 1)).astype(np.float32)
+    chunk = 10  # the two alternate every 10 steps, so both see the same machine load
     rates: list[list[float]] = [[], []]
     for rep in range(repeats + 1):  # the first round warms up
-        for env, out in zip(envs, rates, strict=True):
+        spent = [0.0, 0.0]
+        for env in envs:
             env.reset(seed=rep)
-            t0 = time.perf_counter()
-            for a in acts:
-                env.step(a)
-            if rep:
-                out.append(steps * n_arms / (time.perf_counter() - t0))
+        for c in range(0, steps, chunk):
+            for i, env in enumerate(envs):
+                t0 = time.perf_counter()
+                for a in acts[c:c + chunk]:
+                    env.step(a)
+                spent[i] += time.perf_counter() - t0
+        if rep:
+            for out, t in zip(rates, spent, strict=True):
+                out.append(steps * n_arms / t)
     for env in envs:
         env.close()
     return statistics.median(rates[0]), statistics.median(rates[1])
