@@ -39,6 +39,7 @@ from armsim.ops import per_arm
 from armsim.reference_model import ReferenceModel
 from controllers.base import Controller
 from controllers.pid import DERIVATIVE_FILTER_S, PID, STUDY_GAINS, check_gain
+from controllers.prefilter import ModelPrefilter
 
 
 class PID2DOF(Controller):
@@ -73,22 +74,7 @@ class PID2DOF(Controller):
         self._feedforward = bool(np.any(np.asarray(self.kff_vel) != 0)
                                  or np.any(np.asarray(self.kff_acc) != 0))
         self.reference_model = ReferenceModel(model_wn_rad_s, model_zeta)
-        sysd = self.reference_model.discrete(self.dt_s)
-        a, b = np.asarray(sysd.A, dtype=float), np.asarray(sysd.B, dtype=float).ravel()
-        c = np.asarray(sysd.C, dtype=float).ravel()
-        if a.shape != (2, 2):
-            raise RuntimeError(f"the reference model's realization has {a.shape[0]} states")
-        cont = self.reference_model.continuous()
-        ac, bc = np.asarray(cont.A, dtype=float), np.asarray(cont.B, dtype=float).ravel()
-        cc = np.asarray(cont.C, dtype=float).ravel()
-        # plain floats: the recursion below runs on floats (one arm) or arrays (N arms)
-        (self._a00, self._a01), (self._a10, self._a11) = a.tolist()
-        self._b0, self._b1 = b.tolist()
-        self._c0, self._c1 = c.tolist()
-        self._cv0, self._cv1 = (cc @ ac).tolist()  # y' = C A_c x
-        self._ca0, self._ca1 = (cc @ ac @ ac).tolist()  # y'' = C A_c^2 x + C A_c B_c r
-        self._car = float(cc @ ac @ bc)
-        self._s0, self._s1 = np.linalg.solve(np.eye(2) - a, b).tolist()  # rest at y: s * y
+        self.prefilter = ModelPrefilter(self.reference_model, self.dt_s)
         self.reset()
 
     kp = property(lambda self: self.pid.kp)
@@ -98,7 +84,7 @@ class PID2DOF(Controller):
 
     def reset(self) -> None:
         self.pid.reset()
-        self._x0 = self._x1 = None  # the prefilter's state; at rest at the first reading
+        self.prefilter.reset()  # at rest at the first reading
 
     def setpoint(self, reference_rad, measured_rad) -> tuple:
         """Advance the prefilter by one sample.
@@ -107,18 +93,13 @@ class PID2DOF(Controller):
             (y_m, feedforward volts) at this sample: the model output (rad) and
             kff_vel y_m' + kff_acc y_m'' (0.0 when the feedforward is off).
         """
-        if self._x0 is None:
-            self._x0, self._x1 = self._s0 * measured_rad, self._s1 * measured_rad
-        x0, x1 = self._x0, self._x1
-        y_m = self._c0 * x0 + self._c1 * x1
+        pf = self.prefilter
+        x0, x1 = pf.advance(reference_rad, measured_rad)
         ff = 0.0
         if self._feedforward:
-            v_m = self._cv0 * x0 + self._cv1 * x1
-            a_m = self._ca0 * x0 + self._ca1 * x1 + self._car * reference_rad
-            ff = self.kff_vel * v_m + self.kff_acc * a_m
-        self._x0 = self._a00 * x0 + self._a01 * x1 + self._b0 * reference_rad
-        self._x1 = self._a10 * x0 + self._a11 * x1 + self._b1 * reference_rad
-        return y_m, ff
+            ff = self.kff_vel * pf.velocity(x0, x1) + \
+                self.kff_acc * pf.acceleration(x0, x1, reference_rad)
+        return pf.output(x0, x1), ff
 
     def compute(self, t_s: float, reference_rad, measured_rad):
         y_m, ff = self.setpoint(reference_rad, measured_rad)

@@ -1,4 +1,6 @@
-"""Checkpoints: weights in an npz (no pickles) beside a JSON file of metadata.
+"""Checkpoints of the study's controller: weights in an npz (no pickles) beside a JSON file of
+metadata (the files and their checks shared with every trained controller:
+``controllers.checkpoint_files``).
 
 A checkpoint named ``NAME`` is the pair ``NAME.json`` + ``NAME.npz``. The JSON says what the
 weights are (architecture, delays, input scaling, sample time, reference model), how they were
@@ -11,17 +13,15 @@ Loading numpy only (no torch import) keeps ``load_controller`` fast.
 
 from __future__ import annotations
 
-import hashlib
-import io
 import math
 from pathlib import Path
 
 import numpy as np
 
 from armsim.errors import UserError, cut, short
-from armsim.io import atomic_write_bytes, atomic_write_json, input_file, read_json
 from armsim.params import ParamError
 from armsim.reference_model import ReferenceModel
+from controllers import checkpoint_files as files
 from controllers.ann.policy import ACTIVATIONS, ANNController
 
 FORMAT = "armsim-ann-controller"
@@ -29,7 +29,6 @@ FORMAT_VERSION = 1
 DEFAULT_NAME = "controller"
 CONTROLLER_ARRAYS = ("controller.w1", "controller.b1", "controller.w2", "controller.b2")
 TRAINING_PHYSICS_DT_S = 1e-3  # the physics step of the identification data (data.py)
-MAX_WEIGHTS_BYTES = 500_000_000
 
 
 class CheckpointError(UserError):
@@ -39,15 +38,7 @@ class CheckpointError(UserError):
 def checkpoint_paths(path: Path | str) -> tuple[Path, Path]:
     """(json, npz) of a checkpoint given as ``NAME.json``, ``NAME.npz``, ``NAME`` or a folder
     (then ``folder/controller.*``)."""
-    path = Path(path)
-    try:
-        if path.is_dir():
-            path = path / DEFAULT_NAME
-    except (OSError, ValueError):  # a name too long, a NUL byte: reading it will say so
-        pass
-    if path.suffix in (".json", ".npz"):
-        path = path.with_suffix("")
-    return Path(f"{path}.json"), Path(f"{path}.npz")
+    return files.checkpoint_paths(path, DEFAULT_NAME)
 
 
 def save_checkpoint(path: Path | str, arrays: dict[str, np.ndarray], meta: dict) -> Path:
@@ -61,17 +52,7 @@ def save_checkpoint(path: Path | str, arrays: dict[str, np.ndarray], meta: dict)
             and ``weights_sha256`` are set here (any such keys in ``meta`` are replaced).
     """
     json_path, npz_path = checkpoint_paths(path)
-    json_path.parent.mkdir(parents=True, exist_ok=True)
-    buf = io.BytesIO()
-    np.savez(buf, **{k: np.asarray(v, dtype=np.float64) for k, v in arrays.items()})
-    blob = buf.getvalue()
-    atomic_write_bytes(npz_path, blob)
-    reserved = ("format", "format_version", "weights_file", "weights_sha256")
-    meta = {"format": FORMAT, "format_version": FORMAT_VERSION,
-            **{k: v for k, v in meta.items() if k not in reserved},
-            "weights_file": npz_path.name, "weights_sha256": hashlib.sha256(blob).hexdigest()}
-    atomic_write_json(json_path, meta)
-    return json_path
+    return files.write_checkpoint(json_path, npz_path, arrays, meta, FORMAT, FORMAT_VERSION)
 
 
 def read_checkpoint(path: Path | str) -> tuple[dict, dict[str, np.ndarray], Path]:
@@ -86,42 +67,9 @@ def read_checkpoint(path: Path | str) -> tuple[dict, dict[str, np.ndarray], Path
     def fail(msg: str, where: Path = json_path) -> CheckpointError:
         return CheckpointError(f"{cut(where)}: {msg}")
 
-    try:
-        json_path.stat()
-    except FileNotFoundError:
-        raise fail("checkpoint not found (expected this JSON beside its .npz weights)"
-                   ) from None
-    except (OSError, ValueError):
-        pass  # read_json names the problem
-    meta = read_json(json_path, CheckpointError, what="checkpoint", invalid="bad JSON")
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise fail(f"not a checkpoint (no \"format\": \"{FORMAT}\")")
-    if meta.get("format_version") != FORMAT_VERSION:
-        raise fail(f"format_version {meta.get('format_version')!r} is not supported "
-                   f"(this version reads {FORMAT_VERSION})")
-    for key in ("weights_file", "weights_sha256", "controller", "sample_time_s",
-                "reference_model"):
-        if key not in meta:
-            raise fail(f"metadata lacks '{key}'")
-    name = meta["weights_file"]
-    if not (isinstance(name, str) and name and Path(name).name == name):
-        raise fail(f"weights_file must be a file name beside the JSON, got {short(name)}")
-    npz_path = json_path.parent / name
-    try:
-        input_file(npz_path, "weights file", CheckpointError, MAX_WEIGHTS_BYTES)
-        blob = npz_path.read_bytes()
-    except CheckpointError:
-        raise fail("weights file not found or not readable", npz_path) from None
-    except OSError as exc:
-        raise fail(f"cannot read: {exc.strerror or exc}", npz_path) from None
-    if hashlib.sha256(blob).hexdigest() != meta["weights_sha256"]:
-        raise fail(f"weights do not match the SHA-256 in {json_path.name} (truncated or "
-                   f"replaced; {len(blob)} bytes)", npz_path)
-    try:
-        with np.load(io.BytesIO(blob), allow_pickle=False) as z:
-            arrays = {k: np.array(z[k]) for k in z.files}
-    except Exception as exc:  # zipfile/numpy raise several types for a damaged archive
-        raise fail(f"not a readable npz ({type(exc).__name__})", npz_path) from None
+    meta, arrays = files.read_checkpoint_files(
+        json_path, FORMAT, FORMAT_VERSION,
+        ("controller", "sample_time_s", "reference_model"), CheckpointError)
     _check_controller(meta, arrays, fail)
     return meta, arrays, json_path
 
