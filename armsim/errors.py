@@ -30,6 +30,11 @@ class DivergenceError(RuntimeError):
     in a batch). Scripts show it on one line and exit 1."""
 
 
+class TrainingError(RuntimeError):
+    """A training run that ended without a result it may keep (no candidate passed its
+    selection gate). Scripts show it on one line and exit 1, writing no checkpoint."""
+
+
 class OutputError(RuntimeError):
     """A result could not be written completely (a full disk, a file-size limit, an encoder
     that did not finish, a video that does not decode). The message names the file; nothing

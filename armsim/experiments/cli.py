@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from armsim import io as _io
-from armsim.errors import DivergenceError, OutputError, UserError, cut, short
+from armsim.errors import DivergenceError, OutputError, TrainingError, UserError, cut, short
 
 MAX_MESSAGE = 2000  # characters of an error line; a long value inside is cut to its start
 DISK_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
@@ -254,7 +254,7 @@ def run_main(main: Callable[[list[str] | None], int], prog: str,
     except UserError as exc:
         _state.closing = True
         failed, code = str(exc), 2
-    except (DivergenceError, OutputError) as exc:
+    except (DivergenceError, OutputError, TrainingError) as exc:
         _state.closing = True
         failed, code = str(exc), 1
     except MemoryError:
@@ -671,17 +671,18 @@ def gains_file(text: str) -> str:
 
 def add_comparison_args(p: argparse.ArgumentParser) -> None:
     """The flags every controller-comparison script shares."""
-    p.add_argument("--controllers", nargs="+", type=controller_choice, default=["pid", "ann"],
+    p.add_argument("--controllers", nargs="+", type=controller_choice, default=["pid", "ann-mrc"],
                    metavar="NAME",
                    help="controllers to compare, in this order: registered names, entry "
                         "points 'module:Class' / 'file.py:Class', or gains files (a path, or a "
-                        "shipped name such as pid-tuned) (default: pid ann)")
+                        "shipped name such as pid-tuned) (default: pid ann-mrc)")
     p.add_argument("--gains", nargs="+", type=gains_file, default=[], metavar="FILE",
                    help="gains files (scripts/tune_pid.py) to compare after --controllers")
     p.add_argument("--config", type=path_arg,
                    help="JSON experiment config (see run_arm.py --help)")
     p.add_argument("--checkpoint", type=path_arg,
-                   help="ANN checkpoint (default: the shipped one)")
+                   help="a checkpoint for the controllers that read its format (ann or "
+                        "ann-mrc; default: each one's shipped checkpoint)")
 
 
 def comparison_controllers(args: argparse.Namespace) -> list[str]:

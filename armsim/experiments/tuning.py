@@ -30,6 +30,14 @@ cases (see ``controllers/gains/``). The default bounds (:data:`DEFAULT_BOUNDS`):
 
 :data:`TEST_SEEDS` are refused: tuning may only use :data:`TRAIN_SEEDS` (checked in
 :class:`TuningSpec`, and again on the references of every plant run, :func:`objective`).
+
+**Randomised cases** (``cases="randomized"``, ``tune_pid.py --cases randomized``): instead of
+the nominal plant at the suite's references, the cases the neural-feedforward controller
+``ann`` is tuned on (``armsim.randomization.TUNING_CASES``: friction x0.5-2.5, resistance
+x0.8-1.5, payloads 0-1.5 kg switched inside a case, sensor noise 0-5e-3 rad, holds 1-6 s,
+reference seeds >= 2^32, so none of the scoreboard's), scored by the same loss (metric
+``TrackingLoss``, ``armsim.randomization.tracking_loss``): a baseline tuned with the care
+the neural controller gets.
 """
 
 from __future__ import annotations
@@ -53,12 +61,15 @@ from armsim.experiments.scoreboard import (
 from armsim.metrics import tracking_metrics
 from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
 from armsim.plant import Plant
+from armsim.randomization import TUNING_CASES, draw, model_outputs, tracking_loss
 from armsim.reference_model import ReferenceModel
 
 DEFAULT_BOUNDS = {"kp": (0.0, 200.0), "ki": (0.0, 400.0), "kd": (0.0, 20.0)}
 DEFAULT_SEEDS = TRAIN_SEEDS[:3]
 DEFAULT_PAYLOADS_KG = (0.0, 0.5, 1.0)  # the ANN's training range, 0-1 kg
 MAX_ARMS = 20_000
+CASE_SETS = ("suite", "randomized")
+RANDOM_METRIC = "TrackingLoss"  # issue 12's loss on the randomised cases
 
 
 @dataclass(frozen=True)
@@ -76,6 +87,9 @@ class TuningSpec:
         maxiter: generations of differential evolution.
         popsize: population per tuned parameter (scipy's ``popsize``).
         seed: the optimiser's seed.
+        cases: ``"suite"`` (seeds x payloads on the nominal plant) or ``"randomized"``
+            (``armsim.randomization.TUNING_CASES``; ``seeds`` and ``payloads_kg`` unused,
+            metric ``TrackingLoss``).
     """
 
     controller: str = "pid"
@@ -88,8 +102,12 @@ class TuningSpec:
     maxiter: int = 30
     popsize: int = 10
     seed: int = 0
+    cases: str = "suite"
 
     def __post_init__(self) -> None:
+        if self.cases not in CASE_SETS:
+            raise UserError(f"tuning: cases must be one of {', '.join(CASE_SETS)}, got "
+                            f"{self.cases!r}")
         object.__setattr__(self, "bounds", {k: (float(lo), float(hi))
                                             for k, (lo, hi) in self.bounds.items()})
         object.__setattr__(self, "seeds", tuple(int(s) for s in self.seeds))
@@ -115,10 +133,15 @@ class TuningSpec:
         if overlap:
             raise UserError(f"tuning: {', '.join(sorted(overlap))} both tuned and fixed")
         registry.check_options(self.controller, {**self.fixed, **self.fixed_bounds})
-        if self.metric not in METRICS:
+        if self.randomized:
+            if self.metric != RANDOM_METRIC:
+                raise UserError(f"tuning: on randomized cases the metric is {RANDOM_METRIC} "
+                                f"(issue 12's loss), got {self.metric!r}")
+        elif self.metric not in METRICS:
             raise UserError(f"tuning: unknown metric {self.metric!r}; allowed: "
                             f"{', '.join(METRICS)}")
-        check_train_seeds(self.seeds)
+        else:
+            check_train_seeds(self.seeds)
         if not self.payloads_kg or any(not 0 <= p <= 100 for p in self.payloads_kg):
             raise UserError(f"tuning: payloads must be in [0, 100] kg, got "
                             f"{list(self.payloads_kg)}")
@@ -142,7 +165,13 @@ class TuningSpec:
         return {k: lo for k, (lo, hi) in self.bounds.items() if lo == hi}
 
     @property
+    def randomized(self) -> bool:
+        return self.cases == "randomized"
+
+    @property
     def n_cases(self) -> int:
+        if self.randomized:
+            return TUNING_CASES.n_cases
         return len(self.seeds) * len(self.payloads_kg)
 
     @property
@@ -246,6 +275,52 @@ class Objective:
         return cost if np.asarray(x).ndim > 1 else float(cost[0])
 
 
+class RandomizedObjective:
+    """The tuning cost on the randomised cases (``spec.cases == "randomized"``): issue 12's
+    loss (``armsim.randomization.tracking_loss``), the mean over the cases, one batched plant
+    run per call; the same interface as :class:`Objective`."""
+
+    def __init__(self, spec: TuningSpec, sim: SimConfig | None = None,
+                 arm: ArmParams | None = None, motor: MotorParams | None = None,
+                 sensor: SensorParams | None = None) -> None:
+        self.spec = spec
+        self.cases = draw(TUNING_CASES, arm, motor, sensor, sim)
+        self._plants: dict = {}
+        self.calls = 0
+        self.last: np.ndarray | None = None
+
+    def plant(self, n_candidates: int):
+        if n_candidates not in self._plants:
+            tiled = self.cases.tiled(n_candidates)
+            self._plants = {n_candidates: (tiled, tiled.plant(), model_outputs(
+                tiled.references, tiled.config.physics_dt_s))}
+        return self._plants[n_candidates]
+
+    def metrics(self, x: np.ndarray) -> np.ndarray:
+        """The loss of every candidate (rows) on every case (columns)."""
+        spec = self.spec
+        x = np.asarray(x, dtype=float)
+        x = x[:, None] if x.ndim == 1 else x
+        n_cand, n_cases = x.shape[1], self.cases.n
+        tiled, plant, y_model = self.plant(n_cand)
+        per_arm = {k: np.repeat(x[j], n_cases) for j, k in enumerate(spec.tuned)}
+        ctrl = registry.make_controller(spec.controller, tiled.config.control_dt_s,
+                                        plant.motors[0].supply_voltage_v, tiled.n,
+                                        {**spec.fixed, **spec.fixed_bounds}, per_arm=per_arm)
+        rm = getattr(ctrl, "reference_model", None) or ReferenceModel()
+        if rm != ReferenceModel():
+            y_model = model_outputs(tiled.references, tiled.config.physics_dt_s, rm)
+        traj = tiled.run(plant, ctrl)
+        self.calls += 1
+        return tracking_loss(tiled, traj, y_model)["loss"].reshape(n_cand, n_cases)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        m = self.metrics(x)
+        self.last = m
+        cost = m.mean(axis=1)
+        return cost if np.asarray(x).ndim > 1 else float(cost[0])
+
+
 @dataclass
 class TuningResult:
     spec: TuningSpec
@@ -261,7 +336,7 @@ def tune(spec: TuningSpec, log: Callable[[str], None] | None = print) -> TuningR
     """Differential evolution over the spec's bounds (see the module docstring)."""
     from scipy.optimize import differential_evolution
 
-    objective = Objective(spec)
+    objective = RandomizedObjective(spec) if spec.randomized else Objective(spec)
     names = spec.tuned
     bounds = [spec.bounds[k] for k in names]
     history: list[dict] = []
@@ -278,11 +353,13 @@ def tune(spec: TuningSpec, log: Callable[[str], None] | None = print) -> TuningR
                 f"{sign * f:.4g} at {gains} ({time.perf_counter() - t0:.0f} s)")
 
     if log:
+        where = ("randomised training cases: armsim.randomization.TUNING_CASES"
+                 if spec.randomized else
+                 f"training cases (seeds {', '.join(map(str, spec.seeds))} x payloads "
+                 f"{', '.join(f'{p:g}' for p in spec.payloads_kg)} kg, {spec.duration_s:g} s)")
         log(f"tuning {spec.controller} ({', '.join(names)}) on {spec.metric}: "
-            f"{spec.population} candidates x {spec.n_cases} training cases (seeds "
-            f"{', '.join(map(str, spec.seeds))} x payloads "
-            f"{', '.join(f'{p:g}' for p in spec.payloads_kg)} kg, {spec.duration_s:g} s) per "
-            f"generation, {spec.maxiter} generations")
+            f"{spec.population} candidates x {spec.n_cases} {where} per generation, "
+            f"{spec.maxiter} generations")
     res = differential_evolution(objective, bounds, seed=spec.seed, maxiter=spec.maxiter,
                                  popsize=spec.popsize, tol=0.0, atol=0.0, polish=False,
                                  vectorized=True, updating="deferred", workers=1,
@@ -309,17 +386,22 @@ def gains_record(result: TuningResult, name: str, command: str) -> dict:
             versions[pkg] = None
     ref = suite_reference(spec.seeds[0]).describe()
     ref.pop("seed")
+    cases = {"reference": ref, "seeds": list(spec.seeds),
+             "payloads_kg": list(spec.payloads_kg), "duration_s": spec.duration_s,
+             "plant": "nominal (armsim.params defaults), 1 ms physics and control"}
+    if spec.randomized:
+        cases = {"kind": "randomized", "distribution": TUNING_CASES.to_dict(),
+                 "source": "armsim.randomization.TUNING_CASES (the cases the ann controller "
+                           "is tuned on)",
+                 "loss": "armsim.randomization.tracking_loss",
+                 "plant": "randomised around armsim.params defaults, 1 ms physics and control"}
     return {
         "name": name, "controller": spec.controller, "options": result.options,
         "metric": spec.metric,
         "objective": {"value": result.value,
                       "aggregate": "mean over the training cases (the cases where defined)",
                       "direction": "max" if spec.metric in HIGHER_IS_BETTER else "min"},
-        "training_cases": {"reference": ref, "seeds": list(spec.seeds),
-                           "payloads_kg": list(spec.payloads_kg),
-                           "duration_s": spec.duration_s,
-                           "plant": "nominal (armsim.params defaults), 1 ms physics and "
-                                    "control"},
+        "training_cases": cases,
         "bounds": {k: list(v) for k, v in spec.bounds.items()},
         "optimiser": {"method": "scipy.optimize.differential_evolution", "seed": spec.seed,
                       "maxiter": spec.maxiter, "popsize": spec.popsize,

@@ -2,11 +2,16 @@
 
     python scripts/tune_pid.py --controller pid --out my-pid.json
     python scripts/tune_pid.py --controller pid2dof --metric HoldOffset --kd-range 0 0 --out f.json
+    python scripts/tune_pid.py --controller pid2dof --kff-vel-range 0 3 --kff-acc-range 0 0.2 \
+        --cases randomized --out robust.json     # the neural controller's cases and loss
 
 Fits kp, ki and kd (and, for pid2dof, the feedforward gains if given a range) to a metric
 (default ReferenceModelMSE, the mean over the training cases) with scipy's differential
 evolution, a whole population per batched plant run (armsim/experiments/tuning.py). Only
-training reference seeds are allowed (the scoreboard's test seeds are refused). Writes the
+training reference seeds are allowed (the scoreboard's test seeds are refused); with
+``--cases randomized`` the cases are instead the randomised plants, payload switches, sensor
+noise and holds the neural controller ``ann`` is tuned on, scored by the same loss
+(TrackingLoss, armsim/randomization.py). Writes the
 gains file (JSON: controller, options, metric, cases, bounds, optimiser, the command that
 made it) that run_arm.py --gains, the eval scripts and the scoreboard read. Same command,
 same software: the same file, byte for byte.
@@ -27,9 +32,11 @@ RANGES = (("kp", "V/rad"), ("ki", "V/(rad*s)"), ("kd", "V/(rad/s)"),
 def build_parser() -> ArgumentParser:
     from armsim.experiments.scoreboard import TRAIN_SEEDS
     from armsim.experiments.tuning import (
+        CASE_SETS,
         DEFAULT_BOUNDS,
         DEFAULT_PAYLOADS_KG,
         DEFAULT_SEEDS,
+        RANDOM_METRIC,
         TuningSpec,
     )
 
@@ -37,9 +44,14 @@ def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
     p.add_argument("--controller", choices=["pid", "pid2dof"], default="pid",
                    help="the controller whose gains are tuned (default pid)")
-    p.add_argument("--metric", default=d.metric,
+    p.add_argument("--metric", default=None,
                    help=f"metric to optimise, a key of armsim.metrics (default {d.metric}; "
-                        f"SettledFraction is maximised, the others minimised)")
+                        f"SettledFraction is maximised, the others minimised); with --cases "
+                        f"randomized only {RANDOM_METRIC}, the default there")
+    p.add_argument("--cases", choices=CASE_SETS, default="suite",
+                   help="suite: the seeds and payloads below on the nominal plant (default); "
+                        "randomized: the neural controller's randomised tuning cases "
+                        "(armsim.randomization.TUNING_CASES) and its loss")
     g = p.add_argument_group("gain bounds (LO == HI fixes a gain; see armsim/experiments/"
                              "tuning.py for why these defaults)")
     for name, unit in RANGES:
@@ -83,7 +95,7 @@ def main(argv=None) -> int:
     from armsim.errors import UserError
     from armsim.experiments.cli import writable_dir
     from armsim.experiments.gains import write
-    from armsim.experiments.tuning import TuningSpec, gains_record, tune
+    from armsim.experiments.tuning import RANDOM_METRIC, TuningSpec, gains_record, tune
 
     bounds = {}
     for name, _ in RANGES:
@@ -96,10 +108,12 @@ def main(argv=None) -> int:
         if name.startswith("kff") and args.controller != "pid2dof":
             raise UserError(f"--{name}-range applies to --controller pid2dof only")
         bounds[name.replace("-", "_")] = (lo, hi)
-    spec = TuningSpec(controller=args.controller, metric=args.metric, bounds=bounds,
+    metric = args.metric or (RANDOM_METRIC if args.cases == "randomized" else
+                             TuningSpec().metric)
+    spec = TuningSpec(controller=args.controller, metric=metric, bounds=bounds,
                       seeds=tuple(args.seeds), payloads_kg=tuple(args.payloads),
                       duration_s=args.duration, maxiter=args.maxiter, popsize=args.popsize,
-                      seed=args.seed)
+                      seed=args.seed, cases=args.cases)
     out = args.out
     if out.suffix.lower() != ".json":
         raise UserError(f"--out {out}: a gains file must end in .json")
