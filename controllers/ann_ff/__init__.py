@@ -1,0 +1,34 @@
+"""The neural-feedforward controller (registered as ``ann``): a PI on the reference model's
+error whose feedforward is a neural inverse-dynamics model of arm and motor, linear in the
+payload, with an online payload estimate and noise-scheduled gains.
+
+Run time (numpy only, no torch): :func:`from_checkpoint`. Training (torch for the network, the
+batched plant for the rest) lives in ``controllers.ann_ff.train``; the command line is
+``scripts/train_neural.py``. Modules: ``network`` (the inverse-dynamics network), ``policy``
+(the control law), ``checkpoint`` (save, load, validate), ``train``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from controllers.ann_ff.checkpoint import CheckpointError, controller_from_checkpoint
+from controllers.ann_ff.policy import NeuralFeedforwardController
+
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "default.json"
+
+
+def from_checkpoint(dt_s: float, voltage_limit_v: float, checkpoint: str | None = None,
+                    n_arms: int = 1) -> NeuralFeedforwardController:
+    """The registry's factory: the controller of ``checkpoint`` (default: the shipped one).
+
+    Raises:
+        CheckpointError: a missing, damaged or foreign checkpoint, or a control period other
+            than the one it was tuned at.
+    """
+    return controller_from_checkpoint(DEFAULT_CHECKPOINT if checkpoint is None else checkpoint,
+                                      dt_s, voltage_limit_v, n_arms)
+
+
+__all__ = ["DEFAULT_CHECKPOINT", "CheckpointError", "NeuralFeedforwardController",
+           "from_checkpoint"]
