@@ -15,6 +15,7 @@ import pytest
 from armsim.experiments.cli import run_main
 from armsim.model import MODEL_DIR
 from controllers.ann import DEFAULT_CHECKPOINT
+from controllers.ann_ff import DEFAULT_CHECKPOINT as NEW_CHECKPOINT
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -208,7 +209,7 @@ def make_reliability_files(d: Path, f: dict, text) -> None:
     }.items():
         text(f"{name}.json", body)
     raw("cfg_latin1.json", b'{"controller": "p\xe9d"}')
-    text("cfg_ckpt_long.json", json.dumps({"controller": "ann",
+    text("cfg_ckpt_long.json", json.dumps({"controller": "ann-mrc",
                                            "options": {"checkpoint": "c" * 5000}}))
     text("cfg_model_nul.json", json.dumps({"model_xml": "scene\0.xml"}))
     text("cfg_csv_long.json", json.dumps({"reference": {"kind": "csv", "path": "r" * 5000}}))
@@ -251,6 +252,49 @@ def make_reliability_files(d: Path, f: dict, text) -> None:
     ck("ck_nan", {"weights_file": "ck_nan.npz",
                   "weights_sha256": hashlib.sha256(buf.getvalue()).hexdigest()})
 
+    # the new controller's checkpoint (ann), the shipped one with one thing changed
+    new_meta = json.loads(NEW_CHECKPOINT.read_text())
+    shutil.copy(NEW_CHECKPOINT.with_suffix(".npz"), d / "nf_base.npz")
+
+    def nf(name: str, changes: dict | None = None, scalars: dict | None = None,
+           body: str | None = None) -> None:
+        m = {**new_meta, "weights_file": "nf_base.npz", **(changes or {})}
+        if scalars:
+            m["scalars"] = {k: v for k, v in {**new_meta["scalars"], **scalars}.items()
+                            if v is not None}
+        text(f"{name}.json", body if body is not None else json.dumps(m))
+
+    nf("nf_trunc", body=NEW_CHECKPOINT.read_text()[:300])
+    nf("nf_version", {"format_version": 2})
+    nf("nf_hidden", {"network": {**new_meta["network"], "hidden": 8}})
+    nf("nf_inputs", {"network": {**new_meta["network"], "features": ["angle"]}})
+    nf("nf_scalar_nan", body=json.dumps({**new_meta, "weights_file": "nf_base.npz"}).replace(
+        '"kp": ', '"kp": NaN, "x": ', 1))
+    nf("nf_scalar_range", scalars={"kp": -1.0})
+    nf("nf_scalar_missing", scalars={"gamma_i": None})
+    nf("nf_scalar_text", scalars={"ki": "400"})
+    nf("nf_payload_order", scalars={"initial_payload_kg": 3.0})
+    nf("nf_dt", {"control_dt_s": 0.0})
+    nf("nf_model", {"reference_model": {"natural_frequency_rad_s": -3.0}})
+    text("nf_no_scalars.json", json.dumps(
+        {k: v for k, v in new_meta.items() if k != "scalars"} | {"weights_file": "nf_base.npz"}))
+    (d / "nf_short.npz").write_bytes(NEW_CHECKPOINT.with_suffix(".npz").read_bytes()[:-40])
+    nf("nf_short", {"weights_file": "nf_short.npz"})
+    with np.load(NEW_CHECKPOINT.with_suffix(".npz")) as z:
+        nf_arrays = {k: np.array(z[k]) for k in z.files}
+    for name, change in (("nf_nan", {"w0": np.full_like(nf_arrays["w0"], np.nan)}),
+                         ("nf_shape", {"w1": nf_arrays["w1"][:, :3]}),
+                         ("nf_sd", {"sd": np.zeros_like(nf_arrays["sd"])}),
+                         ("nf_lack", None)):
+        arrays = {**nf_arrays, **(change or {})}
+        if change is None:
+            arrays.pop("a1")
+        buf = _io.BytesIO()
+        np.savez(buf, **arrays)
+        (d / f"{name}.npz").write_bytes(buf.getvalue())
+        nf(name, {"weights_file": f"{name}.npz",
+                  "weights_sha256": hashlib.sha256(buf.getvalue()).hexdigest()})
+
 
 # (script, argv, the text the one stderr line must contain); {name} is a file of make_files
 CASES = {
@@ -285,10 +329,10 @@ CASES = {
     "run: default step after a short run": ("run_arm", ["--duration", "0.3"],
                                             "the step at 0.5 s is not inside the run"),
     "run: unknown controller": ("run_arm", ["--controller", "lqr"], "--controller"),
-    "run: gain for the ann": ("run_arm", ["--controller", "ann", "--kd", "3"],
+    "run: gain for the ann": ("run_arm", ["--controller", "ann-mrc", "--kd", "3"],
                               "--kd applies to --controller pid/pid2dof only"),
     "run: checkpoint for the pid": ("run_arm", ["--checkpoint", "x.json"],
-                                    "--checkpoint applies to --controller ann only"),
+                                    "--checkpoint applies to --controller ann-mrc/ann only"),
     "run: reference typo": ("run_arm", ["--reference", "stpe"], "--reference 'stpe'"),
     "run: payload change malformed": ("run_arm", ["--payload-change", "abc"], "T:KG"),
     "run: payload change after the end": ("run_arm", ["--payload-change", "3:1"],
@@ -339,16 +383,76 @@ CASES = {
     "csv: angle beyond pi": ("run_arm", ["--reference", "{csv_range}"], "outside [-pi, pi]"),
     "csv: missing file": ("run_arm", ["--reference", "nowhere.csv"],
                           "nowhere.csv: reference file not found"),
-    "ckpt: truncated json": ("run_arm", ["--controller", "ann", "--checkpoint", "{ck_trunc}"],
+    "ckpt: truncated json": ("run_arm", ["--controller", "ann-mrc", "--checkpoint", "{ck_trunc}"],
                              "ck_trunc.json: bad JSON"),
-    "ckpt: truncated weights": ("run_arm", ["--controller", "ann", "--checkpoint", "{ck_npz}"],
+    "ckpt: truncated weights": ("run_arm", ["--controller", "ann-mrc", "--checkpoint", "{ck_npz}"],
                                 "ck_npz.npz: weights do not match the SHA-256"),
-    "ckpt: other architecture": ("run_arm", ["--controller", "ann", "--checkpoint", "{ck_arch}"],
+    "ckpt: other architecture": ("run_arm", ["--controller", "ann-mrc", "--checkpoint",
+                                             "{ck_arch}"],
                                  "ck_arch.json: 'controller.w1' has shape"),
-    "ckpt: not a checkpoint": ("run_arm", ["--controller", "ann", "--checkpoint", "{ck_not}"],
+    "ckpt: not a checkpoint": ("run_arm", ["--controller", "ann-mrc", "--checkpoint", "{ck_not}"],
                                "ck_not.json: not a checkpoint"),
-    "ckpt: missing": ("run_arm", ["--controller", "ann", "--checkpoint", "gone.json"],
+    "ckpt: missing": ("run_arm", ["--controller", "ann-mrc", "--checkpoint", "gone.json"],
                       "gone.json: checkpoint not found"),
+    # -- the new controller's checkpoints (run_arm.py --controller ann) ------------------
+    "new ckpt: truncated json": ("run_arm", ["--controller", "ann", "--checkpoint",
+                                             "{nf_trunc}"], "nf_trunc.json: bad JSON"),
+    "new ckpt: the study's checkpoint": ("run_arm", ["--controller", "ann", "--checkpoint",
+                                                     str(DEFAULT_CHECKPOINT)],
+                                         "not a checkpoint (no \"format\": "
+                                         "\"armsim-ann-ff-controller\")"),
+    "new ckpt: other version": ("run_arm", ["--controller", "ann", "--checkpoint",
+                                            "{nf_version}"],
+                                "format_version 2 is not supported"),
+    "new ckpt: weights truncated": ("run_arm", ["--controller", "ann", "--checkpoint",
+                                                "{nf_short}"],
+                                    "nf_short.npz: weights do not match the SHA-256"),
+    "new ckpt: hidden mismatch": ("run_arm", ["--controller", "ann", "--checkpoint",
+                                              "{nf_hidden}"],
+                                  "network.hidden 8 does not match the weights"),
+    "new ckpt: other inputs": ("run_arm", ["--controller", "ann", "--checkpoint", "{nf_inputs}"],
+                               "network inputs"),
+    "new ckpt: NaN weights": ("run_arm", ["--controller", "ann", "--checkpoint", "{nf_nan}"],
+                              "network array w0 holds NaN or infinite values"),
+    "new ckpt: weights of another shape": ("run_arm", ["--controller", "ann", "--checkpoint",
+                                                       "{nf_shape}"],
+                                           "network array w1 has shape"),
+    "new ckpt: zero input std": ("run_arm", ["--controller", "ann", "--checkpoint", "{nf_sd}"],
+                                 "input std and output scale must be > 0"),
+    "new ckpt: an array missing": ("run_arm", ["--controller", "ann", "--checkpoint",
+                                               "{nf_lack}"], "network arrays lack a1"),
+    "new ckpt: NaN scalar": ("run_arm", ["--controller", "ann", "--checkpoint",
+                                         "{nf_scalar_nan}"],
+                             "scalar kp must be a number in [0, 10000], got nan"),
+    "new ckpt: scalar out of range": ("run_arm", ["--controller", "ann", "--checkpoint",
+                                                  "{nf_scalar_range}"],
+                                      "scalar kp must be a number in [0, 10000], got -1.0"),
+    "new ckpt: scalar missing": ("run_arm", ["--controller", "ann", "--checkpoint",
+                                             "{nf_scalar_missing}"], "missing scalar gamma_i"),
+    "new ckpt: scalar a string": ("run_arm", ["--controller", "ann", "--checkpoint",
+                                              "{nf_scalar_text}"],
+                                  "scalars must be an object of numbers"),
+    "new ckpt: payload range": ("run_arm", ["--controller", "ann", "--checkpoint",
+                                            "{nf_payload_order}"],
+                                "payload_min_kg <= initial_payload_kg <= payload_max_kg"),
+    "new ckpt: no scalars": ("run_arm", ["--controller", "ann", "--checkpoint",
+                                         "{nf_no_scalars}"], "metadata lacks 'scalars'"),
+    "new ckpt: control period 0": ("run_arm", ["--controller", "ann", "--checkpoint",
+                                               "{nf_dt}"], "bad control_dt_s 0.0"),
+    "new ckpt: bad reference model": ("run_arm", ["--controller", "ann", "--checkpoint",
+                                                  "{nf_model}"], "bad reference_model"),
+    "new ckpt: another control period": ("run_arm", ["--controller", "ann", "--control-dt",
+                                                     "0.002"],
+                                         "tuned at a control period of 0.001 s"),
+    "new ckpt: missing": ("run_arm", ["--controller", "ann", "--checkpoint", "gone.json"],
+                          "gone.json: checkpoint not found"),
+    "train_neural: checkpoint exists": ("train_neural", ["--out", str(NEW_CHECKPOINT)],
+                                        "already exists; pass --overwrite"),
+    "train_neural: bad popsize": ("train_neural", ["--popsize", "1"], "--popsize: 1 is outside"),
+    "tune: randomized with another metric": ("tune_pid", ["--cases", "randomized", "--metric",
+                                                          "HoldOffset"],
+                                             "on randomized cases the metric is TrackingLoss"),
+    "tune: cases unknown": ("tune_pid", ["--cases", "random"], "--cases: invalid choice"),
     "mjcf: missing": ("run_arm", ["--model", "nowhere.xml"], "nowhere.xml: MJCF file not found"),
     "mjcf: does not parse": ("run_arm", ["--model", "{mj_garbage}"],
                              "mj_garbage.xml: does not parse"),
@@ -393,7 +497,7 @@ CASES = {
     "cfg: fault value": ("run_arm", ["--config", "{cfg_faults_value}"],
                          "'faults[0]': supply_sag voltage_v must be in"),
     "cfg: controller": ("run_arm", ["--config", "{cfg_controller}"],
-                        "unknown controller 'lqr'; registered: pid, voltage, ann"),
+                        "unknown controller 'lqr'; registered: pid, voltage, ann-mrc"),
     "cfg: volts": ("run_arm", ["--config", "{cfg_volts}"],
                    "option volts of controller voltage must be a finite number, got 'six'"),
     "cfg: model path": ("run_arm", ["--config", "{cfg_model}"],
@@ -575,30 +679,31 @@ RELIABILITY_CASES = {
                                            "the step at 5 s is not inside the run"),
     "run: option true as a gain": ("run_arm", ["--option", "kp=true"],
                                    "option kp of controller pid must be a finite number"),
-    "ann: control period not dividing": ("run_arm", ["--controller", "ann", "--control-dt",
+    "ann: control period not dividing": ("run_arm", ["--controller", "ann-mrc", "--control-dt",
                                                      "0.03"],
                                          "the control period 0.03 s does not divide"),
-    "ckpt: sample time true": ("run_arm", ["--controller", "ann", "--checkpoint",
+    "ckpt: sample time true": ("run_arm", ["--controller", "ann-mrc", "--checkpoint",
                                            "{ck_ts_true}"], "bad sample_time_s True"),
-    "ckpt: sample time 1.5 ms": ("run_arm", ["--controller", "ann", "--checkpoint",
+    "ckpt: sample time 1.5 ms": ("run_arm", ["--controller", "ann-mrc", "--checkpoint",
                                              "{ck_ts_15}"],
                                  "sample_time_s 0.0015 s is not a whole multiple of the 0.001"),
-    "ckpt: NaN weights": ("run_arm", ["--controller", "ann", "--checkpoint", "{ck_nan}"],
+    "ckpt: NaN weights": ("run_arm", ["--controller", "ann-mrc", "--checkpoint", "{ck_nan}"],
                           "'controller.w1' holds NaN or infinite values"),
-    "ckpt: hidden a float": ("run_arm", ["--controller", "ann", "--checkpoint",
+    "ckpt: hidden a float": ("run_arm", ["--controller", "ann-mrc", "--checkpoint",
                                          "{ck_hidden_float}"],
                              "'controller.hidden' must be an integer in [0, 1e6], got 15.0"),
-    "ckpt: hidden true": ("run_arm", ["--controller", "ann", "--checkpoint", "{ck_hidden_true}"],
+    "ckpt: hidden true": ("run_arm", ["--controller", "ann-mrc", "--checkpoint",
+                                      "{ck_hidden_true}"],
                           "'controller.hidden' must be an integer"),
-    "ckpt: supply a string": ("run_arm", ["--controller", "ann", "--checkpoint",
+    "ckpt: supply a string": ("run_arm", ["--controller", "ann-mrc", "--checkpoint",
                                           "{ck_supply_text}"],
                               "'controller.supply_voltage_v' must be a number, got '24'"),
-    "ckpt: weights outside its folder": ("run_arm", ["--controller", "ann", "--checkpoint",
+    "ckpt: weights outside its folder": ("run_arm", ["--controller", "ann-mrc", "--checkpoint",
                                                      "{ck_path}"],
                                          "weights_file must be a file name beside the JSON"),
-    "ckpt: duplicate keys": ("run_arm", ["--controller", "ann", "--checkpoint", "{ck_dup}"],
+    "ckpt: duplicate keys": ("run_arm", ["--controller", "ann-mrc", "--checkpoint", "{ck_dup}"],
                              "the key 'seed' appears twice"),
-    "ckpt: nested deeply": ("run_arm", ["--controller", "ann", "--checkpoint", "{ck_deep}"],
+    "ckpt: nested deeply": ("run_arm", ["--controller", "ann-mrc", "--checkpoint", "{ck_deep}"],
                             "nested too deeply"),
     # -- 6: what used to end in a traceback ----------------------------------------------
     "cfg: nested 100000 deep": ("run_arm", ["--config", "{cfg_deep}"],
@@ -628,7 +733,7 @@ RELIABILITY_CASES = {
                                      "cannot read the reference file: File name too long"),
     "csv: a pipe": ("run_arm", ["--reference", "{csv_fifo}"],
                     "fifo.csv: not a regular file; a reference file must be one"),
-    "ckpt: name too long": ("run_arm", ["--controller", "ann", "--checkpoint", LONG],
+    "ckpt: name too long": ("run_arm", ["--controller", "ann-mrc", "--checkpoint", LONG],
                             "--checkpoint: pppp"),
     "csv: name too long": ("run_arm", ["--reference", LONG + ".csv"],
                            "cannot read the reference file: File name too long"),
@@ -669,6 +774,7 @@ DEFAULTS = {"run_arm": [("--duration", "1"), ("--no-video", None)],
             "eval_step": [("--no-video", None)], "eval_load": [("--no-video", None)],
             "train_ann": [("--quiet", None)], "eval_faults": [], "tune_pid": [("--quiet", None)],
             "scoreboard": [("--no-figures", None)], "sweep_network_size": [("--quiet", None)],
+            "train_neural": [("--quiet", None)],
             "reproduce_paper": [("--no-video", None)], "bench": []}
 
 

@@ -36,7 +36,7 @@ def test_eval_step_scenario(tmp_path):
            "--fps", "10", "--width", "320", "--height", "240")
     rows = json.loads((out / "step_metrics.json").read_text())
     assert {(r["reference"], r["controller"]) for r in rows} == {
-        ("step", "pid"), ("step", "ann"), ("random", "pid"), ("random", "ann")}
+        ("step", "pid"), ("step", "ann-mrc"), ("random", "pid"), ("random", "ann-mrc")}
     check_metric_rows(rows)
     assert (out / "step_metrics.md").read_text().startswith("### step tracking")
     assert (out / "step_metrics.csv").read_text().splitlines()[0].startswith("reference,")
@@ -52,11 +52,12 @@ def test_eval_load_scenario(tmp_path):
            "--change-duration", "4", "--pick-up", "1", "1.5", "--drop-at", "2.5", "--no-video")
     grid = json.loads((out / "payload_grid.json").read_text())
     assert [(r["controller"], r["payload_kg"]) for r in grid] == [
-        ("pid", 0.0), ("pid", 1.0), ("pid", 2.5), ("ann", 0.0), ("ann", 1.0), ("ann", 2.5)]
+        ("pid", 0.0), ("pid", 1.0), ("pid", 2.5), ("ann-mrc", 0.0), ("ann-mrc", 1.0),
+        ("ann-mrc", 2.5)]
     check_metric_rows(grid)
     change = json.loads((out / "payload_change.json").read_text())
     assert [(r["controller"], r["payload_to_kg"]) for r in change] == [
-        ("pid", 1.5), ("pid", 0.0), ("ann", 1.5), ("ann", 0.0)]
+        ("pid", 1.5), ("pid", 0.0), ("ann-mrc", 1.5), ("ann-mrc", 0.0)]
     for r in change:
         assert 0 < r["peak_deviation_rad"] < 1.0
         assert r["recovery_time_s"] is None or 0 <= r["recovery_time_s"] <= 1.5

@@ -42,7 +42,7 @@ def test_controllers_import_no_orchestration_plots_video_or_pools():
     assert CONTROLLERS and not offenders(CONTROLLERS, banned)
 
 
-@pytest.mark.parametrize("name", ["pid", "voltage", "ann", "rl"])
+@pytest.mark.parametrize("name", ["pid", "voltage", "ann-mrc", "pid2dof", "rl", "ann"])
 def test_every_registered_controller_resolves(name):
     from armsim.experiments import registry
 

@@ -46,7 +46,7 @@ def test_eval_faults_default_scenarios_short_run(tmp_path, capsys):
     scenarios = {r["scenario"] for r in rows}
     assert scenarios == {"none", "sensor_noise", "encoder_dropout", "supply_sag",
                          "torque_impulse", "payload_change"}
-    assert {r["controller"] for r in rows} == {"pid", "ann"}
+    assert {r["controller"] for r in rows} == {"pid", "ann-mrc"}
     for r in rows:
         assert set(r) >= {"peak_deviation_rad", "recovery_time_s", "steady_state_error_rad",
                           "rides_through", "fault_start_s"}

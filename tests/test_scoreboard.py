@@ -31,7 +31,7 @@ def board(tmp_path_factory):
 
 
 def test_every_controller_and_variant_in_every_output(board):
-    labels = ["pid", "pid-tuned", "pid2dof-tuned", "ann", "rl"]
+    labels = list(sb.DEFAULT_CONTROLLERS)
     variants = [v.name for v in sb.VARIANTS]
     for name in ("scoreboard.md", "scoreboard.csv", "scoreboard.json", "cases.csv",
                  "cases.json", "scoreboard.png", "step_detail.png", "manifest.json"):
@@ -63,7 +63,7 @@ def test_every_controller_and_variant_in_every_output(board):
 def test_summary_is_mean_and_worst_of_the_cases(board):
     data = json.loads((board / "scoreboard.json").read_text())
     cases = json.loads((board / "cases.json").read_text())
-    for lab in ("pid", "ann"):
+    for lab in ("pid", "ann-mrc", "ann"):
         for v in ("nominal", "noise-5e-3"):
             sel = [c for c in cases if c["controller"] == lab and c["variant"] == v]
             for m in ("ReferenceModelMSE", "SettledFraction", "PeakCurrent"):

@@ -28,7 +28,7 @@ TINY_SWEEP = ["--hidden", "2", "3", "--epochs", "40", "--seeds", "2", "--sequenc
               "--quiet", "--jobs", "2"]
 SCRIPTS = {  # argv, and the span of random moments (s after the start)
     "run_arm": (["--duration", "2", *VIDEO], (0.5, 9.0)),
-    "eval_step": (["--controllers", "pid", "ann", "--step-duration", "2", "--random-duration",
+    "eval_step": (["--controllers", "pid", "ann-mrc", "--step-duration", "2", "--random-duration",
                    "2", *VIDEO], (0.5, 11.0)),
     "train_ann": (TINY_TRAIN, (0.5, 25.0)),
     "sweep_network_size": (TINY_SWEEP, (1.0, 40.0)),

@@ -1,6 +1,6 @@
 """Controllers by name: a registry of entry points, as Gymnasium's ``make`` finds environments.
 
-A controller is named by a registered name (``pid``, ``ann``, ...) or by an entry point
+A controller is named by a registered name (``pid``, ``ann``, ``ann-mrc``, ...) or by an entry point
 ``"package.module:Attr"`` or ``"path/to/file.py:Attr"``; ``Attr`` is a Controller class or a
 factory function. It is called with keyword arguments::
 
@@ -50,24 +50,28 @@ class ControllerSpec:
         entry_point: ``"module:Attr"`` (or ``"file.py:Attr"``) of a class or factory.
         summary: one line for ``--help`` and tables.
         trainer: ``"module"`` offering this controller's training API, if it is trained.
+        checkpoint_format: the ``"format"`` of the checkpoints it reads (its ``checkpoint``
+            option), so that a comparison's ``--checkpoint`` goes only to the controllers
+            that read it.
     """
 
     name: str
     entry_point: str
     summary: str = ""
     trainer: str | None = None
+    checkpoint_format: str | None = None
 
 
 _REGISTRY: dict[str, ControllerSpec] = {}
 _PLUGINS_LOADED = False
 
 
-def register(name: str, entry_point: str, summary: str = "", trainer: str | None = None
-             ) -> ControllerSpec:
+def register(name: str, entry_point: str, summary: str = "", trainer: str | None = None,
+             checkpoint_format: str | None = None) -> ControllerSpec:
     """Register (or replace) a controller under ``name``."""
     if not name or ":" in name or name != name.strip():
         raise RegistryError(f"a controller name must be a plain word, got {name!r}")
-    spec = ControllerSpec(name, entry_point, summary, trainer)
+    spec = ControllerSpec(name, entry_point, summary, trainer, checkpoint_format)
     _REGISTRY[name] = spec
     return spec
 
@@ -76,15 +80,20 @@ register("pid", "controllers.pid:PID",
          "PID on the measured angle, the study's gains P=25 I=17 D=11 by default")
 register("voltage", "controllers.voltage:OpenLoopVoltage",
          "open-loop voltage: a constant (--voltage V) or a profile")
-register("ann", "controllers.ann:from_checkpoint",
-         "the study's neural model-reference controller (NARX plant model + BPTT)",
-         trainer="controllers.ann.train")
+register("ann-mrc", "controllers.ann:from_checkpoint",
+         "the study's neural model-reference controller (NARX plant model + BPTT), kept as "
+         "the study made it",
+         trainer="controllers.ann.train", checkpoint_format="armsim-ann-controller")
 register("pid2dof", "controllers.pid2dof:PID2DOF",
          "2-DOF PID: the reference model filters the setpoint, a PID follows it "
          "(study gains by default; tuned: --gains pid2dof-tuned)")
 register("rl", "controllers.rl:from_policy",
          "a PPO policy trained by reward on armsim/ArmPosition-v0 (numpy inference, 20 ms)",
          trainer="controllers.rl.export")
+register("ann", "controllers.ann_ff:from_checkpoint",
+         "neural inverse-dynamics feedforward (linear in an online payload estimate) with a "
+         "noise-scheduled PI on the reference model's error",
+         trainer="controllers.ann_ff.train", checkpoint_format="armsim-ann-ff-controller")
 
 
 def _load_plugins() -> None:
@@ -163,6 +172,41 @@ def trainer(name: str):
     if s.trainer is None:
         raise RegistryError(f"controller {name!r} is not trained (no trainer registered)")
     return importlib.import_module(s.trainer)
+
+
+def checkpoint_format(path: Path | str) -> str | None:
+    """The ``"format"`` a checkpoint's JSON declares (``NAME.json``, ``NAME.npz``, ``NAME`` or
+    a folder holding ``controller.json``), or None when it cannot be read (then the
+    controller's own loader says why)."""
+    import json
+
+    p = Path(path)
+    try:
+        if p.is_dir():
+            p = p / "controller"
+        if p.suffix in (".json", ".npz"):
+            p = p.with_suffix("")
+        p = Path(f"{p}.json")
+        if not p.is_file() or p.stat().st_size > 10_000_000:
+            return None
+        data = json.loads(p.read_text(encoding="utf-8-sig"))
+    except (OSError, ValueError):  # a name too long, a NUL byte, not JSON or not UTF-8
+        return None
+    fmt = data.get("format") if isinstance(data, dict) else None
+    return fmt if isinstance(fmt, str) else None
+
+
+def reads_checkpoint(name: str, path: Path | str) -> bool:
+    """Whether a comparison's ``--checkpoint`` belongs to controller ``name``: it takes a
+    ``checkpoint`` option, and the file is not of another registered controller's format
+    (a file whose format is unknown or unreadable goes to every taker, whose loader then
+    names the problem)."""
+    if "checkpoint" not in options_of(name):
+        return False
+    fmt = checkpoint_format(path)
+    known = {s.checkpoint_format for s in _REGISTRY.values() if s.checkpoint_format}
+    own = spec(name).checkpoint_format
+    return fmt is None or fmt not in known or own is None or fmt == own
 
 
 def _signature(factory) -> inspect.Signature:

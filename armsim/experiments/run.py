@@ -212,7 +212,8 @@ def base_config(config_path: Path | None = None, checkpoint: Path | None = None
 def for_controller(base: ExperimentConfig, name: str, checkpoint: Path | None = None,
                    **changes) -> ExperimentConfig:
     """``base`` with the controller ``name``: its options kept if it is the base's
-    controller, else none (a checkpoint for a controller that takes one). ``name`` may also
+    controller, else none (a checkpoint for a controller that reads its format,
+    ``registry.reads_checkpoint``). ``name`` may also
     be a gains file (a path ``*.json`` or a shipped name such as ``pid-tuned``,
     ``armsim.experiments.gains``): its controller with its options."""
     from armsim.experiments import gains
@@ -222,6 +223,6 @@ def for_controller(base: ExperimentConfig, name: str, checkpoint: Path | None = 
         name, options = g.controller, dict(g.options)
     else:
         options = dict(base.options) if name == base.controller else {}
-    if checkpoint is not None and "checkpoint" in registry.options_of(name):
+    if checkpoint is not None and registry.reads_checkpoint(name, checkpoint):
         options["checkpoint"] = str(checkpoint)
     return base.with_(controller=name, options=options, **changes)

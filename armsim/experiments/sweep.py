@@ -28,7 +28,7 @@ from armsim.experiments import registry
 from armsim.experiments.results import provenance
 from armsim.io import atomic_savefig, atomic_write_json
 
-CONTROLLER = "ann"  # the study's controller, whose trainer the sweep runs
+CONTROLLER = "ann-mrc"  # the study's controller, whose trainer the sweep runs
 
 STUDY_TABLE2 = {5: 4.34, 10: 0.21, 15: 0.0015}  # hidden neurons -> MSE at 500 epochs
 

@@ -1,4 +1,4 @@
-"""Training runs of a trained controller (the study's ANN): the steps of its trainer, with
+"""Training runs of the study's ANN (``ann-mrc``): the steps of its trainer, with
 progress, reports, loss plots and a check in the MuJoCo loop, written into a run folder.
 
 The trainer is the module the registry names for the controller (``registry.trainer``), so
@@ -13,6 +13,7 @@ from pathlib import Path
 
 from armsim.experiments import registry
 from armsim.experiments.results import manifest, provenance
+from armsim.experiments.scoreboard import STUDY_ANN
 from armsim.io import atomic_savefig, atomic_write_json
 from armsim.metrics import tracking_metrics
 from armsim.params import ArmParams, SimConfig
@@ -64,8 +65,8 @@ def mujoco_comparison(checkpoint: Path, arm: ArmParams | None = None, motor=None
     ref = RandomStepsReference(seed=seed)
     out = {"payload_kg": payload_kg, "reference": ref.describe(), "duration_s": duration_s}
     controllers = {
-        "ann": registry.make_controller("ann", 1e-3, supply, options={"checkpoint":
-                                                                      str(checkpoint)}),
+        "ann": registry.make_controller(STUDY_ANN, 1e-3, supply,
+                                        options={"checkpoint": str(checkpoint)}),
         "pid": registry.make_controller("pid", 1e-3, supply)}
     for name, c in controllers.items():
         tr = plant.run(c, ref)
@@ -79,7 +80,7 @@ def mujoco_comparison(checkpoint: Path, arm: ArmParams | None = None, motor=None
 
 
 def run_training(cfg, checkpoint: Path, run_dir: Path, progress: bool = True, log=print,
-                 controller: str = "ann") -> dict:
+                 controller: str = STUDY_ANN) -> dict:
     """Data, plant model, controller; writes the dataset, reports and the checkpoint.
 
     Args:

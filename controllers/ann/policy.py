@@ -54,7 +54,7 @@ class ANNController(Controller):
         n_arms: arms driven at once.
     """
 
-    name = "ann"
+    name = "ann-mrc"
 
     def __init__(self, w1: np.ndarray, b1: np.ndarray, w2: np.ndarray, b2: float,
                  delays: tuple[int, int, int], activation: str, sample_time_s: float,

@@ -72,7 +72,7 @@ def bench_pid(steps: int, repeats: int) -> float:
 
 
 def bench_ann(steps: int, repeats: int) -> float:
-    return _single(controller("ann"), steps, repeats)
+    return _single(controller("ann-mrc"), steps, repeats)
 
 
 def bench_batch(n_arms: int, steps: int, repeats: int) -> float:
@@ -165,7 +165,7 @@ def bench_ann_epoch(repeats: int) -> float:
     """Seconds per controller-training epoch at the default settings."""
     from armsim.experiments import registry
 
-    epoch = registry.trainer("ann").time_controller_epoch
+    epoch = registry.trainer("ann-mrc").time_controller_epoch
     return statistics.median(epoch() for _ in range(repeats))
 
 

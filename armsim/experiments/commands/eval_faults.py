@@ -1,6 +1,6 @@
 """Fault scenarios: how PID and ANN ride through plant faults during a step and a hold.
 
-    python scripts/eval_faults.py                         # the default scenarios, pid and ann
+    python scripts/eval_faults.py                         # the default scenarios, pid and ann-mrc
     python scripts/eval_faults.py --supply-sag 1:2:6 --torque-impulse 6:0.1:3
 
 From rest hanging down, each controller steps to --step-to at --step-time and holds it, once

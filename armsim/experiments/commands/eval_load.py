@@ -1,6 +1,6 @@
 """Robustness to the load: a payload grid, and a payload picked up and dropped during a run.
 
-    python scripts/eval_load.py                              # grid 0..2 kg, pid and ann
+    python scripts/eval_load.py                              # grid 0..2 kg, pid and ann-mrc
     python scripts/eval_load.py --payloads 0 0.5 1 1.5 2 2.5 --hold-angle 1.2
 
 Each controller is trained once, at its defaults (the ANN's shipped checkpoint was trained on
@@ -76,6 +76,7 @@ def main(argv=None) -> int:
         prepare,
         run_experiment,
     )
+    from armsim.experiments.scoreboard import STUDY_ANN
     from armsim.io import atomic_write_json
     from armsim.references import StepReference
 
@@ -106,8 +107,8 @@ def main(argv=None) -> int:
     files = write_table(rows, out / "payload_grid", title="metrics against payload")
     print((out / "payload_grid.md").read_text())
     train_range = None
-    if "ann" in controllers:
-        meta = describe(make_controller(for_controller(base, "ann", args.checkpoint)))
+    if STUDY_ANN in controllers:
+        meta = describe(make_controller(for_controller(base, STUDY_ANN, args.checkpoint)))
         train_range = meta.get("checkpoint_meta", {}).get("payload_range_kg")
     files.append(out / "payload_grid.png")
     plot_payload_grid(rows, files[-1], train_range)

@@ -1,6 +1,6 @@
 """Step tracking: PID and ANN on the same references (a single step and random steps).
 
-    python scripts/eval_step.py                      # pid and ann, default references
+    python scripts/eval_step.py                      # pid and ann-mrc, default references
     python scripts/eval_step.py --payload 1.0 --random-duration 40
 
 Writes to --out: step_metrics.{md,csv,json} (one table: RiseTime, SettlingTime, Overshoot,

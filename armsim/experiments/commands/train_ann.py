@@ -1,5 +1,6 @@
-"""Train the neural controller: identification data, NARX plant model, model-reference
-controller. The logic lives in ``controllers.ann.train``; this parses arguments and reports.
+"""Train the study's neural controller (``ann-mrc``): identification data, NARX plant model,
+model-reference controller. The logic lives in ``controllers.ann.train``; this parses
+arguments and reports.
 
 The shipped default checkpoint was made by (``--overwrite`` now that it exists):
 
@@ -31,6 +32,7 @@ from armsim.experiments.cli import (
 )
 
 PROG = "train_ann.py"
+STUDY_ANN = "ann-mrc"  # the study's controller (armsim.experiments.scoreboard.STUDY_ANN)
 
 
 def _int(low: int, high: int):
@@ -77,7 +79,7 @@ def build_config(args: argparse.Namespace):
     """TrainConfig from the arguments (raises UserError on bad values)."""
     from armsim.experiments import registry
 
-    trainer = registry.trainer("ann")
+    trainer = registry.trainer(STUDY_ANN)
     ExcitationConfig, PlantConfig = trainer.ExcitationConfig, trainer.PlantConfig  # noqa: N806
     TrainConfig = trainer.TrainConfig  # noqa: N806
 
@@ -112,7 +114,7 @@ def output_paths(out: Path | None, run_dir: Path | None, overwrite: bool = False
     folders. An existing checkpoint or a folder holding files needs ``overwrite``."""
     from armsim.experiments import registry
 
-    checkpoint_paths = registry.trainer("ann").checkpoint_paths
+    checkpoint_paths = registry.trainer(STUDY_ANN).checkpoint_paths
     ckpt = None
     if out is not None and out.suffix in (".json", ".npz"):
         ckpt = out
