@@ -6,7 +6,8 @@ Every comparison names the metric, the cases (variant, reference seeds, payloads
 baseline with its tuning (from its gains file). Two numbers within :data:`TIE` of each other
 (a factor 1.25) are called a tie. The study's three claims are judged one by one
 (:func:`study_claims`) with "holds" or "does not hold" on this plant and the numbers behind
-the verdict.
+the verdict. Issue 12's bars for the new neural controller ``ann`` are judged the same way
+(:func:`issue12_bars`), each against the best tuned 2-DOF PID of its cell.
 """
 
 from __future__ import annotations
@@ -17,11 +18,17 @@ from pathlib import Path
 
 import numpy as np
 
-from armsim.experiments.scoreboard import STUDY_ANN
+from armsim.experiments.scoreboard import NEW_ANN, STUDY_ANN, TWO_DOF_BASELINES
 
 TIE = 1.25  # within this factor, two values are a tie
 ROLES = {"study_pid": "pid", "tuned_pid": "pid-tuned", "tuned_2dof": "pid2dof-tuned",
-         "ann": STUDY_ANN}
+         "ann": STUDY_ANN, "new_ann": NEW_ANN, "tuned_2dof_ff": "pid2dof-ff-tuned",
+         "robust_2dof_ff": "pid2dof-ff-robust"}
+# issue 12's bars
+HOLD_OFFSET_BAR_RAD = 1e-3
+KICK_BAR_RAD = 2e-3
+PEAK_CURRENT_BAR_A = 3.0
+RECOVERY_BAR_S = 1.5
 CHANGED_DYNAMICS = ("friction-x2", "resistance+30%", "friction-x2+resistance+30%")
 
 
@@ -75,6 +82,28 @@ class Board:
         except Exception:  # noqa: BLE001 - a file gone since the run: say what is known
             return None
 
+    def main_variants(self) -> list[str]:
+        """The variants at the suite's payloads (not those with payloads of their own)."""
+        return [v["name"] for v in self.suite["variants"] if v.get("payloads_kg") is None]
+
+    def own_payload_variants(self) -> list[str]:
+        return [v["name"] for v in self.suite["variants"] if v.get("payloads_kg") is not None]
+
+    def cell(self, label: str, metric: str, variant: str, payload: float,
+             how: str = "mean") -> float:
+        """A metric over the seeds of one (variant, payload): their mean or their worst."""
+        vals = [r[metric] for r in self.rows(label, variant, [payload])
+                if r.get(metric) is not None]
+        if not vals:
+            return math.nan
+        return float(np.mean(vals) if how == "mean" else np.max(vals))
+
+    def payloads_of(self, variant: str) -> list[float]:
+        for v in self.suite["variants"]:
+            if v["name"] == variant and v.get("payloads_kg") is not None:
+                return list(v["payloads_kg"])
+        return list(self.suite["payloads_kg"])
+
     def training(self, label: str) -> dict | None:
         """The tuning metric and training cases of a controller from a gains file."""
         g = self.gains(label)
@@ -99,6 +128,12 @@ class Board:
                                              f" (its defaults{': ' + fixed if fixed else ''})")
         d, tc = g.data, g.data.get("training_cases", {})
         opt = d.get("optimiser", {})
+        if tc.get("kind") == "randomized":
+            n = tc.get("distribution", {}).get("n_cases")
+            return (f"`{c['controller']}` tuned on {d.get('metric')} by differential evolution "
+                    f"({opt.get('generations')} generations of {opt.get('population')} "
+                    f"candidates) on the {n} randomised cases the neural controller `ann` is "
+                    f"tuned on ({opts}; `{d.get('command')}`)")
         return (f"`{c['controller']}` tuned on {d.get('metric')} by differential evolution "
                 f"({opt.get('generations')} generations of {opt.get('population')} candidates) "
                 f"on training seeds {', '.join(map(str, tc.get('seeds', [])))} x payloads "
@@ -126,11 +161,16 @@ def versus(a: float, b: float, name_a: str, name_b: str) -> str:
 def names(b: Board) -> dict[str, str]:
     """What a sentence calls each baseline: the controller and how its gains were found."""
     out = {ROLES["study_pid"]: "the PID with the study's gains (25/17/11, untuned)",
-           ROLES["ann"]: "the study's ANN"}
-    for role, what in (("tuned_pid", "the PID"), ("tuned_2dof", "the 2-DOF PID")):
+           ROLES["ann"]: "the study's ANN", ROLES["new_ann"]: "the new neural controller",
+           "rl": "the RL policy"}
+    for role, what in (("tuned_pid", "the PID"), ("tuned_2dof", "the 2-DOF PID"),
+                       ("tuned_2dof_ff", "the 2-DOF PID with linear feedforward"),
+                       ("robust_2dof_ff", "the 2-DOF PID with linear feedforward")):
         lab = ROLES[role]
         tc = b.training(lab) if b.has(lab) else None
-        if tc:
+        if tc and tc.get("kind") == "randomized":
+            out[lab] = f"{what} tuned on {tc['metric']} over the randomised training cases"
+        elif tc:
             seeds = ", ".join(map(str, tc["seeds"]))
             kgs = ", ".join(f"{x:g}" for x in tc["payloads_kg"])
             out[lab] = f"{what} tuned on {tc['metric']} (training seeds {seeds} x {kgs} kg)"
@@ -313,6 +353,163 @@ def study_claims(b: Board, sweep_trend: dict | None = None, train_range=None) ->
             "verdict": "holds" if "holds" == v1 == v2 else "does not hold",
             "evidence": f"In the plant model: {v1} ({e1}); in the MuJoCo loop: {v2} ({e2}) "
                         f"(scripts/sweep_network_size.py, table below)."})
+    return out
+
+
+def _mrad(x: float) -> str:
+    return f"{fmt(x * 1e3)} mrad"
+
+
+def issue12_bars(b: Board, new: str = NEW_ANN) -> list[dict]:
+    """Issue 12's bars for the new neural controller, one by one: ``{"bar", "verdict",
+    "evidence"}``, verdict "holds" or "does not hold" on this scoreboard's cases. The
+    ReferenceModelMSE bar compares every (variant, payload) cell, the mean over the seeds,
+    with the best of the tuned 2-DOF PIDs on the board (:data:`TWO_DOF_BASELINES`); the other
+    bars take the worst case over the seeds."""
+    if not b.has(new):
+        return []
+    nm = names(b)
+    two = [lab for lab in TWO_DOF_BASELINES if b.has(lab)]
+    main, extra = b.main_variants(), b.own_payload_variants()
+    pays = list(b.suite["payloads_kg"])
+    seeds = ", ".join(map(str, b.suite["seeds"]))
+    out = []
+
+    def verdict(ok: bool) -> str:
+        return "holds" if ok else "does not hold"
+
+    if two:
+        ratios = []
+        for v in main:
+            for p in pays:
+                best = min(two, key=lambda lab: b.cell(lab, "ReferenceModelMSE", v, p))
+                ratios.append((b.cell(new, "ReferenceModelMSE", v, p)
+                               / b.cell(best, "ReferenceModelMSE", v, p), v, p, best))
+        lost = [r for r in ratios if not r[0] <= 1.0]
+        worst = max(ratios)
+        per_variant = "; ".join(
+            f"{v} {fmt(min(r[0] for r in ratios if r[1] == v), 2)}-"
+            f"{fmt(max(r[0] for r in ratios if r[1] == v), 2)}" for v in main)
+        text = (f"ReferenceModelMSE of {nm[new]} over that of the best tuned 2-DOF PID of "
+                f"each cell (mean over seeds {seeds}; {len(ratios)} cells: {len(main)} plant "
+                f"variants x payloads {', '.join(f'{p:g}' for p in pays)} kg; baselines: "
+                + ", ".join(nm[lab] for lab in two) + f"): {per_variant}. Highest: "
+                f"{fmt(worst[0], 3)} ({worst[1]}, {worst[2]:g} kg, against {nm[worst[3]]}).")
+        if lost:
+            text += " Above the baseline in: " + "; ".join(
+                f"{v} at {p:g} kg (x{fmt(r, 3)})" for r, v, p, _ in lost) + "."
+        out.append({"bar": "ReferenceModelMSE at most the tuned 2-DOF PID's at every payload "
+                           "0-1.5 kg and under every robustness variant",
+                    "verdict": verdict(not lost), "evidence": text})
+
+    def worst_by_variant(label: str, metric: str, variants) -> dict:
+        return {v: max((r[metric] for r in b.rows(label, v) if r.get(metric) is not None),
+                       default=math.nan) for v in variants}
+
+    def best_baseline(metric: str, variants) -> tuple[str, dict]:
+        lab = min(two, key=lambda x: max(worst_by_variant(x, metric, variants).values()))
+        return lab, worst_by_variant(lab, metric, variants)
+
+    for metric, bar, limit, what in (
+            ("HoldOffsetMax", "Offset from the reference model at the end of holds at most "
+                              "1 mrad", HOLD_OFFSET_BAR_RAD,
+             "the largest offset at the end of a single hold (HoldOffsetMax: mean |y - "
+             "y_model| over the last 0.2 s of the hold)"),
+            ("WrongWayKick", "Wrong-way kick at most 2 mrad", KICK_BAR_RAD,
+             "the largest wrong-way kick after a step (WrongWayKick, true angle, less the "
+             "model's own)")):
+        w = worst_by_variant(new, metric, main + extra)
+        bad = [v for v, x in w.items() if not x <= limit]
+        text = (f"{what[0].upper() + what[1:]}, worst case over seeds {seeds} and payloads, "
+                f"per variant: " + "; ".join(f"{v} {_mrad(x)}" for v, x in w.items()) + ".")
+        if metric == "HoldOffsetMax":
+            mean = worst_by_variant(new, "HoldOffset", main + extra)
+            text += (" Its mean over the holds of a case (HoldOffset), worst case: "
+                     + "; ".join(f"{v} {_mrad(x)}" for v, x in mean.items()) + ".")
+        if two:
+            lab, wb = best_baseline(metric, main + extra)
+            text += (f" The best 2-DOF PID here, {nm[lab]}: "
+                     + "; ".join(f"{v} {_mrad(x)}" for v, x in wb.items()) + ".")
+        if bad:
+            text += f" Above {_mrad(limit)} in: {', '.join(bad)}."
+        out.append({"bar": bar, "verdict": verdict(not bad), "evidence": text})
+
+    noise_free = [v["name"] for v in b.suite["variants"] if not v.get("noise_std_rad")]
+    noisy = [v for v in main if v not in noise_free]
+    for group, label in ((noise_free, "the noise-free variants"), (noisy, "sensor noise")):
+        if not group:
+            continue
+        heavy = max(max(b.payloads_of(v)) for v in group)
+        rows = [r for v in group for r in b.rows(new, v)]
+        hits = [r for r in rows if r.get("LimitCycle") == 1.0]
+        text = (f"LimitCycle (the scoreboard's detector) on {label} ({', '.join(group)}; "
+                f"payloads up to {heavy:g} kg, seeds {seeds}): {len(hits)} of {len(rows)} "
+                f"cases")
+        if hits:
+            amp = float(np.median([r["LimitCycleAmplitude"] for r in hits]))
+            freq = float(np.median([r["LimitCycleFrequency"] for r in hits]))
+            text += (f" (median amplitude {_mrad(amp)}, {fmt(freq)} Hz; in "
+                     + ", ".join(sorted({f"{r['variant']} at {r['payload_kg']:g} kg"
+                                         for r in hits})) + ")")
+        text += "."
+        for lab in two:
+            rb = [r for v in group for r in b.rows(lab, v)]
+            text += (f" {nm[lab][0].upper() + nm[lab][1:]}: "
+                     f"{sum(r.get('LimitCycle') == 1.0 for r in rb)} of {len(rb)}.")
+        out.append({"bar": f"No limit cycle at 0-2 kg ({label})",
+                    "verdict": verdict(not hits), "evidence": text})
+
+    if "nominal" in main:
+        peaks = {p: b.cell(new, "PeakCurrent", "nominal", p, "max") for p in pays}
+        bad = [p for p, x in peaks.items() if not x <= PEAK_CURRENT_BAR_A]
+        text = ("PeakCurrent on the random steps of the nominal plant, worst over seeds "
+                f"{seeds}, per payload: " + ", ".join(f"{p:g} kg {fmt(x)} A"
+                                                      for p, x in peaks.items()) + ".")
+        if two:
+            lab = min(two, key=lambda x: max(b.cell(x, "PeakCurrent", "nominal", p, "max")
+                                             for p in pays))
+            text += (f" {nm[lab][0].upper() + nm[lab][1:]}: " + ", ".join(
+                f"{p:g} kg {fmt(b.cell(lab, 'PeakCurrent', 'nominal', p, 'max'))} A"
+                for p in pays) + ".")
+        if bad:
+            from armsim.params import ArmParams, MotorParams
+
+            level = 0.7
+            hold = {p: ArmParams().gravity_moment_nm(p) * math.sin(level)
+                    / MotorParams().joint_torque_per_amp_nm_per_a for p in bad}
+            text += (f" Above {fmt(PEAK_CURRENT_BAR_A)} A at {', '.join(f'{p:g}' for p in bad)}"
+                     f" kg, where holding the payload still at {level:g} rad (the references' "
+                     f"largest level) takes " + ", ".join(f"{fmt(x)} A" for x in hold.values())
+                     + " against gravity alone (N eta Kt per amp, friction aside): no "
+                     "controller that follows the model can stay under the bar there.")
+        for v in noisy:
+            text += (f" With sensor noise ({v}): up to "
+                     f"{fmt(max(r['PeakCurrent'] for r in b.rows(new, v)))} A.")
+        out.append({"bar": "Peak current at most 3 A on random steps",
+                    "verdict": verdict(not bad), "evidence": text})
+
+    holds = b.data.get("hold", {}).get(new)
+    if holds:
+        h = b.suite["hold"]
+
+        def after(r: dict) -> str:
+            rec = r.get("recovery_time_s")
+            return "never" if rec is None else f"{fmt(rec)} s"
+
+        ok = all(r.get("recovery_time_s") is not None
+                 and r["recovery_time_s"] <= RECOVERY_BAR_S for r in holds)
+        parts = [f"{r['event']}: peak deviation {_mrad(r['peak_deviation_rad'])}, back inside "
+                 f"{fmt(h['band_rad'] * 1e3)} mrad after {after(r)}" for r in holds]
+        text = (f"Holding {h['angle_rad']:g} rad, {h['pick_up_kg']:g} kg picked up at "
+                f"{h['pick_up_s']:g} s and dropped at {h['drop_s']:g} s (nominal plant): "
+                + "; ".join(parts) + ".")
+        for lab in two:
+            rows = b.data["hold"].get(lab) or []
+            text += (f" {nm[lab][0].upper() + nm[lab][1:]}: "
+                     + "; ".join(f"{r['event']} {after(r)}" for r in rows) + ".")
+        out.append({"bar": "Through the pick-up and the drop while holding, back inside a "
+                           "2 mrad band within 1.5 s", "verdict": verdict(ok),
+                    "evidence": text})
     return out
 
 

@@ -17,7 +17,10 @@ The suite (:class:`Suite`) is the one place the benchmark is defined:
 * **Variants** (:data:`VARIANTS`): the nominal plant; sensor noise of 1e-3 and 5e-3 rad (std,
   on every reading, seeded by the reference seed, so every controller sees the same noise);
   Coulomb and viscous friction x2; winding resistance +30 % (a hot motor); both together.
-  Every (variant, seed, payload) is one case; every case runs for every controller.
+  Every (variant, seed, payload) is one case; every case runs for every controller. One more
+  variant, ``heavy``, is the nominal plant at payloads of its own (1.75 and 2 kg, beyond the
+  suite's): it extends the limit-cycle and kick checks to 0-2 kg and stays out of the
+  ``"all variants"`` aggregate, which covers the suite's payloads only.
 * **Hold** (:class:`HoldCase`): hold 0.6 rad from rest, empty; 1.2 kg picked up at 2 s and
   dropped at 6 s (to 0 kg), 10 s; per change, the peak deviation from 0.6 rad, the time back
   into a 2 mrad band for good (NaN: never) and the mean error at the end of the interval.
@@ -50,6 +53,7 @@ from armsim.experiments.run import describe, for_controller, make_controller, re
 from armsim.metrics import METRIC_DESCRIPTIONS, METRIC_UNITS, format_cell, tracking_metrics
 from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
 from armsim.plant import Plant
+from armsim.randomization import scaled_plant
 from armsim.references import RandomStepsReference, StepReference
 
 TRAIN_SEEDS = tuple(range(100, 116))  # the only references tuning may use
@@ -59,9 +63,13 @@ PAYLOADS_KG = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5)
 DURATION_S = 20.0
 REFERENCE_RANGE_RAD = (-0.7, 0.7)
 REFERENCE_HOLD_S = (1.0, 3.0)
-STUDY_ANN = "ann"  # the registered name of the study's neural controller
+STUDY_ANN = "ann-mrc"  # the registered name of the study's neural controller
 RL = "rl"  # the registered name of the reinforcement-learning policy (controllers.rl)
-DEFAULT_CONTROLLERS = ("pid", "pid-tuned", "pid2dof-tuned", STUDY_ANN, RL)
+NEW_ANN = "ann"  # the neural-feedforward controller of issue 12 (controllers.ann_ff)
+# the 2-DOF PIDs, tuned on the nominal suite cases (plain, and with a linear feedforward of the
+# model's velocity and acceleration) and on the new controller's randomised cases
+TWO_DOF_BASELINES = ("pid2dof-tuned", "pid2dof-ff-tuned", "pid2dof-ff-robust")
+DEFAULT_CONTROLLERS = ("pid", "pid-tuned", *TWO_DOF_BASELINES, STUDY_ANN, RL, NEW_ANN)
 HIGHER_IS_BETTER = frozenset({"SettledFraction"})
 METRICS = tuple(k for k in METRIC_UNITS if k not in ("Steps", "StepsSettled"))
 
@@ -86,6 +94,8 @@ class Variant:
         noise_std_rad: Gaussian noise on every angle reading (rad, std).
         friction_factor: Coulomb and viscous friction times this.
         resistance_factor: winding resistance times this.
+        payloads_kg: payloads of its own instead of the suite's (then it stays out of the
+            ``"all variants"`` aggregate).
     """
 
     name: str
@@ -93,14 +103,12 @@ class Variant:
     noise_std_rad: float = 0.0
     friction_factor: float = 1.0
     resistance_factor: float = 1.0
+    payloads_kg: tuple[float, ...] | None = None
 
     def params(self, arm: ArmParams, motor: MotorParams, sensor: SensorParams
                ) -> tuple[ArmParams, MotorParams, SensorParams]:
-        f = self.friction_factor
-        return (replace(arm, coulomb_friction_nm=f * arm.coulomb_friction_nm,
-                        viscous_damping_nm_s_per_rad=f * arm.viscous_damping_nm_s_per_rad),
-                replace(motor, resistance_ohm=self.resistance_factor * motor.resistance_ohm),
-                replace(sensor, noise_std_rad=self.noise_std_rad))
+        arm, motor = scaled_plant(arm, motor, self.friction_factor, self.resistance_factor)
+        return arm, motor, replace(sensor, noise_std_rad=self.noise_std_rad)
 
 
 VARIANTS = (
@@ -111,6 +119,9 @@ VARIANTS = (
     Variant("resistance+30%", "winding resistance +30 %", resistance_factor=1.3),
     Variant("friction-x2+resistance+30%", "friction x2 and resistance +30 %",
             friction_factor=2.0, resistance_factor=1.3),
+    Variant("heavy", "the nominal plant at 1.75 and 2 kg, beyond the suite's payloads (the "
+            "limit-cycle and kick checks at 0-2 kg; not in the 'all variants' aggregate)",
+            payloads_kg=(1.75, 2.0)),
 )
 VARIANT_BY_NAME = {v.name: v for v in VARIANTS}
 
@@ -173,7 +184,7 @@ class Suite:
     def cases(self) -> list[Case]:
         """Every (variant, seed, payload), variant-major: the arms of the batched plant."""
         return [Case(v, s, float(p)) for v in self.variants for s in self.seeds
-                for p in self.payloads_kg]
+                for p in (self.payloads_kg if v.payloads_kg is None else v.payloads_kg)]
 
     @property
     def uses_train_seeds(self) -> list[int]:
@@ -186,7 +197,9 @@ class Suite:
                 "variants": [{"name": v.name, "description": v.description,
                               "noise_std_rad": v.noise_std_rad,
                               "friction_factor": v.friction_factor,
-                              "resistance_factor": v.resistance_factor}
+                              "resistance_factor": v.resistance_factor,
+                              "payloads_kg": None if v.payloads_kg is None
+                              else list(v.payloads_kg)}
                              for v in self.variants],
                 "hold": None if self.hold is None else self.hold.to_dict()}
 
@@ -254,8 +267,9 @@ def trace_cases(suite: Suite) -> dict[str, int]:
     v0 = VARIANT_BY_NAME["nominal"] if VARIANT_BY_NAME["nominal"] in suite.variants \
         else suite.variants[0]
     s0 = suite.seeds[0]
-    mid = min(suite.payloads_kg, key=lambda p: abs(p - 0.5))
-    light = min(suite.payloads_kg)
+    payloads = suite.payloads_kg if v0.payloads_kg is None else v0.payloads_kg
+    mid = min(payloads, key=lambda p: abs(p - 0.5))
+    light = min(payloads)
     find = {c: k for k, c in enumerate(cases)}
     return {"mid": find[Case(v0, s0, float(mid))], "light": find[Case(v0, s0, float(light))]}
 
@@ -279,8 +293,8 @@ def run_board(choices: Sequence[str], suite: Suite | None = None, *,
     descriptions = [describe(make_controller(cfg, 1)) for cfg in cfgs]
     labels = _labels(choices)
     log(f"scoreboard: {len(choices)} controllers x {n} cases ({len(suite.seeds)} reference "
-        f"seeds x {len(suite.payloads_kg)} payloads x {len(suite.variants)} variants, "
-        f"{suite.duration_s:g} s each) + the hold case")
+        f"seeds x payloads x {len(suite.variants)} variants, {suite.duration_s:g} s each) + "
+        f"the hold case")
     plant = suite_plant(suite, base)
     dt = plant.config.physics_dt_s
     per_seed, refs = reference_rows(suite, plant.config.n_steps, dt)
@@ -358,12 +372,15 @@ def aggregate(rows: list[dict], metric: str) -> dict:
 
 def summarize(rows: list[dict], suite: Suite) -> dict:
     """``{variant: {metric: {mean, worst, defined, cases}}}`` over seeds and payloads, and
-    ``"all variants"`` over every case."""
+    ``"all variants"`` over every case at the suite's payloads (variants with payloads of
+    their own left out)."""
     out = {}
     for v in suite.variants:
         sel = [r for r in rows if r["variant"] == v.name]
         out[v.name] = {m: aggregate(sel, m) for m in METRICS}
-    out["all variants"] = {m: aggregate(rows, m) for m in METRICS}
+    own = {v.name for v in suite.variants if v.payloads_kg is not None}
+    main = [r for r in rows if r["variant"] not in own]
+    out["all variants"] = {m: aggregate(main, m) for m in METRICS}
     return out
 
 
@@ -440,7 +457,10 @@ def markdown(board: Board, command: str = "python scripts/scoreboard.py") -> str
         f"`{command}` ({board.wall_s:.0f} s). Held-out references: `RandomStepsReference` "
         f"seeds {', '.join(map(str, suite.seeds))} (levels +-0.7 rad held 1-3 s, "
         f"{suite.duration_s:g} s each); payloads {', '.join(f'{p:g}' for p in suite.payloads_kg)}"
-        f" kg; {len(suite.variants)} plant variants; {len(suite.cases)} cases per controller. "
+        f" kg; {len(suite.variants)} plant variants"
+        + "".join(f" (`{v.name}` at {', '.join(f'{p:g}' for p in v.payloads_kg)} kg)"
+                  for v in suite.variants if v.payloads_kg is not None)
+        + f"; {len(suite.cases)} cases per controller. "
         f"Tuning may only use the training seeds {TRAIN_SEEDS[0]}-{TRAIN_SEEDS[-1]}.", ""]
     if suite.uses_train_seeds:
         lines += [f"**Warning: seeds {suite.uses_train_seeds} are training seeds; tuned "
