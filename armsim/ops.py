@@ -24,16 +24,23 @@ def _where(condition: bool, a: float, b: float) -> float:
     return a if condition else b
 
 
-def _finite(x: float) -> bool:
-    return -math.inf < x < math.inf
-
-
 def _array_clip(x, low, high):
     return np.minimum(np.maximum(x, low), high)
 
 
 def _array_finite(x) -> bool:
-    return bool(np.isfinite(x).all())
+    finite = np.isfinite(x)
+    return np.count_nonzero(finite) == finite.size
+
+
+# count_nonzero is one C call; ndarray.all/any go through a Python-level wrapper (about 1 us
+# of a batched step each)
+def _array_all(x) -> bool:
+    return np.count_nonzero(x) == x.size
+
+
+def _array_any(x) -> bool:
+    return np.count_nonzero(x) > 0
 
 
 SCALAR = SimpleNamespace(
@@ -41,7 +48,7 @@ SCALAR = SimpleNamespace(
     clip=_clip,  # x clipped to [low, high]
     where=_where,  # a where condition, else b
     floor=math.floor,
-    all_finite=_finite,  # every value finite (NaN and inf fail)
+    all_finite=math.isfinite,  # every value finite (NaN and inf fail)
     all=bool,  # every condition true
     any=bool,  # any of the conditions true
     zeros=lambda n: 0.0,
@@ -53,8 +60,8 @@ ARRAY = SimpleNamespace(
     where=np.where,
     floor=np.floor,
     all_finite=_array_finite,
-    all=np.ndarray.all,
-    any=np.ndarray.any,
+    all=_array_all,
+    any=_array_any,
     zeros=lambda n: np.zeros(n),
     full=lambda n, value: np.full(n, value, dtype=float),
 )
