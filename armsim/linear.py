@@ -5,7 +5,12 @@ left out (it is not linear), current limit and voltage saturation not active:
 
     J w' = N eta Kt i - b w - m g l_c theta,   L i' = v - R i - Ke N w,   theta' = w
 
-with J the total inertia about the joint (link, payload, reflected rotor inertia).
+with J the total inertia about the joint (link, payload, reflected rotor inertia). The torque
+gain N eta Kt is the gearbox's while the motor drives the load; the plant's gear passes
+N Kt / eta when the load drives the motor and holds anything between at standstill
+(``armsim.motor``): that is a friction proportional to the transmitted torque, with no linear
+model either. The model is the plant's exactly (up to sin(theta)) for an ideal gear,
+efficiency 1 (``tests/test_core_closed_loop.py``), and in the driving quadrant otherwise.
 """
 
 from __future__ import annotations

@@ -5,6 +5,20 @@ Elements are reached by name (``JOINT``, ``LINK``, ...), never by index. The MJC
 ``arm_models/`` carries the nominal values of ``armsim.params``; :func:`apply_params` writes
 the parameters of a run over them, so the dataclasses are the one source of every number a
 run uses (``tests/test_core_arm.py`` checks that the MJCF's nominal values equal them).
+
+Besides the numbers, every build (the shipped scene or a custom MJCF alike) applies three
+settings that the motor coupling of ``armsim.motor`` relies on:
+
+* the joint's ``damping`` is 0: the bearing's viscous term b is part of the coupled motor step,
+  which writes it, with the motor's electrical damping, into the armature and ``ctrl`` (the
+  XML's ``damping`` attribute still carries the nominal b, the one source of that number);
+* the joint's friction rows are rigid (:func:`friction_rows`): the Coulomb friction and the
+  gear's loss, written into ``frictionloss`` every step, stop the joint within one step when
+  they can, which makes the row's work never positive;
+* MuJoCo's collision stage is disabled (``<flag contact="disable"/>``) when no geom pair of
+  the model can collide (every geom of the shipped scene is visual: contype = conaffinity = 0,
+  no explicit pairs), which saves part of every ``mj_step`` and changes no result. A custom
+  MJCF whose geoms can collide keeps its contacts.
 """
 
 from __future__ import annotations
@@ -24,6 +38,18 @@ JOINT, LINK, PAYLOAD, ACTUATOR, GHOST = "shoulder", "link", "payload", "motor", 
 PAYLOAD_GEOM, LINK_GEOM, GHOST_GEOM, CAMERA = "payload_geom", "link_geom", "ghost_link", "side"
 PAYLOAD_RGBA = (0.15, 0.4, 0.85, 1.0)
 ARM_SPACING_M = 0.8  # between the hinges of batched arms, along x
+FRICTION_IMPEDANCE = 0.9999  # the friction rows' impedance d: rigid up to 1e-4
+
+
+def friction_rows(physics_dt_s: float) -> tuple[list[float], list[float]]:
+    """solreffriction and solimpfriction of the joint: impedance d = 0.9999 at any violation,
+    time constant 2h/d, so that MuJoCo's reference damping 2/(d timeconst) is 1/h: "stop the
+    joint within this step if the friction can". With it the row's force f and the end speed
+    w1 satisfy f w1 <= 0 in every step (the gear's and the Coulomb loss are never negative);
+    MuJoCo's default (0.02 s) makes the row a soft velocity servo that can push the joint
+    forward while it brakes hard."""
+    d = FRICTION_IMPEDANCE
+    return [2.0 * physics_dt_s / d, 1.0], [d, d, 0.001, 0.5, 2.0]
 
 
 class ModelError(UserError):
@@ -70,8 +96,10 @@ def apply_params(spec: mujoco.MjSpec, arm: ArmParams, motor: MotorParams,
             spec.geom(name).fromto = [0, 0, 0, 0, 0, -length]
     joint = spec.joint(JOINT)
     joint.armature = motor.reflected_inertia_kg_m2
-    joint.damping = [arm.viscous_damping_nm_s_per_rad, 0.0, 0.0]  # linear term only
-    joint.frictionloss = arm.coulomb_friction_nm
+    # b (arm.viscous_damping_nm_s_per_rad) is part of the coupled motor step (armsim.motor)
+    joint.damping = [0.0, 0.0, 0.0]
+    joint.frictionloss = arm.coulomb_friction_nm  # the plant adds the gear's loss each step
+    joint.solref_friction, joint.solimp_friction = friction_rows(physics_dt_s)
     spec.option.timestep = physics_dt_s
 
 
@@ -82,9 +110,20 @@ def prefix(k: int) -> str:
 
 def _compile(spec: mujoco.MjSpec, xml_path: Path | str) -> mujoco.MjModel:
     try:
-        return spec.compile()
+        model = spec.compile()
     except ValueError as exc:  # e.g. an element with impossible attributes
         raise ModelError(f"{xml_path}: does not compile: {str(exc).splitlines()[0]}") from None
+    if not can_collide(model):
+        model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+    return model
+
+
+def can_collide(model: mujoco.MjModel) -> bool:
+    """Whether any geom pair of the model may collide: an explicit pair, or some geom's
+    contype sharing a bit with some geom's conaffinity."""
+    contype = int(np.bitwise_or.reduce(model.geom_contype)) if model.ngeom else 0
+    conaffinity = int(np.bitwise_or.reduce(model.geom_conaffinity)) if model.ngeom else 0
+    return model.npair > 0 or (contype & conaffinity) != 0
 
 
 def build_model(arms: Sequence[ArmParams], motors: Sequence[MotorParams], physics_dt_s: float,

@@ -89,8 +89,16 @@ class MotorParams(_Params):
         return self.gear_ratio**2 * self.rotor_inertia_kg_m2
 
     @property
+    def ideal_joint_torque_per_amp_nm_per_a(self) -> float:
+        """N * Kt (N*m/A at the joint): the torque an ideal gear would pass, what the motor's
+        actuator applies; the gear's loss is a friction on the joint (``armsim.motor``)."""
+        return self.gear_ratio * self.torque_constant_nm_per_a
+
+    @property
     def joint_torque_per_amp_nm_per_a(self) -> float:
-        """N * efficiency * Kt (N*m/A at the joint)."""
+        """N * efficiency * Kt (N*m/A at the joint): the output torque per amp while the motor
+        drives the load. Back-driven, the output is N Kt / efficiency per amp; at standstill
+        anything between (the gear's static band, ``armsim.motor``)."""
         return self.gear_ratio * self.gear_efficiency * self.torque_constant_nm_per_a
 
     @property

@@ -5,11 +5,13 @@ Every run uses this one class: a single arm (N = 1, the scene with its geoms, gh
 camera) or a batch (arms 1.. physics only, see ``armsim.model``). Each physics step of length
 h, for every arm at once::
 
-    payload events due now  ->  state (angle, speed)  ->  divergence checks
+    payload events due now  ->  divergence checks
     -> [control sample: encoder reading -> controller -> voltage, held for the period]
-    -> supply and external torque (faults)  ->  motor step at the joint speed (exact ZOH for
-       the circuit, the speed held over the step)  ->  joint torque into the actuator
-    -> record the row  ->  mj_step
+    -> supply and external torque (faults)  ->  motor start (armsim.motor.CoupledMotor: the
+       actuator's input, the joint's frictionloss = Coulomb + gear loss, and its armature
+       when the drive's clamp state or the payload changed)  ->  mj_step
+    -> state (angle, speed) at the step's end  ->  motor finish at the end speed (the exact
+       end current, applied voltage and mean torque of the step)  ->  record the row
 
 The laws are those of ``armsim.motor`` and ``armsim.sensor`` written once for floats and
 arrays (``armsim.ops``): one arm runs on Python floats (fast), N arms on numpy arrays, and arm
@@ -47,7 +49,7 @@ from armsim.model import (
     build_model,
     prefix,
 )
-from armsim.motor import DCMotor
+from armsim.motor import CoupledMotor
 from armsim.ops import ops_for
 from armsim.params import ArmParams, MotorParams, ParamError, SensorParams, SimConfig
 from armsim.sensor import Encoder
@@ -85,6 +87,26 @@ class Observation:
     velocity_rad_s: float | np.ndarray
     current_a: float | np.ndarray
     payload_kg: float | np.ndarray
+
+
+class _Copies:
+    """Reads of N arms' entries of an MjData array as copies."""
+
+    __slots__ = ("array",)
+
+    def __init__(self, array: np.ndarray) -> None:
+        self.array = array
+
+    def __getitem__(self, index) -> np.ndarray:
+        return self.array[index].copy()
+
+
+def _reader(array: np.ndarray, n: int):
+    return memoryview(array) if n == 1 else _Copies(array)
+
+
+def _writer(array: np.ndarray, n: int):
+    return memoryview(array) if n == 1 else array
 
 
 def _per_arm(value, n: int, kind: type, name: str) -> list:
@@ -154,8 +176,10 @@ class Plant:
                 raise RuntimeError("batched arms' joints and actuators are not contiguous")
             self._qadr, self._dadr, self._act = (slice(int(a), int(a) + n) for a in first)
         self._ops = ops_for(n)
-        self.motor = DCMotor(self.motors if n > 1 else self.motors[0],
-                             self.config.physics_dt_s, n)
+        self._payload_kg = self._per_arm_value([a.payload_kg for a in self.arms])
+        self.motor = CoupledMotor(self.motors if n > 1 else self.motors[0],
+                                  self.arms if n > 1 else self.arms[0],
+                                  self.config.physics_dt_s, self.total_inertia_kg_m2, n)
         self.encoder = Encoder(sensor or SensorParams(), n)
         # A physical bound on the joint speed: ten times the no-load speed.
         self.max_speed_rad_s = self._per_arm_value(
@@ -186,14 +210,26 @@ class Plant:
             [a.payload_inertia_kg_m2(float(pk)) for a, pk in zip(self.arms, p, strict=True)]
         )[:, None]
         m.geom_rgba[self._payload_geom] = PAYLOAD_RGBA if p[0] > 0 else (0.0, 0.0, 0.0, 0.0)
-        # Derived constants (body_subtreemass, actuator_acc0, ...) follow the new mass.
+        # Derived constants (body_subtreemass, actuator_acc0, dof_invweight0, ...) follow the
+        # new mass. They are computed with the physical armature, whatever the coupled step
+        # holds in it now, so that they never depend on when the payload changes.
+        dofs = self._dadr
+        coupled = m.dof_armature[dofs].copy()
+        m.dof_armature[dofs] = self.motor.armature0_kg_m2
         mujoco.mj_setConst(m, self._scratch)
-        self.payload_kg = self._per_arm_value(p)
+        m.dof_armature[dofs] = coupled
+        self._payload_kg = self._per_arm_value(p)
+        self.motor.set_inertia(self.total_inertia_kg_m2)  # the coupled step's coefficients
+
+    @property
+    def payload_kg(self) -> float | np.ndarray:
+        """The tip mass now (kg; one per arm for N arms)."""
+        return self._payload_kg
 
     @property
     def total_inertia_kg_m2(self) -> float | np.ndarray:
         """Link + payload + reflected rotor inertia about each joint (kg*m^2)."""
-        payloads = np.broadcast_to(self.payload_kg, (self.n_arms,))
+        payloads = np.broadcast_to(self._payload_kg, (self.n_arms,))
         return self._per_arm_value([a.link_inertia_about_joint_kg_m2(float(pk))
                                     + mp.reflected_inertia_kg_m2
                                     for a, mp, pk in zip(self.arms, self.motors, payloads,
@@ -228,6 +264,15 @@ class Plant:
         Raises:
             ParamError: a payload event or fault outside the episode or out of range.
         """
+        self._begin(reference, faults, payload_events, seed, angle_rad, duration_s, record)
+        self._measured = next(self._episode)
+        return self.observe()
+
+    def _begin(self, reference, faults, payload_events, seed, angle_rad, duration_s, record,
+               compute=None) -> None:
+        """:meth:`reset` up to the episode's generator (not started). With ``compute`` (a
+        controller's), the generator samples it at every control instant itself and yields
+        once, at the end: :meth:`run`'s rollout without a ``send`` per sample."""
         if self._episode is not None:
             self._episode.close()
             self._episode = None
@@ -270,21 +315,21 @@ class Plant:
         schedule = self._payloads = self._payload_schedule(events, n_steps, duration)
         self._ref = ref = self._reference_rows(reference, n_steps)
 
+        self._restore_armature()
         self.set_payload(self.initial_payload_kg)
         d = self.data
         mujoco.mj_resetData(self.model, d)
         angle = cfg.initial_angle_rad if angle_rad is None else angle_rad
         d.qpos[self._qadr] = angle
         mujoco.mj_forward(self.model, d)
-        self.motor.reset()
+        bias = d.qfrc_bias[self._dadr]  # gravity at the initial angle: the first prediction
+        self.motor.reset(external_torque_nm=-float(bias) if n == 1 else -bias)
         self.n_steps = n_steps
         self._record = ([] if n == 1 else np.empty((len(RECORDED), n_steps, n))) \
             if record else None
         self._n_recorded = 0
         self._controller_name = "controller"
-        self._episode = self._steps(n_steps, ref, supply_rows, torque_rows, schedule)
-        self._measured = next(self._episode)
-        return self.observe()
+        self._episode = self._steps(n_steps, ref, supply_rows, torque_rows, schedule, compute)
 
     def _payload_schedule(self, events: list[list], n_steps: int, duration_s: float
                           ) -> list[tuple[int, object]]:
@@ -334,63 +379,113 @@ class Plant:
                              f"({n_steps}, {n})")
         return ref[:, 0].tolist() if n == 1 else np.ascontiguousarray(ref)
 
-    def _steps(self, n_steps: int, ref, supply_rows, torque_rows, schedule
+    def _steps(self, n_steps: int, ref, supply_rows, torque_rows, schedule, compute=None
                ) -> Iterator:
         """The episode as a generator: yields the encoder reading at each control instant and
-        receives the voltage to hold until the next (see the module docstring)."""
+        receives the voltage to hold until the next (see the module docstring); with
+        ``compute``, gets the voltage from it and yields the last reading only."""
         m, d, cfg, n = self.model, self.data, self.config, self.n_arms
         dt, spc = cfg.physics_dt_s, cfg.steps_per_control
         ops, motor, read_encoder = self._ops, self.motor, self.encoder.read
         qa, da, act = self._qadr, self._dadr, self._act
-        qpos, qvel, ctrl, qfrc = d.qpos, d.qvel, d.ctrl, d.qfrc_applied
-        state = float if n == 1 else np.array  # a copy: never a view into MjData
+        # One arm: memoryviews, whose items are Python floats (no numpy scalar per read or
+        # write). N arms: numpy arrays, read as copies (never views into MjData).
+        qpos, qvel = _reader(d.qpos, n), _reader(d.qvel, n)
+        ctrl, friction, armature = (_writer(x, n) for x in (d.ctrl, m.dof_frictionloss,
+                                                            m.dof_armature))
+        qfrc = d.qfrc_applied
         all_true, all_finite = ops.all, ops.all_finite
-        motor_step, mj_step = motor.advance, mujoco.mj_step  # volts checked at each sample
-        # NaN or inf in the state: mj_step resets the data (time goes back), caught below
+        start, finish, advance = motor.start, motor.finish, motor.advance
+        mj_step = mujoco.mj_step
+        # NaN or inf in the state: mj_step resets the data (time goes back, every speed 0),
+        # caught below; the time (a slow read) is looked at only when no speed is nonzero
         wmax, half_dt = self.max_speed_rad_s, 0.5 * dt
         rec = self._record
         record = None if rec is None else (rec.extend if n == 1 else self._row_writer(rec))
         schedule = list(schedule)
         next_event = schedule[0][0] if schedule else n_steps + 1
+        faulty = supply_rows is not None or torque_rows is not None
         k = j = 0
+        th, w, i0 = qpos[qa], qvel[da], motor.current_a
+        # The step just taken is finished by the motor when the next one starts (advance:
+        # one call), or on its own where the state must be complete: before the plant
+        # yields an observation, before a payload event, at the episode's end. Its row
+        # (state at its start, voltage and torque over it) is recorded then.
+        pending = False
+        thp = wp = None
         while True:
             # a control instant at step k (the last one, k = n_steps, ends the episode)
             if k >= next_event:
+                if pending:
+                    i1, v, tau = finish(w)
+                    if record is not None:
+                        record((thp, wp, v, i0, tau))
+                    i0, pending = i1, False
                 self._apply_event(schedule)
                 next_event = schedule[0][0] if schedule else n_steps + 1
-            th, w = state(qpos[qa]), state(qvel[da])
-            if not (d.time > k * dt - half_dt and all_true(abs(w) < wmax)):
-                self._diverged(k, th, w)
+            if not (all_true(abs(w) < wmax) and (all_true(w != 0.0)
+                                                 or d.time > k * dt - half_dt)):
+                self._diverged(k, th, w, k - pending)
             y = read_encoder(j, th)
-            v_cmd = yield y
-            if k >= n_steps:
-                raise RuntimeError(f"the episode's horizon of {n_steps * dt:g} s is over; "
-                                   f"reset() the plant (or reset with a longer duration_s)")
+            j += 1
+            if compute is not None and k < n_steps:
+                v_cmd = compute(k * dt, ref[k], y)
+            else:
+                if pending:
+                    i1, v, tau = finish(w)
+                    if record is not None:
+                        record((thp, wp, v, i0, tau))
+                    i0, pending = i1, False
+                self._n_recorded = k
+                if compute is not None:  # the end of a rollout
+                    yield y
+                    return
+                v_cmd = yield y
+                if k >= n_steps:
+                    raise RuntimeError(f"the episode's horizon of {n_steps * dt:g} s is over; "
+                                       f"reset() the plant (or reset with a longer "
+                                       f"duration_s)")
             if not all_finite(v_cmd):
-                self._bad_voltage(k, v_cmd, ref[k], y)
+                self._bad_voltage(k, v_cmd, ref[k], y, k - pending)
             end = k + spc if k + spc < n_steps else n_steps
             while True:
-                if supply_rows is not None:
-                    motor.supply_voltage_v = supply_rows[k]
-                if torque_rows is not None:
-                    qfrc[da] = torque_rows[k]
-                i0 = motor.current_a
-                tau = motor_step(v_cmd, w)
-                ctrl[act] = tau
-                if record is not None:
-                    record((th, w, motor.voltage_v, i0, tau))
+                if faulty:
+                    if supply_rows is not None:
+                        motor.supply_voltage_v = supply_rows[k]
+                    if torque_rows is not None:
+                        qfrc[da] = torque_rows[k]
+                if pending:
+                    i1, v, tau, u, fl, arm = advance(v_cmd, w)
+                    if record is not None:
+                        record((thp, wp, v, i0, tau))
+                    i0 = i1
+                else:
+                    u, fl, arm = start(v_cmd, w)
+                    pending = True
+                ctrl[act] = u
+                friction[da] = fl
+                if arm is not None:
+                    armature[da] = arm
                 mj_step(m, d)
                 k += 1
+                thp, wp = th, w
+                th, w = qpos[qa], qvel[da]
                 if k >= end:
                     break
                 if k >= next_event:
+                    i1, v, tau = finish(w)
+                    if record is not None:
+                        record((thp, wp, v, i0, tau))
+                    i0, pending = i1, False
                     self._apply_event(schedule)
                     next_event = schedule[0][0] if schedule else n_steps + 1
-                th, w = state(qpos[qa]), state(qvel[da])
-                if not (d.time > k * dt - half_dt and all_true(abs(w) < wmax)):
-                    self._diverged(k, th, w)
-            self._n_recorded = k
-            j += 1
+                if not (all_true(abs(w) < wmax) and (all_true(w != 0.0)
+                                                     or d.time > k * dt - half_dt)):
+                    self._diverged(k, th, w, k - pending)
+
+    def _restore_armature(self) -> None:
+        """The joints' physical armature (N^2 J_rotor), as between episodes."""
+        self.model.dof_armature[self._dadr] = self.motor.armature0_kg_m2
 
     @staticmethod
     def _row_writer(rec: np.ndarray):
@@ -413,7 +508,8 @@ class Plant:
         idx = np.nonzero(np.broadcast_to(bad, (self.n_arms,)))[0]
         return f" in arm(s) {', '.join(map(str, idx[:10]))}"
 
-    def _diverged(self, k: int, th, w):
+    def _diverged(self, k: int, th, w, recorded: int):
+        self._n_recorded = recorded  # the rows recorded: the trajectory up to the failure
         dt = self.config.physics_dt_s
         if self.data.time < k * dt - 0.5 * dt:  # mj_step found NaN/inf/huge values and reset
             raise DivergenceError(
@@ -427,7 +523,8 @@ class Plant:
             f"simulation diverged at t = {k * dt:.4f} s{self._arms(bad)}: angle {th0:.4g} rad, "
             f"speed {w0:.4g} rad/s (bound {wmax:.4g} rad/s)")
 
-    def _bad_voltage(self, k: int, v, r, y):
+    def _bad_voltage(self, k: int, v, r, y, recorded: int):
+        self._n_recorded = recorded
         bad = ~np.isfinite(np.asarray(v, dtype=float))
         first = int(np.argmax(np.broadcast_to(bad, (self.n_arms,))))
         v0 = np.broadcast_to(v, (self.n_arms,))[first]
@@ -506,22 +603,16 @@ class Plant:
                 non-finite voltage from the controller, naming the time (and the arm).
             ParamError: a payload event or fault outside the run, or out of range.
         """
-        self.reset(reference=reference, faults=faults, payload_events=payload_events,
-                   seed=seed)
+        self._begin(reference, faults, payload_events, seed, None, None, True,
+                    controller.compute)
         self._controller_name = getattr(controller, "name", type(controller).__name__)
         controller.reset()
-        cfg = self.config
-        dt, spc = cfg.physics_dt_s, cfg.steps_per_control
-        ref = self._ref
-        compute, send = controller.compute, self._episode.send
-        y = self._measured
         try:
-            for k in range(0, self.n_steps, spc):
-                y = send(compute(k * dt, ref[k], y))
-            self._measured = y
+            self._measured = next(self._episode)  # the whole episode
             return self.trajectory()
         finally:
             self._episode.close()
             self._episode = None
             self.data.qfrc_applied[self._dadr] = 0.0
+            self._restore_armature()
             self.set_payload(self.initial_payload_kg)

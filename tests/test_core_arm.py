@@ -66,31 +66,47 @@ def test_payload_change_refreshes_derived_constants():
 
 
 def test_payload_change_takes_effect_mid_run():
-    """Holding the arm horizontal, the steady current follows m*g*l_c / (N*eta*Kt) before and
-    after the payload is picked up (frictionless arm, so the current is determined)."""
+    """Holding the arm horizontal, the steady current lies in the gearbox's static band before
+    and after the payload is picked up (frictionless joint, so the band is the gear's alone).
+
+    A stuck gear holds the load G = m g l_c with any motor current i in
+    eta G / (N Kt) <= i <= G / (eta N Kt) (``armsim.motor``): where in the band the PID's
+    integrator leaves it depends on how the arm came to rest (stuck a few mrad off the
+    reference, the integrator ramps the current slowly through the band until the arm breaks
+    away), so the band, the held angle and a current without jumps (no chatter) are what the
+    physics fixes.
+    """
     cfg = SimConfig(duration_s=12.0, initial_angle_rad=math.pi / 2)
     sim = Plant(FRICTIONLESS, sensor=SensorParams(counts_per_rev=0), config=cfg)
     traj = sim.run(PID(1e-3, 24.0), StepReference(math.pi / 2, math.pi / 2, 0.0),
                    payload_events=[(6.0, 1.5)])
     assert traj.angle_rad[0] == math.pi / 2  # starts where it is held
-    kt = MotorParams().joint_torque_per_amp_nm_per_a
-    before = traj.current_a[(traj.time_s > 5.0) & (traj.time_s < 6.0)].mean()
-    after = traj.current_a[traj.time_s > 11.0].mean()
-    assert before == pytest.approx(FRICTIONLESS.gravity_moment_nm(0.5) / kt, rel=0.01)
-    assert after == pytest.approx(FRICTIONLESS.gravity_moment_nm(1.5) / kt, rel=0.01)
+    motor = MotorParams()
+    k, eta = motor.ideal_joint_torque_per_amp_nm_per_a, motor.gear_efficiency
+    for kg, window in ((0.5, (traj.time_s > 5.0) & (traj.time_s < 6.0)),
+                       (1.5, traj.time_s > 11.0)):
+        g = FRICTIONLESS.gravity_moment_nm(kg)
+        current = traj.current_a[window]
+        assert eta * g / k <= current.min() and current.max() <= g / (eta * k), kg
+        assert np.abs(np.diff(current)).max() < 1e-3 * g / k  # no chatter
+        assert np.all(np.abs(traj.angle_rad[window] - math.pi / 2) < 0.01)
     assert np.all(traj.payload_kg[traj.time_s >= 6.0] == 1.5)
     assert np.all(traj.payload_kg[traj.time_s < 6.0] == 0.5)
     assert sim.payload_kg == 0.5  # restored after the run
 
 
 def test_mjcf_numbers_agree_with_parameter_defaults():
-    """One source per number: the MJCF's nominal values are the dataclass defaults."""
+    """One source per number: the MJCF's nominal values are the dataclass defaults. The built
+    model's joint damping is 0 by design: the bearing's b is part of the coupled motor step
+    (``armsim.motor``), and the XML's damping attribute carries its nominal value."""
     raw = mujoco.MjModel.from_xml_path(str(DEFAULT_XML))
     built = Plant().model
-    for name in ("body_mass", "body_ipos", "body_inertia", "dof_armature", "dof_damping",
+    for name in ("body_mass", "body_ipos", "body_inertia", "dof_armature",
                  "dof_frictionloss", "geom_size", "body_pos"):
         np.testing.assert_allclose(getattr(raw, name), getattr(built, name), rtol=1e-6,
                                    err_msg=name)
+    assert raw.dof_damping[0] == pytest.approx(ArmParams().viscous_damping_nm_s_per_rad)
+    assert built.dof_damping[0] == 0.0
 
 
 def test_readme_table_matches_code():

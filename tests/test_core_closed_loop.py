@@ -7,7 +7,7 @@ import pytest
 from armsim.errors import DivergenceError
 from armsim.linear import pid_closed_loop, plant_ss
 from armsim.metrics import tracking_metrics
-from armsim.params import ArmParams, SensorParams, SimConfig
+from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
 from armsim.plant import Plant
 from armsim.references import RandomStepsReference, StepReference
 from controllers import PID
@@ -17,8 +17,12 @@ AMP = 0.05  # rad: 25 V/rad * 0.05 = 1.25 V, 4 A peak: no voltage or current sat
 
 @pytest.fixture(scope="module")
 def small_step():
-    arm = ArmParams(coulomb_friction_nm=0.0)  # Coulomb friction has no linear model
-    sim = Plant(arm, sensor=SensorParams(counts_per_rev=0), config=SimConfig(duration_s=8.0))
+    # Coulomb friction has no linear model, and the gearbox's loss is one (a friction
+    # proportional to the transmitted torque, armsim.motor): an ideal gear and no Coulomb
+    # friction leave the plant linear up to sin(theta) and the current limit.
+    arm = ArmParams(coulomb_friction_nm=0.0)
+    sim = Plant(arm, MotorParams(gear_efficiency=1.0), sensor=SensorParams(counts_per_rev=0),
+                config=SimConfig(duration_s=8.0))
     traj = sim.run(PID(1e-3, 24.0), StepReference(0.0, AMP, 0.0))
     return arm, sim, traj
 
@@ -34,10 +38,14 @@ def test_pid_step_matches_python_control(small_step, dt_s, tol):
     """MuJoCo + motor + PID against the linear model from the same parameters.
 
     Tolerance 1 % of the step: what differs is sin(theta) vs theta (0.04 % at 0.05 rad),
-    MuJoCo's semi-implicit Euler vs the exact ZOH discretisation (O(dt) on poles at about
-    300 rad/s: 0.3 rad per step), and, for the continuous model, the 1 ms sampling delay of the
-    controller. Measured: 0.16 % (discrete) and 0.26 % (continuous); a wrong gain, inertia, or
-    torque constant moves the response by several percent.
+    the position update q1 = q0 + h w1 (the coupled motor step is exact for the speed and the
+    current, not for the angle), and, for the continuous model, the 1 ms sampling delay of the
+    controller. Measured: 0.16 % (discrete) and 0.24 % (continuous).
+
+    With the default gear (efficiency 0.72) the same run differs by 0.87 %: the linear model
+    has one torque gain, N eta Kt, the driving quadrant's, while the PID brakes the rising arm
+    from the 7th millisecond on and the gear then passes N Kt / eta (77 % of the steps are
+    back-driven), and holds in its static band at rest. So the comparison runs an ideal gear.
     """
     arm, sim, traj = small_step
     pid = PID(1e-3, 24.0)  # the study's gains

@@ -1,4 +1,10 @@
-"""The DC motor alone against closed forms (tier 1: physics)."""
+"""The DC motor's circuit alone, at a held speed, against closed forms (tier 1: physics).
+
+``DCMotor`` is the circuit's exact zero-order-hold step with the joint speed held over the step
+(``armsim.motor.held_speed_step``, which the plant's coupled step also uses where the drive
+clamps); its torque is the ideal gear's N Kt mean(i): the gear's loss is the plant's friction
+row (``tests/test_physics.py`` tests the gear and the coupled step).
+"""
 
 import math
 
@@ -30,14 +36,15 @@ def test_current_step_response_is_exact(dt):
 
 
 def test_mean_current_torque_gives_the_exact_impulse():
-    """Torque over a step 100x longer than L/R is N*eta*Kt times the analytic mean current."""
+    """Torque over a step 100x longer than L/R is N*Kt (the ideal gear) times the analytic
+    mean current."""
     dt = 100 * TAU
     m = DCMotor(P, dt)
     v = 3.0
     torque = m.step(v, 0.0)
     i_ss = v / P.resistance_ohm
     mean = i_ss * (1 - TAU / dt * (1 - math.exp(-dt / TAU)))  # (1/h) * integral of i(t)
-    assert torque == pytest.approx(P.joint_torque_per_amp_nm_per_a * mean, rel=1e-12)
+    assert torque == pytest.approx(P.ideal_joint_torque_per_amp_nm_per_a * mean, rel=1e-12)
 
 
 def test_explicit_euler_would_diverge_but_zoh_does_not():
@@ -73,7 +80,7 @@ def test_voltage_saturates_and_current_limit_holds():
         m.step(100.0, 0.0)
         assert abs(m.current_a) <= 5.0 + 1e-12
         assert abs(m.voltage_v) <= p.supply_voltage_v
-        assert abs(m.torque_nm) <= p.joint_torque_per_amp_nm_per_a * 5.0 + 1e-12
+        assert abs(m.torque_nm) <= p.ideal_joint_torque_per_amp_nm_per_a * 5.0 + 1e-12
     m2 = DCMotor(MotorParams(current_limit_a=1e6), 1e-3)
     m2.step(100.0, 0.0)
     assert m2.voltage_v == p.supply_voltage_v

@@ -67,7 +67,8 @@ def test_motor_never_exceeds_the_current_limit_nor_the_supply(p, h, seq):
         torque = motor.step(v, w)
         assert abs(motor.current_a) <= p.current_limit_a * (1 + 1e-12)
         assert abs(motor.voltage_v) <= p.supply_voltage_v * (1 + 1e-12)
-        assert abs(torque) <= p.joint_torque_per_amp_nm_per_a * p.current_limit_a * (1 + 1e-12)
+        limit = p.ideal_joint_torque_per_amp_nm_per_a * p.current_limit_a
+        assert abs(torque) <= limit * (1 + 1e-12)
 
 
 @FAST
@@ -96,7 +97,7 @@ def test_power_balance_over_every_unclamped_step(p, h, seq):
         if abs(i1_exact) > ilim or abs(i_mean_exact) > ilim:
             continue  # the drive clamps: the next test
         v, i1 = motor.voltage_v, motor.current_a
-        i_mean = torque / p.joint_torque_per_amp_nm_per_a
+        i_mean = torque / p.ideal_joint_torque_per_amp_nm_per_a
         assert v == v_sat
         assert math.isclose(i1, i1_exact, rel_tol=1e-9, abs_tol=1e-12)
         supplied = v * i_mean * h
