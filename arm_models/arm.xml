@@ -10,7 +10,9 @@
       <geom contype="0" conaffinity="0" density="0"/>
     </default>
     <!-- armature = N^2 * J_rotor = 43^2 * 142e-7 = 0.0262558 kg*m^2 (maxon RE 40 + GP 42 C 43:1)
-         damping = bearing viscous term (assumed); frictionloss = no-load current * Kt * N -->
+         damping = bearing viscous term (assumed); frictionloss = no-load current * Kt * N.
+         armsim builds the model with damping 0 and rigid friction rows: the coupled motor step
+         carries b, and adds the gearbox's loss to frictionloss every step (README.md) -->
     <default class="gearmotor">
       <joint type="hinge" axis="0 1 0" armature="0.0262558" damping="0.01" frictionloss="0.18"/>
     </default>
@@ -45,7 +47,7 @@
   </worldbody>
 
   <actuator>
-    <!-- joint torque (N*m) computed by the Python DC-motor model each physics step -->
+    <!-- joint torque (N*m) computed by the Python motor model (armsim.motor) each physics step -->
     <motor name="motor" joint="shoulder" gear="1"/>
   </actuator>
 </mujoco>

@@ -27,10 +27,24 @@ made to *be* its speed row: the plant writes an implicit damping D into the join
     (M + h D)(w1 - w0) = h (u - D w0 + F),   M + h D = h / Gamma_wF,
     u = u_i i0 + u_v v - b_k w0,             u_i, u_v, b_k from Phi and Gamma,
 
-which equals the exact w1 for whatever F MuJoCo applies in the step. After mj_step, F follows
-from w1 (F = ((M + h D) w1 - M w0)/h - u) and with it the exact end current and mean current.
-The coefficients are computed in closed form (2x2 eigendecomposition, batched over arms) and
-cached per payload. D carries the bearing's b, which is why the joint's dof_damping is 0.
+which equals the exact w1 for whatever F MuJoCo applies in the step (ctrl = u - D w0: a hinge
+has no other velocity-dependent force). After mj_step, F follows from w1,
+F = (M + h D)(w1 - w0)/h - ctrl, and with it the exact end current and mean current. The
+coefficients are computed in closed form (2x2 eigendecomposition, batched over arms; the block
+exponential where the two eigenvalues coincide) and cached per payload. D carries the
+bearing's b, which is why the joint's dof_damping is 0; the armature is rewritten only when
+the payload or a drive's clamp state changes.
+
+The drive clamps in a step whose predicted mean current (the exact map with the previous
+step's F) passes +-I_max. The motor torque is then K i_cl, i_cl the held-speed step's mean
+current at w0 (the bearing's -b w1 implicit: armature N^2 J_rotor + h b), the end current the
+held-speed step at w1, clipped, and the voltage the one that holds the limit (within the
+supply).
+
+The plant records, per step, the voltage applied and ``torque_nm`` = K mean(i): the motor's
+torque at the joint through an ideal gear, before the gear's friction (the output torque adds
+the gear's share of the friction row's force). A supply sag lowers ``supply_voltage_v``; an
+external torque (``qfrc_applied``) is part of F like gravity.
 
 *Exact for any h*: the current and speed of the linear motor + inertia system over the step
 for the voltage and the external joint torque held over it; the step's mean current; the
@@ -40,7 +54,10 @@ electrical power balance of every unclamped step, v mean(i) h = R int i^2 + L/2 
 *First order in h*: the variation of F within the step (gravity with the angle, a friction
 that changes), MuJoCo's position update q1 = q0 + h w1, the gear friction's magnitude and
 quadrant (decided from the predicted mean current and the start speed), and the steps where
-the drive clamps (mean current from the held-speed step at w0, end current at w1).
+the drive clamps (mean current from the held-speed step at w0, end current at w1). Measured
+(``tests/test_physics.py``, 24 open-loop voltage steps, 3-24 V, 0-2 kg): at a 5 ms step
+within 0.14 % (angle), 0.08 % (speed), 0.28 % (current) RMS of the same plant at 0.05 ms; at
+1 ms 0.03 / 0.04 / 0.07 %.
 
 **The gearbox** (four quadrants, power-flow correct). The actuator applies the ideal gear's
 torque K i; the gear's loss is a Coulomb friction proportional to the transmitted torque,

@@ -20,8 +20,10 @@ class Trajectory:
     """Recorded run: ``time_s`` (n_steps,) and every other column (n_steps, n_arms).
 
     Row k holds the state at ``time_s[k]`` (angle, velocity, current at that instant), the
-    reference at that time, and the voltage applied and mean joint torque delivered over
-    ``[time_s[k], time_s[k] + dt)``. As python-control squeezes single-input responses, a
+    reference at that time, and the voltage applied and the mean motor torque over
+    ``[time_s[k], time_s[k] + dt)``: ``torque_nm`` is N Kt times the step's mean current, the
+    motor's torque at the joint through an ideal gear, before the gearbox's loss (a friction
+    on the joint, ``armsim.motor``). As python-control squeezes single-input responses, a
     column of a one-arm trajectory reads as a 1-D array (``traj.angle_rad[k]``); ``arm(k)``
     gives arm k of a batch as a one-arm trajectory.
     """
