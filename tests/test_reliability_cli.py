@@ -118,8 +118,14 @@ def test_run_arm_with_faults_and_an_mjcf_of_its_own(tmp_path):
     assert [f["kind"] for f in man["config"]["faults"]] == [
         "sensor_noise", "encoder_dropout", "supply_sag", "torque_impulse"]
     plain, own, faulty = (trajectory(tmp_path / n) for n in ("plain", "mj", "o"))
-    # lower gravity: the same PID holds the step with less current
-    assert abs(own["current_a"][-1]) < 0.5 * abs(plain["current_a"][-1])
+    # lower gravity: the same PID holds the step with less current, on average over the
+    # run's last 0.3 s (one sample is not enough: the arm still moves at 1 s, and the
+    # gearbox's static band lets the current sit anywhere in [eta, 1/eta] of the load's)
+    def late_mean(tr):
+        late = [i for ti, i in zip(tr["time_s"], tr["current_a"], strict=True) if ti >= 0.7]
+        return sum(late) / len(late)
+
+    assert abs(late_mean(own)) < 0.5 * abs(late_mean(plain))
     t = faulty["time_s"]
     assert all(p == 0.5 for ti, p in zip(t, faulty["payload_kg"], strict=True) if ti < 0.9)
     assert all(p == 1.0 for ti, p in zip(t, faulty["payload_kg"], strict=True) if ti >= 0.9)
