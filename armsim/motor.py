@@ -436,7 +436,7 @@ class CoupledMotor:
             if clamp is not None or rewrite:
                 rewrite = clamp is not None  # a clamped step: rewrite at the next one too
                 armature = armature0 + h * damping
-            return ctrl, f0 + (driven + dgear * (i_m * w >= 0.0)) * size, armature
+            return ctrl, f0 + (driven + dgear * (i_m * w >= zero)) * size, armature
 
         def finish(omega_rad_s) -> tuple:
             nonlocal current, f_ext, voltage, torque, pend
@@ -477,7 +477,7 @@ class CoupledMotor:
             if clamp is not None or rewrite:
                 rewrite = clamp is not None
                 armature = armature0 + h * damping
-            return (i1, v, tau, ctrl, f0 + (driven + dgear * (i_m * w >= 0.0)) * size,
+            return (i1, v, tau, ctrl, f0 + (driven + dgear * (i_m * w >= zero)) * size,
                     armature)
 
         def pending() -> bool:
