@@ -13,6 +13,11 @@ h, for every arm at once::
     -> state (angle, speed) at the step's end  ->  motor finish at the end speed (the exact
        end current, applied voltage and mean torque of the step)  ->  record the row
 
+The finish of a step and the start of the next are one call (``CoupledMotor.advance``) where
+nothing has to look at the state in between; before an observation is yielded, a payload
+event or the episode's end, the step is finished on its own. Either way row k holds the state
+at t_k and the voltage and torque over [t_k, t_k + h).
+
 The laws are those of ``armsim.motor`` and ``armsim.sensor`` written once for floats and
 arrays (``armsim.ops``): one arm runs on Python floats (fast), N arms on numpy arrays, and arm
 k of a batch matches a single-arm run of the same settings to 1e-9 (``tests/test_plant.py``).
