@@ -143,13 +143,20 @@ class Plant:
         xml_path: MJCF scene with the named joint, bodies, actuator, ghost and camera.
         n_arms: N >= 1 (default: the length of the parameter sequences given, else 1).
         seeds: per-arm seeds of the sensor noise (default ``config.seed`` for every arm).
+        islands: solve each arm's friction rows as its own constraint island (MuJoCo's
+            islands). By default one Newton solve covers every arm's rows at once
+            (``armsim.model.build_model``), about twice as fast for arms that behave alike;
+            but there every arm waits for the slowest to converge, so a batch of unlike arms
+            (a tuner's population, where a few candidates chatter in stick-slip) runs up to
+            3x faster with islands. Each arm then gets the forces of its own solve.
     """
 
     def __init__(self, arm: ArmParams | Sequence[ArmParams] | None = None,
                  motor: MotorParams | Sequence[MotorParams] | None = None,
                  sensor: SensorParams | Sequence[SensorParams] | None = None,
                  config: SimConfig | None = None, xml_path: Path | str = DEFAULT_XML, *,
-                 n_arms: int | None = None, seeds: Sequence[int] | None = None) -> None:
+                 n_arms: int | None = None, seeds: Sequence[int] | None = None,
+                 islands: bool = False) -> None:
         if n_arms is None:
             lengths = {len(v) for v in (arm, motor, sensor)
                        if v is not None and not isinstance(v, ArmParams | MotorParams |
@@ -168,6 +175,8 @@ class Plant:
             raise ParamError(f"need one seed per arm: {len(self.seeds)} seeds, {n} arms")
         self.xml_path = Path(xml_path)
         self.model = build_model(self.arms, self.motors, self.config.physics_dt_s, xml_path)
+        if islands:
+            self.model.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
         self.data = mujoco.MjData(self.model)
         self._scratch = mujoco.MjData(self.model)  # mj_setConst resets qpos: never the live data
         m = self.model

@@ -170,10 +170,11 @@ class Cases:
                      np.tile(self.resistance_factor, copies), np.tile(self.noise_std_rad, copies),
                      self.switches * copies, self.config)
 
-    def plant(self, xml_path: Path | str = DEFAULT_XML) -> Plant:
-        """The batched plant of these cases (build once, run many times)."""
+    def plant(self, xml_path: Path | str = DEFAULT_XML, islands: bool = True) -> Plant:
+        """The batched plant of these cases (build once, run many times); each arm its own
+        constraint island by default (``Plant``'s ``islands``: unlike arms run faster)."""
         return Plant(self.arms, self.motors, self.sensors, self.config, xml_path,
-                     seeds=self.noise_seeds)
+                     seeds=self.noise_seeds, islands=islands)
 
     def run(self, plant: Plant, controller):
         """One closed-loop run of every case (the plant from :meth:`plant`)."""

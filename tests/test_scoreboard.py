@@ -171,6 +171,30 @@ def test_claims_name_metric_cases_and_baseline(board):
     assert claims[2]["verdict"] == "does not hold"
 
 
+def test_issue12_bars_are_judged_one_by_one(board):
+    from armsim.experiments.claims import Board, issue12_bars, readme_headline
+
+    b = Board(board)
+    bars = issue12_bars(b)
+    assert [c["bar"].split(" ")[0] for c in bars] == [
+        "ReferenceModelMSE", "Offset", "Wrong-way", "No", "No", "Peak", "Through"]
+    for c in bars:
+        assert c["verdict"] in ("holds", "does not hold") and c["evidence"]
+    assert "cells" in bars[0]["evidence"] and "randomised" in bars[0]["evidence"]
+    assert "heavy" in bars[2]["evidence"]  # the kicks up to 2 kg
+    assert "2 kg" in bars[3]["evidence"]
+    block = readme_headline(board, [board])
+    assert "Issue 12's bars" in block and "| ann |" in block
+
+
+def test_heavy_cases_stay_out_of_the_all_variants_aggregate(board):
+    data = json.loads((board / "scoreboard.json").read_text())
+    cases = json.loads((board / "cases.json").read_text())
+    rows = [c for c in cases if c["controller"] == "pid" and c["variant"] != "heavy"]
+    assert {c["payload_kg"] for c in cases if c["variant"] == "heavy"} == {1.75, 2.0}
+    assert data["summary"]["pid"]["all variants"]["ReferenceModelMSE"]["cases"] == len(rows)
+
+
 def test_a_plug_in_controller_runs_on_the_board(tmp_path):
     """A user's controller file, not vectorised (one copy per arm), sits beside ours."""
     plug = tmp_path / "mine.py"

@@ -523,15 +523,17 @@ def headline_markdown(folder: Path | str) -> str:
 
 README_COLUMNS = ("controller", "ReferenceModelMSE (rad^2)", "x best",
                   "worst case, any variant (rad^2)", "HoldOffset (rad)",
-                  "MSE to the reference (rad^2)", "WrongWayFraction",
-                  "VoltageTotalVariation (V/s)", "TimeAtCurrentLimit", "LimitCycleFraction")
+                  "MSE to the reference (rad^2)", "WrongWayFraction", "WrongWayKick, worst (rad)",
+                  "VoltageTotalVariation (V/s)", "PeakCurrent (A)", "TimeAtCurrentLimit",
+                  "LimitCycleFraction", "pick-up: recovery into 2 mrad (s)")
 
 
 def readme_headline(folder: Path | str, others: list[Path] | None = None) -> str:
     """The README's headline block from a scoreboard folder: the headline table (the main
-    columns; every column and metric in the folder's scoreboard.md), the study's first two
-    claims judged, the ReferenceModelMSE comparisons and the ANN's faults. ``others``: more
-    scoreboard folders (e.g. ``--seeds`` runs), each a short table under its command."""
+    columns; every column and metric in the folder's scoreboard.md), issue 12's bars for the
+    new neural controller, the study's first two claims judged, the ReferenceModelMSE
+    comparisons and the study's ANN's faults. ``others``: more scoreboard folders (e.g.
+    ``--seeds`` runs), each a short table under its command with the bars' verdicts."""
     from armsim.experiments.results import markdown_table
 
     b = Board(folder)
@@ -540,10 +542,16 @@ def readme_headline(folder: Path | str, others: list[Path] | None = None) -> str
         return markdown_table([{k: r[k] for k in README_COLUMNS if k in r}
                                for r in board.data["headline"]])
 
+    n_var = len(b.suite["variants"]) - 1
     lines = [f"**The controller scoreboard** (`{b.data['command']}`, {b.data['wall_s']:.0f} s): "
-             f"every controller on the same {b.cases_text()}, and on five plant variants; "
-             f"nominal means unless a column says otherwise (all metrics, variants and worst "
-             f"cases: the run's `scoreboard.md`).", "", table(b), ""]
+             f"every controller on the same {b.cases_text()}, and on {n_var} more plant "
+             f"variants; nominal means unless a column says otherwise (all metrics, variants "
+             f"and worst cases: the run's `scoreboard.md`).", "", table(b), "",
+             "Issue 12's bars for the new neural controller `ann`, each against the best "
+             "tuned 2-DOF PID:", ""]
+    for c in issue12_bars(b):
+        lines.append(f"- *{c['bar']}.* **{c['verdict'].capitalize()}.** {c['evidence']}")
+    lines += ["", "The study's claims, for its ANN (`ann-mrc`):", ""]
     for c in study_claims(b, None)[:2]:
         lines.append(f"- *{c['claim']}* **{c['verdict'].capitalize()} on this plant.** "
                      f"{c['evidence']}")
@@ -553,5 +561,7 @@ def readme_headline(folder: Path | str, others: list[Path] | None = None) -> str
     for path in others or ():
         o = Board(path)
         lines += ["", f"The same on other references (`{o.data['command']}`, "
-                      f"{o.data['wall_s']:.0f} s):", "", table(o)]
+                      f"{o.data['wall_s']:.0f} s):", "", table(o), "",
+                  "Issue 12's bars there: " + "; ".join(
+                      f"{c['bar']}: **{c['verdict']}**" for c in issue12_bars(o)) + "."]
     return "\n".join(lines)

@@ -9,6 +9,7 @@ import math
 from pathlib import Path
 
 from armsim.experiments.results import markdown_table
+from armsim.experiments.scoreboard import STUDY_ANN
 from armsim.experiments.sweep import STUDY_TABLE2
 from armsim.io import atomic_write_text
 
@@ -39,15 +40,15 @@ def differences(step_rows, grid_rows, change_rows, sweep_summary, train_range,
     out = []
     step = _metrics(step_rows, "step")
     rand = _metrics(step_rows, "random")
-    if "ann" in rand and "pid" in rand:
-        a, p = rand["ann"]["ReferenceModelMSE"], rand["pid"]["ReferenceModelMSE"]
+    if STUDY_ANN in rand and "pid" in rand:
+        a, p = rand[STUDY_ANN]["ReferenceModelMSE"], rand["pid"]["ReferenceModelMSE"]
         out.append(f"On one random-step reference (seed {rseed}, {rdur:g} s, {payload:g} kg; "
                    f"eval_step.py) the ANN's ReferenceModelMSE is {_fmt(a)} rad^2 against "
                    f"{_fmt(p)} for {study_pid}: the ANN is {'lower' if a < p else 'higher'}, "
                    f"{_fmt(max(a, p) / min(a, p), 2)}x. The scoreboard above makes the same "
                    f"comparison against tuned baselines on held-out references.")
-    if "ann" in step and "pid" in step:
-        a, p = step["ann"]["SteadyStateError"], step["pid"]["SteadyStateError"]
+    if STUDY_ANN in step and "pid" in step:
+        a, p = step[STUDY_ANN]["SteadyStateError"], step["pid"]["SteadyStateError"]
         if a > p:
             out.append(f"After a 0.5 rad step at {payload:g} kg (eval_step.py), the ANN keeps a "
                        f"steady-state error of {_fmt(a)} rad (SteadyStateError), {study_pid} "
@@ -55,13 +56,14 @@ def differences(step_rows, grid_rows, change_rows, sweep_summary, train_range,
                        f"controller network has no integral action and does not see the "
                        f"payload, and Coulomb friction (0.18 N*m) holds the arm where the "
                        f"network's small residual voltage stops.")
-        st_a, st_p = step["ann"]["SettlingTime"], step["pid"]["SettlingTime"]
+        st_a, st_p = step[STUDY_ANN]["SettlingTime"], step["pid"]["SettlingTime"]
         out.append(f"Same step: SettlingTime (2 % band) ANN {_fmt(st_a)} s ('n/a' = never, "
                    f"because of the offset above), {study_pid} {_fmt(st_p)} s; Overshoot ANN "
-                   f"{_fmt(step['ann']['Overshoot'])} %, PID {_fmt(step['pid']['Overshoot'])} %.")
+                   f"{_fmt(step[STUDY_ANN]['Overshoot'])} %, PID "
+                   f"{_fmt(step['pid']['Overshoot'])} %.")
     if grid_rows and train_range:
         lo, hi = train_range
-        ann = [r for r in grid_rows if r["controller"] == "ann"]
+        ann = [r for r in grid_rows if r["controller"] == STUDY_ANN]
         pid = {r["payload_kg"]: r for r in grid_rows if r["controller"] == "pid"}
         inside = [r for r in ann if lo <= r["payload_kg"] <= hi]
         outside = [r for r in ann if r["payload_kg"] > hi]
@@ -103,6 +105,7 @@ def write_report(out: Path, commands: list[str], quick: bool, timings: dict) -> 
         ann_faults,
         baselines_text,
         comparisons,
+        issue12_bars,
         study_claims,
     )
 
@@ -114,7 +117,7 @@ def write_report(out: Path, commands: list[str], quick: bool, timings: dict) -> 
     sweep_manifest = _load(out / "sweep" / "manifest.json")
     pid_fig = _load(out / "fig4_pid_step.json")
     step_manifest = _load(out / "step" / "manifest.json")
-    ckpt = step_manifest["controllers"].get("ann", {})
+    ckpt = step_manifest["controllers"].get(STUDY_ANN, {})
     train_range = ckpt.get("checkpoint_meta", {}).get("payload_range_kg")
     summary = {"trend_holds": sweep_manifest.get("trend_holds", {})}
     rand = step_manifest["config"]["references"]["random"]
@@ -173,7 +176,18 @@ def write_report(out: Path, commands: list[str], quick: bool, timings: dict) -> 
         "",
         *[f"- {s}" for s in comparisons(board)],
         "",
-        "## What the ANN does that no tracking table shows",
+        "## The new neural controller (ann) against every baseline: issue 12's bars",
+        "",
+        "The study's controller stays as the study made it (`ann-mrc`, its shipped "
+        "checkpoint); `ann` is the neural-feedforward controller of issue 12 "
+        "(`controllers/ann_ff`: a neural inverse-dynamics feedforward linear in an online "
+        "payload estimate, and a noise-scheduled PI on the reference model's error). Each bar "
+        "on the scoreboard's cases, against the best tuned 2-DOF PID:",
+        "",
+        *[f"{k + 1}. *{c['bar']}.* **{c['verdict'].capitalize()}.** {c['evidence']}"
+          for k, c in enumerate(issue12_bars(board))],
+        "",
+        "## What the study's ANN does that no tracking table shows",
         "",
         *[f"- {s}" for s in ann_faults(board)],
         "",

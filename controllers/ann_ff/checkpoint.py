@@ -54,7 +54,8 @@ def save_checkpoint(path: Path | str, arrays: dict[str, np.ndarray], scalars: di
                         "friction_speed_rad_s": FRICTION_SPEED_RAD_S},
             "scalars": {k: float(scalars[k]) for k in (*TUNED, *FIXED)},
             "control_dt_s": float(control_dt_s),
-            "reference_model": reference_model.to_dict(), **meta}
+            "reference_model": reference_model.to_dict()}
+    body = {**body, **{k: v for k, v in meta.items() if k not in body}}
     return files.write_checkpoint(json_path, npz_path, {k: arrays[k] for k in ARRAYS}, body,
                                   FORMAT, FORMAT_VERSION)
 

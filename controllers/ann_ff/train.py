@@ -502,8 +502,8 @@ def train(cfg: TrainConfig, arm: ArmParams | None = None, motor: MotorParams | N
     if chosen is None:
         raise TrainingError("no candidate passed the selection gate (limit cycle or "
                             "wrong-way kick); no checkpoint written")
-    reports = {"identification": ident, "network": {**fit, "validation_rms_v": val_rms,
-                                                    "train_samples": n_train,
-                                                    "validation_samples": len(va)},
+    reports = {"identification": ident, "network_fit": {**fit, "validation_rms_v": val_rms,
+                                                        "train_samples": n_train,
+                                                        "validation_samples": len(va)},
                "tuning_history": history, "gate": gates, "timings_s": timings}
     return Trained(arrays, {**chosen, **cfg.fixed}, reports)

@@ -132,7 +132,9 @@ def main(argv: list[str] | None = None) -> int:
     from armsim.experiments.training_neural import train
 
     checkpoint, run_dir = output_paths(args.out, args.run_dir, args.overwrite)
-    command = command_line(PROG, argv, drop=("--overwrite", "--quiet"))
+    kept = [a for i, a in enumerate(argv)  # where the run folder goes is not part of it
+            if not (a.split("=")[0] == "--run-dir" or (i and argv[i - 1] == "--run-dir"))]
+    command = command_line(PROG, kept, drop=("--overwrite", "--quiet"))
     try:
         train(cfg, checkpoint, run_dir, command,
               log=None if args.quiet else (lambda s: print(s, flush=True)),
