@@ -145,8 +145,10 @@ class ExcitationController(Controller):
     Args:
         dt_s: sample time (s); the simulation must call it at exactly this period.
         voltage_limit_v: supply (V); the sum is clipped to it.
-        pid: the stabilising controller, at the same sample time.
-        perturbation_v: one perturbation voltage per sample (V).
+        pid: the stabilising controller, at the same sample time (for N arms: a vectorised
+            PID of N arms, gains per arm).
+        perturbation_v: one perturbation voltage per sample (V), (n_samples,) or
+            (n_samples, N).
     """
 
     name = "excitation"
@@ -160,48 +162,94 @@ class ExcitationController(Controller):
 
     def reset(self) -> None:
         self.pid.reset()
-        self.commanded_v: list[float] = []
+        self.commanded_v: list = []
 
-    def compute(self, t_s: float, reference_rad: float, measured_rad: float) -> float:
+    def compute(self, t_s: float, reference_rad, measured_rad):
         k = min(len(self.commanded_v), len(self.perturbation_v) - 1)
-        u = self.pid.compute(t_s, reference_rad, measured_rad) + self.perturbation_v[k]
-        u = max(-self.voltage_limit_v, min(self.voltage_limit_v, u))
+        vmax = self.voltage_limit_v
+        if self.perturbation_v.ndim == 1:
+            u = self.pid.compute(t_s, reference_rad, measured_rad) + self.perturbation_v[k]
+            u = max(-vmax, min(vmax, u))
+        else:
+            u = np.clip(self.pid.compute(t_s, reference_rad, measured_rad)
+                        + self.perturbation_v[k], -vmax, vmax)
         self.commanded_v.append(u)
         return u
 
 
-def collect_dataset(config: ExcitationConfig, arm: ArmParams | None = None,
-                    motor: MotorParams | None = None, progress: bool = False) -> dict:
-    """Simulate the episodes; returns the arrays of ``DATASET_ARRAYS`` (see module doc)."""
-    motor = motor or MotorParams()
+@dataclass(frozen=True)
+class _Episode:
+    payload_kg: float
+    reference_rad: np.ndarray
+    kp: float
+    ki: float
+    kd: float
+    perturbation_v: np.ndarray
+
+
+def _draw_episodes(config: ExcitationConfig) -> list[_Episode]:
+    """Every episode's random settings, drawn in order from ``default_rng(config.seed)``."""
     ts, n = config.sample_time_s, config.n_samples
-    sim = Plant(arm=arm, motor=motor,
-                config=SimConfig(control_dt_s=ts, duration_s=config.episode_s, seed=config.seed))
-    spc = sim.config.steps_per_control
     rng = np.random.default_rng(config.seed)
     refmodel = ReferenceModel()
-    out = {name: np.empty((config.n_episodes, n)) for name in DATASET_ARRAYS[:3]}
-    out["payload_kg"] = np.empty(config.n_episodes)
-    episodes = range(config.n_episodes)
-    if progress:
-        from tqdm import tqdm
-
-        episodes = tqdm(episodes, desc="identification data", unit="episode")
-    for e in episodes:
+    out = []
+    for _ in range(config.n_episodes):
         payload = rng.uniform(*config.payload_range_kg)
         steps = random_steps(rng, n, ts, config.reference_range_rad, config.hold_range_s)
         r = refmodel.simulate(steps, ts) if rng.uniform() < config.smooth_fraction else steps
-        pid = PID(ts, motor.supply_voltage_v, kp=rng.uniform(*config.kp_range),
-                  ki=rng.uniform(*config.ki_range), kd=rng.uniform(*config.kd_range))
+        kp, ki, kd = (rng.uniform(*config.kp_range), rng.uniform(*config.ki_range),
+                      rng.uniform(*config.kd_range))
         amp = rng.uniform(0.0, config.perturbation_v)
         perturb = amp * random_steps(rng, n, ts, 1.0, config.perturbation_hold_s,
                                      initial=rng.uniform(-1.0, 1.0))
+        out.append(_Episode(float(payload), r, kp, ki, kd, perturb))
+    return out
+
+
+ARMS_PER_RUN = 256  # episodes simulated side by side in one batched plant
+
+
+def collect_dataset(config: ExcitationConfig, arm: ArmParams | None = None,
+                    motor: MotorParams | None = None, progress: bool = False) -> dict:
+    """Simulate the episodes; returns the arrays of ``DATASET_ARRAYS`` (see module doc).
+
+    The episodes run side by side, one arm each, in batched plants of up to
+    ``ARMS_PER_RUN`` arms (an arm of a batch follows a single-arm run of the same settings
+    to 1e-9, ``tests/test_plant.py``).
+    """
+    motor = motor or MotorParams()
+    ts, n = config.sample_time_s, config.n_samples
+    episodes = _draw_episodes(config)
+    out = {name: np.empty((config.n_episodes, n)) for name in DATASET_ARRAYS[:3]}
+    out["payload_kg"] = np.array([e.payload_kg for e in episodes])
+    chunks = [range(a, min(a + ARMS_PER_RUN, len(episodes)))
+              for a in range(0, len(episodes), ARMS_PER_RUN)]
+    if progress:
+        from tqdm import tqdm
+
+        chunks = tqdm(chunks, desc="identification data", unit="batch")
+    cfg = SimConfig(control_dt_s=ts, duration_s=config.episode_s, seed=config.seed)
+    for chunk in chunks:
+        eps = [episodes[i] for i in chunk]
+        m = len(eps)
+        sim = Plant(arm=arm, motor=motor, config=cfg, n_arms=m)
+        spc = sim.config.steps_per_control
+        gains = {g: [getattr(e, g) for e in eps] for g in ("kp", "ki", "kd")}
+        if m == 1:
+            gains = {g: v[0] for g, v in gains.items()}
+        pid = PID(ts, motor.supply_voltage_v, n_arms=m, **gains)
+        perturb = np.column_stack([e.perturbation_v for e in eps]) if m > 1 else \
+            eps[0].perturbation_v
         ctrl = ExcitationController(ts, motor.supply_voltage_v, pid, perturb)
-        traj = sim.run(ctrl, SampledReference(r, ts), payload_events=[(0.0, payload)])
-        out["angle_rad"][e] = traj.angle_rad[::spc][:n]
-        out["voltage_v"][e] = np.asarray(ctrl.commanded_v)[:n]
-        out["reference_rad"][e] = r
-        out["payload_kg"][e] = payload
+        refs = [SampledReference(e.reference_rad, ts) for e in eps]
+        payload = np.array([e.payload_kg for e in eps]) if m > 1 else eps[0].payload_kg
+        traj = sim.run(ctrl, refs, payload_events=[(0.0, payload)])
+        angle = traj.columns["angle_rad"][::spc][:n]  # (n, m)
+        out["angle_rad"][chunk.start:chunk.stop] = angle.T
+        out["voltage_v"][chunk.start:chunk.stop] = np.asarray(ctrl.commanded_v)[:n].reshape(
+            n, m).T
+        out["reference_rad"][chunk.start:chunk.stop] = np.stack([e.reference_rad
+                                                                 for e in eps])
     return out
 
 

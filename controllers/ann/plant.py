@@ -18,11 +18,14 @@ it).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
 from torch import nn
+
+from controllers.ann.batched import Adam, cosine_lr
 
 
 @dataclass(frozen=True)
@@ -167,6 +170,23 @@ def free_run(model: NarxPlant, angle: torch.Tensor, voltage: torch.Tensor,
     return torch.stack(preds, dim=1)
 
 
+def free_run_windows(model: NarxPlant, angle: torch.Tensor, voltage: torch.Tensor,
+                     payload: torch.Tensor, starts: Sequence[int], steps: int) -> tuple:
+    """:func:`free_run` from every start at once (the windows stacked as one batch).
+
+    Returns:
+        (predictions, truth), each (len(starts), B, steps).
+    """
+    d = max(model.angle_delays, model.voltage_delays)
+    cols = torch.as_tensor([list(range(s - d + 1, s + steps + 1)) for s in starts])
+    a = angle[:, cols].transpose(0, 1).reshape(-1, cols.shape[1])
+    v = voltage[:, cols].transpose(0, 1).reshape(-1, cols.shape[1])
+    p = payload.repeat(len(starts))
+    pred = free_run(model, a, v, p, d - 1, steps)
+    shape = (len(starts), angle.shape[0], steps)
+    return pred.reshape(shape), a[:, d:].reshape(shape)
+
+
 def evaluate(model: NarxPlant, data: dict, episodes: np.ndarray, cfg: PlantConfig,
              horizon: int = 100) -> dict:
     """One-step and free-run RMSE on the given episodes, beside hold-the-last-angle.
@@ -181,14 +201,12 @@ def evaluate(model: NarxPlant, data: dict, episodes: np.ndarray, cfg: PlantConfi
     a = torch.as_tensor(data["angle_rad"][episodes])
     v = torch.as_tensor(data["voltage_v"][episodes])
     pay = torch.as_tensor(data["payload_kg"][episodes])
-    starts = range(cfg.max_delay - 1, a.shape[1] - horizon - 1, horizon)
-    err_model, err_hold = [], []
+    starts = list(range(cfg.max_delay - 1, a.shape[1] - horizon - 1, horizon))
     with torch.no_grad():
-        for s in starts:
-            pred = free_run(model, a, v, pay, s, horizon)
-            truth = a[:, s + 1:s + 1 + horizon]
-            err_model.append(((pred - truth) ** 2).mean().item())
-            err_hold.append(((a[:, s:s + 1] - truth) ** 2).mean().item())
+        pred, truth = free_run_windows(model, a, v, pay, starts, horizon)
+        last = a[:, starts].T[:, :, None]  # hold the last measured angle
+        err_model = ((pred - truth) ** 2).mean(dim=(1, 2)).tolist()
+        err_hold = ((last - truth) ** 2).mean(dim=(1, 2)).tolist()
     return {"one_step_rmse_rad": float(((one - target) ** 2).mean().sqrt()),
             "one_step_hold_rmse_rad": float(((y[:, 0] - target) ** 2).mean().sqrt()),
             "free_run_rmse_rad": float(math.sqrt(np.mean(err_model))),
@@ -208,10 +226,9 @@ def train_plant(data: dict, cfg: PlantConfig, seed: int, progress: bool = False
     y, u, p, target = (torch.as_tensor(x) for x in windows(data, train_ep, cfg))
     vy, vu, vp, vtarget = (torch.as_tensor(x) for x in windows(data, val_ep, cfg))
     model.fit_scaling(model.raw_features(y, u, p), target - y[:, 0])
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate)
+    params = dict(model.named_parameters())
+    opt = Adam(params)  # torch.optim's Adam, whose first use imports torch._dynamo (3 s)
     total = cfg.epochs + cfg.rollout_epochs
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, total),
-                                                       eta_min=cfg.learning_rate / 20)
     history = {"epoch": [], "phase": [], "train_loss": [], "val_loss": []}
     scale2 = float(model.out_std) ** 2  # losses in units of the increment's variance
     epochs = range(total)
@@ -229,16 +246,22 @@ def train_plant(data: dict, cfg: PlantConfig, seed: int, progress: bool = False
     for epoch in epochs:
         model.train()
         losses = []
+        lr = cosine_lr(cfg.learning_rate, epoch, max(1, total))
+
+        def step(loss: torch.Tensor, lr: float = lr, losses: list = losses) -> None:
+            for prm in params.values():
+                prm.grad = None
+            loss.backward()
+            with torch.no_grad():
+                opt.step(params, {k: prm.grad for k, prm in params.items()}, lr)
+            losses.append(loss.item())
+
         if epoch < cfg.epochs:
             phase = "one-step"
             perm = torch.as_tensor(rng.permutation(len(target)))
             for b in range(0, len(perm), cfg.batch_size):
                 idx = perm[b:b + cfg.batch_size]
-                loss = ((model(y[idx], u[idx], p[idx]) - target[idx]) ** 2).mean() / scale2
-                opt.zero_grad()
-                loss.backward()
-                opt.step()
-                losses.append(loss.item())
+                step(((model(y[idx], u[idx], p[idx]) - target[idx]) ** 2).mean() / scale2)
             with torch.no_grad():
                 val = ((model(vy, vu, vp) - vtarget) ** 2).mean().item() / scale2
         else:
@@ -247,18 +270,11 @@ def train_plant(data: dict, cfg: PlantConfig, seed: int, progress: bool = False
             for _ in range(max(1, a_tr.shape[1] // h)):
                 s = int(rng.integers(cfg.max_delay - 1, cfg.max_delay - 1 + n_win))
                 pred = free_run(model, a_tr, v_tr, p_tr, s, h)
-                loss = ((pred - a_tr[:, s + 1:s + 1 + h]) ** 2).mean() / scale2
-                opt.zero_grad()
-                loss.backward()
-                opt.step()
-                losses.append(loss.item())
+                step(((pred - a_tr[:, s + 1:s + 1 + h]) ** 2).mean() / scale2)
             with torch.no_grad():
-                vals = []
-                for s in range(cfg.max_delay - 1, a_va.shape[1] - h - 1, h):
-                    pred = free_run(model, a_va, v_va, p_va, s, h)
-                    vals.append(((pred - a_va[:, s + 1:s + 1 + h]) ** 2).mean().item())
-                val = float(np.mean(vals)) / scale2
-        sched.step()
+                starts = range(cfg.max_delay - 1, a_va.shape[1] - h - 1, h)
+                pred, truth = free_run_windows(model, a_va, v_va, p_va, starts, h)
+                val = ((pred - truth) ** 2).mean().item() / scale2
         history["epoch"].append(epoch + 1)
         history["phase"].append(phase)
         history["train_loss"].append(float(np.mean(losses)))

@@ -32,6 +32,7 @@ from torch import nn
 
 from armsim.params import ArmParams, MotorParams
 from armsim.reference_model import ReferenceModel
+from controllers.ann.batched import train_controllers  # noqa: F401 (the API)
 from controllers.ann.checkpoint import checkpoint_paths, save_checkpoint  # noqa: F401 (the API)
 from controllers.ann.data import (
     ExcitationConfig,
@@ -247,57 +248,13 @@ def closed_loop(ctrl: ControllerNet, plant: NarxPlant, r: torch.Tensor, payload:
 
 def train_controller(plant: NarxPlant, cfg: TrainConfig, progress: bool = False
                      ) -> tuple[ControllerNet, dict]:
-    """BPTT through the frozen plant model; returns the controller and its loss history."""
-    torch.manual_seed(cfg.seed)
-    rng = np.random.default_rng([cfg.seed, 1])
-    val_rng = np.random.default_rng([cfg.seed, 2])
-    refmodel = ReferenceModel()
-    supply = cfg.motor.supply_voltage_v
-    ctrl = ControllerNet(cfg.hidden, cfg.delays, cfg.activation, supply).double()
-    r_np, p_np = reference_sequences(cfg.n_sequences, cfg, rng)
-    vr_np, vp_np = reference_sequences(cfg.n_validation, cfg, val_rng)
-    r, p = torch.as_tensor(r_np), torch.as_tensor(p_np)
-    target = torch.as_tensor(model_reference_targets(r_np, cfg.sample_time_s, refmodel))
-    vr, vp = torch.as_tensor(vr_np), torch.as_tensor(vp_np)
-    vtarget = torch.as_tensor(model_reference_targets(vr_np, cfg.sample_time_s, refmodel))
-    opt = torch.optim.Adam(ctrl.parameters(), lr=cfg.learning_rate)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.epochs,
-                                                       eta_min=cfg.learning_rate / 20)
-    history = {"epoch": [], "train_loss": [], "val_loss": []}
-    epochs = range(cfg.epochs)
-    if progress:
-        from tqdm import tqdm
+    """BPTT through the frozen plant model; returns the controller and its loss history.
 
-        epochs = tqdm(epochs, desc="controller", unit="epoch")
-    best = (math.inf, None)
-    for epoch in epochs:
-        perm = torch.as_tensor(rng.permutation(cfg.n_sequences))
-        losses = []
-        for b in range(0, cfg.n_sequences, cfg.batch_size):
-            idx = perm[b:b + cfg.batch_size]
-            y, _ = closed_loop(ctrl, plant, r[idx], p[idx])
-            loss = ((y - target[idx]) ** 2).mean()
-            opt.zero_grad()
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(ctrl.parameters(), cfg.grad_clip)
-            opt.step()
-            losses.append(loss.item())
-        sched.step()
-        with torch.no_grad():
-            vy, _ = closed_loop(ctrl, plant, vr, vp)
-            val = ((vy - vtarget) ** 2).mean().item()
-        if val < best[0]:
-            best = (val, {k: v.clone() for k, v in ctrl.state_dict().items()})
-        history["epoch"].append(epoch + 1)
-        history["train_loss"].append(float(np.mean(losses)))
-        history["val_loss"].append(float(val))
-        if progress:
-            epochs.set_postfix(train=f"{np.mean(losses):.3g}", val=f"{val:.3g}")
-    ctrl.load_state_dict(best[1])
-    report = {"history": history, "loss_units": "rad^2 (plant model vs reference model)",
-              "best_val_loss": best[0],
-              "best_epoch": int(history["epoch"][int(np.argmin(history["val_loss"]))])}
-    return ctrl, report
+    The loop is :func:`closed_loop`, its gradient written out by hand in numpy
+    (``controllers.ann.batched``, equal to torch's autograd to 1e-12); Adam with a cosine
+    learning rate, the gradient norm clipped, the weights of the best validation epoch kept.
+    """
+    return train_controllers([plant], [cfg], progress)[0]
 
 
 def identify_plant(cfg: TrainConfig, run_dir: Path | None, progress: bool = False,
