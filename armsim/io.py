@@ -53,3 +53,11 @@ def atomic_savefig(fig, path: Path | str, **kwargs) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format=path.suffix.lstrip("."), **kwargs)
     atomic_write_bytes(path, buf.getvalue())
+
+
+def available_cores() -> int:
+    """The CPU cores this process may run on (the default of every --jobs and --threads)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1

@@ -10,6 +10,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from armsim.errors import DivergenceError, UserError
+from armsim.io import available_cores  # noqa: F401 (the CLIs' default --jobs/--threads)
 
 
 class ArgumentParser(argparse.ArgumentParser):

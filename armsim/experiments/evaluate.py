@@ -21,8 +21,8 @@ from armsim.experiments.run import (
 )
 from armsim.io import atomic_savefig
 from armsim.metrics import METRIC_UNITS
-from armsim.plant import Plant
 from armsim.references import RandomStepsReference, StepReference
+from armsim.shards import ShardedPlant
 
 TABLE_METRICS = ("RiseTime", "SettlingTime", "Overshoot", "SteadyStateError", "IAE", "ISE",
                  "MSE", "ReferenceModelMSE", "PeakVoltage", "PeakCurrent")
@@ -101,20 +101,30 @@ def side_by_side_video(results: dict[str, Result], path: Path, fps: float = 30.0
 
 # -- load robustness ----------------------------------------------------------------------
 def payload_grid(base: ExperimentConfig, controllers: list[str], payloads_kg: list[float],
-                 checkpoint: Path | None = None) -> list[dict]:
+                 checkpoint: Path | None = None, threads: int | None = None) -> list[dict]:
     """Each controller (trained once, at its defaults) on the base's reference, faults and
     payload events at every payload.
 
-    All (controller, payload) arms run side by side in one batched plant, which gives the
-    numbers of separate runs (tests/test_plant.py); faults, payload events and a custom MJCF
-    apply to every arm as to a single run (tests/test_evaluate.py).
+    All (controller, payload) arms run side by side in batched plants (``armsim.shards``,
+    ``threads`` threads, default the available cores), which give the numbers of separate
+    runs (tests/test_plant.py); faults, payload events and a custom MJCF apply to every arm
+    as to a single run (tests/test_evaluate.py).
     """
     n = len(payloads_kg)
     cfgs = [for_controller(base, c, checkpoint) for c in controllers]
     arms = [replace(base.arm, payload_kg=float(kg)) for kg in payloads_kg] * len(controllers)
-    plant = Plant(arms, base.motor, base.sensor, base.sim, model_path(base))
+    plant = ShardedPlant(arms, base.motor, base.sensor, base.sim, model_path(base),
+                         threads=threads)
     parts = [make_controller(cfg, n) for cfg in cfgs]
-    traj = plant.run(Stacked(parts, [n] * len(parts)), base.reference, faults=base.all_faults)
+
+    def shard_controller(sl: slice):
+        """The controllers of the arms in ``sl`` (arm j * n + i: controller j, payload i)."""
+        blocks = [(j, min(sl.stop, (j + 1) * n) - max(sl.start, j * n))
+                  for j in range(len(cfgs)) if max(sl.start, j * n) < min(sl.stop, (j + 1) * n)]
+        return Stacked([make_controller(cfgs[j], size) for j, size in blocks],
+                       [size for _, size in blocks])
+
+    traj = plant.run(shard_controller, base.reference, faults=base.all_faults)
     rows = []
     for j, (c, cfg, part) in enumerate(zip(controllers, cfgs, parts, strict=True)):
         for i, kg in enumerate(payloads_kg):

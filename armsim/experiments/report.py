@@ -102,16 +102,23 @@ def differences(step_rows, grid_rows, change_rows, sweep_summary, train_range) -
             return ("holds in the mean" + size + " but each step is smaller than the spread "
                     "over seeds, so it is not a clear effect")
 
+        judged = t.get("judged_sizes") or []
+        over = (f"over the study's sizes ({', '.join(map(str, judged))})"
+                if judged and all(h in STUDY_TABLE2 for h in judged) else "over all sizes")
+        floor = t.get("plant_model_mse_floor_begins_at")
+        floor_text = (f" Over all sizes, the mean MSE in the plant model comes within the spread "
+                      f"over seeds of the best from {floor} hidden neurons on: that is where "
+                      f"the floor begins." if floor is not None else "")
         out.append(
             "The study's Table 2 shows the MSE falling by three orders of magnitude from 5 to "
             "15 hidden neurons (4.34, 0.21, 0.0015). In our sweep the trend 'larger network, "
-            f"lower MSE' {verdict('plant_model_mse')} in the plant model, and "
-            f"{verdict('mujoco_reference_model_mse')} in the MuJoCo loop. Even 5 neurons "
-            "follow the reference model closely here: the task (a stiff geared motor, a "
-            "second-order reference model) needs little capacity, and 500 epochs of BPTT with "
-            "Adam train every size to a similar floor. Our MSEs are in rad^2 against the "
-            "reference model; the study states no units or normalisation, so compare trends, "
-            "not values.")
+            f"lower MSE' {over} {verdict('plant_model_mse')} in the plant model, and "
+            f"{verdict('mujoco_reference_model_mse')} in the MuJoCo loop.{floor_text} Small "
+            "networks follow the reference model closely here: the task (a stiff geared "
+            "motor, a second-order reference model) needs little capacity, and 500 epochs of "
+            "BPTT with Adam train every size from there to a similar floor. Our MSEs are in "
+            "rad^2 against the reference model; the study states no units or normalisation, "
+            "so compare trends, not values.")
     return out
 
 
@@ -185,10 +192,11 @@ def write_report(out: Path, commands: list[str], quick: bool, timings: dict) -> 
         "![sweep](sweep/table2.png)",
         "",
         "Each seed identifies its own plant model (its own data), reused by every network size "
-        f"of that seed. {len(sweep_points)} points. MSE in the plant model: the controller's "
-        "best validation MSE between the plant model's output and the reference model's "
-        "(what MATLAB's training reports). MSE in the MuJoCo loop: ReferenceModelMSE of the "
-        "trained controller on the real plant, 0.5 kg, three random-step references it was "
+        f"of that seed. {len(sweep_points)} points, trained together in batched groups (each "
+        "point as if alone); the study's sizes are marked. MSE in the plant model: the "
+        "controller's best validation MSE between the plant model's output and the reference "
+        "model's (what MATLAB's training reports). MSE in the MuJoCo loop: ReferenceModelMSE of "
+        "the trained controller on the real plant, 0.5 kg, three random-step references it was "
         "not trained on. The study's values: "
         + ", ".join(f"{h} neurons {v:g}" for h, v in STUDY_TABLE2.items()) + " (500 epochs).",
         "",

@@ -5,6 +5,13 @@ by every hidden size of that seed; then each (hidden size, seed) point trains it
 through that frozen plant model (stage 2). So seeds vary the data, the plant model and the
 controller's initial weights; within a seed only the network size changes.
 
+Stage 2 trains its points together: the unfinished points, sorted by size, are cut into one
+group per worker (:func:`plan_groups`), and each group trains as one batched computation
+(the trainer's ``train_controllers``: the networks stacked, each with its own plant model,
+data, clipping and Adam state), which gives each point the numbers of its training alone up
+to rounding (``tests/test_batched.py``). A group then evaluates and writes its points one by
+one.
+
 Each point reports the MSE in the plant model (the controller's best validation loss: plant
 model output against reference-model output, rad^2, the quantity the study's Table 2 lists)
 and in the MuJoCo closed loop (ReferenceModelMSE on random-step references it was not trained
@@ -36,7 +43,7 @@ STUDY_TABLE2 = {5: 4.34, 10: 0.21, 15: 0.0015}  # hidden neurons -> MSE at 500 e
 class SweepConfig:
     """What the sweep trains and how it is evaluated (defaults: the study's Table 2)."""
 
-    hidden_sizes: tuple[int, ...] = (5, 10, 15)
+    hidden_sizes: tuple[int, ...] = (1, 2, 3, 5, 10, 15, 20)  # the study's: 5, 10, 15
     epochs: int = 500
     seeds: tuple[int, ...] = (0, 1, 2)
     activation: str = "sigmoid"
@@ -116,29 +123,64 @@ def load_plant(out: Path, seed: int):
     return plant, meta
 
 
-def controller_point(spec: dict) -> dict:
-    """Train one (hidden, seed) controller through its seed's plant; evaluate; write files."""
+def controller_group(spec: dict) -> list[dict]:
+    """Train the (hidden, seed) points of ``spec["points"]`` as one batched computation, each
+    through its seed's plant model; then evaluate and write each point (``result.json``
+    last)."""
     trainer = registry.trainer(CONTROLLER)
     cfg = SweepConfig(**_tuples(spec["sweep"]))
-    out, hidden, seed = Path(spec["out"]), int(spec["hidden"]), int(spec["seed"])
-    d = point_dir(out, hidden, seed)
-    d.mkdir(parents=True, exist_ok=True)
+    out = Path(spec["out"])
+    points = [(int(h), int(s)) for h, s in spec["points"]]
     t0 = time.perf_counter()
-    plant, pmeta = load_plant(out, seed)
-    tcfg = cfg.train_config(hidden, seed)
-    ctrl, report = trainer.train_controller(plant, tcfg)
+    plants = {s: load_plant(out, s) for s in sorted({s for _, s in points})}
+    tcfgs = [cfg.train_config(h, s) for h, s in points]
+    trained = trainer.train_controllers([plants[s][0] for _, s in points], tcfgs)
     t_train = time.perf_counter() - t0
-    ckpt = trainer.save_trained(d / "controller.json", tcfg, ctrl, plant, pmeta["report"],
-                                report, pmeta["dataset"], provenance=provenance())
-    mujoco = mujoco_mse(registry.make_controller(CONTROLLER, 1e-3, tcfg.motor.supply_voltage_v,
-                                                 options={"checkpoint": str(ckpt)}), cfg)
-    record = {"hidden": hidden, "seed": seed, "epochs": cfg.epochs,
-              "plant_model_mse": report["best_val_loss"], "best_epoch": report["best_epoch"],
-              "mujoco_reference_model_mse": mujoco["mean"], "mujoco_per_reference": mujoco,
-              "train_seconds": t_train, "checkpoint": str(ckpt.relative_to(out))}
-    atomic_write_json(d / "losses.json", report["history"])
-    atomic_write_json(d / "result.json", record)  # written last: marks the point finished
-    return record
+    records = []
+    for (hidden, seed), tcfg, (ctrl, report) in zip(points, tcfgs, trained, strict=True):
+        plant, pmeta = plants[seed]
+        d = point_dir(out, hidden, seed)
+        d.mkdir(parents=True, exist_ok=True)
+        ckpt = trainer.save_trained(d / "controller.json", tcfg, ctrl, plant, pmeta["report"],
+                                    report, pmeta["dataset"], provenance=provenance())
+        mujoco = mujoco_mse(registry.make_controller(
+            CONTROLLER, 1e-3, tcfg.motor.supply_voltage_v, options={"checkpoint": str(ckpt)}),
+            cfg)
+        record = {"hidden": hidden, "seed": seed, "epochs": cfg.epochs,
+                  "plant_model_mse": report["best_val_loss"], "best_epoch": report["best_epoch"],
+                  "mujoco_reference_model_mse": mujoco["mean"], "mujoco_per_reference": mujoco,
+                  "train_seconds": t_train, "trained_with": [list(p) for p in points],
+                  "checkpoint": str(ckpt.relative_to(out))}
+        atomic_write_json(d / "losses.json", report["history"])
+        atomic_write_json(d / "result.json", record)  # written last: marks the point finished
+        records.append(record)
+    return records
+
+
+def plan_groups(points: list[tuple[int, int]], n_groups: int) -> list[list[tuple[int, int]]]:
+    """Cut the (hidden, seed) points into at most ``n_groups`` groups of similar cost.
+
+    Points are sorted by size, so a group pads its networks to sizes close to its own; a
+    group's cost per epoch is about its number of points times (the plant model's 24 hidden
+    units + 10 inputs + its largest network), and the cut minimises the largest group's cost.
+    """
+    pts = sorted(points)
+    if not pts:
+        return []
+    n_groups = max(1, min(n_groups, len(pts)))
+
+    def cost(group) -> float:
+        return len(group) * (34 + max(h for h, _ in group))
+
+    # best[g][i]: the least largest cost of cutting pts[:i] into g groups, and the cuts
+    best = {(0, 0): (0.0, [])}
+    for g in range(1, n_groups + 1):
+        for i in range(g, len(pts) + 1):
+            options = [(max(best[(g - 1, j)][0], cost(pts[j:i])), best[(g - 1, j)][1] + [j])
+                       for j in range(g - 1, i) if (g - 1, j) in best]
+            best[(g, i)] = min(options, key=lambda o: o[0])
+    starts = best[(n_groups, len(pts))][1]
+    return [pts[a:b] for a, b in zip(starts, starts[1:] + [len(pts)], strict=True)]
 
 
 def mujoco_mse(controller, cfg: SweepConfig) -> dict:
@@ -192,30 +234,32 @@ def run_sweep(cfg: SweepConfig, out: Path, executor, progress: bool = True, log=
                    if not (plant_dir(out, s) / "plant.json").is_file()]
     points = [(h, s) for s in cfg.seeds for h in cfg.hidden_sizes]
     done = {(h, s) for h, s in points if (point_dir(out, h, s) / "result.json").is_file()}
-    todo = [{"sweep": sweep, "out": str(out), "hidden": h, "seed": s}
-            for h, s in points if (h, s) not in done]
+    jobs = int(getattr(executor, "jobs", 1))
+    groups = plan_groups([p for p in points if p not in done], jobs)
+    todo = [{"sweep": sweep, "out": str(out), "points": [list(p) for p in g]} for g in groups]
     log(f"sweep: {len(points)} points ({len(done)} already finished"
         f"{', resuming' if resumed else ''}), {len(todo_plants)} plant model(s) to identify, "
-        f"executor {executor.name} with {getattr(executor, 'jobs', '?')} job(s)")
+        f"{len(todo)} batched training group(s), executor {executor.name} with {jobs} job(s)")
     failures = []
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(todo_plants) + len(todo), desc="sweep", unit="point")
+        bar = tqdm(total=len(todo_plants) + len(points) - len(done), desc="sweep",
+                   unit="point")
     for stage, fn, specs in (("plant", plant_point, todo_plants),
-                             ("controller", controller_point, todo)):
-        for _spec, rec in executor.run(fn, specs):
+                             ("controller", controller_group, todo)):
+        for spec, rec in executor.run(fn, specs):
             if bar is not None:
-                bar.update(1)
+                bar.update(len(spec.get("points", [None])))
             if isinstance(rec, Exception):
                 failures.append(str(rec))
                 log(f"{stage} point failed (after a retry): {rec}")
             elif stage == "controller":
-                write_summary(cfg, out)  # partial tables as points finish
+                write_summary(cfg, out)  # partial tables as groups finish
                 if bar is not None:
-                    bar.set_postfix(h=rec["hidden"], s=rec["seed"],
-                                    mse=f"{rec['plant_model_mse']:.3g}")
+                    bar.set_postfix(points=len(rec),
+                                    mse=f"{min(r['plant_model_mse'] for r in rec):.3g}")
     if bar is not None:
         bar.close()
     summary = write_summary(cfg, out)
@@ -251,7 +295,8 @@ def table_rows(cfg: SweepConfig, recs: list[dict]) -> list[dict]:
         rows.append({"network size": h, "epochs": cfg.epochs, "seeds": len(sel),
                      "MSE in plant model (rad^2)": pm_sd(pm),
                      "MSE in MuJoCo loop (rad^2)": pm_sd(mj),
-                     "study MSE": "n/a" if study is None else f"{study:g}"})
+                     "study MSE": "n/a" if study is None else f"{study:g}",
+                     "study's size": "yes" if h in STUDY_TABLE2 else ""})
     return rows
 
 
@@ -275,13 +320,21 @@ def write_summary(cfg: SweepConfig, out: Path) -> dict:
 def trend_holds(cfg: SweepConfig, recs: list[dict]) -> dict:
     """Does a larger network give a lower mean MSE (the study's trend), in each setting, and
     is each decrease larger than the spread over seeds (the larger of the two standard
-    deviations)?"""
+    deviations)? Judged over the study's sizes (5, 10, 15) where the sweep has two or more
+    of them, else over all. ``*_floor_begins_at``: the smallest size whose mean is within
+    the spread of the best mean (where more neurons stop helping)."""
     out = {}
+    study = [h for h in cfg.hidden_sizes if h in STUDY_TABLE2]
+    judged = study if len(study) > 1 else list(cfg.hidden_sizes)
+    out["judged_sizes"] = judged
     for key in ("plant_model_mse", "mujoco_reference_model_mse"):
-        groups = [np.array([r[key] for r in recs if r["hidden"] == h]) for h in cfg.hidden_sizes]
-        groups = [g for g in groups if g.size]
-        means = [float(g.mean()) for g in groups]
-        stds = [float(g.std(ddof=1)) if g.size > 1 else 0.0 for g in groups]
+        stats = {}
+        for h in cfg.hidden_sizes:
+            g = np.array([r[key] for r in recs if r["hidden"] == h])
+            if g.size:
+                stats[h] = (float(g.mean()), float(g.std(ddof=1)) if g.size > 1 else 0.0)
+        means = [stats[h][0] for h in judged if h in stats]
+        stds = [stats[h][1] for h in judged if h in stats]
         out[key] = bool(len(means) > 1 and all(b < a for a, b in zip(means, means[1:],
                                                                        strict=False)))
         out[key + "_beyond_spread"] = bool(len(means) > 1 and all(
@@ -289,6 +342,11 @@ def trend_holds(cfg: SweepConfig, recs: list[dict]) -> dict:
                                                          strict=False)))
         out[key + "_ratio_smallest_to_largest"] = (means[-1] / means[0] if len(means) > 1
                                                    and means[0] > 0 else None)
+        if stats:
+            best_h = min(stats, key=lambda h: stats[h][0])
+            m0, s0 = stats[best_h]
+            out[key + "_floor_begins_at"] = min(
+                h for h, (m, sd) in stats.items() if m - m0 <= max(sd, s0))
     return out
 
 

@@ -1,9 +1,14 @@
 """Benchmarks, measured side by side in one run (medians of repeats), printed and saved as JSON.
 
-    python scripts/bench.py               # all benchmarks, about a minute
+    python scripts/bench.py               # all benchmarks, a few minutes
     python scripts/bench.py --repeats 7   # more repeats
+    python scripts/bench.py --only scaling peers
 
 Ratios are computed within this run only: these machines vary about 20 % from run to run.
+Tables: the single-arm and batched loops, renders and training ("main"); threads
+1..cores for batched PID at N = 256 and 1024, timed in turn ("scaling"); with
+gym-electric-motor installed (``pip install -e '.[peers]'``), its DC-motor speed-control
+environment beside our loop ("peers").
 """
 
 from __future__ import annotations
@@ -13,9 +18,10 @@ import statistics
 import time
 from pathlib import Path
 
-from armsim.experiments.cli import ArgumentParser, number, run_main
+from armsim.experiments.cli import ArgumentParser, available_cores, number, run_main
 
 PROG = "bench.py"
+TABLES = ("main", "scaling", "peers")
 
 
 def median_rate(fn, units: float, repeats: int) -> float:
@@ -71,18 +77,79 @@ def bench_ann(steps: int, repeats: int) -> float:
     return _single(controller("ann"), steps, repeats)
 
 
-def bench_batch(n_arms: int, steps: int, repeats: int) -> float:
-    """Arm-steps per second of N arms in one model, a PID on every arm."""
+def batch_run(n_arms: int, steps: int, threads: int):
+    """A function running N arms (shards of ``armsim.shards``) ``steps`` steps, a PID on
+    every arm, the shards in ``threads`` threads."""
     import numpy as np
 
+    from armsim.experiments import registry
     from armsim.params import SimConfig
-    from armsim.plant import Plant
+    from armsim.shards import ShardedPlant
 
     cfg = SimConfig(duration_s=steps * 1e-3)
-    sim = Plant(config=cfg, n_arms=n_arms)
+    sim = ShardedPlant(config=cfg, n_arms=n_arms, threads=threads)
     refs = np.full((cfg.n_steps, n_arms), 0.5)
-    ctrl = controller("pid", n_arms)
-    return median_rate(lambda: sim.run(ctrl, refs), steps * n_arms, repeats)
+    ctrls = [registry.make_controller("pid", 1e-3, 24.0, s.stop - s.start) for s in sim.slices]
+    return lambda: sim.run(ctrls, refs)
+
+
+def bench_batch(n_arms: int, steps: int, repeats: int, threads: int = 1) -> float:
+    """Arm-steps per second of N arms in batched models, a PID on every arm."""
+    return median_rate(batch_run(n_arms, steps, threads), steps * n_arms, repeats)
+
+
+def bench_scaling(sizes: list[int], steps: int, repeats: int, max_threads: int
+                  ) -> dict[tuple[int, int], float]:
+    """Arm-steps per second at each N of ``sizes`` and 1..max_threads threads, and of the
+    bare single-arm loop (key (1, 0)), every configuration timed in turn in each repeat."""
+    import mujoco
+
+    from armsim.plant import Plant
+
+    def n_steps(n: int) -> int:
+        return max(1000, 16 * steps // n)
+
+    fns = {(n, t): batch_run(n, n_steps(n), t) for n in sizes
+           for t in range(1, max_threads + 1)}
+    units = {(n, t): n_steps(n) * n for n, t in fns}
+    bare = Plant()
+
+    def bare_loop():
+        m, d, step = bare.model, bare.data, mujoco.mj_step
+        for _ in range(steps):
+            step(m, d)
+
+    fns[(1, 0)], units[(1, 0)] = bare_loop, steps
+    for fn in fns.values():
+        fn()
+    times: dict = {k: [] for k in fns}
+    for _ in range(repeats):
+        for k, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            times[k].append(time.perf_counter() - t0)
+    return {k: units[k] / statistics.median(v) for k, v in times.items()}
+
+
+def bench_peer(steps: int, repeats: int) -> dict | None:
+    """gym-electric-motor's DC-motor speed-control environment (``Cont-SC-PermExDc-v0``):
+    steps per second and its step (s), or None if it is not installed."""
+    try:
+        import gym_electric_motor as gem
+    except ImportError:
+        return None
+    env = gem.make("Cont-SC-PermExDc-v0")
+    env.reset(seed=0)
+    action = env.action_space.sample() * 0 + 0.5
+
+    def loop():
+        for _ in range(steps):
+            out = env.step(action)
+            if out[2] or out[3]:
+                env.reset()
+
+    rate = median_rate(loop, steps, repeats)
+    return {"rate": rate, "dt_s": float(env.unwrapped.physical_system.tau)}
 
 
 def median_rates(fns: dict, units: float, repeats: int) -> dict:
@@ -135,6 +202,11 @@ def main(argv=None) -> int:
                    help="physics steps per timed single-arm loop (default 20000)")
     p.add_argument("--batch-sizes", type=number(1, 4096, integer=True), nargs="+",
                    default=[1, 16, 256, 1024], help="arms per batched model (1 16 256 1024)")
+    p.add_argument("--threads", type=number(1, 256, integer=True), default=available_cores(),
+                   help=f"threads for the batched rows and the most in the scaling table "
+                        f"(default: the available cores, {available_cores()})")
+    p.add_argument("--only", nargs="+", choices=TABLES, default=list(TABLES),
+                   help="tables to run (default: all)")
     p.add_argument("--out", type=Path, default=Path("runs") / "bench.json")
     args = p.parse_args(argv)
     from armsim.experiments.results import manifest
@@ -144,18 +216,69 @@ def main(argv=None) -> int:
     rows: dict[str, tuple[float, str, float]] = {}
     bare = bench_bare(st, r)
     rows["bare mj_step loop, one arm"] = (bare, "steps/s", 1.0)
+    if "main" in args.only:
+        main_rows(rows, args, bare)
+    if "scaling" in args.only:
+        rates = bench_scaling([256, 1024], st, r, args.threads)
+        bare = rates.pop((1, 0))
+        rows["bare mj_step loop, one arm (timed in turn with the scaling table)"] = (
+            bare, "steps/s", 1.0)
+        for (n, t), rate in rates.items():
+            rows[f"batched PID, N={n}, {t} thread(s)"] = (rate, "arm-steps/s", rate / bare)
+        for (n, t), rate in rates.items():
+            if t > 1:
+                rows[f"threads speed-up, N={n}, {t} / 1 thread(s)"] = (
+                    rate / rates[(n, 1)], "ratio", math.nan)
+    if "peers" in args.only:
+        peer_rows(rows, st, r)
+
+    print("| benchmark | value | unit | x bare mj_step |\n|---|---:|---|---:|")
+    for name, (value, unit, ratio) in rows.items():
+        ratio_text = "" if math.isnan(ratio) else f"{ratio:.3f}"
+        print(f"| {name} | {value:,.4g} | {unit} | {ratio_text} |")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(args.out, manifest({k: str(v) for k, v in vars(args).items()}, results={
+        k: {"value": v, "unit": u, "ratio_to_bare": None if math.isnan(x) else x}
+        for k, (v, u, x) in rows.items()}))
+    print(f"\nwrote {args.out}")
+    return 0
+
+
+def peer_rows(rows: dict, steps: int, repeats: int) -> None:
+    """gym-electric-motor beside our coupled PID loop, per step and per simulated second."""
+    peer = bench_peer(max(1000, steps // 10), repeats)
+    if peer is None:
+        print("gym-electric-motor is not installed (pip install -e '.[peers]'): no peer rows")
+        return
+    ours = bench_pid(steps, repeats)
+    rows["gym-electric-motor Cont-SC-PermExDc-v0, steps"] = (peer["rate"], "steps/s", math.nan)
+    rows["gym-electric-motor Cont-SC-PermExDc-v0, simulated time"] = (
+        peer["rate"] * peer["dt_s"], f"s per s (step {peer['dt_s'] * 1e3:g} ms)", math.nan)
+    rows["ours, coupled loop PID (same run), steps"] = (ours, "steps/s", math.nan)
+    rows["ours, coupled loop PID (same run), simulated time"] = (ours * 1e-3,
+                                                                 "s per s (step 1 ms)",
+                                                                 math.nan)
+    rows["ours / gym-electric-motor, steps"] = (ours / peer["rate"], "ratio", math.nan)
+    rows["ours / gym-electric-motor, simulated time"] = (ours * 1e-3 / (peer["rate"]
+                                                                       * peer["dt_s"]),
+                                                         "ratio", math.nan)
+
+
+def main_rows(rows: dict, args, bare: float) -> None:
+    r, st = args.repeats, args.steps
     pid = bench_pid(st, r)
     rows["coupled loop, PID"] = (pid, "steps/s", pid / bare)
     ann = bench_ann(st, r)
     rows["coupled loop, ANN"] = (ann, "steps/s", ann / bare)
     for n in args.batch_sizes:
-        rate = bench_batch(n, max(500, 16 * st // max(16, n)), r)
-        rows[f"batched PID, N={n}"] = (rate, "arm-steps/s", rate / bare)
+        rate = bench_batch(n, max(500, 16 * st // max(16, n)), r, args.threads)
+        rows[f"batched PID, N={n}, {args.threads} thread(s)"] = (rate, "arm-steps/s",
+                                                                  rate / bare)
     rows["real-time factor, 10 s episode, one arm PID"] = (
         bench_pid(10000, max(1, r // 2)) * 1e-3, "x real time", math.nan)
     big = max(args.batch_sizes)
     rows[f"real-time factor, 10 s episode, N={big} batched PID"] = (
-        bench_batch(big, 10000, 1) * 1e-3, "arm-seconds per s", math.nan)
+        bench_batch(big, 10000, 1, args.threads) * 1e-3, "arm-seconds per s", math.nan)
     render = bench_render(90, r)
     rows["render + encode, 640x480, no overlays"] = (render["none"], "frames/s", math.nan)
     rows["render + encode, 640x480, with on-screen text"] = (render["text"], "frames/s", math.nan)
@@ -167,17 +290,6 @@ def main(argv=None) -> int:
         render["text + plot"] / render["none"], "ratio", math.nan)
     rows["ANN controller training (default size)"] = (bench_ann_epoch(min(r, 3)), "s/epoch",
                                                        math.nan)
-
-    print("| benchmark | value | unit | x bare mj_step |\n|---|---:|---|---:|")
-    for name, (value, unit, ratio) in rows.items():
-        ratio_text = "" if math.isnan(ratio) else f"{ratio:.3f}"
-        print(f"| {name} | {value:,.4g} | {unit} | {ratio_text} |")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(args.out, manifest(vars(args), results={
-        k: {"value": v, "unit": u, "ratio_to_bare": None if math.isnan(x) else x}
-        for k, (v, u, x) in rows.items()}))
-    print(f"\nwrote {args.out}")
-    return 0
 
 
 def cli() -> None:

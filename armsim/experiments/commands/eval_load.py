@@ -21,6 +21,7 @@ from armsim.experiments.cli import (
     add_fault_args,
     add_output_args,
     args_for_manifest,
+    available_cores,
     check_fault_flags,
     faults_from_args,
     number,
@@ -47,6 +48,9 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--drop-at", type=number(0, 3600), default=9.0, metavar="T",
                    help="drop the payload at T s (default 9)")
     p.add_argument("--change-duration", type=number(1, 3600), default=14.0, metavar="S")
+    p.add_argument("--threads", type=number(1, 256, integer=True), default=available_cores(),
+                   help=f"threads for the batched payload grid (default: the available cores, "
+                        f"{available_cores()}; the numbers do not depend on it)")
     add_fault_args(p, payload=False,
                    title="plant faults in every run (off by default; repeatable)")
     add_output_args(p)
@@ -97,7 +101,8 @@ def main(argv=None) -> int:
         prepare(for_controller(base, c, args.checkpoint))
     out = output_dir(args.out, "eval_load-", args.overwrite)
 
-    rows = payload_grid(base, args.controllers, args.payloads, args.checkpoint)
+    rows = payload_grid(base, args.controllers, args.payloads, args.checkpoint,
+                        threads=args.threads)
     files = write_table(rows, out / "payload_grid", title="metrics against payload")
     print((out / "payload_grid.md").read_text())
     train_range = None

@@ -18,7 +18,13 @@ import sys
 import time
 from pathlib import Path
 
-from armsim.experiments.cli import ArgumentParser, number, run_main, writable_dir
+from armsim.experiments.cli import (
+    ArgumentParser,
+    available_cores,
+    number,
+    run_main,
+    writable_dir,
+)
 
 PROG = "reproduce_paper.py"
 
@@ -29,8 +35,12 @@ def build_parser() -> ArgumentParser:
                    help="short training (50 epochs, 1 seed, fewer sequences), coarse grids")
     p.add_argument("--out", type=Path, default=None,
                    help="results folder (default runs/paper, or runs/paper-quick)")
-    p.add_argument("--jobs", type=number(1, 256, integer=True), default=2,
-                   help="parallel processes for the sweep (default 2)")
+    p.add_argument("--jobs", type=number(1, 256, integer=True), default=available_cores(),
+                   help=f"parallel processes for the sweep and for the evaluations (default: "
+                        f"the available cores, {available_cores()})")
+    p.add_argument("--threads", type=number(1, 256, integer=True), default=available_cores(),
+                   help=f"threads for the batched runs (default: the available cores, "
+                        f"{available_cores()})")
     p.add_argument("--no-video", action="store_true", help="skip the MP4s")
     p.add_argument("--smoke", action="store_true", help=argparse.SUPPRESS)  # tests: tiny runs
     return p
@@ -82,6 +92,44 @@ def pid_figure(out: Path) -> None:
                                                    "linear": {k: m_lin[k] for k in keep}})
 
 
+def run_side_by_side(out: Path, steps, commands: list[str], timings: dict) -> int:
+    """Run the commands at once, each its own process (the evaluations are one process each
+    and the sweep's workers leave cores idle between its stages: side by side they fill
+    them). Each command's output goes to ``out/NAME.log`` and is printed when it ends; the
+    first failure stops the others."""
+    running = {}
+    for name, cmd in steps:
+        line = "python " + " ".join(shlex.quote(c) for c in [f"scripts/{cmd[0]}", *cmd[1:]])
+        commands.append(line)
+        module = f"armsim.experiments.commands.{cmd[0].removesuffix('.py')}"
+        log = (out / f"{name}.log").open("w")
+        proc = subprocess.Popen([sys.executable, "-m", module, *cmd[1:]], stdout=log,
+                                stderr=subprocess.STDOUT)
+        running[name] = (proc, time.perf_counter(), log, line)
+    try:
+        while running:
+            for name, (proc, t, log, line) in list(running.items()):
+                rc = proc.poll()
+                if rc is None:
+                    continue
+                timings[name] = time.perf_counter() - t
+                log.close()
+                del running[name]
+                print(f"\n== {line}   ({timings[name]:.0f} s)\n"
+                      f"{(out / f'{name}.log').read_text()}", flush=True)
+                if rc != 0:
+                    print(f"{PROG}: error: {line.split()[1]} exited {rc}; the report is not "
+                          f"written", file=sys.stderr)
+                    return rc
+            time.sleep(0.1)
+        return 0
+    finally:
+        for proc, _, log, _ in running.values():
+            proc.terminate()
+            proc.wait()
+            log.close()
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     from armsim.experiments.report import write_report
@@ -94,6 +142,7 @@ def main(argv=None) -> int:
     load = ["eval_load.py", "--out", f"{out}/load", "--overwrite", *video]
     sweep = ["sweep_network_size.py", "--out", f"{out}/sweep", "--jobs", str(args.jobs),
              "--quiet"]
+    load += ["--threads", str(args.threads)]
     if args.quick:
         step += ["--random-duration", "20"]
         load += ["--payloads", "0", "0.5", "1", "1.5", "2"]
@@ -111,18 +160,10 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     pid_figure(out)
     timings["PID figure"] = time.perf_counter() - t0
-    for name, cmd in (("step", step), ("sweep", sweep), ("load", load)):
-        line = "python " + " ".join(shlex.quote(c) for c in [f"scripts/{cmd[0]}", *cmd[1:]])
-        commands.append(line)
-        print(f"\n== {line}", flush=True)
-        t = time.perf_counter()
-        module = f"armsim.experiments.commands.{cmd[0].removesuffix('.py')}"
-        rc = subprocess.call([sys.executable, "-m", module, *cmd[1:]])
-        timings[name] = time.perf_counter() - t
-        if rc != 0:
-            print(f"{PROG}: error: {cmd[0]} exited {rc}; the report is not written",
-                  file=sys.stderr)
-            return rc
+    rc = run_side_by_side(out, (("step", step), ("sweep", sweep), ("load", load)), commands,
+                          timings)
+    if rc != 0:
+        return rc
     timings["total"] = time.perf_counter() - t0
     commands.insert(0, f"python scripts/reproduce_paper.py{' --quick' if args.quick else ''}"
                        f"   # runs all of the following")

@@ -1,11 +1,12 @@
 """Network-size sweep, the study's Table 2: train the ANN controller at each hidden size and
 seed, and measure the MSE in the plant model and in the MuJoCo closed loop.
 
-    python scripts/sweep_network_size.py                  # 5 10 15 neurons, 500 epochs, 3 seeds
+    python scripts/sweep_network_size.py                  # 1 2 3 5 10 15 20 neurons, 3 seeds
     python scripts/sweep_network_size.py --jobs 2 --out runs/sweep
     python scripts/sweep_network_size.py --out runs/sweep # again: resumes, skips finished points
 
-Each seed identifies one plant model (its own data), reused by every hidden size of that seed.
+Each seed identifies one plant model (its own data), reused by every hidden size of that seed;
+the controllers train together, one batched group per job (each point as if trained alone).
 Writes to --out: table2.{md,csv,json} (mean +- std over seeds, the study's values beside),
 points.{md,csv,json}, table2.png, plants/, points/ (a checkpoint and result per point) and
 manifest.json. Interrupt it at any time (Ctrl-C): finished points are kept, and the same
@@ -17,7 +18,13 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from armsim.experiments.cli import ArgumentParser, number, run_main, writable_dir
+from armsim.experiments.cli import (
+    ArgumentParser,
+    available_cores,
+    number,
+    run_main,
+    writable_dir,
+)
 
 PROG = "sweep_network_size.py"
 
@@ -25,7 +32,8 @@ PROG = "sweep_network_size.py"
 def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
     p.add_argument("--hidden", type=number(1, 1000, integer=True), nargs="+",
-                   default=[5, 10, 15], metavar="N", help="hidden sizes (default 5 10 15)")
+                   default=[1, 2, 3, 5, 10, 15, 20], metavar="N",
+                   help="hidden sizes (default 1 2 3 5 10 15 20; the study's: 5 10 15)")
     p.add_argument("--epochs", type=number(1, 100000, integer=True), default=500,
                    help="controller epochs (default 500, as the study)")
     p.add_argument("--seeds", type=number(1, 1000, integer=True), default=3,
@@ -39,9 +47,10 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--plant-epochs", type=number(0, 10000, integer=True), default=40,
                    help="plant-model one-step epochs (default 40)")
     p.add_argument("--plant-rollout-epochs", type=number(0, 10000, integer=True), default=20)
-    p.add_argument("--jobs", type=number(1, 256, integer=True), default=2,
-                   help="parallel worker processes (default 2); with --executor ray and no "
-                        "address, the CPUs of the local Ray instance")
+    p.add_argument("--jobs", type=number(1, 256, integer=True), default=available_cores(),
+                   help=f"parallel worker processes, one batched training group each "
+                        f"(default: the available cores, {available_cores()}); with --executor "
+                        f"ray and no address, the CPUs of the local Ray instance")
     p.add_argument("--executor", choices=["local", "ray"], default="local",
                    help="local: a process pool on this machine (default); ray: Ray tasks")
     p.add_argument("--ray-address", default=None, metavar="auto|HOST:PORT",
