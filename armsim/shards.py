@@ -138,8 +138,9 @@ class ShardedPlant:
             except DivergenceError as exc:
                 if len(self.shards) == 1:
                     raise
-                raise DivergenceError(f"shard of arms {sl.start}..{sl.stop - 1}: {exc}"
-                                      ) from None
+                arms = f"arm {sl.start}" if sl.stop - sl.start == 1 else \
+                    f"arms {sl.start}..{sl.stop - 1}"
+                raise DivergenceError(f"in the shard of {arms}: {exc}") from None
 
         workers = min(self.threads, len(self.shards))
         if workers == 1:

@@ -104,3 +104,26 @@ def test_ray_executor_gives_the_same_table(tmp_path, reference_run):
     assert p.returncode == 0, p.stderr
     assert mses(out) == mses(ref_out)
     assert (out / "table2.md").read_text() == (ref_out / "table2.md").read_text()
+
+
+def test_a_lost_point_is_retrained_alone_with_the_numbers_of_its_group(reference_run, tmp_path):
+    """Resume point by point: a point whose result is gone trains again, alone now (in the
+    reference run it trained in a group of two), and gets its numbers back."""
+    import shutil
+
+    ref_out, _ = reference_run
+    out = tmp_path / "resumed"
+    shutil.copytree(ref_out, out)
+    (out / "points" / "h4-s1" / "result.json").unlink()
+    kept = {p: p.stat().st_mtime_ns for p in out.glob("points/*/result.json")}
+    p = sweep(out)
+    assert p.returncode == 0, p.stderr
+    assert "3 already finished" in p.stdout and "1 batched training group" in p.stdout
+    assert kept == {p: p.stat().st_mtime_ns for p in kept}
+    again, ref = mses(out), mses(ref_out)
+    assert again.keys() == ref.keys()
+    for key, (pm, mj) in ref.items():
+        assert again[key][0] == pytest.approx(pm, rel=1e-9)
+        assert again[key][1] == pytest.approx(mj, rel=1e-9)
+    trained_with = json.loads((out / "points" / "h4-s1" / "result.json").read_text())
+    assert trained_with["trained_with"] == [[4, 1]]

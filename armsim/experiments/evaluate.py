@@ -22,7 +22,7 @@ from armsim.experiments.run import (
 from armsim.io import atomic_savefig
 from armsim.metrics import METRIC_UNITS
 from armsim.references import RandomStepsReference, StepReference
-from armsim.shards import ShardedPlant
+from armsim.shards import SHARD_ARMS, ShardedPlant
 
 TABLE_METRICS = ("RiseTime", "SettlingTime", "Overshoot", "SteadyStateError", "IAE", "ISE",
                  "MSE", "ReferenceModelMSE", "PeakVoltage", "PeakCurrent")
@@ -101,7 +101,8 @@ def side_by_side_video(results: dict[str, Result], path: Path, fps: float = 30.0
 
 # -- load robustness ----------------------------------------------------------------------
 def payload_grid(base: ExperimentConfig, controllers: list[str], payloads_kg: list[float],
-                 checkpoint: Path | None = None, threads: int | None = None) -> list[dict]:
+                 checkpoint: Path | None = None, threads: int | None = None,
+                 shard_arms: int = SHARD_ARMS) -> list[dict]:
     """Each controller (trained once, at its defaults) on the base's reference, faults and
     payload events at every payload.
 
@@ -114,7 +115,7 @@ def payload_grid(base: ExperimentConfig, controllers: list[str], payloads_kg: li
     cfgs = [for_controller(base, c, checkpoint) for c in controllers]
     arms = [replace(base.arm, payload_kg=float(kg)) for kg in payloads_kg] * len(controllers)
     plant = ShardedPlant(arms, base.motor, base.sensor, base.sim, model_path(base),
-                         threads=threads)
+                         threads=threads, shard_arms=shard_arms)
     parts = [make_controller(cfg, n) for cfg in cfgs]
 
     def shard_controller(sl: slice):

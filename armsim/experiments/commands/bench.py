@@ -205,6 +205,8 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=number(1, 256, integer=True), default=available_cores(),
                    help=f"threads for the batched rows and the most in the scaling table "
                         f"(default: the available cores, {available_cores()})")
+    p.add_argument("--scaling-sizes", type=number(1, 4096, integer=True), nargs="+",
+                   default=[256, 1024], help="arms in the threads scaling table (256 1024)")
     p.add_argument("--only", nargs="+", choices=TABLES, default=list(TABLES),
                    help="tables to run (default: all)")
     p.add_argument("--out", type=Path, default=Path("runs") / "bench.json")
@@ -219,7 +221,7 @@ def main(argv=None) -> int:
     if "main" in args.only:
         main_rows(rows, args, bare)
     if "scaling" in args.only:
-        rates = bench_scaling([256, 1024], st, r, args.threads)
+        rates = bench_scaling(args.scaling_sizes, st, r, args.threads)
         bare = rates.pop((1, 0))
         rows["bare mj_step loop, one arm (timed in turn with the scaling table)"] = (
             bare, "steps/s", 1.0)

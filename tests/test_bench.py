@@ -1,0 +1,29 @@
+"""scripts/bench.py runs end to end on tiny sizes: the threads scaling table and the peer rows
+(or the note that gym-electric-motor is not installed)."""
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_bench_scaling_and_peers_tables(tmp_path):
+    out = tmp_path / "bench.json"
+    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench.py"), "--only",
+                        "scaling", "peers", "--steps", "1000", "--repeats", "1",
+                        "--scaling-sizes", "4", "10", "--threads", "2", "--out", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    results = json.loads(out.read_text())["results"]
+    for n in (4, 10):
+        for t in (1, 2):
+            assert results[f"batched PID, N={n}, {t} thread(s)"]["value"] > 0
+        assert results[f"threads speed-up, N={n}, 2 / 1 thread(s)"]["unit"] == "ratio"
+    assert "| batched PID, N=10, 2 thread(s) |" in p.stdout
+    if importlib.util.find_spec("gym_electric_motor") is None:
+        assert "gym-electric-motor is not installed" in p.stdout
+    else:
+        assert results["ours / gym-electric-motor, simulated time"]["value"] > 0
