@@ -3,11 +3,11 @@ the hand-written forward and backward pass against torch (the definition in
 ``controllers.ann.train.closed_loop`` and autograd), and a group of points trained at once
 against each point trained alone.
 
-Tolerances, as measured: the loop and its gradients agree with torch to about 1e-13
-(checked at 1e-10); over 30 epochs of the tiny configuration below, a point trained in a
-group has the losses of its training alone to about 1e-13 relative and its weights to about
-1e-12 (checked at 1e-9 and 1e-8). At the sweep's full size (500 epochs) the differences grow
-to about 1e-10 relative in the loss (see README, "Speed").
+The loop and its gradients agree with torch to about 1e-13 (checked at 1e-10). A point
+trained in a group gets the bits of its training alone: weights, loss history and best epoch
+(checked exactly). It has to be exact: when the networks were padded to one size instead,
+the roundings of the longer sums (1e-16) grew over the sweep's 500 epochs into weights 0.09
+apart and a best validation loss 0.34 % off (best epoch 335 against 401).
 """
 
 import numpy as np
@@ -18,6 +18,7 @@ from controllers.ann import DEFAULT_CHECKPOINT
 from controllers.ann.batched import (
     ClosedLoop,
     StackedNets,
+    blocks,
     clip_per_point,
     fold_plant,
     train_controllers,
@@ -62,21 +63,26 @@ def test_loop_and_gradients_equal_torch_autograd(plants, activation):
     stack = StackedNets(nets)
     rng = np.random.default_rng(0)
     r, p = rng.uniform(-0.8, 0.8, (2, 16, 40)), rng.uniform(0, 1, (2, 16))
-    loop = ClosedLoop([_folded(pl) for pl in plants], stack.hidden, delays, 24.0, 16, 40)
+    loop = ClosedLoop([_folded(pl) for pl in plants], stack.sizes, delays, 24.0, 16, 40)
     wt, w2t = stack.tanh_form()
     y = loop.forward(wt, w2t, r, p).copy()
     target = rng.uniform(-0.5, 0.5, y.shape)
-    grads = stack.param_grads(*loop.backward(2 * (y - target) / (16 * 40), wt, w2t))
+    grads = stack.param_grads(loop.backward(2 * (y - target) / (16 * 40), wt, w2t))
+    assert [b[1] for b in stack.blocks] == [3, 7]  # one block per size: point i in block i
     for i, (net, plant) in enumerate(zip(nets, plants, strict=True)):
         yt, _ = closed_loop(net, plant, torch.as_tensor(r[i]), torch.as_tensor(p[i]))
         ((yt - torch.as_tensor(target[:, i].T)) ** 2).mean().backward()
         np.testing.assert_allclose(y[:, i].T, yt.detach().numpy(), rtol=0, atol=1e-10)
-        h = stack.sizes[i]
         for name, g in (("w1", net.hidden.weight.grad), ("b1", net.hidden.bias.grad),
                         ("w2", net.out.weight.grad[0]), ("b2", net.out.bias.grad)):
-            got = grads[name][i, :h] if name != "b2" else grads[name][i:i + 1]
-            np.testing.assert_allclose(got, g.numpy(), rtol=1e-10, atol=1e-13, err_msg=name)
-        assert not grads["w2"][i, h:].any() and not grads["w1"][i, h:].any()  # padding
+            np.testing.assert_allclose(grads[i][name][0], g.numpy().reshape(
+                grads[i][name][0].shape), rtol=1e-10, atol=1e-13, err_msg=name)
+
+
+def test_blocks_of_one_size():
+    assert blocks([2, 2, 5, 7, 7]) == [(slice(0, 2), 2), (slice(2, 3), 5), (slice(3, 5), 7)]
+    with pytest.raises(ValueError, match="adjacent"):
+        blocks([2, 5, 2])
 
 
 def test_clipping_is_per_point():
@@ -92,23 +98,18 @@ def _tiny(hidden: int, seed: int) -> TrainConfig:
                        n_validation=4, sequence_s=1.0)
 
 
-def test_a_group_trains_each_point_as_if_alone(plants):
-    points = [(2, 0, 0), (5, 1, 1), (3, 0, 0)]  # (hidden, seed, plant)
+def test_a_group_trains_each_point_bit_for_bit_as_alone(plants):
+    # (hidden, seed, plant): sizes out of order and repeated, two seeds, two plant models
+    points = [(5, 0, 0), (2, 1, 1), (5, 2, 0), (3, 0, 0), (2, 0, 1)]
     cfgs = [_tiny(h, s) for h, s, _ in points]
     group = train_controllers([plants[k] for *_, k in points], cfgs)
     for (h, _, k), cfg, (net, rep) in zip(points, cfgs, group, strict=True):
         alone_net, alone = train_controller(plants[k], cfg)
-        np.testing.assert_allclose(rep["history"]["train_loss"],
-                                   alone["history"]["train_loss"], rtol=1e-9)
-        np.testing.assert_allclose(rep["history"]["val_loss"], alone["history"]["val_loss"],
-                                   rtol=1e-9)
-        assert rep["best_epoch"] == alone["best_epoch"]
-        assert rep["best_val_loss"] == pytest.approx(alone["best_val_loss"], rel=1e-9)
+        assert rep == alone  # loss histories, best loss and epoch, to the last bit
         for key, arr in net.arrays().items():
-            np.testing.assert_allclose(arr, alone_net.arrays()[key], rtol=0, atol=1e-8,
-                                       err_msg=key)
+            assert np.array_equal(arr, alone_net.arrays()[key]), key
         assert net.hidden.weight.shape[0] == h
-    assert group[0][1]["history"] != group[2][1]["history"]  # same seed, other size
+    assert group[0][1]["history"] != group[3][1]["history"]  # same seed, other size
 
 
 def test_a_group_refuses_points_that_differ_in_their_training():

@@ -92,7 +92,8 @@ def test_sigint_keeps_finished_points_and_resume_gives_the_same_results(tmp_path
     p = sweep(out)
     assert p.returncode == 0, p.stderr
     assert f"{len(finished)} already finished" in p.stdout
-    assert mses(out) == mses(ref_out)  # same numbers as the uninterrupted run
+    # the numbers of the uninterrupted run, which trained its points in other groups
+    assert mses(out) == mses(ref_out)
 
 
 @pytest.mark.slow
@@ -108,7 +109,7 @@ def test_ray_executor_gives_the_same_table(tmp_path, reference_run):
 
 def test_a_lost_point_is_retrained_alone_with_the_numbers_of_its_group(reference_run, tmp_path):
     """Resume point by point: a point whose result is gone trains again, alone now (in the
-    reference run it trained in a group of two), and gets its numbers back."""
+    reference run it trained in a group of two), and gets its numbers back to the bit."""
     import shutil
 
     ref_out, _ = reference_run
@@ -120,10 +121,6 @@ def test_a_lost_point_is_retrained_alone_with_the_numbers_of_its_group(reference
     assert p.returncode == 0, p.stderr
     assert "3 already finished" in p.stdout and "1 batched training group" in p.stdout
     assert kept == {p: p.stat().st_mtime_ns for p in kept}
-    again, ref = mses(out), mses(ref_out)
-    assert again.keys() == ref.keys()
-    for key, (pm, mj) in ref.items():
-        assert again[key][0] == pytest.approx(pm, rel=1e-9)
-        assert again[key][1] == pytest.approx(mj, rel=1e-9)
+    assert mses(out) == mses(ref_out)
     trained_with = json.loads((out / "points" / "h4-s1" / "result.json").read_text())
     assert trained_with["trained_with"] == [[4, 1]]

@@ -103,7 +103,7 @@ def run_training(cfg, checkpoint: Path, run_dir: Path, progress: bool = True, lo
     h = ctrl_report["history"]
     log(f"controller: train loss {h['train_loss'][0]:.3g} -> {h['train_loss'][-1]:.3g}, "
         f"validation {h['val_loss'][0]:.3g} -> best {ctrl_report['best_val_loss']:.3g} "
-        f"(epoch {ctrl_report['best_epoch']}) rad^2")
+        f"(epoch {ctrl_report['best_epoch']}) rad^2 ({time.perf_counter() - t0 - t_plant:.1f} s)")
     t_ctrl = time.perf_counter() - t0 - t_plant
     json_path = trainer.save_trained(checkpoint, cfg, ctrl, plant, plant_report, ctrl_report,
                                      ds, provenance=provenance())

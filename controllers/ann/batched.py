@@ -5,11 +5,14 @@ computation.
 
 Each point p has its own controller network, reference sequences, initial weights, random
 batch order, gradient clipping and Adam state, and is trained through its own frozen plant
-model; nothing is shared between points but the arrays they are stacked in, so a point
-trained in a group gives the numbers of the point trained alone up to rounding
-(``tests/test_batched.py`` states the tolerance). Networks of different sizes are padded to
-the largest: a padded hidden unit has zero weights, outputs exactly 0 and gets a gradient of
-exactly 0, so it stays out of the sums.
+model; nothing is shared between points but the arrays they are stacked in. Points of one
+hidden size form a block whose weights are stacked (no padding), the plant models and the
+loop's signals are stacked over all points; every operation then computes a point's numbers
+exactly as it would for the point alone, so a point trained in a group gets the bits of its
+training alone (``tests/test_batched.py``; plant models of one hidden size, as in the
+sweep). Bit for bit matters: 500 epochs of Adam amplify a difference of one rounding
+(1e-16) into weights 0.1 apart and a best loss 0.3 % away, as padding the networks to one
+size did.
 
 Why by hand: the recurrent loop (controller -> plant model -> next inputs, 300 samples of
 256 sequences per step) is a few hundred tiny operations per epoch. torch spends most of its
@@ -118,14 +121,15 @@ class ClosedLoop:
 
     Args:
         plants: one folded plant model per point (the same delays).
-        hidden: H, the (padded) controller hidden size.
+        sizes: each point's controller hidden size; points of one size must be adjacent
+            (they form a block, :func:`blocks`).
         delays: (nr, ny, nu) of the controllers.
         supply_v: V, the controllers' output bound.
         n_seq, n_samples: B and T.
         keep: keep what the backward pass needs (training); False for validation.
     """
 
-    def __init__(self, plants: Sequence[FoldedPlant], hidden: int,
+    def __init__(self, plants: Sequence[FoldedPlant], sizes: Sequence[int],
                  delays: tuple[int, int, int], supply_v: float, n_seq: int, n_samples: int,
                  keep: bool = True) -> None:
         if len({(p.angle_delays, p.voltage_delays) for p in plants}) != 1:
@@ -137,9 +141,10 @@ class ClosedLoop:
         self.ny_p, self.nu_p = p0.angle_delays, p0.voltage_delays
         self.nr, self.ny, self.nu = delays
         self.n_c = sum(delays) + 1  # controller inputs and the constant 1
-        self.P, self.H, self.B, self.T, self.V = len(plants), hidden, n_seq, n_samples, supply_v
+        self.blocks = blocks(sizes)
+        self.P, self.B, self.T, self.V = len(plants), n_seq, n_samples, supply_v
         self.keep = keep
-        P, H, B, T = self.P, hidden, n_seq, n_samples
+        P, B, T = self.P, n_seq, n_samples
         rows = T if keep else 1  # without backward pass, one row of each buffer, reused
         self._rows = rows
         n_in = p0.n_inputs
@@ -148,8 +153,10 @@ class ClosedLoop:
         # controller inputs, every sample (the references filled per forward)
         self.cin = np.zeros((T + 1, P, self.n_c, B))
         self.cin[:, :, -1] = 1.0
-        self.hb = np.zeros((rows, P, H + 1, B))  # controller hidden outputs and 1
-        self.hb[:, :, H] = 1.0
+        self.hb = []  # per block: controller hidden outputs and 1
+        for sl, h in self.blocks:
+            self.hb.append(np.zeros((rows, sl.stop - sl.start, h + 1, B)))
+            self.hb[-1][:, :, h] = 1.0
         self.th = np.zeros((rows, P, 1, B))  # tanh of the output layer
         # plant model: [hidden outputs, inputs] per sample (row T: the last output only)
         self.pb = np.zeros((T + 1, P, self.hp + n_in, B))
@@ -160,28 +167,29 @@ class ClosedLoop:
             self.gu = np.zeros((T + 1, P, 1, B))
             self.g_q = np.zeros((P, self.hp + 1, B))
             self.g_x = np.zeros((P, n_in, B))
-            self.g_h = np.zeros((P, H, B))
+            self.g_h = [np.zeros((sl.stop - sl.start, h, B)) for sl, h in self.blocks]
             self.g_c = np.zeros((P, self.n_c, B))
             self.g_small = np.zeros((P, 1, B))
             self.g_small2 = np.zeros((P, 1, B))
             self.g_a = np.zeros((P, 1, B))
-            self.g_wt = np.zeros((P, H, self.n_c))
-            self.g_w2 = np.zeros((P, 1, H + 1))
-            self._tmp_wt = np.zeros((P, H, self.n_c))
-            self._tmp_w2 = np.zeros((P, 1, H + 1))
+            self._tmp_wt = [np.zeros((sl.stop - sl.start, h, self.n_c))
+                            for sl, h in self.blocks]
+            self._tmp_w2 = [np.zeros((sl.stop - sl.start, 1, h + 1)) for sl, h in self.blocks]
 
-    def forward(self, wt: np.ndarray, w2t: np.ndarray, r: np.ndarray, payload: np.ndarray
-                ) -> np.ndarray:
+    def forward(self, wt: Sequence[np.ndarray], w2t: Sequence[np.ndarray], r: np.ndarray,
+                payload: np.ndarray) -> np.ndarray:
         """Angles y[1..T] (T, P, B) of the loops from rest at 0.
 
         Args:
-            wt: (P, H, n_c) hidden weights on the controller inputs (tanh form).
-            w2t: (P, 1, H + 1) output weights on [hidden, 1].
+            wt: per block, (P_b, H_b, n_c) hidden weights on the controller inputs (tanh form).
+            w2t: per block, (P_b, 1, H_b + 1) output weights on [hidden, 1].
             r: (P, B, T) references. payload: (P, B) payloads (kg).
         """
         nr, ny, nu, T, V = self.nr, self.ny, self.nu, self.T, self.V
-        ny_p, nu_p, x0, hp, H = self.ny_p, self.nu_p, self.x0, self.hp, self.H
-        cin, hb, th, pb, keep = self.cin, self.hb, self.th, self.pb, self.keep
+        ny_p, nu_p, x0, hp = self.ny_p, self.nu_p, self.x0, self.hp
+        ctrl = [(sl, h, hb, wt_b, w2_b) for (sl, h), hb, wt_b, w2_b
+                in zip(self.blocks, self.hb, wt, w2t, strict=True)]
+        cin, th, pb, keep = self.cin, self.th, self.pb, self.keep
         r_t = np.moveaxis(r, 2, 0)  # (T, P, B)
         for j in range(nr):  # r[k-j], held at r[0] before the start
             cin[j:T, :, j] = r_t[:T - j]
@@ -194,11 +202,12 @@ class ClosedLoop:
         matmul, tanh = np.matmul, np.tanh
         for k in range(T):
             i = k if keep else 0
-            h = hb[i, :, :H]
-            matmul(wt, cin[k], out=h)
-            tanh(h, out=h)
             a = th[i]
-            matmul(w2t, hb[i], out=a)
+            for sl, h_b, hb, wt_b, w2_b in ctrl:
+                h = hb[i, :, :h_b]
+                matmul(wt_b, cin[k, sl], out=h)
+                tanh(h, out=h)
+                matmul(w2_b, hb[i], out=a[sl])
             tanh(a, out=a)
             u = pb[k, :, u_at:u_at + 1]
             np.multiply(a, V, out=u)
@@ -225,28 +234,31 @@ class ClosedLoop:
             np.multiply(s, p_row, out=pb[k + 1, :, self.i_sin + 1:self.i_sin + 2])
         return y_out
 
-    def backward(self, g_y: np.ndarray, wt: np.ndarray, w2t: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray]:
+    def backward(self, g_y: np.ndarray, wt: Sequence[np.ndarray], w2t: Sequence[np.ndarray]
+                 ) -> list[tuple[np.ndarray, np.ndarray]]:
         """Gradients of a loss with dloss/dy[k+1] = ``g_y`` (T, P, B), through the last
-        :meth:`forward`: (dloss/dwt (P, H, n_c), dloss/dw2t (P, 1, H + 1))."""
+        :meth:`forward`: per block, (dloss/dwt (P_b, H_b, n_c), dloss/dw2t (P_b, 1, H_b + 1))."""
         nr, ny, nu, T, V = self.nr, self.ny, self.nu, self.T, self.V
-        ny_p, nu_p, x0, hp, H = self.ny_p, self.nu_p, self.x0, self.hp, self.H
-        cin, hb, th, pb = self.cin, self.hb, self.th, self.pb
+        ny_p, nu_p, x0, hp = self.ny_p, self.nu_p, self.x0, self.hp
+        cin, th, pb = self.cin, self.th, self.pb
         gy, gu = self.gy, self.gu
         gy[0] = 0.0
         gy[1:, :, 0] = g_y
         gu[:] = 0.0
-        g_x, g_h, g_c = self.g_x, self.g_h, self.g_c
+        g_x, g_c = self.g_x, self.g_c
         s1, s2, g_a = self.g_small, self.g_small2, self.g_a
         g_q = self.g_q  # [(1 - t^2) dloss/dy[k+1], dloss/dy[k+1]] of the plant step
-        g_wt, g_w2, tmp_wt, tmp_w2 = self.g_wt, self.g_w2, self._tmp_wt, self._tmp_w2
-        g_wt[:] = 0.0
-        g_w2[:] = 0.0
         # x[k] -> y[k+1] is linear in [t * w_o, x]: fold w_o into A^T, append the skip row
         a_t = np.concatenate([self.A.transpose(0, 2, 1) * self.w_out[:, :, None, :hp][:, 0],
                               self.w_out[:, 0, hp:, None]], axis=2)
-        w2_h = w2t[:, 0, :H]  # (P, H)
-        wt_t = np.ascontiguousarray(wt.transpose(0, 2, 1) * w2_h[:, None, :])  # (P, n_c, H)
+        ctrl = []
+        for (sl, h_b), hb, g_h, tmp_wt, tmp_w2, wt_b, w2_b in zip(
+                self.blocks, self.hb, self.g_h, self._tmp_wt, self._tmp_w2, wt, w2t,
+                strict=True):
+            w2_h = w2_b[:, 0, :h_b]  # (P_b, H_b)
+            wt_t = np.ascontiguousarray(wt_b.transpose(0, 2, 1) * w2_h[:, None, :])
+            ctrl.append((sl, h_b, hb, g_h, tmp_wt, tmp_w2, wt_t, w2_h, np.zeros_like(wt_b),
+                         np.zeros_like(w2_b)))
         p_row = pb[0, :, x0 + ny_p + nu_p + 2][:, None, :]
         matmul, multiply, subtract = np.matmul, np.multiply, np.subtract
         i_sin = ny_p + nu_p
@@ -277,28 +289,47 @@ class ClosedLoop:
             multiply(a, a, out=g_a)
             subtract(V, g_a * V, out=g_a)
             g_a *= gu[k]
-            matmul(g_a, hb[k].transpose(0, 2, 1), out=tmp_w2)
-            g_w2 += tmp_w2
-            h = hb[k, :, :H]
-            multiply(h, h, out=g_h)
-            subtract(1.0, g_h, out=g_h)
-            g_h *= g_a  # times w2 (folded into wt_t and applied to g_wt at the end)
-            matmul(g_h, cin[k].transpose(0, 2, 1), out=tmp_wt)
-            g_wt += tmp_wt
-            matmul(wt_t, g_h, out=g_c)
+            for sl, h_b, hb, g_h, tmp_wt, tmp_w2, wt_t, _, g_wt, g_w2 in ctrl:
+                g_ab = g_a[sl]
+                matmul(g_ab, hb[k].transpose(0, 2, 1), out=tmp_w2)
+                g_w2 += tmp_w2
+                h = hb[k, :, :h_b]
+                multiply(h, h, out=g_h)
+                subtract(1.0, g_h, out=g_h)
+                g_h *= g_ab  # times w2 (folded into wt_t and applied to g_wt at the end)
+                matmul(g_h, cin[k, sl].transpose(0, 2, 1), out=tmp_wt)
+                g_wt += tmp_wt
+                matmul(wt_t, g_h, out=g_c[sl])
             for j in range(ny):
                 if k - j >= 1:
                     gy[k - j] += g_c[:, nr + j:nr + j + 1]
             for j in range(nu):
                 if k - 1 - j >= 0:
                     gu[k - 1 - j] += g_c[:, nr + ny + j:nr + ny + j + 1]
-        g_wt *= w2_h[:, :, None]
-        return g_wt, g_w2
+        out = []
+        for *_, w2_h, g_wt, g_w2 in ctrl:
+            g_wt *= w2_h[:, :, None]
+            out.append((g_wt, g_w2))
+        return out
+
+
+def blocks(sizes: Sequence[int]) -> list[tuple[slice, int]]:
+    """(points, hidden size) of each run of adjacent points of one size."""
+    out: list[tuple[slice, int]] = []
+    for i, h in enumerate(sizes):
+        if out and out[-1][1] == h:
+            out[-1] = (slice(out[-1][0].start, i + 1), h)
+        elif any(b == h for _, b in out):
+            raise ValueError(f"points of one hidden size must be adjacent, got sizes {sizes}")
+        else:
+            out.append((slice(i, i + 1), h))
+    return out
 
 
 class StackedNets:
-    """The parameters of P controller networks (``ControllerNet``), padded to the largest
-    hidden size: W1 (P, H, n), b1 (P, H), w2 (P, H), b2 (P,), and the fixed input map M."""
+    """The parameters of P controller networks (``ControllerNet``), stacked by hidden size:
+    per block of one size H, w1 (P_b, H, n), b1 (P_b, H), w2 (P_b, H), b2 (P_b,); and the
+    fixed input map M. Points of one size must be adjacent (:func:`blocks`)."""
 
     def __init__(self, nets: Sequence) -> None:
         first = nets[0]
@@ -311,17 +342,15 @@ class StackedNets:
                                  "and supply")
         self.m = first.m.detach().numpy().astype(float)
         self.sizes = [net.hidden.weight.shape[0] for net in nets]
-        P, H, n = len(nets), max(self.sizes), sum(self.delays)
-        self.params = {"w1": np.zeros((P, H, n)), "b1": np.zeros((P, H)),
-                       "w2": np.zeros((P, H)), "b2": np.zeros(P)}
-        self.mask = np.zeros((P, H))
-        for i, net in enumerate(nets):
-            h = self.sizes[i]
-            self.params["w1"][i, :h] = net.hidden.weight.detach().numpy()
-            self.params["b1"][i, :h] = net.hidden.bias.detach().numpy()
-            self.params["w2"][i, :h] = net.out.weight.detach().numpy()[0]
-            self.params["b2"][i] = float(net.out.bias.detach().numpy()[0])
-            self.mask[i, :h] = 1.0
+        self.blocks = blocks(self.sizes)
+        self.params = []
+        for sl, _ in self.blocks:
+            part = nets[sl]
+            self.params.append({
+                "w1": np.stack([n.hidden.weight.detach().numpy() for n in part]),
+                "b1": np.stack([n.hidden.bias.detach().numpy() for n in part]),
+                "w2": np.stack([n.out.weight.detach().numpy()[0] for n in part]),
+                "b2": np.array([float(n.out.bias.detach().numpy()[0]) for n in part])})
         # sigmoid(z) = 0.5 + 0.5 tanh(z / 2): hidden scale s, output scale c and shift d
         self._s, self._c, self._d = (0.5, 0.5, 0.5) if self.activation == "sigmoid" else \
             (1.0, 1.0, 0.0)
@@ -330,30 +359,38 @@ class StackedNets:
     def n_points(self) -> int:
         return len(self.sizes)
 
-    @property
-    def hidden(self) -> int:
-        return self.params["w1"].shape[1]
+    def tanh_form(self) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """Per block, wt (P_b, H, n + 1) and w2t (P_b, 1, H + 1) of the loop
+        (:class:`ClosedLoop`)."""
+        s, c, d = self._s, self._c, self._d
+        wts, w2ts = [], []
+        for p in self.params:
+            wts.append(np.concatenate([p["w1"] @ self.m, p["b1"][..., None]], axis=2) * s)
+            w2t = np.concatenate([c * p["w2"], (p["b2"] + d * p["w2"].sum(1))[:, None]],
+                                 axis=1)
+            w2ts.append(w2t[:, None, :])
+        return wts, w2ts
 
-    def tanh_form(self) -> tuple[np.ndarray, np.ndarray]:
-        """(wt (P, H, n + 1), w2t (P, 1, H + 1)) of the loop (:class:`ClosedLoop`)."""
-        p, s, c, d = self.params, self._s, self._c, self._d
-        wt = np.concatenate([p["w1"] @ self.m, p["b1"][..., None]], axis=2) * s
-        w2t = np.concatenate([c * p["w2"], (p["b2"] + d * p["w2"].sum(1))[:, None]], axis=1)
-        return wt, w2t[:, None, :]
-
-    def param_grads(self, g_wt: np.ndarray, g_w2t: np.ndarray) -> dict[str, np.ndarray]:
-        """Gradients with respect to (w1, b1, w2, b2) from those of the tanh form."""
+    def param_grads(self, grads: Sequence[tuple[np.ndarray, np.ndarray]]
+                    ) -> list[dict[str, np.ndarray]]:
+        """Per block, the gradients with respect to (w1, b1, w2, b2) from those of the tanh
+        form."""
         s, c, d, n = self._s, self._c, self._d, self.m.shape[0]
-        g_w2t = g_w2t[:, 0]
-        return {"w1": s * (g_wt[:, :, :n] @ self.m.T), "b1": s * g_wt[:, :, n],
-                "w2": (c * g_w2t[:, :-1] + d * g_w2t[:, -1:]) * self.mask,
-                "b2": g_w2t[:, -1].copy()}
+        out = []
+        for g_wt, g_w2t in grads:
+            g_w2t = g_w2t[:, 0]
+            out.append({"w1": s * (g_wt[:, :, :n] @ self.m.T), "b1": s * g_wt[:, :, n],
+                        "w2": c * g_w2t[:, :-1] + d * g_w2t[:, -1:], "b2": g_w2t[:, -1].copy()})
+        return out
 
-    def point_arrays(self, i: int, params: dict | None = None) -> dict[str, np.ndarray]:
-        """Point i's weights, unpadded, in ``ControllerNet``'s shapes."""
-        p, h = params or self.params, self.sizes[i]
-        return {"w1": p["w1"][i, :h].copy(), "b1": p["b1"][i, :h].copy(),
-                "w2": p["w2"][i, :h][None].copy(), "b2": np.array([p["b2"][i]])}
+    def point_arrays(self, i: int, params: list[dict] | None = None) -> dict[str, np.ndarray]:
+        """Point i's weights in ``ControllerNet``'s shapes."""
+        for (sl, _), p in zip(self.blocks, params or self.params, strict=True):
+            if sl.start <= i < sl.stop:
+                j = i - sl.start
+                return {"w1": p["w1"][j].copy(), "b1": p["b1"][j].copy(),
+                        "w2": p["w2"][j][None].copy(), "b2": np.array([p["b2"][j]])}
+        raise IndexError(i)
 
 
 class Adam:
@@ -411,8 +448,9 @@ def train_controllers(plants: Sequence, cfgs: Sequence, progress: bool = False
                       ) -> list[tuple[object, dict]]:
     """Train one controller per config, each through its frozen plant model, all at once.
 
-    Point i is what ``train_controller(plants[i], cfgs[i])`` gives alone: its initial
-    weights from ``torch.manual_seed(cfg.seed)``, its sequences and batch order from
+    Point i gets exactly what ``train_controller(plants[i], cfgs[i])`` gives alone (where the
+    plant models share one hidden size): its initial weights from
+    ``torch.manual_seed(cfg.seed)``, its sequences and batch order from
     ``numpy.random.default_rng([seed, 1])`` (validation: ``[seed, 2]``), its own gradient
     clipping and Adam state, the weights of its best validation epoch.
 
@@ -436,6 +474,8 @@ def train_controllers(plants: Sequence, cfgs: Sequence, progress: bool = False
     if len({_group_key(c) for c in cfgs}) != 1:
         raise ValueError("the points of one group must share every training setting but "
                          "the hidden size and the seed")
+    order = sorted(range(len(cfgs)), key=lambda i: cfgs[i].hidden)  # blocks of one size
+    cfgs, plants = [cfgs[i] for i in order], [plants[i] for i in order]
     cfg0 = cfgs[0]
     supply = cfg0.motor.supply_voltage_v
     refmodel = ReferenceModel()
@@ -460,16 +500,20 @@ def train_controllers(plants: Sequence, cfgs: Sequence, progress: bool = False
 
     def loop_for(nb: int) -> ClosedLoop:
         if nb not in loops:
-            loops[nb] = ClosedLoop(folded, stack.hidden, cfg0.delays, supply, nb, t_len)
+            loops[nb] = ClosedLoop(folded, stack.sizes, cfg0.delays, supply, nb, t_len)
         return loops[nb]
 
-    val_loop = ClosedLoop(folded, stack.hidden, cfg0.delays, supply, cfg0.n_validation,
+    def point_losses(err: np.ndarray) -> np.ndarray:
+        # each point's mean over one contiguous copy: the order of a point trained alone
+        return np.array([np.mean(np.ascontiguousarray(err[:, i]) ** 2) for i in range(n_pts)])
+
+    val_loop = ClosedLoop(folded, stack.sizes, cfg0.delays, supply, cfg0.n_validation,
                           t_len, keep=False)
-    opt = Adam(stack.params)
+    opts = [Adam(p) for p in stack.params]
     points = np.arange(n_pts)[:, None]
     history = [{"epoch": [], "train_loss": [], "val_loss": []} for _ in cfgs]
     best_val = np.full(n_pts, math.inf)
-    best = {k: v.copy() for k, v in stack.params.items()}
+    best = [{k: v.copy() for k, v in p.items()} for p in stack.params]
     epochs = range(cfg0.epochs)
     if progress:
         from tqdm import tqdm
@@ -486,18 +530,20 @@ def train_controllers(plants: Sequence, cfgs: Sequence, progress: bool = False
             wt, w2t = stack.tanh_form()
             y = loop.forward(wt, w2t, r_all[points, idx], p_all[points, idx])
             err = y - np.moveaxis(tgt_all[points, idx], 2, 0)
-            losses.append((err ** 2).mean(axis=(0, 2)))
-            g_wt, g_w2t = loop.backward(err * (2.0 / err[:, 0].size), wt, w2t)
-            grads = stack.param_grads(g_wt, g_w2t)
-            clip_per_point(grads, cfg0.grad_clip)
-            opt.step(stack.params, grads, lr)
+            losses.append(point_losses(err))
+            grads = stack.param_grads(loop.backward(err * (2.0 / err[:, 0].size), wt, w2t))
+            for params, g, opt in zip(stack.params, grads, opts, strict=True):
+                clip_per_point(g, cfg0.grad_clip)
+                opt.step(params, g, lr)
         wt, w2t = stack.tanh_form()
-        v = ((val_loop.forward(wt, w2t, vr, vp) - vtgt) ** 2).mean(axis=(0, 2))
+        v = point_losses(val_loop.forward(wt, w2t, vr, vp) - vtgt)
         better = v < best_val
         if better.any():
             best_val = np.where(better, v, best_val)
-            for k, arr in stack.params.items():
-                best[k][better] = arr[better]
+            for (sl, _), params, kept in zip(stack.blocks, stack.params, best, strict=True):
+                sel = better[sl]
+                for k, arr in params.items():
+                    kept[k][sel] = arr[sel]
         train = np.mean(losses, axis=0)
         for i, h in enumerate(history):
             h["epoch"].append(epoch + 1)
@@ -505,7 +551,7 @@ def train_controllers(plants: Sequence, cfgs: Sequence, progress: bool = False
             h["val_loss"].append(float(v[i]))
         if progress:
             epochs.set_postfix(train=f"{train.min():.3g}", val=f"{v.min():.3g}")
-    out = []
+    out = [None] * n_pts
     for i, (cfg, h) in enumerate(zip(cfgs, history, strict=True)):
         net = ControllerNet(cfg.hidden, cfg.delays, cfg.activation, supply).double()
         arrays = stack.point_arrays(i, best)
@@ -514,7 +560,8 @@ def train_controllers(plants: Sequence, cfgs: Sequence, progress: bool = False
             net.hidden.bias.copy_(torch.as_tensor(arrays["b1"]))
             net.out.weight.copy_(torch.as_tensor(arrays["w2"]))
             net.out.bias.copy_(torch.as_tensor(arrays["b2"]))
-        out.append((net, {"history": h, "loss_units": "rad^2 (plant model vs reference model)",
-                          "best_val_loss": float(best_val[i]),
-                          "best_epoch": int(h["epoch"][int(np.argmin(h["val_loss"]))])}))
+        out[order[i]] = (net, {"history": h,
+                               "loss_units": "rad^2 (plant model vs reference model)",
+                               "best_val_loss": float(best_val[i]),
+                               "best_epoch": int(h["epoch"][int(np.argmin(h["val_loss"]))])})
     return out

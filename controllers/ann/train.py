@@ -263,20 +263,25 @@ def identify_plant(cfg: TrainConfig, run_dir: Path | None, progress: bool = Fals
     summary); with ``run_dir`` the dataset and its manifest (``provenance`` added) are written
     there."""
     exc = cfg.excitation
+    t0 = time.perf_counter()
     data = collect_dataset(exc, arm=cfg.arm, motor=cfg.motor, progress=progress)
+    t_data = time.perf_counter() - t0
     if run_dir is not None:
         ds = save_dataset(run_dir / "dataset.npz", data, exc, provenance)["dataset"]
     else:
         ds = dataset_summary(data)
     log(f"identification data: {ds['n_samples']} samples, angle range "
         f"[{ds['angle_range_rad'][0]:.3f}, {ds['angle_range_rad'][1]:.3f}] rad, payload "
-        f"[{ds['payload_range_kg'][0]:.2f}, {ds['payload_range_kg'][1]:.2f}] kg")
+        f"[{ds['payload_range_kg'][0]:.2f}, {ds['payload_range_kg'][1]:.2f}] kg "
+        f"({t_data:.1f} s)")
+    t0 = time.perf_counter()
     plant, plant_report = train_plant(data, cfg.plant, cfg.seed, progress=progress)
+    t_plant = time.perf_counter() - t0
     v = plant_report["validation"]
     log(f"plant model (held-out): one-step RMSE {v['one_step_rmse_rad']:.2e} rad "
         f"(hold last angle {v['one_step_hold_rmse_rad']:.2e}); free run "
         f"{v['free_run_horizon_samples']} samples {v['free_run_rmse_rad']:.2e} rad "
-        f"(hold {v['free_run_hold_rmse_rad']:.2e})")
+        f"(hold {v['free_run_hold_rmse_rad']:.2e}) ({t_plant:.1f} s)")
     return plant, plant_report, ds
 
 
