@@ -18,10 +18,12 @@ Why by hand: the recurrent loop (controller -> plant model -> next inputs, 300 s
 256 sequences per step) is a few hundred tiny operations per epoch. torch spends most of its
 time dispatching them (and its float64 tanh and small matmuls are slow on this CPU); numpy
 with preallocated buffers and a hand-written backward pass runs the same arithmetic about
-five times faster for one network and stacks P networks at the cost of their arithmetic.
+seven times faster for one network (``python scripts/bench.py``, "ANN controller training")
+and stacks P networks at about the cost of their arithmetic.
 
 The loop in matrices (one column per sequence, B columns; see ``closed_loop`` in
-``controllers.ann.train`` for the definition it equals, tested to 1e-12):
+``controllers.ann.train`` for the definition it equals, to about 1e-13 with its autograd
+gradients):
 
 * controller input c[k] = [r[k..k-nr+1], y[k..k-ny+1], u[k-1..k-nu], 1]; hidden
   h = tanh(Wt c) (a sigmoid network is the tanh network with halved hidden weights and a
