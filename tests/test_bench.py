@@ -20,9 +20,9 @@ def test_bench_scaling_and_peers_tables(tmp_path):
     results = json.loads(out.read_text())["results"]
     for n in (4, 10):
         for t in (1, 2):
-            assert results[f"batched PID, N={n}, {t} thread(s)"]["value"] > 0
-        assert results[f"threads speed-up, N={n}, 2 / 1 thread(s)"]["unit"] == "ratio"
-    assert "| batched PID, N=10, 2 thread(s) |" in p.stdout
+            assert results[f"scaling: batched PID, N={n}, {t} thread(s)"]["value"] > 0
+        assert results[f"scaling: threads speed-up, N={n}, 2 / 1 thread(s)"]["unit"] == "ratio"
+    assert "| scaling: batched PID, N=10, 2 thread(s) |" in p.stdout
     if importlib.util.find_spec("gym_electric_motor") is None:
         assert "gym-electric-motor is not installed" in p.stdout
     else:

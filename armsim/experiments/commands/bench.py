@@ -226,10 +226,11 @@ def main(argv=None) -> int:
         rows["bare mj_step loop, one arm (timed in turn with the scaling table)"] = (
             bare, "steps/s", 1.0)
         for (n, t), rate in rates.items():
-            rows[f"batched PID, N={n}, {t} thread(s)"] = (rate, "arm-steps/s", rate / bare)
+            rows[f"scaling: batched PID, N={n}, {t} thread(s)"] = (rate, "arm-steps/s",
+                                                                    rate / bare)
         for (n, t), rate in rates.items():
             if t > 1:
-                rows[f"threads speed-up, N={n}, {t} / 1 thread(s)"] = (
+                rows[f"scaling: threads speed-up, N={n}, {t} / 1 thread(s)"] = (
                     rate / rates[(n, 1)], "ratio", math.nan)
     if "peers" in args.only:
         peer_rows(rows, st, r)
