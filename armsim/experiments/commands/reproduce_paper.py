@@ -1,12 +1,12 @@
 """Regenerate every figure and table of the study on our plant into one folder, with a
 REPORT.md that embeds them, puts the study's numbers beside ours and says where they differ.
 
-    python scripts/reproduce_paper.py            # full: about 9 minutes on 2 cores
-    python scripts/reproduce_paper.py --quick    # a first look in a few minutes
+    python scripts/reproduce_paper.py            # full: 390 s of CPU time, 2 cores or more
+    python scripts/reproduce_paper.py --quick    # a first look in a minute
 
-It runs, and lists in the report: eval_step.py (PID step, cf. Figure 4; ANN on random steps,
-cf. Figure 9), sweep_network_size.py (Table 2) and eval_load.py (load robustness). The sweep
-is resumable: rerunning with the same --out skips what is finished.
+It runs side by side, and lists in the report: eval_step.py (PID step, cf. Figure 4; ANN on
+random steps, cf. Figure 9), sweep_network_size.py (Table 2) and eval_load.py (load
+robustness). The sweep is resumable: rerunning with the same --out skips what is finished.
 """
 
 from __future__ import annotations
