@@ -12,6 +12,11 @@ each shard's slice of the arms.
 
 Shards need enough arms to pay for their threads: a ``mj_step`` of a few dozen hinges is
 too short to hide another thread's Python (``python scripts/bench.py`` prints the scaling).
+In a shard of 128 arms the Python part of a step (motor law, controller, loop; it holds the
+GIL) costs about what its ``mj_step`` does, which caps two threads at 2x and, on a machine
+whose cores other jobs share, at 1.1-1.5x measured. Two persistent worker processes running
+the same rollouts reached 2.06x where threads reached 1.46x (timed in turn); forking them per
+run did not pay (the copy-on-write of the parent's heap cost more than the rollouts).
 """
 
 from __future__ import annotations
