@@ -93,7 +93,8 @@ def test_sigint_keeps_finished_points_and_resume_gives_the_same_results(tmp_path
     p = sweep(out)
     assert p.returncode == 0, p.stderr
     assert f"{len(finished)} already finished" in p.stdout
-    assert mses(out) == mses(ref_out)  # same numbers as the uninterrupted run
+    # the numbers of the uninterrupted run, which trained its points in other groups
+    assert mses(out) == mses(ref_out)
 
 
 @pytest.mark.slow
@@ -121,3 +122,22 @@ def test_a_damaged_result_is_run_again_on_resume(tmp_path, reference_run):
     assert "3 already finished" in p.stdout
     json.loads(damaged.read_text())
     assert mses(out) == mses(ref_out)
+
+
+def test_a_lost_point_is_retrained_alone_with_the_numbers_of_its_group(reference_run, tmp_path):
+    """Resume point by point: a point whose result is gone trains again, alone now (in the
+    reference run it trained in a group of two), and gets its numbers back to the bit."""
+    import shutil
+
+    ref_out, _ = reference_run
+    out = tmp_path / "resumed"
+    shutil.copytree(ref_out, out)
+    (out / "points" / "h4-s1" / "result.json").unlink()
+    kept = {p: p.stat().st_mtime_ns for p in out.glob("points/*/result.json")}
+    p = sweep(out)
+    assert p.returncode == 0, p.stderr
+    assert "3 already finished" in p.stdout and "1 batched training group" in p.stdout
+    assert kept == {p: p.stat().st_mtime_ns for p in kept}
+    assert mses(out) == mses(ref_out)
+    trained_with = json.loads((out / "points" / "h4-s1" / "result.json").read_text())
+    assert trained_with["trained_with"] == [[4, 1]]

@@ -213,10 +213,11 @@ def write_report(out: Path, commands: list[str], quick: bool, timings: dict) -> 
         "![sweep](sweep/table2.png)",
         "",
         "Each seed identifies its own plant model (its own data), reused by every network size "
-        f"of that seed. {len(sweep_points)} points. MSE in the plant model: the controller's "
-        "best validation MSE between the plant model's output and the reference model's "
-        "(what MATLAB's training reports). MSE in the MuJoCo loop: ReferenceModelMSE of the "
-        "trained controller on the real plant, 0.5 kg, three random-step references it was "
+        f"of that seed. {len(sweep_points)} points, trained together in batched groups (each "
+        "point as if alone); the study's sizes are marked. MSE in the plant model: the "
+        "controller's best validation MSE between the plant model's output and the reference "
+        "model's (what MATLAB's training reports). MSE in the MuJoCo loop: ReferenceModelMSE of "
+        "the trained controller on the real plant, 0.5 kg, three random-step references it was "
         "not trained on. The study's values: "
         + ", ".join(f"{h} neurons {v:g}" for h, v in STUDY_TABLE2.items()) + " (500 epochs).",
         "",
