@@ -43,6 +43,24 @@ def _array_any(x) -> bool:
     return np.count_nonzero(x) > 0
 
 
+def _scalar_zeros(n: int) -> float:
+    return 0.0
+
+
+def _scalar_full(n: int, value) -> float:
+    return float(value)
+
+
+def _array_zeros(n: int) -> np.ndarray:
+    return np.zeros(n)
+
+
+def _array_full(n: int, value) -> np.ndarray:
+    return np.full(n, value, dtype=float)
+
+
+# Module-level functions only (no lambdas): a law object holding these pickles, so a
+# controller can travel to a worker process (armsim.shards.ShardWorkers).
 SCALAR = SimpleNamespace(
     name="scalar",
     clip=_clip,  # x clipped to [low, high]
@@ -51,8 +69,8 @@ SCALAR = SimpleNamespace(
     all_finite=math.isfinite,  # every value finite (NaN and inf fail)
     all=bool,  # every condition true
     any=bool,  # any of the conditions true
-    zeros=lambda n: 0.0,
-    full=lambda n, value: float(value),
+    zeros=_scalar_zeros,
+    full=_scalar_full,
 )
 ARRAY = SimpleNamespace(
     name="array",
@@ -62,8 +80,8 @@ ARRAY = SimpleNamespace(
     all_finite=_array_finite,
     all=_array_all,
     any=_array_any,
-    zeros=lambda n: np.zeros(n),
-    full=lambda n, value: np.full(n, value, dtype=float),
+    zeros=_array_zeros,
+    full=_array_full,
 )
 
 

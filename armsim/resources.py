@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import resource
 import shutil
+import signal
 from pathlib import Path
 
 from armsim.errors import OutputError, UserError, cut
@@ -81,3 +82,18 @@ def check_disk(folder: Path | str, nbytes: float, what: str) -> None:
     if nbytes > free:
         raise OutputError(f"{what} need about {size(nbytes)} in {cut(folder)}, but only "
                           f"{size(free)} is free; nothing was written")
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """Ask Linux to send this process SIGTERM when its parent dies (PR_SET_PDEATHSIG), even
+    when the parent is killed with SIGKILL: a worker process never outlives the run that
+    started it. Elsewhere the parent's own cleanup remains."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM, 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent_pid:  # the parent died before the request took effect
+        os._exit(128 + signal.SIGTERM)

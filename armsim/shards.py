@@ -14,14 +14,23 @@ Shards need enough arms to pay for their threads: a ``mj_step`` of a few dozen h
 too short to hide another thread's Python (``python scripts/bench.py`` prints the scaling).
 In a shard of 128 arms the Python part of a step (motor law, controller, loop; it holds the
 GIL) costs about what its ``mj_step`` does, which caps two threads at 2x and, on a machine
-whose cores other jobs share, at 1.1-1.5x measured. Two persistent worker processes running
-the same rollouts reached 2.06x where threads reached 1.46x (timed in turn); forking them per
-run did not pay (the copy-on-write of the parent's heap cost more than the rollouts).
+whose cores other jobs share, at 1.1-1.5x measured. So ``processes=True`` runs the shards in
+persistent worker processes instead (:class:`ShardWorkers`): each builds its shards' plants
+once and runs their rollouts with no GIL shared; the controllers travel to them pickled and
+the trajectories come back the same way, a few MB per shard and run. The same shard gives
+the same bits in a worker as in this process (same code, same model). Starting the workers
+costs about a second (they import MuJoCo and numpy); a controller that cannot be pickled
+(a class from a file loaded by path) runs in threads instead.
 """
 
 from __future__ import annotations
 
+import atexit
 import math
+import multiprocessing
+import os
+import pickle
+import signal
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -34,6 +43,7 @@ from armsim.io import available_cores
 from armsim.model import DEFAULT_XML
 from armsim.params import ArmParams, MotorParams, ParamError, SensorParams, SimConfig
 from armsim.plant import Plant, _per_arm
+from armsim.resources import die_with_parent
 from armsim.trajectory import Trajectory
 
 SHARD_ARMS = 128  # at most this many arms per shard (per MjModel)
@@ -74,9 +84,11 @@ class ShardedPlant:
 
     Args:
         arm, motor, sensor, config, xml_path, n_arms, seeds: as for :class:`Plant`.
-        threads: threads to run the shards in (default: the available cores); the results
-            do not depend on it.
+        threads: threads (or processes) to run the shards in (default: the available cores);
+            the results do not depend on it.
         shard_arms: the most arms in one shard (one MuJoCo model).
+        processes: run the shards in persistent worker processes (:class:`ShardWorkers`)
+            instead of threads; the results do not depend on it either.
     """
 
     def __init__(self, arm: ArmParams | Sequence[ArmParams] | None = None,
@@ -84,7 +96,8 @@ class ShardedPlant:
                  sensor: SensorParams | Sequence[SensorParams] | None = None,
                  config: SimConfig | None = None, xml_path: Path | str = DEFAULT_XML, *,
                  n_arms: int | None = None, seeds: Sequence[int] | None = None,
-                 threads: int | None = None, shard_arms: int = SHARD_ARMS) -> None:
+                 threads: int | None = None, shard_arms: int = SHARD_ARMS,
+                 processes: bool = False) -> None:
         if n_arms is None:
             lengths = {len(v) for v in (arm, motor, sensor)
                        if v is not None and not isinstance(v, ArmParams | MotorParams |
@@ -105,9 +118,13 @@ class ShardedPlant:
         if len(seeds) != n:
             raise ParamError(f"need one seed per arm: {len(seeds)} seeds, {n} arms")
         self.slices = shard_slices(n, shard_arms)
-        self.shards = [Plant(arms[s], motors[s], sensors[s], self.config, xml_path,
-                             n_arms=s.stop - s.start, seeds=seeds[s]) for s in self.slices]
+        specs = [(arms[s], motors[s], sensors[s], self.config, str(xml_path), s.stop - s.start,
+                  seeds[s]) for s in self.slices]
+        self.shards = [Plant(a, m, se, c, x, n_arms=k, seeds=sd)
+                       for a, m, se, c, x, k, sd in specs]
         self.threads = available_cores() if threads is None else threads
+        workers = min(self.threads, len(self.shards))
+        self.workers = ShardWorkers(specs, workers) if processes and workers > 1 else None
 
     def run(self, controller: Callable[[slice], object] | Sequence, reference,
             payload_events: Sequence[tuple[float, object]] = (),
@@ -148,7 +165,21 @@ class ShardedPlant:
                 raise DivergenceError(f"in the shard of {arms}: {exc}") from None
 
         workers = min(self.threads, len(self.shards))
-        if workers == 1:
+        tasks = None
+        if self.workers is not None:
+            tasks = [(ctrls[i], _split_reference(reference, sl, n),
+                      [(t, _split_per_arm(np.asarray(kg, dtype=float) if np.ndim(kg) else kg,
+                                          sl, n)) for t, kg in payload_events],
+                      _split_per_arm(faults, sl, n), _split_per_arm(seed, sl, n))
+                     for i, sl in enumerate(self.slices)]
+            try:
+                tasks = [pickle.dumps(t, pickle.HIGHEST_PROTOCOL) for t in tasks]
+            except (pickle.PicklingError, AttributeError, TypeError):
+                tasks = None  # e.g. a controller class from a file: run it in threads
+        self.ran_in = "processes" if tasks is not None else "threads"
+        if tasks is not None:
+            trajs = self.workers.run(tasks, self.slices)
+        elif workers == 1:
             trajs = [one(i) for i in range(len(self.shards))]
         else:
             with ThreadPoolExecutor(workers, thread_name_prefix="armsim-shard") as pool:
@@ -158,3 +189,98 @@ class ShardedPlant:
         return Trajectory(trajs[0].time_s, {c: np.concatenate([t.columns[c] for t in trajs],
                                                               axis=1)
                                             for c in trajs[0].columns})
+
+    def close(self) -> None:
+        """Stop the worker processes (if any); the plant still runs, in threads."""
+        if self.workers is not None:
+            self.workers.close()
+            self.workers = None
+
+
+def _serve(conn, specs: dict, parent_pid: int) -> None:
+    """A worker process: build the plants of its shards, then run rollouts until told to
+    stop (None) or its parent is gone."""
+    die_with_parent(parent_pid)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what a Ctrl-C means
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    plants = {i: Plant(a, m, se, c, x, n_arms=k, seeds=sd)
+              for i, (a, m, se, c, x, k, sd) in specs.items()}
+    while True:
+        try:
+            msg = conn.recv()
+        except EOFError:
+            return
+        if msg is None:
+            return
+        i, task = msg
+        try:
+            traj = plants[i].run(*pickle.loads(task))
+            conn.send(("ok", traj.time_s, traj.columns))
+        except Exception as exc:  # noqa: BLE001 - sent back and raised in the parent
+            conn.send(("error", exc))
+
+
+class ShardWorkers:
+    """Persistent worker processes for the shards of a :class:`ShardedPlant`: shard i lives
+    in worker i mod ``workers`` (built once), and :meth:`run` sends each its rollouts. The
+    workers are started with ``spawn`` (no copy of this process's MuJoCo or thread state),
+    die with their parent (PR_SET_PDEATHSIG) and are stopped at exit or by :meth:`close`."""
+
+    def __init__(self, specs: list[tuple], workers: int) -> None:
+        ctx = multiprocessing.get_context("spawn")
+        self._assign = [i % workers for i in range(len(specs))]
+        self._conns, self._procs = [], []
+        for w in range(workers):
+            parent, child = ctx.Pipe()
+            mine = {i: spec for i, spec in enumerate(specs) if self._assign[i] == w}
+            proc = ctx.Process(target=_serve, args=(child, mine, os.getpid()), daemon=True,
+                               name=f"armsim-shard-{w}")
+            proc.start()
+            child.close()
+            self._conns.append(parent)
+            self._procs.append(proc)
+        atexit.register(self.close)
+
+    def run(self, tasks: list[bytes], slices: list[slice]) -> list[Trajectory]:
+        """Each shard's rollout (a pickled ``Plant.run`` argument tuple), in shard order."""
+        by_worker: dict[int, list[int]] = {}
+        for i, w in enumerate(self._assign):
+            by_worker.setdefault(w, []).append(i)
+        trajs: list = [None] * len(tasks)
+        error = None
+        # one shard per worker at a time: send, then collect, until every shard is done
+        while any(by_worker.values()):
+            sent = []
+            for w, queue in by_worker.items():
+                if queue:
+                    i = queue.pop(0)
+                    self._conns[w].send((i, tasks[i]))
+                    sent.append((w, i))
+            for w, i in sent:
+                reply = self._conns[w].recv()
+                if reply[0] == "ok":
+                    trajs[i] = Trajectory(reply[1], reply[2])
+                elif error is None:
+                    sl = slices[i]
+                    error = reply[1]
+                    if isinstance(error, DivergenceError) and len(slices) > 1:
+                        arms = f"arm {sl.start}" if sl.stop - sl.start == 1 else \
+                            f"arms {sl.start}..{sl.stop - 1}"
+                        error = DivergenceError(f"in the shard of {arms}: {error}")
+        if error is not None:
+            raise error
+        return trajs
+
+    def close(self) -> None:
+        for conn in self._conns:
+            try:
+                conn.send(None)
+                conn.close()
+            except OSError:
+                pass
+        for proc in self._procs:
+            proc.join(timeout=5)
+            if proc.is_alive():
+                proc.terminate()
+                proc.join()
+        self._conns, self._procs = [], []

@@ -21,7 +21,10 @@ def test_bench_scaling_and_peers_tables(tmp_path):
     for n in (4, 10):
         for t in (1, 2):
             assert results[f"scaling: batched PID, N={n}, {t} thread(s)"]["value"] > 0
-        assert results[f"scaling: threads speed-up, N={n}, 2 / 1 thread(s)"]["unit"] == "ratio"
+        assert results[f"scaling: speed-up, N={n}, 2 threads / 1 thread"]["unit"] == "ratio"
+        assert results[f"scaling: batched PID, N={n}, 2 worker processes"]["value"] > 0
+        assert results[f"scaling: speed-up, N={n}, 2 worker processes / 1 thread"]["unit"] \
+            == "ratio"
     assert "| scaling: batched PID, N=10, 2 thread(s) |" in p.stdout
     if importlib.util.find_spec("gym_electric_motor") is None:
         assert "gym-electric-motor is not installed" in p.stdout

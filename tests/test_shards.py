@@ -117,3 +117,46 @@ def test_payload_grid_in_shards_splitting_the_controllers():
     for a, b in zip(one, whole, strict=True):
         assert a["controller"] == b["controller"] and a["payload_kg"] == b["payload_kg"]
         assert a["ISE"] == pytest.approx(b["ISE"], rel=1e-6)
+
+
+def test_worker_processes_give_the_bits_of_threads():
+    """The same shards run in worker processes (their own plants, the controllers pickled to
+    them) give the bits of the same shards run in this process, faults and all; a divergence
+    in a worker comes back as a DivergenceError naming the shard."""
+    import numpy as np
+    import pytest
+
+    from armsim.errors import DivergenceError
+    from armsim.faults import Faults, SupplySag, TorqueImpulse
+    from armsim.params import ArmParams, SimConfig
+    from armsim.references import RandomStepsReference
+    from armsim.shards import ShardedPlant
+    from controllers import PID
+
+    cfg = SimConfig(duration_s=0.6)
+    arms = [ArmParams(payload_kg=p) for p in (0.0, 0.4, 0.8, 1.2, 1.6)]
+    refs = [RandomStepsReference(seed=s, min_hold_s=0.1, max_hold_s=0.3) for s in range(5)]
+    faults = [Faults((SupplySag(0.2, 0.1, 1.0),))] + [Faults()] * 4
+
+    def run(**kw):
+        plant = ShardedPlant(arms, config=cfg, shard_arms=2, **kw)
+        try:
+            ctrls = [PID(1e-3, 24.0, n_arms=s.stop - s.start) for s in plant.slices]
+            traj = plant.run(ctrls, refs, faults=faults)
+            assert plant.ran_in == ("processes" if kw.get("processes") else "threads")
+            return traj
+        finally:
+            plant.close()
+
+    here = run(threads=1)
+    there = run(threads=2, processes=True)
+    for c in here.columns:
+        np.testing.assert_array_equal(here.columns[c], there.columns[c], err_msg=c)
+    plant = ShardedPlant(arms, config=cfg, shard_arms=2, threads=2, processes=True)
+    try:  # a torque impulse far beyond the drive: the speed bound trips in a worker
+        with pytest.raises(DivergenceError, match="in the shard of arms 0..1"):
+            plant.run([PID(1e-3, 24.0, n_arms=s.stop - s.start) for s in plant.slices], refs,
+                      faults=[Faults((TorqueImpulse(0.1, 0.2, 900.0),))] + [Faults()] * 4)
+        assert plant.ran_in == "processes"
+    finally:
+        plant.close()

@@ -14,12 +14,14 @@ from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 
+from armsim.resources import die_with_parent
+
 
 def _init_worker(parent_pid: int | None = None) -> None:
     # tiny networks train fastest on one thread; one process per core
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     if parent_pid is not None:  # a pool worker: it must never outlive its parent
-        _die_with_parent(parent_pid)
+        die_with_parent(parent_pid)
         # The parent decides what a Ctrl-C means (it stops its workers with SIGTERM); a
         # SIGTERM unwinds the point (its temporary files are removed), then the worker exits.
         signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -32,18 +34,6 @@ def _init_worker(parent_pid: int | None = None) -> None:
         pass
 
 
-def _die_with_parent(parent_pid: int) -> None:
-    """Ask Linux to send this process SIGTERM when its parent dies (PR_SET_PDEATHSIG), even
-    when the parent is killed with SIGKILL; elsewhere the parent's own cleanup remains."""
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, signal.SIGTERM, 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
-    if os.getppid() != parent_pid:  # the parent died before the request took effect
-        os._exit(128 + signal.SIGTERM)
 
 
 class _WorkerStopped(BaseException):

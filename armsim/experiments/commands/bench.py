@@ -88,9 +88,9 @@ def bench_ann(steps: int, repeats: int) -> float:
     return _single(controller("ann"), steps, repeats)
 
 
-def batch_run(n_arms: int, steps: int, threads: int):
+def batch_run(n_arms: int, steps: int, threads: int, processes: bool = False):
     """A function running N arms (shards of ``armsim.shards``) ``steps`` steps, a PID on
-    every arm, the shards in ``threads`` threads."""
+    every arm, the shards in ``threads`` threads (or worker processes)."""
     import numpy as np
 
     from armsim.experiments import registry
@@ -98,7 +98,7 @@ def batch_run(n_arms: int, steps: int, threads: int):
     from armsim.shards import ShardedPlant
 
     cfg = SimConfig(duration_s=steps * 1e-3)
-    sim = ShardedPlant(config=cfg, n_arms=n_arms, threads=threads)
+    sim = ShardedPlant(config=cfg, n_arms=n_arms, threads=threads, processes=processes)
     refs = np.full((cfg.n_steps, n_arms), 0.5)
     ctrls = [registry.make_controller("pid", 1e-3, 24.0, s.stop - s.start) for s in sim.slices]
     return lambda: sim.run(ctrls, refs)
@@ -110,9 +110,10 @@ def bench_batch(n_arms: int, steps: int, repeats: int, threads: int = 1) -> floa
 
 
 def bench_scaling(sizes: list[int], steps: int, repeats: int, max_threads: int
-                  ) -> dict[tuple[int, int], float]:
-    """Arm-steps per second at each N of ``sizes`` and 1..max_threads threads, and of the
-    bare single-arm loop (key (1, 0)), every configuration timed in turn in each repeat."""
+                  ) -> dict[tuple, float]:
+    """Arm-steps per second at each N of ``sizes`` with 1..max_threads threads and, from 2 on,
+    as many worker processes (key (N, k, "processes")), and of the bare single-arm loop (key
+    (1, 0)), every configuration timed in turn in each repeat."""
     import mujoco
 
     from armsim.plant import Plant
@@ -120,9 +121,11 @@ def bench_scaling(sizes: list[int], steps: int, repeats: int, max_threads: int
     def n_steps(n: int) -> int:
         return max(1000, 16 * steps // n)
 
-    fns = {(n, t): batch_run(n, n_steps(n), t) for n in sizes
+    fns = {(n, t, "threads"): batch_run(n, n_steps(n), t) for n in sizes
            for t in range(1, max_threads + 1)}
-    units = {(n, t): n_steps(n) * n for n, t in fns}
+    fns |= {(n, t, "processes"): batch_run(n, n_steps(n), t, processes=True) for n in sizes
+            for t in range(2, max_threads + 1)}
+    units = {k: n_steps(k[0]) * k[0] for k in fns}
     bare = Plant()
 
     def bare_loop():
@@ -277,13 +280,14 @@ def main(argv=None) -> int:
         bare = rates.pop((1, 0))
         rows["bare mj_step loop, one arm (timed in turn with the scaling table)"] = (
             bare, "steps/s", 1.0)
-        for (n, t), rate in rates.items():
-            rows[f"scaling: batched PID, N={n}, {t} thread(s)"] = (rate, "arm-steps/s",
-                                                                    rate / bare)
-        for (n, t), rate in rates.items():
+        for (n, t, how), rate in rates.items():
+            what = f"{t} thread(s)" if how == "threads" else f"{t} worker processes"
+            rows[f"scaling: batched PID, N={n}, {what}"] = (rate, "arm-steps/s", rate / bare)
+        for (n, t, how), rate in rates.items():
             if t > 1:
-                rows[f"scaling: threads speed-up, N={n}, {t} / 1 thread(s)"] = (
-                    rate / rates[(n, 1)], "ratio", math.nan)
+                what = "threads" if how == "threads" else "worker processes"
+                rows[f"scaling: speed-up, N={n}, {t} {what} / 1 thread"] = (
+                    rate / rates[(n, 1, "threads")], "ratio", math.nan)
     if "peers" in args.only:
         peer_rows(rows, st, r)
 
