@@ -246,3 +246,11 @@ def read_json(path: Path | str, error: type[UserError] = UserError, what: str = 
         raise
     except ValueError as exc:  # e.g. an integer of more than 4300 digits
         raise error(f"{shown}: {str(exc).splitlines()[0]}") from None
+
+
+def available_cores() -> int:
+    """The CPU cores this process may run on (the default of every --jobs and --threads)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1

@@ -352,7 +352,12 @@ def study_claims(b: Board, sweep_trend: dict | None = None, train_range=None) ->
                      "0.0015 for 5, 10, 15 hidden neurons).",
             "verdict": "holds" if "holds" == v1 == v2 else "does not hold",
             "evidence": f"In the plant model: {v1} ({e1}); in the MuJoCo loop: {v2} ({e2}) "
-                        f"(scripts/sweep_network_size.py, table below)."})
+                        f"(scripts/sweep_network_size.py, table below)." + (
+                            f" Over all sizes, the mean MSE in the plant model comes within the "
+                            f"spread over seeds of the best from "
+                            f"{t['plant_model_mse_floor_begins_at']} hidden neurons on: that "
+                            f"is where the floor begins."
+                            if t.get("plant_model_mse_floor_begins_at") is not None else "")})
     return out
 
 

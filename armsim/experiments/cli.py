@@ -29,6 +29,7 @@ from pathlib import Path
 
 from armsim import io as _io
 from armsim.errors import DivergenceError, OutputError, TrainingError, UserError, cut, short
+from armsim.io import available_cores  # noqa: F401 (the CLIs' default --jobs/--threads)
 
 MAX_MESSAGE = 2000  # characters of an error line; a long value inside is cut to its start
 DISK_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)

@@ -1,14 +1,14 @@
 """Regenerate every figure and table of the study on our plant into one folder, with a
 REPORT.md that embeds them, puts the study's numbers beside ours and says where they differ.
 
-    python scripts/reproduce_paper.py            # full: about 9 minutes on 2 cores
-    python scripts/reproduce_paper.py --quick    # a first look in a few minutes
+    python scripts/reproduce_paper.py            # full: 390 s of CPU time, 2 cores or more
+    python scripts/reproduce_paper.py --quick    # a first look in a minute
 
-It runs, and lists in the report: scoreboard.py (every controller, the study PID, the tuned
-PID and 2-DOF PID and the ANN, on held-out references; the study's claims are judged from
-it), eval_step.py (PID step, cf. Figure 4; ANN on random steps, cf. Figure 9),
-sweep_network_size.py (Table 2) and eval_load.py (load robustness). The sweep
-is resumable: rerunning with the same --out skips what is finished.
+It runs side by side, and lists in the report: scoreboard.py (every controller, the study
+PID, the tuned PID and 2-DOF PID and the ANNs, on held-out references; the study's claims are
+judged from it), eval_step.py (PID step, cf. Figure 4; ANN on random steps, cf. Figure 9),
+sweep_network_size.py (Table 2) and eval_load.py (load robustness). The sweep is resumable:
+rerunning with the same --out skips what is finished.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ from pathlib import Path
 
 from armsim.experiments.cli import (
     ArgumentParser,
+    available_cores,
     number,
     output_dir,
     own_folder,
@@ -39,8 +40,12 @@ def build_parser() -> ArgumentParser:
                    help="short training (50 epochs, 1 seed, fewer sequences), coarse grids")
     p.add_argument("--out", type=path_arg, default=None,
                    help="results folder (default runs/paper, or runs/paper-quick)")
-    p.add_argument("--jobs", type=number(1, 256, integer=True), default=2,
-                   help="parallel processes for the sweep (default 2)")
+    p.add_argument("--jobs", type=number(1, 256, integer=True), default=available_cores(),
+                   help=f"parallel processes for the sweep and for the evaluations (default: "
+                        f"the available cores, {available_cores()})")
+    p.add_argument("--threads", type=number(1, 256, integer=True), default=available_cores(),
+                   help=f"threads for the batched runs (default: the available cores, "
+                        f"{available_cores()})")
     p.add_argument("--no-video", action="store_true", help="skip the MP4s")
     p.add_argument("--smoke", action="store_true", help=argparse.SUPPRESS)  # tests: tiny runs
     return p
@@ -92,28 +97,56 @@ def pid_figure(out: Path) -> None:
                                                    "linear": {k: m_lin[k] for k in keep}})
 
 
-def run_child(cmd: list[str], grace_s: float = 30.0) -> int:
-    """Run one command and return its exit code. Ctrl-C or SIGTERM here is passed on to it
-    (it cleans up as any script does) and waited for, so no child outlives this script."""
+def run_side_by_side(out: Path, steps, commands: list[str], timings: dict,
+                     grace_s: float = 30.0) -> int:
+    """Run the commands at once, each its own process (the evaluations are one process each
+    and the sweep's workers leave cores idle between its stages: side by side they fill
+    them). Each command's output goes to ``out/NAME.log`` and is printed when it ends; the
+    first failure stops the others. Ctrl-C or SIGTERM here is passed on to every child (it
+    cleans up as any script does) and waited for, so no child outlives this script."""
     from armsim.io import signals_deferred
 
-    proc = None
+    running = {}
     try:
-        with signals_deferred():  # known to the cleanup below before a signal can cut in
-            proc = subprocess.Popen(cmd)
-        return proc.wait()
-    except KeyboardInterrupt:
+        for name, cmd in steps:
+            line = "python " + " ".join(shlex.quote(c) for c in [f"scripts/{cmd[0]}",
+                                                                 *cmd[1:]])
+            commands.append(line)
+            module = f"armsim.experiments.commands.{cmd[0].removesuffix('.py')}"
+            log = (out / f"{name}.log").open("w")
+            with signals_deferred():  # known to the cleanup below before a signal can cut in
+                proc = subprocess.Popen([sys.executable, "-m", module, *cmd[1:]], stdout=log,
+                                        stderr=subprocess.STDOUT)
+                running[name] = (proc, time.perf_counter(), log, line)
+        while running:
+            for name, (proc, t, log, line) in list(running.items()):
+                rc = proc.poll()
+                if rc is None:
+                    continue
+                timings[name] = time.perf_counter() - t
+                log.close()
+                del running[name]
+                print(f"\n== {line}   ({timings[name]:.0f} s)\n"
+                      f"{(out / f'{name}.log').read_text()}", flush=True)
+                if rc != 0:
+                    print(f"{PROG}: error: {line.split()[1]} exited {rc}; the report is not "
+                          f"written", file=sys.stderr)
+                    return rc
+            time.sleep(0.1)
+        return 0
+    finally:
         from armsim.experiments.cli import received_signal
 
-        if proc is None:
-            raise
-        try:
-            proc.send_signal(received_signal() or signal.SIGINT)
-            proc.wait(grace_s)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-        raise
+        for proc, _, _, _ in running.values():
+            if proc.poll() is None:
+                proc.send_signal(received_signal() or signal.SIGTERM)
+        for proc, _, log, _ in running.values():
+            try:
+                proc.wait(grace_s)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+            log.close()
 
 
 def main(argv=None) -> int:
@@ -130,6 +163,7 @@ def main(argv=None) -> int:
     sweep = ["sweep_network_size.py", "--out", f"{out}/sweep", "--jobs", str(args.jobs),
              "--quiet"]
     board = ["scoreboard.py", "--out", f"{out}/scoreboard", "--overwrite"]
+    load += ["--threads", str(args.threads)]
     if args.quick:
         step += ["--random-duration", "20"]
         load += ["--payloads", "0", "0.5", "1", "1.5", "2"]
@@ -148,18 +182,10 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     pid_figure(out)
     timings["PID figure"] = time.perf_counter() - t0
-    for name, cmd in (("scoreboard", board), ("step", step), ("sweep", sweep), ("load", load)):
-        line = "python " + " ".join(shlex.quote(c) for c in [f"scripts/{cmd[0]}", *cmd[1:]])
-        commands.append(line)
-        print(f"\n== {line}", flush=True)
-        t = time.perf_counter()
-        module = f"armsim.experiments.commands.{cmd[0].removesuffix('.py')}"
-        rc = run_child([sys.executable, "-m", module, *cmd[1:]])
-        timings[name] = time.perf_counter() - t
-        if rc != 0:
-            print(f"{PROG}: error: {cmd[0]} exited {rc}; the report is not written",
-                  file=sys.stderr)
-            return rc
+    rc = run_side_by_side(out, (("scoreboard", board), ("step", step), ("sweep", sweep),
+                                ("load", load)), commands, timings)
+    if rc != 0:
+        return rc
     timings["total"] = time.perf_counter() - t0
     commands.insert(0, f"python scripts/reproduce_paper.py{' --quick' if args.quick else ''}"
                        f"   # runs all of the following")
