@@ -84,8 +84,8 @@ def bench_pid(steps: int, repeats: int) -> float:
     return _single(controller("pid"), steps, repeats)
 
 
-def bench_ann(steps: int, repeats: int) -> float:
-    return _single(controller("ann-mrc"), steps, repeats)
+def bench_ann(steps: int, repeats: int, name: str = "ann-mrc") -> float:
+    return _single(controller(name), steps, repeats)
 
 
 def batch_run(n_arms: int, steps: int, threads: int, processes: bool = False):
@@ -328,7 +328,9 @@ def main_rows(rows: dict, args, bare: float) -> None:
     pid = bench_pid(st, r)
     rows["coupled loop, PID"] = (pid, "steps/s", pid / bare)
     ann = bench_ann(st, r)
-    rows["coupled loop, ANN"] = (ann, "steps/s", ann / bare)
+    rows["coupled loop, ann-mrc (the study's ANN)"] = (ann, "steps/s", ann / bare)
+    ann_ff = bench_ann(st, r, "ann")
+    rows["coupled loop, ann (neural feedforward)"] = (ann_ff, "steps/s", ann_ff / bare)
     for n in args.batch_sizes:
         rate = bench_batch(n, max(500, 16 * st // max(16, n)), r, args.threads)
         rows[f"batched PID, N={n}, {args.threads} thread(s)"] = (rate, "arm-steps/s",
