@@ -120,8 +120,9 @@ def test_shipped_plant_model_beats_holding_the_last_angle():
 def _tiny_train_config(**kw):
     from controllers.ann.train import TrainConfig
 
-    return TrainConfig(epochs=8, n_sequences=8, batch_size=8, n_validation=4, sequence_s=1.0,
-                       hidden=5, **kw)
+    kw.setdefault("epochs", 8)
+    return TrainConfig(n_sequences=8, batch_size=8, n_validation=4, sequence_s=1.0, hidden=5,
+                       **kw)
 
 
 def _tiny_plant():
@@ -135,11 +136,13 @@ def test_short_controller_training_lowers_the_loss_and_is_seeded():
     from controllers.ann.train import train_controller
 
     plant = _tiny_plant()
-    ctrl, rep = train_controller(plant, _tiny_train_config(seed=7))
+    # 24 epochs: on the shipped plant model the loss falls to about 0.4 of its start (8
+    # epochs reach 0.78, too close to the bar to tell training from luck)
+    ctrl, rep = train_controller(plant, _tiny_train_config(seed=7, epochs=24))
     h = rep["history"]
     assert h["train_loss"][-1] < 0.7 * h["train_loss"][0]
     assert rep["best_val_loss"] < h["val_loss"][0]
-    again, rep2 = train_controller(plant, _tiny_train_config(seed=7))
+    again, rep2 = train_controller(plant, _tiny_train_config(seed=7, epochs=24))
     assert rep2["history"] == h
     for k, v in ctrl.arrays().items():
         np.testing.assert_array_equal(v, again.arrays()[k])
