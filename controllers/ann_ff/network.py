@@ -35,9 +35,12 @@ ARRAYS = ("mu", "sd", "vscale", *NET_ARRAYS)
 def features(angle_rad, velocity_rad_s, acceleration_rad_s2, friction_factor=1.0,
              resistance_factor=1.0) -> np.ndarray:
     """The network's raw inputs, (N, 7), from floats or (N,) arrays."""
-    cols = np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, dtype=float)) for v in (
-        angle_rad, velocity_rad_s, acceleration_rad_s2, friction_factor, resistance_factor)))
-    th, w, acc, fs, rs = cols
+    raw = (angle_rad, velocity_rad_s, acceleration_rad_s2, friction_factor, resistance_factor)
+    if all(isinstance(v, float | int) for v in raw):  # one arm: the same (1,) arrays, faster
+        th, w, acc, fs, rs = np.array(raw, dtype=float).reshape(5, 1)
+    else:
+        th, w, acc, fs, rs = np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, dtype=float))
+                                                   for v in raw))
     z = np.empty((th.shape[0], N_INPUTS))
     z[:, 0] = np.sin(th)
     z[:, 1] = np.cos(th)

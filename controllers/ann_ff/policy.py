@@ -156,6 +156,6 @@ class NeuralFeedforwardController(Controller):
         def plain(v):
             return v if isinstance(v, float | int) else np.asarray(v).tolist()
 
-        return {**super().describe(), "hidden": self.net.hidden,
+        return {**super().describe(), "hidden": self.net.hidden, "sample_time_s": self.dt_s,
                 "scalars": {k: plain(v) for k, v in self.scalars.items()},
                 "reference_model": self.reference_model.to_dict(), **self.info}
