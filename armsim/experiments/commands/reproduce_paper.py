@@ -169,6 +169,7 @@ def main(argv=None) -> int:
         load += ["--payloads", "0", "0.5", "1", "1.5", "2"]
         sweep += ["--epochs", "50", "--seeds", "1", "--sequences", "64", "--episodes", "12",
                   "--plant-epochs", "15", "--plant-rollout-epochs", "5"]
+        board += ["--payloads", "0", "0.5", "1", "1.5"]  # the full suite's payloads: 80 s
     if args.smoke:
         step += ["--random-duration", "3", "--step-duration", "2", "--fps", "5", "--width",
                  "160", "--height", "120"]
