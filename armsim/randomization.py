@@ -288,6 +288,11 @@ def tracking_loss(cases: Cases, traj, y_model: np.ndarray) -> dict[str, np.ndarr
             "PeakCurrent": peak, "loss": loss}
 
 
+# The random-step references of the new neural controller's selection gate
+# (``controllers.ann_ff.train.random_gate``): neither the scoreboard's training seeds (100-115)
+# nor its test seeds (900-903); the scoreboard flags them as seen by training.
+SELECTION_SEEDS = tuple(range(2000, 2016))
+
 # The cases the new neural controller's scalars are tuned on, and the robust baseline too
 # (``tune_pid.py --cases randomized``): one definition for both.
 TUNING_CASES = CaseDistribution(n_cases=24, seed=2024)

@@ -26,7 +26,7 @@ from controllers.pid2dof import PID2DOF
 
 TINY = ["--ident-cases", "4", "--tuning-cases", "1", "--case-duration", "6", "--gate-hold",
         "2", "--popsize", "2", "--generations", "1", "--epochs", "30", "--lbfgs", "10",
-        "--train-samples", "3000", "--no-check", "--quiet"]
+        "--train-samples", "3000", "--gate-seeds", "2000", "--no-check", "--quiet"]
 
 
 def _random_arrays(hidden: int = 5, seed: int = 0) -> dict:
@@ -135,6 +135,27 @@ def test_gate_rejects_a_limit_cycle_and_a_kick_and_passes_the_shipped_controller
     tuned = {k: v for k, v in meta["scalars"].items()}
     ok = gate(net, tuned, fixed={})
     assert ok["pass"] and ok["limit_cycles"] == 0 and ok["worst_kick_rad"] <= 1e-3
+
+
+def test_random_step_gate_rejects_a_limit_cycle_and_refuses_test_seeds(tmp_path):
+    from controllers.ann_ff.train import (
+        GATE_FRICTION,
+        GATE_PAYLOADS_KG,
+        GATE_RESISTANCE,
+        random_gate,
+    )
+
+    n = len(GATE_FRICTION) * len(GATE_RESISTANCE) * len(GATE_PAYLOADS_KG)
+    wobble = random_gate(None, {}, seeds=(2000,), controller=_Wobble(n))
+    assert not wobble["pass"] and wobble["limit_cycles"] > 0 and len(wobble["cases"]) == n
+    meta, net, _ = read_checkpoint(DEFAULT_CHECKPOINT)
+    ok = random_gate(net, dict(meta["scalars"]), fixed={}, seeds=(2000,))
+    assert ok["pass"] and ok["limit_cycles"] == 0
+    from armsim.experiments.commands import train_neural as cmd
+
+    with pytest.raises(SystemExit) as exc:
+        cmd.parse_args(["--gate-seeds", "2000", "901", "--out", str(tmp_path / "x.json")])
+    assert exc.value.code == 2
 
 
 def test_training_is_deterministic_on_a_tiny_budget(tmp_path, monkeypatch):

@@ -53,7 +53,7 @@ from armsim.experiments.run import describe, for_controller, make_controller, re
 from armsim.metrics import METRIC_DESCRIPTIONS, METRIC_UNITS, format_cell, tracking_metrics
 from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
 from armsim.plant import Plant
-from armsim.randomization import scaled_plant
+from armsim.randomization import SELECTION_SEEDS, scaled_plant
 from armsim.references import RandomStepsReference, StepReference
 
 TRAIN_SEEDS = tuple(range(100, 116))  # the only references tuning may use
@@ -75,6 +75,7 @@ METRICS = tuple(k for k in METRIC_UNITS if k not in ("Steps", "StepsSettled"))
 
 assert not set(TRAIN_SEEDS) & set(TEST_SEEDS), "train and test seeds must be disjoint"
 assert not set(TRAIN_SEEDS + TEST_SEEDS) & set(USED_ELSEWHERE)
+assert not set(TRAIN_SEEDS + TEST_SEEDS + USED_ELSEWHERE) & set(SELECTION_SEEDS)
 
 
 def suite_reference(seed: int) -> RandomStepsReference:
@@ -188,7 +189,8 @@ class Suite:
 
     @property
     def uses_train_seeds(self) -> list[int]:
-        return sorted(set(self.seeds) & set(TRAIN_SEEDS))
+        """The seeds given that training has seen: the tuners' and the new ANN's gate's."""
+        return sorted(set(self.seeds) & set(TRAIN_SEEDS + SELECTION_SEEDS))
 
     def to_dict(self) -> dict:
         return {"seeds": list(self.seeds), "train_seeds": list(TRAIN_SEEDS),

@@ -21,10 +21,13 @@ same software):
    1-6 s), every candidate of a generation side by side in one plant, scored by issue 12's
    loss (``armsim.randomization.tracking_loss``). kp and ki have the tuned PIDs' bounds
    (200 V/rad, 400 V/(rad s)).
-4. **Selection** (:func:`gate`). The tuned mean runs steps from rest at 0-2 kg on the nominal
-   plant and with friction x2; it is rejected for a limit cycle or a wrong-way kick as the
-   scoreboard's own detectors (``armsim.metrics.tracking_metrics``: LimitCycle, WrongWayKick
-   above 1 mrad) see them, and then the earlier generations' means are tried, newest first.
+4. **Selection** (:func:`gate`, then :func:`random_gate`). The tuned mean runs steps from rest
+   at 0-2 kg on the nominal plant and with friction x2, then random-step references on the
+   selection seeds (``armsim.randomization.SELECTION_SEEDS``, neither the scoreboard's
+   training nor its test seeds) at 0-2 kg with friction x1, x2 and resistance x1, x1.3; it is
+   rejected for a limit cycle or a wrong-way kick as the scoreboard's own detectors
+   (``armsim.metrics.tracking_metrics``: LimitCycle, WrongWayKick above 1 mrad on the steps)
+   see them, and then the earlier generations' means are tried, newest first.
 """
 
 from __future__ import annotations
@@ -41,6 +44,7 @@ from armsim.metrics import WRONG_WAY_MIN_RAD, tracking_metrics
 from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
 from armsim.plant import Plant
 from armsim.randomization import (
+    SELECTION_SEEDS,
     TUNING_CASES,
     CaseDistribution,
     draw,
@@ -49,6 +53,7 @@ from armsim.randomization import (
     tracking_loss,
 )
 from armsim.reference_model import ReferenceModel
+from armsim.references import RandomStepsReference
 from controllers.ann_ff.checkpoint import checkpoint_paths, save_checkpoint
 from controllers.ann_ff.network import NET_ARRAYS, InverseDynamicsNet, features
 from controllers.ann_ff.policy import FIXED, TUNED, NeuralFeedforwardController
@@ -72,6 +77,8 @@ GATE_LEVELS_RAD = (0.0, -0.4, 0.55, -0.1, 0.35)  # steps from rest, 4 s holds
 GATE_HOLD_S = 4.0
 GATE_PAYLOADS_KG = (0.0, 0.5, 1.0, 1.5, 2.0)
 GATE_FRICTION = (1.0, 2.0)
+GATE_RESISTANCE = (1.0, 1.3)  # the random-step gate's resistance factors
+GATE_DURATION_S = 20.0  # each random-step reference of the gate (the scoreboard's length)
 
 
 @dataclass(frozen=True)
@@ -91,6 +98,8 @@ class TrainConfig:
         generations, popsize, step: the CMA-ES (step: its initial sigma in the unit box).
         fixed: the law's fixed scalars (``controllers.ann_ff.policy.FIXED``).
         gate_hold_s: the hold of each step of the selection gate (s).
+        gate_seeds: the random-step references of the gate's second part (:func:`random_gate`;
+            empty: none).
     """
 
     seed: int = 0
@@ -110,6 +119,7 @@ class TrainConfig:
     step: float = 0.25
     fixed: dict = field(default_factory=lambda: dict(FIXED))
     gate_hold_s: float = GATE_HOLD_S
+    gate_seeds: tuple[int, ...] = SELECTION_SEEDS
 
     def __post_init__(self) -> None:
         def bad(msg: str) -> UserError:
@@ -130,6 +140,9 @@ class TrainConfig:
                 raise bad(f"{name} must be a number > 0, got {v!r}")
         if set(self.fixed) != set(FIXED):
             raise bad(f"fixed must set {', '.join(FIXED)}")
+        if not all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v < 2**32
+                   for v in self.gate_seeds):
+            raise bad(f"gate_seeds must be integers in [0, 2^32), got {self.gate_seeds!r}")
 
     @property
     def ident_cases(self) -> CaseDistribution:
@@ -439,6 +452,48 @@ def gate(net: InverseDynamicsNet, scalars: dict, fixed: dict = FIXED,
             "worst_kick_rad": float(worst), "cases": rows}
 
 
+def random_gate(net: InverseDynamicsNet, scalars: dict, fixed: dict = FIXED,
+                arm: ArmParams | None = None, motor: MotorParams | None = None,
+                seeds=SELECTION_SEEDS, controller=None) -> dict:
+    """The gate's second part: the scoreboard's kind of random-step references (seeds
+    ``seeds``, :data:`armsim.randomization.SELECTION_SEEDS` by default: neither the
+    scoreboard's training nor its test seeds), 20 s each, at every payload of
+    ``GATE_PAYLOADS_KG`` on friction x ``GATE_FRICTION`` and resistance x ``GATE_RESISTANCE``,
+    no sensor noise, all in one batched plant; rejected for any limit cycle as the
+    scoreboard's detector sees it (a rare one, in one hold of one reference, that the steps
+    from rest miss). ``{"pass", "limit_cycles", "cases"}``."""
+    arm, motor = arm or ArmParams(), motor or MotorParams()
+    arms, motors, labels = [], [], []
+    for f in GATE_FRICTION:
+        for rf in GATE_RESISTANCE:
+            for p in GATE_PAYLOADS_KG:
+                for seed in seeds:
+                    a, m = scaled_plant(replace(arm, payload_kg=p), motor, f, rf)
+                    arms.append(a)
+                    motors.append(m)
+                    labels.append({"friction_factor": f, "resistance_factor": rf,
+                                   "payload_kg": p, "seed": seed})
+    plant = Plant(arms, motors, SensorParams(), SimConfig(duration_s=GATE_DURATION_S))
+    dt = plant.config.physics_dt_s
+    t = np.arange(plant.config.n_steps) * dt
+    refs = {seed: RandomStepsReference(seed=seed).sample(t) for seed in seeds}
+    supply = plant.motors[0].supply_voltage_v
+    ctrl = controller or NeuralFeedforwardController(
+        net, {**scalars, **fixed}, plant.config.control_dt_s, supply, n_arms=plant.n_arms)
+    traj = plant.run(ctrl, np.column_stack([refs[lab["seed"]] for lab in labels]))
+    rm = getattr(ctrl, "reference_model", None) or ReferenceModel()
+    y_model = {seed: rm.simulate(r, dt, y0=0.0) for seed, r in refs.items()}
+    rows = []
+    for k, lab in enumerate(labels):
+        a = traj.arm(k)
+        m = tracking_metrics(a.time_s, a.reference_rad, a.angle_rad, a.voltage_v, a.current_a,
+                             y_model[lab["seed"]], current_limit_a=plant.motors[k].current_limit_a)
+        rows.append({**lab, "LimitCycle": m["LimitCycle"],
+                     "LimitCycleAmplitude": m["LimitCycleAmplitude"]})
+    cycles = sum(1 for r in rows if r["LimitCycle"] == 1.0)
+    return {"pass": cycles == 0, "limit_cycles": cycles, "cases": rows}
+
+
 # -- all of it ---------------------------------------------------------------------------------
 @dataclass
 class Trained:
@@ -491,11 +546,19 @@ def train(cfg: TrainConfig, arm: ArmParams | None = None, motor: MotorParams | N
     chosen, gates = None, []
     for name, c in candidates:
         g = gate(net, c, cfg.fixed, arm, motor, hold_s=cfg.gate_hold_s)
-        gates.append({"candidate": name, **{k: g[k] for k in ("pass", "limit_cycles",
-                                                              "worst_kick_rad")}})
-        log(f"gate: {name}: {g['limit_cycles']} limit cycles, worst kick "
-            f"{g['worst_kick_rad'] * 1e3:.3f} mrad -> {'pass' if g['pass'] else 'reject'}")
-        if g["pass"]:
+        entry = {"candidate": name, **{k: g[k] for k in ("pass", "limit_cycles",
+                                                         "worst_kick_rad")}}
+        text = (f"steps from rest: {g['limit_cycles']} limit cycles, worst kick "
+                f"{g['worst_kick_rad'] * 1e3:.3f} mrad")
+        if g["pass"] and cfg.gate_seeds:
+            rg = random_gate(net, c, cfg.fixed, arm, motor, cfg.gate_seeds)
+            entry.update({"pass": rg["pass"], "random_step_limit_cycles": rg["limit_cycles"],
+                          "random_step_cases": len(rg["cases"])})
+            text += (f"; random steps: {rg['limit_cycles']} limit cycles in "
+                     f"{len(rg['cases'])} cases")
+        gates.append(entry)
+        log(f"gate: {name}: {text} -> {'pass' if entry['pass'] else 'reject'}")
+        if entry["pass"]:
             chosen = c
             break
     timings["gate_s"] = time.perf_counter() - t3

@@ -70,6 +70,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                                      f"({d.ident.duration_s:g})")
     p.add_argument("--gate-hold", type=number(1, 3600), default=d.gate_hold_s, metavar="S",
                    help=f"hold of each step of the selection gate, s ({d.gate_hold_s:g})")
+    p.add_argument("--gate-seeds", type=_int(0, 2**32 - 1), nargs="*",
+                   default=list(d.gate_seeds), metavar="SEED",
+                   help=f"random-step references of the gate's second part, never the "
+                        f"scoreboard's test seeds (armsim.randomization.SELECTION_SEEDS: "
+                        f"{d.gate_seeds[0]}-{d.gate_seeds[-1]}; none given: skip it)")
     p.add_argument("--tuning-cases", type=_int(1, 10_000), default=d.tuning.n_cases,
                    help=f"randomised tuning cases (armsim.randomization.TUNING_CASES: "
                         f"{d.tuning.n_cases}; another number draws other cases)")
@@ -82,7 +87,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--no-check", action="store_true",
                    help="skip the held-out check after training")
     p.add_argument("--quiet", action="store_true", help="no progress lines on the terminal")
-    return p.parse_args(argv)
+    args = p.parse_args(argv)
+    from armsim.experiments.scoreboard import TEST_SEEDS
+
+    if set(args.gate_seeds) & set(TEST_SEEDS):
+        p.error(f"--gate-seeds: {sorted(set(args.gate_seeds) & set(TEST_SEEDS))} are the "
+                f"scoreboard's test seeds; training must not see them")
+    return args
 
 
 def build_config(args: argparse.Namespace):
@@ -97,7 +108,7 @@ def build_config(args: argparse.Namespace):
                          epochs=args.epochs, lbfgs_iterations=args.lbfgs,
                          generations=args.generations, popsize=args.popsize,
                          tuning=replace(d.tuning, n_cases=args.tuning_cases, duration_s=dur),
-                         gate_hold_s=args.gate_hold)
+                         gate_hold_s=args.gate_hold, gate_seeds=tuple(args.gate_seeds))
 
 
 def output_paths(out: Path | None, run_dir: Path | None, overwrite: bool = False
