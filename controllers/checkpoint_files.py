@@ -18,6 +18,8 @@ import numpy as np
 
 from armsim.errors import cut, short
 from armsim.io import atomic_write_bytes, atomic_write_json, input_file, read_json
+from armsim.params import ParamError
+from armsim.reference_model import ReferenceModel
 
 MAX_WEIGHTS_BYTES = 500_000_000
 RESERVED = ("format", "format_version", "weights_file", "weights_sha256")
@@ -107,3 +109,17 @@ def read_checkpoint_files(json_path: Path, fmt: str, version: int, required: tup
     except Exception as exc:  # zipfile/numpy raise several types for a damaged archive
         raise fail(f"not a readable npz ({type(exc).__name__})", npz_path) from None
     return meta, arrays
+
+
+def check_reference_model(value, fail) -> None:
+    """A checkpoint's ``reference_model`` entry: an object that builds a ReferenceModel.
+
+    Raises:
+        what ``fail(message)`` returns, naming what is wrong.
+    """
+    if not isinstance(value, dict):
+        raise fail(f"bad reference_model: an object, got {short(value)}")
+    try:
+        ReferenceModel(**value)
+    except (TypeError, ParamError) as exc:
+        raise fail(f"bad reference_model: {cut(exc, 200)}") from None

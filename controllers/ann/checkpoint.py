@@ -19,7 +19,6 @@ from pathlib import Path
 import numpy as np
 
 from armsim.errors import UserError, cut, short
-from armsim.params import ParamError
 from armsim.reference_model import ReferenceModel
 from controllers import checkpoint_files as files
 from controllers.ann.policy import ACTIVATIONS, ANNController
@@ -117,12 +116,7 @@ def _check_controller(meta: dict, arrays: dict, fail) -> None:
     if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
         raise fail(f"sample_time_s {ts:g} s is not a whole multiple of the "
                    f"{TRAINING_PHYSICS_DT_S:g} s physics step the network was trained at")
-    if not isinstance(meta["reference_model"], dict):
-        raise fail(f"bad reference_model: an object, got {short(meta['reference_model'])}")
-    try:
-        ReferenceModel(**meta["reference_model"])
-    except (TypeError, ParamError) as exc:
-        raise fail(f"bad reference_model: {cut(exc, 200)}") from None
+    files.check_reference_model(meta["reference_model"], fail)
     expect = {"controller.w1": (hidden, n), "controller.b1": (hidden,),
               "controller.w2": (1, hidden), "controller.b2": (1,)}
     if m.shape != (n, n):

@@ -14,7 +14,6 @@ from pathlib import Path
 import numpy as np
 
 from armsim.errors import UserError, cut, short
-from armsim.params import ParamError
 from armsim.reference_model import ReferenceModel
 from controllers import checkpoint_files as files
 from controllers.ann_ff.network import ARRAYS, FEATURES, FRICTION_SPEED_RAD_S, InverseDynamicsNet
@@ -100,12 +99,7 @@ def read_checkpoint(path: Path | str) -> tuple[dict, InverseDynamicsNet, Path]:
     if not (isinstance(dt, int | float) and not isinstance(dt, bool) and math.isfinite(dt)
             and 0 < dt <= 1.0):
         raise fail(f"bad control_dt_s {short(dt)}: a number of seconds in (0, 1]")
-    if not isinstance(meta["reference_model"], dict):
-        raise fail(f"bad reference_model: an object, got {short(meta['reference_model'])}")
-    try:
-        ReferenceModel(**meta["reference_model"])
-    except (TypeError, ParamError) as exc:
-        raise fail(f"bad reference_model: {cut(exc, 200)}") from None
+    files.check_reference_model(meta["reference_model"], fail)
     return meta, net, json_path
 
 
