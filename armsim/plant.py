@@ -122,6 +122,29 @@ def _writer(array: np.ndarray, n: int):
     return memoryview(array) if n == 1 else array
 
 
+def arm_count(arm, motor, sensor, n_arms: int | None, config: SimConfig,
+              seeds: Sequence[int] | None) -> tuple[int, list[int]]:
+    """(N, one noise seed per arm) of a plant's arguments: ``n_arms``, else the length of the
+    per-arm parameter sequences given (all alike), else 1; seeds default to ``config.seed``.
+
+    Raises:
+        ParamError: sequences of different lengths, N < 1, or not one seed per arm.
+    """
+    if n_arms is None:
+        lengths = {len(v) for v in (arm, motor, sensor)
+                   if v is not None and not isinstance(v, ArmParams | MotorParams |
+                                                       SensorParams)}
+        if len(lengths) > 1:
+            raise ParamError(f"per-arm parameters of different lengths: {sorted(lengths)}")
+        n_arms = lengths.pop() if lengths else 1
+    if not (isinstance(n_arms, int) and n_arms >= 1):
+        raise ParamError(f"a plant needs at least one arm, got n_arms={n_arms!r}")
+    seeds = [config.seed] * n_arms if seeds is None else list(seeds)
+    if len(seeds) != n_arms:
+        raise ParamError(f"need one seed per arm: {len(seeds)} seeds, {n_arms} arms")
+    return n_arms, seeds
+
+
 def _per_arm(value, n: int, kind: type, name: str) -> list:
     values = [value] if isinstance(value, kind) else list(value)
     if len(values) == 1:
@@ -157,22 +180,11 @@ class Plant:
                  config: SimConfig | None = None, xml_path: Path | str = DEFAULT_XML, *,
                  n_arms: int | None = None, seeds: Sequence[int] | None = None,
                  islands: bool = False) -> None:
-        if n_arms is None:
-            lengths = {len(v) for v in (arm, motor, sensor)
-                       if v is not None and not isinstance(v, ArmParams | MotorParams |
-                                                           SensorParams)}
-            if len(lengths) > 1:
-                raise ParamError(f"per-arm parameters of different lengths: {sorted(lengths)}")
-            n_arms = lengths.pop() if lengths else 1
-        if not (isinstance(n_arms, int) and n_arms >= 1):
-            raise ParamError(f"a plant needs at least one arm, got n_arms={n_arms!r}")
-        n = self.n_arms = n_arms
+        self.config = config or SimConfig()
+        n, self.seeds = arm_count(arm, motor, sensor, n_arms, self.config, seeds)
+        self.n_arms = n
         self.arms = _per_arm(arm or ArmParams(), n, ArmParams, "ArmParams")
         self.motors = _per_arm(motor or MotorParams(), n, MotorParams, "MotorParams")
-        self.config = config or SimConfig()
-        self.seeds = [self.config.seed] * n if seeds is None else list(seeds)
-        if len(self.seeds) != n:
-            raise ParamError(f"need one seed per arm: {len(self.seeds)} seeds, {n} arms")
         self.xml_path = Path(xml_path)
         self.model = build_model(self.arms, self.motors, self.config.physics_dt_s, xml_path)
         if islands:

@@ -42,7 +42,7 @@ from armsim.faults import Faults
 from armsim.io import available_cores
 from armsim.model import DEFAULT_XML
 from armsim.params import ArmParams, MotorParams, ParamError, SensorParams, SimConfig
-from armsim.plant import Plant, _per_arm
+from armsim.plant import Plant, _per_arm, arm_count
 from armsim.resources import die_with_parent
 from armsim.trajectory import Trajectory
 
@@ -98,25 +98,14 @@ class ShardedPlant:
                  n_arms: int | None = None, seeds: Sequence[int] | None = None,
                  threads: int | None = None, shard_arms: int = SHARD_ARMS,
                  processes: bool = False) -> None:
-        if n_arms is None:
-            lengths = {len(v) for v in (arm, motor, sensor)
-                       if v is not None and not isinstance(v, ArmParams | MotorParams |
-                                                           SensorParams)}
-            if len(lengths) > 1:
-                raise ParamError(f"per-arm parameters of different lengths: {sorted(lengths)}")
-            n_arms = lengths.pop() if lengths else 1
-        if not (isinstance(n_arms, int) and n_arms >= 1):
-            raise ParamError(f"a plant needs at least one arm, got n_arms={n_arms!r}")
+        self.config = config or SimConfig()
+        n, seeds = arm_count(arm, motor, sensor, n_arms, self.config, seeds)
         if threads is not None and not (isinstance(threads, int) and threads >= 1):
             raise ParamError(f"threads must be an integer >= 1, got {threads!r}")
-        n = self.n_arms = n_arms
-        self.config = config or SimConfig()
+        self.n_arms = n
         arms = _per_arm(arm or ArmParams(), n, ArmParams, "ArmParams")
         motors = _per_arm(motor or MotorParams(), n, MotorParams, "MotorParams")
         sensors = _per_arm(sensor or SensorParams(), n, SensorParams, "SensorParams")
-        seeds = [self.config.seed] * n if seeds is None else list(seeds)
-        if len(seeds) != n:
-            raise ParamError(f"need one seed per arm: {len(seeds)} seeds, {n} arms")
         self.slices = shard_slices(n, shard_arms)
         specs = [(arms[s], motors[s], sensors[s], self.config, str(xml_path), s.stop - s.start,
                   seeds[s]) for s in self.slices]

@@ -79,6 +79,7 @@ GATE_PAYLOADS_KG = (0.0, 0.5, 1.0, 1.5, 2.0)
 GATE_FRICTION = (1.0, 2.0)
 GATE_RESISTANCE = (1.0, 1.3)  # the random-step gate's resistance factors
 GATE_DURATION_S = 20.0  # each random-step reference of the gate (the scoreboard's length)
+DETECTORS = ("LimitCycle", "LimitCycleAmplitude", "WrongWayKick")  # what the gate reads
 
 
 @dataclass(frozen=True)
@@ -424,6 +425,30 @@ def gate_cases(arm: ArmParams | None = None, motor: MotorParams | None = None,
     return plant, np.repeat(r[:, None], len(arms), axis=1), labels
 
 
+def _detectors(plant: Plant, refs: np.ndarray, labels: list[dict], net, scalars: dict,
+               controller=None) -> list[dict]:
+    """Run ``controller`` (default: the law of ``net`` and ``scalars``) on every arm of
+    ``plant`` with its column of ``refs``; per arm its label and the scoreboard's detectors
+    (LimitCycle, LimitCycleAmplitude, WrongWayKick) against the reference model's output."""
+    supply = plant.motors[0].supply_voltage_v
+    ctrl = controller or NeuralFeedforwardController(
+        net, scalars, plant.config.control_dt_s, supply, n_arms=plant.n_arms)
+    traj = plant.run(ctrl, refs)
+    rm = getattr(ctrl, "reference_model", None) or ReferenceModel()
+    dt = plant.config.physics_dt_s
+    y_models: dict[bytes, np.ndarray] = {}  # one model run per distinct reference
+    rows = []
+    for k, lab in enumerate(labels):
+        key = refs[:, k].tobytes()
+        if key not in y_models:
+            y_models[key] = rm.simulate(refs[:, k], dt, y0=0.0)
+        a = traj.arm(k)
+        m = tracking_metrics(a.time_s, a.reference_rad, a.angle_rad, a.voltage_v, a.current_a,
+                             y_models[key], current_limit_a=plant.motors[k].current_limit_a)
+        rows.append({**lab, **{name: m[name] for name in DETECTORS}})
+    return rows
+
+
 def gate(net: InverseDynamicsNet, scalars: dict, fixed: dict = FIXED,
          arm: ArmParams | None = None, motor: MotorParams | None = None,
          controller=None, hold_s: float = GATE_HOLD_S) -> dict:
@@ -431,21 +456,7 @@ def gate(net: InverseDynamicsNet, scalars: dict, fixed: dict = FIXED,
     "worst_kick_rad", "cases"}``. ``controller``: any controller for the gate's arms instead
     of the one of ``net`` and ``scalars`` (for the test that it rejects a bad one)."""
     plant, refs, labels = gate_cases(arm, motor, hold_s=hold_s)
-    supply = plant.motors[0].supply_voltage_v
-    ctrl = controller or NeuralFeedforwardController(
-        net, {**scalars, **fixed}, plant.config.control_dt_s, supply, n_arms=plant.n_arms)
-    traj = plant.run(ctrl, refs)
-    rm = getattr(ctrl, "reference_model", None) or ReferenceModel()
-    dt = plant.config.physics_dt_s
-    y_model = rm.simulate(refs[:, 0], dt, y0=0.0)
-    rows = []
-    for k, lab in enumerate(labels):
-        a = traj.arm(k)
-        m = tracking_metrics(a.time_s, a.reference_rad, a.angle_rad, a.voltage_v, a.current_a,
-                             y_model, current_limit_a=plant.motors[k].current_limit_a)
-        rows.append({**lab, "LimitCycle": m["LimitCycle"],
-                     "LimitCycleAmplitude": m["LimitCycleAmplitude"],
-                     "WrongWayKick": m["WrongWayKick"]})
+    rows = _detectors(plant, refs, labels, net, {**scalars, **fixed}, controller)
     cycles = sum(1 for r in rows if r["LimitCycle"] == 1.0)
     worst = max(r["WrongWayKick"] for r in rows)
     return {"pass": bool(cycles == 0 and worst <= WRONG_WAY_MIN_RAD), "limit_cycles": cycles,
@@ -474,22 +485,10 @@ def random_gate(net: InverseDynamicsNet, scalars: dict, fixed: dict = FIXED,
                     labels.append({"friction_factor": f, "resistance_factor": rf,
                                    "payload_kg": p, "seed": seed})
     plant = Plant(arms, motors, SensorParams(), SimConfig(duration_s=GATE_DURATION_S))
-    dt = plant.config.physics_dt_s
-    t = np.arange(plant.config.n_steps) * dt
+    t = np.arange(plant.config.n_steps) * plant.config.physics_dt_s
     refs = {seed: RandomStepsReference(seed=seed).sample(t) for seed in seeds}
-    supply = plant.motors[0].supply_voltage_v
-    ctrl = controller or NeuralFeedforwardController(
-        net, {**scalars, **fixed}, plant.config.control_dt_s, supply, n_arms=plant.n_arms)
-    traj = plant.run(ctrl, np.column_stack([refs[lab["seed"]] for lab in labels]))
-    rm = getattr(ctrl, "reference_model", None) or ReferenceModel()
-    y_model = {seed: rm.simulate(r, dt, y0=0.0) for seed, r in refs.items()}
-    rows = []
-    for k, lab in enumerate(labels):
-        a = traj.arm(k)
-        m = tracking_metrics(a.time_s, a.reference_rad, a.angle_rad, a.voltage_v, a.current_a,
-                             y_model[lab["seed"]], current_limit_a=plant.motors[k].current_limit_a)
-        rows.append({**lab, "LimitCycle": m["LimitCycle"],
-                     "LimitCycleAmplitude": m["LimitCycleAmplitude"]})
+    rows = _detectors(plant, np.column_stack([refs[lab["seed"]] for lab in labels]), labels,
+                      net, {**scalars, **fixed}, controller)
     cycles = sum(1 for r in rows if r["LimitCycle"] == 1.0)
     return {"pass": cycles == 0, "limit_cycles": cycles, "cases": rows}
 
