@@ -15,39 +15,15 @@ from __future__ import annotations
 
 import json
 import os
+import secrets
 import signal
 import stat
-import tempfile
 from pathlib import Path
 
 from armsim.errors import OutputError, UserError, cut, short
 
-_UMASK = os.umask(0)
-os.umask(_UMASK)
 MAX_JSON_BYTES = 10_000_000  # a config or checkpoint metadata file is far smaller
 TEMP_SUFFIX = ".tmp"  # every temporary file is ".NAME.XXXXXXXX.tmp" beside its target
-
-_written: list[Path] | None = None  # final paths written while tracking is on (run_main)
-
-
-def track_writes(on: bool) -> list[Path]:
-    """Start (``on``) or stop recording the final path of every file written; returns the
-    paths recorded so far (``run_main`` removes them when a run fails part-way)."""
-    global _written
-    done = list(_written or ())
-    _written = [] if on else None
-    return done
-
-
-def written() -> list[Path]:
-    """The files written since :func:`track_writes` was turned on."""
-    return list(_written or ())
-
-
-def _record(path: Path) -> None:
-    if _written is not None:
-        _written.append(path)
-
 
 class _Deferral:
     depth = 0
@@ -94,18 +70,21 @@ def write_failed(path: Path | str, exc: OSError) -> OutputError:
 
 
 def temp_path(path: Path | str, suffix: str = TEMP_SUFFIX) -> tuple[Path, int]:
-    """A new temporary file beside ``path`` (hidden: ``.NAME.XXXXXXXX`` + suffix) and its
-    open descriptor. Call inside :func:`signals_deferred` and remove it on any failure."""
+    """A new temporary file beside ``path`` (hidden: ``.NAME.XXXXXXXX`` + suffix, the usual
+    permissions under the umask) and its open descriptor. Call inside
+    :func:`signals_deferred` and remove it on any failure."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
-    return Path(tmp), fd
+    while True:
+        tmp = path.parent / f".{path.name}.{secrets.token_hex(4)}{suffix}"
+        try:
+            return tmp, os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        except FileExistsError:
+            continue
 
 
 def publish(tmp: Path, path: Path | str) -> None:
-    """Give a complete, synced temporary file its final name (the usual permissions)."""
-    os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600
+    """Give a complete, synced temporary file its final name."""
     os.replace(tmp, path)
-    _record(Path(path))
 
 
 class atomic_writer:  # noqa: N801 - used as a function: ``with atomic_writer(p) as fh:``
@@ -254,3 +233,44 @@ def available_cores() -> int:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # not Linux
         return os.cpu_count() or 1
+
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+_PACKAGES = ("armsim", "mujoco", "numpy", "torch", "control", "scipy", "matplotlib", "imageio",
+             "imageio-ffmpeg")
+
+
+def git_commit() -> str:
+    """The repository's HEAD commit (with '-dirty' if the tree has changes), or 'unknown'."""
+    import subprocess
+
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True,
+                              text=True, timeout=5, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=REPO_ROOT, capture_output=True, text=True, timeout=5).stdout
+        return head + ("-dirty" if dirty.strip() else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def versions() -> dict:
+    """Python, the platform and the versions of the packages armsim runs on."""
+    import platform
+    from importlib import metadata
+
+    out = {"python": platform.python_version(), "platform": platform.platform()}
+    for name in _PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def provenance() -> dict:
+    """When, with what and from which commit: the head of every manifest and checkpoint."""
+    import datetime as dt
+
+    return {"created_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+            "git_commit": git_commit(), "versions": versions()}

@@ -153,6 +153,8 @@ METRIC_DESCRIPTIONS = {
     "LimitCycleCurrentAmplitude": "amplitude of the current at that frequency, median",
 }
 
+HIGHER_IS_BETTER = frozenset({"SettledFraction"})  # every other metric: lower is better
+SUMMARY_METRICS = tuple(k for k in METRIC_UNITS if k not in ("Steps", "StepsSettled"))
 NA_REASONS = {
     "RiseTime": "never 90 % of the step",
     "SettlingTime": "no step stayed inside the 2 % band to the end of its hold",

@@ -1,8 +1,8 @@
-"""Randomised cases for training and robust tuning (domain randomisation), and the loss they
-are scored with.
+"""Randomised cases for training and robust tuning (domain randomisation).
 
 A :class:`CaseDistribution` says where each case's numbers come from; :func:`draw` turns it
-into :class:`Cases`, one arm of a batched plant per case:
+into ``armsim.evaluate.Cases``, one arm of a batched plant per case (labelled with the
+factors, noise and payload switches drawn):
 
 * **plant**: Coulomb and viscous friction times a factor uniform in ``friction_factor``, the
   winding resistance times one uniform in ``resistance_factor`` (:func:`scaled_plant`, the
@@ -18,37 +18,22 @@ into :class:`Cases`, one arm of a batched plant per case:
 
 Everything is drawn from ``numpy.random.default_rng(seed)``: the same distribution gives the
 same cases, bit for bit.
-
-:func:`tracking_loss` scores a run on such cases, per arm (issue 12's loss)::
-
-    log10(ReferenceModelMSE) + 0.25 log10(HoldOffset + 2e-5 rad)
-        + 0.02 * RMS(dV/dt) / (1000 V/s) + 0.1 * max(0, PeakCurrent - 8 A)
-
-the tracking of the reference model, the offset late in each hold (HoldOffset as
-``armsim.metrics`` defines it: mean |y - y_model| over the last 0.2 s of each hold, mean over
-the holds), a penalty on voltage changes, and one on current above 8 A. Logarithms, so that a
-noise-free case (MSE near 1e-9) and a noisy one (near 1e-6) weigh alike.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, replace
-from pathlib import Path
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from armsim.metrics import HOLD_END_WINDOW_S
-from armsim.model import DEFAULT_XML
+from armsim.evaluate import Cases
 from armsim.params import ArmParams, MotorParams, ParamError, SensorParams, SimConfig
-from armsim.plant import Plant
 from armsim.reference_model import ReferenceModel
 from armsim.references import RandomStepsReference
 
 SEED_LOW = 2**32  # reference and noise seeds of random cases are drawn from [2^32, 2^62)
 SWITCH_MARGIN_S = 2.0  # a payload switch is at least this far from either end of a case
-LOSS_WEIGHTS = {"hold_offset": 0.25, "hold_offset_floor_rad": 2e-5,
-                "voltage_rate_per_kv_s": 0.02, "current_per_a": 0.1, "current_free_a": 8.0}
 
 
 def scaled_plant(arm: ArmParams, motor: MotorParams, friction_factor: float = 1.0,
@@ -129,75 +114,6 @@ class CaseDistribution:
         return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
 
 
-@dataclass
-class Cases:
-    """Drawn cases, one arm each (see :func:`draw`).
-
-    Attributes:
-        arms, motors, sensors: per-arm parameters (the starting payload in ``arms``).
-        references: (n_steps, n) reference angles at every physics step (rad).
-        payload_events: ``(time_s, payload of every arm from then on)`` for ``Plant.run``.
-        noise_seeds: per-arm seeds of the sensor noise.
-        friction_factor, resistance_factor, noise_std_rad: per arm, what was drawn.
-        switches: per arm, ``[(time_s, payload_kg), ...]``, the starting payload at 0 s.
-        config: the plant's configuration (duration, steps).
-    """
-
-    arms: list[ArmParams]
-    motors: list[MotorParams]
-    sensors: list[SensorParams]
-    references: np.ndarray
-    payload_events: list[tuple[float, np.ndarray]]
-    noise_seeds: list[int]
-    friction_factor: np.ndarray
-    resistance_factor: np.ndarray
-    noise_std_rad: np.ndarray
-    switches: list[list[tuple[float, float]]]
-    config: SimConfig
-    _holds: list | None = field(default=None, repr=False)
-
-    @property
-    def n(self) -> int:
-        return len(self.arms)
-
-    def tiled(self, copies: int) -> Cases:
-        """``copies`` copies side by side (arm j of copy c is arm c * n + j): the cases of a
-        whole population of candidates in one plant."""
-        return Cases(self.arms * copies, self.motors * copies, self.sensors * copies,
-                     np.tile(self.references, (1, copies)),
-                     [(t, np.tile(p, copies)) for t, p in self.payload_events],
-                     self.noise_seeds * copies, np.tile(self.friction_factor, copies),
-                     np.tile(self.resistance_factor, copies), np.tile(self.noise_std_rad, copies),
-                     self.switches * copies, self.config)
-
-    def plant(self, xml_path: Path | str = DEFAULT_XML, islands: bool = True) -> Plant:
-        """The batched plant of these cases (build once, run many times); each arm its own
-        constraint island by default (``Plant``'s ``islands``: unlike arms run faster)."""
-        return Plant(self.arms, self.motors, self.sensors, self.config, xml_path,
-                     seeds=self.noise_seeds, islands=islands)
-
-    def run(self, plant: Plant, controller):
-        """One closed-loop run of every case (the plant from :meth:`plant`)."""
-        return plant.run(controller, self.references, payload_events=self.payload_events)
-
-    def hold_ends(self) -> list[list[int]]:
-        """Per arm, the index one past the last sample of each hold that follows a step."""
-        if self._holds is None:
-            self._holds = []
-            for j in range(self.n):
-                jumps = np.nonzero(np.abs(np.diff(self.references[:, j])) > 1e-6)[0] + 1
-                bounds = [*jumps.tolist(), self.references.shape[0]]
-                self._holds.append(list(zip(bounds[:-1], bounds[1:], strict=True)))
-        return self._holds
-
-    def describe(self) -> dict:
-        return {"n_cases": self.n, "duration_s": self.config.duration_s,
-                "friction_factor": self.friction_factor.tolist(),
-                "resistance_factor": self.resistance_factor.tolist(),
-                "noise_std_rad": self.noise_std_rad.tolist(),
-                "payload_switches": [[list(s) for s in sw] for sw in self.switches]}
-
-
 def draw(dist: CaseDistribution, arm: ArmParams | None = None,
          motor: MotorParams | None = None, sensor: SensorParams | None = None,
          config: SimConfig | None = None) -> Cases:
@@ -239,8 +155,11 @@ def draw(dist: CaseDistribution, arm: ArmParams | None = None,
         arms.append(a)
         motors.append(m)
     sensors = [replace(sensor, noise_std_rad=float(s)) for s in noise]
-    return Cases(arms, motors, sensors, refs, events, [int(s) for s in noise_seeds], fs, rs,
-                 noise, switches, config)
+    labels = [{"friction_factor": float(f), "resistance_factor": float(r),
+               "noise_std_rad": float(s), "switches": sw, "reference_seed": int(rs_)}
+              for f, r, s, sw, rs_ in zip(fs, rs, noise, switches, ref_seeds, strict=True)]
+    return Cases(arms, motors, sensors, refs, config, labels, events,
+                 seeds=[int(s) for s in noise_seeds])
 
 
 def model_outputs(references: np.ndarray, dt_s: float, model: ReferenceModel | None = None,
@@ -256,43 +175,3 @@ def model_outputs(references: np.ndarray, dt_s: float, model: ReferenceModel | N
         out[k] = c @ x
         x = a @ x + b[:, None] * references[k]
     return out
-
-
-def tracking_loss(cases: Cases, traj, y_model: np.ndarray) -> dict[str, np.ndarray]:
-    """Issue 12's loss of every arm of a run on ``cases`` (see the module docstring), with its
-    parts: ``ReferenceModelMSE``, ``HoldOffset``, ``VoltageRateRMS`` (V/s), ``PeakCurrent``
-    (A) and ``loss``, each an (n,) array.
-
-    Args:
-        cases: the cases run (their hold boundaries).
-        traj: the run's trajectory (``Cases.run``).
-        y_model: the reference model's output on the same references (:func:`model_outputs`).
-    """
-    y, v, i = (traj.columns[c] for c in ("angle_rad", "voltage_v", "current_a"))
-    dt = cases.config.physics_dt_s
-    err = y - y_model
-    mse = np.mean(err**2, axis=0)
-    m = int(round(HOLD_END_WINDOW_S / dt))
-    offset = np.empty(cases.n)
-    for j, holds in enumerate(cases.hold_ends()):
-        vals = [float(np.mean(np.abs(err[b - max(1, min(m, (b - a) // 2)):b, j])))
-                for a, b in holds if b - a > 2]
-        offset[j] = np.mean(vals) if vals else 0.0
-    rate = np.sqrt(np.mean(np.diff(v, axis=0) ** 2, axis=0)) / dt
-    peak = np.max(np.abs(i), axis=0)
-    w = LOSS_WEIGHTS
-    loss = (np.log10(mse) + w["hold_offset"] * np.log10(offset + w["hold_offset_floor_rad"])
-            + w["voltage_rate_per_kv_s"] * rate / 1000.0
-            + w["current_per_a"] * np.maximum(0.0, peak - w["current_free_a"]))
-    return {"ReferenceModelMSE": mse, "HoldOffset": offset, "VoltageRateRMS": rate,
-            "PeakCurrent": peak, "loss": loss}
-
-
-# The random-step references of the new neural controller's selection gate
-# (``controllers.ann_ff.train.random_gate``): neither the scoreboard's training seeds (100-115)
-# nor its test seeds (900-903); the scoreboard flags them as seen by training.
-SELECTION_SEEDS = tuple(range(2000, 2016))
-
-# The cases the new neural controller's scalars are tuned on, and the robust baseline too
-# (``tune_pid.py --cases randomized``): one definition for both.
-TUNING_CASES = CaseDistribution(n_cases=24, seed=2024)

@@ -5,7 +5,7 @@ A controller is sampled every ``dt_s`` by the plant's rollout (``armsim.plant.Pl
 next sample. For one arm the arguments and the result are floats. A controller that accepts
 ``n_arms=N`` in its constructor is vectorised: it takes and returns (N,) arrays and drives N
 arms of one batched plant at once. The experiment layer runs one copy per arm of any other
-(``armsim.experiments.registry.PerArm``). The laws of this package are written with
+(``controllers.registry.PerArm``). The laws of this package are written with
 ``armsim.ops`` so that the same code serves both (``controllers.pid``).
 """
 

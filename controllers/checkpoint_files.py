@@ -5,7 +5,7 @@ A checkpoint named ``NAME`` is the pair ``NAME.json`` + ``NAME.npz``. Both are w
 atomically, the weights first and the JSON last, so a JSON always describes a complete weights
 file; on reading, a truncated or swapped weights file is caught by its hash, and the arrays
 are loaded with ``allow_pickle=False``. What the arrays and the metadata must hold is each
-controller's own check (``controllers.ann.checkpoint``, ``controllers.ann_ff.checkpoint``).
+controller's own check (``controllers.ann_mrc.checkpoint``, ``controllers.ann.checkpoint``).
 """
 
 from __future__ import annotations

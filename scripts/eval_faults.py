@@ -1,15 +1,9 @@
 #!/usr/bin/env python
-"""Fault scenarios: how PID and ANN ride through plant faults during a step and a hold.
-
-A thin shell: the command lives in armsim.experiments.commands.eval_faults (see --help).
-"""
-
+"""python scripts/eval_faults.py = the `armsim` subcommand it names (see --help)."""
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a clone, too
+from armsim.experiments.cli import main  # noqa: E402
 
-from armsim.experiments.launch import launch  # noqa: E402
-
-if __name__ == "__main__":
-    launch("eval_faults")
+main(prog="eval_faults.py")

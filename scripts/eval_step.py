@@ -1,15 +1,9 @@
 #!/usr/bin/env python
-"""Step tracking: PID and ANN on the same references (a single step and random steps).
-
-A thin shell: the command lives in armsim.experiments.commands.eval_step (see --help).
-"""
-
+"""python scripts/eval_step.py = the `armsim` subcommand it names (see --help)."""
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a clone, too
+from armsim.experiments.cli import main  # noqa: E402
 
-from armsim.experiments.launch import launch  # noqa: E402
-
-if __name__ == "__main__":
-    launch("eval_step")
+main(prog="eval_step.py")

@@ -1,15 +1,9 @@
 #!/usr/bin/env python
-"""The controller scoreboard: every controller on one fixed suite of held-out cases.
-
-A thin shell: the command lives in armsim.experiments.commands.scoreboard (see --help).
-"""
-
+"""python scripts/scoreboard.py = the `armsim` subcommand it names (see --help)."""
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a clone, too
+from armsim.experiments.cli import main  # noqa: E402
 
-from armsim.experiments.launch import launch  # noqa: E402
-
-if __name__ == "__main__":
-    launch("scoreboard")
+main(prog="scoreboard.py")

@@ -1,15 +1,9 @@
 #!/usr/bin/env python
-"""Train the neural controller: identification data, NARX plant model, model-reference
-
-A thin shell: the command lives in armsim.experiments.commands.train_ann (see --help).
-"""
-
+"""python scripts/train_ann.py = the `armsim` subcommand it names (see --help)."""
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a clone, too
+from armsim.experiments.cli import main  # noqa: E402
 
-from armsim.experiments.launch import launch  # noqa: E402
-
-if __name__ == "__main__":
-    launch("train_ann")
+main(prog="train_ann.py")

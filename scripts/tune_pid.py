@@ -1,15 +1,9 @@
 #!/usr/bin/env python
-"""Tune the gains of pid or pid2dof on training references only, and write a gains file.
-
-A thin shell: the command lives in armsim.experiments.commands.tune_pid (see --help).
-"""
-
+"""python scripts/tune_pid.py = the `armsim` subcommand it names (see --help)."""
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a clone, too
+from armsim.experiments.cli import main  # noqa: E402
 
-from armsim.experiments.launch import launch  # noqa: E402
-
-if __name__ == "__main__":
-    launch("tune_pid")
+main(prog="tune_pid.py")

@@ -6,3 +6,20 @@ if not os.environ.get("MUJOCO_GL", "").strip():
     os.environ["MUJOCO_GL"] = "egl"
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture
+def armsim_run(capsys):
+    """Run a command line in this process: ``armsim_run("run_arm.py", "--payload", 1)`` ->
+    (exit code, stdout, stderr)."""
+    from armsim.experiments import cli
+
+    def call(prog: str, *argv):
+        capsys.readouterr()
+        code = cli.run([str(a) for a in argv], prog)
+        out = capsys.readouterr()
+        return code, out.out, out.err
+
+    return call

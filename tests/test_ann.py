@@ -1,393 +1,243 @@
-"""The neural controller: identification data, plant model, training, checkpoints, run time.
-
-The closed-loop tests use the shipped default checkpoint (no training); the training tests run
-tiny configurations. Nothing is written outside tmp_path.
-"""
+"""The neural-feedforward controller ``ann`` (controllers.ann): its numpy network against
+the torch twin it is trained as, batched runs against single runs, the selection gate on
+candidates that limit-cycle or kick, training determinism on a tiny budget, the randomised
+cases and their loss, and run_arm end to end."""
 
 from __future__ import annotations
 
 import json
-import math
-from pathlib import Path
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from armsim.params import ArmParams, ParamError, SimConfig
+from armsim.experiments import cli
+from armsim.metrics import tracking_metrics
+from armsim.params import ArmParams, SensorParams, SimConfig
 from armsim.plant import Plant
+from armsim.randomization import CaseDistribution, draw, model_outputs
 from armsim.reference_model import ReferenceModel
-from armsim.references import RandomStepsReference, StepReference
-from controllers.ann import DEFAULT_CHECKPOINT, ANNController, CheckpointError, load_controller
-from controllers.ann.checkpoint import read_checkpoint, save_checkpoint
-from controllers.ann.data import (
-    DatasetError,
-    ExcitationConfig,
-    collect_dataset,
-    dataset_sha256,
-    load_dataset,
-    save_dataset,
-)
-from controllers.pid import PID
+from armsim.references import RandomStepsReference
+from armsim.training.cases import tracking_loss
+from controllers import registry
+from controllers.ann import DEFAULT_CHECKPOINT, from_checkpoint
+from controllers.ann.checkpoint import read_checkpoint
+from controllers.ann.network import ARRAYS, InverseDynamicsNet, features, shapes
+from controllers.pid2dof import PID2DOF
 
-REPO = Path(__file__).resolve().parent.parent
-TINY_DATA = ExcitationConfig(n_episodes=3, episode_s=2.0, seed=3)
+TINY = ["--ident-cases", "4", "--tuning-cases", "1", "--case-duration", "6", "--gate-hold",
+        "2", "--popsize", "2", "--generations", "1", "--epochs", "30", "--lbfgs", "10",
+        "--train-samples", "3000", "--gate-seeds", "--no-check", "--quiet"]
 
 
-def _train_script():
-    from armsim.experiments.commands import train_ann
-
-    return train_ann
-
-
-# -- identification data -------------------------------------------------------------------
-def test_dataset_shapes_and_seeding(tmp_path):
-    a = collect_dataset(TINY_DATA)
-    b = collect_dataset(TINY_DATA)
-    c = collect_dataset(ExcitationConfig(n_episodes=3, episode_s=2.0, seed=4))
-    assert a["angle_rad"].shape == a["voltage_v"].shape == a["reference_rad"].shape == (3, 100)
-    assert a["payload_kg"].shape == (3,)
-    assert np.all((a["payload_kg"] >= 0) & (a["payload_kg"] <= 1))
-    assert np.all(np.abs(a["voltage_v"]) <= 24.0)
-    assert dataset_sha256(a) == dataset_sha256(b)
-    assert dataset_sha256(a) != dataset_sha256(c)
-    info = save_dataset(tmp_path / "d.npz", a, TINY_DATA)
-    back = load_dataset(tmp_path / "d.npz")
-    assert dataset_sha256(back) == dataset_sha256(a)
-    manifest = json.loads((tmp_path / "d.json").read_text())
-    lo, hi = manifest["dataset"]["angle_range_rad"]
-    assert lo == pytest.approx(a["angle_rad"].min()) and hi == pytest.approx(a["angle_rad"].max())
-    assert manifest["dataset"]["sha256"] == info["dataset"]["sha256"] == dataset_sha256(a)
-    assert manifest["config"]["seed"] == 3
+def _random_arrays(hidden: int = 5, seed: int = 0) -> dict:
+    rng = np.random.default_rng(seed)
+    a = {k: rng.normal(size=s) for k, s in shapes(hidden).items()}
+    a["sd"] = np.abs(a["sd"]) + 0.5
+    a["vscale"] = np.array(2.5)
+    return a
 
 
-def test_dataset_voltage_is_the_held_command():
-    """The recorded angle follows from the held voltage: replaying it open loop reproduces it."""
-    from controllers.ann.data import SampledReference
-    from controllers.voltage import OpenLoopVoltage
-
-    cfg = ExcitationConfig(n_episodes=2, episode_s=2.0, seed=5, payload_range_kg=(0.5, 0.5))
-    d = collect_dataset(cfg)
-    ts = cfg.sample_time_s
-    profile = [(k * ts, v) for k, v in enumerate(d["voltage_v"][0])]
-    sim = Plant(config=SimConfig(duration_s=2.0, control_dt_s=ts))
-    tr = sim.run(OpenLoopVoltage(ts, 24.0, profile=profile), SampledReference(np.zeros(100), ts))
-    np.testing.assert_allclose(tr.angle_rad[::20], d["angle_rad"][0], atol=1e-9)
+def _states(n: int = 200, seed: int = 1):
+    rng = np.random.default_rng(seed)
+    return (rng.uniform(-1, 1, n), rng.normal(0, 1, n), rng.normal(0, 5, n),
+            rng.uniform(0.5, 2.5, n), rng.uniform(0.8, 1.5, n), rng.uniform(0, 1.5, n))
 
 
-def test_bad_excitation_and_dataset(tmp_path):
-    with pytest.raises(ParamError, match="payload_range_kg"):
-        ExcitationConfig(payload_range_kg=(1.0, 0.0))
-    with pytest.raises(ParamError, match="n_episodes"):
-        ExcitationConfig(n_episodes=1)
-    with pytest.raises(DatasetError, match="not found"):
-        load_dataset(tmp_path / "none.npz")
-    (tmp_path / "junk.npz").write_bytes(b"not a zip")
-    with pytest.raises(DatasetError, match="junk.npz"):
-        load_dataset(tmp_path / "junk.npz")
+def test_numpy_network_equals_its_torch_twin():
+    torch = pytest.importorskip("torch")
+    from armsim.training.ann import torch_forward
+
+    for arrays in (_random_arrays(), read_checkpoint(DEFAULT_CHECKPOINT)[1].arrays):
+        net = InverseDynamicsNet(arrays)
+        th, w, acc, fs, rs, p = _states()
+        z = features(th, w, acc, fs, rs)
+        x = torch.as_tensor((z - arrays["mu"]) / arrays["sd"])
+        params = [torch.as_tensor(np.asarray(arrays[k], float)) for k in ARRAYS[3:]]
+        want = torch_forward(params, x, torch.as_tensor(p)).numpy() * float(arrays["vscale"])
+        assert np.max(np.abs(net.voltage(z, p) - want)) < 1e-9
+        f0, f1 = net.parts(z)
+        g0, g1 = net.parts_unfolded(z)
+        assert np.max(np.abs(f0 - g0)) < 1e-9 and np.max(np.abs(f1 - g1)) < 1e-9
 
 
-# -- plant model ---------------------------------------------------------------------------
-def test_short_plant_training_lowers_the_loss():
-    from controllers.ann.plant import PlantConfig, train_plant
+def test_network_refuses_bad_arrays():
+    a = _random_arrays()
+    with pytest.raises(ValueError, match="lack"):
+        InverseDynamicsNet({k: v for k, v in a.items() if k != "w1"})
+    with pytest.raises(ValueError, match="shape"):
+        InverseDynamicsNet({**a, "w0": a["w0"][:, :3]})
+    with pytest.raises(ValueError, match="NaN"):
+        InverseDynamicsNet({**a, "a1": np.full_like(a["a1"], np.nan)})
 
-    data = collect_dataset(ExcitationConfig(n_episodes=4, episode_s=4.0, seed=1))
-    cfg = PlantConfig(hidden=8, epochs=6, rollout_epochs=2, rollout_steps=10)
-    _, rep = train_plant(data, cfg, seed=0)
-    h = rep["history"]
-    assert h["train_loss"][5] < 0.7 * h["train_loss"][0]
-    assert h["val_loss"][5] < h["val_loss"][0]
-    assert h["phase"] == ["one-step"] * 6 + ["free-run"] * 2
+
+def test_batched_arms_equal_single_runs():
+    """Arm k of a batch (arrays) is the one-arm run (floats) of its settings, to 1e-9."""
+    arms = [ArmParams(payload_kg=p, coulomb_friction_nm=f) for p, f in
+            ((0.0, 0.18), (1.2, 0.36), (1.5, 0.18))]
+    sensors = [SensorParams(), SensorParams(noise_std_rad=1e-3), SensorParams()]
+    cfg = SimConfig(duration_s=3.0)
+    ref = RandomStepsReference(seed=7, min_hold_s=0.5, max_hold_s=1.0)
+    events = [(1.2, np.array([0.5, 0.0, 1.5]))]
+    batch = Plant(arms, sensor=sensors, config=cfg, seeds=[3, 4, 5])
+    tr = batch.run(from_checkpoint(1e-3, 24.0, n_arms=3), ref, payload_events=events)
+    for k in range(3):
+        one = Plant(arms[k], sensor=sensors[k], config=cfg, seeds=[3 + k])
+        single = one.run(from_checkpoint(1e-3, 24.0), ref,
+                         payload_events=[(1.2, float(events[0][1][k]))])
+        assert np.max(np.abs(single.angle_rad - tr.arm(k).angle_rad)) < 1e-9
+        assert np.max(np.abs(single.voltage_v - tr.arm(k).voltage_v)) < 1e-9
+
+
+def test_control_period_must_be_the_tuned_one():
+    from controllers.ann import CheckpointError
+
+    with pytest.raises(CheckpointError, match="tuned at a control period of 0.001 s"):
+        from_checkpoint(2e-3, 24.0)
+
+
+class _Wobble:
+    """A 2-DOF PID plus a 4 Hz, 3 V sine: a sustained oscillation in every hold."""
+
+    def __init__(self, n: int) -> None:
+        self.pid = PID2DOF(1e-3, 24.0, kp=200.0, ki=400.0, kd=0.0, kff_vel=1.4, n_arms=n)
+
+    def reset(self) -> None:
+        self.pid.reset()
+
+    def compute(self, t, r, y):
+        return self.pid.compute(t, r, y) + 3.0 * np.sin(2 * np.pi * 4.0 * t)
+
+
+class _Kicker(_Wobble):
+    """The same PID, pushing 12 V the wrong way for 40 ms after every reference step."""
+
+    def reset(self) -> None:
+        super().reset()
+        self.r_prev, self.until, self.sign = None, -1.0, 0.0
+
+    def compute(self, t, r, y):
+        u = self.pid.compute(t, r, y)
+        if self.r_prev is not None and np.any(r != self.r_prev):
+            self.until, self.sign = t + 0.04, -np.sign(r - self.r_prev)
+        self.r_prev = np.copy(r)
+        return u + (12.0 * self.sign if t < self.until else 0.0)
+
+
+def _smooth(n: int):
+    """A controller the gate never selected and that neither cycles nor kicks: the 2-DOF PID
+    with the model's feedforward (0 cycles and sub-mrad kicks on the scoreboard)."""
+    return PID2DOF(1e-3, 24.0, kp=200.0, ki=400.0, kd=0.0, kff_vel=1.4, kff_acc=0.012,
+                   n_arms=n)
+
+
+def test_gate_rejects_a_limit_cycle_and_a_kick_and_passes_a_smooth_controller():
+    from armsim.training.ann import GATE_FRICTION, GATE_PAYLOADS_KG, gate
+
+    n = len(GATE_FRICTION) * len(GATE_PAYLOADS_KG)
+    wobble = gate(None, {}, controller=_Wobble(n), hold_s=3.0)
+    assert not wobble["pass"] and wobble["limit_cycles"] > 0
+    kick = gate(None, {}, controller=_Kicker(n), hold_s=3.0)
+    assert not kick["pass"] and kick["worst_kick_rad"] > 1e-3
+    ok = gate(None, {}, controller=_smooth(n), hold_s=3.0)
+    assert ok["pass"] and ok["limit_cycles"] == 0 and ok["worst_kick_rad"] <= 1e-3
+
+
+def test_random_step_gate_rejects_a_limit_cycle_and_refuses_test_seeds(tmp_path):
+    from armsim.training.ann import (
+        GATE_FRICTION,
+        GATE_PAYLOADS_KG,
+        GATE_RESISTANCE,
+        random_gate,
+    )
+
+    n = len(GATE_FRICTION) * len(GATE_RESISTANCE) * len(GATE_PAYLOADS_KG)
+    wobble = random_gate(None, {}, seeds=(2003,), controller=_Wobble(n))
+    assert not wobble["pass"] and wobble["limit_cycles"] > 0 and len(wobble["cases"]) == n
+    ok = random_gate(None, {}, seeds=(2003,), controller=_smooth(n))
+    assert ok["pass"] and ok["limit_cycles"] == 0
+    code = cli.run(["--gate-seeds", "2000", "901", "--out", str(tmp_path / "x.json")],
+                   "train_ann.py")
+    assert code == 2 and not (tmp_path / "x.json").exists()
 
 
 @pytest.mark.slow
-def test_shipped_plant_model_beats_holding_the_last_angle():
-    """On fresh data (a seed the training never saw) the one-step and 2 s free-run errors are
-    far below those of holding the last angle."""
-    from controllers.ann.plant import PlantConfig, evaluate, plant_from_checkpoint
-
-    meta, arrays, _ = read_checkpoint(DEFAULT_CHECKPOINT)
-    plant = plant_from_checkpoint(meta, arrays)
-    data = collect_dataset(ExcitationConfig(n_episodes=4, episode_s=10.0, seed=999))
-    p = meta["plant"]
-    cfg = PlantConfig(hidden=p["hidden"], angle_delays=p["angle_delays"],
-                      voltage_delays=p["voltage_delays"])
-    ev = evaluate(plant, data, np.arange(4), cfg)
-    assert ev["one_step_rmse_rad"] < 0.3 * ev["one_step_hold_rmse_rad"]
-    assert ev["free_run_rmse_rad"] < 0.2 * ev["free_run_hold_rmse_rad"]
-
-
-# -- controller training -------------------------------------------------------------------
-def _tiny_train_config(**kw):
-    from controllers.ann.train import TrainConfig
-
-    kw.setdefault("epochs", 8)
-    return TrainConfig(n_sequences=8, batch_size=8, n_validation=4, sequence_s=1.0, hidden=5,
-                       **kw)
+def test_training_is_deterministic_on_a_tiny_budget(tmp_path, monkeypatch):
+    blobs = []
+    for name in ("a", "b"):
+        d = tmp_path / name
+        d.mkdir()
+        monkeypatch.chdir(d)
+        assert cli.run([*TINY, "--out", "ck.json"], "train_ann.py") == 0
+        blobs.append(((d / "ck.json").read_bytes(), (d / "ck.npz").read_bytes()))
+        run = next((d / "runs").iterdir())  # the run folder: progress.log, training.json
+        assert {p.name for p in run.iterdir()} == {"progress.log", "training.json"}
+    assert blobs[0] == blobs[1]
+    meta = json.loads(blobs[0][0])
+    assert meta["command"].startswith("python scripts/train_ann.py --ident-cases 4")
+    assert "--quiet" not in meta["command"] and meta["gate"][-1]["pass"]
 
 
-def _tiny_plant():
-    from controllers.ann.plant import plant_from_checkpoint
-
-    meta, arrays, _ = read_checkpoint(DEFAULT_CHECKPOINT)
-    return plant_from_checkpoint(meta, arrays)
-
-
-def test_short_controller_training_lowers_the_loss_and_is_seeded():
-    from controllers.ann.train import train_controller
-
-    plant = _tiny_plant()
-    # 24 epochs: on the shipped plant model the loss falls to about 0.4 of its start (8
-    # epochs reach 0.78, too close to the bar to tell training from luck)
-    ctrl, rep = train_controller(plant, _tiny_train_config(seed=7, epochs=24))
-    h = rep["history"]
-    assert h["train_loss"][-1] < 0.7 * h["train_loss"][0]
-    assert rep["best_val_loss"] < h["val_loss"][0]
-    again, rep2 = train_controller(plant, _tiny_train_config(seed=7, epochs=24))
-    assert rep2["history"] == h
-    for k, v in ctrl.arrays().items():
-        np.testing.assert_array_equal(v, again.arrays()[k])
+def test_random_cases_are_seeded_and_scaled():
+    dist = CaseDistribution(n_cases=6, duration_s=6.0, seed=3)
+    a, b = draw(dist), draw(dist)
+    assert np.array_equal(a.references, b.references) and a.labels == b.labels
+    assert not np.array_equal(a.references, draw(replace(dist, seed=4)).references)
+    for arm, motor, f, r in zip(a.arms, a.motors, a.column("friction_factor"),
+                                a.column("resistance_factor"), strict=True):
+        assert arm.coulomb_friction_nm == pytest.approx(0.18 * f)
+        assert motor.resistance_ohm == pytest.approx(0.299 * r)
+        assert 0.5 <= f <= 2.5 and 0.8 <= r <= 1.5
+    assert all(0 <= s <= 5e-3 for s in a.column("noise_std_rad"))
+    for sw in (lab["switches"] for lab in a.labels):  # in range, away from the ends
+        assert all(0 <= p <= 1.5 for _, p in sw)
+        assert all(2.0 <= t <= 4.0 for t, _ in sw[1:])
 
 
-def test_tanh_activation_trains():
-    from controllers.ann.train import train_controller
-
-    ctrl, rep = train_controller(_tiny_plant(), _tiny_train_config(activation="tanh"))
-    assert ctrl.activation == "tanh"
-    assert math.isfinite(rep["best_val_loss"])
-
-
-def test_bad_train_config():
-    from controllers.ann.train import TrainConfig
-
-    with pytest.raises(ValueError, match="hidden"):
-        TrainConfig(hidden=0)
-    with pytest.raises(ValueError, match="activation"):
-        TrainConfig(activation="relu")
-    with pytest.raises(ValueError, match="payload range"):
-        TrainConfig(payload_range_kg=(1.0, 0.5))
-
-
-# -- run time ------------------------------------------------------------------------------
-def test_numpy_inference_equals_torch():
-    import torch
-
-    from controllers.ann.train import ControllerNet
-
-    meta, arrays, _ = read_checkpoint(DEFAULT_CHECKPOINT)
-    net = ControllerNet.from_checkpoint(meta, arrays)
-    ctrl = load_controller()
-    rng = np.random.default_rng(0)
-    ts = ctrl.sample_time_s
-    r_hist, y_hist, u_prev = None, None, 0.0
-    for k in range(200):
-        r, y = rng.uniform(-1, 1), rng.uniform(-1, 1)
-        u = ctrl.compute(k * ts, r, y)
-        r_hist = [r, r] if r_hist is None else [r, r_hist[0]]
-        y_hist = [y, y] if y_hist is None else [y, y_hist[0]]
-        with torch.no_grad():
-            ref = float(net(torch.tensor([r_hist + y_hist + [u_prev]], dtype=torch.float64))[0])
-        assert u == pytest.approx(ref, abs=1e-6)
-        u_prev = u
+def test_loss_parts_are_the_scoreboards_metrics():
+    dist = CaseDistribution(n_cases=3, duration_s=6.0, seed=5, hold_s=(1.0, 2.0))
+    cases = draw(dist)
+    plant = cases.plant(islands=True)
+    tr = cases.run(plant, PID2DOF(1e-3, 24.0, kp=150.0, ki=300.0, kd=0.0, n_arms=3))
+    dt = cases.config.physics_dt_s
+    y_model = model_outputs(cases.references, dt)
+    parts = tracking_loss(cases, tr, y_model)
+    for k in range(3):
+        a = tr.arm(k)
+        ym = ReferenceModel().simulate(a.reference_rad, dt, y0=0.0)
+        assert np.max(np.abs(ym - y_model[:, k])) < 1e-12
+        m = tracking_metrics(a.time_s, a.reference_rad, a.angle_rad, a.voltage_v,
+                             a.current_a, ym)
+        for key in ("ReferenceModelMSE", "HoldOffset", "PeakCurrent"):
+            assert parts[key][k] == pytest.approx(m[key], rel=1e-12)
+    assert np.all(np.isfinite(parts["loss"]))
 
 
-def test_controller_holds_between_samples():
-    """Called every 1 ms or every sample time, the loop is the same."""
-    ctrl = load_controller()
-    ref = StepReference(0.0, 0.4, 0.3)
-    fast = Plant(config=SimConfig(duration_s=2.0)).run(ctrl, ref)
-    slow = Plant(config=SimConfig(duration_s=2.0, control_dt_s=ctrl.sample_time_s)).run(ctrl, ref)
-    np.testing.assert_allclose(fast.data, slow.data, atol=1e-12)
-    v = fast.voltage_v[:400]
-    n = round(ctrl.sample_time_s / 1e-3)
-    held = v.reshape(-1, n)
-    # no current limit in a hold -> the applied voltage is the command, constant over the hold
-    assert np.all(np.ptp(held[np.abs(fast.current_a[:400]).reshape(-1, n).max(1) < 9.9], 1)
-                  < 1e-12)
+def test_registered_names_and_checkpoint_routing(tmp_path):
+    from controllers.ann.checkpoint import FORMAT
+    from controllers.ann_mrc import DEFAULT_CHECKPOINT as STUDY
+    from controllers.ann_mrc.checkpoint import FORMAT as STUDY_FORMAT
+
+    assert registry.spec("ann").entry_point == "controllers.ann:from_checkpoint"
+    assert registry.spec("ann-mrc").entry_point == "controllers.ann_mrc:from_checkpoint"
+    assert registry.spec("ann").checkpoint_format == FORMAT
+    assert registry.spec("ann-mrc").checkpoint_format == STUDY_FORMAT
+    assert registry.reads_checkpoint("ann", DEFAULT_CHECKPOINT)
+    assert not registry.reads_checkpoint("ann-mrc", DEFAULT_CHECKPOINT)
+    assert registry.reads_checkpoint("ann-mrc", STUDY)
+    assert not registry.reads_checkpoint("ann", STUDY)
+    bogus = tmp_path / "x.json"
+    bogus.write_text("{")
+    assert registry.reads_checkpoint("ann", bogus) and registry.reads_checkpoint("ann-mrc", bogus)
+    assert not registry.reads_checkpoint("pid", DEFAULT_CHECKPOINT)
 
 
-def test_default_checkpoint_loads_and_describes():
-    ctrl = load_controller()
-    assert isinstance(ctrl, ANNController)
-    assert DEFAULT_CHECKPOINT.is_file() and DEFAULT_CHECKPOINT.with_suffix(".npz").is_file()
-    assert ctrl.hidden == 15 and ctrl.activation == "sigmoid"
-    assert ctrl.reference_model == ReferenceModel()
-    d = ctrl.describe()
-    assert d["checkpoint"] == str(DEFAULT_CHECKPOINT)
-    assert d["checkpoint_meta"]["dataset_sha256"]
-    assert d["sample_time_s"] == ctrl.dt_s == 0.02
-    json.dumps(d)
-    with pytest.raises(CheckpointError, match="sample time"):
-        load_controller(dt_s=0.01)
-    assert load_controller(voltage_limit_v=12.0).voltage_limit_v == 12.0
-
-
-def test_default_controller_follows_a_step_in_mujoco():
-    ctrl = load_controller()
-    sim = Plant(arm=ArmParams(payload_kg=0.5), config=SimConfig(duration_s=6.0))
-    tr = sim.run(ctrl, StepReference(0.0, 0.5, 0.5))
-    y_model = ctrl.reference_model.simulate(tr.reference_rad, 1e-3)
-    assert abs(tr.angle_rad[-1] - 0.5) < 0.03
-    assert abs(tr.angle_rad[-1] - y_model[-1]) < 0.03
-    assert np.sqrt(np.mean((tr.angle_rad - y_model) ** 2)) < 0.03
-
-
-def test_default_controller_beats_pid_against_the_reference_model():
-    """The acceptance figure: RandomStepsReference(seed=12345), 20 s, 0.5 kg."""
-    sim = Plant(arm=ArmParams(payload_kg=0.5), config=SimConfig(duration_s=20.0))
-    ref = RandomStepsReference(seed=12345)
-    mse = {}
-    for name, ctrl in (("ann", load_controller()), ("pid", PID(1e-3, 24.0))):
-        tr = sim.run(ctrl, ref)
-        y_model = ReferenceModel().simulate(tr.reference_rad, 1e-3)
-        mse[name] = float(np.mean((y_model - tr.angle_rad) ** 2))
-    assert mse["ann"] < 0.5 * mse["pid"]
-
-
-# -- checkpoints ---------------------------------------------------------------------------
-def _copy_default(tmp_path: Path) -> Path:
-    meta, arrays, _ = read_checkpoint(DEFAULT_CHECKPOINT)
-    for k in ("format", "format_version", "weights_file", "weights_sha256"):
-        meta.pop(k)
-    return save_checkpoint(tmp_path / "ck", arrays, meta)
-
-
-def test_checkpoint_round_trip(tmp_path):
-    path = _copy_default(tmp_path)
-    assert path == tmp_path / "ck.json" and (tmp_path / "ck.npz").is_file()
-    a, b = load_controller(path), load_controller()
-    np.testing.assert_array_equal(a.w1, b.w1)
-    for p in (tmp_path / "ck", tmp_path / "ck.npz", str(path)):
-        assert load_controller(p).describe()["checkpoint"] == str(path)
-    folder = tmp_path / "run"
-    folder.mkdir()
-    meta, arrays, _ = read_checkpoint(path)
-    assert save_checkpoint(folder, arrays, meta) == folder / "controller.json"
-    assert load_controller(folder).describe()["checkpoint"] == str(folder / "controller.json")
-    assert not list(tmp_path.glob(".*.tmp"))
-
-
-def _write_meta(path: Path, edit) -> None:
-    meta = json.loads(path.read_text())
-    edit(meta)
-    path.write_text(json.dumps(meta))
-
-
-def _one_line(exc: pytest.ExceptionInfo, name: str) -> str:
-    msg = str(exc.value)
-    assert "\n" not in msg and name in msg
-    return msg
-
-
-def test_missing_checkpoint(tmp_path):
-    with pytest.raises(CheckpointError) as e:
-        load_controller(tmp_path / "nothing.json")
-    assert "not found" in _one_line(e, "nothing.json")
-    path = _copy_default(tmp_path)
-    (tmp_path / "ck.npz").unlink()
-    with pytest.raises(CheckpointError) as e:
-        load_controller(path)
-    assert "weights file not found" in _one_line(e, "ck.npz")
-
-
-def test_truncated_checkpoint(tmp_path):
-    path = _copy_default(tmp_path)
-    text = path.read_text()
-    path.write_text(text[: len(text) // 2])
-    with pytest.raises(CheckpointError) as e:
-        load_controller(path)
-    assert "bad JSON" in _one_line(e, "ck.json")
-    path = _copy_default(tmp_path)
-    npz = tmp_path / "ck.npz"
-    npz.write_bytes(npz.read_bytes()[:-100])
-    with pytest.raises(CheckpointError) as e:
-        load_controller(path)
-    assert "truncated" in _one_line(e, "ck.npz")
-
-
-def test_not_a_checkpoint(tmp_path):
-    p = tmp_path / "other.json"
-    p.write_text(json.dumps({"hello": 1}))
-    with pytest.raises(CheckpointError) as e:
-        load_controller(p)
-    assert "not a checkpoint" in _one_line(e, "other.json")
-    p.write_bytes(b"\x89PNG\r\n\x1a\n\xff\xfe")
-    with pytest.raises(CheckpointError) as e:
-        load_controller(p)
-    _one_line(e, "other.json")
-
-
-def test_mismatched_architecture(tmp_path):
-    path = _copy_default(tmp_path)
-    _write_meta(path, lambda m: m["controller"].update(hidden=10))
-    with pytest.raises(CheckpointError) as e:
-        load_controller(path)
-    assert "shape" in _one_line(e, "ck.json")
-    path = _copy_default(tmp_path)
-    _write_meta(path, lambda m: m["controller"]["delays"].update(reference=3))
-    with pytest.raises(CheckpointError) as e:
-        load_controller(path)
-    assert "shape" in _one_line(e, "ck.json")
-    path = _copy_default(tmp_path)
-    _write_meta(path, lambda m: m["controller"].update(activation="relu"))
-    with pytest.raises(CheckpointError) as e:
-        load_controller(path)
-    assert "relu" in _one_line(e, "ck.json")
-    meta, arrays, _ = read_checkpoint(DEFAULT_CHECKPOINT)
-    for k in ("format", "format_version", "weights_file", "weights_sha256"):
-        meta.pop(k)
-    del arrays["controller.w2"]
-    path = save_checkpoint(tmp_path / "ck2", arrays, meta)
-    with pytest.raises(CheckpointError) as e:
-        load_controller(path)
-    assert "controller.w2" in _one_line(e, "ck2.json")
-
-
-def test_non_finite_weights_are_refused_at_load(tmp_path):
-    meta, arrays, _ = read_checkpoint(DEFAULT_CHECKPOINT)
-    for k in ("format", "format_version", "weights_file", "weights_sha256"):
-        meta.pop(k)
-    arrays["controller.w1"] = arrays["controller.w1"].copy()
-    arrays["controller.w1"][0, 0] = math.nan
-    path = save_checkpoint(tmp_path / "nan", arrays, meta)
-    with pytest.raises(CheckpointError) as e:
-        load_controller(path)
-    assert "NaN" in _one_line(e, "nan.json")
-
-
-# -- command line --------------------------------------------------------------------------
-@pytest.mark.parametrize("argv, word", [
-    (["--hidden", "0"], "hidden"),
-    (["--payload-range", "1", "0"], "payload"),
-    (["--activation", "relu"], "relu"),
-    (["--epochs", "x"], "epochs"),
-    (["--threads", "0"], "threads"),
-])
-def test_cli_bad_input_exits_2_with_one_line(argv, word, capsys, tmp_path):
-    mod = _train_script()
-    with pytest.raises(SystemExit) as e:
-        mod.run_main(mod.main, mod.PROG, [*argv, "--out", str(tmp_path / "x")])
-    assert e.value.code == 2
-    err = capsys.readouterr().err.strip()
-    assert "\n" not in err and word in err and "Traceback" not in err
-    assert not (tmp_path / "x").exists()
-
-
-@pytest.mark.slow
-def test_cli_tiny_end_to_end(tmp_path):
-    mod = _train_script()
+def test_run_arm_runs_the_new_controller_end_to_end(tmp_path):
     out = tmp_path / "run"
-    rc = mod.main(["--epochs", "2", "--plant-epochs", "2", "--plant-rollout-epochs", "1",
-                   "--episodes", "2", "--sequences", "4", "--batch-size", "4", "--hidden", "4",
-                   "--quiet", "--out", str(out), "--seed", "3"])
-    assert rc == 0
-    for name in ("controller.json", "controller.npz", "dataset.npz", "dataset.json",
-                 "losses.json", "losses.png", "training.json"):
-        assert (out / name).is_file(), name
-    ctrl = load_controller(out)
-    assert ctrl.hidden == 4
-    losses = json.loads((out / "losses.json").read_text())
-    assert len(losses["controller"]["history"]["train_loss"]) == 2
-    meta = json.loads((out / "controller.json").read_text())
-    assert meta["dataset_sha256"] == json.loads((out / "dataset.json").read_text())[
-        "dataset"]["sha256"]
-    assert meta["config"]["seed"] == 3 and meta["versions"]["torch"]
+    assert cli.run(["--controller", "ann", "--payload", "0.5", "--duration", "3",
+                    "--no-video", "--out", str(out)], "run_arm.py") == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["ReferenceModelMSE"] < 1e-6 and metrics["WrongWayKick"] < 1e-3
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["controller"]["name"] == "ann"
+    assert manifest["controller"]["checkpoint"].endswith("ann/checkpoints/default.json")

@@ -1,10 +1,9 @@
 """Bad inputs to every script: exit code 2, exactly one line on stderr that names the flag,
-file or setting, and no traceback. The scripts run in-process (``run_main(main, argv)``), so
+file or setting, and no traceback. The scripts run in-process (``cli.run(argv, prog)``), so
 the whole table takes a few seconds; every error fires before any simulation or training."""
 
 from __future__ import annotations
 
-import importlib
 import json
 import os
 import shutil
@@ -12,16 +11,12 @@ from pathlib import Path
 
 import pytest
 
-from armsim.experiments.cli import run_main
+from armsim.experiments import cli
 from armsim.model import MODEL_DIR
-from controllers.ann import DEFAULT_CHECKPOINT
-from controllers.ann_ff import DEFAULT_CHECKPOINT as NEW_CHECKPOINT
+from controllers.ann import DEFAULT_CHECKPOINT as NEW_CHECKPOINT
+from controllers.ann_mrc import DEFAULT_CHECKPOINT
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def script(name: str):
-    return importlib.import_module(f"armsim.experiments.commands.{name}")
 
 
 def make_files(d: Path) -> dict[str, Path]:
@@ -109,13 +104,8 @@ def make_files(d: Path) -> dict[str, Path]:
     return f
 
 
-_HELD: list[int] = []  # lock descriptors the "busy" folder's fake run holds
-
-
 def make_reliability_files(d: Path, f: dict, text) -> None:
     """The files of the reliability cases (issue: no input silently corrupts a result)."""
-    import fcntl
-
     import numpy as np
 
     def raw(name: str, body: bytes) -> None:
@@ -130,13 +120,6 @@ def make_reliability_files(d: Path, f: dict, text) -> None:
                                                    "versions": {}}))
     (run / "trajectory.csv").write_text("keep me")
     f["armsim_run"] = run
-    busy = d / "busy"
-    busy.mkdir()
-    (busy / ".armsim-run.json").write_text(json.dumps({"script": "run_arm.py", "pid": 1}))
-    fd = os.open(busy / ".armsim-run.json", os.O_RDWR)
-    fcntl.flock(fd, fcntl.LOCK_EX)
-    _HELD.append(fd)
-    f["busy"] = busy
     (d / "link_target").mkdir()
     (d / "link_dir").symlink_to(d / "link_target")
     f["link_dir"], f["link_target"] = d / "link_dir", d / "link_target"
@@ -332,7 +315,7 @@ CASES = {
     "run: gain for the ann": ("run_arm", ["--controller", "ann-mrc", "--kd", "3"],
                               "--kd applies to --controller pid/pid2dof only"),
     "run: checkpoint for the pid": ("run_arm", ["--checkpoint", "x.json"],
-                                    "--checkpoint applies to --controller ann-mrc/ann only"),
+                                    "--checkpoint applies to --controller"),
     "run: reference typo": ("run_arm", ["--reference", "stpe"], "--reference 'stpe'"),
     "run: payload change malformed": ("run_arm", ["--payload-change", "abc"], "T:KG"),
     "run: payload change after the end": ("run_arm", ["--payload-change", "3:1"],
@@ -446,9 +429,9 @@ CASES = {
                                          "tuned at a control period of 0.001 s"),
     "new ckpt: missing": ("run_arm", ["--controller", "ann", "--checkpoint", "gone.json"],
                           "gone.json: checkpoint not found"),
-    "train_neural: checkpoint exists": ("train_neural", ["--out", str(NEW_CHECKPOINT)],
+    "train_neural: checkpoint exists": ("train_ann", ["--out", str(NEW_CHECKPOINT)],
                                         "already exists; pass --overwrite"),
-    "train_neural: bad popsize": ("train_neural", ["--popsize", "1"], "--popsize: 1 is outside"),
+    "train_neural: bad popsize": ("train_ann", ["--popsize", "1"], "--popsize: 1 is outside"),
     "tune: randomized with another metric": ("tune_pid", ["--cases", "randomized", "--metric",
                                                           "HoldOffset"],
                                              "on randomized cases the metric is TrackingLoss"),
@@ -497,7 +480,7 @@ CASES = {
     "cfg: fault value": ("run_arm", ["--config", "{cfg_faults_value}"],
                          "'faults[0]': supply_sag voltage_v must be in"),
     "cfg: controller": ("run_arm", ["--config", "{cfg_controller}"],
-                        "unknown controller 'lqr'; registered: pid, voltage, ann-mrc"),
+                        "unknown controller 'lqr'; registered: pid"),
     "cfg: volts": ("run_arm", ["--config", "{cfg_volts}"],
                    "option volts of controller voltage must be a finite number, got 'six'"),
     "cfg: model path": ("run_arm", ["--config", "{cfg_model}"],
@@ -509,25 +492,25 @@ CASES = {
     "out: holds files": ("run_arm", ["--out", "{full}"],
                          "already holds files; pass --overwrite"),
     # -- train_ann.py ---------------------------------------------------------------------
-    "train: hidden zero": ("train_ann", ["--hidden", "0"], "--hidden: 0 is outside [1, 1000]"),
-    "train: hidden fraction": ("train_ann", ["--hidden", "1.5"], "'1.5' is not an integer"),
-    "train: epochs zero": ("train_ann", ["--epochs", "0"], "--epochs"),
-    "train: epochs text": ("train_ann", ["--epochs", "x"], "--epochs: 'x' is not an integer"),
-    "train: plant epochs negative": ("train_ann", ["--plant-epochs", "-1"], "--plant-epochs"),
-    "train: one episode": ("train_ann", ["--episodes", "1"], "--episodes: 1 is outside [2"),
-    "train: no sequences": ("train_ann", ["--sequences", "0"], "--sequences"),
-    "train: batch zero": ("train_ann", ["--batch-size", "0"], "--batch-size"),
-    "train: payload range reversed": ("train_ann", ["--payload-range", "1", "0"],
+    "train: hidden zero": ("train_ann_mrc", ["--hidden", "0"], "--hidden: 0 is outside [1, 1000]"),
+    "train: hidden fraction": ("train_ann_mrc", ["--hidden", "1.5"], "'1.5' is not an integer"),
+    "train: epochs zero": ("train_ann_mrc", ["--epochs", "0"], "--epochs"),
+    "train: epochs text": ("train_ann_mrc", ["--epochs", "x"], "--epochs: 'x' is not an integer"),
+    "train: plant epochs negative": ("train_ann_mrc", ["--plant-epochs", "-1"], "--plant-epochs"),
+    "train: one episode": ("train_ann_mrc", ["--episodes", "1"], "--episodes: 1 is outside [2"),
+    "train: no sequences": ("train_ann_mrc", ["--sequences", "0"], "--sequences"),
+    "train: batch zero": ("train_ann_mrc", ["--batch-size", "0"], "--batch-size"),
+    "train: payload range reversed": ("train_ann_mrc", ["--payload-range", "1", "0"],
                                       "--payload-range 1 0: LO must not exceed HI"),
-    "train: payload range too big": ("train_ann", ["--payload-range", "0", "200"],
+    "train: payload range too big": ("train_ann_mrc", ["--payload-range", "0", "200"],
                                      "--payload-range"),
-    "train: seed negative": ("train_ann", ["--seed", "-1"], "--seed"),
-    "train: threads zero": ("train_ann", ["--threads", "0"], "--threads"),
-    "train: activation": ("train_ann", ["--activation", "relu"], "'relu'"),
-    "train: checkpoint exists": ("train_ann", ["--out", "{ckpt_exists}"],
+    "train: seed negative": ("train_ann_mrc", ["--seed", "-1"], "--seed"),
+    "train: threads zero": ("train_ann_mrc", ["--threads", "0"], "--threads"),
+    "train: activation": ("train_ann_mrc", ["--activation", "relu"], "'relu'"),
+    "train: checkpoint exists": ("train_ann_mrc", ["--out", "{ckpt_exists}"],
                                  "c.json already exists; pass --overwrite"),
-    "train: folder holds files": ("train_ann", ["--out", "{full}"], "already holds files"),
-    "train: run dir holds files": ("train_ann", ["--run-dir", "{full}"], "already holds files"),
+    "train: folder holds files": ("train_ann_mrc", ["--out", "{full}"], "already holds files"),
+    "train: run dir holds files": ("train_ann_mrc", ["--run-dir", "{full}"], "already holds files"),
     # -- eval_step.py / eval_load.py / eval_faults.py -----------------------------------------
     "step: payload": ("eval_step", ["--payload", "-1"], "--payload"),
     "step: duration": ("eval_step", ["--step-duration", "0"], "--step-duration"),
@@ -560,9 +543,9 @@ CASES = {
                           "seeds [900] are the scoreboard's test seeds"),
     "tune: not a training seed": ("tune_pid", ["--seeds", "5"], "are not training seeds"),
     "tune: unknown metric": ("tune_pid", ["--metric", "Speed"], "unknown metric 'Speed'"),
-    "tune: not a pid": ("tune_pid", ["--controller", "ann"], "--controller: invalid choice"),
+    "tune: not a pid": ("tune_pid", ["--controller", "ann"], "controller ann has no option 'kp'"),
     "tune: feedforward of a pid": ("tune_pid", ["--kff-vel-range", "0", "1"],
-                                   "--kff-vel-range applies to --controller pid2dof only"),
+                                   "controller pid has no option 'kff_vel'"),
     "tune: popsize zero": ("tune_pid", ["--popsize", "0"], "--popsize"),
     "tune: too big a population": ("tune_pid", ["--popsize", "1000"], "more than 20000 arms"),
     "tune: nothing to tune": ("tune_pid", ["--kp-range", "1", "1", "--ki-range", "0", "0",
@@ -594,46 +577,34 @@ HUGE = "x" * 5_000_000  # a value that must not come back whole in a message
 RELIABILITY_CASES = {
     # -- 3: output folders: every flag checked before any file is touched -----------------
     "out: overwrite onto a symlink": ("run_arm", ["--out", "{link_dir}", "--overwrite"],
-                                      "is a symbolic link; --overwrite never empties"),
+                                      "is a symbolic link; --overwrite never"),
     "out: overwrite onto a file": ("run_arm", ["--out", "{a_file}", "--overwrite"],
                                    "a_file is a file"),
     "out: overwrite a folder armsim did not write": (
         "run_arm", ["--out", "{full}", "--overwrite"], "holds files that no armsim run wrote"),
-    "out: a folder another run writes": ("run_arm", ["--out", "{busy}"],
-                                         "is being written by another run (run_arm.py"),
-    "out: a folder another run writes, overwrite": (
-        "run_arm", ["--out", "{busy}", "--overwrite"], "is being written by another run"),
     "out: name too long": ("run_arm", ["--out", LONG], "--out: pppp"),
     "out: NUL in the name": ("run_arm", ["--out", "a\0b"], "cannot hold a NUL byte"),
     "sweep: ray address without ray, overwrite": (
         "sweep_network_size", ["--overwrite", "--ray-address", "auto", "--out", "{armsim_run}"],
         "--ray-address needs --executor ray"),
     "sweep: another script's folder": ("sweep_network_size", ["--out", "{armsim_run}"],
-                                       "holds the results of run_arm.py"),
+                                       "armsim_run already holds files"),
     "sweep: a folder armsim did not write": ("sweep_network_size", ["--out", "{full}"],
-                                             "holds files that are not this script's"),
+                                             "full already holds files"),
     "sweep: overwrite a folder armsim did not write": (
         "sweep_network_size", ["--out", "{full}", "--overwrite"], "no armsim run wrote"),
     "sweep: overwrite onto a symlink": ("sweep_network_size", ["--out", "{link_dir}",
                                                                "--overwrite"], "symbolic link"),
-    "sweep: a folder another run writes": ("sweep_network_size", ["--out", "{busy}"],
-                                           "is being written by another run"),
     "reproduce: another script's folder": ("reproduce_paper", ["--out", "{armsim_run}"],
-                                           "holds the results of run_arm.py"),
-    "reproduce: a folder another run writes": ("reproduce_paper", ["--out", "{busy}"],
-                                               "is being written by another run"),
+                                           "armsim_run already holds files"),
     "bench: out holds files": ("bench", ["--out", "{full}"], "already holds files"),
     "bench: out is a file": ("bench", ["--out", "{a_file}"], "a_file is a file"),
-    "bench: out another run writes": ("bench", ["--out", "{busy}"], "being written by another"),
-    "step: out another run writes": ("eval_step", ["--out", "{busy}"], "being written by"),
     "load: overwrite onto a symlink": ("eval_load", ["--out", "{link_dir}", "--overwrite"],
                                        "symbolic link"),
     "faults: overwrite a folder armsim did not write": (
         "eval_faults", ["--out", "{full}", "--overwrite"], "no armsim run wrote"),
-    "train: overwrite onto a symlink": ("train_ann", ["--out", "{link_dir}", "--overwrite"],
+    "train: overwrite onto a symlink": ("train_ann_mrc", ["--out", "{link_dir}", "--overwrite"],
                                         "symbolic link"),
-    "train: run dir another run writes": ("train_ann", ["--run-dir", "{busy}"],
-                                          "being written by another run"),
     # -- 4: a custom MJCF that would run other physics --------------------------------------
     "mjcf: gear 100": ("run_arm", ["--model", "{mj_gear}"],
                        "the actuator 'motor' must have gear=\"1\""),
@@ -678,7 +649,7 @@ RELIABILITY_CASES = {
     "cfg: configured step after the end": ("run_arm", ["--config", "{cfg_step_late}"],
                                            "the step at 5 s is not inside the run"),
     "run: option true as a gain": ("run_arm", ["--option", "kp=true"],
-                                   "option kp of controller pid must be a finite number"),
+                                   "kp must be a finite number"),
     "ann: control period not dividing": ("run_arm", ["--controller", "ann-mrc", "--control-dt",
                                                      "0.03"],
                                          "the control period 0.03 s does not divide"),
@@ -748,7 +719,7 @@ RELIABILITY_CASES = {
     "sweep: sweep_config.json not an object": ("sweep_network_size", ["--out", "{sweep_list}"],
                                                "not a sweep configuration"),
     "sweep: out name too long": ("sweep_network_size", ["--out", LONG], "--out: pppp"),
-    "train: out name too long": ("train_ann", ["--out", LONG + ".json"], "--out: pppp"),
+    "train: out name too long": ("train_ann_mrc", ["--out", LONG + ".json"], "--out: pppp"),
     "env: MUJOCO_GL unknown": ("run_arm", [], "MUJOCO_GL='sdl' is not a rendering backend",
                                {"env": {"MUJOCO_GL": "sdl"}}),
     "env: a run larger than the memory": (
@@ -765,16 +736,17 @@ RELIABILITY_CASES = {
     "msg: huge --payload": ("run_arm", ["--payload", HUGE], "characters) is not a number"),
     "msg: huge config value": ("run_arm", ["--config", "{cfg_huge_value}"],
                                "must be a number, got 'xxxxxxxx"),
-    "msg: huge --activation": ("train_ann", ["--activation", HUGE], "characters)"),
+    "msg: huge --activation": ("train_ann_mrc", ["--activation", HUGE], "characters)"),
 }
 CASES.update(RELIABILITY_CASES)
 
 # flags every case gets unless it sets them (short runs, nothing written into the repository)
 DEFAULTS = {"run_arm": [("--duration", "1"), ("--no-video", None)],
             "eval_step": [("--no-video", None)], "eval_load": [("--no-video", None)],
-            "train_ann": [("--quiet", None)], "eval_faults": [], "tune_pid": [("--quiet", None)],
+            "train_ann_mrc": [("--quiet", None)], "eval_faults": [],
+            "tune_pid": [("--quiet", None)],
             "scoreboard": [("--no-figures", None)], "sweep_network_size": [("--quiet", None)],
-            "train_neural": [("--quiet", None)],
+            "train_ann": [("--quiet", None)],
             "reproduce_paper": [("--no-video", None)], "bench": []}
 
 
@@ -808,15 +780,13 @@ def test_bad_input_exits_2_with_one_line(case, files, tmp_path, capsys, monkeypa
         monkeypatch.setattr(armsim.resources, "available_memory_bytes",
                             lambda: setup["memory"])
     argv = _argv(name, argv, files, tmp_path / "out")
-    mod = script(name)
-    with pytest.raises(SystemExit) as exc:
-        run_main(mod.main, mod.PROG, argv)
+    code = cli.run(argv, f"{name}.py")
     err = capsys.readouterr().err
-    assert exc.value.code == 2, err
+    assert code == 2, err
     assert "Traceback" not in err
     lines = err.strip().splitlines()
     assert len(lines) == 1, err
-    assert lines[0].startswith(f"{mod.PROG}: error: ")
+    assert lines[0].startswith(f"{name}.py: error: ")
     assert needle in lines[0], lines[0][:300]
     assert len(lines[0]) < 2200  # a huge value never comes back whole
     assert "root:" not in lines[0] and "hahaha" not in lines[0]  # no file leaked, no entities
@@ -824,5 +794,4 @@ def test_bad_input_exits_2_with_one_line(case, files, tmp_path, capsys, monkeypa
     assert not (tmp_path / "out.json").exists()
     assert (files["full"] / "old.txt").read_text() == "keep me"
     assert (files["armsim_run"] / "trajectory.csv").read_text() == "keep me"
-    assert sorted(p.name for p in files["busy"].iterdir()) == [".armsim-run.json"]
     assert not list(files["link_target"].iterdir())

@@ -1,6 +1,6 @@
-"""The batched model-reference training (controllers.ann.batched): the folded plant model and
+"""The batched model-reference training (armsim.training.ann_mrc.bptt): the folded plant model and
 the hand-written forward and backward pass against torch (the definition in
-``controllers.ann.train.closed_loop`` and autograd), and a group of points trained at once
+``armsim.training.ann_mrc.net.closed_loop`` and autograd), and a group of points trained at once
 against each point trained alone.
 
 The loop and its gradients agree with torch to about 1e-13 (checked at 1e-10). A point
@@ -14,8 +14,7 @@ import numpy as np
 import pytest
 import torch
 
-from controllers.ann import DEFAULT_CHECKPOINT
-from controllers.ann.batched import (
+from armsim.training.ann_mrc.bptt import (
     ClosedLoop,
     StackedNets,
     blocks,
@@ -23,9 +22,11 @@ from controllers.ann.batched import (
     fold_plant,
     train_controllers,
 )
-from controllers.ann.checkpoint import read_checkpoint
-from controllers.ann.plant import frozen_plant, plant_from_checkpoint
-from controllers.ann.train import ControllerNet, TrainConfig, closed_loop, train_controller
+from armsim.training.ann_mrc.narx import frozen_plant, plant_from_checkpoint
+from armsim.training.ann_mrc.net import ControllerNet, closed_loop
+from armsim.training.ann_mrc.train import TrainConfig, train_controller
+from controllers.ann_mrc import DEFAULT_CHECKPOINT
+from controllers.ann_mrc.checkpoint import read_checkpoint
 
 
 @pytest.fixture(scope="module")

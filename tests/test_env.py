@@ -264,8 +264,7 @@ def test_numpy_policy_equals_stable_baselines3_predict():
     pytest.importorskip("stable_baselines3")
     import torch
 
-    from armsim.experiments.training_rl import RLTrainConfig, build_agent
-    from controllers.rl.export import export_sb3
+    from armsim.training.rl import RLTrainConfig, build_agent, export_sb3
 
     torch.set_num_threads(1)
     cfg = RLTrainConfig(total_timesteps=256, n_envs=4, n_steps=32, batch_size=64, n_epochs=1,
@@ -281,14 +280,14 @@ def test_numpy_policy_equals_stable_baselines3_predict():
 
 
 def test_shipped_policy_runs_in_run_arm(tmp_path):
-    from armsim.experiments.commands.run_arm import main
+    from armsim.experiments import cli
 
     assert DEFAULT_POLICY.is_file()
     meta = json.loads(DEFAULT_POLICY.read_text())
     assert meta["command"].startswith("python scripts/train_rl.py")
     out = tmp_path / "run"
-    assert main(["--controller", "rl", "--payload", "0.5", "--duration", "2", "--no-video",
-                 "--out", str(out)]) == 0
+    assert cli.run(["--controller", "rl", "--payload", "0.5", "--duration", "2",
+                    "--no-video", "--out", str(out)], "run_arm.py") == 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["ReferenceModelMSE"] < 0.01
     manifest = json.loads((out / "manifest.json").read_text())
@@ -297,7 +296,10 @@ def test_shipped_policy_runs_in_run_arm(tmp_path):
 
 def test_train_rl_command_writes_a_policy_that_runs_and_the_same_seed_gives_the_same(tmp_path):
     pytest.importorskip("stable_baselines3")
-    from armsim.experiments.commands.train_rl import main
+    from armsim.experiments import cli
+
+    def main(argv):
+        return cli.run(argv, "train_rl.py")
 
     out = tmp_path / "pol.json"
     args = ["--timesteps", "1000", "--envs", "4", "--n-steps", "32", "--batch-size", "64",
@@ -311,12 +313,11 @@ def test_train_rl_command_writes_a_policy_that_runs_and_the_same_seed_gives_the_
     ctrl = from_policy(1e-3, 24.0, str(out))
     assert math.isfinite(ctrl.compute(0.0, 0.2, 0.0))
     assert (tmp_path / "run" / "training.json").is_file()
-    with pytest.raises(armsim.errors.UserError, match="already exists"):
-        main(["--timesteps", "1000", "--out", str(out)])
+    assert main(["--timesteps", "1000", "--out", str(out)]) == 2  # it already exists
 
 
 def test_bench_rows_time_both_vector_envs():
-    from armsim.experiments.commands.bench import bench_envs
+    from armsim.experiments.bench import bench_envs
 
     native, sync = bench_envs(4, 5, 1)
     assert native > 0 and sync > 0

@@ -79,14 +79,14 @@ def test_reproduce_paper_smoke(tmp_path):
     out = tmp_path / "paper"
     script("reproduce_paper.py", "--smoke", "--out", out, "--jobs", "2")
     report = (out / "REPORT.md").read_text()
-    for needle in ("## Where our results differ", "Figure 4", "Figure 9", "Table 2",
-                   "## Load robustness", "## Commands used", "fig4_pid_step.png",
-                   "step/overlay_random.png", "sweep/table2.png", "load/payload_grid.png",
-                   "4.34", "python scripts/eval_step.py", "## The scoreboard",
-                   "## The study's claims, one by one", "on this plant.**",
-                   "python scripts/scoreboard.py", "scoreboard/step_detail.png",
-                   "WrongWayFraction", "pid2dof-tuned"):
+    for needle in ("Figure 4", "Figure 9", "Table 2", "## Load robustness", "## Commands",
+                   "fig4_pid_step.png", "step/overlay_random.png", "sweep/table2.png",
+                   "load/payload_grid.png", "4.34", "python scripts/eval_step.py",
+                   "## The scoreboard", "## Claims", "| claim | metric | cases |",
+                   "python scripts/scoreboard.py", "pid2dof-tuned"):
         assert needle in report, needle
+    assert str(out) + "/step" in report  # the commands name the folder, not its temporary one
+    assert ".partial" not in report
     for rel in ("fig4_pid_step.png", "step/overlay_random.png", "sweep/table2.png",
                 "load/payload_grid.png", "load/payload_change.png",
                 "scoreboard/scoreboard.png", "scoreboard/step_detail.png"):

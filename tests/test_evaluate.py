@@ -4,11 +4,8 @@ import json
 
 import pytest
 
-from armsim.experiments.cli import run_main
-from armsim.experiments.commands import eval_load
 from armsim.experiments.config import ExperimentConfig
-from armsim.experiments.evaluate import payload_grid
-from armsim.experiments.run import run_experiment
+from armsim.experiments.experiment import payload_grid, run_experiment
 from armsim.faults import SupplySag, TorqueImpulse
 from armsim.params import SimConfig
 from armsim.references import StepReference
@@ -28,14 +25,13 @@ def test_payload_grid_runs_the_faults_of_a_single_run(faults):
         assert all(r["PeakVoltage"] == 0.0 for r in rows)  # no volts from a dead supply
 
 
-def test_eval_load_with_a_fault_flag_reports_the_faulted_numbers(tmp_path, capsys):
+def test_eval_load_with_a_fault_flag_reports_the_faulted_numbers(tmp_path, armsim_run):
     def grid(out, *flags):
-        with pytest.raises(SystemExit) as e:
-            run_main(eval_load.main, eval_load.PROG,
-                     ["--controllers", "pid", "--payloads", "0.5", "--grid-duration", "2",
-                      "--change-duration", "3", "--pick-up", "1", "1", "--drop-at", "2",
-                      "--no-video", "--out", str(out), *flags])
-        assert e.value.code == 0
+        code, _, err = armsim_run("eval_load.py", "--controllers", "pid", "--payloads", "0.5",
+                                  "--grid-duration", "2", "--change-duration", "3",
+                                  "--pick-up", "1", "1", "--drop-at", "2", "--no-video",
+                                  "--out", out, *flags)
+        assert code == 0, err
         return json.loads((out / "payload_grid.json").read_text())[0]
 
     clean = grid(tmp_path / "clean")

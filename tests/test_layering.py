@@ -1,6 +1,6 @@
-"""The layers import one way: arm_models -> armsim (plant) -> controllers (laws) ->
-armsim.experiments -> scripts. Checked on the source (every import statement, also inside
-functions), so a new import that crosses a layer fails here."""
+"""The five layers import one way: armsim core <- controllers <- armsim.training <-
+armsim.experiments <- scripts. Checked on the source (every import statement, also inside
+functions), so a new import that crosses a layer fails here; and no string lookup hides one."""
 
 import ast
 from pathlib import Path
@@ -8,9 +8,16 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-PLANT = [p for p in (ROOT / "armsim").rglob("*.py") if "experiments" not in p.parts]
-EXPERIMENTS = list((ROOT / "armsim" / "experiments").rglob("*.py"))
-CONTROLLERS = list((ROOT / "controllers").rglob("*.py"))
+LAYERS = {  # layer -> its files
+    "core": [p for p in (ROOT / "armsim").rglob("*.py")
+             if not {"experiments", "training"} & set(p.relative_to(ROOT).parts)],
+    "controllers": list((ROOT / "controllers").rglob("*.py")),
+    "training": list((ROOT / "armsim" / "training").rglob("*.py")),
+    "experiments": list((ROOT / "armsim" / "experiments").rglob("*.py")),
+}
+MODULES = {"core": "armsim", "controllers": "controllers", "training": "armsim.training",
+           "experiments": "armsim.experiments"}
+ORDER = list(LAYERS)
 
 
 def imported(path: Path) -> set[str]:
@@ -23,28 +30,45 @@ def imported(path: Path) -> set[str]:
     return names
 
 
-def offenders(files, banned: tuple[str, ...]) -> list[str]:
-    return [f"{p.relative_to(ROOT)}: {m}" for p in files for m in sorted(imported(p))
-            if any(m == b or m.startswith(b + ".") for b in banned)]
+def layer_of(module: str) -> str | None:
+    for layer in reversed(ORDER):  # the most specific first
+        m = MODULES[layer]
+        if module == m or module.startswith(m + "."):
+            return layer
+    return None
 
 
-def test_the_plant_imports_neither_controllers_nor_experiments():
-    assert PLANT and not offenders(PLANT, ("controllers", "armsim.experiments"))
-
-
-def test_experiments_reach_controllers_only_through_the_registry():
-    assert EXPERIMENTS and not offenders(EXPERIMENTS, ("controllers",))
+@pytest.mark.parametrize("layer", ORDER)
+def test_a_layer_imports_only_the_layers_below_it(layer):
+    above = set(ORDER[ORDER.index(layer) + 1:])
+    bad = [f"{p.relative_to(ROOT)}: {m}" for p in LAYERS[layer] for m in sorted(imported(p))
+           if layer_of(m) in above]
+    assert LAYERS[layer] and not bad
 
 
 def test_controllers_import_no_orchestration_plots_video_or_pools():
-    banned = ("armsim.experiments", "matplotlib", "imageio", "concurrent.futures",
-              "multiprocessing", "ray", "subprocess")
-    assert CONTROLLERS and not offenders(CONTROLLERS, banned)
+    banned = ("matplotlib", "imageio", "concurrent.futures", "multiprocessing", "ray",
+              "subprocess")
+    bad = [f"{p.relative_to(ROOT)}: {m}" for p in LAYERS["controllers"]
+           for m in sorted(imported(p)) if any(m == b or m.startswith(b + ".") for b in banned)]
+    assert not bad
+
+
+def test_the_layer_test_sees_a_crossing():
+    """The checker itself: an upward import in a controller module is caught."""
+    assert layer_of("armsim.training.tuning") == "training"
+    assert layer_of("armsim.plant") == "core"
+    assert layer_of("armsim.experiments") == "experiments"
+
+
+def test_no_string_lookup_of_the_project_s_own_code():
+    text = "\n".join(p.read_text() for layer in LAYERS.values() for p in layer)
+    assert "registry.trainer" not in text
 
 
 @pytest.mark.parametrize("name", ["pid", "voltage", "ann-mrc", "pid2dof", "rl", "ann"])
 def test_every_registered_controller_resolves(name):
-    from armsim.experiments import registry
+    from controllers import registry
 
     c = registry.make_controller(name, 1e-3, 24.0)
     assert abs(c.compute(0.0, 0.1, 0.0)) <= 24.0

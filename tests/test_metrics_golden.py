@@ -73,8 +73,10 @@ def test_every_metric_is_pinned():
 
 
 def test_the_golden_run_has_its_features():
-    """The hand-made features, so the pinned values are not just whatever the code gave."""
-    m = dict(GOLDEN)
+    """The hand-made features, measured by the code now (not read from GOLDEN), so the
+    pinned values are not just whatever the code once gave."""
+    t, r, y, v, i, ym = golden_run()
+    m = tracking_metrics(t, r, y, v, i, ym, current_limit_a=10.0)
     assert m["Steps"] == 4 and m["StepsSettled"] == 3  # the offset step never settles
     assert m["WrongWayFraction"] == 0.25  # one step of four dips the wrong way
     assert 0.02 < m["WrongWayKick"] < 0.03  # the 30 mrad dip less the arm's own motion
@@ -82,3 +84,7 @@ def test_the_golden_run_has_its_features():
     assert m["LimitCycleFrequency"] == pytest.approx(25.0, abs=0.05)
     assert m["LimitCycleAmplitude"] == pytest.approx(3e-3, rel=1e-3)
     assert m["PeakVoltage"] == 24.0 and m["PeakCurrent"] == 10.0
+    # and without the features, the metrics see none of them
+    clean = tracking_metrics(t, r, ym, None, None, ym)
+    assert clean["ReferenceModelMSE"] == 0.0 and clean["WrongWayKick"] < 1e-9
+    assert clean["LimitCycleFraction"] == 0.0

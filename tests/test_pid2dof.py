@@ -4,13 +4,14 @@ output, its batched form is its scalar form, and the registry and metrics see it
 import numpy as np
 import pytest
 
-from armsim.experiments import registry
+from armsim.evaluate import reference_model_of
 from armsim.experiments.config import ExperimentConfig
-from armsim.experiments.run import reference_model_for, run_experiment
+from armsim.experiments.experiment import run_experiment
 from armsim.params import ArmParams, SensorParams, SimConfig
 from armsim.plant import Plant
 from armsim.reference_model import ReferenceModel
 from armsim.references import RandomStepsReference
+from controllers import registry
 from controllers.pid import PID
 from controllers.pid2dof import PID2DOF
 
@@ -103,7 +104,9 @@ def test_registered_with_its_model_for_the_metrics():
     assert d["name"] == "pid2dof" and d["reference_model"]["natural_frequency_rad_s"] == 4.0
     cfg = ExperimentConfig(controller="pid2dof", options={"model_wn_rad_s": 4.0},
                            sim=SimConfig(duration_s=1.0))
-    assert reference_model_for(cfg, c) == ReferenceModel(4.0, 1.0)
+    assert cfg.reference_model is None  # measured against the controller's own
+    assert run_experiment(cfg).metrics["ReferenceModelMSE"] >= 0
+    assert reference_model_of(c) == ReferenceModel(4.0, 1.0)
 
 
 def test_2dof_follows_the_model_far_closer_than_the_study_pid():

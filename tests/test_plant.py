@@ -22,7 +22,7 @@ from armsim.params import ArmParams, MotorParams, ParamError, SensorParams, SimC
 from armsim.plant import Plant
 from armsim.references import RandomStepsReference, StepReference
 from controllers import PID
-from controllers.ann import load_controller
+from controllers.ann_mrc import load_controller
 
 CFG = SimConfig(duration_s=3.0)
 SENSOR = SensorParams(noise_std_rad=1e-4)

@@ -50,7 +50,7 @@ def test_a_plugin_runs_in_an_evaluation_batched(tmp_path):
 
 
 def test_the_registry_builds_a_plugin_for_many_arms(tmp_path):
-    from armsim.experiments import registry
+    from controllers import registry
 
     code, _ = readme_example()
     path = tmp_path / "my_controller.py"

@@ -1,10 +1,11 @@
 """No input or failure silently corrupts, loses or falsifies a result.
 
 * Failures while writing (a full disk, a file-size limit, a quota, a video the encoder did
-  not finish): exit status 1, one line naming the file, and nothing partial left: the run's
-  own files are removed, a folder it created goes.
-* Results folders: --overwrite leaves no stale file of the run before; two runs into one
-  folder cannot both succeed; a folder is emptied only if an armsim run wrote it.
+  not finish): exit status 1, one line naming the file, and no results folder: the run writes
+  into a temporary folder that takes its name only when complete.
+* Results folders: --overwrite leaves no stale file of the run before and replaces it only
+  at the end; two runs into one folder never mix their files; only an armsim results folder
+  is ever replaced.
 * Inputs that are fine after all: a byte-order mark, an extra actuator declared first, an
   empty MUJOCO_GL, a reader that closes the pipe early; and what must stay safe: pickles in
   a checkpoint never run, MuJoCo's bad-control warning is a failure.
@@ -16,7 +17,6 @@ from __future__ import annotations
 
 import csv
 import errno
-import importlib
 import json
 import os
 import shutil
@@ -27,18 +27,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from armsim.experiments.cli import MARKER, output_dir, run_main
+from armsim.experiments import cli
+from armsim.experiments.results import ResultsFolder
 from armsim.model import MODEL_DIR
 
 ROOT = Path(__file__).resolve().parent.parent
 SHORT = ["--duration", "0.6", "--step-time", "0.1", "--no-video"]
 
 
-def call(name: str, argv: list) -> tuple[int, list[str]]:
-    mod = importlib.import_module(f"armsim.experiments.commands.{name}")
-    with pytest.raises(SystemExit) as exc:
-        run_main(mod.main, mod.PROG, [str(a) for a in argv])
-    return exc.value.code
+def call(name: str, argv: list) -> int:
+    return cli.run([str(a) for a in argv], f"{name}.py")
 
 
 def err_lines(capsys) -> list[str]:
@@ -94,30 +92,30 @@ def test_a_failed_write_exits_1_and_leaves_nothing_partial(case, tmp_path, capsy
         return real_fsync(fd)
 
     monkeypatch.setattr(os, "fsync", fsync)
+    before = leftovers(out)
     assert call("run_arm", argv) == 1
     lines = err_lines(capsys)
     assert len(lines) == 1 and "Traceback" not in lines[0], lines
-    assert f"cannot write {out if where != 'default' else 'runs'}" in lines[0] or \
-        where == "default"
+    assert f"cannot write {out if where != 'default' else 'runs'}" in lines[0]
     assert f"{name}: {os.strerror(err_no)}" in lines[0]
-    assert ("the files this run had written were removed" in lines[0]) == (nth > 1)
-    if where in ("empty", "earlier run"):
-        assert leftovers(out) == []  # the folder is as empty as before (or as --overwrite made it)
-    elif where == "new":
-        assert not out.exists()
-    else:
+    assert "no results folder was written" in lines[0] and ".partial" not in lines[0]
+    assert leftovers(out) == before  # absent, empty, or the earlier run untouched
+    assert not [p for p in tmp_path.rglob("*") if ".partial" in p.name]
+    if where == "default":
         assert leftovers(tmp_path / "runs") == []
 
 
-def test_a_full_disk_while_claiming_the_folder_exits_1(tmp_path, capsys, monkeypatch):
-    real = os.pwrite
+def test_a_full_disk_while_making_the_folder_exits_1(tmp_path, capsys, monkeypatch):
+    real = Path.mkdir
 
-    def pwrite(fd, data, offset):
-        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    def mkdir(self, *a, **k):
+        if ".partial" in self.name:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real(self, *a, **k)
 
-    monkeypatch.setattr(os, "pwrite", pwrite)
+    monkeypatch.setattr(Path, "mkdir", mkdir)
     assert call("run_arm", [*SHORT, "--out", tmp_path / "o"]) == 1
-    monkeypatch.setattr(os, "pwrite", real)
+    monkeypatch.setattr(Path, "mkdir", real)
     lines = err_lines(capsys)
     assert len(lines) == 1 and "No space left on device" in lines[0]
     assert not (tmp_path / "o").exists()
@@ -271,74 +269,68 @@ def test_overwrite_leaves_no_stale_file_of_the_run_before(tmp_path):
     assert (out / "arm.mp4").is_file()
     (out / "notes.txt").write_text("from the earlier run's time")
     assert call("run_arm", [*SHORT, "--out", out, "--overwrite"]) == 0
-    assert leftovers(out) == [MARKER, "manifest.json", "metrics.json", "response.png",
+    assert leftovers(out) == ["manifest.json", "metrics.json", "response.png",
                               "trajectory.csv"]  # no arm.mp4 beside a --no-video run
+    assert leftovers(tmp_path) == ["manifest.json", "metrics.json", "o", "response.png",
+                                   "trajectory.csv"]  # no temporary or old folder either
 
 
-def test_overwrite_empties_an_interrupted_run_and_its_subfolders(tmp_path):
+def test_an_interrupted_run_leaves_no_folder_and_a_killed_ones_is_cleared(tmp_path):
     out = tmp_path / "o"
-    (out / "points" / "h5-s0").mkdir(parents=True)
-    (out / MARKER).write_text(json.dumps({"script": "sweep_network_size.py"}))
-    (out / "points" / "h5-s0" / "result.json").write_text("{}")
-    assert call("run_arm", [*SHORT, "--out", out, "--overwrite"]) == 0
-    assert not (out / "points").exists()
-    assert json.loads((out / MARKER).read_text())["script"] == "run_arm.py"
+    stale = tmp_path / ".o.partial-999999999-abcdef"  # a run killed with SIGKILL
+    (stale / "sub").mkdir(parents=True)
+    with pytest.raises(KeyboardInterrupt), ResultsFolder(out, "x-") as folder:
+        (folder.path / "trajectory.csv").write_text("half")
+        raise KeyboardInterrupt
+    assert not out.exists() and not stale.exists()
+    assert leftovers(tmp_path) == []
 
 
-def test_a_second_claim_of_a_folder_is_refused_while_the_first_holds_it(tmp_path):
-    """The lock is the marker's flock: another open file (another run, or this one) cannot
-    take it while the first holds it; it is free again once released."""
+def test_two_runs_into_one_folder_never_mix_their_files(tmp_path):
+    """Each run writes its own temporary folder; the first to finish takes the name, the
+    second is refused at its end and keeps its results where it says."""
+    from armsim.errors import OutputError
+
+    out = tmp_path / "o"
+    first, second = ResultsFolder(out, "x-"), ResultsFolder(out, "x-")
+    assert first.path != second.path
+    (first.path / "manifest.json").write_text(json.dumps({"git_commit": "a"}))
+    (second.path / "manifest.json").write_text(json.dumps({"git_commit": "b"}))
+    first.commit()
+    with pytest.raises(OutputError, match="filled by another run meanwhile"):
+        second.commit()
+    assert json.loads((out / "manifest.json").read_text())["git_commit"] == "a"
+    assert (second.path / "manifest.json").is_file()  # nothing lost
+
+
+def test_only_an_armsim_results_folder_is_replaced(tmp_path):
     from armsim.errors import UserError
-    from armsim.experiments import cli
 
-    out = tmp_path / "o"
-    try:
-        assert output_dir(out, "x-") == out
-        with pytest.raises(UserError, match="is being written by another run"):
-            output_dir(out, "x-")
-    finally:
-        cli._release_claims()
-    assert output_dir(out, "x-") == out  # released: free again
-    cli._release_claims()
-
-
-@pytest.mark.slow
-def test_two_runs_into_one_folder_cannot_both_succeed(tmp_path):
-    out = tmp_path / "o"
-    cmd = [sys.executable, str(ROOT / "scripts" / "run_arm.py"), "--duration", "3",
-           "--no-video", "--out", str(out)]
-    procs = [subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                              text=True, env=subprocess_env()) for _ in range(2)]
-    results = [(p.wait(timeout=300), p.stderr.read()) for p in procs]
-    codes = sorted(c for c, _ in results)
-    assert codes == [0, 2], results
-    refused = next(e for c, e in results if c == 2)
-    assert "is being written by another run" in refused or "already holds files" in refused
-    assert (out / "manifest.json").is_file()
+    mine, other = tmp_path / "mine", tmp_path / "other"
+    for folder, manifest in ((mine, {"git_commit": "x"}), (other, {"hello": 1})):
+        folder.mkdir()
+        (folder / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(UserError, match="already holds files"):
+        ResultsFolder(mine, "x-")
+    with ResultsFolder(mine, "x-", overwrite=True) as folder:
+        (folder.path / "new.txt").write_text("new")
+    assert leftovers(mine) == ["new.txt"]
+    with pytest.raises(UserError, match="no armsim run wrote"):
+        ResultsFolder(other, "x-", overwrite=True)
+    assert json.loads((other / "manifest.json").read_text()) == {"hello": 1}
 
 
-def test_a_folder_the_sweep_wrote_resumes_and_another_scripts_is_refused(tmp_path):
-    from armsim.errors import UserError
-    from armsim.experiments import cli
-
-    cli._state.prog = "sweep_network_size.py"
-    try:
-        mine, other = tmp_path / "mine", tmp_path / "other"
-        for folder, script in ((mine, "sweep_network_size.py"), (other, "eval_step.py")):
-            folder.mkdir()
-            (folder / MARKER).write_text(json.dumps({"script": script}))
-            (folder / "manifest.json").write_text("{}")
-        assert output_dir(mine, "s-", resume=cli.own_folder("sweep_config.json")) == mine
-        cli._release_claims()
-        with pytest.raises(UserError, match="holds the results of eval_step.py"):
-            output_dir(other, "s-", resume=cli.own_folder("sweep_config.json"))
-        assert (other / "manifest.json").is_file()
-    finally:
-        cli._release_claims()
-        cli._state.prog = "armsim"
+def test_a_resumable_folder_keeps_its_work_when_stopped_and_continues(tmp_path):
+    out = tmp_path / "sweep"
+    with pytest.raises(KeyboardInterrupt), ResultsFolder(out, "s-", resume=True) as folder:
+        (folder.path / "point.json").write_text("done")
+        raise KeyboardInterrupt
+    assert not out.exists() and (folder.path / "point.json").is_file()
+    with ResultsFolder(out, "s-", resume=True) as again:
+        assert again.path == folder.path and (again.path / "point.json").is_file()
+    assert leftovers(out) == ["point.json"]
 
 
-# -- inputs that are fine after all, and what must stay safe ----------------------------------
 def test_a_reference_csv_with_a_byte_order_mark_is_read(tmp_path):
     ref = tmp_path / "ref.csv"
     ref.write_bytes("\ufefftime_s,reference_rad\n0,0\n0.2,0.3\n".encode())
@@ -408,8 +400,8 @@ def test_a_pickle_in_a_checkpoint_never_runs(tmp_path):
     import hashlib
     import io
 
-    from controllers.ann import DEFAULT_CHECKPOINT
-    from controllers.ann.checkpoint import CheckpointError, read_checkpoint
+    from controllers.ann_mrc import DEFAULT_CHECKPOINT
+    from controllers.ann_mrc.checkpoint import CheckpointError, read_checkpoint
 
     flag = tmp_path / "pwned"
 

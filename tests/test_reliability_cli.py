@@ -4,26 +4,18 @@ results folders that are never silently overwritten, an MJCF given on the comman
 from __future__ import annotations
 
 import csv
-import importlib
 import json
 import os
 import shutil
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
-import pytest
-
-from armsim.experiments.cli import run_main
+from armsim.experiments import cli
 from armsim.model import MODEL_DIR
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def script(name: str):
-    return importlib.import_module(f"armsim.experiments.commands.{name}")
 
 
 def trajectory(folder: Path) -> dict[str, list[float]]:
@@ -32,11 +24,8 @@ def trajectory(folder: Path) -> dict[str, list[float]]:
     return {k: [float(r[k]) for r in rows] for k in rows[0]}
 
 
-def call(name: str, argv: list[str]) -> int:
-    mod = script(name)
-    with pytest.raises(SystemExit) as exc:
-        run_main(mod.main, mod.PROG, [str(a) for a in argv])
-    return exc.value.code
+def call(name: str, argv: list) -> int:
+    return cli.run([str(a) for a in argv], f"{name}.py")
 
 
 def test_eval_faults_default_scenarios_short_run(tmp_path, capsys):
@@ -142,26 +131,21 @@ def test_run_arm_divergence_exits_1_with_one_line(tmp_path, capsys):
     assert "simulation diverged at t = 0.5" in err[0] and "Traceback" not in err[0]
 
 
-@pytest.mark.slow
-def test_train_ann_sigint_exits_130_and_writes_no_checkpoint(tmp_path):
+def test_train_ann_mrc_sigint_exits_130_and_writes_no_checkpoint(tmp_path):
+    """Stopped once the identification data are written (it holds there, provably still
+    running): exit 130, one line, no results folder, no checkpoint."""
     out = tmp_path / "run"
     proc = subprocess.Popen(
-        [sys.executable, str(ROOT / "scripts" / "train_ann.py"), "--episodes", "2",
-         "--plant-epochs", "100000", "--quiet", "--out", str(out)],
+        [sys.executable, str(ROOT / "scripts" / "train_ann_mrc.py"), "--episodes", "2",
+         "--plant-epochs", "1", "--plant-rollout-epochs", "0", "--quiet", "--out", str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
-    deadline = time.monotonic() + 120
-    while not (out / "dataset.json").exists():  # data written: now training the plant model
-        assert proc.poll() is None, proc.communicate()
-        assert time.monotonic() < deadline
-        time.sleep(0.05)
-    time.sleep(0.3)
+        env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
+             "ARMSIM_HOLD_AT": "identified"})
+    assert "holding at identified" in proc.stderr.readline()
     os.kill(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in err, err
-    assert "interrupted; no checkpoint written" in lines[0]
-    assert not (out / "controller.json").exists() and not (out / "controller.npz").exists()
-    assert not list(out.glob(".*.tmp"))
-    json.loads((out / "dataset.json").read_text())  # what was written is complete
+    assert "interrupted" in lines[0] and "no results folder was written" in lines[0]
+    assert not out.exists() and not list(tmp_path.iterdir())

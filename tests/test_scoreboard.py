@@ -9,18 +9,18 @@ import math
 import numpy as np
 import pytest
 
+from armsim.experiments import cli
 from armsim.experiments import scoreboard as sb
-from armsim.experiments.cli import run_main
-from armsim.experiments.commands import scoreboard as cmd
+from armsim.training import cases as seeds
+
+pytestmark = pytest.mark.xdist_group("scoreboard")
 
 TINY = ["--payloads", "0", "0.8", "--duration", "3"]
 
 
 def _board(tmp_path, *extra):
     out = tmp_path / "board"
-    with pytest.raises(SystemExit) as exc:
-        run_main(cmd.main, cmd.PROG, [*TINY, *extra, "--out", str(out)])
-    assert exc.value.code == 0
+    assert cli.run([*TINY, *extra, "--out", str(out)], "scoreboard.py") == 0
     return out
 
 
@@ -55,6 +55,7 @@ def test_every_controller_and_variant_in_every_output(board):
         assert v in md
     for m in sb.METRICS:
         assert f"### {m} (" in md
+    assert "## Claims" in md and "| claim | metric | cases | baseline | values | holds |" in md
     assert data["suite"]["seeds"] == [900]
     # the tuned controllers come from the shipped gains files
     assert data["controllers"]["pid2dof-tuned"]["controller"] == "pid2dof"
@@ -90,8 +91,9 @@ def test_batched_cases_equal_single_runs():
     from dataclasses import replace
 
     from armsim.experiments.config import ExperimentConfig
-    from armsim.experiments.run import run_experiment
+    from armsim.experiments.experiment import run_experiment
     from armsim.params import SimConfig
+    from controllers.registry import choice
 
     suite = sb.Suite(seeds=(901,), payloads_kg=(0.25, 1.5), duration_s=3.0, hold=None,
                      variants=(sb.VARIANT_BY_NAME["noise-5e-3"],
@@ -101,9 +103,7 @@ def test_batched_cases_equal_single_runs():
         base = ExperimentConfig()
         arm, motor, sensor = case.variant.params(replace(base.arm, payload_kg=case.payload_kg),
                                                  base.motor, base.sensor)
-        from armsim.experiments.gains import lookup
-
-        g = lookup("pid-tuned")
+        g = choice("pid-tuned")
         cfg = ExperimentConfig(controller=g.controller, options=g.options, arm=arm,
                                motor=motor, sensor=sensor,
                                sim=SimConfig(duration_s=3.0, seed=case.seed),
@@ -113,20 +113,32 @@ def test_batched_cases_equal_single_runs():
             assert row[m] == pytest.approx(single[m], rel=1e-5, abs=1e-12), (case, m)
 
 
-def test_train_and_test_seeds_are_disjoint_and_unused_elsewhere():
-    assert not set(sb.TRAIN_SEEDS) & set(sb.TEST_SEEDS)
-    assert not set(sb.TRAIN_SEEDS + sb.TEST_SEEDS) & set(sb.USED_ELSEWHERE)
-    from armsim.experiments.evaluate import random_reference
+def test_no_seed_any_training_or_tuning_uses_is_a_test_seed():
+    """Gathered from the code that draws references: the tuner's default cases, the neural
+    controller's selection gate, the randomised cases (seeds drawn >= 2^32), the study ANN's
+    identification and training sequences (generators seeded by the run's seed, not reference
+    seeds), the sweep's and eval commands' references."""
+    from armsim.experiments.experiment import random_reference
     from armsim.experiments.sweep import SweepConfig
-    from armsim.experiments.training import CHECK_REFERENCE_SEED
+    from armsim.randomization import SEED_LOW, draw
+    from armsim.training.ann import TrainConfig
+    from armsim.training.tuning import TuningSpec
 
-    used = {random_reference().seed, CHECK_REFERENCE_SEED, *SweepConfig().eval_reference_seeds,
-            sb.suite_reference(0).__class__().seed}
-    assert used <= set(sb.USED_ELSEWHERE)
+    test = set(seeds.TEST_SEEDS)
+    assert not set(TuningSpec().seeds) & test
+    assert set(TuningSpec().seeds) <= set(seeds.TRAIN_SEEDS)
+    assert not set(TrainConfig().gate_seeds) & test
+    cases = draw(seeds.TUNING_CASES)
+    assert min(cases.column("reference_seed")) >= SEED_LOW and min(cases.seeds) >= SEED_LOW
+    assert not ({random_reference().seed, *SweepConfig().eval_reference_seeds} & test)
+    with pytest.raises(Exception, match="test seeds"):
+        TuningSpec(seeds=(seeds.TEST_SEEDS[0],))
+    with pytest.raises(Exception, match="test seeds"):
+        seeds.refuse_test_seeds([900, 5])
 
 
 def test_training_seeds_are_flagged(tmp_path, capsys):
-    out = _board(tmp_path, "--seeds", str(sb.TRAIN_SEEDS[0]), "--controllers", "pid",
+    out = _board(tmp_path, "--seeds", str(seeds.TRAIN_SEEDS[0]), "--controllers", "pid",
                  "--variants", "nominal", "--no-hold", "--no-figures")
     assert "training seeds" in capsys.readouterr().err
     assert "Warning" in (out / "scoreboard.md").read_text()
@@ -146,45 +158,49 @@ def test_readme_documents_every_metric():
     assert sb.metrics_markdown() in readme
 
 
-def test_claims_name_metric_cases_and_baseline(board):
-    from armsim.experiments.claims import Board, ann_faults, comparisons, study_claims
+def test_claims_are_a_table_of_metric_cases_baseline_and_verdict(board):
+    from armsim.experiments.claims import Board, bars, claims_markdown, study_claims
 
     b = Board(board)
-    sentences = comparisons(b)
-    assert sentences
-    for s in sentences:
-        assert "beats" in s or "tie" in s
-        assert any(m in s for m in ("ReferenceModelMSE", "HoldOffset", "MSE",
-                                    "VoltageTotalVariation"))
-        assert "cases" in s
-        assert "the study's ANN" in s
-    assert any("tuned on ReferenceModelMSE (training seeds" in s for s in sentences)
-    faults = ann_faults(b)
-    assert any("WrongWayFraction" in s for s in faults)
-    assert any("LimitCycleFraction" in s for s in faults)
     trend = {"plant_model_mse": True, "plant_model_mse_beyond_spread": False,
              "mujoco_reference_model_mse": False}
-    claims = study_claims(b, trend, (0.0, 1.0))
-    assert len(claims) == 3
-    for c in claims:
-        assert c["verdict"] in ("holds", "does not hold") and c["evidence"]
-    assert claims[2]["verdict"] == "does not hold"
+    claims = study_claims(b, trend)
+    assert [c["claim"].split()[:4] for c in claims][0] == ["the", "ANN", "performs",
+                                                          "comparably"]
+    assert len(claims) == 3 and claims[2]["holds"] == "no"  # the trend is not beyond spread
+    for c in claims + bars(b):
+        assert set(c) == {"claim", "metric", "cases", "baseline", "values", "holds"}
+        assert c["holds"] in ("yes", "no") and c["metric"] and c["cases"]
+    assert "tuned on ReferenceModelMSE over training seeds" in claims[0]["baseline"]
+    table = claims_markdown(claims)
+    assert table.count("\n") == len(claims) + 1
 
 
-def test_issue12_bars_are_judged_one_by_one(board):
-    from armsim.experiments.claims import Board, issue12_bars, readme_headline
+def test_a_claim_verdict_follows_the_numbers(board, tmp_path):
+    """Doctor the board: make ann-mrc 100x better than every PID and the first claim holds."""
+    import shutil
 
-    b = Board(board)
-    bars = issue12_bars(b)
-    assert [c["bar"].split(" ")[0] for c in bars] == [
-        "ReferenceModelMSE", "Offset", "Wrong-way", "No", "No", "Peak", "Through"]
-    for c in bars:
-        assert c["verdict"] in ("holds", "does not hold") and c["evidence"]
-    assert "cells" in bars[0]["evidence"] and "randomised" in bars[0]["evidence"]
-    assert "heavy" in bars[2]["evidence"]  # the kicks up to 2 kg
-    assert "2 kg" in bars[3]["evidence"]
-    block = readme_headline(board, [board])
-    assert "Issue 12's bars" in block and "| ann |" in block
+    from armsim.experiments.claims import Board, study_claims
+
+    copy = tmp_path / "copy"
+    shutil.copytree(board, copy)
+    data = json.loads((copy / "scoreboard.json").read_text())
+    assert study_claims(Board(copy))[0]["holds"] == "no"
+    best = min(data["summary"][k]["nominal"]["ReferenceModelMSE"]["mean"]
+               for k in ("pid", "pid-tuned", "pid2dof-tuned"))
+    data["summary"]["ann-mrc"]["nominal"]["ReferenceModelMSE"]["mean"] = best / 100
+    (copy / "scoreboard.json").write_text(json.dumps(data))
+    assert study_claims(Board(copy))[0]["holds"] == "yes"
+
+
+def test_the_neural_controller_bars_are_judged_one_by_one(board):
+    from armsim.experiments.claims import Board, bars
+
+    rows = bars(Board(board))
+    assert [r["metric"].split()[0] for r in rows] == [
+        "ReferenceModelMSE,", "HoldOffsetMax", "WrongWayKick", "LimitCycle,", "LimitCycle,",
+        "PeakCurrent", "recovery"]
+    assert "heavy" in rows[2]["cases"]  # the kicks up to 2 kg
 
 
 def test_heavy_cases_stay_out_of_the_all_variants_aggregate(board):

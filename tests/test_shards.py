@@ -6,7 +6,6 @@ Plant of its arms; the whole agrees with one unsharded model to the batched tole
 import numpy as np
 import pytest
 
-from armsim.experiments import registry
 from armsim.faults import (
     EncoderDropout,
     Faults,
@@ -19,6 +18,7 @@ from armsim.params import ArmParams, ParamError, SensorParams, SimConfig
 from armsim.plant import Plant
 from armsim.references import RandomStepsReference, StepReference
 from armsim.shards import ShardedPlant, shard_slices
+from controllers import registry
 from controllers.pid import PID
 
 N = 7  # three shards of 2, 3, 2 arms (shard_arms=3): N divisible by neither shards nor threads
@@ -102,11 +102,11 @@ def test_shared_settings_reference_arrays_and_a_divergence_naming_the_shard():
             "pid", 1e-3, 24.0, sl.stop - sl.start), ref)
 
 
-def test_payload_grid_in_shards_splitting_the_controllers():
-    """Shards of 2 arms cut the (controller, payload) blocks of 3: the same rows with 1 and 2
-    threads, and the rows of one unsharded model to its tolerance."""
+def test_payload_grid_in_shards_cutting_a_controllers_payloads():
+    """Shards of 2 arms cut a controller's 3 payloads: the same rows with 1 and 2 threads, and
+    the rows of one unsharded model to its tolerance."""
     from armsim.experiments.config import ExperimentConfig
-    from armsim.experiments.evaluate import payload_grid
+    from armsim.experiments.experiment import payload_grid
 
     base = ExperimentConfig(reference=StepReference(0.0, 0.5, 0.1),
                             sim=SimConfig(duration_s=0.5))

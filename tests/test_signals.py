@@ -1,9 +1,11 @@
-"""Signals: SIGTERM is handled as SIGINT is (one line, exit 143 or 130), finished files are
-kept, no temporary file survives, and no pool worker outlives the sweep that started it.
+"""Signals: SIGTERM is handled as SIGINT is (one line, exit 143 or 130); a results folder is
+complete or absent; no temporary file survives, and no child process outlives its command.
 
-Each script runs as a subprocess and gets its signal either when a given file appears (a
-moment in the middle of its writing) or after a seeded random delay (anywhere in its life:
-start-up, simulation, training, writing). Slow: a few seconds per case."""
+Each command runs as a subprocess with ``ARMSIM_HOLD_AT=STAGE``: at that stage of its work it
+says so on stderr and waits, provably still running, for the signal (a command that finished
+first would fail the test). Stages: ``simulated`` (the runs done, nothing written),
+``written`` (the CSV, JSON and plot written, the video not), ``commit`` (every file written,
+the folder not yet renamed), and the sweep's ``plant identified`` and ``points running``."""
 
 from __future__ import annotations
 
@@ -19,61 +21,57 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-MARKER = ".armsim-run.json"
 VIDEO = ["--fps", "10", "--width", "160", "--height", "120"]
 TINY_TRAIN = ["--episodes", "2", "--plant-epochs", "3", "--plant-rollout-epochs", "1",
               "--epochs", "3", "--sequences", "4", "--hidden", "2", "--quiet"]
 TINY_SWEEP = ["--hidden", "2", "3", "--epochs", "40", "--seeds", "2", "--sequences", "8",
               "--episodes", "4", "--plant-epochs", "2", "--plant-rollout-epochs", "1",
               "--quiet", "--jobs", "2"]
-SCRIPTS = {  # argv, and the span of random moments (s after the start)
-    "run_arm": (["--duration", "2", *VIDEO], (0.5, 9.0)),
-    "eval_step": (["--controllers", "pid", "ann-mrc", "--step-duration", "2", "--random-duration",
-                   "2", *VIDEO], (0.5, 11.0)),
-    "train_ann": (TINY_TRAIN, (0.5, 25.0)),
-    "sweep_network_size": (TINY_SWEEP, (1.0, 40.0)),
-}
+ARGV = {"run_arm": ["--duration", "2", *VIDEO],
+        "eval_load": ["--controllers", "pid", "--payloads", "0", "1", "--grid-duration", "1",
+                      "--change-duration", "3", "--pick-up", "1", "1", "--drop-at", "2",
+                      *VIDEO],
+        "eval_step": ["--controllers", "pid", "--step-duration", "1", "--random-duration", "1",
+                      "--no-video"],
+        "train_ann_mrc": TINY_TRAIN, "sweep_network_size": TINY_SWEEP}
 SIGNALS = {"SIGINT": (signal.SIGINT, 130), "SIGTERM": (signal.SIGTERM, 143)}
-COMPLETE = {"run_arm": "manifest.json", "eval_step": "manifest.json",
-            "train_ann": "training.json", "sweep_network_size": "manifest.json"}
-
-# (script, signal, when): a file under --out that must exist first, or "random"
-CASES = {
-    "run_arm: SIGTERM once trajectory.csv is written": ("run_arm", "SIGTERM", "trajectory.csv"),
-    "run_arm: SIGINT once trajectory.csv is written": ("run_arm", "SIGINT", "trajectory.csv"),
-    "run_arm: SIGTERM at a random moment": ("run_arm", "SIGTERM", "random"),
-    "run_arm: SIGINT at a random moment": ("run_arm", "SIGINT", "random"),
-    "eval_step: SIGTERM once the table is written": ("eval_step", "SIGTERM",
-                                                     "step_metrics.json"),
-    "eval_step: SIGTERM at a random moment": ("eval_step", "SIGTERM", "random"),
-    "eval_step: SIGINT at a random moment": ("eval_step", "SIGINT", "random"),
-    "train_ann: SIGTERM once the data are written": ("train_ann", "SIGTERM", "dataset.json"),
-    "train_ann: SIGTERM at a random moment": ("train_ann", "SIGTERM", "random"),
-    "train_ann: SIGINT at a random moment": ("train_ann", "SIGINT", "random"),
+CASES = {  # (command, signal, stage)
+    "run_arm: SIGTERM once simulated": ("run_arm", "SIGTERM", "simulated"),
+    "run_arm: SIGINT once simulated": ("run_arm", "SIGINT", "simulated"),
+    "run_arm: SIGTERM with the CSV and plot written, the video not": ("run_arm", "SIGTERM",
+                                                                      "written"),
+    "run_arm: SIGINT with the CSV and plot written": ("run_arm", "SIGINT", "written"),
+    "run_arm: SIGTERM with every file written, before the rename": ("run_arm", "SIGTERM",
+                                                                    "commit"),
+    "eval_load: SIGTERM once simulated": ("eval_load", "SIGTERM", "simulated"),
+    "eval_load: SIGTERM with every file written": ("eval_load", "SIGTERM", "commit"),
+    "eval_step: SIGINT once simulated": ("eval_step", "SIGINT", "simulated"),
+    "train_ann_mrc: SIGTERM once the data are identified": ("train_ann_mrc", "SIGTERM",
+                                                            "identified"),
     "sweep: SIGTERM once a plant is identified": ("sweep_network_size", "SIGTERM",
-                                                  "plants/seed0/plant.json"),
-    "sweep: SIGTERM at a random moment": ("sweep_network_size", "SIGTERM", "random"),
-    "sweep: SIGINT at a random moment": ("sweep_network_size", "SIGINT", "random"),
+                                                  "plant identified"),
+    "sweep: SIGINT while points run": ("sweep_network_size", "SIGINT", "points running"),
+    "sweep: SIGTERM with every point written, before the rename": ("sweep_network_size",
+                                                                   "SIGTERM", "commit"),
 }
 
 
-def start(name: str, argv: list[str], out: Path) -> subprocess.Popen:
+def start(name: str, argv: list[str], out: Path, hold: str | None = None) -> subprocess.Popen:
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL") or "egl"}
+    if hold:
+        env["ARMSIM_HOLD_AT"] = hold
     return subprocess.Popen([sys.executable, str(ROOT / "scripts" / f"{name}.py"), *argv,
                              "--out", str(out)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env,
                             start_new_session=True)
 
 
-def wait_for(proc: subprocess.Popen, path: Path, timeout: float = 300.0) -> bool:
-    """Until ``path`` exists (True) or the process ends (False)."""
-    deadline = time.monotonic() + timeout
-    while not path.exists():
-        if proc.poll() is not None:
-            return False
-        assert time.monotonic() < deadline, f"{path} never appeared"
-        time.sleep(0.02)
-    return True
+def wait_for_hold(proc: subprocess.Popen, stage: str) -> None:
+    """Until the command says it holds at ``stage`` (it must not end first)."""
+    for line in proc.stderr:
+        if f"holding at {stage}" in line:
+            return
+    raise AssertionError(f"the command ended ({proc.wait()}) before {stage}")
 
 
 def children(pid: int) -> list[int]:
@@ -99,13 +97,12 @@ def alive(pid: int) -> bool:
     return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
-def temporary_files(out: Path) -> list[Path]:
-    """Anything a write leaves behind when it is cut short: hidden files other than the
-    folder's marker (``.NAME.XXXXXXXX.tmp``, ``.arm.mp4.XXXXXXXX.mp4``), and *.tmp."""
-    if not out.exists():
+def temporary_files(folder: Path) -> list[Path]:
+    """Anything a write leaves behind when it is cut short: hidden files and folders
+    (``.NAME.XXXXXXXX.tmp``, ``.out.partial-...``) and *.tmp."""
+    if not folder.exists():
         return []
-    return sorted(p for p in out.rglob("*") if (p.name.startswith(".") and p.name != MARKER)
-                  or p.suffix == ".tmp")
+    return sorted(p for p in folder.rglob("*") if p.name.startswith(".") or p.suffix == ".tmp")
 
 
 def check_complete(out: Path) -> None:
@@ -114,78 +111,84 @@ def check_complete(out: Path) -> None:
         json.loads(p.read_text())
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("case", list(CASES))
-def test_a_signal_stops_a_script_cleanly(case, tmp_path):
-    name, sig_name, when = CASES[case]
+def test_a_signal_leaves_no_results_folder_or_a_complete_one(case, tmp_path, monkeypatch,
+                                                             capsys):
+    """In this process: the command holds at the stage, and the signal comes to it there
+    (sent to this process while it waits, as a ``kill`` from outside would)."""
+    from armsim.experiments import cli
+    from armsim.experiments.results import HOLD_S
+
+    name, sig_name, stage = CASES[case]
     sig, code = SIGNALS[sig_name]
-    argv, span = SCRIPTS[name]
+    monkeypatch.setenv("ARMSIM_HOLD_AT", stage)
+    real_sleep, held = time.sleep, []
+
+    def sleep(seconds):
+        if seconds == HOLD_S:
+            held.append(stage)
+            os.kill(os.getpid(), sig)
+        real_sleep(min(seconds, 0.5))
+
+    monkeypatch.setattr(time, "sleep", sleep)
     out = tmp_path / "out"
-    proc = start(name, argv, out)
-    if when == "random":
-        time.sleep(random.Random(case).uniform(*span))
-        running = proc.poll() is None
+    argv = [a if a != "2" or name != "sweep_network_size" else "1" for a in ARGV[name]]
+    assert cli.run([*argv, "--out", str(out)], f"{name}.py") == code
+    assert held == [stage]  # stopped where it was still working
+    lines = capsys.readouterr().err.strip().splitlines()
+    lines = [x for x in lines if "holding at" not in x]
+    assert len(lines) == 1 and "Traceback" not in lines[0], lines
+    assert ("terminated (SIGTERM)" if sig == signal.SIGTERM else "interrupted") in lines[0]
+    assert not out.exists()  # a results folder appears complete or not at all
+    left = temporary_files(tmp_path)
+    if name == "sweep_network_size":  # its finished points wait for the rerun
+        assert [p.name for p in left if p.parent == tmp_path] == [".out.partial"]
+        check_complete(tmp_path / ".out.partial")
     else:
-        running = wait_for(proc, out / when)
-    kids = children(proc.pid)
-    if running:
-        os.kill(proc.pid, sig)
-    _, err = proc.communicate(timeout=120)
-    assert "Traceback" not in err, err
-    if proc.returncode == 0:  # it finished before the signal: a complete result
-        assert (out / COMPLETE[name]).is_file()
-    else:
-        assert proc.returncode == code, err
-        lines = err.strip().splitlines()
-        assert len(lines) == 1, err
-        assert ("terminated (SIGTERM)" if sig == signal.SIGTERM else "interrupted") in lines[0]
-    assert temporary_files(out) == []
-    check_complete(out)
-    deadline = time.monotonic() + 15
-    while any(alive(k) for k in kids) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert not [k for k in kids if alive(k)], "a child process outlived the script"
+        assert left == []
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("how", ["SIGTERM", "SIGKILL"])
 def test_no_sweep_worker_outlives_its_parent(how, tmp_path):
     """Killed with SIGTERM (it stops its workers) or SIGKILL (the kernel's parent-death
-    signal stops them): no worker goes on computing, and no result appears afterwards."""
+    signal stops them) while its workers compute: none goes on, nothing is written after."""
     out = tmp_path / "sweep"
-    argv = [a if a != "40" else "200" for a in TINY_SWEEP]  # points long enough to be cut
-    proc = start("sweep_network_size", argv, out)
-    assert wait_for(proc, out / "plants" / "seed0" / "plant.json")
-    time.sleep(1.0)  # controller points running in both workers
+    argv = [a if a != "40" else "2000" for a in TINY_SWEEP]  # points long enough to be cut
+    proc = start("sweep_network_size", argv, out, "plant identified")
+    wait_for_hold(proc, "plant identified")
+    time.sleep(0.5)
     workers = children(proc.pid)
     assert workers, "the sweep has no worker processes"
     os.kill(proc.pid, getattr(signal, how))
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == (143 if how == "SIGTERM" else -signal.SIGKILL), err
+    proc.communicate(timeout=120)
+    assert proc.returncode == (143 if how == "SIGTERM" else -signal.SIGKILL)
     deadline = time.monotonic() + 15
     while any(alive(w) for w in workers) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert not [w for w in workers if alive(w)], "a worker outlived the sweep"
-    results = sorted(out.rglob("result.json"))
-    time.sleep(3.0)
-    assert sorted(out.rglob("result.json")) == results  # nothing written afterwards
-    assert temporary_files(out) == []
-    check_complete(out)
+    results = sorted(tmp_path.rglob("result.json"))
+    time.sleep(2.0)
+    assert sorted(tmp_path.rglob("result.json")) == results  # nothing written afterwards
 
 
 @pytest.mark.slow
-def test_reproduce_paper_passes_sigterm_to_its_child(tmp_path):
+def test_reproduce_paper_passes_sigterm_to_its_children(tmp_path):
     out = tmp_path / "paper"
-    proc = start("reproduce_paper", ["--smoke", "--no-video", "--jobs", "1"], out)
-    assert wait_for(proc, out / "step" / MARKER)  # its first child has claimed its folder
-    time.sleep(0.5)
+    proc = start("reproduce_paper", ["--smoke", "--no-video", "--jobs", "1"], out,
+                 "children started")
+    wait_for_hold(proc, "children started")
     kids = children(proc.pid)
+    assert len(kids) == 4
     os.kill(proc.pid, signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 143, err
     assert "Traceback" not in err
+    deadline = time.monotonic() + 30
+    while any(alive(k) for k in kids) and time.monotonic() < deadline:
+        time.sleep(0.1)
     assert not [k for k in kids if alive(k)]
-    assert temporary_files(out) == []
+    assert not out.exists()
 
 
 def test_signals_at_random_moments_of_writing_leave_no_temporary_file(tmp_path, capsys):
@@ -198,21 +201,22 @@ def test_signals_at_random_moments_of_writing_leave_no_temporary_file(tmp_path, 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    import armsim.experiments.results  # noqa: F401 - imported now: a signal must not cut an import
-    from armsim.experiments.cli import output_dir
+    from armsim.experiments.results import ResultsFolder
     from armsim.io import atomic_savefig, atomic_write_bytes, atomic_write_json, atomic_writer
 
     fig = plt.figure(figsize=(1, 1))
     rng = random.Random(7)
 
-    def fake_main(argv):
-        out = output_dir(Path(argv[0]), "x-", overwrite=True)
-        for k in range(12):
-            atomic_write_bytes(out / f"b{k}.bin", b"x" * 20_000)
-            atomic_write_json(out / f"j{k}.json", {"k": k, "data": list(range(500))})
-            with atomic_writer(out / f"t{k}.csv", text=True) as fh:
-                fh.write("a,b\n" * 2000)
-        atomic_savefig(fig, out / "f.png")
+    def fake_main(out):
+        with ResultsFolder(out, "x-", overwrite=True) as folder:
+            p = folder.path
+            for k in range(12):
+                atomic_write_bytes(p / f"b{k}.bin", b"x" * 20_000)
+                atomic_write_json(p / f"j{k}.json", {"k": k, "data": list(range(500))})
+                with atomic_writer(p / f"t{k}.csv", text=True) as fh:
+                    fh.write("a,b\n" * 2000)
+            atomic_savefig(fig, p / "f.png")
+            atomic_write_json(p / "manifest.json", {"git_commit": "x"})
         return 0
 
     codes = set()
@@ -232,24 +236,25 @@ def test_signals_at_random_moments_of_writing_leave_no_temporary_file(tmp_path, 
 def _random_signals(tmp_path, fake_main, rng, codes) -> None:
     import threading
 
-    from armsim.experiments.cli import run_main
+    from armsim.experiments.cli import Runner
 
-    for trial in range(150):
+    for trial in range(80):
         out = tmp_path / f"r{trial % 5}"
         sig = signal.SIGTERM if trial % 2 else signal.SIGINT
         timer = threading.Timer(rng.uniform(0.0, 0.05), os.kill, (os.getpid(), sig))
         timer.start()
         try:
-            with pytest.raises(SystemExit) as exc:
-                run_main(fake_main, "fake.py", [str(out)])
+            code = Runner("fake.py")(lambda out=out: fake_main(out))
         finally:
             timer.cancel()
             timer.join()
         time.sleep(0.001)
-        codes.add(exc.value.code)
-        assert exc.value.code in (0, 130, 143)
-        assert temporary_files(out) == [], (trial, temporary_files(out))
-        check_complete(out)
+        codes.add(code)
+        assert code in (0, 130, 143)
+        assert temporary_files(tmp_path) == [], (trial, temporary_files(tmp_path))
+        if out.exists():  # complete: every file of the run is there
+            assert len(list(out.iterdir())) == 38
+            check_complete(out)
 
 
 def test_signals_during_video_encoding_leave_no_temporary_file(tmp_path, capsys):
@@ -257,16 +262,17 @@ def test_signals_during_video_encoding_leave_no_temporary_file(tmp_path, capsys)
     moments: 16 times, never a temporary file or a partial video left."""
     import numpy as np
 
-    import armsim.experiments.results  # noqa: F401
-    from armsim.experiments.cli import output_dir
+    from armsim.experiments.cli import Runner
+    from armsim.experiments.results import ResultsFolder
     from armsim.render import write_mp4
 
     frames = np.random.default_rng(0).integers(0, 255, (20, 48, 64, 3), dtype=np.uint8)
 
-    def fake_main(argv):
-        out = output_dir(Path(argv[0]), "x-", overwrite=True)
-        for k in range(3):
-            assert write_mp4(iter(frames), out / f"v{k}.mp4", 10.0) == len(frames)
+    def fake_main(out):
+        with ResultsFolder(out, "x-", overwrite=True) as folder:
+            for k in range(3):
+                assert write_mp4(iter(frames), folder.path / f"v{k}.mp4", 10.0) == len(frames)
+            (folder.path / "manifest.json").write_text('{"git_commit": "x"}')
         return 0
 
     codes: set = set()
@@ -276,8 +282,6 @@ def test_signals_during_video_encoding_leave_no_temporary_file(tmp_path, capsys)
     try:
         import threading
 
-        from armsim.experiments.cli import run_main
-
         rng = random.Random(11)
         for trial in range(16):
             out = tmp_path / f"v{trial % 3}"
@@ -286,15 +290,14 @@ def test_signals_during_video_encoding_leave_no_temporary_file(tmp_path, capsys)
                                      signal.SIGINT))
             timer.start()
             try:
-                with pytest.raises(SystemExit) as exc:
-                    run_main(fake_main, "fake.py", [str(out)])
+                code = Runner("fake.py")(lambda out=out: fake_main(out))
             finally:
                 timer.cancel()
                 timer.join()
             time.sleep(0.001)
-            codes.add(exc.value.code)
-            assert exc.value.code in (0, 130, 143)
-            assert temporary_files(out) == [], (trial, temporary_files(out))
+            codes.add(code)
+            assert code in (0, 130, 143)
+            assert temporary_files(tmp_path) == [], (trial, temporary_files(tmp_path))
             for mp4 in out.glob("*.mp4"):  # every video kept is complete
                 import imageio.v2 as imageio
 

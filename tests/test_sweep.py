@@ -6,10 +6,11 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
+
+pytestmark = pytest.mark.xdist_group("sweep")
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = ROOT / "scripts" / "sweep_network_size.py"
@@ -67,33 +68,32 @@ def test_other_settings_in_the_same_folder_are_refused(reference_run):
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 2
     assert "other settings (epochs)" in p.stderr and "Traceback" not in p.stderr
+    assert (out / "table2.md").is_file()  # the finished sweep is untouched
 
 
 @pytest.mark.slow
 def test_sigint_keeps_finished_points_and_resume_gives_the_same_results(tmp_path,
                                                                         reference_run):
+    """Stopped once the first plant model is identified (it holds there, every controller
+    point still to come): exit 130, no results folder, the finished work kept for the rerun,
+    which skips it, trains the rest and gets the numbers of the uninterrupted run."""
     ref_out, _ = reference_run
     out = tmp_path / "interrupted"
-    proc = subprocess.Popen([sys.executable, str(SCRIPT), *TINY, "--jobs", "1", "--out",
+    proc = subprocess.Popen([sys.executable, str(SCRIPT), *TINY, "--jobs", "2", "--out",
                              str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
-    deadline = time.monotonic() + 300
-    while not list(out.glob("points/*/result.json")):
-        assert proc.poll() is None, proc.communicate()
-        assert time.monotonic() < deadline
-        time.sleep(0.05)
+                            text=True, env={**os.environ, "ARMSIM_HOLD_AT": "plant identified"})
+    assert "holding at plant identified" in proc.stderr.readline()
     os.kill(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=120)
-    finished = list(out.glob("points/*/result.json"))
-    # three points of a second or more each were left when the signal was sent
+    partial = tmp_path / ".interrupted.partial"
+    plants = list(partial.glob("plants/*/plant.json"))
     assert proc.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err
-    assert 1 <= len(finished) < 4
-    assert not list(out.rglob("*.tmp"))  # no half-written files
+    assert not out.exists() and plants and not list(partial.glob("points/*/result.json"))
+    assert not list(partial.rglob("*.tmp"))  # no half-written files
     p = sweep(out)
     assert p.returncode == 0, p.stderr
-    assert f"{len(finished)} already finished" in p.stdout
-    # the numbers of the uninterrupted run, which trained its points in other groups
+    assert f"{2 - len(plants)} plant model(s) to identify" in p.stdout
     assert mses(out) == mses(ref_out)
 
 

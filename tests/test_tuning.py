@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from armsim.errors import UserError
-from armsim.experiments import gains, tuning
-from armsim.experiments.cli import run_main
-from armsim.experiments.commands import tune_pid
-from armsim.experiments.scoreboard import TEST_SEEDS, TRAIN_SEEDS
-from armsim.experiments.tuning import Objective, TuningSpec, tune
+from armsim.experiments import cli
+from armsim.training import tuning
+from armsim.training.cases import TEST_SEEDS, TRAIN_SEEDS, suite_reference
+from armsim.training.tuning import Objective, TuningSpec, tune
+from controllers import registry
 
 # seed 113 steps at 1.14 s (the training seeds' first steps come at 1.1-3 s)
 TINY = ["--seeds", "113", "--payloads", "0.5", "--duration", "2.5", "--maxiter", "2",
@@ -19,9 +19,7 @@ TINY = ["--seeds", "113", "--payloads", "0.5", "--duration", "2.5", "--maxiter",
 
 
 def _run(argv):
-    with pytest.raises(SystemExit) as exc:
-        run_main(tune_pid.main, tune_pid.PROG, argv)
-    return exc.value.code
+    return cli.run([str(a) for a in argv], "tune_pid.py")
 
 
 def test_same_command_same_file_byte_for_byte(tmp_path):
@@ -60,17 +58,15 @@ def test_a_population_runs_in_one_batched_plant():
     obj = Objective(spec)
     x = np.array([[10.0, 25.0, 40.0], [5.0, 17.0, 30.0], [1.0, 11.0, 3.0]])
     m = obj.metrics(x)
-    assert m.shape == (3, 4) and obj.calls == 1
-    assert obj.plant(3).n_arms == 12
+    assert m.shape == (3, 4)
+    assert obj.population(3)[1].n_arms == 12
     # candidate 1 is the study PID: its cost equals the study PID's own runs, case by case
-    from armsim.experiments import registry
-    from armsim.experiments.scoreboard import suite_reference
     from armsim.metrics import tracking_metrics
     from armsim.params import ArmParams, SimConfig
     from armsim.plant import Plant
     from armsim.reference_model import ReferenceModel
 
-    for j, (s, p) in enumerate(obj.cases):
+    for j, (s, p) in enumerate((c["seed"], c["payload_kg"]) for c in obj.cases.labels):
         plant = Plant(ArmParams(payload_kg=p), config=SimConfig(duration_s=1.0))
         tr = plant.run(registry.make_controller("pid", 1e-3, 24.0), suite_reference(s))
         ym = ReferenceModel().simulate(tr.reference_rad, 1e-3, y0=0.0)
@@ -122,26 +118,22 @@ def test_maximised_metric_is_negated():
 def test_gains_file_read_by_every_script(tmp_path, capsys):
     f = tmp_path / "g.json"
     assert _run(["--controller", "pid", *TINY, "--name", "mine", "--out", str(f)]) == 0
-    g = gains.read(f)
+    g = registry.read_gains(f)
     assert (g.name, g.controller) == ("mine", "pid")
-    from armsim.experiments.commands import run_arm
-
     out = tmp_path / "run"
-    with pytest.raises(SystemExit) as exc:
-        run_main(run_arm.main, run_arm.PROG, ["--gains", str(f), "--duration", "1",
-                                              "--no-video", "--out", str(out)])
-    assert exc.value.code == 0
+    assert cli.run(["--gains", str(f), "--duration", "1", "--no-video", "--out", str(out)],
+                   "run_arm.py") == 0
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["config"]["options"] == g.options
     assert "HoldOffset" in json.loads((out / "metrics.json").read_text())
 
 
 def test_shipped_gains_files_are_valid_and_say_how_they_were_made():
-    shipped = gains.shipped()
+    shipped = registry.shipped_gains()
     assert {"pid-tuned", "pid2dof-tuned"} <= set(shipped)
     budgets = set()
     for name in ("pid-tuned", "pid2dof-tuned"):
-        g = gains.read(shipped[name])
+        g = registry.read_gains(shipped[name])
         d = g.data
         assert g.name == name and d["metric"] == "ReferenceModelMSE"
         assert d["command"].startswith("python scripts/tune_pid.py")

@@ -43,7 +43,7 @@ class ExperimentConfig:
 
     Attributes:
         controller: a registered name (``pid``, ``voltage``, ``ann``, ...) or an entry point
-            ``"package.module:Class"`` / ``"file.py:Class"`` (``armsim.experiments.registry``).
+            ``"package.module:Class"`` / ``"file.py:Class"`` (``controllers.registry``).
         options: the controller's own settings, keyword arguments of its constructor
             (e.g. ``{"kp": 30.0}`` for pid, ``{"volts": 6}`` for voltage, ``{"checkpoint":
             "my.json"}`` for ann).
@@ -69,7 +69,7 @@ class ExperimentConfig:
     model_xml: str | None = None
 
     def __post_init__(self) -> None:
-        from armsim.experiments import registry
+        from controllers import registry
 
         object.__setattr__(self, "options", dict(self.options))
         object.__setattr__(self, "payload_events", tuple(

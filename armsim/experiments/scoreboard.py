@@ -2,38 +2,26 @@
 
 The suite (:class:`Suite`) is the one place the benchmark is defined:
 
-* **References.** ``RandomStepsReference(seed)`` with levels uniform in +-0.7 rad held
-  1-3 s (the study's random steps, held long enough for this arm to settle), 20 s each.
-  Seeds are split once: :data:`TRAIN_SEEDS` are the only references tuning (and any future
-  training on random steps) may use (``armsim.experiments.tuning`` refuses others);
-  :data:`TEST_SEEDS` are the suite's. The two are disjoint, and neither holds a seed used
-  anywhere else in the project (:data:`USED_ELSEWHERE`: ``RandomStepsReference``'s default
-  0, eval_step's 2024, the ANN trainer's MuJoCo check 12345, the sweep's evaluation 12345,
-  23456, 34567). The ANN's own training references come from its trainer's generator, not
-  from these seeds. ``scoreboard.py --seeds`` replaces the test seeds, so anyone can check
-  the table on references nobody tuned to.
-* **Payloads** 0-1.5 kg in 0.25 kg steps (the ANN was trained on 0-1 kg: the top two are
-  outside its training range on purpose).
+* **References.** ``armsim.training.cases.suite_reference(seed)``: levels uniform in +-0.7 rad
+  held 1-3 s, 20 s each, on the test seeds ``TEST_SEEDS`` (900-903), which no training,
+  tuning or selection sees (``armsim.training.cases`` splits the seeds once).
+  ``--seeds`` replaces them, so anyone can check the table on references nobody tuned to.
+* **Payloads** 0-1.5 kg in 0.25 kg steps (the study ANN was trained on 0-1 kg).
 * **Variants** (:data:`VARIANTS`): the nominal plant; sensor noise of 1e-3 and 5e-3 rad (std,
   on every reading, seeded by the reference seed, so every controller sees the same noise);
-  Coulomb and viscous friction x2; winding resistance +30 % (a hot motor); both together.
-  Every (variant, seed, payload) is one case; every case runs for every controller. One more
-  variant, ``heavy``, is the nominal plant at payloads of its own (1.75 and 2 kg, beyond the
-  suite's): it extends the limit-cycle and kick checks to 0-2 kg and stays out of the
-  ``"all variants"`` aggregate, which covers the suite's payloads only.
+  Coulomb and viscous friction x2; winding resistance +30 %; both together; and ``heavy``,
+  the nominal plant at 1.75 and 2 kg (the limit-cycle and kick checks at 0-2 kg; it stays
+  out of the ``"all variants"`` aggregate, which covers the suite's payloads only).
 * **Hold** (:class:`HoldCase`): hold 0.6 rad from rest, empty; 1.2 kg picked up at 2 s and
-  dropped at 6 s (to 0 kg), 10 s; per change, the peak deviation from 0.6 rad, the time back
-  into a 2 mrad band for good (NaN: never) and the mean error at the end of the interval.
+  dropped at 6 s, 10 s; per change, the peak deviation, the time back into a 2 mrad band for
+  good (0: it never left the band; NaN: never back) and the mean error at the end.
 
-All cases of one controller run side by side in one batched plant (one MuJoCo model, one
-arm per case, per-arm arm, motor and sensor parameters); the plant is built once and reused
-for every controller. Every metric of ``armsim.metrics.tracking_metrics`` (with the drive's
-current limit, and the reference model of the controller, else wn = 3 rad/s, zeta = 1) is
-computed for every arm, then summarised per controller and variant over the seeds and
-payloads: the **mean** (over the cases where the metric is defined, e.g. SettlingTime only
-where a step settled) and the **worst** case (the largest; the smallest for
-:data:`HIGHER_IS_BETTER`). ``Steps`` and ``StepsSettled`` are left out of the summary
-(SettledFraction carries them), but kept in the per-case rows.
+All cases of one controller run side by side in one batched plant (``armsim.evaluate``), the
+plant built once for every controller. Every metric of ``armsim.metrics.tracking_metrics``
+(against the controller's reference model, else wn = 3 rad/s, zeta = 1) is computed for every
+arm and summarised per controller and variant over the seeds and payloads: the **mean** (over
+the cases where the metric is defined) and the **worst** case (the largest; the smallest for
+``HIGHER_IS_BETTER``).
 """
 
 from __future__ import annotations
@@ -47,42 +35,35 @@ from pathlib import Path
 import numpy as np
 
 from armsim.errors import UserError
+from armsim.evaluate import Cases, cases_of, evaluate
 from armsim.experiments.config import ExperimentConfig
-from armsim.experiments.registry import Stacked
-from armsim.experiments.run import describe, for_controller, make_controller, reference_model_for
-from armsim.metrics import METRIC_DESCRIPTIONS, METRIC_UNITS, format_cell, tracking_metrics
+from armsim.experiments.experiment import (
+    change_response,
+    describe,
+    for_controller,
+    label_of,
+    make_controller,
+)
+from armsim.metrics import (
+    HIGHER_IS_BETTER,
+    METRIC_DESCRIPTIONS,
+    METRIC_UNITS,
+    SUMMARY_METRICS,
+    format_cell,
+)
 from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
-from armsim.plant import Plant
-from armsim.randomization import SELECTION_SEEDS, scaled_plant
-from armsim.references import RandomStepsReference, StepReference
+from armsim.randomization import scaled_plant
+from armsim.references import StepReference
+from armsim.training.cases import SELECTION_SEEDS, TEST_SEEDS, TRAIN_SEEDS, suite_reference
+from controllers.registry import Stacked
 
-TRAIN_SEEDS = tuple(range(100, 116))  # the only references tuning may use
-TEST_SEEDS = (900, 901, 902, 903)  # the suite's held-out references
-USED_ELSEWHERE = (0, 2024, 12345, 23456, 34567)  # seeds other parts of the project use
 PAYLOADS_KG = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5)
 DURATION_S = 20.0
-REFERENCE_RANGE_RAD = (-0.7, 0.7)
-REFERENCE_HOLD_S = (1.0, 3.0)
 STUDY_ANN = "ann-mrc"  # the registered name of the study's neural controller
-RL = "rl"  # the registered name of the reinforcement-learning policy (controllers.rl)
-NEW_ANN = "ann"  # the neural-feedforward controller of issue 12 (controllers.ann_ff)
-# the 2-DOF PIDs, tuned on the nominal suite cases (plain, and with a linear feedforward of the
-# model's velocity and acceleration) and on the new controller's randomised cases
+NEW_ANN = "ann"
 TWO_DOF_BASELINES = ("pid2dof-tuned", "pid2dof-ff-tuned", "pid2dof-ff-robust")
-DEFAULT_CONTROLLERS = ("pid", "pid-tuned", *TWO_DOF_BASELINES, STUDY_ANN, RL, NEW_ANN)
-HIGHER_IS_BETTER = frozenset({"SettledFraction"})
-METRICS = tuple(k for k in METRIC_UNITS if k not in ("Steps", "StepsSettled"))
-
-assert not set(TRAIN_SEEDS) & set(TEST_SEEDS), "train and test seeds must be disjoint"
-assert not set(TRAIN_SEEDS + TEST_SEEDS) & set(USED_ELSEWHERE)
-assert not set(TRAIN_SEEDS + TEST_SEEDS + USED_ELSEWHERE) & set(SELECTION_SEEDS)
-
-
-def suite_reference(seed: int) -> RandomStepsReference:
-    """The suite's (and the tuner's) reference for one seed."""
-    return RandomStepsReference(seed=seed, low_rad=REFERENCE_RANGE_RAD[0],
-                                high_rad=REFERENCE_RANGE_RAD[1], min_hold_s=REFERENCE_HOLD_S[0],
-                                max_hold_s=REFERENCE_HOLD_S[1])
+DEFAULT_CONTROLLERS = ("pid", "pid-tuned", *TWO_DOF_BASELINES, STUDY_ANN, "rl", NEW_ANN)
+METRICS = SUMMARY_METRICS
 
 
 @dataclass(frozen=True)
@@ -232,48 +213,32 @@ class Board:
 
 
 def _labels(choices: Sequence[str]) -> list[str]:
-    from armsim.experiments import gains
-
-    labels = [gains.label(c) for c in choices]
+    labels = [label_of(c) for c in choices]
     return [lab if labels.count(lab) == 1 else c for lab, c in zip(labels, choices, strict=True)]
 
 
-def suite_plant(suite: Suite, base: ExperimentConfig) -> Plant:
-    """The batched plant of the suite: one arm per case, in ``suite.cases`` order."""
-    params = [c.variant.params(replace(base.arm, payload_kg=c.payload_kg), base.motor,
-                               base.sensor) for c in suite.cases]
-    arms, motors, sensors = (list(x) for x in zip(*params, strict=True))
-    return Plant(arms, motors, sensors, replace(base.sim, duration_s=suite.duration_s,
-                                                initial_angle_rad=0.0),
-                 seeds=[c.seed for c in suite.cases])
-
-
-def reference_rows(suite: Suite, n_steps: int, dt_s: float) -> tuple[dict, np.ndarray]:
-    """Each seed's reference sampled at the physics steps, and the (n_steps, cases) array."""
-    t = np.arange(n_steps) * dt_s
-    per_seed = {s: suite_reference(s).sample(t) for s in suite.seeds}
-    return per_seed, np.column_stack([per_seed[c.seed] for c in suite.cases])
-
-
-def _trace(traj, k: int, y_model: np.ndarray) -> dict:
-    a = traj.arm(k)
-    return {"time_s": a.time_s, "reference_rad": a.reference_rad.copy(),
-            "angle_rad": a.angle_rad.copy(), "model_rad": y_model,
-            "voltage_v": a.voltage_v.copy(), "current_a": a.current_a.copy()}
+def suite_cases(suite: Suite, base: ExperimentConfig) -> Cases:
+    """One case per (variant, seed, payload), in ``suite.cases`` order; the sensor noise of
+    each seeded by its reference seed."""
+    cases = suite.cases
+    config = replace(base.sim, duration_s=suite.duration_s, initial_angle_rad=0.0)
+    return cases_of([c.variant.params(replace(base.arm, payload_kg=c.payload_kg), base.motor,
+                                      base.sensor) for c in cases],
+                    [suite_reference(c.seed) for c in cases], config,
+                    [{"variant": c.variant.name, "seed": c.seed, "payload_kg": c.payload_kg}
+                     for c in cases], seeds=[c.seed for c in cases])
 
 
 def trace_cases(suite: Suite) -> dict[str, int]:
     """The arms kept for the step figure: the first seed, nominal (or the first variant), at
     0.5 kg (the nearest payload) and at the lightest payload."""
-    cases = suite.cases
     v0 = VARIANT_BY_NAME["nominal"] if VARIANT_BY_NAME["nominal"] in suite.variants \
         else suite.variants[0]
-    s0 = suite.seeds[0]
     payloads = suite.payloads_kg if v0.payloads_kg is None else v0.payloads_kg
-    mid = min(payloads, key=lambda p: abs(p - 0.5))
-    light = min(payloads)
-    find = {c: k for k, c in enumerate(cases)}
-    return {"mid": find[Case(v0, s0, float(mid))], "light": find[Case(v0, s0, float(light))]}
+    find = {c: k for k, c in enumerate(suite.cases)}
+    return {"mid": find[Case(v0, suite.seeds[0], float(min(payloads, key=lambda p:
+                                                                 abs(p - 0.5))))],
+            "light": find[Case(v0, suite.seeds[0], float(min(payloads)))]}
 
 
 def run_board(choices: Sequence[str], suite: Suite | None = None, *,
@@ -288,46 +253,29 @@ def run_board(choices: Sequence[str], suite: Suite | None = None, *,
     t0 = time.perf_counter()
     suite = suite or Suite()
     base = base or ExperimentConfig()
-    cases = suite.cases
-    n = len(cases)
     cfgs = [for_controller(base, c, checkpoint) for c in choices]
-    # built now, a bad option or checkpoint fails before anything runs; described for one arm
     descriptions = [describe(make_controller(cfg, 1)) for cfg in cfgs]
     labels = _labels(choices)
-    log(f"scoreboard: {len(choices)} controllers x {n} cases ({len(suite.seeds)} reference "
-        f"seeds x payloads x {len(suite.variants)} variants, {suite.duration_s:g} s each) + "
-        f"the hold case")
-    plant = suite_plant(suite, base)
-    dt = plant.config.physics_dt_s
-    per_seed, refs = reference_rows(suite, plant.config.n_steps, dt)
-    limits = [m.current_limit_a for m in plant.motors]
+    cases = suite_cases(suite, base)
+    log(f"scoreboard: {len(choices)} controllers x {cases.n} cases ({len(suite.seeds)} "
+        f"reference seeds x payloads x {len(suite.variants)} variants, {suite.duration_s:g} s "
+        f"each) + the hold case")
+    plant = cases.plant()
     keep = trace_cases(suite)
-    model_cache: dict = {}
     entries = []
     for j, (choice, label, cfg) in enumerate(zip(choices, labels, cfgs, strict=True)):
         t1 = time.perf_counter()
-        ctrl = make_controller(cfg, n)
-        traj = plant.run(ctrl, refs)
-        t_sim = time.perf_counter() - t1
-        rm = reference_model_for(cfg, ctrl)
-        for s in suite.seeds:
-            if (rm, s) not in model_cache:
-                model_cache[(rm, s)] = rm.simulate(per_seed[s], dt, y0=0.0)
-        rows = []
-        for k, c in enumerate(cases):
-            a = traj.arm(k)
-            m = tracking_metrics(a.time_s, a.reference_rad, a.angle_rad, a.voltage_v,
-                                 a.current_a, model_cache[(rm, c.seed)],
-                                 current_limit_a=limits[k])
-            rows.append({"controller": label, "variant": c.variant.name, "seed": c.seed,
-                         "payload_kg": c.payload_kg, **m})
-        traces = {key: _trace(traj, k, model_cache[(rm, cases[k].seed)])
-                  for key, k in keep.items()}
-        del traj
+        ev = evaluate(make_controller(cfg, cases.n), cases, plant,
+                      reference_model=cfg.reference_model)
+        traces = {key: {"time_s": ev.trajectory.time_s,
+                        **{c: ev.trajectory.columns[c][:, k].copy() for c in
+                           ("reference_rad", "angle_rad", "voltage_v", "current_a")},
+                        "model_rad": ev.y_model[:, k]} for key, k in keep.items()}
+        rows = [{"controller": label, **r} for r in ev.rows]
         entries.append(Entry(label, choice, cfg, descriptions[j], rows, [], traces,
                              time.perf_counter() - t1))
-        log(f"[{j + 1}/{len(choices)}] {label}: simulated in {t_sim:.1f} s, measured in "
-            f"{time.perf_counter() - t1 - t_sim:.1f} s")
+        del ev
+        log(f"[{j + 1}/{len(choices)}] {label}: {time.perf_counter() - t1:.1f} s")
     if suite.hold is not None:
         t1 = time.perf_counter()
         for e, rows in zip(entries, run_hold(cfgs, suite.hold, base), strict=True):
@@ -339,18 +287,17 @@ def run_board(choices: Sequence[str], suite: Suite | None = None, *,
 def run_hold(cfgs: Sequence[ExperimentConfig], hold: HoldCase, base: ExperimentConfig
              ) -> list[list[dict]]:
     """The hold case for every controller, side by side in one plant (one arm each)."""
-    from armsim.experiments.evaluate import change_response
-
-    plant = Plant(replace(base.arm, payload_kg=0.0), base.motor, base.sensor,
-                  replace(base.sim, duration_s=hold.duration_s,
-                          initial_angle_rad=hold.angle_rad), n_arms=len(cfgs))
-    parts = [make_controller(cfg, 1) for cfg in cfgs]
-    controller = Stacked(parts, [1] * len(parts)) if len(parts) > 1 else parts[0]
-    traj = plant.run(controller, StepReference(hold.angle_rad, hold.angle_rad, 0.0),
+    config = replace(base.sim, duration_s=hold.duration_s, initial_angle_rad=hold.angle_rad)
+    cases = cases_of([(replace(base.arm, payload_kg=0.0), base.motor, base.sensor)] * len(cfgs),
+                     [StepReference(hold.angle_rad, hold.angle_rad, 0.0)] * len(cfgs), config,
                      payload_events=hold.events)
+    parts = [make_controller(cfg, 1) for cfg in cfgs]
+    ev = evaluate(Stacked(parts, [1] * len(parts)) if len(parts) > 1 else parts[0], cases,
+                  metrics=False)
     out = []
     for k in range(len(cfgs)):
-        rows = change_response(traj.arm(k), [(0.0, 0.0), *hold.events], band_rad=hold.band_rad)
+        rows = change_response(ev.trajectory.arm(k), [(0.0, 0.0), *hold.events],
+                               band_rad=hold.band_rad)
         out.append([{"event": "pick-up" if r["payload_to_kg"] > 0 else "drop", **r}
                     for r in rows[1:]])
     return out
@@ -413,8 +360,9 @@ def headline_rows(board: Board) -> list[dict]:
         row = {"controller": e.label}
         for col, metric, variant, stat in HEADLINE:
             row[col] = s[variant0 if variant == "nominal" else variant][metric][stat]
-            if col.startswith("ReferenceModelMSE"):
-                row["x best"] = row[col] / best if best > 0 else math.nan
+            if col.startswith("ReferenceModelMSE"):  # a ratio of squares, and of their roots
+                row["x best (MSE)"] = row[col] / best if best > 0 else math.nan
+                row["x best (RMS)"] = math.sqrt(row["x best (MSE)"])
         for h in e.hold:
             row[f"{h['event']}: peak deviation (rad)"] = h["peak_deviation_rad"]
             row[f"{h['event']}: recovery into {board.suite.hold.band_rad * 1e3:g} mrad (s)"] = \
@@ -447,40 +395,47 @@ def metrics_markdown() -> str:
     return "\n".join(lines)
 
 
+SHORT_HEADLINE = ("controller", "ReferenceModelMSE (rad^2)", "x best (MSE)", "x best (RMS)",
+                  "worst case, any variant (rad^2)", "HoldOffset (rad)",
+                  "WrongWayKick, worst (rad)", "PeakCurrent (A)")
+
+
 def markdown(board: Board, command: str = "python scripts/scoreboard.py") -> str:
-    """The scoreboard as markdown: the headline table, every metric per variant (mean / worst),
-    the hold case and the definitions."""
+    """The scoreboard as markdown: a short headline (8 columns), the full headline, the claims
+    table, every metric per variant (mean / worst), the hold case."""
     from armsim.experiments.results import markdown_table
 
     suite, summary = board.suite, board.summary()
     labels = [e.label for e in board.entries]
+    rows = headline_rows(board)
+    several = len([v for v in suite.variants if v.payloads_kg is None]) > 1
     lines = [
         "# Controller scoreboard", "",
-        f"`{command}` ({board.wall_s:.0f} s). Held-out references: `RandomStepsReference` "
-        f"seeds {', '.join(map(str, suite.seeds))} (levels +-0.7 rad held 1-3 s, "
+        f"`{command}` ({board.wall_s:.0f} s). References: seeds "
+        f"{', '.join(map(str, suite.seeds))} (levels +-0.7 rad held 1-3 s, "
         f"{suite.duration_s:g} s each); payloads {', '.join(f'{p:g}' for p in suite.payloads_kg)}"
-        f" kg; {len(suite.variants)} plant variants"
-        + "".join(f" (`{v.name}` at {', '.join(f'{p:g}' for p in v.payloads_kg)} kg)"
-                  for v in suite.variants if v.payloads_kg is not None)
-        + f"; {len(suite.cases)} cases per controller. "
-        f"Tuning may only use the training seeds {TRAIN_SEEDS[0]}-{TRAIN_SEEDS[-1]}.", ""]
+        f" kg; {len(suite.variants)} plant variant{'s' if len(suite.variants) > 1 else ''}; "
+        f"{len(suite.cases)} cases per controller. Tuning may only use the training seeds "
+        f"{TRAIN_SEEDS[0]}-{TRAIN_SEEDS[-1]}. ReferenceModelMSE: mean (angle - the "
+        f"controller's reference model)^2; x best: over the lowest (MSE) and its square root "
+        f"(RMS).", ""]
     if suite.uses_train_seeds:
         lines += [f"**Warning: seeds {suite.uses_train_seeds} are training seeds; tuned "
                   f"controllers have seen them.**", ""]
-    lines += ["## Headline (nominal plant, mean over seeds and payloads, unless the column "
-              "says otherwise)", "", markdown_table(headline_rows(board)), ""]
-    lines += ["## Controllers", ""]
-    for e in board.entries:
-        opts = ", ".join(f"{k}={format_cell(v)}" for k, v in e.config.options.items())
-        lines.append(f"- **{e.label}**: `{e.config.controller}`"
-                     + (f" ({opts})" if opts else "")
-                     + (f", from `{e.choice}`" if e.choice != e.label else ""))
-    lines += ["", "## Plant variants", ""]
-    lines += [f"- `{v.name}`: {v.description}" for v in suite.variants]
-    lines += ["", "## Every metric, per variant: mean / worst case over seeds and payloads", "",
-              "Worst: the largest value (the smallest for SettledFraction). Means over the "
-              "cases where a metric is defined (e.g. SettlingTime where a step settled).", ""]
-    variants = [v.name for v in suite.variants] + ["all variants"]
+    short = [k for k in SHORT_HEADLINE if k in rows[0] and (several or "any variant" not in k)]
+    lines += ["## Headline (nominal plant, mean over seeds and payloads)", "",
+              markdown_table(rows, short), "", "## Every headline column", "",
+              markdown_table(rows), "", "## Controllers", "",
+              markdown_table([{"controller": e.label, "is": e.config.controller,
+                               "from": e.choice, "options": ", ".join(
+                                   f"{k}={format_cell(v)}" for k, v in e.config.options.items())}
+                              for e in board.entries]), "", "## Plant variants", "",
+              markdown_table([{"variant": v.name, "what": v.description}
+                              for v in suite.variants]), "",
+              "## Every metric, per variant: mean / worst case over seeds and payloads", "",
+              "Worst: the largest value (the smallest for SettledFraction); means over the "
+              "cases where a metric is defined.", ""]
+    variants = [v.name for v in suite.variants] + (["all variants"] if several else [])
     for m in METRICS:
         lines += [f"### {m} ({METRIC_UNITS[m]}): {METRIC_DESCRIPTIONS[m]}", "",
                   "| controller | " + " | ".join(variants) + " |",
@@ -495,9 +450,9 @@ def markdown(board: Board, command: str = "python scripts/scoreboard.py") -> str
         lines += [f"## Hold at {h.angle_rad:g} rad: {h.pick_up_kg:g} kg picked up at "
                   f"{h.pick_up_s:g} s, dropped at {h.drop_s:g} s", "",
                   markdown_table([{"controller": e.label, **r} for e in board.entries
-                                  for r in e.hold]),
-                  "", f"Recovery: back inside {h.band_rad * 1e3:g} mrad of the reference for "
-                  f"good (n/a: never before the next change).", ""]
+                                  for r in e.hold]), "",
+                  f"Recovery: back inside {h.band_rad * 1e3:g} mrad of the reference for good "
+                  f"(0: it never left the band; n/a: never back before the next change).", ""]
     lines += ["![scoreboard](scoreboard.png)", "", "![after a step](step_detail.png)", ""]
     return "\n".join(lines)
 
@@ -516,7 +471,6 @@ def write_board(board: Board, out: Path, command: str = "python scripts/scoreboa
     summary = board.summary()
     files = [out / "scoreboard.md", out / "scoreboard.csv", out / "scoreboard.json",
              out / "cases.csv", out / "cases.json"]
-    atomic_write_text(files[0], markdown(board, command))
     buf = io.StringIO()
     w = csv.writer(buf)
     w.writerow(["controller", "variant", "metric", "unit", "mean", "worst", "defined", "cases"])
@@ -543,6 +497,14 @@ def write_board(board: Board, out: Path, command: str = "python scripts/scoreboa
     w.writerows(rows)
     atomic_write_text(files[3], buf.getvalue())
     atomic_write_json(files[4], _plain(rows))
+    from armsim.experiments.claims import Board as Read
+    from armsim.experiments.claims import bars, claims_markdown, study_claims
+
+    read = Read(out)
+    claims = study_claims(read) + bars(read)
+    atomic_write_text(files[0], markdown(board, command).replace(
+        "## Every headline column", ("## Claims\n\n" + claims_markdown(claims) + "\n\n"
+                                     if claims else "") + "## Every headline column"))
     if figures:
         files += [out / "scoreboard.png", out / "step_detail.png"]
         plot_board(board, files[-2])

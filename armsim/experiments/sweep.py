@@ -31,11 +31,9 @@ from pathlib import Path
 import numpy as np
 
 from armsim.errors import UserError, cut
-from armsim.experiments import registry
-from armsim.experiments.results import provenance
-from armsim.io import atomic_savefig, atomic_write_json
-
-CONTROLLER = "ann-mrc"  # the study's controller, whose trainer the sweep runs
+from armsim.experiments.results import stage as hold
+from armsim.io import atomic_savefig, atomic_write_json, provenance
+from armsim.training.ann_mrc import train as trainer
 
 STUDY_TABLE2 = {5: 4.34, 10: 0.21, 15: 0.0015}  # hidden neurons -> MSE at 500 epochs
 
@@ -71,14 +69,14 @@ class SweepConfig:
         return asdict(self)
 
     def train_config(self, hidden: int, seed: int):
-        t = registry.trainer(CONTROLLER)
-        return t.TrainConfig(hidden=hidden, activation=self.activation, epochs=self.epochs,
-                             seed=seed, n_sequences=self.n_sequences,
-                             batch_size=min(256, self.n_sequences),
-                             excitation=t.ExcitationConfig(n_episodes=self.n_episodes,
-                                                           seed=seed),
-                             plant=t.PlantConfig(epochs=self.plant_epochs,
-                                                 rollout_epochs=self.plant_rollout_epochs))
+        return trainer.TrainConfig(hidden=hidden, activation=self.activation,
+                                   epochs=self.epochs, seed=seed, n_sequences=self.n_sequences,
+                                   batch_size=min(256, self.n_sequences),
+                                   excitation=trainer.ExcitationConfig(
+                                       n_episodes=self.n_episodes, seed=seed),
+                                   plant=trainer.PlantConfig(
+                                       epochs=self.plant_epochs,
+                                       rollout_epochs=self.plant_rollout_epochs))
 
 
 def plant_dir(out: Path, seed: int) -> Path:
@@ -102,7 +100,7 @@ def plant_point(spec: dict) -> dict:
     d.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     tcfg = cfg.train_config(cfg.hidden_sizes[0], seed)
-    plant, report, ds = registry.trainer(CONTROLLER).identify_plant(tcfg, None,
+    plant, report, ds = trainer.identify_plant(tcfg, None,
                                                                     log=lambda *_: None)
     import io
 
@@ -119,7 +117,7 @@ def load_plant(out: Path, seed: int):
     d = plant_dir(out, seed)
     meta = json.loads((d / "plant.json").read_text())
     with np.load(d / "plant.npz") as z:
-        plant = registry.trainer(CONTROLLER).frozen_plant(meta["plant"],
+        plant = trainer.frozen_plant(meta["plant"],
                                                           {k: z[k] for k in z.files})
     return plant, meta
 
@@ -128,7 +126,6 @@ def controller_group(spec: dict) -> list[dict]:
     """Train the (hidden, seed) points of ``spec["points"]`` as one batched computation, each
     through its seed's plant model; then evaluate and write each point (``result.json``
     last)."""
-    trainer = registry.trainer(CONTROLLER)
     cfg = SweepConfig(**_tuples(spec["sweep"]))
     out = Path(spec["out"])
     points = [(int(h), int(s)) for h, s in spec["points"]]
@@ -144,9 +141,9 @@ def controller_group(spec: dict) -> list[dict]:
         d.mkdir(parents=True, exist_ok=True)
         ckpt = trainer.save_trained(d / "controller.json", tcfg, ctrl, plant, pmeta["report"],
                                     report, pmeta["dataset"], provenance=provenance())
-        mujoco = mujoco_mse(registry.make_controller(
-            CONTROLLER, 1e-3, tcfg.motor.supply_voltage_v, options={"checkpoint": str(ckpt)}),
-            cfg)
+        from controllers.ann_mrc import from_checkpoint
+
+        mujoco = mujoco_mse(from_checkpoint(1e-3, tcfg.motor.supply_voltage_v, str(ckpt)), cfg)
         record = {"hidden": hidden, "seed": seed, "epochs": cfg.epochs,
                   "plant_model_mse": report["best_val_loss"], "best_epoch": report["best_epoch"],
                   "mujoco_reference_model_mse": mujoco["mean"], "mujoco_per_reference": mujoco,
@@ -186,22 +183,16 @@ def plan_groups(points: list[tuple[int, int]], n_groups: int) -> list[list[tuple
 
 def mujoco_mse(controller, cfg: SweepConfig) -> dict:
     """ReferenceModelMSE (rad^2) of a controller in the MuJoCo loop, on each evaluation
-    reference, and their mean."""
-    from armsim.metrics import tracking_metrics
-    from armsim.params import ArmParams, SimConfig
-    from armsim.plant import Plant
-    from armsim.reference_model import ReferenceModel
+    reference (one run each), and their mean."""
+    from armsim.evaluate import cases_of, evaluate
+    from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
     from armsim.references import RandomStepsReference
 
-    sim = Plant(ArmParams(payload_kg=cfg.eval_payload_kg),
-                config=SimConfig(duration_s=cfg.eval_duration_s))
-    rm = getattr(controller, "reference_model", None) or ReferenceModel()
-    vals = {}
-    for s in cfg.eval_reference_seeds:
-        tr = sim.run(controller, RandomStepsReference(seed=s))
-        ym = rm.simulate(tr.reference_rad, sim.config.physics_dt_s)
-        vals[str(s)] = tracking_metrics(tr.time_s, tr.reference_rad, tr.angle_rad,
-                                        y_model=ym)["ReferenceModelMSE"]
+    config = SimConfig(duration_s=cfg.eval_duration_s)
+    arm = (ArmParams(payload_kg=cfg.eval_payload_kg), MotorParams(), SensorParams())
+    vals = {str(s): evaluate(controller, cases_of([arm], [RandomStepsReference(seed=s)],
+                                                  config)).rows[0]["ReferenceModelMSE"]
+            for s in cfg.eval_reference_seeds}
     return {**vals, "mean": float(np.mean(list(vals.values())))}
 
 
@@ -284,8 +275,11 @@ def run_sweep(cfg: SweepConfig, out: Path, executor, progress: bool = True, log=
                 if isinstance(rec, Exception):
                     failures.append(str(rec))
                     log(f"{stage} point failed (after a retry): {rec}")
+                elif stage == "plant":
+                    hold("plant identified")
                 elif stage == "controller":
                     write_summary(cfg, out)  # partial tables as groups finish
+                    hold("points running")
                     if bar is not None:
                         bar.set_postfix(points=len(rec),
                                         mse=f"{min(r['plant_model_mse'] for r in rec):.3g}")

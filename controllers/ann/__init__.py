@@ -1,63 +1,30 @@
-"""The supervised neural controller (MATLAB-style model reference control).
-
-Run time (numpy only, no torch): :func:`load_controller` reads a checkpoint and returns an
-:class:`ANNController` for ``Plant.run``. Training (torch) lives in ``controllers.ann.train``;
-the command line is ``scripts/train_ann.py``.
-
-Modules: ``data`` (identification data from the plant), ``plant`` (NARX plant model),
-``train`` (controller network and BPTT through the frozen plant model), ``policy`` (the
-run-time controller), ``checkpoint`` (save, load, validate).
-"""
+"""The neural-feedforward controller ``ann``: a PI on the reference model's error whose
+feedforward is a neural inverse-dynamics model of arm and motor, linear in the payload, with an
+online payload estimate and noise-scheduled gains. Modules: ``network`` (the network),
+``policy`` (the control law), ``checkpoint`` (its files). Run time is numpy only; the training
+is ``armsim.training.ann`` (``armsim train ann``)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 from controllers.ann.checkpoint import CheckpointError, controller_from_checkpoint
-from controllers.ann.policy import SAMPLE_EPS_S, ANNController
+from controllers.ann.policy import NeuralFeedforwardController
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "default.json"
 
 
-def load_controller(path: Path | str | None = None, dt_s: float | None = None,
-                    voltage_limit_v: float | None = None, n_arms: int = 1) -> ANNController:
-    """The neural controller of a checkpoint (default: the shipped one, 15 hidden units).
-
-    Args:
-        path: ``NAME.json``, ``NAME.npz``, ``NAME`` or a folder holding ``controller.json``;
-            None for :data:`DEFAULT_CHECKPOINT`.
-        dt_s: the sample time expected (s); None takes the checkpoint's.
-        voltage_limit_v: output clip (V); None for the supply it was trained with.
-        n_arms: arms driven at once (one delay line each).
-
-    Raises:
-        CheckpointError: the checkpoint is missing, damaged or not one of ours (the message
-            names the file and the problem), or was trained at another sample time.
-    """
-    return controller_from_checkpoint(DEFAULT_CHECKPOINT if path is None else path,
-                                      voltage_limit_v=voltage_limit_v, dt_s=dt_s,
-                                      n_arms=n_arms)
-
-
 def from_checkpoint(dt_s: float, voltage_limit_v: float, checkpoint: str | None = None,
-                    n_arms: int = 1) -> ANNController:
-    """The registry's factory: the controller of ``checkpoint`` (default: the shipped one),
-    called by the plant every ``dt_s``, which must divide the network's sample time (it
-    holds its output between samples).
+                    n_arms: int = 1) -> NeuralFeedforwardController:
+    """The registry's factory: the controller of ``checkpoint`` (default: the shipped one).
 
     Raises:
-        CheckpointError: as :func:`load_controller`, or a call period that does not divide
-            the sample time (the network would run at the wrong rate).
+        CheckpointError: a missing, damaged or foreign checkpoint, or a control period other
+            than the one it was tuned at.
     """
-    ctrl = load_controller(checkpoint, voltage_limit_v=voltage_limit_v, n_arms=n_arms)
-    ratio = ctrl.sample_time_s / dt_s
-    if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) * dt_s > SAMPLE_EPS_S:
-        raise CheckpointError(f"the control period {dt_s:g} s does not divide the network's "
-                              f"sample time {ctrl.sample_time_s:g} s "
-                              f"({ctrl.info.get('checkpoint', 'checkpoint')}); use a control "
-                              f"period of {ctrl.sample_time_s:g} s or a divisor of it")
-    return ctrl
+    return controller_from_checkpoint(DEFAULT_CHECKPOINT if checkpoint is None else checkpoint,
+                                      dt_s, voltage_limit_v, n_arms)
 
 
-__all__ = ["ANNController", "CheckpointError", "DEFAULT_CHECKPOINT", "from_checkpoint",
-           "load_controller"]
+__all__ = ["DEFAULT_CHECKPOINT", "CheckpointError", "NeuralFeedforwardController",
+           "from_checkpoint"]

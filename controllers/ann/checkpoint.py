@@ -1,14 +1,9 @@
-"""Checkpoints of the study's controller: weights in an npz (no pickles) beside a JSON file of
-metadata (the files and their checks shared with every trained controller:
+"""Checkpoints of the neural-feedforward controller: the network's arrays in an npz (no
+pickles) beside a JSON file holding the tuned scalars, the control period, the reference
+model, how it was made and the npz's SHA-256 (files and their shared checks:
 ``controllers.checkpoint_files``).
 
-A checkpoint named ``NAME`` is the pair ``NAME.json`` + ``NAME.npz``. The JSON says what the
-weights are (architecture, delays, input scaling, sample time, reference model), how they were
-made (training configuration, dataset hash, versions) and the SHA-256 of the npz, so a
-truncated or swapped weights file is caught on load. Both files are written atomically, the
-weights first and the JSON last: a JSON always describes a complete weights file.
-
-Loading numpy only (no torch import) keeps ``load_controller`` fast.
+Loading needs numpy only (no torch).
 """
 
 from __future__ import annotations
@@ -21,13 +16,13 @@ import numpy as np
 from armsim.errors import UserError, cut, short
 from armsim.reference_model import ReferenceModel
 from controllers import checkpoint_files as files
-from controllers.ann.policy import ACTIVATIONS, ANNController
+from controllers.ann.network import ARRAYS, FEATURES, FRICTION_SPEED_RAD_S, InverseDynamicsNet
+from controllers.ann.policy import FIXED, TUNED, NeuralFeedforwardController, check_scalars
 
-FORMAT = "armsim-ann-controller"
+FORMAT = "armsim-ann-ff-controller"
 FORMAT_VERSION = 1
 DEFAULT_NAME = "controller"
-CONTROLLER_ARRAYS = ("controller.w1", "controller.b1", "controller.w2", "controller.b2")
-TRAINING_PHYSICS_DT_S = 1e-3  # the physics step of the identification data (data.py)
+SAMPLE_EPS_S = 1e-9
 
 
 class CheckpointError(UserError):
@@ -35,129 +30,101 @@ class CheckpointError(UserError):
 
 
 def checkpoint_paths(path: Path | str) -> tuple[Path, Path]:
-    """(json, npz) of a checkpoint given as ``NAME.json``, ``NAME.npz``, ``NAME`` or a folder
-    (then ``folder/controller.*``)."""
+    """(json, npz) of ``NAME.json``, ``NAME.npz``, ``NAME`` or a folder (``folder/controller``)."""
     return files.checkpoint_paths(path, DEFAULT_NAME)
 
 
-def save_checkpoint(path: Path | str, arrays: dict[str, np.ndarray], meta: dict) -> Path:
-    """Write the weights and the metadata; returns the JSON path.
+def save_checkpoint(path: Path | str, arrays: dict[str, np.ndarray], scalars: dict,
+                    control_dt_s: float, reference_model: ReferenceModel, meta: dict) -> Path:
+    """Write a checkpoint; returns the JSON path.
 
     Args:
-        path: see :func:`checkpoint_paths`; a folder is created if the name has no suffix
-            and ends in a path separator or names an existing folder.
-        arrays: name -> array (float64), at least ``CONTROLLER_ARRAYS``.
-        meta: metadata (JSON-serialisable); ``format``, ``format_version``, ``weights_file``
-            and ``weights_sha256`` are set here (any such keys in ``meta`` are replaced).
+        path: see :func:`checkpoint_paths`.
+        arrays: the network's arrays (``controllers.ann.network.ARRAYS``).
+        scalars: the law's scalars (every name of ``TUNED`` and ``FIXED``, plain floats).
+        control_dt_s: the control period the scalars were tuned at (s).
+        reference_model: the model the controller follows.
+        meta: more metadata (training configuration, history, provenance).
     """
+    net = InverseDynamicsNet(arrays)  # checks the arrays
+    check_scalars(scalars)
     json_path, npz_path = checkpoint_paths(path)
-    return files.write_checkpoint(json_path, npz_path, arrays, meta, FORMAT, FORMAT_VERSION)
+    body = {"network": {"hidden": net.hidden, "features": list(FEATURES),
+                        "friction_speed_rad_s": FRICTION_SPEED_RAD_S},
+            "scalars": {k: float(scalars[k]) for k in (*TUNED, *FIXED)},
+            "control_dt_s": float(control_dt_s),
+            "reference_model": reference_model.to_dict()}
+    body = {**body, **{k: v for k, v in meta.items() if k not in body}}
+    return files.write_checkpoint(json_path, npz_path, {k: arrays[k] for k in ARRAYS}, body,
+                                  FORMAT, FORMAT_VERSION)
 
 
-def read_checkpoint(path: Path | str) -> tuple[dict, dict[str, np.ndarray], Path]:
-    """Read and validate a checkpoint; returns (metadata, arrays, json path).
+def read_checkpoint(path: Path | str) -> tuple[dict, InverseDynamicsNet, Path]:
+    """Read and validate a checkpoint: (metadata, network, json path).
 
     Raises:
-        CheckpointError: missing file, bad JSON, not a checkpoint, other format version,
-            weights that are missing, truncated, altered, or of shapes the metadata rule out.
+        CheckpointError: missing or damaged files, not one of ours, another format version,
+            arrays of the wrong shapes or with NaN, scalars missing or out of range, a bad
+            control period or reference model.
     """
     json_path, _ = checkpoint_paths(path)
 
-    def fail(msg: str, where: Path = json_path) -> CheckpointError:
-        return CheckpointError(f"{cut(where)}: {msg}")
+    def fail(msg: str) -> CheckpointError:
+        return CheckpointError(f"{cut(json_path)}: {msg}")
 
     meta, arrays = files.read_checkpoint_files(
-        json_path, FORMAT, FORMAT_VERSION,
-        ("controller", "sample_time_s", "reference_model"), CheckpointError)
-    _check_controller(meta, arrays, fail)
-    return meta, arrays, json_path
-
-
-def _check_controller(meta: dict, arrays: dict, fail) -> None:
-    c = meta["controller"]
-    if not isinstance(c, dict):
-        raise fail("'controller' must be an object")
-
-    def integer(value, name: str) -> int:
-        if not (isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= 10**6):
-            raise fail(f"'{name}' must be an integer in [0, 1e6], got {short(value)}")
-        return value
-
+        json_path, FORMAT, FORMAT_VERSION, ("network", "scalars", "control_dt_s",
+                                            "reference_model"), CheckpointError)
+    net_meta = meta["network"]
+    if not (isinstance(net_meta, dict) and net_meta.get("features") == list(FEATURES)
+            and net_meta.get("friction_speed_rad_s") == FRICTION_SPEED_RAD_S):
+        raise fail(f"network inputs {short(net_meta)} are not this version's "
+                   f"({', '.join(FEATURES)})")
     try:
-        hidden = integer(c["hidden"], "controller.hidden")
-        if not isinstance(c["delays"], dict):
-            raise TypeError("'delays' must be an object")
-        delays = tuple(integer(c["delays"][k], f"controller.delays.{k}")
-                       for k in ("reference", "output", "control"))
-        activation = c["activation"]
-        supply = c["supply_voltage_v"]
-        if not (isinstance(supply, int | float) and not isinstance(supply, bool)):
-            raise fail(f"'controller.supply_voltage_v' must be a number, got {short(supply)}")
-        m = np.asarray(c["input_matrix"], dtype=float)
-    except (KeyError, TypeError, ValueError, OverflowError) as exc:
-        if isinstance(exc, CheckpointError):
-            raise
-        raise fail(f"controller metadata is incomplete or malformed ({cut(repr(exc), 100)})"
-                   ) from None
-    if not np.all(np.isfinite(m)):
-        raise fail("'controller.input_matrix' holds NaN or infinite values")
-    n = sum(delays)
-    if not (isinstance(activation, str) and activation in ACTIVATIONS):
-        raise fail(f"activation {short(activation)} is not one of {', '.join(ACTIVATIONS)}")
-    if hidden < 1 or min(delays) < 0 or delays[0] < 1 or delays[1] < 1:
-        raise fail(f"bad architecture: hidden {hidden}, delays {delays}")
-    if not (math.isfinite(supply) and supply > 0):
-        raise fail(f"bad supply_voltage_v {supply!r}")
-    ts = meta["sample_time_s"]
-    if not (isinstance(ts, int | float) and not isinstance(ts, bool) and math.isfinite(ts)
-            and 0 < ts <= 10):
-        raise fail(f"bad sample_time_s {short(ts)}: a number of seconds in (0, 10]")
-    ratio = ts / TRAINING_PHYSICS_DT_S
-    if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
-        raise fail(f"sample_time_s {ts:g} s is not a whole multiple of the "
-                   f"{TRAINING_PHYSICS_DT_S:g} s physics step the network was trained at")
+        net = InverseDynamicsNet(arrays)
+    except ValueError as exc:
+        raise fail(str(exc)) from None
+    if net_meta.get("hidden") != net.hidden:
+        raise fail(f"network.hidden {short(net_meta.get('hidden'))} does not match the "
+                   f"weights ({net.hidden} hidden units)")
+    scalars = meta["scalars"]
+    if not isinstance(scalars, dict) or any(isinstance(v, bool) or not isinstance(v, int | float)
+                                            for v in scalars.values()):
+        raise fail(f"scalars must be an object of numbers, got {short(scalars)}")
+    try:
+        check_scalars(scalars)
+    except ValueError as exc:
+        raise fail(str(exc)) from None
+    dt = meta["control_dt_s"]
+    if not (isinstance(dt, int | float) and not isinstance(dt, bool) and math.isfinite(dt)
+            and 0 < dt <= 1.0):
+        raise fail(f"bad control_dt_s {short(dt)}: a number of seconds in (0, 1]")
     files.check_reference_model(meta["reference_model"], fail)
-    expect = {"controller.w1": (hidden, n), "controller.b1": (hidden,),
-              "controller.w2": (1, hidden), "controller.b2": (1,)}
-    if m.shape != (n, n):
-        raise fail(f"input_matrix has shape {m.shape}, expected {(n, n)} for delays {delays}")
-    for name, shape in expect.items():
-        if name not in arrays:
-            raise fail(f"weights lack '{name}' (another architecture?)")
-        if arrays[name].shape != shape:
-            raise fail(f"'{name}' has shape {arrays[name].shape}, but the metadata "
-                       f"(hidden {hidden}, {n} inputs) needs {shape}")
-        if not np.all(np.isfinite(arrays[name])):
-            raise fail(f"'{name}' holds NaN or infinite values")
+    return meta, net, json_path
 
 
 def summary(meta: dict) -> dict:
-    """The few metadata fields a run manifest needs."""
-    keys = ("created_utc", "git_commit", "sample_time_s", "reference_model", "dataset_sha256",
-            "payload_range_kg", "seed", "weights_sha256")
-    out = {k: meta[k] for k in keys if k in meta}
-    c = meta["controller"]
-    out["controller"] = {k: c[k] for k in ("hidden", "activation", "delays") if k in c}
-    if "final_losses" in meta:
-        out["final_losses"] = meta["final_losses"]
-    return out
+    """The metadata a run manifest needs."""
+    keys = ("created_utc", "git_commit", "control_dt_s", "reference_model", "scalars",
+            "weights_sha256", "command", "seed")
+    return {k: meta[k] for k in keys if k in meta}
 
 
-def controller_from_checkpoint(path: Path | str, voltage_limit_v: float | None = None,
-                               dt_s: float | None = None, n_arms: int = 1) -> ANNController:
-    """An :class:`ANNController` with the checkpoint's weights (see ``load_controller``)."""
-    meta, arrays, json_path = read_checkpoint(path)
-    c = meta["controller"]
-    ts = float(meta["sample_time_s"])
-    if dt_s is not None and abs(dt_s - ts) > 1e-9:
-        raise CheckpointError(f"{json_path}: trained at a sample time of {ts} s; its weights do "
-                              f"not fit dt_s = {dt_s} s (the simulation may call it more often: "
-                              f"it holds its output between samples)")
-    m = np.asarray(c["input_matrix"], dtype=float)
-    w1 = arrays["controller.w1"] @ m
-    delays = tuple(int(c["delays"][k]) for k in ("reference", "output", "control"))
+def controller_from_checkpoint(path: Path | str, dt_s: float, voltage_limit_v: float,
+                               n_arms: int = 1) -> NeuralFeedforwardController:
+    """The controller of a checkpoint, called every ``dt_s``, which must be the control
+    period its scalars were tuned at (its noise estimate and reference model are sampled at
+    that period).
+
+    Raises:
+        CheckpointError: as :func:`read_checkpoint`, or another control period.
+    """
+    meta, net, json_path = read_checkpoint(path)
+    tuned_dt = float(meta["control_dt_s"])
+    if abs(dt_s - tuned_dt) > SAMPLE_EPS_S:
+        raise CheckpointError(f"{cut(json_path)}: tuned at a control period of {tuned_dt:g} "
+                              f"s; it cannot run at {dt_s:g} s (its noise estimate and "
+                              f"reference model are sampled at {tuned_dt:g} s)")
     info = {"checkpoint": str(json_path), "checkpoint_meta": summary(meta)}
-    return ANNController(w1, arrays["controller.b1"], arrays["controller.w2"][0],
-                         float(arrays["controller.b2"][0]), delays, c["activation"], ts,
-                         float(c["supply_voltage_v"]), voltage_limit_v,
-                         ReferenceModel(**meta["reference_model"]), info, n_arms=n_arms)
+    return NeuralFeedforwardController(net, meta["scalars"], dt_s, voltage_limit_v,
+                                       ReferenceModel(**meta["reference_model"]), info, n_arms)

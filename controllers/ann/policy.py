@@ -1,16 +1,33 @@
-"""The neural controller at run time: plain numpy, no torch, sampled at its own period.
+"""The neural-feedforward controller at run time: plain numpy, one law for one arm (floats) and
+N arms ((N,) arrays).
 
-The network (the study's equation 4, one hidden layer) maps the tapped delays
+At each sample, with y the encoder reading and dt the control period::
 
-    x = [r[k], ..., r[k-nr+1], y[k], ..., y[k-ny+1], u[k-1], ..., u[k-nu]]
+    reference model (prefilter):   y_m, v_m at k, a_m = (v_m[k+1] - v_m[k]) / dt
+    noise level:                   d2 = y[k] - 2 y[k-1] + y[k-2],
+                                   s2 += (1 - exp(-dt / tau)) (d2^2 / 6 - s2)
+    noise-scheduled gains:         g = 1 / (1 + sqrt(s2) / sigma0),  kp_e = kp g,  ki_e = ki g^q
+    feedforward:                   f0, f1 = network(y_m, v_m, a_m)     (controllers.ann.network)
+    PI on the model error:         e = y_m - y,  u = f0 + p_hat f1 + kp_e e + I + ki_e e dt
+    anti-windup:                   I += ki_e e dt unless |u| > V_max and the step deepens it
+    payload estimate:              p_hat += dt f1 (gamma_i I + gamma_e kp_e e),  clipped to
+                                   [p_min, p_max]
+    output:                        clip(u, -V_max, V_max)
 
-(reference and measured angle in rad, past commands in V) to the armature voltage
+* **Feedforward from the model only.** The network sees the reference model's states, never
+  the measurement: it passes no sensor noise and cannot kick the arm the wrong way.
+* **Integral action.** The integrator removes any steady error the network leaves.
+* **Seeing the load.** The payload enters the network linearly, and p_hat is adapted by
+  feedback-error learning (Kawato): the feedback command is the feedforward's error signal,
+  f1 = dV/dp its regressor. At rest the integrator holds exactly the voltage the feedforward
+  is missing, so p_hat takes it over.
+* **Noise-scheduled gains.** The sensor noise is estimated from the second difference of the
+  reading (the arm's own motion adds about a * dt^2, some 1e-5 rad per sample, against 2.4e-3
+  rad for 1e-3 rad of noise); with the feedforward doing the work, the feedback can run at
+  lower gain as the noise rises, where a fixed-gain PID has one compromise for all.
 
-    u[k] = supply * tanh(w2 . act(W1 (M x) + b1) + b2),   act = sigmoid (or tanh),
-
-where M is a fixed, invertible scaling map stored in the checkpoint (see
-``controllers.ann.train.input_matrix``). At load, M is folded into W1, so one small matrix
-product per sample remains.
+The tuned scalars (kp, ki, gamma_i, gamma_e, sigma0, q) come from the checkpoint; each may be
+one value per arm (a tuner's population in one batched plant).
 """
 
 from __future__ import annotations
@@ -19,113 +36,126 @@ import math
 
 import numpy as np
 
+from armsim.ops import ops_for, per_arm
 from armsim.reference_model import ReferenceModel
+from controllers.ann.network import InverseDynamicsNet, features
 from controllers.base import Controller
+from controllers.prefilter import ModelPrefilter
 
-ACTIVATIONS = ("sigmoid", "tanh")
-SAMPLE_EPS_S = 1e-6  # a call within this of the next sample instant counts as on it
+# The tuned scalars: name -> (unit, what)
+TUNED = {
+    "kp": ("V/rad", "proportional gain at no noise"),
+    "ki": ("V/(rad*s)", "integral gain at no noise"),
+    "gamma_i": ("kg/(V^2*s)", "payload adaptation rate on the integrator"),
+    "gamma_e": ("kg/(V^2*s)", "payload adaptation rate on the proportional term"),
+    "sigma0_rad": ("rad", "noise level at which the gains halve"),
+    "ki_exponent": ("1", "the integral gain falls as g to this power"),
+}
+# Fixed settings: name -> default
+FIXED = {"noise_tau_s": 0.2, "initial_payload_kg": 0.75, "payload_min_kg": 0.0,
+         "payload_max_kg": 2.0}
+LIMITS = {"kp": (0.0, 1e4), "ki": (0.0, 1e4), "gamma_i": (0.0, 1e6), "gamma_e": (0.0, 1e6),
+          "sigma0_rad": (1e-9, 10.0), "ki_exponent": (0.0, 10.0), "noise_tau_s": (1e-4, 100.0),
+          "initial_payload_kg": (0.0, 100.0), "payload_min_kg": (0.0, 100.0),
+          "payload_max_kg": (0.0, 100.0)}
 
 
-def activate(z: np.ndarray, activation: str) -> np.ndarray:
-    if activation == "sigmoid":
-        return 0.5 * (1.0 + np.tanh(0.5 * z))  # = 1/(1+exp(-z)), without overflow
-    return np.tanh(z)
+def check_scalars(scalars: dict) -> None:
+    """Every tuned and fixed scalar present, finite and within :data:`LIMITS` (arrays: every
+    element); p_min <= p0 <= p_max.
+
+    Raises:
+        ValueError: the first that is not, by name.
+    """
+    for name in (*TUNED, *FIXED):
+        if name not in scalars:
+            raise ValueError(f"missing scalar {name}")
+        v = scalars[name]
+        arr = None if isinstance(v, bool) else np.asarray(v, dtype=float)
+        lo, hi = LIMITS[name]
+        if arr is None or not (np.all(np.isfinite(arr)) and np.all((arr >= lo) & (arr <= hi))):
+            raise ValueError(f"scalar {name} must be a number in [{lo:g}, {hi:g}], got {v!r}")
+        if name in FIXED and arr.ndim:
+            raise ValueError(f"scalar {name} must be one number, got {v!r}")
+    if not (scalars["payload_min_kg"] <= scalars["initial_payload_kg"]
+            <= scalars["payload_max_kg"]):
+        raise ValueError("need payload_min_kg <= initial_payload_kg <= payload_max_kg")
 
 
-class ANNController(Controller):
-    """Neural voltage controller; recomputes only at its sample instants, holds in between.
-
-    The plant may call :meth:`compute` at any period that divides the sample time (1 ms, or
-    the sample time itself): a call at ``t`` computes a new voltage only once ``t`` reaches
-    the next sample instant ``k * sample_time_s`` (within ``SAMPLE_EPS_S``), and otherwise
-    returns the held voltage. With ``n_arms`` > 1 every arm has its own delay lines and the
-    network runs on all of them in one matrix product.
+class NeuralFeedforwardController(Controller):
+    """PI on the reference model's error with a neural inverse-dynamics feedforward, an online
+    payload estimate and noise-scheduled gains (see the module docstring).
 
     Args:
-        w1, b1, w2, b2: weights of the network acting on the raw delays (M folded in):
-            shapes (H, n), (H,), (H,), ().
-        delays: (nr, ny, nu).
-        activation: "sigmoid" or "tanh".
-        sample_time_s: the controller's sample time (s).
-        supply_voltage_v: the output bound the network was trained with (V).
-        voltage_limit_v: output clip (V); defaults to the supply.
-        reference_model: the model it was trained to follow.
-        info: what :meth:`describe` adds (checkpoint path, metadata summary).
+        net: the inverse-dynamics network.
+        scalars: every name of :data:`TUNED` (a value, or one per arm) and :data:`FIXED`.
+        dt_s: the control period (s).
+        voltage_limit_v: output saturation (V).
+        reference_model: the model the setpoint follows (default wn = 3 rad/s, zeta = 1).
+        info: what :meth:`describe` adds (checkpoint, metadata).
         n_arms: arms driven at once.
     """
 
-    name = "ann-mrc"
+    name = "ann"
 
-    def __init__(self, w1: np.ndarray, b1: np.ndarray, w2: np.ndarray, b2: float,
-                 delays: tuple[int, int, int], activation: str, sample_time_s: float,
-                 supply_voltage_v: float, voltage_limit_v: float | None = None,
-                 reference_model: ReferenceModel | None = None, info: dict | None = None,
-                 n_arms: int = 1) -> None:
-        super().__init__(sample_time_s, voltage_limit_v or supply_voltage_v)
-        if activation not in ACTIVATIONS:
-            raise ValueError(f"activation must be one of {ACTIVATIONS}, got {activation!r}")
-        self.nr, self.ny, self.nu = (int(d) for d in delays)
-        n = self.nr + self.ny + self.nu
-        self.w1 = np.asarray(w1, dtype=float)
-        self.b1 = np.asarray(b1, dtype=float).ravel()
-        self.w2 = np.asarray(w2, dtype=float).ravel()
-        self.b2 = float(b2)
-        h = self.b1.size
-        if self.w1.shape != (h, n) or self.w2.shape != (h,):
-            raise ValueError(f"weight shapes {self.w1.shape}, {self.b1.shape}, {self.w2.shape} "
-                             f"do not fit {h} hidden units and {n} inputs")
-        self.activation = activation
-        self.sample_time_s = float(sample_time_s)
-        self.supply_voltage_v = float(supply_voltage_v)
+    def __init__(self, net: InverseDynamicsNet, scalars: dict, dt_s: float,
+                 voltage_limit_v: float, reference_model: ReferenceModel | None = None,
+                 info: dict | None = None, n_arms: int = 1) -> None:
+        super().__init__(dt_s, voltage_limit_v)
+        check_scalars(scalars)
+        self.net, self.n_arms = net, int(n_arms)
+        self.scalars = {k: scalars[k] for k in (*TUNED, *FIXED)}
+        self._ops = ops_for(self.n_arms)
+        for k in TUNED:
+            setattr(self, "_" + k, per_arm(scalars[k], self.n_arms, k))
+        self._p0 = float(scalars["initial_payload_kg"])
+        self._p_lo, self._p_hi = float(scalars["payload_min_kg"]), float(scalars["payload_max_kg"])
+        self._alpha = 1.0 - math.exp(-self.dt_s / float(scalars["noise_tau_s"]))
         self.reference_model = reference_model or ReferenceModel()
+        self.prefilter = ModelPrefilter(self.reference_model, self.dt_s)
         self.info = dict(info or {})
-        self.n_arms = int(n_arms)
         self.reset()
 
-    @property
-    def hidden(self) -> int:
-        return self.b1.size
-
     def reset(self) -> None:
-        # (N, nr + ny + nu): r[k..k-nr+1], y[k..k-ny+1], u[k-1..k-nu], newest first
-        self._x: np.ndarray | None = None
-        self._k = 0  # index of the next sample
-        self._held = 0.0 if self.n_arms == 1 else np.zeros(self.n_arms)
-
-    def network(self, x: np.ndarray) -> np.ndarray:
-        """The voltage (V, before the clip) for raw delay vectors x of shape (N, n): the one
-        numpy form of the network (``controllers.ann.train.ControllerNet`` is its torch twin,
-        tested equal)."""
-        z = x @ self.w1.T + self.b1
-        return self.supply_voltage_v * np.tanh(activate(z, self.activation) @ self.w2 + self.b2)
+        ops, n = self._ops, self.n_arms
+        self.prefilter.reset()
+        self._integral = ops.zeros(n)  # V
+        self.payload_estimate_kg = ops.full(n, self._p0)
+        self._s2 = ops.zeros(n)  # the noise variance estimate, rad^2
+        self._y1 = self._y2 = None
 
     def compute(self, t_s: float, reference_rad, measured_rad):
-        if t_s < self._k * self.sample_time_s - SAMPLE_EPS_S:
-            return self._held
-        # Sample instants are k * Ts; a late call (a call period that does not divide Ts)
-        # takes the sample now and skips any instant it passed.
-        self._k = max(self._k + 1, math.floor(t_s / self.sample_time_s + 1e-9) + 1)
-        nr, ny = self.nr, self.ny
-        x = self._x
-        if x is None:  # at rest before the first sample: the delays hold the first values
-            x = self._x = np.zeros((self.n_arms, nr + ny + self.nu))
-            x[:, :nr] = np.reshape(reference_rad, (-1, 1))
-            x[:, nr:nr + ny] = np.reshape(measured_rad, (-1, 1))
-        else:  # shift each delay line by one (numpy copies overlapping slices safely)
-            x[:, 1:nr] = x[:, :nr - 1]
-            x[:, 0] = reference_rad
-            x[:, nr + 1:nr + ny] = x[:, nr:nr + ny - 1]
-            x[:, nr] = measured_rad
-        u = np.clip(self.network(x), -self.voltage_limit_v, self.voltage_limit_v)
-        if self.nu:
-            x[:, nr + ny + 1:] = x[:, nr + ny:-1]
-            x[:, nr + ny] = u
-        self._held = float(u[0]) if self.n_arms == 1 else u
-        return self._held
+        ops, dt, y = self._ops, self.dt_s, measured_rad
+        pf = self.prefilter
+        x0, x1 = pf.advance(reference_rad, y)
+        y_m, v_m = pf.output(x0, x1), pf.velocity(x0, x1)
+        a_m = (pf.next_velocity() - v_m) / dt
+        if self._y1 is None:
+            self._y1 = self._y2 = y
+        d2 = y - 2.0 * self._y1 + self._y2
+        self._y2, self._y1 = self._y1, y
+        self._s2 = self._s2 + self._alpha * (d2 * d2 / 6.0 - self._s2)
+        g = 1.0 / (1.0 + self._s2**0.5 / self._sigma0_rad)
+        kp, ki = self._kp * g, self._ki * g**self._ki_exponent
+        f0, f1 = self.net.parts(features(y_m, v_m, a_m))
+        if self.n_arms == 1:
+            f0, f1 = float(f0[0]), float(f1[0])
+        e = y_m - y
+        inc = ki * e * dt
+        u = f0 + self.payload_estimate_kg * f1 + kp * e + self._integral + inc
+        vmax = self.voltage_limit_v
+        blocked = (abs(u) > vmax) & (inc * u > 0)  # would deepen the saturation
+        self._integral = self._integral + ops.where(blocked, 0.0, inc)
+        self.payload_estimate_kg = ops.clip(
+            self.payload_estimate_kg + dt * f1 * (self._gamma_i * self._integral
+                                                  + self._gamma_e * kp * e),
+            self._p_lo, self._p_hi)
+        return ops.clip(u, -vmax, vmax)
 
     def describe(self) -> dict:
-        return {**super().describe(), "sample_time_s": self.sample_time_s,
-                "hidden": self.hidden, "activation": self.activation,
-                "delays": {"reference": self.nr, "output": self.ny, "control": self.nu},
-                "supply_voltage_v": self.supply_voltage_v,
+        def plain(v):
+            return v if isinstance(v, float | int) else np.asarray(v).tolist()
+
+        return {**super().describe(), "hidden": self.net.hidden, "sample_time_s": self.dt_s,
+                "scalars": {k: plain(v) for k, v in self.scalars.items()},
                 "reference_model": self.reference_model.to_dict(), **self.info}

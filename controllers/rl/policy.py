@@ -12,9 +12,6 @@ Gaussian), applied to the observation normalised with the training statistics::
 
 from __future__ import annotations
 
-import hashlib
-import io
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,7 +20,7 @@ import numpy as np
 
 from armsim.envs.task import ObservationSpec, Observer
 from armsim.errors import UserError
-from armsim.io import atomic_write_bytes, atomic_write_json
+from controllers import checkpoint_files as files
 from controllers.base import Controller
 
 FORMAT = "armsim-rl-policy"
@@ -103,34 +100,20 @@ class MLPPolicy:
 def policy_paths(path: Path | str) -> tuple[Path, Path]:
     """(json, npz) of a policy given as ``NAME.json``, ``NAME.npz``, ``NAME`` or a folder
     (then ``folder/policy.*``)."""
-    path = Path(path)
-    if path.is_dir():
-        path = path / "policy"
-    if path.suffix in (".json", ".npz"):
-        path = path.with_suffix("")
-    return Path(f"{path}.json"), Path(f"{path}.npz")
+    return files.checkpoint_paths(path, "policy")
 
 
 def save_policy(path: Path | str, policy: MLPPolicy, spec: ObservationSpec,
                 supply_voltage_v: float, meta: dict) -> Path:
-    """Write the weights (npz, no pickles) and then the metadata (JSON with the npz's
-    SHA-256), each atomically; returns the JSON path."""
+    """Write the weights and then the metadata (``controllers.checkpoint_files``); returns the
+    JSON path."""
     json_path, npz_path = policy_paths(path)
-    json_path.parent.mkdir(parents=True, exist_ok=True)
-    buf = io.BytesIO()
-    np.savez(buf, **{k: np.asarray(v, dtype=np.float64) for k, v in policy.arrays().items()})
-    blob = buf.getvalue()
-    atomic_write_bytes(npz_path, blob)
-    atomic_write_json(json_path, {
-        "format": FORMAT, "format_version": FORMAT_VERSION,
+    return files.write_checkpoint(json_path, npz_path, policy.arrays(), {
         "observation": spec.to_dict(), "supply_voltage_v": float(supply_voltage_v),
         "network": {"hidden": policy.hidden, "activation": policy.activation,
-                    "output": policy.output,
-                    "epsilon": policy.epsilon, "clip_obs": policy.clip_obs,
-                    "layers": len(policy.weights)},
-        **{k: v for k, v in meta.items() if k not in ("format", "format_version")},
-        "weights_file": npz_path.name, "weights_sha256": hashlib.sha256(blob).hexdigest()})
-    return json_path
+                    "output": policy.output, "epsilon": policy.epsilon,
+                    "clip_obs": policy.clip_obs, "layers": len(policy.weights)}, **meta},
+        FORMAT, FORMAT_VERSION)
 
 
 def load_policy(path: Path | str) -> tuple[MLPPolicy, ObservationSpec, dict]:
@@ -140,33 +123,11 @@ def load_policy(path: Path | str) -> tuple[MLPPolicy, ObservationSpec, dict]:
         PolicyError: missing, damaged or altered files, or not an armsim RL policy.
     """
     json_path, _ = policy_paths(path)
-
-    def fail(msg: str) -> PolicyError:
-        return PolicyError(f"{json_path}: {msg}")
-
-    try:
-        meta = json.loads(json_path.read_text())
-    except FileNotFoundError:
-        raise fail("policy file not found") from None
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise fail(f"cannot read the policy: {exc}") from None
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise fail(f"not an armsim RL policy (format {FORMAT!r} expected)")
-    if meta.get("format_version") != FORMAT_VERSION:
-        raise fail(f"policy format version {meta.get('format_version')!r}; this armsim "
-                   f"reads version {FORMAT_VERSION}")
-    npz_path = json_path.parent / str(meta.get("weights_file", ""))
-    try:
-        blob = npz_path.read_bytes()
-    except OSError:
-        raise fail(f"weights file {npz_path.name} not found") from None
-    if hashlib.sha256(blob).hexdigest() != meta.get("weights_sha256"):
-        raise fail(f"weights file {npz_path.name} does not match its SHA-256 (truncated or "
-                   f"replaced)")
+    meta, arrays = files.read_checkpoint_files(json_path, FORMAT, FORMAT_VERSION,
+                                               ("network", "observation", "supply_voltage_v"),
+                                               PolicyError)
     try:
         net = meta["network"]
-        with np.load(io.BytesIO(blob), allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
         n = int(net["layers"])
         policy = MLPPolicy(arrays["obs_mean"], arrays["obs_var"],
                            tuple(arrays[f"w{i}"] for i in range(n)),
@@ -176,12 +137,12 @@ def load_policy(path: Path | str) -> tuple[MLPPolicy, ObservationSpec, dict]:
         spec = ObservationSpec.from_dict(meta["observation"])
         supply = float(meta["supply_voltage_v"])
     except (KeyError, TypeError, ValueError) as exc:
-        raise fail(f"damaged policy: {type(exc).__name__}: {exc}") from None
+        raise PolicyError(f"{json_path}: damaged policy: {type(exc).__name__}: {exc}") from None
     if spec.size != policy.n_inputs:
-        raise fail(f"the network takes {policy.n_inputs} inputs, the observation has "
-                   f"{spec.size}")
+        raise PolicyError(f"{json_path}: the network takes {policy.n_inputs} inputs, the "
+                          f"observation has {spec.size}")
     if not (math.isfinite(supply) and supply > 0):
-        raise fail(f"supply_voltage_v must be > 0, got {supply!r}")
+        raise PolicyError(f"{json_path}: supply_voltage_v must be > 0, got {supply!r}")
     return policy, spec, {**meta, "policy_file": str(json_path)}
 
 

@@ -1,0 +1,1 @@
+"""The subcommands of ``armsim`` (``armsim.experiments.cli``), one module each."""

@@ -1,0 +1,395 @@
+"""Train a neural or RL controller and write its checkpoint (or policy).
+
+    python scripts/train_ann.py --out controllers/ann/checkpoints/default.json
+    python scripts/train_ann_mrc.py --out controllers/ann_mrc/checkpoints/default.json
+    python scripts/train_rl.py --out controllers/rl/policies/default.json
+
+``--out`` is a checkpoint ``NAME.json`` (its ``NAME.npz`` beside it) or a folder; the run's
+reports (progress, losses, a check on held-out references) go to ``--run-dir`` (default: the
+``--out`` folder, else a new folder under runs/), which appears complete or not at all. An
+existing checkpoint or results folder is replaced only with ``--overwrite``. The same command
+rewrites the same weights, bit for bit, on the same software. Ctrl-C writes no checkpoint.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from armsim.errors import UserError
+from armsim.experiments.cli import command_line, integer, number, path_arg
+
+
+def _output_arguments(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("output")
+    g.add_argument("--out", type=path_arg, default=None,
+                   help="checkpoint NAME.json or a folder (default: a new folder in runs/)")
+    g.add_argument("--run-dir", type=path_arg, default=None,
+                   help="folder for the run's reports (default: see above)")
+    g.add_argument("--overwrite", action="store_true",
+                   help="allow replacing an existing checkpoint or results folder")
+    g.add_argument("--quiet", action="store_true", help="no progress on the terminal")
+
+
+def _outputs(args, prefix: str, paths) -> tuple[Path | None, object]:
+    """(the checkpoint's JSON outside the run folder, or None for one inside it, the run's
+    ``ResultsFolder``); ``paths(out)`` gives a checkpoint's files."""
+    from armsim.experiments.results import ResultsFolder
+
+    out = args.out
+    if out is not None and out.suffix in (".json", ".npz"):
+        existing = [p for p in paths(out) if p.exists()]
+        if existing and not args.overwrite:
+            raise UserError(f"checkpoint {existing[0]} already exists; pass --overwrite to "
+                            f"replace it, or choose another --out")
+        if not out.parent.is_dir():
+            raise UserError(f"--out {out}: the folder {out.parent} does not exist")
+        return out.with_suffix(".json"), ResultsFolder(args.run_dir, prefix, args.overwrite)
+    return None, ResultsFolder(args.run_dir or out, prefix, args.overwrite)
+
+
+def _command(script: str, argv: list[str]) -> str:
+    """The command line that rewrites the checkpoint (where the reports go is not part of it)."""
+    kept = [a for i, a in enumerate(argv)
+            if not (a.split("=")[0] == "--run-dir" or (i and argv[i - 1] == "--run-dir"))]
+    return command_line(script, kept, drop=("--overwrite", "--quiet"))
+
+
+def held_out(entries: list[tuple[str, str, dict]]) -> str:
+    """Controllers ``(label, name, options)`` on the scoreboard's nominal held-out cases (test
+    seeds x payloads, 20 s; printed after training, never used by it): a markdown table of the
+    mean metrics and the worst ReferenceModelMSE."""
+    import numpy as np
+
+    from armsim.evaluate import evaluate
+    from armsim.experiments.config import ExperimentConfig
+    from armsim.experiments.experiment import make_controller
+    from armsim.experiments.results import markdown_table
+    from armsim.experiments.scoreboard import VARIANT_BY_NAME, Suite, suite_cases
+
+    base = ExperimentConfig()
+    cases = suite_cases(Suite(variants=(VARIANT_BY_NAME["nominal"],), hold=None), base)
+    plant, rows = cases.plant(), []
+    for label, name, options in entries:
+        ev = evaluate(make_controller(base.with_(controller=name, options=options), cases.n),
+                      cases, plant)
+        mean = {m: float(np.nanmean([r[m] for r in ev.rows])) for m in (
+            "ReferenceModelMSE", "HoldOffset", "PeakCurrent", "VoltageTotalVariation")}
+        rows.append({"controller": label, **mean, "ReferenceModelMSE worst": max(
+            r["ReferenceModelMSE"] for r in ev.rows)})
+    return markdown_table(rows)
+
+
+# -- ann -------------------------------------------------------------------------------------
+def ann_arguments(p: argparse.ArgumentParser) -> None:
+    from armsim.training.ann import TrainConfig
+
+    d = TrainConfig()
+    p.add_argument("--seed", type=integer(0, 2**32 - 1), default=d.seed,
+                   help=f"shifts the identification draw; seeds the network and the CMA-ES "
+                        f"({d.seed})")
+    p.add_argument("--ident-cases", type=integer(1, 10_000), default=d.ident.n_cases,
+                   help=f"identification arms of 20 s ({d.ident.n_cases})")
+    p.add_argument("--hidden", type=integer(1, 1000), default=d.hidden,
+                   help=f"tanh units per part of the network ({d.hidden})")
+    p.add_argument("--train-samples", type=integer(100, 10**8), default=d.train_samples,
+                   help=f"samples the network is fitted on ({d.train_samples})")
+    p.add_argument("--epochs", type=integer(0, 100_000), default=d.epochs,
+                   help=f"Adam epochs ({d.epochs})")
+    p.add_argument("--lbfgs", type=integer(0, 100_000), default=d.lbfgs_iterations,
+                   help=f"L-BFGS iterations after Adam ({d.lbfgs_iterations})")
+    p.add_argument("--generations", type=integer(0, 10_000), default=d.generations,
+                   help=f"CMA-ES generations ({d.generations})")
+    p.add_argument("--popsize", type=integer(2, 1000), default=d.popsize,
+                   help=f"CMA-ES candidates per generation ({d.popsize})")
+    p.add_argument("--case-duration", type=number(5, 3600), default=d.ident.duration_s,
+                   metavar="S", help=f"length of each identification and tuning case, s "
+                                     f"({d.ident.duration_s:g})")
+    p.add_argument("--gate-hold", type=number(1, 3600), default=d.gate_hold_s, metavar="S",
+                   help=f"hold of each step of the selection gate, s ({d.gate_hold_s:g})")
+    p.add_argument("--gate-seeds", type=integer(0, 2**32 - 1), nargs="*",
+                   default=list(d.gate_seeds), metavar="SEED",
+                   help=f"random-step references of the gate's second part, never the "
+                        f"scoreboard's test seeds ({d.gate_seeds[0]}-{d.gate_seeds[-1]}; "
+                        f"none given: skip it)")
+    p.add_argument("--tuning-cases", type=integer(1, 10_000), default=d.tuning.n_cases,
+                   help=f"randomised tuning cases ({d.tuning.n_cases}; another number draws "
+                        f"other cases)")
+    p.add_argument("--no-check", action="store_true",
+                   help="skip the held-out check after training")
+    _output_arguments(p)
+
+
+def ann_main(args) -> int:
+    from armsim.io import atomic_write_json, atomic_write_text, versions
+    from armsim.reference_model import ReferenceModel
+    from armsim.training import ann
+    from armsim.training.cases import refuse_test_seeds
+    from controllers.ann.checkpoint import checkpoint_paths, save_checkpoint
+
+    refuse_test_seeds(args.gate_seeds, "--gate-seeds")
+    d, dur = ann.TrainConfig(), args.case_duration
+    cfg = ann.TrainConfig(seed=args.seed, ident=replace(d.ident, n_cases=args.ident_cases,
+                                                        duration_s=dur),
+                          hidden=args.hidden, train_samples=args.train_samples,
+                          epochs=args.epochs, lbfgs_iterations=args.lbfgs,
+                          generations=args.generations, popsize=args.popsize,
+                          tuning=replace(d.tuning, n_cases=args.tuning_cases, duration_s=dur),
+                          gate_hold_s=args.gate_hold, gate_seeds=tuple(args.gate_seeds))
+    checkpoint, folder = _outputs(args, "ann-", checkpoint_paths)
+    command = _command("train_ann.py", args.script_argv)
+    lines: list[str] = []
+    t0 = time.perf_counter()
+
+    def log(message: str) -> None:
+        line = f"[{time.perf_counter() - t0:7.1f} s] {message}"
+        lines.append(line)
+        if not args.quiet:
+            print(line, flush=True)
+
+    with folder:
+        trained = ann.train(cfg, log=log)
+        reports = {k: v for k, v in trained.reports.items() if k != "timings_s"}
+        sw = {k: v for k, v in versions().items() if k != "platform"}
+        path = save_checkpoint(checkpoint or folder.path / "controller.json", trained.arrays,
+                               trained.scalars, 1e-3, ReferenceModel(),
+                               {"command": command, "seed": cfg.seed,
+                                "training": cfg.to_dict(), **reports, "versions": sw})
+        log(f"wrote {path}; scalars " + ", ".join(f"{k}={v:.4g}"
+                                                  for k, v in trained.scalars.items()))
+        summary = {"checkpoint": str(path), "command": command,
+                   "timings_s": {**trained.reports["timings_s"],
+                                 "total_s": time.perf_counter() - t0}, **reports}
+        if not args.no_check:
+            from controllers.registry import choice
+
+            table = held_out([("ann", "ann", {"checkpoint": str(path)})] + [
+                (g, choice(g).controller, choice(g).options)
+                for g in ("pid2dof-ff-tuned", "pid2dof-ff-robust")])
+            summary["held_out"] = table
+            log("held-out check (scoreboard test seeds, nominal, 0-1.5 kg):\n" + table)
+        atomic_write_text(folder.path / "progress.log", "\n".join(lines) + "\n")
+        atomic_write_json(folder.path / "training.json", _manifest(cfg.to_dict(), summary))
+    return 0
+
+
+def _manifest(config: dict, summary: dict) -> dict:
+    from armsim.experiments.results import manifest
+
+    return manifest(config, **summary)
+
+
+# -- ann-mrc -----------------------------------------------------------------------------------
+def mrc_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--hidden", type=integer(1, 1000), default=15,
+                   help="controller hidden units, 1-1000 (15)")
+    p.add_argument("--activation", choices=["sigmoid", "tanh"], default="sigmoid",
+                   help="controller hidden activation (sigmoid, the study's equation 4)")
+    p.add_argument("--epochs", type=integer(1, 100_000), default=500,
+                   help="controller epochs, 1-100000 (500)")
+    p.add_argument("--plant-epochs", type=integer(0, 100_000), default=None,
+                   help="plant one-step epochs (40); a free-run phase follows")
+    p.add_argument("--plant-rollout-epochs", type=integer(0, 100_000), default=None,
+                   help="plant free-run (multi-step loss) epochs (20)")
+    p.add_argument("--plant-hidden", type=integer(1, 1000), default=None,
+                   help="plant hidden units (24)")
+    p.add_argument("--episodes", type=integer(2, 10_000), default=None,
+                   help="identification episodes of 20 s, 2-10000 (40)")
+    p.add_argument("--sequences", type=integer(1, 100_000), default=None,
+                   help="controller training reference sequences of 6 s (256)")
+    p.add_argument("--batch-size", type=integer(1, 100_000), default=None,
+                   help="sequences per step (256)")
+    p.add_argument("--payload-range", nargs=2, type=number(0, 100), metavar=("LO", "HI"),
+                   default=(0.0, 1.0), help="payload range in kg, 0 <= LO <= HI <= 100 (0 1)")
+    p.add_argument("--seed", type=integer(0, 2**32 - 1), default=0,
+                   help="seed for numpy and torch (0)")
+    p.add_argument("--threads", "--jobs", type=integer(1, 256), default=1, dest="threads",
+                   help="torch threads, 1-256 (1 is fastest for these tiny networks)")
+    _output_arguments(p)
+
+
+def mrc_main(args) -> int:
+    import torch
+
+    from armsim.experiments.config import ExperimentConfig
+    from armsim.experiments.experiment import for_controller, run_experiment
+    from armsim.experiments.results import stage
+    from armsim.io import atomic_write_json, provenance
+    from armsim.references import RandomStepsReference
+    from armsim.training.ann_mrc import train as trainer
+    from controllers.ann_mrc.checkpoint import checkpoint_paths
+
+    lo, hi = args.payload_range
+    if not lo <= hi:
+        raise UserError(f"--payload-range {lo:g} {hi:g}: LO must not exceed HI")
+    exc = {"payload_range_kg": (lo, hi), "seed": args.seed}
+    if args.episodes is not None:
+        exc["n_episodes"] = args.episodes
+    plant = {key: getattr(args, arg) for arg, key in (
+        ("plant_epochs", "epochs"), ("plant_rollout_epochs", "rollout_epochs"),
+        ("plant_hidden", "hidden")) if getattr(args, arg) is not None}
+    kw = {k: getattr(args, a) for a, k in (("sequences", "n_sequences"),
+                                           ("batch_size", "batch_size"))
+          if getattr(args, a) is not None}
+    try:
+        cfg = trainer.TrainConfig(hidden=args.hidden, activation=args.activation,
+                                  epochs=args.epochs, payload_range_kg=(lo, hi), seed=args.seed,
+                                  excitation=trainer.ExcitationConfig(**exc),
+                                  plant=replace(trainer.PlantConfig(), **plant), **kw)
+    except ValueError as exc_:  # the configs' own checks (ValueError or ParamError)
+        raise UserError(str(exc_)) from None
+    torch.set_num_threads(args.threads)
+    checkpoint, folder = _outputs(args, "ann-mrc-", checkpoint_paths)
+    t0 = time.perf_counter()
+    with folder:
+        out = folder.path
+        plant_model, plant_report, ds = trainer.identify_plant(
+            cfg, out, not args.quiet, print, provenance=provenance())
+        t_plant = time.perf_counter() - t0
+        stage("identified")
+        ctrl, report = trainer.train_controller(plant_model, cfg, progress=not args.quiet)
+        print(f"controller: best validation loss {report['best_val_loss']:.3g} rad^2 (epoch "
+              f"{report['best_epoch']}) ({time.perf_counter() - t0 - t_plant:.1f} s)")
+        path = trainer.save_trained(checkpoint or out / "controller.json", cfg, ctrl,
+                                    plant_model, plant_report, report, ds,
+                                    provenance=provenance())
+        base = ExperimentConfig().with_(arm={"payload_kg": 0.5}, sim={"duration_s": 20.0},
+                                        reference=RandomStepsReference(seed=12345))
+        check = {c: run_experiment(for_controller(base, c, path)).metrics["ReferenceModelMSE"]
+                 for c in ("ann-mrc", "pid")}
+        print(f"MuJoCo check (0.5 kg, RandomStepsReference(seed=12345), 20 s): "
+              f"ReferenceModelMSE ann-mrc {check['ann-mrc']:.3g}, pid {check['pid']:.3g} rad^2")
+        atomic_write_json(out / "losses.json", {"plant": plant_report, "controller": report})
+        plot_losses(plant_report, report, out / "losses.png")
+        atomic_write_json(out / "training.json", _manifest(cfg.to_dict(), {
+            "checkpoint": str(path), "timing_s": {"data_and_plant": t_plant,
+                                                  "total": time.perf_counter() - t0},
+            "dataset_summary": ds, "plant_validation": plant_report["validation"],
+            "controller_best_val_loss": report["best_val_loss"], "mujoco_check": check}))
+    print(f"wrote {path} and reports in {folder.final} ({time.perf_counter() - t0:.0f} s)")
+    return 0
+
+
+def plot_losses(plant_report: dict, ctrl_report: dict, path: Path) -> None:
+    """Loss curves of both networks, one PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from armsim.io import atomic_savefig
+
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.8))
+    for a, h, title in ((ax[0], plant_report["history"], "plant model (one-step, then "
+                                                          "free-run loss)"),
+                        (ax[1], ctrl_report["history"], "controller: MSE to the reference "
+                                                        "model (rad$^2$)")):
+        a.semilogy(h["epoch"], h["train_loss"], label="train")
+        a.semilogy(h["epoch"], h["val_loss"], label="validation")
+        a.set_title(title)
+        a.set_xlabel("epoch")
+        a.grid(alpha=0.3)
+        a.legend()
+    fig.tight_layout()
+    atomic_savefig(fig, path, dpi=90)
+    plt.close(fig)
+
+
+# -- rl ---------------------------------------------------------------------------------------
+def rl_arguments(p: argparse.ArgumentParser) -> None:
+    from armsim.training.rl import TRAINING_ENV, RLTrainConfig
+
+    d = RLTrainConfig()
+    p.add_argument("--timesteps", type=integer(1000, 10**9), default=d.total_timesteps,
+                   help=f"environment steps over all arms ({d.total_timesteps})")
+    p.add_argument("--envs", type=integer(1, 4096), default=d.n_envs,
+                   help=f"arms in the native vector environment ({d.n_envs})")
+    p.add_argument("--seed", type=integer(0, 2**32 - 1), default=d.seed,
+                   help="seed of torch, the agent and the environment (0)")
+    p.add_argument("--learning-rate", type=number(0, 1, low_open=True),
+                   default=d.learning_rate, help=f"PPO learning rate ({d.learning_rate})")
+    p.add_argument("--n-steps", type=integer(2, 100_000), default=d.n_steps,
+                   help=f"PPO rollout steps per arm ({d.n_steps})")
+    p.add_argument("--batch-size", type=integer(2, 10**6), default=d.batch_size,
+                   help=f"PPO minibatch ({d.batch_size})")
+    p.add_argument("--epochs", type=integer(1, 1000), default=d.n_epochs,
+                   help=f"PPO epochs per rollout ({d.n_epochs})")
+    p.add_argument("--hidden", type=integer(1, 1024), nargs="+", default=list(d.hidden),
+                   help="hidden layers of actor and critic (64 64)")
+    g = p.add_argument_group("environment (ArmPosition-v0 options)")
+    g.add_argument("--payload-range", nargs=2, type=number(0, 100), metavar=("LO", "HI"),
+                   default=(0.0, 1.0), help="payload drawn per episode, kg (0 1)")
+    g.add_argument("--duration", type=number(0.02, 3600), default=10.0, metavar="S",
+                   help="episode length, s (10)")
+    g.add_argument("--control-dt", type=number(1e-3, 1.0), default=0.02, metavar="S",
+                   help="control period, s (0.02)")
+    g.add_argument("--noise-std", type=number(0, 1), default=0.0, metavar="RAD",
+                   help="encoder noise, rad (0)")
+    g.add_argument("--effort-weight", type=number(0, 1e3), default=0.01,
+                   help="reward weight of u^2 (0.01)")
+    g.add_argument("--rate-weight", type=number(0, 1e3), default=TRAINING_ENV["rate_weight"],
+                   help=f"reward weight of (u - u_prev)^2, against chatter "
+                        f"({TRAINING_ENV['rate_weight']}; the env's own default is 0)")
+    p.add_argument("--threads", type=integer(1, 256), default=1,
+                   help="torch threads (1 is fastest for these small networks)")
+    p.add_argument("--no-eval", action="store_true", help="skip the held-out evaluation")
+    _output_arguments(p)
+
+
+def rl_main(args) -> int:
+    import importlib.util
+    import shlex
+
+    for module in ("gymnasium", "stable_baselines3"):
+        if importlib.util.find_spec(module) is None:
+            raise UserError(f"{module} is not installed; this needs the rl extra: "
+                            f"python -m pip install -e \".[rl]\"")
+    import torch
+
+    from armsim.io import atomic_write_json, provenance
+    from armsim.training.rl import RLTrainConfig, learn, rl_versions
+    from controllers.rl.policy import policy_paths, save_policy
+
+    lo, hi = args.payload_range
+    if not lo <= hi:
+        raise UserError(f"--payload-range {lo:g} {hi:g}: LO must not exceed HI")
+    cfg = RLTrainConfig(total_timesteps=args.timesteps, n_envs=args.envs, seed=args.seed,
+                        learning_rate=args.learning_rate, n_steps=args.n_steps,
+                        batch_size=args.batch_size, n_epochs=args.epochs,
+                        hidden=tuple(args.hidden),
+                        env={"payload_kg": (lo, hi), "duration_s": args.duration,
+                             "control_dt_s": args.control_dt, "noise_std_rad": args.noise_std,
+                             "effort_weight": args.effort_weight,
+                             "rate_weight": args.rate_weight})
+    torch.set_num_threads(args.threads)
+    policy_json, folder = _outputs(args, "rl-", policy_paths)
+    command = shlex.join(["python", "scripts/train_rl.py", *args.script_argv])
+    with folder:
+        policy, steps, history, seconds = learn(cfg, not args.quiet, print)
+        env = cfg.env_config
+        path = save_policy(policy_json or folder.path / "policy.json", policy,
+                           env.observation_spec, env.motor.supply_voltage_v, {
+                               "algorithm": "PPO (stable-baselines3)", "total_timesteps": steps,
+                               "training_s": round(seconds, 1), "command": command,
+                               "training": cfg.to_dict(), "return_history": history,
+                               "provenance": provenance(), "rl_packages": rl_versions()})
+        print(f"wrote {path} (trained {seconds:.0f} s, {steps} steps)")
+        summary = {"policy": str(path), "training_s": seconds, "total_timesteps": steps,
+                   "return_history": history}
+        if not args.no_eval:
+            table = held_out([("rl", "rl", {"policy": str(path)}), ("pid", "pid", {})])
+            summary["held_out"] = table
+            print(table)
+        atomic_write_json(folder.path / "training.json", _manifest(cfg.to_dict(), summary))
+    return 0
+
+
+SUBCOMMANDS = {
+    "ann": (ann_arguments, ann_main, "the neural-feedforward controller ann: identification, "
+                                     "network, CMA-ES of its scalars, selection gate"),
+    "ann-mrc": (mrc_arguments, mrc_main, "the study's model-reference ANN: NARX plant model, "
+                                         "controller by BPTT through it"),
+    "rl": (rl_arguments, rl_main, "a PPO policy on armsim/ArmPosition-v0 (the rl extra)"),
+}

@@ -1,0 +1,135 @@
+"""Tune a controller's gains on training cases only and write a gains file.
+
+    python scripts/tune_pid.py --controller pid --out my-pid.json
+    python scripts/tune_pid.py --controller pid2dof --kff-vel-range 0 3 --kff-acc-range 0 0.2 \\
+        --cases randomized --out robust.json     # the neural controller's cases and loss
+    python scripts/tune_pid.py --controller pid2dof --config fitted.json --out twin.json
+
+Fits kp, ki and kd (and any other option given a range) of a vectorised controller to a
+metric (default ReferenceModelMSE, the mean over the training cases) with scipy's
+differential evolution, a whole population per batched plant run (armsim/training/tuning.py).
+Only training reference seeds are allowed; with ``--cases randomized`` the cases are the
+randomised plants, payload switches, sensor noise and holds the neural controller ``ann`` is
+tuned on, scored by its loss. The gains file (controller, options, metric, cases, bounds,
+optimiser, the command that made it) is read by every command that takes a controller. Same
+command, same software: the same file, byte for byte.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from armsim.errors import UserError
+from armsim.experiments.cli import command_line, integer, number, path_arg
+
+SCRIPT = "tune_pid.py"
+RANGES = (("kp", "V/rad"), ("ki", "V/(rad*s)"), ("kd", "V/(rad/s)"),
+          ("kff-vel", "V/(rad/s), pid2dof"), ("kff-acc", "V/(rad/s^2), pid2dof"))
+
+
+def arguments(p: argparse.ArgumentParser) -> None:
+    from armsim.training.cases import TRAIN_SEEDS
+    from armsim.training.tuning import (
+        CASE_SETS,
+        DEFAULT_BOUNDS,
+        DEFAULT_PAYLOADS_KG,
+        DEFAULT_SEEDS,
+        RANDOM_METRIC,
+        TuningSpec,
+    )
+
+    d = TuningSpec()
+    p.add_argument("--controller", default="pid",
+                   help="a registered vectorised controller whose options are tuned "
+                        "(pid, pid2dof, ...; default pid)")
+    p.add_argument("--metric", default=None,
+                   help=f"metric to optimise, a key of armsim.metrics (default {d.metric}; "
+                        f"SettledFraction is maximised, the others minimised); with --cases "
+                        f"randomized only {RANDOM_METRIC}, the default there")
+    p.add_argument("--cases", choices=CASE_SETS, default="suite",
+                   help="suite: the seeds and payloads below on the plant (default); "
+                        "randomized: the neural controller's randomised tuning cases and loss")
+    p.add_argument("--config", type=path_arg,
+                   help="JSON experiment config of the plant to tune on (e.g. a fitted.json "
+                        "of `armsim identify`; default: the datasheet plant)")
+    g = p.add_argument_group("bounds (LO == HI fixes an option; see armsim/training/tuning.py "
+                             "for why these defaults)")
+    for name, unit in RANGES:
+        lo_hi = DEFAULT_BOUNDS.get(name.replace("-", "_"))
+        g.add_argument(f"--{name}-range", type=number(0, 1e4), nargs=2, metavar=("LO", "HI"),
+                       default=None if lo_hi is None else list(lo_hi),
+                       help=unit + (f" (default {lo_hi[0]:g} {lo_hi[1]:g})" if lo_hi
+                                    else " (default: not tuned)"))
+    g.add_argument("--range", nargs=3, action="append", default=None,
+                   metavar=("OPTION", "LO", "HI"),
+                   help="bounds of any other option of the controller (repeatable)")
+    g = p.add_argument_group("training cases")
+    g.add_argument("--seeds", nargs="+", type=integer(0, 2**63 - 1),
+                   default=list(DEFAULT_SEEDS), metavar="SEED",
+                   help=f"training reference seeds, from {TRAIN_SEEDS[0]}-{TRAIN_SEEDS[-1]} "
+                        f"(default {' '.join(map(str, DEFAULT_SEEDS))})")
+    g.add_argument("--payloads", nargs="+", type=number(0, 100), metavar="KG",
+                   default=list(DEFAULT_PAYLOADS_KG),
+                   help=f"payloads, kg (default {' '.join(f'{x:g}' for x in DEFAULT_PAYLOADS_KG)})")
+    g.add_argument("--duration", type=number(1, 3600), default=d.duration_s, metavar="S",
+                   help=f"length of each training reference, s (default {d.duration_s:g})")
+    g = p.add_argument_group("optimiser (scipy.optimize.differential_evolution)")
+    g.add_argument("--maxiter", type=integer(0, 10000), default=d.maxiter,
+                   help=f"generations (default {d.maxiter})")
+    g.add_argument("--popsize", type=integer(1, 1000), default=d.popsize,
+                   help=f"population per tuned option (default {d.popsize})")
+    g.add_argument("--seed", type=integer(0, 2**32 - 1), default=d.seed,
+                   help=f"optimiser seed (default {d.seed})")
+    g = p.add_argument_group("output")
+    g.add_argument("--name", default=None, help="the label in tables (default: CONTROLLER-tuned)")
+    g.add_argument("--out", type=path_arg, required=True, metavar="FILE.json",
+                   help="the gains file to write")
+    g.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    g.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def main(args) -> int:
+    from armsim.experiments.config import ExperimentConfig
+    from armsim.training.tuning import RANDOM_METRIC, Objective, TuningSpec, gains_record, tune
+    from controllers.registry import write_gains
+
+    bounds = {}
+    for name, _ in RANGES:
+        value = getattr(args, f"{name.replace('-', '_')}_range")
+        if value is not None:
+            bounds[name.replace("-", "_")] = tuple(value)
+    for option, lo, hi in args.range or ():
+        try:
+            bounds[option] = (float(lo), float(hi))
+        except ValueError:
+            raise UserError(f"--range {option} {lo} {hi}: LO and HI must be numbers") from None
+    for name, (lo, hi) in bounds.items():
+        if lo > hi:
+            raise UserError(f"--{name.replace('_', '-')}-range {lo:g} {hi:g}: LO must not "
+                            f"exceed HI")
+    metric = args.metric or (RANDOM_METRIC if args.cases == "randomized" else
+                             TuningSpec().metric)
+    spec = TuningSpec(controller=args.controller, metric=metric, bounds=bounds,
+                      seeds=tuple(args.seeds), payloads_kg=tuple(args.payloads),
+                      duration_s=args.duration, maxiter=args.maxiter, popsize=args.popsize,
+                      seed=args.seed, cases=args.cases)
+    out: Path = args.out
+    if out.suffix.lower() != ".json":
+        raise UserError(f"--out {out}: a gains file must end in .json")
+    if out.is_dir():
+        raise UserError(f"--out {out} is a folder; give a FILE.json")
+    if out.exists() and not args.overwrite:
+        raise UserError(f"--out {out} already exists; pass --overwrite to replace it")
+    if not (out.parent if str(out.parent) else Path(".")).is_dir():
+        raise UserError(f"--out {out}: the folder {out.parent} does not exist")
+    plant = ExperimentConfig.from_file(args.config) if args.config else ExperimentConfig()
+    objective = Objective(spec, plant.arm, plant.motor, plant.sensor, plant.sim)
+    result = tune(spec, log=None if args.quiet else (lambda s: print(s, flush=True)),
+                  objective=objective)
+    name = args.name or f"{args.controller}-tuned"
+    write_gains(out, gains_record(result, name, command_line(SCRIPT, args.script_argv)))
+    gains = ", ".join(f"{k}={v:.6g}" for k, v in result.options.items())
+    print(f"{name}: {gains}; {spec.metric} {result.value:.4g} on the training cases "
+          f"({result.wall_s:.0f} s); wrote {out}")
+    return 0

@@ -1,0 +1,524 @@
+"""Training the neural-feedforward controller: the trainer the registry names for ``ann``
+(``armsim train ann``, ``scripts/train_ann.py``, writes its checkpoint and reports).
+
+Four stages, every one seeded (MuJoCo, numpy and single-thread float64 torch on CPU are
+deterministic: the same configuration gives the same network and scalars, bit for bit, on the
+same software):
+
+1. **Identification data** (:func:`collect_identification`). Batched MuJoCo runs over
+   randomised plants (``armsim.randomization``: friction x0.5-2.5, resistance x0.8-1.5,
+   payloads 0-1.5 kg switched up to twice inside each 20 s sequence, random steps held
+   0.3-6 s), driven by a 2-DOF PI with a linear feedforward so that the arm moves along
+   reference-model-like trajectories. Samples (angle, speed, acceleration = (w[k+1] - w[k]) /
+   dt, payload, friction factor, resistance factor) -> applied voltage, every 5th step, only
+   while the arm moves (|w| > 0.02 rad/s: at rest the friction force is indeterminate).
+2. **The network** (:func:`fit_network`, torch float64, one thread). V = f0(x) + p f1(x)
+   (``controllers.ann.network``): Adam with a cosine schedule, then L-BFGS.
+3. **The scalars** (:func:`tune`): kp, ki, the two payload-adaptation rates and the noise
+   schedule by a seeded CMA-ES (:class:`CMAES`; optuna and cma are not dependencies) in the
+   batched MuJoCo loop, on the randomised tuning cases ``armsim.training.cases.TUNING_CASES``
+   (24 cases: friction, resistance, payload with switches, sensor noise 0-5e-3 rad, holds
+   1-6 s), every candidate of a generation side by side in one plant, scored by issue 12's
+   loss (``armsim.training.cases.tracking_loss``). kp and ki have the tuned PIDs' bounds
+   (200 V/rad, 400 V/(rad s)).
+4. **Selection** (:func:`gate`, then :func:`random_gate`). The tuned mean runs steps from rest
+   at 0-2 kg on the nominal plant and with friction x2, then random-step references on the
+   selection seeds (``armsim.training.cases.SELECTION_SEEDS``, neither the scoreboard's
+   training nor its test seeds) at 0-2 kg with friction x1, x2 and resistance x1, x1.3; it is
+   rejected for a limit cycle or a wrong-way kick as the scoreboard's own detectors
+   (``armsim.metrics.tracking_metrics``: LimitCycle, WrongWayKick above 1 mrad on the steps)
+   see them, and then the earlier generations' means are tried, newest first.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+
+import numpy as np
+
+from armsim.errors import TrainingError, UserError
+from armsim.evaluate import cases_of, evaluate
+from armsim.metrics import WRONG_WAY_MIN_RAD
+from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
+from armsim.randomization import CaseDistribution, draw, model_outputs, scaled_plant
+from armsim.references import RandomStepsReference
+from armsim.training.cases import SELECTION_SEEDS, TUNING_CASES, tracking_loss
+from controllers.ann.network import NET_ARRAYS, InverseDynamicsNet, features
+from controllers.ann.policy import FIXED, TUNED, NeuralFeedforwardController
+from controllers.pid2dof import PID2DOF
+
+IDENT_CASES = CaseDistribution(n_cases=192, max_switches=2, hold_s=(0.3, 6.0),
+                               level_rad=(-0.8, 0.8), noise_std_rad=(0.0, 0.0),
+                               noise_free_fraction=1.0, seed=12345)
+IDENT_DRIVER = {"kp": 200.0, "ki": 400.0, "kd": 0.0, "kff_vel": 1.4, "kff_acc": 0.015}
+IDENT_CHUNK = 48  # arms per identification plant (memory: about 260 MB per run)
+# CMA-ES search box of the tuned scalars: (low, high, log scale)
+BOUNDS = {"kp": (20.0, 200.0, False), "ki": (0.0, 400.0, False),
+          "gamma_i": (1.0, 1000.0, True), "gamma_e": (0.0, 100.0, False),
+          "sigma0_rad": (1e-4, 1e-1, True), "ki_exponent": (0.0, 2.0, False)}
+START = {"kp": 180.0, "ki": 350.0, "gamma_i": 10.0, "gamma_e": 50.0, "sigma0_rad": 1e-3,
+         "ki_exponent": 1.2}
+GATE_LEVELS_RAD = (0.0, -0.4, 0.55, -0.1, 0.35)  # steps from rest, 4 s holds
+GATE_HOLD_S = 4.0
+GATE_PAYLOADS_KG = (0.0, 0.5, 1.0, 1.5, 2.0)
+GATE_FRICTION = (1.0, 2.0)
+GATE_RESISTANCE = (1.0, 1.3)  # the random-step gate's resistance factors
+GATE_DURATION_S = 20.0  # each random-step reference of the gate (the scoreboard's length)
+DETECTORS = ("LimitCycle", "LimitCycleAmplitude", "WrongWayKick")  # what the gate reads
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run (defaults: the shipped checkpoint's).
+
+    Attributes:
+        seed: shifts the identification draw, and seeds the network and the CMA-ES.
+        ident: the identification cases (``seed`` added to its seed).
+        stride: keep every ``stride``-th step of the identification runs.
+        min_speed_rad_s: samples slower than this are dropped.
+        hidden: tanh units per part of the network.
+        train_samples, validation_samples: samples for fitting and for the validation RMS.
+        epochs, batch_size, learning_rate: Adam (cosine schedule).
+        lbfgs_iterations: L-BFGS iterations after Adam (0: none).
+        tuning: the cases the scalars are tuned on (the same for the robust baseline).
+        generations, popsize, step: the CMA-ES (step: its initial sigma in the unit box).
+        fixed: the law's fixed scalars (``controllers.ann.policy.FIXED``).
+        gate_hold_s: the hold of each step of the selection gate (s).
+        gate_seeds: the random-step references of the gate's second part (:func:`random_gate`;
+            empty: none).
+    """
+
+    seed: int = 0
+    ident: CaseDistribution = IDENT_CASES
+    stride: int = 5
+    min_speed_rad_s: float = 0.02
+    hidden: int = 16
+    train_samples: int = 200_000
+    validation_samples: int = 100_000
+    epochs: int = 100
+    batch_size: int = 2048
+    learning_rate: float = 3e-3
+    lbfgs_iterations: int = 60
+    tuning: CaseDistribution = TUNING_CASES
+    generations: int = 16
+    popsize: int = 10
+    step: float = 0.25
+    fixed: dict = field(default_factory=lambda: dict(FIXED))
+    gate_hold_s: float = GATE_HOLD_S
+    gate_seeds: tuple[int, ...] = SELECTION_SEEDS
+
+    def __post_init__(self) -> None:
+        def bad(msg: str) -> UserError:
+            return UserError(f"neural training: {msg}")
+
+        for name, low in (("seed", 0), ("stride", 1), ("hidden", 1), ("train_samples", 100),
+                          ("validation_samples", 1), ("epochs", 0), ("batch_size", 1),
+                          ("lbfgs_iterations", 0), ("generations", 0), ("popsize", 2)):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= low):
+                raise bad(f"{name} must be an integer >= {low}, got {v!r}")
+        if self.hidden > 1000 or self.seed >= 2**32:
+            raise bad("hidden must be <= 1000 and seed < 2^32")
+        for name in ("min_speed_rad_s", "learning_rate", "step", "gate_hold_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                    and v > 0):
+                raise bad(f"{name} must be a number > 0, got {v!r}")
+        if set(self.fixed) != set(FIXED):
+            raise bad(f"fixed must set {', '.join(FIXED)}")
+        if not all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v < 2**32
+                   for v in self.gate_seeds):
+            raise bad(f"gate_seeds must be integers in [0, 2^32), got {self.gate_seeds!r}")
+
+    @property
+    def ident_cases(self) -> CaseDistribution:
+        return replace(self.ident, seed=self.ident.seed + self.seed)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["ident"], d["tuning"] = self.ident.to_dict(), self.tuning.to_dict()
+        return d
+
+
+# -- 1. identification data -------------------------------------------------------------------
+def collect_identification(cfg: TrainConfig, arm: ArmParams | None = None,
+                           motor: MotorParams | None = None,
+                           log: Callable[[str], None] = print) -> tuple[np.ndarray, np.ndarray,
+                                                                        dict]:
+    """The identification samples: X (n, 6) = (angle, speed, acceleration, payload, friction
+    factor, resistance factor), Y (n,) the applied voltage, and a summary."""
+    cases = draw(cfg.ident_cases, arm, motor)
+    dt = cases.config.physics_dt_s
+    X, Y = [], []
+    n_steps = cases.config.n_steps
+    keep = np.arange(0, n_steps - 1, cfg.stride)
+    for start in range(0, cases.n, IDENT_CHUNK):
+        sel = slice(start, min(cases.n, start + IDENT_CHUNK))
+        part = cases.subset(sel)
+        t0 = time.perf_counter()
+        plant = part.plant(islands=True)
+        ctrl = PID2DOF(cases.config.control_dt_s, plant.motors[0].supply_voltage_v,
+                       n_arms=part.n, **IDENT_DRIVER)
+        tr = part.run(plant, ctrl)
+        th, w = tr.columns["angle_rad"], tr.columns["velocity_rad_s"]
+        v, p = tr.columns["voltage_v"], tr.columns["payload_kg"]
+        acc = (w[1:] - w[:-1]) / dt
+        th, w, v, p, acc = th[keep], w[keep], v[keep], p[keep], acc[keep]
+        fs = np.broadcast_to(part.column("friction_factor"), th.shape)
+        rs = np.broadcast_to(part.column("resistance_factor"), th.shape)
+        moving = np.abs(w) > cfg.min_speed_rad_s
+        X.append(np.stack([th, w, acc, p, fs, rs], axis=-1)[moving])
+        Y.append(v[moving])
+        log(f"identification: arms {sel.start + 1}-{sel.stop} of {cases.n}, "
+            f"{int(moving.sum())} samples ({time.perf_counter() - t0:.1f} s)")
+    X, Y = np.concatenate(X), np.concatenate(Y)
+    return X, Y, {"samples": len(X), "cases": cases.n, "voltage_range_v": [float(Y.min()),
+                                                                          float(Y.max())]}
+
+
+# -- 2. the network ---------------------------------------------------------------------------
+def torch_forward(params, x, p):
+    """The network in torch (training only): ``params`` in ``NET_ARRAYS`` order, ``x`` the
+    normalised features (N, 7), ``p`` the payloads (N,); returns V / vscale."""
+    import torch
+
+    w0, b0, a0, l0, c0, w1, b1, a1, l1, c1 = params
+    f0 = torch.tanh(x @ w0.T + b0) @ a0 + x @ l0 + c0
+    f1 = torch.tanh(x @ w1.T + b1) @ a1 + x @ l1 + c1
+    return f0 + p * f1
+
+
+def fit_network(X: np.ndarray, Y: np.ndarray, cfg: TrainConfig,
+                log: Callable[[str], None] = print) -> tuple[dict, dict]:
+    """Fit V = f0(x) + p f1(x) to the samples (Adam, then L-BFGS); returns the arrays of
+    ``controllers.ann.network.ARRAYS`` and a report (RMS per epoch, V)."""
+    import torch
+
+    torch.manual_seed(cfg.seed)
+    z = features(X[:, 0], X[:, 1], X[:, 2], X[:, 4], X[:, 5])
+    mu, sd = z.mean(0), z.std(0) + 1e-12
+    vscale = float(np.std(Y))
+    xt = torch.as_tensor((z - mu) / sd)
+    pt = torch.as_tensor(np.ascontiguousarray(X[:, 3]))
+    yt = torch.as_tensor(Y / vscale)
+    n_in, h = xt.shape[1], cfg.hidden
+    g = torch.Generator().manual_seed(cfg.seed)
+    params = []
+    for _ in range(2):
+        params += [torch.randn(h, n_in, generator=g, dtype=torch.float64) / math.sqrt(n_in),
+                   torch.zeros(h, dtype=torch.float64),
+                   torch.randn(h, generator=g, dtype=torch.float64) * 0.1,
+                   torch.zeros(n_in, dtype=torch.float64), torch.zeros((), dtype=torch.float64)]
+    for prm in params:
+        prm.requires_grad_(True)
+    history = []
+    if cfg.epochs:
+        opt = torch.optim.Adam(params, lr=cfg.learning_rate)
+        sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, cfg.epochs)
+        n = xt.shape[0]
+        for ep in range(cfg.epochs):
+            perm = torch.randperm(n, generator=g)
+            total = 0.0
+            for i in range(0, n, cfg.batch_size):
+                idx = perm[i:i + cfg.batch_size]
+                loss = torch.mean((torch_forward(params, xt[idx], pt[idx]) - yt[idx]) ** 2)
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                total += loss.item() * len(idx)
+            sched.step()
+            rms = math.sqrt(total / n) * vscale
+            history.append({"phase": "adam", "epoch": ep + 1, "rms_v": rms})
+            if ep % 10 == 0 or ep == cfg.epochs - 1:
+                log(f"network: Adam epoch {ep + 1}/{cfg.epochs}, RMS {rms * 1e3:.2f} mV")
+    if cfg.lbfgs_iterations:
+        opt = torch.optim.LBFGS(params, lr=1.0, max_iter=cfg.lbfgs_iterations, history_size=50,
+                                line_search_fn="strong_wolfe", tolerance_grad=1e-14,
+                                tolerance_change=1e-16)
+
+        def closure():
+            opt.zero_grad()
+            loss = torch.mean((torch_forward(params, xt, pt) - yt) ** 2)
+            loss.backward()
+            return loss
+
+        opt.step(closure)
+        with torch.no_grad():
+            rms = math.sqrt(torch.mean((torch_forward(params, xt, pt) - yt) ** 2).item()) * vscale
+        history.append({"phase": "lbfgs", "iterations": cfg.lbfgs_iterations, "rms_v": rms})
+        log(f"network: L-BFGS {cfg.lbfgs_iterations} iterations, RMS {rms * 1e3:.2f} mV")
+    arrays = {"mu": mu, "sd": sd, "vscale": np.array(vscale)}
+    for k, prm in zip(NET_ARRAYS, params, strict=True):
+        arrays[k] = prm.detach().numpy().copy()
+    return arrays, {"history": history}
+
+
+# -- 3. the scalars ---------------------------------------------------------------------------
+class CMAES:
+    """A small, seeded (mu/mu_w, lambda)-CMA-ES (Hansen's tutorial, 2016), on the unit box.
+
+    ``ask()`` gives ``popsize`` candidates (rows), ``tell(f)`` their costs (lower is better).
+    """
+
+    def __init__(self, x0: np.ndarray, sigma0: float, popsize: int, seed: int) -> None:
+        self.x = np.asarray(x0, dtype=float).copy()
+        self.d = d = self.x.size
+        self.sigma = float(sigma0)
+        self.lam = int(popsize)
+        self.mu = self.lam // 2
+        w = np.log(self.mu + 0.5) - np.log(np.arange(1, self.mu + 1))
+        self.w = w / w.sum()
+        self.mueff = 1.0 / np.sum(self.w**2)
+        self.cc = (4 + self.mueff / d) / (d + 4 + 2 * self.mueff / d)
+        self.cs = (self.mueff + 2) / (d + self.mueff + 5)
+        self.c1 = 2 / ((d + 1.3) ** 2 + self.mueff)
+        self.cmu = min(1 - self.c1, 2 * (self.mueff - 2 + 1 / self.mueff)
+                       / ((d + 2) ** 2 + self.mueff))
+        self.damps = 1 + 2 * max(0.0, math.sqrt((self.mueff - 1) / (d + 1)) - 1) + self.cs
+        self.pc, self.ps = np.zeros(d), np.zeros(d)
+        self.C = np.eye(d)
+        self.chin = math.sqrt(d) * (1 - 1 / (4 * d) + 1 / (21 * d * d))
+        self.rng = np.random.default_rng(seed)
+        self.gen = 0
+
+    def ask(self) -> np.ndarray:
+        evals, self.B = np.linalg.eigh(self.C)
+        self.evals = np.sqrt(np.maximum(evals, 1e-20))
+        self.y = (self.rng.standard_normal((self.lam, self.d)) * self.evals) @ self.B.T
+        return self.x + self.sigma * self.y
+
+    def tell(self, f: np.ndarray) -> None:
+        idx = np.argsort(f, kind="stable")[: self.mu]
+        yw = self.w @ self.y[idx]
+        self.x = self.x + self.sigma * yw
+        c_inv_sqrt = self.B @ np.diag(1 / self.evals) @ self.B.T
+        self.ps = (1 - self.cs) * self.ps + math.sqrt(self.cs * (2 - self.cs) * self.mueff) \
+            * (c_inv_sqrt @ yw)
+        hsig = (np.linalg.norm(self.ps) / math.sqrt(1 - (1 - self.cs) ** (2 * (self.gen + 1)))
+                < (1.4 + 2 / (self.d + 1)) * self.chin)
+        self.pc = (1 - self.cc) * self.pc + hsig * math.sqrt(self.cc * (2 - self.cc)
+                                                             * self.mueff) * yw
+        ymu = self.y[idx]
+        self.C = ((1 - self.c1 - self.cmu) * self.C
+                  + self.c1 * (np.outer(self.pc, self.pc)
+                               + (1 - hsig) * self.cc * (2 - self.cc) * self.C)
+                  + self.cmu * (ymu.T * self.w) @ ymu)
+        self.sigma *= math.exp((self.cs / self.damps) * (np.linalg.norm(self.ps) / self.chin - 1))
+        self.gen += 1
+
+
+def to_scalars(u: np.ndarray) -> np.ndarray:
+    """Unit-box candidates (P, 6) -> the scalars (P, 6) in ``TUNED`` order (clipped to the box;
+    log-scaled where ``BOUNDS`` says)."""
+    u = np.clip(np.atleast_2d(u), 0.0, 1.0)
+    out = np.empty_like(u)
+    for j, k in enumerate(TUNED):
+        lo, hi, log = BOUNDS[k]
+        out[:, j] = (np.exp(math.log(lo) + u[:, j] * (math.log(hi) - math.log(lo))) if log
+                     else lo + u[:, j] * (hi - lo))
+    return out
+
+
+def to_unit(scalars: dict) -> np.ndarray:
+    out = []
+    for k in TUNED:
+        lo, hi, log = BOUNDS[k]
+        v = scalars[k]
+        out.append((math.log(v) - math.log(lo)) / (math.log(hi) - math.log(lo)) if log
+                   else (v - lo) / (hi - lo))
+    return np.array(out)
+
+
+class TuningObjective:
+    """The loss of candidate scalars on the tuning cases, a whole population per batched
+    plant run (the plant built once); ``last`` keeps the parts of the last call."""
+
+    def __init__(self, net: InverseDynamicsNet, cfg: TrainConfig, popsize: int,
+                 arm: ArmParams | None = None, motor: MotorParams | None = None) -> None:
+        self.net, self.cfg, self.popsize = net, cfg, popsize
+        self.cases = draw(cfg.tuning, arm, motor)
+        self.all = self.cases.tiled(popsize)
+        self.plant = self.all.plant(islands=True)
+        self.y_model = model_outputs(self.all.references, self.all.config.physics_dt_s)
+        self.last: dict | None = None
+
+    def __call__(self, scalars: np.ndarray) -> np.ndarray:
+        n = self.cases.n
+        per_arm = {k: np.repeat(scalars[:, j], n) for j, k in enumerate(TUNED)}
+        ctrl = NeuralFeedforwardController(
+            self.net, {**per_arm, **self.cfg.fixed}, self.all.config.control_dt_s,
+            self.plant.motors[0].supply_voltage_v, n_arms=self.all.n)
+        ev = evaluate(ctrl, self.all, self.plant, y_model=self.y_model, metrics=False)
+        parts = tracking_loss(self.all, ev.trajectory, self.y_model)
+        self.last = {k: v.reshape(self.popsize, n) for k, v in parts.items()}
+        return self.last["loss"].mean(axis=1)
+
+
+def tune(net: InverseDynamicsNet, cfg: TrainConfig, arm: ArmParams | None = None,
+         motor: MotorParams | None = None, log: Callable[[str], None] = print
+         ) -> tuple[dict, list[dict]]:
+    """CMA-ES over the scalars of ``TUNED`` (see the module docstring); returns the final
+    mean and the history (each generation's mean, best and median loss)."""
+    objective = TuningObjective(net, cfg, cfg.popsize, arm, motor)
+    es = CMAES(to_unit(START), cfg.step, cfg.popsize, seed=1 + cfg.seed)
+    history = []
+    t0 = time.perf_counter()
+    for g in range(cfg.generations):
+        u = es.ask()
+        f = objective(to_scalars(u)) + 10.0 * np.sum((u - np.clip(u, 0.0, 1.0)) ** 2, axis=1)
+        es.tell(f)
+        mean = dict(zip(TUNED, to_scalars(es.x)[0].tolist(), strict=True))
+        history.append({"generation": g + 1, "best_loss": float(f.min()),
+                        "median_loss": float(np.median(f)), "sigma": float(es.sigma),
+                        "mean": mean})
+        log(f"tuning: generation {g + 1}/{cfg.generations}, loss best {f.min():.3f} median "
+            f"{np.median(f):.3f} ({time.perf_counter() - t0:.0f} s); mean "
+            + ", ".join(f"{k}={v:.4g}" for k, v in mean.items()))
+    final = dict(zip(TUNED, to_scalars(es.x)[0].tolist(), strict=True))
+    return final, history
+
+
+# -- 4. selection ----------------------------------------------------------------------------
+def gate_cases(arm: ArmParams | None = None, motor: MotorParams | None = None,
+               control_dt_s: float = 1e-3, hold_s: float = GATE_HOLD_S):
+    """The gate's steps from rest at every payload of ``GATE_PAYLOADS_KG`` on every friction
+    factor of ``GATE_FRICTION``, no sensor noise (``armsim.evaluate.Cases``)."""
+    arm, motor = arm or ArmParams(), motor or MotorParams()
+    grid = [(f, p) for f in GATE_FRICTION for p in GATE_PAYLOADS_KG]
+    config = SimConfig(duration_s=hold_s * len(GATE_LEVELS_RAD), control_dt_s=control_dt_s)
+    t = np.arange(config.n_steps) * config.physics_dt_s
+    r = np.asarray(GATE_LEVELS_RAD)[np.minimum((t // hold_s).astype(int),
+                                               len(GATE_LEVELS_RAD) - 1)]
+    return cases_of([(*scaled_plant(replace(arm, payload_kg=p), motor, f), SensorParams())
+                     for f, p in grid], np.repeat(r[:, None], len(grid), axis=1), config,
+                    [{"friction_factor": f, "payload_kg": p} for f, p in grid])
+
+
+def _detectors(cases, net, scalars: dict, controller=None) -> list[dict]:
+    """Per case its label and the scoreboard's detectors (LimitCycle, LimitCycleAmplitude,
+    WrongWayKick) for ``controller`` (default: the law of ``net`` and ``scalars``)."""
+    ctrl = controller or NeuralFeedforwardController(
+        net, scalars, cases.config.control_dt_s, cases.motors[0].supply_voltage_v,
+        n_arms=cases.n)
+    rows = evaluate(ctrl, cases).rows
+    return [{**lab, **{name: r[name] for name in DETECTORS}}
+            for lab, r in zip(cases.labels, rows, strict=True)]
+
+
+def gate(net: InverseDynamicsNet, scalars: dict, fixed: dict = FIXED,
+         arm: ArmParams | None = None, motor: MotorParams | None = None,
+         controller=None, hold_s: float = GATE_HOLD_S) -> dict:
+    """The selection gate (see the module docstring): ``{"pass", "limit_cycles",
+    "worst_kick_rad", "cases"}``. ``controller``: any controller for the gate's arms instead
+    of the one of ``net`` and ``scalars`` (for the test that it rejects a bad one)."""
+    rows = _detectors(gate_cases(arm, motor, hold_s=hold_s), net, {**scalars, **fixed},
+                      controller)
+    cycles = sum(1 for r in rows if r["LimitCycle"] == 1.0)
+    worst = max(r["WrongWayKick"] for r in rows)
+    return {"pass": bool(cycles == 0 and worst <= WRONG_WAY_MIN_RAD), "limit_cycles": cycles,
+            "worst_kick_rad": float(worst), "cases": rows}
+
+
+def random_gate(net: InverseDynamicsNet, scalars: dict, fixed: dict = FIXED,
+                arm: ArmParams | None = None, motor: MotorParams | None = None,
+                seeds=SELECTION_SEEDS, controller=None) -> dict:
+    """The gate's second part: the scoreboard's kind of random-step references (seeds
+    ``seeds``, ``armsim.training.cases.SELECTION_SEEDS`` by default: neither the scoreboard's
+    training nor its test seeds), 20 s each, at every payload of ``GATE_PAYLOADS_KG`` on
+    friction x ``GATE_FRICTION`` and resistance x ``GATE_RESISTANCE``, no sensor noise, in one
+    batched plant; rejected for any limit cycle as the scoreboard's detector sees it (a rare
+    one, in one hold of one reference, that the steps from rest miss). ``{"pass",
+    "limit_cycles", "cases"}``."""
+    arm, motor = arm or ArmParams(), motor or MotorParams()
+    grid = [(f, rf, p, seed) for f in GATE_FRICTION for rf in GATE_RESISTANCE
+            for p in GATE_PAYLOADS_KG for seed in seeds]
+    cases = cases_of([(*scaled_plant(replace(arm, payload_kg=p), motor, f, rf), SensorParams())
+                      for f, rf, p, _ in grid],
+                     [RandomStepsReference(seed=seed) for *_, seed in grid],
+                     SimConfig(duration_s=GATE_DURATION_S),
+                     [{"friction_factor": f, "resistance_factor": rf, "payload_kg": p,
+                       "seed": seed} for f, rf, p, seed in grid])
+    rows = _detectors(cases, net, {**scalars, **fixed}, controller)
+    cycles = sum(1 for r in rows if r["LimitCycle"] == 1.0)
+    return {"pass": cycles == 0, "limit_cycles": cycles, "cases": rows}
+
+
+# -- all of it ---------------------------------------------------------------------------------
+@dataclass
+class Trained:
+    arrays: dict
+    scalars: dict
+    reports: dict
+
+
+def train(cfg: TrainConfig, arm: ArmParams | None = None, motor: MotorParams | None = None,
+          log: Callable[[str], None] = print) -> Trained:
+    """The four stages (module docstring); ``log`` gets one line per step of progress.
+
+    Raises:
+        TrainingError: no candidate passed the gate (no checkpoint should be written).
+    """
+    import torch
+
+    timings = {}
+    t0 = time.perf_counter()
+    log("stage 1/4: identification data from the batched plant")
+    X, Y, ident = collect_identification(cfg, arm, motor, log)
+    timings["identification_s"] = time.perf_counter() - t0
+    rng = np.random.default_rng(cfg.seed)
+    idx = rng.permutation(len(X))
+    n_train = min(cfg.train_samples, len(X) // 2)
+    tr, va = idx[:n_train], idx[n_train:n_train + cfg.validation_samples]
+    log(f"stage 2/4: the inverse-dynamics network on {n_train} of {len(X)} samples")
+    t1 = time.perf_counter()
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # deterministic, and the fastest for these tiny networks
+    try:
+        arrays, fit = fit_network(X[tr], Y[tr], cfg, log)
+    finally:
+        torch.set_num_threads(threads)
+    net = InverseDynamicsNet(arrays)
+    f0, f1 = net.parts(features(X[va, 0], X[va, 1], X[va, 2], X[va, 4], X[va, 5]))
+    val_rms = float(np.sqrt(np.mean((f0 + X[va, 3] * f1 - Y[va]) ** 2)))
+    log(f"network: validation RMS {val_rms * 1e3:.2f} mV on {len(va)} held-out samples")
+    timings["network_s"] = time.perf_counter() - t1
+    log(f"stage 3/4: CMA-ES over {', '.join(TUNED)} in the batched plant "
+        f"({cfg.generations} generations x {cfg.popsize} candidates x {cfg.tuning.n_cases} "
+        f"cases)")
+    t2 = time.perf_counter()
+    final, history = tune(net, cfg, arm, motor, log)
+    timings["tuning_s"] = time.perf_counter() - t2
+    log("stage 4/4: selection gate (the scoreboard's limit-cycle and wrong-way-kick detectors)")
+    t3 = time.perf_counter()
+    candidates = [("final mean", final)] + [(f"generation {h['generation']} mean", h["mean"])
+                                            for h in reversed(history[:-1])]
+    chosen, gates = None, []
+    for name, c in candidates:
+        g = gate(net, c, cfg.fixed, arm, motor, hold_s=cfg.gate_hold_s)
+        entry = {"candidate": name, **{k: g[k] for k in ("pass", "limit_cycles",
+                                                         "worst_kick_rad")}}
+        text = (f"steps from rest: {g['limit_cycles']} limit cycles, worst kick "
+                f"{g['worst_kick_rad'] * 1e3:.3f} mrad")
+        if g["pass"] and cfg.gate_seeds:
+            rg = random_gate(net, c, cfg.fixed, arm, motor, cfg.gate_seeds)
+            entry.update({"pass": rg["pass"], "random_step_limit_cycles": rg["limit_cycles"],
+                          "random_step_cases": len(rg["cases"])})
+            text += (f"; random steps: {rg['limit_cycles']} limit cycles in "
+                     f"{len(rg['cases'])} cases")
+        gates.append(entry)
+        log(f"gate: {name}: {text} -> {'pass' if entry['pass'] else 'reject'}")
+        if entry["pass"]:
+            chosen = c
+            break
+    timings["gate_s"] = time.perf_counter() - t3
+    if chosen is None:
+        raise TrainingError("no candidate passed the selection gate (limit cycle or "
+                            "wrong-way kick); no checkpoint written")
+    reports = {"identification": ident, "network_fit": {**fit, "validation_rms_v": val_rms,
+                                                        "train_samples": n_train,
+                                                        "validation_samples": len(va)},
+               "tuning_history": history, "gate": gates, "timings_s": timings}
+    return Trained(arrays, {**chosen, **cfg.fixed}, reports)

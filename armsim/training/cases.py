@@ -1,0 +1,92 @@
+"""Which references and plants training and tuning may see, and the loss they are scored by.
+
+The seeds of ``RandomStepsReference`` are split once:
+
+* :data:`TRAIN_SEEDS` (100-115): the only scoreboard-kind references tuning may use
+  (``armsim.training.tuning`` refuses others);
+* :data:`TEST_SEEDS` (900-903): the scoreboard's held-out references, never seen by any
+  training, tuning or selection;
+* :data:`SELECTION_SEEDS` (2000-2015): the neural controller's selection gate;
+* :data:`USED_ELSEWHERE`: the defaults of ``RandomStepsReference`` (0), eval_step (2024), the
+  study ANN's MuJoCo check and the sweep's evaluation (12345, 23456, 34567).
+
+Randomised cases (``armsim.randomization``) draw their reference seeds from [2^32, 2^62), so
+none of these. :data:`TUNING_CASES` are the cases the neural controller's scalars and the
+robust baselines are tuned on, scored by :func:`tracking_loss`::
+
+    log10(ReferenceModelMSE) + 0.25 log10(HoldOffset + 2e-5 rad)
+        + 0.02 * RMS(dV/dt) / (1000 V/s) + 0.1 * max(0, PeakCurrent - 8 A)
+
+the tracking of the reference model, the offset late in each hold (HoldOffset as
+``armsim.metrics`` defines it), a penalty on voltage changes and one on current above 8 A;
+logarithms, so that a noise-free case (MSE near 1e-9) and a noisy one (near 1e-6) weigh alike.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from armsim.errors import UserError
+from armsim.metrics import HOLD_END_WINDOW_S
+from armsim.randomization import CaseDistribution, Cases
+from armsim.references import RandomStepsReference
+
+TRAIN_SEEDS = tuple(range(100, 116))
+TEST_SEEDS = (900, 901, 902, 903)
+SELECTION_SEEDS = tuple(range(2000, 2016))
+USED_ELSEWHERE = (0, 2024, 12345, 23456, 34567)
+REFERENCE_RANGE_RAD = (-0.7, 0.7)
+REFERENCE_HOLD_S = (1.0, 3.0)
+TUNING_CASES = CaseDistribution(n_cases=24, seed=2024)
+LOSS_WEIGHTS = {"hold_offset": 0.25, "hold_offset_floor_rad": 2e-5,
+                "voltage_rate_per_kv_s": 0.02, "current_per_a": 0.1, "current_free_a": 8.0}
+
+
+def suite_reference(seed: int) -> RandomStepsReference:
+    """The scoreboard's (and the tuner's) reference for one seed: levels uniform in +-0.7 rad
+    held 1-3 s."""
+    return RandomStepsReference(seed=seed, low_rad=REFERENCE_RANGE_RAD[0],
+                                high_rad=REFERENCE_RANGE_RAD[1], min_hold_s=REFERENCE_HOLD_S[0],
+                                max_hold_s=REFERENCE_HOLD_S[1])
+
+
+def refuse_test_seeds(seeds, what: str = "training") -> None:
+    """Raise a UserError naming the scoreboard's test seeds among ``seeds``."""
+    test = sorted(set(seeds) & set(TEST_SEEDS))
+    if test:
+        raise UserError(f"{what}: seeds {test} are the scoreboard's test seeds; training "
+                        f"must not see them")
+
+
+def check_train_seeds(seeds) -> None:
+    """Tuning may only use :data:`TRAIN_SEEDS`; a test seed is refused by name."""
+    refuse_test_seeds(seeds, "tuning")
+    other = sorted(set(seeds) - set(TRAIN_SEEDS))
+    if other or not seeds:
+        raise UserError(f"tuning: seeds {other or '(none)'} are not training seeds; tuning may "
+                        f"only use {TRAIN_SEEDS[0]}-{TRAIN_SEEDS[-1]}")
+
+
+def tracking_loss(cases: Cases, traj, y_model: np.ndarray) -> dict[str, np.ndarray]:
+    """The loss of every arm of a run on ``cases`` (module docstring), with its parts:
+    ``ReferenceModelMSE``, ``HoldOffset``, ``VoltageRateRMS`` (V/s), ``PeakCurrent`` (A) and
+    ``loss``, each an (n,) array; ``y_model``: the reference model's output on the cases'
+    references."""
+    y, v, i = (traj.columns[c] for c in ("angle_rad", "voltage_v", "current_a"))
+    dt = cases.config.physics_dt_s
+    err = y - y_model
+    mse = np.mean(err**2, axis=0)
+    m = int(round(HOLD_END_WINDOW_S / dt))
+    offset = np.empty(cases.n)
+    for j, holds in enumerate(cases.hold_ends()):
+        vals = [float(np.mean(np.abs(err[b - max(1, min(m, (b - a) // 2)):b, j])))
+                for a, b in holds if b - a > 2]
+        offset[j] = np.mean(vals) if vals else 0.0
+    rate = np.sqrt(np.mean(np.diff(v, axis=0) ** 2, axis=0)) / dt
+    peak = np.max(np.abs(i), axis=0)
+    w = LOSS_WEIGHTS
+    loss = (np.log10(mse) + w["hold_offset"] * np.log10(offset + w["hold_offset_floor_rad"])
+            + w["voltage_rate_per_kv_s"] * rate / 1000.0
+            + w["current_per_a"] * np.maximum(0.0, peak - w["current_free_a"]))
+    return {"ReferenceModelMSE": mse, "HoldOffset": offset, "VoltageRateRMS": rate,
+            "PeakCurrent": peak, "loss": loss}

@@ -1,0 +1,273 @@
+"""Training a reinforcement-learning controller on ``armsim/ArmPosition-v0`` with
+stable-baselines3 (the ``rl`` extra), and exporting it to the numpy policy of
+``controllers.rl``.
+
+PPO, not SAC: PPO is on-policy and learns from large batches of parallel episodes, which the
+native vector environment gives almost for free (32 arms per ``mj_step``), so the 2 cores go
+to a few large gradient steps per rollout; SAC makes one gradient step per transition, which
+on 2 CPU cores caps it at a few hundred transitions per second. The exported policy is PPO's
+deterministic actor (the mean of its Gaussian).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from armsim.envs.task import ArmPositionConfig
+from armsim.errors import UserError
+from controllers.rl.policy import MLPPolicy
+
+# The training's reward adds a rate term to the env's default: without it the policy
+# chattered (about 280 V/s of voltage total variation on the held-out cases, against 3 V/s
+# with it, at a lower ReferenceModelMSE).
+TRAINING_ENV = {"rate_weight": 0.2}
+
+
+@dataclass(frozen=True)
+class RLTrainConfig:
+    """One PPO training run.
+
+    Attributes:
+        total_timesteps: environment steps over all arms.
+        n_envs: arms of the native vector environment.
+        seed: seeds torch, the agent and the environment.
+        n_steps, batch_size, n_epochs, learning_rate, gamma, gae_lambda, clip_range,
+            ent_coef, log_std_init: PPO's settings (``stable_baselines3.PPO``).
+        hidden: the actor's and critic's hidden layers (tanh).
+        env: options of ArmPosition-v0 (``ArmPositionConfig`` fields; default
+            :data:`TRAINING_ENV`, the env's defaults otherwise).
+    """
+
+    total_timesteps: int = 2_000_000
+    n_envs: int = 32
+    seed: int = 0
+    n_steps: int = 256
+    batch_size: int = 1024
+    n_epochs: int = 10
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    ent_coef: float = 0.0
+    log_std_init: float = -1.0
+    hidden: tuple[int, ...] = (64, 64)
+    env: dict = field(default_factory=lambda: dict(TRAINING_ENV))
+
+    def __post_init__(self) -> None:
+        def bad(msg: str) -> UserError:
+            return UserError(f"RL training: {msg}")
+
+        for name, low in (("total_timesteps", 1), ("n_envs", 1), ("n_steps", 2),
+                          ("batch_size", 2), ("n_epochs", 1)):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= low):
+                raise bad(f"{name} must be an integer >= {low}, got {v!r}")
+        if not (isinstance(self.seed, int) and 0 <= self.seed < 2**32):
+            raise bad(f"seed must be an integer in [0, 2^32), got {self.seed!r}")
+        for name, lo, hi in (("learning_rate", 0, 1), ("gamma", 0, 1), ("gae_lambda", 0, 1),
+                             ("clip_range", 0, 10)):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and lo < v <= hi):
+                raise bad(f"{name} must be in ({lo}, {hi}], got {v!r}")
+        if not (isinstance(self.ent_coef, int | float) and 0 <= self.ent_coef <= 1):
+            raise bad(f"ent_coef must be in [0, 1], got {self.ent_coef!r}")
+        if not (isinstance(self.log_std_init, int | float) and -10 <= self.log_std_init <= 2):
+            raise bad(f"log_std_init must be in [-10, 2], got {self.log_std_init!r}")
+        if not (self.hidden and all(isinstance(h, int) and 1 <= h <= 1024 for h in self.hidden)):
+            raise bad(f"hidden must be 1 to 1024 units per layer, got {self.hidden!r}")
+        object.__setattr__(self, "hidden", tuple(self.hidden))
+        self.env_config  # noqa: B018 - the env's options are checked now
+
+    @property
+    def env_config(self) -> ArmPositionConfig:
+        return ArmPositionConfig.from_options(dict(self.env))
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["env"] = self.env_config.describe()
+        return d
+
+
+def make_vec_env(venv):
+    """stable-baselines3's ``VecEnv`` over the native Gymnasium vector environment (in
+    same-step autoreset: the final observation goes in ``terminal_observation`` with
+    ``TimeLimit.truncated``, so PPO bootstraps the value of a truncated episode)."""
+    from gymnasium.vector import AutoresetMode
+    from stable_baselines3.common.vec_env import VecEnv
+
+    if venv.autoreset_mode != AutoresetMode.SAME_STEP:
+        raise ValueError("the adapter needs autoreset_mode SameStep")
+
+    class GymnasiumVectorAdapter(VecEnv):
+        def __init__(self) -> None:
+            self.venv = venv
+            super().__init__(venv.num_envs, venv.single_observation_space,
+                             venv.single_action_space)
+
+        def reset(self):
+            seeds = None if self._seeds[0] is None else [int(s) for s in self._seeds]
+            obs, _ = self.venv.reset(seed=seeds)
+            self._reset_seeds()
+            self._reset_options()
+            return obs
+
+        def step_async(self, actions) -> None:
+            self._actions = actions
+
+        def step_wait(self):
+            obs, reward, term, trunc, info = self.venv.step(self._actions)
+            done = term | trunc
+            infos = [{} for _ in range(self.num_envs)]
+            if done.any():
+                for i in np.nonzero(done)[0]:
+                    infos[i]["terminal_observation"] = info["final_obs"][i]
+                    infos[i]["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
+            return obs, reward.astype(np.float32), done, infos
+
+        def close(self) -> None:
+            self.venv.close()
+
+        def get_attr(self, attr_name, indices=None):
+            return [getattr(self.venv, attr_name, None)] * len(self._get_indices(indices))
+
+        def set_attr(self, attr_name, value, indices=None) -> None:
+            setattr(self.venv, attr_name, value)
+
+        def env_method(self, method_name, *args, indices=None, **kwargs):
+            raise NotImplementedError("the native vector environment has no sub-env methods")
+
+        def env_is_wrapped(self, wrapper_class, indices=None):
+            return [False] * len(self._get_indices(indices))
+
+        def _get_indices(self, indices):
+            return list(super()._get_indices(indices))
+
+    return GymnasiumVectorAdapter()
+
+
+class _Progress:
+    """A tqdm bar over the timesteps with the mean episode return (stable-baselines3
+    callback, built lazily so this module imports without the extra)."""
+
+    @staticmethod
+    def make(total: int, enabled: bool, log):
+        from stable_baselines3.common.callbacks import BaseCallback
+        from tqdm import tqdm
+
+        class Callback(BaseCallback):
+            def _on_training_start(self) -> None:
+                self.bar = tqdm(total=total, unit="step", disable=not enabled,
+                                desc="PPO", smoothing=0.1)
+                self.history: list[tuple[int, float]] = []
+
+            def _on_step(self) -> bool:
+                self.bar.update(self.training_env.num_envs)
+                return True
+
+            def _on_rollout_end(self) -> None:
+                buf = self.model.ep_info_buffer
+                if buf:
+                    mean = float(np.mean([e["r"] for e in buf]))
+                    self.history.append((int(self.num_timesteps), mean))
+                    self.bar.set_postfix(episode_return=f"{mean:.1f}")
+
+            def _on_training_end(self) -> None:
+                self.bar.close()
+                if self.history:
+                    log(f"mean episode return {self.history[0][1]:.1f} -> "
+                        f"{self.history[-1][1]:.1f} over {self.num_timesteps} steps")
+
+        return Callback()
+
+
+def build_agent(cfg: RLTrainConfig):
+    """(PPO model, VecNormalize env) for ``cfg``, seeded."""
+    import torch
+    from gymnasium.vector import AutoresetMode
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    from armsim.envs.vector import ArmPositionVectorEnv
+
+    venv = ArmPositionVectorEnv(cfg.n_envs, autoreset_mode=AutoresetMode.SAME_STEP,
+                                config=cfg.env_config)
+    env = VecNormalize(VecMonitor(make_vec_env(venv)), norm_obs=True, norm_reward=True,
+                       gamma=cfg.gamma)
+    env.seed(cfg.seed)
+    model = PPO("MlpPolicy", env, n_steps=cfg.n_steps, batch_size=cfg.batch_size,
+                n_epochs=cfg.n_epochs, learning_rate=cfg.learning_rate, gamma=cfg.gamma,
+                gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range, ent_coef=cfg.ent_coef,
+                policy_kwargs={"net_arch": list(cfg.hidden), "activation_fn": torch.nn.Tanh,
+                               "log_std_init": cfg.log_std_init},
+                seed=cfg.seed, device="cpu", verbose=0)
+    return model, env
+
+
+def learn(cfg: RLTrainConfig, progress: bool = True, log=print):
+    """Train PPO on ``cfg``; returns (the exported numpy policy, the trained steps, the
+    mean-return history, seconds)."""
+    t0 = time.perf_counter()
+    model, env = build_agent(cfg)
+    callback = _Progress.make(cfg.total_timesteps, progress, log)
+    model.learn(total_timesteps=cfg.total_timesteps, callback=callback)
+    return export_sb3(model, env), int(model.num_timesteps), callback.history, \
+        time.perf_counter() - t0
+
+
+def rl_versions() -> dict:
+    import gymnasium
+    import stable_baselines3
+
+    return {"gymnasium": gymnasium.__version__,
+            "stable_baselines3": stable_baselines3.__version__}
+
+
+def _linear_stack(modules) -> tuple[list, str]:
+    from torch import nn
+
+    layers, acts = [], set()
+    for m in modules:
+        if isinstance(m, nn.Linear):
+            layers.append(m)
+        elif isinstance(m, nn.Tanh):
+            acts.add("tanh")
+        elif isinstance(m, nn.ReLU):
+            acts.add("relu")
+        elif not isinstance(m, nn.Identity | nn.Flatten):
+            raise ValueError(f"cannot export a {type(m).__name__} layer")
+    if len(acts) > 1:
+        raise ValueError(f"mixed activations {sorted(acts)}")
+    return layers, acts.pop() if acts else "tanh"
+
+
+def export_sb3(model, vec_normalize=None) -> MLPPolicy:
+    """The deterministic actor of a PPO or SAC model with MLP policies, as numpy.
+
+    Args:
+        model: ``stable_baselines3.PPO`` or ``SAC`` (Box observations, one action in [-1, 1]).
+        vec_normalize: the ``VecNormalize`` it was trained in (None: raw observations).
+    """
+    policy = model.policy
+    if hasattr(policy, "mlp_extractor"):  # PPO / A2C
+        if getattr(policy, "squash_output", False) or getattr(policy, "use_sde", False):
+            raise ValueError("export supports PPO without gSDE and without squashing")
+        hidden, act = _linear_stack(policy.mlp_extractor.policy_net)
+        layers, output = [*hidden, policy.action_net], "clip"
+    elif hasattr(policy, "actor") and hasattr(policy.actor, "mu"):  # SAC / TD3-like
+        hidden, act = _linear_stack(policy.actor.latent_pi)
+        layers, output = [*hidden, policy.actor.mu], "tanh"
+    else:
+        raise ValueError(f"cannot export a {type(policy).__name__}")
+    weights = tuple(layer.weight.detach().cpu().double().numpy().copy() for layer in layers)
+    biases = tuple(layer.bias.detach().cpu().double().numpy().copy() for layer in layers)
+    n = weights[0].shape[1]
+    if vec_normalize is not None and vec_normalize.norm_obs:
+        rms = vec_normalize.obs_rms
+        mean, var = np.asarray(rms.mean, float).copy(), np.asarray(rms.var, float).copy()
+        eps, clip = float(vec_normalize.epsilon), float(vec_normalize.clip_obs)
+    else:
+        mean, var, eps, clip = np.zeros(n), np.ones(n), 0.0, np.inf
+    return MLPPolicy(mean, var, weights, biases, eps, clip, output, act)

@@ -1,0 +1,343 @@
+"""Gain tuning on training cases only: scipy's differential evolution, a whole population per
+batched plant run (``armsim.evaluate``).
+
+:func:`tune` fits options of a vectorised controller (``pid``, ``pid2dof``, ``ctff``, ...) to
+one metric of ``armsim.metrics.tracking_metrics`` (default ReferenceModelMSE; SettledFraction
+is maximised, every other metric minimised), averaged over the training cases: each of
+``seeds`` (the scoreboard's kind of random steps, ``armsim.training.cases.suite_reference``)
+at each of ``payloads_kg`` on the nominal plant, ``duration_s`` each; or, with
+``cases="randomized"``, the cases the neural controller ``ann`` is tuned on
+(``armsim.training.cases.TUNING_CASES``: friction x0.5-2.5, resistance x0.8-1.5, payloads
+switched inside a case, sensor noise, holds 1-6 s) and its loss (``TrackingLoss``,
+``armsim.training.cases.tracking_loss``): a baseline tuned with the care the neural
+controller gets.
+
+The optimiser is ``scipy.optimize.differential_evolution`` (seeded; ``vectorized=True``, so
+each generation's whole population is one call: one plant with one arm per candidate and
+case, per-arm options, built once and reset every generation; ``updating="deferred"``,
+``workers=1``; ``polish=False``, because a gradient polish on an objective that an encoder
+quantises is noise; ``tol=0``, so it runs ``maxiter`` generations). Same spec, same software:
+the same gains, bit for bit.
+
+Fairness: every controller is tuned with the same default budget, bounds, metric and cases.
+The default bounds (:data:`DEFAULT_BOUNDS`):
+
+* ``kp`` in [0, 200] V/rad: at 200, an error of 0.12 rad already saturates the 24 V supply;
+  more makes every step of the suite a bang-bang move, and turns the 5e-3 rad noise variant
+  into a 1 V (std) voltage noise.
+* ``ki`` in [0, 400] V/(rad*s): twice kp's bound per second, so the integrator can act on
+  the time scale of the 1-3 s holds without being the loop's fastest term.
+* ``kd`` in [0, 20] V/(rad/s): through the 5 ms derivative filter, the derivative's gain at
+  high frequency is kd / 5 ms = 4000 V/rad at kd = 20, so 1e-3 rad of sensor noise already
+  becomes volts of chatter; the nominal plant the tuner sees has no noise and would not stop
+  it.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+
+import numpy as np
+
+from armsim.errors import UserError
+from armsim.evaluate import cases_of, evaluate, model_outputs, reference_model_of
+from armsim.metrics import HIGHER_IS_BETTER, SUMMARY_METRICS
+from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
+from armsim.randomization import draw
+from armsim.randomization import model_outputs as model_outputs_2d
+from armsim.training.cases import (
+    TRAIN_SEEDS,
+    TUNING_CASES,
+    check_train_seeds,
+    suite_reference,
+    tracking_loss,
+)
+from controllers import registry
+
+DEFAULT_BOUNDS = {"kp": (0.0, 200.0), "ki": (0.0, 400.0), "kd": (0.0, 20.0)}
+DEFAULT_SEEDS = TRAIN_SEEDS[:3]
+DEFAULT_PAYLOADS_KG = (0.0, 0.5, 1.0)  # the study ANN's training range, 0-1 kg
+MAX_ARMS = 20_000
+CASE_SETS = ("suite", "randomized")
+RANDOM_METRIC = "TrackingLoss"  # tracking_loss on the randomised cases
+
+
+@dataclass(frozen=True)
+class TuningSpec:
+    """What to tune, on which cases, with what budget.
+
+    Attributes:
+        controller: a registered vectorised controller.
+        metric: the metric to optimise (a key of ``tracking_metrics``, or TrackingLoss on
+            the randomised cases).
+        bounds: ``name -> (low, high)`` of each tuned option; low == high fixes it.
+        fixed: other options of the controller, not tuned.
+        seeds: training reference seeds (a subset of TRAIN_SEEDS).
+        payloads_kg: payloads of the training cases.
+        duration_s: length of each training reference (s).
+        maxiter: generations of differential evolution.
+        popsize: population per tuned parameter (scipy's ``popsize``).
+        seed: the optimiser's seed.
+        cases: ``"suite"`` (seeds x payloads on the nominal plant) or ``"randomized"``
+            (``TUNING_CASES``; ``seeds`` and ``payloads_kg`` unused, metric TrackingLoss).
+    """
+
+    controller: str = "pid"
+    metric: str = "ReferenceModelMSE"
+    bounds: dict = field(default_factory=lambda: dict(DEFAULT_BOUNDS))
+    fixed: dict = field(default_factory=dict)
+    seeds: tuple[int, ...] = DEFAULT_SEEDS
+    payloads_kg: tuple[float, ...] = DEFAULT_PAYLOADS_KG
+    duration_s: float = 20.0
+    maxiter: int = 30
+    popsize: int = 10
+    seed: int = 0
+    cases: str = "suite"
+
+    def __post_init__(self) -> None:
+        def bad(msg: str) -> UserError:
+            return UserError(f"tuning: {msg}")
+
+        if self.cases not in CASE_SETS:
+            raise bad(f"cases must be one of {', '.join(CASE_SETS)}, got {self.cases!r}")
+        object.__setattr__(self, "bounds", {k: (float(lo), float(hi))
+                                            for k, (lo, hi) in self.bounds.items()})
+        object.__setattr__(self, "seeds", tuple(int(s) for s in self.seeds))
+        object.__setattr__(self, "payloads_kg", tuple(float(p) for p in self.payloads_kg))
+        try:
+            known = registry.options_of(self.controller)
+            vectorised = registry.is_vectorized(self.controller)
+        except UserError as exc:
+            raise bad(str(exc)) from None
+        if not vectorised:
+            raise bad(f"controller {self.controller} is not vectorised (it takes no n_arms): "
+                      f"its population cannot run in one batched plant")
+        for k, (lo, hi) in self.bounds.items():
+            if k not in known:
+                raise bad(f"controller {self.controller} has no option {k!r}; its options: "
+                          f"{', '.join(known)}")
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi):
+                raise bad(f"bounds of {k} must be finite with 0 <= LO <= HI, got {lo:g} {hi:g}")
+        if not self.tuned:
+            raise bad("nothing to tune (every bound has LO == HI)")
+        overlap = set(self.bounds) & set(self.fixed)
+        if overlap:
+            raise bad(f"{', '.join(sorted(overlap))} both tuned and fixed")
+        registry.check_options(self.controller, {**self.fixed, **self.fixed_bounds})
+        if self.randomized:
+            if self.metric != RANDOM_METRIC:
+                raise bad(f"on randomized cases the metric is {RANDOM_METRIC}, got "
+                          f"{self.metric!r}")
+        elif self.metric not in SUMMARY_METRICS:
+            raise bad(f"unknown metric {self.metric!r}; allowed: {', '.join(SUMMARY_METRICS)}")
+        else:
+            check_train_seeds(self.seeds)
+        if not self.payloads_kg or any(not 0 <= p <= 100 for p in self.payloads_kg):
+            raise bad(f"payloads must be in [0, 100] kg, got {list(self.payloads_kg)}")
+        SimConfig(duration_s=self.duration_s)
+        for name, v, lo in (("maxiter", self.maxiter, 0), ("popsize", self.popsize, 1),
+                            ("seed", self.seed, 0)):
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= lo):
+                raise bad(f"{name} must be an integer >= {lo}, got {v!r}")
+        if self.population * self.n_cases > MAX_ARMS:
+            raise bad(f"{self.population} candidates x {self.n_cases} cases is more than "
+                      f"{MAX_ARMS} arms in one plant; lower --popsize or the cases")
+
+    @property
+    def tuned(self) -> list[str]:
+        """The tuned options, in the order of ``bounds``."""
+        return [k for k, (lo, hi) in self.bounds.items() if lo < hi]
+
+    @property
+    def fixed_bounds(self) -> dict:
+        return {k: lo for k, (lo, hi) in self.bounds.items() if lo == hi}
+
+    @property
+    def randomized(self) -> bool:
+        return self.cases == "randomized"
+
+    @property
+    def n_cases(self) -> int:
+        return TUNING_CASES.n_cases if self.randomized else \
+            len(self.seeds) * len(self.payloads_kg)
+
+    @property
+    def population(self) -> int:
+        """Candidates per generation (scipy: popsize x number of tuned parameters)."""
+        return self.popsize * len(self.tuned)
+
+    @property
+    def sign(self) -> float:
+        return -1.0 if self.metric in HIGHER_IS_BETTER else 1.0
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["bounds"] = {k: list(v) for k, v in self.bounds.items()}
+        d["seeds"], d["payloads_kg"] = list(self.seeds), list(self.payloads_kg)
+        return d
+
+
+class Objective:
+    """The tuning cost of candidates, one batched plant run per call: ``x`` of shape
+    (n_tuned, S) (scipy's vectorised form; a 1-D ``x`` is one candidate) gives the S costs,
+    the mean of the metric over the training cases where it is defined (negated where higher
+    is better; ``inf`` where it is defined nowhere). ``last`` holds the per-candidate,
+    per-case values of the last call.
+
+    Plants as the shipped gains were tuned with: the suite's cases in one plant with one
+    friction solve for all arms, the randomised cases each their own constraint island
+    (``armsim.plant.Plant``'s ``islands``)."""
+
+    def __init__(self, spec: TuningSpec, arm: ArmParams | None = None,
+                 motor: MotorParams | None = None, sensor: SensorParams | None = None,
+                 sim: SimConfig | None = None) -> None:
+        self.spec = spec
+        arm, motor, sensor = arm or ArmParams(), motor or MotorParams(), sensor or SensorParams()
+        if spec.randomized:
+            self.cases = draw(TUNING_CASES, arm, motor, sensor, sim)
+        else:
+            config = replace(sim or SimConfig(), duration_s=spec.duration_s,
+                             initial_angle_rad=0.0)
+            pairs = [(s, p) for s in spec.seeds for p in spec.payloads_kg]
+            check_train_seeds([s for s, _ in pairs])
+            self.cases = cases_of([(replace(arm, payload_kg=p), motor, sensor) for _, p in pairs],
+                                  [suite_reference(s) for s, _ in pairs], config,
+                                  [{"seed": s, "payload_kg": p} for s, p in pairs])
+        self._population: tuple | None = None
+        self.last: np.ndarray | None = None
+
+    def population(self, n_candidates: int):
+        """(cases tiled for the candidates, their plant, the model output: None until the
+        first call knows the controller's reference model)."""
+        if self._population is None or self._population[0].n != n_candidates * self.cases.n:
+            tiled = self.cases.tiled(n_candidates)
+            self._population = (tiled, tiled.plant(islands=self.spec.randomized), None)
+        return self._population
+
+    def metrics(self, x: np.ndarray) -> np.ndarray:
+        """The metric of every candidate (rows) on every case (columns)."""
+        spec = self.spec
+        x = np.asarray(x, dtype=float)
+        x = x[:, None] if x.ndim == 1 else x
+        n_cand, n_cases = x.shape[1], self.cases.n
+        tiled, plant, y_model = self.population(n_cand)
+        per_arm = {k: np.repeat(x[j], n_cases) for j, k in enumerate(spec.tuned)}
+        ctrl = registry.make_controller(spec.controller, tiled.config.control_dt_s,
+                                        tiled.motors[0].supply_voltage_v, tiled.n,
+                                        {**spec.fixed, **spec.fixed_bounds}, per_arm=per_arm)
+        if y_model is None:
+            rm = reference_model_of(ctrl)
+            y_model = (model_outputs_2d(tiled.references, tiled.config.physics_dt_s, rm)
+                       if spec.randomized else model_outputs(tiled, rm))
+            self._population = (tiled, plant, y_model)
+        ev = evaluate(ctrl, tiled, plant, y_model=y_model, metrics=not spec.randomized)
+        if spec.randomized:
+            values = tracking_loss(tiled, ev.trajectory, y_model)["loss"]
+        else:
+            values = np.array([r[spec.metric] for r in ev.rows])
+        return values.reshape(n_cand, n_cases)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        m = self.last = self.metrics(x)
+        with np.errstate(invalid="ignore"):
+            finite = np.isfinite(m)
+            count = finite.sum(axis=1)
+            cost = np.where(count > 0, self.spec.sign * np.where(finite, m, 0.0).sum(axis=1)
+                            / np.maximum(count, 1), np.inf)
+        return cost if np.ndim(x) > 1 else float(cost[0])
+
+
+@dataclass
+class TuningResult:
+    spec: TuningSpec
+    options: dict  # every option of the controller the tuner set (tuned and fixed)
+    value: float  # the metric's mean over the training cases at the best gains
+    generations: int
+    evaluations: int
+    history: list[dict]
+    wall_s: float
+
+
+def tune(spec: TuningSpec, log: Callable[[str], None] | None = print,
+         objective: Objective | None = None) -> TuningResult:
+    """Differential evolution over the spec's bounds (see the module docstring)."""
+    from scipy.optimize import differential_evolution
+
+    objective = objective or Objective(spec)
+    names = spec.tuned
+    history: list[dict] = []
+    t0 = time.perf_counter()
+
+    def progress(intermediate_result) -> None:
+        x, f = intermediate_result.x, float(intermediate_result.fun)
+        history.append({"generation": len(history) + 1, "best": spec.sign * f,
+                        **{k: float(v) for k, v in zip(names, x, strict=True)}})
+        if log:
+            gains = " ".join(f"{k}={v:.4g}" for k, v in zip(names, x, strict=True))
+            log(f"generation {len(history)}/{spec.maxiter}: best {spec.metric} "
+                f"{spec.sign * f:.4g} at {gains} ({time.perf_counter() - t0:.0f} s)")
+
+    if log:
+        where = ("randomised training cases: armsim.training.cases.TUNING_CASES"
+                 if spec.randomized else
+                 f"training cases (seeds {', '.join(map(str, spec.seeds))} x payloads "
+                 f"{', '.join(f'{p:g}' for p in spec.payloads_kg)} kg, {spec.duration_s:g} s)")
+        log(f"tuning {spec.controller} ({', '.join(names)}) on {spec.metric}: "
+            f"{spec.population} candidates x {spec.n_cases} {where} per generation, "
+            f"{spec.maxiter} generations")
+    res = differential_evolution(objective, [spec.bounds[k] for k in names], seed=spec.seed,
+                                 maxiter=spec.maxiter, popsize=spec.popsize, tol=0.0, atol=0.0,
+                                 polish=False, vectorized=True, updating="deferred", workers=1,
+                                 init="latinhypercube", callback=progress)
+    options = {**spec.fixed, **spec.fixed_bounds, **dict(zip(names, map(float, res.x),
+                                                             strict=True))}
+    options = {k: options[k] for k in [*spec.bounds, *spec.fixed]}
+    return TuningResult(spec, options, spec.sign * float(res.fun), int(res.nit), int(res.nfev),
+                        history, time.perf_counter() - t0)
+
+
+def gains_record(result: TuningResult, name: str, command: str) -> dict:
+    """The content of a gains file (``controllers.registry``) for a tuning result: nothing in
+    it changes between runs of the same command on the same software."""
+    import platform
+    from importlib import metadata
+
+    spec = result.spec
+    versions = {"python": platform.python_version()}
+    for pkg in ("numpy", "scipy", "mujoco"):
+        try:
+            versions[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            versions[pkg] = None
+    ref = suite_reference(spec.seeds[0]).describe()
+    ref.pop("seed")
+    cases = {"reference": ref, "seeds": list(spec.seeds),
+             "payloads_kg": list(spec.payloads_kg), "duration_s": spec.duration_s,
+             "plant": "nominal (armsim.params defaults), 1 ms physics and control"}
+    if spec.randomized:
+        cases = {"kind": "randomized", "distribution": TUNING_CASES.to_dict(),
+                 "source": "armsim.training.cases.TUNING_CASES (the cases the ann controller "
+                           "is tuned on)",
+                 "loss": "armsim.training.cases.tracking_loss",
+                 "plant": "randomised around armsim.params defaults, 1 ms physics and control"}
+    return {
+        "name": name, "controller": spec.controller, "options": result.options,
+        "metric": spec.metric,
+        "objective": {"value": result.value,
+                      "aggregate": "mean over the training cases (the cases where defined)",
+                      "direction": "max" if spec.metric in HIGHER_IS_BETTER else "min"},
+        "training_cases": cases,
+        "bounds": {k: list(v) for k, v in spec.bounds.items()},
+        "optimiser": {"method": "scipy.optimize.differential_evolution", "seed": spec.seed,
+                      "maxiter": spec.maxiter, "popsize": spec.popsize,
+                      "population": spec.population, "generations": result.generations,
+                      "candidates_evaluated": spec.population * (result.generations + 1),
+                      "init": "latinhypercube", "updating": "deferred", "vectorized": True,
+                      "polish": False, "tol": 0.0},
+        "history": result.history,
+        "command": command,
+        "versions": versions,
+    }

@@ -1,0 +1,57 @@
+"""The study's neural model-reference controller ``ann-mrc`` (MATLAB's "model reference
+control"), at run time: ``policy`` (the network on its tapped delays, numpy only) and
+``checkpoint`` (its files). The training is ``armsim.training.ann_mrc`` (``armsim train
+ann-mrc``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from controllers.ann_mrc.checkpoint import CheckpointError, controller_from_checkpoint
+from controllers.ann_mrc.policy import SAMPLE_EPS_S, ANNController
+
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "default.json"
+
+
+def load_controller(path: Path | str | None = None, dt_s: float | None = None,
+                    voltage_limit_v: float | None = None, n_arms: int = 1) -> ANNController:
+    """The neural controller of a checkpoint (default: the shipped one, 15 hidden units).
+
+    Args:
+        path: ``NAME.json``, ``NAME.npz``, ``NAME`` or a folder holding ``controller.json``;
+            None for :data:`DEFAULT_CHECKPOINT`.
+        dt_s: the sample time expected (s); None takes the checkpoint's.
+        voltage_limit_v: output clip (V); None for the supply it was trained with.
+        n_arms: arms driven at once (one delay line each).
+
+    Raises:
+        CheckpointError: the checkpoint is missing, damaged or not one of ours (the message
+            names the file and the problem), or was trained at another sample time.
+    """
+    return controller_from_checkpoint(DEFAULT_CHECKPOINT if path is None else path,
+                                      voltage_limit_v=voltage_limit_v, dt_s=dt_s,
+                                      n_arms=n_arms)
+
+
+def from_checkpoint(dt_s: float, voltage_limit_v: float, checkpoint: str | None = None,
+                    n_arms: int = 1) -> ANNController:
+    """The registry's factory: the controller of ``checkpoint`` (default: the shipped one),
+    called by the plant every ``dt_s``, which must divide the network's sample time (it
+    holds its output between samples).
+
+    Raises:
+        CheckpointError: as :func:`load_controller`, or a call period that does not divide
+            the sample time (the network would run at the wrong rate).
+    """
+    ctrl = load_controller(checkpoint, voltage_limit_v=voltage_limit_v, n_arms=n_arms)
+    ratio = ctrl.sample_time_s / dt_s
+    if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) * dt_s > SAMPLE_EPS_S:
+        raise CheckpointError(f"the control period {dt_s:g} s does not divide the network's "
+                              f"sample time {ctrl.sample_time_s:g} s "
+                              f"({ctrl.info.get('checkpoint', 'checkpoint')}); use a control "
+                              f"period of {ctrl.sample_time_s:g} s or a divisor of it")
+    return ctrl
+
+
+__all__ = ["ANNController", "CheckpointError", "DEFAULT_CHECKPOINT", "from_checkpoint",
+           "load_controller"]
