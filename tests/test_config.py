@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from armsim.experiments.config import ConfigError, ExperimentConfig
+from armsim.config import ConfigError, ExperimentConfig
 from armsim.faults import SupplySag
 from armsim.references import CsvReference, RandomStepsReference
 
@@ -42,13 +42,22 @@ def test_round_trip_of_every_field(tmp_path):
     ({"sim": {"duration_s": 1.0}, "payload_events": [[2.0, 1.0]]}, "payload change at 2 s"),
     ({"faults": [{"kind": "supply_sag", "start_s": 0, "duration_s": 1, "voltage_v": 30}]},
      "above the supply"),
-    ({"controller": "voltage", "options": {"kp": 3}}, "controller voltage has no option 'kp'"),
 ])
 def test_errors_name_the_field(d, needle):
     with pytest.raises(ConfigError) as e:
         ExperimentConfig.from_dict(d)
     message = str(e.value)
     assert needle in message and "\n" not in message and len(message) < 400
+
+
+def test_a_config_file_s_controller_options_are_checked_where_it_is_loaded(tmp_path):
+    from armsim.experiments.experiment import load_config
+
+    f = tmp_path / "c.json"
+    f.write_text('{"controller": "voltage", "options": {"kp": 3}}')
+    ExperimentConfig.from_file(f)  # the plant layer knows no controllers
+    with pytest.raises(ConfigError, match="c.json: controller voltage has no option 'kp'"):
+        load_config(f)
 
 
 def test_duplicate_keys_and_deep_nesting_are_refused(tmp_path):

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from armsim.experiments.config import ExperimentConfig
+from armsim.config import ExperimentConfig
 from armsim.experiments.experiment import payload_grid, run_experiment
 from armsim.faults import SupplySag, TorqueImpulse
 from armsim.params import SimConfig

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from armsim.experiments.executors import LocalExecutor, PointFailed, make_executor
+from armsim.executors import LocalExecutor, PointFailed, make_executor
 
 
 def square(spec: dict) -> dict:

@@ -4,8 +4,8 @@ output, its batched form is its scalar form, and the registry and metrics see it
 import numpy as np
 import pytest
 
+from armsim.config import ExperimentConfig
 from armsim.evaluate import reference_model_of
-from armsim.experiments.config import ExperimentConfig
 from armsim.experiments.experiment import run_experiment
 from armsim.params import ArmParams, SensorParams, SimConfig
 from armsim.plant import Plant

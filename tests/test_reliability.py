@@ -28,8 +28,8 @@ import numpy as np
 import pytest
 
 from armsim.experiments import cli
-from armsim.experiments.results import ResultsFolder
 from armsim.model import MODEL_DIR
+from armsim.results import ResultsFolder
 
 ROOT = Path(__file__).resolve().parent.parent
 SHORT = ["--duration", "0.6", "--step-time", "0.1", "--no-video"]

@@ -90,7 +90,7 @@ def test_batched_cases_equal_single_runs():
     """A case of the batched suite is the single run of its reference, payload and variant."""
     from dataclasses import replace
 
-    from armsim.experiments.config import ExperimentConfig
+    from armsim.config import ExperimentConfig
     from armsim.experiments.experiment import run_experiment
     from armsim.params import SimConfig
     from controllers.registry import choice

@@ -105,7 +105,7 @@ def test_shared_settings_reference_arrays_and_a_divergence_naming_the_shard():
 def test_payload_grid_in_shards_cutting_a_controllers_payloads():
     """Shards of 2 arms cut a controller's 3 payloads: the same rows with 1 and 2 threads, and
     the rows of one unsharded model to its tolerance."""
-    from armsim.experiments.config import ExperimentConfig
+    from armsim.config import ExperimentConfig
     from armsim.experiments.experiment import payload_grid
 
     base = ExperimentConfig(reference=StepReference(0.0, 0.5, 0.1),

@@ -117,7 +117,7 @@ def test_a_signal_leaves_no_results_folder_or_a_complete_one(case, tmp_path, mon
     """In this process: the command holds at the stage, and the signal comes to it there
     (sent to this process while it waits, as a ``kill`` from outside would)."""
     from armsim.experiments import cli
-    from armsim.experiments.results import HOLD_S
+    from armsim.results import HOLD_S
 
     name, sig_name, stage = CASES[case]
     sig, code = SIGNALS[sig_name]
@@ -201,8 +201,8 @@ def test_signals_at_random_moments_of_writing_leave_no_temporary_file(tmp_path, 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from armsim.experiments.results import ResultsFolder
     from armsim.io import atomic_savefig, atomic_write_bytes, atomic_write_json, atomic_writer
+    from armsim.results import ResultsFolder
 
     fig = plt.figure(figsize=(1, 1))
     rng = random.Random(7)
@@ -263,8 +263,8 @@ def test_signals_during_video_encoding_leave_no_temporary_file(tmp_path, capsys)
     import numpy as np
 
     from armsim.experiments.cli import Runner
-    from armsim.experiments.results import ResultsFolder
     from armsim.render import write_mp4
+    from armsim.results import ResultsFolder
 
     frames = np.random.default_rng(0).integers(0, 255, (20, 48, 64, 3), dtype=np.uint8)
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from armsim.experiments.results import markdown_table
+from armsim.results import markdown_table
 
 TIE = 1.25
 CHANGED_DYNAMICS = ("friction-x2", "resistance+30%", "friction-x2+resistance+30%")

@@ -6,7 +6,7 @@ written completely, out of memory, a training without a result); 2 bad input (a 
 value or file), nothing simulated or written; 130 Ctrl-C (SIGINT), 143 SIGTERM. Always one
 line on stderr, never a traceback for any of these (a programming error keeps its traceback,
 so a bug stays visible). Results folders are complete or absent
-(``armsim.experiments.results``).
+(``armsim.results``).
 
 ``python scripts/NAME.py ...`` is the same as ``armsim SUBCOMMAND ...`` (:data:`SCRIPTS`).
 """
@@ -27,7 +27,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from armsim.errors import DivergenceError, OutputError, TrainingError, UserError, cut, short
-from armsim.experiments.results import path_problem
+from armsim.results import path_problem
 
 MAX_MESSAGE = 2000  # characters of an error line; a long value inside is cut to its start
 DISK_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)

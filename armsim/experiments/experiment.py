@@ -15,15 +15,16 @@ from pathlib import Path
 
 import numpy as np
 
+from armsim.config import ConfigError, ExperimentConfig
+from armsim.errors import UserError
 from armsim.evaluate import Evaluation, cases_of, evaluate, reference_model_of
-from armsim.experiments.config import ExperimentConfig
-from armsim.experiments.results import manifest
 from armsim.faults import Faults
 from armsim.io import atomic_savefig, atomic_write_json
 from armsim.metrics import METRIC_UNITS
 from armsim.model import DEFAULT_XML
 from armsim.plant import Plant
 from armsim.references import RandomStepsReference, StepReference
+from armsim.results import manifest
 from armsim.trajectory import Trajectory
 from controllers import registry
 
@@ -39,6 +40,19 @@ def random_reference(seed: int = 2024) -> RandomStepsReference:
     training)."""
     return RandomStepsReference(seed=seed, low_rad=-0.7, high_rad=0.7, min_hold_s=1.0,
                                 max_hold_s=3.0)
+
+
+def load_config(path: Path | None) -> ExperimentConfig:
+    """The config of a ``--config`` file (the defaults for None), its controller and options
+    checked; every error one ConfigError naming the file."""
+    if path is None:
+        return ExperimentConfig()
+    cfg = ExperimentConfig.from_file(path)
+    try:
+        registry.check_options(cfg.controller, cfg.options)
+    except UserError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+    return cfg
 
 
 def model_path(cfg: ExperimentConfig) -> Path:
@@ -205,7 +219,7 @@ def plot_response(result: Result, path: Path) -> None:
 def write_results(result: Result, out: Path, video: bool = True, fps: float = 30.0,
                   width: int = 640, height: int = 480, live_plot: bool = False) -> list[Path]:
     """trajectory.csv, metrics.json, response.png, arm.mp4 and manifest.json into ``out``."""
-    from armsim.experiments.results import stage
+    from armsim.results import stage
 
     out = Path(out)
     files = [out / "trajectory.csv", out / "metrics.json", out / "response.png"]

@@ -7,9 +7,9 @@ import json
 from pathlib import Path
 
 from armsim.experiments.claims import Board, bars, claims_markdown, study_claims
-from armsim.experiments.results import markdown_table
 from armsim.experiments.sweep import STUDY_TABLE2
 from armsim.io import atomic_write_text
+from armsim.results import markdown_table
 
 HEADLINE = ("controller", "ReferenceModelMSE (rad^2)", "x best (MSE)", "x best (RMS)",
             "worst case, any variant (rad^2)", "HoldOffset (rad)", "WrongWayKick, worst (rad)",

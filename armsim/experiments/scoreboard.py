@@ -34,9 +34,9 @@ from pathlib import Path
 
 import numpy as np
 
+from armsim.config import ExperimentConfig
 from armsim.errors import UserError
 from armsim.evaluate import Cases, cases_of, evaluate
-from armsim.experiments.config import ExperimentConfig
 from armsim.experiments.experiment import (
     change_response,
     describe,
@@ -403,7 +403,7 @@ SHORT_HEADLINE = ("controller", "ReferenceModelMSE (rad^2)", "x best (MSE)", "x 
 def markdown(board: Board, command: str = "python scripts/scoreboard.py") -> str:
     """The scoreboard as markdown: a short headline (8 columns), the full headline, the claims
     table, every metric per variant (mean / worst), the hold case."""
-    from armsim.experiments.results import markdown_table
+    from armsim.results import markdown_table
 
     suite, summary = board.suite, board.summary()
     labels = [e.label for e in board.entries]
@@ -464,8 +464,8 @@ def write_board(board: Board, out: Path, command: str = "python scripts/scoreboa
     import csv
     import io
 
-    from armsim.experiments.results import manifest
     from armsim.io import atomic_write_json, atomic_write_text
+    from armsim.results import manifest
 
     out = Path(out)
     summary = board.summary()

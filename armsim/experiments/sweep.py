@@ -31,8 +31,8 @@ from pathlib import Path
 import numpy as np
 
 from armsim.errors import UserError, cut
-from armsim.experiments.results import stage as hold
 from armsim.io import atomic_savefig, atomic_write_json, provenance
+from armsim.results import stage as hold
 from armsim.training.ann_mrc import train as trainer
 
 STUDY_TABLE2 = {5: 4.34, 10: 0.21, 15: 0.0015}  # hidden neurons -> MSE at 500 epochs
@@ -324,7 +324,7 @@ def table_rows(cfg: SweepConfig, recs: list[dict]) -> list[dict]:
 
 
 def write_summary(cfg: SweepConfig, out: Path) -> dict:
-    from armsim.experiments.results import markdown_table, write_table
+    from armsim.results import markdown_table, write_table
 
     recs = collect(cfg, out)
     if not recs:

@@ -44,8 +44,8 @@ def arguments(p: argparse.ArgumentParser) -> None:
 
 def main(args) -> int:
     from armsim.experiments.bench import run
-    from armsim.experiments.results import ResultsFolder, manifest
     from armsim.io import atomic_write_json
+    from armsim.results import ResultsFolder, manifest
 
     folder = ResultsFolder(args.out, "bench-", args.overwrite)  # before the minutes of timing
     with folder:

@@ -27,9 +27,9 @@ from armsim.experiments.cli import (
 
 
 def _base(args):
-    from armsim.experiments.config import ExperimentConfig
+    from armsim.experiments.experiment import load_config
 
-    return ExperimentConfig.from_file(args.config) if args.config else ExperimentConfig()
+    return load_config(args.config)
 
 
 def _check(base, controllers, checkpoint, video: bool, width: int, height: int, **changes):
@@ -44,8 +44,8 @@ def _check(base, controllers, checkpoint, video: bool, width: int, height: int, 
 
 
 def _finish(folder, files, config: dict, **extra) -> None:
-    from armsim.experiments.results import manifest
     from armsim.io import atomic_write_json
+    from armsim.results import manifest
 
     files.append(folder.path / "manifest.json")
     atomic_write_json(files[-1], manifest(config, **extra))
@@ -82,8 +82,8 @@ def step_main(args) -> int:
         run_experiment,
         side_by_side_video,
     )
-    from armsim.experiments.results import ResultsFolder, stage, write_table
     from armsim.references import StepReference
+    from armsim.results import ResultsFolder, stage, write_table
 
     controllers = comparison_controllers(args)
     base = _base(args)
@@ -167,8 +167,8 @@ def load_main(args) -> int:
         run_experiment,
         side_by_side_video,
     )
-    from armsim.experiments.results import ResultsFolder, stage, write_table
     from armsim.references import StepReference
+    from armsim.results import ResultsFolder, stage, write_table
 
     controllers = comparison_controllers(args)
     (t_pick, kg_pick), t_drop = args.pick_up, args.drop_at
@@ -248,9 +248,9 @@ def faults_main(args) -> int:
         plot_fault_scenarios,
         run_experiment,
     )
-    from armsim.experiments.results import ResultsFolder, stage, write_table
     from armsim.faults import Faults, PayloadChange
     from armsim.references import StepReference
+    from armsim.results import ResultsFolder, stage, write_table
 
     controllers = comparison_controllers(args)
     if not args.step_time < args.duration:

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from armsim.errors import OutputError
 from armsim.experiments.cli import SCRIPTS, integer, path_arg
-from armsim.experiments.results import stage
+from armsim.results import stage
 
 
 def arguments(p: argparse.ArgumentParser) -> None:
@@ -52,7 +52,7 @@ def pid_figure(out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from armsim.experiments.config import ExperimentConfig
+    from armsim.config import ExperimentConfig
     from armsim.experiments.experiment import run_experiment
     from armsim.io import atomic_savefig, atomic_write_json
     from armsim.linear import pid_closed_loop, plant_ss
@@ -135,8 +135,8 @@ def run_side_by_side(out: Path, steps, commands: list[str], timings: dict,
 
 def main(args) -> int:
     from armsim.experiments.report import write_report
-    from armsim.experiments.results import ResultsFolder, manifest
     from armsim.io import atomic_write_json
+    from armsim.results import ResultsFolder, manifest
 
     folder = ResultsFolder(args.out or Path("runs") / ("paper-quick" if args.quick else "paper"),
                            "paper-", args.overwrite, resume=True)

@@ -129,11 +129,11 @@ def _replace(obj, flags: str, **changes):
 def config_from_args(args):
     """The experiment of the flags over the --config file, and its label; every check names
     its flag."""
-    from armsim.experiments.config import ExperimentConfig
+    from armsim.experiments.experiment import load_config
     from armsim.references import CsvReference, RandomStepsReference, StepReference
     from controllers import registry
 
-    cfg = ExperimentConfig.from_file(args.config) if args.config else ExperimentConfig()
+    cfg = load_config(args.config)
     label = None
     for flag, text in (("--gains", args.gains), ("--controller", args.controller)):
         if text is None:
@@ -224,9 +224,9 @@ def main(args) -> int:
         run,
         write_results,
     )
-    from armsim.experiments.results import ResultsFolder, stage
     from armsim.metrics import format_table
     from armsim.resources import check_disk
+    from armsim.results import ResultsFolder, stage
 
     cfg, label = config_from_args(args)  # every parameter checked (dataclasses check too)
     prepared = prepare(cfg, label)  # a bad MJCF, checkpoint or option fails before any output

@@ -81,9 +81,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
 
 
 def main(args) -> int:
-    from armsim.experiments.config import ExperimentConfig
-    from armsim.experiments.experiment import for_controller, make_controller
-    from armsim.experiments.results import ResultsFolder, stage
+    from armsim.experiments.experiment import for_controller, load_config, make_controller
     from armsim.experiments.scoreboard import (
         VARIANT_BY_NAME,
         VARIANTS,
@@ -92,6 +90,7 @@ def main(args) -> int:
         run_board,
         write_board,
     )
+    from armsim.results import ResultsFolder, stage
 
     t0 = time.perf_counter()
     if len(set(args.seeds)) != len(args.seeds):
@@ -105,7 +104,7 @@ def main(args) -> int:
     if suite.uses_train_seeds:
         print(f"warning: seeds {suite.uses_train_seeds} are training seeds: tuned "
               f"controllers have seen them", file=sys.stderr)
-    base = ExperimentConfig.from_file(args.config) if args.config else ExperimentConfig()
+    base = load_config(args.config)
     for c in choices:  # a bad checkpoint, option or gains file fails before any output
         make_controller(for_controller(base, c, args.checkpoint))
     folder = ResultsFolder(args.out, "scoreboard-", args.overwrite)

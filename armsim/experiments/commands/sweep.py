@@ -60,10 +60,10 @@ def arguments(p: argparse.ArgumentParser) -> None:
 def main(args) -> int:
     import json
 
-    from armsim.experiments.executors import make_executor
-    from armsim.experiments.results import ResultsFolder, manifest
+    from armsim.executors import make_executor
     from armsim.experiments.sweep import SweepConfig, run_sweep
     from armsim.io import atomic_write_json, read_json
+    from armsim.results import ResultsFolder, manifest
 
     cfg = SweepConfig(hidden_sizes=tuple(dict.fromkeys(args.hidden)), epochs=args.epochs,
                       seeds=tuple(range(args.first_seed, args.first_seed + args.seeds)),

@@ -36,7 +36,7 @@ def _output_arguments(p: argparse.ArgumentParser) -> None:
 def _outputs(args, prefix: str, paths) -> tuple[Path | None, object]:
     """(the checkpoint's JSON outside the run folder, or None for one inside it, the run's
     ``ResultsFolder``); ``paths(out)`` gives a checkpoint's files."""
-    from armsim.experiments.results import ResultsFolder
+    from armsim.results import ResultsFolder
 
     out = args.out
     if out is not None and out.suffix in (".json", ".npz"):
@@ -63,11 +63,11 @@ def held_out(entries: list[tuple[str, str, dict]]) -> str:
     mean metrics and the worst ReferenceModelMSE."""
     import numpy as np
 
+    from armsim.config import ExperimentConfig
     from armsim.evaluate import evaluate
-    from armsim.experiments.config import ExperimentConfig
     from armsim.experiments.experiment import make_controller
-    from armsim.experiments.results import markdown_table
     from armsim.experiments.scoreboard import VARIANT_BY_NAME, Suite, suite_cases
+    from armsim.results import markdown_table
 
     base = ExperimentConfig()
     cases = suite_cases(Suite(variants=(VARIANT_BY_NAME["nominal"],), hold=None), base)
@@ -176,7 +176,7 @@ def ann_main(args) -> int:
 
 
 def _manifest(config: dict, summary: dict) -> dict:
-    from armsim.experiments.results import manifest
+    from armsim.results import manifest
 
     return manifest(config, **summary)
 
@@ -213,11 +213,11 @@ def mrc_arguments(p: argparse.ArgumentParser) -> None:
 def mrc_main(args) -> int:
     import torch
 
-    from armsim.experiments.config import ExperimentConfig
+    from armsim.config import ExperimentConfig
     from armsim.experiments.experiment import for_controller, run_experiment
-    from armsim.experiments.results import stage
     from armsim.io import atomic_write_json, provenance
     from armsim.references import RandomStepsReference
+    from armsim.results import stage
     from armsim.training.ann_mrc import train as trainer
     from controllers.ann_mrc.checkpoint import checkpoint_paths
 

@@ -90,7 +90,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
 
 
 def main(args) -> int:
-    from armsim.experiments.config import ExperimentConfig
+    from armsim.config import ExperimentConfig
     from armsim.training.tuning import RANDOM_METRIC, Objective, TuningSpec, gains_record, tune
     from controllers.registry import write_gains
 

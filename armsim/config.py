@@ -43,7 +43,8 @@ class ExperimentConfig:
 
     Attributes:
         controller: a registered name (``pid``, ``voltage``, ``ann``, ...) or an entry point
-            ``"package.module:Class"`` / ``"file.py:Class"`` (``controllers.registry``).
+            ``"package.module:Class"`` / ``"file.py:Class"`` (``controllers.registry``; checked
+            with its options where the controller is built).
         options: the controller's own settings, keyword arguments of its constructor
             (e.g. ``{"kp": 30.0}`` for pid, ``{"volts": 6}`` for voltage, ``{"checkpoint":
             "my.json"}`` for ann).
@@ -69,16 +70,10 @@ class ExperimentConfig:
     model_xml: str | None = None
 
     def __post_init__(self) -> None:
-        from controllers import registry
-
         object.__setattr__(self, "options", dict(self.options))
         object.__setattr__(self, "payload_events", tuple(
             (float(t), float(kg)) for t, kg in self.payload_events))
         object.__setattr__(self, "faults", tuple(self.faults))
-        try:
-            registry.check_options(self.controller, self.options)
-        except UserError as exc:
-            raise ConfigError(str(exc)) from None
         duration = self.sim.duration_s
         for t, kg in self.payload_events:
             PayloadChange(t, kg)  # checks the values
