@@ -15,12 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
+from armsim import plots
 from armsim.config import ConfigError, ExperimentConfig
 from armsim.errors import UserError
-from armsim.evaluate import Evaluation, cases_of, evaluate, reference_model_of
+from armsim.evaluate import cases_of, evaluate, reference_model_of
 from armsim.faults import Faults
-from armsim.io import atomic_savefig, atomic_write_json
-from armsim.metrics import METRIC_UNITS
+from armsim.io import atomic_write_json
 from armsim.model import DEFAULT_XML
 from armsim.plant import Plant
 from armsim.references import RandomStepsReference, StepReference
@@ -164,58 +164,6 @@ def derived_values(plant: Plant) -> dict:
             "max_joint_torque_nm": m.joint_torque_per_amp_nm_per_a * m.current_limit_a}
 
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def plot_response(result: Result, path: Path) -> None:
-    """Angle, reference and reference model; the errors y - y_model and y - r; voltage and
-    current; the reference named in the title, payload changes marked."""
-    plt = _plt()
-    tr = result.trajectory
-    fig, ax = plt.subplots(4, 1, figsize=(8, 9), sharex=True,
-                           gridspec_kw={"height_ratios": [2, 1.3, 1, 1]})
-    ax[0].plot(tr.time_s, tr.reference_rad, "k--", lw=1, label="reference")
-    ax[0].plot(tr.time_s, tr.angle_rad, color="tab:blue", lw=2.2, alpha=0.6, label="angle")
-    ax[0].plot(tr.time_s, result.model_output_rad, color="tab:green", lw=1,
-               label="reference model")
-    ax[0].set_ylabel("angle (rad)")
-    ax[0].legend(loc="best", fontsize=8)
-    ax[1].plot(tr.time_s, (tr.angle_rad - result.model_output_rad) * 1e3, color="tab:green",
-               lw=1, label="angle - reference model")
-    ax[1].plot(tr.time_s, (tr.angle_rad - tr.reference_rad) * 1e3, color="gray", lw=0.8,
-               alpha=0.6, label="angle - reference")
-    e = np.abs(tr.angle_rad - result.model_output_rad) * 1e3
-    lim = max(1e-3, float(np.percentile(e, 99.5)) * 1.5) if e.size else 1.0
-    ax[1].set_ylim(-lim, lim)  # the model error (ReferenceModelMSE's), not the step
-    ax[1].set_ylabel("error (mrad)")
-    ax[1].legend(loc="best", fontsize=8)
-    ax[2].plot(tr.time_s, tr.voltage_v, color="tab:orange")
-    ax[2].set_ylabel("voltage (V)")
-    ax[3].plot(tr.time_s, tr.current_a, color="tab:red")
-    ax[3].set_ylabel("current (A)")
-    ax[3].set_xlabel("time (s)")
-    for a in ax:
-        a.grid(alpha=0.3)
-    for k in np.nonzero(np.diff(tr.payload_kg))[0]:
-        for a in ax:
-            a.axvline(tr.time_s[k + 1], color="gray", lw=0.8, ls=":")
-    ref = result.config.reference.describe()
-    what = ", ".join(f"{k} {v}" for k, v in ref.items() if k != "kind")
-    m = result.metrics.get("ReferenceModelMSE", math.nan)
-    fig.suptitle(f"{result.label or result.config.controller} at {result.config.arm.payload_kg:g}"
-                 f" kg; {ref['kind']} reference ({what})\nReferenceModelMSE {m:.3g} rad^2",
-                 fontsize=10)
-    fig.tight_layout()
-    atomic_savefig(fig, path, dpi=110)
-    plt.close(fig)
-
-
 def write_results(result: Result, out: Path, video: bool = True, fps: float = 30.0,
                   width: int = 640, height: int = 480, live_plot: bool = False) -> list[Path]:
     """trajectory.csv, metrics.json, response.png, arm.mp4 and manifest.json into ``out``."""
@@ -226,7 +174,16 @@ def write_results(result: Result, out: Path, video: bool = True, fps: float = 30
     result.trajectory.to_csv(files[0])
     atomic_write_json(files[1], {k: (None if isinstance(v, float) and math.isnan(v) else v)
                                  for k, v in result.metrics.items()})
-    plot_response(result, files[2])
+    ref = result.config.reference.describe()
+    what = {"step": lambda: f"a step {ref['initial_rad']:g} -> {ref['final_rad']:g} rad at "
+                            f"{ref['time_s']:g} s",
+            "random_steps": lambda: f"random steps (seed {ref['seed']})",
+            "csv": lambda: f"the reference of {Path(ref['path']).name}"}.get(
+        ref["kind"], lambda: ref["kind"])()
+    plots.response(files[2], result.trajectory, result.model_output_rad,
+                   f"{result.label or result.config.controller} at "
+                   f"{result.config.arm.payload_kg:g} kg on {what}: ReferenceModelMSE "
+                   f"{result.metrics.get('ReferenceModelMSE', math.nan):.3g} rad^2")
     stage("written")
     if video:
         from armsim.render import render_video
@@ -249,33 +206,6 @@ def write_results(result: Result, out: Path, video: bool = True, fps: float = 30
 # -- comparisons ------------------------------------------------------------------------------
 def metric_row(result: Result, **labels) -> dict:
     return {**labels, **{k: result.metrics.get(k, math.nan) for k in TABLE_METRICS}}
-
-
-def plot_overlay(results: dict[str, Result], path: Path, title: str) -> None:
-    """Reference, reference model and every controller's angle; errors to the model; volts."""
-    plt = _plt()
-    fig, ax = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True,
-                           gridspec_kw={"height_ratios": [2, 1.2, 1]})
-    first = next(iter(results.values()))
-    t = first.trajectory.time_s
-    ax[0].plot(t, first.trajectory.reference_rad, "k--", lw=1, label="reference")
-    ax[0].plot(t, first.model_output_rad, color="gray", lw=1, alpha=0.8, label="reference model")
-    for name, res in results.items():
-        ax[0].plot(t, res.trajectory.angle_rad, lw=1.4, label=name)
-        ax[1].plot(t, (res.trajectory.angle_rad - res.model_output_rad) * 1e3, lw=0.9,
-                   label=name)
-        ax[2].plot(t, res.trajectory.voltage_v, lw=0.9, label=name)
-    ax[0].set_ylabel("angle (rad)")
-    ax[1].set_ylabel("angle - model (mrad)")
-    ax[2].set_ylabel("voltage (V)")
-    ax[2].set_xlabel("time (s)")
-    ax[0].legend(fontsize=8, loc="best")
-    for a in ax:
-        a.grid(alpha=0.3)
-    fig.suptitle(title)
-    fig.tight_layout()
-    atomic_savefig(fig, path, dpi=110)
-    plt.close(fig)
 
 
 def side_by_side_video(results: dict[str, Result], path: Path, fps: float = 30.0,
@@ -316,28 +246,6 @@ def payload_grid(base: ExperimentConfig, choices: list[str], payloads_kg: list[f
     return rows
 
 
-def plot_payload_grid(rows: list[dict], path: Path, train_range: tuple | None = None) -> None:
-    plt = _plt()
-    keys = ["RiseTime", "SettlingTime", "Overshoot", "SteadyStateError", "ReferenceModelMSE",
-            "PeakCurrent"]
-    fig, axes = plt.subplots(2, 3, figsize=(12, 6.5))
-    for ax, k in zip(axes.ravel(), keys, strict=True):
-        for c in dict.fromkeys(r["controller"] for r in rows):
-            sel = [r for r in rows if r["controller"] == c]
-            ax.plot([r["payload_kg"] for r in sel], [r[k] for r in sel], "o-", label=c)
-        if train_range:
-            ax.axvspan(*train_range, color="tab:green", alpha=0.08)
-        ax.set_title(f"{k} ({METRIC_UNITS[k]})", fontsize=10)
-        ax.set_xlabel("payload (kg)")
-        ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=8)
-    fig.suptitle("metrics against payload (shaded: the study ANN's training range)"
-                 if train_range else "metrics against payload")
-    fig.tight_layout()
-    atomic_savefig(fig, path, dpi=110)
-    plt.close(fig)
-
-
 def change_response(tr: Trajectory, events: list[tuple[float, float]],
                     band_fraction: float = 0.02, band_rad: float | None = None) -> list[dict]:
     """For each payload change in a one-arm trajectory: peak deviation from the reference
@@ -365,32 +273,6 @@ def change_response(tr: Trajectory, events: list[tuple[float, float]],
                      "recovery_time_s": recovery, "band_rad": band,
                      "steady_state_error_rad": float(np.mean(np.abs(es[-tail:])))})
     return rows
-
-
-def plot_payload_change(results: dict[str, Result], events, path: Path) -> None:
-    plt = _plt()
-    fig, ax = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
-    first = next(iter(results.values())).trajectory
-    ax[0].plot(first.time_s, first.reference_rad, "k--", lw=1, label="reference")
-    for name, res in results.items():
-        tr = res.trajectory
-        ax[0].plot(tr.time_s, tr.angle_rad, lw=1.3, label=name)
-        ax[1].plot(tr.time_s, tr.current_a, lw=0.9, label=name)
-    ax[2].plot(first.time_s, first.payload_kg, color="tab:purple")
-    for t0, _ in events:
-        for a in ax:
-            a.axvline(t0, color="gray", ls=":", lw=0.8)
-    ax[0].set_ylabel("angle (rad)")
-    ax[1].set_ylabel("current (A)")
-    ax[2].set_ylabel("payload (kg)")
-    ax[2].set_xlabel("time (s)")
-    ax[0].legend(fontsize=8)
-    for a in ax:
-        a.grid(alpha=0.3)
-    fig.suptitle("payload picked up and dropped during the run")
-    fig.tight_layout()
-    atomic_savefig(fig, path, dpi=110)
-    plt.close(fig)
 
 
 # -- faults -----------------------------------------------------------------------------------
@@ -441,39 +323,3 @@ def fault_response(result: Result, baseline: Result, start_s: float,
     return {"peak_deviation_rad": float(np.max(deviation)), "recovery_time_s": recovery,
             "band_rad": band, "steady_state_error_rad": sse,
             "rides_through": bool(math.isfinite(recovery) and sse <= sse_base + band)}
-
-
-def plot_fault_scenarios(results: dict[str, dict[str, Result]], scenarios: dict[str, Faults],
-                         path: Path) -> None:
-    """One panel per scenario: each controller's angle (solid) over its fault-free run
-    (dotted), the reference (black dashed), the fault window shaded."""
-    plt = _plt()
-    names = list(results)
-    fig, axes = plt.subplots(len(names), 1, figsize=(9, 2.2 * len(names) + 0.8), sharex=True,
-                             squeeze=False)
-    for ax, name in zip(axes[:, 0], names, strict=True):
-        first = next(iter(results[name].values())).trajectory
-        ax.plot(first.time_s, first.reference_rad, "k--", lw=0.9, label="reference")
-        for j, (c, res) in enumerate(results[name].items()):
-            tr, bt = res.trajectory, results[BASELINE][c].trajectory
-            if name != BASELINE:
-                ax.plot(bt.time_s, bt.angle_rad, ":", color=f"C{j}", lw=0.9)
-            ax.plot(tr.time_s, tr.angle_rad, color=f"C{j}", lw=1.3, label=c)
-        window = scenarios.get(name, Faults()).window()
-        if window:
-            ax.axvspan(window[0], max(window[1], window[0] + 0.02), color="tab:red", alpha=0.12)
-        ax.set_ylabel("angle (rad)")
-        ax.set_title(name, fontsize=10)
-        ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=8, loc="lower right")
-    axes[-1, 0].set_xlabel("time (s)")
-    fig.suptitle("fault scenarios (dotted: the same controller without the fault; shaded: the "
-                 "fault)", fontsize=10)
-    fig.tight_layout()
-    atomic_savefig(fig, path, dpi=100)
-    plt.close(fig)
-
-
-def evaluation_rows(ev: Evaluation, keys=TABLE_METRICS) -> list[dict]:
-    """An evaluation's rows with the table's metrics only."""
-    return [{k: r.get(k, math.nan) for k in (*ev.cases.labels[0], *keys)} for r in ev.rows]

@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from armsim import plots
 from armsim.config import ExperimentConfig
 from armsim.errors import UserError
 from armsim.evaluate import Cases, cases_of, evaluate
@@ -523,102 +524,18 @@ PANELS = (("ReferenceModelMSE", True), ("HoldOffset", True), ("WrongWayFraction"
 
 
 def plot_board(board: Board, path: Path) -> None:
-    """Grouped bars per metric: x = plant variants, one bar per controller (the mean over
-    seeds and payloads), a black tick at the worst case."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from armsim.io import atomic_savefig
-
-    summary = board.summary()
-    variants = [v.name for v in board.suite.variants]
-    labels = [e.label for e in board.entries]
-    fig, axes = plt.subplots(2, 3, figsize=(15, 7.5))
-    width = 0.8 / max(1, len(labels))
-    x = np.arange(len(variants))
-    for ax, (metric, log) in zip(axes.ravel(), PANELS, strict=True):
-        floor = 0.0
-        if log:
-            vals = [summary[lab][v][metric][s] for lab in labels for v in variants
-                    for s in ("mean", "worst")]
-            pos = [v for v in vals if math.isfinite(v) and v > 0]
-            floor = min(pos) / 3 if pos else 1e-12
-        for j, lab in enumerate(labels):
-            mean = np.array([summary[lab][v][metric]["mean"] for v in variants], float)
-            worst = np.array([summary[lab][v][metric]["worst"] for v in variants], float)
-            mean, worst = (np.nan_to_num(a, nan=floor) for a in (mean, worst))
-            if log:
-                mean, worst = np.maximum(mean, floor), np.maximum(worst, floor)
-            xs = x - 0.4 + width * (j + 0.5)
-            ax.bar(xs, mean - floor if log else mean, width, bottom=floor if log else 0.0,
-                   label=lab, color=f"C{j}")
-            ax.plot(xs, worst, "_", color="k", ms=10, mew=1.5)
-        if log:
-            ax.set_yscale("log")
-        ax.set_xticks(x, variants, rotation=25, ha="right", fontsize=8)
-        ax.set_title(f"{metric} ({METRIC_UNITS[metric]})", fontsize=10)
-        ax.grid(alpha=0.3, axis="y")
-    handles, names = axes[0, 0].get_legend_handles_labels()
-    fig.legend(handles, names, loc="upper center", ncol=len(labels), fontsize=9,
-               bbox_to_anchor=(0.5, 0.955), frameon=False)
-    fig.suptitle(f"scoreboard: bars = mean over {len(board.suite.seeds)} held-out references x "
-                 f"{len(board.suite.payloads_kg)} payloads, black ticks = worst case "
-                 f"(lower is better)", fontsize=11)
-    fig.tight_layout(rect=(0, 0, 1, 0.93))
-    atomic_savefig(fig, path, dpi=100)
-    plt.close(fig)
+    """Bars per metric and variant: each controller's mean over seeds and payloads, a tick at
+    its worst case."""
+    plots.bars(path, board.summary(), [v.name for v in board.suite.variants], PANELS,
+               f"scoreboard: bars = mean over {len(board.suite.seeds)} references x "
+               f"{len(board.suite.payloads_kg)} payloads, black ticks = worst case (lower is "
+               f"better)")
 
 
-def first_big_step(r: np.ndarray, min_rad: float = 0.3) -> int:
-    """Index of the first reference jump larger than ``min_rad`` (else the largest jump)."""
-    d = np.abs(np.diff(r))
-    big = np.nonzero(d > min_rad)[0]
-    return int(big[0] + 1 if big.size else np.argmax(d) + 1)
-
-
-def plot_step_detail(board: Board, path: Path, window_s: tuple[float, float] = (-0.1, 0.8)
-                     ) -> None:
-    """Angle (against the reference model), voltage and current of every controller right
-    after a step: at 0.5 kg (left) and at the lightest payload (right), first seed, nominal."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from armsim.io import atomic_savefig
-
-    keys = [("mid", "payload near 0.5 kg"), ("light", "lightest payload")]
-    fig, axes = plt.subplots(3, 2, figsize=(13, 8), sharex="col")
-    cases = board.suite.cases
-    where = trace_cases(board.suite)
-    for col, (key, title) in enumerate(keys):
-        first = board.entries[0].traces[key]
-        t = first["time_s"]
-        k0 = first_big_step(first["reference_rad"])
-        sel = (t >= t[k0] + window_s[0]) & (t <= t[k0] + window_s[1])
-        ts = t[sel] - t[k0]
-        ax = axes[:, col]
-        ax[0].plot(ts, first["reference_rad"][sel], "k--", lw=1, label="reference")
-        ax[0].plot(ts, first["model_rad"][sel], color="gray", lw=2, alpha=0.5,
-                   label="reference model")
-        for j, e in enumerate(board.entries):
-            tr = e.traces[key]
-            ax[0].plot(ts, tr["angle_rad"][sel], color=f"C{j}", lw=1.2, label=e.label)
-            ax[1].plot(ts, tr["voltage_v"][sel], color=f"C{j}", lw=0.9)
-            ax[2].plot(ts, tr["current_a"][sel], color=f"C{j}", lw=0.9)
-        c = cases[where[key]]
-        ax[0].set_title(f"{title}: {c.payload_kg:g} kg, seed {c.seed}, {c.variant.name}; "
-                        f"step at t = {t[k0]:.2f} s", fontsize=10)
-        ax[0].set_ylabel("angle (rad)")
-        ax[1].set_ylabel("voltage (V)")
-        ax[2].set_ylabel("current (A)")
-        ax[2].set_xlabel("time after the step (s)")
-        for a in ax:
-            a.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=8)
-    fig.suptitle("right after a reference step", fontsize=11)
-    fig.tight_layout()
-    atomic_savefig(fig, path, dpi=100)
-    plt.close(fig)
+def plot_step_detail(board: Board, path: Path) -> None:
+    """Every controller right after a step, at 0.5 kg and at the lightest payload."""
+    cases, where = board.suite.cases, trace_cases(board.suite)
+    plots.after_a_step(path, {
+        f"{title}: {cases[where[key]].payload_kg:g} kg, seed {cases[where[key]].seed}, "
+        f"{cases[where[key]].variant.name}": {e.label: e.traces[key] for e in board.entries}
+        for key, title in (("mid", "payload near 0.5 kg"), ("light", "lightest payload"))})

@@ -23,15 +23,15 @@ from __future__ import annotations
 
 import contextlib
 import json
-import math
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from armsim import plots
 from armsim.errors import UserError, cut
-from armsim.io import atomic_savefig, atomic_write_json, provenance
+from armsim.io import atomic_write_json, provenance
 from armsim.results import stage as hold
 from armsim.training.ann_mrc import train as trainer
 
@@ -374,33 +374,14 @@ def trend_holds(cfg: SweepConfig, recs: list[dict]) -> dict:
 
 
 def plot_sweep(cfg: SweepConfig, recs: list[dict], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6.5, 4.2))
-    hs = list(cfg.hidden_sizes)
-    for key, label, color in (("plant_model_mse", "ours, in the plant model", "tab:blue"),
-                              ("mujoco_reference_model_mse", "ours, in the MuJoCo loop",
-                               "tab:orange")):
-        for r in recs:
-            ax.scatter(r["hidden"], r[key], color=color, alpha=0.4, s=14)
-        means = [np.mean([r[key] for r in recs if r["hidden"] == h]) if any(
-            r["hidden"] == h for r in recs) else math.nan for h in hs]
-        ax.plot(hs, means, "o-", color=color, label=label)
-    if cfg.epochs == 500:
-        study = [(h, STUDY_TABLE2[h]) for h in hs if h in STUDY_TABLE2]
-        if study:
-            ax.plot(*zip(*study, strict=True), "s--", color="gray", label="the study (MATLAB)")
-    ax.set_yscale("log")
-    ax.set_xlabel("hidden neurons")
-    ax.set_ylabel("MSE (rad$^2$; the study's units unstated)")
-    ax.set_xticks(hs)
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
-    ax.set_title(f"network size sweep, {cfg.epochs} epochs, {len(cfg.seeds)} seed(s)")
-    fig.tight_layout()
-    atomic_savefig(fig, path, dpi=110)
-    plt.close(fig)
-
+    """The MSE against the network size: each point, the means, and the study's values."""
+    hs = [h for h in cfg.hidden_sizes if any(r["hidden"] == h for r in recs)]
+    lines = {label: (hs, [float(np.mean([r[key] for r in recs if r["hidden"] == h]))
+                          for h in hs])
+             for key, label in (("plant_model_mse", "ours, in the plant model"),
+                                ("mujoco_reference_model_mse", "ours, in the MuJoCo loop"))}
+    study = [(h, STUDY_TABLE2[h]) for h in cfg.hidden_sizes if h in STUDY_TABLE2]
+    if cfg.epochs == 500 and study:
+        lines["the study (MATLAB)"] = tuple(zip(*study, strict=True))
+    plots.curves(path, {f"network size sweep, {cfg.epochs} epochs, {len(cfg.seeds)} seed(s)":
+                        lines}, "hidden neurons", "MSE (rad$^2$)", dpi=110)

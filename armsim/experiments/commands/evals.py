@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import math
 
+from armsim import plots
 from armsim.errors import UserError
 from armsim.experiments.cli import (
     add_comparison_args,
@@ -77,7 +78,6 @@ def step_main(args) -> int:
         for_controller,
         label_of,
         metric_row,
-        plot_overlay,
         random_reference,
         run_experiment,
         side_by_side_video,
@@ -111,8 +111,9 @@ def step_main(args) -> int:
         print((out / "step_metrics.md").read_text())
         for ref, by_c in results.items():
             files.append(out / f"overlay_{ref}.png")
-            plot_overlay(by_c, files[-1], f"{' vs '.join(by_c)} on the {ref} reference, "
-                                          f"{args.payload:g} kg")
+            plots.overlay(files[-1], {c: (r.trajectory, r.model_output_rad)
+                                      for c, r in by_c.items()},
+                          f"{' vs '.join(by_c)} on the {ref} reference, {args.payload:g} kg")
         if not args.no_video:
             files.append(out / f"{args.video_reference}_side_by_side.mp4")
             side_by_side_video(results[args.video_reference], files[-1], args.fps,
@@ -162,8 +163,6 @@ def load_main(args) -> int:
         label_of,
         make_controller,
         payload_grid,
-        plot_payload_change,
-        plot_payload_grid,
         run_experiment,
         side_by_side_video,
     )
@@ -200,7 +199,7 @@ def load_main(args) -> int:
             meta = describe(make_controller(for_controller(base, "ann-mrc", args.checkpoint)))
             train_range = meta.get("checkpoint_meta", {}).get("payload_range_kg")
         files.append(out / "payload_grid.png")
-        plot_payload_grid(rows, files[-1], train_range)
+        plots.against_payload(files[-1], rows, train_range)
         change = {c: run_experiment(cfg, c) for c, cfg in change_cfgs.items()}
         crows = [{"controller": c, **r} for c, res in change.items()
                  for r in change_response(res.trajectory, changes)[1:]]
@@ -208,7 +207,10 @@ def load_main(args) -> int:
                              title=f"payload picked up and dropped at {args.hold_angle:g} rad")
         print((out / "payload_change.md").read_text())
         files.append(out / "payload_change.png")
-        plot_payload_change(change, changes[1:], files[-1])
+        plots.overlay(files[-1], {c: (r.trajectory, r.model_output_rad)
+                                  for c, r in change.items()},
+                      f"payload picked up and dropped, holding {args.hold_angle:g} rad",
+                      "current_a")
         if not args.no_video:
             files.append(out / "payload_change_side_by_side.mp4")
             side_by_side_video(change, files[-1], args.fps, args.width, args.height,
@@ -245,7 +247,6 @@ def faults_main(args) -> int:
         fault_scenarios,
         for_controller,
         label_of,
-        plot_fault_scenarios,
         run_experiment,
     )
     from armsim.faults import Faults, PayloadChange
@@ -289,7 +290,9 @@ def faults_main(args) -> int:
                                   f"{args.step_time:g} s, {args.payload:g} kg")
         print((out / "fault_response.md").read_text())
         files.append(out / "fault_response.png")
-        plot_fault_scenarios(results, scenarios, files[-1])
+        plots.faults(files[-1], {n: {c: r.trajectory for c, r in by_c.items()}
+                                 for n, by_c in results.items()},
+                     {n: f.window() for n, f in scenarios.items()}, BASELINE)
         _finish(folder, files, {"args": args_for_manifest(args), "base": base.to_dict(),
                                 "scenarios": {k: v.to_list() for k, v in scenarios.items()}},
                 controllers={c: describe(r.controller)

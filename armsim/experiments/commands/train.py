@@ -274,27 +274,13 @@ def mrc_main(args) -> int:
 
 def plot_losses(plant_report: dict, ctrl_report: dict, path: Path) -> None:
     """Loss curves of both networks, one PNG."""
-    import matplotlib
+    from armsim import plots
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from armsim.io import atomic_savefig
-
-    fig, ax = plt.subplots(1, 2, figsize=(10, 3.8))
-    for a, h, title in ((ax[0], plant_report["history"], "plant model (one-step, then "
-                                                          "free-run loss)"),
-                        (ax[1], ctrl_report["history"], "controller: MSE to the reference "
-                                                        "model (rad$^2$)")):
-        a.semilogy(h["epoch"], h["train_loss"], label="train")
-        a.semilogy(h["epoch"], h["val_loss"], label="validation")
-        a.set_title(title)
-        a.set_xlabel("epoch")
-        a.grid(alpha=0.3)
-        a.legend()
-    fig.tight_layout()
-    atomic_savefig(fig, path, dpi=90)
-    plt.close(fig)
+    plots.curves(path, {title: {k: (h["epoch"], h[f"{k}_loss"]) for k in ("train", "val")}
+                        for title, h in (("plant model (one-step, then free-run loss)",
+                                          plant_report["history"]),
+                                         ("controller: MSE to the reference model (rad$^2$)",
+                                          ctrl_report["history"]))}, "epoch")
 
 
 # -- rl ---------------------------------------------------------------------------------------
