@@ -125,16 +125,12 @@ def cases_of(params: Sequence[tuple[ArmParams, MotorParams, SensorParams]], refe
 def model_outputs(cases: Cases, model: ReferenceModel) -> np.ndarray:
     """The reference model's output on every case's reference, from rest at the initial
     angle, (n_steps, N); simulated once per distinct reference."""
-    dt, y0 = cases.config.physics_dt_s, cases.config.initial_angle_rad
-    out = np.empty_like(cases.references)
-    done: dict[bytes, np.ndarray] = {}
-    for k in range(cases.n):
-        col = cases.references[:, k]
-        key = col.tobytes()
-        if key not in done:
-            done[key] = model.simulate(col, dt, y0=y0)
-        out[:, k] = done[key]
-    return out
+    cols = {cases.references[:, k].tobytes(): k for k in range(cases.n)}
+    first = list(cols.values())
+    ys = model.simulate(cases.references[:, first], cases.config.physics_dt_s,
+                        y0=cases.config.initial_angle_rad)
+    where = {key: j for j, key in enumerate(cols)}
+    return ys[:, [where[cases.references[:, k].tobytes()] for k in range(cases.n)]]
 
 
 @dataclass

@@ -29,7 +29,6 @@ import numpy as np
 
 from armsim.evaluate import Cases
 from armsim.params import ArmParams, MotorParams, ParamError, SensorParams, SimConfig
-from armsim.reference_model import ReferenceModel
 from armsim.references import RandomStepsReference
 
 SEED_LOW = 2**32  # reference and noise seeds of random cases are drawn from [2^32, 2^62)
@@ -160,18 +159,3 @@ def draw(dist: CaseDistribution, arm: ArmParams | None = None,
               for f, r, s, sw, rs_ in zip(fs, rs, noise, switches, ref_seeds, strict=True)]
     return Cases(arms, motors, sensors, refs, config, labels, events,
                  seeds=[int(s) for s in noise_seeds])
-
-
-def model_outputs(references: np.ndarray, dt_s: float, model: ReferenceModel | None = None,
-                  y0: float = 0.0) -> np.ndarray:
-    """The reference model's output for every column of ``references`` at once, from rest at
-    ``y0``: the recursion of ``ReferenceModel.simulate`` on (n_steps, N) arrays."""
-    sysd = (model or ReferenceModel()).discrete(dt_s)
-    a, b = np.asarray(sysd.A, dtype=float), np.asarray(sysd.B, dtype=float).ravel()
-    c = np.asarray(sysd.C, dtype=float).ravel()
-    x = np.linalg.solve(np.eye(len(b)) - a, b * y0)[:, None] * np.ones(references.shape[1])
-    out = np.empty_like(references, dtype=float)
-    for k in range(references.shape[0]):
-        out[k] = c @ x
-        x = a @ x + b[:, None] * references[k]
-    return out

@@ -14,8 +14,6 @@ Floats for one arm, (N,) arrays for N arms (the same arithmetic; ``armsim.ops``)
 
 from __future__ import annotations
 
-import numpy as np
-
 from armsim.reference_model import ReferenceModel
 
 
@@ -29,22 +27,12 @@ class ModelPrefilter:
 
     def __init__(self, model: ReferenceModel, dt_s: float) -> None:
         self.model, self.dt_s = model, float(dt_s)
-        sysd = model.discrete(self.dt_s)
-        a, b = np.asarray(sysd.A, dtype=float), np.asarray(sysd.B, dtype=float).ravel()
-        c = np.asarray(sysd.C, dtype=float).ravel()
-        if a.shape != (2, 2):
-            raise RuntimeError(f"the reference model's realization has {a.shape[0]} states")
-        cont = model.continuous()
-        ac, bc = np.asarray(cont.A, dtype=float), np.asarray(cont.B, dtype=float).ravel()
-        cc = np.asarray(cont.C, dtype=float).ravel()
+        self.k = k = model.coefficients(self.dt_s)  # the one recursion (armsim.reference_model)
         # plain floats: the recursion runs on floats (one arm) or arrays (N arms)
-        (self._a00, self._a01), (self._a10, self._a11) = a.tolist()
-        self._b0, self._b1 = b.tolist()
-        self._c0, self._c1 = c.tolist()
-        self._cv0, self._cv1 = (cc @ ac).tolist()  # y' = C A_c x
-        self._ca0, self._ca1 = (cc @ ac @ ac).tolist()  # y'' = C A_c^2 x + C A_c B_c r
-        self._car = float(cc @ ac @ bc)
-        self._s0, self._s1 = np.linalg.solve(np.eye(2) - a, b).tolist()  # rest at y: s * y
+        (self._a00, self._a01, self._a10, self._a11), (self._b0, self._b1) = k.a, k.b
+        (self._c0, self._c1), (self._cv0, self._cv1) = k.c, k.cv
+        (self._ca0, self._ca1), self._car = k.ca, k.car
+        self._s0, self._s1 = k.rest  # rest at y: s * y
         self.reset()
 
     def reset(self) -> None:
@@ -55,21 +43,20 @@ class ModelPrefilter:
         if self._x0 is None:
             self._x0, self._x1 = self._s0 * measured_rad, self._s1 * measured_rad
         x0, x1 = self._x0, self._x1
-        self._x0 = self._a00 * x0 + self._a01 * x1 + self._b0 * reference_rad
-        self._x1 = self._a10 * x0 + self._a11 * x1 + self._b1 * reference_rad
+        self._x0, self._x1 = self.k.step(x0, x1, reference_rad)
         return x0, x1
 
     def output(self, x0, x1):
         """y_m = C x (rad)."""
-        return self._c0 * x0 + self._c1 * x1
+        return self.k.output(x0, x1)
 
     def velocity(self, x0, x1):
         """y_m' = C A_c x (rad/s)."""
-        return self._cv0 * x0 + self._cv1 * x1
+        return self.k.velocity(x0, x1)
 
     def acceleration(self, x0, x1, reference_rad):
         """y_m'' = C A_c^2 x + C A_c B_c r (rad/s^2), at the sample."""
-        return self._ca0 * x0 + self._ca1 * x1 + self._car * reference_rad
+        return self.k.acceleration(x0, x1, reference_rad)
 
     def next_velocity(self):
         """y_m' at the next sample (after :meth:`advance`), rad/s."""

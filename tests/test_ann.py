@@ -11,11 +11,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from armsim.evaluate import model_outputs
 from armsim.experiments import cli
 from armsim.metrics import tracking_metrics
 from armsim.params import ArmParams, SensorParams, SimConfig
 from armsim.plant import Plant
-from armsim.randomization import CaseDistribution, draw, model_outputs
+from armsim.randomization import CaseDistribution, draw
 from armsim.reference_model import ReferenceModel
 from armsim.references import RandomStepsReference
 from armsim.training.cases import tracking_loss
@@ -200,12 +201,12 @@ def test_loss_parts_are_the_scoreboards_metrics():
     plant = cases.plant(islands=True)
     tr = cases.run(plant, PID2DOF(1e-3, 24.0, kp=150.0, ki=300.0, kd=0.0, n_arms=3))
     dt = cases.config.physics_dt_s
-    y_model = model_outputs(cases.references, dt)
+    y_model = model_outputs(cases, ReferenceModel())
     parts = tracking_loss(cases, tr, y_model)
     for k in range(3):
         a = tr.arm(k)
         ym = ReferenceModel().simulate(a.reference_rad, dt, y0=0.0)
-        assert np.max(np.abs(ym - y_model[:, k])) < 1e-12
+        assert np.array_equal(ym, y_model[:, k])  # one recursion: the batch is the single run
         m = tracking_metrics(a.time_s, a.reference_rad, a.angle_rad, a.voltage_v,
                              a.current_a, ym)
         for key in ("ReferenceModelMSE", "HoldOffset", "PeakCurrent"):

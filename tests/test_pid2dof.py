@@ -31,7 +31,7 @@ def test_prefilter_is_the_reference_models_simulation(wn, zeta, dt):
     y0 = 0.2
     setpoints = [c.setpoint(rk, y0)[0] for rk in r]
     want = ReferenceModel(wn, zeta).simulate(r, dt, y0=y0)
-    np.testing.assert_allclose(setpoints, want, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(setpoints, want)  # the same recursion, to the bit
 
 
 def test_feedforward_is_the_models_velocity_and_acceleration():

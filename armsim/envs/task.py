@@ -142,21 +142,13 @@ class Observer:
         self.spec, self.n_arms = spec, n_arms
         self.dt = spec.sample_time_s
         self._ops = ops_for(n_arms)
-        # The project's ZOH discretisation, in the coordinates (y_m, y_m'): z = T x with
-        # T = [C; C A_c] (C B_c = 0: the model has relative degree two).
-        sysd = spec.reference_model.discrete(self.dt)
-        sysc = spec.reference_model.continuous()
-        c, ac = np.asarray(sysc.C), np.asarray(sysc.A)
-        t = np.vstack([c, c @ ac])
-        a = t @ np.asarray(sysd.A) @ np.linalg.inv(t)
-        b = (t @ np.asarray(sysd.B)).ravel()
-        self._a = tuple(float(x) for x in a.ravel())
-        self._b = tuple(float(x) for x in b)
+        self._model = spec.reference_model.coefficients(self.dt)  # the one recursion
         self.reset(0.0)
 
     def reset(self, measured_rad) -> None:
         """A new episode: the arm at rest, the reference model at rest at the reading."""
-        zero = self._ops.zeros(self.n_arms)
+        zero, rest = self._ops.zeros(self.n_arms), self._model.rest
+        self._x = (rest[0] * measured_rad + zero, rest[1] * measured_rad + zero)
         self.model_rad = measured_rad + zero  # y_m[k] (a copy), then y_m[k+1] after observe
         self.model_rad_s = zero
         self._y_prev = measured_rad + zero
@@ -169,13 +161,13 @@ class Observer:
         """The observation at this sample, (n,) for one arm, (N, n) for N; advances the
         reference model by one sample."""
         dt, lim = self.dt, self.spec.integral_limit_rad_s
-        a00, a01, a10, a11 = self._a
-        b0, b1 = self._b
-        y, r, ym, vm = measured_rad, reference_rad, self.model_rad, self.model_rad_s
+        k = self._model
+        y, r, ym = measured_rad, reference_rad, self.model_rad
         self.integral = self._ops.clip(self.integral + (ym - y) * dt, -lim, lim)
         speed = (y - self._y_prev) / dt
-        self.model_rad = ym_next = a00 * ym + a01 * vm + b0 * r
-        self.model_rad_s = vm_next = a10 * ym + a11 * vm + b1 * r
+        self._x = k.step(*self._x, r)
+        self.model_rad = ym_next = k.output(*self._x)
+        self.model_rad_s = vm_next = k.velocity(*self._x)
         self._y_prev = y
         values = [y, r, ym_next, vm_next, ym_next - y, speed, self.previous_action,
                   self.integral]

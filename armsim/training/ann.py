@@ -1,33 +1,15 @@
-"""Training the neural-feedforward controller: the trainer the registry names for ``ann``
-(``armsim train ann``, ``scripts/train_ann.py``, writes its checkpoint and reports).
+"""Training the neural-feedforward controller ``ann`` (``armsim train ann``), in four seeded
+stages, bit for bit on the same software (docs/training.md):
 
-Four stages, every one seeded (MuJoCo, numpy and single-thread float64 torch on CPU are
-deterministic: the same configuration gives the same network and scalars, bit for bit, on the
-same software):
-
-1. **Identification data** (:func:`collect_identification`). Batched MuJoCo runs over
-   randomised plants (``armsim.randomization``: friction x0.5-2.5, resistance x0.8-1.5,
-   payloads 0-1.5 kg switched up to twice inside each 20 s sequence, random steps held
-   0.3-6 s), driven by a 2-DOF PI with a linear feedforward so that the arm moves along
-   reference-model-like trajectories. Samples (angle, speed, acceleration = (w[k+1] - w[k]) /
-   dt, payload, friction factor, resistance factor) -> applied voltage, every 5th step, only
-   while the arm moves (|w| > 0.02 rad/s: at rest the friction force is indeterminate).
-2. **The network** (:func:`fit_network`, torch float64, one thread). V = f0(x) + p f1(x)
-   (``controllers.ann.network``): Adam with a cosine schedule, then L-BFGS.
-3. **The scalars** (:func:`tune`): kp, ki, the two payload-adaptation rates and the noise
-   schedule by a seeded CMA-ES (:class:`CMAES`; optuna and cma are not dependencies) in the
-   batched MuJoCo loop, on the randomised tuning cases ``armsim.training.cases.TUNING_CASES``
-   (24 cases: friction, resistance, payload with switches, sensor noise 0-5e-3 rad, holds
-   1-6 s), every candidate of a generation side by side in one plant, scored by issue 12's
-   loss (``armsim.training.cases.tracking_loss``). kp and ki have the tuned PIDs' bounds
-   (200 V/rad, 400 V/(rad s)).
-4. **Selection** (:func:`gate`, then :func:`random_gate`). The tuned mean runs steps from rest
-   at 0-2 kg on the nominal plant and with friction x2, then random-step references on the
-   selection seeds (``armsim.training.cases.SELECTION_SEEDS``, neither the scoreboard's
-   training nor its test seeds) at 0-2 kg with friction x1, x2 and resistance x1, x1.3; it is
-   rejected for a limit cycle or a wrong-way kick as the scoreboard's own detectors
-   (``armsim.metrics.tracking_metrics``: LimitCycle, WrongWayKick above 1 mrad on the steps)
-   see them, and then the earlier generations' means are tried, newest first.
+1. identification data (:func:`collect_identification`): the batched plant over randomised
+   plants driven by a 2-DOF PI with feedforward; (angle, speed, acceleration, payload,
+   friction and resistance factors) -> applied voltage, while the arm moves;
+2. the network V = f0(x) + p f1(x) (:func:`fit_network`, torch float64: Adam, then L-BFGS);
+3. the law's scalars (:func:`tune`) by CMA-ES (the ``cmaes`` library, seeded, on the unit box
+   of :data:`BOUNDS`) in the batched loop on ``TUNING_CASES``, scored by ``tracking_loss``;
+4. selection (:func:`gate`, :func:`random_gate`): steps from rest and random steps on the
+   selection seeds at 0-2 kg, rejected for a limit cycle or a wrong-way kick as the
+   scoreboard's detectors see them; the earlier generations' means are tried, newest first.
 """
 
 from __future__ import annotations
@@ -40,10 +22,11 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 
 from armsim.errors import TrainingError, UserError
-from armsim.evaluate import cases_of, evaluate
+from armsim.evaluate import cases_of, evaluate, model_outputs
 from armsim.metrics import WRONG_WAY_MIN_RAD
-from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
-from armsim.randomization import CaseDistribution, draw, model_outputs, scaled_plant
+from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig, check_fields
+from armsim.randomization import CaseDistribution, draw, scaled_plant
+from armsim.reference_model import ReferenceModel
 from armsim.references import RandomStepsReference
 from armsim.training.cases import SELECTION_SEEDS, TUNING_CASES, tracking_loss
 from controllers.ann.network import NET_ARRAYS, InverseDynamicsNet, features
@@ -111,27 +94,19 @@ class TrainConfig:
     gate_seeds: tuple[int, ...] = SELECTION_SEEDS
 
     def __post_init__(self) -> None:
-        def bad(msg: str) -> UserError:
-            return UserError(f"neural training: {msg}")
-
-        for name, low in (("seed", 0), ("stride", 1), ("hidden", 1), ("train_samples", 100),
-                          ("validation_samples", 1), ("epochs", 0), ("batch_size", 1),
-                          ("lbfgs_iterations", 0), ("generations", 0), ("popsize", 2)):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and not isinstance(v, bool) and v >= low):
-                raise bad(f"{name} must be an integer >= {low}, got {v!r}")
-        if self.hidden > 1000 or self.seed >= 2**32:
-            raise bad("hidden must be <= 1000 and seed < 2^32")
-        for name in ("min_speed_rad_s", "learning_rate", "step", "gate_hold_s"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-                    and v > 0):
-                raise bad(f"{name} must be a number > 0, got {v!r}")
+        check_fields(self, "neural training", ints={
+            "seed": (0, 2**32 - 1), "stride": (1, 10**6), "hidden": (1, 1000),
+            "train_samples": (100, 10**9), "validation_samples": (1, 10**9), "epochs": (0, 10**6),
+            "batch_size": (1, 10**9), "lbfgs_iterations": (0, 10**6),
+            "generations": (0, 10**6), "popsize": (2, 10**4)},
+            numbers={k: (0, math.inf) for k in ("min_speed_rad_s", "learning_rate", "step",
+                                                "gate_hold_s")})
         if set(self.fixed) != set(FIXED):
-            raise bad(f"fixed must set {', '.join(FIXED)}")
+            raise UserError(f"neural training: fixed must set {', '.join(FIXED)}")
         if not all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v < 2**32
                    for v in self.gate_seeds):
-            raise bad(f"gate_seeds must be integers in [0, 2^32), got {self.gate_seeds!r}")
+            raise UserError(f"neural training: gate_seeds must be integers in [0, 2^32), got "
+                            f"{self.gate_seeds!r}")
 
     @property
     def ident_cases(self) -> CaseDistribution:
@@ -257,59 +232,6 @@ def fit_network(X: np.ndarray, Y: np.ndarray, cfg: TrainConfig,
 
 
 # -- 3. the scalars ---------------------------------------------------------------------------
-class CMAES:
-    """A small, seeded (mu/mu_w, lambda)-CMA-ES (Hansen's tutorial, 2016), on the unit box.
-
-    ``ask()`` gives ``popsize`` candidates (rows), ``tell(f)`` their costs (lower is better).
-    """
-
-    def __init__(self, x0: np.ndarray, sigma0: float, popsize: int, seed: int) -> None:
-        self.x = np.asarray(x0, dtype=float).copy()
-        self.d = d = self.x.size
-        self.sigma = float(sigma0)
-        self.lam = int(popsize)
-        self.mu = self.lam // 2
-        w = np.log(self.mu + 0.5) - np.log(np.arange(1, self.mu + 1))
-        self.w = w / w.sum()
-        self.mueff = 1.0 / np.sum(self.w**2)
-        self.cc = (4 + self.mueff / d) / (d + 4 + 2 * self.mueff / d)
-        self.cs = (self.mueff + 2) / (d + self.mueff + 5)
-        self.c1 = 2 / ((d + 1.3) ** 2 + self.mueff)
-        self.cmu = min(1 - self.c1, 2 * (self.mueff - 2 + 1 / self.mueff)
-                       / ((d + 2) ** 2 + self.mueff))
-        self.damps = 1 + 2 * max(0.0, math.sqrt((self.mueff - 1) / (d + 1)) - 1) + self.cs
-        self.pc, self.ps = np.zeros(d), np.zeros(d)
-        self.C = np.eye(d)
-        self.chin = math.sqrt(d) * (1 - 1 / (4 * d) + 1 / (21 * d * d))
-        self.rng = np.random.default_rng(seed)
-        self.gen = 0
-
-    def ask(self) -> np.ndarray:
-        evals, self.B = np.linalg.eigh(self.C)
-        self.evals = np.sqrt(np.maximum(evals, 1e-20))
-        self.y = (self.rng.standard_normal((self.lam, self.d)) * self.evals) @ self.B.T
-        return self.x + self.sigma * self.y
-
-    def tell(self, f: np.ndarray) -> None:
-        idx = np.argsort(f, kind="stable")[: self.mu]
-        yw = self.w @ self.y[idx]
-        self.x = self.x + self.sigma * yw
-        c_inv_sqrt = self.B @ np.diag(1 / self.evals) @ self.B.T
-        self.ps = (1 - self.cs) * self.ps + math.sqrt(self.cs * (2 - self.cs) * self.mueff) \
-            * (c_inv_sqrt @ yw)
-        hsig = (np.linalg.norm(self.ps) / math.sqrt(1 - (1 - self.cs) ** (2 * (self.gen + 1)))
-                < (1.4 + 2 / (self.d + 1)) * self.chin)
-        self.pc = (1 - self.cc) * self.pc + hsig * math.sqrt(self.cc * (2 - self.cc)
-                                                             * self.mueff) * yw
-        ymu = self.y[idx]
-        self.C = ((1 - self.c1 - self.cmu) * self.C
-                  + self.c1 * (np.outer(self.pc, self.pc)
-                               + (1 - hsig) * self.cc * (2 - self.cc) * self.C)
-                  + self.cmu * (ymu.T * self.w) @ ymu)
-        self.sigma *= math.exp((self.cs / self.damps) * (np.linalg.norm(self.ps) / self.chin - 1))
-        self.gen += 1
-
-
 def to_scalars(u: np.ndarray) -> np.ndarray:
     """Unit-box candidates (P, 6) -> the scalars (P, 6) in ``TUNED`` order (clipped to the box;
     log-scaled where ``BOUNDS`` says)."""
@@ -342,7 +264,7 @@ class TuningObjective:
         self.cases = draw(cfg.tuning, arm, motor)
         self.all = self.cases.tiled(popsize)
         self.plant = self.all.plant(islands=True)
-        self.y_model = model_outputs(self.all.references, self.all.config.physics_dt_s)
+        self.y_model = model_outputs(self.all, ReferenceModel())
         self.last: dict | None = None
 
     def __call__(self, scalars: np.ndarray) -> np.ndarray:
@@ -362,22 +284,24 @@ def tune(net: InverseDynamicsNet, cfg: TrainConfig, arm: ArmParams | None = None
          ) -> tuple[dict, list[dict]]:
     """CMA-ES over the scalars of ``TUNED`` (see the module docstring); returns the final
     mean and the history (each generation's mean, best and median loss)."""
+    from cmaes import CMA
+
     objective = TuningObjective(net, cfg, cfg.popsize, arm, motor)
-    es = CMAES(to_unit(START), cfg.step, cfg.popsize, seed=1 + cfg.seed)
+    es = CMA(mean=to_unit(START), sigma=cfg.step, bounds=np.array([[0.0, 1.0]] * len(TUNED)),
+             seed=1 + cfg.seed, population_size=cfg.popsize)
     history = []
     t0 = time.perf_counter()
     for g in range(cfg.generations):
-        u = es.ask()
-        f = objective(to_scalars(u)) + 10.0 * np.sum((u - np.clip(u, 0.0, 1.0)) ** 2, axis=1)
-        es.tell(f)
-        mean = dict(zip(TUNED, to_scalars(es.x)[0].tolist(), strict=True))
+        u = np.array([es.ask() for _ in range(cfg.popsize)])
+        f = objective(to_scalars(u))
+        es.tell(list(zip(u, f.tolist(), strict=True)))
+        mean = dict(zip(TUNED, to_scalars(es.mean)[0].tolist(), strict=True))
         history.append({"generation": g + 1, "best_loss": float(f.min()),
-                        "median_loss": float(np.median(f)), "sigma": float(es.sigma),
-                        "mean": mean})
+                        "median_loss": float(np.median(f)), "mean": mean})
         log(f"tuning: generation {g + 1}/{cfg.generations}, loss best {f.min():.3f} median "
             f"{np.median(f):.3f} ({time.perf_counter() - t0:.0f} s); mean "
             + ", ".join(f"{k}={v:.4g}" for k, v in mean.items()))
-    final = dict(zip(TUNED, to_scalars(es.x)[0].tolist(), strict=True))
+    final = dict(zip(TUNED, to_scalars(es.mean)[0].tolist(), strict=True))
     return final, history
 
 

@@ -47,7 +47,6 @@ from armsim.evaluate import cases_of, evaluate, model_outputs, reference_model_o
 from armsim.metrics import HIGHER_IS_BETTER, SUMMARY_METRICS
 from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
 from armsim.randomization import draw
-from armsim.randomization import model_outputs as model_outputs_2d
 from armsim.training.cases import (
     TRAIN_SEEDS,
     TUNING_CASES,
@@ -230,8 +229,7 @@ class Objective:
                                         {**spec.fixed, **spec.fixed_bounds}, per_arm=per_arm)
         if y_model is None:
             rm = reference_model_of(ctrl)
-            y_model = (model_outputs_2d(tiled.references, tiled.config.physics_dt_s, rm)
-                       if spec.randomized else model_outputs(tiled, rm))
+            y_model = model_outputs(tiled, rm)
             self._population = (tiled, plant, y_model)
         ev = evaluate(ctrl, tiled, plant, y_model=y_model, metrics=not spec.randomized)
         if spec.randomized:

@@ -94,15 +94,9 @@ def reference_sequences(n: int, cfg, rng: np.random.Generator
 
 
 def model_reference_targets(r: np.ndarray, ts: float, refmodel: ReferenceModel) -> np.ndarray:
-    """Reference-model output y_m[k] for k = 1..T (it responds to r up to k-1)."""
-    sysd = refmodel.discrete(ts)
-    a, b, c = np.asarray(sysd.A), np.asarray(sysd.B).ravel(), np.asarray(sysd.C).ravel()
-    x = np.zeros((r.shape[0], len(b)))  # at rest at 0, as the sequences start
-    out = np.empty_like(r)
-    for k in range(r.shape[1]):
-        x = x @ a.T + r[:, k:k + 1] * b
-        out[:, k] = x @ c
-    return out
+    """Reference-model output y_m[k] for k = 1..T (it responds to r up to k-1), from rest at
+    0, for sequences r (n, T)."""
+    return refmodel.simulate(np.concatenate([r, r[:, -1:]], axis=1).T, ts, y0=0.0)[1:].T
 
 
 def closed_loop(ctrl: ControllerNet, plant, r: torch.Tensor, payload: torch.Tensor
