@@ -6,6 +6,9 @@ A controller choice is one of:
 * a gains file: a shipped name (``pid2dof-tuned`` for ``controllers/gains/pid2dof-tuned.json``)
   or a path ``*.json`` written by ``armsim tune`` (its controller with its options, labelled
   by the file's ``name``);
+* ``c:NAME`` or ``c:GAINS``: the controller exported to C and compiled
+  (``armsim.experiments.export``; ``NAME`` one of ``controllers.codegen.EXPORTABLE``), with
+  ``NAME``'s options and ``precision`` (float32 or float64);
 * an entry point ``"package.module:Attr"`` or ``"path/to/file.py:Attr"``, ``Attr`` a
   Controller class or a factory function; other packages register theirs under the Python
   entry-point group ``armsim.controllers``.
@@ -45,6 +48,8 @@ ENTRY_POINT_GROUP = "armsim.controllers"
 GAINS_FORMAT = "armsim-gains/1"
 GAINS_DIR = Path(__file__).resolve().parent / "gains"
 _RESERVED = ("dt_s", "voltage_limit_v", "n_arms")
+COMPILED_PREFIX = "c:"  # c:NAME, NAME compiled from its generated C
+COMPILED_FACTORIES = "armsim.experiments.export:COMPILED"
 
 
 class RegistryError(UserError):
@@ -130,12 +135,25 @@ def spec(name: str) -> ControllerSpec:
     """The spec of a registered name, or an ad-hoc one for an entry point ``"x:Attr"``."""
     if name in _REGISTRY:
         return _REGISTRY[name]
+    if name.startswith(COMPILED_PREFIX):
+        return _compiled_spec(name)
     if ":" in name:
         return ControllerSpec(name, name, "plug-in")
     raise RegistryError(f"unknown controller {name!r}{did_you_mean(name, choices())}; "
                         f"registered: {', '.join(names())}; shipped gains: "
                         f"{', '.join(shipped_gains())}; or an entry point "
                         f"'package.module:Class' or 'file.py:Class'")
+
+
+def _compiled_spec(name: str) -> ControllerSpec:
+    from controllers import codegen
+
+    source = name[len(COMPILED_PREFIX):]
+    if source not in codegen.EXPORTABLE:
+        raise codegen.not_exportable(source)
+    return ControllerSpec(name, f"{COMPILED_FACTORIES}.{source.replace('-', '_')}",
+                          f"{source} exported to C and compiled (option precision: float32 "
+                          f"or float64)", checkpoint_format=spec(source).checkpoint_format)
 
 
 # -- gains files --------------------------------------------------------------------------
@@ -206,6 +224,10 @@ class Choice:
 
 def choice(text: str) -> Choice:
     """Resolve a controller choice (module docstring); raises RegistryError."""
+    if text.startswith(COMPILED_PREFIX) and gains_path(text[len(COMPILED_PREFIX):]):
+        c = choice(text[len(COMPILED_PREFIX):])
+        spec(COMPILED_PREFIX + c.controller)
+        return Choice(text, COMPILED_PREFIX + c.controller, c.options, c.gains)
     path = gains_path(text)
     if path is not None:
         g = read_gains(path)

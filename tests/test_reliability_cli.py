@@ -149,3 +149,16 @@ def test_train_ann_mrc_sigint_exits_130_and_writes_no_checkpoint(tmp_path):
     assert len(lines) == 1 and "Traceback" not in err, err
     assert "interrupted" in lines[0] and "no results folder was written" in lines[0]
     assert not out.exists() and not list(tmp_path.iterdir())
+
+
+def test_every_command_explains_itself(armsim_run):
+    """``--help`` of every script and subcommand prints its usage and exits 0 (a help text
+    argparse cannot format, e.g. a bare ``%``, fails here, not in a user's hands)."""
+    from armsim.experiments.cli import COMMANDS, SCRIPTS
+
+    lines = [(script, []) for script in SCRIPTS] + [("armsim", [c]) for c in COMMANDS]
+    lines += [("armsim", ["eval", w]) for w in ("step", "load", "faults")]
+    lines += [("armsim", ["train", w]) for w in ("ann", "ann-mrc", "rl")]
+    for prog, argv in lines:
+        code, out, err = armsim_run(prog, *argv, "--help")
+        assert code == 0 and out.startswith("usage:") and not err, (prog, argv, err)

@@ -43,6 +43,7 @@ COMMANDS = {
     "sweep": ("sweep", "the network-size sweep (the study's Table 2), resumable"),
     "reproduce": ("reproduce", "every figure and table of the study into one folder"),
     "bench": ("bench", "speed, measured side by side in one run"),
+    "export": ("export", "a controller as C for a microcontroller, checked against Python"),
 }
 # scripts/NAME.py -> the subcommand line it stands for
 SCRIPTS = {"run_arm.py": ["run"], "eval_step.py": ["eval", "step"],
@@ -50,7 +51,8 @@ SCRIPTS = {"run_arm.py": ["run"], "eval_step.py": ["eval", "step"],
            "scoreboard.py": ["scoreboard"], "tune_pid.py": ["tune"],
            "train_ann.py": ["train", "ann"], "train_ann_mrc.py": ["train", "ann-mrc"],
            "train_rl.py": ["train", "rl"], "sweep_network_size.py": ["sweep"],
-           "reproduce_paper.py": ["reproduce"], "bench.py": ["bench"]}
+           "reproduce_paper.py": ["reproduce"], "bench.py": ["bench"],
+           "export_controller.py": ["export"]}
 
 
 def one_line(message: str) -> str:

@@ -72,7 +72,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
                    help=f"payloads, kg (default {' '.join(f'{x:g}' for x in PAYLOADS_KG)})")
     p.add_argument("--variants", nargs="+", type=variant_name, default=None, metavar="NAME",
                    help="plant variants (default: all): " + "; ".join(
-                       f"{v.name}: {v.description}" for v in VARIANTS))
+                       f"{v.name}: {v.description}" for v in VARIANTS).replace("%", "%%"))
     p.add_argument("--duration", type=number(1, 3600), default=DURATION_S, metavar="S",
                    help=f"length of each reference, s (default {DURATION_S:g})")
     p.add_argument("--no-hold", action="store_true", help="skip the pick-up and drop case")

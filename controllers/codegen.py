@@ -1,0 +1,582 @@
+"""Dependency-free C99 from a built controller: ``pid``, ``pid2dof``, ``ann`` and ``ann-mrc``
+as one header and one source file for a microcontroller (text only; compiling and checking
+the code against Python is ``armsim.experiments.export``).
+
+:func:`generate` reads every constant from the controller object itself (the gains, the
+derivative filter, the prefilter's discrete matrices, the folded network weights, the
+saturation, the noise schedule, the payload-estimate bounds) and prints it with full
+precision (``repr``: the shortest text that reads back to the same double). The C code is
+the Python law statement by statement::
+
+    NAME.h   typedef NAME_real (float or double), typedef struct NAME_state,
+             void NAME_reset(NAME_state *s);
+             NAME_real NAME_step(NAME_state *s, NAME_real reference_rad, NAME_real measured_rad);
+    NAME.c   the constants (static const, in flash) and the law; no heap, no globals,
+             nothing beyond <math.h>
+
+**float64** mirrors the Python arithmetic operation for operation (same order, same
+functions: ``pow`` where Python writes ``**``), so the outputs agree to rounding (the numpy
+matrix products sum in another order: about 1e-15 V).
+
+**float32** keeps the law but writes the reference-model prefilter about its rest at the
+current reference: with the state's deviation d = x - s r (s: the state at rest per radian),
+
+    x[k+1] = A x[k] + B r[k]   becomes   d[k+1] = d[k] + (A - I) d[k] + s (r[k] - r[k+1]),
+    y_m = r + C d,   y_m' = C A_c d,   y_m'' = C A_c^2 d        (C s = 1, C A_c s = 0, ...)
+
+the same recursion in exact arithmetic (A s + B = s). In float32 the direct form fails: at
+1 ms, 1 - A[1][1] = 4.5e-6 is 75 float32 steps below 1, so the rounded matrices move the
+model's static gain by 1.4e-5 (7e-6 rad at 0.5 rad, which an integral gain of 400 V/(rad*s)
+ramps at 3e-3 V/s), and each addition of a small step to the state rounds. In the deviation
+form (A - I) keeps its relative
+precision, d decays to 0 under a held reference, and the model error y_m - y is
+(r - y) + C d, the first term exact for nearby r and y. The additions to d are compensated
+(Kahan): d moves by steps of about 1e-3 of itself, whose rounding would otherwise add up
+over a transient (about 1e-7 rad, which a replay's integrators, open loop, carry on).
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from armsim.errors import UserError
+from controllers.ann_mrc.policy import SAMPLE_EPS_S, ANNController
+from controllers.ann import network as ann_ff_network
+from controllers.ann.policy import NeuralFeedforwardController
+from controllers.pid import PID
+from controllers.pid2dof import PID2DOF
+from controllers.prefilter import ModelPrefilter
+
+EXPORTABLE = ("pid", "pid2dof", "ann", "ann-mrc")
+PRECISIONS = ("float32", "float64")
+REST_TOLERANCE = 1e-9  # |C s - 1|, |C A_c s|, |C A_c^2 s + C A_c B_c| of a unit-gain model
+
+
+def not_exportable(name: str) -> UserError:
+    """The one-line error for a controller :func:`generate` cannot export."""
+    return UserError(f"controller {name} is not exportable; exportable: {', '.join(EXPORTABLE)}")
+
+
+@dataclass(frozen=True)
+class CCode:
+    """The generated files of one controller.
+
+    Attributes:
+        name: the C prefix (the controller's name with '-' as '_').
+        controller: the registered name (``pid``, ``ann-mrc``, ...).
+        precision: ``float32`` or ``float64``.
+        header, source: the text of ``NAME.h`` and ``NAME.c``.
+        call_period_s: the period at which ``NAME_step`` must be called (s).
+        sample_time_s: the law's own sample time (s; ann-mrc: 20 ms, held in between).
+        constants: how many ``NAME_real`` constants ``NAME.c`` holds.
+    """
+
+    name: str
+    controller: str
+    precision: str
+    header: str
+    source: str
+    call_period_s: float
+    sample_time_s: float
+    constants: int
+
+    @property
+    def files(self) -> dict[str, str]:
+        return {f"{self.name}.h": self.header, f"{self.name}.c": self.source}
+
+
+class _Writer:
+    """Collects one controller's C: constants, state fields, reset and step statements."""
+
+    def __init__(self, name: str, precision: str) -> None:
+        self.name, self.f32 = name, precision == "float32"
+        self.real = f"{name}_real"
+        self.consts: list[tuple[str, str, int]] = []  # (name, declaration, values)
+        self.fields: list[str] = []
+        self.reset: list[str] = []
+        self.step: list[str] = []
+        self.helpers: list[str] = []
+
+    def lit(self, x) -> str:
+        """A C literal of exactly this double (float32: the compiler rounds it)."""
+        x = float(x)
+        if not math.isfinite(x):
+            raise ValueError(f"cannot export a non-finite constant {x!r}")
+        return repr(x) + ("f" if self.f32 else "")
+
+    def fn(self, name: str) -> str:
+        """A <math.h> function of the precision (tanh or tanhf)."""
+        return name + ("f" if self.f32 else "")
+
+    def const(self, cname: str, value, comment: str = "") -> None:
+        note = f"  /* {comment} */" if comment else ""
+        self.consts.append((cname, f"static const {self.real} {cname} = "
+                                   f"{self.lit(value)};{note}", 1))
+
+    def array(self, cname: str, values, comment: str) -> None:
+        a = np.asarray(values, dtype=float)
+        dims = "".join(f"[{d}]" for d in a.shape)
+
+        def rows(x) -> str:
+            if x.ndim == 1:
+                items = [self.lit(v) for v in x]
+                lines = [", ".join(items[i:i + 4]) for i in range(0, len(items), 4)]
+                return "{" + ",\n    ".join(lines) + "}"
+            return "{" + ",\n   ".join(rows(r) for r in x) + "}"
+
+        self.consts.append((cname, f"/* {comment} */\nstatic const {self.real} {cname}{dims} = "
+                                   f"{rows(a)};", a.size))
+
+    def field(self, decl: str, comment: str) -> None:
+        self.fields.append(f"    {decl};  /* {comment} */")
+
+
+def _prefilter(w: _Writer, pf: ModelPrefilter, comment: str, angle: bool) -> None:
+    """The reference-model prefilter (``controllers.prefilter.ModelPrefilter``).
+
+    Leaves in the step: ``x0, x1`` (float64: the state; float32: its deviation from rest),
+    ``y_err`` = y_m - measured (rad), ``v_m`` = y_m' (rad/s) and, with ``angle``, ``y_m``
+    (rad). The stored state is then the next sample's (y_m' there: ``CV0 * s->x0 + CV1 *
+    s->x1``); y_m'' at this sample is :func:`_acceleration`.
+    """
+    c = pf
+    w.const("A00", c._a00, "prefilter: the model's discrete A (zero-order hold at the control "
+            "period), B, C; controllers/prefilter.py ModelPrefilter")
+    w.const("A01", c._a01, "A[0][1]")
+    w.const("A10", c._a10, "A[1][0]")
+    w.const("A11", c._a11, "A[1][1]")
+    w.const("B0", c._b0, "B[0]")
+    w.const("B1", c._b1, "B[1]")
+    w.const("C0", c._c0, "C[0]")
+    w.const("C1", c._c1, "C[1]")
+    w.const("CV0", c._cv0, "C A_c: the model's velocity y' = C A_c x (1/s)")
+    w.const("CV1", c._cv1)
+    w.const("CA0", c._ca0, "C A_c^2: its acceleration y'' = C A_c^2 x + C A_c B_c r (1/s^2)")
+    w.const("CA1", c._ca1)
+    w.const("CAR", c._car, "C A_c B_c (1/s^2)")
+    w.const("S0", c._s0, "the state at rest per radian, (I - A)^-1 B")
+    w.const("S1", c._s1)
+    w.field(f"{w.real} x0, x1", "the reference model's state" + (
+        " (float32: its deviation from rest at the last reference)" if w.f32 else ""))
+    w.field("int pf_started", "0 until the first call (the model starts at rest there)")
+    y, r = "measured_rad", "reference_rad"
+    if not w.f32:
+        w.step += [
+            f"    /* {comment}: controllers/prefilter.py ModelPrefilter.advance */",
+            "    if (!s->pf_started) {",
+            f"        s->x0 = S0 * {y};",
+            f"        s->x1 = S1 * {y};",
+            "        s->pf_started = 1;",
+            "    }",
+            f"    const {w.real} x0 = s->x0, x1 = s->x1;",
+            f"    s->x0 = A00 * x0 + A01 * x1 + B0 * {r};",
+            f"    s->x1 = A10 * x0 + A11 * x1 + B1 * {r};",
+            f"    const {w.real} y_m = C0 * x0 + C1 * x1;",
+            f"    const {w.real} y_err = y_m - {y};",
+            f"    const {w.real} v_m = CV0 * x0 + CV1 * x1;",
+        ]
+        return
+    cs = c._c0 * c._s0 + c._c1 * c._s1
+    cvs = c._cv0 * c._s0 + c._cv1 * c._s1
+    cas = c._ca0 * c._s0 + c._ca1 * c._s1 + c._car
+    if max(abs(cs - 1.0), abs(cvs), abs(cas)) > REST_TOLERANCE:
+        raise ValueError(f"the reference model is not at rest with unit gain (C s = {cs!r}, "
+                         f"C A_c s = {cvs!r}); its float32 form does not apply")
+    w.const("E00", c._a00 - 1.0, "A - I (float32: the deviation form, see the header)")
+    w.const("E11", c._a11 - 1.0)
+    w.field(f"{w.real} c0, c1", "the rounding errors of x0, x1 carried to the next addition")
+    w.field(f"{w.real} r_prev", "the reference of the last call (rad)")
+    w.helpers.append("\n".join([
+        "/* *sum += x, compensated (Kahan): the rounding error of each addition is carried in",
+        "   *carry into the next, so that a state that moves by small steps keeps them all */",
+        f"static void add({w.real} *sum, {w.real} *carry, {w.real} x)",
+        "{",
+        f"    const {w.real} y = x - *carry;",
+        f"    const {w.real} t = *sum + y;",
+        "    *carry = (t - *sum) - y;",
+        "    *sum = t;",
+        "}",
+    ]))
+    w.step += [
+        f"    /* {comment}: controllers/prefilter.py ModelPrefilter.advance, written about the",
+        "       model's rest at the reference (x - S r) so that float32 keeps its static gain */",
+        "    if (!s->pf_started) {",
+        f"        const {w.real} dy = {y} - {r};",
+        "        s->x0 = S0 * dy;",
+        "        s->x1 = S1 * dy;",
+        "        s->pf_started = 1;",
+        "    } else {",
+        f"        const {w.real} dr = s->r_prev - {r};",
+        "        add(&s->x0, &s->c0, S0 * dr);",
+        "        add(&s->x1, &s->c1, S1 * dr);",
+        "    }",
+        f"    s->r_prev = {r};",
+        f"    const {w.real} x0 = s->x0, x1 = s->x1;",
+        "    add(&s->x0, &s->c0, E00 * x0 + A01 * x1);",
+        "    add(&s->x1, &s->c1, A10 * x0 + E11 * x1);",
+        f"    const {w.real} y_dev = C0 * x0 + C1 * x1;  /* y_m - r */",
+        *([f"    const {w.real} y_m = {r} + y_dev;"] if angle else []),
+        f"    const {w.real} y_err = ({r} - {y}) + y_dev;",
+        f"    const {w.real} v_m = CV0 * x0 + CV1 * x1;",
+    ]
+
+
+def _acceleration(w: _Writer) -> str:
+    """y_m'' at the sample (after :func:`_prefilter`), as a C expression."""
+    return "CA0 * x0 + CA1 * x1" + ("" if w.f32 else " + CAR * reference_rad")
+
+
+def _pid(w: _Writer, pid: PID, error: str, feedforward: str | None) -> None:
+    """``controllers.pid.PID.compute`` with the error ``error`` (an expression); leaves
+    ``u`` (V, before the clip)."""
+    w.const("KP", pid.kp, "PID proportional gain, V/rad (controllers/pid.py PID.kp)")
+    w.const("KI", pid.ki, "integral gain, V/(rad*s) (PID.ki)")
+    w.const("D_KEEP", pid._d_keep, f"derivative filter memory tau_d / (tau_d + dt), "
+            f"tau_d = {pid.tau_d!r} s (PID._d_keep)")
+    w.const("D_GAIN", pid._d_gain, f"kd / (tau_d + dt), kd = {pid.kd!r} V/(rad/s) "
+            f"(PID._d_gain)")
+    w.field(f"{w.real} integral", "the integrator (V)")
+    w.field(f"{w.real} d", "the filtered derivative term (V)")
+    w.field(f"{w.real} y_prev", "the last measured angle (rad)")
+    w.field("int pid_started", "0 until the first call")
+    y = "measured_rad"
+    ff = "" if feedforward is None else f" + {feedforward}"
+    w.step += [
+        "    /* controllers/pid.py PID.compute: derivative on the measurement, conditional",
+        "       integration (the integrator holds while the output saturates and the",
+        "       increment would deepen the saturation) */",
+        f"    const {w.real} e = {error};",
+        "    if (!s->pid_started) {",
+        f"        s->y_prev = {y};",
+        "        s->pid_started = 1;",
+        "    }",
+        f"    s->d = D_KEEP * s->d - D_GAIN * ({y} - s->y_prev);",
+        f"    s->y_prev = {y};",
+        f"    const {w.real} inc = KI * e * DT;",
+        f"    const {w.real} u = KP * e + s->integral + inc + s->d{ff};",
+        f"    if (!({w.fn('fabs')}(u) > VMAX && inc * u > {w.lit(0)}))",
+        "        s->integral = s->integral + inc;",
+    ]
+
+
+def _clip_return(w: _Writer, value: str = "u") -> None:
+    w.step.append(f"    return {value} < -VMAX ? -VMAX : ({value} > VMAX ? VMAX : {value});")
+
+
+def _emit_pid(w: _Writer, c: PID) -> None:
+    _pid(w, c, "reference_rad - measured_rad", None)
+    _clip_return(w)
+
+
+def _emit_pid2dof(w: _Writer, c: PID2DOF) -> None:
+    _prefilter(w, c.prefilter, "the setpoint", angle=False)
+    ff = None
+    if c._feedforward:
+        w.const("KFF_VEL", c.kff_vel, "feedforward of the model's velocity, V/(rad/s) "
+                "(controllers/pid2dof.py PID2DOF.kff_vel)")
+        w.const("KFF_ACC", c.kff_acc, "feedforward of its acceleration, V/(rad/s^2) "
+                "(PID2DOF.kff_acc)")
+        w.step.append(f"    const {w.real} ff = KFF_VEL * v_m + KFF_ACC * "
+                      f"({_acceleration(w)});")
+        ff = "ff"
+    else:
+        w.step.append("    (void)v_m;  /* no feedforward (kff_vel = kff_acc = 0) */")
+    _pid(w, c.pid, "y_err", ff)
+    _clip_return(w)
+
+
+def _emit_ann(w: _Writer, c: NeuralFeedforwardController) -> None:
+    net = c.net
+    h2 = 2 * net.hidden
+    n_in = ann_ff_network.N_INPUTS
+    defaults = inspect.signature(ann_ff_network.features).parameters
+    fs, rs = (float(defaults[k].default) for k in ("friction_factor", "resistance_factor"))
+    w.const("INV_FRICTION_SPEED", 1.0 / ann_ff_network.FRICTION_SPEED_RAD_S,
+            "1 / the smooth sign's speed, s/rad (controllers/ann/network.py)")
+    w.const("FRICTION_FACTOR", fs, "the features' friction factor at run time (network.features)")
+    w.const("RESISTANCE_FACTOR", rs, "the features' resistance factor at run time")
+    w.array("WH", net._wh, f"the hidden layer on the raw features, ({n_in}, {h2}): both "
+            f"networks side by side, the input normalisation folded in "
+            f"(controllers/ann/network.py InverseDynamicsNet._wh)")
+    w.array("BH", net._bh, "its bias (InverseDynamicsNet._bh)")
+    ao = np.asarray(net._ao)
+    if np.any(ao[:net.hidden, 1]) or np.any(ao[net.hidden:, 0]):
+        raise ValueError("the folded output matrix is not block-diagonal")
+    w.array("AO0", ao[:net.hidden, 0], "the output weights of f0 (V), the nonzero block of "
+            "InverseDynamicsNet._ao[:, 0]")
+    w.array("AO1", ao[net.hidden:, 1], "of f1 (V/kg), the nonzero block of _ao[:, 1]")
+    w.array("LO", net._lo, "the linear skip on the raw features (InverseDynamicsNet._lo)")
+    w.array("CO", net._co, "the output offsets of f0 (V) and f1 (V/kg) (InverseDynamicsNet._co)")
+    r, f = w.real, w.fn
+    w.helpers.append("\n".join([
+        "/* controllers/ann/network.py InverseDynamicsNet.parts: f0 (V) and f1 (V/kg) */",
+        f"static void network(const {r} z[{n_in}], {r} *f0, {r} *f1)",
+        "{",
+        f"    {r} s0 = {w.lit(0)}, s1 = {w.lit(0)}, l0 = {w.lit(0)}, l1 = {w.lit(0)};",
+        f"    for (int k = 0; k < {net.hidden}; ++k) {{",
+        f"        {r} a = z[0] * WH[0][k], b = z[0] * WH[0][k + {net.hidden}];",
+        f"        for (int j = 1; j < {n_in}; ++j) {{",
+        "            a += z[j] * WH[j][k];",
+        f"            b += z[j] * WH[j][k + {net.hidden}];",
+        "        }",
+        f"        s0 += {f('tanh')}(a + BH[k]) * AO0[k];",
+        f"        s1 += {f('tanh')}(b + BH[k + {net.hidden}]) * AO1[k];",
+        "    }",
+        f"    for (int j = 0; j < {n_in}; ++j) {{",
+        "        l0 += z[j] * LO[j][0];",
+        "        l1 += z[j] * LO[j][1];",
+        "    }",
+        "    *f0 = s0 + l0 + CO[0];",
+        "    *f1 = s1 + l1 + CO[1];",
+        "}",
+    ]))
+    sc = c.scalars
+    w.const("KP", c._kp, "proportional gain at no noise, V/rad (checkpoint scalars.kp)")
+    w.const("KI", c._ki, "integral gain at no noise, V/(rad*s) (scalars.ki)")
+    w.const("GAMMA_I", c._gamma_i, "payload adaptation rate on the integrator, kg/(V^2*s)")
+    w.const("GAMMA_E", c._gamma_e, "payload adaptation rate on the proportional term, "
+            "kg/(V^2*s)")
+    w.const("SIGMA0", c._sigma0_rad, "noise level at which the gains halve, rad")
+    w.const("KI_EXPONENT", c._ki_exponent, "the integral gain falls as g to this power")
+    w.const("ALPHA", c._alpha, f"noise filter 1 - exp(-dt / tau), tau = "
+            f"{float(sc['noise_tau_s'])!r} s (NeuralFeedforwardController._alpha)")
+    w.const("P0", c._p0, "initial payload estimate, kg")
+    w.const("P_MIN", c._p_lo, "payload estimate bounds, kg")
+    w.const("P_MAX", c._p_hi)
+    _prefilter(w, c.prefilter, "the reference model", angle=True)
+    w.field(f"{r} integral", "the integrator (V)")
+    w.field(f"{r} payload_kg", "the payload estimate (kg)")
+    w.field(f"{r} s2", "the noise variance estimate (rad^2)")
+    w.field(f"{r} y1, y2", "the last two measured angles (rad)")
+    w.field("int started", "0 until the first call")
+    w.reset.append("    s->payload_kg = P0;")
+    y = "measured_rad"
+    w.step += [
+        "    /* controllers/ann/policy.py NeuralFeedforwardController.compute */",
+        f"    const {r} a_m = (CV0 * s->x0 + CV1 * s->x1 - v_m) / DT;",
+        "    if (!s->started) {",
+        f"        s->y1 = s->y2 = {y};",
+        "        s->started = 1;",
+        "    }",
+        f"    const {r} d2 = {y} - {w.lit(2)} * s->y1 + s->y2;",
+        "    s->y2 = s->y1;",
+        f"    s->y1 = {y};",
+        f"    s->s2 = s->s2 + ALPHA * (d2 * d2 / {w.lit(6)} - s->s2);",
+        f"    const {r} g = {w.lit(1)} / ({w.lit(1)} + {f('pow')}(s->s2, {w.lit(0.5)}) / SIGMA0);",
+        f"    const {r} kp = KP * g, ki = KI * {f('pow')}(g, KI_EXPONENT);",
+        f"    const {r} z[{n_in}] = {{{f('sin')}(y_m), {f('cos')}(y_m), v_m, "
+        f"{f('tanh')}(v_m * INV_FRICTION_SPEED), a_m, FRICTION_FACTOR, RESISTANCE_FACTOR}};",
+        f"    {r} f0, f1;",
+        "    network(z, &f0, &f1);",
+        f"    const {r} e = y_err;",
+        f"    const {r} inc = ki * e * DT;",
+        f"    const {r} u = f0 + s->payload_kg * f1 + kp * e + s->integral + inc;",
+        f"    if (!({f('fabs')}(u) > VMAX && inc * u > {w.lit(0)}))",
+        "        s->integral = s->integral + inc;",
+        f"    const {r} p = s->payload_kg + DT * f1 * (GAMMA_I * s->integral + GAMMA_E * kp * e);",
+        "    s->payload_kg = p < P_MIN ? P_MIN : (p > P_MAX ? P_MAX : p);",
+    ]
+    _clip_return(w)
+
+
+def _emit_ann_mrc(w: _Writer, c: ANNController, ratio: int) -> None:
+    nr, ny, nu = c.nr, c.ny, c.nu
+    n, h = nr + ny + nu, c.hidden
+    r, f = w.real, w.fn
+    w.array("W1", c.w1, f"the hidden layer on the raw delays ({h}, {n}), the input scaling "
+            f"folded in (controllers/ann/checkpoint.py: w1 @ input_matrix; ANNController.w1)")
+    w.array("B1", c.b1, "its bias (ANNController.b1)")
+    w.array("W2", c.w2, "the output weights (ANNController.w2)")
+    w.const("B2", c.b2, "the output bias (ANNController.b2)")
+    w.const("SUPPLY", c.supply_voltage_v, "the supply the network's tanh output is scaled "
+            "to, V (ANNController.supply_voltage_v)")
+    act = (f"{w.lit(0.5)} * ({w.lit(1)} + {f('tanh')}({w.lit(0.5)} * z))"
+           if c.activation == "sigmoid" else f"{f('tanh')}(z)")
+    w.field(f"{r} x[{n}]", f"the delays: r[k..k-{nr - 1}], y[k..k-{ny - 1}], "
+            f"u[k-1..k-{nu}], newest first")
+    w.field(f"{r} held", "the voltage held between samples (V)")
+    w.field("int countdown", "calls left before the next sample")
+    w.field("int started", "0 until the first sample")
+    w.helpers.append("\n".join([
+        f"/* controllers/ann/policy.py ANNController.network ({c.activation} hidden layer) */",
+        f"static {r} network(const {r} x[{n}])",
+        "{",
+        f"    {r} out = {w.lit(0)};",
+        f"    for (int k = 0; k < {h}; ++k) {{",
+        f"        {r} z = x[0] * W1[k][0];",
+        f"        for (int j = 1; j < {n}; ++j)",
+        "            z += x[j] * W1[k][j];",
+        "        z += B1[k];",
+        f"        out += {act} * W2[k];",
+        "    }",
+        f"    return SUPPLY * {f('tanh')}(out + B2);",
+        "}",
+    ]))
+    step = [
+        "    /* controllers/ann/policy.py ANNController.compute: a new voltage every",
+        f"       {ratio} calls (its sample time), the first call included; held in between */",
+        "    if (s->countdown > 0) {",
+        "        s->countdown -= 1;",
+        "        return s->held;",
+        "    }",
+        "    s->countdown = SAMPLE_CALLS - 1;",
+        "    if (!s->started) {  /* at rest before the first sample */",
+        f"        for (int i = 0; i < {nr}; ++i) s->x[i] = reference_rad;",
+        f"        for (int i = {nr}; i < {nr + ny}; ++i) s->x[i] = measured_rad;",
+        "        s->started = 1;",
+        "    } else {",
+        f"        for (int i = {nr - 1}; i > 0; --i) s->x[i] = s->x[i - 1];",
+        "        s->x[0] = reference_rad;",
+        f"        for (int i = {nr + ny - 1}; i > {nr}; --i) s->x[i] = s->x[i - 1];",
+        f"        s->x[{nr}] = measured_rad;",
+        "    }",
+        f"    {r} u = network(s->x);",
+        "    u = u < -VMAX ? -VMAX : (u > VMAX ? VMAX : u);",
+    ]
+    if nu > 1:
+        step.append(f"    for (int i = {n - 1}; i > {nr + ny}; --i) s->x[i] = s->x[i - 1];")
+    if nu:
+        step.append(f"    s->x[{nr + ny}] = u;")
+    step += ["    s->held = u;", "    return u;"]
+    w.step += step
+
+
+def _call_ratio(c: ANNController, call_period_s: float) -> int:
+    """How many calls per sample of ann-mrc (the check of ``controllers.ann.from_checkpoint``)."""
+    ratio = c.sample_time_s / call_period_s
+    if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) * call_period_s > SAMPLE_EPS_S:
+        raise ValueError(f"the call period {call_period_s:g} s does not divide the network's "
+                         f"sample time {c.sample_time_s:g} s")
+    return round(ratio)
+
+
+def source_lines(controller) -> list[str]:
+    """Where the numbers come from: the controller's checkpoint and its weights' SHA-256."""
+    info = getattr(controller, "info", {}) or {}
+    lines = []
+    if "checkpoint" in info:
+        lines.append(f"checkpoint {info['checkpoint']}")
+        sha = (info.get("checkpoint_meta") or {}).get("weights_sha256")
+        if sha:
+            lines.append(f"  weights sha256 {sha}")
+    return lines
+
+
+def generate(controller, precision: str = "float32", *, call_period_s: float | None = None,
+             provenance: Sequence[str] | None = None) -> CCode:
+    """The C99 header and source of a built one-arm controller.
+
+    Args:
+        controller: a :class:`~controllers.pid.PID`, :class:`~controllers.pid2dof.PID2DOF`,
+            :class:`~controllers.ann.policy.NeuralFeedforwardController` (``ann``) or
+            :class:`~controllers.ann.policy.ANNController` (``ann-mrc``), exactly these
+            classes (a subclass may change the law).
+        precision: ``float32`` or ``float64`` (``NAME_real``).
+        call_period_s: how often ``NAME_step`` is called (s). Default: the controller's
+            ``dt_s``; for ann-mrc any divisor of its sample time (it holds its voltage in
+            between, as the Python one does); for the others it must be their ``dt_s``.
+        provenance: the header comment's lines on where the numbers come from (a gains
+            file or checkpoint and its SHA-256); None: :func:`source_lines`.
+
+    Raises:
+        UserError: a controller of another kind (:func:`not_exportable`).
+        ValueError: a bad precision or call period, a controller of several arms.
+    """
+    kinds = {PID: "pid", PID2DOF: "pid2dof", NeuralFeedforwardController: "ann",
+             ANNController: "ann-mrc"}
+    kind = kinds.get(type(controller))
+    if kind is None:
+        raise not_exportable(getattr(controller, "name", type(controller).__name__))
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
+    if getattr(controller, "n_arms", 1) != 1:
+        raise ValueError("export a controller built for one arm (n_arms = 1)")
+    dt = float(controller.dt_s)
+    period = dt if call_period_s is None else float(call_period_s)
+    if kind == "ann-mrc":
+        ratio = _call_ratio(controller, period)
+    elif abs(period - dt) > 1e-12:
+        raise ValueError(f"{kind} runs at its dt_s {dt:g} s; it cannot be called every "
+                         f"{period:g} s")
+    name = kind.replace("-", "_")
+    w = _Writer(name, precision)
+    w.const("DT", dt, "the law's sample time, s (dt_s)")
+    w.const("VMAX", controller.voltage_limit_v, "output saturation +-VMAX, V (voltage_limit_v)")
+    if kind == "pid":
+        _emit_pid(w, controller)
+    elif kind == "pid2dof":
+        _emit_pid2dof(w, controller)
+    elif kind == "ann":
+        _emit_ann(w, controller)
+    else:
+        _emit_ann_mrc(w, controller, ratio)
+    sources = source_lines(controller) if provenance is None else list(provenance)
+    return _files(w, kind, controller, period, sources,
+                  ratio if kind == "ann-mrc" else 1)
+
+
+def _files(w: _Writer, kind: str, controller, period: float, sources: list[str],
+           ratio: int) -> CCode:
+    name, real = w.name, w.real
+    ctype = "float" if w.f32 else "double"
+    guard = f"{name.upper()}_H"
+    sample = float(getattr(controller, "sample_time_s", controller.dt_s))
+    doc = [
+        f"{name}.h: armsim's `{kind}` controller ({type(controller).__module__}."
+        f"{type(controller).__name__})",
+        "as C99, generated by controllers/codegen.py.",
+        "Do not edit: regenerate with python scripts/export_controller.py.",
+        *(f"Source: {s}" if not s.startswith(" ") else s for s in sources),
+        "",
+        f"Precision: {'float32' if w.f32 else 'float64'}: {real} is {ctype}, so "
+        f"{name}_step takes and returns {ctype}.",
+        "Units: reference_rad and measured_rad in rad (the joint angle, 0 hanging down);",
+        f"the result in V, within +-{controller.voltage_limit_v:g} V (the supply).",
+        f"Call {name}_reset once, then {name}_step every {period!r} s "
+        f"({name.upper()}_CALL_PERIOD_S),",
+        "for example from a timer interrupt; write the volts to the H-bridge as duty =",
+        "V / supply. No heap, no globals: one state per motor.",
+    ]
+    if kind == "ann-mrc":
+        doc += [f"The network samples every {sample!r} s ({ratio} calls, the first call "
+                f"included)", "and holds its voltage in between, as the Python one does."]
+    macros = [
+        f"#define {name.upper()}_CALL_PERIOD_S {period!r}",
+        f"#define {name.upper()}_SAMPLE_TIME_S {sample!r}",
+        f"#define {name.upper()}_VOLTAGE_LIMIT_V {float(controller.voltage_limit_v)!r}",
+    ]
+    header = "\n".join([
+        "/*", *(f" * {line}".rstrip() for line in doc), " */",
+        f"#ifndef {guard}", f"#define {guard}", "",
+        f"typedef {ctype} {real};", "", *macros, "",
+        "typedef struct {", *w.fields, f"}} {name}_state;", "",
+        "/* Forget all internal state (integrators, filters, delays). */",
+        f"void {name}_reset({name}_state *s);", "",
+        "/* The armature voltage (V) for this call. */",
+        f"{real} {name}_step({name}_state *s, {real} reference_rad, {real} measured_rad);", "",
+        f"#endif /* {guard} */", ""])
+    code = "\n".join([*w.helpers, *w.reset, *w.step])
+    # the constants this form uses (the float32 prefilter needs no B, a law without
+    # feedforward no acceleration)
+    used = [(text, n) for cname, text, n in w.consts if re.search(rf"\b{cname}\b", code)]
+    consts = [text for text, _ in used]
+    if kind == "ann-mrc":
+        consts.insert(0, f"#define SAMPLE_CALLS {ratio}  /* calls per network sample */")
+    source = "\n".join([
+        f"/* {name}.c: generated by controllers/codegen.py from armsim's `{kind}` controller;",
+        " * see " + f"{name}.h. Every constant is the Python object's, printed exactly. */",
+        f'#include "{name}.h"', "", "#include <math.h>", "",
+        *consts, "",
+        *(h + "\n" for h in w.helpers),
+        f"void {name}_reset({name}_state *s)", "{",
+        f"    *s = ({name}_state){{0}};", *w.reset, "}", "",
+        f"{real} {name}_step({name}_state *s, {real} reference_rad, {real} measured_rad)", "{",
+        *w.step, "}", ""])
+    return CCode(name, kind, "float32" if w.f32 else "float64", header, source, period,
+                 sample, sum(n for _, n in used))
