@@ -75,9 +75,10 @@ with the joint's friction rows rigid (``armsim.model.friction_rows``: reference 
 and the implicit damping in the armature (so that MuJoCo's constraint solver works in the
 metric M + h D of the update), the row's force f satisfies f w1 <= 0 in every step.
 
-One motor object is one arm (state and constants Python floats) or N arms (numpy arrays,
-per-arm constants arrays where the arms differ); every law here is one body for both
-(``armsim.ops``).
+One motor object is one arm or N arms: the laws (:func:`held_speed_step`,
+:func:`start_arm`, :func:`finish_arm`) are compiled functions of one arm's floats
+(``armsim.jit``), run in a loop over the arms, by the plant's compiled loop and by the
+methods here alike.
 """
 
 from __future__ import annotations
@@ -87,14 +88,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from armsim.ops import ops_for
+from armsim.jit import clip, kernel
 from armsim.params import ArmParams, MotorParams
-
-
-def _constant(params: Sequence, value) -> float | np.ndarray:
-    """A float when every motor shares it (cheaper against arrays), else one per motor."""
-    values = [value(p) for p in params]
-    return values[0] if len(set(values)) == 1 else np.array(values)
 
 
 def _plist(params, kind: type, n: int | None, what: str) -> tuple[list, int]:
@@ -105,14 +100,24 @@ def _plist(params, kind: type, n: int | None, what: str) -> tuple[list, int]:
     return plist, n
 
 
-def held_speed_step(i0, v, emf, resistance, decay, mean_gain, limit, vmax, ops):
-    """One exact zero-order-hold step of the circuit with the back-EMF ``emf`` held.
+def _arrays(values, n: int) -> np.ndarray:
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(values, dtype=float), (n,)))
+
+
+def _out(x: np.ndarray, n: int):
+    """A float for one arm, else a copy of the (n,) array."""
+    return float(x[0]) if n == 1 else x.copy()
+
+
+@kernel
+def held_speed_step(i0, v, emf, resistance, decay, mean_gain, limit, vmax):
+    """One exact zero-order-hold step of the circuit with the back-EMF ``emf`` held (floats,
+    one arm).
 
     Args:
         i0: current at the start (A), within +-limit. v: voltage (V), within +-vmax.
         emf: Ke N omega (V) held over the step. decay: exp(-h R/L). mean_gain:
             (L/(R h)) (1 - exp(-h R/L)). limit: the drive's current limit (A).
-        ops: ``armsim.ops.SCALAR`` or ``ARRAY``.
 
     Returns:
         (end current, mean current, voltage applied): where the drive clamps, the current is
@@ -123,13 +128,27 @@ def held_speed_step(i0, v, emf, resistance, decay, mean_gain, limit, vmax, ops):
     i1 = i_ss + gap * decay
     i_mean = i_ss + gap * mean_gain
     # The mean lies between i0 and i1, and |i0| <= limit: checking the end current suffices.
-    hit = abs(i1) > limit
-    if ops.any(hit):
-        held = ops.where(i1 > 0, limit, -limit)
-        i_mean = ops.where(hit, ops.clip(i_mean, -limit, limit), i_mean)
-        v = ops.where(hit, ops.clip(resistance * held + emf, -vmax, vmax), v)
-        i1 = ops.where(hit, held, i1)
+    if abs(i1) > limit:
+        held = limit if i1 > 0 else -limit
+        i_mean = clip(i_mean, -limit, limit)
+        v = clip(resistance * held + emf, -vmax, vmax)
+        i1 = held
     return i1, i_mean, v
+
+
+# DCMotor.consts rows (one column per motor)
+D_DECAY, D_MEAN_GAIN, D_KE_N, D_R, D_LIMIT, D_K = range(6)
+
+
+@kernel
+def _dc_step(c, supply, current, volts, omega, out):
+    """:class:`DCMotor`'s step for every motor: out rows (end current, voltage, torque)."""
+    for i in range(current.size):
+        vmax = supply[i]
+        i1, i_mean, v = held_speed_step(current[i], clip(volts[i], -vmax, vmax),
+                                        c[D_KE_N, i] * omega[i], c[D_R, i], c[D_DECAY, i],
+                                        c[D_MEAN_GAIN, i], c[D_LIMIT, i], vmax)
+        out[0, i], out[1, i], out[2, i] = i1, v, c[D_K, i] * i_mean
 
 
 class DCMotor:
@@ -151,32 +170,41 @@ class DCMotor:
         self.params = plist[0] if len(plist) == 1 else plist
         self.n = n
         self.dt_s = dt_s
-        self._ops = ops_for(n)
+        plist = plist * (n // len(plist))
 
         def decay(p: MotorParams) -> float:
             return math.exp(-dt_s / p.electrical_time_constant_s)
 
-        self._decay = _constant(plist, decay)
-        # mean of the decaying part over the step
-        self._mean_gain = _constant(plist, lambda p: p.electrical_time_constant_s / dt_s
-                                    * (1.0 - decay(p)))
-        self._ke_n = _constant(plist, lambda p: p.back_emf_constant_v_s_per_rad * p.gear_ratio)
-        self._resistance = _constant(plist, lambda p: p.resistance_ohm)
-        self._limit = _constant(plist, lambda p: p.current_limit_a)
-        self._torque_per_a = _constant(plist, lambda p: p.ideal_joint_torque_per_amp_nm_per_a)
-        self._supply = _constant(plist, lambda p: p.supply_voltage_v)
+        rows = [decay, lambda p: p.electrical_time_constant_s / dt_s * (1.0 - decay(p)),
+                lambda p: p.back_emf_constant_v_s_per_rad * p.gear_ratio,
+                lambda p: p.resistance_ohm, lambda p: p.current_limit_a,
+                lambda p: p.ideal_joint_torque_per_amp_nm_per_a]
+        self.consts = np.array([[f(p) for p in plist] for f in rows], dtype=float)
+        self._supply = np.array([p.supply_voltage_v for p in plist], dtype=float)
+        self._out = np.zeros((3, n))
         self.reset()
 
     def reset(self, current_a: float | np.ndarray = 0.0) -> None:
         """Zero the record of the last step; the current starts at ``current_a`` (A), within
         the drive's limit."""
-        if np.any(np.abs(current_a) > self._limit):
+        if np.any(np.abs(current_a) > self.consts[D_LIMIT]):
             raise ValueError(f"initial current {current_a!r} A is beyond the drive's limit")
-        zeros = self._ops.zeros(self.n)
-        self.current_a = zeros + current_a
-        self.voltage_v = zeros  # voltage actually applied over the last step
-        self.torque_nm = zeros  # ideal-gear joint torque over the last step
-        self.supply_voltage_v = self._supply  # the supply now (a sag lowers it)
+        self._current = _arrays(current_a, self.n)
+        self._out[:] = 0.0
+        self._supply_now = self._supply.copy()
+
+    current_a = property(lambda self: _out(self._current, self.n))
+    voltage_v = property(lambda self: _out(self._out[1], self.n))  # applied over the last step
+    torque_nm = property(lambda self: _out(self._out[2], self.n))  # ideal-gear joint torque
+
+    @property
+    def supply_voltage_v(self):
+        """The supply now (V; a sag lowers it)."""
+        return _out(self._supply_now, self.n)
+
+    @supply_voltage_v.setter
+    def supply_voltage_v(self, volts) -> None:
+        self._supply_now = _arrays(volts, self.n)
 
     def step(self, voltage_v, omega_rad_s):
         """Advance one physics step; returns the ideal-gear joint torque N Kt mean(i) (N*m).
@@ -188,16 +216,12 @@ class DCMotor:
         Raises:
             ValueError: ``voltage_v`` is NaN or infinite.
         """
-        ops = self._ops
-        if not ops.all_finite(voltage_v):
+        v = _arrays(voltage_v, self.n)
+        if not np.all(np.isfinite(v)):
             raise ValueError(f"motor voltage command must be finite, got {voltage_v!r} V")
-        vmax = self.supply_voltage_v
-        i1, i_mean, v = held_speed_step(self.current_a, ops.clip(voltage_v, -vmax, vmax),
-                                        self._ke_n * omega_rad_s, self._resistance,
-                                        self._decay, self._mean_gain, self._limit, vmax, ops)
-        self.current_a = i1
-        self.voltage_v = v
-        self.torque_nm = self._torque_per_a * i_mean
+        _dc_step(self.consts, self._supply_now, self._current, v, _arrays(omega_rad_s, self.n),
+                 self._out)
+        self._current = self._out[0].copy()
         return self.torque_nm
 
 
@@ -265,9 +289,95 @@ def coupling_coefficients(inertia_kg_m2, resistance_ohm, inductance_h, torque_pe
             "m00": psi[:, 0, 0], "m01": psi[:, 0, 1], "l00": lam[:, 0, 0], "l01": lam[:, 0, 1]}
 
 
+# CoupledMotor.consts rows, one column per arm: the coefficients of the payload's inertia
+# (set_inertia), then the fixed ones
+(M10, M11, L10, L11, U_I, U_V, C_W, E1, E2, E3, E4, MH_H, MB_H, D_U,
+ K, B, F0, ARMATURE0, ILIM, DRIVEN, DGEAR, KE_N, R, DECAY, MEAN_GAIN, H) = range(26)
+N_CONSTS, N_INERTIA_CONSTS = 26, 14
+# CoupledMotor.state rows: the motor now, then the step started and not finished (pending)
+(CURRENT, F_EXT, VOLTAGE, TORQUE, DAMPING, SUPPLY,
+ P_AI, P_MEFF, P_AF, P_IM, P_F, P_V, P_CLAMP, P_I0, P_ICL) = range(15)
+N_STATE = 15
+
+
+@kernel
+def start_arm(c, s, i, voltage_v, w):
+    """Arm i's writes into MuJoCo before mj_step, for the voltage command ``voltage_v`` (V)
+    and the joint speed ``w`` (rad/s); the step stays pending in the state.
+
+    Returns:
+        (ctrl, frictionloss, clamped): the actuator's input (N*m), the joint's frictionloss
+        (N*m) and whether the drive clamps in this step (its armature is then N^2 J + h b).
+    """
+    i0, vhi, f_ext = s[CURRENT, i], s[SUPPLY, i], s[F_EXT, i]
+    v = clip(voltage_v, -vhi, vhi)
+    i_m = c[M10, i] * w + c[M11, i] * i0 + c[L10, i] * f_ext + c[L11, i] * v  # predicted mean
+    ctrl = c[U_I, i] * i0 + c[U_V, i] * v + c[C_W, i] * w  # the exact step's explicit torque
+    size = abs(i_m)
+    m_eff = c[MH_H, i]
+    clamped = size > c[ILIM, i]
+    s[P_CLAMP, i] = 0.0
+    if clamped:
+        # K i_cl - b w0 (speed-independent, armature + h b), i_cl the held-speed step's mean
+        # current at w0; written as the batch's blend with the clamp flag 1, bit for bit
+        one, d_u, b = 1.0, c[D_U, i], c[B, i]
+        _, i_cl, _ = held_speed_step(i0, v, c[KE_N, i] * w, c[R, i], c[DECAY, i],
+                                     c[MEAN_GAIN, i], c[ILIM, i], vhi)
+        s[DAMPING, i] = d_u + one * (b - d_u)
+        ctrl = ctrl + one * (c[K, i] * i_cl - b * w - ctrl)
+        m_eff = m_eff + one * (c[MB_H, i] - m_eff)
+        i_m = i_m + one * (i_cl - i_m)
+        size = abs(i_m)
+        s[P_CLAMP, i], s[P_I0, i], s[P_ICL, i] = 1.0, i0, i_cl
+    s[P_AI, i] = c[E1, i] * w + c[E2, i] * i0 + c[E4, i] * v
+    s[P_MEFF, i], s[P_AF, i], s[P_IM, i], s[P_F, i], s[P_V, i] = (m_eff, m_eff * w + ctrl, i_m,
+                                                                   f_ext, v)
+    drives = 1.0 if i_m * w >= 0.0 else 0.0
+    return ctrl, c[F0, i] + (c[DRIVEN, i] + c[DGEAR, i] * drives) * size, clamped
+
+
+@kernel
+def finish_arm(c, s, i, w):
+    """Arm i's pending step after mj_step, at the end speed ``w`` (rad/s): the state's
+    current, external torque, voltage and torque become the step's."""
+    w_eff, v = s[P_MEFF, i], s[P_V, i]
+    ilim = c[ILIM, i]
+    i1 = clip(s[P_AI, i] + c[E3, i] * w, -ilim, ilim)
+    f = w_eff * w - s[P_AF, i]  # the external torque MuJoCo applied over the step
+    i_mean = s[P_IM, i] + c[L10, i] * (f - s[P_F, i])  # the exact mean current for that torque
+    if s[P_CLAMP, i] != 0.0:
+        # the held-speed step at the end speed: the end current and the voltage that holds
+        # it; the mean current is i_cl (the batch's blend with the clamp flag 1)
+        one = 1.0
+        i1c, _, v_held = held_speed_step(s[P_I0, i], v, c[KE_N, i] * w, c[R, i], c[DECAY, i],
+                                         c[MEAN_GAIN, i], ilim, s[SUPPLY, i])
+        s[DAMPING, i] = c[D_U, i]  # unclamped at the next step unless it clamps again
+        i1, i_mean, v = (i1 + one * (i1c - i1), i_mean + one * (s[P_ICL, i] - i_mean),
+                         v + one * (v_held - v))
+    s[CURRENT, i], s[F_EXT, i], s[VOLTAGE, i], s[TORQUE, i] = i1, f, v, c[K, i] * i_mean
+
+
+@kernel
+def _start_all(c, s, volts, w, out) -> bool:
+    clamped = False
+    for i in range(w.size):
+        out[0, i], out[1, i], hit = start_arm(c, s, i, volts[i], w[i])
+        clamped = clamped or hit
+    for i in range(w.size):
+        out[2, i] = c[ARMATURE0, i] + c[H, i] * s[DAMPING, i]
+    return clamped
+
+
+@kernel
+def _finish_all(c, s, w, out) -> None:
+    for i in range(w.size):
+        finish_arm(c, s, i, w[i])
+        out[0, i], out[1, i], out[2, i] = s[CURRENT, i], s[VOLTAGE, i], s[TORQUE, i]
+
+
 class CoupledMotor:
-    """Motor, four-quadrant gearhead and joint of one arm (floats) or N arms (arrays), coupled
-    exactly to MuJoCo's update (the module docstring has the equations).
+    """Motor, four-quadrant gearhead and joint of one arm or N arms, coupled exactly to
+    MuJoCo's update (the module docstring has the equations).
 
     Per physics step, around ``mj_step``::
 
@@ -278,11 +388,13 @@ class CoupledMotor:
 
     :meth:`finish` returns, and leaves in ``current_a``, ``voltage_v`` and ``torque_nm``, the
     current at the end of the step and the step's applied voltage and mean ideal-gear torque
-    K mean(i) (the motor's torque at the joint before the gear's friction).
+    K mean(i) (the motor's torque at the joint before the gear's friction). Floats for one
+    arm, (N,) arrays for N.
 
-    ``start`` and ``finish`` are closures over the per-step constants and the state (a plain
-    Python function body: no attribute look-ups or tuple unpacking per step on the one-arm
-    path, where every float operation counts); :meth:`set_inertia` rebinds the constants.
+    The law is :func:`start_arm` and :func:`finish_arm` (compiled, one arm at a time), on the
+    per-arm constants :attr:`consts` and the state :attr:`state` (rows named by this module's
+    constants, one column per arm). The plant's compiled loop calls the same two functions
+    on the same arrays; the methods here are that law called from Python.
 
     Args:
         motors: the motor, or one per arm. arms: the arm (its bearing damping b and Coulomb
@@ -301,35 +413,38 @@ class CoupledMotor:
         if len(mlist) not in (1, n):
             raise ValueError(f"need one MotorParams or one per motor ({n}), got {len(mlist)}")
         self.n, self.dt_s = n, dt_s
-        self._ops = ops_for(n)
         mlist, alist = mlist * (n // len(mlist)), alist * (n // len(alist))
         h = dt_s
 
-        def per_arm(value, params=mlist):
-            """A float for one arm; an (n,) array for N (against arrays, numpy is faster with
-            arrays than with Python floats)."""
-            values = [value(p) for p in params]
-            return float(values[0]) if n == 1 else np.array(values, dtype=float)
+        def per_arm(value, params=mlist) -> np.ndarray:
+            return np.array([value(p) for p in params], dtype=float)
 
         self._r, self._ell = per_arm(lambda p: p.resistance_ohm), per_arm(lambda p: p.inductance_h)
         self._K = per_arm(lambda p: p.ideal_joint_torque_per_amp_nm_per_a)
         self._ke_n = per_arm(lambda p: p.back_emf_constant_v_s_per_rad * p.gear_ratio)
         self._ilim = per_arm(lambda p: p.current_limit_a)
         self._supply = per_arm(lambda p: p.supply_voltage_v)
-        self._armature0 = per_arm(lambda p: p.reflected_inertia_kg_m2)
-        self._f0 = per_arm(lambda a: a.coulomb_friction_nm, alist)
         self._b = per_arm(lambda a: a.viscous_damping_nm_s_per_rad, alist)
         drive = per_arm(lambda p: (1.0 - p.gear_efficiency) * p.ideal_joint_torque_per_amp_nm_per_a)
         driven = per_arm(lambda p: (1.0 / p.gear_efficiency - 1.0)
                          * p.ideal_joint_torque_per_amp_nm_per_a)
-        self._gear = (driven, drive - driven)  # c K = driven + (i w >= 0) (drive - driven)
-        # the held-speed step of the clamped branch: emf per rad/s, R, decay, mean gain
-        self._held = (self._ke_n, self._r,
-                      per_arm(lambda p: math.exp(-h / p.electrical_time_constant_s)),
-                      per_arm(lambda p: p.electrical_time_constant_s / h
-                              * -math.expm1(-h / p.electrical_time_constant_s)))
-        self._cache: dict[tuple, tuple] = {}
-        self._bind_law()
+        self.consts = np.zeros((N_CONSTS, n))
+        c = self.consts
+        c[K], c[B], c[ILIM], c[KE_N], c[R] = self._K, self._b, self._ilim, self._ke_n, self._r
+        c[F0] = per_arm(lambda a: a.coulomb_friction_nm, alist)
+        c[ARMATURE0] = per_arm(lambda p: p.reflected_inertia_kg_m2)
+        # c K = driven + (i w >= 0) (drive - driven)
+        c[DRIVEN], c[DGEAR] = driven, drive - driven
+        # the held-speed step of the clamped branch: decay and mean gain
+        c[DECAY] = per_arm(lambda p: math.exp(-h / p.electrical_time_constant_s))
+        c[MEAN_GAIN] = per_arm(lambda p: p.electrical_time_constant_s / h
+                               * -math.expm1(-h / p.electrical_time_constant_s))
+        c[H] = h
+        self.state = np.zeros((N_STATE, n))
+        self._out = np.zeros((3, n))
+        self._pending = False
+        self._rewrite = True  # the armature must be written at the next start
+        self._cache: dict[tuple, np.ndarray] = {}
         self.set_inertia(inertia_kg_m2)
         self.reset()
 
@@ -344,149 +459,21 @@ class CoupledMotor:
             if len(self._cache) >= self.CACHE_SIZE:
                 self._cache.clear()
             consts = self._cache[key] = self._constants(np.array(key))
-        self._set_constants(consts)
+        self.consts[:N_INERTIA_CONSTS] = consts
+        self.state[DAMPING] = self.consts[D_U]
+        self._rewrite = True
 
-    def _constants(self, inertia: np.ndarray) -> tuple:
+    def _constants(self, inertia: np.ndarray) -> np.ndarray:
         h = self.dt_s
         c = coupling_coefficients(inertia, self._r, self._ell, self._K, self._ke_n, self._b, h)
-        if self.n == 1:
-            c = {name: float(v[0]) for name, v in c.items()}
         mh_h, b_k, u_i, u_v, g10 = c["Mh"] / h, c["b_k"], c["u_i"], c["u_v"], c["g10"]
         # MuJoCo's F = (M + h D)(w1 - w0)/h - ctrl: the end current p10 w0 + p11 i0 + g10 F +
         # g11 v is affine in w1, a part known at the start (e1 w0 + e2 i0 + e4 v) + e3 w1.
         c_w = -(b_k + c["D"])  # ctrl = u_i i0 + u_v v + c_w w0
         e1, e2, e3, e4 = (c["p10"] - g10 * (mh_h + c_w), c["p11"] - g10 * u_i, g10 * mh_h,
                           c["g11"] - g10 * u_v)
-        return (c["m10"], c["m11"], c["l10"], c["l11"], u_i, u_v, c_w, e1, e2, e3, e4, mh_h,
-                (c["M"] + h * self._b) / h, c["D"])
-
-    def _bind_law(self) -> None:
-        """Create :meth:`start`, :meth:`finish` and the closures that set their constants and
-        state (one body for floats and arrays)."""
-        ops = self._ops
-        clip, any_ = ops.clip, ops.any
-        h, k, b, f0, armature0 = self.dt_s, self._K, self._b, self._f0, self._armature0
-        ilim, driven, dgear = self._ilim, *self._gear
-        nilim = -ilim
-        ke_n, r, decay, mean_gain = self._held
-        zero = ops.zeros(self.n)
-        # per-step constants (set_inertia) and state (reset, start, finish)
-        m10 = m11 = l10 = l11 = u_i = u_v = c_w = e1 = e2 = e3 = e4 = mh_h = mb_h = d_u = zero
-        current = f_ext = voltage = torque = damping = zero
-        vlo, vhi = -self._supply, self._supply
-        rewrite = True
-        pend = None  # the step started and not finished: a_i, m_eff, a_f, i_m, f, v, clamp
-
-        def set_constants(consts) -> None:
-            nonlocal m10, m11, l10, l11, u_i, u_v, c_w, e1, e2, e3, e4, mh_h, mb_h, d_u
-            nonlocal damping, rewrite
-            m10, m11, l10, l11, u_i, u_v, c_w, e1, e2, e3, e4, mh_h, mb_h, d_u = consts
-            damping, rewrite = d_u, True
-
-        def set_state(current_a, external_torque_nm, supply_v) -> None:
-            nonlocal current, f_ext, voltage, torque, vlo, vhi, rewrite, pend
-            current, f_ext = zero + current_a, zero + external_torque_nm
-            voltage = torque = zero
-            vlo, vhi = -supply_v, supply_v
-            rewrite, pend = True, None
-
-        def set_supply(supply_v) -> None:
-            nonlocal vlo, vhi
-            vlo, vhi = -supply_v, supply_v
-
-        def state() -> tuple:
-            return current, voltage, torque, vhi, armature0 + h * damping
-
-        def clamp_start(w, i0, v, ctrl, i_m) -> tuple:
-            """The arms whose drive clamps: K i_cl - b w0 (speed-independent, armature + h b),
-            i_cl the held-speed step's mean current at w0."""
-            nonlocal damping
-            s = 1.0 * (abs(i_m) > ilim)
-            _, i_cl, _ = held_speed_step(i0, v, ke_n * w, r, decay, mean_gain, ilim, vhi, ops)
-            damping = d_u + s * (b - d_u)
-            return ((s, i0, i_cl), ctrl + s * (k * i_cl - b * w - ctrl), mh_h + s * (mb_h - mh_h),
-                    i_m + s * (i_cl - i_m))
-
-        def clamp_finish(clamp, w, v, i1, i_mean) -> tuple:
-            """The clamped arms after the step: the held-speed step at the end speed gives the
-            end current and the voltage that holds it; the mean current is i_cl."""
-            nonlocal damping
-            s, i0, i_cl = clamp
-            i1c, _, v_held = held_speed_step(i0, v, ke_n * w, r, decay, mean_gain, ilim, vhi,
-                                             ops)
-            damping = d_u  # unclamped at the next step unless it clamps again
-            return i1 + s * (i1c - i1), i_mean + s * (i_cl - i_mean), v + s * (v_held - v)
-
-        # start, finish and advance (= finish then start, fused into one call for the plant's
-        # inner loop) spell out the same unclamped arithmetic; tests/test_physics.py checks
-        # that advance equals finish + start to the bit.
-        def start(voltage_v, omega_rad_s) -> tuple:
-            nonlocal pend, rewrite
-            w, i0 = omega_rad_s, current
-            v = clip(voltage_v, vlo, vhi)
-            i_m = m10 * w + m11 * i0 + l10 * f_ext + l11 * v  # predicted mean (last step's F)
-            ctrl = u_i * i0 + u_v * v + c_w * w  # the exact step's torque, explicit part
-            size = abs(i_m)
-            m_eff, clamp = mh_h, None
-            if any_(size > ilim):
-                clamp, ctrl, m_eff, i_m = clamp_start(w, i0, v, ctrl, i_m)
-                size = abs(i_m)
-            pend = (e1 * w + e2 * i0 + e4 * v, m_eff, m_eff * w + ctrl, i_m, f_ext, v, clamp)
-            armature = None
-            if clamp is not None or rewrite:
-                rewrite = clamp is not None  # a clamped step: rewrite at the next one too
-                armature = armature0 + h * damping
-            return ctrl, f0 + (driven + dgear * (i_m * w >= zero)) * size, armature
-
-        def finish(omega_rad_s) -> tuple:
-            nonlocal current, f_ext, voltage, torque, pend
-            a_i, m_eff, a_f, i_m, f_prev, v, clamp = pend
-            w = omega_rad_s
-            i1 = clip(a_i + e3 * w, nilim, ilim)
-            f = m_eff * w - a_f  # the external torque MuJoCo applied over the step
-            i_mean = i_m + l10 * (f - f_prev)  # the exact mean current for that torque
-            if clamp is not None:
-                i1, i_mean, v = clamp_finish(clamp, w, v, i1, i_mean)
-            tau = k * i_mean
-            current, f_ext, voltage, torque, pend = i1, f, v, tau, None
-            return i1, v, tau
-
-        def advance(voltage_v, omega_rad_s) -> tuple:
-            nonlocal current, f_ext, voltage, torque, pend, rewrite
-            # finish the pending step at its end speed w ...
-            a_i, m_eff, a_f, i_m, f_prev, v, clamp = pend
-            w = omega_rad_s
-            i1 = clip(a_i + e3 * w, nilim, ilim)
-            f = m_eff * w - a_f
-            i_mean = i_m + l10 * (f - f_prev)
-            if clamp is not None:
-                i1, i_mean, v = clamp_finish(clamp, w, v, i1, i_mean)
-            tau = k * i_mean
-            current, f_ext, voltage, torque = i1, f, v, tau
-            # ... and start the next from it
-            v1 = clip(voltage_v, vlo, vhi)
-            i_m = m10 * w + m11 * i1 + l10 * f + l11 * v1
-            ctrl = u_i * i1 + u_v * v1 + c_w * w
-            size = abs(i_m)
-            m_eff, clamp = mh_h, None
-            if any_(size > ilim):
-                clamp, ctrl, m_eff, i_m = clamp_start(w, i1, v1, ctrl, i_m)
-                size = abs(i_m)
-            pend = (e1 * w + e2 * i1 + e4 * v1, m_eff, m_eff * w + ctrl, i_m, f, v1, clamp)
-            armature = None
-            if clamp is not None or rewrite:
-                rewrite = clamp is not None
-                armature = armature0 + h * damping
-            return (i1, v, tau, ctrl, f0 + (driven + dgear * (i_m * w >= zero)) * size,
-                    armature)
-
-        def pending() -> bool:
-            return pend is not None
-
-        self._set_constants, self._set_state, self._set_supply = set_constants, set_state, \
-            set_supply
-        self._state, self.pending = state, pending
-        self.start, self.finish, self.advance = start, finish, advance
+        return np.array([c["m10"], c["m11"], c["l10"], c["l11"], u_i, u_v, c_w, e1, e2, e3, e4,
+                         mh_h, (c["M"] + h * self._b) / h, c["D"]])
 
     # -- episodes ----------------------------------------------------------------------------
     def reset(self, current_a: float | np.ndarray = 0.0,
@@ -496,43 +483,40 @@ class CoupledMotor:
         the motor (gravity at the initial angle: ``-qfrc_bias``)."""
         if np.any(np.abs(current_a) > self._ilim):
             raise ValueError(f"initial current {current_a!r} A is beyond the drive's limit")
-        self._set_state(current_a, external_torque_nm, self._supply)
+        s = self.state
+        s[:] = 0.0
+        s[CURRENT], s[F_EXT] = current_a, external_torque_nm
+        s[DAMPING], s[SUPPLY] = self.consts[D_U], self._supply
+        self._rewrite, self._pending = True, False
 
-    @property
-    def current_a(self):
-        """The armature current now (A)."""
-        return self._state()[0]
-
-    @property
-    def voltage_v(self):
-        """The voltage applied over the last step (V)."""
-        return self._state()[1]
-
-    @property
-    def torque_nm(self):
-        """The mean ideal-gear torque K mean(i) over the last step (N*m)."""
-        return self._state()[2]
+    current_a = property(lambda self: _out(self.state[CURRENT], self.n),
+                         doc="The armature current now (A).")
+    voltage_v = property(lambda self: _out(self.state[VOLTAGE], self.n),
+                         doc="The voltage applied over the last step (V).")
+    torque_nm = property(lambda self: _out(self.state[TORQUE], self.n),
+                         doc="The mean ideal-gear torque K mean(i) over the last step (N*m).")
 
     @property
     def supply_voltage_v(self):
         """The supply now (V); a sag lowers it. The voltage is clipped to +-supply."""
-        return self._state()[3]
+        return _out(self.state[SUPPLY], self.n)
 
     @supply_voltage_v.setter
     def supply_voltage_v(self, volts) -> None:
-        self._set_supply(volts)
+        self.state[SUPPLY] = volts
 
     @property
     def armature_kg_m2(self):
         """The joints' armature for the coupling now: N^2 J_rotor + h D (D = b where clamped)."""
-        return self._state()[4]
+        return _out(self.consts[ARMATURE0] + self.dt_s * self.state[DAMPING], self.n)
 
     @property
     def armature0_kg_m2(self):
         """The physical armature, N^2 J_rotor (what the model holds between episodes)."""
-        return self._armature0
+        return _out(self.consts[ARMATURE0], self.n)
 
-    def start(self, voltage_v, omega_rad_s):  # replaced per instance by _bind_law
+    # -- the step, from Python (the plant's compiled loop calls start_arm and finish_arm) ----
+    def start(self, voltage_v, omega_rad_s) -> tuple:
         """Before mj_step: the writes into MuJoCo for a step with the voltage ``voltage_v``
         (V, finite; clipped to the supply) from the joint speed ``omega_rad_s`` (rad/s).
 
@@ -541,23 +525,34 @@ class CoupledMotor:
             frictionloss (N*m: Coulomb + gear friction) and its armature (kg*m^2) or None
             where it is unchanged.
         """
-        raise NotImplementedError
+        n, out = self.n, self._out
+        clamped = _start_all(self.consts, self.state, _arrays(voltage_v, n),
+                             _arrays(omega_rad_s, n), out)
+        armature = None
+        if clamped or self._rewrite:
+            self._rewrite = clamped  # a clamped step: rewrite at the next one too
+            armature = _out(out[2], n)
+        self._pending = True
+        return _out(out[0], n), _out(out[1], n), armature
 
-    def finish(self, omega_rad_s) -> tuple:  # replaced per instance by _bind_law
+    def finish(self, omega_rad_s) -> tuple:
         """After mj_step, with the end speed ``omega_rad_s`` (rad/s): the end current (A), the
         voltage applied over the step (V) and its mean ideal-gear torque (N*m)."""
-        raise NotImplementedError
+        n, out = self.n, self._out
+        _finish_all(self.consts, self.state, _arrays(omega_rad_s, n), out)
+        self._pending = False
+        return _out(out[0], n), _out(out[1], n), _out(out[2], n)
 
-    def advance(self, voltage_v, omega_rad_s) -> tuple:  # replaced per instance by _bind_law
+    def advance(self, voltage_v, omega_rad_s) -> tuple:
         """:meth:`finish` of the step started last, at its end speed ``omega_rad_s``, then
-        :meth:`start` of the next from that speed, in one call (the same arithmetic).
+        :meth:`start` of the next from that speed (the plant's compiled loop does the same).
 
         Returns:
             (current, voltage, torque) of the finished step, then (ctrl, frictionloss,
             armature) for the next.
         """
-        raise NotImplementedError
+        return self.finish(omega_rad_s) + self.start(voltage_v, omega_rad_s)
 
-    def pending(self) -> bool:  # replaced per instance by _bind_law
+    def pending(self) -> bool:
         """Whether a step was started and not finished."""
-        raise NotImplementedError
+        return self._pending

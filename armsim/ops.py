@@ -1,11 +1,13 @@
 """The few operations a law needs beyond arithmetic, for one arm (Python floats) or N arms
 (numpy arrays of shape (N,)).
 
-Every physical and control law of armsim and controllers is written once, with arithmetic,
+The per-step laws (motor, encoder, the built-in controllers) are compiled functions of one
+arm (``armsim.jit``); the laws that run once per control period outside the plant (the
+task's observation and reward, ``armsim.envs.task``) are written once with arithmetic,
 comparisons, ``&``/``|`` on the comparisons' results, ``abs`` and these helpers. Given floats
-it runs as plain Python (fast for one arm: no numpy call per step); given arrays it runs
-elementwise. :data:`SCALAR` and :data:`ARRAY` give the same results to the last bit on the same
-inputs (``tests/test_ops.py``), so an arm of a batch follows exactly the law of a single arm.
+such a law runs as plain Python; given arrays it runs elementwise. :data:`SCALAR` and
+:data:`ARRAY` give the same results to the last bit on the same inputs
+(``tests/test_plant.py``), so an arm of a batch follows exactly the law of a single arm.
 """
 
 from __future__ import annotations

@@ -18,9 +18,15 @@ nothing has to look at the state in between; before an observation is yielded, a
 event or the episode's end, the step is finished on its own. Either way row k holds the state
 at t_k and the voltage and torque over [t_k, t_k + h).
 
-The laws are those of ``armsim.motor`` and ``armsim.sensor`` written once for floats and
-arrays (``armsim.ops``): one arm runs on Python floats (fast), N arms on numpy arrays, and arm
-k of a batch matches a single-arm run of the same settings to 1e-9 (``tests/test_plant.py``).
+The stepping is :func:`rollout`, compiled (``armsim.jit``): the laws of ``armsim.motor`` and
+``armsim.sensor`` (compiled functions of one arm, in a loop over the arms), the faults' rows,
+the record and ``mj_step`` itself, without the GIL. A controller with a compiled law (the
+built-in ones: ``compiled_law()``) is sampled inside it, so a rollout is one compiled call
+between payload events; any other controller (a Python plug-in) and the step API get the
+reading at each control instant and give the voltage back from Python. Arm k of a batch
+matches a single-arm run of the same settings to 1e-9 (``tests/test_plant.py``; MuJoCo's
+solver sees the arms together), and the compiled loop gives the bits of the Python one
+(``tests/test_kernels.py``).
 
 Two ways in:
 
@@ -43,6 +49,16 @@ import numpy as np
 
 from armsim.errors import DivergenceError
 from armsim.faults import Faults
+from armsim.jit import (
+    CompiledLaw,
+    address,
+    call_law,
+    f8_array,
+    f8_pointer,
+    i4_array,
+    kernel,
+    mj_step,
+)
 from armsim.model import (
     ACTUATOR,
     DEFAULT_XML,
@@ -54,22 +70,32 @@ from armsim.model import (
     build_model,
     prefix,
 )
-from armsim.motor import CoupledMotor
-from armsim.ops import ops_for
+from armsim.motor import (
+    ARMATURE0,
+    CURRENT,
+    DAMPING,
+    N_CONSTS,
+    N_STATE,
+    SUPPLY,
+    TORQUE,
+    VOLTAGE,
+    CoupledMotor,
+    H,
+    finish_arm,
+    start_arm,
+)
 from armsim.params import ArmParams, MotorParams, ParamError, SensorParams, SimConfig
 from armsim.resources import check_memory
-from armsim.sensor import Encoder
+from armsim.sensor import Encoder, read_arm
 from armsim.trajectory import ARM_COLUMNS, Trajectory
 
 RECORDED = ("angle_rad", "velocity_rad_s", "voltage_v", "current_a", "torque_nm")
 
 MAX_PAYLOAD_KG = 100.0
 MAX_TORQUE_NM = mujoco.mjMAXVAL  # 1e10: MuJoCo zeroes a larger control (a "huge value" warning)
-# Memory of a recorded episode, per physics step: one arm keeps its record as Python floats
-# (5 x 32 bytes) and its reference rows (32), then the trajectory's 8 columns and the
-# metrics' working arrays (about 20 x 8); N arms keep numpy rows (5 x 8 + 8 per arm) and
-# the same columns and working arrays per arm.
-BYTES_PER_STEP_ONE_ARM = 5 * 32 + 32 + 20 * 8 + 8 * 8
+# Memory of a recorded episode, per physics step and arm: the record (5 x 8 bytes) and the
+# reference row (8), then the trajectory's 8 columns and the metrics' working arrays (about
+# 20 x 8).
 BYTES_PER_ARM_STEP = 5 * 8 + 8 + 20 * 8 + 8 * 8
 
 
@@ -102,26 +128,6 @@ class Observation:
     payload_kg: float | np.ndarray
 
 
-class _Copies:
-    """Reads of N arms' entries of an MjData array as copies."""
-
-    __slots__ = ("array",)
-
-    def __init__(self, array: np.ndarray) -> None:
-        self.array = array
-
-    def __getitem__(self, index) -> np.ndarray:
-        return self.array[index].copy()
-
-
-def _reader(array: np.ndarray, n: int):
-    return memoryview(array) if n == 1 else _Copies(array)
-
-
-def _writer(array: np.ndarray, n: int):
-    return memoryview(array) if n == 1 else array
-
-
 def arm_count(arm, motor, sensor, n_arms: int | None, config: SimConfig,
               seeds: Sequence[int] | None) -> tuple[int, list[int]]:
     """(N, one noise seed per arm) of a plant's arguments: ``n_arms``, else the length of the
@@ -152,6 +158,181 @@ def _per_arm(value, n: int, kind: type, name: str) -> list:
     if len(values) != n:
         raise ParamError(f"need one {name} or one per arm ({n}), got {len(values)}")
     return values
+
+
+# -- the compiled loop ------------------------------------------------------------------------
+# Entries of the pointer table (addresses of the arrays the loop reads and writes: the arms'
+# entries of MjData/MjModel arrays and the episode's own arrays), of the integer and float
+# settings, and the loop's answers.
+(T_QPOS, T_QVEL, T_CTRL, T_FRICTION, T_ARMATURE, T_QFRC, T_WARN, T_MC, T_MS, T_PS, T_REF,
+ T_NOISE, T_FRESH, T_STUCK, T_GOOD, T_SUPPLY, T_TORQUE, T_REC, T_VCMD, T_Y, T_WMAX, T_CPARAMS,
+ T_CSTATE) = range(23)
+N_TABLE = 23
+(I_K, I_J, I_PENDING, I_PHASE, I_NEXT_EVENT, I_NSTEPS, I_NSAMPLES, I_SPC, I_MODE, I_NREC, I_N,
+ I_MODEL, I_DATA, I_SUPPLY, I_TORQUE, I_RECORD, I_END, I_LAW) = range(18)
+N_INTS = 18
+F_DT, F_RESOLUTION = range(2)
+# the plant state rows: angle and speed now, and at the start of the pending step
+P_TH, P_W, P_THP, P_WP = range(4)
+# modes: the step API (finish and yield at every control instant), a Python controller called
+# at every control instant, a compiled controller sampled inside the loop
+STEP_API, PYTHON, COMPILED = range(3)
+# phases: where the loop resumes
+AT_INSTANT, AFTER_INSTANT_EVENT, HAVE_VOLTAGE, IN_PERIOD, AFTER_PERIOD_EVENT = range(5)
+# answers
+DONE, SAMPLE, EVENT, DIVERGED, BAD_VOLTAGE = range(5)
+_RESETS = (int(mujoco.mjtWarning.mjWARN_BADQPOS), int(mujoco.mjtWarning.mjWARN_BADQVEL),
+           int(mujoco.mjtWarning.mjWARN_BADQACC))
+_BAD_CTRL = int(mujoco.mjtWarning.mjWARN_BADCTRL)
+W_BADQPOS, W_BADQVEL, W_BADQACC = _RESETS
+
+
+@kernel
+def _state_ok(w, wmax, warn) -> bool:
+    """No speed at or beyond its bound (nor NaN), and, where a speed is exactly 0, no reset of
+    the data by mj_step (it resets on NaN, inf or huge values, with a warning)."""
+    nonzero = True
+    for i in range(w.size):
+        if not abs(w[i]) < wmax[i]:
+            return False
+        nonzero = nonzero and w[i] != 0.0
+    # warn holds MuJoCo's (lastinfo, number) pairs: number at 2 w + 1
+    return nonzero or (warn[2 * W_BADQPOS + 1] + warn[2 * W_BADQVEL + 1]
+                       + warn[2 * W_BADQACC + 1]) == 0
+
+
+@kernel
+def _finish_step(mc, ms, ps, w, rec, ints) -> None:
+    """Finish every arm's pending step at the end speed w; record its row."""
+    r = ints[I_NREC]
+    record = ints[I_RECORD] != 0
+    for i in range(w.size):
+        i0 = ms[CURRENT, i]
+        finish_arm(mc, ms, i, w[i])
+        if record:
+            rec[0, r, i], rec[1, r, i], rec[2, r, i] = ps[P_THP, i], ps[P_WP, i], ms[VOLTAGE, i]
+            rec[3, r, i], rec[4, r, i] = i0, ms[TORQUE, i]
+    ints[I_NREC] = r + 1
+    ints[I_PENDING] = 0
+
+
+@kernel
+def rollout(table, ints, floats) -> int:
+    """The plant's episode (``Plant._steps``), compiled: runs from where ``ints`` says until
+    the episode ends (DONE), a voltage is needed from Python (SAMPLE), a payload event is due
+    (EVENT, the step before it finished), or a failure (DIVERGED, BAD_VOLTAGE), and returns
+    which; ``ints`` then says where to resume; ``ints[I_LAW]``: the address of the compiled
+    controller (COMPILED mode)."""
+    n = ints[I_N]
+    n_steps, n_samples, spc = ints[I_NSTEPS], ints[I_NSAMPLES], ints[I_SPC]
+    mode = ints[I_MODE]
+    m_addr, d_addr = ints[I_MODEL], ints[I_DATA]
+    dt, q = floats[F_DT], floats[F_RESOLUTION]
+    qpos, qvel = f8_array(table[T_QPOS], n), f8_array(table[T_QVEL], n)
+    ctrl, friction = f8_array(table[T_CTRL], n), f8_array(table[T_FRICTION], n)
+    armature, qfrc = f8_array(table[T_ARMATURE], n), f8_array(table[T_QFRC], n)
+    warn = i4_array(table[T_WARN], 2 * (_BAD_CTRL + 1))
+    mc, ms = f8_array(table[T_MC], (N_CONSTS, n)), f8_array(table[T_MS], (N_STATE, n))
+    ps = f8_array(table[T_PS], (4, n))
+    noise, fresh = f8_array(table[T_NOISE], (n_samples, n)), f8_array(table[T_FRESH],
+                                                                       (n_samples, n))
+    stuck, good = f8_array(table[T_STUCK], (n_samples, n)), f8_array(table[T_GOOD], n)
+    has_supply, has_torque = ints[I_SUPPLY] != 0, ints[I_TORQUE] != 0
+    supply = f8_array(table[T_SUPPLY], (n_steps if has_supply else 0, n))
+    torque = f8_array(table[T_TORQUE], (n_steps if has_torque else 0, n))
+    rec = f8_array(table[T_REC], (5, n_steps if ints[I_RECORD] != 0 else 0, n))
+    vcmd, y, wmax = f8_array(table[T_VCMD], n), f8_array(table[T_Y], n), f8_array(table[T_WMAX],
+                                                                                  n)
+    th, w = ps[P_TH], ps[P_W]
+    k, phase = ints[I_K], ints[I_PHASE]
+    while True:
+        if phase == AT_INSTANT:  # a control instant at step k (k = n_steps ends the episode)
+            if k >= ints[I_NEXT_EVENT]:
+                if ints[I_PENDING]:
+                    _finish_step(mc, ms, ps, w, rec, ints)
+                ints[I_K], ints[I_PHASE] = k, AFTER_INSTANT_EVENT
+                return EVENT
+            phase = AFTER_INSTANT_EVENT
+        if phase == AFTER_INSTANT_EVENT:
+            # a huge control is looked for once a control period (MuJoCo's counter)
+            if not _state_ok(w, wmax, warn) or warn[2 * _BAD_CTRL + 1] != 0:
+                ints[I_K] = k
+                return DIVERGED
+            j = ints[I_J]
+            for i in range(n):
+                y[i], good[i] = read_arm(th[i], noise[j, i], q, fresh[j, i], stuck[j, i], good[i])
+            ints[I_J] = j + 1
+            if mode == COMPILED and k < n_steps:
+                call_law(ints[I_LAW], n, k * dt, f8_pointer(table[T_REF] + 8 * n * k),
+                         f8_pointer(table[T_Y]), f8_pointer(table[T_VCMD]),
+                         f8_pointer(table[T_CPARAMS]), f8_pointer(table[T_CSTATE]))
+            elif mode == PYTHON and k < n_steps:
+                ints[I_K], ints[I_PHASE] = k, HAVE_VOLTAGE
+                return SAMPLE
+            else:  # the step API's instants, and the end of a rollout
+                if ints[I_PENDING]:
+                    _finish_step(mc, ms, ps, w, rec, ints)
+                ints[I_K], ints[I_PHASE] = k, HAVE_VOLTAGE
+                return SAMPLE if mode == STEP_API else DONE
+            phase = HAVE_VOLTAGE
+        if phase == HAVE_VOLTAGE:
+            for i in range(n):
+                if not np.isfinite(vcmd[i]):
+                    ints[I_K] = k
+                    return BAD_VOLTAGE
+            phase = IN_PERIOD
+            ints[I_END] = k + spc if k + spc < n_steps else n_steps
+        end = ints[I_END]
+        while True:
+            if phase == IN_PERIOD:
+                pending = ints[I_PENDING] != 0
+                r = ints[I_NREC]
+                record = ints[I_RECORD] != 0
+                for i in range(n):
+                    if has_supply:
+                        ms[SUPPLY, i] = supply[k, i]
+                    if has_torque:
+                        qfrc[i] = torque[k, i]
+                    if pending:  # finish the last step and start the next: one pass
+                        i0 = ms[CURRENT, i]
+                        finish_arm(mc, ms, i, w[i])
+                        if record:
+                            rec[0, r, i], rec[1, r, i] = ps[P_THP, i], ps[P_WP, i]
+                            rec[2, r, i], rec[3, r, i] = ms[VOLTAGE, i], i0
+                            rec[4, r, i] = ms[TORQUE, i]
+                    ctrl[i], friction[i], _ = start_arm(mc, ms, i, vcmd[i], w[i])
+                    armature[i] = mc[ARMATURE0, i] + mc[H, i] * ms[DAMPING, i]
+                if pending:
+                    ints[I_NREC] = r + 1
+                ints[I_PENDING] = 1
+                mj_step(m_addr, d_addr)
+                k += 1
+                for i in range(n):
+                    ps[P_THP, i], ps[P_WP, i] = th[i], w[i]
+                    th[i], w[i] = qpos[i], qvel[i]
+                if k >= end:
+                    phase = AT_INSTANT
+                    break
+                if k >= ints[I_NEXT_EVENT]:
+                    _finish_step(mc, ms, ps, w, rec, ints)
+                    ints[I_K], ints[I_PHASE] = k, AFTER_PERIOD_EVENT
+                    return EVENT
+            phase = IN_PERIOD
+            if not _state_ok(w, wmax, warn):
+                ints[I_K] = k
+                return DIVERGED
+
+
+def compiled_law(controller) -> CompiledLaw | None:
+    """The controller's compiled law (``compiled_law()``, see ``armsim.jit``), or None where it
+    has none or where its ``compute`` is not the one that law is (a subclass or an instance
+    that replaces it): that controller runs as Python."""
+    cls = type(controller)
+    owner = next((k for k in cls.__mro__ if "compiled_law" in vars(k)), None)
+    if owner is None or "compute" in vars(controller) or \
+            getattr(cls, "compute", None) is not getattr(owner, "compute", None):
+        return None
+    return controller.compiled_law()
 
 
 class Plant:
@@ -202,14 +383,15 @@ class Plant:
         self._payload_body = ids(mujoco.mjtObj.mjOBJ_BODY, PAYLOAD)
         self._payload_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, PAYLOAD_GEOM)
         self._ghost_mocap = m.body_mocapid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, GHOST)]
+        # contiguous addresses: the compiled loop reads and writes the arms' entries as views
+        first = (qadr[0], dadr[0], act[0])
+        if not all(np.array_equal(a, a[0] + np.arange(n)) for a in (qadr, dadr, act)):
+            raise RuntimeError("batched arms' joints and actuators are not contiguous")
+        self._qslice, self._dslice, self._aslice = (slice(int(a), int(a) + n) for a in first)
         if n == 1:  # plain indices: a float per read
             self._qadr, self._dadr, self._act = int(qadr[0]), int(dadr[0]), int(act[0])
-        else:  # contiguous addresses let the loop use views instead of fancy indexing
-            first = (qadr[0], dadr[0], act[0])
-            if not all(np.array_equal(a, a[0] + np.arange(n)) for a in (qadr, dadr, act)):
-                raise RuntimeError("batched arms' joints and actuators are not contiguous")
-            self._qadr, self._dadr, self._act = (slice(int(a), int(a) + n) for a in first)
-        self._ops = ops_for(n)
+        else:
+            self._qadr, self._dadr, self._act = self._qslice, self._dslice, self._aslice
         self._payload_kg = self._per_arm_value([a.payload_kg for a in self.arms])
         self.motor = CoupledMotor(self.motors if n > 1 else self.motors[0],
                                   self.arms if n > 1 else self.arms[0],
@@ -236,9 +418,7 @@ class Plant:
         """Memory an episode of ``n_steps`` (default: the config's) needs for its record, the
         trajectory made from it and the metrics computed on it (bytes, an estimate)."""
         n_steps = self.config.n_steps if n_steps is None else n_steps
-        per_step = BYTES_PER_STEP_ONE_ARM if self.n_arms == 1 else \
-            BYTES_PER_ARM_STEP * self.n_arms
-        return int(n_steps * per_step)
+        return int(n_steps * BYTES_PER_ARM_STEP * self.n_arms)
 
     def check_memory(self, n_steps: int | None = None) -> None:
         """Refuse (``ResourceError``, a UserError) an episode whose record would take more
@@ -329,10 +509,11 @@ class Plant:
         return self.observe()
 
     def _begin(self, reference, faults, payload_events, seed, angle_rad, duration_s, record,
-               compute=None) -> None:
+               compute=None, law: CompiledLaw | None = None) -> None:
         """:meth:`reset` up to the episode's generator (not started). With ``compute`` (a
         controller's), the generator samples it at every control instant itself and yields
-        once, at the end: :meth:`run`'s rollout without a ``send`` per sample."""
+        once, at the end: :meth:`run`'s rollout without a ``send`` per sample; with ``law``
+        (its compiled form) too, the whole episode runs compiled."""
         if self._episode is not None:
             self._episode.close()
             self._episode = None
@@ -366,9 +547,9 @@ class Plant:
                                    for s, v in zip(scheds, supply, strict=True)])
             tor = column("torque_nm", np.zeros(n_steps))
             if np.any(sup != np.asarray(supply)):
-                supply_rows = sup[:, 0].tolist() if n == 1 else sup
+                supply_rows = np.ascontiguousarray(sup, dtype=float)
             if np.any(tor != 0.0):
-                torque_rows = tor[:, 0].tolist() if n == 1 else tor
+                torque_rows = np.ascontiguousarray(tor, dtype=float)
             events = [list(payload_events) + list(s.payload_events if s else ())
                       for s in scheds]
         self.encoder.start(noise, fresh, stuck)
@@ -387,11 +568,11 @@ class Plant:
         self.n_steps = n_steps
         if record:
             self.check_memory(n_steps)
-        self._record = ([] if n == 1 else np.empty((len(RECORDED), n_steps, n))) \
-            if record else None
+        self._record = np.empty((len(RECORDED), n_steps, n)) if record else None
         self._n_recorded = 0
         self._controller_name = "controller"
-        self._episode = self._steps(n_steps, ref, supply_rows, torque_rows, schedule, compute)
+        self._episode = self._steps(n_steps, ref, supply_rows, torque_rows, schedule, compute,
+                                    law)
 
     def _payload_schedule(self, events: list[list], n_steps: int, duration_s: float
                           ) -> list[tuple[int, object]]:
@@ -439,131 +620,89 @@ class Plant:
         if ref.shape != (n_steps, n) or (reference is not None and not np.all(np.isfinite(ref))):
             raise ValueError(f"references must be finite, one angle per step and arm "
                              f"({n_steps}, {n})")
-        return ref[:, 0].tolist() if n == 1 else np.ascontiguousarray(ref)
+        return np.ascontiguousarray(ref, dtype=float)
 
-    def _steps(self, n_steps: int, ref, supply_rows, torque_rows, schedule, compute=None
-               ) -> Iterator:
+    def _steps(self, n_steps: int, ref, supply_rows, torque_rows, schedule, compute=None,
+               law: CompiledLaw | None = None) -> Iterator:
         """The episode as a generator: yields the encoder reading at each control instant and
         receives the voltage to hold until the next (see the module docstring); with
-        ``compute``, gets the voltage from it and yields the last reading only."""
+        ``compute``, gets the voltage from it and yields the last reading only. The stepping
+        is :func:`rollout` (compiled); this drives it: payload events, the controller when it
+        is Python, the errors."""
         m, d, cfg, n = self.model, self.data, self.config, self.n_arms
         dt, spc = cfg.physics_dt_s, cfg.steps_per_control
-        ops, motor, read_encoder = self._ops, self.motor, self.encoder.read
-        qa, da, act = self._qadr, self._dadr, self._act
-        # One arm: memoryviews, whose items are Python floats (no numpy scalar per read or
-        # write). N arms: numpy arrays, read as copies (never views into MjData).
-        qpos, qvel = _reader(d.qpos, n), _reader(d.qvel, n)
-        ctrl, friction, armature = (_writer(x, n) for x in (d.ctrl, m.dof_frictionloss,
-                                                            m.dof_armature))
-        qfrc = d.qfrc_applied
-        all_true, all_finite = ops.all, ops.all_finite
-        start, finish, advance = motor.start, motor.finish, motor.advance
-        mj_step = mujoco.mj_step
-        # NaN or inf in the state: mj_step resets the data (time goes back, every speed 0),
-        # caught below; the time (a slow read) is looked at only when no speed is nonzero
-        wmax, half_dt = self.max_speed_rad_s, 0.5 * dt
-        # MuJoCo zeroes a huge or NaN control and goes on, with only a warning: a failure here
-        warnings = d.warning.number  # a live view of the warning counters
-        bad_ctrl = int(mujoco.mjtWarning.mjWARN_BADCTRL)
-        rec = self._record
-        record = None if rec is None else (rec.extend if n == 1 else self._row_writer(rec))
-        schedule = list(schedule)
-        next_event = schedule[0][0] if schedule else n_steps + 1
-        faulty = supply_rows is not None or torque_rows is not None
-        k = j = 0
-        th, w, i0 = qpos[qa], qvel[da], motor.current_a
-        # The step just taken is finished by the motor when the next one starts (advance:
-        # one call), or on its own where the state must be complete: before the plant
-        # yields an observation, before a payload event, at the episode's end. Its row
-        # (state at its start, voltage and torque over it) is recorded then.
-        pending = False
-        thp = wp = None
+        motor, enc = self.motor, self.encoder
+        schedule = list(schedule)  # popped as the events are applied
+        qs, ds, acts = self._qslice, self._dslice, self._aslice
+        ps = np.zeros((4, n))
+        ps[P_TH], ps[P_W] = d.qpos[qs], d.qvel[ds]
+        vcmd, y = np.zeros(n), np.zeros(n)
+        wmax = np.ascontiguousarray(np.broadcast_to(self.max_speed_rad_s, (n,)), dtype=float)
+        empty = np.zeros((0, n))
+        supply = empty if supply_rows is None else supply_rows
+        torque = empty if torque_rows is None else torque_rows
+        rec = np.zeros((5, 0, n)) if self._record is None else self._record
+        cparams = cstate = np.zeros(1)
+        if law is not None:
+            cparams, cstate = law.params, law.state
+        # the arms' entries of MuJoCo's arrays (views, so their addresses are the arms')
+        views = [d.qpos[qs], d.qvel[ds], d.ctrl[acts], m.dof_frictionloss[ds],
+                 m.dof_armature[ds], d.qfrc_applied[ds]]
+        table = np.zeros(N_TABLE, dtype=np.intp)
+        for i, arr in zip((T_QPOS, T_QVEL, T_CTRL, T_FRICTION, T_ARMATURE, T_QFRC), views,
+                          strict=True):
+            table[i] = address(arr)
+        table[T_WARN] = d.warning.lastinfo.ctypes.data  # (lastinfo, number) int32 pairs
+        for i, arr in ((T_MC, motor.consts), (T_MS, motor.state), (T_PS, ps), (T_REF, ref),
+                       (T_NOISE, enc.noise_rad), (T_FRESH, enc.fresh), (T_STUCK, enc.stuck),
+                       (T_GOOD, enc.good), (T_SUPPLY, supply), (T_TORQUE, torque),
+                       (T_REC, rec), (T_VCMD, vcmd), (T_Y, y), (T_WMAX, wmax),
+                       (T_CPARAMS, cparams), (T_CSTATE, cstate)):
+            table[i] = address(arr)
+        ints = np.zeros(N_INTS, dtype=np.int64)
+        ints[I_NEXT_EVENT] = schedule[0][0] if schedule else n_steps + 1
+        ints[I_NSTEPS], ints[I_NSAMPLES], ints[I_SPC] = n_steps, enc.noise_rad.shape[0], spc
+        ints[I_MODE] = STEP_API if compute is None else (PYTHON if law is None else COMPILED)
+        ints[I_N], ints[I_MODEL], ints[I_DATA] = n, m._address, d._address
+        ints[I_SUPPLY], ints[I_TORQUE] = supply_rows is not None, torque_rows is not None
+        ints[I_RECORD] = self._record is not None
+        ints[I_PHASE] = AT_INSTANT
+        floats = np.array([dt, enc.resolution_rad])
+        if law is not None:
+            ints[I_LAW] = law.fn.address
+        # alive while stepping (the table holds their addresses)
+        keep = (views, supply, torque, rec, cparams, cstate, law)  # noqa: F841
         while True:
-            # a control instant at step k (the last one, k = n_steps, ends the episode)
-            if k >= next_event:
-                if pending:
-                    i1, v, tau = finish(w)
-                    if record is not None:
-                        record((thp, wp, v, i0, tau))
-                    i0, pending = i1, False
+            status = rollout(table, ints, floats)
+            k = int(ints[I_K])
+            if status == EVENT:
                 self._apply_event(schedule)
-                next_event = schedule[0][0] if schedule else n_steps + 1
-            # a huge control is looked for once a control period (rely on MuJoCo's counter)
-            if not (all_true(abs(w) < wmax) and (all_true(w != 0.0)
-                                                 or d.time > k * dt - half_dt)) \
-                    or warnings[bad_ctrl]:
-                self._diverged(k, th, w, k - pending)
-            y = read_encoder(j, th)
-            j += 1
-            if compute is not None and k < n_steps:
-                v_cmd = compute(k * dt, ref[k], y)
-            else:
-                if pending:
-                    i1, v, tau = finish(w)
-                    if record is not None:
-                        record((thp, wp, v, i0, tau))
-                    i0, pending = i1, False
+                ints[I_NEXT_EVENT] = schedule[0][0] if schedule else n_steps + 1
+                continue
+            recorded = k - int(ints[I_PENDING])
+            if status == DIVERGED:
+                self._diverged(k, ps[P_TH].copy(), ps[P_W].copy(), recorded)
+            reading = float(y[0]) if n == 1 else y.copy()
+            if status == BAD_VOLTAGE:
+                self._bad_voltage(k, vcmd.copy(), ref[k], reading, recorded)
+            if status == DONE:
                 self._n_recorded = k
-                if compute is not None:  # the end of a rollout
-                    yield y
-                    return
-                v_cmd = yield y
+                yield reading
+                return
+            if compute is not None:
+                v_cmd = compute(k * dt, float(ref[k, 0]) if n == 1 else ref[k], reading)
+            else:
+                self._n_recorded = k
+                v_cmd = yield reading
                 if k >= n_steps:
                     raise RuntimeError(f"the episode's horizon of {n_steps * dt:g} s is over; "
                                        f"reset() the plant (or reset with a longer "
                                        f"duration_s)")
-            if not all_finite(v_cmd):
-                self._bad_voltage(k, v_cmd, ref[k], y, k - pending)
-            end = k + spc if k + spc < n_steps else n_steps
-            while True:
-                if faulty:
-                    if supply_rows is not None:
-                        motor.supply_voltage_v = supply_rows[k]
-                    if torque_rows is not None:
-                        qfrc[da] = torque_rows[k]
-                if pending:
-                    i1, v, tau, u, fl, arm = advance(v_cmd, w)
-                    if record is not None:
-                        record((thp, wp, v, i0, tau))
-                    i0 = i1
-                else:
-                    u, fl, arm = start(v_cmd, w)
-                    pending = True
-                ctrl[act] = u
-                friction[da] = fl
-                if arm is not None:
-                    armature[da] = arm
-                mj_step(m, d)
-                k += 1
-                thp, wp = th, w
-                th, w = qpos[qa], qvel[da]
-                if k >= end:
-                    break
-                if k >= next_event:
-                    i1, v, tau = finish(w)
-                    if record is not None:
-                        record((thp, wp, v, i0, tau))
-                    i0, pending = i1, False
-                    self._apply_event(schedule)
-                    next_event = schedule[0][0] if schedule else n_steps + 1
-                if not (all_true(abs(w) < wmax) and (all_true(w != 0.0)
-                                                     or d.time > k * dt - half_dt)):
-                    self._diverged(k, th, w, k - pending)
+            vcmd[:] = v_cmd
 
     def _restore_armature(self) -> None:
         """The joints' physical armature (N^2 J_rotor), as between episodes."""
         self.model.dof_armature[self._dadr] = self.motor.armature0_kg_m2
-
-    @staticmethod
-    def _row_writer(rec: np.ndarray):
-        counter = iter(range(rec.shape[1]))
-        a, b, c, e, f = rec
-
-        def write(row) -> None:
-            j = next(counter)
-            a[j], b[j], c[j], e[j], f[j] = row
-
-        return write
 
     def _apply_event(self, schedule: list) -> None:
         _, payload = schedule.pop(0)
@@ -645,11 +784,7 @@ class Plant:
         if self._record is None:
             raise RuntimeError("nothing recorded: reset(record=True) first")
         k, n = self._n_recorded, self.n_arms
-        if n == 1:
-            rows = np.array(self._record, dtype=float).reshape(-1, len(RECORDED))[:k]
-            cols = {c: rows[:, i:i + 1] for i, c in enumerate(RECORDED)}
-        else:
-            cols = {c: self._record[i, :k] for i, c in enumerate(RECORDED)}
+        cols = {c: self._record[i, :k] for i, c in enumerate(RECORDED)}
         ref = np.asarray(self._ref, dtype=float).reshape(len(self._ref), -1)[:k]
         payload = np.empty((k, n))
         payload[:] = self.initial_payload_kg
@@ -677,10 +812,11 @@ class Plant:
                 non-finite voltage from the controller, naming the time (and the arm).
             ParamError: a payload event or fault outside the run, or out of range.
         """
-        self._begin(reference, faults, payload_events, seed, None, None, True,
-                    controller.compute)
-        self._controller_name = getattr(controller, "name", type(controller).__name__)
         controller.reset()
+        law = compiled_law(controller)
+        self._begin(reference, faults, payload_events, seed, None, None, True,
+                    controller.compute, law)
+        self._controller_name = getattr(controller, "name", type(controller).__name__)
         try:
             self._measured = next(self._episode)  # the whole episode
             return self.trajectory()

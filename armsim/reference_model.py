@@ -57,6 +57,11 @@ class Coefficients:
     def acceleration(self, x0, x1, r):
         return self.ca[0] * x0 + self.ca[1] * x1 + self.car * r
 
+    def vector(self) -> np.ndarray:
+        """All of them in one float64 array: a (4), b, c, cv, ca, car, rest (the layout of
+        ``controllers.prefilter``'s compiled recursion, the same expressions as above)."""
+        return np.array([*self.a, *self.b, *self.c, *self.cv, *self.ca, self.car, *self.rest])
+
 
 @dataclass(frozen=True)
 class ReferenceModel:

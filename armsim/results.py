@@ -23,7 +23,7 @@ import uuid
 from pathlib import Path
 
 from armsim.errors import OutputError, UserError, cut
-from armsim.io import atomic_write_json, atomic_write_text, provenance
+from armsim.io import atomic_write_json, atomic_write_text, provenance, signals_deferred
 from armsim.metrics import format_cell
 
 PARTIAL = ".partial"
@@ -148,17 +148,18 @@ class ResultsFolder:
         (with --overwrite) at this moment only."""
         stage("commit")
         final, old = self.final, None
-        if final.is_dir() and any(final.iterdir()):
-            if not (self.overwrite or self.resume):
-                raise OutputError(f"output folder {cut(final)} was filled by another run "
-                                  f"meanwhile; this run's results are in {cut(self.path)}")
-            old = final.parent / f".{final.name}.old-{uuid.uuid4().hex[:8]}"
-            os.rename(final, old)
-        elif final.is_dir():
-            final.rmdir()
-        os.rename(self.path, final)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
+        if final.is_dir() and any(final.iterdir()) and not (self.overwrite or self.resume):
+            raise OutputError(f"output folder {cut(final)} was filled by another run "
+                              f"meanwhile; this run's results are in {cut(self.path)}")
+        with signals_deferred():  # the renames and the old folder's removal: all or nothing
+            if final.is_dir() and any(final.iterdir()):
+                old = final.parent / f".{final.name}.old-{uuid.uuid4().hex[:8]}"
+                os.rename(final, old)
+            elif final.is_dir():
+                final.rmdir()
+            os.rename(self.path, final)
+            if old is not None:
+                shutil.rmtree(old, ignore_errors=True)
 
 
 def _alive(pid: str) -> bool:

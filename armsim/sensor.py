@@ -16,12 +16,37 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from armsim.ops import ops_for
+from armsim.jit import kernel
 from armsim.params import ParamError, SensorParams
+
+
+@kernel
+def read_arm(angle_rad, noise_rad, resolution_rad, fresh, stuck_rad, good_rad):
+    """One arm's reading (floats): ``fresh`` 1.0 or 0.0, ``stuck_rad`` NaN where none,
+    ``good_rad`` the last reading not dropped (NaN: none yet).
+
+    Returns:
+        (the reading, the last good reading after it).
+    """
+    y = angle_rad + noise_rad
+    if resolution_rad:
+        y = np.floor(y / resolution_rad + 0.5) * resolution_rad
+    f = fresh != 0.0
+    good = y if (f or good_rad != good_rad) else good_rad
+    return (y if f else (good if stuck_rad != stuck_rad else stuck_rad)), good
+
+
+@kernel
+def _read_all(j, angle, noise, q, fresh, stuck, good, out) -> None:
+    for i in range(angle.size):
+        out[i], good[i] = read_arm(angle[i], noise[j, i], q, fresh[j, i], stuck[j, i], good[i])
 
 
 class Encoder:
     """Readings of one or N arms for one run (see the module docstring).
+
+    The law is :func:`read_arm` (compiled, one arm); the plant's compiled loop calls it on
+    :attr:`noise`, :attr:`fresh`, :attr:`stuck` and :attr:`good` (set by :meth:`start`).
 
     Args:
         sensors: the sensor, or one per arm; all arms must share the encoder resolution.
@@ -38,7 +63,6 @@ class Encoder:
         self.sensors = slist if len(slist) == n_arms else slist * n_arms
         self.n = n_arms
         self.resolution_rad = slist[0].resolution_rad
-        self._ops = ops_for(n_arms)
         self.start(np.zeros((1, n_arms)))
 
     def noise(self, n_samples: int, seeds: Sequence[int]) -> np.ndarray:
@@ -52,34 +76,21 @@ class Encoder:
     def start(self, noise_rad: np.ndarray, fresh: np.ndarray | None = None,
               stuck_rad: np.ndarray | None = None) -> None:
         """Arm the encoder for a run: per sample (rows) and arm (columns), the noise to add,
-        whether the reading is fresh, and a frozen reading where dropped (NaN: hold). Sets
-        :meth:`read` for the run."""
-        one = self.n == 1
-        noise = noise_rad[:, 0].tolist() if one else noise_rad
-        q, ops = self.resolution_rad, self._ops
-        floor, where = ops.floor, ops.where
-
-        def quantised(j: int, angle_rad):
-            y = angle_rad + noise[j]
-            return floor(y / q + 0.5) * q if q else y
-
-        if fresh is None or bool(np.all(fresh)):
-            self.read = quantised
-            return
-        fresh_j = fresh[:, 0].tolist() if one else fresh
-        stuck = stuck_rad[:, 0].tolist() if one else stuck_rad
-        good = ops.full(self.n, np.nan)  # the last reading that was not dropped
-
-        def with_dropouts(j: int, angle_rad):
-            nonlocal good
-            y = quantised(j, angle_rad)
-            f, s = fresh_j[j], stuck[j]
-            good = where(f | (good != good), y, good)
-            return where(f, y, where(s != s, good, s))
-
-        self.read = with_dropouts
+        whether the reading is fresh, and a frozen reading where dropped (NaN: hold)."""
+        shape = noise_rad.shape
+        self.noise_rad = np.ascontiguousarray(noise_rad, dtype=float)
+        self.fresh = np.ones(shape) if fresh is None else \
+            np.ascontiguousarray(np.broadcast_to(fresh, shape), dtype=float)
+        self.stuck = np.full(shape, np.nan) if stuck_rad is None else \
+            np.ascontiguousarray(np.broadcast_to(stuck_rad, shape), dtype=float)
+        self.good = np.full(self.n, np.nan)  # the last reading that was not dropped
+        self._out = np.zeros(self.n)
 
     def read(self, j: int, angle_rad):
-        """The reading at control sample j of the true angle(s) ``angle_rad`` (set by
-        :meth:`start` for each run)."""
-        raise RuntimeError("Encoder.start() first")
+        """The reading at control sample j of the true angle(s) ``angle_rad`` (a float for
+        one arm, else (N,))."""
+        angle = np.ascontiguousarray(np.broadcast_to(np.asarray(angle_rad, dtype=float),
+                                                     (self.n,)))
+        _read_all(j, angle, self.noise_rad, self.resolution_rad, self.fresh, self.stuck,
+                  self.good, self._out)
+        return float(self._out[0]) if self.n == 1 else self._out.copy()

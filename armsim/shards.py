@@ -1,22 +1,21 @@
 """Batched runs on every core: N arms split into shards, each a :class:`~armsim.plant.Plant`
 of its own (its own MjModel and MjData), their rollouts run side by side in a thread pool.
 
-MuJoCo releases the GIL inside ``mj_step``, so while one shard steps its model another runs
-its controller and motor law in Python; the arms never interact, so each shard's rollout is
-computed exactly as it would be alone. The layout depends on N only (shards of at most
+A rollout with a built-in controller is one compiled call that holds no GIL
+(``armsim.plant.rollout``: motor, encoder, controller and ``mj_step``), so the shards step
+truly in parallel; the arms never interact, so each shard's rollout is computed exactly as
+it would be alone. The layout depends on N only (shards of at most
 ``shard_arms`` arms, as equal as possible), never on the number of threads: a sharded run
 gives the same bits with any ``threads`` (``tests/test_shards.py``), and a run of at most
 ``shard_arms`` arms is one shard, a plain ``Plant``. Each shard needs its own controller
 (a vectorised one built for its arms): :meth:`ShardedPlant.run` takes a factory called with
 each shard's slice of the arms.
 
-Shards need enough arms to pay for their threads: a ``mj_step`` of a few dozen hinges is
-too short to hide another thread's Python (``python scripts/bench.py`` prints the scaling).
-In a shard of 128 arms the Python part of a step (motor law, controller, loop; it holds the
-GIL) costs about what its ``mj_step`` does, which caps two threads at 2x and, on a machine
-whose cores other jobs share, at 1.1-1.5x measured. So ``processes=True`` runs the shards in
-persistent worker processes instead (:class:`ShardWorkers`): each builds its shards' plants
-once and runs their rollouts with no GIL shared; the controllers travel to them pickled and
+A controller that is Python (a plug-in) holds the GIL at every control instant, which caps
+the threads' speed-up (``python scripts/bench.py`` prints the scaling); for those,
+``processes=True`` runs the shards in persistent worker processes instead
+(:class:`ShardWorkers`): each builds its shards' plants once and runs their rollouts with no
+GIL shared; the controllers travel to them pickled and
 the trajectories come back the same way, a few MB per shard and run. The same shard gives
 the same bits in a worker as in this process (same code, same model). Starting the workers
 costs about a second (they import MuJoCo and numpy); a controller that cannot be pickled

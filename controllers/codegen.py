@@ -47,8 +47,9 @@ import numpy as np
 
 from armsim.errors import UserError
 from controllers.ann_mrc.policy import SAMPLE_EPS_S, ANNController
-from controllers.ann import network as ann_ff_network
+from controllers.ann import network as ann_network
 from controllers.ann.policy import NeuralFeedforwardController
+from controllers import pid as pid_law
 from controllers.pid import PID
 from controllers.pid2dof import PID2DOF
 from controllers.prefilter import ModelPrefilter
@@ -145,23 +146,25 @@ def _prefilter(w: _Writer, pf: ModelPrefilter, comment: str, angle: bool) -> Non
     (rad). The stored state is then the next sample's (y_m' there: ``CV0 * s->x0 + CV1 *
     s->x1``); y_m'' at this sample is :func:`_acceleration`.
     """
-    c = pf
-    w.const("A00", c._a00, "prefilter: the model's discrete A (zero-order hold at the control "
-            "period), B, C; controllers/prefilter.py ModelPrefilter")
-    w.const("A01", c._a01, "A[0][1]")
-    w.const("A10", c._a10, "A[1][0]")
-    w.const("A11", c._a11, "A[1][1]")
-    w.const("B0", c._b0, "B[0]")
-    w.const("B1", c._b1, "B[1]")
-    w.const("C0", c._c0, "C[0]")
-    w.const("C1", c._c1, "C[1]")
-    w.const("CV0", c._cv0, "C A_c: the model's velocity y' = C A_c x (1/s)")
-    w.const("CV1", c._cv1)
-    w.const("CA0", c._ca0, "C A_c^2: its acceleration y'' = C A_c^2 x + C A_c B_c r (1/s^2)")
-    w.const("CA1", c._ca1)
-    w.const("CAR", c._car, "C A_c B_c (1/s^2)")
-    w.const("S0", c._s0, "the state at rest per radian, (I - A)^-1 B")
-    w.const("S1", c._s1)
+    k = pf.k  # armsim.reference_model.Coefficients
+    (a00, a01, a10, a11), (b0, b1), (c0, c1) = k.a, k.b, k.c
+    (cv0, cv1), (ca0, ca1), car, (s0, s1) = k.cv, k.ca, k.car, k.rest
+    w.const("A00", a00, "prefilter: the model's discrete A (zero-order hold at the control "
+            "period), B, C; armsim/reference_model.py Coefficients")
+    w.const("A01", a01, "A[0][1]")
+    w.const("A10", a10, "A[1][0]")
+    w.const("A11", a11, "A[1][1]")
+    w.const("B0", b0, "B[0]")
+    w.const("B1", b1, "B[1]")
+    w.const("C0", c0, "C[0]")
+    w.const("C1", c1, "C[1]")
+    w.const("CV0", cv0, "C A_c: the model's velocity y' = C A_c x (1/s)")
+    w.const("CV1", cv1)
+    w.const("CA0", ca0, "C A_c^2: its acceleration y'' = C A_c^2 x + C A_c B_c r (1/s^2)")
+    w.const("CA1", ca1)
+    w.const("CAR", car, "C A_c B_c (1/s^2)")
+    w.const("S0", s0, "the state at rest per radian, (I - A)^-1 B")
+    w.const("S1", s1)
     w.field(f"{w.real} x0, x1", "the reference model's state" + (
         " (float32: its deviation from rest at the last reference)" if w.f32 else ""))
     w.field("int pf_started", "0 until the first call (the model starts at rest there)")
@@ -182,14 +185,14 @@ def _prefilter(w: _Writer, pf: ModelPrefilter, comment: str, angle: bool) -> Non
             f"    const {w.real} v_m = CV0 * x0 + CV1 * x1;",
         ]
         return
-    cs = c._c0 * c._s0 + c._c1 * c._s1
-    cvs = c._cv0 * c._s0 + c._cv1 * c._s1
-    cas = c._ca0 * c._s0 + c._ca1 * c._s1 + c._car
+    cs = c0 * s0 + c1 * s1
+    cvs = cv0 * s0 + cv1 * s1
+    cas = ca0 * s0 + ca1 * s1 + car
     if max(abs(cs - 1.0), abs(cvs), abs(cas)) > REST_TOLERANCE:
         raise ValueError(f"the reference model is not at rest with unit gain (C s = {cs!r}, "
                          f"C A_c s = {cvs!r}); its float32 form does not apply")
-    w.const("E00", c._a00 - 1.0, "A - I (float32: the deviation form, see the header)")
-    w.const("E11", c._a11 - 1.0)
+    w.const("E00", a00 - 1.0, "A - I (float32: the deviation form, see the header)")
+    w.const("E11", a11 - 1.0)
     w.field(f"{w.real} c0, c1", "the rounding errors of x0, x1 carried to the next addition")
     w.field(f"{w.real} r_prev", "the reference of the last call (rad)")
     w.helpers.append("\n".join([
@@ -237,10 +240,10 @@ def _pid(w: _Writer, pid: PID, error: str, feedforward: str | None) -> None:
     ``u`` (V, before the clip)."""
     w.const("KP", pid.kp, "PID proportional gain, V/rad (controllers/pid.py PID.kp)")
     w.const("KI", pid.ki, "integral gain, V/(rad*s) (PID.ki)")
-    w.const("D_KEEP", pid._d_keep, f"derivative filter memory tau_d / (tau_d + dt), "
-            f"tau_d = {pid.tau_d!r} s (PID._d_keep)")
-    w.const("D_GAIN", pid._d_gain, f"kd / (tau_d + dt), kd = {pid.kd!r} V/(rad/s) "
-            f"(PID._d_gain)")
+    w.const("D_KEEP", float(pid.params[pid_law.D_KEEP, 0]), f"derivative filter memory tau_d / (tau_d + dt), "
+            f"tau_d = {pid.tau_d!r} s (PID.params[D_KEEP])")
+    w.const("D_GAIN", float(pid.params[pid_law.D_GAIN, 0]), f"kd / (tau_d + dt), kd = {pid.kd!r} V/(rad/s) "
+            f"(PID.params[D_GAIN])")
     w.field(f"{w.real} integral", "the integrator (V)")
     w.field(f"{w.real} d", "the filtered derivative term (V)")
     w.field(f"{w.real} y_prev", "the last measured angle (rad)")
@@ -294,10 +297,10 @@ def _emit_pid2dof(w: _Writer, c: PID2DOF) -> None:
 def _emit_ann(w: _Writer, c: NeuralFeedforwardController) -> None:
     net = c.net
     h2 = 2 * net.hidden
-    n_in = ann_ff_network.N_INPUTS
-    defaults = inspect.signature(ann_ff_network.features).parameters
+    n_in = ann_network.N_INPUTS
+    defaults = inspect.signature(ann_network.features).parameters
     fs, rs = (float(defaults[k].default) for k in ("friction_factor", "resistance_factor"))
-    w.const("INV_FRICTION_SPEED", 1.0 / ann_ff_network.FRICTION_SPEED_RAD_S,
+    w.const("INV_FRICTION_SPEED", 1.0 / ann_network.FRICTION_SPEED_RAD_S,
             "1 / the smooth sign's speed, s/rad (controllers/ann/network.py)")
     w.const("FRICTION_FACTOR", fs, "the features' friction factor at run time (network.features)")
     w.const("RESISTANCE_FACTOR", rs, "the features' resistance factor at run time")

@@ -29,17 +29,60 @@ error y_m - y instead of on -y (up to its filter).
 
 Defaults: the study's gains behind the prefilter (``STUDY_GAINS``). The tuned gains ship in
 ``controllers/gains/pid2dof-tuned.json`` (``scripts/tune_pid.py``).
+
+The law is :func:`pid2dof_arm` (compiled, ``armsim.jit``): the prefilter's and the PID's own
+compiled functions on their parts of this controller's arrays.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numba import carray
 
+from armsim.jit import CompiledLaw, LawCall, controller_cfunc, kernel
 from armsim.ops import per_arm
 from armsim.reference_model import ReferenceModel
+from controllers import pid as _pid
+from controllers import prefilter as _pf
 from controllers.base import Controller
 from controllers.pid import DERIVATIVE_FILTER_S, PID, STUDY_GAINS, check_gain
 from controllers.prefilter import ModelPrefilter
+
+# PID2DOF.params: the PID's rows, then these (one column per arm), then the prefilter's
+# coefficients and the feedforward switch; PID2DOF.state: the PID's rows, the prefilter's
+KFF_VEL, KFF_ACC = _pid.N_PARAMS, _pid.N_PARAMS + 1
+N_ARM_PARAMS = _pid.N_PARAMS + 2
+N_STATE = _pid.N_STATE + _pf.N_STATE
+
+
+@kernel
+def pid2dof_arm(p, s, c, feedforward, i, reference_rad, measured_rad):
+    """Arm i's voltage (V): the prefilter's setpoint and feedforward, then the PID (params
+    ``p`` and state ``s`` rows as above, ``c`` the prefilter's coefficients)."""
+    ps = s[_pid.N_STATE:]
+    x0, x1 = _pf.advance_arm(c, ps, i, reference_rad, measured_rad)
+    ff = 0.0
+    if feedforward:
+        ff = p[KFF_VEL, i] * _pf.velocity_of(c, x0, x1) + \
+            p[KFF_ACC, i] * _pf.acceleration_of(c, x0, x1, reference_rad)
+    return _pid.pid_arm(p, s, i, _pf.output_of(c, x0, x1), measured_rad, ff)
+
+
+@kernel
+def _pid2dof_all(p, s, c, feedforward, reference, measured, out) -> None:
+    for i in range(out.size):
+        out[i] = pid2dof_arm(p, s, c, feedforward, i, reference[i], measured[i])
+
+
+def _pid2dof_entry(n, t_s, reference, measured, volts, params, state):
+    p = carray(params, (N_ARM_PARAMS, n))
+    c = carray(params, N_ARM_PARAMS * n + _pf.N_COEFFICIENTS + 1)[N_ARM_PARAMS * n:]
+    s = carray(state, (N_STATE, n))
+    r, y, out = carray(reference, n), carray(measured, n), carray(volts, n)
+    _pid2dof_all(p, s, c[:_pf.N_COEFFICIENTS], c[_pf.N_COEFFICIENTS] != 0.0, r, y, out)
+
+
+_PID2DOF_CFUNC = controller_cfunc(_pid2dof_entry)
 
 
 class PID2DOF(Controller):
@@ -75,7 +118,28 @@ class PID2DOF(Controller):
                                  or np.any(np.asarray(self.kff_acc) != 0))
         self.reference_model = ReferenceModel(model_wn_rad_s, model_zeta)
         self.prefilter = ModelPrefilter(self.reference_model, self.dt_s)
+        n = n_arms
+        # one flat params array and one state (rows: the PID's, then the prefilter's), the
+        # parts' own arrays pointing into it
+        self.params = np.zeros(N_ARM_PARAMS * n + _pf.N_COEFFICIENTS + 1)
+        arm = self.params[:N_ARM_PARAMS * n].reshape(N_ARM_PARAMS, n)
+        arm[:_pid.N_PARAMS] = self.pid.params
+        arm[KFF_VEL], arm[KFF_ACC] = self.kff_vel, self.kff_acc
+        self.params[N_ARM_PARAMS * n:-1] = self.prefilter.coefficients
+        self.params[-1] = float(self._feedforward)
+        self._arm_params = arm
+        self.state = np.zeros((N_STATE, n))
+        self._share_state()
+        self._call: LawCall | None = None  # compute's entry, made at its first call
         self.reset()
+
+    def _share_state(self) -> None:
+        self.pid.state = self.state[:_pid.N_STATE]
+        self.prefilter.state = self.state[_pid.N_STATE:]
+
+    def __setstate__(self, state: dict) -> None:  # unpickled views are copies: share again
+        self.__dict__.update(state)
+        self._share_state()
 
     kp = property(lambda self: self.pid.kp)
     ki = property(lambda self: self.pid.ki)
@@ -102,8 +166,13 @@ class PID2DOF(Controller):
         return pf.output(x0, x1), ff
 
     def compute(self, t_s: float, reference_rad, measured_rad):
-        y_m, ff = self.setpoint(reference_rad, measured_rad)
-        return self.pid.compute(t_s, y_m, measured_rad, ff)
+        if self._call is None:
+            self._call = LawCall(self.compiled_law(), self.n_arms)
+        return self._call(t_s, reference_rad, measured_rad)
+
+    def compiled_law(self) -> CompiledLaw:
+        """:func:`pid2dof_arm` for the plant's compiled loop, on this controller's arrays."""
+        return CompiledLaw(_PID2DOF_CFUNC(), self.params, self.state)
 
     def describe(self) -> dict:
         def plain(g):

@@ -230,11 +230,12 @@ def test_a_huge_control_is_a_divergence_not_a_still_arm():
     from armsim.params import SimConfig
     from armsim.plant import Plant
 
+    from armsim.motor import U_V
+
     plant = Plant(config=SimConfig(duration_s=0.05))
-    # a motor model gone wrong: a huge actuator control (with a valid friction, no armature)
-    plant.motor.start = lambda v, w: (1e30, 0.18, None)
-    plant.motor.advance = lambda v, w: (0.0, v, 0.0, 1e30, 0.18, None)
     plant.reset()
+    # a motor model gone wrong: a huge actuator control per volt (the compiled step's input)
+    plant.motor.consts[U_V] = 1e30
     with pytest.raises(DivergenceError, match="huge .* control of actuator 'motor'"):
         for _ in range(50):
             plant.step(1.0)

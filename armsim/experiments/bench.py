@@ -42,7 +42,7 @@ def controller(name: str, n_arms: int = 1, **options):
     return registry.make_controller(name, 1e-3, 24.0, n_arms, options)
 
 
-def bench_bare(steps: int, repeats: int) -> float:
+def bare_loop(steps: int):
     """The engine's limit from Python: mj_step of the single-arm model in a tight loop."""
     import mujoco
 
@@ -56,17 +56,26 @@ def bench_bare(steps: int, repeats: int) -> float:
         for _ in range(steps):
             step(m, d)
 
-    return median_rate(loop, steps, repeats)
+    return loop
 
 
-def _single(controller, steps: int, repeats: int) -> float:
+def bench_bare(steps: int, repeats: int) -> float:
+    return median_rate(bare_loop(steps), steps, repeats)
+
+
+def single_run(controller, steps: int):
+    """A function running one arm ``steps`` steps under ``controller`` (a step reference)."""
     from armsim.params import SimConfig
     from armsim.plant import Plant
     from armsim.references import StepReference
 
     sim = Plant(config=SimConfig(duration_s=steps * 1e-3))
     ref = StepReference(0.0, 0.5, 0.1)
-    return median_rate(lambda: sim.run(controller, ref), steps, repeats)
+    return lambda: sim.run(controller, ref)
+
+
+def _single(controller, steps: int, repeats: int) -> float:
+    return median_rate(single_run(controller, steps), steps, repeats)
 
 
 def bench_pid(steps: int, repeats: int) -> float:
@@ -155,9 +164,10 @@ def bench_peer(steps: int, repeats: int) -> dict | None:
     return {"rate": rate, "dt_s": float(env.unwrapped.physical_system.tau)}
 
 
-def median_rates(fns: dict, units: float, repeats: int) -> dict:
+def median_rates(fns: dict, units, repeats: int) -> dict:
     """Median units/second of each fn, the fns called in turn in every repeat (after one
-    warm-up round), so that drifts of the machine's speed hit them alike."""
+    warm-up round), so that drifts of the machine's speed hit them alike. ``units``: one
+    number for all, or a dict by name."""
     for fn in fns.values():
         fn()
     rates: dict = {name: [] for name in fns}
@@ -165,7 +175,8 @@ def median_rates(fns: dict, units: float, repeats: int) -> dict:
         for name, fn in fns.items():
             t0 = time.perf_counter()
             fn()
-            rates[name].append(units / (time.perf_counter() - t0))
+            u = units[name] if isinstance(units, dict) else units
+            rates[name].append(u / (time.perf_counter() - t0))
     return {name: statistics.median(r) for name, r in rates.items()}
 
 
@@ -227,6 +238,76 @@ def bench_envs(n_arms: int, steps: int, repeats: int) -> tuple[float, float] | N
     return statistics.median(rates[0]), statistics.median(rates[1])
 
 
+WARM_UP = """
+import time
+from controllers import registry
+from armsim.params import SimConfig
+from armsim.plant import Plant
+from armsim.references import StepReference
+cfg, ref = SimConfig(duration_s=0.01), StepReference(0.0, 0.5, 0.005)
+one, two = Plant(config=cfg), Plant(config=cfg, n_arms=2)
+ctrls = [(p, registry.make_controller(name, 1e-3, 24.0, p.n_arms, {}))
+         for name in ("pid", "pid2dof", "ann", "ann-mrc") for p in (one, two)]
+t0 = time.perf_counter()
+for plant, c in ctrls:
+    c.compute(0.0, 0.1, 0.0)
+    plant.run(c, ref)
+one.reset()
+one.step(1.0)
+print(time.perf_counter() - t0)
+"""
+
+
+def bench_compile() -> tuple[float, float]:
+    """Seconds the compiled kernels cost a fresh process (``armsim.jit``): with an empty
+    numba cache (a fresh clone's first run: the compile) and then with the cache it left (every
+    later run), each the first calls of every built-in law (one arm and two, Python and the
+    compiled loop), imports excluded. The cache is a temporary folder (NUMBA_CACHE_DIR), so
+    this clone's own cache is untouched."""
+    import os
+    import subprocess
+    import sys
+    import tempfile
+
+    root = str(Path(__file__).resolve().parents[2])
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache,
+               "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")])}
+        times = [float(subprocess.run([sys.executable, "-c", WARM_UP], env=env, check=True,
+                                      capture_output=True, text=True,
+                                      cwd=root).stdout.split()[-1]) for _ in range(2)]
+    return times[0], times[1]
+
+
+def bench_profile(repeats: int) -> dict[str, tuple[float, float]]:
+    """Where a compiled rollout's step goes: (wall us per step, of it ``mj_step``'s own us per
+    step by MuJoCo's timer) for one arm under PID and ann and a 128-arm shard under PID,
+    the best of ``repeats`` runs."""
+    import mujoco
+    import numpy as np
+
+    from armsim.params import SimConfig
+    from armsim.plant import Plant
+    from armsim.references import StepReference
+
+    timer = mujoco.mjtTimer.mjTIMER_STEP
+    out = {}
+    for n, name, secs in ((1, "pid", 5.0), (1, "ann", 5.0), (128, "pid", 0.5)):
+        sim = Plant(config=SimConfig(duration_s=secs), n_arms=n)
+        c, ref = controller(name, n), StepReference(0.0, 0.5, 0.1)
+        sim.run(c, ref)
+        best = None
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            sim.run(c, ref)  # reset zeroes MuJoCo's timers
+            wall = time.perf_counter() - t0
+            if best is None or wall < best[0]:
+                best = (wall, float(np.ravel(sim.data.timer[timer].duration)[0]))
+        k = sim.config.n_steps
+        out[f"N={n} {name}"] = (best[0] / k * 1e6, best[1] / k * 1e6)
+    return out
+
+
 def bench_ann_epoch(repeats: int) -> float:
     """Seconds per controller-training epoch at the default settings."""
     from armsim.training.ann_mrc.train import time_controller_epoch
@@ -238,10 +319,15 @@ def run(args) -> dict[str, tuple[float, str, float]]:
     """Every benchmark row: name -> (value, unit, ratio to the bare loop of this run)."""
     r, st = args.repeats, args.steps
     rows: dict[str, tuple[float, str, float]] = {}
+    if "main" in args.only:
+        cold, cached = bench_compile()
+        rows["compile: first calls of every built-in law, empty numba cache (a fresh clone)"] = (
+            cold, "s", math.nan)
+        rows["compile: the same, cached (every later run)"] = (cached, "s", math.nan)
     bare = bench_bare(st, r)
     rows["bare mj_step loop, one arm"] = (bare, "steps/s", 1.0)
     if "main" in args.only:
-        main_rows(rows, args, bare)
+        main_rows(rows, args)
     if "scaling" in args.only:
         rates = bench_scaling(args.scaling_sizes, st, r, args.threads)
         bare = rates.pop((1, 0))
@@ -280,18 +366,31 @@ def peer_rows(rows: dict, steps: int, repeats: int) -> None:
                                                          "ratio", math.nan)
 
 
-def main_rows(rows: dict, args, bare: float) -> None:
+def main_rows(rows: dict, args) -> None:
+    """The main table. The single-arm and batched loops are timed in turn with a bare loop of
+    their own (every configuration once per repeat), so their ratios see the same machine."""
     r, st = args.repeats, args.steps
-    pid = bench_pid(st, r)
-    rows["coupled loop, PID"] = (pid, "steps/s", pid / bare)
-    ann = bench_ann(st, r)
-    rows["coupled loop, ann-mrc (the study's ANN)"] = (ann, "steps/s", ann / bare)
-    ann_ff = bench_ann(st, r, "ann")
-    rows["coupled loop, ann (neural feedforward)"] = (ann_ff, "steps/s", ann_ff / bare)
+    fns = {"bare": bare_loop(st)}
+    units: dict = {"bare": st}
+    for name in ("pid", "ann-mrc", "ann"):
+        fns[name], units[name] = single_run(controller(name), st), st
     for n in args.batch_sizes:
-        rate = bench_batch(n, max(500, 16 * st // max(16, n)), r, args.threads)
-        rows[f"batched PID, N={n}, {args.threads} thread(s)"] = (rate, "arm-steps/s",
-                                                                  rate / bare)
+        k = max(500, 16 * st // max(16, n))
+        fns[n], units[n] = batch_run(n, k, args.threads), k * n
+    rates = median_rates(fns, units, r)
+    bare = rates["bare"]
+    rows["bare mj_step loop, one arm (timed in turn with the loops below)"] = (bare, "steps/s",
+                                                                               1.0)
+    for name, what in (("pid", "PID"), ("ann-mrc", "ann-mrc (the study's ANN)"),
+                       ("ann", "ann (neural feedforward)")):
+        rows[f"coupled loop, {what}"] = (rates[name], "steps/s", rates[name] / bare)
+    for n in args.batch_sizes:
+        rows[f"batched PID, N={n}, {args.threads} thread(s)"] = (rates[n], "arm-steps/s",
+                                                                  rates[n] / bare)
+    for what, (wall, step) in bench_profile(r).items():
+        rows[f"profile, {what}: one physics step of the compiled rollout"] = (wall, "us",
+                                                                             math.nan)
+        rows[f"profile, {what}: of it in mj_step (MuJoCo's timer)"] = (step, "us", math.nan)
     rows["real-time factor, 10 s episode, one arm PID"] = (
         bench_pid(10000, max(1, r // 2)) * 1e-3, "x real time", math.nan)
     big = max(args.batch_sizes)

@@ -43,6 +43,8 @@ COMMANDS = {
     "sweep": ("sweep", "the network-size sweep (the study's Table 2), resumable"),
     "reproduce": ("reproduce", "every figure and table of the study into one folder"),
     "bench": ("bench", "speed, measured side by side in one run"),
+    "identify": ("identify", "fit the plant to a real motor's record, write the fitted twin"),
+    "excite": ("excite", "an excitation to record on a bench (and its simulated record)"),
     "export": ("export", "a controller as C for a microcontroller, checked against Python"),
 }
 # scripts/NAME.py -> the subcommand line it stands for
@@ -52,7 +54,8 @@ SCRIPTS = {"run_arm.py": ["run"], "eval_step.py": ["eval", "step"],
            "train_ann.py": ["train", "ann"], "train_ann_mrc.py": ["train", "ann-mrc"],
            "train_rl.py": ["train", "rl"], "sweep_network_size.py": ["sweep"],
            "reproduce_paper.py": ["reproduce"], "bench.py": ["bench"],
-           "export_controller.py": ["export"]}
+           "export_controller.py": ["export"], "identify.py": ["identify"],
+           "excite.py": ["excite"]}
 
 
 def one_line(message: str) -> str:

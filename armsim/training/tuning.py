@@ -297,9 +297,11 @@ def tune(spec: TuningSpec, log: Callable[[str], None] | None = print,
                         history, time.perf_counter() - t0)
 
 
-def gains_record(result: TuningResult, name: str, command: str) -> dict:
+def gains_record(result: TuningResult, name: str, command: str,
+                 plant: dict | None = None) -> dict:
     """The content of a gains file (``controllers.registry``) for a tuning result: nothing in
-    it changes between runs of the same command on the same software."""
+    it changes between runs of the same command on the same software. ``plant``: the arm,
+    motor and sensor tuned on where not the datasheet's (``armsim tune --config``)."""
     import platform
     from importlib import metadata
 
@@ -321,6 +323,9 @@ def gains_record(result: TuningResult, name: str, command: str) -> dict:
                            "is tuned on)",
                  "loss": "armsim.training.cases.tracking_loss",
                  "plant": "randomised around armsim.params defaults, 1 ms physics and control"}
+    if plant is not None:
+        cases["plant"] = {"source": "--config", **plant,
+                          "note": "the payloads are the cases'; 1 ms physics and control"}
     return {
         "name": name, "controller": spec.controller, "options": result.options,
         "metric": spec.metric,

@@ -15,14 +15,19 @@ Why this form: rigid-body dynamics are linear in the mass parameters, so the pay
 linearly and f1 = dV/dp is the exact regressor of an online payload estimate
 (``controllers.ann.policy``); tanh(w / 0.03) gives the network the sign of the speed, which
 Coulomb friction switches on. At load the normalisation and the output scale are folded into
-one hidden matrix (both networks side by side) and one output matrix, so a call is one
-(N, 7) x (7, 2H) product, a tanh and one (N, 2H) x (2H, 2) product. Its torch twin, for
-training only, is ``armsim.training.ann.torch_forward`` (tested equal to 1e-9).
+one hidden matrix (both networks side by side) and one output matrix: per arm, a (7) x
+(7, 2H) product, a tanh and a (2H) x (2H, 2) product. The law is :func:`features_of` and
+:func:`parts_of` (compiled, ``armsim.jit``; the run-time controller calls them in its own
+compiled law); :func:`features` and :meth:`InverseDynamicsNet.parts` call the same functions
+on many rows. Its torch twin, for training only, is ``armsim.training.ann.torch_forward``
+(tested equal to 1e-9).
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from armsim.jit import kernel
 
 FEATURES = ("sin_angle", "cos_angle", "velocity_rad_s", "velocity_sign", "acceleration_rad_s2",
             "friction_factor", "resistance_factor")
@@ -32,23 +37,57 @@ NET_ARRAYS = ("w0", "b0", "a0", "l0", "c0", "w1", "b1", "a1", "l1", "c1")
 ARRAYS = ("mu", "sd", "vscale", *NET_ARRAYS)
 
 
+@kernel
+def features_of(angle_rad, velocity_rad_s, acceleration_rad_s2, friction_factor,
+                resistance_factor, z) -> None:
+    """One row of the network's raw inputs into ``z`` (7,)."""
+    z[0] = np.sin(angle_rad)
+    z[1] = np.cos(angle_rad)
+    z[2] = velocity_rad_s
+    z[3] = np.tanh(velocity_rad_s * (1.0 / FRICTION_SPEED_RAD_S))
+    z[4] = acceleration_rad_s2
+    z[5] = friction_factor
+    z[6] = resistance_factor
+
+
+@kernel
+def parts_of(wh, bh, ao, lo, co, z):
+    """(f0 (V), f1 (V/kg)) of one row of raw features z (7,), from the folded arrays."""
+    out0, out1 = 0.0, 0.0
+    for j in range(bh.size):
+        acc = 0.0
+        for k in range(z.size):
+            acc += z[k] * wh[k, j]
+        t = np.tanh(acc + bh[j])
+        out0 += t * ao[j, 0]
+        out1 += t * ao[j, 1]
+    skip0, skip1 = 0.0, 0.0
+    for k in range(z.size):
+        skip0 += z[k] * lo[k, 0]
+        skip1 += z[k] * lo[k, 1]
+    return out0 + skip0 + co[0], out1 + skip1 + co[1]
+
+
+@kernel
+def _features_rows(th, w, acc, fs, rs, z) -> None:
+    for i in range(th.size):
+        features_of(th[i], w[i], acc[i], fs[i], rs[i], z[i])
+
+
+@kernel
+def _parts_rows(wh, bh, ao, lo, co, z, out) -> None:
+    for i in range(z.shape[0]):
+        out[0, i], out[1, i] = parts_of(wh, bh, ao, lo, co, z[i])
+
+
 def features(angle_rad, velocity_rad_s, acceleration_rad_s2, friction_factor=1.0,
              resistance_factor=1.0) -> np.ndarray:
     """The network's raw inputs, (N, 7), from floats or (N,) arrays."""
     raw = (angle_rad, velocity_rad_s, acceleration_rad_s2, friction_factor, resistance_factor)
-    if all(isinstance(v, float | int) for v in raw):  # one arm: the same (1,) arrays, faster
-        th, w, acc, fs, rs = np.array(raw, dtype=float).reshape(5, 1)
-    else:
-        th, w, acc, fs, rs = np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, dtype=float))
-                                                   for v in raw))
-    z = np.empty((th.shape[0], N_INPUTS))
-    z[:, 0] = np.sin(th)
-    z[:, 1] = np.cos(th)
-    z[:, 2] = w
-    z[:, 3] = np.tanh(w * (1.0 / FRICTION_SPEED_RAD_S))
-    z[:, 4] = acc
-    z[:, 5] = fs
-    z[:, 6] = rs
+    cols = [np.ascontiguousarray(v, dtype=float) for v in
+            np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, dtype=float)) for v in raw))]
+    z = np.empty((cols[0].shape[0], N_INPUTS))
+    _features_rows(*cols, z)
     return z
 
 
@@ -96,11 +135,22 @@ class InverseDynamicsNet:
         skip = np.stack([a["l0"], a["l1"]], axis=1) / sd[:, None]  # (n, 2)
         self._lo = vs * skip
         self._co = vs * (np.array([float(a["c0"]), float(a["c1"])]) - mu @ skip)
+        self._ao = np.ascontiguousarray(self._ao)
+        self._lo = np.ascontiguousarray(self._lo)
+        self._bh = np.ascontiguousarray(self._bh)
+
+    @property
+    def folded(self) -> tuple[np.ndarray, ...]:
+        """The folded arrays (wh (7, 2H), bh (2H,), ao (2H, 2), lo (7, 2), co (2,)) that
+        :func:`parts_of` takes."""
+        return self._wh, self._bh, self._ao, self._lo, self._co
 
     def parts(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """f0 (V) and f1 (V/kg) for raw features z, (N, 7) -> two (N,) arrays."""
-        out = np.tanh(z @ self._wh + self._bh) @ self._ao + z @ self._lo + self._co
-        return out[:, 0], out[:, 1]
+        z = np.ascontiguousarray(z, dtype=float)
+        out = np.empty((2, z.shape[0]))
+        _parts_rows(*self.folded, z, out)
+        return out[0], out[1]
 
     def parts_unfolded(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The same from the stored arrays, term by term (the folding's test)."""

@@ -28,6 +28,10 @@ At each sample, with y the encoder reading and dt the control period::
 
 The tuned scalars (kp, ki, gamma_i, gamma_e, sigma0, q) come from the checkpoint; each may be
 one value per arm (a tuner's population in one batched plant).
+
+The law is :func:`ann_arm` (compiled, ``armsim.jit``), one arm at a time, with the
+prefilter's and the network's compiled functions; the plant's compiled loop samples it
+(:meth:`NeuralFeedforwardController.compiled_law`) and ``compute`` calls it from Python.
 """
 
 from __future__ import annotations
@@ -35,10 +39,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import carray
 
-from armsim.ops import ops_for, per_arm
+from armsim.jit import CompiledLaw, LawCall, address_of, clip, controller_cfunc, f8_array, kernel
+from armsim.ops import per_arm
 from armsim.reference_model import ReferenceModel
-from controllers.ann.network import InverseDynamicsNet, features
+from controllers import prefilter as _pf
+from controllers.ann.network import N_INPUTS, InverseDynamicsNet, features_of, parts_of
 from controllers.base import Controller
 from controllers.prefilter import ModelPrefilter
 
@@ -58,6 +65,79 @@ LIMITS = {"kp": (0.0, 1e4), "ki": (0.0, 1e4), "gamma_i": (0.0, 1e6), "gamma_e": 
           "sigma0_rad": (1e-9, 10.0), "ki_exponent": (0.0, 10.0), "noise_tau_s": (1e-4, 100.0),
           "initial_payload_kg": (0.0, 100.0), "payload_min_kg": (0.0, 100.0),
           "payload_max_kg": (0.0, 100.0)}
+
+
+# The flat params array: these settings, the prefilter's coefficients, the tuned scalars (one
+# row per name, one column per arm), then the folded network (wh, bh, ao, lo, co)
+G_HIDDEN, G_ALPHA, G_P_LO, G_P_HI, G_DT, G_VMAX = range(6)
+N_SETTINGS = 6
+KP, KI, GAMMA_I, GAMMA_E, SIGMA0, KI_EXPONENT = range(6)
+N_TUNED = 6
+# state rows: the prefilter's, then these
+INTEGRAL, P_HAT, S2, Y1, Y2, STARTED = range(_pf.N_STATE, _pf.N_STATE + 6)
+N_STATE = _pf.N_STATE + 6
+
+
+@kernel
+def ann_arm(g, c, p, wh, bh, ao, lo, co, s, i, reference_rad, measured_rad, z):
+    """Arm i's voltage (V) for one sample (the module docstring's law); ``z`` (7,) scratch."""
+    dt, y = g[G_DT], measured_rad
+    x0, x1 = _pf.advance_arm(c, s, i, reference_rad, y)
+    y_m, v_m = _pf.output_of(c, x0, x1), _pf.velocity_of(c, x0, x1)
+    a_m = (_pf.velocity_of(c, s[_pf.X0, i], s[_pf.X1, i]) - v_m) / dt
+    if s[STARTED, i] == 0.0:
+        s[Y1, i], s[Y2, i], s[STARTED, i] = y, y, 1.0
+    d2 = y - 2.0 * s[Y1, i] + s[Y2, i]
+    s[Y2, i], s[Y1, i] = s[Y1, i], y
+    s2 = s[S2, i] + g[G_ALPHA] * (d2 * d2 / 6.0 - s[S2, i])
+    s[S2, i] = s2
+    gain = 1.0 / (1.0 + s2**0.5 / p[SIGMA0, i])
+    kp, ki = p[KP, i] * gain, p[KI, i] * gain ** p[KI_EXPONENT, i]
+    features_of(y_m, v_m, a_m, 1.0, 1.0, z)
+    f0, f1 = parts_of(wh, bh, ao, lo, co, z)
+    e = y_m - y
+    inc = ki * e * dt
+    p_hat = s[P_HAT, i]
+    u = f0 + p_hat * f1 + kp * e + s[INTEGRAL, i] + inc
+    vmax = g[G_VMAX]
+    blocked = abs(u) > vmax and inc * u > 0  # would deepen the saturation
+    integral = s[INTEGRAL, i] + (0.0 if blocked else inc)
+    s[INTEGRAL, i] = integral
+    s[P_HAT, i] = clip(p_hat + dt * f1 * (p[GAMMA_I, i] * integral + p[GAMMA_E, i] * kp * e),
+                       g[G_P_LO], g[G_P_HI])
+    return clip(u, -vmax, vmax)
+
+
+@kernel
+def _ann_all(g, c, p, wh, bh, ao, lo, co, s, reference, measured, out) -> None:
+    z = np.empty(N_INPUTS)
+    for i in range(out.size):
+        out[i] = ann_arm(g, c, p, wh, bh, ao, lo, co, s, i, reference[i], measured[i], z)
+
+
+def _ann_entry(n, t_s, reference, measured, volts, params, state):
+    # the flat params array's parts, in order (see the layout above)
+    a = address_of(params)
+    g = f8_array(a, N_SETTINGS)
+    h2 = 2 * int(g[G_HIDDEN])
+    a += 8 * N_SETTINGS
+    c = f8_array(a, _pf.N_COEFFICIENTS)
+    a += 8 * _pf.N_COEFFICIENTS
+    p = f8_array(a, (N_TUNED, n))
+    a += 8 * N_TUNED * n
+    wh = f8_array(a, (N_INPUTS, h2))
+    a += 8 * N_INPUTS * h2
+    bh = f8_array(a, h2)
+    a += 8 * h2
+    ao = f8_array(a, (h2, 2))
+    a += 16 * h2
+    lo = f8_array(a, (N_INPUTS, 2))
+    a += 16 * N_INPUTS
+    _ann_all(g, c, p, wh, bh, ao, lo, f8_array(a, 2), carray(state, (N_STATE, n)),
+                carray(reference, n), carray(measured, n), carray(volts, n))
+
+
+_ANN_CFUNC = controller_cfunc(_ann_entry)
 
 
 def check_scalars(scalars: dict) -> None:
@@ -104,53 +184,57 @@ class NeuralFeedforwardController(Controller):
         super().__init__(dt_s, voltage_limit_v)
         check_scalars(scalars)
         self.net, self.n_arms = net, int(n_arms)
+        n = self.n_arms
         self.scalars = {k: scalars[k] for k in (*TUNED, *FIXED)}
-        self._ops = ops_for(self.n_arms)
         for k in TUNED:
-            setattr(self, "_" + k, per_arm(scalars[k], self.n_arms, k))
+            setattr(self, "_" + k, per_arm(scalars[k], n, k))
         self._p0 = float(scalars["initial_payload_kg"])
         self._p_lo, self._p_hi = float(scalars["payload_min_kg"]), float(scalars["payload_max_kg"])
         self._alpha = 1.0 - math.exp(-self.dt_s / float(scalars["noise_tau_s"]))
         self.reference_model = reference_model or ReferenceModel()
         self.prefilter = ModelPrefilter(self.reference_model, self.dt_s)
         self.info = dict(info or {})
+        tuned = np.array([np.broadcast_to(getattr(self, "_" + k), (n,)) for k in TUNED])
+        settings = [net.hidden, self._alpha, self._p_lo, self._p_hi, self.dt_s,
+                    self.voltage_limit_v]
+        self.params = np.concatenate([np.array(settings, dtype=float),
+                                      self.prefilter.coefficients, tuned.ravel()]
+                                     + [np.ravel(a) for a in net.folded])
+        self.state = np.zeros((N_STATE, n))
+        self.prefilter.state = self.state[:_pf.N_STATE]  # shared (again after unpickling)
+        self._call: LawCall | None = None  # compute's entry, made at its first call
         self.reset()
 
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self.prefilter.state = self.state[:_pf.N_STATE]
+
     def reset(self) -> None:
-        ops, n = self._ops, self.n_arms
-        self.prefilter.reset()
-        self._integral = ops.zeros(n)  # V
-        self.payload_estimate_kg = ops.full(n, self._p0)
-        self._s2 = ops.zeros(n)  # the noise variance estimate, rad^2
-        self._y1 = self._y2 = None
+        self.state[:] = 0.0  # the prefilter at rest at the first reading, no readings yet
+        self.state[P_HAT] = self._p0
+
+    def _row(self, row: int):
+        x = self.state[row]
+        return float(x[0]) if self.n_arms == 1 else x.copy()
+
+    @property
+    def payload_estimate_kg(self):
+        """The payload estimate p_hat now (kg)."""
+        return self._row(P_HAT)
+
+    @property
+    def _integral(self):
+        """The integrator (V)."""
+        return self._row(INTEGRAL)
 
     def compute(self, t_s: float, reference_rad, measured_rad):
-        ops, dt, y = self._ops, self.dt_s, measured_rad
-        pf = self.prefilter
-        x0, x1 = pf.advance(reference_rad, y)
-        y_m, v_m = pf.output(x0, x1), pf.velocity(x0, x1)
-        a_m = (pf.next_velocity() - v_m) / dt
-        if self._y1 is None:
-            self._y1 = self._y2 = y
-        d2 = y - 2.0 * self._y1 + self._y2
-        self._y2, self._y1 = self._y1, y
-        self._s2 = self._s2 + self._alpha * (d2 * d2 / 6.0 - self._s2)
-        g = 1.0 / (1.0 + self._s2**0.5 / self._sigma0_rad)
-        kp, ki = self._kp * g, self._ki * g**self._ki_exponent
-        f0, f1 = self.net.parts(features(y_m, v_m, a_m))
-        if self.n_arms == 1:
-            f0, f1 = float(f0[0]), float(f1[0])
-        e = y_m - y
-        inc = ki * e * dt
-        u = f0 + self.payload_estimate_kg * f1 + kp * e + self._integral + inc
-        vmax = self.voltage_limit_v
-        blocked = (abs(u) > vmax) & (inc * u > 0)  # would deepen the saturation
-        self._integral = self._integral + ops.where(blocked, 0.0, inc)
-        self.payload_estimate_kg = ops.clip(
-            self.payload_estimate_kg + dt * f1 * (self._gamma_i * self._integral
-                                                  + self._gamma_e * kp * e),
-            self._p_lo, self._p_hi)
-        return ops.clip(u, -vmax, vmax)
+        if self._call is None:
+            self._call = LawCall(self.compiled_law(), self.n_arms)
+        return self._call(t_s, reference_rad, measured_rad)
+
+    def compiled_law(self) -> CompiledLaw:
+        """:func:`ann_arm` for the plant's compiled loop, on this controller's arrays."""
+        return CompiledLaw(_ANN_CFUNC(), self.params, self.state)
 
     def describe(self) -> dict:
         def plain(v):

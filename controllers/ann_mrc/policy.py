@@ -11,6 +11,10 @@ The network (the study's equation 4, one hidden layer) maps the tapped delays
 where M is a fixed, invertible scaling map stored in the checkpoint (see
 ``armsim.training.ann_mrc.train.input_matrix``). At load, M is folded into W1, so one small matrix
 product per sample remains.
+
+The run-time law is :func:`ann_mrc_step` (compiled, ``armsim.jit``): the plant's compiled loop
+samples it (:meth:`ANNController.compiled_law`) and ``compute`` calls it from Python;
+:meth:`ANNController.network` runs the same compiled network on many rows.
 """
 
 from __future__ import annotations
@@ -18,7 +22,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import carray
 
+from armsim.jit import CompiledLaw, LawCall, address_of, controller_cfunc, f8_array, kernel
 from armsim.reference_model import ReferenceModel
 from controllers.base import Controller
 
@@ -26,10 +32,85 @@ ACTIVATIONS = ("sigmoid", "tanh")
 SAMPLE_EPS_S = 1e-6  # a call within this of the next sample instant counts as on it
 
 
-def activate(z: np.ndarray, activation: str) -> np.ndarray:
-    if activation == "sigmoid":
-        return 0.5 * (1.0 + np.tanh(0.5 * z))  # = 1/(1+exp(-z)), without overflow
-    return np.tanh(z)
+# The flat params array: these settings, then w1 (H, n_in), b1 (H,), w2 (H,)
+G_NR, G_NY, G_NU, G_HIDDEN, G_SIGMOID, G_SAMPLE_S, G_SUPPLY, G_VMAX, G_B2 = range(9)
+N_SETTINGS = 9
+# the state: the sample counter k and whether the delays are filled, then the held voltage
+# (n) and the delay lines (n, n_in)
+S_K, S_STARTED = range(2)
+
+
+@kernel
+def _network_arm(w1, b1, w2, b2, sigmoid, supply, x):
+    """The voltage (V, before the clip) of one arm's delay vector x."""
+    acc = 0.0
+    for j in range(b1.size):
+        z = 0.0
+        for k in range(x.size):
+            z += x[k] * w1[j, k]
+        z = z + b1[j]
+        act = 0.5 * (1.0 + np.tanh(0.5 * z)) if sigmoid else np.tanh(z)
+        acc += act * w2[j]
+    return supply * np.tanh(acc + b2)
+
+
+@kernel
+def _network_rows(w1, b1, w2, b2, sigmoid, supply, x, out) -> None:
+    for i in range(x.shape[0]):
+        out[i] = _network_arm(w1, b1, w2, b2, sigmoid, supply, x[i])
+
+
+@kernel
+def ann_mrc_step(g, w1, b1, w2, s, held, x, t_s, reference, measured, out) -> None:
+    """Every arm's voltage at ``t_s`` into ``out``: held between the sample instants k Ts,
+    else the network on the shifted delay lines (the class docstring)."""
+    n = out.size
+    ts = g[G_SAMPLE_S]
+    if t_s < s[S_K] * ts - SAMPLE_EPS_S:
+        for i in range(n):
+            out[i] = held[i]
+        return
+    s[S_K] = max(s[S_K] + 1.0, math.floor(t_s / ts + 1e-9) + 1.0)
+    nr, ny, nu = int(g[G_NR]), int(g[G_NY]), int(g[G_NU])
+    vmax = g[G_VMAX]
+    first = s[S_STARTED] == 0.0
+    s[S_STARTED] = 1.0
+    for i in range(n):
+        xi = x[i]
+        if first:  # at rest before the first sample: the delays hold the first values
+            xi[:] = 0.0
+            xi[:nr] = reference[i]
+            xi[nr:nr + ny] = measured[i]
+        else:  # shift each delay line by one
+            for k in range(nr - 1, 0, -1):
+                xi[k] = xi[k - 1]
+            xi[0] = reference[i]
+            for k in range(nr + ny - 1, nr, -1):
+                xi[k] = xi[k - 1]
+            xi[nr] = measured[i]
+        u = _network_arm(w1, b1, w2, g[G_B2], g[G_SIGMOID] != 0.0, g[G_SUPPLY], xi)
+        u = min(max(u, -vmax), vmax)
+        if nu:
+            for k in range(nr + ny + nu - 1, nr + ny, -1):
+                xi[k] = xi[k - 1]
+            xi[nr + ny] = u
+        held[i] = u
+        out[i] = u
+
+
+def _ann_mrc_entry(n, t_s, reference, measured, volts, params, state):
+    a, b = address_of(params), address_of(state)
+    head = f8_array(a, N_SETTINGS)
+    h, n_in = int(head[G_HIDDEN]), int(head[G_NR] + head[G_NY] + head[G_NU])
+    a += 8 * N_SETTINGS
+    w1 = f8_array(a, (h, n_in))
+    b1, w2 = f8_array(a + 8 * h * n_in, h), f8_array(a + 8 * (h * n_in + h), h)
+    ann_mrc_step(head, w1, b1, w2, f8_array(b, 2), f8_array(b + 16, n),
+                 f8_array(b + 16 + 8 * n, (n, n_in)), t_s, carray(reference, n),
+                 carray(measured, n), carray(volts, n))
+
+
+_ANN_MRC_CFUNC = controller_cfunc(_ann_mrc_entry)
 
 
 class ANNController(Controller):
@@ -80,6 +161,13 @@ class ANNController(Controller):
         self.reference_model = reference_model or ReferenceModel()
         self.info = dict(info or {})
         self.n_arms = int(n_arms)
+        settings = [self.nr, self.ny, self.nu, h, activation == "sigmoid", self.sample_time_s,
+                    self.supply_voltage_v, self.voltage_limit_v, self.b2]
+        self.params = np.concatenate([np.array(settings, dtype=float), self.w1.ravel(),
+                                      self.b1, self.w2])
+        m = self.n_arms
+        self.state = np.zeros(2 + m + m * n)
+        self._call: LawCall | None = None  # compute's entry, made at its first call
         self.reset()
 
     @property
@@ -87,41 +175,28 @@ class ANNController(Controller):
         return self.b1.size
 
     def reset(self) -> None:
-        # (N, nr + ny + nu): r[k..k-nr+1], y[k..k-ny+1], u[k-1..k-nu], newest first
-        self._x: np.ndarray | None = None
-        self._k = 0  # index of the next sample
-        self._held = 0.0 if self.n_arms == 1 else np.zeros(self.n_arms)
+        # the sample counter (the index of the next sample), the held voltages and the delay
+        # lines (N, nr + ny + nu): r[k..k-nr+1], y[k..k-ny+1], u[k-1..k-nu], newest first
+        self.state[:] = 0.0
 
     def network(self, x: np.ndarray) -> np.ndarray:
-        """The voltage (V, before the clip) for raw delay vectors x of shape (N, n): the one
-        numpy form of the network (its torch twin, ``armsim.training.ann_mrc.net.ControllerNet``, is
-        tested equal)."""
-        z = x @ self.w1.T + self.b1
-        return self.supply_voltage_v * np.tanh(activate(z, self.activation) @ self.w2 + self.b2)
+        """The voltage (V, before the clip) for raw delay vectors x of shape (N, n): the
+        compiled network of the control law, row by row
+        (``armsim.training.ann_mrc.net.ControllerNet`` is its torch twin, tested equal)."""
+        x = np.ascontiguousarray(np.atleast_2d(x), dtype=float)
+        out = np.empty(x.shape[0])
+        _network_rows(self.w1, self.b1, self.w2, self.b2, self.activation == "sigmoid",
+                      self.supply_voltage_v, x, out)
+        return out
 
     def compute(self, t_s: float, reference_rad, measured_rad):
-        if t_s < self._k * self.sample_time_s - SAMPLE_EPS_S:
-            return self._held
-        # Sample instants are k * Ts; a late call (a call period that does not divide Ts)
-        # takes the sample now and skips any instant it passed.
-        self._k = max(self._k + 1, math.floor(t_s / self.sample_time_s + 1e-9) + 1)
-        nr, ny = self.nr, self.ny
-        x = self._x
-        if x is None:  # at rest before the first sample: the delays hold the first values
-            x = self._x = np.zeros((self.n_arms, nr + ny + self.nu))
-            x[:, :nr] = np.reshape(reference_rad, (-1, 1))
-            x[:, nr:nr + ny] = np.reshape(measured_rad, (-1, 1))
-        else:  # shift each delay line by one (numpy copies overlapping slices safely)
-            x[:, 1:nr] = x[:, :nr - 1]
-            x[:, 0] = reference_rad
-            x[:, nr + 1:nr + ny] = x[:, nr:nr + ny - 1]
-            x[:, nr] = measured_rad
-        u = np.clip(self.network(x), -self.voltage_limit_v, self.voltage_limit_v)
-        if self.nu:
-            x[:, nr + ny + 1:] = x[:, nr + ny:-1]
-            x[:, nr + ny] = u
-        self._held = float(u[0]) if self.n_arms == 1 else u
-        return self._held
+        if self._call is None:
+            self._call = LawCall(self.compiled_law(), self.n_arms)
+        return self._call(t_s, reference_rad, measured_rad)
+
+    def compiled_law(self) -> CompiledLaw:
+        """:func:`ann_mrc_step` for the plant's compiled loop, on this controller's arrays."""
+        return CompiledLaw(_ANN_MRC_CFUNC(), self.params, self.state)
 
     def describe(self) -> dict:
         return {**super().describe(), "sample_time_s": self.sample_time_s,

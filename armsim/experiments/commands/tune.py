@@ -128,7 +128,10 @@ def main(args) -> int:
     result = tune(spec, log=None if args.quiet else (lambda s: print(s, flush=True)),
                   objective=objective)
     name = args.name or f"{args.controller}-tuned"
-    write_gains(out, gains_record(result, name, command_line(SCRIPT, args.script_argv)))
+    tuned_on = None if args.config is None else {
+        k: getattr(plant, k).to_dict() for k in ("arm", "motor", "sensor")}
+    write_gains(out, gains_record(result, name, command_line(SCRIPT, args.script_argv),
+                                  tuned_on))
     gains = ", ".join(f"{k}={v:.6g}" for k, v in result.options.items())
     print(f"{name}: {gains}; {spec.metric} {result.value:.4g} on the training cases "
           f"({result.wall_s:.0f} s); wrote {out}")

@@ -1,0 +1,927 @@
+"""Fit the plant to a recorded run of a real motor: the record read and checked, its voltage
+replayed through the project's own plant, the bench's physical parameters fitted by
+``scipy.optimize.least_squares``, and what the record does and does not determine.
+
+**The record** (:func:`read_record`): a CSV with a header naming ``time_s``, ``voltage_v``,
+``angle_rad`` and, where the drive reports it, ``current_a`` (other columns are ignored); any
+sample rate, even uneven; the voltage held from each sample to the next (zero-order hold);
+times strictly increasing; at least :data:`MIN_SAMPLES` rows over :data:`MIN_DURATION_S`.
+The record should start with the arm at rest: the twin starts at rest at the mean angle of
+the samples before the voltage first changes (at most the first :data:`REST_WINDOW_S`).
+
+**The replay** (:func:`simulate`): the record's voltage, averaged over each physics step (the
+sample itself where samples and steps coincide), held by ``controllers.voltage.
+OpenLoopVoltage`` (the project's open-loop law), through ``armsim.plant.Plant`` with many
+parameter sets as the arms of one plant; angle and current read at the record's times.
+
+**The fit** (:func:`fit`): free parameters (default :data:`DEFAULT_FREE`; ``link_mass_kg``,
+``link_length_m``, ``rotor_inertia_kg_m2`` only when asked, since link mass, length, payload
+and rotor inertia are not all separable from one record) in scaled coordinates and within
+physical bounds (:class:`Parameter`, :data:`PARAMETERS`). The torque constant carries the
+back-EMF constant with it (Ke = Kt in SI). Residuals: angle and (where recorded) current,
+each divided by its noise level, first the channel's spread during the rest at the record's
+start. Steps:
+
+1. :func:`screen`: the start and :data:`SCREEN_CANDIDATES` points around it, all as the arms
+   of one plant run; the best is the start of
+2. ``least_squares``, whose Jacobian (central differences) runs its 2 n points as the arms of
+   one plant, the residual at a trial point as a plant of one arm (each is faster at its own
+   size: a batch of 12 arms costs about 6 single runs). A record longer than 2 x
+   :data:`PREFIX_S` is fitted on its first :data:`PREFIX_S` s first (trf, loose), then on the
+   whole (dogbox); where a channel's error after a round is out of proportion to its weight
+   (:data:`MAX_WEIGHT_RATIO`), the channels are weighed by their errors (an estimate of their
+   noise levels) and the fit repeated from there.
+
+**What the record determines.** The covariance of the fitted coordinates is
+s^2 (J^T J)^-1 (s^2 the residual variance, each channel's weight inflated for the lag-1
+autocorrelation of its residual, sqrt((1 + rho)/(1 - rho)), so a coloured residual does not
+give false precision); standard errors and the correlation matrix follow. A parameter whose
+correlation with another exceeds :data:`CORRELATION_LIMIT` in magnitude, or whose relative
+standard error exceeds :data:`REL_ERROR_LIMIT`, is reported as not separable, and the
+combinations of :data:`COMBINATIONS` (Kt/R, the electrical damping, the mechanical time
+constant, the gravity moment, ...) are reported with their own errors: what the record does
+determine. All standard errors assume the plant's structure is right.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from armsim.errors import DivergenceError, UserError, cut
+from armsim.io import atomic_writer, input_file
+from armsim.model import DEFAULT_XML
+from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
+from armsim.plant import MAX_PAYLOAD_KG, Plant
+from controllers.voltage import OpenLoopVoltage
+
+REQUIRED = ("time_s", "voltage_v", "angle_rad")
+OPTIONAL = ("current_a",)
+MIN_SAMPLES = 100  # rows of a record
+MIN_DURATION_S = 1.0  # many mechanical time constants (about 20 ms) and a few swings
+MAX_RECORD_BYTES = 500_000_000
+MAX_ANGLE_RAD = 2 * math.pi * 1000  # a recorded angle beyond this is not an arm's
+REST_WINDOW_S = 1.0  # the initial angle: mean of the samples before the voltage changes
+MIN_REST_SAMPLES = 50  # a rest this long gives the channels' noise levels
+CORRELATION_LIMIT = 0.95
+REL_ERROR_LIMIT = 0.10
+FD_STEP = 1e-3  # central-difference step in the scaled coordinates (0.1 % of a value, 1 g)
+
+
+class RecordError(UserError):
+    """A record file that cannot be fitted (the message names the file, the line and what is
+    allowed)."""
+
+
+# -- the record --------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Record:
+    """A recorded run: samples at ``time_s`` (s, from 0), the voltage applied from each
+    sample to the next (V), the measured angle (rad) and, if recorded, the current (A)."""
+
+    time_s: np.ndarray
+    voltage_v: np.ndarray
+    angle_rad: np.ndarray
+    current_a: np.ndarray | None = None
+    source: str = ""
+
+    @property
+    def has_current(self) -> bool:
+        return self.current_a is not None
+
+    @property
+    def n_samples(self) -> int:
+        return len(self.time_s)
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.time_s[-1] - self.time_s[0])
+
+    def initial_angle_rad(self) -> float:
+        """The arm's angle at rest before the excitation: the mean of the samples before the
+        voltage first changes (within the first :data:`REST_WINDOW_S`), else the first."""
+        return float(np.mean(self.angle_rad[:self.rest()]))
+
+    def rest(self) -> int:
+        """The samples before the voltage first changes, within :data:`REST_WINDOW_S`."""
+        v, t = self.voltage_v, self.time_s - self.time_s[0]
+        moved = np.nonzero(v != v[0])[0]
+        end = int(moved[0]) if moved.size else len(v)
+        return max(1, min(end, int(np.searchsorted(t, REST_WINDOW_S, side="right"))))
+
+    def rest_noise(self) -> np.ndarray | None:
+        """Each channel's standard deviation during the rest (angle, then current), or None
+        where the rest is shorter than :data:`MIN_REST_SAMPLES` or its voltage not 0."""
+        end = self.rest()
+        if end < MIN_REST_SAMPLES or self.voltage_v[0] != 0.0:
+            return None
+        cols = [self.angle_rad] + ([self.current_a] if self.has_current else [])
+        return np.array([float(np.std(c[:end])) for c in cols])
+
+    def to_csv(self, path: Path | str) -> None:
+        """Write the record (atomically) in the format :func:`read_record` reads."""
+        cols = [self.time_s, self.voltage_v, self.angle_rad]
+        names = list(REQUIRED)
+        if self.has_current:
+            cols.append(self.current_a)
+            names.append("current_a")
+        write_csv(path, names, cols)
+
+
+def write_csv(path: Path | str, names: Sequence[str], columns: Sequence[np.ndarray]) -> None:
+    """A CSV table with a header, written atomically (``armsim.io``)."""
+    data = np.column_stack(columns) + 0.0  # no "-0" in the file
+    with atomic_writer(path, text=True) as fh:
+        fh.write(",".join(names) + "\n")
+        np.savetxt(fh, data, delimiter=",", fmt="%.10g")
+
+
+def read_record(path: Path | str) -> Record:
+    """The record in a CSV file (see the module docstring).
+
+    Raises:
+        RecordError: one line naming the file and what is wrong: not a readable text file,
+            a missing column (naming the columns found), a field that is not a number,
+            NaN or inf, times not strictly increasing, too few samples or too short.
+    """
+    path = Path(path)
+    shown = cut(path)
+
+    def fail(msg: str) -> RecordError:
+        return RecordError(f"{shown}: {msg}")
+
+    input_file(path, "record file", RecordError, MAX_RECORD_BYTES)
+    try:
+        with path.open(newline="", encoding="utf-8-sig") as fh:
+            rows = [r for r in csv.reader(fh) if r and any(c.strip() for c in r)]
+    except UnicodeDecodeError:
+        raise fail("not a text (UTF-8) CSV file; a record is a CSV table with a header "
+                   "time_s,voltage_v,angle_rad[,current_a]") from None
+    except OSError as exc:
+        raise fail(f"cannot read: {exc.strerror or exc}") from None
+    except csv.Error as exc:
+        raise fail(f"not a CSV table: {cut(exc, 100)}") from None
+    if not rows:
+        raise fail("empty file; expected a header time_s,voltage_v,angle_rad[,current_a]")
+    header = [h.strip() for h in rows[0]]
+    found = cut(",".join(header), 100)
+    missing = [c for c in REQUIRED if c not in header]
+    if missing:
+        raise fail(f"missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}; a "
+                   f"record needs time_s, voltage_v, angle_rad (current_a optional); found: "
+                   f"{found}")
+    twice = sorted({h for h in header if header.count(h) > 1 and h in REQUIRED + OPTIONAL})
+    if twice:
+        raise fail(f"column {twice[0]} appears twice in the header ({found})")
+    names = [c for c in REQUIRED + OPTIONAL if c in header]
+    idx = [header.index(c) for c in names]
+    data = np.empty((len(rows) - 1, len(names)))
+    for r, row in enumerate(rows[1:]):
+        line = r + 2  # header is line 1 (blank lines are not counted)
+        try:
+            data[r] = [float(row[i]) for i in idx]
+        except IndexError:
+            raise fail(f"line {line}: {len(row)} fields, the header has {len(header)}"
+                       ) from None
+        except ValueError:
+            raise fail(f"line {line}: not a number: {cut(','.join(row), 80)}") from None
+        if not np.all(np.isfinite(data[r])):
+            raise fail(f"line {line}: NaN or infinite value: {cut(','.join(row), 80)}")
+    cols = dict(zip(names, data.T, strict=True))
+    t = cols["time_s"]
+    if len(t) < MIN_SAMPLES:
+        raise fail(f"{len(t)} samples; a record needs at least {MIN_SAMPLES}")
+    step = np.diff(t)
+    if np.any(step <= 0):
+        k = int(np.argmax(step <= 0))
+        kind = "repeated" if step[k] == 0 else "decreasing"
+        raise fail(f"line {k + 3}: {kind} time {t[k + 1]:g} s after {t[k]:g} s; times must "
+                   f"strictly increase")
+    if t[-1] - t[0] < MIN_DURATION_S:
+        raise fail(f"{t[-1] - t[0]:g} s long; too short to identify anything (at least "
+                   f"{MIN_DURATION_S:g} s of excitation, e.g. scripts/excite.py)")
+    if np.all(cols["voltage_v"] == cols["voltage_v"][0]):
+        raise fail("the voltage never changes: nothing excites the motor")
+    big = np.abs(cols["angle_rad"]) > MAX_ANGLE_RAD
+    if np.any(big):
+        k = int(np.argmax(big))
+        raise fail(f"line {k + 2}: angle {cols['angle_rad'][k]:g} rad is not an arm's angle "
+                   f"(radians expected, within +-{MAX_ANGLE_RAD:g})")
+    return Record(t - t[0], cols["voltage_v"], cols["angle_rad"], cols.get("current_a"),
+                  str(path))
+
+
+# -- the replay --------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Replay:
+    """How a record is replayed on a physics grid of step ``dt_s``: the voltage of every
+    step, the initial angle, and the interpolation of the plant's rows at the record's times."""
+
+    record: Record
+    dt_s: float
+    volts: np.ndarray = field(init=False, repr=False)
+    rows: int = field(init=False)
+    _at: tuple = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        rec, h = self.record, self.dt_s
+        t = rec.time_s
+        last = int(math.floor(t[-1] / h + 1e-9))
+        rows = last + 2
+        # the zero-order-hold voltage averaged over each step [j h, (j+1) h): its integral,
+        # piecewise linear between the samples, differenced at the step edges
+        edges = np.arange(rows + 1) * h
+        charge = np.concatenate([[0.0], np.cumsum(rec.voltage_v[:-1] * np.diff(t))])
+        far = edges[-1] + h  # past the last sample the last voltage holds
+        integral = np.interp(edges, np.append(t, far),
+                             np.append(charge, charge[-1] + rec.voltage_v[-1] * (far - t[-1])))
+        volts = np.diff(integral) / h
+        k = np.clip(np.searchsorted(edges[:rows], t, side="right") - 1, 0, rows - 2)
+        w = (t - k * h) / h
+        w[np.abs(w) < 1e-9] = 0.0
+        object.__setattr__(self, "volts", volts)
+        object.__setattr__(self, "rows", rows)
+        object.__setattr__(self, "_at", (k, w[:, None]))
+
+    def at_samples(self, column: np.ndarray) -> np.ndarray:
+        """A trajectory column (rows, N) at the record's times, (n_samples, N)."""
+        k, w = self._at
+        return column[k] * (1.0 - w) + column[k + 1] * w
+
+    def driver(self, voltage_limit_v: float) -> OpenLoopVoltage:
+        """The voltage of every step as an open-loop profile (each change at the middle of
+        the step before, so that floating-point time never picks the neighbour's value)."""
+        v = self.volts
+        change = np.concatenate([[0], np.nonzero(np.diff(v))[0] + 1])
+        profile = np.column_stack([(change - 0.5) * self.dt_s, v[change]])
+        return OpenLoopVoltage(self.dt_s, voltage_limit_v, profile=profile)
+
+
+def simulate(replay: Replay, arms: Sequence[ArmParams], motors: Sequence[MotorParams],
+             xml_path: Path | str = DEFAULT_XML) -> tuple[np.ndarray, np.ndarray]:
+    """The record's voltage through one plant with an arm per parameter set (the arms
+    start at rest at the record's initial angle): angle (rad) and current (A) at the
+    record's times, each (n_samples, N).
+
+    Raises:
+        DivergenceError: a parameter set whose run blows up.
+    """
+    h = replay.dt_s
+    sim = SimConfig(physics_dt_s=h, control_dt_s=h, duration_s=replay.rows * h,
+                    initial_angle_rad=float(np.clip(replay.record.initial_angle_rad(),
+                                                    -math.pi, math.pi)))
+    n = len(arms)
+    plant = Plant(list(arms) if n > 1 else arms[0], list(motors) if n > 1 else motors[0],
+                  SensorParams(counts_per_rev=0), sim)
+    supply = max(m.supply_voltage_v for m in motors)
+    traj = plant.run(replay.driver(supply), np.zeros(replay.rows))
+    angle = traj.columns["angle_rad"]
+    current = traj.columns["current_a"]
+    return replay.at_samples(angle), replay.at_samples(current)
+
+
+# -- parameters --------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Parameter:
+    """A fittable parameter: where it lives, its symbol and unit, its coordinate and bounds.
+
+    Coordinates (``scaling``): ``"log"``, ln(value / start) (a positive parameter that ranges
+    over factors: R, Kt, efficiency, link mass and length, rotor inertia); ``"relative"``,
+    value / start - 1 (a friction, which may be 0: the bound is reached in one step, not by
+    halving); ``"kg"``, value - start in kg (the payload, 0 allowed). Bounds: [start / span,
+    start * span] (``"relative"``: [low, start * span]) within [low, high]."""
+
+    name: str
+    group: str  # "motor" or "arm"
+    symbol: str
+    unit: str
+    scaling: str = "log"
+    span: float = 10.0
+    low: float = 0.0
+    high: float = math.inf
+
+    def screen_box(self, start: float, lower: float, upper: float) -> tuple[float, float]:
+        """The coordinates :func:`screen` spreads its candidates over: a factor 2 either side
+        (``log``), 1/3 to 3 times (``relative``), 0 to 2 x start + 1 kg (``kg``), within
+        the bounds."""
+        if self.scaling == "log":
+            lo, hi = math.log(0.5), math.log(2.0)
+        elif self.scaling == "relative":
+            lo, hi = -2.0 / 3.0, 2.0
+        else:
+            lo, hi = -start, start + 1.0
+        return max(lo, lower), min(hi, upper)
+
+
+PARAMETERS = {p.name: p for p in (
+    Parameter("resistance_ohm", "motor", "R", "Ohm"),
+    Parameter("torque_constant_nm_per_a", "motor", "Kt = Ke", "N*m/A", span=5.0),
+    Parameter("gear_efficiency", "motor", "eta", "1", span=5.0, low=0.2, high=1.0),
+    Parameter("coulomb_friction_nm", "arm", "F0", "N*m", "relative", span=100.0, high=1e3),
+    Parameter("viscous_damping_nm_s_per_rad", "arm", "b", "N*m*s/rad", "relative",
+              span=100.0, high=1e3),
+    Parameter("payload_kg", "arm", "m_p", "kg", "kg", high=MAX_PAYLOAD_KG),
+    Parameter("link_mass_kg", "arm", "m_l", "kg", span=5.0, high=100.0),
+    Parameter("link_length_m", "arm", "l", "m", span=3.0, high=10.0),
+    Parameter("rotor_inertia_kg_m2", "motor", "J_r", "kg*m^2"),
+)}
+DEFAULT_FREE = ("resistance_ohm", "torque_constant_nm_per_a", "gear_efficiency",
+                "coulomb_friction_nm", "viscous_damping_nm_s_per_rad", "payload_kg")
+DATASHEET = {**MotorParams().to_dict(), **ArmParams().to_dict()}
+
+
+def check_free(names: Sequence[str]) -> tuple[str, ...]:
+    """The free parameters' names, checked (each once, each in :data:`PARAMETERS`)."""
+    names = tuple(names)
+    unknown = [n for n in names if n not in PARAMETERS]
+    if unknown:
+        raise UserError(f"cannot fit {', '.join(map(repr, unknown))}; the parameters that can "
+                        f"be fitted: {', '.join(PARAMETERS)}")
+    if not names:
+        raise UserError("nothing to fit: name at least one parameter")
+    if len(set(names)) != len(names):
+        raise UserError(f"a parameter is named twice: {', '.join(names)}")
+    return names
+
+
+def value_of(arm: ArmParams, motor: MotorParams, name: str) -> float:
+    return float(getattr(motor if PARAMETERS[name].group == "motor" else arm, name))
+
+
+def with_values(arm: ArmParams, motor: MotorParams, values: dict[str, float]
+                ) -> tuple[ArmParams, MotorParams]:
+    """The arm and motor with ``values`` set (the torque constant sets the back-EMF
+    constant too: Ke = Kt in SI)."""
+    a = {k: float(v) for k, v in values.items() if PARAMETERS[k].group == "arm"}
+    m = {k: float(v) for k, v in values.items() if PARAMETERS[k].group == "motor"}
+    if "torque_constant_nm_per_a" in m:
+        m["back_emf_constant_v_s_per_rad"] = m["torque_constant_nm_per_a"]
+    return replace(arm, **a), replace(motor, **m)
+
+
+class Coordinates:
+    """The scaled coordinates x of the free parameters around a start point (x = 0)."""
+
+    def __init__(self, names: Sequence[str], arm: ArmParams, motor: MotorParams) -> None:
+        self.names = tuple(names)
+        self.specs = [PARAMETERS[n] for n in self.names]
+        start = []
+        for s in self.specs:
+            v = value_of(arm, motor, s.name)
+            if s.scaling != "kg" and v <= 0:  # no friction given: start at the datasheet's
+                v = DATASHEET[s.name]
+            start.append(v)
+        self.start = np.array(start)
+        # d value / d x at x = 0 for the linear coordinates
+        self._unit = np.array([v if s.scaling == "relative" else 1.0
+                               for s, v in zip(self.specs, self.start, strict=True)])
+        lo, hi = [], []
+        for s, v, u in zip(self.specs, self.start, self._unit, strict=True):
+            if s.scaling == "log":
+                lo.append(math.log(max(v / s.span, s.low) / v))
+                hi.append(math.log(min(v * s.span, s.high) / v))
+            else:
+                top = v * s.span if s.scaling == "relative" else s.high
+                lo.append((s.low - v) / u)
+                hi.append((min(top, s.high) - v) / u)
+        self.lower, self.upper = np.array(lo), np.array(hi)
+        self._log = np.array([s.scaling == "log" for s in self.specs])
+
+    def values(self, x: np.ndarray) -> np.ndarray:
+        x = np.clip(x, self.lower, self.upper)
+        out = np.where(self._log, self.start * np.exp(np.where(self._log, x, 0.0)),
+                       self.start + self._unit * x)
+        return np.clip(out, [s.low for s in self.specs], [s.high for s in self.specs])
+
+    def dvalue_dx(self, x: np.ndarray) -> np.ndarray:
+        """d value / d x of each coordinate (for standard errors)."""
+        return np.where(self._log, self.values(x), self._unit)
+
+    def x0(self) -> np.ndarray:
+        return np.zeros(len(self.names))
+
+
+# -- identifiable combinations -----------------------------------------------------------------
+def _inertia(a: ArmParams, m: MotorParams) -> float:
+    return a.link_inertia_about_joint_kg_m2() + m.reflected_inertia_kg_m2
+
+
+def _damping(a: ArmParams, m: MotorParams) -> float:
+    return (m.gear_ratio**2 * m.gear_efficiency * m.torque_constant_nm_per_a
+            * m.back_emf_constant_v_s_per_rad / m.resistance_ohm)
+
+
+COMBINATIONS: dict[str, tuple[str, str, Callable[[ArmParams, MotorParams], float]]] = {
+    "Kt/R": ("N*m/V", "torque constant over resistance: motor torque per volt at stall",
+             lambda a, m: m.torque_constant_nm_per_a / m.resistance_ohm),
+    "eta N Kt/R": ("N*m/V", "joint torque per volt at stall, motor driving",
+                   lambda a, m: m.gear_efficiency * m.gear_ratio * m.torque_constant_nm_per_a
+                   / m.resistance_ohm),
+    "Ke N": ("V*s/rad", "back-EMF per joint speed",
+             lambda a, m: m.back_emf_constant_v_s_per_rad * m.gear_ratio),
+    "eta N^2 Kt Ke/R": ("N*m*s/rad", "electrical damping at the joint, motor driving",
+                        _damping),
+    "tau_m": ("s", "mechanical time constant M R/(eta N^2 Kt Ke)",
+              lambda a, m: _inertia(a, m) / _damping(a, m)),
+    "M": ("kg*m^2", "total joint inertia (link, payload, N^2 J_rotor)", _inertia),
+    "G": ("N*m", "gravity moment m g l_c (the holding torque, arm horizontal)",
+          lambda a, m: a.gravity_moment_nm()),
+    "G/M": ("1/s^2", "gravity moment over inertia (the pendulum's stiffness per inertia)",
+            lambda a, m: a.gravity_moment_nm() / _inertia(a, m)),
+}
+
+
+# -- the fit -----------------------------------------------------------------------------------
+@dataclass
+class FitResult:
+    """What :func:`fit` found (see the module docstring). Values are in the parameters' SI
+    units; ``stderr`` and ``corr`` are of the free parameters, in ``free`` order."""
+
+    free: tuple[str, ...]
+    start: dict[str, float]
+    fitted: dict[str, float]
+    stderr: dict[str, float]
+    corr: np.ndarray
+    at_bound: list[str]
+    not_separable: dict[str, str]
+    combinations: list[dict]
+    arm: ArmParams
+    motor: MotorParams
+    start_arm: ArmParams
+    start_motor: MotorParams
+    noise: dict[str, float]
+    rms_pct: dict[str, float]
+    start_rms_pct: dict[str, float]
+    converged: bool  # the last round ended by a tolerance, not by max_evaluations
+    rounds: int
+    evaluations: int  # of the residual, by least_squares (all rounds)
+    plant_runs: int
+    wall_s: float
+    record: Record
+    twin: dict[str, np.ndarray]
+    datasheet: dict[str, np.ndarray] | None
+    message: str
+    physics_dt_s: float
+
+    def rel_error(self, name: str) -> float:
+        """Standard error over the value (for the payload, over max(value, 0.05 kg): a
+        payload near 0 is judged by its error in kg)."""
+        v = abs(self.fitted[name])
+        if name == "payload_kg":
+            v = max(v, 0.05)
+        return self.stderr[name] / v if v > 0 else math.inf
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(x))))
+
+
+def _lag1(r: np.ndarray) -> float:
+    r = r - r.mean()
+    d = float(np.dot(r, r))
+    return float(np.dot(r[1:], r[:-1]) / d) if d > 0 else 0.0
+
+
+class _Problem:
+    """The residuals of one record (or a prefix of it) as functions of the coordinates: the
+    point alone in a one-arm plant (a trial step of least_squares), its 2 n central-difference
+    neighbours in one batched plant (the Jacobian, asked for at accepted points only)."""
+
+    def __init__(self, record: Record, coords: Coordinates, arm: ArmParams,
+                 motor: MotorParams, physics_dt_s: float, xml_path) -> None:
+        self.record, self.coords, self.arm, self.motor = record, coords, arm, motor
+        self.replay = Replay(record, physics_dt_s)
+        self.xml_path = xml_path
+        self.data = [record.angle_rad] + ([record.current_a] if record.has_current else [])
+        self.sigma = np.ones(len(self.data))
+        self.runs = 0
+        self._point: dict[bytes, list | None] = {}
+        self._jac: dict[bytes, np.ndarray] = {}
+
+    def params(self, x: np.ndarray) -> tuple[ArmParams, MotorParams]:
+        return with_values(self.arm, self.motor,
+                           dict(zip(self.coords.names, self.coords.values(x), strict=True)))
+
+    def _run(self, xs: list[np.ndarray]) -> list[np.ndarray] | None:
+        """Errors (model - record) of each channel, (n_samples, len(xs)); None: diverged."""
+        params = [self.params(x) for x in xs]
+        self.runs += 1
+        try:
+            out = simulate(self.replay, [p[0] for p in params], [p[1] for p in params],
+                           self.xml_path)
+        except DivergenceError:
+            return None
+        return [o - d[:, None] for o, d in zip(out, self.data, strict=False)]
+
+    def errors(self, x: np.ndarray) -> list[np.ndarray] | None:
+        """Each channel's error at x (model - record), or None where the plant diverges."""
+        key = x.tobytes()
+        if key not in self._point:
+            if len(self._point) > 4:
+                self._point.clear()
+            out = self._run([x])
+            self._point[key] = None if out is None else [e[:, 0] for e in out]
+        return self._point[key]
+
+    def residual(self, x: np.ndarray) -> np.ndarray:
+        errs = self.errors(x)
+        if errs is None:  # least_squares shrinks its step at a non-finite residual
+            return np.full(len(self.data) * self.record.n_samples, np.inf)
+        return np.concatenate([e / s for e, s in zip(errs, self.sigma, strict=True)])
+
+    def jacobian(self, x: np.ndarray) -> np.ndarray:
+        key = x.tobytes()
+        if key not in self._jac:
+            c = self.coords
+            lo, hi = np.maximum(x - FD_STEP, c.lower), np.minimum(x + FD_STEP, c.upper)
+            pts = []
+            for j in range(len(x)):
+                a, b = x.copy(), x.copy()
+                a[j], b[j] = lo[j], hi[j]
+                pts += [a, b]
+            out = self._run(pts)
+            if out is None:
+                raise DivergenceError("the plant diverged next to a point the fit accepted; "
+                                      "give a start closer to the bench in --config")
+            self._jac.clear()
+            self._jac[key] = np.column_stack([
+                np.concatenate([(e[:, 2 * j + 1] - e[:, 2 * j]) / (hi[j] - lo[j])
+                                for e in out]) for j in range(len(x))])
+        scale = np.repeat(1.0 / self.sigma, self.record.n_samples)
+        return self._jac[key] * scale[:, None]
+
+    def channel_rms(self, x: np.ndarray) -> np.ndarray:
+        return np.array([_rms(e) for e in self.errors(x)])
+
+
+SCREEN_CANDIDATES = 24  # start points tried in one plant run before the fit
+
+
+def screen(problem: _Problem, sigma: np.ndarray, n_candidates: int, seed: int,
+           say: Callable[[str], None]) -> np.ndarray:
+    """The best of the start and ``n_candidates`` points spread over a box around it
+    (scrambled Halton, from ``seed``; each coordinate per :meth:`Parameter.screen_box`), all
+    in one plant run: a start near the record's basin, so least_squares need not crawl
+    along a valley the record barely determines (R against the payload without current).
+    The start where the run diverges or no candidate fits better."""
+    from scipy.stats import qmc
+
+    c = problem.coords
+    x0 = c.x0()
+    if n_candidates < 1:
+        return x0
+    box = np.array([s.screen_box(v, lo, hi) for s, v, lo, hi in
+                    zip(c.specs, c.start, c.lower, c.upper, strict=True)])
+    u = qmc.Halton(len(x0), scramble=True, seed=seed).random(n_candidates)
+    xs = [x0] + list(box[:, 0] + u * (box[:, 1] - box[:, 0]))
+    errs = problem._run(xs)
+    if errs is None:
+        say("screening: a candidate diverged; the fit starts at the given plant")
+        return x0
+    cost = sum(np.sum((e / s) ** 2, axis=0) for e, s in zip(errs, sigma, strict=True))
+    best = int(np.argmin(cost))
+    if best:
+        say(f"screening: candidate {best} of {n_candidates} fits {cost[0] / cost[best]:.3g}x "
+            f"better than the given plant; the fit starts there: "
+            + " ".join(f"{PARAMETERS[k].symbol.split(' ')[0]}={v:.4g}"
+                       for k, v in zip(c.names, c.values(xs[best]), strict=True)))
+    return xs[best]
+
+
+def _prefix(record: Record, duration_s: float) -> Record:
+    k = int(np.searchsorted(record.time_s, duration_s, side="right"))
+    return Record(record.time_s[:k], record.voltage_v[:k], record.angle_rad[:k],
+                  None if record.current_a is None else record.current_a[:k], record.source)
+
+
+def _progress(problem: _Problem, coords: Coordinates, names, units, say, t0: float):
+    """least_squares' callback: a line per iteration (scipy passes ``intermediate_result``
+    to a callback whose only parameter has that name)."""
+    step = [0]
+
+    def progress(intermediate_result) -> None:
+        step[0] += 1
+        xs = intermediate_result.x
+        errs = problem.errors(xs)
+        rms = [_rms(e) for e in errs] if errs is not None else [math.nan] * len(names)
+        say(f"  iteration {step[0]}: cost {intermediate_result.cost:.6g}, RMS error "
+            + ", ".join(f"{c} {r:.3g} {units[c]}" for c, r in zip(names, rms, strict=True))
+            + "; " + " ".join(f"{PARAMETERS[k].symbol.split(' ')[0]}={v:.4g}"
+                              for k, v in zip(coords.names, coords.values(xs), strict=True))
+            + f" ({time.perf_counter() - t0:.0f} s)")
+
+    return progress
+
+
+MAX_WEIGHT_RATIO = 1.5  # channels' errors over their weights: refit beyond this ratio
+PREFIX_S = 6.0  # round 1 fits the first PREFIX_S s of a record longer than twice this
+
+
+def fit(record: Record, arm: ArmParams | None = None, motor: MotorParams | None = None,
+        free: Sequence[str] = DEFAULT_FREE, *, physics_dt_s: float = 1e-3,
+        xml_path: Path | str = DEFAULT_XML, noise: dict[str, float] | None = None,
+        max_evaluations: int = 60, n_candidates: int = SCREEN_CANDIDATES, seed: int = 0,
+        log: Callable[[str], None] | None = print) -> FitResult:
+    """Fit the free parameters to the record, starting from ``arm`` and ``motor`` (default
+    the datasheet plant), everything else held at their values.
+
+    Rounds of ``least_squares`` as the module docstring says.
+
+    Args:
+        record: the record (:func:`read_record`).
+        arm, motor: the start point and the fixed parameters.
+        free: names of :data:`PARAMETERS` to fit.
+        physics_dt_s: the plant's step for the replay (s).
+        noise: the channels' noise levels ``{"angle": rad, "current": A}`` (default:
+            estimated, see the module docstring).
+        max_evaluations: residual evaluations per round, at most.
+        n_candidates, seed: the start points :func:`screen` tries first (0: none).
+        log: a line per iteration (None: quiet).
+
+    Raises:
+        UserError: a voltage beyond the supply, an unknown parameter, or a start plant that
+            diverges on the record.
+    """
+    from scipy.optimize import least_squares
+
+    t0 = time.perf_counter()
+    arm, motor = arm or ArmParams(), motor or MotorParams()
+    free = check_free(free)
+    vmax = float(np.max(np.abs(record.voltage_v)))
+    if vmax > motor.supply_voltage_v * (1 + 1e-9):
+        raise UserError(f"{cut(record.source)}: the voltage reaches {vmax:g} V, beyond the "
+                        f"supply ({motor.supply_voltage_v:g} V, motor.supply_voltage_v); give "
+                        f"the bench's supply in --config")
+    if noise is not None:
+        for c in ("angle",) + (("current",) if record.has_current else ()):
+            if not (c in noise and float(noise[c]) > 0):
+                raise UserError(f"the {c} noise level must be given and > 0, got "
+                                f"{noise.get(c)!r}")
+
+    def say(text: str) -> None:
+        if log:
+            log(text)
+
+    coords = Coordinates(free, arm, motor)
+    n = len(free)
+    names = ["angle"] + (["current"] if record.has_current else [])
+    units = {"angle": "rad", "current": "A"}
+    whole = _Problem(record, coords, arm, motor, physics_dt_s, xml_path)
+    short = record.duration_s > 2 * PREFIX_S
+    first = _Problem(_prefix(record, PREFIX_S), coords, arm, motor, physics_dt_s,
+                     xml_path) if short else whole
+    x = coords.x0()
+    if first.errors(x) is None:
+        raise UserError(f"{cut(record.source)}: the start plant diverges on this record; "
+                        f"give a start closer to the bench in --config")
+    signal_rms = np.array([_rms(d) for d in whole.data])
+    say(f"fitting {', '.join(free)} to {record.n_samples} samples over {record.duration_s:g} s "
+        f"({' and '.join(names)}); each Jacobian: {2 * n} parameter sets in one plant run")
+    floor = 1e-9 * np.maximum(signal_rms, 1e-9)
+    if noise is not None:
+        sigma, source = np.array([float(noise[c]) for c in names]), "given"
+    else:
+        sigma, source = record.rest_noise(), "the rest before the excitation"
+        if sigma is None:
+            sigma, source = first.channel_rms(x), "the start's error"
+    sigma = np.maximum(sigma, floor)
+    x = screen(first, sigma, n_candidates, seed, say)
+    evaluations, rnd, result, converged = 0, 0, None, True
+    problem = first
+    while problem is not None:
+        rnd += 1
+        problem.sigma = sigma
+        what = (f"the first {problem.record.duration_s:g} s" if problem is not whole
+                else "the whole record")
+        say(f"round {rnd} on {what}, channels weighed by their noise levels ({source}): "
+            + ", ".join(f"{c} {s:.3g} {units[c]}" for c, s in zip(names, sigma, strict=True)))
+        loose = problem is not whole
+        # a prefix: a start for the whole record, by trf (it copes with a nearly
+        # rank-deficient Jacobian, as without current); the whole record: dogbox (fewer
+        # evaluations near the minimum in the measurements behind PREFIX_S)
+        result = least_squares(problem.residual, x, jac=problem.jacobian,
+                               bounds=(coords.lower, coords.upper),
+                               method="trf" if loose else "dogbox", x_scale=1.0,
+                               ftol=1e-4 if loose else 1e-6, xtol=1e-4 if loose else 1e-6,
+                               gtol=1e-8, max_nfev=max_evaluations // 2 if loose
+                               else max_evaluations,
+                               callback=_progress(problem, coords, names, units, say, t0))
+        evaluations += int(result.nfev)
+        converged = result.status > 0  # the last round's
+        x = result.x
+        # another round: the whole record after its prefix; or channels whose errors (an
+        # estimate of their noise levels) are out of proportion to the weights used
+        ratio = whole.channel_rms(x) / sigma
+        if problem is not whole:
+            problem = whole
+        elif noise is None and rnd < 3 and ratio.max() > MAX_WEIGHT_RATIO * ratio.min():
+            problem = whole
+        else:
+            problem = None
+        if noise is None:
+            sigma, source = np.maximum(whole.channel_rms(x), floor), "the fit's errors"
+    whole.sigma = sigma
+    # covariance at the solution, each channel's weight for its residual's colour
+    errs = whole.errors(x)
+    rho = [min(max(_lag1(e), 0.0), 0.99) for e in errs]
+    inflate = np.array([math.sqrt((1 + r) / (1 - r)) for r in rho])
+    row = np.repeat(1.0 / inflate, record.n_samples)
+    jw = whole.jacobian(x) * row[:, None]
+    rw = whole.residual(x) * row
+    s2 = float(rw @ rw) / max(len(rw) - n, 1)
+    _, sv, vt = np.linalg.svd(jw, full_matrices=False)
+    null = sv <= 1e-9 * sv[0]  # directions the record does not change at all
+    cov_x = s2 * (vt.T * np.where(null, 0.0, 1.0 / np.maximum(sv, 1e-300) ** 2)) @ vt
+    dv = coords.dvalue_dx(x)
+    cov = cov_x * np.outer(dv, dv)
+    se = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    se[np.any(np.abs(vt[null]) > 1e-6, axis=0)] = math.inf
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = np.nan_to_num(cov / np.outer(se, se))
+    np.fill_diagonal(corr, 1.0)
+    fitted = dict(zip(free, coords.values(x).tolist(), strict=True))
+    fit_arm, fit_motor = with_values(arm, motor, fitted)
+    at_bound = [k for j, k in enumerate(free)
+                if min(x[j] - coords.lower[j], coords.upper[j] - x[j]) < 1e-6]
+    combos = []
+    for name, (unit, meaning, f) in COMBINATIONS.items():
+        def c_of(xx, f=f):
+            return f(*whole.params(xx))
+
+        g = np.empty(n)
+        for j in range(n):
+            hi, lo = x.copy(), x.copy()
+            hi[j], lo[j] = min(x[j] + 1e-6, coords.upper[j]), max(x[j] - 1e-6, coords.lower[j])
+            g[j] = (c_of(hi) - c_of(lo)) / (hi[j] - lo[j])
+        combos.append({"name": name, "unit": unit, "meaning": meaning, "value": c_of(x),
+                       "stderr": math.sqrt(max(float(g @ cov_x @ g), 0.0)),
+                       "start": f(arm, motor), "determined": bool(np.any(g != 0))})
+    twin = {"angle_rad": errs[0] + record.angle_rad}
+    if record.has_current:
+        twin["current_a"] = errs[1] + record.current_a
+    start_errs = whole.errors(coords.x0())
+    datasheet = None
+    if start_errs is not None:
+        datasheet = {"angle_rad": start_errs[0] + record.angle_rad}
+        if record.has_current:
+            datasheet["current_a"] = start_errs[1] + record.current_a
+    rms = {c: 100 * _rms(e) / s for c, e, s in zip(names, errs, signal_rms, strict=True)}
+    start_rms = {c: 100 * _rms(e) / s for c, e, s in
+                 zip(names, start_errs or [np.full(1, math.nan)] * len(names), signal_rms,
+                     strict=True)}
+    res = FitResult(free, dict(zip(free, coords.start.tolist(), strict=True)), fitted,
+                    dict(zip(free, se.tolist(), strict=True)), corr, at_bound, {}, combos,
+                    fit_arm, fit_motor, arm, motor,
+                    {c: float(s * f) for c, s, f in zip(names, whole.sigma, inflate,
+                                                        strict=True)},
+                    rms, start_rms, converged, rnd, evaluations,
+                    first.runs + (whole.runs if short else 0), 0.0, record, twin, datasheet,
+                    str(result.message), physics_dt_s)
+    for j, k in enumerate(free):
+        worst = max(((abs(corr[j, i]), free[i]) for i in range(n) if i != j),
+                    default=(0.0, ""))
+        reasons = []
+        if worst[0] > CORRELATION_LIMIT:
+            reasons.append(f"|rho| = {worst[0]:.3f} with {worst[1]}")
+        if res.rel_error(k) > REL_ERROR_LIMIT:
+            reasons.append(f"relative standard error {100 * res.rel_error(k):.2g} %")
+        if k in at_bound:
+            reasons.append("at its bound")
+        if reasons:
+            res.not_separable[k] = "; ".join(reasons)
+    res.wall_s = time.perf_counter() - t0
+    if not converged:
+        say(f"warning: least_squares stopped at its limit of {max_evaluations} evaluations "
+            f"before converging; the values and errors are those of the last point")
+    say(f"done in {res.wall_s:.1f} s ({res.plant_runs} plant runs): RMS angle error "
+        f"{rms['angle']:.3g} % of the record's RMS"
+        + (f", current {rms['current']:.3g} %" if record.has_current else "")
+        + (f"; not separable: {', '.join(res.not_separable)}" if res.not_separable else ""))
+    return res
+
+
+# -- the report --------------------------------------------------------------------------------
+def _g(x: float, digits: int = 4) -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "-"
+    return f"{x:.{digits}g}"
+
+
+def parameter_table(result: FitResult, start_label: str = "datasheet") -> str:
+    """The fitted parameters as a markdown table."""
+    r = result
+    lines = [f"| parameter | symbol | fitted | unit | standard error | relative error | "
+             f"{start_label} | separable |", "|---|---|---|---|---|---|---|---|"]
+    for k in r.free:
+        p = PARAMETERS[k]
+        lines.append(f"| {k} | {p.symbol} | {_g(r.fitted[k], 5)} | {p.unit} | "
+                     f"{_g(r.stderr[k], 2)} | {_g(100 * r.rel_error(k), 2)} % | "
+                     f"{_g(r.start[k], 4)} | "
+                     f"{'no: ' + r.not_separable[k] if k in r.not_separable else 'yes'} |")
+    return "\n".join(lines)
+
+
+def report(result: FitResult, start_label: str = "datasheet") -> str:
+    """``fit.md``: the parameters, the correlations where parameters are not separable, the
+    identifiable combinations and the residuals (tables)."""
+    r = result
+    channels = "angle and current" if r.record.has_current else \
+        "angle only (no current_a column)"
+    lines = ["# Plant fitted to a record", "",
+             f"Record: {r.record.source or '(in memory)'}: {r.record.n_samples} samples, "
+             f"{r.record.duration_s:g} s, {channels}; replayed at "
+             f"{r.physics_dt_s * 1e3:g} ms physics steps.", "",
+             "## Parameters", "", parameter_table(r, start_label)]
+    if not r.converged:
+        lines += ["", "**Not converged**: least_squares stopped at its evaluation limit; the "
+                  "values and errors below are those of its last point, not of a minimum."]
+    lines += ["", "Standard errors: s^2 (J^T J)^-1 at the solution, each channel's weight "
+              "inflated for its residual's lag-1 autocorrelation; they assume the plant's "
+              "structure is right. Not separable: |rho| > "
+              f"{CORRELATION_LIMIT:g} with another parameter, relative error > "
+              f"{100 * REL_ERROR_LIMIT:g} %, or at a bound."]
+    if not r.record.has_current:
+        lines += ["", "No current in the record: R and Kt reach the angle only through "
+                  "Kt/R (torque per volt) and Ke N (back-EMF, Ke = Kt), the viscous b only "
+                  "beside the far larger electrical damping; the correlations say which of "
+                  "them this record separates."]
+    if r.not_separable:
+        lines += ["", "## Correlation matrix", "",
+                  "| | " + " | ".join(PARAMETERS[k].symbol for k in r.free) + " |",
+                  "|---|" + "---|" * len(r.free)]
+        for j, k in enumerate(r.free):
+            lines.append(f"| {PARAMETERS[k].symbol} | "
+                         + " | ".join(f"{r.corr[j, i]:+.3f}" for i in range(len(r.free)))
+                         + " |")
+    lines += ["", "## Combinations the record determines", "",
+              f"| combination | meaning | fitted | unit | standard error | relative error | "
+              f"{start_label} |", "|---|---|---|---|---|---|---|"]
+    for c in r.combinations:
+        if not c["determined"]:
+            continue
+        rel = c["stderr"] / abs(c["value"]) if c["value"] else math.inf
+        lines.append(f"| {c['name']} | {c['meaning']} | {_g(c['value'], 5)} | {c['unit']} | "
+                     f"{_g(c['stderr'], 2)} | {_g(100 * rel, 2)} % | {_g(c['start'], 4)} |")
+    lines += ["", "## Residuals", "",
+              "| channel | noise level used | RMS residual, fitted twin | RMS residual, "
+              f"{start_label} plant |", "|---|---|---|---|"]
+    for c, unit in (("angle", "rad"), ("current", "A")):
+        if c in r.rms_pct:
+            lines.append(f"| {c} | {_g(r.noise[c], 3)} {unit} | {_g(r.rms_pct[c], 3)} % | "
+                         f"{_g(r.start_rms_pct[c], 3)} % |")
+    lines += ["", "RMS residual in % of the record's RMS of that channel; the twin replays "
+              "the record's voltage open loop from rest.", "",
+              f"least_squares: {r.evaluations} evaluations in {r.rounds} round(s), "
+              f"{r.plant_runs} plant "
+              f"runs, {r.wall_s:.1f} s; {r.message}", ""]
+    return "\n".join(lines)
+
+
+def plot(result: FitResult, path: Path | str, start_label: str = "datasheet") -> None:
+    """``fit.png``: the record, the fitted twin and the start plant; the residuals."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from armsim.io import atomic_savefig
+
+    r, rec = result, result.record
+    t = rec.time_s
+    rows = 4 if rec.has_current else 2
+    fig, axes = plt.subplots(rows, 1, figsize=(10, 2.3 * rows + 0.6), sharex=True)
+    ax = axes[0]
+    ax.plot(t, rec.angle_rad, color="0.5", lw=1.2, label="record")
+    ax.plot(t, r.twin["angle_rad"], "C0", lw=0.8, label="fitted twin")
+    if r.datasheet is not None:
+        ax.plot(t, r.datasheet["angle_rad"], "C3--", lw=0.8, label=f"{start_label} plant")
+    ax.set_ylabel("angle (rad)")
+    ax.legend(loc="upper right", fontsize=8)
+    ax = axes[1]
+    ax.plot(t, rec.angle_rad - r.twin["angle_rad"], "C0", lw=0.6, label="record - twin")
+    ax.set_ylabel("angle residual (rad)")
+    ax.legend(loc="upper right", fontsize=8)
+    if rec.has_current:
+        ax = axes[2]
+        ax.plot(t, rec.current_a, color="0.5", lw=1.2, label="record")
+        ax.plot(t, r.twin["current_a"], "C0", lw=0.8, label="fitted twin")
+        if r.datasheet is not None:
+            ax.plot(t, r.datasheet["current_a"], "C3--", lw=0.8, label=f"{start_label} plant")
+        ax.set_ylabel("current (A)")
+        ax.legend(loc="upper right", fontsize=8)
+        ax = axes[3]
+        ax.plot(t, rec.current_a - r.twin["current_a"], "C0", lw=0.6, label="record - twin")
+        ax.set_ylabel("current residual (A)")
+        ax.legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("time (s)")
+    axes[0].set_title(f"fit to {Path(rec.source).name or 'record'}: RMS angle residual "
+                      f"{r.rms_pct['angle']:.2g} % of the record's")
+    fig.tight_layout()
+    atomic_savefig(fig, path, dpi=100)
+    plt.close(fig)
