@@ -46,10 +46,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from armsim.errors import UserError
-from controllers.ann_mrc.policy import SAMPLE_EPS_S, ANNController
+from controllers import pid as pid_law
 from controllers.ann import network as ann_network
 from controllers.ann.policy import NeuralFeedforwardController
-from controllers import pid as pid_law
+from controllers.ann_mrc.policy import SAMPLE_EPS_S, ANNController
 from controllers.pid import PID
 from controllers.pid2dof import PID2DOF
 from controllers.prefilter import ModelPrefilter
@@ -240,9 +240,10 @@ def _pid(w: _Writer, pid: PID, error: str, feedforward: str | None) -> None:
     ``u`` (V, before the clip)."""
     w.const("KP", pid.kp, "PID proportional gain, V/rad (controllers/pid.py PID.kp)")
     w.const("KI", pid.ki, "integral gain, V/(rad*s) (PID.ki)")
-    w.const("D_KEEP", float(pid.params[pid_law.D_KEEP, 0]), f"derivative filter memory tau_d / (tau_d + dt), "
+    d_keep, d_gain = (float(pid.params[row, 0]) for row in (pid_law.D_KEEP, pid_law.D_GAIN))
+    w.const("D_KEEP", d_keep, f"derivative filter memory tau_d / (tau_d + dt), "
             f"tau_d = {pid.tau_d!r} s (PID.params[D_KEEP])")
-    w.const("D_GAIN", float(pid.params[pid_law.D_GAIN, 0]), f"kd / (tau_d + dt), kd = {pid.kd!r} V/(rad/s) "
+    w.const("D_GAIN", d_gain, f"kd / (tau_d + dt), kd = {pid.kd!r} V/(rad/s) "
             f"(PID.params[D_GAIN])")
     w.field(f"{w.real} integral", "the integrator (V)")
     w.field(f"{w.real} d", "the filtered derivative term (V)")

@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from armsim.errors import UserError
 from armsim.config import ExperimentConfig
+from armsim.errors import UserError
 from armsim.experiments import cli
 from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
 from armsim.plant import Plant

@@ -18,7 +18,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controllers import registry
 from armsim.faults import (
     EncoderDropout,
     Faults,
@@ -31,6 +30,7 @@ from armsim.motor import ARMATURE0, D_U, CoupledMotor, held_speed_step
 from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
 from armsim.plant import Plant, compiled_law
 from armsim.references import RandomStepsReference
+from controllers import registry
 from controllers.ann_mrc import load_controller
 from controllers.pid import pid_arm
 

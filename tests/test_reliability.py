@@ -227,10 +227,9 @@ def test_a_huge_control_is_a_divergence_not_a_still_arm():
     """MuJoCo zeroes a control beyond 1e10 (or NaN) with only a warning: the arm would stay
     put and the run look fine. The plant treats the warning as a divergence."""
     from armsim.errors import DivergenceError
+    from armsim.motor import U_V
     from armsim.params import SimConfig
     from armsim.plant import Plant
-
-    from armsim.motor import U_V
 
     plant = Plant(config=SimConfig(duration_s=0.05))
     plant.reset()

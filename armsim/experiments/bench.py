@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 import statistics
 import time
+from pathlib import Path
 
 TABLES = ("main", "scaling", "peers")
 
