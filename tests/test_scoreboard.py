@@ -40,21 +40,22 @@ def test_every_controller_and_variant_in_every_output(board):
     assert list(data["controllers"]) == labels
     assert [r["controller"] for r in data["headline"]] == labels
     for lab in labels:
-        assert list(data["summary"][lab]) == [*variants, "all variants"]
+        assert list(data["summary"][lab]) == [*variants, "all variants", "all unseen"]
         for v in variants:
             assert set(data["summary"][lab][v]) == set(sb.METRICS)
         assert [h["event"] for h in data["hold"][lab]] == ["pick-up", "drop"]
     rows = list(csv.DictReader((board / "scoreboard.csv").open()))
-    assert len(rows) == len(labels) * (len(variants) + 1) * len(sb.METRICS)
+    assert len(rows) == len(labels) * (len(variants) + 2) * len(sb.METRICS)
     cases = json.loads((board / "cases.json").read_text())
-    assert len(cases) == len(labels) * len(variants) * 2
+    own = {v.name: len(v.payloads_kg) for v in sb.VARIANTS if v.payloads_kg is not None}
+    assert len(cases) == len(labels) * sum(own.get(v, 2) for v in variants)
     md = (board / "scoreboard.md").read_text()
     for lab in labels:
         assert f"| {lab} |" in md
     for v in variants:
         assert v in md
     for m in sb.METRICS:
-        assert f"### {m} (" in md
+        assert f"### {m} (" in md and f"### unseen dynamics: {m} (" in md
     assert "## Claims" in md and "| claim | metric | cases | baseline | values | holds |" in md
     assert data["suite"]["seeds"] == [900]
     # the tuned controllers come from the shipped gains files
@@ -203,12 +204,19 @@ def test_the_neural_controller_bars_are_judged_one_by_one(board):
     assert "heavy" in rows[2]["cases"]  # the kicks up to 2 kg
 
 
-def test_heavy_cases_stay_out_of_the_all_variants_aggregate(board):
+def test_the_aggregates_hold_the_seen_and_the_unseen_cases(board):
+    """"all variants": the seen variants at the suite's payloads (heavy left out); "all
+    unseen": every unseen case."""
     data = json.loads((board / "scoreboard.json").read_text())
     cases = json.loads((board / "cases.json").read_text())
-    rows = [c for c in cases if c["controller"] == "pid" and c["variant"] != "heavy"]
+    unseen = {v.name for v in sb.VARIANTS if v.unseen}
+    pid = [c for c in cases if c["controller"] == "pid"]
+    seen = [c for c in pid if c["variant"] != "heavy" and c["variant"] not in unseen]
     assert {c["payload_kg"] for c in cases if c["variant"] == "heavy"} == {1.75, 2.0}
-    assert data["summary"]["pid"]["all variants"]["ReferenceModelMSE"]["cases"] == len(rows)
+    summary = data["summary"]["pid"]
+    assert summary["all variants"]["ReferenceModelMSE"]["cases"] == len(seen)
+    assert summary["all unseen"]["ReferenceModelMSE"]["cases"] == len(
+        [c for c in pid if c["variant"] in unseen]) > 0
 
 
 def test_a_plug_in_controller_runs_on_the_board(tmp_path):

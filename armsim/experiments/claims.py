@@ -71,7 +71,12 @@ class Board:
         return f"tuned on {g.data.get('metric')} over {where} (`{g.data.get('command')}`)"
 
     def main_variants(self) -> list[str]:
-        return [v["name"] for v in self.suite["variants"] if v.get("payloads_kg") is None]
+        """The seen variants at the suite's payloads."""
+        return [v["name"] for v in self.suite["variants"]
+                if v.get("payloads_kg") is None and not v.get("unseen")]
+
+    def unseen_variants(self) -> list[str]:
+        return [v["name"] for v in self.suite["variants"] if v.get("unseen")]
 
     def cases_text(self, variants=("nominal",)) -> str:
         s, p = self.suite["seeds"], self.suite["payloads_kg"]
@@ -127,7 +132,8 @@ def bars(b: Board, new: str = "ann") -> list[dict]:
     if not (b.has(new) and two):
         return []
     out, main = [], b.main_variants()
-    others = [v["name"] for v in b.suite["variants"] if v.get("payloads_kg") is not None]
+    others = [v["name"] for v in b.suite["variants"]
+              if v.get("payloads_kg") is not None and not v.get("unseen")]
     ratios = []
     for v in main:
         for p in b.suite["payloads_kg"]:

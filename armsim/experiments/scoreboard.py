@@ -53,7 +53,6 @@ from armsim.metrics import (
     format_cell,
 )
 from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
-from armsim.randomization import scaled_plant
 from armsim.references import StepReference
 from armsim.training.cases import SELECTION_SEEDS, TEST_SEEDS, TRAIN_SEEDS, suite_reference
 from controllers.registry import Stacked
@@ -67,6 +66,17 @@ DEFAULT_CONTROLLERS = ("pid", "pid-tuned", *TWO_DOF_BASELINES, STUDY_ANN, "rl", 
 METRICS = SUMMARY_METRICS
 
 
+_PARTS = {"arm": ArmParams, "motor": MotorParams, "sensor": SensorParams}
+
+
+def _part_of(name: str) -> str:
+    """Which of arm, motor and sensor has the field ``name``."""
+    for part, cls in _PARTS.items():
+        if name in cls.__dataclass_fields__:
+            return part
+    raise ValueError(f"no parameter {name!r} in ArmParams, MotorParams or SensorParams")
+
+
 @dataclass(frozen=True)
 class Variant:
     """A plant variant: the nominal plant with some parameters changed.
@@ -74,38 +84,80 @@ class Variant:
     Attributes:
         name: the name on the command line and in tables.
         description: one line for the report.
-        noise_std_rad: Gaussian noise on every angle reading (rad, std).
-        friction_factor: Coulomb and viscous friction times this.
-        resistance_factor: winding resistance times this.
+        scale: ``(field, factor)`` pairs: a field of ArmParams, MotorParams or SensorParams
+            times the factor (friction x2 scales both friction fields).
+        values: ``(field, value)`` pairs: a field set to the value.
         payloads_kg: payloads of its own instead of the suite's (then it stays out of the
             ``"all variants"`` aggregate).
+        unseen: at least one of its parameters lies outside every range that any training,
+            tuning or selection in the project uses (``armsim.training.cases.seen_ranges``;
+            ``tests/test_unseen.py`` checks it); reported in a section of its own.
     """
 
     name: str
     description: str
-    noise_std_rad: float = 0.0
-    friction_factor: float = 1.0
-    resistance_factor: float = 1.0
+    scale: tuple[tuple[str, float], ...] = ()
+    values: tuple[tuple[str, float], ...] = ()
     payloads_kg: tuple[float, ...] | None = None
+    unseen: bool = False
+
+    def __post_init__(self) -> None:
+        for key, _ in (*self.scale, *self.values):
+            _part_of(key)
 
     def params(self, arm: ArmParams, motor: MotorParams, sensor: SensorParams
                ) -> tuple[ArmParams, MotorParams, SensorParams]:
-        arm, motor = scaled_plant(arm, motor, self.friction_factor, self.resistance_factor)
-        return arm, motor, replace(sensor, noise_std_rad=self.noise_std_rad)
+        parts = {"arm": arm, "motor": motor, "sensor": sensor}
+        for key, factor in self.scale:
+            part = _part_of(key)
+            parts[part] = replace(parts[part], **{key: factor * getattr(parts[part], key)})
+        for key, value in self.values:
+            part = _part_of(key)
+            parts[part] = replace(parts[part], **{key: value})
+        return parts["arm"], parts["motor"], parts["sensor"]
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "description": self.description,
+                "scale": dict(self.scale), "values": dict(self.values),
+                "payloads_kg": None if self.payloads_kg is None else list(self.payloads_kg),
+                "unseen": self.unseen}
 
 
-VARIANTS = (
+FRICTION = ("coulomb_friction_nm", "viscous_damping_nm_s_per_rad")
+
+
+def friction(factor: float) -> tuple[tuple[str, float], ...]:
+    return tuple((k, factor) for k in FRICTION)
+
+
+SEEN_VARIANTS = (
     Variant("nominal", "the nominal plant (armsim.params defaults)"),
-    Variant("noise-1e-3", "sensor noise, 1e-3 rad std on every reading", noise_std_rad=1e-3),
-    Variant("noise-5e-3", "sensor noise, 5e-3 rad std on every reading", noise_std_rad=5e-3),
-    Variant("friction-x2", "Coulomb and viscous friction x2", friction_factor=2.0),
-    Variant("resistance+30%", "winding resistance +30 %", resistance_factor=1.3),
+    Variant("noise-1e-3", "sensor noise, 1e-3 rad std on every reading",
+            values=(("noise_std_rad", 1e-3),)),
+    Variant("noise-5e-3", "sensor noise, 5e-3 rad std on every reading",
+            values=(("noise_std_rad", 5e-3),)),
+    Variant("friction-x2", "Coulomb and viscous friction x2", scale=friction(2.0)),
+    Variant("resistance+30%", "winding resistance +30 %", scale=(("resistance_ohm", 1.3),)),
     Variant("friction-x2+resistance+30%", "friction x2 and resistance +30 %",
-            friction_factor=2.0, resistance_factor=1.3),
+            scale=(*friction(2.0), ("resistance_ohm", 1.3))),
     Variant("heavy", "the nominal plant at 1.75 and 2 kg, beyond the suite's payloads (the "
             "limit-cycle and kick checks at 0-2 kg; not in the 'all variants' aggregate)",
             payloads_kg=(1.75, 2.0)),
 )
+UNSEEN_VARIANTS = (
+    Variant("long-link", "a longer, heavier link: 0.4 m, 0.35 kg (0.3 m, 0.2 kg everywhere "
+            "else)", values=(("link_length_m", 0.4), ("link_mass_kg", 0.35)), unseen=True),
+    Variant("weak-motor", "gear efficiency 0.6 (0.72 everywhere else) and winding resistance "
+            "x1.5", values=(("gear_efficiency", 0.6),), scale=(("resistance_ohm", 1.5),),
+            unseen=True),
+    Variant("friction-x4", "Coulomb and viscous friction x4 (training: x0.5-2.5)",
+            scale=friction(4.0), unseen=True),
+    Variant("damping-x10", "viscous damping x10 (training: x0.5-2.5)",
+            scale=(("viscous_damping_nm_s_per_rad", 10.0),), unseen=True),
+    Variant("payload-2.5kg", "a 2.5 kg payload (training and gates: at most 2 kg; not in the "
+            "'all variants' aggregate)", payloads_kg=(2.5,), unseen=True),
+)
+VARIANTS = SEEN_VARIANTS + UNSEEN_VARIANTS
 VARIANT_BY_NAME = {v.name: v for v in VARIANTS}
 
 
@@ -178,13 +230,7 @@ class Suite:
         return {"seeds": list(self.seeds), "train_seeds": list(TRAIN_SEEDS),
                 "reference": {**suite_reference(0).describe(), "seed": "each of seeds"},
                 "duration_s": self.duration_s, "payloads_kg": list(self.payloads_kg),
-                "variants": [{"name": v.name, "description": v.description,
-                              "noise_std_rad": v.noise_std_rad,
-                              "friction_factor": v.friction_factor,
-                              "resistance_factor": v.resistance_factor,
-                              "payloads_kg": None if v.payloads_kg is None
-                              else list(v.payloads_kg)}
-                             for v in self.variants],
+                "variants": [v.to_dict() for v in self.variants],
                 "hold": None if self.hold is None else self.hold.to_dict()}
 
 
@@ -321,16 +367,21 @@ def aggregate(rows: list[dict], metric: str) -> dict:
 
 
 def summarize(rows: list[dict], suite: Suite) -> dict:
-    """``{variant: {metric: {mean, worst, defined, cases}}}`` over seeds and payloads, and
-    ``"all variants"`` over every case at the suite's payloads (variants with payloads of
-    their own left out)."""
+    """``{variant: {metric: {mean, worst, defined, cases}}}`` over seeds and payloads;
+    ``"all variants"`` over every case of the seen variants at the suite's payloads (variants
+    with payloads of their own left out) and ``"all unseen"`` over every case of the unseen
+    variants."""
     out = {}
     for v in suite.variants:
         sel = [r for r in rows if r["variant"] == v.name]
         out[v.name] = {m: aggregate(sel, m) for m in METRICS}
-    own = {v.name for v in suite.variants if v.payloads_kg is not None}
-    main = [r for r in rows if r["variant"] not in own]
-    out["all variants"] = {m: aggregate(main, m) for m in METRICS}
+    main = {v.name for v in suite.variants if v.payloads_kg is None and not v.unseen}
+    out["all variants"] = {m: aggregate([r for r in rows if r["variant"] in main], m)
+                           for m in METRICS}
+    unseen = {v.name for v in suite.variants if v.unseen}
+    if unseen:
+        out["all unseen"] = {m: aggregate([r for r in rows if r["variant"] in unseen], m)
+                             for m in METRICS}
     return out
 
 
@@ -339,6 +390,7 @@ HEADLINE = (  # (column, metric, variant, statistic)
     ("worst case, any variant (rad^2)", "ReferenceModelMSE", "all variants", "worst"),
     ("HoldOffset (rad)", "HoldOffset", "nominal", "mean"),
     ("MSE to the reference (rad^2)", "MSE", "nominal", "mean"),
+    ("unseen dynamics, mean (rad^2)", "ReferenceModelMSE", "all unseen", "mean"),
     ("WrongWayFraction", "WrongWayFraction", "nominal", "mean"),
     ("WrongWayKick, worst (rad)", "WrongWayKick", "nominal", "worst"),
     ("VoltageTotalVariation (V/s)", "VoltageTotalVariation", "nominal", "mean"),
@@ -360,6 +412,8 @@ def headline_rows(board: Board) -> list[dict]:
         s = summary[e.label]
         row = {"controller": e.label}
         for col, metric, variant, stat in HEADLINE:
+            if variant not in s and variant != "nominal":
+                continue  # e.g. no unseen variant on this board
             row[col] = s[variant0 if variant == "nominal" else variant][metric][stat]
             if col.startswith("ReferenceModelMSE"):  # a ratio of squares, and of their roots
                 row["x best (MSE)"] = row[col] / best if best > 0 else math.nan
@@ -397,7 +451,8 @@ def metrics_markdown() -> str:
 
 
 SHORT_HEADLINE = ("controller", "ReferenceModelMSE (rad^2)", "x best (MSE)", "x best (RMS)",
-                  "worst case, any variant (rad^2)", "HoldOffset (rad)",
+                  "worst case, any variant (rad^2)", "unseen dynamics, mean (rad^2)",
+                  "HoldOffset (rad)",
                   "WrongWayKick, worst (rad)", "PeakCurrent (A)")
 
 
@@ -431,21 +486,34 @@ def markdown(board: Board, command: str = "python scripts/scoreboard.py") -> str
                                "from": e.choice, "options": ", ".join(
                                    f"{k}={format_cell(v)}" for k, v in e.config.options.items())}
                               for e in board.entries]), "", "## Plant variants", "",
-              markdown_table([{"variant": v.name, "what": v.description}
-                              for v in suite.variants]), "",
+              markdown_table([{"variant": v.name, "what": v.description,
+                               "seen in training or tuning": "no (unseen)" if v.unseen
+                               else "yes"} for v in suite.variants]), "",
               "## Every metric, per variant: mean / worst case over seeds and payloads", "",
               "Worst: the largest value (the smallest for SettledFraction); means over the "
               "cases where a metric is defined.", ""]
-    variants = [v.name for v in suite.variants] + (["all variants"] if several else [])
-    for m in METRICS:
-        lines += [f"### {m} ({METRIC_UNITS[m]}): {METRIC_DESCRIPTIONS[m]}", "",
-                  "| controller | " + " | ".join(variants) + " |",
-                  "|---|" + "---:|" * len(variants)]
-        for lab in labels:
-            cells = [f"{format_cell(summary[lab][v][m]['mean'])} / "
-                     f"{format_cell(summary[lab][v][m]['worst'])}" for v in variants]
-            lines.append(f"| {lab} | " + " | ".join(cells) + " |")
-        lines.append("")
+    seen = [v.name for v in suite.variants if not v.unseen] + (["all variants"] if several
+                                                               else [])
+    unseen = [v.name for v in suite.variants if v.unseen]
+    unseen += ["all unseen"] if len(unseen) > 1 else []
+    for title, variants in (("", seen), ("unseen dynamics: ", unseen)):
+        if not variants:
+            continue
+        if title:
+            lines += ["## Unseen dynamics: every metric, per variant (mean / worst)", "",
+                      "Each variant has at least one parameter outside every range that any "
+                      "training, tuning or selection in the project uses "
+                      "(`tests/test_unseen.py`): no controller here has seen these plants.",
+                      ""]
+        for m in METRICS:
+            lines += [f"### {title}{m} ({METRIC_UNITS[m]}): {METRIC_DESCRIPTIONS[m]}", "",
+                      "| controller | " + " | ".join(variants) + " |",
+                      "|---|" + "---:|" * len(variants)]
+            for lab in labels:
+                cells = [f"{format_cell(summary[lab][v][m]['mean'])} / "
+                         f"{format_cell(summary[lab][v][m]['worst'])}" for v in variants]
+                lines.append(f"| {lab} | " + " | ".join(cells) + " |")
+            lines.append("")
     if suite.hold is not None:
         h = suite.hold
         lines += [f"## Hold at {h.angle_rad:g} rad: {h.pick_up_kg:g} kg picked up at "
