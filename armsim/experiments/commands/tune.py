@@ -24,8 +24,10 @@ from armsim.errors import UserError
 from armsim.experiments.cli import command_line, integer, number, path_arg
 
 SCRIPT = "tune_pid.py"
-RANGES = (("kp", "V/rad"), ("ki", "V/(rad*s)"), ("kd", "V/(rad/s)"),
-          ("kff-vel", "V/(rad/s), pid2dof"), ("kff-acc", "V/(rad/s^2), pid2dof"))
+RANGES = (("kp", "V/rad"), ("ki", "V/(rad*s)"), ("kd", "V/(rad/s), pid and pid2dof"),
+          ("kff-vel", "V/(rad/s), pid2dof"), ("kff-acc", "V/(rad/s^2), pid2dof"),
+          ("gamma-i", "kg/(V^2*s), ctff-adaptive"), ("gamma-e", "kg/(V^2*s), ctff-adaptive"),
+          ("gamma-f", "N*m/(V^2*s), ctff-adaptive"))
 
 
 def arguments(p: argparse.ArgumentParser) -> None:
@@ -42,7 +44,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
     d = TuningSpec()
     p.add_argument("--controller", default="pid",
                    help="a registered vectorised controller whose options are tuned "
-                        "(pid, pid2dof, ...; default pid)")
+                        "(pid, pid2dof, ctff, ctff-adaptive, ...; default pid)")
     p.add_argument("--metric", default=None,
                    help=f"metric to optimise, a key of armsim.metrics (default {d.metric}; "
                         f"SettledFraction is maximised, the others minimised); with --cases "
@@ -58,9 +60,10 @@ def arguments(p: argparse.ArgumentParser) -> None:
     for name, unit in RANGES:
         lo_hi = DEFAULT_BOUNDS.get(name.replace("-", "_"))
         g.add_argument(f"--{name}-range", type=number(0, 1e4), nargs=2, metavar=("LO", "HI"),
-                       default=None if lo_hi is None else list(lo_hi),
-                       help=unit + (f" (default {lo_hi[0]:g} {lo_hi[1]:g})" if lo_hi
-                                    else " (default: not tuned)"))
+                           default=None,
+                       help=unit + (f" (default {lo_hi[0]:g} {lo_hi[1]:g} where the "
+                                    f"controller has it)" if lo_hi else
+                                    " (default: not tuned)"))
     g.add_argument("--range", nargs=3, action="append", default=None,
                    metavar=("OPTION", "LO", "HI"),
                    help="bounds of any other option of the controller (repeatable)")
@@ -94,11 +97,20 @@ def main(args) -> int:
     from armsim.training.tuning import RANDOM_METRIC, Objective, TuningSpec, gains_record, tune
     from controllers.registry import write_gains
 
-    bounds = {}
+    from armsim.training.tuning import DEFAULT_BOUNDS
+    from controllers.registry import options_of
+
+    options = options_of(args.controller)
+    bounds = {k: v for k, v in DEFAULT_BOUNDS.items() if k in options}
     for name, _ in RANGES:
-        value = getattr(args, f"{name.replace('-', '_')}_range")
-        if value is not None:
-            bounds[name.replace("-", "_")] = tuple(value)
+        key = name.replace("-", "_")
+        value = getattr(args, f"{key}_range")
+        if value is None:
+            continue
+        if key not in options:
+            raise UserError(f"--{name}-range: {args.controller} has no option {key}; its "
+                            f"options: {', '.join(options)}")
+        bounds[key] = tuple(value)
     for option, lo, hi in args.range or ():
         try:
             bounds[option] = (float(lo), float(hi))

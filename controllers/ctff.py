@@ -1,0 +1,548 @@
+"""Computed-torque feedforward from the datasheet model with a 2-DOF PI on the reference model's
+error (``ctff``), and its adaptive version with online payload and friction estimates and
+noise-scheduled gains (``ctff-adaptive``).
+
+The baseline a control engineer builds for this plant. At each sample k (period h), from the
+reference model's state (``controllers.prefilter.ModelPrefilter``, wn = 3 rad/s, zeta = 1 by
+default), never from the measurement::
+
+    model:              y_m, v_m at k,  a = (v_m[k+1] - v_m[k]) / h   (the step's mean)
+    joint torque:       tau = J(p) a + b v_m + Fc tanh(v_m / v_f) + G(p) sin(y_m)
+    gear (4 quadrants): s = (1 + tanh(tau v_m / P_g)) / 2          (1: the motor drives)
+                        i = tau (s / eta + (1 - s) eta) / (N Kt)
+    winding:            V_ff = R i + L (i[k] - i[k-1]) / h + Ke N v_m
+    PI on model error:  e = y_m - y,  u = V_ff + kp e + I + ki e h
+    anti-windup:        I += ki e h unless |u| > V_max and the step deepens it
+    output:             clip(u, -V_max, V_max)
+
+J(p) = m_link l^2 / 3 + p (l^2 + 2/5 r^2) + N^2 J_rotor and G(p) = g (m_link l / 2 + p l)
+(``armsim.params``: ``link_inertia_about_joint_kg_m2``, ``reflected_inertia_kg_m2``,
+``gravity_moment_nm``); b, Fc the bearing's viscous and Coulomb friction. The gear's quadrants
+are those of ``armsim.motor``: while the motor drives the load (tau v > 0) the output is
+eta N Kt i, so i = tau / (eta N Kt); back-driven (tau v < 0) it is N Kt i / eta, so
+i = eta tau / (N Kt). **At rest** (v_m = 0) the Coulomb term is 0 and the blend sits at its
+middle, i = G sin(y) (1/eta + eta) / (2 N Kt): inside the static band
+[eta (G sin y - Fc), (G sin y + Fc) / eta] / (N Kt) in which the gear holds the arm, so the
+feedforward never pushes a held arm out of it.
+
+**The model is the controller's, not the plant's.** Every number comes from the nominal
+parameters (``armsim.params`` defaults) or from a config file given as ``model`` (its ``arm``
+and ``motor`` sections, the format of ``run_arm.py --config``): a plant that differs from them
+is a model error, as on a real bench. ``ctff`` holds the payload at the model's
+(``payload_kg``, default the datasheet arm's 0.5 kg).
+
+**Choices, measured** (nominal plant, the true payload in the model, feedback gains 0,
+training seeds 100-102 x 0-1.5 kg, mean ReferenceModelMSE):
+
+* *The widths* v_f = 1e-4 rad/s and P_g = 1e-6 W: the model's velocity carries no noise, so
+  the signs can be sharp; 4.4e-10 rad^2, the same at 10x narrower; 7.7e-8 at 10x wider, 1.4e-6
+  at v_f = 1e-3, P_g = 1e-3 (a 2-5 % wide blend starves the slow end of every move).
+* *Where in the step*: the model's state at the sample with the step's mean acceleration (as
+  ``ann``). The step's mean velocity and angle instead: 1.4e-8 (MuJoCo's semi-implicit Euler,
+  q[k+1] = q[k] + h w[k+1], already puts the motion half a step late).
+* *L di/dt* (L/R = 0.27 ms, shorter than the 1 ms step): with it 4.4e-10, without 2.2e-9; a
+  reference step of 0.7 rad jumps the current by about 0.5 A, 0.04 V of L di/dt for a sample.
+  With the PI closed (kp 200, ki 400) the two differ by 5 % (2.8e-11 and 3.0e-11).
+
+**ctff-adaptive** adds what the neural feedforward ``ann`` has (``controllers.ann_ff.policy``),
+so that a comparison isolates what its network adds, and a friction estimate:
+
+* **Payload** p_hat, by feedback-error learning (a gradient law on the model's voltage error,
+  the PI's output, with the regressor Y = dV_ff/dp = R c (l_p a + g_p sin y_m) / (N Kt),
+  c = s / eta + (1 - s) eta, l_p = l^2 + 2/5 r^2, g_p = g l)::
+
+      p_hat += h Y (gamma_i w I + gamma_e kp e),      clipped to [p_min, p_max]
+
+  with w = |tanh(v_m / v_f)|: the integrator's share learns only while the model moves. At
+  rest the gear's static band holds any current in a range 2.8x wide (0.5 kg at 0.6 rad,
+  ``armsim.motor``), so what the integrator holds there is not the model's error, and
+  integrating it into p_hat (a second integrator behind a dead band) hunts: with w = 1 in the
+  scoreboard's hold case (1.2 kg picked up at rest), p_hat swung between 0.45 and 1.94 kg and
+  the arm hunted +-0.7 mrad for the 4 s; with w, 5e-6 rad, and the training cases' MSE the same
+  (6.45e-10 and 6.44e-10).
+
+* **Coulomb friction** Fc_hat, the same law on its regressor Y_f = dV_ff/dFc =
+  R c tanh(v_m / v_f) / (N Kt) (zero at rest, where friction cannot be told from the gear's
+  band)::
+
+      Fc_hat += h gamma_f Y_f (I + kp e),              clipped to [0, Fc_max]
+
+  It pays: on training seeds x 0-1.5 kg (gamma_i 30, gamma_e 25), ReferenceModelMSE with
+  friction x2 fell from 1.5e-8 to 4.3e-9 with gamma_f = 10, with friction x2 and R +30 % from
+  3.9e-8 to 9.4e-9, nominal alike. It must be slower than the payload's: through one move
+  sgn(v) and sin(y) both keep their sign, so the two estimates compete for the same voltage
+  error (at gamma_i = gamma_e = gamma_f = 10 and 2 kg, Fc_hat ran to its 1 N*m bound in the
+  first move and p_hat took four moves instead of one to come within 3 %).
+* **Noise-scheduled gains**, the classical scheduling ``ann`` uses (:class:`NoiseSchedule`):
+  the noise level from the second difference of the reading, d2 = y[k] - 2 y[k-1] + y[k-2]
+  (std sqrt(6) sigma for white noise of std sigma), s2 += (1 - exp(-h / tau_n)) (d2^2/6 - s2),
+  g = 1 / (1 + sqrt(s2) / sigma0); kp g, ki g^q.
+
+**Stability** (the argument). (1) *Bounded, always*: the projections keep p_hat in
+[p_min, p_max] and Fc_hat in [0, Fc_max] whatever the excitation, noise or model error, and the
+feedforward sees only the reference model's states, so it is a bounded signal; the loop is
+``ctff``'s PI loop with a bounded input, and nothing drifts without bound. (2) *Converging
+near a hold*: at angle y (a = 0, the arm sliding slowly in one gear quadrant: output gain
+g_q = eta N Kt / R driving or N Kt / (eta R) driven, damping D = b + g_q Ke N, total inertia
+M), with z = integral(e), p~ = p - p_hat and F~ = Fc - Fc_hat, the linearised loop and laws are
+
+      M e'' + D e' + g_q (kp e + ki z) = g_q (Y p~ + Y_f F~),
+      p~' = -Y (gamma_i w ki z + gamma_e kp e),   F~' = -gamma_f Y_f (ki z + kp e),
+
+whose characteristic polynomial is s times (:meth:`ArmModel.hold_polynomial`)
+
+      M s^4 + D s^3 + g_q kp s^2 + g_q (ki + kp Gamma_e) s + g_q ki Gamma_i,
+      Gamma_e = gamma_e Y^2 + gamma_f Y_f^2,   Gamma_i = gamma_i w Y^2 + gamma_f Y_f^2.
+
+While the model still creeps (|v_m| >> v_f: w = 1, Y_f at its sliding value) it is a quartic;
+the root s = 0 says that one angle shows only the sum Y p~ + Y_f F~, which converges; the moves
+between holds, where sin y and a change, separate the two. By Routh-Hurwitz the quartic is
+exponentially stable iff every coefficient is positive, a3 a2 > a4 a1 (i.e. ki / kp + Gamma_e
+< D / M) and a3 a2 a1 > a4 a1^2 + a3^2 a0 (:func:`routh_stable`). At an exact hold (v_m = 0:
+w = 0, Y_f = 0) a0 = 0 and what is left is the cubic M s^3 + D s^2 + g_q kp s + g_q (ki + kp
+gamma_e Y^2), stable iff ki / kp + gamma_e Y^2 < D / M; there p_hat takes the share
+kp gamma_e Y^2 / (ki + kp gamma_e Y^2) of a payload error and the integrator the rest
+(``tests/test_ctff.py`` checks both the rate and the share on an ideal gear, and the Routh
+conditions for the shipped gains over payloads 0-2.5 kg, 0 < |y| <= 0.8 rad, both quadrants,
+noise up to 5e-3 rad). Where the arm sticks in the gear's band the loop is open (e held): I and
+the estimates move only until the voltage leaves the band, so a hold alone on the real gear
+does not identify the payload; the moves do. (3) *Moving*: the laws are gradient steps on
+(u_fb)^2 / 2, u_fb the model's voltage error; slow against the loop, averaging gives the same
+convergence wherever the moves excite Y (Anderson et al., *Stability of Adaptive Systems:
+Passivity and Averaging Analysis*, 1986).
+
+**Tuning bounds** (:data:`TUNING_BOUNDS`; the shipped gains files record the bounds
+``scripts/tune_pid.py`` used, and ``tests/test_ctff.py`` checks that they are these): kp in [0,
+200] V/rad and ki in [0, 400] V/(rad*s), the 2-DOF PIDs'. The rates are bounded by the Routh
+conditions at the 2-DOF bounds' corner (kp 200, ki 400, D / M = 15.8 /s driving at 2.5 kg; Y^2
+<= 0.46 (V/kg)^2 at |y| <= 0.8 rad, Y_f^2 = 0.10 (V/(N*m))^2): gamma_e in [0, 20] kg/(V^2*s)
+and gamma_f in [0, 20] N*m/(V^2*s) (Gamma_e <= 11.2 /s, with ki / kp = 2 under 15.8), gamma_i
+in [0, 100] kg/(V^2*s) (the third condition holds at all bounds together). sigma0 in [1e-4,
+1e-2] rad (from about one encoder count to twice the largest noise any case has) and the
+exponent q in [1, 2] (q >= 1: ki / kp does not grow with the noise, so the second condition
+never worsens); the nominal cases have no noise, so sigma0 and q are tuned on the randomised
+cases only.
+
+Floats for one arm, (N,) arrays for N arms (one law, ``armsim.ops``); kp, ki, gamma_i,
+gamma_e, gamma_f, sigma0_rad and ki_exponent may be one value per arm (a tuner's population).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+
+from armsim.ops import ops_for, per_arm
+from armsim.params import ArmParams, MotorParams, ParamError
+from armsim.reference_model import ReferenceModel
+from controllers.base import Controller
+from controllers.pid import check_gain
+from controllers.prefilter import ModelPrefilter
+
+FRICTION_SPEED_RAD_S = 1e-4  # v_f: width of the Coulomb term's smooth sign (rad/s)
+GEAR_POWER_W = 1e-6  # P_g: width of the gear's quadrant blend, in tau * v (W)
+DEFAULT_GAINS = {"kp": 200.0, "ki": 400.0}  # the 2-DOF bounds' corner (untuned defaults)
+# ctff-adaptive's rates and schedule: name -> (default, allowed low, allowed high, unit).
+# Tuned values ship in controllers/gains/.
+ADAPTIVE = {
+    "gamma_i": (10.0, 0.0, 1e6, "kg/(V^2*s)"),
+    "gamma_e": (10.0, 0.0, 1e6, "kg/(V^2*s)"),
+    "gamma_f": (1.0, 0.0, 1e6, "N*m/(V^2*s)"),
+    "sigma0_rad": (2e-3, 1e-9, 10.0, "rad"),
+    "ki_exponent": (1.0, 0.0, 10.0, "1"),
+}
+# What scripts/tune_pid.py searches (see the module docstring for why)
+TUNING_BOUNDS = {"kp": (0.0, 200.0), "ki": (0.0, 400.0), "gamma_i": (0.0, 100.0),
+                 "gamma_e": (0.0, 20.0), "gamma_f": (0.0, 20.0), "sigma0_rad": (1e-4, 1e-2),
+                 "ki_exponent": (1.0, 2.0)}
+NOISE_TAU_S = 0.2  # the noise estimate's time constant (s), as ann's
+PAYLOAD_RANGE_KG = (0.0, 2.5)  # p_hat's projection
+COULOMB_MAX_NM = 1.0  # Fc_hat's projection: [0, this] (5.6x the datasheet's 0.18 N*m)
+
+_MATH = {"scalar": SimpleNamespace(sin=math.sin, tanh=math.tanh),
+         "array": SimpleNamespace(sin=np.sin, tanh=np.tanh)}
+
+
+@dataclass(frozen=True)
+class ArmModel:
+    """The controller's model of arm, gear and motor (SI units), linear in the payload p.
+
+    Attributes:
+        inertia_kg_m2: J(0): the link about the hinge plus N^2 J_rotor.
+        inertia_per_kg_m2: dJ/dp = l^2 + 2/5 r^2 (the payload sphere at the tip).
+        gravity_nm: G(0) = g m_link l / 2. gravity_per_kg_nm: dG/dp = g l (N*m/kg).
+        viscous_nm_s_per_rad: b. coulomb_nm: Fc.
+        torque_per_amp_nm_per_a: N Kt (the ideal gear's). efficiency: eta.
+        resistance_ohm: R. inductance_h: L. emf_v_s_per_rad: Ke N at the joint.
+        payload_kg: the model's payload (ctff's fixed p, ctff-adaptive's start).
+    """
+
+    inertia_kg_m2: float
+    inertia_per_kg_m2: float
+    gravity_nm: float
+    gravity_per_kg_nm: float
+    viscous_nm_s_per_rad: float
+    coulomb_nm: float
+    torque_per_amp_nm_per_a: float
+    efficiency: float
+    resistance_ohm: float
+    inductance_h: float
+    emf_v_s_per_rad: float
+    payload_kg: float
+
+    @classmethod
+    def from_params(cls, arm: ArmParams | None = None,
+                    motor: MotorParams | None = None) -> ArmModel:
+        """The model of the given parameters (default: the datasheet's, ``armsim.params``)."""
+        arm, motor = arm or ArmParams(), motor or MotorParams()
+        j = arm.link_inertia_about_joint_kg_m2
+        return cls(inertia_kg_m2=j(0.0) + motor.reflected_inertia_kg_m2,
+                   inertia_per_kg_m2=j(1.0) - j(0.0),
+                   gravity_nm=arm.gravity_moment_nm(0.0),
+                   gravity_per_kg_nm=arm.gravity_moment_nm(1.0) - arm.gravity_moment_nm(0.0),
+                   viscous_nm_s_per_rad=arm.viscous_damping_nm_s_per_rad,
+                   coulomb_nm=arm.coulomb_friction_nm,
+                   torque_per_amp_nm_per_a=motor.ideal_joint_torque_per_amp_nm_per_a,
+                   efficiency=motor.gear_efficiency, resistance_ohm=motor.resistance_ohm,
+                   inductance_h=motor.inductance_h,
+                   emf_v_s_per_rad=motor.back_emf_constant_v_s_per_rad * motor.gear_ratio,
+                   payload_kg=arm.payload_kg)
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> ArmModel:
+        """The model of a config file's ``arm`` and ``motor`` sections (a missing one: the
+        datasheet's), e.g. a ``run_arm.py --config`` file.
+
+        Raises:
+            ValueError: the file cannot be read, is not a JSON object, or a section is bad.
+        """
+        p = Path(path)
+        try:
+            data = json.loads(p.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"model file {p}: cannot read it as JSON ({exc})") from None
+        if not isinstance(data, dict):
+            raise ValueError(f"model file {p}: need a JSON object with 'arm' and/or 'motor'")
+        parts = {}
+        for key, kind in (("arm", ArmParams), ("motor", MotorParams)):
+            section = data.get(key, {})
+            if not isinstance(section, dict):
+                raise ValueError(f"model file {p}: '{key}' must be an object")
+            try:
+                parts[key] = kind.from_dict(section)
+            except (ParamError, TypeError) as exc:
+                raise ValueError(f"model file {p}: {key}: {exc}") from None
+        return cls.from_params(parts["arm"], parts["motor"])
+
+    def feedforward(self, payload_kg, coulomb_nm, angle_rad, velocity_rad_s,
+                    acceleration_rad_s2, m, friction_speed_rad_s: float = FRICTION_SPEED_RAD_S,
+                    gear_power_w: float = GEAR_POWER_W) -> tuple:
+        """The voltage that moves the model along (angle, velocity, acceleration), without the
+        winding's L di/dt (it needs the last sample's current), and its regressors.
+
+        Args:
+            payload_kg, coulomb_nm: the payload and Coulomb friction to use (floats or
+                arrays). m: the math namespace (``sin``, ``tanh``) for floats or arrays.
+
+        Returns:
+            (R i + Ke N v in V, dV/dp in V/kg, dV/dFc in V/(N*m), the current i in A, and
+            |tanh(v / v_f)|: 1 while the model moves, 0 at rest).
+        """
+        q, v, a = angle_rad, velocity_rad_s, acceleration_rad_s2
+        sin_q, sgn_v = m.sin(q), m.tanh(v * (1.0 / friction_speed_rad_s))
+        tau = ((self.inertia_kg_m2 + payload_kg * self.inertia_per_kg_m2) * a
+               + self.viscous_nm_s_per_rad * v + coulomb_nm * sgn_v
+               + (self.gravity_nm + payload_kg * self.gravity_per_kg_nm) * sin_q)
+        s = 0.5 + 0.5 * m.tanh(tau * v * (1.0 / gear_power_w))
+        eta = self.efficiency
+        amps_per_nm = (s / eta + (1.0 - s) * eta) / self.torque_per_amp_nm_per_a
+        current = amps_per_nm * tau
+        volts_per_nm = self.resistance_ohm * amps_per_nm
+        dv_dp = volts_per_nm * (self.inertia_per_kg_m2 * a + self.gravity_per_kg_nm * sin_q)
+        return (self.resistance_ohm * current + self.emf_v_s_per_rad * v, dv_dp,
+                volts_per_nm * sgn_v, current, abs(sgn_v))
+
+    def hold_polynomial(self, payload_kg: float, angle_rad: float, kp: float, ki: float,
+                        gamma_i: float = 0.0, gamma_e: float = 0.0, gamma_f: float = 0.0,
+                        driving: bool = True) -> np.ndarray:
+        """The quartic (s^4 ... s^0) of the PI loop and the adaptation laws linearised near a
+        hold, sliding slowly in one gear quadrant (see the module docstring).
+
+        Args:
+            kp, ki: the gains in effect (the noise schedule's kp g, ki g^q).
+            gamma_i, gamma_e, gamma_f: the rates in effect (at an exact hold, where the model
+                is at rest, gamma_i and gamma_f act as 0: pass 0).
+            driving: the motor drives the load (else the load back-drives it).
+        """
+        eta, k, r = self.efficiency, self.torque_per_amp_nm_per_a, self.resistance_ohm
+        g_q = (eta if driving else 1.0 / eta) * k / r  # N*m/V
+        mass = self.inertia_kg_m2 + payload_kg * self.inertia_per_kg_m2
+        damping = self.viscous_nm_s_per_rad + g_q * self.emf_v_s_per_rad
+        y = self.gravity_per_kg_nm * math.sin(angle_rad) / g_q  # dV/dp, V/kg
+        y_f = 1.0 / g_q  # dV/dFc, V/(N*m)
+        gamma_e_sum = gamma_e * y * y + gamma_f * y_f * y_f
+        gamma_i_sum = gamma_i * y * y + gamma_f * y_f * y_f
+        return np.array([mass, damping, g_q * kp, g_q * (ki + kp * gamma_e_sum),
+                         g_q * ki * gamma_i_sum])
+
+
+def routh_stable(coefficients) -> bool:
+    """Routh-Hurwitz for a quartic a4 s^4 + ... + a0: every root in the open left half-plane."""
+    a4, a3, a2, a1, a0 = (float(c) for c in coefficients)
+    return bool(min(a4, a3, a2, a1, a0) > 0 and a3 * a2 > a4 * a1
+                and a3 * a2 * a1 > a4 * a1 * a1 + a3 * a3 * a0)
+
+
+class NoiseSchedule:
+    """The gain factor g = 1 / (1 + sigma / sigma0), sigma the noise estimated from the second
+    difference of the reading (the module docstring; the schedule ``ann`` uses).
+
+    Args:
+        sigma0_rad: the noise at which g = 1/2 (one value or one per arm; None: g = 1 always).
+        dt_s: the sample time (s). tau_s: the estimate's time constant (s).
+        n_arms: arms (floats for 1, arrays for more).
+    """
+
+    def __init__(self, sigma0_rad, dt_s: float, tau_s: float = NOISE_TAU_S,
+                 n_arms: int = 1) -> None:
+        self.n_arms, self._ops = n_arms, ops_for(n_arms)
+        self.sigma0 = None if sigma0_rad is None else per_arm(sigma0_rad, n_arms, "sigma0_rad")
+        self._alpha = 1.0 - math.exp(-dt_s / tau_s)
+        self.reset()
+
+    def reset(self) -> None:
+        self.variance = self._ops.zeros(self.n_arms)  # rad^2
+        self._y1 = self._y2 = None
+
+    def gain(self, measured_rad):
+        """Take a reading into the noise estimate and return g (1.0 when unscheduled)."""
+        if self.sigma0 is None:
+            return 1.0
+        y = measured_rad
+        if self._y1 is None:
+            self._y1 = self._y2 = y
+        d2 = y - 2.0 * self._y1 + self._y2
+        self._y2, self._y1 = self._y1, y
+        self.variance = self.variance + self._alpha * (d2 * d2 / 6.0 - self.variance)
+        return 1.0 / (1.0 + self.variance**0.5 / self.sigma0)
+
+
+def _positive(name: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not (
+            math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    return float(value)
+
+
+def _in_range(name: str, value, low: float, high: float, scalar: bool = False) -> None:
+    arr = None if isinstance(value, bool | str) or value is None else \
+        np.asarray(value, dtype=float)
+    if arr is None or arr.ndim > (0 if scalar else 1) or not (
+            np.all(np.isfinite(arr)) and np.all((arr >= low) & (arr <= high))):
+        each = "" if scalar else " (or one per arm)"
+        raise ValueError(f"{name} must be a number in [{low:g}, {high:g}]{each}, got {value!r}")
+
+
+class ComputedTorque(Controller):
+    """``ctff``: the datasheet model's computed-torque feedforward and a PI on the reference
+    model's error, with conditional-integration anti-windup (see the module docstring).
+
+    Args:
+        dt_s: sample time (s); the prefilter is discretised at it.
+        voltage_limit_v: output saturation (V).
+        kp: V/rad. ki: V/(rad*s). One value or one per arm (defaults 200, 400).
+        payload_kg: the model's payload (kg; default the model arm's, 0.5 kg nominal).
+        model: a config file (JSON) whose ``arm`` and ``motor`` sections are the model
+            (default: the datasheet's, ``armsim.params``).
+        arm, motor: the model's parameters as objects (instead of ``model``).
+        friction_speed_rad_s: v_f, the Coulomb term's smooth-sign width (rad/s).
+        gear_power_w: P_g, the gear blend's width in tau * v (W).
+        model_wn_rad_s, model_zeta: the reference model.
+        n_arms: arms driven at once ((n_arms,) arrays in and out if > 1).
+    """
+
+    name = "ctff"
+
+    def __init__(self, dt_s: float, voltage_limit_v: float, kp: float = DEFAULT_GAINS["kp"],
+                 ki: float = DEFAULT_GAINS["ki"], payload_kg: float | None = None,
+                 model: str | None = None, arm: ArmParams | None = None,
+                 motor: MotorParams | None = None,
+                 friction_speed_rad_s: float = FRICTION_SPEED_RAD_S,
+                 gear_power_w: float = GEAR_POWER_W, model_wn_rad_s: float = 3.0,
+                 model_zeta: float = 1.0, n_arms: int = 1) -> None:
+        super().__init__(dt_s, voltage_limit_v)
+        if isinstance(n_arms, bool) or not isinstance(n_arms, int) or n_arms < 1:
+            raise ValueError(f"n_arms must be an integer >= 1, got {n_arms!r}")
+        for n, g in (("kp", kp), ("ki", ki)):
+            check_gain(n, g)
+        if model is not None and (arm is not None or motor is not None):
+            raise ValueError("give the model as a file (model) or as parameters (arm, motor), "
+                             "not both")
+        self.model_file = None if model is None else str(model)
+        self.model = ArmModel.from_params(arm, motor) if model is None else \
+            ArmModel.from_file(model)
+        p0 = self.model.payload_kg if payload_kg is None else payload_kg
+        _in_range("payload_kg", p0, 0.0, 100.0, scalar=True)
+        self.n_arms = n_arms
+        self._ops = ops_for(n_arms)
+        self._m = _MATH[self._ops.name]
+        self.kp, self.ki = per_arm(kp, n_arms, "kp"), per_arm(ki, n_arms, "ki")
+        self.payload_kg = float(p0)
+        self.friction_speed_rad_s = _positive("friction_speed_rad_s", friction_speed_rad_s)
+        self.gear_power_w = _positive("gear_power_w", gear_power_w)
+        self.reference_model = ReferenceModel(model_wn_rad_s, model_zeta)
+        self.prefilter = ModelPrefilter(self.reference_model, self.dt_s)
+        self.schedule = self._schedule()
+        self.reset()
+
+    def _schedule(self) -> NoiseSchedule:
+        return NoiseSchedule(None, self.dt_s, n_arms=self.n_arms)
+
+    def reset(self) -> None:
+        ops, n = self._ops, self.n_arms
+        self.prefilter.reset()
+        self.schedule.reset()
+        self._integral = ops.zeros(n)  # V
+        self.payload_estimate_kg = ops.full(n, self.payload_kg)
+        self.coulomb_estimate_nm = ops.full(n, self.model.coulomb_nm)
+        self._current = None  # the feedforward's current at the last sample (A)
+
+    def feedforward(self, reference_rad, measured_rad) -> tuple:
+        """Advance the prefilter one sample.
+
+        Returns:
+            (y_m in rad, V_ff in V, dV_ff/dp in V/kg, dV_ff/dFc in V/(N*m), 1 while the model
+            moves and 0 at rest) at this sample.
+        """
+        pf, h, model = self.prefilter, self.dt_s, self.model
+        x0, x1 = pf.advance(reference_rad, measured_rad)
+        y_m, v_m = pf.output(x0, x1), pf.velocity(x0, x1)
+        a = (pf.next_velocity() - v_m) / h
+        v_ff, dv_dp, dv_dfc, current, moving = model.feedforward(
+            self.payload_estimate_kg, self.coulomb_estimate_nm, y_m, v_m, a, self._m,
+            self.friction_speed_rad_s, self.gear_power_w)
+        last = current if self._current is None else self._current
+        self._current = current
+        return y_m, v_ff + model.inductance_h * (current - last) / h, dv_dp, dv_dfc, moving
+
+    def compute(self, t_s: float, reference_rad, measured_rad):
+        ops, h = self._ops, self.dt_s
+        y_m, v_ff, dv_dp, dv_dfc, moving = self.feedforward(reference_rad, measured_rad)
+        kp, ki = self._gains(self.schedule.gain(measured_rad))
+        e = y_m - measured_rad
+        inc = ki * e * h
+        u = v_ff + kp * e + self._integral + inc
+        vmax = self.voltage_limit_v
+        blocked = (abs(u) > vmax) & (inc * u > 0)  # would deepen the saturation
+        self._integral = self._integral + ops.where(blocked, 0.0, inc)
+        self._adapt(dv_dp, dv_dfc, kp * e, moving)
+        return ops.clip(u, -vmax, vmax)
+
+    def _gains(self, g) -> tuple:
+        return self.kp, self.ki
+
+    def _adapt(self, dv_dp, dv_dfc, proportional_v, moving) -> None:
+        """ctff holds its model; ctff-adaptive adapts it."""
+
+    def describe(self) -> dict:
+        return {**super().describe(), "kp_v_per_rad": _plain(self.kp),
+                "ki_v_per_rad_s": _plain(self.ki), "anti_windup": "conditional integration",
+                "model": {"file": self.model_file, **asdict(self.model)},
+                "payload_kg": self.payload_kg,
+                "friction_speed_rad_s": self.friction_speed_rad_s,
+                "gear_power_w": self.gear_power_w,
+                "reference_model": self.reference_model.to_dict()}
+
+
+def _plain(v):
+    return v if isinstance(v, float | int) else np.asarray(v).tolist()
+
+
+class AdaptiveComputedTorque(ComputedTorque):
+    """``ctff-adaptive``: :class:`ComputedTorque` with online payload and Coulomb-friction
+    estimates (projected gradient laws) and noise-scheduled PI gains (the module docstring).
+
+    Args:
+        dt_s, voltage_limit_v, kp, ki, model, arm, motor, friction_speed_rad_s, gear_power_w,
+            model_wn_rad_s, model_zeta, n_arms: as for :class:`ComputedTorque`.
+        gamma_i: kg/(V^2*s), the payload rate on the integrator. gamma_e: kg/(V^2*s), the
+            payload rate on the proportional term. gamma_f: N*m/(V^2*s), the friction rate.
+            sigma0_rad: the noise at which the gains halve (rad). ki_exponent: ki falls as g
+            to this power. Each one value or one per arm.
+        payload_kg: the payload estimate's start (kg; default the model arm's).
+        payload_min_kg, payload_max_kg: its projection (kg).
+        coulomb_max_nm: the friction estimate's projection is [0, this] (N*m); it starts at
+            the model's Fc.
+        noise_tau_s: the noise estimate's time constant (s).
+    """
+
+    name = "ctff-adaptive"
+
+    def __init__(self, dt_s: float, voltage_limit_v: float, kp: float = DEFAULT_GAINS["kp"],
+                 ki: float = DEFAULT_GAINS["ki"], gamma_i: float = ADAPTIVE["gamma_i"][0],
+                 gamma_e: float = ADAPTIVE["gamma_e"][0],
+                 gamma_f: float = ADAPTIVE["gamma_f"][0],
+                 sigma0_rad: float = ADAPTIVE["sigma0_rad"][0],
+                 ki_exponent: float = ADAPTIVE["ki_exponent"][0],
+                 payload_kg: float | None = None, payload_min_kg: float = PAYLOAD_RANGE_KG[0],
+                 payload_max_kg: float = PAYLOAD_RANGE_KG[1],
+                 coulomb_max_nm: float = COULOMB_MAX_NM, noise_tau_s: float = NOISE_TAU_S,
+                 model: str | None = None, arm: ArmParams | None = None,
+                 motor: MotorParams | None = None,
+                 friction_speed_rad_s: float = FRICTION_SPEED_RAD_S,
+                 gear_power_w: float = GEAR_POWER_W, model_wn_rad_s: float = 3.0,
+                 model_zeta: float = 1.0, n_arms: int = 1) -> None:
+        rates = {"gamma_i": gamma_i, "gamma_e": gamma_e, "gamma_f": gamma_f,
+                 "sigma0_rad": sigma0_rad, "ki_exponent": ki_exponent}
+        for n, v in rates.items():
+            _in_range(n, v, ADAPTIVE[n][1], ADAPTIVE[n][2])
+        for n, v in (("payload_min_kg", payload_min_kg), ("payload_max_kg", payload_max_kg),
+                     ("coulomb_max_nm", coulomb_max_nm)):
+            _in_range(n, v, 0.0, 100.0, scalar=True)
+        self.noise_tau_s = _positive("noise_tau_s", noise_tau_s)
+        self._sigma0 = sigma0_rad
+        self.gamma_i, self.gamma_e, self.gamma_f, self.ki_exponent = (
+            per_arm(rates[n], n_arms, n) for n in ("gamma_i", "gamma_e", "gamma_f",
+                                                   "ki_exponent"))
+        self.payload_min_kg, self.payload_max_kg = float(payload_min_kg), float(payload_max_kg)
+        self.coulomb_max_nm = float(coulomb_max_nm)
+        super().__init__(dt_s, voltage_limit_v, kp, ki, payload_kg, model, arm, motor,
+                         friction_speed_rad_s, gear_power_w, model_wn_rad_s, model_zeta,
+                         n_arms)
+        if not self.payload_min_kg <= self.payload_kg <= self.payload_max_kg:
+            raise ValueError(f"need payload_min_kg <= payload_kg <= payload_max_kg, got "
+                             f"{self.payload_min_kg:g}, {self.payload_kg:g}, "
+                             f"{self.payload_max_kg:g}")
+        if not self.model.coulomb_nm <= self.coulomb_max_nm:
+            raise ValueError(f"coulomb_max_nm ({self.coulomb_max_nm:g}) must be at least the "
+                             f"model's Coulomb friction ({self.model.coulomb_nm:g} N*m)")
+
+    def _schedule(self) -> NoiseSchedule:
+        return NoiseSchedule(self._sigma0, self.dt_s, self.noise_tau_s, self.n_arms)
+
+    def _gains(self, g) -> tuple:
+        return self.kp * g, self.ki * g**self.ki_exponent
+
+    def _adapt(self, dv_dp, dv_dfc, proportional_v, moving) -> None:
+        clip, h, integral = self._ops.clip, self.dt_s, self._integral
+        self.payload_estimate_kg = clip(
+            self.payload_estimate_kg
+            + h * dv_dp * (self.gamma_i * moving * integral + self.gamma_e * proportional_v),
+            self.payload_min_kg, self.payload_max_kg)
+        self.coulomb_estimate_nm = clip(
+            self.coulomb_estimate_nm + h * self.gamma_f * dv_dfc * (integral + proportional_v),
+            0.0, self.coulomb_max_nm)
+
+    def describe(self) -> dict:
+        return {**super().describe(), "gamma_i_kg_per_v2_s": _plain(self.gamma_i),
+                "gamma_e_kg_per_v2_s": _plain(self.gamma_e),
+                "gamma_f_nm_per_v2_s": _plain(self.gamma_f),
+                "sigma0_rad": _plain(self.schedule.sigma0),
+                "ki_exponent": _plain(self.ki_exponent), "noise_tau_s": self.noise_tau_s,
+                "payload_range_kg": [self.payload_min_kg, self.payload_max_kg],
+                "coulomb_range_nm": [0.0, self.coulomb_max_nm]}
