@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 
 from armsim.errors import UserError
-from controllers import registry
 from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
 from armsim.plant import Plant
 from armsim.reference_model import ReferenceModel
 from armsim.references import RandomStepsReference
+from controllers import registry
 from controllers.ann.network import InverseDynamicsNet, shapes
 from controllers.ann.policy import NeuralFeedforwardController
 from controllers.ctff import (

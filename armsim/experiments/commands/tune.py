@@ -94,11 +94,15 @@ def arguments(p: argparse.ArgumentParser) -> None:
 
 def main(args) -> int:
     from armsim.config import ExperimentConfig
-    from armsim.training.tuning import RANDOM_METRIC, Objective, TuningSpec, gains_record, tune
-    from controllers.registry import write_gains
-
-    from armsim.training.tuning import DEFAULT_BOUNDS
-    from controllers.registry import options_of
+    from armsim.training.tuning import (
+        DEFAULT_BOUNDS,
+        RANDOM_METRIC,
+        Objective,
+        TuningSpec,
+        gains_record,
+        tune,
+    )
+    from controllers.registry import options_of, write_gains
 
     options = options_of(args.controller)
     bounds = {k: v for k, v in DEFAULT_BOUNDS.items() if k in options}
