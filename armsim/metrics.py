@@ -92,9 +92,7 @@ for a short, constant or non-finite signal; signals of different lengths raise V
 from __future__ import annotations
 
 import math
-import warnings
 
-import control as ct
 import numpy as np
 
 HOLD_END_WINDOW_S = 0.2  # HoldOffset averages |y - y_model| over the last 0.2 s of each hold
@@ -178,14 +176,32 @@ def step_segments(t: np.ndarray, r: np.ndarray, min_step_rad: float = 1e-6) -> l
                                                                          strict=True)]
 
 
+def step_info(t: np.ndarray, y: np.ndarray, final: float) -> tuple[float, float, float]:
+    """(RiseTime 10-90 %, SettlingTime into 2 %, Overshoot %) of the response y (from 0) to a
+    step to ``final``: python-control's ``step_info`` on time-series data, the same
+    arithmetic without importing it (``tests/test_metrics.py`` checks the bits).
+
+    Raises:
+        IndexError: the response never reaches 10 % or 90 % of the step.
+    """
+    inf = final if final else y[-1]
+    if not np.isfinite(inf):
+        return math.nan, math.nan, math.nan
+    sgn = np.sign(inf)
+    lower = np.nonzero(sgn * (y - 0.1 * inf) >= 0)[0][0]
+    upper = np.nonzero(sgn * (y - 0.9 * inf) >= 0)[0][0]
+    outside = np.nonzero(np.abs(y / inf - 1) >= 0.02)[0]
+    settled = 0 if outside.size == 0 else outside[-1] + 1
+    peak = np.abs((sgn * y).max()) - np.abs(inf)
+    return (float(t[upper] - t[lower]), float(t[settled]) if settled < len(t) else math.nan,
+            float(np.abs(100.0 * peak / inf)) if peak > 0 else 0.0)
+
+
 def _one_step(t: np.ndarray, y: np.ndarray, initial: float, final: float) -> dict:
     amp = final - initial
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+    with np.errstate(all="ignore"):
         try:
-            info = ct.step_info(y - initial, timepts=t - t[0], final_output=amp,
-                                SettlingTimeThreshold=0.02, RiseTimeLimits=(0.1, 0.9))
-            rise, settle, over = info["RiseTime"], info["SettlingTime"], info["Overshoot"]
+            rise, settle, over = step_info(t - t[0], y - initial, amp)
         except IndexError:  # never reached 10 % or 90 % of the step
             rise = settle = math.nan
             y_os = np.max(np.sign(amp) * (y - initial))

@@ -1,5 +1,6 @@
-"""Second-order reference model y'' = -2 zeta wn y' - wn^2 y + wn^2 r, discretised by
-python-control (zero-order hold on r) at a given sample time: the one recursion every user of
+"""Second-order reference model y'' = -2 zeta wn y' - wn^2 y + wn^2 r, discretised with a zero-order
+hold on r at a given sample time (the matrix exponential of python-control's ``c2d``, on its
+realization, without importing it: ``tests/test_reference_model.py`` checks the bits): the one recursion every user of
 the model runs (the metric's model output, the 2-DOF and neural controllers' setpoint
 prefilter, the Gymnasium observation, the study ANN's training targets).
 
@@ -21,7 +22,6 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from functools import lru_cache
 
-import control as ct
 import numpy as np
 
 from armsim.params import _check
@@ -75,12 +75,19 @@ class ReferenceModel:
     def to_dict(self) -> dict:
         return asdict(self)
 
-    def continuous(self) -> ct.StateSpace:
+    def matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(A_c, B_c, C) of python-control's realization of wn^2 / (s^2 + 2 zeta wn s + wn^2)
+        (``ct.ss(ct.tf(...))``: controllable canonical form)."""
+        wn, z = self.natural_frequency_rad_s, self.damping_ratio
+        return (np.array([[-(2 * z * wn), -(wn**2)], [1.0, 0.0]]), np.array([1.0, 0.0]),
+                np.array([0.0, wn**2]))
+
+    def continuous(self):
+        """The model as a python-control state space (imported on use)."""
+        import control as ct
+
         wn, z = self.natural_frequency_rad_s, self.damping_ratio
         return ct.ss(ct.tf([wn**2], [1.0, 2 * z * wn, wn**2]))
-
-    def discrete(self, dt_s: float) -> ct.StateSpace:
-        return ct.c2d(self.continuous(), dt_s, method="zoh")
 
     def coefficients(self, dt_s: float) -> Coefficients:
         """The discrete model at ``dt_s`` (computed once per model and sample time)."""
@@ -103,14 +110,14 @@ class ReferenceModel:
 
 @lru_cache(maxsize=64)
 def _coefficients(model: ReferenceModel, dt_s: float) -> Coefficients:
-    sysd, cont = model.discrete(dt_s), model.continuous()
-    a, b = np.asarray(sysd.A, dtype=float), np.asarray(sysd.B, dtype=float).ravel()
-    c = np.asarray(sysd.C, dtype=float).ravel()
-    if a.shape != (2, 2):
-        raise RuntimeError(f"the reference model's realization has {a.shape[0]} states")
-    ac, bc = np.asarray(cont.A, dtype=float), np.asarray(cont.B, dtype=float).ravel()
-    cc = np.asarray(cont.C, dtype=float).ravel()
-    return Coefficients(tuple(a.ravel().tolist()), tuple(b.tolist()), tuple(c.tolist()),
+    from scipy.linalg import expm
+
+    ac, bc, cc = model.matrices()
+    em = np.zeros((3, 3))  # scipy.signal.cont2discrete's zero-order hold, as c2d calls it
+    em[:2, :2], em[:2, 2] = ac, bc
+    ms = expm(dt_s * em)[:2, :]
+    a, b = ms[:, :2], ms[:, 2]
+    return Coefficients(tuple(a.ravel().tolist()), tuple(b.tolist()), tuple(cc.tolist()),
                         tuple((cc @ ac).tolist()), tuple((cc @ ac @ ac).tolist()),
                         float(cc @ ac @ bc),
                         tuple(np.linalg.solve(np.eye(2) - a, b).tolist()))

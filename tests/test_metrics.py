@@ -440,3 +440,33 @@ def test_format_table():
     assert "PeakVoltage" not in table  # no voltage given to either run
     assert "RiseTime: never 90 % of the step" in lines[-1]
     assert format_table({"a": a}, keys=["MSE"]).splitlines()[-1].startswith("| MSE | rad^2 |")
+
+
+def test_step_info_is_python_controls_to_the_bit():
+    """armsim.metrics.step_info against python-control's step_info on responses that settle,
+    overshoot, undershoot, never settle, never reach 90 %, and step down."""
+    import control as ct
+
+    from armsim.metrics import step_info
+
+    rng = np.random.default_rng(7)
+    t = np.arange(0, 3.0, 1e-3)
+    checked = refused = 0
+    for k in range(100):
+        final = rng.choice([-1.0, 1.0]) * rng.uniform(0.01, 1.0)
+        zeta, wn = rng.uniform(0.2, 2.0), rng.uniform(1.0, 20.0)
+        y = final * (1 - np.exp(-zeta * wn * t) * np.cos(wn * np.sqrt(abs(1 - zeta**2)) * t))
+        y = y * rng.uniform(0.8, 1.1) + rng.normal(0, 1e-3 * abs(final), t.size) * (k % 3 == 0)
+        try:
+            ref = ct.step_info(y, timepts=t, final_output=final, SettlingTimeThreshold=0.02,
+                               RiseTimeLimits=(0.1, 0.9))
+        except IndexError:  # never 10 % or 90 % of the step
+            with pytest.raises(IndexError):
+                step_info(t, y, final)
+            refused += 1
+            continue
+        mine = step_info(t, y, final)
+        theirs = (ref["RiseTime"], ref["SettlingTime"], ref["Overshoot"])
+        assert np.array_equal(np.array(mine), np.array(theirs), equal_nan=True), (k, mine, theirs)
+        checked += 1
+    assert checked > 40 and refused > 5

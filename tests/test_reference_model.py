@@ -62,3 +62,25 @@ def test_the_observation_carries_the_model_s_next_sample():
     got = [float(obs.observe(rk, 0.0)[names.index("model_next_rad")]) for rk in r]
     assert np.array_equal(got, y[1:])
     assert math.isfinite(obs.model_rad_s)
+
+
+@pytest.mark.parametrize("wn, zeta, dt", [(3.0, 1.0, 1e-3), (3.0, 1.0, 0.02), (5.0, 0.7, 1e-3),
+                                          (1.5, 2.0, 0.005), (40.0, 0.3, 0.01)])
+def test_the_coefficients_are_python_controls_c2d_to_the_bit(wn, zeta, dt):
+    """The runtime discretisation (scipy's expm, without importing python-control) gives the
+    bits of python-control's c2d(ss(tf), zoh) and its continuous realization."""
+    import control as ct
+
+    model = ReferenceModel(wn, zeta)
+    cont = model.continuous()
+    sysd = ct.c2d(cont, dt, method="zoh")
+    a, b = np.asarray(sysd.A).ravel(), np.asarray(sysd.B).ravel()
+    ac, bc = np.asarray(cont.A), np.asarray(cont.B).ravel()
+    cc = np.asarray(cont.C).ravel()
+    k = model.coefficients(dt)
+    assert k.a == tuple(a.tolist()) and k.b == tuple(b.tolist())
+    assert k.c == tuple(np.asarray(sysd.C).ravel().tolist())
+    assert k.cv == tuple((cc @ ac).tolist()) and k.ca == tuple((cc @ ac @ ac).tolist())
+    assert k.car == float(cc @ ac @ bc)
+    for mine, theirs in zip(model.matrices(), (ac, bc, cc), strict=True):
+        assert np.array_equal(mine.reshape(theirs.shape), theirs)
