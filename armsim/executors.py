@@ -188,13 +188,13 @@ class RayExecutor:
         ray = self.ray
         if ray.is_initialized():
             return
-        env = {"env_vars": {"OMP_NUM_THREADS": "1"}}
         try:
-            if self.address:
-                ray.init(address=self.address, runtime_env=env, log_to_driver=False)
-            else:
-                ray.init(num_cpus=self.jobs, runtime_env=env, include_dashboard=False,
-                         log_to_driver=False)
+            if self.address:  # the cluster's workers: one thread each (_init_worker: torch)
+                ray.init(address=self.address, log_to_driver=False,
+                         runtime_env={"env_vars": {"OMP_NUM_THREADS": "1"}})
+            else:  # a local instance's workers inherit this process's environment; no
+                # runtime_env (it costs a few seconds of setup before the first task)
+                ray.init(num_cpus=self.jobs, include_dashboard=False, log_to_driver=False)
         except (ConnectionError, RuntimeError, ValueError, TimeoutError) as exc:
             from armsim.errors import UserError, cut
 

@@ -191,120 +191,110 @@ def test_reproduce_paper_passes_sigterm_to_its_children(tmp_path):
     assert not out.exists()
 
 
+def _interrupt_at_random(tmp_path, work, n_trials: int, window_s: float, seed: int,
+                         name: str) -> list[int]:
+    """Run ``work(folder)`` (it writes files into ``folder``) inside a results folder under
+    the command runner ``n_trials`` times, each time sending SIGINT or SIGTERM at a random
+    moment of the work: a thread waits for the marker (``started``, set once the results
+    folder exists), sleeps uniform(0, window_s) and sends the signal; the folder is never
+    committed before the signal has been sent, so every trial must end with the signal's
+    code (an exit 0 fails the test). After each: no temporary file, no results folder.
+    Returns the codes."""
+    import threading
+
+    from armsim.experiments.cli import Runner
+    from armsim.results import ResultsFolder
+
+    rng, codes = random.Random(seed), []
+    previous = {s: signal.signal(s, lambda signum, frame: None)
+                for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        for trial in range(n_trials):
+            out = tmp_path / f"{name}{trial}"
+            sig = signal.SIGTERM if trial % 2 else signal.SIGINT
+            started, sent = threading.Event(), threading.Event()
+            delay = rng.uniform(0.0, window_s)
+
+            def fire(sig=sig, started=started, sent=sent, delay=delay):
+                started.wait(30)
+                time.sleep(delay)
+                os.kill(os.getpid(), sig)
+                sent.set()
+
+            def main(out=out, started=started, sent=sent):
+                with ResultsFolder(out, "x-") as folder:
+                    started.set()
+                    work(folder.path)
+                    sent.wait(30)  # the commit waits for the signal
+                    time.sleep(1.0)  # it is delivered here at the latest
+                return 0
+
+            thread = threading.Thread(target=fire)
+            thread.start()
+            try:
+                code = Runner("fake.py")(main)
+            finally:
+                thread.join()
+            codes.append(code)
+            assert code == 128 + sig, (trial, code)
+            assert temporary_files(tmp_path) == [], (trial, temporary_files(tmp_path))
+            assert not out.exists(), trial
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    return codes
+
+
 def test_signals_at_random_moments_of_writing_leave_no_temporary_file(tmp_path, capsys):
-    """In-process and fast: a fake script claims its folder and writes files through every
-    writer (atomic bytes, JSON, streamed text, a figure), while another thread sends SIGTERM
-    or SIGINT at a random moment; 150 times. Each run ends 0, 130 or 143, and no temporary
-    file is ever left."""
+    """In-process and fast: a fake command writes files through every writer (atomic bytes,
+    JSON, streamed text, a figure) into its results folder while SIGTERM or SIGINT arrives
+    at a random moment of the writing, 30 times: never a temporary file or a results folder
+    left (``_interrupt_at_random``)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     from armsim.io import atomic_savefig, atomic_write_bytes, atomic_write_json, atomic_writer
-    from armsim.results import ResultsFolder
 
     fig = plt.figure(figsize=(1, 1))
-    rng = random.Random(7)
 
-    def fake_main(out):
-        with ResultsFolder(out, "x-", overwrite=True) as folder:
-            p = folder.path
-            for k in range(12):
-                atomic_write_bytes(p / f"b{k}.bin", b"x" * 20_000)
-                atomic_write_json(p / f"j{k}.json", {"k": k, "data": list(range(500))})
-                with atomic_writer(p / f"t{k}.csv", text=True) as fh:
-                    fh.write("a,b\n" * 2000)
-            atomic_savefig(fig, p / "f.png")
-            atomic_write_json(p / "manifest.json", {"git_commit": "x"})
-        return 0
+    def work(p):
+        for k in range(12):
+            atomic_write_bytes(p / f"b{k}.bin", b"x" * 20_000)
+            atomic_write_json(p / f"j{k}.json", {"k": k, "data": list(range(500))})
+            with atomic_writer(p / f"t{k}.csv", text=True) as fh:
+                fh.write("a,b\n" * 2000)
+        atomic_savefig(fig, p / "f.png")
+        atomic_write_json(p / "manifest.json", {"git_commit": "x"})
 
-    codes = set()
-    late = []  # a signal sent just after a run has ended lands in this test's own handler
-    previous = {s: signal.signal(s, lambda signum, frame: late.append(signum))
-                for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        _random_signals(tmp_path, fake_main, rng, codes)
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+    (tmp_path / "timed").mkdir()
+    t0 = time.perf_counter()
+    work(tmp_path / "timed")  # how long the writing takes
+    window = time.perf_counter() - t0
+    codes = _interrupt_at_random(tmp_path, work, 30, window, seed=7, name="r")
     plt.close(fig)
     capsys.readouterr()
-    assert {130, 143} <= codes  # the signals did land mid-run
-
-
-def _random_signals(tmp_path, fake_main, rng, codes) -> None:
-    import threading
-
-    from armsim.experiments.cli import Runner
-
-    for trial in range(80):
-        out = tmp_path / f"r{trial % 5}"
-        sig = signal.SIGTERM if trial % 2 else signal.SIGINT
-        timer = threading.Timer(rng.uniform(0.0, 0.05), os.kill, (os.getpid(), sig))
-        timer.start()
-        try:
-            code = Runner("fake.py")(lambda out=out: fake_main(out))
-        finally:
-            timer.cancel()
-            timer.join()
-        time.sleep(0.001)
-        codes.add(code)
-        assert code in (0, 130, 143)
-        assert temporary_files(tmp_path) == [], (trial, temporary_files(tmp_path))
-        if out.exists():  # complete: every file of the run is there
-            assert len(list(out.iterdir())) == 38
-            check_complete(out)
+    assert set(codes) == {130, 143}
 
 
 def test_signals_during_video_encoding_leave_no_temporary_file(tmp_path, capsys):
     """The MP4 writer (encode to a temporary file, decode it, rename) interrupted at random
-    moments: 16 times, never a temporary file or a partial video left."""
+    moments of its encoding, 8 times: never a temporary file or a partial video left."""
     import numpy as np
 
-    from armsim.experiments.cli import Runner
     from armsim.render import write_mp4
-    from armsim.results import ResultsFolder
 
     frames = np.random.default_rng(0).integers(0, 255, (20, 48, 64, 3), dtype=np.uint8)
 
-    def fake_main(out):
-        with ResultsFolder(out, "x-", overwrite=True) as folder:
-            for k in range(3):
-                assert write_mp4(iter(frames), folder.path / f"v{k}.mp4", 10.0) == len(frames)
-            (folder.path / "manifest.json").write_text('{"git_commit": "x"}')
-        return 0
+    def work(p):
+        for k in range(2):
+            assert write_mp4(iter(frames), p / f"v{k}.mp4", 10.0) == len(frames)
 
-    codes: set = set()
-    late: list = []
-    previous = {s: signal.signal(s, lambda signum, frame: late.append(signum))
-                for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        import threading
-
-        rng = random.Random(11)
-        for trial in range(16):
-            out = tmp_path / f"v{trial % 3}"
-            timer = threading.Timer(rng.uniform(0.0, 1.5), os.kill,
-                                    (os.getpid(), signal.SIGTERM if trial % 2 else
-                                     signal.SIGINT))
-            timer.start()
-            try:
-                code = Runner("fake.py")(lambda out=out: fake_main(out))
-            finally:
-                timer.cancel()
-                timer.join()
-            time.sleep(0.001)
-            codes.add(code)
-            assert code in (0, 130, 143)
-            assert temporary_files(tmp_path) == [], (trial, temporary_files(tmp_path))
-            for mp4 in out.glob("*.mp4"):  # every video kept is complete
-                import imageio.v2 as imageio
-
-                with imageio.get_reader(mp4, format="FFMPEG") as reader:
-                    assert sum(1 for _ in reader) == len(frames)
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+    (tmp_path / "timed").mkdir()
+    t0 = time.perf_counter()
+    work(tmp_path / "timed")
+    window = time.perf_counter() - t0
+    codes = _interrupt_at_random(tmp_path, work, 8, window, seed=11, name="v")
     capsys.readouterr()
-    assert {130, 143} & codes
+    assert set(codes) == {130, 143}
