@@ -69,3 +69,27 @@ class Trajectory:
             fh.write(",".join(COLUMNS) + "\n")
             for start in range(0, len(data), 100_000):
                 np.savetxt(fh, data[start:start + 100_000], delimiter=",", fmt="%.9g")
+
+    @classmethod
+    def from_csv(cls, path: Path | str) -> Trajectory:
+        """A one-arm trajectory read back from :meth:`to_csv`'s file.
+
+        Raises:
+            UserError: the file is not such a CSV (one line naming it).
+        """
+        from armsim.errors import UserError
+        from armsim.io import input_file
+
+        path = input_file(path, "trajectory CSV")
+        with open(path, encoding="utf-8") as fh:
+            header = fh.readline().strip().split(",")
+        missing = [c for c in COLUMNS if c not in header]
+        if missing:
+            raise UserError(f"{path}: not a trajectory CSV (no column {missing[0]})")
+        try:
+            data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        except ValueError as exc:
+            raise UserError(f"{path}: not a trajectory CSV ({str(exc).splitlines()[0]})"
+                            ) from None
+        cols = {c: data[:, header.index(c)][:, None] for c in ARM_COLUMNS}
+        return cls(data[:, header.index("time_s")], cols)

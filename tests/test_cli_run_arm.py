@@ -104,3 +104,26 @@ def test_bad_input_exits_2_with_one_line(tmp_path, case):
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1, p.stderr
     assert "Traceback" not in p.stderr and needle in lines[0]
+
+
+def test_compare_runs_overlays_runs_and_recomputes_their_metric(tmp_path, armsim_run):
+    """compare_runs.py on two runs: the figure and table, and each run's ReferenceModelMSE
+    recomputed from its files equals the metrics.json of the run (to the CSV's 9 digits)."""
+    import json
+
+    runs = []
+    for name in ("pid", "pid2dof-ff-tuned"):
+        runs.append(tmp_path / name)
+        code, _, err = armsim_run("run_arm.py", "--controller", name, "--duration", "2",
+                                  "--no-video", "--out", runs[-1])
+        assert code == 0, err
+    code, out, err = armsim_run("compare_runs.py", *runs, "--out", tmp_path / "cmp")
+    assert code == 0, err
+    assert {p.name for p in (tmp_path / "cmp").iterdir()} == {"compare.png", "compare.md",
+                                                              "manifest.json"}
+    for line, run in zip(out.splitlines()[2:4], runs, strict=True):
+        mse = float(line.split("|")[2])
+        own = json.loads((run / "metrics.json").read_text())["ReferenceModelMSE"]
+        assert mse == pytest.approx(own, rel=1e-3)
+    code, _, err = armsim_run("compare_runs.py", runs[0], tmp_path, "--out", tmp_path / "x")
+    assert code == 2 and "not a run folder" in err and not (tmp_path / "x").exists()

@@ -45,6 +45,7 @@ COMMANDS = {
     "bench": ("bench", "speed, measured side by side in one run"),
     "identify": ("identify", "fit the plant to a real motor's record, write the fitted twin"),
     "excite": ("excite", "an excitation to record on a bench (and its simulated record)"),
+    "compare": ("compare", "lay several runs over one another (angle, error, voltage)"),
     "export": ("export", "a controller as C for a microcontroller, checked against Python"),
 }
 # scripts/NAME.py -> the subcommand line it stands for
@@ -55,7 +56,7 @@ SCRIPTS = {"run_arm.py": ["run"], "eval_step.py": ["eval", "step"],
            "train_rl.py": ["train", "rl"], "sweep_network_size.py": ["sweep"],
            "reproduce_paper.py": ["reproduce"], "bench.py": ["bench"],
            "export_controller.py": ["export"], "identify.py": ["identify"],
-           "excite.py": ["excite"]}
+           "excite.py": ["excite"], "compare_runs.py": ["compare"]}
 
 
 def one_line(message: str) -> str:
