@@ -1,8 +1,9 @@
-"""Second-order reference model y'' = -2 zeta wn y' - wn^2 y + wn^2 r, discretised with a zero-order
-hold on r at a given sample time (the matrix exponential of python-control's ``c2d``, on its
-realization, without importing it: ``tests/test_reference_model.py`` checks the bits): the one recursion every user of
-the model runs (the metric's model output, the 2-DOF and neural controllers' setpoint
-prefilter, the Gymnasium observation, the study ANN's training targets).
+"""Second-order reference model y'' = -2 zeta wn y' - wn^2 y + wn^2 r, discretised with a
+zero-order hold on r at a given sample time (the matrix exponential python-control's ``c2d``
+takes, on its realization, without importing it: ``tests/test_reference_model.py`` checks
+the bits): the one recursion every user of the model runs (the metric's model output, the
+2-DOF and neural controllers' setpoint prefilter, the Gymnasium observation, the study ANN's
+training targets).
 
 Defaults wn = 3 rad/s, zeta = 1 (critically damped) as in MATLAB's model-reference robot-arm
 example. On the default arm a 1.4 rad reference step then needs a peak speed of
