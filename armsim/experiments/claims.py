@@ -3,8 +3,14 @@ tuned) | values | holds?
 
 Every row is computed from the folder's ``scoreboard.json`` and ``cases.json``, never written
 by hand. Two numbers within :data:`TIE` (a factor 1.25) are a tie. The study's claims are
-judged for its ANN (``ann-mrc``); the neural controller ``ann``'s bars against the best tuned
-2-DOF PID of each cell.
+judged for its ANN (``ann-mrc``), on the seen variants and on the unseen-dynamics suite; the
+families (:data:`FAMILIES`) are compared by their best member; the neural controller ``ann``'s
+bars are judged against the strongest tuned baseline of each cell (2-DOF PIDs and
+model-based controllers).
+
+A family's score on a set of variants is the geometric mean over the variants of each
+variant's mean ReferenceModelMSE (over seeds and payloads), so that every variant weighs
+alike whatever its scale.
 """
 
 from __future__ import annotations
@@ -20,7 +26,12 @@ from armsim.results import markdown_table
 TIE = 1.25
 CHANGED_DYNAMICS = ("friction-x2", "resistance+30%", "friction-x2+resistance+30%")
 TWO_DOF = ("pid2dof-tuned", "pid2dof-ff-tuned", "pid2dof-ff-robust")
+MODEL_BASED = ("ctff-tuned", "ctff-adaptive-tuned", "ctff", "ctff-adaptive")
 STUDY_BASELINES = ("pid", "pid-tuned", "pid2dof-tuned")
+FAMILIES = {"PID": ("pid", "pid-tuned"), "2-DOF PID": TWO_DOF,
+            "model-based": MODEL_BASED, "neural": ("ann", "ann-adaptive", "ann-mrc"),
+            "reinforcement learning": ("rl",)}
+ADAPTIVE_BASELINE = "ctff-adaptive-tuned"  # the model-based adaptive controller, tuned
 BARS = {"HoldOffsetMax": 1e-3, "WrongWayKick": 2e-3, "PeakCurrent": 3.0, "recovery_s": 1.5}
 
 
@@ -53,6 +64,20 @@ class Board:
     def mean(self, label: str, metric: str, variants=("nominal",), payloads=None) -> float:
         v = self.values(label, metric, variants, payloads)
         return float(np.mean(v)) if v else math.nan
+
+    def score(self, label: str, variants) -> float:
+        """Geometric mean over ``variants`` of the mean ReferenceModelMSE (module docstring)."""
+        means = [self.stat(label, "ReferenceModelMSE", v) for v in variants]
+        means = [m for m in means if math.isfinite(m) and m > 0]
+        return float(np.exp(np.mean(np.log(means)))) if len(means) == len(variants) else \
+            math.nan
+
+    def best_of(self, family: str, variants) -> tuple[str | None, float]:
+        """The family's member on the board with the lowest :meth:`score`."""
+        members = [lab for lab in FAMILIES[family] if self.has(lab)]
+        scored = [(self.score(lab, variants), lab) for lab in members]
+        scored = [(v, lab) for v, lab in scored if math.isfinite(v)]
+        return (min(scored)[1], min(scored)[0]) if scored else (None, math.nan)
 
     def tuning(self, label: str) -> str:
         """How a controller's options were found (its gains file's command), or 'untuned'."""
@@ -126,9 +151,55 @@ def study_claims(b: Board, sweep_trend: dict | None = None) -> list[dict]:
     return out
 
 
+def family_claims(b: Board) -> list[dict]:
+    """The best neural controller against the best of every other family, on the seen
+    variants and on the unseen-dynamics suite; the study's "copes better with unknown
+    dynamics" for its ANN and for ``ann`` against the tuned adaptive model-based controller,
+    variant by variant."""
+    out = []
+    groups = [("seen dynamics", b.main_variants()), ("unseen dynamics", b.unseen_variants())]
+    for where, variants in groups:
+        if not variants:
+            continue
+        neural, score = b.best_of("neural", variants)
+        if neural is None:
+            continue
+        for family in FAMILIES:
+            if family == "neural":
+                continue
+            other, theirs = b.best_of(family, variants)
+            if other is None:
+                continue
+            out.append(_row(f"the best neural controller beats the best {family} controller "
+                            f"on {where}", "ReferenceModelMSE (rad^2): geometric mean over "
+                            "the variants of the mean over seeds and payloads",
+                            b.cases_text(variants), f"{other}: {b.tuning(other)}",
+                            f"{neural} {fmt(score)}; {other} {fmt(theirs)} (x"
+                            f"{fmt(theirs / score, 2)})", score < theirs))
+    unseen = b.unseen_variants()
+    if unseen and b.has(ADAPTIVE_BASELINE):
+        for ann in ("ann-mrc", "ann", "ann-adaptive"):
+            if not b.has(ann):
+                continue
+            ratios = {v: b.stat(ann, "ReferenceModelMSE", v)
+                      / b.stat(ADAPTIVE_BASELINE, "ReferenceModelMSE", v) for v in unseen}
+            wins = [v for v, r in ratios.items() if r < 1.0]
+            study = " (the study's claim, for its ANN)" if ann == "ann-mrc" else ""
+            out.append(_row(f"{ann} copes better with unknown dynamics than the adaptive "
+                            f"model-based controller{study}", "ReferenceModelMSE (rad^2), "
+                            "mean per unseen variant; better = lower on every one",
+                            b.cases_text(unseen),
+                            f"{ADAPTIVE_BASELINE}: {b.tuning(ADAPTIVE_BASELINE)}",
+                            f"lower on {len(wins)} of {len(unseen)}; ratio "
+                            + ", ".join(f"{v} {fmt(r, 2)}" for v, r in ratios.items()),
+                            len(wins) == len(unseen)))
+    return out
+
+
 def bars(b: Board, new: str = "ann") -> list[dict]:
-    """The neural controller's bars, each against the best tuned 2-DOF PID on the board."""
-    two = [lab for lab in TWO_DOF if b.has(lab)]
+    """The neural controller's bars, each against the strongest tuned baseline on the board
+    (the 2-DOF PIDs and the model-based controllers)."""
+    two = [lab for lab in TWO_DOF + MODEL_BASED if b.has(lab)]
     if not (b.has(new) and two):
         return []
     out, main = [], b.main_variants()
@@ -140,7 +211,7 @@ def bars(b: Board, new: str = "ann") -> list[dict]:
             best = min(b.mean(lab, "ReferenceModelMSE", [v], [p]) for lab in two)
             ratios.append((b.mean(new, "ReferenceModelMSE", [v], [p]) / best, v, p))
     worst = max(ratios)
-    out.append(_row(f"{new} at most the best tuned 2-DOF PID in every cell",
+    out.append(_row(f"{new} at most the best tuned baseline in every cell",
                     "ReferenceModelMSE, mean over seeds, per variant and payload",
                     f"{len(ratios)} cells: {', '.join(main)}", ", ".join(two),
                     f"ratio {fmt(min(ratios)[0], 2)}-{fmt(worst[0], 2)} (worst {worst[1]}, "
@@ -151,8 +222,8 @@ def bars(b: Board, new: str = "ann") -> list[dict]:
         wb = min(max(b.values(lab, metric, main + others)) for lab in two)
         out.append(_row(f"{new}'s {what} at most {BARS[metric] * 1e3:g} mrad",
                         f"{metric} (rad), worst case", b.cases_text(main + others),
-                        "best 2-DOF PID", f"{new} {fmt(w * 1e3)} mrad; 2-DOF {fmt(wb * 1e3)} "
-                                          f"mrad", w <= BARS[metric]))
+                        "best tuned baseline", f"{new} {fmt(w * 1e3)} mrad; baseline "
+                                               f"{fmt(wb * 1e3)} mrad", w <= BARS[metric]))
     for group, name in ((["nominal", "friction-x2", "resistance+30%",
                           "friction-x2+resistance+30%", "heavy"], "noise-free"),
                         (["noise-1e-3", "noise-5e-3"], "sensor noise")):
@@ -162,8 +233,8 @@ def bars(b: Board, new: str = "ann") -> list[dict]:
             n = len(b.values(new, "LimitCycle", group))
             base = min(sum(x == 1.0 for x in b.values(lab, "LimitCycle", group)) for lab in two)
             out.append(_row(f"no limit cycle ({name})", "LimitCycle, cases",
-                            b.cases_text(group), "best 2-DOF PID",
-                            f"{new} {hits} of {n}; 2-DOF {base} of {n}", hits == 0))
+                            b.cases_text(group), "best tuned baseline",
+                            f"{new} {hits} of {n}; baseline {base} of {n}", hits == 0))
     peak = max(b.values(new, "PeakCurrent"))
     out.append(_row(f"{new}'s peak current at most 3 A on random steps", "PeakCurrent (A), "
                     "worst", b.cases_text(), "-", f"{fmt(peak)} A (holding 1.5 kg at 0.7 rad "

@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from armsim.experiments.claims import Board, bars, claims_markdown, study_claims
+from armsim.experiments.claims import Board, bars, claims_markdown, family_claims, study_claims
 from armsim.experiments.sweep import STUDY_TABLE2
 from armsim.io import atomic_write_text
 from armsim.results import markdown_table
@@ -49,7 +49,7 @@ def write_report(out: Path, commands: list[str], quick: bool, timings: dict) -> 
         markdown_table(board.data["headline"], [k for k in HEADLINE
                                                 if k in board.data["headline"][0]]), "",
         "![scoreboard](scoreboard/scoreboard.png)", "",
-        "## Claims", "", claims_markdown(study_claims(board, trend) + bars(board)), "",
+        "## Claims", "", claims_markdown(study_claims(board, trend) + family_claims(board) + bars(board)), "",
         "## Network size against MSE (the study's Table 2)", "",
         markdown_table(_load(out / "sweep" / "table2.json")), "",
         "![sweep](sweep/table2.png)", "",

@@ -62,7 +62,9 @@ DURATION_S = 20.0
 STUDY_ANN = "ann-mrc"  # the registered name of the study's neural controller
 NEW_ANN = "ann"
 TWO_DOF_BASELINES = ("pid2dof-tuned", "pid2dof-ff-tuned", "pid2dof-ff-robust")
-DEFAULT_CONTROLLERS = ("pid", "pid-tuned", *TWO_DOF_BASELINES, STUDY_ANN, "rl", NEW_ANN)
+MODEL_BASED_BASELINES = ("ctff-tuned", "ctff-adaptive-tuned")
+DEFAULT_CONTROLLERS = ("pid", "pid-tuned", *TWO_DOF_BASELINES, *MODEL_BASED_BASELINES, STUDY_ANN,
+                       "rl", NEW_ANN)
 METRICS = SUMMARY_METRICS
 
 
@@ -567,10 +569,10 @@ def write_board(board: Board, out: Path, command: str = "python scripts/scoreboa
     atomic_write_text(files[3], buf.getvalue())
     atomic_write_json(files[4], _plain(rows))
     from armsim.experiments.claims import Board as Read
-    from armsim.experiments.claims import bars, claims_markdown, study_claims
+    from armsim.experiments.claims import bars, claims_markdown, family_claims, study_claims
 
     read = Read(out)
-    claims = study_claims(read) + bars(read)
+    claims = study_claims(read) + family_claims(read) + bars(read)
     atomic_write_text(files[0], markdown(board, command).replace(
         "## Every headline column", ("## Claims\n\n" + claims_markdown(claims) + "\n\n"
                                      if claims else "") + "## Every headline column"))
