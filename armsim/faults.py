@@ -91,7 +91,8 @@ class SupplySag:
 @dataclass(frozen=True)
 class TorqueImpulse:
     """An external torque ``torque_nm`` about the hinge (positive raises the arm) in the
-    window; its angular impulse is ``torque_nm * duration_s``."""
+    window; its angular impulse is ``torque_nm * duration_s``. It acts on the link: with a
+    flexible joint, on the link side of the spring (both hinges' ``qfrc_applied``)."""
 
     start_s: float
     duration_s: float

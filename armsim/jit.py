@@ -170,6 +170,17 @@ def _i4_pointer(typingctx, address):
 
 
 @intrinsic
+def _i8_pointer(typingctx, address):
+    """An int64* from an integer address."""
+    sig = types.CPointer(types.int64)(address)
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], context.get_value_type(signature.return_type))
+
+    return sig, codegen
+
+
+@intrinsic
 def call_law(typingctx, address, n, t_s, reference, measured, volts, params, state):
     """Call the compiled controller law at ``address`` (a C function of
     :data:`CONTROLLER_SIG`, e.g. ``cfunc.address``) with the other arguments (float64
@@ -219,6 +230,12 @@ def f8_array(address, shape):
 def i4_array(address, shape):
     """The int32 array of ``shape`` at ``address`` (C order), a view."""
     return carray(_i4_pointer(address), shape)
+
+
+@helper
+def i8_array(address, shape):
+    """The int64 array of ``shape`` at ``address`` (C order), a view."""
+    return carray(_i8_pointer(address), shape)
 
 
 def address(array: np.ndarray) -> int:

@@ -11,6 +11,15 @@ N Kt / eta when the load drives the motor and holds anything between at standsti
 (``armsim.motor``): that is a friction proportional to the transmitted torque, with no linear
 model either. The model is the plant's exactly (up to sin(theta)) for an ideal gear,
 efficiency 1 (``tests/test_core_closed_loop.py``), and in the driving quadrant otherwise.
+
+With a flexible joint (``ArmParams.joint_stiffness_nm_per_rad`` k, damping c) the model is the
+two-inertia one, A = N^2 J_rotor on the motor side (with b), I_link on the link:
+
+    A wm' = N eta Kt i - b wm + k (thl - thm) + c (wl - wm)
+    I_link wl' = -k (thl - thm) - c (wl - wm) - m g l_c thl
+    L i' = v - R i - Ke N wm
+
+and the output is the link angle thl (``tests/test_flex_delay.py``).
 """
 
 from __future__ import annotations
@@ -22,13 +31,24 @@ from armsim.params import ArmParams, MotorParams
 
 
 def plant_ss(arm: ArmParams, motor: MotorParams) -> ct.StateSpace:
-    """Voltage (V) -> angle (rad); states theta (rad), omega (rad/s), current (A)."""
-    j = arm.link_inertia_about_joint_kg_m2() + motor.reflected_inertia_kg_m2
+    """Voltage (V) -> angle (rad); states theta (rad), omega (rad/s), current (A). With a
+    flexible joint: voltage -> link angle, states motor angle, motor speed, link angle, link
+    speed, current."""
     k_g = arm.gravity_moment_nm()  # N*m/rad at small angles
     b = arm.viscous_damping_nm_s_per_rad
     kt = motor.joint_torque_per_amp_nm_per_a
     ke = motor.back_emf_constant_v_s_per_rad * motor.gear_ratio
     r, ind = motor.resistance_ohm, motor.inductance_h
+    if arm.flexible:
+        ja, jl = motor.reflected_inertia_kg_m2, arm.link_inertia_about_joint_kg_m2()
+        k, c = arm.joint_stiffness_nm_per_rad, arm.joint_damping_nm_s_per_rad
+        a = np.array([[0.0, 1.0, 0.0, 0.0, 0.0],
+                      [-k / ja, -(b + c) / ja, k / ja, c / ja, kt / ja],
+                      [0.0, 0.0, 0.0, 1.0, 0.0],
+                      [k / jl, c / jl, -(k + k_g) / jl, -c / jl, 0.0],
+                      [0.0, -ke / ind, 0.0, 0.0, -r / ind]])
+        return ct.ss(a, [[0.0]] * 4 + [[1.0 / ind]], [[0.0, 0.0, 1.0, 0.0, 0.0]], 0.0)
+    j = arm.link_inertia_about_joint_kg_m2() + motor.reflected_inertia_kg_m2
     a = np.array([[0.0, 1.0, 0.0], [-k_g / j, -b / j, kt / j], [0.0, -ke / ind, -r / ind]])
     return ct.ss(a, [[0.0], [0.0], [1.0 / ind]], [[1.0, 0.0, 0.0]], 0.0)
 

@@ -19,6 +19,22 @@ settings that the motor coupling of ``armsim.motor`` relies on:
   the model can collide (every geom of the shipped scene is visual: contype = conaffinity = 0,
   no explicit pairs), which saves part of every ``mj_step`` and changes no result. A custom
   MJCF whose geoms can collide keeps its contacts.
+
+**The flexible joint** (``ArmParams.joint_stiffness_nm_per_rad`` set): :func:`apply_params`
+adds to the link body a second hinge, ``FLEX`` ("flex"), after the shoulder, on its axis and
+anchor, with the spring's stiffness and damping (no armature, friction or limits). The link's
+angle is then q_shoulder + q_flex and MuJoCo's joint-space inertia of the pair is
+
+    M = [[I_link + A, I_link], [I_link, I_link]],   A = the shoulder's armature (N^2 J_rotor),
+
+which, in the motor angle theta_m = q_shoulder and the link angle theta_l = q_shoulder + q_flex,
+is the two-inertia model A theta_m'' = tau_motor + k q_flex + c q_flex' (+ the shoulder's
+friction), I_link theta_l'' = -k q_flex - c q_flex' + tau_gravity (row 1 minus row 2 of
+M qacc = f; ``tests/test_flex_delay.py`` checks both frequencies). The MJCF needs no change.
+A flexible model integrates joint damping explicitly (``eulerdamp`` disabled): the flex
+damper is then part of the same semi-implicit update as everything else, so the rigid arms of
+a mixed batch take exactly the steps they take alone and the friction rows keep the metric of
+the update (see above); the plant refuses a step too long for that (``armsim.plant``).
 """
 
 from __future__ import annotations
@@ -36,6 +52,7 @@ from armsim.params import ArmParams, MotorParams
 MODEL_DIR = Path(__file__).resolve().parent.parent / "arm_models"
 DEFAULT_XML = MODEL_DIR / "scene.xml"
 JOINT, LINK, PAYLOAD, ACTUATOR, GHOST = "shoulder", "link", "payload", "motor", "ghost"
+FLEX = "flex"  # the flexible joint's hinge, added by apply_params (never in the MJCF)
 PAYLOAD_GEOM, LINK_GEOM, GHOST_GEOM, CAMERA = "payload_geom", "link_geom", "ghost_link", "side"
 PAYLOAD_RGBA = (0.15, 0.4, 0.85, 1.0)
 ARM_SPACING_M = 0.8  # between the hinges of batched arms, along x
@@ -73,6 +90,9 @@ def load_spec(xml_path: Path | str = DEFAULT_XML) -> mujoco.MjSpec:
     for what, (find, name) in named.items():
         if find(name) is None:
             raise ModelError(f"{cut(xml_path)}: lacks the {what} named '{name}'")
+    if spec.joint(FLEX) is not None:
+        raise ModelError(f"{cut(xml_path)}: the joint name '{FLEX}' is armsim's flexible joint "
+                         f"(ArmParams.joint_stiffness_nm_per_rad); rename that joint")
     return spec
 
 
@@ -101,6 +121,17 @@ def apply_params(spec: mujoco.MjSpec, arm: ArmParams, motor: MotorParams,
     joint.frictionloss = arm.coulomb_friction_nm  # the plant adds the gear's loss each step
     joint.solref_friction, joint.solimp_friction = friction_rows(physics_dt_s)
     spec.option.timestep = physics_dt_s
+    flex = spec.joint(FLEX)
+    if not arm.flexible:
+        if flex is not None:  # a copy of a flexible arm's spec
+            spec.delete(flex)
+        return
+    if flex is None:
+        flex = link.add_joint(name=FLEX, type=mujoco.mjtJoint.mjJNT_HINGE)
+    flex.axis, flex.pos = list(joint.axis), list(joint.pos)
+    flex.stiffness = [arm.joint_stiffness_nm_per_rad, 0.0, 0.0]
+    flex.damping = [arm.joint_damping_nm_s_per_rad, 0.0, 0.0]
+    flex.springref, flex.armature, flex.frictionloss, flex.limited = 0.0, 0.0, 0.0, False
 
 
 def prefix(k: int) -> str:
@@ -146,9 +177,17 @@ def check_model(model: mujoco.MjModel, xml_path: Path | str = DEFAULT_XML) -> No
         raise fail(f"the joint '{JOINT}' must be a hinge, not a {jtype} joint")
     if model.jnt_bodyid[joint] != link:
         raise fail(f"the joint '{JOINT}' must belong to the body '{LINK}'")
-    if model.body_jntnum[link] != 1:
+    flex = idx(obj.mjOBJ_JOINT, FLEX)
+    joints = 1 if flex < 0 else 2
+    if model.body_jntnum[link] != joints:
         raise fail(f"the body '{LINK}' must have one joint, '{JOINT}'; it has "
                    f"{int(model.body_jntnum[link])}")
+    if flex >= 0 and not (model.jnt_bodyid[flex] == link and model.jnt_type[flex] ==
+                          mujoco.mjtJoint.mjJNT_HINGE and flex == joint + 1 and
+                          np.array_equal(model.jnt_axis[flex], model.jnt_axis[joint]) and
+                          np.array_equal(model.jnt_pos[flex], model.jnt_pos[joint])):
+        raise fail(f"the joint '{FLEX}' must be a hinge of '{LINK}' after '{JOINT}', on its "
+                   f"axis and anchor (armsim.model.apply_params adds it)")
     if model.body_parentid[payload] != link or model.body_jntnum[payload] != 0:
         raise fail(f"the body '{PAYLOAD}' must be a child of '{LINK}' without a joint of its "
                    f"own (the payload hangs on the link)")
@@ -217,10 +256,13 @@ def build_model(arms: Sequence[ArmParams], motors: Sequence[MotorParams], physic
         raise ValueError("need as many motors as arms, at least one")
     spec = load_spec(xml_path)
     apply_params(spec, arms[0], motors[0], physics_dt_s)
+    explicit_damping = any(a.flexible for a in arms)  # see the module docstring
     if len(arms) == 1:
         model = _compile(spec, xml_path)
         if check:
             check_model(model, xml_path)
+        if explicit_damping:
+            model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_EULERDAMP
         return model
     if check:
         check_model(_compile(spec.copy(), xml_path), xml_path)  # arm 0; the others are copies
@@ -248,4 +290,6 @@ def build_model(arms: Sequence[ArmParams], motors: Sequence[MotorParams], physic
     # (tests/test_plant.py).
     model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_ISLAND
     model.opt.tolerance = min(model.opt.tolerance, 1e-10)
+    if explicit_damping:
+        model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_EULERDAMP
     return model

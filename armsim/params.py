@@ -7,7 +7,7 @@ same nominal values, and ``tests/test_core_arm.py`` checks that the two agree.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 
 from armsim.errors import UserError, short
 
@@ -131,6 +131,14 @@ class MotorParams(_Params):
         return self.supply_voltage_v / self.resistance_ohm
 
 
+# The flexible joint's suite settings (issue 21): the link-side (locked-motor) resonance at
+# 15 Hz with the 0.5 kg payload, damping ratio 0.05 (a lightly damped gear/shaft compliance;
+# structural damping ratios of geared joints lie around 0.02-0.1, an assumption, no data sheet).
+FLEX_FREQUENCY_HZ = 15.0
+FLEX_DAMPING_RATIO = 0.05
+MAX_JOINT_STIFFNESS_NM_PER_RAD = 1e7
+
+
 @dataclass(frozen=True)
 class ArmParams(_Params):
     """Single-link arm on a horizontal hinge; angle 0 hangs straight down.
@@ -140,6 +148,20 @@ class ArmParams(_Params):
     friction is the motor's no-load current (137 mA, RE 40 data sheet line 3) times Kt, times
     N, referred to the joint: 0.137 * 0.0302 * 43 = 0.18 N*m. The viscous damping is a small
     bearing term, 0.01 N*m*s/rad, an assumption (the data sheet gives none).
+
+    **Flexible joint** (off by default). ``joint_stiffness_nm_per_rad`` k (N*m/rad) and
+    ``joint_damping_nm_s_per_rad`` c (N*m*s/rad) put a torsional spring and damper between the
+    gearbox output and the link: the model gets a second hinge, ``flex``, on the link body
+    (``armsim.model``). The motor side (the shoulder hinge) then carries the reflected rotor
+    inertia N^2 J_rotor, the bearing's viscous and Coulomb friction and the gear's loss; the link
+    (and payload) inertia I_link rides on the angle shoulder + flex. ``None`` (the default, or
+    ``math.inf``, which is stored as None) is today's rigid arm, with no second hinge.
+
+    With a flexible joint every angle the plant reports (the encoder's reading, the
+    trajectory's ``angle_rad`` and ``velocity_rad_s``, the metrics, the render) is the *link's*
+    absolute angle, q_shoulder + q_flex: the encoder sits at the link (non-collocated), while
+    the motor's back-EMF and friction see the motor-side speed (the shoulder's).
+    :meth:`with_flexible_joint` sets k and c from a target frequency and damping ratio.
     """
 
     link_length_m: float = 0.3
@@ -148,8 +170,12 @@ class ArmParams(_Params):
     payload_radius_m: float = 0.025
     viscous_damping_nm_s_per_rad: float = 0.01
     coulomb_friction_nm: float = 0.18
+    joint_stiffness_nm_per_rad: float | None = None  # None: rigid (no flexible joint)
+    joint_damping_nm_s_per_rad: float = 0.0  # of the flexible joint; 0 when rigid
 
     def __post_init__(self) -> None:
+        if self.joint_stiffness_nm_per_rad == math.inf:  # rigid, in its one stored form
+            object.__setattr__(self, "joint_stiffness_nm_per_rad", None)
         _check("link_length_m", self.link_length_m, high=10.0)
         _check("link_mass_kg", self.link_mass_kg, high=100.0)
         _check("payload_kg", self.payload_kg, low_open=False, high=100.0)
@@ -157,6 +183,20 @@ class ArmParams(_Params):
         _check("viscous_damping_nm_s_per_rad", self.viscous_damping_nm_s_per_rad,
                low_open=False, high=1e3)
         _check("coulomb_friction_nm", self.coulomb_friction_nm, low_open=False, high=1e3)
+        if self.joint_stiffness_nm_per_rad is not None:
+            _check("joint_stiffness_nm_per_rad", self.joint_stiffness_nm_per_rad,
+                   high=MAX_JOINT_STIFFNESS_NM_PER_RAD)
+        _check("joint_damping_nm_s_per_rad", self.joint_damping_nm_s_per_rad, low_open=False,
+               high=1e3)
+        if self.joint_stiffness_nm_per_rad is None and self.joint_damping_nm_s_per_rad != 0:
+            raise ParamError(f"joint_damping_nm_s_per_rad ({short(self.joint_damping_nm_s_per_rad)}"
+                             f") needs a flexible joint: set joint_stiffness_nm_per_rad too "
+                             f"(null/inf = rigid, damping 0)")
+
+    @property
+    def flexible(self) -> bool:
+        """Whether the arm has the flexible joint (a finite ``joint_stiffness_nm_per_rad``)."""
+        return self.joint_stiffness_nm_per_rad is not None
 
     def payload_inertia_kg_m2(self, payload_kg: float | None = None) -> float:
         """Payload inertia about its own centre, 2/5*m*r^2 (kg*m^2)."""
@@ -175,8 +215,45 @@ class ArmParams(_Params):
         return GRAVITY_M_S2 * (self.link_mass_kg * self.link_length_m / 2.0
                                + m * self.link_length_m)
 
+    # -- the flexible joint ------------------------------------------------------------------
+    def locked_motor_frequency_hz(self, payload_kg: float | None = None) -> float:
+        """The flexible joint's link-side natural frequency, sqrt(k / I_link) / (2 pi) (Hz):
+        the link ringing on the spring against a motor held still, gravity and damping left
+        out (gravity adds m g l_c = 1.8 N*m/rad at the hanging angle: +0.2 % at the
+        recommended k). This is the frequency :meth:`with_flexible_joint` targets."""
+        k = self._stiffness()
+        return math.sqrt(k / self.link_inertia_about_joint_kg_m2(payload_kg)) / (2 * math.pi)
+
+    def free_frequency_hz(self, motor: MotorParams, payload_kg: float | None = None) -> float:
+        """The free two-inertia resonance, sqrt(k (1/I_link + 1/(N^2 J_rotor))) / (2 pi) (Hz):
+        motor side and link swinging against each other with no torque on the motor (a current
+        drive at zero current); gravity and damping left out."""
+        k, i_link = self._stiffness(), self.link_inertia_about_joint_kg_m2(payload_kg)
+        return math.sqrt(k * (1 / i_link + 1 / motor.reflected_inertia_kg_m2)) / (2 * math.pi)
+
+    def with_flexible_joint(self, frequency_hz: float = FLEX_FREQUENCY_HZ,
+                            damping_ratio: float = FLEX_DAMPING_RATIO,
+                            payload_kg: float | None = None) -> ArmParams:
+        """This arm with a flexible joint whose locked-motor frequency
+        (:meth:`locked_motor_frequency_hz`) is ``frequency_hz`` at ``payload_kg`` (default the
+        arm's): k = I_link (2 pi f)^2, c = 2 zeta sqrt(k I_link) (``damping_ratio`` zeta of
+        that mode). Defaults: the "unseen dynamics" suite's 15 Hz at zeta 0.05 (at 0.5 kg:
+        k = 454 N*m/rad, c = 0.48 N*m*s/rad)."""
+        _check("frequency_hz", frequency_hz, high=1e4)
+        _check("damping_ratio", damping_ratio, low_open=False, high=10.0)
+        i_link = self.link_inertia_about_joint_kg_m2(payload_kg)
+        k = i_link * (2 * math.pi * frequency_hz) ** 2
+        return replace(self, joint_stiffness_nm_per_rad=k,
+                       joint_damping_nm_s_per_rad=2 * damping_ratio * math.sqrt(k * i_link))
+
+    def _stiffness(self) -> float:
+        if self.joint_stiffness_nm_per_rad is None:
+            raise ParamError("the arm is rigid: joint_stiffness_nm_per_rad is not set")
+        return self.joint_stiffness_nm_per_rad
+
 
 MAX_COUNTS_PER_REV = 10**12  # far beyond any encoder; a larger int overflows a float
+MAX_DELAY_S = 1.0  # a measurement delay beyond a second is not a sensor's
 
 
 @dataclass(frozen=True)
@@ -185,10 +262,16 @@ class SensorParams(_Params):
 
     Default: 512 counts per turn in quadrature (2048 edges per motor revolution, maxon encoder
     MR type ML), i.e. 2048 * 43 = 88064 counts per joint revolution.
+
+    ``delay_s`` (s, a whole number of physics steps, 0 to 1 s): the reading at a control
+    instant t is that of the angle at t - delay_s (before the episode's start: the initial
+    angle); noise, quantisation and sensor faults are those of the instant t. With a flexible
+    joint (``ArmParams.joint_stiffness_nm_per_rad``) the angle read is the link's.
     """
 
     counts_per_rev: int = 2048 * 43  # at the joint; 0 = no quantisation
     noise_std_rad: float = 0.0
+    delay_s: float = 0.0  # measurement delay (s), a whole number of physics steps
 
     def __post_init__(self) -> None:
         c = self.counts_per_rev
@@ -196,10 +279,23 @@ class SensorParams(_Params):
             raise ParamError(f"counts_per_rev must be an integer in [0, 1e12], got "
                              f"{short(c)}")
         _check("noise_std_rad", self.noise_std_rad, low_open=False, high=1.0)
+        _check("delay_s", self.delay_s, low_open=False, high=MAX_DELAY_S)
 
     @property
     def resolution_rad(self) -> float:
         return 2 * math.pi / self.counts_per_rev if self.counts_per_rev else 0.0
+
+    def delay_steps(self, physics_dt_s: float) -> int:
+        """``delay_s`` in physics steps of ``physics_dt_s`` (s).
+
+        Raises:
+            ParamError: the delay is not a whole number of physics steps.
+        """
+        steps = self.delay_s / physics_dt_s
+        if abs(steps - round(steps)) > 1e-6:
+            raise ParamError(f"sensor delay_s ({self.delay_s:g} s) must be a whole number of "
+                             f"physics steps ({physics_dt_s:g} s); it is {steps:.6g} steps")
+        return round(steps)
 
 
 MAX_STEPS = 20_000_000  # physics steps of one run (5.5 h at 1 ms; 64 bytes a step recorded)

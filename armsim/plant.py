@@ -55,13 +55,16 @@ from armsim.jit import (
     call_law,
     f8_array,
     f8_pointer,
+    helper,
     i4_array,
+    i8_array,
     kernel,
     mj_step,
 )
 from armsim.model import (
     ACTUATOR,
     DEFAULT_XML,
+    FLEX,
     GHOST,
     JOINT,
     PAYLOAD,
@@ -86,7 +89,7 @@ from armsim.motor import (
 )
 from armsim.params import ArmParams, MotorParams, ParamError, SensorParams, SimConfig
 from armsim.resources import check_memory
-from armsim.sensor import Encoder, read_arm
+from armsim.sensor import Encoder, delayed_angle, read_arm, record_angle
 from armsim.trajectory import ARM_COLUMNS, Trajectory
 
 RECORDED = ("angle_rad", "velocity_rad_s", "voltage_v", "current_a", "torque_nm")
@@ -164,16 +167,23 @@ def _per_arm(value, n: int, kind: type, name: str) -> list:
 # Entries of the pointer table (addresses of the arrays the loop reads and writes: the arms'
 # entries of MjData/MjModel arrays and the episode's own arrays), of the integer and float
 # settings, and the loop's answers.
+# T_QPOS .. T_QFRC: MuJoCo's whole arrays, read and written at each arm's entries (T_IDX).
 (T_QPOS, T_QVEL, T_CTRL, T_FRICTION, T_ARMATURE, T_QFRC, T_WARN, T_MC, T_MS, T_PS, T_REF,
  T_NOISE, T_FRESH, T_STUCK, T_GOOD, T_SUPPLY, T_TORQUE, T_REC, T_VCMD, T_Y, T_WMAX, T_CPARAMS,
- T_CSTATE) = range(23)
-N_TABLE = 23
+ T_CSTATE, T_IDX, T_HIST, T_DELAY) = range(26)
+N_TABLE = 26
 (I_K, I_J, I_PENDING, I_PHASE, I_NEXT_EVENT, I_NSTEPS, I_NSAMPLES, I_SPC, I_MODE, I_NREC, I_N,
- I_MODEL, I_DATA, I_SUPPLY, I_TORQUE, I_RECORD, I_END, I_LAW) = range(18)
-N_INTS = 18
+ I_MODEL, I_DATA, I_SUPPLY, I_TORQUE, I_RECORD, I_END, I_LAW, I_NQ, I_NV, I_NU, I_FLEX,
+ I_HLEN) = range(23)
+N_INTS = 23
 F_DT, F_RESOLUTION = range(2)
-# the plant state rows: angle and speed now, and at the start of the pending step
-P_TH, P_W, P_THP, P_WP = range(4)
+# the plant state rows: the link's angle and speed now and at the start of the pending step,
+# and the motor side's speed now (the shoulder's; the link's for a rigid arm)
+P_TH, P_W, P_THP, P_WP, P_WM = range(5)
+N_PS = 5
+# the index rows (T_IDX), one column per arm: the shoulder's qpos and dof address, the
+# actuator, the flexible joint's qpos and dof address (-1: a rigid arm)
+X_Q, X_V, X_ACT, X_FQ, X_FV = range(5)
 # modes: the step API (finish and yield at every control instant), a Python controller called
 # at every control instant, a compiled controller sampled inside the loop
 STEP_API, PYTHON, COMPILED = range(3)
@@ -201,9 +211,20 @@ def _state_ok(w, wmax, warn) -> bool:
                        + warn[2 * W_BADQACC + 1]) == 0
 
 
+@helper
+def _arm_state(qpos, qvel, idx, i):
+    """Arm i's (link angle, link speed, motor-side speed) from MuJoCo's arrays: the shoulder's
+    angle and speed, plus the flexible joint's where the arm has one (rad, rad/s)."""
+    th, wm = qpos[idx[X_Q, i]], qvel[idx[X_V, i]]
+    w = wm
+    if idx[X_FQ, i] >= 0:
+        th, w = th + qpos[idx[X_FQ, i]], wm + qvel[idx[X_FV, i]]
+    return th, w, wm
+
+
 @kernel
 def _finish_step(mc, ms, ps, w, rec, ints) -> None:
-    """Finish every arm's pending step at the end speed w; record its row."""
+    """Finish every arm's pending step at the motor-side end speed w; record its row."""
     r = ints[I_NREC]
     record = ints[I_RECORD] != 0
     for i in range(w.size):
@@ -228,12 +249,18 @@ def rollout(table, ints, floats) -> int:
     mode = ints[I_MODE]
     m_addr, d_addr = ints[I_MODEL], ints[I_DATA]
     dt, q = floats[F_DT], floats[F_RESOLUTION]
-    qpos, qvel = f8_array(table[T_QPOS], n), f8_array(table[T_QVEL], n)
-    ctrl, friction = f8_array(table[T_CTRL], n), f8_array(table[T_FRICTION], n)
-    armature, qfrc = f8_array(table[T_ARMATURE], n), f8_array(table[T_QFRC], n)
+    nq, nv = ints[I_NQ], ints[I_NV]
+    qpos, qvel = f8_array(table[T_QPOS], nq), f8_array(table[T_QVEL], nv)
+    ctrl, friction = f8_array(table[T_CTRL], ints[I_NU]), f8_array(table[T_FRICTION], nv)
+    armature, qfrc = f8_array(table[T_ARMATURE], nv), f8_array(table[T_QFRC], nv)
+    idx = i8_array(table[T_IDX], (5, n))
+    has_flex = ints[I_FLEX] != 0
+    delayed = ints[I_HLEN] > 1
+    hist = f8_array(table[T_HIST], (ints[I_HLEN], n))
+    delay = i8_array(table[T_DELAY], n)
     warn = i4_array(table[T_WARN], 2 * (_BAD_CTRL + 1))
     mc, ms = f8_array(table[T_MC], (N_CONSTS, n)), f8_array(table[T_MS], (N_STATE, n))
-    ps = f8_array(table[T_PS], (4, n))
+    ps = f8_array(table[T_PS], (N_PS, n))
     noise, fresh = f8_array(table[T_NOISE], (n_samples, n)), f8_array(table[T_FRESH],
                                                                        (n_samples, n))
     stuck, good = f8_array(table[T_STUCK], (n_samples, n)), f8_array(table[T_GOOD], n)
@@ -243,24 +270,27 @@ def rollout(table, ints, floats) -> int:
     rec = f8_array(table[T_REC], (5, n_steps if ints[I_RECORD] != 0 else 0, n))
     vcmd, y, wmax = f8_array(table[T_VCMD], n), f8_array(table[T_Y], n), f8_array(table[T_WMAX],
                                                                                   n)
-    th, w = ps[P_TH], ps[P_W]
+    th, w, wm = ps[P_TH], ps[P_W], ps[P_WM]
     k, phase = ints[I_K], ints[I_PHASE]
     while True:
         if phase == AT_INSTANT:  # a control instant at step k (k = n_steps ends the episode)
             if k >= ints[I_NEXT_EVENT]:
                 if ints[I_PENDING]:
-                    _finish_step(mc, ms, ps, w, rec, ints)
+                    _finish_step(mc, ms, ps, wm, rec, ints)
                 ints[I_K], ints[I_PHASE] = k, AFTER_INSTANT_EVENT
                 return EVENT
             phase = AFTER_INSTANT_EVENT
         if phase == AFTER_INSTANT_EVENT:
             # a huge control is looked for once a control period (MuJoCo's counter)
-            if not _state_ok(w, wmax, warn) or warn[2 * _BAD_CTRL + 1] != 0:
+            if not _state_ok(w, wmax, warn) or warn[2 * _BAD_CTRL + 1] != 0 or \
+                    (has_flex and not _state_ok(wm, wmax, warn)):
                 ints[I_K] = k
                 return DIVERGED
             j = ints[I_J]
             for i in range(n):
-                y[i], good[i] = read_arm(th[i], noise[j, i], q, fresh[j, i], stuck[j, i], good[i])
+                angle = delayed_angle(hist, k, delay[i], i) if delayed else th[i]
+                y[i], good[i] = read_arm(angle, noise[j, i], q, fresh[j, i], stuck[j, i],
+                                         good[i])
             ints[I_J] = j + 1
             if mode == COMPILED and k < n_steps:
                 call_law(ints[I_LAW], n, k * dt, f8_pointer(table[T_REF] + 8 * n * k),
@@ -271,7 +301,7 @@ def rollout(table, ints, floats) -> int:
                 return SAMPLE
             else:  # the step API's instants, and the end of a rollout
                 if ints[I_PENDING]:
-                    _finish_step(mc, ms, ps, w, rec, ints)
+                    _finish_step(mc, ms, ps, wm, rec, ints)
                 ints[I_K], ints[I_PHASE] = k, HAVE_VOLTAGE
                 return SAMPLE if mode == STEP_API else DONE
             phase = HAVE_VOLTAGE
@@ -289,19 +319,22 @@ def rollout(table, ints, floats) -> int:
                 r = ints[I_NREC]
                 record = ints[I_RECORD] != 0
                 for i in range(n):
+                    dof = idx[X_V, i]
                     if has_supply:
                         ms[SUPPLY, i] = supply[k, i]
-                    if has_torque:
-                        qfrc[i] = torque[k, i]
+                    if has_torque:  # on the link: both hinges of a flexible arm
+                        qfrc[dof] = torque[k, i]
+                        if idx[X_FV, i] >= 0:
+                            qfrc[idx[X_FV, i]] = torque[k, i]
                     if pending:  # finish the last step and start the next: one pass
                         i0 = ms[CURRENT, i]
-                        finish_arm(mc, ms, i, w[i])
+                        finish_arm(mc, ms, i, wm[i])
                         if record:
                             rec[0, r, i], rec[1, r, i] = ps[P_THP, i], ps[P_WP, i]
                             rec[2, r, i], rec[3, r, i] = ms[VOLTAGE, i], i0
                             rec[4, r, i] = ms[TORQUE, i]
-                    ctrl[i], friction[i], _ = start_arm(mc, ms, i, vcmd[i], w[i])
-                    armature[i] = mc[ARMATURE0, i] + mc[H, i] * ms[DAMPING, i]
+                    ctrl[idx[X_ACT, i]], friction[dof], _ = start_arm(mc, ms, i, vcmd[i], wm[i])
+                    armature[dof] = mc[ARMATURE0, i] + mc[H, i] * ms[DAMPING, i]
                 if pending:
                     ints[I_NREC] = r + 1
                 ints[I_PENDING] = 1
@@ -309,16 +342,18 @@ def rollout(table, ints, floats) -> int:
                 k += 1
                 for i in range(n):
                     ps[P_THP, i], ps[P_WP, i] = th[i], w[i]
-                    th[i], w[i] = qpos[i], qvel[i]
+                    th[i], w[i], wm[i] = _arm_state(qpos, qvel, idx, i)
+                    if delayed:
+                        record_angle(hist, k, i, th[i])
                 if k >= end:
                     phase = AT_INSTANT
                     break
                 if k >= ints[I_NEXT_EVENT]:
-                    _finish_step(mc, ms, ps, w, rec, ints)
+                    _finish_step(mc, ms, ps, wm, rec, ints)
                     ints[I_K], ints[I_PHASE] = k, AFTER_PERIOD_EVENT
                     return EVENT
             phase = IN_PERIOD
-            if not _state_ok(w, wmax, warn):
+            if not _state_ok(w, wmax, warn) or (has_flex and not _state_ok(wm, wmax, warn)):
                 ints[I_K] = k
                 return DIVERGED
 
@@ -380,23 +415,31 @@ class Plant:
         jnt = ids(mujoco.mjtObj.mjOBJ_JOINT, JOINT)
         qadr, dadr = m.jnt_qposadr[jnt], m.jnt_dofadr[jnt]
         act = ids(mujoco.mjtObj.mjOBJ_ACTUATOR, ACTUATOR)
+        flex = ids(mujoco.mjtObj.mjOBJ_JOINT, FLEX)  # -1: a rigid arm
+        fq, fv = (np.where(flex >= 0, adr[np.maximum(flex, 0)], -1)
+                  for adr in (m.jnt_qposadr, m.jnt_dofadr))
         self._payload_body = ids(mujoco.mjtObj.mjOBJ_BODY, PAYLOAD)
         self._payload_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, PAYLOAD_GEOM)
         self._ghost_mocap = m.body_mocapid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, GHOST)]
-        # contiguous addresses: the compiled loop reads and writes the arms' entries as views
-        first = (qadr[0], dadr[0], act[0])
-        if not all(np.array_equal(a, a[0] + np.arange(n)) for a in (qadr, dadr, act)):
-            raise RuntimeError("batched arms' joints and actuators are not contiguous")
-        self._qslice, self._dslice, self._aslice = (slice(int(a), int(a) + n) for a in first)
+        # each arm's entries of MuJoCo's arrays, for the compiled loop (X_Q .. X_FV rows)
+        self._index = np.ascontiguousarray(np.stack([qadr, dadr, act, fq, fv]), dtype=np.int64)
+        self._flex = flex >= 0
+        self._flex_q, self._flex_v = fq[self._flex], fv[self._flex]
+        self._stiffness = np.array([a.joint_stiffness_nm_per_rad for a in self.arms
+                                    if a.flexible], dtype=float)
         if n == 1:  # plain indices: a float per read
             self._qadr, self._dadr, self._act = int(qadr[0]), int(dadr[0]), int(act[0])
         else:
-            self._qadr, self._dadr, self._act = self._qslice, self._dslice, self._aslice
+            self._qadr, self._dadr, self._act = (np.asarray(a, dtype=np.int64)
+                                                 for a in (qadr, dadr, act))
         self._payload_kg = self._per_arm_value([a.payload_kg for a in self.arms])
         self.motor = CoupledMotor(self.motors if n > 1 else self.motors[0],
                                   self.arms if n > 1 else self.arms[0],
-                                  self.config.physics_dt_s, self.total_inertia_kg_m2, n)
-        self.encoder = Encoder(sensor or SensorParams(), n)
+                                  self.config.physics_dt_s, self.coupled_inertia_kg_m2, n)
+        self.encoder = Encoder(sensor or SensorParams(), n, self.config.physics_dt_s)
+        for k, (a, mp) in enumerate(zip(self.arms, self.motors, strict=True)):
+            if a.flexible:
+                self._check_flex_step(a, mp, k)
         for k, mp in enumerate(self.motors):  # MuJoCo zeroes a control above mjMAXVAL
             peak = mp.joint_torque_per_amp_nm_per_a * mp.current_limit_a
             if not peak < MAX_TORQUE_NM:
@@ -413,6 +456,22 @@ class Plant:
 
     def _arm_label(self, k: int) -> str:
         return "" if self.n_arms == 1 else f", arm {k}"
+
+    def _check_flex_step(self, arm: ArmParams, motor: MotorParams, k: int) -> None:
+        """The flexible joint's spring and damper are explicit in MuJoCo's semi-implicit
+        update (``armsim.model``), stable for h^2 k/mu + 2 h c/mu < 4 (mu the two inertias'
+        reduced inertia, smallest at payload 0). Refused beyond a quarter of that bound, where
+        the step would misstate the resonance by several per cent."""
+        h = self.config.physics_dt_s
+        mu = 1.0 / (1.0 / arm.link_inertia_about_joint_kg_m2(0.0)
+                    + 1.0 / motor.reflected_inertia_kg_m2)
+        k_s, c = arm.joint_stiffness_nm_per_rad, arm.joint_damping_nm_s_per_rad
+        if h * h * k_s / mu + 2.0 * h * c / mu > 1.0:
+            raise ParamError(
+                f"the flexible joint (joint_stiffness_nm_per_rad {k_s:.4g}, damping {c:.4g}"
+                f"{self._arm_label(k)}) resonates at {arm.free_frequency_hz(motor, 0.0):.3g} Hz "
+                f"with no payload, too fast for physics_dt_s {h:g} s (needs h^2 k/mu + 2 h c/mu"
+                f" <= 1, mu = {mu:.3g} kg*m^2); lower the stiffness or the physics step")
 
     def record_bytes(self, n_steps: int | None = None) -> int:
         """Memory an episode of ``n_steps`` (default: the config's) needs for its record, the
@@ -459,7 +518,7 @@ class Plant:
         mujoco.mj_setConst(m, self._scratch)
         m.dof_armature[dofs] = coupled
         self._payload_kg = self._per_arm_value(p)
-        self.motor.set_inertia(self.total_inertia_kg_m2)  # the coupled step's coefficients
+        self.motor.set_inertia(self.coupled_inertia_kg_m2)  # the coupled step's coefficients
 
     @property
     def payload_kg(self) -> float | np.ndarray:
@@ -474,6 +533,27 @@ class Plant:
                                     + mp.reflected_inertia_kg_m2
                                     for a, mp, pk in zip(self.arms, self.motors, payloads,
                                                          strict=True)])
+
+    @property
+    def coupled_inertia_kg_m2(self) -> float | np.ndarray:
+        """The inertia the motor's coupled step moves (kg*m^2): the total for a rigid arm, the
+        motor side's N^2 J_rotor alone for a flexible one (the link rides on the spring)."""
+        total = np.broadcast_to(self.total_inertia_kg_m2, (self.n_arms,))
+        return self._per_arm_value([mp.reflected_inertia_kg_m2 if a.flexible else float(t)
+                                    for a, mp, t in zip(self.arms, self.motors, total,
+                                                        strict=True)])
+
+    def _link_state(self) -> tuple:
+        """Each arm's link angle (rad) and speed (rad/s) now (floats for one arm)."""
+        d = self.data
+        th, w = d.qpos[self._qadr], d.qvel[self._dadr]
+        if np.any(self._flex):
+            th, w = np.array(th, dtype=float, ndmin=1), np.array(w, dtype=float, ndmin=1)
+            th[self._flex] += d.qpos[self._flex_q]
+            w[self._flex] += d.qvel[self._flex_v]
+            if self.n_arms == 1:
+                th, w = th[0], w[0]
+        return (float(th), float(w)) if self.n_arms == 1 else (th, w)
 
     def set_ghost(self, angle_rad: float) -> None:
         """Rotate the visual-only ghost link (arm 0's commanded angle)."""
@@ -564,7 +644,10 @@ class Plant:
         d.qpos[self._qadr] = angle
         mujoco.mj_forward(self.model, d)
         bias = d.qfrc_bias[self._dadr]  # gravity at the initial angle: the first prediction
+        if np.any(self._flex):
+            bias = self._flex_equilibrium()
         self.motor.reset(external_torque_nm=-float(bias) if n == 1 else -bias)
+        self.encoder.start_history(angle)
         self.n_steps = n_steps
         if record:
             self.check_memory(n_steps)
@@ -573,6 +656,25 @@ class Plant:
         self._controller_name = "controller"
         self._episode = self._steps(n_steps, ref, supply_rows, torque_rows, schedule, compute,
                                     law)
+
+    def _flex_equilibrium(self) -> np.ndarray:
+        """Deflect each flexible joint to its static equilibrium at the link angle set (the
+        shoulder's, with the spring relaxed): q_flex = tau_gravity / k, q_shoulder = angle -
+        q_flex, so the link starts at rest at that angle. Returns minus the motor side's load
+        for the coupled step's first prediction (its qfrc_bias, per arm): the spring's pull
+        k q_flex, which equals the link's gravity torque, as the rigid arm's gravity load."""
+        m, d, fq, fv = self.model, self.data, self._flex_q, self._flex_v
+        shoulder_q = np.atleast_1d(self._qadr)[self._flex]
+        shoulder_v = np.atleast_1d(self._dadr)[self._flex]
+        deflection = -d.qfrc_bias[fv] / self._stiffness  # gravity depends on the link angle only
+        d.qpos[fq] = deflection
+        d.qpos[shoulder_q] -= deflection
+        mujoco.mj_forward(m, d)
+        bias = np.array(d.qfrc_bias[self._dadr], dtype=float, ndmin=1)
+        # the motor side's row: shoulder minus flex (armsim.model), the spring in qfrc_passive
+        bias[self._flex] = (d.qfrc_bias[shoulder_v] - d.qfrc_bias[fv]
+                            + d.qfrc_passive[fv] - d.qfrc_passive[shoulder_v])
+        return bias if self.n_arms > 1 else bias[0]
 
     def _payload_schedule(self, events: list[list], n_steps: int, duration_s: float
                           ) -> list[tuple[int, object]]:
@@ -633,9 +735,9 @@ class Plant:
         dt, spc = cfg.physics_dt_s, cfg.steps_per_control
         motor, enc = self.motor, self.encoder
         schedule = list(schedule)  # popped as the events are applied
-        qs, ds, acts = self._qslice, self._dslice, self._aslice
-        ps = np.zeros((4, n))
-        ps[P_TH], ps[P_W] = d.qpos[qs], d.qvel[ds]
+        ps = np.zeros((N_PS, n))
+        ps[P_TH], ps[P_W] = self._link_state()
+        ps[P_WM] = d.qvel[self._dadr]
         vcmd, y = np.zeros(n), np.zeros(n)
         wmax = np.ascontiguousarray(np.broadcast_to(self.max_speed_rad_s, (n,)), dtype=float)
         empty = np.zeros((0, n))
@@ -645,9 +747,8 @@ class Plant:
         cparams = cstate = np.zeros(1)
         if law is not None:
             cparams, cstate = law.params, law.state
-        # the arms' entries of MuJoCo's arrays (views, so their addresses are the arms')
-        views = [d.qpos[qs], d.qvel[ds], d.ctrl[acts], m.dof_frictionloss[ds],
-                 m.dof_armature[ds], d.qfrc_applied[ds]]
+        # MuJoCo's arrays, whole (each arm's entries at self._index)
+        views = [d.qpos, d.qvel, d.ctrl, m.dof_frictionloss, m.dof_armature, d.qfrc_applied]
         table = np.zeros(N_TABLE, dtype=np.intp)
         for i, arr in zip((T_QPOS, T_QVEL, T_CTRL, T_FRICTION, T_ARMATURE, T_QFRC), views,
                           strict=True):
@@ -657,9 +758,13 @@ class Plant:
                        (T_NOISE, enc.noise_rad), (T_FRESH, enc.fresh), (T_STUCK, enc.stuck),
                        (T_GOOD, enc.good), (T_SUPPLY, supply), (T_TORQUE, torque),
                        (T_REC, rec), (T_VCMD, vcmd), (T_Y, y), (T_WMAX, wmax),
-                       (T_CPARAMS, cparams), (T_CSTATE, cstate)):
+                       (T_CPARAMS, cparams), (T_CSTATE, cstate), (T_IDX, self._index),
+                       (T_HIST, enc.history), (T_DELAY, enc.delay_steps)):
             table[i] = address(arr)
         ints = np.zeros(N_INTS, dtype=np.int64)
+        ints[I_NQ], ints[I_NV], ints[I_NU] = m.nq, m.nv, m.nu
+        ints[I_FLEX] = bool(np.any(self._flex))
+        ints[I_HLEN] = enc.history.shape[0] if enc.delayed else 1
         ints[I_NEXT_EVENT] = schedule[0][0] if schedule else n_steps + 1
         ints[I_NSTEPS], ints[I_NSAMPLES], ints[I_SPC] = n_steps, enc.noise_rad.shape[0], spc
         ints[I_MODE] = STEP_API if compute is None else (PYTHON if law is None else COMPILED)
@@ -751,10 +856,9 @@ class Plant:
     # -- the step API ------------------------------------------------------------------------
     def observe(self) -> Observation:
         """The plant now (at the last control instant)."""
-        d, st = self.data, (float if self.n_arms == 1 else np.array)
+        angle, speed = self._link_state()
         return Observation(time_s=self._n_recorded * self.config.physics_dt_s,
-                           measured_rad=self._measured, angle_rad=st(d.qpos[self._qadr]),
-                           velocity_rad_s=st(d.qvel[self._dadr]),
+                           measured_rad=self._measured, angle_rad=angle, velocity_rad_s=speed,
                            current_a=self.motor.current_a, payload_kg=self.payload_kg)
 
     def step(self, volts) -> Observation:
@@ -824,5 +928,6 @@ class Plant:
             self._episode.close()
             self._episode = None
             self.data.qfrc_applied[self._dadr] = 0.0
+            self.data.qfrc_applied[self._flex_v] = 0.0
             self._restore_armature()
             self.set_payload(self.initial_payload_kg)

@@ -113,6 +113,9 @@ def test_readme_table_matches_code():
     text = (MODEL_DIR / "README.md").read_text()
     params = {**MotorParams().to_dict(), **ArmParams().to_dict()}
     for name, value in params.items():
+        if value is None:  # a feature off by default (the flexible joint's stiffness)
+            assert re.search(rf"`{name}`\s*\|\s*none\b", text), name
+            continue
         match = re.search(rf"`{name}`\s*\|\s*([-0-9.e]+)", text)
         assert match, f"arm_models/README.md does not list {name}"
         assert float(match.group(1)) == pytest.approx(value), name
