@@ -24,7 +24,13 @@ from armsim.errors import MAX_TEXT, UserError, cut, short  # noqa: F401 (the API
 from armsim.faults import Fault, Faults, PayloadChange
 from armsim.io import MAX_JSON_BYTES
 from armsim.io import read_json as _read_json
-from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
+from armsim.params import (
+    ArmParams,
+    MotorParams,
+    SensorParams,
+    SimConfig,
+    check_flexible_step,
+)
 from armsim.reference_model import ReferenceModel
 from armsim.references import Reference, StepReference
 
@@ -88,6 +94,11 @@ class ExperimentConfig:
             self.all_faults.schedule(2, duration / 2, 1, self.motor.supply_voltage_v)
         except UserError as exc:
             raise ConfigError(f"faults: {exc}") from None
+        try:  # the plant's checks of the sensor delay and the flexible joint, named here
+            self.sensor.delay_steps(self.sim.physics_dt_s)
+            check_flexible_step(self.arm, self.motor, self.sim.physics_dt_s)
+        except UserError as exc:
+            raise ConfigError(str(exc)) from None
 
     @property
     def all_faults(self) -> Faults:

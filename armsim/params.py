@@ -252,6 +252,31 @@ class ArmParams(_Params):
         return self.joint_stiffness_nm_per_rad
 
 
+def check_flexible_step(arm: ArmParams, motor: MotorParams, physics_dt_s: float,
+                        where: str = "") -> None:
+    """A flexible joint's spring and damper are explicit in MuJoCo's semi-implicit update
+    (``armsim.model``), stable while h^2 k/mu + 2 h c/mu < 4, mu the two inertias' reduced
+    inertia (smallest at payload 0, the bound checked). Refused beyond a quarter of that
+    bound, where the step would misstate the resonance by several per cent. A rigid arm
+    passes.
+
+    Raises:
+        ParamError: the physics step is too long for the joint (``where``: e.g. ", arm 3").
+    """
+    if not arm.flexible:
+        return
+    h = physics_dt_s
+    mu = 1.0 / (1.0 / arm.link_inertia_about_joint_kg_m2(0.0)
+                + 1.0 / motor.reflected_inertia_kg_m2)
+    k, c = arm.joint_stiffness_nm_per_rad, arm.joint_damping_nm_s_per_rad
+    if h * h * k / mu + 2.0 * h * c / mu > 1.0:
+        raise ParamError(
+            f"the flexible joint (joint_stiffness_nm_per_rad {k:.4g}, damping {c:.4g}{where}) "
+            f"resonates at {arm.free_frequency_hz(motor, 0.0):.3g} Hz with no payload, too "
+            f"fast for physics_dt_s {h:g} s (needs h^2 k/mu + 2 h c/mu <= 1, mu = {mu:.3g} "
+            f"kg*m^2); lower the stiffness or the physics step")
+
+
 MAX_COUNTS_PER_REV = 10**12  # far beyond any encoder; a larger int overflows a float
 MAX_DELAY_S = 1.0  # a measurement delay beyond a second is not a sensor's
 

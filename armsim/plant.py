@@ -87,7 +87,14 @@ from armsim.motor import (
     finish_arm,
     start_arm,
 )
-from armsim.params import ArmParams, MotorParams, ParamError, SensorParams, SimConfig
+from armsim.params import (
+    ArmParams,
+    MotorParams,
+    ParamError,
+    SensorParams,
+    SimConfig,
+    check_flexible_step,
+)
 from armsim.resources import check_memory
 from armsim.sensor import Encoder, delayed_angle, read_arm, record_angle
 from armsim.trajectory import ARM_COLUMNS, Trajectory
@@ -438,8 +445,7 @@ class Plant:
                                   self.config.physics_dt_s, self.coupled_inertia_kg_m2, n)
         self.encoder = Encoder(sensor or SensorParams(), n, self.config.physics_dt_s)
         for k, (a, mp) in enumerate(zip(self.arms, self.motors, strict=True)):
-            if a.flexible:
-                self._check_flex_step(a, mp, k)
+            check_flexible_step(a, mp, self.config.physics_dt_s, self._arm_label(k))
         for k, mp in enumerate(self.motors):  # MuJoCo zeroes a control above mjMAXVAL
             peak = mp.joint_torque_per_amp_nm_per_a * mp.current_limit_a
             if not peak < MAX_TORQUE_NM:
@@ -456,22 +462,6 @@ class Plant:
 
     def _arm_label(self, k: int) -> str:
         return "" if self.n_arms == 1 else f", arm {k}"
-
-    def _check_flex_step(self, arm: ArmParams, motor: MotorParams, k: int) -> None:
-        """The flexible joint's spring and damper are explicit in MuJoCo's semi-implicit
-        update (``armsim.model``), stable for h^2 k/mu + 2 h c/mu < 4 (mu the two inertias'
-        reduced inertia, smallest at payload 0). Refused beyond a quarter of that bound, where
-        the step would misstate the resonance by several per cent."""
-        h = self.config.physics_dt_s
-        mu = 1.0 / (1.0 / arm.link_inertia_about_joint_kg_m2(0.0)
-                    + 1.0 / motor.reflected_inertia_kg_m2)
-        k_s, c = arm.joint_stiffness_nm_per_rad, arm.joint_damping_nm_s_per_rad
-        if h * h * k_s / mu + 2.0 * h * c / mu > 1.0:
-            raise ParamError(
-                f"the flexible joint (joint_stiffness_nm_per_rad {k_s:.4g}, damping {c:.4g}"
-                f"{self._arm_label(k)}) resonates at {arm.free_frequency_hz(motor, 0.0):.3g} Hz "
-                f"with no payload, too fast for physics_dt_s {h:g} s (needs h^2 k/mu + 2 h c/mu"
-                f" <= 1, mu = {mu:.3g} kg*m^2); lower the stiffness or the physics step")
 
     def record_bytes(self, n_steps: int | None = None) -> int:
         """Memory an episode of ``n_steps`` (default: the config's) needs for its record, the
