@@ -283,7 +283,7 @@ MAX_DELAY_S = 1.0  # a measurement delay beyond a second is not a sensor's
 
 @dataclass(frozen=True)
 class SensorParams(_Params):
-    """Joint angle measurement: an incremental encoder on the motor shaft, optional noise.
+    """Joint angle measurement: an incremental encoder, optional noise and delay.
 
     Default: 512 counts per turn in quadrature (2048 edges per motor revolution, maxon encoder
     MR type ML), i.e. 2048 * 43 = 88064 counts per joint revolution.
@@ -291,7 +291,8 @@ class SensorParams(_Params):
     ``delay_s`` (s, a whole number of physics steps, 0 to 1 s): the reading at a control
     instant t is that of the angle at t - delay_s (before the episode's start: the initial
     angle); noise, quantisation and sensor faults are those of the instant t. With a flexible
-    joint (``ArmParams.joint_stiffness_nm_per_rad``) the angle read is the link's.
+    joint (``ArmParams.joint_stiffness_nm_per_rad``) the angle read is the link's (an encoder at
+    the link, non-collocated, of the same resolution).
     """
 
     counts_per_rev: int = 2048 * 43  # at the joint; 0 = no quantisation

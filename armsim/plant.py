@@ -28,6 +28,20 @@ matches a single-arm run of the same settings to 1e-9 (``tests/test_plant.py``; 
 solver sees the arms together), and the compiled loop gives the bits of the Python one
 (``tests/test_kernels.py``).
 
+**Flexible joints and delays** (``ArmParams.joint_stiffness_nm_per_rad``,
+``SensorParams.delay_s``). The loop reads and writes each arm's entries of MuJoCo's arrays by
+index (the shoulder's qpos and dof, the actuator, and the flexible joint's, ``_index``), so a
+batch may mix rigid and flexible arms. For a flexible arm the "angle" and "speed" everywhere
+(the encoder's input, the record's ``angle_rad`` and ``velocity_rad_s``, the observation, the
+divergence check) are the link's, q_shoulder + q_flex, while the motor's back-EMF, friction
+and gear loss see the motor side's speed (the shoulder's) and its coupled step moves the
+motor side's inertia N^2 J_rotor alone (``armsim.model`` derives this); an external torque
+acts on the link. An episode starts with each flexible joint at its static deflection under
+gravity, so the link rests at the initial angle. The encoder reads the angle ``delay_s``
+before each control instant from a ring buffer of the angles of the last steps
+(``armsim.sensor``), in every mode (compiled laws, Python controllers, the step API). A rigid
+arm with no delay runs the arithmetic it ran before these existed, to the bit.
+
 Two ways in:
 
 * :meth:`Plant.reset` then :meth:`Plant.step` ``(volts) -> Observation``, for a loop of
@@ -127,8 +141,9 @@ class Reference(Protocol):
 @dataclass(frozen=True)
 class Observation:
     """The plant at a control instant: what a controller may use (``measured_rad``: the
-    encoder reading with noise, quantisation and sensor faults) and the true state (for
-    logging, rewards and privileged observations). Floats for one arm, (N,) arrays for N."""
+    encoder reading with noise, quantisation, delay and sensor faults) and the true state (for
+    logging, rewards and privileged observations; with a flexible joint the link's angle and
+    speed). Floats for one arm, (N,) arrays for N."""
 
     time_s: float
     measured_rad: float | np.ndarray
