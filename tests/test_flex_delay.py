@@ -354,21 +354,24 @@ def test_a_custom_mjcf_may_not_name_a_joint_flex(tmp_path):
 
 
 def test_cases_and_shards_mix_plants():
-    """A Cases of rigid, flexible and delayed arms runs as their single plants, on one
-    batched plant and in shards."""
+    """A Cases of rigid, flexible and delayed arms, with a payload change and a torque on the
+    links, runs as their single plants, on one batched plant and in shards."""
     cfg = SimConfig(duration_s=0.8)
     triples = [(ArmParams(), MotorParams(), SensorParams()),
                (FLEX_ARM, MotorParams(), SensorParams()),
                (ArmParams(payload_kg=1.0), MotorParams(), SensorParams(delay_s=0.003)),
                (FLEX_ARM, MotorParams(), SensorParams(delay_s=0.01))]
     refs = [StepReference(0.0, 0.4 + 0.1 * k, 0.1) for k in range(4)]
-    cases = cases_of(triples, refs, cfg)
+    kgs = np.array([0.2, 1.0, 0.0, 1.5])
+    faults = Faults((TorqueImpulse(0.5, 0.05, 2.0),))
+    cases = cases_of(triples, refs, cfg, payload_events=[(0.4, kgs)], faults=faults)
     batch = cases.run(cases.plant(), PID(1e-3, 24.0, kd=1.0, n_arms=4))
     shards = ShardedPlant(cases.arms, cases.motors, cases.sensors, cfg, shard_arms=2,
                           threads=2).run(lambda sl: PID(1e-3, 24.0, kd=1.0, n_arms=2),
-                                         cases.references)
+                                         cases.references, [(0.4, kgs)], faults)
     for k, (arm, motor, sensor) in enumerate(triples):
-        alone = Plant(arm, motor, sensor, cfg).run(PID(1e-3, 24.0, kd=1.0), refs[k])
+        alone = Plant(arm, motor, sensor, cfg).run(PID(1e-3, 24.0, kd=1.0), refs[k],
+                                                   [(0.4, float(kgs[k]))], faults)
         np.testing.assert_allclose(batch.arm(k).data, alone.data, rtol=0, atol=1e-9)
         np.testing.assert_allclose(shards.arm(k).data, alone.data, rtol=0, atol=1e-9)
 
