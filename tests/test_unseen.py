@@ -4,20 +4,18 @@ objects), and the seen variants inside."""
 
 from __future__ import annotations
 
-from dataclasses import asdict, replace
+from dataclasses import replace
 
 import pytest
 
 from armsim.experiments.scoreboard import PAYLOADS_KG, SEEN_VARIANTS, UNSEEN_VARIANTS
 from armsim.params import ArmParams, MotorParams, SensorParams
-from armsim.training.cases import seen_plants, seen_ranges
+from armsim.training.cases import plant_values, seen_plants, seen_ranges
 
 
 def values(variant, payload_kg: float) -> dict[str, float]:
-    parts = variant.params(replace(ArmParams(), payload_kg=payload_kg), MotorParams(),
-                           SensorParams())
-    return {k: float(v) for p in parts for k, v in asdict(p).items()
-            if isinstance(v, int | float)}
+    return plant_values(*variant.params(replace(ArmParams(), payload_kg=payload_kg),
+                                        MotorParams(), SensorParams()))
 
 
 def outside(variant) -> dict[float, list[str]]:

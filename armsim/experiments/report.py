@@ -49,7 +49,8 @@ def write_report(out: Path, commands: list[str], quick: bool, timings: dict) -> 
         markdown_table(board.data["headline"], [k for k in HEADLINE
                                                 if k in board.data["headline"][0]]), "",
         "![scoreboard](scoreboard/scoreboard.png)", "",
-        "## Claims", "", claims_markdown(study_claims(board, trend) + family_claims(board) + bars(board)), "",
+        "## Claims", "",
+        claims_markdown(study_claims(board, trend) + family_claims(board) + bars(board)), "",
         "## Network size against MSE (the study's Table 2)", "",
         markdown_table(_load(out / "sweep" / "table2.json")), "",
         "![sweep](sweep/table2.png)", "",

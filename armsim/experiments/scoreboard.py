@@ -52,7 +52,14 @@ from armsim.metrics import (
     SUMMARY_METRICS,
     format_cell,
 )
-from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
+from armsim.params import (
+    FLEX_DAMPING_RATIO,
+    FLEX_FREQUENCY_HZ,
+    ArmParams,
+    MotorParams,
+    SensorParams,
+    SimConfig,
+)
 from armsim.references import StepReference
 from armsim.training.cases import SELECTION_SEEDS, TEST_SEEDS, TRAIN_SEEDS, suite_reference
 from controllers.registry import Stacked
@@ -146,6 +153,7 @@ SEEN_VARIANTS = (
             "limit-cycle and kick checks at 0-2 kg; not in the 'all variants' aggregate)",
             payloads_kg=(1.75, 2.0)),
 )
+_FLEX_ARM = ArmParams().with_flexible_joint()  # at the nominal 0.5 kg (armsim.params)
 UNSEEN_VARIANTS = (
     Variant("long-link", "a longer, heavier link: 0.4 m, 0.35 kg (0.3 m, 0.2 kg everywhere "
             "else)", values=(("link_length_m", 0.4), ("link_mass_kg", 0.35)), unseen=True),
@@ -156,8 +164,17 @@ UNSEEN_VARIANTS = (
             scale=friction(4.0), unseen=True),
     Variant("damping-x10", "viscous damping x10 (training: x0.5-2.5)",
             scale=(("viscous_damping_nm_s_per_rad", 10.0),), unseen=True),
-    Variant("payload-2.5kg", "a 2.5 kg payload (training and gates: at most 2 kg; not in the "
-            "'all variants' aggregate)", payloads_kg=(2.5,), unseen=True),
+    Variant("payload-2.5kg", "a 2.5 kg payload (training and gates: at most 2 kg)",
+            payloads_kg=(2.5,), unseen=True),
+    Variant("delay-2ms", "the angle measured 2 ms late (no delay everywhere else)",
+            values=(("delay_s", 0.002),), unseen=True),
+    Variant("flexible-joint", f"a torsional spring and damper between gearbox and link: the "
+            f"link rings at {FLEX_FREQUENCY_HZ:g} Hz against a held motor at 0.5 kg, "
+            f"damping ratio {FLEX_DAMPING_RATIO:g}; the encoder reads the link (rigid "
+            f"everywhere else)", values=(
+                ("joint_stiffness_nm_per_rad", _FLEX_ARM.joint_stiffness_nm_per_rad),
+                ("joint_damping_nm_s_per_rad", _FLEX_ARM.joint_damping_nm_s_per_rad)),
+            unseen=True),
 )
 VARIANTS = SEEN_VARIANTS + UNSEEN_VARIANTS
 VARIANT_BY_NAME = {v.name: v for v in VARIANTS}

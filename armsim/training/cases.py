@@ -24,6 +24,8 @@ logarithms, so that a noise-free case (MSE near 1e-9) and a noisy one (near 1e-6
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from armsim.errors import UserError
@@ -93,15 +95,27 @@ def tracking_loss(cases: Cases, traj, y_model: np.ndarray) -> dict[str, np.ndarr
 
 
 # -- the plants training sees ------------------------------------------------------------------
+def plant_values(arm, motor, sensor) -> dict[str, float]:
+    """Every numeric parameter of a plant by name; a rigid joint's stiffness (None) is inf."""
+    from dataclasses import asdict
+
+    out = {}
+    for part in (arm, motor, sensor):
+        for k, v in asdict(part).items():
+            if v is None and k == "joint_stiffness_nm_per_rad":
+                v = math.inf
+            if isinstance(v, int | float) and not isinstance(v, bool):
+                out[k] = float(v)
+    return out
+
+
 def _box(arm, motor, sensor, payload_kg=(0.0, 0.0), friction=(1.0, 1.0),
          resistance=(1.0, 1.0), noise_std_rad=(0.0, 0.0)) -> dict[str, tuple[float, float]]:
     """Every parameter's range in a family of plants: the nominal values, with the payload,
     the friction factor (on Coulomb and viscous friction), the resistance factor and the
     noise ranging as given."""
-    from dataclasses import asdict
 
-    box = {k: (float(v), float(v)) for part in (arm, motor, sensor)
-           for k, v in asdict(part).items() if isinstance(v, int | float)}
+    box = {k: (v, v) for k, v in plant_values(arm, motor, sensor).items()}
     for key in ("coulomb_friction_nm", "viscous_damping_nm_s_per_rad"):
         box[key] = (friction[0] * box[key][0], friction[1] * box[key][1])
     r = box["resistance_ohm"]
