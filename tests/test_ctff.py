@@ -368,3 +368,28 @@ def test_bad_model_file_and_registry_errors(tmp_path):
         registry.make_controller("ctff", H, 24.0, options={"gamma_i": 1.0})
     with pytest.raises(ValueError, match="n_arms must be an integer"):
         ComputedTorque(H, 24.0, n_arms=0)
+
+
+def test_tune_takes_ctff_adaptive(tmp_path, monkeypatch, armsim_run):
+    """tune_pid.py's wiring for ctff-adaptive: its rate ranges become bounds, kd (which it
+    lacks) is not defaulted in, and the file it writes is a gains file the registry reads.
+    The optimiser itself is replaced by one that returns the lower bounds (the optimiser is
+    tests/test_tuning.py's; the shipped files are the real runs)."""
+    from armsim.training import tuning
+
+    def lower_bounds(spec, log=None, objective=None):
+        options = {k: lo for k, (lo, _) in spec.bounds.items()}
+        return tuning.TuningResult(spec, options, 0.0, 0, 0, [], 0.0)
+
+    monkeypatch.setattr(tuning, "tune", lower_bounds)
+    out = tmp_path / "g.json"
+    code, _, err = armsim_run("tune_pid.py", "--controller", "ctff-adaptive", "--gamma-i-range",
+                              "1", "100", "--quiet", "--out", out)
+    assert code == 0, err
+    g = registry.read_gains(out)
+    assert g.controller == "ctff-adaptive" and g.data["bounds"] == {
+        "kp": [0.0, 200.0], "ki": [0.0, 400.0], "gamma_i": [1.0, 100.0]}
+    assert g.options["gamma_i"] == 1.0
+    code, _, err = armsim_run("tune_pid.py", "--controller", "ctff", "--kd-range", "0", "1",
+                              "--out", tmp_path / "h.json")
+    assert code == 2 and "kd" in err

@@ -341,13 +341,12 @@ def test_armsim_and_the_rl_controller_work_without_gymnasium_or_torch():
     assert p.returncode == 0, p.stderr
 
 
-def test_the_readme_example_runs():
+def test_the_docs_example_runs():
     from pathlib import Path
 
-    text = (Path(__file__).resolve().parent.parent / "README.md").read_text()
-    section = text.split("## Gymnasium environment", 1)[1]
-    code = section.split("```python\n", 1)[1].split("```", 1)[0]
+    text = (Path(__file__).resolve().parent.parent / "docs" / "gymnasium.md").read_text()
+    code = text.split("```python\n", 1)[1].split("```", 1)[0]
     assert 8 <= len(code.strip().splitlines()) <= 12
     scope: dict = {}
-    exec(compile(code, "README.md", "exec"), scope)  # noqa: S102 - the README's own example
+    exec(compile(code, "gymnasium.md", "exec"), scope)  # noqa: S102 - the docs' own example
     assert scope["truncated"] and scope["envs"].num_envs == 64

@@ -1,5 +1,5 @@
-"""A controller from outside the package, exactly as the README prints it, runs through
-run_arm.py and an evaluation; the registry finds it by entry point."""
+"""A controller from outside the package, exactly as docs/controllers.md prints it, runs
+through run_arm.py and an evaluation; the registry finds it by entry point."""
 
 import json
 import re
@@ -11,15 +11,15 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def readme_example() -> tuple[str, list[str]]:
-    """The README's plug-in controller (its python block) and the commands shown with it."""
-    text = (ROOT / "README.md").read_text()
+    """The docs' plug-in controller (its python block) and the commands shown with it."""
+    text = (ROOT / "docs" / "controllers.md").read_text()
     section = text.split("## Your own controller", 1)[1].split("\n## ", 1)[0]
     code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
     commands = re.search(r"```bash\n(.*?)```", section, re.S).group(1).strip().splitlines()
     return code, commands
 
 
-def test_the_readme_controller_runs_as_printed(tmp_path):
+def test_the_docs_controller_runs_as_printed(tmp_path):
     code, commands = readme_example()
     (tmp_path / "my_controller.py").write_text(code)
     run_arm = next(c for c in commands if "run_arm.py" in c)
@@ -63,11 +63,11 @@ def test_the_registry_builds_a_plugin_for_many_arms(tmp_path):
     assert len(out) == 3 and out[2] > out[0] > 0
 
 
-def test_the_readme_step_api_example_runs():
-    text = (ROOT / "README.md").read_text()
-    section = text.split("### The plant in a loop of your own", 1)[1]
+def test_the_docs_step_api_example_runs():
+    text = (ROOT / "docs" / "plant.md").read_text()
+    section = text.split("## The plant in a loop of your own", 1)[1]
     code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
     scope: dict = {}
-    exec(compile(code, "README.md", "exec"), scope)  # noqa: S102 - the README's own example
+    exec(compile(code, "plant.md", "exec"), scope)  # noqa: S102 - the docs' own example
     obs = scope["obs"]
     assert obs.time_s == 2.0 and 0.3 < obs.angle_rad < 0.5  # P-only: below 0.5 rad (gravity)

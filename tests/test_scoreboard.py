@@ -152,11 +152,11 @@ def test_worst_is_the_largest_except_where_higher_is_better():
     assert math.isnan(sb.worst_of("HoldOffset", np.array([math.nan])))
 
 
-def test_readme_documents_every_metric():
+def test_the_docs_document_every_metric():
     from pathlib import Path
 
-    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
-    assert sb.metrics_markdown() in readme
+    docs = (Path(__file__).resolve().parent.parent / "docs" / "scoreboard.md").read_text()
+    assert sb.metrics_markdown() in docs
 
 
 def test_claims_are_a_table_of_metric_cases_baseline_and_verdict(board):

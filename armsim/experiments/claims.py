@@ -26,12 +26,15 @@ from armsim.results import markdown_table
 TIE = 1.25
 CHANGED_DYNAMICS = ("friction-x2", "resistance+30%", "friction-x2+resistance+30%")
 TWO_DOF = ("pid2dof-tuned", "pid2dof-ff-tuned", "pid2dof-ff-robust")
-MODEL_BASED = ("ctff-tuned", "ctff-adaptive-tuned", "ctff", "ctff-adaptive")
+MODEL_BASED = ("ctff-tuned", "ctff-adaptive-tuned", "ctff-adaptive-robust", "ctff",
+               "ctff-adaptive")
 STUDY_BASELINES = ("pid", "pid-tuned", "pid2dof-tuned")
 FAMILIES = {"PID": ("pid", "pid-tuned"), "2-DOF PID": TWO_DOF,
             "model-based": MODEL_BASED, "neural": ("ann", "ann-adaptive", "ann-mrc"),
             "reinforcement learning": ("rl",)}
-ADAPTIVE_BASELINE = "ctff-adaptive-tuned"  # the model-based adaptive controller, tuned
+# the adaptive model-based controller, tuned on the training seeds and on the randomised cases:
+# per variant the better of the two is the baseline
+ADAPTIVE_BASELINES = ("ctff-adaptive-tuned", "ctff-adaptive-robust")
 BARS = {"HoldOffsetMax": 1e-3, "WrongWayKick": 2e-3, "PeakCurrent": 3.0, "recovery_s": 1.5}
 
 
@@ -177,19 +180,21 @@ def family_claims(b: Board) -> list[dict]:
                             f"{neural} {fmt(score)}; {other} {fmt(theirs)} (x"
                             f"{fmt(theirs / score, 2)})", score < theirs))
     unseen = b.unseen_variants()
-    if unseen and b.has(ADAPTIVE_BASELINE):
+    base = [lab for lab in ADAPTIVE_BASELINES if b.has(lab)]
+    if unseen and base:
         for ann in ("ann-mrc", "ann", "ann-adaptive"):
             if not b.has(ann):
                 continue
             ratios = {v: b.stat(ann, "ReferenceModelMSE", v)
-                      / b.stat(ADAPTIVE_BASELINE, "ReferenceModelMSE", v) for v in unseen}
+                      / min(b.stat(lab, "ReferenceModelMSE", v) for lab in base)
+                      for v in unseen}
             wins = [v for v, r in ratios.items() if r < 1.0]
             study = " (the study's claim, for its ANN)" if ann == "ann-mrc" else ""
             out.append(_row(f"{ann} copes better with unknown dynamics than the adaptive "
                             f"model-based controller{study}", "ReferenceModelMSE (rad^2), "
-                            "mean per unseen variant; better = lower on every one",
-                            b.cases_text(unseen),
-                            f"{ADAPTIVE_BASELINE}: {b.tuning(ADAPTIVE_BASELINE)}",
+                            "mean per unseen variant over the better baseline's; better = "
+                            "lower on every one", b.cases_text(unseen),
+                            "; ".join(f"{lab}: {b.tuning(lab)}" for lab in base),
                             f"lower on {len(wins)} of {len(unseen)}; ratio "
                             + ", ".join(f"{v} {fmt(r, 2)}" for v, r in ratios.items()),
                             len(wins) == len(unseen)))

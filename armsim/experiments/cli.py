@@ -46,6 +46,7 @@ COMMANDS = {
     "identify": ("identify", "fit the plant to a real motor's record, write the fitted twin"),
     "excite": ("excite", "an excitation to record on a bench (and its simulated record)"),
     "compare": ("compare", "lay several runs over one another (angle, error, voltage)"),
+    "docs": ("docs", "write the generated tables of README.md and docs/ anew"),
     "export": ("export", "a controller as C for a microcontroller, checked against Python"),
 }
 # scripts/NAME.py -> the subcommand line it stands for
@@ -56,7 +57,8 @@ SCRIPTS = {"run_arm.py": ["run"], "eval_step.py": ["eval", "step"],
            "train_rl.py": ["train", "rl"], "sweep_network_size.py": ["sweep"],
            "reproduce_paper.py": ["reproduce"], "bench.py": ["bench"],
            "export_controller.py": ["export"], "identify.py": ["identify"],
-           "excite.py": ["excite"], "compare_runs.py": ["compare"]}
+           "excite.py": ["excite"], "compare_runs.py": ["compare"],
+           "update_docs.py": ["docs"]}
 
 
 def one_line(message: str) -> str:

@@ -4,9 +4,18 @@ table; every number read from the results folders, never written by hand."""
 from __future__ import annotations
 
 import json
+import math
+import re
 from pathlib import Path
 
-from armsim.experiments.claims import Board, bars, claims_markdown, family_claims, study_claims
+from armsim.experiments.claims import (
+    Board,
+    bars,
+    claims_markdown,
+    family_claims,
+    fmt,
+    study_claims,
+)
 from armsim.experiments.sweep import STUDY_TABLE2
 from armsim.io import atomic_write_text
 from armsim.results import markdown_table
@@ -71,3 +80,102 @@ def write_report(out: Path, commands: list[str], quick: bool, timings: dict) -> 
     path = out / "REPORT.md"
     atomic_write_text(path, "\n".join(lines))
     return path
+
+
+# -- tables the docs embed (tests/test_docs.py checks that the docs hold them as written) ----
+def gains_table() -> str:
+    """Every shipped gains file: its controller, options, what it was tuned on and the
+    command that rewrites it."""
+    from controllers import registry
+
+    rows = []
+    for name, path in registry.shipped_gains().items():
+        g = registry.read_gains(path)
+        tc = g.data.get("training_cases", {})
+        cases = "randomised cases" if tc.get("kind") == "randomized" else \
+            (f"seeds {', '.join(map(str, tc.get('seeds', [])))} x "
+             f"{', '.join(f'{x:g}' for x in tc.get('payloads_kg', []))} kg")
+        rows.append({"gains file": f"`{name}`", "controller": f"`{g.controller}`",
+                     "options": ", ".join(f"{k} {v:.4g}" for k, v in g.options.items()),
+                     "tuned on": f"{g.data.get('metric')}, {cases}",
+                     "command": f"`{g.data.get('command')} --out {path.relative_to(ROOT)} "
+                                f"--overwrite`"})
+    return markdown_table(rows)
+
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def metrics_table() -> str:
+    from armsim.experiments.scoreboard import metrics_markdown
+
+    return metrics_markdown()
+
+
+RESULTS = ROOT / "results"  # the shipped results folders the docs quote
+
+
+def results_box() -> str:
+    """README's first table: the winner and the strongest member of every family on the
+    shipped scoreboard (``results/scoreboard``), the ratios as MSE and RMS, the cases."""
+    from armsim.experiments.claims import FAMILIES
+
+    b = Board(RESULTS / "scoreboard")
+    seen, unseen = b.main_variants(), b.unseen_variants()
+    best = {f: b.best_of(f, ["nominal"])[0] for f in FAMILIES}
+    nominal = {lab: b.stat(lab, "ReferenceModelMSE") for lab in best.values() if lab}
+    winner = min(nominal, key=nominal.get)
+    rows = []
+    for family, lab in sorted(best.items(), key=lambda kv: nominal.get(kv[1], math.inf)):
+        if lab is None:
+            continue
+        ratio = nominal[lab] / nominal[winner]
+        rows.append({"family": family, "strongest": f"`{lab}`",
+                     "nominal (rad^2)": fmt(nominal[lab]),
+                     "x winner (MSE / RMS)": f"{fmt(ratio)} / {fmt(math.sqrt(ratio))}",
+                     "seen variants (rad^2)": fmt(b.score(lab, seen)),
+                     "unseen dynamics (rad^2)": fmt(b.score(lab, unseen)) if unseen else "-"})
+    s, p = b.suite["seeds"], b.suite["payloads_kg"]
+    return "\n".join([
+        markdown_table(rows), "",
+        f"ReferenceModelMSE: mean (angle - reference model)^2, the reference model wn = 3 "
+        f"rad/s, zeta = 1; nominal: the mean over test seeds {', '.join(map(str, s))} x "
+        f"payloads {min(p):g}-{max(p):g} kg (20 s of random steps each); seen and unseen: the "
+        f"geometric mean over {len(seen)} seen variants and {len(unseen)} unseen-dynamics "
+        f"variants of each variant's mean. The strongest of a family: the lowest nominal "
+        f"mean among its controllers on the board."])
+
+
+def variants_table() -> str:
+    from armsim.experiments.scoreboard import VARIANTS
+
+    return markdown_table([{"variant": f"`{v.name}`", "what": v.description,
+                            "unseen": "yes" if v.unseen else "no"} for v in VARIANTS])
+
+
+def bench_table() -> str:
+    """The shipped bench run (``results/bench/bench.json``)."""
+    data = _load(RESULTS / "bench" / "bench.json")
+    rows = [{"benchmark": k, "value": fmt(r["value"], 4), "unit": r["unit"],
+             "x bare mj_step": "" if r.get("ratio_to_bare") is None
+             else fmt(r["ratio_to_bare"], 3)} for k, r in data["results"].items()]
+    machine = data.get("machine", {})
+    return markdown_table(rows) + ("\n\n" + ", ".join(f"{k}: {v}" for k, v in machine.items())
+                                   if machine else "")
+
+
+BLOCKS = {"bench table": bench_table, "gains table": gains_table, "metrics table": metrics_table,
+          "results box": results_box, "variants table": variants_table}
+_BLOCK = re.compile(r"(<!-- (?P<name>[a-z ]+):[^>]*-->\n)(?P<body>.*?)(<!-- /(?P=name) -->)",
+                    re.S)
+
+
+def filled(text: str) -> str:
+    """``text`` with every generated block (``<!-- NAME: ... -->`` to ``<!-- /NAME -->``,
+    NAME one of :data:`BLOCKS`) written anew from its source."""
+    return _BLOCK.sub(lambda m: m.group(1) + BLOCKS[m.group("name")]().rstrip("\n") + "\n"
+                      + m.group(4), text)
+
+
+def doc_files() -> list[Path]:
+    return [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]

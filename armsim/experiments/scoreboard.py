@@ -69,7 +69,7 @@ DURATION_S = 20.0
 STUDY_ANN = "ann-mrc"  # the registered name of the study's neural controller
 NEW_ANN = "ann"
 TWO_DOF_BASELINES = ("pid2dof-tuned", "pid2dof-ff-tuned", "pid2dof-ff-robust")
-MODEL_BASED_BASELINES = ("ctff-tuned", "ctff-adaptive-tuned")
+MODEL_BASED_BASELINES = ("ctff-tuned", "ctff-adaptive-tuned", "ctff-adaptive-robust")
 DEFAULT_CONTROLLERS = ("pid", "pid-tuned", *TWO_DOF_BASELINES, *MODEL_BASED_BASELINES, STUDY_ANN,
                        "rl", NEW_ANN)
 METRICS = SUMMARY_METRICS

@@ -27,7 +27,8 @@ SCRIPT = "tune_pid.py"
 RANGES = (("kp", "V/rad"), ("ki", "V/(rad*s)"), ("kd", "V/(rad/s), pid and pid2dof"),
           ("kff-vel", "V/(rad/s), pid2dof"), ("kff-acc", "V/(rad/s^2), pid2dof"),
           ("gamma-i", "kg/(V^2*s), ctff-adaptive"), ("gamma-e", "kg/(V^2*s), ctff-adaptive"),
-          ("gamma-f", "N*m/(V^2*s), ctff-adaptive"))
+          ("gamma-f", "N*m/(V^2*s), ctff-adaptive"), ("sigma0-rad", "rad, ctff-adaptive"),
+          ("ki-exponent", "1, ctff-adaptive"))
 
 
 def arguments(p: argparse.ArgumentParser) -> None:

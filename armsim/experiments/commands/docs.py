@@ -1,0 +1,36 @@
+"""Write the generated tables of README.md and docs/*.md anew from their sources.
+
+    python scripts/update_docs.py            # rewrite every stale table
+    python scripts/update_docs.py --check    # exit 1 if any table is stale, change nothing
+
+A generated table sits between ``<!-- NAME: ... -->`` and ``<!-- /NAME -->``: the results box
+(from ``results/scoreboard``, written by ``python scripts/scoreboard.py --out
+results/scoreboard --overwrite``), the tuned gains (from ``controllers/gains/*.json``) and the
+metrics (from ``armsim.metrics``). No figure in them is copied by hand.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--check", action="store_true",
+                   help="only say which files are stale (exit 1 if any), write nothing")
+
+
+def main(args) -> int:
+    from armsim.experiments.report import doc_files, filled
+    from armsim.io import atomic_write_text
+
+    stale = []
+    for path in doc_files():
+        text = path.read_text()
+        new = filled(text)
+        if new != text:
+            stale.append(path)
+            if not args.check:
+                atomic_write_text(path, new)
+    names = ", ".join(p.name for p in stale) or "none"
+    print(f"{'stale' if args.check else 'rewritten'}: {names}")
+    return 1 if args.check and stale else 0
