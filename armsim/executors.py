@@ -177,6 +177,7 @@ class RayExecutor:
 
             raise UserError("--executor ray needs Ray: pip install -e '.[ray]'") from None
         self.ray, self.jobs, self.address = ray, max(1, int(jobs)), address
+        self.started = False  # whether this executor started Ray (and so shuts it down)
 
     def start(self) -> None:
         """Connect to the cluster (or start the local instance) now, so that an address that
@@ -186,8 +187,9 @@ class RayExecutor:
             UserError: the cluster cannot be reached (one line).
         """
         ray = self.ray
-        if ray.is_initialized():
+        if ray.is_initialized():  # a session of the caller's: used, and left running
             return
+        self.started = True
         try:
             if self.address:  # the cluster's workers: one thread each (_init_worker: torch)
                 ray.init(address=self.address, log_to_driver=False,
@@ -230,8 +232,9 @@ class RayExecutor:
             raise
 
     def shutdown(self) -> None:
-        if self.ray.is_initialized():
+        if self.started and self.ray.is_initialized():
             self.ray.shutdown()
+            self.started = False
 
 
 def _ray_call(fn, spec):

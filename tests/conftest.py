@@ -23,3 +23,18 @@ def armsim_run(capsys):
         return code, out.out, out.err
 
     return call
+
+
+@pytest.fixture(scope="session")
+def ray_session():
+    """One local Ray instance for every test that needs Ray (Ray's start takes seconds); they
+    share the xdist group "sweep", so one worker runs them all. Executors given it use it and
+    leave it running."""
+    ray = pytest.importorskip("ray", reason="the ray extra is not installed "
+                                            "(pip install -e '.[ray]')")
+    started = not ray.is_initialized()
+    if started:
+        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield ray
+    if started:
+        ray.shutdown()

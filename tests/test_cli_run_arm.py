@@ -48,24 +48,26 @@ def test_pid_run_writes_five_files_and_a_decodable_video(tmp_path):
     assert man["versions"]["mujoco"] and man["git_commit"]
 
 
-def test_voltage_controller_and_payload_change_without_video(tmp_path):
-    p = run("--controller", "voltage", "--voltage", "3", "--duration", "0.5", "--no-video",
-            "--step-time", "0", "--payload-change", "0.25:1.0", "--out", tmp_path)
-    assert p.returncode == 0, p.stderr
+def test_voltage_controller_and_payload_change_without_video(tmp_path, armsim_run):
+    code, _, err = armsim_run("run_arm.py", "--controller", "voltage", "--voltage", "3",
+                              "--duration", "0.5", "--no-video", "--step-time", "0",
+                              "--payload-change", "0.25:1.0", "--out", tmp_path)
+    assert code == 0, err
     with (tmp_path / "trajectory.csv").open() as fh:
         rows = list(csv.DictReader(fh))
     assert float(rows[0]["payload_kg"]) == 0.5 and float(rows[-1]["payload_kg"]) == 1.0
     assert not (tmp_path / "arm.mp4").exists()
 
 
-def test_config_file_sets_the_motor_and_flags_override_it(tmp_path):
+def test_config_file_sets_the_motor_and_flags_override_it(tmp_path, armsim_run):
     cfg = tmp_path / "cfg.json"
     cfg.write_text(json.dumps({"motor": {"supply_voltage_v": 12.0}, "options": {"kp": 30.0,
                                                                               "ki": 5.0},
                                "sim": {"duration_s": 0.3}, "reference": {"kind": "step",
                                                                          "time_s": 0.1}}))
-    p = run("--config", cfg, "--kp", "20", "--no-video", "--out", tmp_path / "o")
-    assert p.returncode == 0, p.stderr
+    code, _, err = armsim_run("run_arm.py", "--config", cfg, "--kp", "20", "--no-video",
+                              "--out", tmp_path / "o")
+    assert code == 0, err
     man = json.loads((tmp_path / "o" / "manifest.json").read_text())
     assert man["config"]["motor"]["supply_voltage_v"] == 12.0
     assert man["controller"]["kp_v_per_rad"] == 20.0  # the flag wins
@@ -93,17 +95,17 @@ def _bad_cases(tmp_path):
 
 
 @pytest.mark.parametrize("case", list(_bad_cases(Path("/tmp"))))
-def test_bad_input_exits_2_with_one_line(tmp_path, case):
+def test_bad_input_exits_2_with_one_line(tmp_path, case, armsim_run):
     args, needle = _bad_cases(tmp_path)[case]
     defaults = {"--duration": "1", "--out": tmp_path / "out"}
     for flag, value in defaults.items():
         if flag not in args:
             args = [*args, flag, value]
-    p = run(*args, "--no-video")
-    assert p.returncode == 2, (p.stdout, p.stderr)
-    lines = p.stderr.strip().splitlines()
-    assert len(lines) == 1, p.stderr
-    assert "Traceback" not in p.stderr and needle in lines[0]
+    code, out, err = armsim_run("run_arm.py", *args, "--no-video")
+    assert code == 2, (out, err)
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err and needle in lines[0]
 
 
 def test_compare_runs_overlays_runs_and_recomputes_their_metric(tmp_path, armsim_run):

@@ -19,6 +19,12 @@ def script(name, *args, timeout=600):
     return p
 
 
+def in_process(armsim_run, prog, *args):
+    code, out, err = armsim_run(prog, *args)
+    assert code == 0, err[-3000:]
+    return out
+
+
 def check_metric_rows(rows):
     for r in rows:
         for k in FINITE_KEYS:
@@ -28,12 +34,12 @@ def check_metric_rows(rows):
 
 
 @pytest.mark.slow
-def test_eval_step_scenario(tmp_path):
+def test_eval_step_scenario(tmp_path, armsim_run):
     import imageio.v2 as imageio
 
     out = tmp_path / "step"
-    script("eval_step.py", "--out", out, "--step-duration", "2", "--random-duration", "3",
-           "--fps", "10", "--width", "320", "--height", "240")
+    in_process(armsim_run, "eval_step.py", "--out", out, "--step-duration", "2",
+               "--random-duration", "3", "--fps", "10", "--width", "320", "--height", "240")
     rows = json.loads((out / "step_metrics.json").read_text())
     assert {(r["reference"], r["controller"]) for r in rows} == {
         ("step", "pid"), ("step", "ann-mrc"), ("random", "pid"), ("random", "ann-mrc")}
@@ -46,10 +52,11 @@ def test_eval_step_scenario(tmp_path):
     assert len(frames) == 30 and frames[0].shape == (240, 320, 3)  # two 160-wide panels
 
 
-def test_eval_load_scenario(tmp_path):
+def test_eval_load_scenario(tmp_path, armsim_run):
     out = tmp_path / "load"
-    script("eval_load.py", "--out", out, "--payloads", "0", "1", "2.5", "--grid-duration", "2",
-           "--change-duration", "4", "--pick-up", "1", "1.5", "--drop-at", "2.5", "--no-video")
+    in_process(armsim_run, "eval_load.py", "--out", out, "--payloads", "0", "1", "2.5",
+               "--grid-duration", "2", "--change-duration", "4", "--pick-up", "1", "1.5",
+               "--drop-at", "2.5", "--no-video")
     grid = json.loads((out / "payload_grid.json").read_text())
     assert [(r["controller"], r["payload_kg"]) for r in grid] == [
         ("pid", 0.0), ("pid", 1.0), ("pid", 2.5), ("ann-mrc", 0.0), ("ann-mrc", 1.0),
@@ -65,12 +72,10 @@ def test_eval_load_scenario(tmp_path):
     assert (out / "payload_change.png").stat().st_size > 0
 
 
-def test_eval_refuses_a_folder_with_results(tmp_path):
+def test_eval_refuses_a_folder_with_results(tmp_path, armsim_run):
     (tmp_path / "old.txt").write_text("keep me")
-    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "eval_load.py"), "--out",
-                        str(tmp_path), "--no-video"], capture_output=True, text=True,
-                       timeout=120)
-    assert p.returncode == 2 and "--overwrite" in p.stderr
+    code, _, err = armsim_run("eval_load.py", "--out", tmp_path, "--no-video")
+    assert code == 2 and "--overwrite" in err
     assert (tmp_path / "old.txt").read_text() == "keep me"
 
 

@@ -56,18 +56,28 @@ ray = pytest.importorskip("ray", reason="the ray extra is not installed (pip ins
 
 
 @pytest.fixture(scope="module")
-def ray_executor():
+def ray_executor(ray_session):
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
     ex = make_executor("ray", jobs=2)
     yield ex
+    ex.shutdown()  # leaves the shared session running
+
+
+@pytest.mark.xdist_group("sweep")
+def test_an_executor_leaves_a_session_it_did_not_start(ray_session):
+    ex = make_executor("ray", jobs=2)
+    ex.start()
     ex.shutdown()
+    assert ray_session.is_initialized()
 
 
+@pytest.mark.xdist_group("sweep")
 def test_ray_gives_the_local_records(ray_executor):
     specs = [{"x": x} for x in range(5)]
     assert _results(ray_executor, square, specs) == _results(LocalExecutor(2), square, specs)
 
 
+@pytest.mark.xdist_group("sweep")
 def test_ray_retries_a_killed_worker(ray_executor, tmp_path):
     specs = [{"x": x, "dir": str(tmp_path)} for x in range(4)]
     out = _results(ray_executor, crash_once, specs)
@@ -75,6 +85,7 @@ def test_ray_retries_a_killed_worker(ray_executor, tmp_path):
     assert (tmp_path / "seen-2").exists()
 
 
+@pytest.mark.xdist_group("sweep")
 def test_ray_reports_a_failing_point(ray_executor):
     out = _results(ray_executor, always_fails, [{"x": x} for x in range(3)])
     assert isinstance(out[1], PointFailed) and out[0]["y"] == 0 and out[2]["y"] == 4

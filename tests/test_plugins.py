@@ -3,8 +3,6 @@ through run_arm.py and an evaluation; the registry finds it by entry point."""
 
 import json
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -19,15 +17,15 @@ def readme_example() -> tuple[str, list[str]]:
     return code, commands
 
 
-def test_the_docs_controller_runs_as_printed(tmp_path):
+def test_the_docs_controller_runs_as_printed(tmp_path, armsim_run, monkeypatch):
     code, commands = readme_example()
     (tmp_path / "my_controller.py").write_text(code)
     run_arm = next(c for c in commands if "run_arm.py" in c)
     args = run_arm.split()[2:]  # after "python scripts/run_arm.py"
-    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "run_arm.py"), *args,
-                        "--duration", "3", "--no-video", "--out", str(tmp_path / "out")],
-                       cwd=tmp_path, capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0, p.stderr
+    monkeypatch.chdir(tmp_path)
+    rc, _, err = armsim_run("run_arm.py", *args, "--duration", "3", "--no-video", "--out",
+                            tmp_path / "out")
+    assert rc == 0, err
     metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert metrics["SteadyStateError"] < 0.02  # it does control the arm
     man = json.loads((tmp_path / "out" / "manifest.json").read_text())
@@ -35,16 +33,15 @@ def test_the_docs_controller_runs_as_printed(tmp_path):
     assert man["controller"]["name"] == "pd-gravity"
 
 
-def test_a_plugin_runs_in_an_evaluation_batched(tmp_path):
+def test_a_plugin_runs_in_an_evaluation_batched(tmp_path, armsim_run, monkeypatch):
     code, _ = readme_example()
     (tmp_path / "my_controller.py").write_text(code)
-    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "eval_load.py"),
-                        "--controllers", "pid", "my_controller.py:PDGravity", "--payloads",
-                        "0", "1", "--grid-duration", "2", "--change-duration", "3",
-                        "--pick-up", "1", "1", "--drop-at", "2", "--no-video", "--out",
-                        str(tmp_path / "load")], cwd=tmp_path, capture_output=True,
-                       text=True, timeout=300)
-    assert p.returncode == 0, p.stderr
+    monkeypatch.chdir(tmp_path)
+    rc, _, err = armsim_run("eval_load.py", "--controllers", "pid", "my_controller.py:PDGravity",
+                            "--payloads", "0", "1", "--grid-duration", "2", "--change-duration",
+                            "3", "--pick-up", "1", "1", "--drop-at", "2", "--no-video", "--out",
+                            tmp_path / "load")
+    assert rc == 0, err
     rows = json.loads((tmp_path / "load" / "payload_grid.json").read_text())
     assert [r["controller"] for r in rows] == ["pid", "pid"] + ["my_controller.py:PDGravity"] * 2
 

@@ -18,9 +18,19 @@ TINY = ["--hidden", "2", "4", "--epochs", "4", "--seeds", "2", "--sequences", "8
         "--episodes", "4", "--plant-epochs", "2", "--plant-rollout-epochs", "1", "--quiet"]
 
 
-def sweep(out, *extra, jobs=1, **kw):
-    return subprocess.run([sys.executable, str(SCRIPT), *TINY, "--jobs", str(jobs), "--out",
-                           str(out), *extra], capture_output=True, text=True, timeout=600, **kw)
+def sweep(out, *extra, jobs=1):
+    """The sweep command in this process (its pool workers, with jobs > 1, are processes)."""
+    import contextlib
+    import io
+    from types import SimpleNamespace
+
+    from armsim.experiments import cli
+
+    stdout, stderr = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+        code = cli.run([*TINY, "--jobs", str(jobs), "--out", str(out), *map(str, extra)],
+                       "sweep_network_size.py")
+    return SimpleNamespace(returncode=code, stdout=stdout.getvalue(), stderr=stderr.getvalue())
 
 
 def mses(out: Path) -> dict:
@@ -64,8 +74,7 @@ def test_rerun_skips_finished_points(reference_run):
 
 def test_other_settings_in_the_same_folder_are_refused(reference_run):
     out, _ = reference_run
-    p = subprocess.run([sys.executable, str(SCRIPT), *TINY, "--epochs", "5", "--out", str(out)],
-                       capture_output=True, text=True, timeout=120)
+    p = sweep(out, "--epochs", "5")
     assert p.returncode == 2
     assert "other settings (epochs)" in p.stderr and "Traceback" not in p.stderr
     assert (out / "table2.md").is_file()  # the finished sweep is untouched
@@ -98,8 +107,7 @@ def test_sigint_keeps_finished_points_and_resume_gives_the_same_results(tmp_path
 
 
 @pytest.mark.slow
-def test_ray_executor_gives_the_same_table(tmp_path, reference_run):
-    pytest.importorskip("ray", reason="the ray extra is not installed (pip install -e '.[ray]')")
+def test_ray_executor_gives_the_same_table(tmp_path, reference_run, ray_session):
     ref_out, _ = reference_run
     out = tmp_path / "ray"
     p = sweep(out, "--executor", "ray", jobs=2)

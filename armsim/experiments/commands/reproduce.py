@@ -160,7 +160,8 @@ def main(args) -> int:
                      "--pick-up", "1", "1.0", "--drop-at", "2", *small]
             sweep += ["--hidden", "2", "3", "--epochs", "2", "--seeds", "1", "--sequences", "4",
                       "--episodes", "3", "--plant-epochs", "1", "--plant-rollout-epochs", "1"]
-            board += ["--seeds", "900", "--payloads", "0", "1.5", "--duration", "3"]
+            board += ["--seeds", "900", "--payloads", "0", "1.5", "--duration", "3",
+                      "--variants", "nominal", "friction-x2", "long-link"]
         commands, timings = [], {}
         t0 = time.perf_counter()
         pid_figure(out)
