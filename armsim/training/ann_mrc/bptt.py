@@ -1,29 +1,25 @@
 """Model-reference training of P controller networks at once, forward and backward by hand in
 numpy: the engine behind :func:`armsim.training.ann_mrc.train.train_controller` (P = 1) and the
-network-size sweep, which trains every (hidden size, seed) point of a group as one
-computation.
+network-size sweep, which trains every (hidden size, seed) point of a group as one computation.
 
-Each point p has its own controller network, reference sequences, initial weights, random
-batch order, gradient clipping and Adam state, and is trained through its own frozen plant
-model; nothing is shared between points but the arrays they are stacked in. Points of one
-hidden size form a block whose weights are stacked (no padding), the plant models and the
-loop's signals are stacked over all points; every operation then computes a point's numbers
-exactly as it would for the point alone, so a point trained in a group gets the bits of its
-training alone (``tests/test_batched.py``; plant models of one hidden size, as in the
-sweep). Bit for bit matters: 500 epochs of Adam amplify a difference of one rounding
-(1e-16) into weights 0.1 apart and a best loss 0.3 % away, as padding the networks to one
-size did.
+Each point has its own controller network, references, initial weights, batch order, gradient
+clipping and Adam state, and its own frozen plant model; the points share only the arrays they
+are stacked in. Points of one hidden size form a block whose weights are stacked (no padding);
+every operation then computes a point's numbers exactly as for the point alone, so a point
+trained in a group gets the bits of its training alone (``tests/test_batched.py``; plant models
+of one hidden size, as in the sweep). Bit for bit matters: 500 epochs of Adam amplify one
+rounding (1e-16) into weights 0.1 apart and a best loss 0.3 % away, as padding the networks to
+one size did.
 
-Why by hand: the recurrent loop (controller -> plant model -> next inputs, 300 samples of
-256 sequences per step) is a few hundred tiny operations per epoch. torch spends most of its
-time dispatching them (and its float64 tanh and small matmuls are slow on this CPU); numpy
-with preallocated buffers and a hand-written backward pass runs the same arithmetic about
-seven times faster for one network (``python scripts/bench.py``, "ANN controller training")
-and stacks P networks at about the cost of their arithmetic.
+Why by hand: the recurrent loop (controller -> plant model -> next inputs, 300 samples of 256
+sequences per step) is a few hundred tiny operations per epoch. torch spends most of its time
+dispatching them (and its float64 tanh and small matmuls are slow on this CPU); numpy with
+preallocated buffers and a hand-written backward pass runs the same arithmetic about seven
+times faster for one network (``python scripts/bench.py``, "ANN controller training") and
+stacks P networks at about the cost of their arithmetic.
 
-The loop in matrices (one column per sequence, B columns; see ``closed_loop`` in
-``armsim.training.ann_mrc.train`` for the definition it equals, to about 1e-13 with its autograd
-gradients):
+The loop in matrices (one column per sequence; it equals ``closed_loop`` in
+``armsim.training.ann_mrc.net`` and its autograd gradients to about 1e-13):
 
 * controller input c[k] = [r[k..k-nr+1], y[k..k-ny+1], u[k-1..k-nu], 1]; hidden
   h = tanh(Wt c) (a sigmoid network is the tanh network with halved hidden weights and a
@@ -48,13 +44,9 @@ CLIP_EPS = 1e-6  # torch.nn.utils.clip_grad_norm_: coef = max_norm / (norm + 1e-
 
 @dataclass(frozen=True)
 class FoldedPlant:
-    """A frozen NARX plant model as two matrices on the plant input x (see the module doc).
-
-    Attributes:
-        hidden_w: (Hp, n_in), the tanh layer's weights on x.
-        out_w: (Hp + n_in,), y[k+1] = out_w . [tanh(hidden_w x), x].
-        angle_delays, voltage_delays: ny', nu'.
-    """
+    """A frozen NARX plant model as two matrices on the plant input x (see the module doc):
+    ``hidden_w`` (Hp, n_in) and ``out_w`` (Hp + n_in,), y[k+1] = out_w . [tanh(hidden_w x), x];
+    ny' = ``angle_delays``, nu' = ``voltage_delays``."""
 
     hidden_w: np.ndarray
     out_w: np.ndarray
@@ -88,32 +80,27 @@ def fold_plant(state: dict[str, np.ndarray], angle_delays: int, voltage_delays: 
     for j in range(nu):
         lf[ny + j, ny + j] = 1.0
     lf[ny + nu, i_p] = lf[ny + nu + 1, i_sin] = lf[ny + nu + 2, i_psin] = 1.0
-    mean, std = (np.asarray(state[k], dtype=float) for k in ("in_mean", "in_std"))
+    arr = {k: np.asarray(v, dtype=float) for k, v in state.items()}
+    mean, std = arr["in_mean"], arr["in_std"]
     z = lf / std[:, None]
     z[:, i_one] -= mean / std  # z = Z x
-    w_h, b_h = np.asarray(state["hidden.weight"], float), np.asarray(state["hidden.bias"], float)
-    hidden_w = w_h @ z
-    hidden_w[:, i_one] += b_h
-    out_std = float(np.asarray(state["out_std"]).reshape(-1)[0])
-    w_o = np.asarray(state["out.weight"], float)[0]
-    b_o = float(np.asarray(state["out.bias"]).reshape(-1)[0])
-    skip = np.asarray(state["bypass.weight"], float)[0] @ z
+    hidden_w = arr["hidden.weight"] @ z
+    hidden_w[:, i_one] += arr["hidden.bias"]
+    out_std, b_o = float(arr["out_std"].reshape(-1)[0]), float(arr["out.bias"].reshape(-1)[0])
+    skip = arr["bypass.weight"][0] @ z
     skip[i_one] += b_o
     skip *= out_std
     skip[0] += 1.0  # y[k] itself
-    return FoldedPlant(hidden_w, np.concatenate([out_std * w_o, skip]), ny, nu)
+    return FoldedPlant(hidden_w, np.concatenate([out_std * arr["out.weight"][0], skip]), ny, nu)
 
 
 def _stack_plants(plants: Sequence[FoldedPlant]) -> tuple[np.ndarray, np.ndarray, int]:
     """(A (P, Hp, n_in), w_out (P, 1, Hp + n_in), Hp), hidden layers padded to the largest."""
-    hp = max(p.hidden for p in plants)
-    n_in = plants[0].n_inputs
-    a = np.zeros((len(plants), hp, n_in))
-    w = np.zeros((len(plants), 1, hp + n_in))
+    hp, n_in = max(p.hidden for p in plants), plants[0].n_inputs
+    a, w = np.zeros((len(plants), hp, n_in)), np.zeros((len(plants), 1, hp + n_in))
     for i, p in enumerate(plants):
         a[i, :p.hidden] = p.hidden_w
-        w[i, 0, :p.hidden] = p.out_w[:p.hidden]
-        w[i, 0, hp:] = p.out_w[p.hidden:]
+        w[i, 0, :p.hidden], w[i, 0, hp:] = p.out_w[:p.hidden], p.out_w[p.hidden:]
     return a, w, hp
 
 
@@ -137,19 +124,13 @@ class ClosedLoop:
         if len({(p.angle_delays, p.voltage_delays) for p in plants}) != 1:
             raise ValueError("the plant models of one group must share their delays")
         self.A, self.w_out, self.hp = _stack_plants(plants)
-        self.AT = np.ascontiguousarray(self.A.transpose(0, 2, 1))
-        self.w_outT = np.ascontiguousarray(self.w_out.transpose(0, 2, 1))
-        p0 = plants[0]
-        self.ny_p, self.nu_p = p0.angle_delays, p0.voltage_delays
+        self.ny_p, self.nu_p = plants[0].angle_delays, plants[0].voltage_delays
         self.nr, self.ny, self.nu = delays
         self.n_c = sum(delays) + 1  # controller inputs and the constant 1
         self.blocks = blocks(sizes)
-        self.P, self.B, self.T, self.V = len(plants), n_seq, n_samples, supply_v
-        self.keep = keep
-        P, B, T = self.P, n_seq, n_samples
+        self.P, self.B, self.T, self.V, self.keep = len(plants), n_seq, n_samples, supply_v, keep
+        P, B, T, n_in = self.P, n_seq, n_samples, plants[0].n_inputs
         rows = T if keep else 1  # without backward pass, one row of each buffer, reused
-        self._rows = rows
-        n_in = p0.n_inputs
         self.x0 = self.hp  # plant inputs start after the plant's hidden rows
         self.i_sin = self.x0 + self.ny_p + self.nu_p
         # controller inputs, every sample (the references filled per forward)
@@ -165,17 +146,12 @@ class ClosedLoop:
         self.pb[:, :, self.x0 + n_in - 1] = 1.0
         self.y = np.zeros((T, P, B))  # y[k+1], k = 0..T-1
         if keep:
-            self.gy = np.zeros((T + 1, P, 1, B))
-            self.gu = np.zeros((T + 1, P, 1, B))
-            self.g_q = np.zeros((P, self.hp + 1, B))
-            self.g_x = np.zeros((P, n_in, B))
-            self.g_h = [np.zeros((sl.stop - sl.start, h, B)) for sl, h in self.blocks]
+            self.gy, self.gu = np.zeros((T + 1, P, 1, B)), np.zeros((T + 1, P, 1, B))
+            self.g_q, self.g_x = np.zeros((P, self.hp + 1, B)), np.zeros((P, n_in, B))
             self.g_c = np.zeros((P, self.n_c, B))
-            self.g_small = np.zeros((P, 1, B))
-            self.g_small2 = np.zeros((P, 1, B))
-            self.g_a = np.zeros((P, 1, B))
-            self._tmp_wt = [np.zeros((sl.stop - sl.start, h, self.n_c))
-                            for sl, h in self.blocks]
+            self.g_small, self.g_small2, self.g_a = (np.zeros((P, 1, B)) for _ in range(3))
+            self.g_h = [np.zeros((sl.stop - sl.start, h, B)) for sl, h in self.blocks]
+            self._tmp_wt = [np.zeros((sl.stop - sl.start, h, self.n_c)) for sl, h in self.blocks]
             self._tmp_w2 = [np.zeros((sl.stop - sl.start, 1, h + 1)) for sl, h in self.blocks]
 
     def forward(self, wt: Sequence[np.ndarray], w2t: Sequence[np.ndarray], r: np.ndarray,
@@ -199,8 +175,6 @@ class ClosedLoop:
         pb[:, :, x0 + ny_p + nu_p + 2] = payload
         p_row = payload[:, None, :]
         u_at, y_at = x0 + ny_p, x0  # the plant's u[k] and y[k] rows
-        y_out = self.y
-        a_h, w_out = self.A, self.w_out
         matmul, tanh = np.matmul, np.tanh
         for k in range(T):
             i = k if keep else 0
@@ -213,28 +187,24 @@ class ClosedLoop:
             tanh(a, out=a)
             u = pb[k, :, u_at:u_at + 1]
             np.multiply(a, V, out=u)
-            for j in range(1, nu_p):
-                if k + j < T:
-                    pb[k + j, :, u_at + j] = u[:, 0]
-            for j in range(nu):
-                if k + 1 + j < T:
-                    cin[k + 1 + j, :, nr + ny + j] = u[:, 0]
+            for j in range(1, min(nu_p, T - k)):  # u[k] into the later samples' delay lines
+                pb[k + j, :, u_at + j] = u[:, 0]
+            for j in range(min(nu, T - k - 1)):
+                cin[k + 1 + j, :, nr + ny + j] = u[:, 0]
             t = pb[k, :, :hp]
-            matmul(a_h, pb[k, :, x0:], out=t)
+            matmul(self.A, pb[k, :, x0:], out=t)
             tanh(t, out=t)
             y = pb[k + 1, :, y_at:y_at + 1]
-            matmul(w_out, pb[k], out=y)
-            y_out[k] = y[:, 0]
-            for j in range(1, ny_p):
-                if k + 1 + j < T:
-                    pb[k + 1 + j, :, y_at + j] = y[:, 0]
-            for j in range(ny):
-                if k + 1 + j < T:
-                    cin[k + 1 + j, :, nr + j] = y[:, 0]
+            matmul(self.w_out, pb[k], out=y)
+            self.y[k] = y[:, 0]
+            for j in range(1, min(ny_p, T - k - 1)):
+                pb[k + 1 + j, :, y_at + j] = y[:, 0]
+            for j in range(min(ny, T - k - 1)):
+                cin[k + 1 + j, :, nr + j] = y[:, 0]
             s = pb[k + 1, :, self.i_sin:self.i_sin + 1]
             np.sin(y, out=s)
             np.multiply(s, p_row, out=pb[k + 1, :, self.i_sin + 1:self.i_sin + 2])
-        return y_out
+        return self.y
 
     def backward(self, g_y: np.ndarray, wt: Sequence[np.ndarray], w2t: Sequence[np.ndarray]
                  ) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -242,13 +212,11 @@ class ClosedLoop:
         :meth:`forward`: per block, (dloss/dwt (P_b, H_b, n_c), dloss/dw2t (P_b, 1, H_b + 1))."""
         nr, ny, nu, T, V = self.nr, self.ny, self.nu, self.T, self.V
         ny_p, nu_p, x0, hp = self.ny_p, self.nu_p, self.x0, self.hp
-        cin, th, pb = self.cin, self.th, self.pb
-        gy, gu = self.gy, self.gu
+        cin, th, pb, gy, gu = self.cin, self.th, self.pb, self.gy, self.gu
         gy[0] = 0.0
         gy[1:, :, 0] = g_y
         gu[:] = 0.0
-        g_x, g_c = self.g_x, self.g_c
-        s1, s2, g_a = self.g_small, self.g_small2, self.g_a
+        g_x, g_c, s1, s2, g_a = self.g_x, self.g_c, self.g_small, self.g_small2, self.g_a
         g_q = self.g_q  # [(1 - t^2) dloss/dy[k+1], dloss/dy[k+1]] of the plant step
         # x[k] -> y[k+1] is linear in [t * w_o, x]: fold w_o into A^T, append the skip row
         a_t = np.concatenate([self.A.transpose(0, 2, 1) * self.w_out[:, :, None, :hp][:, 0],
@@ -274,12 +242,10 @@ class ClosedLoop:
             g_d *= gyk
             g_q[:, hp] = gyk[:, 0]
             matmul(a_t, g_q, out=g_x)
-            for j in range(ny_p):
-                if k - j >= 1:  # y[0] is the rest state, a constant
-                    gy[k - j] += g_x[:, j:j + 1]
-            for j in range(nu_p):
-                if k - j >= 0:
-                    gu[k - j] += g_x[:, ny_p + j:ny_p + j + 1]
+            for j in range(min(ny_p, k)):  # down to y[1]: y[0] is the rest state, a constant
+                gy[k - j] += g_x[:, j:j + 1]
+            for j in range(min(nu_p, k + 1)):
+                gu[k - j] += g_x[:, ny_p + j:ny_p + j + 1]
             if k >= 1:
                 multiply(g_x[:, i_sin + 1:i_sin + 2], p_row, out=s1)
                 s1 += g_x[:, i_sin:i_sin + 1]
@@ -302,12 +268,10 @@ class ClosedLoop:
                 matmul(g_h, cin[k, sl].transpose(0, 2, 1), out=tmp_wt)
                 g_wt += tmp_wt
                 matmul(wt_t, g_h, out=g_c[sl])
-            for j in range(ny):
-                if k - j >= 1:
-                    gy[k - j] += g_c[:, nr + j:nr + j + 1]
-            for j in range(nu):
-                if k - 1 - j >= 0:
-                    gu[k - 1 - j] += g_c[:, nr + ny + j:nr + ny + j + 1]
+            for j in range(min(ny, k)):
+                gy[k - j] += g_c[:, nr + j:nr + j + 1]
+            for j in range(min(nu, k)):
+                gu[k - 1 - j] += g_c[:, nr + ny + j:nr + ny + j + 1]
         out = []
         for *_, w2_h, g_wt, g_w2 in ctrl:
             g_wt *= w2_h[:, :, None]
@@ -337,40 +301,33 @@ class StackedNets:
         first = nets[0]
         self.delays, self.activation = first.delays, first.activation
         self.supply_v = float(first.supply_v)
-        for net in nets:
-            if (net.delays, net.activation, float(net.supply_v)) != (
-                    self.delays, self.activation, self.supply_v):
-                raise ValueError("the networks of one group must share delays, activation "
-                                 "and supply")
+        if any((n.delays, n.activation, float(n.supply_v)) != (
+                self.delays, self.activation, self.supply_v) for n in nets):
+            raise ValueError("the networks of one group must share delays, activation "
+                             "and supply")
         self.m = first.m.detach().numpy().astype(float)
         self.sizes = [net.hidden.weight.shape[0] for net in nets]
         self.blocks = blocks(self.sizes)
         self.params = []
         for sl, _ in self.blocks:
-            part = nets[sl]
+            part = [n.arrays() for n in nets[sl]]
             self.params.append({
-                "w1": np.stack([n.hidden.weight.detach().numpy() for n in part]),
-                "b1": np.stack([n.hidden.bias.detach().numpy() for n in part]),
-                "w2": np.stack([n.out.weight.detach().numpy()[0] for n in part]),
-                "b2": np.array([float(n.out.bias.detach().numpy()[0]) for n in part])})
+                "w1": np.stack([a["controller.w1"] for a in part]),
+                "b1": np.stack([a["controller.b1"] for a in part]),
+                "w2": np.stack([a["controller.w2"][0] for a in part]),
+                "b2": np.array([float(a["controller.b2"][0]) for a in part])})
         # sigmoid(z) = 0.5 + 0.5 tanh(z / 2): hidden scale s, output scale c and shift d
         self._s, self._c, self._d = (0.5, 0.5, 0.5) if self.activation == "sigmoid" else \
             (1.0, 1.0, 0.0)
-
-    @property
-    def n_points(self) -> int:
-        return len(self.sizes)
 
     def tanh_form(self) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """Per block, wt (P_b, H, n + 1) and w2t (P_b, 1, H + 1) of the loop
         (:class:`ClosedLoop`)."""
         s, c, d = self._s, self._c, self._d
-        wts, w2ts = [], []
-        for p in self.params:
-            wts.append(np.concatenate([p["w1"] @ self.m, p["b1"][..., None]], axis=2) * s)
-            w2t = np.concatenate([c * p["w2"], (p["b2"] + d * p["w2"].sum(1))[:, None]],
-                                 axis=1)
-            w2ts.append(w2t[:, None, :])
+        wts = [np.concatenate([p["w1"] @ self.m, p["b1"][..., None]], axis=2) * s
+               for p in self.params]
+        w2ts = [np.concatenate([c * p["w2"], (p["b2"] + d * p["w2"].sum(1))[:, None]],
+                               axis=1)[:, None, :] for p in self.params]
         return wts, w2ts
 
     def param_grads(self, grads: Sequence[tuple[np.ndarray, np.ndarray]]
@@ -378,20 +335,18 @@ class StackedNets:
         """Per block, the gradients with respect to (w1, b1, w2, b2) from those of the tanh
         form."""
         s, c, d, n = self._s, self._c, self._d, self.m.shape[0]
-        out = []
-        for g_wt, g_w2t in grads:
-            g_w2t = g_w2t[:, 0]
-            out.append({"w1": s * (g_wt[:, :, :n] @ self.m.T), "b1": s * g_wt[:, :, n],
-                        "w2": c * g_w2t[:, :-1] + d * g_w2t[:, -1:], "b2": g_w2t[:, -1].copy()})
-        return out
+        return [{"w1": s * (g_wt[:, :, :n] @ self.m.T), "b1": s * g_wt[:, :, n],
+                 "w2": c * g2[:, 0, :-1] + d * g2[:, 0, -1:], "b2": g2[:, 0, -1].copy()}
+                for g_wt, g2 in grads]
 
     def point_arrays(self, i: int, params: list[dict] | None = None) -> dict[str, np.ndarray]:
-        """Point i's weights in ``ControllerNet``'s shapes."""
+        """Point i's weights as ``ControllerNet.arrays`` names and shapes them."""
         for (sl, _), p in zip(self.blocks, params or self.params, strict=True):
             if sl.start <= i < sl.stop:
                 j = i - sl.start
-                return {"w1": p["w1"][j].copy(), "b1": p["b1"][j].copy(),
-                        "w2": p["w2"][j][None].copy(), "b2": np.array([p["b2"][j]])}
+                return {"controller.w1": p["w1"][j].copy(), "controller.b1": p["b1"][j].copy(),
+                        "controller.w2": p["w2"][j][None].copy(),
+                        "controller.b2": np.array([p["b2"][j]])}
         raise IndexError(i)
 
 
@@ -424,8 +379,7 @@ class Adam:
 def clip_per_point(grads: dict[str, np.ndarray], max_norm: float) -> np.ndarray:
     """Scale each point's gradients so that their joint 2-norm is at most ``max_norm``
     (``torch.nn.utils.clip_grad_norm_`` per point); returns the norms before clipping."""
-    sq = sum((g.reshape(g.shape[0], -1) ** 2).sum(1) for g in grads.values())
-    norm = np.sqrt(sq)
+    norm = np.sqrt(sum((g.reshape(g.shape[0], -1) ** 2).sum(1) for g in grads.values()))
     coef = np.minimum(max_norm / (norm + CLIP_EPS), 1.0)
     for g in grads.values():
         g *= coef.reshape((-1,) + (1,) * (g.ndim - 1))
@@ -483,18 +437,20 @@ def train_controllers(plants: Sequence, cfgs: Sequence, progress: bool = False
     order = sorted(range(len(cfgs)), key=lambda i: cfgs[i].hidden)  # blocks of one size
     cfgs, plants = [cfgs[i] for i in order], [plants[i] for i in order]
     cfg0 = cfgs[0]
-    supply = cfg0.motor.supply_voltage_v
-    refmodel = ReferenceModel()
+    supply, refmodel = cfg0.motor.supply_voltage_v, ReferenceModel()
+
+    def sequences(n: int, cfg, rng) -> tuple[np.ndarray, ...]:
+        r, p = reference_sequences(n, cfg, rng)
+        return r, p, model_reference_targets(r, cfg.sample_time_s, refmodel)
+
     nets, rngs, data, val = [], [], [], []
     for cfg in cfgs:
         torch.manual_seed(cfg.seed)
         rngs.append(np.random.default_rng([cfg.seed, 1]))
         val_rng = np.random.default_rng([cfg.seed, 2])
         nets.append(ControllerNet(cfg.hidden, cfg.delays, cfg.activation, supply).double())
-        r, p = reference_sequences(cfg.n_sequences, cfg, rngs[-1])
-        data.append((r, p, model_reference_targets(r, cfg.sample_time_s, refmodel)))
-        vr, vp = reference_sequences(cfg.n_validation, cfg, val_rng)
-        val.append((vr, vp, model_reference_targets(vr, cfg.sample_time_s, refmodel)))
+        data.append(sequences(cfg.n_sequences, cfg, rngs[-1]))
+        val.append(sequences(cfg.n_validation, cfg, val_rng))
     r_all, p_all, tgt_all = (np.stack(x) for x in zip(*data, strict=True))
     vr, vp, vtgt = (np.stack(x) for x in zip(*val, strict=True))
     vtgt = np.ascontiguousarray(np.moveaxis(vtgt, 2, 0))  # (T, P, Nv)
@@ -502,19 +458,14 @@ def train_controllers(plants: Sequence, cfgs: Sequence, progress: bool = False
                          pl.angle_delays, pl.voltage_delays) for pl in plants]
     stack = StackedNets(nets)
     n_pts, n_seq, bs, t_len = len(cfgs), cfg0.n_sequences, cfg0.batch_size, r_all.shape[2]
-    loops: dict[int, ClosedLoop] = {}
-
-    def loop_for(nb: int) -> ClosedLoop:
-        if nb not in loops:
-            loops[nb] = ClosedLoop(folded, stack.sizes, cfg0.delays, supply, nb, t_len)
-        return loops[nb]
+    loops: dict[int, ClosedLoop] = {}  # per batch size (the last batch may be smaller)
+    val_loop = ClosedLoop(folded, stack.sizes, cfg0.delays, supply, cfg0.n_validation,
+                          t_len, keep=False)
 
     def point_losses(err: np.ndarray) -> np.ndarray:
         # each point's mean over one contiguous copy: the order of a point trained alone
         return np.array([np.mean(np.ascontiguousarray(err[:, i]) ** 2) for i in range(n_pts)])
 
-    val_loop = ClosedLoop(folded, stack.sizes, cfg0.delays, supply, cfg0.n_validation,
-                          t_len, keep=False)
     opts = [Adam(p) for p in stack.params]
     points = np.arange(n_pts)[:, None]
     history = [{"epoch": [], "train_loss": [], "val_loss": []} for _ in cfgs]
@@ -532,24 +483,25 @@ def train_controllers(plants: Sequence, cfgs: Sequence, progress: bool = False
         losses = []
         for b in range(0, n_seq, bs):
             idx = perm[:, b:b + bs]
-            loop = loop_for(idx.shape[1])
+            nb = idx.shape[1]
+            if nb not in loops:
+                loops[nb] = ClosedLoop(folded, stack.sizes, cfg0.delays, supply, nb, t_len)
             wt, w2t = stack.tanh_form()
-            y = loop.forward(wt, w2t, r_all[points, idx], p_all[points, idx])
+            y = loops[nb].forward(wt, w2t, r_all[points, idx], p_all[points, idx])
             err = y - np.moveaxis(tgt_all[points, idx], 2, 0)
             losses.append(point_losses(err))
-            grads = stack.param_grads(loop.backward(err * (2.0 / err[:, 0].size), wt, w2t))
-            for params, g, opt in zip(stack.params, grads, opts, strict=True):
-                clip_per_point(g, cfg0.grad_clip)
-                opt.step(params, g, lr)
+            g = loops[nb].backward(err * (2.0 / err[:, 0].size), wt, w2t)
+            for params, grads, opt in zip(stack.params, stack.param_grads(g), opts, strict=True):
+                clip_per_point(grads, cfg0.grad_clip)
+                opt.step(params, grads, lr)
         wt, w2t = stack.tanh_form()
         v = point_losses(val_loop.forward(wt, w2t, vr, vp) - vtgt)
         better = v < best_val
         if better.any():
             best_val = np.where(better, v, best_val)
             for (sl, _), params, kept in zip(stack.blocks, stack.params, best, strict=True):
-                sel = better[sl]
                 for k, arr in params.items():
-                    kept[k][sel] = arr[sel]
+                    kept[k][better[sl]] = arr[better[sl]]
         train = np.mean(losses, axis=0)
         for i, h in enumerate(history):
             h["epoch"].append(epoch + 1)
@@ -560,12 +512,7 @@ def train_controllers(plants: Sequence, cfgs: Sequence, progress: bool = False
     out = [None] * n_pts
     for i, (cfg, h) in enumerate(zip(cfgs, history, strict=True)):
         net = ControllerNet(cfg.hidden, cfg.delays, cfg.activation, supply).double()
-        arrays = stack.point_arrays(i, best)
-        with torch.no_grad():
-            net.hidden.weight.copy_(torch.as_tensor(arrays["w1"]))
-            net.hidden.bias.copy_(torch.as_tensor(arrays["b1"]))
-            net.out.weight.copy_(torch.as_tensor(arrays["w2"]))
-            net.out.bias.copy_(torch.as_tensor(arrays["b2"]))
+        net.load_arrays(stack.point_arrays(i, best))
         out[order[i]] = (net, {"history": h,
                                "loss_units": "rad^2 (plant model vs reference model)",
                                "best_val_loss": float(best_val[i]),

@@ -15,6 +15,8 @@ from controllers.ann_mrc.policy import ACTIVATIONS
 ANGLE_SCALE_RAD = 0.5  # typical angle and tracking error
 STEP_SCALE_RAD = 0.5  # typical reference step between samples
 INCREMENT_SCALE_RAD = 0.03  # typical angle change per sample (1.5 rad/s * 20 ms)
+PARAMETERS = {"controller.w1": "hidden.weight", "controller.b1": "hidden.bias",  # checkpoint
+              "controller.w2": "out.weight", "controller.b2": "out.bias"}  # -> torch names
 
 
 def input_matrix(delays: tuple[int, int, int], supply_v: float) -> np.ndarray:
@@ -25,21 +27,15 @@ def input_matrix(delays: tuple[int, int, int], supply_v: float) -> np.ndarray:
     typical size. M is invertible, so the network on M x is the network on the raw delays.
     """
     nr, ny, nu = delays
-    n = nr + ny + nu
-    m = np.zeros((n, n))
-    m[0, 0], m[0, nr] = 1 / ANGLE_SCALE_RAD, -1 / ANGLE_SCALE_RAD
-    row = 1
-    for j in range(nr - 1):
-        m[row, j], m[row, j + 1] = 1 / STEP_SCALE_RAD, -1 / STEP_SCALE_RAD
-        row += 1
-    m[row, nr] = 1 / ANGLE_SCALE_RAD
-    row += 1
-    for j in range(ny - 1):
-        m[row, nr + j], m[row, nr + j + 1] = 1 / INCREMENT_SCALE_RAD, -1 / INCREMENT_SCALE_RAD
-        row += 1
-    for j in range(nu):
-        m[row, nr + ny + j] = 1 / supply_v
-        row += 1
+    a, s, i = ANGLE_SCALE_RAD, STEP_SCALE_RAD, INCREMENT_SCALE_RAD
+    rows = ([((0, 1 / a), (nr, -1 / a))] + [((j, 1 / s), (j + 1, -1 / s)) for j in range(nr - 1)]
+            + [((nr, 1 / a),)]
+            + [((nr + j, 1 / i), (nr + j + 1, -1 / i)) for j in range(ny - 1)]
+            + [((nr + ny + j, 1 / supply_v),) for j in range(nu)])
+    m = np.zeros((nr + ny + nu, nr + ny + nu))
+    for row, entries in enumerate(rows):
+        for col, value in entries:
+            m[row, col] = value
     return m
 
 
@@ -71,17 +67,20 @@ class ControllerNet(nn.Module):
         net = net.double()
         with torch.no_grad():
             net.m.copy_(torch.as_tensor(np.asarray(c["input_matrix"], dtype=float)))
-            net.hidden.weight.copy_(torch.as_tensor(arrays["controller.w1"]))
-            net.hidden.bias.copy_(torch.as_tensor(arrays["controller.b1"]))
-            net.out.weight.copy_(torch.as_tensor(arrays["controller.w2"]))
-            net.out.bias.copy_(torch.as_tensor(arrays["controller.b2"]))
-        return net
+        return net.load_arrays(arrays)
 
     def arrays(self) -> dict[str, np.ndarray]:
-        return {"controller.w1": self.hidden.weight.detach().numpy(),
-                "controller.b1": self.hidden.bias.detach().numpy(),
-                "controller.w2": self.out.weight.detach().numpy(),
-                "controller.b2": self.out.bias.detach().numpy()}
+        """The weights by their checkpoint names (views, not copies)."""
+        p = dict(self.named_parameters())
+        return {name: p[param].detach().numpy() for name, param in PARAMETERS.items()}
+
+    def load_arrays(self, arrays: dict[str, np.ndarray]) -> ControllerNet:
+        """Copy the weights of :meth:`arrays`' names into the network; returns it."""
+        p = dict(self.named_parameters())
+        with torch.no_grad():
+            for name, param in PARAMETERS.items():
+                p[param].copy_(torch.as_tensor(arrays[name]))
+        return self
 
 
 def reference_sequences(n: int, cfg, rng: np.random.Generator
