@@ -67,15 +67,12 @@ class RLTrainConfig:
                 raise bad(f"{name} must be an integer >= {low}, got {v!r}")
         if not (isinstance(self.seed, int) and 0 <= self.seed < 2**32):
             raise bad(f"seed must be an integer in [0, 2^32), got {self.seed!r}")
-        for name, lo, hi in (("learning_rate", 0, 1), ("gamma", 0, 1), ("gae_lambda", 0, 1),
-                             ("clip_range", 0, 10)):
+        for name, lo, hi, closed in (("learning_rate", 0, 1, False), ("gamma", 0, 1, False),
+                                     ("gae_lambda", 0, 1, False), ("clip_range", 0, 10, False),
+                                     ("ent_coef", 0, 1, True), ("log_std_init", -10, 2, True)):
             v = getattr(self, name)
-            if not (isinstance(v, int | float) and lo < v <= hi):
-                raise bad(f"{name} must be in ({lo}, {hi}], got {v!r}")
-        if not (isinstance(self.ent_coef, int | float) and 0 <= self.ent_coef <= 1):
-            raise bad(f"ent_coef must be in [0, 1], got {self.ent_coef!r}")
-        if not (isinstance(self.log_std_init, int | float) and -10 <= self.log_std_init <= 2):
-            raise bad(f"log_std_init must be in [-10, 2], got {self.log_std_init!r}")
+            if not (isinstance(v, int | float) and (lo <= v if closed else lo < v) and v <= hi):
+                raise bad(f"{name} must be in {'[' if closed else '('}{lo}, {hi}], got {v!r}")
         if not (self.hidden and all(isinstance(h, int) and 1 <= h <= 1024 for h in self.hidden)):
             raise bad(f"hidden must be 1 to 1024 units per layer, got {self.hidden!r}")
         object.__setattr__(self, "hidden", tuple(self.hidden))
@@ -142,45 +139,38 @@ def make_vec_env(venv):
         def env_is_wrapped(self, wrapper_class, indices=None):
             return [False] * len(self._get_indices(indices))
 
-        def _get_indices(self, indices):
-            return list(super()._get_indices(indices))
-
     return GymnasiumVectorAdapter()
 
 
-class _Progress:
-    """A tqdm bar over the timesteps with the mean episode return (stable-baselines3
-    callback, built lazily so this module imports without the extra)."""
+def _progress(total: int, enabled: bool, log):
+    """A stable-baselines3 callback (built here, so this module imports without the extra): a
+    tqdm bar over the timesteps with the mean episode return; ``history``: (steps, return)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+    from tqdm import tqdm
 
-    @staticmethod
-    def make(total: int, enabled: bool, log):
-        from stable_baselines3.common.callbacks import BaseCallback
-        from tqdm import tqdm
+    class Callback(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.bar = tqdm(total=total, unit="step", disable=not enabled, desc="PPO",
+                            smoothing=0.1)
+            self.history: list[tuple[int, float]] = []
 
-        class Callback(BaseCallback):
-            def _on_training_start(self) -> None:
-                self.bar = tqdm(total=total, unit="step", disable=not enabled,
-                                desc="PPO", smoothing=0.1)
-                self.history: list[tuple[int, float]] = []
+        def _on_step(self) -> bool:
+            self.bar.update(self.training_env.num_envs)
+            return True
 
-            def _on_step(self) -> bool:
-                self.bar.update(self.training_env.num_envs)
-                return True
+        def _on_rollout_end(self) -> None:
+            if buf := self.model.ep_info_buffer:
+                mean = float(np.mean([e["r"] for e in buf]))
+                self.history.append((int(self.num_timesteps), mean))
+                self.bar.set_postfix(episode_return=f"{mean:.1f}")
 
-            def _on_rollout_end(self) -> None:
-                buf = self.model.ep_info_buffer
-                if buf:
-                    mean = float(np.mean([e["r"] for e in buf]))
-                    self.history.append((int(self.num_timesteps), mean))
-                    self.bar.set_postfix(episode_return=f"{mean:.1f}")
+        def _on_training_end(self) -> None:
+            self.bar.close()
+            if self.history:
+                log(f"mean episode return {self.history[0][1]:.1f} -> "
+                    f"{self.history[-1][1]:.1f} over {self.num_timesteps} steps")
 
-            def _on_training_end(self) -> None:
-                self.bar.close()
-                if self.history:
-                    log(f"mean episode return {self.history[0][1]:.1f} -> "
-                        f"{self.history[-1][1]:.1f} over {self.num_timesteps} steps")
-
-        return Callback()
+    return Callback()
 
 
 def build_agent(cfg: RLTrainConfig):
@@ -211,7 +201,7 @@ def learn(cfg: RLTrainConfig, progress: bool = True, log=print):
     mean-return history, seconds)."""
     t0 = time.perf_counter()
     model, env = build_agent(cfg)
-    callback = _Progress.make(cfg.total_timesteps, progress, log)
+    callback = _progress(cfg.total_timesteps, progress, log)
     model.learn(total_timesteps=cfg.total_timesteps, callback=callback)
     return export_sb3(model, env), int(model.num_timesteps), callback.history, \
         time.perf_counter() - t0

@@ -1,25 +1,23 @@
 """Model-reference training of P controller networks at once, forward and backward by hand in
-numpy: the engine behind :func:`armsim.training.ann_mrc.train.train_controller` (P = 1) and the
+numpy: the engine of :func:`armsim.training.ann_mrc.train.train_controller` (P = 1) and of the
 network-size sweep, which trains every (hidden size, seed) point of a group as one computation.
 
-Each point has its own controller network, references, initial weights, batch order, gradient
-clipping and Adam state, and its own frozen plant model; the points share only the arrays they
-are stacked in. Points of one hidden size form a block whose weights are stacked (no padding);
-every operation then computes a point's numbers exactly as for the point alone, so a point
-trained in a group gets the bits of its training alone (``tests/test_batched.py``; plant models
-of one hidden size, as in the sweep). Bit for bit matters: 500 epochs of Adam amplify one
-rounding (1e-16) into weights 0.1 apart and a best loss 0.3 % away, as padding the networks to
-one size did.
+Points of one hidden size form a block whose weights are stacked (no padding); plant models and
+signals are stacked over all points. Every operation computes a point's numbers exactly as for
+the point alone, so a point trained in a group gets the bits of its training alone
+(``tests/test_batched.py``; plant models of one hidden size, as in the sweep). Bit for bit
+matters: 500 epochs of Adam amplify one rounding (1e-16) into weights 0.1 apart and a best loss
+0.3 % away, as padding the networks to one size did.
 
-Why by hand: the recurrent loop (controller -> plant model -> next inputs, 300 samples of 256
-sequences per step) is a few hundred tiny operations per epoch. torch spends most of its time
-dispatching them (and its float64 tanh and small matmuls are slow on this CPU); numpy with
-preallocated buffers and a hand-written backward pass runs the same arithmetic about seven
-times faster for one network (``python scripts/bench.py``, "ANN controller training") and
-stacks P networks at about the cost of their arithmetic.
+Why by hand: the recurrent loop (300 samples of 256 sequences per step) is a few hundred tiny
+operations per epoch. torch spends most of its time dispatching them (and its float64 tanh and
+small matmuls are slow on this CPU); numpy with preallocated buffers and a hand-written
+backward pass runs the same arithmetic about seven times faster for one network
+(``python scripts/bench.py``, "ANN controller training") and stacks P networks at about the
+cost of their arithmetic.
 
-The loop in matrices (one column per sequence; it equals ``closed_loop`` in
-``armsim.training.ann_mrc.net`` and its autograd gradients to about 1e-13):
+The loop in matrices (one column per sequence; it equals ``armsim.training.ann_mrc.net``'s
+``closed_loop`` and its autograd gradients to about 1e-13):
 
 * controller input c[k] = [r[k..k-nr+1], y[k..k-ny+1], u[k-1..k-nu], 1]; hidden
   h = tanh(Wt c) (a sigmoid network is the tanh network with halved hidden weights and a
@@ -44,9 +42,8 @@ CLIP_EPS = 1e-6  # torch.nn.utils.clip_grad_norm_: coef = max_norm / (norm + 1e-
 
 @dataclass(frozen=True)
 class FoldedPlant:
-    """A frozen NARX plant model as two matrices on the plant input x (see the module doc):
-    ``hidden_w`` (Hp, n_in) and ``out_w`` (Hp + n_in,), y[k+1] = out_w . [tanh(hidden_w x), x];
-    ny' = ``angle_delays``, nu' = ``voltage_delays``."""
+    """A frozen NARX plant model on the plant input x (module doc): y[k+1] = out_w (Hp + n_in,)
+    . [tanh(hidden_w (Hp, n_in) x), x]; ny' = ``angle_delays``, nu' = ``voltage_delays``."""
 
     hidden_w: np.ndarray
     out_w: np.ndarray
@@ -105,18 +102,10 @@ def _stack_plants(plants: Sequence[FoldedPlant]) -> tuple[np.ndarray, np.ndarray
 
 
 class ClosedLoop:
-    """P controllers, each with its plant model, over B sequences of T samples: the forward
-    pass into preallocated buffers and, if ``keep``, the backward pass.
-
-    Args:
-        plants: one folded plant model per point (the same delays).
-        sizes: each point's controller hidden size; points of one size must be adjacent
-            (they form a block, :func:`blocks`).
-        delays: (nr, ny, nu) of the controllers.
-        supply_v: V, the controllers' output bound.
-        n_seq, n_samples: B and T.
-        keep: keep what the backward pass needs (training); False for validation.
-    """
+    """P controllers (hidden ``sizes``, adjacent per size: :func:`blocks`; ``delays`` (nr, ny,
+    nu); output bound ``supply_v`` V), each with its plant model, over B = ``n_seq`` sequences
+    of T = ``n_samples``: the forward pass into preallocated buffers and, if ``keep``
+    (training; False for validation), the backward pass."""
 
     def __init__(self, plants: Sequence[FoldedPlant], sizes: Sequence[int],
                  delays: tuple[int, int, int], supply_v: float, n_seq: int, n_samples: int,
@@ -156,13 +145,9 @@ class ClosedLoop:
 
     def forward(self, wt: Sequence[np.ndarray], w2t: Sequence[np.ndarray], r: np.ndarray,
                 payload: np.ndarray) -> np.ndarray:
-        """Angles y[1..T] (T, P, B) of the loops from rest at 0.
-
-        Args:
-            wt: per block, (P_b, H_b, n_c) hidden weights on the controller inputs (tanh form).
-            w2t: per block, (P_b, 1, H_b + 1) output weights on [hidden, 1].
-            r: (P, B, T) references. payload: (P, B) payloads (kg).
-        """
+        """Angles y[1..T] (T, P, B) of the loops from rest at 0, for references r (P, B, T),
+        payloads (P, B) in kg and per block the tanh form's weights: wt (P_b, H_b, n_c) on the
+        controller inputs, w2t (P_b, 1, H_b + 1) on [hidden, 1]."""
         nr, ny, nu, T, V = self.nr, self.ny, self.nu, self.T, self.V
         ny_p, nu_p, x0, hp = self.ny_p, self.nu_p, self.x0, self.hp
         ctrl = [(sl, h, hb, wt_b, w2_b) for (sl, h), hb, wt_b, w2_b
@@ -402,23 +387,13 @@ def _group_key(cfg) -> tuple:
 
 def train_controllers(plants: Sequence, cfgs: Sequence, progress: bool = False
                       ) -> list[tuple[object, dict]]:
-    """Train one controller per config, each through its frozen plant model, all at once.
+    """Train one controller per ``TrainConfig``, each through its frozen ``NarxPlant`` (the
+    same object may repeat), all at once; returns (``ControllerNet``, report) per config.
 
-    Point i gets exactly what ``train_controller(plants[i], cfgs[i])`` gives alone (where the
-    plant models share one hidden size): its initial weights from
-    ``torch.manual_seed(cfg.seed)``, its sequences and batch order from
-    ``numpy.random.default_rng([seed, 1])`` (validation: ``[seed, 2]``), its own gradient
-    clipping and Adam state, the weights of its best validation epoch.
-
-    Args:
-        plants: a frozen ``NarxPlant`` per config (the same object may repeat).
-        cfgs: ``TrainConfig`` per point; all must share epochs, sequences, batch size,
-            learning rate, clipping, delays, activation and supply (hidden size and seed
-            may differ).
-        progress: a tqdm bar over the epochs.
-
-    Returns:
-        (``ControllerNet``, report) per config, in order.
+    The configs may differ in hidden size and seed only. Point i gets exactly what
+    ``train_controller(plants[i], cfgs[i])`` gives alone: initial weights from
+    ``torch.manual_seed(seed)``, sequences and batch order from ``default_rng([seed, 1])``
+    (validation: ``[seed, 2]``), its own clipping and Adam state, its best validation epoch.
     """
     import torch
 
@@ -503,10 +478,9 @@ def train_controllers(plants: Sequence, cfgs: Sequence, progress: bool = False
                 for k, arr in params.items():
                     kept[k][better[sl]] = arr[better[sl]]
         train = np.mean(losses, axis=0)
-        for i, h in enumerate(history):
-            h["epoch"].append(epoch + 1)
-            h["train_loss"].append(float(train[i]))
-            h["val_loss"].append(float(v[i]))
+        for h, t_i, v_i in zip(history, train, v, strict=True):
+            for key, value in zip(h, (epoch + 1, float(t_i), float(v_i)), strict=True):
+                h[key].append(value)
         if progress:
             epochs.set_postfix(train=f"{train.min():.3g}", val=f"{v.min():.3g}")
     out = [None] * n_pts

@@ -74,36 +74,26 @@ class ExcitationConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        def pair(name: str, lo_min: float = 0.0) -> None:
-            lo, hi = getattr(self, name)
-            if not (math.isfinite(lo) and math.isfinite(hi) and lo_min <= lo <= hi):
-                raise ParamError(f"{name} must be (low, high) with {lo_min} <= low <= high, "
-                                 f"got {getattr(self, name)!r}")
-
-        if not (math.isfinite(self.sample_time_s) and 1e-3 <= self.sample_time_s <= 1.0):
-            raise ParamError(f"sample_time_s must be in [0.001, 1] s, got {self.sample_time_s!r}")
-        if not (isinstance(self.n_episodes, int) and self.n_episodes >= 2):
-            raise ParamError(f"n_episodes must be an integer >= 2, got {self.n_episodes!r}")
-        if not (math.isfinite(self.episode_s) and self.episode_s >= 10 * self.sample_time_s):
-            raise ParamError(f"episode_s must be at least 10 samples long, got {self.episode_s!r}")
-        for name in ("payload_range_kg", "hold_range_s", "kp_range", "ki_range", "kd_range",
-                     "perturbation_hold_s"):
-            pair(name)
-        if self.payload_range_kg[1] > 100.0:
-            raise ParamError(f"payload_range_kg must lie in [0, 100] kg, got "
-                             f"{self.payload_range_kg!r}")
+        fin, ts = math.isfinite, self.sample_time_s
+        ranges = ("payload_range_kg", "hold_range_s", "kp_range", "ki_range", "kd_range",
+                  "perturbation_hold_s")
+        for name, ok, allowed in (
+                ("sample_time_s", lambda v: fin(v) and 1e-3 <= v <= 1.0, "be in [0.001, 1] s"),
+                ("n_episodes", lambda v: isinstance(v, int) and v >= 2, "be an integer >= 2"),
+                ("episode_s", lambda v: fin(v) and v >= 10 * ts, "be at least 10 samples long"),
+                *((n, lambda v: fin(v[0]) and fin(v[1]) and 0.0 <= v[0] <= v[1],
+                   "be (low, high) with 0.0 <= low <= high") for n in ranges),
+                ("payload_range_kg", lambda v: v[1] <= 100.0, "lie in [0, 100] kg"),
+                ("reference_range_rad", lambda v: 0 < v <= math.pi, "be in (0, pi]"),
+                ("smooth_fraction", lambda v: 0 <= v <= 1, "be in [0, 1]"),
+                ("perturbation_v", lambda v: fin(v) and 0 <= v <= 1000.0,
+                 "be in [0, 1000] V (it is clipped to the supply)"),
+                ("seed", lambda v: isinstance(v, int) and v >= 0, "be an integer >= 0")):
+            value = getattr(self, name)
+            if not ok(value):
+                raise ParamError(f"{name} must {allowed}, got {value!r}")
         if self.hold_range_s[0] <= 0 or self.perturbation_hold_s[0] <= 0:
             raise ParamError("hold times must be > 0 s")
-        if not 0 < self.reference_range_rad <= math.pi:
-            raise ParamError(f"reference_range_rad must be in (0, pi], got "
-                             f"{self.reference_range_rad!r}")
-        if not 0 <= self.smooth_fraction <= 1:
-            raise ParamError(f"smooth_fraction must be in [0, 1], got {self.smooth_fraction!r}")
-        if not (math.isfinite(self.perturbation_v) and 0 <= self.perturbation_v <= 1000.0):
-            raise ParamError(f"perturbation_v must be in [0, 1000] V (it is clipped to the "
-                             f"supply), got {self.perturbation_v!r}")
-        if not (isinstance(self.seed, int) and self.seed >= 0):
-            raise ParamError(f"seed must be an integer >= 0, got {self.seed!r}")
 
     @property
     def n_samples(self) -> int:
@@ -166,33 +156,23 @@ class ExcitationController(Controller):
 
     def compute(self, t_s: float, reference_rad, measured_rad):
         k = min(len(self.commanded_v), len(self.perturbation_v) - 1)
+        u = self.pid.compute(t_s, reference_rad, measured_rad) + self.perturbation_v[k]
         vmax = self.voltage_limit_v
-        if self.perturbation_v.ndim == 1:
-            u = self.pid.compute(t_s, reference_rad, measured_rad) + self.perturbation_v[k]
-            u = max(-vmax, min(vmax, u))
-        else:
-            u = np.clip(self.pid.compute(t_s, reference_rad, measured_rad)
-                        + self.perturbation_v[k], -vmax, vmax)
+        u = max(-vmax, min(vmax, u)) if self.perturbation_v.ndim == 1 else np.clip(u, -vmax, vmax)
         self.commanded_v.append(u)
         return u
 
 
-@dataclass(frozen=True)
-class _Episode:
-    payload_kg: float
-    reference_rad: np.ndarray
-    kp: float
-    ki: float
-    kd: float
-    perturbation_v: np.ndarray
+EPISODE_SETTINGS = ("payload_kg", "reference_rad", "kp", "ki", "kd", "perturbation_v")
 
 
-def _draw_episodes(config: ExcitationConfig) -> list[_Episode]:
-    """Every episode's random settings, drawn in order from ``default_rng(config.seed)``."""
+def _draw_episodes(config: ExcitationConfig) -> dict[str, list]:
+    """Every episode's random settings (one list each of ``EPISODE_SETTINGS``), drawn in order
+    from ``default_rng(config.seed)``."""
     ts, n = config.sample_time_s, config.n_samples
     rng = np.random.default_rng(config.seed)
     refmodel = ReferenceModel()
-    out = []
+    out = {k: [] for k in EPISODE_SETTINGS}
     for _ in range(config.n_episodes):
         payload = rng.uniform(*config.payload_range_kg)
         steps = random_steps(rng, n, ts, config.reference_range_rad, config.hold_range_s)
@@ -202,7 +182,8 @@ def _draw_episodes(config: ExcitationConfig) -> list[_Episode]:
         amp = rng.uniform(0.0, config.perturbation_v)
         perturb = amp * random_steps(rng, n, ts, 1.0, config.perturbation_hold_s,
                                      initial=rng.uniform(-1.0, 1.0))
-        out.append(_Episode(float(payload), r, kp, ki, kd, perturb))
+        for k, v in zip(EPISODE_SETTINGS, (float(payload), r, kp, ki, kd, perturb), strict=True):
+            out[k].append(v)
     return out
 
 
@@ -218,38 +199,32 @@ def collect_dataset(config: ExcitationConfig, arm: ArmParams | None = None,
     to 1e-9, ``tests/test_plant.py``).
     """
     motor = motor or MotorParams()
-    ts, n = config.sample_time_s, config.n_samples
+    ts, n, vmax = config.sample_time_s, config.n_samples, motor.supply_voltage_v
     episodes = _draw_episodes(config)
     out = {name: np.empty((config.n_episodes, n)) for name in DATASET_ARRAYS[:3]}
-    out["payload_kg"] = np.array([e.payload_kg for e in episodes])
-    chunks = [range(a, min(a + ARMS_PER_RUN, len(episodes)))
-              for a in range(0, len(episodes), ARMS_PER_RUN)]
+    out["payload_kg"] = np.array(episodes["payload_kg"])
+    chunks = [slice(a, min(a + ARMS_PER_RUN, config.n_episodes))
+              for a in range(0, config.n_episodes, ARMS_PER_RUN)]
     if progress:
         from tqdm import tqdm
 
         chunks = tqdm(chunks, desc="identification data", unit="batch")
     cfg = SimConfig(control_dt_s=ts, duration_s=config.episode_s, seed=config.seed)
     for chunk in chunks:
-        eps = [episodes[i] for i in chunk]
-        m = len(eps)
+        eps = {k: v[chunk] for k, v in episodes.items()}
+        m = len(eps["kp"])  # a single arm takes scalars, a batch arrays
         sim = Plant(arm=arm, motor=motor, config=cfg, n_arms=m)
-        spc = sim.config.steps_per_control
-        gains = {g: [getattr(e, g) for e in eps] for g in ("kp", "ki", "kd")}
-        if m == 1:
-            gains = {g: v[0] for g, v in gains.items()}
-        pid = PID(ts, motor.supply_voltage_v, n_arms=m, **gains)
-        perturb = np.column_stack([e.perturbation_v for e in eps]) if m > 1 else \
-            eps[0].perturbation_v
-        ctrl = ExcitationController(ts, motor.supply_voltage_v, pid, perturb)
-        refs = [SampledReference(e.reference_rad, ts) for e in eps]
-        payload = np.array([e.payload_kg for e in eps]) if m > 1 else eps[0].payload_kg
-        traj = sim.run(ctrl, refs, payload_events=[(0.0, payload)])
-        angle = traj.columns["angle_rad"][::spc][:n]  # (n, m)
-        out["angle_rad"][chunk.start:chunk.stop] = angle.T
-        out["voltage_v"][chunk.start:chunk.stop] = np.asarray(ctrl.commanded_v)[:n].reshape(
-            n, m).T
-        out["reference_rad"][chunk.start:chunk.stop] = np.stack([e.reference_rad
-                                                                 for e in eps])
+        pid = PID(ts, vmax, n_arms=m, **{g: eps[g][0] if m == 1 else eps[g]
+                                         for g in ("kp", "ki", "kd")})
+        perturb = np.column_stack(eps["perturbation_v"]) if m > 1 else eps["perturbation_v"][0]
+        ctrl = ExcitationController(ts, vmax, pid, perturb)
+        payload = np.array(eps["payload_kg"]) if m > 1 else eps["payload_kg"][0]
+        traj = sim.run(ctrl, [SampledReference(r, ts) for r in eps["reference_rad"]],
+                       payload_events=[(0.0, payload)])
+        angle = traj.columns["angle_rad"][::sim.config.steps_per_control][:n]  # (n, m)
+        out["angle_rad"][chunk] = angle.T
+        out["voltage_v"][chunk] = np.asarray(ctrl.commanded_v)[:n].reshape(n, m).T
+        out["reference_rad"][chunk] = np.stack(eps["reference_rad"])
     return out
 
 

@@ -55,14 +55,12 @@ class PlantConfig:
     validation_fraction: float = 0.2
 
     def __post_init__(self) -> None:
-        for name in ("hidden", "angle_delays", "voltage_delays", "batch_size", "rollout_steps"):
+        for name, low in (("hidden", 1), ("angle_delays", 1), ("voltage_delays", 1),
+                          ("batch_size", 1), ("rollout_steps", 1), ("epochs", 0),
+                          ("rollout_epochs", 0)):
             v = getattr(self, name)
-            if not (isinstance(v, int) and v >= 1):
-                raise ValueError(f"plant {name} must be an integer >= 1, got {v!r}")
-        for name in ("epochs", "rollout_epochs"):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and v >= 0):
-                raise ValueError(f"plant {name} must be an integer >= 0, got {v!r}")
+            if not (isinstance(v, int) and v >= low):
+                raise ValueError(f"plant {name} must be an integer >= {low}, got {v!r}")
         if self.angle_delays < 2:
             raise ValueError("plant angle_delays must be >= 2 (the speed needs two angles)")
         if not (math.isfinite(self.learning_rate) and self.learning_rate > 0):
@@ -95,10 +93,6 @@ class NarxPlant(nn.Module):
         self.register_buffer("in_std", torch.ones(n_in, dtype=torch.float64))
         self.register_buffer("out_std", torch.ones(1, dtype=torch.float64))
 
-    @property
-    def n_inputs(self) -> int:
-        return self.angle_delays + self.voltage_delays + 3
-
     @staticmethod
     def raw_features(y: torch.Tensor, u: torch.Tensor, payload: torch.Tensor) -> torch.Tensor:
         """[theta[k], theta[k] - theta[k-1], ..., u[k], ..., payload, sin theta[k],
@@ -121,6 +115,12 @@ class NarxPlant(nn.Module):
 
     def forward(self, y: torch.Tensor, u: torch.Tensor, payload: torch.Tensor) -> torch.Tensor:
         return y[:, 0] + self.increment(self.raw_features(y, u, payload))
+
+
+def _episodes(data: dict, episodes: np.ndarray) -> tuple[torch.Tensor, ...]:
+    """(angle (B, n), voltage (B, n), payload (B,)) of the given episodes as tensors."""
+    return tuple(torch.as_tensor(data[k][episodes]) for k in ("angle_rad", "voltage_v",
+                                                               "payload_kg"))
 
 
 def windows(data: dict, episodes: np.ndarray, cfg: PlantConfig) -> tuple[np.ndarray, ...]:
@@ -196,13 +196,10 @@ def evaluate(model: NarxPlant, data: dict, episodes: np.ndarray, cfg: PlantConfi
     measured angle over the same horizon.
     """
     y, u, p, target = (torch.as_tensor(x) for x in windows(data, episodes, cfg))
-    with torch.no_grad():
-        one = model(y, u, p)
-    a = torch.as_tensor(data["angle_rad"][episodes])
-    v = torch.as_tensor(data["voltage_v"][episodes])
-    pay = torch.as_tensor(data["payload_kg"][episodes])
+    a, v, pay = _episodes(data, episodes)
     starts = list(range(cfg.max_delay - 1, a.shape[1] - horizon - 1, horizon))
     with torch.no_grad():
+        one = model(y, u, p)
         pred, truth = free_run_windows(model, a, v, pay, starts, horizon)
         last = a[:, starts].T[:, :, None]  # hold the last measured angle
         err_model = ((pred - truth) ** 2).mean(dim=(1, 2)).tolist()
@@ -236,12 +233,7 @@ def train_plant(data: dict, cfg: PlantConfig, seed: int, progress: bool = False
         from tqdm import tqdm
 
         epochs = tqdm(epochs, desc="plant model", unit="epoch")
-    a_tr = torch.as_tensor(data["angle_rad"][train_ep])
-    v_tr = torch.as_tensor(data["voltage_v"][train_ep])
-    p_tr = torch.as_tensor(data["payload_kg"][train_ep])
-    a_va = torch.as_tensor(data["angle_rad"][val_ep])
-    v_va = torch.as_tensor(data["voltage_v"][val_ep])
-    p_va = torch.as_tensor(data["payload_kg"][val_ep])
+    (a_tr, v_tr, p_tr), (a_va, v_va, p_va) = _episodes(data, train_ep), _episodes(data, val_ep)
     n_win = a_tr.shape[1] - cfg.rollout_steps - cfg.max_delay
     for epoch in epochs:
         model.train()
@@ -275,15 +267,12 @@ def train_plant(data: dict, cfg: PlantConfig, seed: int, progress: bool = False
                 starts = range(cfg.max_delay - 1, a_va.shape[1] - h - 1, h)
                 pred, truth = free_run_windows(model, a_va, v_va, p_va, starts, h)
                 val = ((pred - truth) ** 2).mean().item() / scale2
-        history["epoch"].append(epoch + 1)
-        history["phase"].append(phase)
-        history["train_loss"].append(float(np.mean(losses)))
-        history["val_loss"].append(float(val))
+        for key, value in zip(history, (epoch + 1, phase, float(np.mean(losses)), float(val)),
+                              strict=True):
+            history[key].append(value)
         if progress:
             epochs.set_postfix(phase=phase, train=f"{np.mean(losses):.3g}", val=f"{val:.3g}")
-    model.eval()
-    for prm in model.parameters():
-        prm.requires_grad_(False)
+    model.eval().requires_grad_(False)
     report = {"history": history, "train_episodes": train_ep.tolist(),
               "validation_episodes": val_ep.tolist(),
               "validation": evaluate(model, data, val_ep, cfg),
@@ -297,10 +286,7 @@ def frozen_plant(plant_cfg: dict, state: dict[str, np.ndarray]) -> NarxPlant:
     model = NarxPlant(int(plant_cfg["hidden"]), int(plant_cfg["angle_delays"]),
                       int(plant_cfg["voltage_delays"])).double()
     model.load_state_dict({k: torch.as_tensor(v) for k, v in state.items()})
-    model.eval()
-    for prm in model.parameters():
-        prm.requires_grad_(False)
-    return model
+    return model.eval().requires_grad_(False)
 
 
 def plant_from_checkpoint(meta: dict, arrays: dict[str, np.ndarray]) -> NarxPlant:

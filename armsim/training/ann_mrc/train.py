@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from armsim.params import ArmParams, MotorParams
@@ -88,14 +88,12 @@ class TrainConfig:
     motor: MotorParams = field(default_factory=MotorParams)
 
     def __post_init__(self) -> None:
-        for name in ("hidden", "epochs", "n_sequences", "batch_size", "n_validation",
-                     "reference_delays", "output_delays"):
+        for name, low in (("hidden", 1), ("epochs", 1), ("n_sequences", 1), ("batch_size", 1),
+                          ("n_validation", 1), ("reference_delays", 1), ("output_delays", 1),
+                          ("control_delays", 0)):
             v = getattr(self, name)
-            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
-                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
-        if not (isinstance(self.control_delays, int) and self.control_delays >= 0):
-            raise ValueError(f"control_delays must be an integer >= 0, got "
-                             f"{self.control_delays!r}")
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= low):
+                raise ValueError(f"{name} must be an integer >= {low}, got {v!r}")
         if self.activation not in ACTIVATIONS:
             raise ValueError(f"activation must be one of {', '.join(ACTIVATIONS)}, got "
                              f"{self.activation!r}")
@@ -197,8 +195,7 @@ def save_trained(checkpoint: Path, cfg: TrainConfig, ctrl: ControllerNet, plant:
 def time_controller_epoch(cfg: TrainConfig | None = None) -> float:
     """Seconds for one controller-training epoch at ``cfg`` (default settings), with an
     untrained plant model of the default size (the cost does not depend on its weights)."""
-    cfg = cfg or TrainConfig(epochs=1)
-    cfg = TrainConfig(**{**cfg.__dict__, "epochs": 1})
+    cfg = replace(cfg or TrainConfig(), epochs=1)
     untrained = NarxPlant(cfg.plant.hidden, cfg.plant.angle_delays, cfg.plant.voltage_delays)
     plant = frozen_plant(cfg.plant.to_dict(), untrained.double().state_dict())
     t0 = time.perf_counter()
