@@ -41,9 +41,8 @@ def checkpoint_paths(path: Path | str, default_name: str) -> tuple[Path, Path]:
 
 def write_checkpoint(json_path: Path, npz_path: Path, arrays: dict[str, np.ndarray],
                      meta: dict, fmt: str, version: int) -> Path:
-    """Write the weights (float64) and then the metadata; returns the JSON path. ``format``,
-    ``format_version``, ``weights_file`` and ``weights_sha256`` are set here (any such keys
-    in ``meta`` are replaced)."""
+    """Write the weights (float64) and then the metadata; returns the JSON path. The
+    ``RESERVED`` keys are set here (any such keys in ``meta`` are replaced)."""
     json_path.parent.mkdir(parents=True, exist_ok=True)
     buf = io.BytesIO()
     np.savez(buf, **{k: np.asarray(v, dtype=np.float64) for k, v in arrays.items()})
@@ -58,17 +57,13 @@ def write_checkpoint(json_path: Path, npz_path: Path, arrays: dict[str, np.ndarr
 
 def read_checkpoint_files(json_path: Path, fmt: str, version: int, required: tuple[str, ...],
                           error: type[Exception]) -> tuple[dict, dict[str, np.ndarray]]:
-    """Read a checkpoint's metadata and weights and check what all checkpoints share.
-
-    Args:
-        json_path: the metadata file.
-        fmt, version: the ``format`` and ``format_version`` it must declare.
-        required: metadata keys that must be present (besides the weights' name and hash).
-        error: the exception type to raise (a one-line UserError of the controller).
+    """Read a checkpoint's metadata and weights and check what all checkpoints share: the
+    ``format`` ``fmt`` and ``format_version`` ``version``, the ``required`` metadata keys, the
+    weights' name and hash.
 
     Raises:
-        error: missing file, bad JSON, not a checkpoint of ``fmt``, another format version,
-            missing keys, weights that are missing, truncated, altered or not an npz.
+        error: (the controller's one-line UserError) a missing file, bad JSON, another format
+            or version, missing keys, weights that are missing, truncated, altered or no npz.
     """
     def fail(msg: str, where: Path = json_path) -> Exception:
         return error(f"{cut(where)}: {msg}")
@@ -112,11 +107,8 @@ def read_checkpoint_files(json_path: Path, fmt: str, version: int, required: tup
 
 
 def check_reference_model(value, fail) -> None:
-    """A checkpoint's ``reference_model`` entry: an object that builds a ReferenceModel.
-
-    Raises:
-        what ``fail(message)`` returns, naming what is wrong.
-    """
+    """A checkpoint's ``reference_model`` entry must build a ReferenceModel; else raises
+    ``fail(message)``."""
     if not isinstance(value, dict):
         raise fail(f"bad reference_model: an object, got {short(value)}")
     try:

@@ -1,15 +1,7 @@
-"""Checkpoints of the study's controller: weights in an npz (no pickles) beside a JSON file of
-metadata (the files and their checks shared with every trained controller:
-``controllers.checkpoint_files``).
-
-A checkpoint named ``NAME`` is the pair ``NAME.json`` + ``NAME.npz``. The JSON says what the
-weights are (architecture, delays, input scaling, sample time, reference model), how they were
-made (training configuration, dataset hash, versions) and the SHA-256 of the npz, so a
-truncated or swapped weights file is caught on load. Both files are written atomically, the
-weights first and the JSON last: a JSON always describes a complete weights file.
-
-Loading numpy only (no torch import) keeps ``load_controller`` fast.
-"""
+"""Checkpoints of the study's controller: ``NAME.npz`` weights beside ``NAME.json`` metadata
+(files and shared checks: ``controllers.checkpoint_files``). The JSON says what the weights are
+(architecture, delays, input scaling, sample time, reference model) and how they were made
+(training configuration, dataset hash, versions). Loading needs numpy only (no torch)."""
 
 from __future__ import annotations
 
@@ -41,15 +33,9 @@ def checkpoint_paths(path: Path | str) -> tuple[Path, Path]:
 
 
 def save_checkpoint(path: Path | str, arrays: dict[str, np.ndarray], meta: dict) -> Path:
-    """Write the weights and the metadata; returns the JSON path.
-
-    Args:
-        path: see :func:`checkpoint_paths`; a folder is created if the name has no suffix
-            and ends in a path separator or names an existing folder.
-        arrays: name -> array (float64), at least ``CONTROLLER_ARRAYS``.
-        meta: metadata (JSON-serialisable); ``format``, ``format_version``, ``weights_file``
-            and ``weights_sha256`` are set here (any such keys in ``meta`` are replaced).
-    """
+    """Write ``arrays`` (name -> float64 array, at least ``CONTROLLER_ARRAYS``) and then
+    ``meta`` (JSON-serialisable; the format and weights keys are set here) at ``path`` (see
+    :func:`checkpoint_paths`); returns the JSON path."""
     json_path, npz_path = checkpoint_paths(path)
     return files.write_checkpoint(json_path, npz_path, arrays, meta, FORMAT, FORMAT_VERSION)
 
@@ -58,8 +44,8 @@ def read_checkpoint(path: Path | str) -> tuple[dict, dict[str, np.ndarray], Path
     """Read and validate a checkpoint; returns (metadata, arrays, json path).
 
     Raises:
-        CheckpointError: missing file, bad JSON, not a checkpoint, other format version,
-            weights that are missing, truncated, altered, or of shapes the metadata rule out.
+        CheckpointError: what ``checkpoint_files`` refuses, or metadata and weights that do
+            not describe a network this controller runs.
     """
     json_path, _ = checkpoint_paths(path)
 
@@ -104,7 +90,7 @@ def _check_controller(meta: dict, arrays: dict, fail) -> None:
     n = sum(delays)
     if not (isinstance(activation, str) and activation in ACTIVATIONS):
         raise fail(f"activation {short(activation)} is not one of {', '.join(ACTIVATIONS)}")
-    if hidden < 1 or min(delays) < 0 or delays[0] < 1 or delays[1] < 1:
+    if hidden < 1 or delays[0] < 1 or delays[1] < 1:  # delays are >= 0 already
         raise fail(f"bad architecture: hidden {hidden}, delays {delays}")
     if not (math.isfinite(supply) and supply > 0):
         raise fail(f"bad supply_voltage_v {supply!r}")

@@ -91,10 +91,9 @@ class MLPPolicy:
         return np.tanh(a) if self.output == "tanh" else np.clip(a, -1.0, 1.0)
 
     def arrays(self) -> dict[str, np.ndarray]:
-        out = {"obs_mean": self.obs_mean, "obs_var": self.obs_var}
-        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            out[f"w{i}"], out[f"b{i}"] = w, b
-        return out
+        layers = enumerate(zip(self.weights, self.biases, strict=True))
+        return {"obs_mean": self.obs_mean, "obs_var": self.obs_var,
+                **{f"{k}{i}": a for i, wb in layers for k, a in zip("wb", wb, strict=True)}}
 
 
 def policy_paths(path: Path | str) -> tuple[Path, Path]:
@@ -105,8 +104,7 @@ def policy_paths(path: Path | str) -> tuple[Path, Path]:
 
 def save_policy(path: Path | str, policy: MLPPolicy, spec: ObservationSpec,
                 supply_voltage_v: float, meta: dict) -> Path:
-    """Write the weights and then the metadata (``controllers.checkpoint_files``); returns the
-    JSON path."""
+    """Write the weights, then the metadata (``checkpoint_files``); returns the JSON path."""
     json_path, npz_path = policy_paths(path)
     return files.write_checkpoint(json_path, npz_path, policy.arrays(), {
         "observation": spec.to_dict(), "supply_voltage_v": float(supply_voltage_v),
@@ -147,18 +145,16 @@ def load_policy(path: Path | str) -> tuple[MLPPolicy, ObservationSpec, dict]:
 
 
 class RLController(Controller):
-    """A trained policy as a voltage controller; recomputes only at its sample instants and
-    holds its voltage in between (the plant may call it at any period that divides the
-    sample time). With ``n_arms`` > 1 each arm has its own observer state and the network
-    runs on all of them in one matrix product.
+    """A trained policy as a voltage controller; recomputes only at its sample instants
+    (``spec.sample_time_s``) and holds its voltage in between, so the plant may call it at any
+    period that divides the sample time. With ``n_arms`` > 1 each arm has its own observer
+    state and the network runs on all of them in one matrix product.
 
     Args:
-        policy: the network.
-        spec: the observation it was trained on (``sample_time_s`` is the controller's).
+        spec: the observation the policy was trained on.
         supply_voltage_v: the voltage of action 1 in training (V).
         voltage_limit_v: output clip (V); defaults to the supply.
         info: what :meth:`describe` adds.
-        n_arms: arms driven at once.
 
     Raises:
         PolicyError: a policy trained on privileged observations (true speed and current),

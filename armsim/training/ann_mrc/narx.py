@@ -148,16 +148,9 @@ def split_episodes(n_episodes: int, validation_fraction: float,
 
 def free_run(model: NarxPlant, angle: torch.Tensor, voltage: torch.Tensor,
              payload: torch.Tensor, start: int, steps: int) -> torch.Tensor:
-    """Simulate the model ``steps`` samples from ``start`` with the recorded voltages, fed only
-    with its own outputs after the measured history up to ``start``.
-
-    Args:
-        angle, voltage: (B, n) recorded episodes. payload: (B,).
-        start: index k of the last measured angle used (k >= max delay - 1).
-
-    Returns:
-        (B, steps) predicted angles at start+1 ... start+steps.
-    """
+    """The predicted angles (B, steps) at start+1 ... start+steps of recorded episodes (angle,
+    voltage (B, n), payload (B,)): the model on the recorded voltages, fed with its own outputs
+    after the measured angles up to ``start`` (>= max delay - 1)."""
     ny, nu = model.angle_delays, model.voltage_delays
     hist = [angle[:, start - j] for j in range(ny)]  # newest first
     preds = []
@@ -172,11 +165,8 @@ def free_run(model: NarxPlant, angle: torch.Tensor, voltage: torch.Tensor,
 
 def free_run_windows(model: NarxPlant, angle: torch.Tensor, voltage: torch.Tensor,
                      payload: torch.Tensor, starts: Sequence[int], steps: int) -> tuple:
-    """:func:`free_run` from every start at once (the windows stacked as one batch).
-
-    Returns:
-        (predictions, truth), each (len(starts), B, steps).
-    """
+    """:func:`free_run` from every start at once (the windows stacked as one batch):
+    (predictions, truth), each (len(starts), B, steps)."""
     d = max(model.angle_delays, model.voltage_delays)
     cols = torch.as_tensor([list(range(s - d + 1, s + steps + 1)) for s in starts])
     a = angle[:, cols].transpose(0, 1).reshape(-1, cols.shape[1])
@@ -214,8 +204,7 @@ def evaluate(model: NarxPlant, data: dict, episodes: np.ndarray, cfg: PlantConfi
 def train_plant(data: dict, cfg: PlantConfig, seed: int, progress: bool = False
                 ) -> tuple[NarxPlant, dict]:
     """Fit the NARX model; returns it (frozen, eval mode) and a report with loss histories
-    and held-out errors.
-    """
+    and held-out errors."""
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     train_ep, val_ep = split_episodes(data["angle_rad"].shape[0], cfg.validation_fraction, rng)
