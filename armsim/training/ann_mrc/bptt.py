@@ -398,11 +398,7 @@ def train_controllers(plants: Sequence, cfgs: Sequence, progress: bool = False
     import torch
 
     from armsim.reference_model import ReferenceModel
-    from armsim.training.ann_mrc.net import (
-        ControllerNet,
-        model_reference_targets,
-        reference_sequences,
-    )
+    from armsim.training.ann_mrc import net as mrc
 
     if not cfgs or len(plants) != len(cfgs):
         raise ValueError("need one plant model per config, at least one")
@@ -414,18 +410,20 @@ def train_controllers(plants: Sequence, cfgs: Sequence, progress: bool = False
     cfg0 = cfgs[0]
     supply, refmodel = cfg0.motor.supply_voltage_v, ReferenceModel()
 
-    def sequences(n: int, cfg, rng) -> tuple[np.ndarray, ...]:
-        r, p = reference_sequences(n, cfg, rng)
-        return r, p, model_reference_targets(r, cfg.sample_time_s, refmodel)
+    def sequences(n: int, cfg, rng) -> tuple[np.ndarray, ...]:  # references, payloads, targets
+        r, p = mrc.reference_sequences(n, cfg, rng)
+        return r, p, mrc.model_reference_targets(r, cfg.sample_time_s, refmodel)
+
+    def new_net(cfg) -> mrc.ControllerNet:
+        return mrc.ControllerNet(cfg.hidden, cfg.delays, cfg.activation, supply).double()
 
     nets, rngs, data, val = [], [], [], []
     for cfg in cfgs:
         torch.manual_seed(cfg.seed)
         rngs.append(np.random.default_rng([cfg.seed, 1]))
-        val_rng = np.random.default_rng([cfg.seed, 2])
-        nets.append(ControllerNet(cfg.hidden, cfg.delays, cfg.activation, supply).double())
+        nets.append(new_net(cfg))
         data.append(sequences(cfg.n_sequences, cfg, rngs[-1]))
-        val.append(sequences(cfg.n_validation, cfg, val_rng))
+        val.append(sequences(cfg.n_validation, cfg, np.random.default_rng([cfg.seed, 2])))
     r_all, p_all, tgt_all = (np.stack(x) for x in zip(*data, strict=True))
     vr, vp, vtgt = (np.stack(x) for x in zip(*val, strict=True))
     vtgt = np.ascontiguousarray(np.moveaxis(vtgt, 2, 0))  # (T, P, Nv)
@@ -485,10 +483,8 @@ def train_controllers(plants: Sequence, cfgs: Sequence, progress: bool = False
             epochs.set_postfix(train=f"{train.min():.3g}", val=f"{v.min():.3g}")
     out = [None] * n_pts
     for i, (cfg, h) in enumerate(zip(cfgs, history, strict=True)):
-        net = ControllerNet(cfg.hidden, cfg.delays, cfg.activation, supply).double()
-        net.load_arrays(stack.point_arrays(i, best))
-        out[order[i]] = (net, {"history": h,
-                               "loss_units": "rad^2 (plant model vs reference model)",
-                               "best_val_loss": float(best_val[i]),
-                               "best_epoch": int(h["epoch"][int(np.argmin(h["val_loss"]))])})
+        out[order[i]] = (new_net(cfg).load_arrays(stack.point_arrays(i, best)), {
+            "history": h, "loss_units": "rad^2 (plant model vs reference model)",
+            "best_val_loss": float(best_val[i]),
+            "best_epoch": int(h["epoch"][int(np.argmin(h["val_loss"]))])})
     return out

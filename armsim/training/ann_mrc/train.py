@@ -165,11 +165,10 @@ def save_trained(checkpoint: Path, cfg: TrainConfig, ctrl: ControllerNet, plant:
                  provenance: dict | None = None) -> Path:
     """Write the checkpoint (controller + frozen plant weights, metadata; ``provenance``:
     creation time, versions and commit, from the caller); returns its JSON."""
-    h = ctrl_report["history"]
     arrays = {**ctrl.arrays(),
               **{f"plant.{k}": v.numpy() for k, v in plant.state_dict().items()}}
-    meta = {**(provenance or {}), "config": cfg.to_dict(), "kind": "armsim-ann-checkpoint"}
-    meta.update({
+    meta = {
+        **(provenance or {}), "config": cfg.to_dict(), "kind": "armsim-ann-checkpoint",
         "controller": {"hidden": cfg.hidden, "activation": cfg.activation,
                        "delays": {"reference": cfg.reference_delays,
                                   "output": cfg.output_delays, "control": cfg.control_delays},
@@ -184,11 +183,10 @@ def save_trained(checkpoint: Path, cfg: TrainConfig, ctrl: ControllerNet, plant:
         "reference_model": ReferenceModel().to_dict(),
         "payload_range_kg": list(cfg.payload_range_kg), "seed": cfg.seed,
         "dataset_sha256": ds["sha256"], "dataset": ds,
-        "final_losses": {"controller_train": h["train_loss"][-1],
+        "final_losses": {"controller_train": ctrl_report["history"]["train_loss"][-1],
                          "controller_val_best": ctrl_report["best_val_loss"],
                          "plant_train": plant_report["history"]["train_loss"][-1],
-                         "plant_val": plant_report["history"]["val_loss"][-1]},
-    })
+                         "plant_val": plant_report["history"]["val_loss"][-1]}}
     return save_checkpoint(checkpoint, arrays, meta)
 
 
