@@ -34,6 +34,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from tqdm import tqdm
 
 # Adam's constants (torch.optim.Adam's defaults, which the training used before).
 BETA1, BETA2, ADAM_EPS = 0.9, 0.999, 1e-8
@@ -444,12 +445,8 @@ def train_controllers(plants: Sequence, cfgs: Sequence, progress: bool = False
     history = [{"epoch": [], "train_loss": [], "val_loss": []} for _ in cfgs]
     best_val = np.full(n_pts, math.inf)
     best = [{k: v.copy() for k, v in p.items()} for p in stack.params]
-    epochs = range(cfg0.epochs)
-    if progress:
-        from tqdm import tqdm
-
-        epochs = tqdm(epochs, desc="controller" if n_pts == 1 else f"{n_pts} controllers",
-                      unit="epoch")
+    epochs = tqdm(range(cfg0.epochs), desc="controller" if n_pts == 1 else
+                  f"{n_pts} controllers", unit="epoch", disable=not progress)
     for epoch in epochs:
         lr = cosine_lr(cfg0.learning_rate, epoch, cfg0.epochs)
         perm = np.stack([rng.permutation(n_seq) for rng in rngs])
@@ -470,17 +467,15 @@ def train_controllers(plants: Sequence, cfgs: Sequence, progress: bool = False
         wt, w2t = stack.tanh_form()
         v = point_losses(val_loop.forward(wt, w2t, vr, vp) - vtgt)
         better = v < best_val
-        if better.any():
-            best_val = np.where(better, v, best_val)
-            for (sl, _), params, kept in zip(stack.blocks, stack.params, best, strict=True):
-                for k, arr in params.items():
-                    kept[k][better[sl]] = arr[better[sl]]
+        best_val = np.where(better, v, best_val)
+        for (sl, _), params, kept in zip(stack.blocks, stack.params, best, strict=True):
+            for k, arr in params.items():
+                kept[k][better[sl]] = arr[better[sl]]
         train = np.mean(losses, axis=0)
         for h, t_i, v_i in zip(history, train, v, strict=True):
             for key, value in zip(h, (epoch + 1, float(t_i), float(v_i)), strict=True):
                 h[key].append(value)
-        if progress:
-            epochs.set_postfix(train=f"{train.min():.3g}", val=f"{v.min():.3g}")
+        epochs.set_postfix(train=f"{train.min():.3g}", val=f"{v.min():.3g}")
     out = [None] * n_pts
     for i, (cfg, h) in enumerate(zip(cfgs, history, strict=True)):
         out[order[i]] = (new_net(cfg).load_arrays(stack.point_arrays(i, best)), {

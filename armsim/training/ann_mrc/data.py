@@ -22,6 +22,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from armsim.errors import UserError
 from armsim.io import atomic_write_bytes, atomic_write_json
@@ -203,12 +204,9 @@ def collect_dataset(config: ExcitationConfig, arm: ArmParams | None = None,
     episodes = _draw_episodes(config)
     out = {name: np.empty((config.n_episodes, n)) for name in DATASET_ARRAYS[:3]}
     out["payload_kg"] = np.array(episodes["payload_kg"])
-    chunks = [slice(a, min(a + ARMS_PER_RUN, config.n_episodes))
-              for a in range(0, config.n_episodes, ARMS_PER_RUN)]
-    if progress:
-        from tqdm import tqdm
-
-        chunks = tqdm(chunks, desc="identification data", unit="batch")
+    chunks = tqdm([slice(a, min(a + ARMS_PER_RUN, config.n_episodes))
+                   for a in range(0, config.n_episodes, ARMS_PER_RUN)],
+                  desc="identification data", unit="batch", disable=not progress)
     cfg = SimConfig(control_dt_s=ts, duration_s=config.episode_s, seed=config.seed)
     for chunk in chunks:
         eps = {k: v[chunk] for k, v in episodes.items()}

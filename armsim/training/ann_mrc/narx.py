@@ -24,6 +24,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 from torch import nn
+from tqdm import tqdm
 
 from armsim.training.ann_mrc.bptt import Adam, cosine_lr
 
@@ -217,11 +218,7 @@ def train_plant(data: dict, cfg: PlantConfig, seed: int, progress: bool = False
     total = cfg.epochs + cfg.rollout_epochs
     history = {"epoch": [], "phase": [], "train_loss": [], "val_loss": []}
     scale2 = float(model.out_std) ** 2  # losses in units of the increment's variance
-    epochs = range(total)
-    if progress:
-        from tqdm import tqdm
-
-        epochs = tqdm(epochs, desc="plant model", unit="epoch")
+    epochs = tqdm(range(total), desc="plant model", unit="epoch", disable=not progress)
     (a_tr, v_tr, p_tr), (a_va, v_va, p_va) = _episodes(data, train_ep), _episodes(data, val_ep)
     n_win = a_tr.shape[1] - cfg.rollout_steps - cfg.max_delay
     for epoch in epochs:
@@ -259,8 +256,7 @@ def train_plant(data: dict, cfg: PlantConfig, seed: int, progress: bool = False
         for key, value in zip(history, (epoch + 1, phase, float(np.mean(losses)), float(val)),
                               strict=True):
             history[key].append(value)
-        if progress:
-            epochs.set_postfix(phase=phase, train=f"{np.mean(losses):.3g}", val=f"{val:.3g}")
+        epochs.set_postfix(phase=phase, train=f"{np.mean(losses):.3g}", val=f"{val:.3g}")
     model.eval().requires_grad_(False)
     report = {"history": history, "train_episodes": train_ep.tolist(),
               "validation_episodes": val_ep.tolist(),
