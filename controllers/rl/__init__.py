@@ -36,11 +36,7 @@ def from_policy(dt_s: float, voltage_limit_v: float, policy: str | None = None,
                 n_arms: int = 1) -> RLController:
     """The registry's factory: the controller of ``policy`` (default: the shipped one),
     called by the plant every ``dt_s``, which must divide the policy's sample time (it holds
-    its output between samples).
-
-    Raises:
-        PolicyError: a bad policy file, or a call period that does not divide the sample time.
-    """
+    its output between samples); else, or for a bad policy file, raises PolicyError."""
     ctrl = load_controller(policy, voltage_limit_v, n_arms)
     ratio = ctrl.sample_time_s / dt_s
     if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) * dt_s > SAMPLE_EPS_S:

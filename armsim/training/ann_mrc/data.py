@@ -131,16 +131,9 @@ class SampledReference:
 
 
 class ExcitationController(Controller):
-    """A PID plus a perturbation voltage given per sample; records what it commands.
-
-    Args:
-        dt_s: sample time (s); the simulation must call it at exactly this period.
-        voltage_limit_v: supply (V); the sum is clipped to it.
-        pid: the stabilising controller, at the same sample time (for N arms: a vectorised
-            PID of N arms, gains per arm).
-        perturbation_v: one perturbation voltage per sample (V), (n_samples,) or
-            (n_samples, N).
-    """
+    """A stabilising PID plus a perturbation voltage per sample (V, (n_samples,) or, for a PID
+    of N arms, (n_samples, N)), clipped to the supply ``voltage_limit_v``; records what it
+    commands. The simulation must call it at exactly its sample time ``dt_s``."""
 
     name = "excitation"
 

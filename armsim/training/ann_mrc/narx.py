@@ -227,8 +227,7 @@ def train_plant(data: dict, cfg: PlantConfig, seed: int, progress: bool = False
         lr = cosine_lr(cfg.learning_rate, epoch, max(1, total))
 
         def step(loss: torch.Tensor, lr: float = lr, losses: list = losses) -> None:
-            for prm in params.values():
-                prm.grad = None
+            model.zero_grad(set_to_none=True)
             loss.backward()
             with torch.no_grad():
                 opt.step(params, {k: prm.grad for k, prm in params.items()}, lr)
