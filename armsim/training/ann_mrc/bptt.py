@@ -32,6 +32,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from operator import attrgetter
 
 import numpy as np
 from tqdm import tqdm
@@ -379,11 +380,10 @@ def cosine_lr(lr: float, epoch: int, epochs: int, floor_fraction: float = 1 / 20
     return eta_min + (lr - eta_min) * (1.0 + math.cos(math.pi * epoch / epochs)) / 2.0
 
 
-def _group_key(cfg) -> tuple:
-    """What the points of one group must share (everything but hidden size, seed, plant)."""
-    return (cfg.epochs, cfg.n_sequences, cfg.batch_size, cfg.n_validation, cfg.sequence_s,
-            cfg.sample_time_s, cfg.learning_rate, cfg.grad_clip, cfg.delays, cfg.activation,
-            cfg.motor.supply_voltage_v)
+# what the points of one group must share (everything but hidden size, seed and plant model)
+_group_key = attrgetter("epochs", "n_sequences", "batch_size", "n_validation", "sequence_s",
+                        "sample_time_s", "learning_rate", "grad_clip", "delays", "activation",
+                        "motor.supply_voltage_v")
 
 
 def train_controllers(plants: Sequence, cfgs: Sequence, progress: bool = False

@@ -90,7 +90,7 @@ class TrainConfig:
     def __post_init__(self) -> None:
         for name, low in (("hidden", 1), ("epochs", 1), ("n_sequences", 1), ("batch_size", 1),
                           ("n_validation", 1), ("reference_delays", 1), ("output_delays", 1),
-                          ("control_delays", 0)):
+                          ("control_delays", 0), ("seed", 0)):
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= low):
                 raise ValueError(f"{name} must be an integer >= {low}, got {v!r}")
@@ -101,8 +101,6 @@ class TrainConfig:
         if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi <= 100):
             raise ValueError(f"payload range must satisfy 0 <= low <= high <= 100 kg, got "
                              f"{lo} {hi}")
-        if not (isinstance(self.seed, int) and self.seed >= 0):
-            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
         if not (math.isfinite(self.sequence_s)
                 and self.sequence_s >= 10 * self.sample_time_s):
             raise ValueError(f"sequence_s must be at least 10 samples, got {self.sequence_s!r}")
