@@ -91,9 +91,10 @@ class MLPPolicy:
         return np.tanh(a) if self.output == "tanh" else np.clip(a, -1.0, 1.0)
 
     def arrays(self) -> dict[str, np.ndarray]:
-        layers = enumerate(zip(self.weights, self.biases, strict=True))
-        return {"obs_mean": self.obs_mean, "obs_var": self.obs_var,
-                **{f"{k}{i}": a for i, wb in layers for k, a in zip("wb", wb, strict=True)}}
+        out = {"obs_mean": self.obs_mean, "obs_var": self.obs_var}
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            out[f"w{i}"], out[f"b{i}"] = w, b
+        return out
 
 
 def policy_paths(path: Path | str) -> tuple[Path, Path]:

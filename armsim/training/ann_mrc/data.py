@@ -82,7 +82,7 @@ class ExcitationConfig:
                 ("sample_time_s", lambda v: fin(v) and 1e-3 <= v <= 1.0, "be in [0.001, 1] s"),
                 ("n_episodes", lambda v: isinstance(v, int) and v >= 2, "be an integer >= 2"),
                 ("episode_s", lambda v: fin(v) and v >= 10 * ts, "be at least 10 samples long"),
-                *((n, lambda v: fin(v[0]) and fin(v[1]) and 0.0 <= v[0] <= v[1],
+                *((n, lambda v: len(v) == 2 and fin(v[0]) and fin(v[1]) and 0.0 <= v[0] <= v[1],
                    "be (low, high) with 0.0 <= low <= high") for n in ranges),
                 ("payload_range_kg", lambda v: v[1] <= 100.0, "lie in [0, 100] kg"),
                 ("reference_range_rad", lambda v: 0 < v <= math.pi, "be in (0, pi]"),
