@@ -208,14 +208,11 @@ class ClosedLoop:
         # x[k] -> y[k+1] is linear in [t * w_o, x]: fold w_o into A^T, append the skip row
         a_t = np.concatenate([self.A.transpose(0, 2, 1) * self.w_out[:, :, None, :hp][:, 0],
                               self.w_out[:, 0, hp:, None]], axis=2)
-        ctrl = []
-        for (sl, h_b), hb, g_h, tmp_wt, tmp_w2, wt_b, w2_b in zip(
-                self.blocks, self.hb, self.g_h, self._tmp_wt, self._tmp_w2, wt, w2t,
-                strict=True):
-            w2_h = w2_b[:, 0, :h_b]  # (P_b, H_b)
-            wt_t = np.ascontiguousarray(wt_b.transpose(0, 2, 1) * w2_h[:, None, :])
-            ctrl.append((sl, h_b, hb, g_h, tmp_wt, tmp_w2, wt_t, w2_h, np.zeros_like(wt_b),
-                         np.zeros_like(w2_b)))
+        # per block: w2 on the hidden units (P_b, H_b), folded into wt^T; the gradients
+        w2_h = [w2_b[:, 0, :h_b] for (_, h_b), w2_b in zip(self.blocks, w2t, strict=True)]
+        wt_t = [np.ascontiguousarray(wt_b.transpose(0, 2, 1) * w2[:, None, :])
+                for wt_b, w2 in zip(wt, w2_h, strict=True)]
+        g_wt, g_w2 = [np.zeros_like(w) for w in wt], [np.zeros_like(w) for w in w2t]
         p_row = pb[0, :, x0 + ny_p + nu_p + 2][:, None, :]
         matmul, multiply, subtract = np.matmul, np.multiply, np.subtract
         i_sin = ny_p + nu_p
@@ -244,26 +241,25 @@ class ClosedLoop:
             multiply(a, a, out=g_a)
             subtract(V, g_a * V, out=g_a)
             g_a *= gu[k]
-            for sl, h_b, hb, g_h, tmp_wt, tmp_w2, wt_t, _, g_wt, g_w2 in ctrl:
-                g_ab = g_a[sl]
+            for b, (sl, h_b) in enumerate(self.blocks):
+                g_ab, hb, g_h, tmp_wt, tmp_w2 = (g_a[sl], self.hb[b], self.g_h[b],
+                                                 self._tmp_wt[b], self._tmp_w2[b])
                 matmul(g_ab, hb[k].transpose(0, 2, 1), out=tmp_w2)
-                g_w2 += tmp_w2
+                g_w2[b] += tmp_w2
                 h = hb[k, :, :h_b]
                 multiply(h, h, out=g_h)
                 subtract(1.0, g_h, out=g_h)
                 g_h *= g_ab  # times w2 (folded into wt_t and applied to g_wt at the end)
                 matmul(g_h, cin[k, sl].transpose(0, 2, 1), out=tmp_wt)
-                g_wt += tmp_wt
-                matmul(wt_t, g_h, out=g_c[sl])
+                g_wt[b] += tmp_wt
+                matmul(wt_t[b], g_h, out=g_c[sl])
             for j in range(min(ny, k)):
                 gy[k - j] += g_c[:, nr + j:nr + j + 1]
             for j in range(min(nu, k)):
                 gu[k - 1 - j] += g_c[:, nr + ny + j:nr + ny + j + 1]
-        out = []
-        for *_, w2_h, g_wt, g_w2 in ctrl:
-            g_wt *= w2_h[:, :, None]
-            out.append((g_wt, g_w2))
-        return out
+        for g, w2 in zip(g_wt, w2_h, strict=True):
+            g *= w2[:, :, None]
+        return list(zip(g_wt, g_w2, strict=True))
 
 
 def blocks(sizes: Sequence[int]) -> list[tuple[slice, int]]:
