@@ -21,7 +21,7 @@ from armsim.io import atomic_write_text
 from armsim.results import markdown_table
 
 HEADLINE = ("controller", "ReferenceModelMSE (rad^2)", "x best (MSE)", "x best (RMS)",
-            "worst case, any variant (rad^2)", "HoldOffset (rad)", "WrongWayKick, worst (rad)",
+            "worst case, any seen variant (rad^2)", "HoldOffset (rad)", "WrongWayKick, worst (rad)",
             "PeakCurrent (A)")
 
 
@@ -135,9 +135,17 @@ def results_box() -> str:
                      "x winner (MSE / RMS)": f"{fmt(ratio)} / {fmt(math.sqrt(ratio))}",
                      "seen variants (rad^2)": fmt(b.score(lab, seen)),
                      "unseen dynamics (rad^2)": fmt(b.score(lab, unseen)) if unseen else "-"})
+    misses = []
+    for v in [x["name"] for x in b.suite["variants"]]:
+        means = {lab: b.stat(lab, "ReferenceModelMSE", v) for lab in b.summary}
+        top = min(means, key=lambda k: means[k] if math.isfinite(means[k]) else math.inf)
+        if top != winner and means[top] > 0:
+            misses.append(f"{v} (`{top}`, x{fmt(means[winner] / means[top], 2)} lower)")
     s, p = b.suite["seeds"], b.suite["payloads_kg"]
     return "\n".join([
         markdown_table(rows), "",
+        f"Where `{winner}` is not the best (the best and its margin, mean ReferenceModelMSE): "
+        + ("; ".join(misses) if misses else "nowhere") + ".", "",
         f"ReferenceModelMSE: mean (angle - reference model)^2, the reference model wn = 3 "
         f"rad/s, zeta = 1; nominal: the mean over test seeds {', '.join(map(str, s))} x "
         f"payloads {min(p):g}-{max(p):g} kg (20 s of random steps each); seen and unseen: the "

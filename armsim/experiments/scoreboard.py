@@ -406,10 +406,9 @@ def summarize(rows: list[dict], suite: Suite) -> dict:
 
 HEADLINE = (  # (column, metric, variant, statistic)
     ("ReferenceModelMSE (rad^2)", "ReferenceModelMSE", "nominal", "mean"),
-    ("worst case, any variant (rad^2)", "ReferenceModelMSE", "all variants", "worst"),
+    ("worst case, any seen variant (rad^2)", "ReferenceModelMSE", "all variants", "worst"),
     ("HoldOffset (rad)", "HoldOffset", "nominal", "mean"),
     ("MSE to the reference (rad^2)", "MSE", "nominal", "mean"),
-    ("unseen dynamics, mean (rad^2)", "ReferenceModelMSE", "all unseen", "mean"),
     ("WrongWayFraction", "WrongWayFraction", "nominal", "mean"),
     ("WrongWayKick, worst (rad)", "WrongWayKick", "nominal", "worst"),
     ("VoltageTotalVariation (V/s)", "VoltageTotalVariation", "nominal", "mean"),
@@ -437,6 +436,11 @@ def headline_rows(board: Board) -> list[dict]:
             if col.startswith("ReferenceModelMSE"):  # a ratio of squares, and of their roots
                 row["x best (MSE)"] = row[col] / best if best > 0 else math.nan
                 row["x best (RMS)"] = math.sqrt(row["x best (MSE)"])
+        unseen = [v.name for v in board.suite.variants if v.unseen]
+        if unseen:  # each variant alike: the geometric mean of the variants' means
+            means = np.array([s[v]["ReferenceModelMSE"]["mean"] for v in unseen])
+            row[UNSEEN_COLUMN] = float(np.exp(np.mean(np.log(means)))) \
+                if np.all(means > 0) else math.nan
         for h in e.hold:
             row[f"{h['event']}: peak deviation (rad)"] = h["peak_deviation_rad"]
             row[f"{h['event']}: recovery into {board.suite.hold.band_rad * 1e3:g} mrad (s)"] = \
@@ -469,8 +473,9 @@ def metrics_markdown() -> str:
     return "\n".join(lines)
 
 
+UNSEEN_COLUMN = "unseen dynamics, geometric mean over variants (rad^2)"
 SHORT_HEADLINE = ("controller", "ReferenceModelMSE (rad^2)", "x best (MSE)", "x best (RMS)",
-                  "worst case, any variant (rad^2)", "unseen dynamics, mean (rad^2)",
+                  "worst case, any seen variant (rad^2)", UNSEEN_COLUMN,
                   "HoldOffset (rad)",
                   "WrongWayKick, worst (rad)", "PeakCurrent (A)")
 
@@ -497,7 +502,7 @@ def markdown(board: Board, command: str = "python scripts/scoreboard.py") -> str
     if suite.uses_train_seeds:
         lines += [f"**Warning: seeds {suite.uses_train_seeds} are training seeds; tuned "
                   f"controllers have seen them.**", ""]
-    short = [k for k in SHORT_HEADLINE if k in rows[0] and (several or "any variant" not in k)]
+    short = [k for k in SHORT_HEADLINE if k in rows[0] and (several or "any seen variant" not in k)]
     lines += ["## Headline (nominal plant, mean over seeds and payloads)", "",
               markdown_table(rows, short), "", "## Every headline column", "",
               markdown_table(rows), "", "## Controllers", "",

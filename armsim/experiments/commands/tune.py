@@ -113,14 +113,18 @@ def main(args) -> int:
         if value is None:
             continue
         if key not in options:
-            raise UserError(f"--{name}-range: {args.controller} has no option {key}; its "
-                            f"options: {', '.join(options)}")
+            raise UserError(f"--{name}-range: controller {args.controller} has no option "
+                            f"{key!r}; its options: {', '.join(options) or 'none'}")
         bounds[key] = tuple(value)
     for option, lo, hi in args.range or ():
         try:
             bounds[option] = (float(lo), float(hi))
         except ValueError:
             raise UserError(f"--range {option} {lo} {hi}: LO and HI must be numbers") from None
+    if not bounds and not args.range:
+        raise UserError(f"controller {args.controller} has no option 'kp' (nor ki, kd or any "
+                        f"other with a default range) to tune; give --range OPTION LO HI for "
+                        f"one of its options: {', '.join(options) or 'none'}")
     for name, (lo, hi) in bounds.items():
         if lo > hi:
             raise UserError(f"--{name.replace('_', '-')}-range {lo:g} {hi:g}: LO must not "
