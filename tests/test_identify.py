@@ -7,7 +7,7 @@ x0.8-1.5, Kt x0.9-1.1, friction x0.5-3, efficiency 0.55-0.9, payload 0-2 kg), se
 order from 0; records have encoder quantisation (88064 counts per turn), 1e-3 rad encoder
 noise and 0.01 A current noise. The fast tests fit one plant (seed 0) on an 8 s record with
 current, and the inertia parameters on a 3 s record; the fits without current and the six
-plants on 20 s records are marked slow.
+plants (8 s records) are marked slow.
 """
 
 from __future__ import annotations
@@ -347,11 +347,13 @@ def test_tune_pid_tunes_on_a_config_plant(tmp_path):
     assert on_config["objective"]["value"] != nominal["objective"]["value"]
 
 
-# -- issue 25's six plants (slow) ---------------------------------------------------------------
+# -- six random plants (slow) ------------------------------------------------------------------
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", range(6))
-def test_six_random_plants_20_s_records(seed):
-    arm, motor, rec, _ = make_record(seed, 20.0)
+def test_six_random_plants_8_s_records(seed):
+    """Every free parameter of six random plants from 8 s records, as the fast fit (a 20 s
+    record, the excitation's default, costs 2.5x the time)."""
+    arm, motor, rec, _ = make_record(seed, 8.0)
     res = fit(rec, log=None)
     assert res.converged
     check_recovered(res, arm, motor, rec)

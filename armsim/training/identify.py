@@ -896,29 +896,19 @@ def plot(result: FitResult, path: Path | str, start_label: str = "datasheet") ->
     t = rec.time_s
     rows = 4 if rec.has_current else 2
     fig, axes = plt.subplots(rows, 1, figsize=(10, 2.3 * rows + 0.6), sharex=True)
-    ax = axes[0]
-    ax.plot(t, rec.angle_rad, color="0.5", lw=1.2, label="record")
-    ax.plot(t, r.twin["angle_rad"], "C0", lw=0.8, label="fitted twin")
-    if r.datasheet is not None:
-        ax.plot(t, r.datasheet["angle_rad"], "C3--", lw=0.8, label=f"{start_label} plant")
-    ax.set_ylabel("angle (rad)")
-    ax.legend(loc="upper right", fontsize=8)
-    ax = axes[1]
-    ax.plot(t, rec.angle_rad - r.twin["angle_rad"], "C0", lw=0.6, label="record - twin")
-    ax.set_ylabel("angle residual (rad)")
-    ax.legend(loc="upper right", fontsize=8)
-    if rec.has_current:
-        ax = axes[2]
-        ax.plot(t, rec.current_a, color="0.5", lw=1.2, label="record")
-        ax.plot(t, r.twin["current_a"], "C0", lw=0.8, label="fitted twin")
+    signals = [("angle_rad", "angle", "rad")] + ([("current_a", "current", "A")]
+                                                 if rec.has_current else [])
+    for k, (key, name, unit) in enumerate(signals):
+        measured, ax = getattr(rec, key), axes[2 * k]
+        ax.plot(t, measured, color="0.5", lw=1.2, label="record")
+        ax.plot(t, r.twin[key], "C0", lw=0.8, label="fitted twin")
         if r.datasheet is not None:
-            ax.plot(t, r.datasheet["current_a"], "C3--", lw=0.8, label=f"{start_label} plant")
-        ax.set_ylabel("current (A)")
-        ax.legend(loc="upper right", fontsize=8)
-        ax = axes[3]
-        ax.plot(t, rec.current_a - r.twin["current_a"], "C0", lw=0.6, label="record - twin")
-        ax.set_ylabel("current residual (A)")
-        ax.legend(loc="upper right", fontsize=8)
+            ax.plot(t, r.datasheet[key], "C3--", lw=0.8, label=f"{start_label} plant")
+        ax.set_ylabel(f"{name} ({unit})")
+        axes[2 * k + 1].plot(t, measured - r.twin[key], "C0", lw=0.6, label="record - twin")
+        axes[2 * k + 1].set_ylabel(f"{name} residual ({unit})")
+        for a in axes[2 * k:2 * k + 2]:
+            a.legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("time (s)")
     axes[0].set_title(f"fit to {Path(rec.source).name or 'record'}: RMS angle residual "
                       f"{r.rms_pct['angle']:.2g} % of the record's")
