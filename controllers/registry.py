@@ -93,6 +93,10 @@ register("ann", "controllers.ann:from_checkpoint",
          "neural inverse-dynamics feedforward (linear in an online payload estimate) with a "
          "noise-scheduled PI on the reference model's error",
          checkpoint_format="armsim-ann-ff-controller")
+register("ann-adaptive", "controllers.ann_adaptive:from_checkpoint",
+         "ann with its network's hidden layer as a basis whose output weights adapt online "
+         "(feedback-error learning, leakage, projection); adapt=false: ann's law",
+         checkpoint_format="armsim-ann-adaptive-controller")
 register("ann-mrc", "controllers.ann_mrc:from_checkpoint",
          "the study's neural model-reference controller (NARX plant model + BPTT), kept as "
          "the study made it", checkpoint_format="armsim-ann-controller")

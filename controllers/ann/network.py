@@ -69,6 +69,18 @@ def parts_of(wh, bh, ao, lo, co, z):
 
 
 @kernel
+def hidden_of(wh, bh, z, h) -> None:
+    """The hidden layer of one row of raw features z (7,) into ``h`` (2H,): tanh(wh^T z + bh),
+    both networks' units, from the folded arrays (the sums of :func:`parts_of`, in its order;
+    ``controllers.ann_adaptive`` uses them as its basis)."""
+    for j in range(bh.size):
+        acc = 0.0
+        for k in range(z.size):
+            acc += z[k] * wh[k, j]
+        h[j] = np.tanh(acc + bh[j])
+
+
+@kernel
 def _features_rows(th, w, acc, fs, rs, z) -> None:
     for i in range(th.size):
         features_of(th[i], w[i], acc[i], fs[i], rs[i], z[i])

@@ -29,9 +29,11 @@ At each sample, with y the encoder reading and dt the control period::
 The tuned scalars (kp, ki, gamma_i, gamma_e, sigma0, q) come from the checkpoint; each may be
 one value per arm (a tuner's population in one batched plant).
 
-The law is :func:`ann_arm` (compiled, ``armsim.jit``), one arm at a time, with the
-prefilter's and the network's compiled functions; the plant's compiled loop samples it
-(:meth:`NeuralFeedforwardController.compiled_law`) and ``compute`` calls it from Python.
+The law is :func:`ann_arm` (compiled, ``armsim.jit``), one arm at a time: :func:`model_arm`
+(the model, the noise, the gains), the network's compiled functions, :func:`feedback_arm` (the
+PI, the anti-windup, the payload law), which ``controllers.ann_adaptive`` reuses; the plant's
+compiled loop samples it (:meth:`NeuralFeedforwardController.compiled_law`) and ``compute``
+calls it from Python.
 """
 
 from __future__ import annotations
@@ -79,8 +81,10 @@ N_STATE = _pf.N_STATE + 6
 
 
 @kernel
-def ann_arm(g, c, p, wh, bh, ao, lo, co, s, i, reference_rad, measured_rad, z):
-    """Arm i's voltage (V) for one sample (the module docstring's law); ``z`` (7,) scratch."""
+def model_arm(g, c, p, s, i, reference_rad, measured_rad):
+    """The first half of arm i's sample: the reference model's (y_m, v_m, a_m) (the prefilter
+    steps), the noise estimate and the scheduled gains; returns (y_m, v_m, a_m, g, kp_e,
+    ki_e) with g the noise factor."""
     dt, y = g[G_DT], measured_rad
     x0, x1 = _pf.advance_arm(c, s, i, reference_rad, y)
     y_m, v_m = _pf.output_of(c, x0, x1), _pf.velocity_of(c, x0, x1)
@@ -92,20 +96,34 @@ def ann_arm(g, c, p, wh, bh, ao, lo, co, s, i, reference_rad, measured_rad, z):
     s2 = s[S2, i] + g[G_ALPHA] * (d2 * d2 / 6.0 - s[S2, i])
     s[S2, i] = s2
     gain = 1.0 / (1.0 + s2**0.5 / p[SIGMA0, i])
-    kp, ki = p[KP, i] * gain, p[KI, i] * gain ** p[KI_EXPONENT, i]
-    features_of(y_m, v_m, a_m, 1.0, 1.0, z)
-    f0, f1 = parts_of(wh, bh, ao, lo, co, z)
-    e = y_m - y
+    return y_m, v_m, a_m, gain, p[KP, i] * gain, p[KI, i] * gain ** p[KI_EXPONENT, i]
+
+
+@kernel
+def feedback_arm(g, s, i, feedforward_v, f1, e, kp, ki, gamma_i, gamma_e, p_lo, p_hi):
+    """The second half: u = feedforward + kp e + I + ki e dt with anti-windup, then the
+    payload law p_hat += dt f1 (gamma_i I + gamma_e kp e) clipped to [p_lo, p_hi]; returns
+    the clipped voltage."""
+    dt = g[G_DT]
     inc = ki * e * dt
-    p_hat = s[P_HAT, i]
-    u = f0 + p_hat * f1 + kp * e + s[INTEGRAL, i] + inc
+    u = feedforward_v + kp * e + s[INTEGRAL, i] + inc
     vmax = g[G_VMAX]
     blocked = abs(u) > vmax and inc * u > 0  # would deepen the saturation
     integral = s[INTEGRAL, i] + (0.0 if blocked else inc)
     s[INTEGRAL, i] = integral
-    s[P_HAT, i] = clip(p_hat + dt * f1 * (p[GAMMA_I, i] * integral + p[GAMMA_E, i] * kp * e),
-                       g[G_P_LO], g[G_P_HI])
+    s[P_HAT, i] = clip(s[P_HAT, i] + dt * f1 * (gamma_i * integral + gamma_e * kp * e),
+                       p_lo, p_hi)
     return clip(u, -vmax, vmax)
+
+
+@kernel
+def ann_arm(g, c, p, wh, bh, ao, lo, co, s, i, reference_rad, measured_rad, z):
+    """Arm i's voltage (V) for one sample (the module docstring's law); ``z`` (7,) scratch."""
+    y_m, v_m, a_m, _, kp, ki = model_arm(g, c, p, s, i, reference_rad, measured_rad)
+    features_of(y_m, v_m, a_m, 1.0, 1.0, z)
+    f0, f1 = parts_of(wh, bh, ao, lo, co, z)
+    return feedback_arm(g, s, i, f0 + s[P_HAT, i] * f1, f1, y_m - measured_rad, kp, ki,
+                        p[GAMMA_I, i], p[GAMMA_E, i], g[G_P_LO], g[G_P_HI])
 
 
 @kernel

@@ -1,6 +1,7 @@
 """Train a neural or RL controller and write its checkpoint (or policy).
 
     python scripts/train_ann.py --out controllers/ann/checkpoints/default.json
+    python scripts/train_ann_adaptive.py --out controllers/ann_adaptive/checkpoints/default.json
     python scripts/train_ann_mrc.py --out controllers/ann_mrc/checkpoints/default.json
     python scripts/train_rl.py --out controllers/rl/policies/default.json
 
@@ -179,6 +180,94 @@ def _manifest(config: dict, summary: dict) -> dict:
     from armsim.results import manifest
 
     return manifest(config, **summary)
+
+
+# -- ann-adaptive ----------------------------------------------------------------------------
+def adaptive_arguments(p: argparse.ArgumentParser) -> None:
+    from armsim.training.ann_adaptive import TrainConfig
+
+    d = TrainConfig()
+    p.add_argument("--seed", type=integer(0, 2**32 - 1), default=d.seed,
+                   help=f"shifts the identification draw; seeds the CMA-ES ({d.seed})")
+    p.add_argument("--base", type=path_arg, default=None,
+                   help="ann's checkpoint whose network and scalars it adapts (default: the "
+                        "shipped one)")
+    p.add_argument("--ident-cases", type=integer(1, 10_000), default=d.ident.n_cases,
+                   help=f"identification arms of the datasheet plant ({d.ident.n_cases})")
+    p.add_argument("--generations", type=integer(0, 10_000), default=d.generations,
+                   help=f"CMA-ES generations ({d.generations})")
+    p.add_argument("--popsize", type=integer(2, 1000), default=d.popsize,
+                   help=f"CMA-ES candidates per generation ({d.popsize})")
+    p.add_argument("--case-duration", type=number(5, 3600), default=d.ident.duration_s,
+                   metavar="S", help=f"length of each identification and tuning case, s "
+                                     f"({d.ident.duration_s:g})")
+    p.add_argument("--tuning-cases", type=integer(1, 10_000), default=d.tuning.n_cases,
+                   help=f"randomised tuning cases ({d.tuning.n_cases}; another number draws "
+                        f"other cases)")
+    p.add_argument("--gate-hold", type=number(1, 3600), default=d.gate_hold_s, metavar="S",
+                   help=f"hold of each step of the selection gate, s ({d.gate_hold_s:g})")
+    p.add_argument("--gate-seeds", type=integer(0, 2**32 - 1), nargs="*",
+                   default=list(d.gate_seeds), metavar="SEED",
+                   help=f"random-step references of the gate's second part, never the "
+                        f"scoreboard's test seeds ({d.gate_seeds[0]}-{d.gate_seeds[-1]}; "
+                        f"none given: skip it)")
+    p.add_argument("--no-check", action="store_true",
+                   help="skip the held-out check after training")
+    _output_arguments(p)
+
+
+def adaptive_main(args) -> int:
+    from armsim.io import atomic_write_json, atomic_write_text, versions
+    from armsim.reference_model import ReferenceModel
+    from armsim.training import ann_adaptive
+    from armsim.training.cases import refuse_test_seeds
+    from controllers.ann_adaptive.checkpoint import checkpoint_paths, save_checkpoint
+
+    refuse_test_seeds(args.gate_seeds, "--gate-seeds")
+    d, dur = ann_adaptive.TrainConfig(), args.case_duration
+    cfg = ann_adaptive.TrainConfig(
+        seed=args.seed, base=None if args.base is None else str(args.base),
+        ident=replace(d.ident, n_cases=args.ident_cases, duration_s=dur),
+        generations=args.generations, popsize=args.popsize,
+        tuning=replace(d.tuning, n_cases=args.tuning_cases, duration_s=dur),
+        gate_hold_s=args.gate_hold, gate_seeds=tuple(args.gate_seeds))
+    checkpoint, folder = _outputs(args, "ann-adaptive-", checkpoint_paths)
+    command = _command("train_ann_adaptive.py", args.script_argv)
+    lines: list[str] = []
+    t0 = time.perf_counter()
+
+    def log(message: str) -> None:
+        line = f"[{time.perf_counter() - t0:7.1f} s] {message}"
+        lines.append(line)
+        if not args.quiet:
+            print(line, flush=True)
+
+    with folder:
+        trained = ann_adaptive.train(cfg, log=log)
+        reports = {k: v for k, v in trained.reports.items() if k != "timings_s"}
+        sw = {k: v for k, v in versions().items() if k != "platform"}
+        path = save_checkpoint(checkpoint or folder.path / "controller.json", trained.arrays,
+                               trained.theta0, trained.scalars, trained.adaptive, 1e-3,
+                               ReferenceModel(), {"command": command, "seed": cfg.seed,
+                                                  "training": cfg.to_dict(), **reports,
+                                                  "versions": sw})
+        log(f"wrote {path}; adaptive scalars " + ", ".join(
+            f"{k}={v:.4g}" for k, v in trained.adaptive.items()))
+        summary = {"checkpoint": str(path), "command": command,
+                   "timings_s": {**trained.reports["timings_s"],
+                                 "total_s": time.perf_counter() - t0}, **reports}
+        if not args.no_check:
+            from controllers.registry import choice
+
+            table = held_out([("ann-adaptive", "ann-adaptive", {"checkpoint": str(path)}),
+                              ("ann-adaptive, adapt off (ann)", "ann-adaptive",
+                               {"checkpoint": str(path), "adapt": False})] + [
+                (g, choice(g).controller, choice(g).options) for g in ("ctff-adaptive-tuned",)])
+            summary["held_out"] = table
+            log("held-out check (scoreboard test seeds, nominal, 0-1.5 kg):\n" + table)
+        atomic_write_text(folder.path / "progress.log", "\n".join(lines) + "\n")
+        atomic_write_json(folder.path / "training.json", _manifest(cfg.to_dict(), summary))
+    return 0
 
 
 # -- ann-mrc -----------------------------------------------------------------------------------
@@ -375,6 +464,9 @@ def rl_main(args) -> int:
 SUBCOMMANDS = {
     "ann": (ann_arguments, ann_main, "the neural-feedforward controller ann: identification, "
                                      "network, CMA-ES of its scalars, selection gate"),
+    "ann-adaptive": (adaptive_arguments, adaptive_main, "the adaptive neural controller "
+                     "ann-adaptive: ann's network, a prior for its adaptive last layer, CMA-ES "
+                     "of the adaptation rates, ann's selection gate"),
     "ann-mrc": (mrc_arguments, mrc_main, "the study's model-reference ANN: NARX plant model, "
                                          "controller by BPTT through it"),
     "rl": (rl_arguments, rl_main, "a PPO policy on armsim/ArmPosition-v0 (the rl extra)"),

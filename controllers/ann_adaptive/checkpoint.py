@@ -1,0 +1,161 @@
+"""Checkpoints of the adaptive neural controller: ``ann``'s network arrays and the prior
+weights ``theta0`` in an npz (no pickles) beside a JSON file holding ``ann``'s scalars, the
+adaptive layer's scalars, the control period, the reference model, how it was made and the
+npz's SHA-256 (files and their shared checks: ``controllers.checkpoint_files``).
+
+Loading needs numpy only (no torch).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from armsim.errors import UserError, cut, short
+from armsim.reference_model import ReferenceModel
+from controllers import checkpoint_files as files
+from controllers.ann.network import ARRAYS, FEATURES, FRICTION_SPEED_RAD_S, InverseDynamicsNet
+from controllers.ann.policy import FIXED, TUNED, check_scalars
+from controllers.ann_adaptive.policy import (
+    ADAPTIVE,
+    ADAPTIVE_FIXED,
+    AdaptiveNeuralController,
+    basis_size,
+    check_adaptive,
+)
+
+FORMAT = "armsim-ann-adaptive-controller"
+FORMAT_VERSION = 1
+DEFAULT_NAME = "controller"
+SAMPLE_EPS_S = 1e-9
+BASIS = "the network's hidden units and a bias, split by the sign of the model's speed"
+
+
+class CheckpointError(UserError):
+    """A checkpoint that cannot be used; the one-line message names the file and the problem."""
+
+
+def checkpoint_paths(path: Path | str) -> tuple[Path, Path]:
+    """(json, npz) of ``NAME.json``, ``NAME.npz``, ``NAME`` or a folder (``folder/controller``)."""
+    return files.checkpoint_paths(path, DEFAULT_NAME)
+
+
+def save_checkpoint(path: Path | str, arrays: dict[str, np.ndarray], theta0: np.ndarray,
+                    scalars: dict, adaptive: dict, control_dt_s: float,
+                    reference_model: ReferenceModel, meta: dict) -> Path:
+    """Write a checkpoint; returns the JSON path.
+
+    Args:
+        path: see :func:`checkpoint_paths`.
+        arrays: the network's arrays (``controllers.ann.network.ARRAYS``).
+        theta0: the prior weights (K,).
+        scalars: ``ann``'s scalars; adaptive: the adaptive layer's (plain floats).
+        control_dt_s: the control period they were tuned at (s).
+        reference_model: the model the controller follows.
+        meta: more metadata (training configuration, history, provenance).
+    """
+    net = InverseDynamicsNet(arrays)  # checks the arrays
+    check_scalars(scalars)
+    check_adaptive(adaptive)
+    theta0 = np.asarray(theta0, dtype=float)
+    if theta0.shape != (basis_size(net.hidden),) or not np.all(np.isfinite(theta0)):
+        raise ValueError(f"theta0 must be {basis_size(net.hidden)} finite numbers")
+    json_path, npz_path = checkpoint_paths(path)
+    body = {"network": {"hidden": net.hidden, "features": list(FEATURES),
+                        "friction_speed_rad_s": FRICTION_SPEED_RAD_S},
+            "basis": {"size": int(theta0.size), "what": BASIS},
+            "scalars": {k: float(scalars[k]) for k in (*TUNED, *FIXED)},
+            "adaptive": {k: float(adaptive[k]) for k in (*ADAPTIVE, *ADAPTIVE_FIXED)},
+            "control_dt_s": float(control_dt_s),
+            "reference_model": reference_model.to_dict()}
+    body = {**body, **{k: v for k, v in meta.items() if k not in body}}
+    return files.write_checkpoint(json_path, npz_path,
+                                  {**{k: arrays[k] for k in ARRAYS}, "theta0": theta0}, body,
+                                  FORMAT, FORMAT_VERSION)
+
+
+def _numbers(meta: dict, key: str, fail) -> dict:
+    d = meta[key]
+    if not isinstance(d, dict) or any(isinstance(v, bool) or not isinstance(v, int | float)
+                                      for v in d.values()):
+        raise fail(f"{key} must be an object of numbers, got {short(d)}")
+    return d
+
+
+def read_checkpoint(path: Path | str) -> tuple[dict, InverseDynamicsNet, np.ndarray, Path]:
+    """Read and validate a checkpoint: (metadata, network, theta0, json path).
+
+    Raises:
+        CheckpointError: missing or damaged files, not one of ours, another format version,
+            arrays of the wrong shapes or with NaN, scalars missing or out of range, a bad
+            control period or reference model.
+    """
+    json_path, _ = checkpoint_paths(path)
+
+    def fail(msg: str) -> CheckpointError:
+        return CheckpointError(f"{cut(json_path)}: {msg}")
+
+    meta, arrays = files.read_checkpoint_files(
+        json_path, FORMAT, FORMAT_VERSION, ("network", "basis", "scalars", "adaptive",
+                                            "control_dt_s", "reference_model"),
+        CheckpointError)
+    net_meta = meta["network"]
+    if not (isinstance(net_meta, dict) and net_meta.get("features") == list(FEATURES)
+            and net_meta.get("friction_speed_rad_s") == FRICTION_SPEED_RAD_S):
+        raise fail(f"network inputs {short(net_meta)} are not this version's "
+                   f"({', '.join(FEATURES)})")
+    try:
+        net = InverseDynamicsNet(arrays)
+    except ValueError as exc:
+        raise fail(str(exc)) from None
+    if net_meta.get("hidden") != net.hidden:
+        raise fail(f"network.hidden {short(net_meta.get('hidden'))} does not match the "
+                   f"weights ({net.hidden} hidden units)")
+    k = basis_size(net.hidden)
+    theta0 = arrays.get("theta0")
+    if theta0 is None or np.shape(theta0) != (k,) or not np.all(np.isfinite(theta0)):
+        got = "none" if theta0 is None else f"shape {np.shape(theta0)}"
+        raise fail(f"weights need theta0: {k} finite numbers (the basis of {net.hidden} "
+                   f"hidden units per part), got {got}")
+    if not (isinstance(meta["basis"], dict) and meta["basis"].get("size") == k):
+        raise fail(f"basis {short(meta['basis'])} does not match the weights (size {k})")
+    for key, check in (("scalars", check_scalars), ("adaptive", check_adaptive)):
+        try:
+            check(_numbers(meta, key, fail))
+        except ValueError as exc:
+            raise fail(str(exc)) from None
+    dt = meta["control_dt_s"]
+    if not (isinstance(dt, int | float) and not isinstance(dt, bool) and math.isfinite(dt)
+            and 0 < dt <= 1.0):
+        raise fail(f"bad control_dt_s {short(dt)}: a number of seconds in (0, 1]")
+    files.check_reference_model(meta["reference_model"], fail)
+    return meta, net, np.asarray(theta0, dtype=float), json_path
+
+
+def summary(meta: dict) -> dict:
+    """The metadata a run manifest needs."""
+    keys = ("created_utc", "git_commit", "control_dt_s", "reference_model", "scalars",
+            "adaptive", "weights_sha256", "command", "seed", "base")
+    return {k: meta[k] for k in keys if k in meta}
+
+
+def controller_from_checkpoint(path: Path | str, dt_s: float, voltage_limit_v: float,
+                               n_arms: int = 1, adapt: bool = True) -> AdaptiveNeuralController:
+    """The controller of a checkpoint, called every ``dt_s`` (the control period its scalars
+    were tuned at); ``adapt=False``: ``ann``'s law on the same network and scalars.
+
+    Raises:
+        CheckpointError: as :func:`read_checkpoint`, or another control period.
+    """
+    meta, net, theta0, json_path = read_checkpoint(path)
+    tuned_dt = float(meta["control_dt_s"])
+    if abs(dt_s - tuned_dt) > SAMPLE_EPS_S:
+        raise CheckpointError(f"{cut(json_path)}: tuned at a control period of {tuned_dt:g} "
+                              f"s; it cannot run at {dt_s:g} s (its noise estimate, reference "
+                              f"model and rates are sampled at {tuned_dt:g} s)")
+    info = {"checkpoint": str(json_path), "checkpoint_meta": summary(meta)}
+    return AdaptiveNeuralController(net, meta["scalars"], meta["adaptive"], theta0, dt_s,
+                                    voltage_limit_v, ReferenceModel(**meta["reference_model"]),
+                                    info, n_arms, adapt)
