@@ -50,6 +50,7 @@ COMMANDS = {
 # scripts/NAME.py -> the subcommand line it stands for
 SCRIPTS = {"run_arm.py": ["run"], "eval_step.py": ["eval", "step"],
            "eval_load.py": ["eval", "load"], "eval_faults.py": ["eval", "faults"],
+           "eval_adaptation.py": ["eval", "adaptation"],
            "scoreboard.py": ["scoreboard"], "tune_pid.py": ["tune"],
            "train_ann.py": ["train", "ann"], "train_ann_mrc.py": ["train", "ann-mrc"],
            "train_ann_adaptive.py": ["train", "ann-adaptive"],

@@ -3,6 +3,7 @@
     python scripts/eval_step.py                      # pid and ann-mrc on a step and on random steps
     python scripts/eval_load.py --controllers pid ann pid2dof-tuned
     python scripts/eval_faults.py --supply-sag 1:1:2
+    python scripts/eval_adaptation.py                # ann-adaptive's weights over 10 minutes
 
 Each writes its tables (markdown, CSV, JSON), plots, (step, load) a side-by-side MP4 and a
 manifest into --out; the folder appears complete or not at all.
@@ -24,6 +25,7 @@ from armsim.experiments.cli import (
     faults_from_args,
     integer,
     number,
+    path_arg,
 )
 
 
@@ -301,6 +303,64 @@ def faults_main(args) -> int:
     return 0
 
 
+# -- eval adaptation ---------------------------------------------------------------------------
+def adaptation_arguments(p: argparse.ArgumentParser) -> None:
+    from armsim.experiments.adaptation import SwitchingRun
+
+    d = SwitchingRun()
+    p.add_argument("--checkpoint", type=path_arg, default=None,
+                   help="an ann-adaptive checkpoint (default: the shipped one)")
+    p.add_argument("--duration", type=number(1, 7200), default=d.duration_s, metavar="S",
+                   help=f"length of the run, s ({d.duration_s:g})")
+    p.add_argument("--switch-every", type=number(0.01, 3600), default=d.switch_every_s,
+                   metavar="S", help=f"time between payload changes, s ({d.switch_every_s:g})")
+    p.add_argument("--payload-range", nargs=2, type=number(0, 100), metavar=("LO", "HI"),
+                   default=d.payload_range_kg, help="each new payload uniform in this range, kg "
+                                                    "(0 2)")
+    p.add_argument("--noise-std", type=number(0, 1), default=d.noise_std_rad, metavar="RAD",
+                   help=f"encoder noise, rad ({d.noise_std_rad:g})")
+    p.add_argument("--seed", type=integer(0, 2**62), default=d.seed,
+                   help=f"reference, noise and payload seed, never a test seed ({d.seed})")
+    add_output_args(p, video=False)
+
+
+def adaptation_main(args) -> int:
+    from armsim.experiments.adaptation import SwitchingRun, plot_weights, weights_run
+    from armsim.io import atomic_write_json, atomic_write_text
+    from armsim.results import ResultsFolder
+    from controllers.ann_adaptive import from_checkpoint
+
+    run = SwitchingRun(duration_s=args.duration, switch_every_s=args.switch_every,
+                       payload_range_kg=tuple(args.payload_range),
+                       noise_std_rad=args.noise_std, seed=args.seed)
+    controller = from_checkpoint(1e-3, 24.0, None if args.checkpoint is None
+                                 else str(args.checkpoint))
+    folder = ResultsFolder(args.out, "eval_adaptation-", args.overwrite)
+    with folder:
+        out = folder.path
+        result = weights_run(controller, run)
+        s = result["summary"]
+        every = max(1, int(round(0.1 / 1e-3)))  # the CSV at 0.1 s
+        rows = ["time_s,distance,norm,payload_estimate_kg"] + [
+            f"{t!r},{d!r},{m!r},{p!r}" for t, d, m, p in zip(
+                result["time_s"][::every], result["distance"][::every],
+                result["norm"][::every], result["payload_estimate_kg"][::every], strict=True)]
+        files = [out / "weights.csv", out / "weights.png", out / "summary.json"]
+        atomic_write_text(files[0], "\n".join(rows) + "\n")
+        plot_weights(files[1], result, run)
+        atomic_write_json(files[2], {"run": run.to_dict(), **s})
+        print(f"weights over {run.duration_s:g} s ({s['switches']} payload switches, noise "
+              f"{run.noise_std_rad:g} rad): |theta - theta0| at most {s['max_distance']:.4g} "
+              f"(projection radius {s['radius_v']:g}, active {s['projection_active_fraction']:.3g}"
+              f" of the time), |theta| at most {s['max_norm']:.4g} (|theta0| "
+              f"{s['theta0_norm']:.4g}); per minute, the largest distance: "
+              + " ".join(f"{v:.3g}" for v in s["max_distance_per_minute"]))
+        _finish(folder, files, {"args": args_for_manifest(args), "run": run.to_dict()},
+                controller=controller.describe())
+    print(f"wrote {len(files) + 1} files to {folder.final}/")
+    return 0
+
+
 SUBCOMMANDS = {
     "step": (step_arguments, step_main, "controllers on one step and on random steps: a "
                                         "table, overlay plots, a side-by-side MP4"),
@@ -308,4 +368,6 @@ SUBCOMMANDS = {
                                         "dropped during a run"),
     "faults": (faults_arguments, faults_main, "each controller through each plant fault: "
                                               "deviation from its fault-free run, recovery"),
+    "adaptation": (adaptation_arguments, adaptation_main, "ann-adaptive's weights over a long "
+                   "run with payload switches and noise: their norm against time (PNG)"),
 }

@@ -1,0 +1,9 @@
+#!/usr/bin/env python
+"""python scripts/eval_adaptation.py = the `armsim` subcommand it names (see --help)."""
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a clone, too
+from armsim.experiments.cli import main  # noqa: E402
+
+main(prog="eval_adaptation.py")
