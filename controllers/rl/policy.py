@@ -105,8 +105,7 @@ def policy_paths(path: Path | str) -> tuple[Path, Path]:
 
 def save_policy(path: Path | str, policy: MLPPolicy, spec: ObservationSpec,
                 supply_voltage_v: float, meta: dict) -> Path:
-    """Write the weights and then the metadata (``controllers.checkpoint_files``); returns the
-    JSON path."""
+    """Write the weights, then the metadata (``checkpoint_files``); returns the JSON path."""
     json_path, npz_path = policy_paths(path)
     return files.write_checkpoint(json_path, npz_path, policy.arrays(), {
         "observation": spec.to_dict(), "supply_voltage_v": float(supply_voltage_v),
@@ -147,18 +146,16 @@ def load_policy(path: Path | str) -> tuple[MLPPolicy, ObservationSpec, dict]:
 
 
 class RLController(Controller):
-    """A trained policy as a voltage controller; recomputes only at its sample instants and
-    holds its voltage in between (the plant may call it at any period that divides the
-    sample time). With ``n_arms`` > 1 each arm has its own observer state and the network
-    runs on all of them in one matrix product.
+    """A trained policy as a voltage controller; recomputes only at its sample instants
+    (``spec.sample_time_s``) and holds its voltage in between, so the plant may call it at any
+    period that divides the sample time. With ``n_arms`` > 1 each arm has its own observer
+    state and the network runs on all of them in one matrix product.
 
     Args:
-        policy: the network.
-        spec: the observation it was trained on (``sample_time_s`` is the controller's).
+        spec: the observation the policy was trained on.
         supply_voltage_v: the voltage of action 1 in training (V).
         voltage_limit_v: output clip (V); defaults to the supply.
         info: what :meth:`describe` adds.
-        n_arms: arms driven at once.
 
     Raises:
         PolicyError: a policy trained on privileged observations (true speed and current),

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from armsim.params import ArmParams, MotorParams
@@ -88,14 +88,12 @@ class TrainConfig:
     motor: MotorParams = field(default_factory=MotorParams)
 
     def __post_init__(self) -> None:
-        for name in ("hidden", "epochs", "n_sequences", "batch_size", "n_validation",
-                     "reference_delays", "output_delays"):
+        for name, low in (("hidden", 1), ("epochs", 1), ("n_sequences", 1), ("batch_size", 1),
+                          ("n_validation", 1), ("reference_delays", 1), ("output_delays", 1),
+                          ("control_delays", 0), ("seed", 0)):
             v = getattr(self, name)
-            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
-                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
-        if not (isinstance(self.control_delays, int) and self.control_delays >= 0):
-            raise ValueError(f"control_delays must be an integer >= 0, got "
-                             f"{self.control_delays!r}")
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= low):
+                raise ValueError(f"{name} must be an integer >= {low}, got {v!r}")
         if self.activation not in ACTIVATIONS:
             raise ValueError(f"activation must be one of {', '.join(ACTIVATIONS)}, got "
                              f"{self.activation!r}")
@@ -103,8 +101,6 @@ class TrainConfig:
         if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi <= 100):
             raise ValueError(f"payload range must satisfy 0 <= low <= high <= 100 kg, got "
                              f"{lo} {hi}")
-        if not (isinstance(self.seed, int) and self.seed >= 0):
-            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
         if not (math.isfinite(self.sequence_s)
                 and self.sequence_s >= 10 * self.sample_time_s):
             raise ValueError(f"sequence_s must be at least 10 samples, got {self.sequence_s!r}")
@@ -167,11 +163,10 @@ def save_trained(checkpoint: Path, cfg: TrainConfig, ctrl: ControllerNet, plant:
                  provenance: dict | None = None) -> Path:
     """Write the checkpoint (controller + frozen plant weights, metadata; ``provenance``:
     creation time, versions and commit, from the caller); returns its JSON."""
-    h = ctrl_report["history"]
     arrays = {**ctrl.arrays(),
               **{f"plant.{k}": v.numpy() for k, v in plant.state_dict().items()}}
-    meta = {**(provenance or {}), "config": cfg.to_dict(), "kind": "armsim-ann-checkpoint"}
-    meta.update({
+    meta = {
+        **(provenance or {}), "config": cfg.to_dict(), "kind": "armsim-ann-checkpoint",
         "controller": {"hidden": cfg.hidden, "activation": cfg.activation,
                        "delays": {"reference": cfg.reference_delays,
                                   "output": cfg.output_delays, "control": cfg.control_delays},
@@ -186,19 +181,17 @@ def save_trained(checkpoint: Path, cfg: TrainConfig, ctrl: ControllerNet, plant:
         "reference_model": ReferenceModel().to_dict(),
         "payload_range_kg": list(cfg.payload_range_kg), "seed": cfg.seed,
         "dataset_sha256": ds["sha256"], "dataset": ds,
-        "final_losses": {"controller_train": h["train_loss"][-1],
+        "final_losses": {"controller_train": ctrl_report["history"]["train_loss"][-1],
                          "controller_val_best": ctrl_report["best_val_loss"],
                          "plant_train": plant_report["history"]["train_loss"][-1],
-                         "plant_val": plant_report["history"]["val_loss"][-1]},
-    })
+                         "plant_val": plant_report["history"]["val_loss"][-1]}}
     return save_checkpoint(checkpoint, arrays, meta)
 
 
 def time_controller_epoch(cfg: TrainConfig | None = None) -> float:
     """Seconds for one controller-training epoch at ``cfg`` (default settings), with an
     untrained plant model of the default size (the cost does not depend on its weights)."""
-    cfg = cfg or TrainConfig(epochs=1)
-    cfg = TrainConfig(**{**cfg.__dict__, "epochs": 1})
+    cfg = replace(cfg or TrainConfig(), epochs=1)
     untrained = NarxPlant(cfg.plant.hidden, cfg.plant.angle_delays, cfg.plant.voltage_delays)
     plant = frozen_plant(cfg.plant.to_dict(), untrained.double().state_dict())
     t0 = time.perf_counter()
