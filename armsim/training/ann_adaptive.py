@@ -11,8 +11,10 @@ four seeded stages on ``ann``'s trained network, bit for bit on the same softwar
    randomised plants ``ann``'s scalars were tuned on), scored by ``tracking_loss``;
 4. selection by ``ann``'s gate (``armsim.training.ann.gate``, ``random_gate``: steps from rest
    and random steps on the selection seeds at 0-2 kg, friction x1/x2, resistance x1/x1.3,
-   rejected for a limit cycle or a wrong-way kick); the earlier generations' means are tried,
-   newest first.
+   rejected for a limit cycle or a wrong-way kick) on the final mean, then on it with its
+   adaptation rates (:data:`SLOWED`) halved, up to :data:`FALLBACK_HALVINGS` times (the gate
+   rejected every generation's mean of a wider search, and this search's mean with the
+   weights' rate alone cut 8-fold: fast weight and payload laws limit-cycle at 2 kg).
 
 ``ann``'s network and scalars are taken from its checkpoint unchanged (made by its own
 command), so that ``adapt=False`` is ``ann``.
@@ -51,11 +53,14 @@ PRIOR_CASES = CaseDistribution(n_cases=48, max_switches=2, hold_s=(0.3, 6.0),
                                resistance_factor=(1.0, 1.0), noise_std_rad=(0.0, 0.0),
                                noise_free_fraction=1.0, seed=4242)
 # CMA-ES search box of the adaptive rates: (low, high, log scale)
-BOUNDS = {"gamma_theta": (0.3, 30.0, True), "integral_share": (0.0, 2.0, False),
+# (gamma_theta below 3 /s: at 10 /s the gate found limit cycles at 1.5-2 kg)
+BOUNDS = {"gamma_theta": (0.1, 3.0, True), "integral_share": (0.0, 2.0, False),
           "leak_per_s": (1e-3, 1.0, True), "noise_exponent": (0.0, 6.0, False),
           "gamma_i_moving": (1.0, 300.0, True), "gamma_e_adaptive": (0.0, 100.0, False)}
-START = {"gamma_theta": 4.0, "integral_share": 0.1, "leak_per_s": 0.01, "noise_exponent": 2.0,
+START = {"gamma_theta": 1.0, "integral_share": 0.1, "leak_per_s": 0.01, "noise_exponent": 2.0,
          "gamma_i_moving": 50.0, "gamma_e_adaptive": 77.0}
+FALLBACK_HALVINGS = 3  # the gate's fallbacks: the final mean with the SLOWED rates / 2, 4, 8
+SLOWED = ("gamma_theta", "gamma_i_moving", "gamma_e_adaptive")
 
 
 @dataclass(frozen=True)
@@ -87,7 +92,7 @@ class TrainConfig:
     rest_weight: float = 0.1
     ridge: float = 1e-6
     tuning: CaseDistribution = TUNING_CASES
-    generations: int = 10
+    generations: int = 6
     popsize: int = 8
     step: float = 0.25
     fixed: dict = field(default_factory=lambda: dict(ADAPTIVE_FIXED))
@@ -304,8 +309,10 @@ def train(cfg: TrainConfig, log: Callable[[str], None] = print) -> Trained:
     log("stage 4/4: selection gate (ann's: the scoreboard's limit-cycle and wrong-way-kick "
         "detectors)")
     t3 = time.perf_counter()
-    candidates = [("final mean", final)] + [(f"generation {h['generation']} mean", h["mean"])
-                                            for h in reversed(history[:-1])]
+    candidates = [("final mean", final)] + [
+        (f"final mean, adaptation rates / {2 ** k}",
+         {**final, **{r: final[r] / 2 ** k for r in SLOWED}})
+        for k in range(1, FALLBACK_HALVINGS + 1)]
     chosen, gates = None, []
     for name, rates in candidates:
         entry = {"candidate": name, **selection(net, scalars, theta0, rates, cfg)}

@@ -13,7 +13,8 @@ gains kp_e, ki_e (``controllers.ann.policy.model_arm``)::
     payload:      p_hat += dt f1 (gamma_pi |s| I + gamma_pe kp_e e),  clipped to [0, p_max]
     weights:      r = kp_e e + beta |s| I                  (the feedback's voltage: the error
                                                            of the feedforward)
-                  theta += dt (gamma g^m r phi / (1 + |phi|^2) - sigma (theta - theta0))
+                  w = tanh(|v_m| / v_a)                    (the speed gate: 0 at rest)
+                  theta += dt (gamma g^m w r phi / (1 + |phi|^2) - sigma (theta - theta0))
                   theta = theta0 + (theta - theta0) min(1, rho / |theta - theta0|)
 
 * **The basis** is the offline network's hidden layer (both parts' units), split by the sign
@@ -28,8 +29,11 @@ gains kp_e, ki_e (``controllers.ann.policy.model_arm``)::
   by the noise factor g to the power m, learning from the integrator only while the model
   moves (|s|: at rest the gear's static band holds a range of currents, so what the
   integrator holds there is not the model's error; the same gate on the payload law's
-  integrator share), with sigma-modification (leakage to theta0) and a projection onto the
-  ball of radius rho around theta0.
+  integrator share), only while the model moves faster than about v_a = 0.05 rad/s (w: at a
+  hold the loop is then ``ann``'s PI with a constant feedforward, the loop its gate passed;
+  without w, weights adapting on the hold's error limit-cycled at 1.5-2 kg), with
+  sigma-modification (leakage to theta0) and a projection onto the ball of radius rho around
+  theta0.
 * **Adaptation off** (``adapt=False``) is ``ann``'s law exactly: no basis term, ``ann``'s
   payload rates and range; ``tests/test_ann_adaptive.py`` checks the bits.
 
@@ -75,17 +79,19 @@ ADAPTIVE = {
     "gamma_e_adaptive": ("kg/(V^2*s)", "the payload rate on the proportional term"),
 }
 # Fixed settings of the adaptive layer: name -> default
-ADAPTIVE_FIXED = {"sign_speed_rad_s": 1e-4, "radius_v": 3.0, "payload_max_adaptive_kg": 3.0}
+ADAPTIVE_FIXED = {"sign_speed_rad_s": 1e-4, "adapt_speed_rad_s": 0.05, "radius_v": 3.0,
+                  "payload_max_adaptive_kg": 3.0}
 ADAPTIVE_LIMITS = {"gamma_theta": (0.0, 1e4), "integral_share": (0.0, 100.0),
                    "leak_per_s": (0.0, 1e3), "noise_exponent": (0.0, 20.0),
                    "gamma_i_moving": (0.0, 1e6), "gamma_e_adaptive": (0.0, 1e6),
-                   "sign_speed_rad_s": (1e-9, 10.0), "radius_v": (0.0, 1e3),
+                   "sign_speed_rad_s": (1e-9, 10.0), "adapt_speed_rad_s": (1e-9, 10.0),
+                   "radius_v": (0.0, 1e3),
                    "payload_max_adaptive_kg": (0.0, 100.0)}
 
 # The flat params array: ann's (controllers.ann.policy), then these settings, the tuned rates
 # (one row per name, one column per arm) and theta0 (K)
-A_ON, A_SIGN_SPEED, A_RADIUS, A_P_HI = range(4)
-N_ASETTINGS = 4
+A_ON, A_SIGN_SPEED, A_ADAPT_SPEED, A_RADIUS, A_P_HI = range(5)
+N_ASETTINGS = 5
 GAMMA_TH, BETA, LEAK, NOISE_EXP, GAMMA_PI, GAMMA_PE = range(6)
 N_ATUNED = 6
 # state rows: ann's, then the weights theta (K rows)
@@ -135,7 +141,8 @@ def adaptive_arm(g, c, p, wh, bh, ao, lo, co, ag, ap, theta0, s, i, reference_ra
                           ap[GAMMA_PI, i] * moving, ap[GAMMA_PE, i], g[_ann.G_P_LO],
                           ag[A_P_HI])
     dt = g[_ann.G_DT]
-    step = dt * ap[GAMMA_TH, i] * gain ** ap[NOISE_EXP, i] / norm2 * (
+    adapting = math.tanh(abs(v_m) / ag[A_ADAPT_SPEED])  # the speed gate: 0 at rest
+    step = dt * ap[GAMMA_TH, i] * gain ** ap[NOISE_EXP, i] * adapting / norm2 * (
         kp * e + ap[BETA, i] * moving * s[_ann.INTEGRAL, i])
     leak = dt * ap[LEAK, i]
     dist2 = 0.0
@@ -251,7 +258,8 @@ class AdaptiveNeuralController(_ann.NeuralFeedforwardController):
         n = self.n_arms
         rates = np.array([np.broadcast_to(per_arm(adaptive[key], n, key), (n,))
                           for key in ADAPTIVE])
-        settings = [1.0 if adapt else 0.0, adaptive["sign_speed_rad_s"], adaptive["radius_v"],
+        settings = [1.0 if adapt else 0.0, adaptive["sign_speed_rad_s"],
+                    adaptive["adapt_speed_rad_s"], adaptive["radius_v"],
                     adaptive["payload_max_adaptive_kg"]]
         self.params = np.concatenate([self.params, np.array(settings, dtype=float),
                                       rates.ravel(), self.theta0])
