@@ -189,7 +189,7 @@ def test_weights_stay_bounded_through_payload_switches_and_noise():
     assert s["switches"] == 11 and s["projection_active_fraction"] == 0.0
     assert s["max_distance"] < 0.5 * s["radius_v"]
     assert np.all(np.isfinite(d)) and d.max() == s["max_distance"]
-    assert s["tracking_rms_rad"] < 0.1
+    assert s["model_error_rms_rad"] < 2e-3
 
 
 @pytest.mark.slow

@@ -92,7 +92,8 @@ def weights_run(controller, run: SwitchingRun) -> dict:
     """``controller`` (one arm with ``weights``, ``theta0`` and ``payload_estimate_kg``: an
     ``AdaptiveNeuralController``) through ``run``: ``{"time_s", "distance", "norm",
     "payload_estimate_kg"}`` per control sample, the trajectory, and a summary (the largest
-    distance and norm, per minute and overall; the projection's radius)."""
+    distance and norm, per minute and overall; the projection's radius; the RMS of the angle
+    from the reference model's output)."""
     config = SimConfig(duration_s=run.duration_s)
     events = run.events
     plant = Plant(ArmParams(payload_kg=0.0), sensor=SensorParams(noise_std_rad=run.noise_std_rad),
@@ -101,6 +102,8 @@ def weights_run(controller, run: SwitchingRun) -> dict:
     rec = _Recorder(controller, n)
     tr = plant.run(rec, suite_reference(run.seed), payload_events=events)
     t = np.arange(n) * config.control_dt_s
+    y_model = controller.reference_model.simulate(tr.reference_rad, config.control_dt_s,
+                                                  y0=float(tr.angle_rad[0]))
     minute = (t // 60.0).astype(int)
     per_minute = [float(rec.distance[minute == m].max()) for m in range(int(minute.max()) + 1)]
     radius = float(controller.adaptive["radius_v"])
@@ -109,8 +112,7 @@ def weights_run(controller, run: SwitchingRun) -> dict:
                "theta0_norm": float(np.linalg.norm(controller.theta0)), "radius_v": radius,
                "projection_active_fraction": float(np.mean(rec.distance >= radius * (1 - 1e-9))),
                "max_distance_per_minute": per_minute, "switches": len(events),
-               "tracking_rms_rad": float(np.sqrt(np.mean((tr.angle_rad - tr.reference_rad)
-                                                         ** 2)))}
+               "model_error_rms_rad": float(np.sqrt(np.mean((tr.angle_rad - y_model) ** 2)))}
     return {"time_s": t, "distance": rec.distance, "norm": rec.norm,
             "payload_estimate_kg": rec.payload, "trajectory": tr, "summary": summary}
 
