@@ -71,7 +71,7 @@ NEW_ANN = "ann"
 TWO_DOF_BASELINES = ("pid2dof-tuned", "pid2dof-ff-tuned", "pid2dof-ff-robust")
 MODEL_BASED_BASELINES = ("ctff-tuned", "ctff-adaptive-tuned", "ctff-adaptive-robust")
 DEFAULT_CONTROLLERS = ("pid", "pid-tuned", *TWO_DOF_BASELINES, *MODEL_BASED_BASELINES, STUDY_ANN,
-                       "rl", NEW_ANN)
+                       "rl", NEW_ANN, "ann-adaptive")
 METRICS = SUMMARY_METRICS
 
 
