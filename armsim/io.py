@@ -28,9 +28,22 @@ TEMP_SUFFIX = ".tmp"  # every temporary file is ".NAME.XXXXXXXX.tmp" beside its 
 class _Deferral:
     depth = 0
     pending: int | None = None
+    received: int | None = None  # a stopping signal this command's handler saw (note_signal)
 
 
 _deferral = _Deferral()
+
+
+def note_signal(signum: int | None) -> None:
+    """For a signal handler: remember that ``signum`` arrived (None: forget), so that a
+    results folder is not committed after it even if the handler's exception was lost (Python
+    prints and drops an exception raised inside a finalizer, where a handler can run)."""
+    _deferral.received = signum
+
+
+def signal_received() -> int | None:
+    """The stopping signal noted since the command began, or None."""
+    return _deferral.received
 
 
 def defer_signal(signum: int) -> bool:

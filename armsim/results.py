@@ -23,7 +23,13 @@ import uuid
 from pathlib import Path
 
 from armsim.errors import OutputError, UserError, cut
-from armsim.io import atomic_write_json, atomic_write_text, provenance, signals_deferred
+from armsim.io import (
+    atomic_write_json,
+    atomic_write_text,
+    provenance,
+    signal_received,
+    signals_deferred,
+)
 from armsim.metrics import format_cell
 
 PARTIAL = ".partial"
@@ -152,6 +158,8 @@ class ResultsFolder:
             raise OutputError(f"output folder {cut(final)} was filled by another run "
                               f"meanwhile; this run's results are in {cut(self.path)}")
         with signals_deferred():  # the renames and the old folder's removal: all or nothing
+            if signal_received() is not None:  # its handler's exception was lost: stop here
+                raise KeyboardInterrupt
             if final.is_dir() and any(final.iterdir()):
                 old = final.parent / f".{final.name}.old-{uuid.uuid4().hex[:8]}"
                 os.rename(final, old)

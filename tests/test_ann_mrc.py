@@ -223,13 +223,22 @@ def test_default_checkpoint_loads_and_describes():
 
 
 def test_default_controller_follows_a_step_in_mujoco():
+    """The shipped checkpoint on a 0.5 rad step at 0, 0.5 and 1 kg: closer to the reference
+    model (RMS) than the study's PID (P=25, I=17, D=11) on the same step, the study's claim;
+    and within a fifth of the step at the end (the study's controller has no integrator, so
+    it keeps a payload-dependent offset)."""
+    from controllers.pid import PID
+
     ctrl = load_controller()
-    sim = Plant(arm=ArmParams(payload_kg=0.5), config=SimConfig(duration_s=6.0))
-    tr = sim.run(ctrl, StepReference(0.0, 0.5, 0.5))
-    y_model = ctrl.reference_model.simulate(tr.reference_rad, 1e-3)
-    assert abs(tr.angle_rad[-1] - 0.5) < 0.03
-    assert abs(tr.angle_rad[-1] - y_model[-1]) < 0.03
-    assert np.sqrt(np.mean((tr.angle_rad - y_model) ** 2)) < 0.03
+    for payload in (0.0, 0.5, 1.0):
+        rms = {}
+        for name, c in (("ann-mrc", ctrl), ("pid", PID(1e-3, 24.0))):
+            sim = Plant(arm=ArmParams(payload_kg=payload), config=SimConfig(duration_s=6.0))
+            tr = sim.run(c, StepReference(0.0, 0.5, 0.5))
+            y_model = ctrl.reference_model.simulate(tr.reference_rad, 1e-3)
+            rms[name] = np.sqrt(np.mean((tr.angle_rad - y_model) ** 2))
+            assert abs(tr.angle_rad[-1] - 0.5) < 0.1, (name, payload)
+        assert rms["ann-mrc"] < rms["pid"], (payload, rms)
 
 
 def test_default_controller_beats_pid_against_the_reference_model():

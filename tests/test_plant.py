@@ -98,6 +98,11 @@ def test_per_arm_motors_and_friction_match_single_runs():
 
 
 def test_batched_ann_matches_single_arm_runs():
+    """Three arms of one batch against three single runs. The controller is the same kernel
+    per arm (equal to the bit on equal inputs), but the batched plant differs from single ones
+    in the last bit (5e-17 N*m at the first step); with ann's high gains it grows to about
+    2e-7 over the 2 s (measured), so the bar is 1e-6 (the
+    next arm's payload instead of its own changes the angle by 4e-2 rad, the current by 12 A)."""
     cfg = SimConfig(duration_s=2.0)
     payloads = [0.0, 0.7, 1.5]
     bt = Plant([ArmParams(payload_kg=p) for p in payloads], config=cfg).run(
@@ -105,7 +110,7 @@ def test_batched_ann_matches_single_arm_runs():
     for k in range(3):
         tr = Plant(ArmParams(payload_kg=payloads[k]), config=cfg).run(load_controller(),
                                                                       REFS[k])
-        np.testing.assert_allclose(bt.arm(k).data, tr.data, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(bt.arm(k).data, tr.data, rtol=0, atol=1e-6)
 
 
 def test_step_api_is_the_rollout():

@@ -298,3 +298,36 @@ def test_signals_during_video_encoding_leave_no_temporary_file(tmp_path, capsys)
     codes = _interrupt_at_random(tmp_path, work, 8, window, seed=11, name="v")
     capsys.readouterr()
     assert set(codes) == {130, 143}
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+def test_a_signal_whose_exception_is_lost_still_stops_the_commit(tmp_path):
+    """A handler can run inside a finalizer (``__del__``), where Python prints and drops the
+    exception it raises: the command then runs on, and its results folder must still not be
+    committed (it exits with the signal's code, nothing left)."""
+    import gc
+    import warnings
+
+    from armsim.experiments.cli import Runner
+    from armsim.results import ResultsFolder
+
+    class SignalsWhenCollected:
+        def __del__(self):
+            os.kill(os.getpid(), signal.SIGTERM)
+            for _ in range(1000):  # the handler runs here, inside the finalizer
+                pass
+
+    out = tmp_path / "out"
+
+    def main():
+        with ResultsFolder(out, "x-") as folder:
+            (folder.path / "a.txt").write_text("a")
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                SignalsWhenCollected()
+                gc.collect()
+            (folder.path / "b.txt").write_text("b")  # the work went on
+        return 0
+
+    assert Runner("fake.py")(main) == 128 + signal.SIGTERM
+    assert not out.exists() and list(tmp_path.iterdir()) == []

@@ -118,8 +118,8 @@ def weights_run(controller, run: SwitchingRun) -> dict:
 
 
 def plot_weights(path, result: dict, run: SwitchingRun, title: str = "") -> None:
-    """The weights' distance from the prior and their norm, and the payload (true and
-    estimated), against time."""
+    """The weights' distance from the prior and their norm (a log axis: the distance is
+    orders below the norm), and the payload (true and estimated), against time."""
     from armsim import plots
 
     t, tr = result["time_s"], result["trajectory"]
@@ -132,7 +132,7 @@ def plot_weights(path, result: dict, run: SwitchingRun, title: str = "") -> None
         ax.plot(t, result["norm"], lw=0.6, label="|theta|")
         ax.plot(t, result["distance"], lw=0.6, label="|theta - theta0|")
         ax.axhline(s["radius_v"], color="k", ls="--", lw=0.8, label="projection radius")
-        ax.set(ylabel="V (weights on a unitless basis)")
+        ax.set(ylabel="V (weights on a unitless basis)", yscale="log")
         ax.legend(fontsize=8, loc="upper right")
         ax = axes[1, 0]
         ax.plot(tr.time_s, tr.payload_kg, lw=0.8, label="payload")

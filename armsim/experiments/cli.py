@@ -360,8 +360,9 @@ class Runner:
         self.prog, self.signum, self.closing = prog, None, False
 
     def on_signal(self, signum, frame) -> None:
-        from armsim.io import defer_signal
+        from armsim.io import defer_signal, note_signal
 
+        note_signal(signum)
         if defer_signal(signum):  # a temporary file is being made: handled once it is known
             return
         if self.closing or self.signum is not None:  # already stopping: finish the cleanup
@@ -378,6 +379,9 @@ class Runner:
             pass
 
     def __call__(self, main: Callable[[], int]) -> int:
+        from armsim.io import note_signal
+
+        note_signal(None)
         handlers = {}
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
