@@ -6,4 +6,5 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a clone, too
 from armsim.experiments.cli import main  # noqa: E402
 
-main(prog="train_ann.py")
+if __name__ == "__main__":  # a spawned worker imports this file too
+    main(prog="train_ann.py")

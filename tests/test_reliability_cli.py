@@ -157,8 +157,22 @@ def test_every_command_explains_itself(armsim_run):
     from armsim.experiments.cli import COMMANDS, SCRIPTS
 
     lines = [(script, []) for script in SCRIPTS] + [("armsim", [c]) for c in COMMANDS]
-    lines += [("armsim", ["eval", w]) for w in ("step", "load", "faults")]
-    lines += [("armsim", ["train", w]) for w in ("ann", "ann-mrc", "rl")]
+    lines += [("armsim", ["eval", w]) for w in ("step", "load", "faults", "adaptation")]
+    lines += [("armsim", ["train", w]) for w in ("ann", "ann-adaptive", "ann-mrc", "rl")]
     for prog, argv in lines:
         code, out, err = armsim_run(prog, *argv, "--help")
         assert code == 0 and out.startswith("usage:") and not err, (prog, argv, err)
+
+
+def test_a_spawned_worker_importing_a_script_runs_no_command(capsys, monkeypatch):
+    """multiprocessing's spawn start method imports the main script again in each worker (as
+    ``__mp_main__``): every script shim must then only define, not run its command (without
+    the guard, the bench's worker processes each ran the bench again)."""
+    import runpy
+
+    from armsim.experiments.cli import SCRIPTS
+
+    monkeypatch.setattr(sys, "argv", ["x.py", "--help"])
+    for script in SCRIPTS:
+        runpy.run_path(str(ROOT / "scripts" / script), run_name="__mp_main__")
+        assert capsys.readouterr() == ("", ""), script

@@ -8,6 +8,8 @@ import math
 import re
 from pathlib import Path
 
+import numpy as np
+
 from armsim.experiments.claims import (
     Board,
     bars,
@@ -154,6 +156,35 @@ def results_box() -> str:
         f"mean among its controllers on the board."])
 
 
+def adaptive_table() -> str:
+    """docs/adaptive.md's table: ann-adaptive beside ann and both tuned ctff-adaptive on every
+    variant of the shipped scoreboard, with the bars (a seen variant: every payload cell at
+    most ann's and ctff-adaptive-tuned's; an unseen one: at most half of
+    ctff-adaptive-tuned's mean)."""
+    b = Board(RESULTS / "scoreboard")
+    new, ann, tuned, robust = labs = ("ann-adaptive", "ann", "ctff-adaptive-tuned",
+                                      "ctff-adaptive-robust")
+    unseen = set(b.unseen_variants())
+    rows = []
+    for v in [x["name"] for x in b.suite["variants"]]:
+        m = {lab: b.stat(lab, "ReferenceModelMSE", v) for lab in labs}
+        if v in unseen:
+            met = "yes" if m[new] <= 0.5 * m[tuned] else "no"
+        else:
+            cells = {}
+            for c in b.cases:
+                if c["variant"] == v and c["controller"] in (new, ann, tuned):
+                    cells.setdefault(c["payload_kg"], {}).setdefault(c["controller"], []).append(
+                        c["ReferenceModelMSE"])
+            miss = [f"{p:g}" for p, by in sorted(cells.items())
+                    if np.mean(by[new]) > min(np.mean(by[ann]), np.mean(by[tuned]))]
+            met = f"no ({', '.join(miss)} kg)" if miss else "yes"
+        rows.append({"variant": v, "kind": "unseen" if v in unseen else "seen",
+                     **{lab: fmt(m[lab]) for lab in labs},
+                     f"{new} / {tuned}": fmt(m[new] / m[tuned], 2), "bar met": met})
+    return markdown_table(rows)
+
+
 def variants_table() -> str:
     from armsim.experiments.scoreboard import VARIANTS
 
@@ -172,8 +203,9 @@ def bench_table() -> str:
                                    if machine else "")
 
 
-BLOCKS = {"bench table": bench_table, "gains table": gains_table, "metrics table": metrics_table,
-          "results box": results_box, "variants table": variants_table}
+BLOCKS = {"adaptive table": adaptive_table, "bench table": bench_table,
+          "gains table": gains_table, "metrics table": metrics_table, "results box": results_box,
+          "variants table": variants_table}
 _BLOCK = re.compile(r"(<!-- (?P<name>[a-z ]+):[^>]*-->\n)(?P<body>.*?)(<!-- /(?P=name) -->)",
                     re.S)
 

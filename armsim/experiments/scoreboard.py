@@ -474,10 +474,9 @@ def metrics_markdown() -> str:
 
 
 UNSEEN_COLUMN = "unseen dynamics, geometric mean over variants (rad^2)"
-SHORT_HEADLINE = ("controller", "ReferenceModelMSE (rad^2)", "x best (MSE)", "x best (RMS)",
+SHORT_HEADLINE = ("controller", "ReferenceModelMSE (rad^2)", "x best (MSE / RMS)",
                   "worst case, any seen variant (rad^2)", UNSEEN_COLUMN,
-                  "HoldOffset (rad)",
-                  "WrongWayKick, worst (rad)", "PeakCurrent (A)")
+                  "HoldOffset (rad)", "WrongWayKick, worst (rad)", "PeakCurrent (A)")
 
 
 def markdown(board: Board, command: str = "python scripts/scoreboard.py") -> str:
@@ -502,9 +501,11 @@ def markdown(board: Board, command: str = "python scripts/scoreboard.py") -> str
     if suite.uses_train_seeds:
         lines += [f"**Warning: seeds {suite.uses_train_seeds} are training seeds; tuned "
                   f"controllers have seen them.**", ""]
-    short = [k for k in SHORT_HEADLINE if k in rows[0] and (several or "any seen variant" not in k)]
+    both = [{**r, "x best (MSE / RMS)": f"{format_cell(r['x best (MSE)'])} / "
+                                        f"{format_cell(r['x best (RMS)'])}"} for r in rows]
+    short = [k for k in SHORT_HEADLINE if k in both[0] and (several or "any seen variant" not in k)]
     lines += ["## Headline (nominal plant, mean over seeds and payloads)", "",
-              markdown_table(rows, short), "", "## Every headline column", "",
+              markdown_table(both, short), "", "## Every headline column", "",
               markdown_table(rows), "", "## Controllers", "",
               markdown_table([{"controller": e.label, "is": e.config.controller,
                                "from": e.choice, "options": ", ".join(
