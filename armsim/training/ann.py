@@ -232,23 +232,24 @@ def fit_network(X: np.ndarray, Y: np.ndarray, cfg: TrainConfig,
 
 
 # -- 3. the scalars ---------------------------------------------------------------------------
-def to_scalars(u: np.ndarray) -> np.ndarray:
-    """Unit-box candidates (P, 6) -> the scalars (P, 6) in ``TUNED`` order (clipped to the box;
-    log-scaled where ``BOUNDS`` says)."""
+def to_box(u: np.ndarray, names=TUNED, bounds=BOUNDS) -> np.ndarray:
+    """Unit-box candidates (P, K) -> values (P, K) in ``names`` order (clipped to the box;
+    log-scaled where ``bounds`` says: name -> (low, high, log))."""
     u = np.clip(np.atleast_2d(u), 0.0, 1.0)
     out = np.empty_like(u)
-    for j, k in enumerate(TUNED):
-        lo, hi, log = BOUNDS[k]
+    for j, k in enumerate(names):
+        lo, hi, log = bounds[k]
         out[:, j] = (np.exp(math.log(lo) + u[:, j] * (math.log(hi) - math.log(lo))) if log
                      else lo + u[:, j] * (hi - lo))
     return out
 
 
-def to_unit(scalars: dict) -> np.ndarray:
+def to_unit(values: dict, names=TUNED, bounds=BOUNDS) -> np.ndarray:
+    """The inverse of :func:`to_box` for one dict of values."""
     out = []
-    for k in TUNED:
-        lo, hi, log = BOUNDS[k]
-        v = scalars[k]
+    for k in names:
+        lo, hi, log = bounds[k]
+        v = values[k]
         out.append((math.log(v) - math.log(lo)) / (math.log(hi) - math.log(lo)) if log
                    else (v - lo) / (hi - lo))
     return np.array(out)
@@ -284,24 +285,35 @@ def tune(net: InverseDynamicsNet, cfg: TrainConfig, arm: ArmParams | None = None
          ) -> tuple[dict, list[dict]]:
     """CMA-ES over the scalars of ``TUNED`` (see the module docstring); returns the final
     mean and the history (each generation's mean, best and median loss)."""
+    return cma_search(TuningObjective(net, cfg, cfg.popsize, arm, motor), TUNED, BOUNDS, START,
+                      cfg, log)
+
+
+def cma_search(objective: Callable[[np.ndarray], np.ndarray], names, bounds: dict,
+               start: dict, cfg, log: Callable[[str], None] = print
+               ) -> tuple[dict, list[dict]]:
+    """Seeded CMA-ES (``cmaes``) on the unit box of ``bounds`` from ``start``: ``objective``
+    takes the values (P, K) of a population and returns their losses; ``cfg`` gives
+    ``step``, ``seed``, ``popsize`` and ``generations``. Returns the final mean and the
+    history (each generation's mean, best and median loss). ann's and ann-adaptive's."""
     from cmaes import CMA
 
-    objective = TuningObjective(net, cfg, cfg.popsize, arm, motor)
-    es = CMA(mean=to_unit(START), sigma=cfg.step, bounds=np.array([[0.0, 1.0]] * len(TUNED)),
-             seed=1 + cfg.seed, population_size=cfg.popsize)
+    es = CMA(mean=to_unit(start, names, bounds), sigma=cfg.step,
+             bounds=np.array([[0.0, 1.0]] * len(names)), seed=1 + cfg.seed,
+             population_size=cfg.popsize)
     history = []
     t0 = time.perf_counter()
     for g in range(cfg.generations):
         u = np.array([es.ask() for _ in range(cfg.popsize)])
-        f = objective(to_scalars(u))
+        f = objective(to_box(u, names, bounds))
         es.tell(list(zip(u, f.tolist(), strict=True)))
-        mean = dict(zip(TUNED, to_scalars(es.mean)[0].tolist(), strict=True))
+        mean = dict(zip(names, to_box(es.mean, names, bounds)[0].tolist(), strict=True))
         history.append({"generation": g + 1, "best_loss": float(f.min()),
                         "median_loss": float(np.median(f)), "mean": mean})
         log(f"tuning: generation {g + 1}/{cfg.generations}, loss best {f.min():.3f} median "
             f"{np.median(f):.3f} ({time.perf_counter() - t0:.0f} s); mean "
             + ", ".join(f"{k}={v:.4g}" for k, v in mean.items()))
-    final = dict(zip(TUNED, to_scalars(es.mean)[0].tolist(), strict=True))
+    final = dict(zip(names, to_box(es.mean, names, bounds)[0].tolist(), strict=True))
     return final, history
 
 

@@ -173,28 +173,6 @@ def fit_prior(X: np.ndarray, Y: np.ndarray, net: InverseDynamicsNet, cfg: TrainC
 
 
 # -- 3. the rates --------------------------------------------------------------------------------
-def to_rates(u: np.ndarray) -> np.ndarray:
-    """Unit-box candidates (P, 6) -> the rates (P, 6) in ``ADAPTIVE`` order (clipped to the
-    box; log-scaled where ``BOUNDS`` says)."""
-    u = np.clip(np.atleast_2d(u), 0.0, 1.0)
-    out = np.empty_like(u)
-    for j, k in enumerate(ADAPTIVE):
-        lo, hi, log = BOUNDS[k]
-        out[:, j] = (np.exp(math.log(lo) + u[:, j] * (math.log(hi) - math.log(lo))) if log
-                     else lo + u[:, j] * (hi - lo))
-    return out
-
-
-def to_unit(rates: dict) -> np.ndarray:
-    out = []
-    for k in ADAPTIVE:
-        lo, hi, log = BOUNDS[k]
-        v = rates[k]
-        out.append((math.log(v) - math.log(lo)) / (math.log(hi) - math.log(lo)) if log
-                   else (v - lo) / (hi - lo))
-    return np.array(out)
-
-
 class TuningObjective:
     """The loss of candidate rates on the tuning cases, a whole population per batched plant
     run (the plant built once)."""
@@ -224,26 +202,8 @@ def tune(net: InverseDynamicsNet, scalars: dict, theta0: np.ndarray, cfg: TrainC
          log: Callable[[str], None] = print) -> tuple[dict, list[dict]]:
     """CMA-ES over the rates of ``ADAPTIVE`` (the module docstring); returns the final mean and
     the history (each generation's mean, best and median loss)."""
-    from cmaes import CMA
-
-    objective = TuningObjective(net, scalars, theta0, cfg, cfg.popsize)
-    es = CMA(mean=to_unit(START), sigma=cfg.step,
-             bounds=np.array([[0.0, 1.0]] * len(ADAPTIVE)), seed=1 + cfg.seed,
-             population_size=cfg.popsize)
-    history = []
-    t0 = time.perf_counter()
-    for g in range(cfg.generations):
-        u = np.array([es.ask() for _ in range(cfg.popsize)])
-        f = objective(to_rates(u))
-        es.tell(list(zip(u, f.tolist(), strict=True)))
-        mean = dict(zip(ADAPTIVE, to_rates(es.mean)[0].tolist(), strict=True))
-        history.append({"generation": g + 1, "best_loss": float(f.min()),
-                        "median_loss": float(np.median(f)), "mean": mean})
-        log(f"tuning: generation {g + 1}/{cfg.generations}, loss best {f.min():.3f} median "
-            f"{np.median(f):.3f} ({time.perf_counter() - t0:.0f} s); mean "
-            + ", ".join(f"{k}={v:.4g}" for k, v in mean.items()))
-    final = dict(zip(ADAPTIVE, to_rates(es.mean)[0].tolist(), strict=True))
-    return final, history
+    return ann_training.cma_search(TuningObjective(net, scalars, theta0, cfg, cfg.popsize),
+                                   ADAPTIVE, BOUNDS, START, cfg, log)
 
 
 # -- 4. selection ----------------------------------------------------------------------------

@@ -59,6 +59,33 @@ def save_checkpoint(path: Path | str, arrays: dict[str, np.ndarray], scalars: di
                                   FORMAT, FORMAT_VERSION)
 
 
+def network_of(meta: dict, arrays: dict, fail) -> InverseDynamicsNet:
+    """The network of a checkpoint's metadata and arrays, checked (``fail(msg)`` makes the
+    error to raise); ``controllers.ann_adaptive`` reads its network so too."""
+    net_meta = meta["network"]
+    if not (isinstance(net_meta, dict) and net_meta.get("features") == list(FEATURES)
+            and net_meta.get("friction_speed_rad_s") == FRICTION_SPEED_RAD_S):
+        raise fail(f"network inputs {short(net_meta)} are not this version's "
+                   f"({', '.join(FEATURES)})")
+    try:
+        net = InverseDynamicsNet(arrays)
+    except ValueError as exc:
+        raise fail(str(exc)) from None
+    if net_meta.get("hidden") != net.hidden:
+        raise fail(f"network.hidden {short(net_meta.get('hidden'))} does not match the "
+                   f"weights ({net.hidden} hidden units)")
+    return net
+
+
+def check_timing(meta: dict, fail) -> None:
+    """A checkpoint's control period (s, in (0, 1]) and reference model, checked."""
+    dt = meta["control_dt_s"]
+    if not (isinstance(dt, int | float) and not isinstance(dt, bool) and math.isfinite(dt)
+            and 0 < dt <= 1.0):
+        raise fail(f"bad control_dt_s {short(dt)}: a number of seconds in (0, 1]")
+    files.check_reference_model(meta["reference_model"], fail)
+
+
 def read_checkpoint(path: Path | str) -> tuple[dict, InverseDynamicsNet, Path]:
     """Read and validate a checkpoint: (metadata, network, json path).
 
@@ -75,18 +102,7 @@ def read_checkpoint(path: Path | str) -> tuple[dict, InverseDynamicsNet, Path]:
     meta, arrays = files.read_checkpoint_files(
         json_path, FORMAT, FORMAT_VERSION, ("network", "scalars", "control_dt_s",
                                             "reference_model"), CheckpointError)
-    net_meta = meta["network"]
-    if not (isinstance(net_meta, dict) and net_meta.get("features") == list(FEATURES)
-            and net_meta.get("friction_speed_rad_s") == FRICTION_SPEED_RAD_S):
-        raise fail(f"network inputs {short(net_meta)} are not this version's "
-                   f"({', '.join(FEATURES)})")
-    try:
-        net = InverseDynamicsNet(arrays)
-    except ValueError as exc:
-        raise fail(str(exc)) from None
-    if net_meta.get("hidden") != net.hidden:
-        raise fail(f"network.hidden {short(net_meta.get('hidden'))} does not match the "
-                   f"weights ({net.hidden} hidden units)")
+    net = network_of(meta, arrays, fail)
     scalars = meta["scalars"]
     if not isinstance(scalars, dict) or any(isinstance(v, bool) or not isinstance(v, int | float)
                                             for v in scalars.values()):
@@ -95,11 +111,7 @@ def read_checkpoint(path: Path | str) -> tuple[dict, InverseDynamicsNet, Path]:
         check_scalars(scalars)
     except ValueError as exc:
         raise fail(str(exc)) from None
-    dt = meta["control_dt_s"]
-    if not (isinstance(dt, int | float) and not isinstance(dt, bool) and math.isfinite(dt)
-            and 0 < dt <= 1.0):
-        raise fail(f"bad control_dt_s {short(dt)}: a number of seconds in (0, 1]")
-    files.check_reference_model(meta["reference_model"], fail)
+    check_timing(meta, fail)
     return meta, net, json_path
 
 

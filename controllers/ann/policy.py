@@ -158,6 +158,25 @@ def _ann_entry(n, t_s, reference, measured, volts, params, state):
 _ANN_CFUNC = controller_cfunc(_ann_entry)
 
 
+def check_named(scalars: dict, tuned, fixed, limits: dict, what: str = "scalar") -> None:
+    """Every name of ``tuned`` and ``fixed`` present in ``scalars``, finite and within
+    ``limits`` (name -> (low, high); arrays: every element; a fixed one a single number).
+
+    Raises:
+        ValueError: the first that is not, by name.
+    """
+    for name in (*tuned, *fixed):
+        if name not in scalars:
+            raise ValueError(f"missing {what} {name}")
+        v = scalars[name]
+        arr = None if isinstance(v, bool) else np.asarray(v, dtype=float)
+        lo, hi = limits[name]
+        if arr is None or not (np.all(np.isfinite(arr)) and np.all((arr >= lo) & (arr <= hi))):
+            raise ValueError(f"{what} {name} must be a number in [{lo:g}, {hi:g}], got {v!r}")
+        if name in fixed and arr.ndim:
+            raise ValueError(f"{what} {name} must be one number, got {v!r}")
+
+
 def check_scalars(scalars: dict) -> None:
     """Every tuned and fixed scalar present, finite and within :data:`LIMITS` (arrays: every
     element); p_min <= p0 <= p_max.
@@ -165,16 +184,7 @@ def check_scalars(scalars: dict) -> None:
     Raises:
         ValueError: the first that is not, by name.
     """
-    for name in (*TUNED, *FIXED):
-        if name not in scalars:
-            raise ValueError(f"missing scalar {name}")
-        v = scalars[name]
-        arr = None if isinstance(v, bool) else np.asarray(v, dtype=float)
-        lo, hi = LIMITS[name]
-        if arr is None or not (np.all(np.isfinite(arr)) and np.all((arr >= lo) & (arr <= hi))):
-            raise ValueError(f"scalar {name} must be a number in [{lo:g}, {hi:g}], got {v!r}")
-        if name in FIXED and arr.ndim:
-            raise ValueError(f"scalar {name} must be one number, got {v!r}")
+    check_named(scalars, TUNED, FIXED, LIMITS)
     if not (scalars["payload_min_kg"] <= scalars["initial_payload_kg"]
             <= scalars["payload_max_kg"]):
         raise ValueError("need payload_min_kg <= initial_payload_kg <= payload_max_kg")

@@ -8,7 +8,6 @@ Loading needs numpy only (no torch).
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +15,7 @@ import numpy as np
 from armsim.errors import UserError, cut, short
 from armsim.reference_model import ReferenceModel
 from controllers import checkpoint_files as files
+from controllers.ann.checkpoint import check_timing, network_of
 from controllers.ann.network import ARRAYS, FEATURES, FRICTION_SPEED_RAD_S, InverseDynamicsNet
 from controllers.ann.policy import FIXED, TUNED, check_scalars
 from controllers.ann_adaptive.policy import (
@@ -101,18 +101,7 @@ def read_checkpoint(path: Path | str) -> tuple[dict, InverseDynamicsNet, np.ndar
         json_path, FORMAT, FORMAT_VERSION, ("network", "basis", "scalars", "adaptive",
                                             "control_dt_s", "reference_model"),
         CheckpointError)
-    net_meta = meta["network"]
-    if not (isinstance(net_meta, dict) and net_meta.get("features") == list(FEATURES)
-            and net_meta.get("friction_speed_rad_s") == FRICTION_SPEED_RAD_S):
-        raise fail(f"network inputs {short(net_meta)} are not this version's "
-                   f"({', '.join(FEATURES)})")
-    try:
-        net = InverseDynamicsNet(arrays)
-    except ValueError as exc:
-        raise fail(str(exc)) from None
-    if net_meta.get("hidden") != net.hidden:
-        raise fail(f"network.hidden {short(net_meta.get('hidden'))} does not match the "
-                   f"weights ({net.hidden} hidden units)")
+    net = network_of(meta, arrays, fail)
     k = basis_size(net.hidden)
     theta0 = arrays.get("theta0")
     if theta0 is None or np.shape(theta0) != (k,) or not np.all(np.isfinite(theta0)):
@@ -126,11 +115,7 @@ def read_checkpoint(path: Path | str) -> tuple[dict, InverseDynamicsNet, np.ndar
             check(_numbers(meta, key, fail))
         except ValueError as exc:
             raise fail(str(exc)) from None
-    dt = meta["control_dt_s"]
-    if not (isinstance(dt, int | float) and not isinstance(dt, bool) and math.isfinite(dt)
-            and 0 < dt <= 1.0):
-        raise fail(f"bad control_dt_s {short(dt)}: a number of seconds in (0, 1]")
-    files.check_reference_model(meta["reference_model"], fail)
+    check_timing(meta, fail)
     return meta, net, np.asarray(theta0, dtype=float), json_path
 
 

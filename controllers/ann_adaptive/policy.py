@@ -211,17 +211,7 @@ def check_adaptive(scalars: dict) -> None:
     Raises:
         ValueError: the first that is not, by name.
     """
-    for name in (*ADAPTIVE, *ADAPTIVE_FIXED):
-        if name not in scalars:
-            raise ValueError(f"missing adaptive scalar {name}")
-        v = scalars[name]
-        arr = None if isinstance(v, bool) else np.asarray(v, dtype=float)
-        lo, hi = ADAPTIVE_LIMITS[name]
-        if arr is None or not (np.all(np.isfinite(arr)) and np.all((arr >= lo) & (arr <= hi))):
-            raise ValueError(f"adaptive scalar {name} must be a number in [{lo:g}, {hi:g}], "
-                             f"got {v!r}")
-        if name in ADAPTIVE_FIXED and arr.ndim:
-            raise ValueError(f"adaptive scalar {name} must be one number, got {v!r}")
+    _ann.check_named(scalars, ADAPTIVE, ADAPTIVE_FIXED, ADAPTIVE_LIMITS, "adaptive scalar")
 
 
 class AdaptiveNeuralController(_ann.NeuralFeedforwardController):

@@ -51,6 +51,20 @@ def _outputs(args, prefix: str, paths) -> tuple[Path | None, object]:
     return None, ResultsFolder(args.run_dir or out, prefix, args.overwrite)
 
 
+def _timed_log(t0: float, quiet: bool):
+    """A progress logger stamping each line with the seconds since ``t0`` (printed unless
+    ``quiet``), and the list it keeps the lines in."""
+    lines: list[str] = []
+
+    def log(message: str) -> None:
+        line = f"[{time.perf_counter() - t0:7.1f} s] {message}"
+        lines.append(line)
+        if not quiet:
+            print(line, flush=True)
+
+    return log, lines
+
+
 def _command(script: str, argv: list[str]) -> str:
     """The command line that rewrites the checkpoint (where the reports go is not part of it)."""
     kept = [a for i, a in enumerate(argv)
@@ -141,14 +155,8 @@ def ann_main(args) -> int:
                           gate_hold_s=args.gate_hold, gate_seeds=tuple(args.gate_seeds))
     checkpoint, folder = _outputs(args, "ann-", checkpoint_paths)
     command = _command("train_ann.py", args.script_argv)
-    lines: list[str] = []
     t0 = time.perf_counter()
-
-    def log(message: str) -> None:
-        line = f"[{time.perf_counter() - t0:7.1f} s] {message}"
-        lines.append(line)
-        if not args.quiet:
-            print(line, flush=True)
+    log, lines = _timed_log(t0, args.quiet)
 
     with folder:
         trained = ann.train(cfg, log=log)
@@ -233,14 +241,8 @@ def adaptive_main(args) -> int:
         gate_hold_s=args.gate_hold, gate_seeds=tuple(args.gate_seeds))
     checkpoint, folder = _outputs(args, "ann-adaptive-", checkpoint_paths)
     command = _command("train_ann_adaptive.py", args.script_argv)
-    lines: list[str] = []
     t0 = time.perf_counter()
-
-    def log(message: str) -> None:
-        line = f"[{time.perf_counter() - t0:7.1f} s] {message}"
-        lines.append(line)
-        if not args.quiet:
-            print(line, flush=True)
+    log, lines = _timed_log(t0, args.quiet)
 
     with folder:
         trained = ann_adaptive.train(cfg, log=log)
