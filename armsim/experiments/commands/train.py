@@ -65,6 +65,25 @@ def _timed_log(t0: float, quiet: bool):
     return log, lines
 
 
+def _start(args, prefix: str, script: str, paths):
+    """A neural training command's outputs (:func:`_outputs`), its command line, its start
+    time and its timed logger with the lines it keeps."""
+    checkpoint, folder = _outputs(args, prefix, paths)
+    t0 = time.perf_counter()
+    log, lines = _timed_log(t0, args.quiet)
+    return checkpoint, folder, _command(script, args.script_argv), t0, log, lines
+
+
+def _metadata(command: str, cfg, reports: dict) -> dict:
+    """A neural checkpoint's metadata: its command, seed, training config, the training's
+    reports and the software versions (not the platform)."""
+    from armsim.io import versions
+
+    sw = {k: v for k, v in versions().items() if k != "platform"}
+    return {"command": command, "seed": cfg.seed, "training": cfg.to_dict(), **reports,
+            "versions": sw}
+
+
 def _command(script: str, argv: list[str]) -> str:
     """The command line that rewrites the checkpoint (where the reports go is not part of it)."""
     kept = [a for i, a in enumerate(argv)
@@ -138,7 +157,7 @@ def ann_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def ann_main(args) -> int:
-    from armsim.io import atomic_write_json, atomic_write_text, versions
+    from armsim.io import atomic_write_json, atomic_write_text
     from armsim.reference_model import ReferenceModel
     from armsim.training import ann
     from armsim.training.cases import refuse_test_seeds
@@ -153,19 +172,15 @@ def ann_main(args) -> int:
                           generations=args.generations, popsize=args.popsize,
                           tuning=replace(d.tuning, n_cases=args.tuning_cases, duration_s=dur),
                           gate_hold_s=args.gate_hold, gate_seeds=tuple(args.gate_seeds))
-    checkpoint, folder = _outputs(args, "ann-", checkpoint_paths)
-    command = _command("train_ann.py", args.script_argv)
-    t0 = time.perf_counter()
-    log, lines = _timed_log(t0, args.quiet)
+    checkpoint, folder, command, t0, log, lines = _start(args, "ann-", "train_ann.py",
+                                                         checkpoint_paths)
 
     with folder:
         trained = ann.train(cfg, log=log)
         reports = {k: v for k, v in trained.reports.items() if k != "timings_s"}
-        sw = {k: v for k, v in versions().items() if k != "platform"}
         path = save_checkpoint(checkpoint or folder.path / "controller.json", trained.arrays,
                                trained.scalars, 1e-3, ReferenceModel(),
-                               {"command": command, "seed": cfg.seed,
-                                "training": cfg.to_dict(), **reports, "versions": sw})
+                               _metadata(command, cfg, reports))
         log(f"wrote {path}; scalars " + ", ".join(f"{k}={v:.4g}"
                                                   for k, v in trained.scalars.items()))
         summary = {"checkpoint": str(path), "command": command,
@@ -225,7 +240,7 @@ def adaptive_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def adaptive_main(args) -> int:
-    from armsim.io import atomic_write_json, atomic_write_text, versions
+    from armsim.io import atomic_write_json, atomic_write_text
     from armsim.reference_model import ReferenceModel
     from armsim.training import ann_adaptive
     from armsim.training.cases import refuse_test_seeds
@@ -239,20 +254,15 @@ def adaptive_main(args) -> int:
         generations=args.generations, popsize=args.popsize,
         tuning=replace(d.tuning, n_cases=args.tuning_cases, duration_s=dur),
         gate_hold_s=args.gate_hold, gate_seeds=tuple(args.gate_seeds))
-    checkpoint, folder = _outputs(args, "ann-adaptive-", checkpoint_paths)
-    command = _command("train_ann_adaptive.py", args.script_argv)
-    t0 = time.perf_counter()
-    log, lines = _timed_log(t0, args.quiet)
+    checkpoint, folder, command, t0, log, lines = _start(
+        args, "ann-adaptive-", "train_ann_adaptive.py", checkpoint_paths)
 
     with folder:
         trained = ann_adaptive.train(cfg, log=log)
         reports = {k: v for k, v in trained.reports.items() if k != "timings_s"}
-        sw = {k: v for k, v in versions().items() if k != "platform"}
         path = save_checkpoint(checkpoint or folder.path / "controller.json", trained.arrays,
                                trained.theta0, trained.scalars, trained.adaptive, 1e-3,
-                               ReferenceModel(), {"command": command, "seed": cfg.seed,
-                                                  "training": cfg.to_dict(), **reports,
-                                                  "versions": sw})
+                               ReferenceModel(), _metadata(command, cfg, reports))
         log(f"wrote {path}; adaptive scalars " + ", ".join(
             f"{k}={v:.4g}" for k, v in trained.adaptive.items()))
         summary = {"checkpoint": str(path), "command": command,
