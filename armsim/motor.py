@@ -88,7 +88,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from armsim.jit import clip, kernel
+from armsim.jit import clip, helper, kernel
 from armsim.params import ArmParams, MotorParams
 
 
@@ -292,12 +292,36 @@ def coupling_coefficients(inertia_kg_m2, resistance_ohm, inductance_h, torque_pe
 # CoupledMotor.consts rows, one column per arm: the coefficients of the payload's inertia
 # (set_inertia), then the fixed ones
 (M10, M11, L10, L11, U_I, U_V, C_W, E1, E2, E3, E4, MH_H, MB_H, D_U,
- K, B, F0, ARMATURE0, ILIM, DRIVEN, DGEAR, KE_N, R, DECAY, MEAN_GAIN, H) = range(26)
-N_CONSTS, N_INERTIA_CONSTS = 26, 14
+ K, B, F0, ARMATURE0, ILIM, DRIVEN, DGEAR, KE_N, R, DECAY, MEAN_GAIN, H,
+ CURRENT_DRIVE, FS, VS, ALPHA, LS, ASYM, EXTRA_FRICTION) = range(33)
+N_CONSTS, N_INERTIA_CONSTS = 33, 14
 # CoupledMotor.state rows: the motor now, then the step started and not finished (pending)
 (CURRENT, F_EXT, VOLTAGE, TORQUE, DAMPING, SUPPLY,
- P_AI, P_MEFF, P_AF, P_IM, P_F, P_V, P_CLAMP, P_I0, P_ICL) = range(15)
-N_STATE = 15
+ P_AI, P_MEFF, P_AF, P_IM, P_F, P_V, P_CLAMP, P_I0, P_ICL, ENABLED) = range(16)
+N_STATE = 16
+# P_CLAMP values: the step runs the exact coupled map, the drive clamps at its current limit,
+# or the current is held by the drive (a current-commanded drive, or a disabled one at 0 A)
+FREE, CLAMPED, HELD = 0.0, 1.0, 2.0
+
+
+@kernel
+def friction_nm(c, i, w, drives, size):
+    """Arm i's friction budget (N*m) for a step from the motor-side speed ``w`` (rad/s) with
+    the gear transmitting ``size`` amperes (|predicted mean current|), ``drives`` 1.0 where
+    the motor drives the load, 0.0 where the load drives it (see the module docstring):
+
+        F0 (1 + a sign(w)) + Fs s(w) + K |i| (c_q + c_s s(w)),   s(w) = exp(-(|w|/w_s)^alpha)
+
+    the Coulomb level F0 with a direction asymmetry a, the Stribeck excess Fs at rest, and
+    the gear's load-dependent loss: c_q its quadrant's coefficient (efficiency), c_s an excess
+    of it at rest (static gear friction), both decaying with the same Stribeck curve s(w)."""
+    gear = c[DRIVEN, i] + c[DGEAR, i] * drives
+    if c[EXTRA_FRICTION, i] == 0.0:  # Coulomb and the efficiency only: the round-3 bits
+        return c[F0, i] + gear * size
+    s = math.exp(-((abs(w) / c[VS, i]) ** c[ALPHA, i]))
+    sign = 1.0 if w > 0.0 else (-1.0 if w < 0.0 else 0.0)
+    return (c[F0, i] * (1.0 + c[ASYM, i] * sign) + c[FS, i] * s
+            + (gear + c[LS, i] * s * c[K, i]) * size)
 
 
 @kernel
@@ -310,6 +334,8 @@ def start_arm(c, s, i, voltage_v, w):
         (N*m) and whether the drive clamps in this step (its armature is then N^2 J + h b).
     """
     i0, vhi, f_ext = s[CURRENT, i], s[SUPPLY, i], s[F_EXT, i]
+    if c[CURRENT_DRIVE, i] != 0.0 or s[ENABLED, i] == 0.0:
+        return _held_start(c, s, i, voltage_v, w)
     v = clip(voltage_v, -vhi, vhi)
     i_m = c[M10, i] * w + c[M11, i] * i0 + c[L10, i] * f_ext + c[L11, i] * v  # predicted mean
     ctrl = c[U_I, i] * i0 + c[U_V, i] * v + c[C_W, i] * w  # the exact step's explicit torque
@@ -333,7 +359,26 @@ def start_arm(c, s, i, voltage_v, w):
     s[P_MEFF, i], s[P_AF, i], s[P_IM, i], s[P_F, i], s[P_V, i] = (m_eff, m_eff * w + ctrl, i_m,
                                                                    f_ext, v)
     drives = 1.0 if i_m * w >= 0.0 else 0.0
-    return ctrl, c[F0, i] + (c[DRIVEN, i] + c[DGEAR, i] * drives) * size, clamped
+    return ctrl, friction_nm(c, i, w, drives, size), clamped
+
+
+@helper
+def _held_start(c, s, i, command, w):
+    """:func:`start_arm` where the drive holds the current: a current-commanded drive (the
+    command is the current, A, within the limit; the mechanics see K i and no back-EMF), or
+    a disabled one (coast: 0 A, no back-EMF braking, only the friction)."""
+    ilim = c[ILIM, i]
+    i_h = clip(command, -ilim, ilim) if s[ENABLED, i] != 0.0 else 0.0
+    b = c[B, i]
+    s[DAMPING, i] = b
+    ctrl = c[K, i] * i_h - b * w
+    m_eff = c[MB_H, i]
+    s[P_CLAMP, i], s[P_I0, i], s[P_ICL, i] = HELD, s[CURRENT, i], i_h
+    s[P_AI, i] = i_h
+    s[P_MEFF, i], s[P_AF, i], s[P_IM, i], s[P_F, i], s[P_V, i] = (m_eff, m_eff * w + ctrl, i_h,
+                                                                   s[F_EXT, i], 0.0)
+    drives = 1.0 if i_h * w >= 0.0 else 0.0
+    return ctrl, friction_nm(c, i, w, drives, abs(i_h)), True
 
 
 @kernel
@@ -342,6 +387,15 @@ def finish_arm(c, s, i, w):
     current, external torque, voltage and torque become the step's."""
     w_eff, v = s[P_MEFF, i], s[P_V, i]
     ilim = c[ILIM, i]
+    if s[P_CLAMP, i] == HELD:  # the drive held the current over the step
+        i_h = s[P_ICL, i]
+        s[DAMPING, i] = c[D_U, i]
+        v = 0.0
+        if s[ENABLED, i] != 0.0:  # the voltage the drive applied to hold it
+            v = clip(c[R, i] * i_h + c[KE_N, i] * w, -s[SUPPLY, i], s[SUPPLY, i])
+        s[CURRENT, i], s[F_EXT, i], s[VOLTAGE, i] = i_h, w_eff * w - s[P_AF, i], v
+        s[TORQUE, i] = c[K, i] * i_h
+        return
     i1 = clip(s[P_AI, i] + c[E3, i] * w, -ilim, ilim)
     f = w_eff * w - s[P_AF, i]  # the external torque MuJoCo applied over the step
     i_mean = s[P_IM, i] + c[L10, i] * (f - s[P_F, i])  # the exact mean current for that torque
@@ -440,6 +494,13 @@ class CoupledMotor:
         c[MEAN_GAIN] = per_arm(lambda p: p.electrical_time_constant_s / h
                                * -math.expm1(-h / p.electrical_time_constant_s))
         c[H] = h
+        c[CURRENT_DRIVE] = per_arm(lambda p: float(p.drive == "current"))
+        c[LS] = per_arm(lambda p: p.gear_static_loss)
+        c[FS] = per_arm(lambda a: a.static_friction_nm, alist)
+        c[VS] = per_arm(lambda a: a.stribeck_speed_rad_s, alist)
+        c[ALPHA] = per_arm(lambda a: a.stribeck_exponent, alist)
+        c[ASYM] = per_arm(lambda a: a.friction_asymmetry, alist)
+        c[EXTRA_FRICTION] = ((c[FS] != 0) | (c[LS] != 0) | (c[ASYM] != 0)).astype(float)
         self.state = np.zeros((N_STATE, n))
         self._out = np.zeros((3, n))
         self._pending = False
@@ -487,7 +548,18 @@ class CoupledMotor:
         s[:] = 0.0
         s[CURRENT], s[F_EXT] = current_a, external_torque_nm
         s[DAMPING], s[SUPPLY] = self.consts[D_U], self._supply
+        s[ENABLED] = 1.0
         self._rewrite, self._pending = True, False
+
+    @property
+    def enabled(self):
+        """Whether each drive is enabled now (1.0) or off (0.0: coast, no current, no back-EMF
+        braking); the plant's rollout sets it from the episode's ``drive_enabled`` rows."""
+        return _out(self.state[ENABLED], self.n)
+
+    @enabled.setter
+    def enabled(self, on) -> None:
+        self.state[ENABLED] = np.asarray(on, dtype=float) != 0
 
     current_a = property(lambda self: _out(self.state[CURRENT], self.n),
                          doc="The armature current now (A).")

@@ -63,6 +63,9 @@ class _Params:
         return cls(**d)
 
 
+DRIVES = ("voltage", "current")
+
+
 @dataclass(frozen=True)
 class MotorParams(_Params):
     """Brushed DC motor with a gearhead and a current-limited voltage drive.
@@ -85,6 +88,14 @@ class MotorParams(_Params):
     gear_efficiency: float = 0.72  # GP 42 C 3-stage maximum efficiency
     supply_voltage_v: float = 24.0  # nominal voltage of the winding
     current_limit_a: float = 10.0  # drive current limit (see class docstring)
+    # "voltage": the command is the armature voltage (V; a PWM H-bridge: duty x supply);
+    # "current": the command is the current (A), held by the amplifier's inner current loop,
+    # so no back-EMF reaches the mechanics (the voltage recorded is the one the drive applied)
+    drive: str = "voltage"
+    # the gear's static loss: at rest the gear's load-dependent friction is this fraction of
+    # the transmitted torque N Kt |i| above its sliding level, decaying with the arm's
+    # Stribeck curve (ArmParams.stribeck_speed_rad_s); 0: the efficiency alone
+    gear_static_loss: float = 0.0
 
     def __post_init__(self) -> None:
         _check("resistance_ohm", self.resistance_ohm)
@@ -96,6 +107,9 @@ class MotorParams(_Params):
         _check("gear_efficiency", self.gear_efficiency, high=1.0)
         _check("supply_voltage_v", self.supply_voltage_v, high=1000.0)
         _check("current_limit_a", self.current_limit_a)
+        if self.drive not in DRIVES:
+            raise ParamError(f"drive must be one of {', '.join(DRIVES)}, got {short(self.drive)}")
+        _check("gear_static_loss", self.gear_static_loss, low_open=False, high=10.0)
 
     @property
     def electrical_time_constant_s(self) -> float:
@@ -172,6 +186,16 @@ class ArmParams(_Params):
     coulomb_friction_nm: float = 0.18
     joint_stiffness_nm_per_rad: float | None = None  # None: rigid (no flexible joint)
     joint_damping_nm_s_per_rad: float = 0.0  # of the flexible joint; 0 when rigid
+    # Stribeck friction (off by default): at rest the friction reaches coulomb_friction_nm +
+    # static_friction_nm, the excess decaying as exp(-(|w|/stribeck_speed_rad_s)^
+    # stribeck_exponent) with the motor-side speed w
+    static_friction_nm: float = 0.0
+    stribeck_speed_rad_s: float = 0.1
+    stribeck_exponent: float = 2.0
+    # the Coulomb level is coulomb_friction_nm (1 + friction_asymmetry) turning positively,
+    # (1 - friction_asymmetry) turning negatively
+    friction_asymmetry: float = 0.0
+    offset_torque_nm: float = 0.0  # a constant torque on the joint (N*m; a cable, a spring)
 
     def __post_init__(self) -> None:
         if self.joint_stiffness_nm_per_rad == math.inf:  # rigid, in its one stored form
@@ -188,6 +212,12 @@ class ArmParams(_Params):
                    high=MAX_JOINT_STIFFNESS_NM_PER_RAD)
         _check("joint_damping_nm_s_per_rad", self.joint_damping_nm_s_per_rad, low_open=False,
                high=1e3)
+        _check("static_friction_nm", self.static_friction_nm, low_open=False, high=1e3)
+        _check("stribeck_speed_rad_s", self.stribeck_speed_rad_s, low=1e-6, high=1e3)
+        _check("stribeck_exponent", self.stribeck_exponent, low=0.1, low_open=False, high=10.0)
+        _check("friction_asymmetry", self.friction_asymmetry, low=-0.99, low_open=False,
+               high=0.99)
+        _check("offset_torque_nm", self.offset_torque_nm, low=-1e4, low_open=False, high=1e4)
         if self.joint_stiffness_nm_per_rad is None and self.joint_damping_nm_s_per_rad != 0:
             raise ParamError(f"joint_damping_nm_s_per_rad ({short(self.joint_damping_nm_s_per_rad)}"
                              f") needs a flexible joint: set joint_stiffness_nm_per_rad too "
@@ -298,6 +328,9 @@ class SensorParams(_Params):
     counts_per_rev: int = 2048 * 43  # at the joint; 0 = no quantisation
     noise_std_rad: float = 0.0
     delay_s: float = 0.0  # measurement delay (s), a whole number of physics steps
+    # the encoder's zero: the reading is the link's angle + offset_rad (so gravity vanishes
+    # where the encoder reads offset_rad); added before the quantisation
+    offset_rad: float = 0.0
 
     def __post_init__(self) -> None:
         c = self.counts_per_rev
@@ -306,6 +339,7 @@ class SensorParams(_Params):
                              f"{short(c)}")
         _check("noise_std_rad", self.noise_std_rad, low_open=False, high=1.0)
         _check("delay_s", self.delay_s, low_open=False, high=MAX_DELAY_S)
+        _check("offset_rad", self.offset_rad, low=-math.pi, low_open=False, high=math.pi)
 
     @property
     def resolution_rad(self) -> float:

@@ -91,6 +91,7 @@ from armsim.motor import (
     ARMATURE0,
     CURRENT,
     DAMPING,
+    ENABLED,
     N_CONSTS,
     N_STATE,
     SUPPLY,
@@ -192,12 +193,12 @@ def _per_arm(value, n: int, kind: type, name: str) -> list:
 # T_QPOS .. T_QFRC: MuJoCo's whole arrays, read and written at each arm's entries (T_IDX).
 (T_QPOS, T_QVEL, T_CTRL, T_FRICTION, T_ARMATURE, T_QFRC, T_WARN, T_MC, T_MS, T_PS, T_REF,
  T_NOISE, T_FRESH, T_STUCK, T_GOOD, T_SUPPLY, T_TORQUE, T_REC, T_VCMD, T_Y, T_WMAX, T_CPARAMS,
- T_CSTATE, T_IDX, T_HIST, T_DELAY) = range(26)
-N_TABLE = 26
+ T_CSTATE, T_IDX, T_HIST, T_DELAY, T_ENABLE) = range(27)
+N_TABLE = 27
 (I_K, I_J, I_PENDING, I_PHASE, I_NEXT_EVENT, I_NSTEPS, I_NSAMPLES, I_SPC, I_MODE, I_NREC, I_N,
  I_MODEL, I_DATA, I_SUPPLY, I_TORQUE, I_RECORD, I_END, I_LAW, I_NQ, I_NV, I_NU, I_FLEX,
- I_HLEN) = range(23)
-N_INTS = 23
+ I_HLEN, I_ENABLE) = range(24)
+N_INTS = 24
 F_DT, F_RESOLUTION = range(2)
 # the plant state rows: the link's angle and speed now and at the start of the pending step,
 # and the motor side's speed now (the shoulder's; the link's for a rigid arm)
@@ -287,6 +288,8 @@ def rollout(table, ints, floats) -> int:
                                                                        (n_samples, n))
     stuck, good = f8_array(table[T_STUCK], (n_samples, n)), f8_array(table[T_GOOD], n)
     has_supply, has_torque = ints[I_SUPPLY] != 0, ints[I_TORQUE] != 0
+    has_enable = ints[I_ENABLE] != 0
+    enable = f8_array(table[T_ENABLE], (n_steps if has_enable else 0, n))
     supply = f8_array(table[T_SUPPLY], (n_steps if has_supply else 0, n))
     torque = f8_array(table[T_TORQUE], (n_steps if has_torque else 0, n))
     rec = f8_array(table[T_REC], (5, n_steps if ints[I_RECORD] != 0 else 0, n))
@@ -344,6 +347,8 @@ def rollout(table, ints, floats) -> int:
                     dof = idx[X_V, i]
                     if has_supply:
                         ms[SUPPLY, i] = supply[k, i]
+                    if has_enable:
+                        ms[ENABLED, i] = enable[k, i]
                     if has_torque:  # on the link: both hinges of a flexible arm
                         qfrc[dof] = torque[k, i]
                         if idx[X_FV, i] >= 0:
@@ -570,7 +575,8 @@ class Plant:
               faults: Faults | Sequence[Faults] | None = None,
               payload_events: Sequence[tuple[float, object]] = (),
               seed: int | Sequence[int] | None = None, angle_rad=None,
-              duration_s: float | None = None, record: bool = True) -> Observation:
+              duration_s: float | None = None, record: bool = True,
+              drive_enabled=None) -> Observation:
         """Start an episode: the arms at rest at ``angle_rad`` (default the config's initial
         angle), the starting payload, motors and controllers' inputs fresh.
 
@@ -585,16 +591,20 @@ class Plant:
             duration_s: the episode's horizon (default ``config.duration_s``); stepping past
                 it raises.
             record: keep every physics step for :meth:`trajectory`.
+            drive_enabled: the drives on (true) or off (false: coast, no current and no
+                back-EMF braking; a servo with its torque disabled) at each physics step,
+                (n_steps,) or (n_steps, N); None: on throughout.
 
         Raises:
             ParamError: a payload event or fault outside the episode or out of range.
         """
-        self._begin(reference, faults, payload_events, seed, angle_rad, duration_s, record)
+        self._begin(reference, faults, payload_events, seed, angle_rad, duration_s, record,
+                    drive_enabled=drive_enabled)
         self._measured = next(self._episode)
         return self.observe()
 
     def _begin(self, reference, faults, payload_events, seed, angle_rad, duration_s, record,
-               compute=None, law: CompiledLaw | None = None) -> None:
+               compute=None, law: CompiledLaw | None = None, drive_enabled=None) -> None:
         """:meth:`reset` up to the episode's generator (not started). With ``compute`` (a
         controller's), the generator samples it at every control instant itself and yields
         once, at the end: :meth:`run`'s rollout without a ``send`` per sample; with ``law``
@@ -637,6 +647,11 @@ class Plant:
                 torque_rows = np.ascontiguousarray(tor, dtype=float)
             events = [list(payload_events) + list(s.payload_events if s else ())
                       for s in scheds]
+        offset = np.array([a.offset_torque_nm for a in self.arms])
+        if np.any(offset != 0.0):  # a constant torque on the joint: part of the torque rows
+            base = torque_rows if torque_rows is not None else np.zeros((n_steps, n))
+            torque_rows = np.ascontiguousarray(base + offset, dtype=float)
+        enable_rows = self._enable_rows(drive_enabled, n_steps)
         self.encoder.start(noise, fresh, stuck)
         schedule = self._payloads = self._payload_schedule(events, n_steps, duration)
         self._ref = ref = self._reference_rows(reference, n_steps)
@@ -660,7 +675,22 @@ class Plant:
         self._n_recorded = 0
         self._controller_name = "controller"
         self._episode = self._steps(n_steps, ref, supply_rows, torque_rows, schedule, compute,
-                                    law)
+                                    law, enable_rows)
+
+    def _enable_rows(self, drive_enabled, n_steps: int) -> np.ndarray | None:
+        """The drives' on/off state per physics step, (n_steps, N) of 1.0/0.0, or None (on
+        throughout)."""
+        if drive_enabled is None:
+            return None
+        on = np.asarray(drive_enabled)
+        if on.ndim == 1:
+            on = on[:, None]
+        if on.shape[0] != n_steps or on.shape[1] not in (1, self.n_arms) or on.ndim != 2:
+            raise ParamError(f"drive_enabled must hold one flag per physics step ({n_steps}) "
+                             f"for every arm or per arm ({self.n_arms}); got shape "
+                             f"{np.shape(drive_enabled)}")
+        return np.ascontiguousarray(np.broadcast_to(on != 0, (n_steps, self.n_arms)),
+                                    dtype=float)
 
     def _flex_equilibrium(self) -> np.ndarray:
         """Deflect each flexible joint to its static equilibrium at the link angle set (the
@@ -730,7 +760,7 @@ class Plant:
         return np.ascontiguousarray(ref, dtype=float)
 
     def _steps(self, n_steps: int, ref, supply_rows, torque_rows, schedule, compute=None,
-               law: CompiledLaw | None = None) -> Iterator:
+               law: CompiledLaw | None = None, enable_rows=None) -> Iterator:
         """The episode as a generator: yields the encoder reading at each control instant and
         receives the voltage to hold until the next (see the module docstring); with
         ``compute``, gets the voltage from it and yields the last reading only. The stepping
@@ -748,6 +778,7 @@ class Plant:
         empty = np.zeros((0, n))
         supply = empty if supply_rows is None else supply_rows
         torque = empty if torque_rows is None else torque_rows
+        enable = empty if enable_rows is None else enable_rows
         rec = np.zeros((5, 0, n)) if self._record is None else self._record
         cparams = cstate = np.zeros(1)
         if law is not None:
@@ -764,7 +795,7 @@ class Plant:
                        (T_GOOD, enc.good), (T_SUPPLY, supply), (T_TORQUE, torque),
                        (T_REC, rec), (T_VCMD, vcmd), (T_Y, y), (T_WMAX, wmax),
                        (T_CPARAMS, cparams), (T_CSTATE, cstate), (T_IDX, self._index),
-                       (T_HIST, enc.history), (T_DELAY, enc.delay_steps)):
+                       (T_HIST, enc.history), (T_DELAY, enc.delay_steps), (T_ENABLE, enable)):
             table[i] = address(arr)
         ints = np.zeros(N_INTS, dtype=np.int64)
         ints[I_NQ], ints[I_NV], ints[I_NU] = m.nq, m.nv, m.nu
@@ -775,13 +806,14 @@ class Plant:
         ints[I_MODE] = STEP_API if compute is None else (PYTHON if law is None else COMPILED)
         ints[I_N], ints[I_MODEL], ints[I_DATA] = n, m._address, d._address
         ints[I_SUPPLY], ints[I_TORQUE] = supply_rows is not None, torque_rows is not None
+        ints[I_ENABLE] = enable_rows is not None
         ints[I_RECORD] = self._record is not None
         ints[I_PHASE] = AT_INSTANT
         floats = np.array([dt, enc.resolution_rad])
         if law is not None:
             ints[I_LAW] = law.fn.address
         # alive while stepping (the table holds their addresses)
-        keep = (views, supply, torque, rec, cparams, cstate, law)  # noqa: F841
+        keep = (views, supply, torque, enable, rec, cparams, cstate, law)  # noqa: F841
         while True:
             status = rollout(table, ints, floats)
             k = int(ints[I_K])
@@ -907,14 +939,14 @@ class Plant:
     def run(self, controller: Controller, reference: Reference | np.ndarray |
             Sequence[Reference], payload_events: Sequence[tuple[float, object]] = (),
             faults: Faults | Sequence[Faults] | None = None,
-            seed: int | Sequence[int] | None = None) -> Trajectory:
+            seed: int | Sequence[int] | None = None, drive_enabled=None) -> Trajectory:
         """One closed-loop episode of ``config.duration_s``: :meth:`reset`, then the
         controller sampled every ``config.control_dt_s`` with its voltage held in between.
 
         Args:
             controller: volts from (t, reference, measured angle) (arrays for N arms).
             reference: a Reference for every arm, one per arm, or an array (n_steps[, N]).
-            payload_events, faults, seed: as for :meth:`reset`.
+            payload_events, faults, seed, drive_enabled: as for :meth:`reset`.
 
         Raises:
             DivergenceError: NaN/inf state, a speed beyond ``max_speed_rad_s``, or a
@@ -924,7 +956,7 @@ class Plant:
         controller.reset()
         law = compiled_law(controller)
         self._begin(reference, faults, payload_events, seed, None, None, True,
-                    controller.compute, law)
+                    controller.compute, law, drive_enabled)
         self._controller_name = getattr(controller, "name", type(controller).__name__)
         try:
             self._measured = next(self._episode)  # the whole episode

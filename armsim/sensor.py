@@ -103,11 +103,14 @@ class Encoder:
         self.start(np.zeros((1, n_arms)))
 
     def noise(self, n_samples: int, seeds: Sequence[int]) -> np.ndarray:
-        """Baseline Gaussian noise, (n_samples, N): arm k's from ``default_rng(seeds[k])``."""
+        """Baseline Gaussian noise, (n_samples, N): arm k's from ``default_rng(seeds[k])``, plus
+        its encoder's ``offset_rad``."""
         out = np.zeros((n_samples, self.n))
         for k, (s, seed) in enumerate(zip(self.sensors, seeds, strict=True)):
             if s.noise_std_rad > 0:
                 out[:, k] = np.random.default_rng(seed).normal(0.0, s.noise_std_rad, n_samples)
+            if s.offset_rad:  # the encoder's zero offset, a constant part of its error
+                out[:, k] += s.offset_rad
         return out
 
     def start(self, noise_rad: np.ndarray, fresh: np.ndarray | None = None,
