@@ -939,14 +939,15 @@ class Plant:
     def run(self, controller: Controller, reference: Reference | np.ndarray |
             Sequence[Reference], payload_events: Sequence[tuple[float, object]] = (),
             faults: Faults | Sequence[Faults] | None = None,
-            seed: int | Sequence[int] | None = None, drive_enabled=None) -> Trajectory:
+            seed: int | Sequence[int] | None = None, drive_enabled=None,
+            angle_rad=None) -> Trajectory:
         """One closed-loop episode of ``config.duration_s``: :meth:`reset`, then the
         controller sampled every ``config.control_dt_s`` with its voltage held in between.
 
         Args:
             controller: volts from (t, reference, measured angle) (arrays for N arms).
             reference: a Reference for every arm, one per arm, or an array (n_steps[, N]).
-            payload_events, faults, seed, drive_enabled: as for :meth:`reset`.
+            payload_events, faults, seed, drive_enabled, angle_rad: as for :meth:`reset`.
 
         Raises:
             DivergenceError: NaN/inf state, a speed beyond ``max_speed_rad_s``, or a
@@ -955,7 +956,7 @@ class Plant:
         """
         controller.reset()
         law = compiled_law(controller)
-        self._begin(reference, faults, payload_events, seed, None, None, True,
+        self._begin(reference, faults, payload_events, seed, angle_rad, None, True,
                     controller.compute, law, drive_enabled)
         self._controller_name = getattr(controller, "name", type(controller).__name__)
         try:

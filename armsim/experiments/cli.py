@@ -44,6 +44,8 @@ COMMANDS = {
     "reproduce": ("reproduce", "every figure and table of the study into one folder"),
     "bench": ("bench", "speed, measured side by side in one run"),
     "identify": ("identify", "fit the plant to a real motor's record, write the fitted twin"),
+    "fit-servo": ("fit_servo", "fit one twin to several servo records in closed loop"),
+    "import-record": ("import_record", "a servo's log (BAM JSON) as a servo record CSV"),
     "excite": ("excite", "an excitation to record on a bench (and its simulated record)"),
     "compare": ("compare", "lay several runs over one another (angle, error, voltage)"),
     "docs": ("docs", "write the generated tables of README.md and docs/ anew"),
@@ -59,7 +61,8 @@ SCRIPTS = {"run_arm.py": ["run"], "eval_step.py": ["eval", "step"],
            "train_rl.py": ["train", "rl"], "sweep_network_size.py": ["sweep"],
            "reproduce_paper.py": ["reproduce"], "bench.py": ["bench"],
            "export_controller.py": ["export"], "identify.py": ["identify"],
-           "excite.py": ["excite"], "compare_runs.py": ["compare"],
+           "excite.py": ["excite"], "fit_servo.py": ["fit-servo"],
+           "import_record.py": ["import-record"], "compare_runs.py": ["compare"],
            "update_docs.py": ["docs"]}
 
 

@@ -86,3 +86,124 @@ def excite(exc: _excite.Excitation, out: Path, plant: ExperimentConfig, *, simul
         atomic_write_json(sim_json, plant.to_dict())
         files += [sim_csv, sim_json]
     return files, summary
+
+
+# -- servo records: several at once, in closed loop ---------------------------------------------
+XL330_CONFIG = DEFAULT_XML.parent / "xl330.json"
+
+
+def servo_of(config: ExperimentConfig):
+    """The servo twin of an experiment config (its motor, arm, sensor and time steps)."""
+    from armsim.training.servo import Servo
+
+    return Servo(config.motor, config.arm, config.sensor, config.sim.control_dt_s,
+                 config.sim.physics_dt_s)
+
+
+def servo_table(records, twins: dict, train: set) -> str:
+    """One row per record: its role and each twin's RMS angle error (mrad); then the
+    geometric means over the validation records and over all."""
+    import math
+
+    import numpy as np
+
+    from armsim.training.servo import score
+
+    names = list(twins)
+    err = score(records, list(twins.values())) * 1e3
+    lines = ["| record | role | " + " | ".join(f"{n} (mrad)" for n in names) + " |",
+             "|---|---|" + "---|" * len(names)]
+    for rec, row in zip(records, err, strict=True):
+        role = "training" if rec.label in train else "validation"
+        lines.append(f"| {rec.label} | {role} | " + " | ".join(f"{v:.1f}" for v in row) + " |")
+    val = [i for i, r in enumerate(records) if r.label not in train]
+
+    def gm(rows) -> str:
+        return " | ".join(f"{math.exp(np.mean(np.log(err[rows, j]))):.1f}"
+                          for j in range(len(names)))
+
+    if val:
+        lines.append(f"| geometric mean, validation ({len(val)}) | | {gm(val)} |")
+    lines.append(f"| geometric mean, all ({len(records)}) | | {gm(list(range(len(records))))} |")
+    return "\n".join(lines)
+
+
+def plot_servo(records, twins: dict, path: Path) -> None:
+    """``fit.png``: one panel per record, the record, its goal and each twin's replay."""
+    import math
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from armsim.io import atomic_savefig
+    from armsim.training.servo import replay
+
+    cols = 2
+    rows = math.ceil(len(records) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(12, 2.2 * rows + 0.5), squeeze=False)
+    for ax, rec in zip(axes.flat, records, strict=False):
+        ax.plot(rec.time_s, rec.goal_rad, color="0.75", lw=0.8, label="goal")
+        ax.plot(rec.time_s, rec.angle_rad, "k", lw=1.2, label="record")
+        for (name, twin), style in zip(twins.items(), ("C0", "C3--", "C2:"), strict=False):
+            ax.plot(rec.time_s, replay(rec, [twin])[:, 0], style, lw=0.9, label=name)
+        ax.set_title(rec.label, fontsize=9)
+        ax.set_ylabel("angle (rad)", fontsize=8)
+    for ax in list(axes.flat)[len(records):]:
+        ax.set_visible(False)
+    axes.flat[0].legend(fontsize=7, loc="upper left", bbox_to_anchor=(0, 1.45), ncol=4)
+    fig.tight_layout()
+    atomic_savefig(fig, path, dpi=80)
+    plt.close(fig)
+
+
+def fit_servo_records(train_paths, validate_paths, config_path, friction: str,
+                      generations: int, popsize: int, seed: int, command: str, out: Path,
+                      compare: dict | None = None, log: Callable[[str], None] | None = print):
+    """Fit a servo twin to ``train_paths`` (closed loop, ``armsim.training.servo``) from the
+    config ``config_path`` (default :data:`XL330_CONFIG`), score it with every twin of
+    ``compare`` (name -> config path) on training and validation records, and write the
+    results folder ``out``. Returns (the table, the files)."""
+    from armsim.training import servo as _servo
+
+    start_cfg = ExperimentConfig.from_file(config_path or XL330_CONFIG)
+    train = [_servo.read_servo_record(p) for p in train_paths]
+    validate = [_servo.read_servo_record(p) for p in validate_paths]
+    free = _servo.MOTOR_FREE + _servo.FRICTION_MODELS[friction]
+    search = _servo.SearchConfig(popsize=popsize, generations=generations, seed=seed)
+    result = _servo.fit_servo(train, servo_of(start_cfg), free, search, log=log)
+    twins = {"fitted twin": result.servo, "start": servo_of(start_cfg)}
+    for name, path in (compare or {}).items():
+        twins[name] = servo_of(ExperimentConfig.from_file(path))
+    records = train + validate
+    table = servo_table(records, twins, {r.label for r in train})
+    files = [out / name for name in FIT_FILES]
+    fitted = start_cfg.with_(arm=result.servo.arm, motor=result.servo.motor,
+                             sensor=result.servo.sensor)
+    atomic_write_json(files[0], fitted.to_dict())
+    params = ["| parameter | fitted | unit | start | at a bound |", "|---|---|---|---|---|"]
+    bound = "yes: the bound limits it, the value is not a measurement"
+    for k in result.free:
+        p = _servo.SERVO_PARAMETERS[k]
+        params.append(f"| {k} | {result.fitted[k]:.5g} | {p.unit} | "
+                      f"{_servo.value_of(servo_of(start_cfg), k):.4g} | "
+                      f"{bound if k in result.at_bound else 'no'} |")
+    md = ["# Servo twin fitted to records in closed loop", "",
+          f"Friction model: {friction}. Verdict: {result.verdict}.", "",
+          "## Parameters", "", *params, "", "## RMS angle error per record", "", table, "",
+          f"CMA-ES: {search.generations} generations of {search.popsize} (seed {seed}), "
+          f"{result.evaluations} twins replayed, {result.wall_s:.1f} s.", ""]
+    atomic_write_text(files[1], "\n".join(md))
+    plot_servo(records, twins, files[2])
+    summary = {"command": command,
+               "records": [{"path": r.source, "sha256": _sha256(r.source), "label": r.label,
+                            "role": "training" if r in train else "validation"}
+                           for r in records],
+               "fit": {"friction": friction, "free": list(free), "fitted": result.fitted,
+                       "at_bound": result.at_bound, "rms_rad": result.rms_rad,
+                       "noise_ratio": result.noise_ratio, "verdict": result.verdict,
+                       "evaluations": result.evaluations, "wall_s": result.wall_s,
+                       "search": search.__dict__}}
+    atomic_write_json(files[3], manifest(start_cfg.to_dict(), **summary))
+    return table, files
