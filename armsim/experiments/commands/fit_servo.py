@@ -54,10 +54,9 @@ def arguments(p: argparse.ArgumentParser) -> None:
 
 
 def main(args) -> int:
+    from armsim.errors import UserError
     from armsim.experiments.identification import fit_servo_records
     from armsim.results import ResultsFolder
-
-    from armsim.errors import UserError
 
     compare = {}
     for item in args.compare:
