@@ -145,12 +145,40 @@ class ExperimentConfig:
 
     @classmethod
     def from_file(cls, path: Path | str) -> ExperimentConfig:
-        """A config from a JSON file; duplicate keys, huge or deeply nested files refused."""
+        """A config from a JSON file; duplicate keys, huge or deeply nested files refused, and
+        a controller that names code (:func:`refuse_code`)."""
         data = read_json(path)
         try:
+            if isinstance(data, dict) and isinstance(data.get("controller"), str):
+                refuse_code(data["controller"], "\"controller\"")
             return cls.from_dict(data)
         except ConfigError as exc:
             raise ConfigError(f"{cut(path)}: {exc}") from None
+
+
+COMPILED_PREFIX = "c:"  # c:NAME: a registered controller compiled from its generated C
+
+
+def names_code(controller: str) -> bool:
+    """Whether a controller choice names code to load: an entry point ``module:Attr`` or
+    ``file.py:Attr`` (``c:NAME`` is the registered ``NAME`` compiled)."""
+    name = controller[len(COMPILED_PREFIX):] if controller.startswith(COMPILED_PREFIX) \
+        else controller
+    return ":" in name
+
+
+def refuse_code(controller: str, where: str, flag: str = "--controller") -> None:
+    """The one check that a data file (a ``--config``, a gains file) names no code: a file a
+    user downloads and shares is data; only the command line (or an installed entry point,
+    registered under its name) loads code. Nothing is imported before it.
+
+    Raises:
+        ConfigError: ``controller`` names code, naming the flag that would load it.
+    """
+    if names_code(controller):
+        raise ConfigError(f"{where} {short(controller)} names code to load; a data file may "
+                          f"only name a registered controller (code is loaded from the command "
+                          f"line only: {flag} {cut(controller, 80)})")
 
 
 def read_json(path: Path | str):

@@ -59,6 +59,34 @@ PRECISIONS = ("float32", "float64")
 REST_TOLERANCE = 1e-9  # |C s - 1|, |C A_c s|, |C A_c^2 s + C A_c B_c| of a unit-gain model
 
 
+C_KEYWORDS = frozenset(
+    "auto break case char const continue default do double else enum extern float for goto if "
+    "inline int long register restrict return short signed sizeof static struct switch typedef "
+    "union unsigned void volatile while _Bool _Complex _Imaginary".split())
+_IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+_COMMENT_UNSAFE = re.compile(r"[^\x20-\x7e]|[\\?]|\*(?=/)|(?<=/)\*")
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
+def identifier(name: str) -> str:
+    """``name`` if it is a C identifier that is not a keyword (every name the generator
+    prints into code passes here).
+
+    Raises:
+        ValueError: anything else.
+    """
+    if not _IDENTIFIER.fullmatch(name) or name in C_KEYWORDS:
+        raise ValueError(f"not a C identifier: {name!r}")
+    return name
+
+
+def comment(text) -> str:
+    """``text`` made safe inside a C block comment: one line of printable ASCII, no ``\\`` or
+    ``?`` (a line splice, a trigraph ``??/``) and no ``*`` beside a ``/``, so that neither
+    ``*/`` nor ``/*`` can form; each character taken out becomes ``_``."""
+    return _COMMENT_UNSAFE.sub("_", str(text))
+
+
 def not_exportable(name: str) -> UserError:
     """The one-line error for a controller :func:`generate` cannot export."""
     return UserError(f"controller {name} is not exportable; exportable: {', '.join(EXPORTABLE)}")
@@ -96,7 +124,7 @@ class _Writer:
     """Collects one controller's C: constants, state fields, reset and step statements."""
 
     def __init__(self, name: str, precision: str) -> None:
-        self.name, self.f32 = name, precision == "float32"
+        self.name, self.f32 = identifier(name), precision == "float32"
         self.real = f"{name}_real"
         self.consts: list[tuple[str, str, int]] = []  # (name, declaration, values)
         self.fields: list[str] = []
@@ -104,41 +132,57 @@ class _Writer:
         self.step: list[str] = []
         self.helpers: list[str] = []
 
-    def lit(self, x) -> str:
-        """A C literal of exactly this double (float32: the compiler rounds it)."""
+    def lit(self, x, what: str = "a constant") -> str:
+        """A C literal of exactly this double (float32: the compiler rounds it, except a value
+        too small for a float, which is written as the zero it rounds to: ``-Werror`` refuses
+        a nonzero literal that becomes 0).
+
+        Raises:
+            UserError: a non-finite value, or one beyond float32's range in float32.
+        """
         x = float(x)
         if not math.isfinite(x):
-            raise ValueError(f"cannot export a non-finite constant {x!r}")
-        return repr(x) + ("f" if self.f32 else "")
+            raise UserError(f"cannot export {what}: it is not finite ({x!r})")
+        if not self.f32:
+            return repr(x)
+        if abs(x) > FLOAT32_MAX and float(np.float32(FLOAT32_MAX)) != x:
+            with np.errstate(over="ignore"):
+                if math.isinf(np.float32(x)):
+                    raise UserError(f"cannot export {what} = {x!r} as float32 (beyond "
+                                    f"+-{FLOAT32_MAX:.7g}); export with --float64")
+        if x != 0 and np.float32(x) == 0:
+            x = math.copysign(0.0, x)
+        return repr(x) + "f"
 
     def fn(self, name: str) -> str:
         """A <math.h> function of the precision (tanh or tanhf)."""
         return name + ("f" if self.f32 else "")
 
-    def const(self, cname: str, value, comment: str = "") -> None:
-        note = f"  /* {comment} */" if comment else ""
-        self.consts.append((cname, f"static const {self.real} {cname} = "
-                                   f"{self.lit(value)};{note}", 1))
+    def const(self, cname: str, value, note: str = "") -> None:
+        note = f"  /* {comment(note)} */" if note else ""
+        self.consts.append((identifier(cname), f"static const {self.real} {cname} = "
+                                               f"{self.lit(value, cname)};{note}", 1))
 
-    def array(self, cname: str, values, comment: str) -> None:
+    def array(self, cname: str, values, note: str) -> None:
         a = np.asarray(values, dtype=float)
         dims = "".join(f"[{d}]" for d in a.shape)
 
         def rows(x) -> str:
             if x.ndim == 1:
-                items = [self.lit(v) for v in x]
+                items = [self.lit(v, cname) for v in x]
                 lines = [", ".join(items[i:i + 4]) for i in range(0, len(items), 4)]
                 return "{" + ",\n    ".join(lines) + "}"
             return "{" + ",\n   ".join(rows(r) for r in x) + "}"
 
-        self.consts.append((cname, f"/* {comment} */\nstatic const {self.real} {cname}{dims} = "
-                                   f"{rows(a)};", a.size))
+        self.consts.append((identifier(cname), f"/* {comment(note)} */\nstatic const "
+                                               f"{self.real} {cname}{dims} = {rows(a)};",
+                            a.size))
 
-    def field(self, decl: str, comment: str) -> None:
-        self.fields.append(f"    {decl};  /* {comment} */")
+    def field(self, decl: str, note: str) -> None:
+        self.fields.append(f"    {decl};  /* {comment(note)} */")
 
 
-def _prefilter(w: _Writer, pf: ModelPrefilter, comment: str, angle: bool) -> None:
+def _prefilter(w: _Writer, pf: ModelPrefilter, what: str, angle: bool) -> None:
     """The reference-model prefilter (``controllers.prefilter.ModelPrefilter``).
 
     Leaves in the step: ``x0, x1`` (float64: the state; float32: its deviation from rest),
@@ -171,7 +215,7 @@ def _prefilter(w: _Writer, pf: ModelPrefilter, comment: str, angle: bool) -> Non
     y, r = "measured_rad", "reference_rad"
     if not w.f32:
         w.step += [
-            f"    /* {comment}: controllers/prefilter.py ModelPrefilter.advance */",
+            f"    /* {what}: controllers/prefilter.py ModelPrefilter.advance */",
             "    if (!s->pf_started) {",
             f"        s->x0 = S0 * {y};",
             f"        s->x1 = S1 * {y};",
@@ -207,7 +251,7 @@ def _prefilter(w: _Writer, pf: ModelPrefilter, comment: str, angle: bool) -> Non
         "}",
     ]))
     w.step += [
-        f"    /* {comment}: controllers/prefilter.py ModelPrefilter.advance, written about the",
+        f"    /* {what}: controllers/prefilter.py ModelPrefilter.advance, written about the",
         "       model's rest at the reference (x - S r) so that float32 keeps its static gain */",
         "    if (!s->pf_started) {",
         f"        const {w.real} dy = {y} - {r};",
@@ -532,11 +576,11 @@ def _files(w: _Writer, kind: str, controller, period: float, sources: list[str],
     guard = f"{name.upper()}_H"
     sample = float(getattr(controller, "sample_time_s", controller.dt_s))
     doc = [
-        f"{name}.h: armsim's `{kind}` controller ({type(controller).__module__}."
-        f"{type(controller).__name__})",
+        f"{name}.h: armsim's `{kind}` controller ({comment(type(controller).__module__)}."
+        f"{comment(type(controller).__name__)})",
         "as C99, generated by controllers/codegen.py.",
         "Do not edit: regenerate with python scripts/export_controller.py.",
-        *(f"Source: {s}" if not s.startswith(" ") else s for s in sources),
+        *(comment(f"Source: {s}" if not s.startswith(" ") else s) for s in sources),
         "",
         f"Precision: {'float32' if w.f32 else 'float64'}: {real} is {ctype}, so "
         f"{name}_step takes and returns {ctype}.",

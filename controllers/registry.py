@@ -41,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
+from armsim.config import COMPILED_PREFIX, refuse_code
 from armsim.errors import UserError, short
 from armsim.io import read_json
 
@@ -48,7 +49,6 @@ ENTRY_POINT_GROUP = "armsim.controllers"
 GAINS_FORMAT = "armsim-gains/1"
 GAINS_DIR = Path(__file__).resolve().parent / "gains"
 _RESERVED = ("dt_s", "voltage_limit_v", "n_arms")
-COMPILED_PREFIX = "c:"  # c:NAME, NAME compiled from its generated C
 COMPILED_FACTORIES = "armsim.experiments.export:COMPILED"
 
 
@@ -204,6 +204,7 @@ def read_gains(path: Path | str) -> Gains:
         raise RegistryError(f"{path}: a gains file needs \"controller\" (a name) and "
                             f"\"options\" (an object)")
     try:
+        refuse_code(controller, "its \"controller\"")
         check_options(controller, options)
     except UserError as exc:
         raise RegistryError(f"{path}: {exc}") from None
