@@ -14,8 +14,9 @@ from __future__ import annotations
 
 import datetime as _dt
 import errno
-import json
+import glob
 import os
+import re
 import shutil
 import sys
 import time
@@ -27,12 +28,14 @@ from armsim.io import (
     atomic_write_json,
     atomic_write_text,
     provenance,
+    read_json,
     signal_received,
     signals_deferred,
 )
 from armsim.metrics import format_cell
 
 PARTIAL = ".partial"
+MARKER = ".armsim-partial"  # written first into every temporary folder: only those are removed
 DISK_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
 HOLD_ENV = "ARMSIM_HOLD_AT"  # tests: stop at this stage until a signal comes
 HOLD_S = 600.0
@@ -55,8 +58,8 @@ def path_problem(path: Path | str) -> str | None:
 def is_results_folder(path: Path) -> bool:
     """An armsim results folder: it holds the manifest.json armsim writes."""
     try:
-        man = json.loads((path / "manifest.json").read_text())
-    except (OSError, ValueError):
+        man = read_json(path / "manifest.json", what="manifest")
+    except UserError:  # missing, not JSON, not UTF-8, nested too deeply
         return False
     return isinstance(man, dict) and "git_commit" in man
 
@@ -102,6 +105,10 @@ class ResultsFolder:
         if out.is_symlink() and overwrite:
             raise UserError(f"output folder {cut(out)} is a symbolic link; --overwrite never "
                             f"replaces a folder through a link: give the folder itself")
+        if out.is_symlink():  # the final rename cannot put a folder where a link is
+            raise UserError(f"output folder {cut(out)} is a symbolic link"
+                            f"{'' if out.exists() else ' to nothing'}; results are never "
+                            f"written through a link: give the folder itself")
         if out.exists() and not out.is_dir():
             raise UserError(f"output folder {cut(out)} is a file; choose another --out")
         if out.is_dir() and any(out.iterdir()):
@@ -117,13 +124,15 @@ class ResultsFolder:
         stem = f".{out.name}{PARTIAL}"
         self.path = out.parent / (stem if resume else
                                   f"{stem}-{os.getpid()}-{uuid.uuid4().hex[:6]}")
+        if resume and self.path.exists() and not _ours(self.path):
+            raise UserError(f"{cut(self.path)} exists and no armsim run made it (no {MARKER} "
+                            f"in it); move it away to write {cut(out)}")
         try:
-            for stale in out.parent.glob(f"{stem}-*"):  # of runs that were killed
-                if not _alive(stale.name.split("-")[-2]):
-                    shutil.rmtree(stale, ignore_errors=True)
+            _remove_stale(out.parent, stem)
             if resume and overwrite and self.path.exists():
                 shutil.rmtree(self.path)  # --overwrite: start afresh
             self.path.mkdir(parents=True, exist_ok=resume)
+            (self.path / MARKER).write_text(f"{os.getpid()}\n")
         except OSError as exc:
             kind = OutputError if exc.errno in DISK_FULL else UserError
             raise kind(f"output folder {cut(out)} is not writable: {exc.strerror or exc}"
@@ -165,9 +174,75 @@ class ResultsFolder:
                 os.rename(final, old)
             elif final.is_dir():
                 final.rmdir()
+            (self.path / MARKER).unlink(missing_ok=True)
             os.rename(self.path, final)
             if old is not None:
                 shutil.rmtree(old, ignore_errors=True)
+
+
+class StagedFiles:
+    """Files that appear together or not at all, beside one another in ``folder`` (a plan and
+    its simulated pair): written into a temporary folder there (``.NAME.partial-PID-XXXXXX``,
+    with the marker, cleared like a results folder's) and moved into place at once when the
+    block ends cleanly; an exception or a signal before that leaves none of them.
+
+    Args:
+        folder: where the files go.
+        name: the first file's name (names the temporary folder).
+    """
+
+    def __init__(self, folder: Path, name: str) -> None:
+        self.folder = folder
+        stem = f".{name}{PARTIAL}"
+        self.path = folder / f"{stem}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
+        try:
+            _remove_stale(folder, stem)
+            self.path.mkdir()
+            (self.path / MARKER).write_text(f"{os.getpid()}\n")
+        except OSError as exc:
+            kind = OutputError if exc.errno in DISK_FULL else UserError
+            raise kind(f"folder {cut(folder)} is not writable: {exc.strerror or exc}") from None
+
+    def __enter__(self) -> StagedFiles:
+        return self
+
+    def __exit__(self, typ, exc, tb) -> bool:
+        try:
+            if typ is None:
+                self.commit()
+        finally:
+            shutil.rmtree(self.path, ignore_errors=True)
+        return False
+
+    def commit(self) -> None:
+        """Move every file into ``folder`` (replacing files of the same names)."""
+        stage("commit")
+        names = sorted(f.name for f in self.path.iterdir() if f.name != MARKER)
+        if signal_received() is not None:
+            raise KeyboardInterrupt
+        try:
+            with signals_deferred():  # a signal meanwhile is handled once all are in place
+                for name in names:
+                    os.replace(self.path / name, self.folder / name)
+        except KeyboardInterrupt as exc:
+            exc.args = (f"{', '.join(names)} were written completely before it came",)
+            raise
+
+
+def _ours(folder: Path) -> bool:
+    """A temporary folder this project made: a real folder with the marker inside."""
+    return folder.is_dir() and not folder.is_symlink() and (folder / MARKER).is_file()
+
+
+def _remove_stale(parent: Path, stem: str) -> None:
+    """Remove the temporary folders ``STEM-PID-XXXXXX`` of killed runs (their PID not alive)
+    in ``parent``: only those this project made (:func:`_ours`), never a user's folder named
+    like one, and the name matched literally (an ``--out`` of ``*`` matches itself only)."""
+    name = re.compile(rf"{re.escape(stem)}-(\d+)-[0-9a-f]{{6}}")
+    for stale in parent.glob(f"{glob.escape(stem)}-*"):
+        m = name.fullmatch(stale.name)
+        if m and _ours(stale) and not _alive(m.group(1)):
+            shutil.rmtree(stale, ignore_errors=True)
 
 
 def _alive(pid: str) -> bool:

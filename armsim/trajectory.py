@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -77,19 +78,39 @@ class Trajectory:
         Raises:
             UserError: the file is not such a CSV (one line naming it).
         """
-        from armsim.errors import UserError
+        from armsim.errors import UserError, cut
         from armsim.io import input_file
 
         path = input_file(path, "trajectory CSV")
-        with open(path, encoding="utf-8") as fh:
-            header = fh.readline().strip().split(",")
-        missing = [c for c in COLUMNS if c not in header]
-        if missing:
-            raise UserError(f"{path}: not a trajectory CSV (no column {missing[0]})")
+        shown = cut(path)
         try:
-            data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+            with open(path, encoding="utf-8") as fh:
+                header = fh.readline(10_000).strip().split(",")
+            missing = [c for c in COLUMNS if c not in header]
+            if missing:
+                raise UserError(f"{shown}: not a trajectory CSV (no column {missing[0]})")
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # "input contained no data": refused below
+                data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, encoding="utf-8")
+        except UnicodeDecodeError:
+            raise UserError(f"{shown}: not a trajectory CSV (not UTF-8 text)") from None
         except ValueError as exc:
-            raise UserError(f"{path}: not a trajectory CSV ({str(exc).splitlines()[0]})"
+            if isinstance(exc, UserError):
+                raise
+            raise UserError(f"{shown}: not a trajectory CSV ({str(exc).splitlines()[0]})"
                             ) from None
+        if data.shape[0] == 0:
+            raise UserError(f"{shown}: a trajectory CSV without rows (only its header)")
+        if data.shape[1] != len(header):
+            raise UserError(f"{shown}: not a trajectory CSV ({data.shape[1]} values a row, "
+                            f"{len(header)} columns)")
+        bad = ~np.isfinite(data).all(axis=0)
+        if bad.any():
+            raise UserError(f"{shown}: column {header[int(np.argmax(bad))]} holds a value that "
+                            f"is not a finite number (NaN or inf); a trajectory holds finite "
+                            f"numbers only")
+        t = data[:, header.index("time_s")]
+        if np.any(np.diff(t) <= 0):
+            raise UserError(f"{shown}: time_s does not increase from row to row")
         cols = {c: data[:, header.index(c)][:, None] for c in ARM_COLUMNS}
-        return cls(data[:, header.index("time_s")], cols)
+        return cls(t, cols)

@@ -15,12 +15,13 @@ alike whatever its scale.
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
 import numpy as np
 
+from armsim.errors import UserError, cut
+from armsim.io import read_json
 from armsim.results import markdown_table
 
 TIE = 1.25
@@ -48,8 +49,12 @@ class Board:
 
     def __init__(self, folder: Path | str) -> None:
         folder = Path(folder)
-        self.data = json.loads((folder / "scoreboard.json").read_text())
-        self.cases = json.loads((folder / "cases.json").read_text())
+        self.data = read_json(folder / "scoreboard.json", what="scoreboard file")
+        self.cases = read_json(folder / "cases.json", what="scoreboard cases file")
+        if not (isinstance(self.data, dict) and isinstance(self.data.get("summary"), dict)
+                and "suite" in self.data and isinstance(self.cases, list)):
+            raise UserError(f"{cut(folder)}: not a scoreboard folder (scoreboard.json needs "
+                            f"\"summary\" and \"suite\", cases.json a list)")
         self.summary, self.suite = self.data["summary"], self.data["suite"]
 
     def has(self, *labels: str) -> bool:

@@ -3,7 +3,6 @@ table; every number read from the results folders, never written by hand."""
 
 from __future__ import annotations
 
-import json
 import math
 import re
 from pathlib import Path
@@ -19,7 +18,7 @@ from armsim.experiments.claims import (
     study_claims,
 )
 from armsim.experiments.sweep import STUDY_TABLE2
-from armsim.io import atomic_write_text
+from armsim.io import atomic_write_text, read_json
 from armsim.results import markdown_table
 
 HEADLINE = ("controller", "ReferenceModelMSE (rad^2)", "x best (MSE)", "x best (RMS)",
@@ -28,7 +27,7 @@ HEADLINE = ("controller", "ReferenceModelMSE (rad^2)", "x best (MSE)", "x best (
 
 
 def _load(path: Path):
-    return json.loads(path.read_text())
+    return read_json(path, what="results file")
 
 
 def write_report(out: Path, commands: list[str], quick: bool, timings: dict) -> Path:

@@ -43,6 +43,10 @@ RANDOM_RANGES = {"resistance_factor": (0.8, 1.5), "torque_constant_factor": (0.9
                  "coulomb_factor": (0.5, 3.0), "viscous_factor": (0.5, 3.0),
                  "gear_efficiency": (0.55, 0.9), "payload_kg": (0.0, 2.0)}
 MAX_LIMIT_RAD = 1.4  # below horizontal: the fit replays the record open loop, stable there
+# the bound on a plan's work: samples (the plant's steps of a simulated record, 3600 s at
+# 1 ms) and sine evaluations (samples x the multisine's lines; 2e8 take a few seconds)
+MAX_SAMPLES = 3_600_000
+MAX_SINE_EVALUATIONS = 200_000_000
 
 
 @dataclass(frozen=True)
@@ -88,10 +92,24 @@ class Excitation:
               < self.duration_s, "in [0, duration_s)")
         check("dt_s", pos(self.dt_s) and self.dt_s <= 0.1, "in (0, 0.1] s")
         check("seed", isinstance(self.seed, int) and self.seed >= 0, "an integer >= 0")
+        n, lines = self.n_samples, len(self.lines_hz)
+        if n > MAX_SAMPLES or n * lines > MAX_SINE_EVALUATIONS:
+            raise ParamError(f"excitation of {n:,} samples ({self.duration_s:g} s at "
+                             f"{self.dt_s:g} s) x {lines:,} multisine lines "
+                             f"({self.band_hz[0]:g}-{self.band_hz[1]:g} Hz every 0.1 Hz) is "
+                             f"beyond the bound on work: at most {MAX_SAMPLES:,} samples and "
+                             f"{MAX_SINE_EVALUATIONS:.0e} samples x lines; shorten the "
+                             f"duration, lengthen the sample time or narrow the band")
 
     @property
     def n_samples(self) -> int:
         return round(self.duration_s / self.dt_s)
+
+    @property
+    def lines_hz(self) -> np.ndarray:
+        """The multisine's frequencies: the 0.1 Hz grid inside the band (Hz)."""
+        lo, hi = self.band_hz
+        return np.arange(math.ceil(lo * 10), math.floor(hi * 10) + 1) / 10
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -118,7 +136,7 @@ def plan(exc: Excitation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         target[i1:] = new
         level, now = new, now + move + hold
     # multisine: a flat spectrum on a 0.1 Hz grid over the band, random phases, scaled to peak
-    f = np.arange(math.ceil(exc.band_hz[0] * 10), math.floor(exc.band_hz[1] * 10) + 1) / 10
+    f = exc.lines_hz
     phase = rng.uniform(0, 2 * np.pi, len(f))
     ms = np.zeros(n)
     for fk, pk in zip(f, phase, strict=True):

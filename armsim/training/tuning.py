@@ -60,6 +60,7 @@ DEFAULT_BOUNDS = {"kp": (0.0, 200.0), "ki": (0.0, 400.0), "kd": (0.0, 20.0)}
 DEFAULT_SEEDS = TRAIN_SEEDS[:3]
 DEFAULT_PAYLOADS_KG = (0.0, 0.5, 1.0)  # the study ANN's training range, 0-1 kg
 MAX_ARMS = 20_000
+RESPONSE_S = 1.0  # of a training reference's response to its first step, at least
 CASE_SETS = ("suite", "randomized")
 RANDOM_METRIC = "TrackingLoss"  # tracking_loss on the randomised cases
 
@@ -144,6 +145,27 @@ class TuningSpec:
         if self.population * self.n_cases > MAX_ARMS:
             raise bad(f"{self.population} candidates x {self.n_cases} cases is more than "
                       f"{MAX_ARMS} arms in one plant; lower --popsize or the cases")
+
+    def check_scorable(self) -> None:
+        """Every training reference must step at least RESPONSE_S before the run ends: a run
+        with no response to score gives every candidate the same cost, and the optimiser's
+        gains end anywhere (at their bounds). (:func:`tune` checks it; an objective may be
+        computed on any run.)
+
+        Raises:
+            UserError: a duration too short, saying the shortest allowed.
+        """
+        if self.randomized:
+            return
+        refs = [suite_reference(s) for s in self.seeds]
+        need = max(float(r.levels(r.max_hold_s + 1)[0][1]) for r in refs) + RESPONSE_S
+        if self.duration_s < need:
+            raise UserError(f"tuning: --duration {self.duration_s:g} s is too short to score "
+                            f"gains: a training reference must step {RESPONSE_S:g} s before "
+                            f"the end (the latest first step of seeds "
+                            f"{', '.join(map(str, self.seeds))} is at "
+                            f"{need - RESPONSE_S:.2f} s); allowed: --duration {need:.2f} s "
+                            f"or more")
 
     @property
     def tuned(self) -> list[str]:
@@ -261,9 +283,15 @@ class TuningResult:
 
 def tune(spec: TuningSpec, log: Callable[[str], None] | None = print,
          objective: Objective | None = None) -> TuningResult:
-    """Differential evolution over the spec's bounds (see the module docstring)."""
+    """Differential evolution over the spec's bounds (see the module docstring).
+
+    Raises:
+        UserError: training cases that cannot tell gains apart
+            (:meth:`TuningSpec.check_scorable`).
+    """
     from scipy.optimize import differential_evolution
 
+    spec.check_scorable()
     objective = objective or Objective(spec)
     names = spec.tuned
     history: list[dict] = []

@@ -20,13 +20,21 @@ def arguments(p: argparse.ArgumentParser) -> None:
 
 
 def main(args) -> int:
-    from armsim.experiments.report import doc_files, filled
+    from armsim.errors import UserError, cut
+    from armsim.experiments.report import RESULTS, doc_files, filled
     from armsim.io import atomic_write_text
 
     stale = []
     for path in doc_files():
         text = path.read_text()
-        new = filled(text)
+        try:
+            new = filled(text)
+        except UserError:
+            raise
+        except (KeyError, TypeError, IndexError, AttributeError, ValueError) as exc:
+            raise UserError(f"{path.name}: a table's source under {cut(RESULTS)} is not as "
+                            f"its writer leaves it ({type(exc).__name__}: {cut(exc, 80)}); "
+                            f"rewrite it with its command") from None
         if new != text:
             stale.append(path)
             if not args.check:

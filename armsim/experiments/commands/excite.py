@@ -88,6 +88,7 @@ def main(args) -> int:
     from armsim.config import ExperimentConfig
     from armsim.errors import UserError
     from armsim.experiments.identification import excite
+    from armsim.results import StagedFiles
     from armsim.training.excite import Excitation, random_plant
 
     if args.multisine > args.amplitude:
@@ -98,6 +99,11 @@ def main(args) -> int:
                      angle_limit_rad=args.angle_limit, kp_v_per_rad=args.kp,
                      dt_s=args.sample_time, seed=args.seed)
     plant = ExperimentConfig.from_file(args.config) if args.config else ExperimentConfig()
+    supply = plant.motor.supply_voltage_v
+    if args.amplitude > supply:
+        raise UserError(f"--amplitude {args.amplitude:g} V is beyond the supply, {supply:g} V "
+                        f"({'the config' if args.config else 'the default'}'s "
+                        f"motor.supply_voltage_v); allowed: up to {supply:g} V")
     if args.random_plant:
         arm, motor = random_plant(args.seed, plant.arm, plant.motor)
         plant = plant.with_(arm=arm, motor=motor)
@@ -120,8 +126,11 @@ def main(args) -> int:
             raise UserError(f"{f} already exists; pass --overwrite to replace it")
     if not (out.parent if str(out.parent) else Path(".")).is_dir():
         raise UserError(f"--out {out}: the folder {out.parent} does not exist")
-    files, summary = excite(exc, out, plant, simulate=args.simulate,
-                            current=not args.no_current, current_noise_a=args.current_noise)
+    with StagedFiles(out.parent, out.name) as staged:  # the plan and its pair, or nothing
+        files, summary = excite(exc, staged.path / out.name, plant, simulate=args.simulate,
+                                current=not args.no_current,
+                                current_noise_a=args.current_noise)
+    files = [out.parent / f.name for f in files]
     print(f"plan: {exc.duration_s:g} s at {exc.dt_s * 1e3:g} ms, |v| <= {exc.amplitude_v:g} V, "
           f"multisine {exc.multisine_v:g} V over {exc.band_hz[0]:g}-{exc.band_hz[1]:g} Hz, "
           f"angle limit +-{exc.angle_limit_rad:g} rad, kp {exc.kp_v_per_rad:g} V/rad")

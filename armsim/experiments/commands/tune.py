@@ -135,6 +135,7 @@ def main(args) -> int:
                       seeds=tuple(args.seeds), payloads_kg=tuple(args.payloads),
                       duration_s=args.duration, maxiter=args.maxiter, popsize=args.popsize,
                       seed=args.seed, cases=args.cases)
+    spec.check_scorable()  # before any plant is built
     out: Path = args.out
     if out.suffix.lower() != ".json":
         raise UserError(f"--out {out}: a gains file must end in .json")
