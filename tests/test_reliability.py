@@ -29,7 +29,7 @@ import pytest
 
 from armsim.experiments import cli
 from armsim.model import MODEL_DIR
-from armsim.results import ResultsFolder
+from armsim.results import MARKER, ResultsFolder
 
 ROOT = Path(__file__).resolve().parent.parent
 SHORT = ["--duration", "0.6", "--step-time", "0.1", "--no-video"]
@@ -279,6 +279,7 @@ def test_an_interrupted_run_leaves_no_folder_and_a_killed_ones_is_cleared(tmp_pa
     out = tmp_path / "o"
     stale = tmp_path / ".o.partial-999999999-abcdef"  # a run killed with SIGKILL
     (stale / "sub").mkdir(parents=True)
+    (stale / MARKER).write_text("999999999\n")  # written first by every run
     with pytest.raises(KeyboardInterrupt), ResultsFolder(out, "x-") as folder:
         (folder.path / "trajectory.csv").write_text("half")
         raise KeyboardInterrupt
