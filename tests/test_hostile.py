@@ -317,7 +317,7 @@ def test_an_armsim_folder_with_a_hostile_manifest_is_not_one(tmp_path, capsys):
 # -- 5. bounds on work and the rest ------------------------------------------------------------
 def test_tune_refuses_a_duration_whose_references_never_step(tmp_path, capsys):
     refused("tune_pid.py", ["--duration", "1", "--quiet", "--out", tmp_path / "g.json"], capsys,
-            "--duration 3.89 s or more")
+            "--duration 3.14 s or more")
     assert not (tmp_path / "g.json").exists()
 
 

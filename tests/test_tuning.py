@@ -88,7 +88,7 @@ def test_tuning_never_sees_a_test_seed(monkeypatch):
         return real(seed)
 
     monkeypatch.setattr(tuning, "suite_reference", spy)
-    tune(TuningSpec(seeds=(102, 103), payloads_kg=(0.5,), duration_s=2.7, maxiter=1,
+    tune(TuningSpec(seeds=(102, 103), payloads_kg=(0.5,), duration_s=2.0, maxiter=1,
                     popsize=2), log=None)
     assert seen and set(seen) <= set(TRAIN_SEEDS) and not set(seen) & set(TEST_SEEDS)
 

@@ -60,7 +60,9 @@ DEFAULT_BOUNDS = {"kp": (0.0, 200.0), "ki": (0.0, 400.0), "kd": (0.0, 20.0)}
 DEFAULT_SEEDS = TRAIN_SEEDS[:3]
 DEFAULT_PAYLOADS_KG = (0.0, 0.5, 1.0)  # the study ANN's training range, 0-1 kg
 MAX_ARMS = 20_000
-RESPONSE_S = 1.0  # of a training reference's response to its first step, at least
+# s of response to a training reference's first step, at least (the reference model, wn = 3
+# rad/s and zeta = 1, moves a sixth of the step in that time)
+RESPONSE_S = 0.25
 CASE_SETS = ("suite", "randomized")
 RANDOM_METRIC = "TrackingLoss"  # tracking_loss on the randomised cases
 
