@@ -192,7 +192,11 @@ def simulate_record(exc: Excitation, arm: ArmParams | None = None,
     if not (isinstance(current_noise_a, int | float) and 0 <= current_noise_a <= 100):
         raise ParamError(f"current noise must be in [0, 100] A, got {current_noise_a!r}")
     seed = exc.seed if seed is None else seed
-    h = exc.dt_s if physics_dt_s is None else physics_dt_s
+    h = exc.dt_s
+    if physics_dt_s is not None:
+        ratio = exc.dt_s / physics_dt_s
+        if round(ratio) >= 1 and abs(ratio - round(ratio)) < 1e-9:
+            h = physics_dt_s
     sim = SimConfig(physics_dt_s=h, control_dt_s=exc.dt_s, duration_s=exc.duration_s,
                     seed=seed)
     plant = Plant(arm, motor, sensor, sim)

@@ -46,7 +46,9 @@ from armsim.errors import UserError
 from armsim.evaluate import cases_of, evaluate, model_outputs, reference_model_of
 from armsim.metrics import HIGHER_IS_BETTER, SUMMARY_METRICS
 from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
+from armsim.plant import BYTES_PER_ARM_STEP
 from armsim.randomization import draw
+from armsim.resources import check_memory
 from armsim.training.cases import (
     TRAIN_SEEDS,
     TUNING_CASES,
@@ -229,6 +231,10 @@ class Objective:
             self.cases = cases_of([(replace(arm, payload_kg=p), motor, sensor) for _, p in pairs],
                                   [suite_reference(s) for s, _ in pairs], config,
                                   [{"seed": s, "payload_kg": p} for s, p in pairs])
+        steps, arms = self.cases.config.n_steps, spec.population * self.cases.n
+        check_memory(arms * steps * (8 + BYTES_PER_ARM_STEP),  # the tiled references, the record
+                     f"a population of {spec.population} candidates x {self.cases.n} cases x "
+                     f"{steps:,} steps", "lower --popsize, --duration or the cases")
         self._population: tuple | None = None
         self.last: np.ndarray | None = None
 
