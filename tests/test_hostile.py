@@ -109,12 +109,17 @@ def test_any_finite_number_is_emitted_so_that_it_compiles_under_werror(tmp_path)
 
 
 def test_denormal_gains_export_and_compile(tmp_path):
-    pid = registry.make_controller("pid", 1e-3, 24.0, options={"kp": 5e-324, "ki": 1e-320,
-                                                               "kd": -0.0})
+    """As generated C, and as ``c:pid`` in the loop (compiled with -Werror in this process)."""
+    gains = {"kp": 5e-324, "ki": 1e-320, "kd": 1e-50}
+    pid = registry.make_controller("pid", 1e-3, 24.0, options=gains)
     for precision in ("float64", "float32"):
         for name, text in codegen.generate(pid, precision).files.items():
             (tmp_path / name).write_text(text)
         _compiles(tmp_path, "pid.c", (tmp_path / "pid.c").read_text())
+        c = registry.make_controller("c:pid", 1e-3, 24.0, options={**gains,
+                                                                   "precision": precision})
+        pid.reset()
+        assert c.compute(0.0, 0.5, 0.0) == pytest.approx(pid.compute(0.0, 0.5, 0.0), abs=1e-9)
 
 
 def test_identifiers_and_comments_are_checked():
