@@ -240,6 +240,41 @@ def read_json(path: Path | str, error: type[UserError] = UserError, what: str = 
         raise error(f"{shown}: {str(exc).splitlines()[0]}") from None
 
 
+def npz_problem(source, max_bytes: int) -> str | None:
+    """Why an npz (a path or a binary file object) must not be loaded, or None: arrays that
+    would expand beyond ``max_bytes`` (the sizes its zip directory declares), or an array
+    whose ``.npy`` header declares a shape larger than its data (numpy allocates the declared
+    shape before reading). Read before anything is decompressed beyond each header."""
+    import math
+    import zipfile
+
+    import numpy as np
+
+    fmt = np.lib.format
+    try:
+        with zipfile.ZipFile(source) as zf:
+            infos = zf.infolist()
+            total = sum(i.file_size for i in infos)
+            if total > max_bytes:
+                return (f"its arrays would expand to {total / 1e6:,.0f} MB; the limit is "
+                        f"{max_bytes / 1e6:g} MB")
+            for info in infos:
+                with zf.open(info) as fh:
+                    version = fmt.read_magic(fh)
+                    read = {(1, 0): fmt.read_array_header_1_0,
+                            (2, 0): fmt.read_array_header_2_0}.get(version)
+                    if read is None:
+                        return f"{short(info.filename)}: .npy version {version} is not read here"
+                    shape, _, dtype = read(fh)
+                need = math.prod(int(d) for d in shape) * dtype.itemsize
+                if need > info.file_size:
+                    return (f"{short(info.filename)} declares shape {short(shape)} ({need:,} "
+                            f"bytes) in {info.file_size:,} bytes of data")
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError, TypeError) as exc:
+        return f"not a readable npz ({type(exc).__name__})"
+    return None
+
+
 def available_cores() -> int:
     """The CPU cores this process may run on (the default of every --jobs and --threads)."""
     try:

@@ -12,14 +12,12 @@ from __future__ import annotations
 
 import hashlib
 import io
-import math
-import zipfile
 from pathlib import Path
 
 import numpy as np
 
-from armsim.errors import UserError, cut, short
-from armsim.io import atomic_write_bytes, atomic_write_json, input_file, read_json
+from armsim.errors import cut, short
+from armsim.io import atomic_write_bytes, atomic_write_json, input_file, npz_problem, read_json
 from armsim.params import ParamError
 from armsim.reference_model import ReferenceModel
 
@@ -101,44 +99,15 @@ def read_checkpoint_files(json_path: Path, fmt: str, version: int, required: tup
     if hashlib.sha256(blob).hexdigest() != meta["weights_sha256"]:
         raise fail(f"weights do not match the SHA-256 in {json_path.name} (truncated or "
                    f"replaced; {len(blob)} bytes)", npz_path)
-    check_npz_sizes(blob, lambda msg: fail(msg, npz_path))
+    problem = npz_problem(io.BytesIO(blob), MAX_ARRAYS_BYTES)
+    if problem:
+        raise fail(problem, npz_path)
     try:
         with np.load(io.BytesIO(blob), allow_pickle=False) as z:
             arrays = {k: np.array(z[k]) for k in z.files}
     except Exception as exc:  # zipfile/numpy raise several types for a damaged archive
         raise fail(f"not a readable npz ({type(exc).__name__})", npz_path) from None
     return meta, arrays
-
-
-def check_npz_sizes(blob: bytes, fail) -> None:
-    """Refuse an npz whose arrays would expand beyond ``MAX_ARRAYS_BYTES`` before anything is
-    decompressed: the sizes the zip's directory declares, and each array's shape in its
-    ``.npy`` header (read from its first bytes) against its member's size (numpy allocates
-    the declared shape before reading). Raises ``fail(message)``."""
-    try:
-        with zipfile.ZipFile(io.BytesIO(blob)) as zf:
-            infos = zf.infolist()
-            total = sum(i.file_size for i in infos)
-            if total > MAX_ARRAYS_BYTES:
-                raise fail(f"its arrays would expand to {total / 1e6:,.0f} MB; the limit is "
-                           f"{MAX_ARRAYS_BYTES / 1e6:g} MB")
-            for info in infos:
-                with zf.open(info) as fh:
-                    version = np.lib.format.read_magic(fh)
-                    read = {(1, 0): np.lib.format.read_array_header_1_0,
-                            (2, 0): np.lib.format.read_array_header_2_0}.get(version)
-                    if read is None:
-                        raise fail(f"{short(info.filename)}: .npy version {version} is not "
-                                   f"read here")
-                    shape, _, dtype = read(fh)
-                    size = math.prod(int(d) for d in shape) * dtype.itemsize
-                if size > info.file_size:
-                    raise fail(f"{short(info.filename)} declares shape {short(shape)} "
-                               f"({size:,} bytes) in {info.file_size:,} bytes of data")
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError, TypeError) as exc:
-        if isinstance(exc, UserError):
-            raise
-        raise fail(f"not a readable npz ({type(exc).__name__})") from None
 
 
 def check_reference_model(value, fail) -> None:

@@ -405,3 +405,13 @@ def test_an_npz_that_would_expand_to_gigabytes_is_refused_before_loading(case, t
     monkeypatch.setattr(np, "load", boom)
     with pytest.raises(UserError, match=re.escape(needle)):
         registry.make_controller("ann-adaptive", 1e-3, 24.0, options={"checkpoint": str(ck)})
+
+
+def test_a_dataset_npz_that_declares_gigabytes_is_refused_before_loading(tmp_path):
+    from armsim.training.ann_mrc.data import DatasetError, load_dataset
+
+    path = tmp_path / "data.npz"
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr("angle_rad.npy", _npy_header((100_000, 100_000)) + bytes(80))
+    with pytest.raises(DatasetError, match=re.escape("declares shape (100000, 100000)")):
+        load_dataset(path)

@@ -25,7 +25,7 @@ import numpy as np
 from tqdm import tqdm
 
 from armsim.errors import UserError
-from armsim.io import atomic_write_bytes, atomic_write_json
+from armsim.io import atomic_write_bytes, atomic_write_json, npz_problem
 from armsim.params import ArmParams, MotorParams, ParamError, SimConfig
 from armsim.plant import Plant
 from armsim.reference_model import ReferenceModel
@@ -33,6 +33,7 @@ from controllers.base import Controller
 from controllers.pid import PID
 
 DATASET_ARRAYS = ("angle_rad", "voltage_v", "reference_rad", "payload_kg")
+MAX_DATASET_BYTES = 4_000_000_000  # its arrays expanded (the default dataset: 1.3 MB)
 
 
 class DatasetError(UserError):
@@ -261,6 +262,9 @@ def load_dataset(path: Path | str) -> dict:
     path = Path(path)
     if not path.is_file():
         raise DatasetError(f"{path}: dataset file not found")
+    problem = npz_problem(path, MAX_DATASET_BYTES)
+    if problem:
+        raise DatasetError(f"{path}: {problem}")
     try:
         with np.load(path, allow_pickle=False) as z:
             data = {k: np.array(z[k]) for k in DATASET_ARRAYS}
