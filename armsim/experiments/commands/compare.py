@@ -62,7 +62,8 @@ def read_run(folder):
     if np.max(np.abs(steps - dt)) > 0.01 * dt:
         raise UserError(f"{cut(files[0])}: time_s is not evenly spaced (steps "
                         f"{steps.min():g} to {steps.max():g} s); not a run of run_arm.py")
-    return cut(label, 80), tr, model.simulate(tr.reference_rad, dt, y0=float(tr.angle_rad[0]))
+    label = cut(" ".join(label.replace("|", "/").split()), 80)  # one cell of a table
+    return label, tr, model.simulate(tr.reference_rad, dt, y0=float(tr.angle_rad[0]))
 
 
 def common_times(trajectories) -> list:
