@@ -121,7 +121,7 @@ class ResultsFolder:
                                 f"armsim results folder: empty it yourself or choose another "
                                 f"--out")
         self.final, self.resume, self.overwrite = out, resume, overwrite
-        stem = f".{out.name}{PARTIAL}"
+        stem = partial_stem(out.name)
         self.path = out.parent / (stem if resume else
                                   f"{stem}-{os.getpid()}-{uuid.uuid4().hex[:6]}")
         if resume and self.path.exists() and not _ours(self.path):
@@ -193,7 +193,7 @@ class StagedFiles:
 
     def __init__(self, folder: Path, name: str) -> None:
         self.folder = folder
-        stem = f".{name}{PARTIAL}"
+        stem = partial_stem(name)
         self.path = folder / f"{stem}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
         try:
             _remove_stale(folder, stem)
@@ -227,6 +227,13 @@ class StagedFiles:
         except KeyboardInterrupt as exc:
             exc.args = (f"{', '.join(names)} were written completely before it came",)
             raise
+
+
+def partial_stem(name: str) -> str:
+    """``.NAME.partial``, the temporary folder's name for ``NAME`` (cut to 200 bytes of it, so
+    that ``-PID-XXXXXX`` still fits in a file name)."""
+    short_name = os.fsencode(name)[:200].decode(errors="ignore") or "_"
+    return f".{short_name}{PARTIAL}"
 
 
 def _ours(folder: Path) -> bool:

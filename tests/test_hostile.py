@@ -415,3 +415,10 @@ def test_a_dataset_npz_that_declares_gigabytes_is_refused_before_loading(tmp_pat
         zf.writestr("angle_rad.npy", _npy_header((100_000, 100_000)) + bytes(80))
     with pytest.raises(DatasetError, match=re.escape("declares shape (100000, 100000)")):
         load_dataset(path)
+
+
+def test_a_name_of_255_bytes_still_gets_its_temporary_folder(tmp_path):
+    out = tmp_path / ("n" * 255)
+    with ResultsFolder(out, "x-") as f:
+        (f.path / "manifest.json").write_text("{}")
+    assert (out / "manifest.json").is_file()

@@ -63,7 +63,7 @@ def main(args) -> int:
     from armsim.executors import make_executor
     from armsim.experiments.sweep import SweepConfig, run_sweep
     from armsim.io import atomic_write_json, read_json
-    from armsim.results import MARKER, ResultsFolder, manifest
+    from armsim.results import MARKER, ResultsFolder, manifest, partial_stem
 
     cfg = SweepConfig(hidden_sizes=tuple(dict.fromkeys(args.hidden)), epochs=args.epochs,
                       seeds=tuple(range(args.first_seed, args.first_seed + args.seeds)),
@@ -84,7 +84,7 @@ def main(args) -> int:
             raise UserError(f"{args.out} holds a sweep with other settings "
                             f"({', '.join(diff[:10])}); use another --out, or --overwrite to "
                             f"start it afresh")
-        reopened = args.out.parent / f".{args.out.name}.partial"
+        reopened = args.out.parent / partial_stem(args.out.name)
         os.rename(args.out, reopened)  # reopened: every point is checked and a damaged or
         # missing one runs again; the marker says this project made the folder
         (reopened / MARKER).write_text(f"{os.getpid()}\n")
