@@ -167,7 +167,7 @@ def names_code(controller: str) -> bool:
     return ":" in name
 
 
-def refuse_code(controller: str, where: str, flag: str = "--controller") -> None:
+def refuse_code(controller: str, where: str) -> None:
     """The one check that a data file (a ``--config``, a gains file) names no code: a file a
     user downloads and shares is data; only the command line (or an installed entry point,
     registered under its name) loads code. Nothing is imported before it.
@@ -177,8 +177,9 @@ def refuse_code(controller: str, where: str, flag: str = "--controller") -> None
     """
     if names_code(controller):
         raise ConfigError(f"{where} {short(controller)} names code to load; a data file may "
-                          f"only name a registered controller (code is loaded from the command "
-                          f"line only: {flag} {cut(controller, 80)})")
+                          f"only name a registered controller (code loads from the command line "
+                          f"only: --controller {cut(controller, 80)}, or --controllers in a "
+                          f"comparison)")
 
 
 def read_json(path: Path | str):

@@ -145,14 +145,12 @@ class _Writer:
             raise UserError(f"cannot export {what}: it is not finite ({x!r})")
         if not self.f32:
             return repr(x)
-        if abs(x) > FLOAT32_MAX and float(np.float32(FLOAT32_MAX)) != x:
-            with np.errstate(over="ignore"):
-                if math.isinf(np.float32(x)):
-                    raise UserError(f"cannot export {what} = {x!r} as float32 (beyond "
-                                    f"+-{FLOAT32_MAX:.7g}); export with --float64")
-        if x != 0 and np.float32(x) == 0:
-            x = math.copysign(0.0, x)
-        return repr(x) + "f"
+        with np.errstate(over="ignore"):
+            rounded = np.float32(x)  # what the compiler makes of the literal
+        if math.isinf(rounded):
+            raise UserError(f"cannot export {what} = {x!r} as float32 (beyond "
+                            f"+-{FLOAT32_MAX:.7g}); export with --float64")
+        return repr(x if rounded != 0 else math.copysign(0.0, x)) + "f"
 
     def fn(self, name: str) -> str:
         """A <math.h> function of the precision (tanh or tanhf)."""
