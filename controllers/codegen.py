@@ -531,7 +531,8 @@ def generate(controller, precision: str = "float32", *, call_period_s: float | N
             file or checkpoint and its SHA-256); None: :func:`source_lines`.
 
     Raises:
-        UserError: a controller of another kind (:func:`not_exportable`).
+        UserError: a controller of another kind (:func:`not_exportable`), a constant this
+            precision cannot hold, a law its form cannot hold.
         ValueError: a bad precision or call period, a controller of several arms.
     """
     kinds = {PID: "pid", PID2DOF: "pid2dof", NeuralFeedforwardController: "ann",
@@ -554,14 +555,14 @@ def generate(controller, precision: str = "float32", *, call_period_s: float | N
     w = _Writer(name, precision)
     w.const("DT", dt, "the law's sample time, s (dt_s)")
     w.const("VMAX", controller.voltage_limit_v, "output saturation +-VMAX, V (voltage_limit_v)")
-    if kind == "pid":
-        _emit_pid(w, controller)
-    elif kind == "pid2dof":
-        _emit_pid2dof(w, controller)
-    elif kind == "ann":
-        _emit_ann(w, controller)
-    else:
-        _emit_ann_mrc(w, controller, ratio)
+    emitters = {"pid": _emit_pid, "pid2dof": _emit_pid2dof, "ann": _emit_ann,
+                "ann-mrc": lambda w, c: _emit_ann_mrc(w, c, ratio)}
+    try:
+        emitters[kind](w, controller)
+    except UserError:
+        raise
+    except ValueError as exc:  # a law this form cannot hold (a float32 prefilter off its rest)
+        raise UserError(f"{kind} cannot be exported in {precision}: {exc}") from None
     sources = source_lines(controller) if provenance is None else list(provenance)
     return _files(w, kind, controller, period, sources,
                   ratio if kind == "ann-mrc" else 1)

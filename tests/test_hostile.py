@@ -122,6 +122,14 @@ def test_denormal_gains_export_and_compile(tmp_path):
         assert c.compute(0.0, 0.5, 0.0) == pytest.approx(pid.compute(0.0, 0.5, 0.0), abs=1e-9)
 
 
+def test_a_law_its_float32_form_cannot_hold_is_one_line(tmp_path, capsys):
+    g = gains_file(tmp_path / "slow.json", controller="pid2dof", model_wn_rad_s=1e-6,
+                   model_zeta=10.0)
+    refused("export_controller.py", ["--gains", g, "--duration", "1", "--out", tmp_path / "o"],
+            capsys, "pid2dof cannot be exported in float32")
+    assert not (tmp_path / "o").exists()
+
+
 def test_identifiers_and_comments_are_checked():
     for bad in ("int", "a b", "1x", "x;system", ""):
         with pytest.raises(ValueError):
