@@ -317,6 +317,20 @@ def test_a_damaged_scoreboard_folder_is_one_line(tmp_path):
         assert "\n" not in str(e.value)
 
 
+@pytest.mark.parametrize("board, needle", [
+    ("[" * 100_000, "nested too deeply"), ("", "not valid JSON"),
+    ('{"summary": {"pid": 1}, "suite": 2}', "not as its writer leaves it")])
+def test_the_docs_generator_on_a_damaged_scoreboard_is_one_line(board, needle, tmp_path,
+                                                                monkeypatch, capsys):
+    from armsim.experiments import report
+
+    (tmp_path / "scoreboard").mkdir()
+    (tmp_path / "scoreboard" / "scoreboard.json").write_text(board)
+    (tmp_path / "scoreboard" / "cases.json").write_text("[]")
+    monkeypatch.setattr(report, "RESULTS", tmp_path)
+    refused("update_docs.py", ["--check"], capsys, needle)
+
+
 def test_an_armsim_folder_with_a_hostile_manifest_is_not_one(tmp_path, capsys):
     """--overwrite onto a folder whose manifest.json is nested 100,000 deep: not an armsim
     results folder, refused in one line."""
