@@ -17,11 +17,12 @@ from pathlib import Path
 import numpy as np
 
 from armsim.errors import cut, short
-from armsim.io import atomic_write_bytes, atomic_write_json, input_file, read_json
+from armsim.io import atomic_write_bytes, atomic_write_json, input_file, npz_problem, read_json
 from armsim.params import ParamError
 from armsim.reference_model import ReferenceModel
 
 MAX_WEIGHTS_BYTES = 500_000_000
+MAX_ARRAYS_BYTES = 100_000_000  # the arrays expanded (the shipped networks take kilobytes)
 RESERVED = ("format", "format_version", "weights_file", "weights_sha256")
 
 
@@ -98,6 +99,9 @@ def read_checkpoint_files(json_path: Path, fmt: str, version: int, required: tup
     if hashlib.sha256(blob).hexdigest() != meta["weights_sha256"]:
         raise fail(f"weights do not match the SHA-256 in {json_path.name} (truncated or "
                    f"replaced; {len(blob)} bytes)", npz_path)
+    problem = npz_problem(io.BytesIO(blob), MAX_ARRAYS_BYTES)
+    if problem:
+        raise fail(problem, npz_path)
     try:
         with np.load(io.BytesIO(blob), allow_pickle=False) as z:
             arrays = {k: np.array(z[k]) for k in z.files}

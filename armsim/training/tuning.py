@@ -46,7 +46,9 @@ from armsim.errors import UserError
 from armsim.evaluate import cases_of, evaluate, model_outputs, reference_model_of
 from armsim.metrics import HIGHER_IS_BETTER, SUMMARY_METRICS
 from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
+from armsim.plant import BYTES_PER_ARM_STEP
 from armsim.randomization import draw
+from armsim.resources import check_memory
 from armsim.training.cases import (
     TRAIN_SEEDS,
     TUNING_CASES,
@@ -60,6 +62,9 @@ DEFAULT_BOUNDS = {"kp": (0.0, 200.0), "ki": (0.0, 400.0), "kd": (0.0, 20.0)}
 DEFAULT_SEEDS = TRAIN_SEEDS[:3]
 DEFAULT_PAYLOADS_KG = (0.0, 0.5, 1.0)  # the study ANN's training range, 0-1 kg
 MAX_ARMS = 20_000
+# s of response to a training reference's first step, at least (the reference model, wn = 3
+# rad/s and zeta = 1, moves a sixth of the step in that time)
+RESPONSE_S = 0.25
 CASE_SETS = ("suite", "randomized")
 RANDOM_METRIC = "TrackingLoss"  # tracking_loss on the randomised cases
 
@@ -145,6 +150,27 @@ class TuningSpec:
             raise bad(f"{self.population} candidates x {self.n_cases} cases is more than "
                       f"{MAX_ARMS} arms in one plant; lower --popsize or the cases")
 
+    def check_scorable(self) -> None:
+        """Every training reference must step at least RESPONSE_S before the run ends: a run
+        with no response to score gives every candidate the same cost, and the optimiser's
+        gains end anywhere (at their bounds). (:func:`tune` checks it; an objective may be
+        computed on any run.)
+
+        Raises:
+            UserError: a duration too short, saying the shortest allowed.
+        """
+        if self.randomized:
+            return
+        refs = [suite_reference(s) for s in self.seeds]
+        need = max(float(r.levels(r.max_hold_s + 1)[0][1]) for r in refs) + RESPONSE_S
+        if self.duration_s < need:
+            raise UserError(f"tuning: --duration {self.duration_s:g} s is too short to score "
+                            f"gains: a training reference must step {RESPONSE_S:g} s before "
+                            f"the end (the latest first step of seeds "
+                            f"{', '.join(map(str, self.seeds))} is at "
+                            f"{need - RESPONSE_S:.2f} s); allowed: --duration {need:.2f} s "
+                            f"or more")
+
     @property
     def tuned(self) -> list[str]:
         """The tuned options, in the order of ``bounds``."""
@@ -205,6 +231,10 @@ class Objective:
             self.cases = cases_of([(replace(arm, payload_kg=p), motor, sensor) for _, p in pairs],
                                   [suite_reference(s) for s, _ in pairs], config,
                                   [{"seed": s, "payload_kg": p} for s, p in pairs])
+        steps, arms = self.cases.config.n_steps, spec.population * self.cases.n
+        check_memory(arms * steps * (8 + BYTES_PER_ARM_STEP),  # the tiled references, the record
+                     f"a population of {spec.population} candidates x {self.cases.n} cases x "
+                     f"{steps:,} steps", "lower --popsize, --duration or the cases")
         self._population: tuple | None = None
         self.last: np.ndarray | None = None
 
@@ -261,9 +291,15 @@ class TuningResult:
 
 def tune(spec: TuningSpec, log: Callable[[str], None] | None = print,
          objective: Objective | None = None) -> TuningResult:
-    """Differential evolution over the spec's bounds (see the module docstring)."""
+    """Differential evolution over the spec's bounds (see the module docstring).
+
+    Raises:
+        UserError: training cases that cannot tell gains apart
+            (:meth:`TuningSpec.check_scorable`).
+    """
     from scipy.optimize import differential_evolution
 
+    spec.check_scorable()
     objective = objective or Objective(spec)
     names = spec.tuned
     history: list[dict] = []
