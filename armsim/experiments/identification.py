@@ -198,7 +198,7 @@ def fit_servo_records(train_paths, validate_paths, config_path, friction: str,
     plot_servo(records, twins, files[2])
     summary = {"command": command,
                "records": [{"path": r.source, "sha256": _sha256(r.source), "label": r.label,
-                            "role": "training" if r in train else "validation"}
+                            "role": "training" if any(r is x for x in train) else "validation"}
                            for r in records],
                "fit": {"friction": friction, "free": list(free), "fitted": result.fitted,
                        "at_bound": result.at_bound, "rms_rad": result.rms_rad,

@@ -56,7 +56,7 @@ class ServoRecordError(UserError):
     """A servo record that cannot be read or replayed (one line naming the file)."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ServoRecord:
     """A servo's log: readings, setpoints, the applied voltage and the drive's state at
     ``time_s`` (s, from 0), and the rig's P gain ``kp_v_per_rad`` (V/rad)."""
@@ -238,6 +238,7 @@ SERVO_PARAMETERS = {p.name: p for p in (
     ServoParameter("static_friction_nm", "arm", "N*m", 0.0, 0.3, "linear"),
     ServoParameter("stribeck_speed_rad_s", "arm", "rad/s", 0.01, 5.0),
     ServoParameter("viscous_damping_nm_s_per_rad", "arm", "N*m*s/rad", 0.0, 0.1, "linear"),
+    ServoParameter("stribeck_exponent", "arm", "1", 0.5, 5.0),
     ServoParameter("friction_asymmetry", "arm", "1", -0.9, 0.9, "linear"),
     ServoParameter("offset_rad", "sensor", "rad", -0.1, 0.1, "linear"),
 )}
@@ -248,6 +249,9 @@ FRICTION_MODELS = {  # the free parameters of each friction model (besides the m
     "load": ("coulomb_friction_nm", "viscous_damping_nm_s_per_rad", "gear_efficiency"),
     "stribeck-load": ("coulomb_friction_nm", "static_friction_nm", "stribeck_speed_rad_s",
                       "viscous_damping_nm_s_per_rad", "gear_efficiency", "gear_static_loss"),
+    "full": ("coulomb_friction_nm", "static_friction_nm", "stribeck_speed_rad_s",
+             "stribeck_exponent", "viscous_damping_nm_s_per_rad", "gear_efficiency",
+             "gear_static_loss", "friction_asymmetry"),
 }
 MOTOR_FREE = ("resistance_ohm", "torque_constant_nm_per_a", "rotor_inertia_kg_m2",
               "current_limit_a", "offset_rad")
