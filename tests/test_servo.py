@@ -97,3 +97,30 @@ def test_a_wrong_friction_structure_is_called_out(start):
                        sv.SearchConfig(popsize=10, generations=15), log=None)
     assert fit.noise_ratio > sv.NOISE_RATIO_LIMIT
     assert fit.verdict.startswith("not at the noise floor")
+
+
+def test_fit_servo_command_end_to_end(tmp_path, armsim_run, start):
+    """import_record.py then fit_servo.py with a tiny budget: the results folder holds the
+    twin (a config run_arm.py reads), a table with one row per record and a manifest."""
+    truth = sv.with_values(start, {"coulomb_friction_nm": 0.04})
+    rec = _record(truth, duration_s=1.5)
+    rec.to_csv(tmp_path / "a.csv")
+    replace(_record(truth, kp=4.0, duration_s=1.5), label="b").to_csv(tmp_path / "b.csv")
+    code, out, err = armsim_run("fit_servo.py", tmp_path / "a.csv", "--validate",
+                                tmp_path / "b.csv", "--friction", "coulomb", "--generations",
+                                "2", "--popsize", "4", "--out", tmp_path / "fit", "--quiet")
+    assert code == 0, err
+    md = (tmp_path / "fit" / "fit.md").read_text()
+    assert "| sim | training |" in md and "| b | validation |" in md
+    fitted = ExperimentConfig.from_file(tmp_path / "fit" / "fitted.json")
+    assert fitted.motor.gear_ratio == start.motor.gear_ratio
+    manifest = json.loads((tmp_path / "fit" / "manifest.json").read_text())
+    assert manifest["fit"]["friction"] == "coulomb" and len(manifest["records"]) == 2
+
+
+def test_fit_servo_bad_input_is_one_line(tmp_path, armsim_run):
+    (tmp_path / "r.csv").write_text("time_s,angle_rad\n0,0\n")
+    code, _, err = armsim_run("fit_servo.py", tmp_path / "r.csv", "--out", tmp_path / "o")
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "missing column(s) goal_rad" in err
+    code, _, err = armsim_run("import_record.py", tmp_path / "r.csv", "--out", tmp_path / "x")
+    assert code == 2 and "not a BAM log" in err and not (tmp_path / "x").exists()
