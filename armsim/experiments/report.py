@@ -202,7 +202,18 @@ def bench_table() -> str:
                                    if machine else "")
 
 
-BLOCKS = {"adaptive table": adaptive_table, "bench table": bench_table,
+def servo_tables(name: str) -> str:
+    """The shipped servo fit ``results/NAME`` (``fit_servo.py``): its verdict, its parameters
+    and its per-record table, from its fit.md."""
+    text = (RESULTS / name / "fit.md").read_text(encoding="utf-8")
+    verdict = next(line for line in text.splitlines() if line.startswith("Friction model"))
+    params = text.split("## Parameters\n\n", 1)[1].split("\n\n", 1)[0]
+    errors = text.split("## RMS angle error per record\n\n", 1)[1].split("\n\n", 1)[0]
+    return f"{verdict}\n\n{errors}\n\n{params}"
+
+
+BLOCKS = {"xl330 table": lambda: servo_tables("xl330"), "adaptive table": adaptive_table,
+          "bench table": bench_table,
           "gains table": gains_table, "metrics table": metrics_table, "results box": results_box,
           "variants table": variants_table}
 _BLOCK = re.compile(r"(<!-- (?P<name>[a-z ]+):[^>]*-->\n)(?P<body>.*?)(<!-- /(?P=name) -->)",
