@@ -24,17 +24,22 @@ and the output is the link angle thl (``tests/test_flex_delay.py``).
 
 from __future__ import annotations
 
+import math
+
 import control as ct
 import numpy as np
 
 from armsim.params import ArmParams, MotorParams
 
 
-def plant_ss(arm: ArmParams, motor: MotorParams) -> ct.StateSpace:
+def plant_ss(arm: ArmParams, motor: MotorParams, angle_rad: float = 0.0) -> ct.StateSpace:
     """Voltage (V) -> angle (rad); states theta (rad), omega (rad/s), current (A). With a
     flexible joint: voltage -> link angle, states motor angle, motor speed, link angle, link
-    speed, current."""
-    k_g = arm.gravity_moment_nm()  # N*m/rad at small angles
+    speed, current.
+
+    Linearised about the link at rest at ``angle_rad`` (rad, 0 hangs down): gravity's
+    stiffness is m g l_c cos(angle_rad) (N*m/rad)."""
+    k_g = arm.gravity_moment_nm() * math.cos(angle_rad)  # N*m/rad
     b = arm.viscous_damping_nm_s_per_rad
     kt = motor.joint_torque_per_amp_nm_per_a
     ke = motor.back_emf_constant_v_s_per_rad * motor.gear_ratio
@@ -76,3 +81,31 @@ def pid_closed_loop(plant: ct.LTI, kp: float, ki: float, kd: float, tau_d: float
     c_all = ct.tf2ss(ct.minreal(c_pi + c_d, verbose=False))
     loop = ct.feedback(p * c_all, 1)
     return loop * ct.tf2ss(ct.minreal(c_pi / (c_pi + c_d), verbose=False))
+
+
+def sampled_plant(plant: ct.StateSpace, dt_s: float, delay_s: float = 0.0) -> ct.StateSpace:
+    """The plant as the controller samples it: its input held (zero-order hold) over each
+    control period ``dt_s`` (s), its output read ``delay_s`` (s, >= 0) late, exactly.
+
+    With delay tau = m h + f (0 <= f < h, h = ``dt_s``) the reading at sample k is
+    y(k h - tau). For f = 0 that is the ZOH model's output delayed by z^-m. For f > 0, the
+    state at k h - f follows from the last sample's exactly, x(k h - f) = Phi(h - f) x[k-1] +
+    Gamma(h - f) u[k-1] (Phi, Gamma the ZOH matrices over h - f), so the reading is the system
+    (A_d, B_d, C Phi(h - f), C Gamma(h - f)) delayed by z^-(m + 1): no Pade approximation.
+
+    Returns:
+        A discrete state space (dt ``dt_s``): voltage (V) -> angle read (rad).
+    """
+    if not (dt_s > 0 and delay_s >= 0):
+        raise ValueError(f"need dt_s > 0 and delay_s >= 0, got {dt_s!r}, {delay_s!r}")
+    d = ct.c2d(plant, dt_s, method="zoh")
+    m = int(math.floor(delay_s / dt_s + 1e-9))
+    f = delay_s - m * dt_s
+    if f > 1e-9 * dt_s:
+        part = ct.c2d(plant, dt_s - f, method="zoh")  # Phi(h - f), Gamma(h - f)
+        d = ct.ss(d.A, d.B, plant.C @ part.A, plant.C @ part.B + plant.D, dt_s)
+        m += 1
+    if m == 0:
+        return d
+    shift = ct.ss(np.eye(m, k=-1), np.eye(m, 1), np.eye(1, m, m - 1), 0.0, dt_s)  # z^-m
+    return ct.series(d, shift)

@@ -48,6 +48,7 @@ COMMANDS = {
     "compare": ("compare", "lay several runs over one another (angle, error, voltage)"),
     "docs": ("docs", "write the generated tables of README.md and docs/ anew"),
     "export": ("export", "a controller as C for a microcontroller, checked against Python"),
+    "analyze": ("analyze", "stability margins of a controller's sampled loop (python-control)"),
 }
 # scripts/NAME.py -> the subcommand line it stands for
 SCRIPTS = {"run_arm.py": ["run"], "eval_step.py": ["eval", "step"],
@@ -60,7 +61,7 @@ SCRIPTS = {"run_arm.py": ["run"], "eval_step.py": ["eval", "step"],
            "reproduce_paper.py": ["reproduce"], "bench.py": ["bench"],
            "export_controller.py": ["export"], "identify.py": ["identify"],
            "excite.py": ["excite"], "compare_runs.py": ["compare"],
-           "update_docs.py": ["docs"]}
+           "update_docs.py": ["docs"], "analyze.py": ["analyze"]}
 
 
 def one_line(message: str) -> str:
