@@ -57,6 +57,7 @@ PAYLOAD_GEOM, LINK_GEOM, GHOST_GEOM, CAMERA = "payload_geom", "link_geom", "ghos
 PAYLOAD_RGBA = (0.15, 0.4, 0.85, 1.0)
 ARM_SPACING_M = 0.8  # between the hinges of batched arms, along x
 FRICTION_IMPEDANCE = 0.9999  # the friction rows' impedance d: rigid up to 1e-4
+BACKLASH_IMPEDANCE = 1e-4  # the backlash flanks' impedance d (mjMINIMP): a pure spring-damper
 
 
 def friction_rows(physics_dt_s: float) -> tuple[list[float], list[float]]:
@@ -122,16 +123,43 @@ def apply_params(spec: mujoco.MjSpec, arm: ArmParams, motor: MotorParams,
     joint.solref_friction, joint.solimp_friction = friction_rows(physics_dt_s)
     spec.option.timestep = physics_dt_s
     flex = spec.joint(FLEX)
-    if not arm.flexible:
+    if not arm.two_hinges:
         if flex is not None:  # a copy of a flexible arm's spec
             spec.delete(flex)
         return
     if flex is None:
         flex = link.add_joint(name=FLEX, type=mujoco.mjtJoint.mjJNT_HINGE)
     flex.axis, flex.pos = list(joint.axis), list(joint.pos)
-    flex.stiffness = [arm.joint_stiffness_nm_per_rad, 0.0, 0.0]
-    flex.damping = [arm.joint_damping_nm_s_per_rad, 0.0, 0.0]
-    flex.springref, flex.armature, flex.frictionloss, flex.limited = 0.0, 0.0, 0.0, False
+    flex.springref, flex.armature, flex.frictionloss = 0.0, 0.0, 0.0
+    if arm.flexible:
+        flex.stiffness = [arm.joint_stiffness_nm_per_rad, 0.0, 0.0]
+        flex.damping = [arm.joint_damping_nm_s_per_rad, 0.0, 0.0]
+        flex.limited = False
+        return
+    flex.stiffness, flex.damping = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]  # free inside the play
+    half = 0.5 * arm.backlash_rad
+    flex.limited, flex.range, flex.margin = True, [-half, half], 0.0
+    flex.solref_limit, flex.solimp_limit = backlash_rows(arm, motor)
+
+
+def backlash_rows(arm: ArmParams, motor: MotorParams) -> tuple[list[float], list[float]]:
+    """solreflimit and solimplimit of the backlash's flanks: a spring-damper of the contact's
+    stiffness K (N*m/rad) and damping C (N*m*s/rad) in the flex hinge's torque.
+
+    MuJoCo's soft limit with impedance d (constant: solimp d0 = dwidth = d) and the direct
+    solref (-S, -D) gives the force f = -(d a0 + D v + S r) / (d A + (1 - d) A0) at a
+    penetration r (< 0) and speed v, with a0 the unconstrained acceleration, A the hinge's
+    inverse inertia now and A0 = 1/mu its value at compile time (dof_invweight0; mu the
+    reduced inertia of link and reflected rotor, constant for two coaxial hinges). With
+    d = 1e-4 (MuJoCo's smallest) the force is -(K r + C v) to 1e-4 for S = K A0 (1 - d) and
+    D = C A0 (1 - d), however the coupled motor step changes the shoulder's armature; being a
+    limit, it only pushes (the flank never pulls the link back). ``tests/test_backlash.py``
+    checks the static deflection, the contact time and the restitution."""
+    d = BACKLASH_IMPEDANCE
+    mu = 1.0 / (1.0 / arm.link_inertia_about_joint_kg_m2() + 1.0 / motor.reflected_inertia_kg_m2)
+    scale = (1.0 - d) / mu  # S / K
+    return ([-arm.backlash_stiffness_nm_per_rad * scale,
+             -arm.backlash_damping_nm_s_per_rad * scale], [d, d, 0.001, 0.5, 2.0])
 
 
 def prefix(k: int) -> str:

@@ -137,6 +137,15 @@ class MotorParams(_Params):
 FLEX_FREQUENCY_HZ = 15.0
 FLEX_DAMPING_RATIO = 0.05
 MAX_JOINT_STIFFNESS_NM_PER_RAD = 1e7
+# Backlash (gear free play): the contact's stiffness and damping when a flank engages. A small
+# planetary gearhead's torsional stiffness at its output is of the order 1e3-1e4 N*m/rad (no
+# figure in the GP 42 C data sheet: an assumption); 2000 N*m/rad puts the link's locked-motor
+# contact mode at 31 Hz with the 0.5 kg payload (54 Hz against the free reflected rotor). The
+# damping, 1 N*m*s/rad, is a damping ratio of 0.05 of the locked-motor mode (0.085 of the free
+# one; lubricated metal flanks, an assumption).
+BACKLASH_CONTACT_STIFFNESS_NM_PER_RAD = 2000.0
+BACKLASH_CONTACT_DAMPING_NM_S_PER_RAD = 1.0
+MAX_BACKLASH_RAD = 0.5
 
 
 @dataclass(frozen=True)
@@ -162,6 +171,14 @@ class ArmParams(_Params):
     absolute angle, q_shoulder + q_flex: the encoder sits at the link (non-collocated), while
     the motor's back-EMF and friction see the motor-side speed (the shoulder's).
     :meth:`with_flexible_joint` sets k and c from a target frequency and damping ratio.
+
+    **Backlash** (off by default). ``backlash_rad`` w (rad, total free play at the joint)
+    puts a gear free play between the gearbox output and the link, on the same second hinge
+    ``flex``: inside +-w/2 no torque passes; beyond it a flank engages with the contact's
+    ``backlash_stiffness_nm_per_rad`` and ``backlash_damping_nm_s_per_rad`` (a unilateral
+    spring-damper: it pushes, never pulls). The motor side and the link are then as with a
+    flexible joint (angles reported are the link's). One of the two at a time: a flexible
+    joint or backlash. 0 (the default) is the rigid arm, with no second hinge.
     """
 
     link_length_m: float = 0.3
@@ -172,6 +189,9 @@ class ArmParams(_Params):
     coulomb_friction_nm: float = 0.18
     joint_stiffness_nm_per_rad: float | None = None  # None: rigid (no flexible joint)
     joint_damping_nm_s_per_rad: float = 0.0  # of the flexible joint; 0 when rigid
+    backlash_rad: float = 0.0  # total gear free play at the joint (rad); 0: none
+    backlash_stiffness_nm_per_rad: float = BACKLASH_CONTACT_STIFFNESS_NM_PER_RAD  # flank contact
+    backlash_damping_nm_s_per_rad: float = BACKLASH_CONTACT_DAMPING_NM_S_PER_RAD  # flank contact
 
     def __post_init__(self) -> None:
         if self.joint_stiffness_nm_per_rad == math.inf:  # rigid, in its one stored form
@@ -192,11 +212,42 @@ class ArmParams(_Params):
             raise ParamError(f"joint_damping_nm_s_per_rad ({short(self.joint_damping_nm_s_per_rad)}"
                              f") needs a flexible joint: set joint_stiffness_nm_per_rad too "
                              f"(null/inf = rigid, damping 0)")
+        _check("backlash_rad", self.backlash_rad, low_open=False, high=MAX_BACKLASH_RAD)
+        _check("backlash_stiffness_nm_per_rad", self.backlash_stiffness_nm_per_rad,
+               high=MAX_JOINT_STIFFNESS_NM_PER_RAD)
+        _check("backlash_damping_nm_s_per_rad", self.backlash_damping_nm_s_per_rad,
+               low_open=False, high=1e3)
+        if self.backlash_rad > 0 and self.flexible:
+            raise ParamError("backlash_rad and joint_stiffness_nm_per_rad both set: the arm has "
+                             "one second hinge, a flexible joint or a backlash; set one (the "
+                             "other null or 0)")
 
     @property
     def flexible(self) -> bool:
         """Whether the arm has the flexible joint (a finite ``joint_stiffness_nm_per_rad``)."""
         return self.joint_stiffness_nm_per_rad is not None
+
+    @property
+    def has_backlash(self) -> bool:
+        """Whether the arm has a gear free play (``backlash_rad`` > 0)."""
+        return self.backlash_rad > 0
+
+    @property
+    def two_hinges(self) -> bool:
+        """Whether the link rides on a second hinge (a flexible joint or backlash)."""
+        return self.flexible or self.has_backlash
+
+    def static_deflection_rad(self, torque_nm):
+        """The second hinge's deflection (rad) that holds the link against ``torque_nm``
+        (N*m, on the link, a float or an array): tau / k for the flexible joint; with backlash
+        the flank's, sign(tau) (w/2 + |tau| / k_contact), 0 at no torque."""
+        import numpy as np
+
+        tau = np.asarray(torque_nm, dtype=float)
+        if self.flexible:
+            return tau / self.joint_stiffness_nm_per_rad
+        half = 0.5 * self.backlash_rad
+        return np.sign(tau) * (half + np.abs(tau) / self.backlash_stiffness_nm_per_rad)
 
     def payload_inertia_kg_m2(self, payload_kg: float | None = None) -> float:
         """Payload inertia about its own centre, 2/5*m*r^2 (kg*m^2)."""
@@ -263,18 +314,23 @@ def check_flexible_step(arm: ArmParams, motor: MotorParams, physics_dt_s: float,
     Raises:
         ParamError: the physics step is too long for the joint (``where``: e.g. ", arm 3").
     """
-    if not arm.flexible:
+    if not arm.two_hinges:
         return
     h = physics_dt_s
     mu = 1.0 / (1.0 / arm.link_inertia_about_joint_kg_m2(0.0)
                 + 1.0 / motor.reflected_inertia_kg_m2)
-    k, c = arm.joint_stiffness_nm_per_rad, arm.joint_damping_nm_s_per_rad
+    if arm.flexible:
+        k, c = arm.joint_stiffness_nm_per_rad, arm.joint_damping_nm_s_per_rad
+        what = f"the flexible joint (joint_stiffness_nm_per_rad {k:.4g}, damping {c:.4g}"
+    else:
+        k, c = arm.backlash_stiffness_nm_per_rad, arm.backlash_damping_nm_s_per_rad
+        what = f"the backlash contact (backlash_stiffness_nm_per_rad {k:.4g}, damping {c:.4g}"
     if h * h * k / mu + 2.0 * h * c / mu > 1.0:
+        freq = math.sqrt(k / mu) / (2 * math.pi)
         raise ParamError(
-            f"the flexible joint (joint_stiffness_nm_per_rad {k:.4g}, damping {c:.4g}{where}) "
-            f"resonates at {arm.free_frequency_hz(motor, 0.0):.3g} Hz with no payload, too "
-            f"fast for physics_dt_s {h:g} s (needs h^2 k/mu + 2 h c/mu <= 1, mu = {mu:.3g} "
-            f"kg*m^2); lower the stiffness or the physics step")
+            f"{what}{where}) resonates at {freq:.3g} Hz with no payload, too fast for "
+            f"physics_dt_s {h:g} s (needs h^2 k/mu + 2 h c/mu <= 1, mu = {mu:.3g} kg*m^2); "
+            f"lower the stiffness or the physics step")
 
 
 MAX_COUNTS_PER_REV = 10**12  # far beyond any encoder; a larger int overflows a float

@@ -447,8 +447,7 @@ class Plant:
         self._index = np.ascontiguousarray(np.stack([qadr, dadr, act, fq, fv]), dtype=np.int64)
         self._flex = flex >= 0
         self._flex_q, self._flex_v = fq[self._flex], fv[self._flex]
-        self._stiffness = np.array([a.joint_stiffness_nm_per_rad for a in self.arms
-                                    if a.flexible], dtype=float)
+        self._second_hinge = [a for a in self.arms if a.two_hinges]  # flexible or backlash
         if n == 1:  # plain indices: a float per read
             self._qadr, self._dadr, self._act = int(qadr[0]), int(dadr[0]), int(act[0])
         else:
@@ -544,7 +543,7 @@ class Plant:
         """The inertia the motor's coupled step moves (kg*m^2): the total for a rigid arm, the
         motor side's N^2 J_rotor alone for a flexible one (the link rides on the spring)."""
         total = np.broadcast_to(self.total_inertia_kg_m2, (self.n_arms,))
-        return self._per_arm_value([mp.reflected_inertia_kg_m2 if a.flexible else float(t)
+        return self._per_arm_value([mp.reflected_inertia_kg_m2 if a.two_hinges else float(t)
                                     for a, mp, t in zip(self.arms, self.motors, total,
                                                         strict=True)])
 
@@ -671,7 +670,8 @@ class Plant:
         m, d, fq, fv = self.model, self.data, self._flex_q, self._flex_v
         shoulder_q = np.atleast_1d(self._qadr)[self._flex]
         shoulder_v = np.atleast_1d(self._dadr)[self._flex]
-        deflection = -d.qfrc_bias[fv] / self._stiffness  # gravity depends on the link angle only
+        deflection = np.array([a.static_deflection_rad(-t) for a, t in  # gravity: link angle only
+                               zip(self._second_hinge, d.qfrc_bias[fv], strict=True)])
         d.qpos[fq] = deflection
         d.qpos[shoulder_q] -= deflection
         mujoco.mj_forward(m, d)
@@ -679,6 +679,9 @@ class Plant:
         # the motor side's row: shoulder minus flex (armsim.model), the spring in qfrc_passive
         bias[self._flex] = (d.qfrc_bias[shoulder_v] - d.qfrc_bias[fv]
                             + d.qfrc_passive[fv] - d.qfrc_passive[shoulder_v])
+        # a backlash flank carries the link's gravity torque, as the spring does
+        lash = np.array([a.has_backlash for a in self._second_hinge], dtype=bool)
+        bias[np.flatnonzero(self._flex)[lash]] = d.qfrc_bias[shoulder_v][lash]
         return bias if self.n_arms > 1 else bias[0]
 
     def _payload_schedule(self, events: list[list], n_steps: int, duration_s: float

@@ -253,7 +253,9 @@ def analyse(controller, name: str, arm: ArmParams, motor: MotorParams, sensor: S
     plant = sampled_plant(plant_ss(arm, motor, angle_rad), control_dt_s, sensor.delay_s)
     loop = ct.series(plant, law)
     kind = (f"flexible joint {arm.locked_motor_frequency_hz():.3g} Hz (k "
-            f"{arm.joint_stiffness_nm_per_rad:.4g} N*m/rad)" if arm.flexible else "rigid")
+            f"{arm.joint_stiffness_nm_per_rad:.4g} N*m/rad)" if arm.flexible else
+            f"backlash {arm.backlash_rad:g} rad linearised as rigid (a free play has no "
+            f"linear model)" if arm.has_backlash else "rigid")
     return Analysis(f"{kind}, ZOH at {control_dt_s:g} s, delay {sensor.delay_s:g} s", what,
                     loop, margins(loop), control_dt_s, sensor.delay_s, angle_rad,
                     arm.payload_kg)
