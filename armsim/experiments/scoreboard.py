@@ -175,6 +175,19 @@ UNSEEN_VARIANTS = (
                 ("joint_stiffness_nm_per_rad", _FLEX_ARM.joint_stiffness_nm_per_rad),
                 ("joint_damping_nm_s_per_rad", _FLEX_ARM.joint_damping_nm_s_per_rad)),
             unseen=True),
+    *(Variant(f"backlash-{w * 1e3:g}mrad", f"a gear free play of {w * 1e3:g} mrad between "
+              f"gearbox and link, flanks of 2000 N*m/rad and 1 N*m*s/rad; the encoder reads the "
+              f"link (no free play everywhere else)", values=(("backlash_rad", w),), unseen=True)
+      for w in (0.5e-3, 2e-3)),
+    *(Variant(f"flexible-joint-{f:g}Hz", f"the flexible joint tuned to {f:g} Hz against a held "
+              f"motor at 0.5 kg, damping ratio {FLEX_DAMPING_RATIO:g} (rigid everywhere else)",
+              values=(("joint_stiffness_nm_per_rad", a.joint_stiffness_nm_per_rad),
+                      ("joint_damping_nm_s_per_rad", a.joint_damping_nm_s_per_rad)),
+              unseen=True)
+      for f, a in ((f, ArmParams().with_flexible_joint(f)) for f in (10.0, 25.0))),
+    *(Variant(f"delay-{d * 1e3:g}ms", f"the angle measured {d * 1e3:g} ms late (no delay "
+              f"everywhere else)", values=(("delay_s", d),), unseen=True)
+      for d in (1e-3, 4e-3)),
 )
 VARIANTS = SEEN_VARIANTS + UNSEEN_VARIANTS
 VARIANT_BY_NAME = {v.name: v for v in VARIANTS}
