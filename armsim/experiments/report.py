@@ -117,16 +117,46 @@ def metrics_table() -> str:
 RESULTS = ROOT / "results"  # the shipped results folders the docs quote
 
 
-def results_box() -> str:
+def ringing(b: Board, label: str, variants) -> dict[str, str]:
+    """The variants of ``variants`` on which ``label`` limit-cycles in at least one case:
+    variant -> "k/n" (cases with LimitCycle, cases where it is defined)."""
+    out = {}
+    for v in variants:
+        vals = b.values(label, "LimitCycle", [v])
+        hits = sum(1 for x in vals if x > 0)
+        if hits:
+            out[v] = f"{hits}/{len(vals)}"
+    return out
+
+
+def strongest(b: Board, family: str, rank_by_metric: bool = False) -> str | None:
+    """A family's strongest member: the lowest nominal score among its members that never
+    limit-cycle on an unseen variant (all of them ring: the lowest of all); with
+    ``rank_by_metric`` the lowest of all, ringing or not."""
+    from armsim.experiments.claims import FAMILIES
+
+    members = [lab for lab in FAMILIES[family] if b.has(lab)
+               and math.isfinite(b.score(lab, ["nominal"]))]
+    quiet = [lab for lab in members if not ringing(b, lab, b.unseen_variants())]
+    pool = members if rank_by_metric or not quiet else quiet
+    return min(pool, key=lambda lab: b.score(lab, ["nominal"])) if pool else None
+
+
+def results_box(rank_by_metric: bool = False) -> str:
     """README's first table: the winner and the strongest member of every family on the
-    shipped scoreboard (``results/scoreboard``), the ratios as MSE and RMS, the cases."""
+    shipped scoreboard (``results/scoreboard``), the ratios as MSE and RMS, the unseen
+    variants each limit-cycles on, the cases. A controller that limit-cycles on an unseen
+    variant is neither its family's strongest nor the winner while one that does not exists
+    (:func:`strongest`); ``rank_by_metric``: by the metric alone."""
     from armsim.experiments.claims import FAMILIES
 
     b = Board(RESULTS / "scoreboard")
     seen, unseen = b.main_variants(), b.unseen_variants()
-    best = {f: b.best_of(f, ["nominal"])[0] for f in FAMILIES}
+    best = {f: strongest(b, f, rank_by_metric) for f in FAMILIES}
     nominal = {lab: b.stat(lab, "ReferenceModelMSE") for lab in best.values() if lab}
-    winner = min(nominal, key=nominal.get)
+    rings = {lab: ringing(b, lab, unseen) for lab in nominal}
+    quiet = [lab for lab in nominal if not rings[lab]]
+    winner = min(quiet if quiet and not rank_by_metric else nominal, key=nominal.get)
     rows = []
     for family, lab in sorted(best.items(), key=lambda kv: nominal.get(kv[1], math.inf)):
         if lab is None:
@@ -136,7 +166,9 @@ def results_box() -> str:
                      "nominal (rad^2)": fmt(nominal[lab]),
                      "x winner (MSE / RMS)": f"{fmt(ratio)} / {fmt(math.sqrt(ratio))}",
                      "seen variants (rad^2)": fmt(b.score(lab, seen)),
-                     "unseen dynamics (rad^2)": fmt(b.score(lab, unseen)) if unseen else "-"})
+                     "unseen dynamics (rad^2)": fmt(b.score(lab, unseen)) if unseen else "-",
+                     "limit cycles (unseen)": ", ".join(f"{v} {n}" for v, n in
+                                                        rings[lab].items()) or "none"})
     misses = []
     for v in [x["name"] for x in b.suite["variants"]]:
         means = {lab: b.stat(lab, "ReferenceModelMSE", v) for lab in b.summary}
@@ -153,7 +185,11 @@ def results_box() -> str:
         f"payloads {min(p):g}-{max(p):g} kg (20 s of random steps each); seen and unseen: the "
         f"geometric mean over {len(seen)} seen variants and {len(unseen)} unseen-dynamics "
         f"variants of each variant's mean. The strongest of a family: the lowest nominal "
-        f"mean among its controllers on the board."])
+        f"mean among its controllers on the board"
+        + (" (ranked by the metric alone, limit cycles or not)." if rank_by_metric else
+           " that limit-cycle on no unseen variant (if all do, the lowest of all); limit "
+           "cycles: the unseen variants with a sustained oscillation in k of n cases "
+           "(LimitCycle).")])
 
 
 def adaptive_table() -> str:
@@ -210,10 +246,16 @@ _BLOCK = re.compile(r"(<!-- (?P<name>[a-z ]+):[^>]*-->\n)(?P<body>.*?)(<!-- /(?P
                     re.S)
 
 
-def filled(text: str) -> str:
+def filled(text: str, rank_by_metric: bool = False) -> str:
     """``text`` with every generated block (``<!-- NAME: ... -->`` to ``<!-- /NAME -->``,
-    NAME one of :data:`BLOCKS`) written anew from its source."""
-    return _BLOCK.sub(lambda m: m.group(1) + BLOCKS[m.group("name")]().rstrip("\n") + "\n"
+    NAME one of :data:`BLOCKS`) written anew from its source (``rank_by_metric``: the results
+    box's ranking, :func:`results_box`)."""
+    def block(name: str) -> str:
+        if name == "results box":
+            return results_box(rank_by_metric)
+        return BLOCKS[name]()
+
+    return _BLOCK.sub(lambda m: m.group(1) + block(m.group("name")).rstrip("\n") + "\n"
                       + m.group(4), text)
 
 

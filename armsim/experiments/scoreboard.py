@@ -279,6 +279,7 @@ class Entry:
     hold: list[dict]
     traces: dict
     wall_s: float
+    margins: dict | None = None  # the sampled loop's margins on the nominal plant; None: n/a
 
 
 @dataclass
@@ -334,6 +335,7 @@ def run_board(choices: Sequence[str], suite: Suite | None = None, *,
     base = base or ExperimentConfig()
     cfgs = [for_controller(base, c, checkpoint) for c in choices]
     descriptions = [describe(make_controller(cfg, 1)) for cfg in cfgs]
+    nominal_margins = [controller_margins(cfg) for cfg in cfgs]
     labels = _labels(choices)
     cases = suite_cases(suite, base)
     log(f"scoreboard: {len(choices)} controllers x {cases.n} cases ({len(suite.seeds)} "
@@ -352,7 +354,7 @@ def run_board(choices: Sequence[str], suite: Suite | None = None, *,
                         "model_rad": ev.y_model[:, k]} for key, k in keep.items()}
         rows = [{"controller": label, **r} for r in ev.rows]
         entries.append(Entry(label, choice, cfg, descriptions[j], rows, [], traces,
-                             time.perf_counter() - t1))
+                             time.perf_counter() - t1, nominal_margins[j]))
         del ev
         log(f"[{j + 1}/{len(choices)}] {label}: {time.perf_counter() - t1:.1f} s")
     if suite.hold is not None:
@@ -361,6 +363,30 @@ def run_board(choices: Sequence[str], suite: Suite | None = None, *,
             e.hold = rows
         log(f"hold case: {len(cfgs)} controllers in {time.perf_counter() - t1:.1f} s")
     return Board(suite, entries, time.perf_counter() - t0)
+
+
+def controller_margins(cfg: ExperimentConfig) -> dict | None:
+    """The margins of ``cfg``'s controller on its (the nominal) plant, linearised hanging at
+    rest (``armsim.experiments.margins``); None for a law with no linear form."""
+    from armsim.experiments.margins import LAWS, analyse
+
+    if cfg.controller not in LAWS:
+        return None
+    m = analyse(make_controller(cfg, 1), cfg.controller, cfg.arm, cfg.motor, cfg.sensor,
+                cfg.sim.control_dt_s).margins
+    return {"Ms": m.sensitivity_peak, "delay_margin_s": m.delay_margin_s,
+            "gain_margin_db": m.gain_margin_db, "phase_margin_deg": m.phase_margin_deg,
+            "closed_loop_stable": m.closed_loop_stable}
+
+
+def limit_cycle_counts(entry: Entry, suite: Suite) -> dict[str, tuple[int, int]]:
+    """Per variant, (cases with a limit cycle, cases where the metric is defined)."""
+    out = {}
+    for v in suite.variants:
+        vals = [r.get("LimitCycle", math.nan) for r in entry.cases if r["variant"] == v.name]
+        vals = [x for x in vals if x is not None and math.isfinite(x)]
+        out[v.name] = (int(sum(x > 0 for x in vals)), len(vals))
+    return out
 
 
 def run_hold(cfgs: Sequence[ExperimentConfig], hold: HoldCase, base: ExperimentConfig
@@ -454,6 +480,9 @@ def headline_rows(board: Board) -> list[dict]:
             means = np.array([s[v]["ReferenceModelMSE"]["mean"] for v in unseen])
             row[UNSEEN_COLUMN] = float(np.exp(np.mean(np.log(means)))) \
                 if np.all(means > 0) else math.nan
+        row[MS_COLUMN] = math.nan if e.margins is None else e.margins["Ms"]
+        row[DELAY_MARGIN_COLUMN] = math.nan if e.margins is None else \
+            1e3 * e.margins["delay_margin_s"]
         for h in e.hold:
             row[f"{h['event']}: peak deviation (rad)"] = h["peak_deviation_rad"]
             row[f"{h['event']}: recovery into {board.suite.hold.band_rad * 1e3:g} mrad (s)"] = \
@@ -487,14 +516,44 @@ def metrics_markdown() -> str:
 
 
 UNSEEN_COLUMN = "unseen dynamics, geometric mean over variants (rad^2)"
+MS_COLUMN = "Ms (nominal)"
+DELAY_MARGIN_COLUMN = "delay margin (ms, nominal)"
 SHORT_HEADLINE = ("controller", "ReferenceModelMSE (rad^2)", "x best (MSE / RMS)",
                   "worst case, any seen variant (rad^2)", UNSEEN_COLUMN,
-                  "HoldOffset (rad)", "WrongWayKick, worst (rad)", "PeakCurrent (A)")
+                  "HoldOffset (rad)", "WrongWayKick, worst (rad)", "PeakCurrent (A)",
+                  MS_COLUMN, DELAY_MARGIN_COLUMN)
+
+
+def margins_markdown(board: Board) -> str:
+    """The sampled loop's margins on the nominal plant per controller (n/a: a law analyze
+    cannot linearise)."""
+    from armsim.results import markdown_table
+
+    rows = []
+    for e in board.entries:
+        m = e.margins or {}
+        rows.append({"controller": e.label, "Ms": m.get("Ms", math.nan),
+                     "delay margin (ms)": 1e3 * m["delay_margin_s"] if m else math.nan,
+                     "gain margin (dB)": m.get("gain_margin_db", math.nan),
+                     "phase margin (deg)": m.get("phase_margin_deg", math.nan)})
+    return markdown_table(rows)
+
+
+def limit_cycle_markdown(board: Board) -> str:
+    """Limit-cycling cases (k of n) per variant (rows) and controller (columns)."""
+    from armsim.results import markdown_table
+
+    counts = {e.label: limit_cycle_counts(e, board.suite) for e in board.entries}
+    return markdown_table([{"variant": v.name, **{lab: f"{c[v.name][0]}/{c[v.name][1]}"
+                                                  if c[v.name][1] else "n/a"
+                                                  for lab, c in counts.items()}}
+                           for v in board.suite.variants])
 
 
 def markdown(board: Board, command: str = "python scripts/scoreboard.py") -> str:
-    """The scoreboard as markdown: a short headline (8 columns), the full headline, the claims
-    table, every metric per variant (mean / worst), the hold case."""
+    """The scoreboard as markdown: a short headline (10 columns), the full headline, the claims
+    table, every metric per variant (mean / worst), the margins and limit-cycling cases, the
+    hold case."""
     from armsim.results import markdown_table
 
     suite, summary = board.suite, board.summary()
@@ -552,6 +611,11 @@ def markdown(board: Board, command: str = "python scripts/scoreboard.py") -> str
                          f"{format_cell(summary[lab][v][m]['worst'])}" for v in variants]
                 lines.append(f"| {lab} | " + " | ".join(cells) + " |")
             lines.append("")
+    lines += ["## Margins (nominal plant) and limit-cycling cases per variant", "",
+              "Margins of the sampled loop linearised at 0 rad and 0.5 kg (`armsim analyze`; "
+              "n/a: a law with no linear form); then, per variant, the cases whose error holds "
+              "a sustained oscillation (LimitCycle), of the cases where it is defined.", "",
+              margins_markdown(board), "", limit_cycle_markdown(board), ""]
     if suite.hold is not None:
         h = suite.hold
         lines += [f"## Hold at {h.angle_rad:g} rad: {h.pick_up_kg:g} kg picked up at "
@@ -595,6 +659,10 @@ def write_board(board: Board, out: Path, command: str = "python scripts/scoreboa
                                   "options": e.config.options, "describe": e.description}
                         for e in board.entries},
         "headline": headline_rows(board), "summary": summary,
+        "margins": {e.label: e.margins for e in board.entries},
+        "limit_cycles": {e.label: {v: list(c) for v, c in
+                                   limit_cycle_counts(e, board.suite).items()}
+                         for e in board.entries},
         "hold": {e.label: e.hold for e in board.entries}}))
     rows = [r for e in board.entries for r in e.cases]
     keys = list(rows[0]) if rows else []

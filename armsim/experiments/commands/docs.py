@@ -17,6 +17,9 @@ import argparse
 def arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--check", action="store_true",
                    help="only say which files are stale (exit 1 if any), write nothing")
+    p.add_argument("--rank-by-metric", action="store_true",
+                   help="the results box ranks each family by the metric alone (default: a "
+                        "controller that limit-cycles on an unseen variant is passed over)")
 
 
 def main(args) -> int:
@@ -26,7 +29,7 @@ def main(args) -> int:
     stale = []
     for path in doc_files():
         text = path.read_text()
-        new = filled(text)
+        new = filled(text, args.rank_by_metric)
         if new != text:
             stale.append(path)
             if not args.check:
