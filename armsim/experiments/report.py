@@ -221,6 +221,38 @@ def adaptive_table() -> str:
     return markdown_table(rows)
 
 
+def margins_table() -> str:
+    """docs/analyze.md's table: the sampled loop's margins of every shipped gains file whose
+    law has a linear form, on the nominal plant and on the 15 Hz flexible joint (linearised
+    hanging at rest, 0.5 kg, 1 ms), computed now from the code (``armsim.experiments.
+    margins``), and the frequency the unstable loops are predicted to ring at."""
+    from armsim.experiments.margins import LAWS, analyse
+    from armsim.params import ArmParams, MotorParams, SensorParams
+    from controllers import registry
+
+    plants = (("nominal", ArmParams()), ("flexible joint 15 Hz",
+                                         ArmParams().with_flexible_joint()))
+    rows = []
+    for name in ["pid", *registry.shipped_gains()]:
+        c = registry.choice(name)
+        if c.controller not in LAWS:
+            continue
+        ctrl = registry.make_controller(c.controller, 1e-3, MotorParams().supply_voltage_v, 1,
+                                        c.options)
+        for plant, arm in plants:
+            m = analyse(ctrl, c.controller, arm, MotorParams(), SensorParams(), 1e-3).margins
+            rows.append({"controller": f"`{c.label}`", "plant": plant,
+                         "gain margin (dB)": fmt(m.gain_margin_db),
+                         "phase margin (deg)": fmt(m.phase_margin_deg),
+                         "delay margin (ms)": fmt(1e3 * m.delay_margin_s),
+                         "Ms": fmt(m.sensitivity_peak) if m.closed_loop_stable else "inf",
+                         "bandwidth (Hz)": fmt(m.bandwidth_hz),
+                         "stable": "yes" if m.closed_loop_stable else "no",
+                         "rings at (Hz)": "-" if m.closed_loop_stable
+                         else fmt(m.worst_margin_hz)})
+    return markdown_table(rows)
+
+
 def variants_table() -> str:
     from armsim.experiments.scoreboard import VARIANTS
 
@@ -240,7 +272,8 @@ def bench_table() -> str:
 
 
 BLOCKS = {"adaptive table": adaptive_table, "bench table": bench_table,
-          "gains table": gains_table, "metrics table": metrics_table, "results box": results_box,
+          "gains table": gains_table, "margins table": margins_table,
+          "metrics table": metrics_table, "results box": results_box,
           "variants table": variants_table}
 _BLOCK = re.compile(r"(<!-- (?P<name>[a-z ]+):[^>]*-->\n)(?P<body>.*?)(<!-- /(?P=name) -->)",
                     re.S)
