@@ -153,13 +153,28 @@ def backlash_rows(arm: ArmParams, motor: MotorParams) -> tuple[list[float], list
     reduced inertia of link and reflected rotor, constant for two coaxial hinges). With
     d = 1e-4 (MuJoCo's smallest) the force is -(K r + C v) to 1e-4 for S = K A0 (1 - d) and
     D = C A0 (1 - d), however the coupled motor step changes the shoulder's armature; being a
-    limit, it only pushes (the flank never pulls the link back). ``tests/test_backlash.py``
-    checks the static deflection, the contact time and the restitution."""
+    limit, it only pushes (the flank never pulls the link back). A0 follows the payload
+    (``mj_setConst``): :func:`refresh_backlash_rows` rescales S and D to it.
+    ``tests/test_backlash.py`` checks the static deflection, the contact time and the
+    restitution."""
     d = BACKLASH_IMPEDANCE
     mu = 1.0 / (1.0 / arm.link_inertia_about_joint_kg_m2() + 1.0 / motor.reflected_inertia_kg_m2)
     scale = (1.0 - d) / mu  # S / K
     return ([-arm.backlash_stiffness_nm_per_rad * scale,
              -arm.backlash_damping_nm_s_per_rad * scale], [d, d, 0.001, 0.5, 2.0])
+
+
+def refresh_backlash_rows(model: mujoco.MjModel, arms: Sequence[ArmParams],
+                          flex_joints: Sequence[int]) -> None:
+    """Rescale each backlash flank's solreflimit to the model's dof_invweight0 now (after
+    ``mj_setConst``, e.g. a payload change), so that the flank stays -(K r + C v)
+    (:func:`backlash_rows`). ``flex_joints``: each arm's flex joint id (-1: none)."""
+    scale = 1.0 - BACKLASH_IMPEDANCE
+    for arm, j in zip(arms, flex_joints, strict=True):
+        if arm.has_backlash and j >= 0:
+            a0 = scale * float(model.dof_invweight0[model.jnt_dofadr[j]])
+            model.jnt_solref[j] = (-arm.backlash_stiffness_nm_per_rad * a0,
+                                   -arm.backlash_damping_nm_s_per_rad * a0)
 
 
 def prefix(k: int) -> str:

@@ -86,6 +86,7 @@ from armsim.model import (
     PAYLOAD_RGBA,
     build_model,
     prefix,
+    refresh_backlash_rows,
 )
 from armsim.motor import (
     ARMATURE0,
@@ -448,6 +449,7 @@ class Plant:
         self._flex = flex >= 0
         self._flex_q, self._flex_v = fq[self._flex], fv[self._flex]
         self._second_hinge = [a for a in self.arms if a.two_hinges]  # flexible or backlash
+        self._flex_joint = flex
         if n == 1:  # plain indices: a float per read
             self._qadr, self._dadr, self._act = int(qadr[0]), int(dadr[0]), int(act[0])
         else:
@@ -521,6 +523,7 @@ class Plant:
         m.dof_armature[dofs] = self.motor.armature0_kg_m2
         mujoco.mj_setConst(m, self._scratch)
         m.dof_armature[dofs] = coupled
+        refresh_backlash_rows(m, self.arms, self._flex_joint)  # the flanks' K, C at this mass
         self._payload_kg = self._per_arm_value(p)
         self.motor.set_inertia(self.coupled_inertia_kg_m2)  # the coupled step's coefficients
 

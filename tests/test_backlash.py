@@ -167,3 +167,23 @@ def test_a_flank_too_stiff_for_the_step_is_refused():
     arm = ArmParams(backlash_rad=1e-3, backlash_stiffness_nm_per_rad=1e5)
     with pytest.raises(ParamError, match="backlash contact"):
         Plant(arm, MOTOR, SensorParams(), SimConfig(duration_s=1.0))
+
+
+def test_the_flanks_keep_their_stiffness_when_the_payload_changes():
+    """mj_setConst after a payload change moves the hinge's dof_invweight0, which MuJoCo's
+    soft limit scales by: the plant rescales the flanks, so the static deflection stays
+    w/2 + tau/K at any payload."""
+    arm = ArmParams(backlash_rad=2e-3)
+    plant = Plant(arm, MOTOR, SensorParams(), SimConfig(duration_s=1.0, physics_dt_s=1e-4,
+                                                        control_dt_s=1e-4))
+    m = plant.model
+    f = int(m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, FLEX)])
+    for payload in (0.0, 1.5):
+        plant.set_payload(payload)
+        d = mujoco.MjData(m)
+        m.opt.gravity[:] = 0.0
+        d.qfrc_applied[f] = 1.0
+        for _ in range(40000):
+            mujoco.mj_step(m, d)
+            d.qvel[:] *= 0.999
+        assert d.qpos[f] == pytest.approx(1e-3 + 1.0 / 2000.0, rel=1e-5), payload
