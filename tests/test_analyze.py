@@ -158,3 +158,18 @@ def test_cli_bad_input_exit_2_one_line(argv, says, tmp_path, capsys):
     err = capsys.readouterr().err
     assert says in err and err.count("\n") == 1 and "Traceback" not in err
     assert not (tmp_path / "x").exists()
+
+
+def test_cli_delay_and_payload_flags(tmp_path):
+    """--delay and --payload reach the analysed loop: the margins are those of the sampled
+    plant with that delay at that payload."""
+    out = tmp_path / "d"
+    argv = ["--controller", "pid2dof-ff-tuned", "--delay", "0.004", "--payload", "1.5",
+            "--out", str(out)]
+    assert run_cli(argv, "analyze.py") == 0
+    got = json.loads((out / "margins.json").read_text())
+    ctrl, name = _shipped("pid2dof-ff-tuned")
+    want = margins(_loop(ctrl, name, arm=ArmParams(payload_kg=1.5), delay=0.004))
+    assert got["delay_s"] == 0.004 and got["payload_kg"] == 1.5
+    assert got["phase_margin_deg"] == pytest.approx(want.phase_margin_deg, rel=1e-12)
+    assert got["phase_margin_deg"] < margins(_loop(ctrl, name)).phase_margin_deg - 10

@@ -176,6 +176,8 @@ def margins(loop: ct.LTI, w: np.ndarray | None = None) -> Margins:
         w: the search grid, rad/s (default :func:`frequency_grid`; continuous loops need one).
     """
     if w is None:
+        if not loop.isdtime(strict=True):
+            raise ValueError("a continuous loop needs its frequency grid w (rad/s)")
         w = frequency_grid(loop.dt)
     loop = ct.ss(loop)
     resp = response(loop, w)
