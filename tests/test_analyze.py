@@ -147,8 +147,9 @@ def test_cli_writes_margins(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("argv, says", [
-    (["--controller", "ann"], "supported: pid, pid2dof, ctff, ctff-adaptive"),
-    (["--controller", "rl"], "supported: pid, pid2dof, ctff, ctff-adaptive"),
+    (["--controller", "ann-mrc"], "supported: pid, pid2dof, ctff, ctff-adaptive, ann"),
+    (["--controller", "rl"], "supported: pid, pid2dof, ctff, ctff-adaptive, ann"),
+    (["--controller", "voltage"], "supported: pid, pid2dof, ctff, ctff-adaptive, ann"),
     (["--controller", "pid", "--angle", "3"], "--angle"),
     (["--controller", "pid", "--payload", "-1"], "--payload"),
     (["--controller", "nope"], "unknown controller"),
@@ -173,3 +174,26 @@ def test_cli_delay_and_payload_flags(tmp_path):
     assert got["delay_s"] == 0.004 and got["payload_kg"] == 1.5
     assert got["phase_margin_deg"] == pytest.approx(want.phase_margin_deg, rel=1e-12)
     assert got["phase_margin_deg"] < margins(_loop(ctrl, name)).phase_margin_deg - 10
+
+
+@pytest.mark.parametrize("name", ["pid", "pid2dof-ff-tuned", "ctff-tuned", "ctff-adaptive-robust",
+                                  "ann", "ann-adaptive"])
+def test_the_linear_law_is_the_controllers_small_signal_response(name):
+    """Each law's C(z) against the controller's own code: held at 0.5 rad (reference and
+    reading at rest there), a reading perturbed by a small random sequence changes the
+    voltage by -C(z) applied to it (the adaptive laws' noise schedule sees the perturbation:
+    a gain 1 - 5e-6 at 1e-8 rad, far inside the tolerance; their PI alone misses by 1-2 %)."""
+    h, angle, n = 1e-3, 0.5, 400
+    ctrl, law_name = _shipped(name)
+    law, _ = feedback_law(ctrl, law_name, ArmParams(), angle)
+    delta = np.zeros(n)
+    delta[100:] = 1e-8 * np.random.default_rng(0).standard_normal(n - 100)
+
+    def volts(perturbation):
+        ctrl.reset()
+        return np.array([float(ctrl.compute(k * h, angle, angle + perturbation[k]))
+                         for k in range(n)])
+
+    du = volts(delta) - volts(np.zeros(n))
+    want = -ct.forced_response(law, np.arange(n) * h, delta).outputs
+    np.testing.assert_allclose(du, want, rtol=0, atol=1e-4 * np.max(np.abs(want)))

@@ -37,7 +37,18 @@ amplitude makes the gain there 1 (Slotine and Li, *Applied Nonlinear Control*, 1
 * ``ctff-adaptive``: linearised about its converged state at a hold (the model at rest):
   the noise schedule's gain at 1 (no noise), the friction estimate's regressor 0 (the
   model at rest) and the payload law p_hat += h Y gamma_e kp e adding a delayed integral
-  h gamma_e kp Y^2 / (z - 1), with Y = dV_ff/dp at the operating angle.
+  ka h / (z - 1), ka = gamma_e kp Y^2, with Y = dV_ff/dp at the operating angle, and, through
+  the feedforward's L di/dt, ka (L/R) / z.
+* ``ann``: its PI around the network's feedforward (which sees the model only) and its
+  payload law p_hat += h f1 (gamma_i I + gamma_e kp e), f1 = dV/dp of the network at the
+  operating angle at rest: C = kp + ki h z / (z - 1) + f1^2 h / (z - 1) (gamma_e kp +
+  gamma_i ki h z / (z - 1)); noise gain 1.
+* ``ann-adaptive``: the same at a hold, where its speed gates shut the weights' law and the
+  payload law's integrator share: C = kp + ki h z / (z - 1) + f1^2 h gamma_pe kp / (z - 1)
+  (``adapt=false``: ``ann``'s).
+
+``tests/test_analyze.py`` checks each C(z) against the controller's own response to a small
+perturbation of the reading at a hold.
 """
 
 from __future__ import annotations
@@ -57,7 +68,11 @@ LAWS = {"pid": "PID (derivative on the measurement)",
         "pid2dof": "its PID (the prefilter and feedforward act outside the loop)",
         "ctff": "its PI around the computed-torque feedforward",
         "ctff-adaptive": "its PI and payload law, converged at a hold (noise gain 1, model at "
-                         "rest)"}
+                         "rest)",
+        "ann": "its PI and payload law around the network's feedforward, converged at a hold "
+               "(noise gain 1, model at rest)",
+        "ann-adaptive": "its PI and payload law, converged at a hold (noise gain 1, model at "
+                        "rest: the weights' speed gate shut)"}
 GRID_POINTS = 20000  # frequency grid per loop, log-spaced up to the Nyquist frequency
 LOWEST_HZ = 1e-3
 
@@ -97,6 +112,8 @@ def feedback_law(controller, name: str, arm: ArmParams, angle_rad: float
                                     ki * h * np.array([1.0, -a, 0.0])),
                          g * np.polymul([1, -1], [1, -1]))
         return _discrete(num, np.polymul([1, -1], [1, -a]), h), LAWS[name]
+    if name in ("ann", "ann-adaptive"):
+        return _ann_law(controller, name, angle_rad), LAWS[name]
     kp, ki = float(controller.kp), float(controller.ki)
     ka = 0.0
     if name == "ctff-adaptive":
@@ -107,8 +124,32 @@ def feedback_law(controller, name: str, arm: ArmParams, angle_rad: float
                                           _MATH["scalar"], controller.friction_speed_rad_s,
                                           controller.gear_power_w)
         ka = float(controller.gamma_e) * kp * dv_dp**2  # V/(rad*s)
-    # kp + ki h z/(z-1) + ka h/(z-1)
-    return _discrete([kp + ki * h, -kp + ka * h], [1.0, -1.0], h), LAWS[name]
+    if ka == 0.0:  # kp + ki h z/(z-1)
+        return _discrete([kp + ki * h, -kp], [1.0, -1.0], h), LAWS[name]
+    tau = m.inductance_h / m.resistance_ohm  # the feedforward's L di/dt (s)
+    # kp + ki h z/(z-1) + ka h/(z-1) + ka tau/z, over z (z-1)
+    return _discrete([kp + ki * h, -kp + ka * (h + tau), -ka * tau], [1.0, -1.0, 0.0],
+                     h), LAWS[name]
+
+
+def _ann_law(controller, name: str, angle_rad: float) -> ct.StateSpace:
+    """ann's and ann-adaptive's feedback at a hold (module docstring)."""
+    from controllers.ann.network import features
+
+    h, sc = controller.dt_s, controller.scalars
+    kp, ki = float(np.ravel(sc["kp"])[0]), float(np.ravel(sc["ki"])[0])
+    _, f1 = controller.net.parts(features(angle_rad, 0.0, 0.0))
+    f1 = float(f1[0])  # V/kg
+    if name == "ann-adaptive" and controller.adapt:
+        ge, gi = float(np.ravel(controller.adaptive["gamma_e_adaptive"])[0]), 0.0
+    else:
+        ge, gi = float(np.ravel(sc["gamma_e"])[0]), float(np.ravel(sc["gamma_i"])[0])
+    a, b = f1 * f1 * h * ge * kp, f1 * f1 * h * h * gi * ki
+    if b == 0.0:  # kp + ki h z/(z-1) + a/(z-1)
+        return _discrete([kp + ki * h, -kp + a], [1.0, -1.0], h)
+    # over (z-1)^2: kp (z-1)^2 + ki h z (z-1) + a (z-1) + b z
+    num = np.array([kp + ki * h, -2 * kp - ki * h + a + b, kp - a])
+    return _discrete(num, [1.0, -2.0, 1.0], h)
 
 
 @dataclass

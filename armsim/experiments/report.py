@@ -233,7 +233,7 @@ def margins_table() -> str:
     plants = (("nominal", ArmParams()), ("flexible joint 15 Hz",
                                          ArmParams().with_flexible_joint()))
     rows = []
-    for name in ["pid", *registry.shipped_gains()]:
+    for name in ["pid", *registry.shipped_gains(), "ann", "ann-adaptive"]:
         c = registry.choice(name)
         if c.controller not in LAWS:
             continue

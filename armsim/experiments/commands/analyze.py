@@ -6,8 +6,8 @@ point, gain, phase and delay margins, Ms, bandwidth (margins.json, margins.md, m
 
 The plant (rigid, or the flexible joint of the config's arm) and the sensor's delay (exact, at
 the control period) come from --config; the controller's feedback law is linearised as it
-runs (armsim/experiments/margins.py says how for each law). Laws without a linear form (ann,
-rl, ...) are refused with exit status 2.
+runs (armsim/experiments/margins.py says how for each law). Laws without a linear form
+(ann-mrc, rl, voltage, plug-ins) are refused with exit status 2.
 """
 
 from __future__ import annotations
