@@ -117,11 +117,9 @@ def feedback_law(controller, name: str, arm: ArmParams, angle_rad: float
     kp, ki = float(controller.kp), float(controller.ki)
     ka = 0.0
     if name == "ctff-adaptive":
-        from controllers.ctff import _MATH
-
         m = controller.model
         _, dv_dp, _, _, _ = m.feedforward(arm.payload_kg, m.coulomb_nm, angle_rad, 0.0, 0.0,
-                                          _MATH["scalar"], controller.friction_speed_rad_s,
+                                          math, controller.friction_speed_rad_s,
                                           controller.gear_power_w)
         ka = float(controller.gamma_e) * kp * dv_dp**2  # V/(rad*s)
     if ka == 0.0:  # kp + ki h z/(z-1)
