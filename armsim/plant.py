@@ -86,6 +86,7 @@ from armsim.model import (
     PAYLOAD_RGBA,
     build_model,
     prefix,
+    refresh_backlash_rows,
 )
 from armsim.motor import (
     ARMATURE0,
@@ -452,8 +453,8 @@ class Plant:
         self._index = np.ascontiguousarray(np.stack([qadr, dadr, act, fq, fv]), dtype=np.int64)
         self._flex = flex >= 0
         self._flex_q, self._flex_v = fq[self._flex], fv[self._flex]
-        self._stiffness = np.array([a.joint_stiffness_nm_per_rad for a in self.arms
-                                    if a.flexible], dtype=float)
+        self._second_hinge = [a for a in self.arms if a.two_hinges]  # flexible or backlash
+        self._flex_joint = flex
         if n == 1:  # plain indices: a float per read
             self._qadr, self._dadr, self._act = int(qadr[0]), int(dadr[0]), int(act[0])
         else:
@@ -527,6 +528,7 @@ class Plant:
         m.dof_armature[dofs] = self.motor.armature0_kg_m2
         mujoco.mj_setConst(m, self._scratch)
         m.dof_armature[dofs] = coupled
+        refresh_backlash_rows(m, self.arms, self._flex_joint)  # the flanks' K, C at this mass
         self._payload_kg = self._per_arm_value(p)
         self.motor.set_inertia(self.coupled_inertia_kg_m2)  # the coupled step's coefficients
 
@@ -549,7 +551,7 @@ class Plant:
         """The inertia the motor's coupled step moves (kg*m^2): the total for a rigid arm, the
         motor side's N^2 J_rotor alone for a flexible one (the link rides on the spring)."""
         total = np.broadcast_to(self.total_inertia_kg_m2, (self.n_arms,))
-        return self._per_arm_value([mp.reflected_inertia_kg_m2 if a.flexible else float(t)
+        return self._per_arm_value([mp.reflected_inertia_kg_m2 if a.two_hinges else float(t)
                                     for a, mp, t in zip(self.arms, self.motors, total,
                                                         strict=True)])
 
@@ -701,7 +703,8 @@ class Plant:
         m, d, fq, fv = self.model, self.data, self._flex_q, self._flex_v
         shoulder_q = np.atleast_1d(self._qadr)[self._flex]
         shoulder_v = np.atleast_1d(self._dadr)[self._flex]
-        deflection = -d.qfrc_bias[fv] / self._stiffness  # gravity depends on the link angle only
+        deflection = np.array([a.static_deflection_rad(-t) for a, t in  # gravity: link angle only
+                               zip(self._second_hinge, d.qfrc_bias[fv], strict=True)])
         d.qpos[fq] = deflection
         d.qpos[shoulder_q] -= deflection
         mujoco.mj_forward(m, d)
@@ -709,6 +712,9 @@ class Plant:
         # the motor side's row: shoulder minus flex (armsim.model), the spring in qfrc_passive
         bias[self._flex] = (d.qfrc_bias[shoulder_v] - d.qfrc_bias[fv]
                             + d.qfrc_passive[fv] - d.qfrc_passive[shoulder_v])
+        # a backlash flank carries the link's gravity torque, as the spring does
+        lash = np.array([a.has_backlash for a in self._second_hinge], dtype=bool)
+        bias[np.flatnonzero(self._flex)[lash]] = d.qfrc_bias[shoulder_v][lash]
         return bias if self.n_arms > 1 else bias[0]
 
     def _payload_schedule(self, events: list[list], n_steps: int, duration_s: float

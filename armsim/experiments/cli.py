@@ -50,6 +50,7 @@ COMMANDS = {
     "compare": ("compare", "lay several runs over one another (angle, error, voltage)"),
     "docs": ("docs", "write the generated tables of README.md and docs/ anew"),
     "export": ("export", "a controller as C for a microcontroller, checked against Python"),
+    "analyze": ("analyze", "stability margins of a controller's sampled loop (python-control)"),
 }
 # scripts/NAME.py -> the subcommand line it stands for
 SCRIPTS = {"run_arm.py": ["run"], "eval_step.py": ["eval", "step"],
@@ -63,7 +64,7 @@ SCRIPTS = {"run_arm.py": ["run"], "eval_step.py": ["eval", "step"],
            "export_controller.py": ["export"], "identify.py": ["identify"],
            "excite.py": ["excite"], "fit_servo.py": ["fit-servo"],
            "import_record.py": ["import-record"], "compare_runs.py": ["compare"],
-           "update_docs.py": ["docs"]}
+           "update_docs.py": ["docs"], "analyze.py": ["analyze"]}
 
 
 def one_line(message: str) -> str:

@@ -116,16 +116,46 @@ def metrics_table() -> str:
 RESULTS = ROOT / "results"  # the shipped results folders the docs quote
 
 
-def results_box() -> str:
+def ringing(b: Board, label: str, variants) -> dict[str, str]:
+    """The variants of ``variants`` on which ``label`` limit-cycles in at least one case:
+    variant -> "k/n" (cases with LimitCycle, cases where it is defined)."""
+    out = {}
+    for v in variants:
+        vals = b.values(label, "LimitCycle", [v])
+        hits = sum(1 for x in vals if x > 0)
+        if hits:
+            out[v] = f"{hits}/{len(vals)}"
+    return out
+
+
+def strongest(b: Board, family: str, rank_by_metric: bool = False) -> str | None:
+    """A family's strongest member: the lowest nominal score among its members that never
+    limit-cycle on an unseen variant (all of them ring: the lowest of all); with
+    ``rank_by_metric`` the lowest of all, ringing or not."""
+    from armsim.experiments.claims import FAMILIES
+
+    members = [lab for lab in FAMILIES[family] if b.has(lab)
+               and math.isfinite(b.score(lab, ["nominal"]))]
+    quiet = [lab for lab in members if not ringing(b, lab, b.unseen_variants())]
+    pool = members if rank_by_metric or not quiet else quiet
+    return min(pool, key=lambda lab: b.score(lab, ["nominal"])) if pool else None
+
+
+def results_box(rank_by_metric: bool = False) -> str:
     """README's first table: the winner and the strongest member of every family on the
-    shipped scoreboard (``results/scoreboard``), the ratios as MSE and RMS, the cases."""
+    shipped scoreboard (``results/scoreboard``), the ratios as MSE and RMS, the unseen
+    variants each limit-cycles on, the cases. A controller that limit-cycles on an unseen
+    variant is neither its family's strongest nor the winner while one that does not exists
+    (:func:`strongest`); ``rank_by_metric``: by the metric alone."""
     from armsim.experiments.claims import FAMILIES
 
     b = Board(RESULTS / "scoreboard")
     seen, unseen = b.main_variants(), b.unseen_variants()
-    best = {f: b.best_of(f, ["nominal"])[0] for f in FAMILIES}
+    best = {f: strongest(b, f, rank_by_metric) for f in FAMILIES}
     nominal = {lab: b.stat(lab, "ReferenceModelMSE") for lab in best.values() if lab}
-    winner = min(nominal, key=nominal.get)
+    rings = {lab: ringing(b, lab, unseen) for lab in nominal}
+    quiet = [lab for lab in nominal if not rings[lab]]
+    winner = min(quiet if quiet and not rank_by_metric else nominal, key=nominal.get)
     rows = []
     for family, lab in sorted(best.items(), key=lambda kv: nominal.get(kv[1], math.inf)):
         if lab is None:
@@ -135,7 +165,9 @@ def results_box() -> str:
                      "nominal (rad^2)": fmt(nominal[lab]),
                      "x winner (MSE / RMS)": f"{fmt(ratio)} / {fmt(math.sqrt(ratio))}",
                      "seen variants (rad^2)": fmt(b.score(lab, seen)),
-                     "unseen dynamics (rad^2)": fmt(b.score(lab, unseen)) if unseen else "-"})
+                     "unseen dynamics (rad^2)": fmt(b.score(lab, unseen)) if unseen else "-",
+                     "limit cycles (unseen)": ", ".join(f"{v} {n}" for v, n in
+                                                        rings[lab].items()) or "none"})
     misses = []
     for v in [x["name"] for x in b.suite["variants"]]:
         means = {lab: b.stat(lab, "ReferenceModelMSE", v) for lab in b.summary}
@@ -152,7 +184,11 @@ def results_box() -> str:
         f"payloads {min(p):g}-{max(p):g} kg (20 s of random steps each); seen and unseen: the "
         f"geometric mean over {len(seen)} seen variants and {len(unseen)} unseen-dynamics "
         f"variants of each variant's mean. The strongest of a family: the lowest nominal "
-        f"mean among its controllers on the board."])
+        f"mean among its controllers on the board"
+        + (" (ranked by the metric alone, limit cycles or not)." if rank_by_metric else
+           " that limit-cycle on no unseen variant (if all do, the lowest of all); limit "
+           "cycles: the unseen variants with a sustained oscillation in k of n cases "
+           "(LimitCycle).")])
 
 
 def adaptive_table() -> str:
@@ -181,6 +217,38 @@ def adaptive_table() -> str:
         rows.append({"variant": v, "kind": "unseen" if v in unseen else "seen",
                      **{lab: fmt(m[lab]) for lab in labs},
                      f"{new} / {tuned}": fmt(m[new] / m[tuned], 2), "bar met": met})
+    return markdown_table(rows)
+
+
+def margins_table() -> str:
+    """docs/analyze.md's table: the sampled loop's margins of every shipped gains file whose
+    law has a linear form, on the nominal plant and on the 15 Hz flexible joint (linearised
+    hanging at rest, 0.5 kg, 1 ms), computed now from the code (``armsim.experiments.
+    margins``), and the frequency the unstable loops are predicted to ring at."""
+    from armsim.experiments.margins import LAWS, analyse
+    from armsim.params import ArmParams, MotorParams, SensorParams
+    from controllers import registry
+
+    plants = (("nominal", ArmParams()), ("flexible joint 15 Hz",
+                                         ArmParams().with_flexible_joint()))
+    rows = []
+    for name in ["pid", *registry.shipped_gains(), "ann", "ann-adaptive"]:
+        c = registry.choice(name)
+        if c.controller not in LAWS:
+            continue
+        ctrl = registry.make_controller(c.controller, 1e-3, MotorParams().supply_voltage_v, 1,
+                                        c.options)
+        for plant, arm in plants:
+            m = analyse(ctrl, c.controller, arm, MotorParams(), SensorParams(), 1e-3).margins
+            rows.append({"controller": f"`{c.label}`", "plant": plant,
+                         "gain margin (dB)": fmt(m.gain_margin_db),
+                         "phase margin (deg)": fmt(m.phase_margin_deg),
+                         "delay margin (ms)": fmt(1e3 * m.delay_margin_s),
+                         "Ms": fmt(m.sensitivity_peak) if m.closed_loop_stable else "inf",
+                         "bandwidth (Hz)": fmt(m.bandwidth_hz),
+                         "stable": "yes" if m.closed_loop_stable else "no",
+                         "rings at (Hz)": "-" if m.closed_loop_stable
+                         else fmt(m.worst_margin_hz)})
     return markdown_table(rows)
 
 
@@ -213,17 +281,24 @@ def servo_tables(name: str) -> str:
 
 
 BLOCKS = {"xl330 table": lambda: servo_tables("xl330"), "adaptive table": adaptive_table,
-          "bench table": bench_table,
-          "gains table": gains_table, "metrics table": metrics_table, "results box": results_box,
+          "bench table": bench_table, "gains table": gains_table,
+          "margins table": margins_table, "metrics table": metrics_table,
+          "results box": results_box,
           "variants table": variants_table}
 _BLOCK = re.compile(r"(<!-- (?P<name>[a-z ]+):[^>]*-->\n)(?P<body>.*?)(<!-- /(?P=name) -->)",
                     re.S)
 
 
-def filled(text: str) -> str:
+def filled(text: str, rank_by_metric: bool = False) -> str:
     """``text`` with every generated block (``<!-- NAME: ... -->`` to ``<!-- /NAME -->``,
-    NAME one of :data:`BLOCKS`) written anew from its source."""
-    return _BLOCK.sub(lambda m: m.group(1) + BLOCKS[m.group("name")]().rstrip("\n") + "\n"
+    NAME one of :data:`BLOCKS`) written anew from its source (``rank_by_metric``: the results
+    box's ranking, :func:`results_box`)."""
+    def block(name: str) -> str:
+        if name == "results box":
+            return results_box(rank_by_metric)
+        return BLOCKS[name]()
+
+    return _BLOCK.sub(lambda m: m.group(1) + block(m.group("name")).rstrip("\n") + "\n"
                       + m.group(4), text)
 
 

@@ -17,6 +17,9 @@ import argparse
 def arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--check", action="store_true",
                    help="only say which files are stale (exit 1 if any), write nothing")
+    p.add_argument("--rank-by-metric", action="store_true",
+                   help="the results box ranks each family by the metric alone (default: a "
+                        "controller that limit-cycles on an unseen variant is passed over)")
 
 
 def main(args) -> int:
@@ -28,7 +31,7 @@ def main(args) -> int:
     for path in doc_files():
         text = path.read_text()
         try:
-            new = filled(text)
+            new = filled(text, args.rank_by_metric)
         except UserError:
             raise
         except (KeyError, TypeError, IndexError, AttributeError, ValueError) as exc:
