@@ -110,6 +110,9 @@ register("ctff-adaptive", "controllers.ctff:AdaptiveComputedTorque",
          "noise-scheduled PI gains ann uses")
 
 
+_BUILTIN = tuple(_REGISTRY)  # the project's own, before any plug-in
+
+
 def _plugins() -> None:
     from importlib.metadata import entry_points
 
@@ -123,6 +126,12 @@ _plugins()
 def names() -> list[str]:
     """Registered controller names."""
     return list(_REGISTRY)
+
+
+def shipped() -> list[str]:
+    """The names the project ships, in a fixed order: its controllers, then its gains files
+    (plug-ins excluded; ``armsim.plots`` gives name k style k)."""
+    return list(_BUILTIN) + list(shipped_gains())
 
 
 def shipped_gains() -> dict[str, Path]:

@@ -11,3 +11,8 @@ Data flow one way: ``arm_models`` -> ``armsim`` (plant) -> ``controllers`` (laws
 layer -> ``scripts``. Nothing in the plant modules imports this package, and this package
 reaches controllers only through the registry (``tests/test_layering.py``).
 """
+
+from armsim import plots  # noqa: E402
+from controllers import registry  # noqa: E402
+
+plots.set_names(registry.shipped())  # one look per shipped controller in every figure

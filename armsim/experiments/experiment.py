@@ -164,6 +164,18 @@ def derived_values(plant: Plant) -> dict:
             "max_joint_torque_nm": m.joint_torque_per_amp_nm_per_a * m.current_limit_a}
 
 
+def payload_words(cfg: ExperimentConfig) -> str:
+    """The payload over the run: ``0.5 kg``, or ``0.5 kg, 1.5 kg from 4 s`` after changes."""
+    return ", ".join([f"{cfg.arm.payload_kg:g} kg"]
+                     + [f"{kg:g} kg from {t:g} s" for t, kg in sorted(cfg.payload_events)])
+
+
+def fault_windows(cfg: ExperimentConfig) -> list[tuple[float, float, str]]:
+    """(start_s, end_s, kind) of each fault of the run (payload changes apart)."""
+    return [(e.start_s, e.start_s + e.duration_s, e.kind.replace("_", " ")) for e in cfg.faults
+            if hasattr(e, "duration_s")]
+
+
 def write_results(result: Result, out: Path, video: bool = True, fps: float = 30.0,
                   width: int = 640, height: int = 480, live_plot: bool = False) -> list[Path]:
     """trajectory.csv, metrics.json, response.png, arm.mp4 and manifest.json into ``out``."""
@@ -181,9 +193,10 @@ def write_results(result: Result, out: Path, video: bool = True, fps: float = 30
             "csv": lambda: f"the reference of {Path(ref['path']).name}"}.get(
         ref["kind"], lambda: ref["kind"])()
     plots.response(files[2], result.trajectory, result.model_output_rad,
-                   f"{result.label or result.config.controller} at "
-                   f"{result.config.arm.payload_kg:g} kg on {what}: ReferenceModelMSE "
-                   f"{result.metrics.get('ReferenceModelMSE', math.nan):.3g} rad^2")
+                   f"{result.label or result.config.controller} at {payload_words(result.config)}"
+                   f" on {what}: ReferenceModelMSE "
+                   f"{result.metrics.get('ReferenceModelMSE', math.nan):.3g} rad^2",
+                   faults=fault_windows(result.config))
     stage("written")
     if video:
         from armsim.render import render_video

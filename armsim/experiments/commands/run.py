@@ -220,6 +220,7 @@ def main(args) -> int:
     from armsim.experiments.experiment import (
         check_video,
         output_bytes,
+        payload_words,
         prepare,
         run,
         write_results,
@@ -242,7 +243,7 @@ def main(args) -> int:
         result = run(prepared)
         t_sim = time.perf_counter() - t0
         stage("simulated")
-        print(f"{label} at {cfg.arm.payload_kg:g} kg, {cfg.sim.duration_s:g} s simulated in "
+        print(f"{label} at {payload_words(cfg)}, {cfg.sim.duration_s:g} s simulated in "
               f"{t_sim:.2f} s ({cfg.sim.n_steps / t_sim:,.0f} physics steps/s)")
         print(format_table({label: result.metrics}))
         files = write_results(result, out, video=not args.no_video, fps=args.fps,
