@@ -133,9 +133,9 @@ def plot_weights(path, result: dict, run: SwitchingRun, title: str = "") -> None
         ax.plot(t, result["distance"], lw=0.6, label="|theta - theta0|")
         ax.axhline(s["radius_v"], color="k", ls="--", lw=0.8, label="projection radius")
         ax.set(ylabel="V (weights on a unitless basis)", yscale="log")
-        ax.legend(fontsize=8, loc="upper right")
+        plots.legend_outside(ax)
         ax = axes[1, 0]
         ax.plot(tr.time_s, tr.payload_kg, lw=0.8, label="payload")
         ax.plot(t, result["payload_estimate_kg"], lw=0.6, label="estimate p_hat")
         ax.set(xlabel="time (s)", ylabel="kg")
-        ax.legend(fontsize=8, loc="upper right")
+        plots.legend_outside(ax)

@@ -52,6 +52,7 @@ def pid_figure(out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from armsim import plots
     from armsim.config import ExperimentConfig
     from armsim.experiments.experiment import run_experiment
     from armsim.io import atomic_savefig, atomic_write_json
@@ -75,9 +76,9 @@ def pid_figure(out: Path) -> None:
     ax.set(xlabel="time (s)", ylabel="angle (rad)",
            title="PID step response at 0.5 kg (cf. the study's Figure 4)")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    plots.legend_outside(ax)
     fig.tight_layout()
-    atomic_savefig(fig, out / "fig4_pid_step.png", dpi=110)
+    atomic_savefig(fig, out / "fig4_pid_step.png", dpi=110, bbox_inches="tight")
     plt.close(fig)
     keep = ("RiseTime", "SettlingTime", "Overshoot", "SteadyStateError")
     lin = tracking_metrics(tr.time_s, tr.reference_rad, y_lin)
