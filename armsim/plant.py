@@ -392,6 +392,16 @@ def compiled_law(controller) -> CompiledLaw | None:
     return controller.compiled_law()
 
 
+def controller_words(controller) -> str:
+    """A controller in an error message: its class (the classes of the copies it holds), and
+    its ``name`` where that says more (``my-pdg (MyPDG)``)."""
+    parts = getattr(controller, "parts", None) or [controller]
+    classes = "+".join(dict.fromkeys(type(p).__name__ for p in parts))
+    name = getattr(controller, "name", "")
+    return classes if not isinstance(name, str) or name in ("", "controller", classes) \
+        else f"{name} ({classes})"
+
+
 class Plant:
     """N arms, their motors and encoders, in one MuJoCo model. Build once, reset and run many
     times.
@@ -925,7 +935,7 @@ class Plant:
         law = compiled_law(controller)
         self._begin(reference, faults, payload_events, seed, None, None, True,
                     controller.compute, law)
-        self._controller_name = getattr(controller, "name", type(controller).__name__)
+        self._controller_name = controller_words(controller)
         try:
             self._measured = next(self._episode)  # the whole episode
             return self.trajectory()

@@ -252,7 +252,24 @@ def choice(text: str) -> Choice:
         g = read_gains(path)
         return Choice(g.name, g.controller, g.options, g)
     spec(text)
-    return Choice(text, text, {})
+    return Choice(plugin_name(text) or text, text, {})
+
+
+def plugin_name(text: str) -> str | None:
+    """The ``name`` a plug-in class declares (``name = "my-pdg"``), for an entry point
+    ``"x:Class"`` that is not registered; None for a registered name, a factory function or
+    a class that keeps the base class's ``"controller"``, or one that cannot be loaded yet
+    (building it says why)."""
+    if text in _REGISTRY or text.startswith(COMPILED_PREFIX) or ":" not in text:
+        return None
+    try:
+        obj = resolve(text)
+    except RegistryError:
+        return None
+    name = getattr(obj, "name", None) if inspect.isclass(obj) else None
+    ok = isinstance(name, str) and name.strip() == name and 0 < len(name) <= 64 \
+        and name != "controller" and ":" not in name and name.isprintable()
+    return name if ok else None
 
 
 # -- entry points and options ----------------------------------------------------------------

@@ -43,7 +43,7 @@ def test_a_plugin_runs_in_an_evaluation_batched(tmp_path, armsim_run, monkeypatc
                             tmp_path / "load")
     assert rc == 0, err
     rows = json.loads((tmp_path / "load" / "payload_grid.json").read_text())
-    assert [r["controller"] for r in rows] == ["pid", "pid"] + ["my_controller.py:PDGravity"] * 2
+    assert [r["controller"] for r in rows] == ["pid", "pid", "pd-gravity", "pd-gravity"]  # its name
 
 
 def test_the_registry_builds_a_plugin_for_many_arms(tmp_path):

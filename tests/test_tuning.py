@@ -23,14 +23,18 @@ def _run(argv):
 
 
 def test_same_command_same_file_byte_for_byte(tmp_path):
-    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    a, b = tmp_path / "a" / "mine.json", tmp_path / "b" / "mine.json"
     assert _run(["--controller", "pid2dof", *TINY, "--out", str(a)]) == 0
     assert _run(["--controller", "pid2dof", *TINY, "--out", str(b)]) == 0
     assert a.read_bytes() == b.read_bytes()
     data = json.loads(a.read_text())
-    # the command recorded is the one that regenerates it (wherever --out points)
+    # the command recorded is the one that regenerates it (wherever --out points), with the
+    # name it took from the file
+    assert data["name"] == "mine"
     assert data["command"] == ("python scripts/tune_pid.py --controller pid2dof "
-                               + " ".join(TINY[:-1]))  # --out, --quiet: not part of it
+                               + " ".join(TINY[:-1]) + " --name mine")  # no --out, --quiet
     assert set(data["options"]) == {"kp", "ki", "kd"}
     assert data["training_cases"]["seeds"] == [113]
     assert data["optimiser"]["method"] == "scipy.optimize.differential_evolution"

@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import re
 import time
 from pathlib import Path
 
@@ -98,11 +99,30 @@ def arguments(p: argparse.ArgumentParser) -> None:
                    help="open-loop voltage for --controller voltage (default 0)")
     g.add_argument("--checkpoint", type=path_arg, help="a checkpoint for ann or ann-mrc "
                                                        "(default: the shipped one)")
+    g.add_argument("--label", type=label_arg, default=None, metavar="NAME",
+                   help="the controller's name in the table, the figure's title and the "
+                        "folder name (default: a gains file's or a plug-in class's name, else "
+                        "the --controller text)")
     g.add_argument("--option", action="append", default=None, metavar="NAME=VALUE",
                    help="any option of the controller (a keyword argument of its class), "
                         "converted to the type of its default; repeatable")
     add_fault_args(p, payload=False)
     add_output_args(p)
+
+
+def label_arg(text: str) -> str:
+    """A --label: printable, 1-64 characters, no surrounding spaces."""
+    if not (0 < len(text) <= 64 and text.isprintable() and text == text.strip()):
+        raise argparse.ArgumentTypeError(f"{short(text)}: a label is 1-64 printable "
+                                         f"characters without surrounding spaces")
+    return text
+
+
+def folder_word(label: str) -> str:
+    """A label as the start of a folder name: letters, digits, ``.``, ``_`` and ``-`` only,
+    never beginning with ``-`` or ``.`` (``compare_runs`` would take it for a flag)."""
+    word = re.sub(r"[^A-Za-z0-9._-]+", "-", label).lstrip("-.")
+    return word[:60] or "run"
 
 
 def _is_file(text: str) -> bool:
@@ -151,6 +171,8 @@ def config_from_args(args):
                 raise UserError(f"--gains {args.gains} holds gains of {g.controller}, not "
                                 f"of --controller {text}")
             cfg = cfg.with_(controller=c.controller, options={})
+        if flag == "--controller" and args.gains is None:
+            label = c.label
     controller, options = cfg.controller, dict(cfg.options)
     known = registry.options_of(controller)
     for flag, dest, key in SHORTHANDS:
@@ -212,8 +234,7 @@ def config_from_args(args):
                     payload_events=tuple(args.payload_change or cfg.payload_events),
                     faults=cfg.faults + events,
                     model_xml=str(args.model) if args.model is not None else cfg.model_xml)
-    return cfg, label or (args.controller if args.controller and args.gains is None
-                          else controller)
+    return cfg, args.label or label or controller
 
 
 def main(args) -> int:
@@ -233,8 +254,7 @@ def main(args) -> int:
     prepared = prepare(cfg, label)  # a bad MJCF, checkpoint or option fails before any output
     if not args.no_video:
         check_video(prepared, args.width, args.height)
-    folder = ResultsFolder(args.out, f"{label.replace(':', '-').replace('/', '-')}-",
-                           args.overwrite)
+    folder = ResultsFolder(args.out, f"{folder_word(label)}-", args.overwrite)
     with folder:
         out = folder.path
         check_disk(out, output_bytes(cfg, not args.no_video, args.fps, args.width,

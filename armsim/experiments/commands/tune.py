@@ -86,11 +86,28 @@ def arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--seed", type=integer(0, 2**32 - 1), default=d.seed,
                    help=f"optimiser seed (default {d.seed})")
     g = p.add_argument_group("output")
-    g.add_argument("--name", default=None, help="the label in tables (default: CONTROLLER-tuned)")
+    g.add_argument("--name", default=None,
+                   help="the label in tables (default: the --out file's name, never a shipped "
+                        "controller's or gains file's name)")
     g.add_argument("--out", type=path_arg, required=True, metavar="FILE.json",
                    help="the gains file to write")
     g.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     g.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def default_name(out: Path) -> str:
+    """A gains file's label by default: its file name, unless that is a name the project
+    ships (a tuner's output must never pass for a shipped file in a table).
+
+    Raises:
+        UserError: the file name is a shipped controller or gains name.
+    """
+    from controllers import registry
+
+    if out.stem in registry.shipped():
+        raise UserError(f"--out {out}: {out.stem!r} is the name of a shipped controller or "
+                        f"gains file; give --name for your own (e.g. --name my-{out.stem})")
+    return out.stem
 
 
 def main(args) -> int:
@@ -144,15 +161,15 @@ def main(args) -> int:
         raise UserError(f"--out {out} already exists; pass --overwrite to replace it")
     if not (out.parent if str(out.parent) else Path(".")).is_dir():
         raise UserError(f"--out {out}: the folder {out.parent} does not exist")
+    name = args.name or default_name(out)
     plant = ExperimentConfig.from_file(args.config) if args.config else ExperimentConfig()
     objective = Objective(spec, plant.arm, plant.motor, plant.sensor, plant.sim)
     result = tune(spec, log=None if args.quiet else (lambda s: print(s, flush=True)),
                   objective=objective)
-    name = args.name or f"{args.controller}-tuned"
     tuned_on = None if args.config is None else {
         k: getattr(plant, k).to_dict() for k in ("arm", "motor", "sensor")}
-    write_gains(out, gains_record(result, name, command_line(SCRIPT, args.script_argv),
-                                  tuned_on))
+    argv = args.script_argv + ([] if args.name else ["--name", name])  # rerun: the same file
+    write_gains(out, gains_record(result, name, command_line(SCRIPT, argv), tuned_on))
     gains = ", ".join(f"{k}={v:.6g}" for k, v in result.options.items())
     print(f"{name}: {gains}; {spec.metric} {result.value:.4g} on the training cases "
           f"({result.wall_s:.0f} s); wrote {out}")
