@@ -175,6 +175,59 @@ def _compiled_spec(name: str) -> ControllerSpec:
                           f"or float64)", checkpoint_format=spec(source).checkpoint_format)
 
 
+# -- what a user can type ------------------------------------------------------------------
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _shown(path: Path) -> str:
+    try:
+        return str(path.relative_to(ROOT))
+    except ValueError:
+        return str(path)
+
+
+def default_artifact(name: str) -> Path | None:
+    """The checkpoint or policy a registered controller reads by default: its package's
+    ``DEFAULT_CHECKPOINT`` or ``DEFAULT_POLICY`` (None for a law without one)."""
+    module = importlib.import_module(spec(name).entry_point.partition(":")[0])
+    return getattr(module, "DEFAULT_CHECKPOINT", None) or getattr(module, "DEFAULT_POLICY", None)
+
+
+def _made_by(path: Path | None) -> str:
+    if path is None:
+        return ""
+    data = read_json(path, RegistryError, what="artifact")
+    return data.get("command", "") if isinstance(data, dict) else ""
+
+
+def catalogue() -> list[dict]:
+    """One row per name a user can type: ``name``, ``family`` (the registered controller it
+    builds), ``artifact`` (its gains file, checkpoint or policy; for ``c:`` names the C it
+    generates), ``made_by`` (the command recorded in that artifact) and ``exportable`` (whether
+    ``c:NAME`` and ``armsim export`` take it)."""
+    from controllers import codegen
+
+    rows = []
+    for name in names():
+        path = None if spec(name).summary == "plug-in" else default_artifact(name)
+        rows.append({"name": name, "family": name if name in _BUILTIN else "plug-in",
+                     "artifact": _shown(path) if path else "", "made_by": _made_by(path),
+                     "exportable": name in codegen.EXPORTABLE})
+    for name, path in shipped_gains().items():
+        g = read_gains(path)
+        command = g.data.get("command", "")
+        rows.append({"name": name, "family": g.controller, "artifact": _shown(path),
+                     "made_by": f"{command} --out {_shown(path)} --overwrite" if command
+                     and "--out" not in command else command,
+                     "exportable": g.controller in codegen.EXPORTABLE})
+    for row in list(rows):
+        if row["exportable"]:
+            rows.append({"name": COMPILED_PREFIX + row["name"], "family": row["family"],
+                         "artifact": f"C generated from {row['name']}, compiled on first use",
+                         "made_by": "", "exportable": True})
+    return rows
+
+
 # -- gains files --------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Gains:

@@ -48,6 +48,8 @@ COMMANDS = {
     "compare": ("compare", "lay several runs over one another (angle, error, voltage)"),
     "docs": ("docs", "write the generated tables of README.md and docs/ anew"),
     "export": ("export", "a controller as C for a microcontroller, checked against Python"),
+    "controllers": ("controllers", "every controller name: family, artifact, the command "
+                                   "that made it"),
 }
 # scripts/NAME.py -> the subcommand line it stands for
 SCRIPTS = {"run_arm.py": ["run"], "eval_step.py": ["eval", "step"],
@@ -60,7 +62,7 @@ SCRIPTS = {"run_arm.py": ["run"], "eval_step.py": ["eval", "step"],
            "reproduce_paper.py": ["reproduce"], "bench.py": ["bench"],
            "export_controller.py": ["export"], "identify.py": ["identify"],
            "excite.py": ["excite"], "compare_runs.py": ["compare"],
-           "update_docs.py": ["docs"]}
+           "update_docs.py": ["docs"], "list_controllers.py": ["controllers"]}
 
 
 def one_line(message: str) -> str:
