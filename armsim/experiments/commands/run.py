@@ -5,6 +5,8 @@
     python scripts/run_arm.py --controller voltage --voltage 6 --duration 2 --no-video
     python scripts/run_arm.py --config my_experiment.json --kp 30
 
+    python scripts/run_arm.py --controller ann --no-video --viewer   # on a desktop: watch it
+
 Writes to --out (default: a new timestamped folder under runs/): trajectory.csv,
 metrics.json, response.png, arm.mp4 (unless --no-video) and manifest.json; the folder appears
 complete or not at all. Every setting is checked before any work: a bad one exits with status
@@ -108,6 +110,9 @@ def arguments(p: argparse.ArgumentParser) -> None:
                         "converted to the type of its default; repeatable")
     add_fault_args(p, payload=False)
     add_output_args(p)
+    p.add_argument("--viewer", action="store_true",
+                   help="after the run, replay it at real speed in MuJoCo's interactive viewer "
+                        "(needs a display; without one: an error before any work)")
 
 
 def label_arg(text: str) -> str:
@@ -251,6 +256,12 @@ def main(args) -> int:
     from armsim.results import ResultsFolder, stage
 
     cfg, label = config_from_args(args)  # every parameter checked (dataclasses check too)
+    if args.viewer:
+        from armsim.viewer import display_problem
+
+        problem = display_problem()
+        if problem:
+            raise UserError(f"--viewer: {problem}")
     prepared = prepare(cfg, label)  # a bad MJCF, checkpoint or option fails before any output
     if not args.no_video:
         check_video(prepared, args.width, args.height)
@@ -271,4 +282,9 @@ def main(args) -> int:
     if cfg.faults:
         print(f"faults: {', '.join(e.kind for e in cfg.faults)}")
     print(f"\nwrote {len(files)} files to {folder.final}/: " + ", ".join(f.name for f in files))
+    if args.viewer:
+        from armsim.viewer import show
+
+        print("replaying the run in MuJoCo's viewer at real speed (close the window to end)")
+        show(result.plant.model, result.trajectory)
     return 0
