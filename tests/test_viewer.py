@@ -53,8 +53,8 @@ def _launcher(close_after=None):
 
 
 def _result(duration="2"):
-    from armsim.experiments.experiment import prepare, run
     from armsim.config import ExperimentConfig
+    from armsim.experiments.experiment import prepare, run
 
     cfg = ExperimentConfig().with_(sim={"duration_s": float(duration)})
     return run(prepare(cfg))
