@@ -237,5 +237,6 @@ def test_a_plug_in_controller_runs_on_the_board(tmp_path):
     out = _board(tmp_path, "--seeds", "7", "--controllers", "pid", f"{plug}:P", "--variants",
                  "nominal", "--no-figures", "--payloads", "0.5")
     data = json.loads((out / "scoreboard.json").read_text())
-    assert list(data["controllers"]) == ["pid", f"{plug}:P"]
-    assert data["summary"][f"{plug}:P"]["nominal"]["ReferenceModelMSE"]["mean"] > 0
+    assert list(data["controllers"]) == ["pid", "p-only"]  # labelled by its class's name
+    assert data["controllers"]["p-only"]["choice"] == f"{plug}:P"
+    assert data["summary"]["p-only"]["nominal"]["ReferenceModelMSE"]["mean"] > 0

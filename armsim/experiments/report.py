@@ -121,6 +121,7 @@ def results_box() -> str:
     """README's first table: the winner and the strongest member of every family on the
     shipped scoreboard (``results/scoreboard``), the ratios as MSE and RMS, the cases."""
     from armsim.experiments.claims import FAMILIES
+    from armsim.experiments.summaries import exports_to_c, two_means, variant_winners
 
     b = Board(RESULTS / "scoreboard")
     seen, unseen = b.main_variants(), b.unseen_variants()
@@ -136,24 +137,32 @@ def results_box() -> str:
                      "nominal (rad^2)": fmt(nominal[lab]),
                      "x winner (MSE / RMS)": f"{fmt(ratio)} / {fmt(math.sqrt(ratio))}",
                      "seen variants (rad^2)": fmt(b.score(lab, seen)),
-                     "unseen dynamics (rad^2)": fmt(b.score(lab, unseen)) if unseen else "-"})
-    misses = []
-    for v in [x["name"] for x in b.suite["variants"]]:
-        means = {lab: b.stat(lab, "ReferenceModelMSE", v) for lab in b.summary}
-        top = min(means, key=lambda k: means[k] if math.isfinite(means[k]) else math.inf)
-        if top != winner and means[top] > 0:
-            misses.append(f"{v} (`{top}`, x{fmt(means[winner] / means[top], 2)} lower)")
+                     "unseen dynamics (rad^2)": fmt(b.score(lab, unseen)) if unseen else "-",
+                     "MSE to the raw steps (rad^2)": fmt(b.stat(lab, "MSE")),
+                     "exports to C": "yes" if exports_to_c(
+                         b.data["controllers"][lab]["controller"]) else "no"})
     s, p = b.suite["seeds"], b.suite["payloads_kg"]
-    return "\n".join([
-        markdown_table(rows), "",
-        f"Where `{winner}` is not the best (the best and its margin, mean ReferenceModelMSE): "
-        + ("; ".join(misses) if misses else "nowhere") + ".", "",
+    variants = [x["name"] for x in b.suite["variants"]]
+    per_variant = [{"variant": r["variant"], "best": f"`{r['best']}`",
+                    "mean (rad^2)": fmt(r["its ReferenceModelMSE"]),
+                    "runner-up": f"`{r['runner-up']}`",
+                    "x runner-up / best": fmt(r["x runner-up / best"])}
+                   for r in variant_winners(b.summary, variants)]
+    both = two_means(b.summary, unseen, [r["strongest"].strip("`") for r in rows])
+    lines = [markdown_table(rows), "", "Per variant, over every controller on the board:", "",
+             markdown_table(per_variant), ""]
+    if both:
+        lines += ["The unseen dynamics ranked by the two means:", "",
+                  markdown_table([{k: fmt(v) if isinstance(v, float) else v
+                                   for k, v in r.items()} for r in both[0]]), "", both[1], ""]
+    return "\n".join(lines + [
         f"ReferenceModelMSE: mean (angle - reference model)^2, the reference model wn = 3 "
         f"rad/s, zeta = 1; nominal: the mean over test seeds {', '.join(map(str, s))} x "
         f"payloads {min(p):g}-{max(p):g} kg (20 s of random steps each); seen and unseen: the "
         f"geometric mean over {len(seen)} seen variants and {len(unseen)} unseen-dynamics "
-        f"variants of each variant's mean. The strongest of a family: the lowest nominal "
-        f"mean among its controllers on the board."])
+        f"variants of each variant's mean; mean over cases: over every case of the unseen "
+        f"variants. MSE to the raw steps: mean (angle - reference)^2, nominal. The strongest "
+        f"of a family: the lowest nominal mean among its controllers on the board."])
 
 
 def adaptive_table() -> str:

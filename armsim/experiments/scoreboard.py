@@ -479,9 +479,31 @@ SHORT_HEADLINE = ("controller", "ReferenceModelMSE (rad^2)", "x best (MSE / RMS)
                   "HoldOffset (rad)", "WrongWayKick, worst (rad)", "PeakCurrent (A)")
 
 
+def reader_sections(board: Board) -> list[str]:
+    """The per-variant winners and their margins, the two means of the unseen dynamics where
+    they rank differently, and the tracking of the raw steps (``armsim.experiments.summaries``)."""
+    from armsim.experiments.summaries import raw_tracking, two_means, variant_winners
+    from armsim.results import markdown_table
+
+    summary, variants = board.summary(), [v.name for v in board.suite.variants]
+    lines = ["## Per variant: the best and its margin (mean ReferenceModelMSE)", "",
+             markdown_table(variant_winners(summary, variants)), ""]
+    both = two_means(summary, [v.name for v in board.suite.variants if v.unseen])
+    if both:
+        lines += ["## Unseen dynamics: two means, two orders", "",
+                  markdown_table(both[0]), "", both[1], ""]
+    nominal = "nominal" if "nominal" in variants else variants[0]
+    lines += [f"## Tracking the raw steps ({nominal})", "",
+              "ReferenceModelMSE scores following the reference model, not the steps; this is "
+              "each controller's error to the steps themselves.", "",
+              markdown_table(raw_tracking(summary, variant=nominal)), ""]
+    return lines
+
+
 def markdown(board: Board, command: str = "python scripts/scoreboard.py") -> str:
     """The scoreboard as markdown: a short headline (8 columns), the full headline, the claims
     table, every metric per variant (mean / worst), the hold case."""
+    from armsim.experiments.summaries import exports_to_c
     from armsim.results import markdown_table
 
     suite, summary = board.suite, board.summary()
@@ -506,10 +528,13 @@ def markdown(board: Board, command: str = "python scripts/scoreboard.py") -> str
     short = [k for k in SHORT_HEADLINE if k in both[0] and (several or "any seen variant" not in k)]
     lines += ["## Headline (nominal plant, mean over seeds and payloads)", "",
               markdown_table(both, short), "", "## Every headline column", "",
-              markdown_table(rows), "", "## Controllers", "",
+              markdown_table(rows), "",
+              *reader_sections(board), "## Controllers", "",
               markdown_table([{"controller": e.label, "is": e.config.controller,
                                "from": e.choice, "options": ", ".join(
-                                   f"{k}={format_cell(v)}" for k, v in e.config.options.items())}
+                                   f"{k}={format_cell(v)}" for k, v in e.config.options.items()),
+                               "exports to C": "yes" if exports_to_c(e.config.controller)
+                               else "no"}
                               for e in board.entries]), "", "## Plant variants", "",
               markdown_table([{"variant": v.name, "what": v.description,
                                "seen in training or tuning": "no (unseen)" if v.unseen
