@@ -63,6 +63,7 @@ import numpy as np
 
 from armsim.errors import DivergenceError
 from armsim.faults import Faults
+from armsim.io import signal_received
 from armsim.jit import (
     CompiledLaw,
     address,
@@ -115,6 +116,10 @@ from armsim.trajectory import ARM_COLUMNS, Trajectory
 
 RECORDED = ("angle_rad", "velocity_rad_s", "voltage_v", "current_a", "torque_nm")
 
+# The compiled loop comes back to Python at least every CHECK_ARM_STEPS arm-steps (about 0.2 s
+# for the slowest compiled law on 2 cores), so that a signal acts at once (the main thread runs
+# its handler there; a shard's thread stops there once the handler has noted it).
+CHECK_ARM_STEPS = 50_000
 MAX_PAYLOAD_KG = 100.0
 MAX_TORQUE_NM = mujoco.mjMAXVAL  # 1e10: MuJoCo zeroes a larger control (a "huge value" warning)
 # Memory of a recorded episode, per physics step and arm: the record (5 x 8 bytes) and the
@@ -780,7 +785,12 @@ class Plant:
         ints[I_NQ], ints[I_NV], ints[I_NU] = m.nq, m.nv, m.nu
         ints[I_FLEX] = bool(np.any(self._flex))
         ints[I_HLEN] = enc.history.shape[0] if enc.delayed else 1
-        ints[I_NEXT_EVENT] = schedule[0][0] if schedule else n_steps + 1
+        chunk = max(1, CHECK_ARM_STEPS // n)
+
+        def next_stop(k: int) -> int:  # the next payload event, or a return to Python
+            return min(schedule[0][0] if schedule else n_steps + 1, k + chunk)
+
+        ints[I_NEXT_EVENT] = next_stop(0)
         ints[I_NSTEPS], ints[I_NSAMPLES], ints[I_SPC] = n_steps, enc.noise_rad.shape[0], spc
         ints[I_MODE] = STEP_API if compute is None else (PYTHON if law is None else COMPILED)
         ints[I_N], ints[I_MODEL], ints[I_DATA] = n, m._address, d._address
@@ -796,8 +806,11 @@ class Plant:
             status = rollout(table, ints, floats)
             k = int(ints[I_K])
             if status == EVENT:
-                self._apply_event(schedule)
-                ints[I_NEXT_EVENT] = schedule[0][0] if schedule else n_steps + 1
+                if schedule and k >= schedule[0][0]:
+                    self._apply_event(schedule)
+                elif signal_received() is not None:  # a stop, seen here in a shard's thread
+                    raise KeyboardInterrupt
+                ints[I_NEXT_EVENT] = next_stop(k)
                 continue
             recorded = k - int(ints[I_PENDING])
             if status == DIVERGED:

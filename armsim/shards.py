@@ -260,6 +260,11 @@ class ShardWorkers:
         return trajs
 
     def close(self) -> None:
+        """Stop the workers: each told to finish (up to 5 s), at once after a stopping signal
+        (a worker in a rollout would finish it first)."""
+        from armsim.io import signal_received
+
+        stopping = signal_received() is not None
         for conn in self._conns:
             try:
                 conn.send(None)
@@ -267,6 +272,8 @@ class ShardWorkers:
             except OSError:
                 pass
         for proc in self._procs:
+            if stopping:
+                proc.terminate()
             proc.join(timeout=5)
             if proc.is_alive():
                 proc.terminate()

@@ -1,0 +1,70 @@
+"""A signal acts within a second in a compiled batch: the compiled loop comes back to Python
+every ``CHECK_ARM_STEPS`` arm-steps (the same numbers as one long call), and SIGINT 5 s into
+a scoreboard ends it within 1 s with exit 130, one line and no folder."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from armsim import plant as plant_module
+from armsim.config import SimConfig
+from armsim.faults import Faults, SensorNoise
+from armsim.params import ArmParams
+from armsim.plant import Plant
+from armsim.references import RandomStepsReference
+from controllers import registry
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.mark.parametrize("name", ["pid2dof-ff-tuned", "ann"])
+def test_coming_back_to_python_often_changes_no_number(name, monkeypatch):
+    """A compiled law on 3 arms with payload events, a fault and a flexible-free plant, run
+    with a return every 7 arm-steps and with none: bit-identical trajectories."""
+    c = registry.choice(name)
+    arms = [ArmParams(payload_kg=kg) for kg in (0.0, 0.5, 1.2)]
+    plant = Plant(arms, config=SimConfig(duration_s=1.5), n_arms=3)
+    ref = RandomStepsReference(seed=5, min_hold_s=0.3, max_hold_s=0.6)
+    faults = Faults([SensorNoise(0.4, 0.3, 1e-3)])
+
+    def run():
+        ctrl = registry.make_controller(c.controller, 1e-3, 24.0, 3, c.options)
+        assert plant_module.compiled_law(ctrl) is not None  # the compiled loop is tested
+        return plant.run(ctrl, ref, [(0.7, 1.5), (1.1, 0.2)], faults, seed=3)
+
+    monkeypatch.setattr(plant_module, "CHECK_ARM_STEPS", 10**12)
+    whole = run()
+    monkeypatch.setattr(plant_module, "CHECK_ARM_STEPS", 7)
+    chunked = run()
+    for col in whole.columns:
+        np.testing.assert_array_equal(whole.columns[col], chunked.columns[col], err_msg=col)
+
+
+def test_sigint_5_s_into_a_scoreboard_ends_it_within_1_s(tmp_path):
+    """The neural controllers on the default suite: ann's batch (348 cases of 20 s, about 8 s
+    in one call of the compiled loop) is running when the signal comes."""
+    out = tmp_path / "board"
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL") or "egl"}
+    p = subprocess.Popen([sys.executable, str(ROOT / "scripts" / "scoreboard.py"),
+                          "--controllers", "ann", "ann-adaptive", "--no-figures", "--out",
+                          str(out)], cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    time.sleep(5.0)
+    assert p.poll() is None, "the board finished before the signal"
+    sent = time.perf_counter()
+    p.send_signal(signal.SIGINT)
+    stdout, err = p.communicate(timeout=60)
+    took = time.perf_counter() - sent
+    assert p.returncode == 130, err
+    assert "scoreboard:" in stdout and "[1/2]" not in stdout, "not inside ann's batch"
+    assert took < 1.0, f"{took:.2f} s after SIGINT"
+    assert err.strip().count("\n") == 0 and "interrupted" in err
+    assert not out.exists() and not list(tmp_path.iterdir())
