@@ -212,7 +212,26 @@ def bench_table() -> str:
                                    if machine else "")
 
 
-BLOCKS = {"adaptive table": adaptive_table, "bench table": bench_table,
+def run_time() -> str:
+    """The README's time of one default run with its video, from the shipped bench
+    (``results/bench/bench.json``): the frames at the bench's render rate, the steps at its
+    coupled ann loop, the cached compile."""
+    from armsim.params import SimConfig
+
+    r = _load(RESULTS / "bench" / "bench.json")["results"]
+    sim, fps = SimConfig(), 30.0  # run_arm's defaults (--duration, --fps)
+    frames = round(sim.duration_s * fps)
+    render = r["render + encode, 640x480, with on-screen text"]["value"]
+    steps = r["coupled loop, ann (neural feedforward)"]["value"]
+    total = frames / render + sim.n_steps / steps + \
+        r["compile: the same, cached (every later run)"]["value"]
+    return (f"Then one run, about {total:.0f} s of work including the video (on the bench's "
+            f"machine, `results/bench`: {frames} frames rendered at {render:.0f} frames/s, "
+            f"{sim.duration_s:g} s simulated at {steps / 1e3:.0f} k steps/s), plus Python's "
+            f"start-up:")
+
+
+BLOCKS = {"adaptive table": adaptive_table, "bench table": bench_table, "run time": run_time,
           "gains table": gains_table, "metrics table": metrics_table, "results box": results_box,
           "variants table": variants_table}
 _BLOCK = re.compile(r"(<!-- (?P<name>[a-z ]+):[^>]*-->\n)(?P<body>.*?)(<!-- /(?P=name) -->)",

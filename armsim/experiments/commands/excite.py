@@ -10,9 +10,11 @@ The plan (--out, columns time_s, target_rad, excitation_v) is played by a slow p
 v = clip(kp (target_rad - angle) + excitation_v, -A, A), the excitation dropped while
 |angle| > --angle-limit, 0 V during the first rest (armsim/training/excite.py). Record
 time_s, voltage_v (what was applied), angle_rad and, if the drive reports it, current_a.
-With --simulate the same law runs on the plant (--config, the flags, or a --random-plant in
-issue 25's ranges) with encoder quantisation and noise: STEM-simulated.csv is that record,
-STEM-simulated.json the true plant (an experiment config). See docs/identification.md.
+With --simulate the same law runs on the plant (--config, the flags, or a --random-plant
+drawn from armsim.training.excite.RANDOM_RANGES) with encoder quantisation and noise:
+STEM-simulated.csv is that record, STEM-simulated.json the true plant (an experiment
+config). STEM-manifest.json: the command, the excitation and the versions. See
+docs/identification.md.
 """
 
 from __future__ import annotations
@@ -63,7 +65,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--config", type=path_arg,
                    help="JSON experiment config: the true plant (see run_arm.py --help)")
     g.add_argument("--random-plant", action="store_true",
-                   help="draw the true plant from issue 25's ranges around the config's (R "
+                   help="draw the true plant from ranges around the config's (R "
                         "x0.8-1.5, Kt x0.9-1.1, friction x0.5-3, efficiency 0.55-0.9, payload "
                         "0-2 kg) with --seed")
     g.add_argument("--payload", type=number(0, 100), metavar="KG",
@@ -82,12 +84,15 @@ def arguments(p: argparse.ArgumentParser) -> None:
 
 
 def main(args) -> int:
-    from dataclasses import replace
+    from dataclasses import asdict, replace
     from pathlib import Path
 
     from armsim.config import ExperimentConfig
     from armsim.errors import UserError
+    from armsim.experiments.cli import command_line
     from armsim.experiments.identification import excite
+    from armsim.io import atomic_write_json
+    from armsim.results import manifest
     from armsim.training.excite import Excitation, random_plant
 
     if args.multisine > args.amplitude:
@@ -111,8 +116,9 @@ def main(args) -> int:
     if out.suffix.lower() != ".csv":
         raise UserError(f"--out {out}: the plan is a CSV file, FILE.csv")
     stem = out.with_suffix("")
-    targets = [out] + ([Path(f"{stem}-simulated.csv"), Path(f"{stem}-simulated.json")]
-                       if args.simulate else [])
+    record = Path(f"{stem}-manifest.json")
+    targets = [out, record] + ([Path(f"{stem}-simulated.csv"), Path(f"{stem}-simulated.json")]
+                               if args.simulate else [])
     for f in targets:
         if f.is_dir():
             raise UserError(f"{f} is a folder; --out names a FILE.csv")
@@ -122,6 +128,12 @@ def main(args) -> int:
         raise UserError(f"--out {out}: the folder {out.parent} does not exist")
     files, summary = excite(exc, out, plant, simulate=args.simulate,
                             current=not args.no_current, current_noise_a=args.current_noise)
+    atomic_write_json(record, manifest(
+        {"excitation": asdict(exc), "simulated": args.simulate,
+         "plant": plant.to_dict() if args.simulate else None},
+        command=command_line("excite.py", args.script_argv), files=[f.name for f in files],
+        simulated_summary=summary or None))
+    files = [*files, record]
     print(f"plan: {exc.duration_s:g} s at {exc.dt_s * 1e3:g} ms, |v| <= {exc.amplitude_v:g} V, "
           f"multisine {exc.multisine_v:g} V over {exc.band_hz[0]:g}-{exc.band_hz[1]:g} Hz, "
           f"angle limit +-{exc.angle_limit_rad:g} rad, kp {exc.kp_v_per_rad:g} V/rad")
