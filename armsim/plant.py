@@ -673,7 +673,7 @@ class Plant:
             self.check_memory(n_steps)
         self._record = np.empty((len(RECORDED), n_steps, n)) if record else None
         self._n_recorded = 0
-        self._controller_name = "controller"
+        self._controller_name = None  # the step API: the caller gives the volts
         self._episode = self._steps(n_steps, ref, supply_rows, torque_rows, schedule, compute,
                                     law)
 
@@ -876,9 +876,11 @@ class Plant:
         v0 = np.broadcast_to(v, (self.n_arms,))[first]
         r0 = np.broadcast_to(r, (self.n_arms,))[first]
         y0 = np.broadcast_to(y, (self.n_arms,))[first]
+        who = "step() was given" if self._controller_name is None else \
+            f"controller {self._controller_name} returned"
         raise DivergenceError(
-            f"controller {self._controller_name} returned a non-finite voltage ({float(v0)!r} "
-            f"V) at t = {k * self.config.physics_dt_s:.4f} s{self._arms(bad)} (reference "
+            f"{who} a non-finite voltage ({float(v0)!r} V) at t = "
+            f"{k * self.config.physics_dt_s:.4f} s{self._arms(bad)} (reference "
             f"{float(r0):.4g} rad, measured {float(y0):.4g} rad)")
 
     # -- the step API ------------------------------------------------------------------------

@@ -86,3 +86,15 @@ def test_a_tuner_output_never_takes_a_shipped_name_by_default():
     for shipped in ("pid-tuned", "pid2dof-ff-tuned", "ann"):
         with pytest.raises(UserError, match="--name"):
             default_name(Path(f"/tmp/{shipped}.json"))
+
+
+def test_a_non_finite_voltage_given_to_step_names_step():
+    from armsim.config import SimConfig
+    from armsim.errors import DivergenceError
+    from armsim.plant import Plant
+
+    plant = Plant(config=SimConfig(duration_s=0.1))
+    plant.reset()
+    plant.step(1.0)
+    with pytest.raises(DivergenceError, match=r"^step\(\) was given a non-finite voltage"):
+        plant.step(float("nan"))
