@@ -97,12 +97,18 @@ def styles(labels: Sequence[str]) -> dict[str, Style]:
 
 def log_if_wide(ax, values, axis: str = "y") -> bool:
     """Make ``ax``'s axis logarithmic when its positive finite ``values`` span more than
-    ``DECADES`` decades; returns whether it did."""
+    ``DECADES`` decades (symmetric-logarithmic, linear below the smallest, where some values
+    are zero, so that they stay in sight); returns whether it did."""
     v = np.asarray(list(values) if not isinstance(values, np.ndarray) else values, float)
-    v = v[np.isfinite(v) & (v > 0)]
-    wide = v.size > 1 and math.log10(v.max() / v.min()) > DECADES
+    v = v[np.isfinite(v)]
+    pos = v[v > 0]
+    wide = pos.size > 1 and math.log10(pos.max() / pos.min()) > DECADES
     if wide:
-        (ax.set_yscale if axis == "y" else ax.set_xscale)("log")
+        scale = ax.set_yscale if axis == "y" else ax.set_xscale
+        if np.any(v == 0):
+            scale("symlog", linthresh=10.0 ** math.floor(math.log10(pos.min())))
+        else:
+            scale("log")
     return wide
 
 

@@ -51,8 +51,10 @@ def test_log_axis_only_when_the_values_span_more_than_two_decades():
     fig2, ax2 = plt.subplots()
     assert not plots.log_if_wide(ax2, [1.0, 20.0, 90.0, np.nan, 0.0])
     assert ax2.get_yscale() == "linear"
-    plt.close(fig)
-    plt.close(fig2)
+    fig3, ax3 = plt.subplots()  # zeros kept in sight: linear below the smallest value
+    assert plots.log_if_wide(ax3, [0.0, 1e-2, 15.0]) and ax3.get_yscale() == "symlog"
+    for f in (fig, fig2, fig3):
+        plt.close(f)
 
 
 def _trajectory(err: float, n: int = 400, payload_change: bool = False) -> Trajectory:
