@@ -248,8 +248,8 @@ def faults(path: Path, runs: dict, windows: dict, baseline: str = "none") -> Non
     angle over its fault-free run (dotted), the reference, the fault window shaded and
     labelled."""
     look = styles(list(dict.fromkeys(c for by_c in runs.values() for c in by_c)))
-    with figure(path, len(runs), title="fault scenarios (thin grey-dotted: the same "
-                "controller without the fault; shaded: the fault)", dpi=100,
+    with figure(path, len(runs), title="fault scenarios (dotted: the same controller "
+                "without the fault; shaded: the fault)", dpi=100,
                 figsize=(9, 2.2 * len(runs) + 0.8), sharex=True) as (_, axes):
         for ax, (name, by_c) in zip(axes[:, 0], runs.items(), strict=True):
             first = next(iter(by_c.values()))
@@ -259,13 +259,13 @@ def faults(path: Path, runs: dict, windows: dict, baseline: str = "none") -> Non
                     ax.plot(tr.time_s, runs[baseline][c].angle_rad, color=look[c].color,
                             ls=":", lw=0.7, alpha=0.7)
                 ax.plot(tr.time_s, tr.angle_rad, lw=1.3, label=c, **look[c].line())
+            when = ""
             if windows.get(name):
                 a, b = windows[name]
                 ax.axvspan(a, max(b, a + 0.02), color="tab:red", alpha=0.12)
-                ax.text(a, 0.97, f" {name}", transform=ax.get_xaxis_transform(),
-                        fontsize=7, color="tab:red", va="top")
+                when = f": {a:g} s" if b <= a else f": {a:g}-{b:g} s (shaded)"
             ax.set_ylabel("angle (rad)")
-            ax.set_title(name, fontsize=10)
+            ax.set_title(name.replace("_", " ") + when, fontsize=10)
         legend_outside(axes[0, 0])
         axes[-1, 0].set_xlabel("time (s)")
 
