@@ -23,9 +23,9 @@ from armsim.io import atomic_savefig
 from armsim.metrics import METRIC_UNITS
 
 COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
-           "#7f7f7f", "#bcbd22", "#17becf",  # matplotlib's tab10, then tab20b's darkest
-           "#393b79", "#637939", "#8c6d31", "#843c39", "#7b4173", "#6b6ecf", "#b5cf6b",
-           "#e7ba52", "#ad494a", "#a55194")
+           "#7f7f7f", "#bcbd22", "#17becf",  # matplotlib's tab10, then ten hues apart from it
+           "#000075", "#800000", "#469990", "#9acd32", "#f032e6", "#d4a017", "#4b0082",
+           "#a0522d", "#2f4f4f", "#ff4500")
 LINES = ("-", "--", "-.", (0, (1, 1)))
 HATCHES = ("", "//", "..", "xx")
 COMPILED = "c:"
@@ -117,6 +117,15 @@ def legend_outside(ax, **kw) -> None:
     if ax.get_legend_handles_labels()[0]:
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
                   fontsize=8, frameon=False, **kw)
+
+
+def figure_legend(fig, ax) -> None:
+    """``ax``'s legend entries as one legend right of the whole grid (a tall legend beside
+    one panel would push the rows apart)."""
+    handles, labels = ax.get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, labels, loc="upper left", bbox_to_anchor=(1.0, 0.95),
+                   fontsize=8, frameon=False)
 
 
 @contextmanager
@@ -229,7 +238,7 @@ def against_payload(path: Path, rows: list[dict], shaded: tuple | None = None) -
     look = styles(labels)
     with figure(path, 2, 3, "metrics against payload" + (" (shaded: the study ANN's training "
                                                          "range)" if shaded else ""),
-                figsize=(13, 6.5)) as (_, axes):
+                figsize=(13, 6.5)) as (fig, axes):
         for ax, k in zip(axes.ravel(), keys, strict=True):
             for c in labels:
                 sel = [r for r in rows if r["controller"] == c]
@@ -240,7 +249,7 @@ def against_payload(path: Path, rows: list[dict], shaded: tuple | None = None) -
                 ax.axvspan(*shaded, color="tab:green", alpha=0.08)
             ax.set_title(f"{k} ({METRIC_UNITS[k]})", fontsize=10)
             ax.set_xlabel("payload (kg)")
-        legend_outside(axes[0, -1])
+        figure_legend(fig, axes[0, 0])
 
 
 def faults(path: Path, runs: dict, windows: dict, baseline: str = "none") -> None:
@@ -304,7 +313,7 @@ def after_a_step(path: Path, panels: dict, window_s: tuple[float, float] = (-0.1
     angle_rad, voltage_v, current_a), one column each."""
     look = styles(list(dict.fromkeys(lab for p in panels.values() for lab in p)))
     with figure(path, 3, len(panels), "right after a reference step", dpi=100,
-                figsize=(6.5 * len(panels), 8), sharex="col") as (_, axes):
+                figsize=(6.5 * len(panels), 8), sharex="col") as (fig, axes):
         for col, (title, traces) in enumerate(panels.items()):
             first = next(iter(traces.values()))
             t, d = first["time_s"], np.abs(np.diff(first["reference_rad"]))
@@ -323,7 +332,7 @@ def after_a_step(path: Path, panels: dict, window_s: tuple[float, float] = (-0.1
             for a, label in zip(ax, ("angle (rad)", "voltage (V)", "current (A)"), strict=True):
                 a.set_ylabel(label)
             ax[2].set_xlabel("time after the step (s)")
-        legend_outside(axes[0, -1])
+        figure_legend(fig, axes[0, 0])
 
 
 def curves(path: Path, panels: dict, xlabel: str, ylabel: str = "", log: bool = True,

@@ -22,6 +22,8 @@ def test_every_name_a_user_can_type_has_its_own_style():
     look = plots.styles(names)
     assert len(names) >= 15
     assert len({_key(s) for s in look.values()}) == len(names)
+    shipped = plots.styles(registry.shipped())  # and every shipped one a colour of its own
+    assert len({s.color for s in shipped.values()}) == len(shipped) <= len(plots.COLOURS)
 
 
 def test_a_controller_looks_the_same_in_every_figure():
