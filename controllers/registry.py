@@ -310,9 +310,9 @@ def choice(text: str) -> Choice:
 
 def plugin_name(text: str) -> str | None:
     """The ``name`` a plug-in class declares (``name = "my-pdg"``), for an entry point
-    ``"x:Class"`` that is not registered; None for a registered name, a factory function or
-    a class that keeps the base class's ``"controller"``, or one that cannot be loaded yet
-    (building it says why)."""
+    ``"x:Class"`` that is not registered; None for a registered name, a factory function, a
+    class that keeps the base class's ``"controller"`` or takes a shipped name, or one that
+    cannot be loaded yet (building it says why)."""
     if text in _REGISTRY or text.startswith(COMPILED_PREFIX) or ":" not in text:
         return None
     try:
@@ -321,7 +321,8 @@ def plugin_name(text: str) -> str | None:
         return None
     name = getattr(obj, "name", None) if inspect.isclass(obj) else None
     ok = isinstance(name, str) and name.strip() == name and 0 < len(name) <= 64 \
-        and name != "controller" and ":" not in name and name.isprintable()
+        and name != "controller" and ":" not in name and name.isprintable() \
+        and name not in shipped()  # a plug-in never passes for one of ours
     return name if ok else None
 
 

@@ -27,6 +27,10 @@ class MyPDG(Controller):
         return 30.0 * (reference_rad - measured_rad)
 
 
+class Impostor(MyPDG):
+    name = "pid"
+
+
 class Nameless(Controller):
     def reset(self):
         pass
@@ -45,6 +49,7 @@ def plugin(tmp_path, monkeypatch):
 
 def test_a_plug_in_s_name_is_its_label(plugin):
     assert registry.choice("mine.py:MyPDG").label == "my-pdg"
+    assert registry.choice("mine.py:Impostor").label == "mine.py:Impostor"  # name = "pid"
     assert registry.choice("mine.py:Nameless").label == "mine.py:Nameless"
     assert registry.choice("pid").label == "pid"
 
