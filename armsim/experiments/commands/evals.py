@@ -115,7 +115,8 @@ def step_main(args) -> int:
             files.append(out / f"overlay_{ref}.png")
             plots.overlay(files[-1], {c: (r.trajectory, r.model_output_rad)
                                       for c, r in by_c.items()},
-                          f"{' vs '.join(by_c)} on the {ref} reference, {args.payload:g} kg")
+                          (" vs ".join(by_c) if len(by_c) <= 3 else f"{len(by_c)} controllers")
+                          + f" on the {ref} reference, {args.payload:g} kg")
         if not args.no_video:
             files.append(out / f"{args.video_reference}_side_by_side.mp4")
             side_by_side_video(results[args.video_reference], files[-1], args.fps,
