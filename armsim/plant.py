@@ -63,6 +63,7 @@ import numpy as np
 
 from armsim.errors import DivergenceError
 from armsim.faults import Faults
+from armsim.io import signal_received
 from armsim.jit import (
     CompiledLaw,
     address,
@@ -117,6 +118,10 @@ from armsim.trajectory import ARM_COLUMNS, Trajectory
 
 RECORDED = ("angle_rad", "velocity_rad_s", "voltage_v", "current_a", "torque_nm")
 
+# The compiled loop comes back to Python at least every CHECK_ARM_STEPS arm-steps (about 0.2 s
+# for the slowest compiled law on 2 cores), so that a signal acts at once (the main thread runs
+# its handler there; a shard's thread stops there once the handler has noted it).
+CHECK_ARM_STEPS = 50_000
 MAX_PAYLOAD_KG = 100.0
 MAX_TORQUE_NM = mujoco.mjMAXVAL  # 1e10: MuJoCo zeroes a larger control (a "huge value" warning)
 # Memory of a recorded episode, per physics step and arm: the record (5 x 8 bytes) and the
@@ -398,6 +403,16 @@ def compiled_law(controller) -> CompiledLaw | None:
     return controller.compiled_law()
 
 
+def controller_words(controller) -> str:
+    """A controller in an error message: its class (the classes of the copies it holds), and
+    its ``name`` where that says more (``my-pdg (MyPDG)``)."""
+    parts = getattr(controller, "parts", None) or [controller]
+    classes = "+".join(dict.fromkeys(type(p).__name__ for p in parts))
+    name = getattr(controller, "name", "")
+    return classes if not isinstance(name, str) or name in ("", "controller", classes) \
+        else f"{name} ({classes})"
+
+
 class Plant:
     """N arms, their motors and encoders, in one MuJoCo model. Build once, reset and run many
     times.
@@ -675,7 +690,7 @@ class Plant:
             self.check_memory(n_steps)
         self._record = np.empty((len(RECORDED), n_steps, n)) if record else None
         self._n_recorded = 0
-        self._controller_name = "controller"
+        self._controller_name = None  # the step API: the caller gives the volts
         self._episode = self._steps(n_steps, ref, supply_rows, torque_rows, schedule, compute,
                                     law, enable_rows)
 
@@ -807,7 +822,12 @@ class Plant:
         ints[I_NQ], ints[I_NV], ints[I_NU] = m.nq, m.nv, m.nu
         ints[I_FLEX] = bool(np.any(self._flex))
         ints[I_HLEN] = enc.history.shape[0] if enc.delayed else 1
-        ints[I_NEXT_EVENT] = schedule[0][0] if schedule else n_steps + 1
+        chunk = max(1, CHECK_ARM_STEPS // n)
+
+        def next_stop(k: int) -> int:  # the next payload event, or a return to Python
+            return min(schedule[0][0] if schedule else n_steps + 1, k + chunk)
+
+        ints[I_NEXT_EVENT] = next_stop(0)
         ints[I_NSTEPS], ints[I_NSAMPLES], ints[I_SPC] = n_steps, enc.noise_rad.shape[0], spc
         ints[I_MODE] = STEP_API if compute is None else (PYTHON if law is None else COMPILED)
         ints[I_N], ints[I_MODEL], ints[I_DATA] = n, m._address, d._address
@@ -824,8 +844,11 @@ class Plant:
             status = rollout(table, ints, floats)
             k = int(ints[I_K])
             if status == EVENT:
-                self._apply_event(schedule)
-                ints[I_NEXT_EVENT] = schedule[0][0] if schedule else n_steps + 1
+                if schedule and k >= schedule[0][0]:
+                    self._apply_event(schedule)
+                elif signal_received() is not None:  # a stop, seen here in a shard's thread
+                    raise KeyboardInterrupt
+                ints[I_NEXT_EVENT] = next_stop(k)
                 continue
             recorded = k - int(ints[I_PENDING])
             if status == DIVERGED:
@@ -891,9 +914,11 @@ class Plant:
         v0 = np.broadcast_to(v, (self.n_arms,))[first]
         r0 = np.broadcast_to(r, (self.n_arms,))[first]
         y0 = np.broadcast_to(y, (self.n_arms,))[first]
+        who = "step() was given" if self._controller_name is None else \
+            f"controller {self._controller_name} returned"
         raise DivergenceError(
-            f"controller {self._controller_name} returned a non-finite voltage ({float(v0)!r} "
-            f"V) at t = {k * self.config.physics_dt_s:.4f} s{self._arms(bad)} (reference "
+            f"{who} a non-finite voltage ({float(v0)!r} V) at t = "
+            f"{k * self.config.physics_dt_s:.4f} s{self._arms(bad)} (reference "
             f"{float(r0):.4g} rad, measured {float(y0):.4g} rad)")
 
     # -- the step API ------------------------------------------------------------------------
@@ -964,7 +989,7 @@ class Plant:
         law = compiled_law(controller)
         self._begin(reference, faults, payload_events, seed, angle_rad, None, True,
                     controller.compute, law, drive_enabled)
-        self._controller_name = getattr(controller, "name", type(controller).__name__)
+        self._controller_name = controller_words(controller)
         try:
             self._measured = next(self._episode)  # the whole episode
             return self.trajectory()

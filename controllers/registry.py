@@ -110,6 +110,9 @@ register("ctff-adaptive", "controllers.ctff:AdaptiveComputedTorque",
          "noise-scheduled PI gains ann uses")
 
 
+_BUILTIN = tuple(_REGISTRY)  # the project's own, before any plug-in
+
+
 def _plugins() -> None:
     from importlib.metadata import entry_points
 
@@ -123,6 +126,12 @@ _plugins()
 def names() -> list[str]:
     """Registered controller names."""
     return list(_REGISTRY)
+
+
+def shipped() -> list[str]:
+    """The names the project ships, in a fixed order: its controllers, then its gains files
+    (plug-ins excluded; ``armsim.plots`` gives name k style k)."""
+    return list(_BUILTIN) + list(shipped_gains())
 
 
 def shipped_gains() -> dict[str, Path]:
@@ -164,6 +173,59 @@ def _compiled_spec(name: str) -> ControllerSpec:
     return ControllerSpec(name, f"{COMPILED_FACTORIES}.{source.replace('-', '_')}",
                           f"{source} exported to C and compiled (option precision: float32 "
                           f"or float64)", checkpoint_format=spec(source).checkpoint_format)
+
+
+# -- what a user can type ------------------------------------------------------------------
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _shown(path: Path) -> str:
+    try:
+        return str(path.relative_to(ROOT))
+    except ValueError:
+        return str(path)
+
+
+def default_artifact(name: str) -> Path | None:
+    """The checkpoint or policy a registered controller reads by default: its package's
+    ``DEFAULT_CHECKPOINT`` or ``DEFAULT_POLICY`` (None for a law without one)."""
+    module = importlib.import_module(spec(name).entry_point.partition(":")[0])
+    return getattr(module, "DEFAULT_CHECKPOINT", None) or getattr(module, "DEFAULT_POLICY", None)
+
+
+def _made_by(path: Path | None) -> str:
+    if path is None:
+        return ""
+    data = read_json(path, RegistryError, what="artifact")
+    return data.get("command", "") if isinstance(data, dict) else ""
+
+
+def catalogue() -> list[dict]:
+    """One row per name a user can type: ``name``, ``family`` (the registered controller it
+    builds), ``artifact`` (its gains file, checkpoint or policy; for ``c:`` names the C it
+    generates), ``made_by`` (the command recorded in that artifact) and ``exportable`` (whether
+    ``c:NAME`` and ``armsim export`` take it)."""
+    from controllers import codegen
+
+    rows = []
+    for name in names():
+        path = None if spec(name).summary == "plug-in" else default_artifact(name)
+        rows.append({"name": name, "family": name if name in _BUILTIN else "plug-in",
+                     "artifact": _shown(path) if path else "", "made_by": _made_by(path),
+                     "exportable": name in codegen.EXPORTABLE})
+    for name, path in shipped_gains().items():
+        g = read_gains(path)
+        command = g.data.get("command", "")
+        rows.append({"name": name, "family": g.controller, "artifact": _shown(path),
+                     "made_by": f"{command} --out {_shown(path)} --overwrite" if command
+                     and "--out" not in command else command,
+                     "exportable": g.controller in codegen.EXPORTABLE})
+    for row in list(rows):
+        if row["exportable"]:
+            rows.append({"name": COMPILED_PREFIX + row["name"], "family": row["family"],
+                         "artifact": f"C generated from {row['name']}, compiled on first use",
+                         "made_by": "", "exportable": True})
+    return rows
 
 
 # -- gains files --------------------------------------------------------------------------
@@ -244,7 +306,25 @@ def choice(text: str) -> Choice:
         g = read_gains(path)
         return Choice(g.name, g.controller, g.options, g)
     spec(text)
-    return Choice(text, text, {})
+    return Choice(plugin_name(text) or text, text, {})
+
+
+def plugin_name(text: str) -> str | None:
+    """The ``name`` a plug-in class declares (``name = "my-pdg"``), for an entry point
+    ``"x:Class"`` that is not registered; None for a registered name, a factory function, a
+    class that keeps the base class's ``"controller"`` or takes a shipped name, or one that
+    cannot be loaded yet (building it says why)."""
+    if text in _REGISTRY or text.startswith(COMPILED_PREFIX) or ":" not in text:
+        return None
+    try:
+        obj = resolve(text)
+    except RegistryError:
+        return None
+    name = getattr(obj, "name", None) if inspect.isclass(obj) else None
+    ok = isinstance(name, str) and name.strip() == name and 0 < len(name) <= 64 \
+        and name != "controller" and ":" not in name and name.isprintable() \
+        and name not in shipped()  # a plug-in never passes for one of ours
+    return name if ok else None
 
 
 # -- entry points and options ----------------------------------------------------------------

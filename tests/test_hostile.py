@@ -379,7 +379,7 @@ def test_sigterm_during_excite_simulate_leaves_no_plan_alone(tmp_path, monkeypat
     assert cli.run(["--duration", "2", "--simulate", "--out", str(tmp_path / "plan.csv")],
                    "excite.py") == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == [
-        "plan-simulated.csv", "plan-simulated.json", "plan.csv"]
+        "plan-manifest.json", "plan-simulated.csv", "plan-simulated.json", "plan.csv"]
 
 
 def _npz_checkpoint(tmp_path: Path, members: dict[str, bytes]) -> Path:

@@ -52,8 +52,8 @@ def test_limit_cycle_counts_are_the_cases(small_board):
 def _fake_board(folder, mse: dict, rings: dict):
     """A scoreboard folder with the fields the results box reads."""
     variants = [{"name": "nominal"}, {"name": "flexible-joint", "unseen": True}]
-    summary = {lab: {v["name"]: {"ReferenceModelMSE": {"mean": m}} for v in variants}
-               for lab, m in mse.items()}
+    summary = {lab: {v["name"]: {"ReferenceModelMSE": {"mean": m}, "MSE": {"mean": 10 * m}}
+                     for v in variants} for lab, m in mse.items()}
     cases = [{"controller": lab, "variant": v["name"], "payload_kg": 0.0,
               "ReferenceModelMSE": m,
               "LimitCycle": float(v["name"] == "flexible-joint" and lab in rings)}
@@ -61,7 +61,8 @@ def _fake_board(folder, mse: dict, rings: dict):
     folder.mkdir()
     (folder / "scoreboard.json").write_text(json.dumps({
         "summary": summary, "suite": {"variants": variants, "seeds": [900],
-                                      "payloads_kg": [0.0]}, "controllers": {}}))
+                                      "payloads_kg": [0.0]},
+        "controllers": {lab: {"controller": lab} for lab in mse}}))
     (folder / "cases.json").write_text(json.dumps(cases))
 
 

@@ -51,6 +51,8 @@ COMMANDS = {
     "docs": ("docs", "write the generated tables of README.md and docs/ anew"),
     "export": ("export", "a controller as C for a microcontroller, checked against Python"),
     "analyze": ("analyze", "stability margins of a controller's sampled loop (python-control)"),
+    "controllers": ("controllers", "every controller name: family, artifact, the command "
+                                   "that made it"),
 }
 # scripts/NAME.py -> the subcommand line it stands for
 SCRIPTS = {"run_arm.py": ["run"], "eval_step.py": ["eval", "step"],
@@ -64,7 +66,8 @@ SCRIPTS = {"run_arm.py": ["run"], "eval_step.py": ["eval", "step"],
            "export_controller.py": ["export"], "identify.py": ["identify"],
            "excite.py": ["excite"], "fit_servo.py": ["fit-servo"],
            "import_record.py": ["import-record"], "compare_runs.py": ["compare"],
-           "update_docs.py": ["docs"], "analyze.py": ["analyze"]}
+           "update_docs.py": ["docs"], "analyze.py": ["analyze"],
+           "list_controllers.py": ["controllers"]}
 
 
 def one_line(message: str) -> str:

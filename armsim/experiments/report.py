@@ -148,6 +148,7 @@ def results_box(rank_by_metric: bool = False) -> str:
     variant is neither its family's strongest nor the winner while one that does not exists
     (:func:`strongest`); ``rank_by_metric``: by the metric alone."""
     from armsim.experiments.claims import FAMILIES
+    from armsim.experiments.summaries import exports_to_c, two_means, variant_winners
 
     b = Board(RESULTS / "scoreboard")
     seen, unseen = b.main_variants(), b.unseen_variants()
@@ -167,24 +168,32 @@ def results_box(rank_by_metric: bool = False) -> str:
                      "seen variants (rad^2)": fmt(b.score(lab, seen)),
                      "unseen dynamics (rad^2)": fmt(b.score(lab, unseen)) if unseen else "-",
                      "limit cycles (unseen)": ", ".join(f"{v} {n}" for v, n in
-                                                        rings[lab].items()) or "none"})
-    misses = []
-    for v in [x["name"] for x in b.suite["variants"]]:
-        means = {lab: b.stat(lab, "ReferenceModelMSE", v) for lab in b.summary}
-        top = min(means, key=lambda k: means[k] if math.isfinite(means[k]) else math.inf)
-        if top != winner and means[top] > 0:
-            misses.append(f"{v} (`{top}`, x{fmt(means[winner] / means[top], 2)} lower)")
+                                                        rings[lab].items()) or "none",
+                     "MSE to the raw steps (rad^2)": fmt(b.stat(lab, "MSE")),
+                     "exports to C": "yes" if exports_to_c(
+                         b.data["controllers"][lab]["controller"]) else "no"})
     s, p = b.suite["seeds"], b.suite["payloads_kg"]
-    return "\n".join([
-        markdown_table(rows), "",
-        f"Where `{winner}` is not the best (the best and its margin, mean ReferenceModelMSE): "
-        + ("; ".join(misses) if misses else "nowhere") + ".", "",
+    variants = [x["name"] for x in b.suite["variants"]]
+    per_variant = [{"variant": r["variant"], "best": f"`{r['best']}`",
+                    "mean (rad^2)": fmt(r["its ReferenceModelMSE"]),
+                    "runner-up": f"`{r['runner-up']}`",
+                    "x runner-up / best": fmt(r["x runner-up / best"])}
+                   for r in variant_winners(b.summary, variants)]
+    both = two_means(b.summary, unseen, [r["strongest"].strip("`") for r in rows])
+    lines = [markdown_table(rows), "", "Per variant, over every controller on the board:", "",
+             markdown_table(per_variant), ""]
+    if both:
+        lines += ["The unseen dynamics ranked by the two means:", "",
+                  markdown_table([{k: fmt(v) if isinstance(v, float) else v
+                                   for k, v in r.items()} for r in both[0]]), "", both[1], ""]
+    return "\n".join(lines + [
         f"ReferenceModelMSE: mean (angle - reference model)^2, the reference model wn = 3 "
         f"rad/s, zeta = 1; nominal: the mean over test seeds {', '.join(map(str, s))} x "
         f"payloads {min(p):g}-{max(p):g} kg (20 s of random steps each); seen and unseen: the "
         f"geometric mean over {len(seen)} seen variants and {len(unseen)} unseen-dynamics "
-        f"variants of each variant's mean. The strongest of a family: the lowest nominal "
-        f"mean among its controllers on the board"
+        f"variants of each variant's mean; mean over cases: over every case of the unseen "
+        f"variants. MSE to the raw steps: mean (angle - reference)^2, nominal. The strongest "
+        f"of a family: the lowest nominal mean among its controllers on the board"
         + (" (ranked by the metric alone, limit cycles or not)." if rank_by_metric else
            " that limit-cycle on no unseen variant (if all do, the lowest of all); limit "
            "cycles: the unseen variants with a sustained oscillation in k of n cases "
@@ -270,6 +279,25 @@ def bench_table() -> str:
                                    if machine else "")
 
 
+def run_time() -> str:
+    """The README's time of one default run with its video, from the shipped bench
+    (``results/bench/bench.json``): the frames at the bench's render rate, the steps at its
+    coupled ann loop, the cached compile."""
+    from armsim.params import SimConfig
+
+    r = _load(RESULTS / "bench" / "bench.json")["results"]
+    sim, fps = SimConfig(), 30.0  # run_arm's defaults (--duration, --fps)
+    frames = round(sim.duration_s * fps)
+    render = r["render + encode, 640x480, with on-screen text"]["value"]
+    steps = r["coupled loop, ann (neural feedforward)"]["value"]
+    total = frames / render + sim.n_steps / steps + \
+        r["compile: the same, cached (every later run)"]["value"]
+    return (f"Then one run, about {total:.0f} s of work including the video (on the bench's "
+            f"machine, `results/bench`: {frames} frames rendered at {render:.0f} frames/s, "
+            f"{sim.duration_s:g} s simulated at {steps / 1e3:.0f} k steps/s), plus Python's "
+            f"start-up:")
+
+
 def servo_tables(name: str) -> str:
     """The shipped servo fit ``results/NAME`` (``fit_servo.py``): its verdict, its parameters
     and its per-record table, from its fit.md."""
@@ -281,7 +309,7 @@ def servo_tables(name: str) -> str:
 
 
 BLOCKS = {"xl330 table": lambda: servo_tables("xl330"), "adaptive table": adaptive_table,
-          "bench table": bench_table, "gains table": gains_table,
+          "bench table": bench_table, "run time": run_time, "gains table": gains_table,
           "margins table": margins_table, "metrics table": metrics_table,
           "results box": results_box,
           "variants table": variants_table}

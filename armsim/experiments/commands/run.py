@@ -5,6 +5,8 @@
     python scripts/run_arm.py --controller voltage --voltage 6 --duration 2 --no-video
     python scripts/run_arm.py --config my_experiment.json --kp 30
 
+    python scripts/run_arm.py --controller ann --no-video --viewer   # on a desktop: watch it
+
 Writes to --out (default: a new timestamped folder under runs/): trajectory.csv,
 metrics.json, response.png, arm.mp4 (unless --no-video) and manifest.json; the folder appears
 complete or not at all. Every setting is checked before any work: a bad one exits with status
@@ -16,6 +18,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import re
 import time
 from pathlib import Path
 
@@ -98,11 +101,33 @@ def arguments(p: argparse.ArgumentParser) -> None:
                    help="open-loop voltage for --controller voltage (default 0)")
     g.add_argument("--checkpoint", type=path_arg, help="a checkpoint for ann or ann-mrc "
                                                        "(default: the shipped one)")
+    g.add_argument("--label", type=label_arg, default=None, metavar="NAME",
+                   help="the controller's name in the table, the figure's title and the "
+                        "folder name (default: a gains file's or a plug-in class's name, else "
+                        "the --controller text)")
     g.add_argument("--option", action="append", default=None, metavar="NAME=VALUE",
                    help="any option of the controller (a keyword argument of its class), "
                         "converted to the type of its default; repeatable")
     add_fault_args(p, payload=False)
     add_output_args(p)
+    p.add_argument("--viewer", action="store_true",
+                   help="after the run, replay it at real speed in MuJoCo's interactive viewer "
+                        "(needs a display; without one: an error before any work)")
+
+
+def label_arg(text: str) -> str:
+    """A --label: printable, 1-64 characters, no surrounding spaces."""
+    if not (0 < len(text) <= 64 and text.isprintable() and text == text.strip()):
+        raise argparse.ArgumentTypeError(f"{short(text)}: a label is 1-64 printable "
+                                         f"characters without surrounding spaces")
+    return text
+
+
+def folder_word(label: str) -> str:
+    """A label as the start of a folder name: letters, digits, ``.``, ``_`` and ``-`` only,
+    never beginning with ``-`` or ``.`` (``compare_runs`` would take it for a flag)."""
+    word = re.sub(r"[^A-Za-z0-9._-]+", "-", label).lstrip("-.")
+    return word[:60] or "run"
 
 
 def _is_file(text: str) -> bool:
@@ -151,6 +176,8 @@ def config_from_args(args):
                 raise UserError(f"--gains {args.gains} holds gains of {g.controller}, not "
                                 f"of --controller {text}")
             cfg = cfg.with_(controller=c.controller, options={})
+        if flag == "--controller" and args.gains is None:
+            label = c.label
     controller, options = cfg.controller, dict(cfg.options)
     known = registry.options_of(controller)
     for flag, dest, key in SHORTHANDS:
@@ -212,14 +239,14 @@ def config_from_args(args):
                     payload_events=tuple(args.payload_change or cfg.payload_events),
                     faults=cfg.faults + events,
                     model_xml=str(args.model) if args.model is not None else cfg.model_xml)
-    return cfg, label or (args.controller if args.controller and args.gains is None
-                          else controller)
+    return cfg, args.label or label or controller
 
 
 def main(args) -> int:
     from armsim.experiments.experiment import (
         check_video,
         output_bytes,
+        payload_words,
         prepare,
         run,
         write_results,
@@ -229,11 +256,16 @@ def main(args) -> int:
     from armsim.results import ResultsFolder, stage
 
     cfg, label = config_from_args(args)  # every parameter checked (dataclasses check too)
+    if args.viewer:
+        from armsim.viewer import display_problem
+
+        problem = display_problem()
+        if problem:
+            raise UserError(f"--viewer: {problem}")
     prepared = prepare(cfg, label)  # a bad MJCF, checkpoint or option fails before any output
     if not args.no_video:
         check_video(prepared, args.width, args.height)
-    folder = ResultsFolder(args.out, f"{label.replace(':', '-').replace('/', '-')}-",
-                           args.overwrite)
+    folder = ResultsFolder(args.out, f"{folder_word(label)}-", args.overwrite)
     with folder:
         out = folder.path
         check_disk(out, output_bytes(cfg, not args.no_video, args.fps, args.width,
@@ -242,7 +274,7 @@ def main(args) -> int:
         result = run(prepared)
         t_sim = time.perf_counter() - t0
         stage("simulated")
-        print(f"{label} at {cfg.arm.payload_kg:g} kg, {cfg.sim.duration_s:g} s simulated in "
+        print(f"{label} at {payload_words(cfg)}, {cfg.sim.duration_s:g} s simulated in "
               f"{t_sim:.2f} s ({cfg.sim.n_steps / t_sim:,.0f} physics steps/s)")
         print(format_table({label: result.metrics}))
         files = write_results(result, out, video=not args.no_video, fps=args.fps,
@@ -250,4 +282,9 @@ def main(args) -> int:
     if cfg.faults:
         print(f"faults: {', '.join(e.kind for e in cfg.faults)}")
     print(f"\nwrote {len(files)} files to {folder.final}/: " + ", ".join(f.name for f in files))
+    if args.viewer:
+        from armsim.viewer import show
+
+        print("replaying the run in MuJoCo's viewer at real speed (close the window to end)")
+        show(result.plant.model, result.trajectory)
     return 0
