@@ -124,3 +124,19 @@ def test_fit_servo_bad_input_is_one_line(tmp_path, armsim_run):
     assert code == 2 and len(err.strip().splitlines()) == 1 and "missing column(s) goal_rad" in err
     code, _, err = armsim_run("import_record.py", tmp_path / "r.csv", "--out", tmp_path / "x")
     assert code == 2 and "not a BAM log" in err and not (tmp_path / "x").exists()
+
+
+def test_the_shipped_twin_scores_as_its_table_says():
+    """results/xl330: replaying its fitted.json (and BAM's m1) on the shipped logs gives the
+    per-log errors its fit.md states, to the printed digit."""
+    shipped = Path(__file__).resolve().parent.parent / "results" / "xl330"
+    if not DATA.is_dir():
+        pytest.skip("data/xl330 is absent (a clone without the shipped BAM logs)")
+    twins = [servo_of(ExperimentConfig.from_file(shipped / "fitted.json")),
+             servo_of(ExperimentConfig.from_file(XL330_CONFIG.parent / "xl330_bam_m1.json"))]
+    rows = [line.split("|") for line in (shipped / "fit.md").read_text().splitlines()
+            if line.startswith("| ") and ("| training |" in line or "| validation |" in line)]
+    records = [sv.read_servo_record(DATA / f"{r[1].strip()}.csv") for r in rows]
+    err = sv.score(records, twins) * 1e3
+    for r, e in zip(rows, err, strict=True):
+        assert f"{e[0]:.1f}" == r[3].strip() and f"{e[1]:.1f}" == r[5].strip(), r[1]

@@ -187,7 +187,7 @@ def fit_servo_records(train_paths, validate_paths, config_path, friction: str,
     for k in result.free:
         p = _servo.SERVO_PARAMETERS[k]
         params.append(f"| {k} | {result.fitted[k]:.5g} | {p.unit} | "
-                      f"{_servo.value_of(servo_of(start_cfg), k):.4g} | "
+                      f"{_servo.value_of(servo_of(start_cfg), k) + 0.0:.4g} | "
                       f"{bound if k in result.at_bound else 'no'} |")
     md = ["# Servo twin fitted to records in closed loop", "",
           f"Friction model: {friction}. Verdict: {result.verdict}.", "",

@@ -308,7 +308,7 @@ def servo_tables(name: str) -> str:
     return f"{verdict}\n\n{errors}\n\n{params}"
 
 
-BLOCKS = {"xl330 table": lambda: servo_tables("xl330"), "adaptive table": adaptive_table,
+BLOCKS = {"servo fit table": lambda: servo_tables("xl330"), "adaptive table": adaptive_table,
           "bench table": bench_table, "run time": run_time, "gains table": gains_table,
           "margins table": margins_table, "metrics table": metrics_table,
           "results box": results_box,
