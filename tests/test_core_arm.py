@@ -116,6 +116,9 @@ def test_readme_table_matches_code():
         if value is None:  # a feature off by default (the flexible joint's stiffness)
             assert re.search(rf"`{name}`\s*\|\s*none\b", text), name
             continue
+        if isinstance(value, str):  # a choice (the drive)
+            assert re.search(rf"`{name}`\s*\|\s*{value}\s*\|", text), name
+            continue
         match = re.search(rf"`{name}`\s*\|\s*([-0-9.e]+)", text)
         assert match, f"arm_models/README.md does not list {name}"
         assert float(match.group(1)) == pytest.approx(value), name

@@ -439,6 +439,7 @@ class Runner:
                 sys.stdout = stdout
                 for sig, old in handlers.items():
                     signal.signal(sig, old)
+                note_signal(None)  # the command's signal ends with it (a caller's plant runs on)
 
 
 def _doc(module) -> str:
