@@ -35,6 +35,12 @@ class TrainingError(RuntimeError):
     selection gate). Scripts show it on one line and exit 1, writing no checkpoint."""
 
 
+class ExportError(RuntimeError):
+    """Generated C that does not compile, a harness that fails or a C law off its Python law
+    beyond the tolerance: a bug of the generator, not the user's. Scripts show it on one line
+    and exit 1."""
+
+
 class OutputError(RuntimeError):
     """A result could not be written completely (a full disk, a file-size limit, an encoder
     that did not finish, a video that does not decode). The message names the file; nothing

@@ -26,7 +26,15 @@ import threading
 from collections.abc import Callable
 from pathlib import Path
 
-from armsim.errors import DivergenceError, OutputError, TrainingError, UserError, cut, short
+from armsim.errors import (
+    DivergenceError,
+    ExportError,
+    OutputError,
+    TrainingError,
+    UserError,
+    cut,
+    short,
+)
 from armsim.results import path_problem
 
 MAX_MESSAGE = 2000  # characters of an error line; a long value inside is cut to its start
@@ -421,7 +429,7 @@ class Runner:
         except UserError as exc:
             self.say(str(exc))
             return 2
-        except (DivergenceError, OutputError, TrainingError) as exc:
+        except (DivergenceError, ExportError, OutputError, TrainingError) as exc:
             self.say(str(exc))
             return 1
         except MemoryError:

@@ -38,7 +38,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from armsim.config import ExperimentConfig
-from armsim.errors import UserError, cut
+from armsim.errors import ExportError, UserError, cut
 from armsim.io import atomic_write_json, atomic_write_text
 from armsim.plant import Plant
 from armsim.references import RandomStepsReference
@@ -77,7 +77,7 @@ def _cc(args: list[str], cwd: Path) -> None:
     proc = subprocess.run([compiler(), *args], cwd=cwd, capture_output=True, text=True,
                           timeout=COMPILER_TIMEOUT_S)
     if proc.returncode:
-        raise RuntimeError(f"cc {' '.join(args)} failed ({proc.returncode}): "
+        raise ExportError(f"cc {' '.join(args)} failed ({proc.returncode}): "
                            f"{cut(proc.stderr.strip(), 2000)}")
 
 
@@ -370,7 +370,7 @@ def run_harness(exe: Path, vectors_path: Path, tolerance_v: float) -> HarnessRes
                           capture_output=True, text=True, timeout=COMPILER_TIMEOUT_S)
     out = (proc.stdout + proc.stderr).strip()
     if proc.returncode not in (0, 1) or "max |C - Python| = " not in out:
-        raise RuntimeError(f"{exe.name} failed ({proc.returncode}): {cut(out, 500)}")
+        raise ExportError(f"{exe.name} failed ({proc.returncode}): {cut(out, 500)}")
     err = float(out.split("max |C - Python| = ")[1].split()[0])
     return HarnessResult(err, proc.returncode == 0, out)
 
@@ -581,7 +581,7 @@ def export(src: Source, out: Path, precision: str = "float32", *,
 
     Raises:
         UserError: no C compiler.
-        RuntimeError: generated code that does not compile, or a harness over the tolerance
+        ExportError: generated code that does not compile, or a harness over the tolerance
             (both bugs of the generator).
     """
     compiler()
@@ -601,7 +601,7 @@ def export(src: Source, out: Path, precision: str = "float32", *,
         sizes = object_sizes(code, build)
     log(result.output)
     if not result.passed:
-        raise RuntimeError(f"{name}: the C code differs from Python by "
+        raise ExportError(f"{name}: the C code differs from Python by "
                            f"{result.max_error_v:.3e} V (> {tol:g} V): a bug of "
                            f"controllers/codegen.py")
     ctrl = CController(code, 1, src.build())
