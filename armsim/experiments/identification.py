@@ -37,11 +37,13 @@ def identify(record: _identify.Record, out: Path, start: ExperimentConfig,
              noise: dict[str, float] | None = None, seed: int = 0,
              log: Callable[[str], None] | None = print) -> tuple[_identify.FitResult,
                                                                  list[Path]]:
-    """Fit ``record`` from the plant of ``start`` and write the results folder ``out``."""
+    """Fit ``record`` from the plant of ``start`` and write the results folder ``out``; a
+    failed fit (``result.failed``) writes it too, its manifest's ``fit.failed`` true and its
+    ``fit.verdict`` and ``fit.md`` saying why."""
     result = _identify.fit(record, start.arm, start.motor, free,
                            physics_dt_s=start.sim.physics_dt_s,
                            xml_path=start.model_xml or DEFAULT_XML, noise=noise, seed=seed,
-                           log=log)
+                           sensor=start.sensor, log=log)
     files = [out / name for name in FIT_FILES]
     fitted = start.with_(arm=result.arm, motor=result.motor)
     atomic_write_json(files[0], fitted.to_dict())
@@ -52,7 +54,11 @@ def identify(record: _identify.Record, out: Path, start: ExperimentConfig,
         "record": {"path": record.source, "sha256": _sha256(record.source),
                    "samples": record.n_samples, "duration_s": record.duration_s,
                    "current": record.has_current},
-        "fit": {"free": list(result.free), "seed": seed, "start": result.start,
+        "fit": {"failed": result.failed, "verdict": result.verdict,
+                "noise_floor": result.noise_floor, "noise_ratio": result.noise_ratio,
+                "noise_limit": result.noise_limit, "at_bound": result.bounds,
+                "warnings": result.warnings,
+                "free": list(result.free), "seed": seed, "start": result.start,
                 "fitted": result.fitted, "stderr": result.stderr,
                 "not_separable": result.not_separable,
                 "correlation": result.corr.tolist(), "combinations": result.combinations,

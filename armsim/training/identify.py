@@ -217,6 +217,177 @@ def read_record(path: Path | str) -> Record:
                   str(path))
 
 
+# -- the record's sanity against the plant ---------------------------------------------------
+SPEED_WINDOW_S = 0.02  # speeds and path lengths from angle changes over this time (the
+#                        encoder's noise over 1 ms would read as metres per second)
+NOISE_SIGMAS = 6.0  # a change within this many noise levels (or one encoder count) is noise
+MAX_RANGE_RAD = 2 * math.pi  # the open-loop replay follows at most one turn (see check_record)
+
+
+def _channels_at_rest(record: Record, quantum_rad: float) -> tuple[float, float]:
+    """The angle's and the current's noise levels at rest (the angle's at least the encoder's
+    quantisation noise, quantum / sqrt(12))."""
+    noise = record.rest_noise()
+    angle = max(float(noise[0]), quantum_rad / math.sqrt(12.0))
+    return angle, float(noise[1]) if record.has_current else 0.0
+
+
+def _windowed(record: Record) -> tuple[np.ndarray, np.ndarray]:
+    """Times and angles every :data:`SPEED_WINDOW_S` (at least one sample apart)."""
+    t = record.time_s
+    k = np.unique(np.searchsorted(t, np.arange(0.0, t[-1], SPEED_WINDOW_S)))
+    return t[k], record.angle_rad[k]
+
+
+def check_record(record: Record, arm: ArmParams, motor: MotorParams, sensor: SensorParams,
+                 physics_dt_s: float, free: Sequence[str]) -> None:
+    """Refuse a record the fit would fit silently wrong, from the physics of the start plant.
+
+    In order: a rest at 0 V at the start; the arm resting within half a turn of hanging (the
+    zero is where gravity hangs it); channels that move beyond their noise; the angle no
+    faster than the motor and gravity can turn the arm (the supply's no-load speed
+    V / (Ke N), with Ke at the smallest the fit allows, plus the free swing from upright,
+    2 sqrt(G / M)); at most a turn of range; a current within what the drive and V / R
+    allow, with the sign of the voltage; the start's R and Ke N within the fit's reach of
+    what the record's electrical balance v = R i + Ke N w says; a start whose motor can
+    move its arm as far as the record's did; a physics step no coarser than the samples.
+
+    Raises:
+        RecordError: the record is not what a fit of this plant can use (one line).
+        UserError: the start plant cannot be the record's (one line).
+    """
+    shown = cut(record.source or "the record")
+
+    def fail(msg: str) -> RecordError:
+        return RecordError(f"{shown}: {msg}")
+
+    v, angle = record.voltage_v, record.angle_rad
+    rest = record.rest()
+    if rest < MIN_REST_SAMPLES or v[0] != 0.0:
+        raise fail(f"no rest at the start: {rest} sample(s) at {v[0]:g} V before the voltage "
+                   f"changes; a fit needs the arm at rest at 0 V for at least "
+                   f"{MIN_REST_SAMPLES} samples first (its start angle and noise levels)")
+    quantum = 2 * math.pi / sensor.counts_per_rev if sensor.counts_per_rev else 0.0
+    sigma_a, sigma_i = _channels_at_rest(record, quantum)
+    still = angle[:rest]
+    drift = float(np.std(still)) - 3.0 * (float(np.std(np.diff(still))) / math.sqrt(2.0)
+                                          + quantum)
+    if drift > 0:
+        raise fail(f"no rest at the start: the angle moves during the first {rest} samples at "
+                   f"0 V (spread {np.std(still):.3g} rad, far beyond its sample-to-sample "
+                   f"noise); start the record with the arm at rest")
+    a0 = record.initial_angle_rad()
+    if abs(a0) > math.pi:
+        turns = round(a0 / (2 * math.pi))
+        raise fail(f"the arm rests at {a0:.6g} rad, {turns} whole turn(s) from hanging "
+                   f"(0 rad, where gravity holds it at 0 V); subtract {2 * math.pi * turns:.6g}"
+                   f" rad: angle_rad is 0 with the arm hanging straight down")
+    span_a = float(np.max(np.abs(angle - a0)))
+    if span_a <= max(NOISE_SIGMAS * sigma_a, quantum):
+        what = (f" while the current reaches {np.max(np.abs(record.current_a)):.3g} A"
+                if record.has_current else "")
+        raise fail(f"angle_rad never moves beyond its noise ({span_a:.3g} rad){what}, the "
+                   f"voltage reaching {np.max(np.abs(v)):.3g} V: an encoder frozen or not "
+                   f"connected; a fit needs the arm to move")
+    ke_n = motor.back_emf_constant_v_s_per_rad * motor.gear_ratio
+    if "torque_constant_nm_per_a" in free:
+        ke_n /= PARAMETERS["torque_constant_nm_per_a"].span
+    inertia = _inertia(arm, motor)
+    top_speed = motor.supply_voltage_v / ke_n + 2 * math.sqrt(arm.gravity_moment_nm()
+                                                             / inertia)
+    tw, aw = _windowed(record)
+    speed = (np.abs(np.diff(aw)) - 2 * NOISE_SIGMAS * sigma_a) / np.diff(tw)
+    if speed.size and float(np.max(speed)) > top_speed:
+        raise fail(f"angle_rad turns at up to {np.max(speed):.4g} rad/s, faster than this "
+                   f"motor and gravity can turn the arm (at most {top_speed:.3g} rad/s: the "
+                   f"no-load speed {motor.supply_voltage_v:g} V / (Ke N) and a free swing "
+                   f"from upright); is the angle in milliradians or degrees? radians "
+                   f"expected")
+    turned = float(np.ptp(angle))
+    if turned > MAX_RANGE_RAD:
+        raise fail(f"the angle covers {turned / (2 * math.pi):.3g} turns; the open-loop "
+                   f"replay cannot follow an arm over the top for long (it is unstable "
+                   f"there: the twin's error grows faster than a fit can correct), so a "
+                   f"record stays within one turn (2 pi rad), e.g. excite.py's angle limit")
+    peak_v = float(np.max(np.abs(v)))
+    if record.has_current:
+        i = record.current_a
+        span_i = float(np.max(np.abs(i - np.mean(i[:rest]))))
+        if span_i <= NOISE_SIGMAS * sigma_i:
+            raise fail(f"current_a never leaves its noise ({np.min(i):g} to {np.max(i):g} A)"
+                       f" while the voltage reaches {peak_v:.3g} V, which drives current "
+                       f"through any motor: a current sensor unplugged? drop the column to fit "
+                       f"the angle alone")
+        r_low = motor.resistance_ohm / PARAMETERS["resistance_ohm"].span
+        w_peak = float(np.max(np.abs(np.diff(aw)) / np.diff(tw)))
+        i_top = min(motor.current_limit_a, (peak_v + ke_n * w_peak) / r_low) \
+            + NOISE_SIGMAS * sigma_i
+        if float(np.max(np.abs(i))) > i_top:
+            raise fail(f"current_a reaches {np.max(np.abs(i)):.4g} A, more than this drive "
+                       f"passes (at most {i_top:.3g} A: its limit "
+                       f"{motor.current_limit_a:g} A, motor.current_limit_a, and (V + Ke N w) "
+                       f"/ R); is the current in milliamps? amperes expected")
+        _check_electrical(record, motor, free, fail, tw, aw)
+    _check_start(record, arm, motor, physics_dt_s, aw)
+
+
+def _check_electrical(record: Record, motor: MotorParams, free: Sequence[str], fail, tw, aw
+                      ) -> None:
+    """The record's own electrical balance, v = R i + Ke N w (the inductance's L di/dt is
+    small at the window's scale), fitted by least squares over the samples below the
+    current limit: i with the voltage's sign, and R and Ke N within the fit's reach of the
+    start's."""
+    w = np.interp(record.time_s, 0.5 * (tw[1:] + tw[:-1]), np.diff(aw) / np.diff(tw))
+    i, v = record.current_a, record.voltage_v
+    use = np.abs(i) < 0.95 * motor.current_limit_a
+    if np.count_nonzero(use) < MIN_SAMPLES:
+        return
+    a = np.column_stack([i[use], w[use]])
+    (r, ke_n), *_ = np.linalg.lstsq(a, v[use], rcond=None)
+    if r <= 0:
+        raise fail(f"current_a runs against the voltage (v = R i + Ke N w fits R = {r:.3g} "
+                   f"Ohm < 0): its sign is flipped; current_a is positive where a positive "
+                   f"voltage drives it")
+    for name, found, start in (("resistance_ohm", r, motor.resistance_ohm),
+                               ("torque_constant_nm_per_a", ke_n / motor.gear_ratio,
+                                motor.back_emf_constant_v_s_per_rad)):
+        span = PARAMETERS[name].span
+        if not start / span <= found <= start * span:
+            raise UserError(f"{cut(record.source)}: the record's v = R i + Ke N w says "
+                            f"{name} is about {found:.3g}; the start's {start:.3g} is beyond "
+                            f"the fit's reach (x/{span:g}): give a start near the bench's in "
+                            f"--config")
+
+
+def _check_start(record: Record, arm: ArmParams, motor: MotorParams, physics_dt_s: float,
+                 aw: np.ndarray) -> None:
+    """A start plant that could have made the record: its motor's most torque at the joint,
+    N Kt min(I_max, V/R), beyond its Coulomb friction (else its arm never moves) and, over
+    the record's path, giving at least the potential energy G (1 - cos a) of the highest
+    angle reached; a physics step no coarser than the record's samples."""
+    shown = cut(record.source or "the record")
+    step = float(np.median(np.diff(record.time_s)))
+    if physics_dt_s > step * (1 + 1e-9):
+        raise UserError(f"physics step {physics_dt_s:g} s (sim.physics_dt_s) is coarser than "
+                        f"{shown}'s samples ({step:g} s): the replay would average the record "
+                        f"away; give at most {step:g} s")
+    torque = motor.gear_ratio * motor.torque_constant_nm_per_a * min(
+        motor.current_limit_a, motor.supply_voltage_v / motor.resistance_ohm)
+    if arm.coulomb_friction_nm >= torque:
+        raise UserError(f"the start's Coulomb friction {arm.coulomb_friction_nm:g} N*m is at "
+                        f"least the most torque its motor gives at the joint ({torque:.3g} N*m"
+                        f" = N Kt min(I_max, V/R)): its arm never moves, the record's does; "
+                        f"give a start near the bench's in --config")
+    path = float(np.sum(np.abs(np.diff(aw))))  # with its noise: never less than the arm's
+    lift = arm.gravity_moment_nm() * (1 - math.cos(min(float(np.max(np.abs(
+        record.angle_rad - record.initial_angle_rad()))), math.pi)))
+    if lift > torque * path:
+        raise UserError(f"the start's arm (gravity moment {arm.gravity_moment_nm():.4g} N*m) "
+                        f"needs {lift:.3g} J to reach the record's highest angle, more than its"
+                        f" motor gives over the record's whole path ({torque:.3g} N*m x "
+                        f"{path:.3g} rad); give a start near the bench's in --config")
+
+
 # -- the replay --------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Replay:
@@ -331,6 +502,7 @@ PARAMETERS = {p.name: p for p in (
     Parameter("link_length_m", "arm", "l", "m", span=3.0, high=10.0),
     Parameter("rotor_inertia_kg_m2", "motor", "J_r", "kg*m^2"),
 )}
+INERTIA_PARAMETERS = ("payload_kg", "link_mass_kg", "link_length_m", "rotor_inertia_kg_m2")
 DEFAULT_FREE = ("resistance_ohm", "torque_constant_nm_per_a", "gear_efficiency",
                 "coulomb_friction_nm", "viscous_damping_nm_s_per_rad", "payload_kg")
 DATASHEET = {**MotorParams().to_dict(), **ArmParams().to_dict()}
@@ -377,6 +549,10 @@ class Coordinates:
             if s.scaling != "kg" and v <= 0:  # no friction given: start at the datasheet's
                 v = DATASHEET[s.name]
             start.append(v)
+        for s, v in zip(self.specs, start, strict=True):
+            if not s.low <= v <= s.high:
+                raise UserError(f"the start's {s.name} {v:g} {s.unit} is outside what the fit "
+                                f"allows ({s.low:g} to {s.high:g}); give a start within")
         self.start = np.array(start)
         # d value / d x at x = 0 for the linear coordinates
         self._unit = np.array([v if s.scaling == "relative" else 1.0
@@ -468,6 +644,13 @@ class FitResult:
     datasheet: dict[str, np.ndarray] | None
     message: str
     physics_dt_s: float
+    noise_floor: dict[str, float] = field(default_factory=dict)  # measured apart from the fit
+    noise_ratio: dict[str, float] = field(default_factory=dict)  # RMS residual / noise_floor
+    noise_limit: float = math.inf  # the ratio a fit at the noise floor stays within
+    failed: bool = False  # not at the noise floor, or not converged: see ``verdict``
+    verdict: str = ""
+    bounds: dict[str, str] = field(default_factory=dict)  # at a bound: what that means
+    warnings: list[str] = field(default_factory=list)
 
     def rel_error(self, name: str) -> float:
         """Standard error over the value (for the payload, over max(value, 0.05 kg): a
@@ -561,21 +744,24 @@ class _Problem:
 
 
 SCREEN_CANDIDATES = 24  # start points tried in one plant run before the fit
+N_STARTS = 3  # the best of the screen refined on a short record, the best of them fitted
+REFINE_EVALUATIONS = 5  # residual evaluations per refined start
 
 
 def screen(problem: _Problem, sigma: np.ndarray, n_candidates: int, seed: int,
-           say: Callable[[str], None]) -> np.ndarray:
-    """The best of the start and ``n_candidates`` points spread over a box around it
-    (scrambled Halton, from ``seed``; each coordinate per :meth:`Parameter.screen_box`), all
-    in one plant run: a start near the record's basin, so least_squares need not crawl
-    along a valley the record barely determines (R against the payload without current).
-    The start where the run diverges or no candidate fits better."""
+           say: Callable[[str], None], n_best: int = 1) -> list[np.ndarray]:
+    """The best ``n_best`` (best first) of the start and ``n_candidates`` points spread over
+    a box around it (scrambled Halton, from ``seed``; each coordinate per
+    :meth:`Parameter.screen_box`), all in one plant run: starts near the record's basin, so
+    least_squares need not crawl along a valley the record barely determines (R against
+    the payload without current). The start alone where the run diverges or no candidate
+    is asked for."""
     from scipy.stats import qmc
 
     c = problem.coords
     x0 = c.x0()
     if n_candidates < 1:
-        return x0
+        return [x0]
     box = np.array([s.screen_box(v, lo, hi) for s, v, lo, hi in
                     zip(c.specs, c.start, c.lower, c.upper, strict=True)])
     u = qmc.Halton(len(x0), scramble=True, seed=seed).random(n_candidates)
@@ -583,15 +769,39 @@ def screen(problem: _Problem, sigma: np.ndarray, n_candidates: int, seed: int,
     errs = problem._run(xs)
     if errs is None:
         say("screening: a candidate diverged; the fit starts at the given plant")
-        return x0
+        return [x0]
     cost = sum(np.sum((e / s) ** 2, axis=0) for e, s in zip(errs, sigma, strict=True))
-    best = int(np.argmin(cost))
+    order = [int(k) for k in np.argsort(cost)[:n_best]]
+    best = order[0]
     if best:
         say(f"screening: candidate {best} of {n_candidates} fits {cost[0] / cost[best]:.3g}x "
             f"better than the given plant; the fit starts there: "
             + " ".join(f"{PARAMETERS[k].symbol.split(' ')[0]}={v:.4g}"
                        for k, v in zip(c.names, c.values(xs[best]), strict=True)))
-    return xs[best]
+    return [xs[k] for k in order]
+
+
+def refine_starts(problem: _Problem, starts: list[np.ndarray], say: Callable[[str], None]
+                  ) -> np.ndarray:
+    """Multi-start: each start refined by a short least_squares (trf, loose, at most
+    :data:`REFINE_EVALUATIONS` evaluations) on ``problem`` (a short stretch of the record);
+    the refined point of least cost."""
+    from scipy.optimize import least_squares
+
+    if len(starts) == 1:
+        return starts[0]
+    c = problem.coords
+    found = []
+    for x in starts:
+        r = least_squares(problem.residual, x, jac=problem.jacobian, bounds=(c.lower, c.upper),
+                          method="trf", x_scale=1.0, ftol=1e-3, xtol=1e-3,
+                          max_nfev=REFINE_EVALUATIONS)
+        found.append((float(r.cost), r.x))
+    k = int(np.argmin([f[0] for f in found]))
+    say(f"multi-start: {len(starts)} starts refined on the first "
+        f"{problem.record.duration_s:g} s; start {k + 1} ends best (cost "
+        + ", ".join(f"{f[0]:.4g}" for f in found) + ")")
+    return found[k][1]
 
 
 def _prefix(record: Record, duration_s: float) -> Record:
@@ -620,6 +830,10 @@ def _progress(problem: _Problem, coords: Coordinates, names, units, say, t0: flo
 
 
 MAX_WEIGHT_RATIO = 1.5  # channels' errors over their weights: refit beyond this ratio
+# the noise floor's verdict: the rest's n samples estimate a noise level to a relative
+# standard error of 1 / sqrt(2 n); a twin at the floor leaves a residual within
+# NOISE_RATIO_SIGMAS of those errors of it (n = 500: 1.095 x the noise level)
+NOISE_RATIO_SIGMAS = 3.0
 PREFIX_S = 6.0  # round 1 fits the first PREFIX_S s of a record longer than twice this
 
 
@@ -627,7 +841,8 @@ def fit(record: Record, arm: ArmParams | None = None, motor: MotorParams | None 
         free: Sequence[str] = DEFAULT_FREE, *, physics_dt_s: float = 1e-3,
         xml_path: Path | str = DEFAULT_XML, noise: dict[str, float] | None = None,
         max_evaluations: int = 60, n_candidates: int = SCREEN_CANDIDATES, seed: int = 0,
-        log: Callable[[str], None] | None = print) -> FitResult:
+        sensor: SensorParams | None = None, log: Callable[[str], None] | None = print
+        ) -> FitResult:
     """Fit the free parameters to the record, starting from ``arm`` and ``motor`` (default
     the datasheet plant), everything else held at their values.
 
@@ -641,12 +856,20 @@ def fit(record: Record, arm: ArmParams | None = None, motor: MotorParams | None 
         noise: the channels' noise levels ``{"angle": rad, "current": A}`` (default:
             estimated, see the module docstring).
         max_evaluations: residual evaluations per round, at most.
-        n_candidates, seed: the start points :func:`screen` tries first (0: none).
+        n_candidates, seed: the start points :func:`screen` tries first (0: none), the
+            best :data:`N_STARTS` of them refined (multi-start).
+        sensor: the encoder (its quantisation bounds the angle's noise level from below).
         log: a line per iteration (None: quiet).
 
+    Returns:
+        The result, with its verdict (:attr:`FitResult.failed`, :attr:`FitResult.verdict`):
+        a fit whose residual stays above the noise floor, or that did not converge, is
+        marked failed and reports no standard errors.
+
     Raises:
-        UserError: a voltage beyond the supply, an unknown parameter, or a start plant that
-            diverges on the record.
+        RecordError, UserError: a record or start the fit cannot use
+            (:func:`check_record`), a voltage beyond the supply, an unknown parameter, a
+            start outside its bounds, or a start plant that diverges on the record.
     """
     from scipy.optimize import least_squares
 
@@ -669,6 +892,14 @@ def fit(record: Record, arm: ArmParams | None = None, motor: MotorParams | None 
             log(text)
 
     coords = Coordinates(free, arm, motor)
+    check_record(record, arm, motor, sensor or SensorParams(), physics_dt_s, free)
+    warnings = []
+    inertial = [k for k in free if k in INERTIA_PARAMETERS]
+    if len(inertial) > 2:
+        warnings.append(f"{', '.join(inertial)} are free: a record sets only two numbers of "
+                        f"them, the inertia M and the gravity moment G; their values are one "
+                        f"of many that give the same M and G (read M and G below)")
+        say(f"warning: {warnings[-1]}")
     n = len(free)
     names = ["angle"] + (["current"] if record.has_current else [])
     units = {"angle": "rad", "current": "A"}
@@ -691,7 +922,15 @@ def fit(record: Record, arm: ArmParams | None = None, motor: MotorParams | None 
         if sigma is None:
             sigma, source = first.channel_rms(x), "the start's error"
     sigma = np.maximum(sigma, floor)
-    x = screen(first, sigma, n_candidates, seed, say)
+    starts = screen(first, sigma, n_candidates, seed, say, N_STARTS)
+    if len(starts) > 1:
+        probe = _Problem(_prefix(record, min(PREFIX_S, record.duration_s / 2)), coords, arm,
+                         motor, physics_dt_s, xml_path)
+        probe.sigma = sigma
+        x = refine_starts(probe, starts, say)
+        extra_runs = probe.runs
+    else:
+        x, extra_runs = starts[0], 0
     evaluations, rnd, result, converged = 0, 0, None, True
     problem = first
     while problem is not None:
@@ -775,14 +1014,54 @@ def fit(record: Record, arm: ArmParams | None = None, motor: MotorParams | None 
     start_rms = {c: 100 * _rms(e) / s for c, e, s in
                  zip(names, start_errs or [np.full(1, math.nan)] * len(names), signal_rms,
                      strict=True)}
+    # the verdict: the residual against the noise floor measured apart from the fit
+    sensor = sensor or SensorParams()
+    quantum = 2 * math.pi / sensor.counts_per_rev if sensor.counts_per_rev else 0.0
+    measured = (np.array([float(noise[c]) for c in names]) if noise is not None
+                else np.array(_channels_at_rest(record, quantum)[:len(names)]))
+    measured = np.maximum(measured, floor)
+    limit = 1.0 + NOISE_RATIO_SIGMAS / math.sqrt(2.0 * record.rest())
+    ratio = {c: _rms(e) / m for c, e, m in zip(names, errs, measured, strict=True)}
+    above = [c for c in names if ratio[c] > limit]
+    shown = ", ".join(f"{c} {ratio[c]:.3g}x" for c in names)
+    if above:
+        verdict = (f"failed: not at the noise floor: RMS residual {shown} the noise level (at "
+                   f"most {limit:.3g}x): the model's structure or a local minimum; the values "
+                   f"are not measurements and have no standard errors")
+    else:
+        verdict = (f"at the noise floor: RMS residual {shown} the noise level (at most "
+                   f"{limit:.3g}x)" + ("" if converged else "; not converged"))
+    failed = bool(above)
+    bounds = {}
+    for k in at_bound:
+        jj = free.index(k)
+        spec, value = coords.specs[jj], fitted[k]
+        side = "lower" if x[jj] - coords.lower[jj] < coords.upper[jj] - x[jj] else "upper"
+        if value in (spec.low, spec.high):
+            bounds[k] = (f"at its {side} bound {value:g} {spec.unit}, the physical limit: the "
+                         f"record pushes it beyond what is physical (a friction or loss the "
+                         f"model lacks), unless the bench's value is truly {value:g}")
+        else:
+            bounds[k] = (f"at its {side} bound {value:g} {spec.unit}, the edge of the fit's "
+                         f"reach from the start: the start is too far from the bench; give a "
+                         f"start nearer in --config")
+    if failed:
+        se[:] = math.nan
+        for c in combos:
+            c["stderr"] = math.nan
+    for k in at_bound:
+        se[free.index(k)] = math.nan  # a bound, not the record, holds it: no error to give
     res = FitResult(free, dict(zip(free, coords.start.tolist(), strict=True)), fitted,
                     dict(zip(free, se.tolist(), strict=True)), corr, at_bound, {}, combos,
                     fit_arm, fit_motor, arm, motor,
                     {c: float(s * f) for c, s, f in zip(names, whole.sigma, inflate,
                                                         strict=True)},
                     rms, start_rms, converged, rnd, evaluations,
-                    first.runs + (whole.runs if short else 0), 0.0, record, twin, datasheet,
-                    str(result.message), physics_dt_s)
+                    first.runs + (whole.runs if short else 0) + extra_runs, 0.0, record, twin,
+                    datasheet,
+                    str(result.message), physics_dt_s,
+                    dict(zip(names, measured.tolist(), strict=True)), ratio, limit, failed,
+                    verdict, bounds, warnings)
     for j, k in enumerate(free):
         worst = max(((abs(corr[j, i]), free[i]) for i in range(n) if i != j),
                     default=(0.0, ""))
@@ -803,6 +1082,7 @@ def fit(record: Record, arm: ArmParams | None = None, motor: MotorParams | None 
         f"{rms['angle']:.3g} % of the record's RMS"
         + (f", current {rms['current']:.3g} %" if record.has_current else "")
         + (f"; not separable: {', '.join(res.not_separable)}" if res.not_separable else ""))
+    say(f"verdict: {verdict}")
     return res
 
 
@@ -837,7 +1117,17 @@ def report(result: FitResult, start_label: str = "datasheet") -> str:
              f"Record: {r.record.source or '(in memory)'}: {r.record.n_samples} samples, "
              f"{r.record.duration_s:g} s, {channels}; replayed at "
              f"{r.physics_dt_s * 1e3:g} ms physics steps.", "",
-             "## Parameters", "", parameter_table(r, start_label)]
+             "## Verdict", "", f"**{r.verdict}**."]
+    if r.failed:
+        lines += ["", "The fit failed: its twin leaves more than the noise in the residual, so "
+                  "either the plant's structure cannot follow this record (a drive, friction "
+                  "or limit it lacks, an arm over the top) or the fit stopped in a local "
+                  "minimum. The values below are where it stopped, not measurements; "
+                  "standard errors would assume a twin at the noise floor and are not "
+                  "given."]
+    lines += [f"- {k}: {why}" for k, why in r.bounds.items()]
+    lines += [f"- warning: {w}" for w in r.warnings]
+    lines += ["", "## Parameters", "", parameter_table(r, start_label)]
     if not r.converged:
         lines += ["", "**Not converged**: least_squares stopped at its evaluation limit; the "
                   "values and errors below are those of its last point, not of a minimum."]
@@ -869,14 +1159,20 @@ def report(result: FitResult, start_label: str = "datasheet") -> str:
         lines.append(f"| {c['name']} | {c['meaning']} | {_g(c['value'], 5)} | {c['unit']} | "
                      f"{_g(c['stderr'], 2)} | {_g(100 * rel, 2)} % | {_g(c['start'], 4)} |")
     lines += ["", "## Residuals", "",
-              "| channel | noise level used | RMS residual, fitted twin | RMS residual, "
-              f"{start_label} plant |", "|---|---|---|---|"]
+              "| channel | noise level measured | RMS residual / noise level | noise level "
+              f"used as weight | RMS residual, fitted twin | RMS residual, {start_label} plant |",
+              "|---|---|---|---|---|---|"]
     for c, unit in (("angle", "rad"), ("current", "A")):
         if c in r.rms_pct:
-            lines.append(f"| {c} | {_g(r.noise[c], 3)} {unit} | {_g(r.rms_pct[c], 3)} % | "
-                         f"{_g(r.start_rms_pct[c], 3)} % |")
+            lines.append(f"| {c} | {_g(r.noise_floor.get(c), 3)} {unit} | "
+                         f"{_g(r.noise_ratio.get(c), 3)} | {_g(r.noise[c], 3)} {unit} | "
+                         f"{_g(r.rms_pct[c], 3)} % | {_g(r.start_rms_pct[c], 3)} % |")
     lines += ["", "RMS residual in % of the record's RMS of that channel; the twin replays "
-              "the record's voltage open loop from rest.", "",
+              "the record's voltage open loop from rest. The noise level measured: the "
+              "channel's spread in the rest before the excitation (the angle's at least the "
+              "encoder's quantisation noise), or as given; a twin at the noise floor leaves "
+              f"at most {_g(r.noise_limit, 3)} x it (the rest's samples estimate it to "
+              "1/sqrt(2 n)).", "",
               f"least_squares: {r.evaluations} evaluations in {r.rounds} round(s), "
               f"{r.plant_runs} plant "
               f"runs, {r.wall_s:.1f} s; {r.message}", ""]

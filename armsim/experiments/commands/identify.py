@@ -12,12 +12,15 @@ the arm at rest). Its voltage is replayed through the plant and the free paramet
 with scipy's least_squares (armsim/training/identify.py). Writes to --out: fitted.json (an
 experiment config: run_arm.py --config fitted.json runs the twin), fit.md (values, standard
 errors, correlations, identifiable combinations, residuals), fit.png and manifest.json.
-See docs/identification.md. A bad record or flag exits with status 2 and one line.
+See docs/identification.md. A bad record or flag exits with status 2 and one line; a fit
+whose twin stays above the record's noise floor writes its folder marked failed (fit.md's
+verdict, manifest.json's fit.failed) and exits with status 1 and one line.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 
 from armsim.experiments.cli import add_output_args, command_line, integer, number, path_arg
 
@@ -82,4 +85,7 @@ def main(args) -> int:
                                  log=None if args.quiet else print)
     print("\n" + parameter_table(result, "--config" if args.config else "datasheet"))
     print(f"\nwrote {len(files)} files to {folder.final}/: " + ", ".join(f.name for f in files))
+    if result.failed:
+        print(f"{SCRIPT}: fit {result.verdict} (see {folder.final}/fit.md)", file=sys.stderr)
+        return 1
     return 0
