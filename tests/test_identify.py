@@ -367,3 +367,240 @@ def test_six_random_plants_8_s_records(seed):
         true = COMBINATIONS[name][2](arm, motor)
         assert abs(combos[name]["value"] - true) < 0.05 * abs(true), name
     assert res.rms_pct["angle"] < 1.0
+
+
+# -- records a fit would fit silently wrong (issue 38) -----------------------------------------
+@pytest.fixture(scope="module")
+def good(tmp_path_factory):
+    """A 3 s record with current of random plant 0 (the excitation's rest, 0.5 s, first)."""
+    arm, motor, rec, _ = make_record(0, 3.0)
+    return rec
+
+
+def _variant(rec: Record, **columns) -> Record:
+    cols = {"time_s": rec.time_s, "voltage_v": rec.voltage_v, "angle_rad": rec.angle_rad,
+            "current_a": rec.current_a, **columns}
+    return Record(cols["time_s"], cols["voltage_v"], cols["angle_rad"], cols["current_a"])
+
+
+def _refused(tmp_path, capsys, rec: Record, phrase: str, config: ExperimentConfig | None = None,
+             extra=()) -> None:
+    """identify.py on ``rec`` exits 2 with one line holding ``phrase``, writes nothing and
+    prints no warning."""
+    import warnings
+
+    path = tmp_path / "r.csv"
+    rec.to_csv(path)
+    argv = [str(path), "--out", str(tmp_path / "out"), "--quiet", *extra]
+    if config is not None:
+        (tmp_path / "start.json").write_text(json.dumps(config.to_dict()))
+        argv += ["--config", str(tmp_path / "start.json")]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        code = cli.run(argv, "identify.py")
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and phrase in err[0], (code, err)
+    assert "Traceback" not in err[0] and not (tmp_path / "out").exists()
+    assert not [w for w in caught if issubclass(w.category, RuntimeWarning)], caught
+
+
+def test_an_angle_in_milliradians_or_degrees_is_refused(good, tmp_path, capsys):
+    """The no-load speed bounds the arm's speed: 1000 or 57.3 times the angle turns faster
+    than any voltage within the supply can."""
+    for scale in (1e3, 180 / np.pi):
+        _refused(tmp_path, capsys, _variant(good, angle_rad=good.angle_rad * scale),
+                 "milliradians or degrees")
+
+
+def test_a_current_in_milliamps_or_with_its_sign_flipped_is_refused(good, tmp_path, capsys):
+    _refused(tmp_path, capsys, _variant(good, current_a=good.current_a * 1e3), "milliamps")
+    _refused(tmp_path, capsys, _variant(good, current_a=-good.current_a), "sign is flipped")
+
+
+def test_turns_and_offsets_of_whole_turns_are_refused(good, tmp_path, capsys):
+    t = good.time_s
+    ramp = np.clip((t - 0.5) / (t[-1] - 0.5), 0.0, 1.0)
+    # two turns at a speed the motor can give; fifty turns faster than it can
+    _refused(tmp_path, capsys, _variant(good, angle_rad=good.angle_rad + 4 * np.pi * ramp),
+             "turns")
+    _refused(tmp_path, capsys, _variant(good, angle_rad=good.angle_rad + 100 * np.pi * ramp),
+             "faster than this motor")
+    _refused(tmp_path, capsys, _variant(good, angle_rad=good.angle_rad + 6 * np.pi),
+             "3 whole turn(s) from hanging")
+
+
+def test_a_record_without_a_rest_at_the_start_is_refused(good, tmp_path, capsys):
+    k = 500  # the excitation's rest
+    cut_rec = Record(good.time_s[k:] - good.time_s[k], good.voltage_v[k:],
+                     good.angle_rad[k:], good.current_a[k:])
+    _refused(tmp_path, capsys, cut_rec, "no rest at the start")
+
+
+def test_a_frozen_encoder_or_an_unplugged_current_sensor_is_refused(good, tmp_path, capsys):
+    _refused(tmp_path, capsys, _variant(good, angle_rad=np.zeros_like(good.angle_rad)),
+             "angle_rad never moves")
+    _refused(tmp_path, capsys, _variant(good, current_a=np.zeros_like(good.current_a)),
+             "current_a never leaves its noise")
+
+
+def test_start_configs_far_from_the_record_are_refused(good, tmp_path, capsys):
+    cfg = ExperimentConfig()
+    for changes, phrase in (
+            ({"motor": {"resistance_ohm": 1e-6}}, "resistance_ohm is about"),
+            ({"motor": {"torque_constant_nm_per_a": 1e-9,
+                        "back_emf_constant_v_s_per_rad": 1e-9}},
+             "torque_constant_nm_per_a is about"),
+            ({"arm": {"coulomb_friction_nm": 1000.0}}, "Coulomb friction 1000 N*m"),
+            ({"arm": {"link_length_m": 10.0, "link_mass_kg": 100.0}}, "needs"),
+            ({"sim": {"physics_dt_s": 0.1, "control_dt_s": 0.1}}, "physics step 0.1 s"),
+            ({"motor": {"gear_efficiency": 0.1}}, "gear_efficiency 0.1 is outside")):
+        _refused(tmp_path, capsys, good, phrase, cfg.with_(**changes))
+    # without current the start's friction against its motor's torque still shows
+    no_current = _variant(good, current_a=None)
+    _refused(tmp_path, capsys, no_current, "its arm never moves",
+             cfg.with_(motor={"torque_constant_nm_per_a": 1e-9,
+                              "back_emf_constant_v_s_per_rad": 1e-9}))
+
+
+def test_every_inertia_parameter_free_is_said(good):
+    """Link mass, length, payload and rotor inertia free: the record sets two numbers of
+    them; the fit says so (a warning in its result and fit.md) whatever its budget."""
+    res = fit(good, free=("payload_kg", "link_mass_kg", "link_length_m",
+                          "rotor_inertia_kg_m2"), max_evaluations=4, n_candidates=0,
+              log=None)
+    assert res.warnings and "inertia M and the gravity moment G" in res.warnings[0]
+    assert "warning: payload_kg, link_mass_kg, link_length_m" in report(res)
+
+
+# -- the fit's verdict (issues 38 and 39) ------------------------------------------------------
+class _Played:
+    """An open-loop voltage per control step, keeping the encoder's readings (the record's
+    angle), as excite.ExcitationLoop does."""
+
+    name = "played"
+
+    def __init__(self, volts: np.ndarray) -> None:
+        self.volts = volts
+
+    def reset(self) -> None:
+        self.measured = []
+
+    def compute(self, t_s: float, reference_rad: float, measured_rad: float) -> float:
+        self.measured.append(measured_rad)
+        return float(self.volts[min(len(self.measured) - 1, len(self.volts) - 1)])
+
+
+def over_the_top_record(seed: int, duration_s: float = 4.0, amplitude_v: float = 9.0):
+    """Random plant ``seed`` driven open loop by a 0.7 Hz square wave of ``amplitude_v`` plus
+    three sines, after a 0.5 s rest: the arm swings over the top and the drive clamps at
+    its current limit; 1e-3 rad encoder noise on the quantised angle, 0.01 A current noise."""
+    arm, motor = random_plant(seed)
+    dt = 1e-3
+    t = np.arange(round(duration_s / dt)) * dt
+    rng = np.random.default_rng(seed)
+    on = t >= 0.5
+    volts = on * (amplitude_v * np.sign(np.sin(2 * np.pi * 0.7 * (t - 0.5)))
+                  + sum(rng.uniform(0.3, 1.0) * np.sin(2 * np.pi * f * t + rng.uniform(0, 6))
+                        for f in (1.3, 2.9, 4.1)))
+    law = _Played(volts)
+    sim = SimConfig(duration_s=duration_s, seed=seed)
+    traj = Plant(arm, motor, SENSOR, sim).run(law, np.zeros(sim.n_steps))
+    current = traj.current_a + np.random.default_rng([seed, 1]).normal(0, CURRENT_NOISE_A,
+                                                                        len(t))
+    rec = Record(traj.time_s, traj.voltage_v, np.array(law.measured), current, "simulated")
+    at_limit = float(np.mean(np.abs(traj.current_a) >= motor.current_limit_a * (1 - 1e-9)))
+    return arm, motor, rec, float(np.max(np.abs(traj.angle_rad))), at_limit
+
+
+def summary_of(res) -> dict:
+    """A FitResult as the manifest's ``fit`` part holds it (None for a missing error)."""
+    def finite(v):
+        return v if np.isfinite(v) else None
+
+    return {"free": list(res.free), "failed": res.failed, "verdict": res.verdict,
+            "fitted": res.fitted, "noise_ratio": res.noise_ratio,
+            "noise_limit": res.noise_limit,
+            "stderr": {k: finite(v) for k, v in res.stderr.items()},
+            "combinations": [{"stderr": finite(c["stderr"])} for c in res.combinations]}
+
+
+def check_right_or_failed(fit_: dict, arm, motor) -> dict:
+    """Issue 39's bar on a fit (the manifest's ``fit`` part): every free parameter within
+    3 % (friction 10 %), or the fit says it failed and gives no standard error; never a
+    wrong value with a confident one. Returns the parameters beyond their bar."""
+    wrong = {k: v for k, v in fit_["fitted"].items()
+             if rel_err(k, v, value_of(arm, motor, k)) > (0.10 if k in FRICTION else 0.03)}
+    if fit_["failed"]:
+        assert "not at the noise floor" in fit_["verdict"]
+        assert all(v is None for v in fit_["stderr"].values())
+        assert all(c["stderr"] is None for c in fit_["combinations"])
+    else:
+        assert not wrong, (wrong, fit_["verdict"])
+        assert max(fit_["noise_ratio"].values()) <= fit_["noise_limit"]
+    return wrong
+
+
+def test_a_fit_at_the_noise_floor_says_so(command_fit):
+    _, _, _, out = command_fit
+    man = json.loads((out / "manifest.json").read_text())["fit"]
+    assert not man["failed"] and man["verdict"].startswith("at the noise floor")
+    # the rest's 500 samples: 1 + 3 / sqrt(1000)
+    assert man["noise_limit"] == pytest.approx(1 + 3 / np.sqrt(1000))
+    assert 0.9 < min(man["noise_ratio"].values()) <= max(man["noise_ratio"].values()) \
+        <= man["noise_limit"]
+    assert man["noise_floor"]["angle"] == pytest.approx(1e-3, rel=0.1)  # SENSOR's noise
+    assert man["noise_floor"]["current"] == pytest.approx(CURRENT_NOISE_A, rel=0.1)
+    assert all(v is not None and v > 0 for v in man["stderr"].values())
+    assert "**at the noise floor" in (out / "fit.md").read_text()
+
+
+def test_over_the_top_into_the_current_limit_is_right_or_says_it_failed(tmp_path, capsys):
+    """Issue 39's case: an open-loop voltage swings the arm over the top and into the
+    current limit. Either every parameter is right, or identify.py exits 1 with one line,
+    its folder marked failed, fit.md saying "not at the noise floor", no standard errors."""
+    arm, motor, rec, peak, at_limit = over_the_top_record(0)
+    assert peak > np.pi / 2 and at_limit > 0.05  # past horizontal, into the limit
+    path = tmp_path / "r.csv"
+    rec.to_csv(path)
+    code = cli.run([str(path), "--out", str(tmp_path / "out"), "--quiet"], "identify.py")
+    err = capsys.readouterr().err.strip().splitlines()
+    man = json.loads((tmp_path / "out" / "manifest.json").read_text())["fit"]
+    fitted = ExperimentConfig.from_file(tmp_path / "out" / "fitted.json")
+    assert man["fitted"] == {k: value_of(fitted.arm, fitted.motor, k) for k in man["free"]}
+    check_right_or_failed(man, arm, motor)
+    if man["failed"]:
+        assert code == 1 and len(err) == 1 and "not at the noise floor" in err[0], err
+        md = (tmp_path / "out" / "fit.md").read_text()
+        assert "**failed: not at the noise floor" in md and "no standard errors" in md
+    else:
+        assert code == 0
+
+
+def test_a_parameter_at_its_bound_is_named_with_what_it_means(good):
+    """A plant without payload: the payload ends at its bound 0 kg; the fit names it, says
+    what that means and gives it no standard error."""
+    arm, motor = random_plant(0)
+    arm = ArmParams(**{**arm.to_dict(), "payload_kg": 0.0})
+    rec, _ = simulate_record(Excitation(duration_s=3.0, seed=0), arm, motor, SENSOR,
+                             current_noise_a=CURRENT_NOISE_A)
+    res = fit(rec, log=None)
+    assert "payload_kg" in res.at_bound and "payload_kg" in res.not_separable
+    assert "lower bound 0 kg, the physical limit" in res.bounds["payload_kg"]
+    assert np.isnan(res.stderr["payload_kg"])
+    assert f"- payload_kg: {res.bounds['payload_kg']}" in report(res)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(4))
+def test_plants_not_told_into_the_current_limit_are_right_or_failed(seed):
+    """Random plants the fit was not told: a closed-loop excitation at the full supply that
+    runs into the current limit, and an open-loop one over the top: right, or failed."""
+    arm, motor = random_plant(seed)
+    exc = Excitation(duration_s=6.0, seed=seed, amplitude_v=24.0, multisine_v=8.0,
+                     angle_limit_rad=1.4)
+    rec, summary = simulate_record(exc, arm, motor, SENSOR, current_noise_a=CURRENT_NOISE_A)
+    assert summary["peak_current_a"] >= motor.current_limit_a * (1 - 1e-9)
+    check_right_or_failed(summary_of(fit(rec, log=None)), arm, motor)
+    arm, motor, rec, peak, at_limit = over_the_top_record(seed, 6.0)
+    assert peak > np.pi / 2 and at_limit > 0
+    check_right_or_failed(summary_of(fit(rec, log=None)), arm, motor)

@@ -11,6 +11,7 @@ an :class:`~armsim.experiments.config.ExperimentConfig` that ``run_arm.py --conf
 from __future__ import annotations
 
 import hashlib
+import math
 from collections.abc import Callable
 from pathlib import Path
 
@@ -49,6 +50,10 @@ def identify(record: _identify.Record, out: Path, start: ExperimentConfig,
     atomic_write_json(files[0], fitted.to_dict())
     atomic_write_text(files[1], _identify.report(result, start_label))
     _identify.plot(result, files[2], start_label)
+    def finite(d: dict) -> dict:
+        return {k: v if math.isfinite(v) else None for k, v in d.items()}  # JSON has no NaN
+
+    combos = [{**c, "stderr": finite({"s": c["stderr"]})["s"]} for c in result.combinations]
     summary = {
         "command": command,
         "record": {"path": record.source, "sha256": _sha256(record.source),
@@ -59,9 +64,9 @@ def identify(record: _identify.Record, out: Path, start: ExperimentConfig,
                 "noise_limit": result.noise_limit, "at_bound": result.bounds,
                 "warnings": result.warnings,
                 "free": list(result.free), "seed": seed, "start": result.start,
-                "fitted": result.fitted, "stderr": result.stderr,
+                "fitted": result.fitted, "stderr": finite(result.stderr),
                 "not_separable": result.not_separable,
-                "correlation": result.corr.tolist(), "combinations": result.combinations,
+                "correlation": result.corr.tolist(), "combinations": combos,
                 "noise": result.noise, "rms_residual_pct": result.rms_pct,
                 "start_rms_residual_pct": result.start_rms_pct,
                 "converged": result.converged, "rounds": result.rounds,

@@ -22,8 +22,13 @@ back-EMF constant with it (Ke = Kt in SI). Residuals: angle and (where recorded)
 each divided by its noise level, first the channel's spread during the rest at the record's
 start. Steps:
 
+0. :func:`check_record`: the record's sanity against the start plant's physics (a rest at
+   0 V, within half a turn of hanging, channels that move, no faster than the no-load speed
+   allows, a current within V / R and with the voltage's sign, a start that could have made
+   the record); one line and exit 2 where it fails.
 1. :func:`screen`: the start and :data:`SCREEN_CANDIDATES` points around it, all as the arms
-   of one plant run; the best is the start of
+   of one plant run; the best :data:`N_STARTS` are refined on the first half of the record
+   (:func:`refine_starts`, multi-start), and the best of them is the start of
 2. ``least_squares``, whose Jacobian (central differences) runs its 2 n points as the arms of
    one plant, the residual at a trial point as a plant of one arm (each is faster at its own
    size: a batch of 12 arms costs about 6 single runs). A record longer than 2 x
@@ -41,6 +46,15 @@ standard error exceeds :data:`REL_ERROR_LIMIT`, is reported as not separable, an
 combinations of :data:`COMBINATIONS` (Kt/R, the electrical damping, the mechanical time
 constant, the gravity moment, ...) are reported with their own errors: what the record does
 determine. All standard errors assume the plant's structure is right.
+
+**The verdict.** The twin's RMS residual of each channel over its noise level measured apart
+from the fit (the rest's spread, the angle's at least the encoder's quantisation noise
+q / sqrt(12), or as given): a twin at the noise floor leaves a ratio within
+1 + :data:`NOISE_RATIO_SIGMAS` / sqrt(2 n) (n the rest's samples: the noise level's own
+relative standard error is 1 / sqrt(2 n)). Beyond it the fit is marked failed
+(:attr:`FitResult.failed`): the model's structure or a local minimum, and no standard
+errors. A parameter at a bound is named with what that means (:attr:`FitResult.bounds`)
+and has no standard error either.
 """
 
 from __future__ import annotations
@@ -246,9 +260,9 @@ def check_record(record: Record, arm: ArmParams, motor: MotorParams, sensor: Sen
     In order: a rest at 0 V at the start; the arm resting within half a turn of hanging (the
     zero is where gravity hangs it); channels that move beyond their noise; the angle no
     faster than the motor and gravity can turn the arm (the supply's no-load speed
-    V / (Ke N), with Ke at the smallest the fit allows, plus the free swing from upright,
-    2 sqrt(G / M)); at most a turn of range; a current within what the drive and V / R
-    allow, with the sign of the voltage; the start's R and Ke N within the fit's reach of
+    V / (Ke N) of the start's motor, plus the free swing from upright, 2 sqrt(G / M)); at
+    most a turn of range; a current within what the drive and V / R allow, with the sign of
+    the voltage; the start's R and Ke N within the fit's reach of
     what the record's electrical balance v = R i + Ke N w says; a start whose motor can
     move its arm as far as the record's did; a physics step no coarser than the samples.
 
@@ -290,8 +304,6 @@ def check_record(record: Record, arm: ArmParams, motor: MotorParams, sensor: Sen
                    f"voltage reaching {np.max(np.abs(v)):.3g} V: an encoder frozen or not "
                    f"connected; a fit needs the arm to move")
     ke_n = motor.back_emf_constant_v_s_per_rad * motor.gear_ratio
-    if "torque_constant_nm_per_a" in free:
-        ke_n /= PARAMETERS["torque_constant_nm_per_a"].span
     inertia = _inertia(arm, motor)
     top_speed = motor.supply_voltage_v / ke_n + 2 * math.sqrt(arm.gravity_moment_nm()
                                                              / inertia)
@@ -551,7 +563,8 @@ class Coordinates:
             start.append(v)
         for s, v in zip(self.specs, start, strict=True):
             if not s.low <= v <= s.high:
-                raise UserError(f"the start's {s.name} {v:g} {s.unit} is outside what the fit "
+                unit = "" if s.unit == "1" else f" {s.unit}"
+                raise UserError(f"the start's {s.name} {v:g}{unit} is outside what the fit "
                                 f"allows ({s.low:g} to {s.high:g}); give a start within")
         self.start = np.array(start)
         # d value / d x at x = 0 for the linear coordinates
