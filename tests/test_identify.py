@@ -61,7 +61,8 @@ def make_record(seed: int, duration_s: float, current: bool = True):
 
 def check_recovered(res, arm, motor, record):
     """Issue 25's bars: every free parameter within 3 % (friction 10 %), the twin's
-    open-loop angle within 1 % RMS of the record."""
+    open-loop angle within 1 % RMS of the record, and the fit at the noise floor."""
+    assert not res.failed and res.verdict.startswith("at the noise floor"), res.verdict
     for k in res.free:
         true = value_of(arm, motor, k)
         bar = 0.10 if k in FRICTION else 0.03
@@ -269,6 +270,7 @@ def test_a_fit_without_current_names_what_it_cannot_separate(command_fit):
     no_current = Record(rec.time_s, rec.voltage_v, rec.angle_rad, None, rec.source)
     res = fit(no_current, log=None)
     assert res.converged and res.not_separable  # what the angle alone leaves open is said
+    assert not res.failed, res.verdict
     check_reported(res)
     combos = {c["name"]: c for c in res.combinations}
     for name in ("Kt/R", "tau_m", "eta N Kt/R", "G"):
@@ -360,7 +362,7 @@ def test_six_random_plants_8_s_records(seed):
     assert not res.not_separable
     no_current = Record(rec.time_s, rec.voltage_v, rec.angle_rad, None)
     res = fit(no_current, log=None)
-    assert res.converged and res.not_separable
+    assert res.converged and res.not_separable and not res.failed, res.verdict
     check_reported(res)
     combos = {c["name"]: c for c in res.combinations}
     for name in ("Kt/R", "tau_m"):
@@ -490,10 +492,13 @@ class _Played:
         return float(self.volts[min(len(self.measured) - 1, len(self.volts) - 1)])
 
 
-def over_the_top_record(seed: int, duration_s: float = 4.0, amplitude_v: float = 9.0):
+def over_the_top_record(seed: int, duration_s: float = 4.0, amplitude_v: float = 9.0,
+                        commanded: bool = False):
     """Random plant ``seed`` driven open loop by a 0.7 Hz square wave of ``amplitude_v`` plus
     three sines, after a 0.5 s rest: the arm swings over the top and the drive clamps at
-    its current limit; 1e-3 rad encoder noise on the quantised angle, 0.01 A current noise."""
+    its current limit; 1e-3 rad encoder noise on the quantised angle, 0.01 A current noise.
+    The voltage column: the one the drive applied (where it clamps, the one that holds the
+    limit, as excite.simulate_record records), or with ``commanded`` the rig's command."""
     arm, motor = random_plant(seed)
     dt = 1e-3
     t = np.arange(round(duration_s / dt)) * dt
@@ -507,7 +512,8 @@ def over_the_top_record(seed: int, duration_s: float = 4.0, amplitude_v: float =
     traj = Plant(arm, motor, SENSOR, sim).run(law, np.zeros(sim.n_steps))
     current = traj.current_a + np.random.default_rng([seed, 1]).normal(0, CURRENT_NOISE_A,
                                                                         len(t))
-    rec = Record(traj.time_s, traj.voltage_v, np.array(law.measured), current, "simulated")
+    rec = Record(traj.time_s, volts if commanded else traj.voltage_v, np.array(law.measured),
+                 current, "simulated")
     at_limit = float(np.mean(np.abs(traj.current_a) >= motor.current_limit_a * (1 - 1e-9)))
     return arm, motor, rec, float(np.max(np.abs(traj.angle_rad))), at_limit
 
@@ -535,8 +541,10 @@ def check_right_or_failed(fit_: dict, arm, motor) -> dict:
         assert all(v is None for v in fit_["stderr"].values())
         assert all(c["stderr"] is None for c in fit_["combinations"])
     else:
-        assert not wrong, (wrong, fit_["verdict"])
         assert max(fit_["noise_ratio"].values()) <= fit_["noise_limit"]
+        for k, v in wrong.items():  # beyond its bar only where its error says so (3 sigma)
+            se = fit_["stderr"][k]
+            assert se is not None and abs(v - value_of(arm, motor, k)) < 3 * se, (k, v, se)
     return wrong
 
 
@@ -544,8 +552,8 @@ def test_a_fit_at_the_noise_floor_says_so(command_fit):
     _, _, _, out = command_fit
     man = json.loads((out / "manifest.json").read_text())["fit"]
     assert not man["failed"] and man["verdict"].startswith("at the noise floor")
-    # the rest's 500 samples: 1 + 3 / sqrt(1000)
-    assert man["noise_limit"] == pytest.approx(1 + 3 / np.sqrt(1000))
+    # the rest's 500 samples and the record's 8000: 1 + 3 sqrt(1 / 1000 + 1 / 16000)
+    assert man["noise_limit"] == pytest.approx(1 + 3 * np.sqrt(1 / 1000 + 1 / 16000))
     assert 0.9 < min(man["noise_ratio"].values()) <= max(man["noise_ratio"].values()) \
         <= man["noise_limit"]
     assert man["noise_floor"]["angle"] == pytest.approx(1e-3, rel=0.1)  # SENSOR's noise
@@ -554,6 +562,26 @@ def test_a_fit_at_the_noise_floor_says_so(command_fit):
     assert "**at the noise floor" in (out / "fit.md").read_text()
 
 
+def test_a_fit_the_plant_cannot_follow_says_it_failed(good, tmp_path, capsys):
+    """A start whose payload is 0.5 kg off, the payload not free: no R fits the record to
+    its noise; identify.py exits 1 with one line, the folder marked failed."""
+    path = tmp_path / "r.csv"
+    good.to_csv(path)
+    arm, _ = random_plant(0)
+    start = ExperimentConfig().with_(arm={"payload_kg": arm.payload_kg + 0.5})
+    (tmp_path / "start.json").write_text(json.dumps(start.to_dict()))
+    code = cli.run([str(path), "--out", str(tmp_path / "out"), "--quiet", "--free",
+                    "resistance_ohm", "--config", str(tmp_path / "start.json")], "identify.py")
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1 and len(err) == 1 and "failed: not at the noise floor" in err[0], err
+    man = json.loads((tmp_path / "out" / "manifest.json").read_text())["fit"]
+    assert man["failed"] and man["stderr"] == {"resistance_ohm": None}
+    assert min(man["noise_ratio"].values()) > man["noise_limit"]
+    md = (tmp_path / "out" / "fit.md").read_text()
+    assert "**failed: not at the noise floor" in md and "| resistance_ohm | R |" in md
+
+
+@pytest.mark.slow
 def test_over_the_top_into_the_current_limit_is_right_or_says_it_failed(tmp_path, capsys):
     """Issue 39's case: an open-loop voltage swings the arm over the top and into the
     current limit. Either every parameter is right, or identify.py exits 1 with one line,
@@ -601,6 +629,19 @@ def test_plants_not_told_into_the_current_limit_are_right_or_failed(seed):
     rec, summary = simulate_record(exc, arm, motor, SENSOR, current_noise_a=CURRENT_NOISE_A)
     assert summary["peak_current_a"] >= motor.current_limit_a * (1 - 1e-9)
     check_right_or_failed(summary_of(fit(rec, log=None)), arm, motor)
-    arm, motor, rec, peak, at_limit = over_the_top_record(seed, 6.0)
-    assert peak > np.pi / 2 and at_limit > 0
-    check_right_or_failed(summary_of(fit(rec, log=None)), arm, motor)
+    for commanded in (False, True):
+        arm, motor, rec, peak, at_limit = over_the_top_record(seed, 6.0, commanded=commanded)
+        assert peak > np.pi / 2 and at_limit > 0
+        check_right_or_failed(summary_of(fit(rec, log=None)), arm, motor)
+
+
+@pytest.mark.slow
+def test_over_the_top_with_the_commanded_voltage_is_fitted_by_continuation():
+    """The record of the rig's command (the plant's own clamp replays the current limit):
+    the whole record's fit stops in a local minimum, the fit over growing stretches
+    (1, 2 s, then 4 s) reaches the noise floor and every parameter."""
+    arm, motor, rec, _, _ = over_the_top_record(0, commanded=True)
+    res = fit(rec, log=None)
+    assert not res.failed, res.verdict
+    wrong = check_right_or_failed(summary_of(res), arm, motor)
+    assert not wrong

@@ -254,7 +254,7 @@ def _windowed(record: Record) -> tuple[np.ndarray, np.ndarray]:
 
 
 def check_record(record: Record, arm: ArmParams, motor: MotorParams, sensor: SensorParams,
-                 physics_dt_s: float, free: Sequence[str]) -> None:
+                 physics_dt_s: float) -> None:
     """Refuse a record the fit would fit silently wrong, from the physics of the start plant.
 
     In order: a rest at 0 V at the start; the arm resting within half a turn of hanging (the
@@ -339,12 +339,12 @@ def check_record(record: Record, arm: ArmParams, motor: MotorParams, sensor: Sen
                        f"passes (at most {i_top:.3g} A: its limit "
                        f"{motor.current_limit_a:g} A, motor.current_limit_a, and (V + Ke N w) "
                        f"/ R); is the current in milliamps? amperes expected")
-        _check_electrical(record, motor, free, fail, tw, aw)
+        _check_electrical(record, motor, fail, tw, aw)
     _check_start(record, arm, motor, physics_dt_s, aw)
 
 
-def _check_electrical(record: Record, motor: MotorParams, free: Sequence[str], fail, tw, aw
-                      ) -> None:
+def _check_electrical(record: Record, motor: MotorParams, fail: Callable[[str], RecordError],
+                      tw: np.ndarray, aw: np.ndarray) -> None:
     """The record's own electrical balance, v = R i + Ke N w (the inductance's L di/dt is
     small at the window's scale), fitted by least squares over the samples below the
     current limit: i with the voltage's sign, and R and Ke N within the fit's reach of the
@@ -848,6 +848,7 @@ MAX_WEIGHT_RATIO = 1.5  # channels' errors over their weights: refit beyond this
 # NOISE_RATIO_SIGMAS of those errors of it (n = 500: 1.095 x the noise level)
 NOISE_RATIO_SIGMAS = 3.0
 PREFIX_S = 6.0  # round 1 fits the first PREFIX_S s of a record longer than twice this
+HORIZON_S = 1.0  # a fit not at the noise floor is repeated on 1, 2, 4, ... s, then the whole
 
 
 def fit(record: Record, arm: ArmParams | None = None, motor: MotorParams | None = None,
@@ -905,7 +906,7 @@ def fit(record: Record, arm: ArmParams | None = None, motor: MotorParams | None 
             log(text)
 
     coords = Coordinates(free, arm, motor)
-    check_record(record, arm, motor, sensor or SensorParams(), physics_dt_s, free)
+    check_record(record, arm, motor, sensor or SensorParams(), physics_dt_s)
     warnings = []
     inertial = [k for k in free if k in INERTIA_PARAMETERS]
     if len(inertial) > 2:
@@ -935,6 +936,7 @@ def fit(record: Record, arm: ArmParams | None = None, motor: MotorParams | None 
         if sigma is None:
             sigma, source = first.channel_rms(x), "the start's error"
     sigma = np.maximum(sigma, floor)
+    sigma0, source0 = sigma, source
     starts = screen(first, sigma, n_candidates, seed, say, N_STARTS)
     if len(starts) > 1:
         probe = _Problem(_prefix(record, min(PREFIX_S, record.duration_s / 2)), coords, arm,
@@ -944,40 +946,78 @@ def fit(record: Record, arm: ArmParams | None = None, motor: MotorParams | None 
         extra_runs = probe.runs
     else:
         x, extra_runs = starts[0], 0
-    evaluations, rnd, result, converged = 0, 0, None, True
-    problem = first
-    while problem is not None:
-        rnd += 1
-        problem.sigma = sigma
-        what = (f"the first {problem.record.duration_s:g} s" if problem is not whole
-                else "the whole record")
-        say(f"round {rnd} on {what}, channels weighed by their noise levels ({source}): "
-            + ", ".join(f"{c} {s:.3g} {units[c]}" for c, s in zip(names, sigma, strict=True)))
-        loose = problem is not whole
-        # a prefix: a start for the whole record, by trf (it copes with a nearly
-        # rank-deficient Jacobian, as without current); the whole record: dogbox (fewer
-        # evaluations near the minimum in the measurements behind PREFIX_S)
-        result = least_squares(problem.residual, x, jac=problem.jacobian,
-                               bounds=(coords.lower, coords.upper),
-                               method="trf" if loose else "dogbox", x_scale=1.0,
-                               ftol=1e-4 if loose else 1e-6, xtol=1e-4 if loose else 1e-6,
-                               gtol=1e-8, max_nfev=max_evaluations // 2 if loose
-                               else max_evaluations,
-                               callback=_progress(problem, coords, names, units, say, t0))
-        evaluations += int(result.nfev)
-        converged = result.status > 0  # the last round's
-        x = result.x
-        # another round: the whole record after its prefix; or channels whose errors (an
-        # estimate of their noise levels) are out of proportion to the weights used
-        ratio = whole.channel_rms(x) / sigma
-        if problem is not whole:
-            problem = whole
-        elif noise is None and rnd < 3 and ratio.max() > MAX_WEIGHT_RATIO * ratio.min():
-            problem = whole
+    def descend(x, stages, sigma, source):
+        """Rounds of least_squares: on each of ``stages`` (stretches from the start, trf,
+        loose: a start for the next), then on the whole record (dogbox), repeated where a
+        channel's errors are out of proportion to its weight."""
+        evaluations, rnd, result = 0, 0, None
+        queue = list(stages) + [whole]
+        while queue:
+            problem = queue.pop(0)
+            rnd += 1
+            problem.sigma = sigma
+            what = (f"the first {problem.record.duration_s:g} s" if problem is not whole
+                    else "the whole record")
+            say(f"round {rnd} on {what}, channels weighed by their noise levels ({source}): "
+                + ", ".join(f"{c} {s:.3g} {units[c]}"
+                            for c, s in zip(names, sigma, strict=True)))
+            loose = problem is not whole
+            # a stretch: a start for the next, by trf (it copes with a nearly
+            # rank-deficient Jacobian, as without current); the whole record: dogbox (fewer
+            # evaluations near the minimum in the measurements behind PREFIX_S)
+            result = least_squares(problem.residual, x, jac=problem.jacobian,
+                                   bounds=(coords.lower, coords.upper),
+                                   method="trf" if loose else "dogbox", x_scale=1.0,
+                                   ftol=1e-4 if loose else 1e-6, xtol=1e-4 if loose else 1e-6,
+                                   gtol=1e-8, max_nfev=max_evaluations // 2 if loose
+                                   else max_evaluations,
+                                   callback=_progress(problem, coords, names, units, say, t0))
+            evaluations += int(result.nfev)
+            x = result.x
+            # another round: channels whose errors (an estimate of their noise levels) are
+            # out of proportion to the weights used
+            ratio = whole.channel_rms(x) / sigma
+            if (not queue and noise is None and rnd < len(stages) + 3
+                    and ratio.max() > MAX_WEIGHT_RATIO * ratio.min()):
+                queue.append(whole)
+            if noise is None:
+                sigma, source = np.maximum(whole.channel_rms(x), floor), "the fit's errors"
+        return x, sigma, source, rnd, evaluations, result.status > 0, result
+
+    def floor_cost(xx) -> float:
+        """The whole record's cost with each channel over its measured noise level."""
+        return float(sum(np.sum((e / m) ** 2)
+                         for e, m in zip(whole.errors(xx), measured, strict=True)))
+
+    sensor = sensor or SensorParams()
+    quantum = 2 * math.pi / sensor.counts_per_rev if sensor.counts_per_rev else 0.0
+    measured = (np.array([float(noise[c]) for c in names]) if noise is not None
+                else np.array(_channels_at_rest(record, quantum)[:len(names)]))
+    measured = np.maximum(measured, floor)
+    limit = 1.0 + NOISE_RATIO_SIGMAS * math.sqrt(0.5 / record.rest() + 0.5 / record.n_samples)
+    x_start = x
+    x, sigma, source, rnd, evaluations, converged, result = descend(
+        x, [first] if short else [], sigma, source)
+    above = max(whole.channel_rms(x) / measured) > limit
+    horizons = [HORIZON_S * 2**k for k in range(12) if HORIZON_S * 2**k < record.duration_s]
+    if above and horizons:
+        # continuation: a fit over growing stretches of the record follows a trajectory
+        # that the whole record's fit lost (an arm over the top, a chaotic swing)
+        say("not at the noise floor: fitting again over growing stretches of the record "
+            f"({', '.join(f'{h:g}' for h in horizons)} s, then the whole)")
+        stages = [_Problem(_prefix(record, h), coords, arm, motor, physics_dt_s, xml_path)
+                  for h in horizons]
+        for st in stages:
+            st.sigma = sigma0
+        x2 = screen(stages[0], sigma0, n_candidates, seed, say)[0] if n_candidates else x_start
+        alt = descend(x2, stages, sigma0, source0)
+        extra_runs += sum(st.runs for st in stages)
+        evaluations += alt[4]
+        if floor_cost(alt[0]) < floor_cost(x):
+            say("the continuation fits better; its result is kept")
+            x, sigma, source, rnd, _, converged, result = alt
         else:
-            problem = None
-        if noise is None:
-            sigma, source = np.maximum(whole.channel_rms(x), floor), "the fit's errors"
+            say("the first fit stays: the continuation fits no better")
     whole.sigma = sigma
     # covariance at the solution, each channel's weight for its residual's colour
     errs = whole.errors(x)
@@ -1028,12 +1068,6 @@ def fit(record: Record, arm: ArmParams | None = None, motor: MotorParams | None 
                  zip(names, start_errs or [np.full(1, math.nan)] * len(names), signal_rms,
                      strict=True)}
     # the verdict: the residual against the noise floor measured apart from the fit
-    sensor = sensor or SensorParams()
-    quantum = 2 * math.pi / sensor.counts_per_rev if sensor.counts_per_rev else 0.0
-    measured = (np.array([float(noise[c]) for c in names]) if noise is not None
-                else np.array(_channels_at_rest(record, quantum)[:len(names)]))
-    measured = np.maximum(measured, floor)
-    limit = 1.0 + NOISE_RATIO_SIGMAS / math.sqrt(2.0 * record.rest())
     ratio = {c: _rms(e) / m for c, e, m in zip(names, errs, measured, strict=True)}
     above = [c for c in names if ratio[c] > limit]
     shown = ", ".join(f"{c} {ratio[c]:.3g}x" for c in names)

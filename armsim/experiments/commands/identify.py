@@ -83,6 +83,8 @@ def main(args) -> int:
                                  start_label="--config" if args.config else "datasheet",
                                  noise=noise, seed=args.seed,
                                  log=None if args.quiet else print)
+    for warning in result.warnings:
+        print(f"{SCRIPT}: warning: {warning}", file=sys.stderr)
     print("\n" + parameter_table(result, "--config" if args.config else "datasheet"))
     print(f"\nwrote {len(files)} files to {folder.final}/: " + ", ".join(f.name for f in files))
     if result.failed:
