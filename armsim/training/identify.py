@@ -933,8 +933,6 @@ def fit(record: Record, arm: ArmParams | None = None, motor: MotorParams | None 
         sigma, source = np.array([float(noise[c]) for c in names]), "given"
     else:
         sigma, source = record.rest_noise(), "the rest before the excitation"
-        if sigma is None:
-            sigma, source = first.channel_rms(x), "the start's error"
     sigma = np.maximum(sigma, floor)
     sigma0, source0 = sigma, source
     starts = screen(first, sigma, n_candidates, seed, say, N_STARTS)
@@ -946,6 +944,7 @@ def fit(record: Record, arm: ArmParams | None = None, motor: MotorParams | None 
         extra_runs = probe.runs
     else:
         x, extra_runs = starts[0], 0
+
     def descend(x, stages, sigma, source):
         """Rounds of least_squares: on each of ``stages`` (stretches from the start, trf,
         loose: a start for the next), then on the whole record (dogbox), repeated where a
