@@ -50,10 +50,11 @@ def identify(record: _identify.Record, out: Path, start: ExperimentConfig,
     atomic_write_json(files[0], fitted.to_dict())
     atomic_write_text(files[1], _identify.report(result, start_label))
     _identify.plot(result, files[2], start_label)
-    def finite(d: dict) -> dict:
-        return {k: v if math.isfinite(v) else None for k, v in d.items()}  # JSON has no NaN
 
-    combos = [{**c, "stderr": finite({"s": c["stderr"]})["s"]} for c in result.combinations]
+    def finite(v: float) -> float | None:
+        return v if math.isfinite(v) else None  # JSON has no NaN: a missing error is null
+
+    combos = [{**c, "stderr": finite(c["stderr"])} for c in result.combinations]
     summary = {
         "command": command,
         "record": {"path": record.source, "sha256": _sha256(record.source),
@@ -64,7 +65,8 @@ def identify(record: _identify.Record, out: Path, start: ExperimentConfig,
                 "noise_limit": result.noise_limit, "at_bound": result.bounds,
                 "warnings": result.warnings,
                 "free": list(result.free), "seed": seed, "start": result.start,
-                "fitted": result.fitted, "stderr": finite(result.stderr),
+                "fitted": result.fitted,
+                "stderr": {k: finite(v) for k, v in result.stderr.items()},
                 "not_separable": result.not_separable,
                 "correlation": result.corr.tolist(), "combinations": combos,
                 "noise": result.noise, "rms_residual_pct": result.rms_pct,

@@ -1253,7 +1253,8 @@ def plot(result: FitResult, path: Path | str, start_label: str = "datasheet") ->
             a.legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("time (s)")
     axes[0].set_title(f"fit to {Path(rec.source).name or 'record'}: RMS angle residual "
-                      f"{r.rms_pct['angle']:.2g} % of the record's")
+                      f"{r.rms_pct['angle']:.2g} % of the record's"
+                      + (" (FAILED: not at the noise floor)" if r.failed else ""))
     fig.tight_layout()
     atomic_savefig(fig, path, dpi=100)
     plt.close(fig)
