@@ -8,6 +8,12 @@ order from 0; records have encoder quantisation (88064 counts per turn), 1e-3 ra
 noise and 0.01 A current noise. The fast tests fit one plant (seed 0) on an 8 s record with
 current, and the inertia parameters on a 3 s record; the fits without current and the six
 plants (8 s records) are marked slow.
+
+Issues 38 and 39: every family of record a fit would fit silently wrong is refused in one
+line, exit 2, no warning printed (in process, before any fit); the verdict: a fit at the
+noise floor says so, one the plant cannot follow exits 1 marked failed without standard
+errors, a parameter at its bound is named; records into the current limit and over the top
+(slow) are fitted right or said to have failed, never a wrong value with a confident error.
 """
 
 from __future__ import annotations
@@ -436,6 +442,11 @@ def test_a_record_without_a_rest_at_the_start_is_refused(good, tmp_path, capsys)
     cut_rec = Record(good.time_s[k:] - good.time_s[k], good.voltage_v[k:],
                      good.angle_rad[k:], good.current_a[k:])
     _refused(tmp_path, capsys, cut_rec, "no rest at the start")
+    # 0 V for the first 0.5 s, but the arm still swinging there (a record cut after a move)
+    t = good.time_s
+    swing = np.where(t < 0.5, 0.2 * np.cos(2 * np.pi * 1.5 * t), 0.0)
+    _refused(tmp_path, capsys, _variant(good, angle_rad=good.angle_rad + swing),
+             "the angle moves during the first 500 samples at 0 V")
 
 
 def test_a_frozen_encoder_or_an_unplugged_current_sensor_is_refused(good, tmp_path, capsys):
