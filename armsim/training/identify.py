@@ -1146,10 +1146,12 @@ def parameter_table(result: FitResult, start_label: str = "datasheet") -> str:
              f"{start_label} | separable |", "|---|---|---|---|---|---|---|---|"]
     for k in r.free:
         p = PARAMETERS[k]
+        rel = 100 * r.rel_error(k)
+        separable = ("no: " + r.not_separable[k] if k in r.not_separable
+                     else "not judged: the fit failed" if r.failed else "yes")
         lines.append(f"| {k} | {p.symbol} | {_g(r.fitted[k], 5)} | {p.unit} | "
-                     f"{_g(r.stderr[k], 2)} | {_g(100 * r.rel_error(k), 2)} % | "
-                     f"{_g(r.start[k], 4)} | "
-                     f"{'no: ' + r.not_separable[k] if k in r.not_separable else 'yes'} |")
+                     f"{_g(r.stderr[k], 2)} | {_g(rel, 2) + ' %' if math.isfinite(rel) else '-'}"
+                     f" | {_g(r.start[k], 4)} | {separable} |")
     return "\n".join(lines)
 
 
@@ -1203,7 +1205,9 @@ def report(result: FitResult, start_label: str = "datasheet") -> str:
             continue
         rel = c["stderr"] / abs(c["value"]) if c["value"] else math.inf
         lines.append(f"| {c['name']} | {c['meaning']} | {_g(c['value'], 5)} | {c['unit']} | "
-                     f"{_g(c['stderr'], 2)} | {_g(100 * rel, 2)} % | {_g(c['start'], 4)} |")
+                     f"{_g(c['stderr'], 2)} | "
+                     f"{_g(100 * rel, 2) + ' %' if math.isfinite(rel) else '-'} | "
+                     f"{_g(c['start'], 4)} |")
     lines += ["", "## Residuals", "",
               "| channel | noise level measured | RMS residual / noise level | noise level "
               f"used as weight | RMS residual, fitted twin | RMS residual, {start_label} plant |",
