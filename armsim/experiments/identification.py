@@ -11,6 +11,7 @@ an :class:`~armsim.experiments.config.ExperimentConfig` that ``run_arm.py --conf
 from __future__ import annotations
 
 import hashlib
+import math
 from collections.abc import Callable
 from pathlib import Path
 
@@ -37,25 +38,37 @@ def identify(record: _identify.Record, out: Path, start: ExperimentConfig,
              noise: dict[str, float] | None = None, seed: int = 0,
              log: Callable[[str], None] | None = print) -> tuple[_identify.FitResult,
                                                                  list[Path]]:
-    """Fit ``record`` from the plant of ``start`` and write the results folder ``out``."""
+    """Fit ``record`` from the plant of ``start`` and write the results folder ``out``; a
+    failed fit (``result.failed``) writes it too, its manifest's ``fit.failed`` true and its
+    ``fit.verdict`` and ``fit.md`` saying why."""
     result = _identify.fit(record, start.arm, start.motor, free,
                            physics_dt_s=start.sim.physics_dt_s,
                            xml_path=start.model_xml or DEFAULT_XML, noise=noise, seed=seed,
-                           log=log)
+                           sensor=start.sensor, log=log)
     files = [out / name for name in FIT_FILES]
     fitted = start.with_(arm=result.arm, motor=result.motor)
     atomic_write_json(files[0], fitted.to_dict())
     atomic_write_text(files[1], _identify.report(result, start_label))
     _identify.plot(result, files[2], start_label)
+
+    def finite(v: float) -> float | None:
+        return v if math.isfinite(v) else None  # JSON has no NaN: a missing error is null
+
+    combos = [{**c, "stderr": finite(c["stderr"])} for c in result.combinations]
     summary = {
         "command": command,
         "record": {"path": record.source, "sha256": _sha256(record.source),
                    "samples": record.n_samples, "duration_s": record.duration_s,
                    "current": record.has_current},
-        "fit": {"free": list(result.free), "seed": seed, "start": result.start,
-                "fitted": result.fitted, "stderr": result.stderr,
+        "fit": {"failed": result.failed, "verdict": result.verdict,
+                "noise_floor": result.noise_floor, "noise_ratio": result.noise_ratio,
+                "noise_limit": result.noise_limit, "at_bound": result.bounds,
+                "warnings": result.warnings,
+                "free": list(result.free), "seed": seed, "start": result.start,
+                "fitted": result.fitted,
+                "stderr": {k: finite(v) for k, v in result.stderr.items()},
                 "not_separable": result.not_separable,
-                "correlation": result.corr.tolist(), "combinations": result.combinations,
+                "correlation": result.corr.tolist(), "combinations": combos,
                 "noise": result.noise, "rms_residual_pct": result.rms_pct,
                 "start_rms_residual_pct": result.start_rms_pct,
                 "converged": result.converged, "rounds": result.rounds,
