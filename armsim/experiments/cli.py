@@ -45,6 +45,8 @@ COMMANDS = {
     "bench": ("bench", "speed, measured side by side in one run"),
     "identify": ("identify", "fit the plant to a real motor's record, write the fitted twin"),
     "fit-servo": ("fit_servo", "fit one twin to several servo records in closed loop"),
+    "fit-emps": ("fit_emps", "fit the EMPS benchmark's model in closed loop, score the twin"),
+    "fetch-emps": ("fetch_emps", "download the EMPS benchmark's two records, checked"),
     "import-record": ("import_record", "a servo's log (BAM JSON) as a servo record CSV"),
     "excite": ("excite", "an excitation to record on a bench (and its simulated record)"),
     "compare": ("compare", "lay several runs over one another (angle, error, voltage)"),
@@ -62,6 +64,7 @@ SCRIPTS = {"run_arm.py": ["run"], "eval_step.py": ["eval", "step"],
            "reproduce_paper.py": ["reproduce"], "bench.py": ["bench"],
            "export_controller.py": ["export"], "identify.py": ["identify"],
            "excite.py": ["excite"], "fit_servo.py": ["fit-servo"],
+           "fit_emps.py": ["fit-emps"], "fetch_emps.py": ["fetch-emps"],
            "import_record.py": ["import-record"], "compare_runs.py": ["compare"],
            "update_docs.py": ["docs"]}
 
