@@ -51,7 +51,7 @@ def _simulated(model: em.EmpsModel, **kw) -> em.EmpsRecord:
                    command_v=sim.force_n[:, 0] / GTAU)
 
 
-# -- the law -------------------------------------------------------------------------------------
+# -- the law ---------------------------------------------------------------------------------------
 @pytest.mark.parametrize("delay", [0, 1])
 def test_the_law_is_the_simulink_blocks(delay):
     """CascadePP (compiled) equals the Simulink model's blocks run as discrete filters
@@ -210,7 +210,7 @@ def test_the_data_folder_is_ignored_by_git():
     assert "data/emps/" in (ROOT / ".gitignore").read_text().split()
 
 
-# -- the real records --------------------------------------------------------------------------------
+# -- the real records ------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def real():
     d = _data_dir()

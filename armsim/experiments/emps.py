@@ -99,7 +99,7 @@ def records(data: Path | None = None) -> tuple[_emps.EmpsRecord, _emps.EmpsRecor
     return (_emps.read_emps_mat(folder / ESTIMATION), _emps.read_emps_mat(folder / VALIDATION))
 
 
-# -- the twin as an experiment config -------------------------------------------------------------
+# -- the twin as an experiment config --------------------------------------------------------------
 def twin_config(model: _emps.EmpsModel, record: _emps.EmpsRecord,
                 physics_dt_s: float = _emps.PHYSICS_DT_S) -> ExperimentConfig:
     """The model on the plant (:meth:`EmpsModel.servo`, the analogy 1 m <-> 1 rad) with the
@@ -116,7 +116,7 @@ def twin_config(model: _emps.EmpsModel, record: _emps.EmpsRecord,
     })
 
 
-# -- the fit's tables and figure -------------------------------------------------------------
+# -- the fit's tables and figure -------------------------------------------------------------------
 UNITS = {p.name: p.unit for p in _emps.PARAMETERS.values()}
 LABELS = {"mass_kg": "M", "viscous_n_s_per_m": "Fv", "coulomb_n": "Fc", "offset_n": "offset"}
 

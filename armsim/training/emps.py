@@ -162,7 +162,7 @@ def read_emps_mat(path: Path | str) -> EmpsRecord:
                       kv, str(path), path.stem)
 
 
-# -- the model and its twin on the plant -------------------------------------------------------
+# -- the model and its twin on the plant -----------------------------------------------------------
 @dataclass(frozen=True)
 class EmpsModel:
     """The reference model's parameters: gtau vir = M q'' + Fv q' + Fc sign(q') + offset."""
@@ -295,7 +295,7 @@ def score(record: EmpsRecord, models: Sequence[EmpsModel], **kw) -> list[Score]:
                   float(100 * np.linalg.norm(ef[:, j]) / f)) for j in range(len(models))]
 
 
-# -- the fit -------------------------------------------------------------------------------------
+# -- the fit ---------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Parameter:
     """A fitted parameter of :class:`EmpsModel`: unit, bounds, coordinate (log or linear)."""
@@ -466,7 +466,7 @@ def idim_ls(record: EmpsRecord, cutoff_hz: float = 100.0, order: int = 4, border
                       float(np.linalg.cond(x)), len(y))
 
 
-# -- an independent simulation of the reference model -------------------------------------------
+# -- an independent simulation of the reference model ----------------------------------------------
 def simulate_exact(record: EmpsRecord, model: EmpsModel,
                    delay_samples: int = DELAY_SAMPLES) -> Replay:
     """The record's reference through the rig's law on the reference model itself, without
