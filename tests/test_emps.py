@@ -206,6 +206,17 @@ def test_the_fetch_refuses_a_wrong_file(tmp_path, monkeypatch):
     assert not list(tmp_path.iterdir())
 
 
+def test_the_twin_config_runs(tmp_path, armsim_run):
+    """fitted.json's form (the model on the plant with the rig's law) runs as any config."""
+    import json
+
+    cfg = xemps.twin_config(TRUTH, _blank())
+    (tmp_path / "twin.json").write_text(json.dumps(cfg.to_dict()))
+    code, out, err = armsim_run("run_arm.py", "--config", tmp_path / "twin.json", "--no-video",
+                                "--duration", "0.5", "--out", tmp_path / "run")
+    assert code == 0 and not err and "controllers.cascade:CascadePP" in out
+
+
 def test_the_data_folder_is_ignored_by_git():
     assert "data/emps/" in (ROOT / ".gitignore").read_text().split()
 
@@ -253,3 +264,23 @@ def test_the_reference_model_replays_the_validation_record(real):
     assert s.position_rms_m < 3e-6 and s.force_rel_pct < 8.0
     plant, exact = em.replay(val, [em.REFERENCE]), em.simulate_exact(val, em.REFERENCE)
     assert np.linalg.norm(plant.force_n - exact.force_n) < 0.01 * np.linalg.norm(exact.force_n)
+
+
+@pytest.mark.slow
+def test_the_fit_on_the_real_record(real):
+    """CMA-ES on the plant (the command's settings, about 70 s) lands where Nelder-Mead on
+    the exact simulation does (0.5 %), M, Fc and the offset within 3 % of the reference; Fv
+    is 3.6 % above it (the output-error optimum of this record, the exact fit's too: see
+    docs/emps_section.md), so it is held to 5 %; the twin errs no more than the reference
+    model on the validation record."""
+    est, val = real
+    start = em.EmpsModel(mass_kg=50.0, viscous_n_s_per_m=100.0, coulomb_n=10.0, offset_n=0.0)
+    fit = em.fit_emps(est, start, log=None)
+    exact, _ = em.fit_exact(est)
+    ref = em.REFERENCE.as_dict()
+    for k, v in fit.model.as_dict().items():
+        assert v == pytest.approx(exact.as_dict()[k], rel=0.005), k
+        assert v == pytest.approx(ref[k], rel=0.05 if k == "viscous_n_s_per_m" else 0.03), k
+    twin, reference = em.score(val, [fit.model, em.REFERENCE])
+    assert twin.force_rms_n <= 1.01 * reference.force_rms_n
+    assert twin.position_rms_m <= 1.01 * reference.position_rms_m

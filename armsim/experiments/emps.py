@@ -103,7 +103,8 @@ def records(data: Path | None = None) -> tuple[_emps.EmpsRecord, _emps.EmpsRecor
 def twin_config(model: _emps.EmpsModel, record: _emps.EmpsRecord,
                 physics_dt_s: float = _emps.PHYSICS_DT_S) -> ExperimentConfig:
     """The model on the plant (:meth:`EmpsModel.servo`, the analogy 1 m <-> 1 rad) with the
-    rig's law, as an experiment config that ``run_arm.py --config`` runs: a 0.1 m step."""
+    rig's law, as an experiment config that ``run_arm.py --config`` runs: a 1 mm step (the
+    law saturates on any step: kv kp = 39 kV/m against +-10 V)."""
     servo = model.servo(record.gtau_n_per_v, physics_dt_s, record.dt_s)
     return ExperimentConfig.from_dict({
         "controller": "controllers.cascade:CascadePP",
@@ -112,7 +113,7 @@ def twin_config(model: _emps.EmpsModel, record: _emps.EmpsRecord,
         **servo.to_config(),
         "sim": {"physics_dt_s": physics_dt_s, "control_dt_s": record.dt_s,
                 "duration_s": 2.0, "initial_angle_rad": 0.0, "seed": 0},
-        "reference": {"kind": "step", "initial_rad": 0.0, "final_rad": 0.1, "time_s": 0.2},
+        "reference": {"kind": "step", "initial_rad": 0.0, "final_rad": 0.001, "time_s": 0.2},
     })
 
 
@@ -225,6 +226,7 @@ def fit_emps_records(data: Path | None, out: Path, generations: int, popsize: in
                             offset_n=0.0)  # far from the reference: the fit is not told it
     t0 = time.perf_counter()
     fit = _emps.fit_emps(est, start, search=search, loss=loss, log=log)
+    exact, exact_loss = _emps.fit_exact(est, loss=loss) if loss != "position" else (None, None)
     twins = {"fitted twin": fit.model, "reference": _emps.REFERENCE}
     rows = score_rows(recs, twins)
     idim = {rec.label: _emps.idim_ls(rec) for rec in recs}
@@ -239,8 +241,15 @@ def fit_emps_records(data: Path | None, out: Path, generations: int, popsize: in
           f"{fit.evaluations} replays, {fit.wall_s:.0f} s; start M {start.mass_kg:g}, Fv "
           f"{start.viscous_n_s_per_m:g}, Fc {start.coulomb_n:g}, offset {start.offset_n:g}.",
           "", "## Parameters (reference: Simulation_EMPS.m)", "",
-          parameter_table({"fitted": fit.model, "IDIM-LS": idim[est.label].model}), "",
-          f"At a bound: {', '.join(fit.at_bound) or 'none'}.", "",
+          parameter_table({"fitted": fit.model, "IDIM-LS": idim[est.label].model,
+                           **({"exact fit": exact} if exact else {})}), "",
+          f"At a bound: {', '.join(fit.at_bound) or 'none'}. Loss ({loss}, N): fitted twin "
+          f"{fit.final_loss:.4f}, reference model "
+          f"{float(_emps.losses(est, [_emps.REFERENCE], loss)[0]):.4f}."
+          + (f" 'exact fit': the same loss minimised on the reference model integrated "
+             f"exactly between samples (no MuJoCo) by Nelder-Mead from the reference, an "
+             f"independent check of the optimum (loss {exact_loss:.4f})." if exact else ""),
+          "",
           "## Closed-loop simulation error", "",
           "The recorded qg through the rig's law; position = qm, force = gtau vir (with the "
           "pulse). 'exact (no MuJoCo)' is the reference model integrated exactly between "
@@ -257,6 +266,7 @@ def fit_emps_records(data: Path | None, out: Path, generations: int, popsize: in
                     for r, role in zip(recs, ("estimation", "validation"), strict=True)],
         "fit": {"loss": loss, "free": list(fit.free), "start": start.as_dict(),
                 "fitted": fit.model.as_dict(), "reference": _emps.REFERENCE.as_dict(),
+                "exact_fit": exact.as_dict() if exact else None, "exact_fit_loss": exact_loss,
                 "final_loss": fit.final_loss, "at_bound": fit.at_bound,
                 "evaluations": fit.evaluations, "wall_s": fit.wall_s,
                 "search": search.__dict__, "physics_dt_s": _emps.PHYSICS_DT_S,

@@ -521,3 +521,27 @@ def simulate_exact(record: EmpsRecord, model: EmpsModel,
                 x, _ = advance(x, v, a, t0)
                 v, left = 0.0, left - t0
     return Replay(pos[:, None], (g * (cmd + record.pulse_v))[:, None])
+
+
+def fit_exact(record: EmpsRecord, start: EmpsModel = REFERENCE, loss: str = "force",
+              delay_samples: int = DELAY_SAMPLES) -> tuple[EmpsModel, float]:
+    """The fit's loss (:func:`losses`, force or force-raw) minimised on
+    :func:`simulate_exact` (no MuJoCo) by Nelder-Mead from ``start``: an independent check
+    of :func:`fit_emps`'s optimum. Returns the model and its loss."""
+    from scipy.optimize import minimize
+
+    if loss not in ("force", "force-raw"):
+        raise UserError(f"fit_exact takes the force losses, got {loss!r}")
+
+    def objective(x: np.ndarray) -> float:
+        try:
+            model = EmpsModel(*map(float, x))
+        except UserError:
+            return math.inf
+        err = simulate_exact(record, model, delay_samples).force_n - record.force_n[:, None]
+        return float(_rms(matlab_decimate(err, DECIMATION) if loss == "force" else err)[0])
+
+    x0 = np.array(list(start.as_dict().values()))
+    res = minimize(objective, x0, method="Nelder-Mead",
+                   options={"xatol": 1e-3, "fatol": 1e-5, "maxfev": 1000})
+    return EmpsModel(*map(float, res.x)), float(res.fun)
