@@ -140,24 +140,15 @@ def score_rows(recs, twins: dict[str, _emps.EmpsModel]) -> list[dict]:
     """Each twin's closed-loop error on each record (replayed on the plant), and the
     reference model's in the exact simulation (:func:`~armsim.training.emps.simulate_exact`,
     no MuJoCo) as an independent check of the replay."""
-    import numpy as np
-
     rows = []
     for rec, role in zip(recs, ("estimation", "validation"), strict=True):
         scores = _emps.score(rec, list(twins.values()))
         for name, s in zip(twins, scores, strict=True):
             rows.append({"record": rec.label, "role": role, "model": name, "simulation": "plant",
                          **s.__dict__})
-        ex = _emps.simulate_exact(rec, _emps.REFERENCE)
-        ep, ef = ex.position_m[:, 0] - rec.position_m, ex.force_n[:, 0] - rec.force_n
+        exact = _emps.scores_of(rec, _emps.simulate_exact(rec, _emps.REFERENCE))[0]
         rows.append({"record": rec.label, "role": role, "model": "reference",
-                     "simulation": "exact (no MuJoCo)",
-                     "position_rms_m": float(np.sqrt(np.mean(ep**2))),
-                     "force_rms_n": float(np.sqrt(np.mean(ef**2))),
-                     "position_rel_pct": float(100 * np.linalg.norm(ep)
-                                               / np.linalg.norm(rec.position_m)),
-                     "force_rel_pct": float(100 * np.linalg.norm(ef)
-                                            / np.linalg.norm(rec.force_n))})
+                     "simulation": "exact (no MuJoCo)", **exact.__dict__})
     return rows
 
 

@@ -284,15 +284,19 @@ class Score:
 def score(record: EmpsRecord, models: Sequence[EmpsModel], **kw) -> list[Score]:
     """Each model's :class:`Score` on ``record`` (inf where a run diverges)."""
     try:
-        r = replay(record, models, **kw)
+        return scores_of(record, replay(record, models, **kw))
     except DivergenceError:
         return [Score(math.inf, math.inf, math.inf, math.inf)] * len(models)
+
+
+def scores_of(record: EmpsRecord, r: Replay) -> list[Score]:
+    """The :class:`Score` of each column of a replay (or of :func:`simulate_exact`)."""
     ep = r.position_m - record.position_m[:, None]
     ef = r.force_n - record.force_n[:, None]
     q, f = np.linalg.norm(record.position_m), np.linalg.norm(record.force_n)
     return [Score(float(_rms(ep[:, j])), float(_rms(ef[:, j])),
                   float(100 * np.linalg.norm(ep[:, j]) / q),
-                  float(100 * np.linalg.norm(ef[:, j]) / f)) for j in range(len(models))]
+                  float(100 * np.linalg.norm(ef[:, j]) / f)) for j in range(ep.shape[1])]
 
 
 # -- the fit ---------------------------------------------------------------------------------------
