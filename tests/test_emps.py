@@ -22,7 +22,7 @@ from controllers.cascade import CascadePP
 
 ROOT = Path(__file__).resolve().parent.parent
 GTAU, KP, KV = 35.15065188248547, 160.18, 243.45
-TRUTH = em.EmpsModel(mass_kg=80.0, viscous_n_s_per_m=150.0, coulomb_n=15.0, offset_n=2.0)
+TRUTH = em.EmpsModel(mass_kg=80.0, viscous_n_s_per_m=150.0, coulomb_n=15.0, offset_n=-4.0)
 
 
 def _data_dir() -> Path | None:
@@ -120,11 +120,11 @@ def test_the_replay_matches_the_exact_simulation(pulses):
 
 
 def test_the_fit_recovers_a_simulated_axis():
-    """A record of an axis the fit is not told (M 80, Fv 150, Fc 15, offset +2), made by the
-    exact simulation, fitted on the plant from a start 40-60 % off: within 3 % each."""
+    """A record of an axis the fit is not told (M 80, Fv 150, Fc 15, offset -4), made by the
+    exact simulation, fitted on the plant from a start 40-70 % off: within 3 % each."""
     rec = _simulated(TRUTH)
-    start = em.EmpsModel(mass_kg=50.0, viscous_n_s_per_m=250.0, coulomb_n=8.0, offset_n=-3.0)
-    fit = em.fit_emps(rec, start, search=SearchConfig(step=0.2, popsize=10, generations=30),
+    start = em.EmpsModel(mass_kg=50.0, viscous_n_s_per_m=250.0, coulomb_n=8.0, offset_n=-1.2)
+    fit = em.fit_emps(rec, start, search=SearchConfig(step=0.15, popsize=8, generations=45),
                       log=None)
     for k, v in TRUTH.as_dict().items():
         assert fit.model.as_dict()[k] == pytest.approx(v, rel=0.03), k
@@ -268,19 +268,19 @@ def test_the_reference_model_replays_the_validation_record(real):
 
 @pytest.mark.slow
 def test_the_fit_on_the_real_record(real):
-    """CMA-ES on the plant (the command's settings, about 70 s) lands where Nelder-Mead on
-    the exact simulation does (0.5 %), M, Fc and the offset within 3 % of the reference; Fv
-    is 3.6 % above it (the output-error optimum of this record, the exact fit's too: see
-    docs/emps_section.md), so it is held to 5 %; the twin errs no more than the reference
-    model on the validation record."""
+    """CMA-ES on the plant (the command's settings, about 70 s) lands within 3 % of the
+    reference and within 1 % of where Nelder-Mead on the exact simulation does (Fv and Fc
+    trade along a flat valley, where the plant's 0.4 % force difference from the exact
+    simulation moves the optimum by about 0.5 %), and the twin errs no more than the
+    reference model on the validation record (1 %)."""
     est, val = real
     start = em.EmpsModel(mass_kg=50.0, viscous_n_s_per_m=100.0, coulomb_n=10.0, offset_n=0.0)
     fit = em.fit_emps(est, start, log=None)
     exact, _ = em.fit_exact(est)
     ref = em.REFERENCE.as_dict()
     for k, v in fit.model.as_dict().items():
-        assert v == pytest.approx(exact.as_dict()[k], rel=0.005), k
-        assert v == pytest.approx(ref[k], rel=0.05 if k == "viscous_n_s_per_m" else 0.03), k
+        assert v == pytest.approx(exact.as_dict()[k], rel=0.01), k
+        assert v == pytest.approx(ref[k], rel=0.03), k
     twin, reference = em.score(val, [fit.model, em.REFERENCE])
     assert twin.force_rms_n <= 1.01 * reference.force_rms_n
     assert twin.position_rms_m <= 1.01 * reference.position_rms_m

@@ -22,7 +22,7 @@ vir_k = sat(kv (kp (qg_k - qm_k) - (qm_k - qm_{k-2}) / (2 dt)), +-10 V). The mod
 ``Unit Delay`` between the law and the drive; the records say otherwise: the law recomputed
 from the recorded qm and qg matches the recorded ``vir`` to 0.0037 V RMS (of 1.54 V) without
 the delay and 0.054 V with it, and the reference model replayed without the delay errs less
-(RMS force 2.85 vs 3.62 N on the estimation record, 3.55 vs 5.20 N on the validation record).
+(RMS force 2.46 vs 3.07 N on the estimation record, 3.24 vs 4.84 N on the validation record).
 So the replay applies each command over the sample it was computed at (``delay_samples`` 0,
 :data:`DELAY_SAMPLES`); the model's delay stays an option (``delay_samples=1``).
 
@@ -76,6 +76,11 @@ DELAY_SAMPLES = 0  # the law's output applied at once (module docstring; the Sim
 # The plant's stand-in link (see the module docstring): negligible beside M
 LINK_MASS_KG, LINK_LENGTH_M = 1e-4, 0.25
 PHYSICS_DT_S = 1e-4  # the replay's physics step: a tenth of the record's sample time
+# The first sample scored (1-based, n_border of Script_IDIM_LS.m and Simulation_EMPS.m, which
+# score from it): the records start in motion (7 mm/s, 2.5 V) where the replay starts at
+# rest, and the first 49 samples' force error is that start (a quarter of the whole record's
+# squared force error with the reference model), not the model
+BORDER = 50
 
 
 class EmpsDataError(UserError):
@@ -290,10 +295,12 @@ def score(record: EmpsRecord, models: Sequence[EmpsModel], **kw) -> list[Score]:
 
 
 def scores_of(record: EmpsRecord, r: Replay) -> list[Score]:
-    """The :class:`Score` of each column of a replay (or of :func:`simulate_exact`)."""
-    ep = r.position_m - record.position_m[:, None]
-    ef = r.force_n - record.force_n[:, None]
-    q, f = np.linalg.norm(record.position_m), np.linalg.norm(record.force_n)
+    """The :class:`Score` of each column of a replay (or of :func:`simulate_exact`), from
+    sample :data:`BORDER` on."""
+    keep = slice(BORDER - 1, None)
+    ep = (r.position_m - record.position_m[:, None])[keep]
+    ef = (r.force_n - record.force_n[:, None])[keep]
+    q, f = np.linalg.norm(record.position_m[keep]), np.linalg.norm(record.force_n[keep])
     return [Score(float(_rms(ep[:, j])), float(_rms(ef[:, j])),
                   float(100 * np.linalg.norm(ep[:, j]) / q),
                   float(100 * np.linalg.norm(ef[:, j]) / f)) for j in range(ep.shape[1])]
@@ -323,17 +330,19 @@ DECIMATION = 10  # IDIM-LS's: round(0.8 f_nyq / 40 Hz) at 1 kHz
 
 def losses(record: EmpsRecord, models: Sequence[EmpsModel], loss: str = "force",
            **kw) -> np.ndarray:
-    """Each model's loss on ``record`` (inf where a run diverges): ``force``, the RMS force
-    error (N) through IDIM-LS's decimation filter (:func:`matlab_decimate`, 0-40 Hz: the
-    closed-loop output error of DIDIM, Gautier, Janot, Vandanjon 2013); ``force-raw``, the
-    same at 1 kHz; ``position``, the RMS position error (um)."""
+    """Each model's loss on ``record`` (inf where a run diverges), from sample
+    :data:`BORDER` on: ``force``, the RMS force error (N) through IDIM-LS's decimation filter
+    (:func:`matlab_decimate`, 0-40 Hz: the closed-loop output error of DIDIM, Gautier, Janot,
+    Vandanjon 2013); ``force-raw``, the same at 1 kHz; ``position``, the RMS position error
+    (um)."""
     try:
         r = replay(record, models, **kw)
     except DivergenceError:
         return np.full(len(models), math.inf)
+    keep = slice(BORDER - 1, None)
     if loss == "position":
-        return _rms(r.position_m - record.position_m[:, None]) * 1e6
-    err = r.force_n - record.force_n[:, None]
+        return _rms((r.position_m - record.position_m[:, None])[keep]) * 1e6
+    err = (r.force_n - record.force_n[:, None])[keep]
     if loss == "force":
         err = matlab_decimate(err, DECIMATION)
     return _rms(err)
@@ -438,7 +447,7 @@ def matlab_decimate(x: np.ndarray, r: int) -> np.ndarray:
     return y[r - 1 - first::r]
 
 
-def idim_ls(record: EmpsRecord, cutoff_hz: float = 100.0, order: int = 4, border: int = 50,
+def idim_ls(record: EmpsRecord, cutoff_hz: float = 100.0, order: int = 4, border: int = BORDER,
             decimation: int | None = None) -> IdimResult:
     """``Script_IDIM_LS.m`` on ``record``: qm through a Butterworth low-pass (``order``,
     ``cutoff_hz``) forwards and backwards, velocity and acceleration by central differences,
@@ -542,7 +551,8 @@ def fit_exact(record: EmpsRecord, start: EmpsModel = REFERENCE, loss: str = "for
             model = EmpsModel(*map(float, x))
         except UserError:
             return math.inf
-        err = simulate_exact(record, model, delay_samples).force_n - record.force_n[:, None]
+        err = (simulate_exact(record, model, delay_samples).force_n
+               - record.force_n[:, None])[BORDER - 1:]
         return float(_rms(matlab_decimate(err, DECIMATION) if loss == "force" else err)[0])
 
     x0 = np.array(list(start.as_dict().values()))
