@@ -284,3 +284,13 @@ def test_the_fit_on_the_real_record(real):
     twin, reference = em.score(val, [fit.model, em.REFERENCE])
     assert twin.force_rms_n <= 1.01 * reference.force_rms_n
     assert twin.position_rms_m <= 1.01 * reference.position_rms_m
+
+
+def test_the_fetch_keeps_files_already_there(real, tmp_path, monkeypatch):
+    """Records already in place with the right checksums need no network."""
+    import shutil
+
+    for rec in real:
+        shutil.copy(rec.source, tmp_path / Path(rec.source).name)
+    monkeypatch.setattr("urllib.request.urlopen", lambda *a, **k: pytest.fail("downloaded"))
+    assert [p.name for p in xemps.fetch(tmp_path, log=None)] == list(xemps.FILES)
