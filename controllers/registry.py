@@ -108,6 +108,9 @@ register("ctff", "controllers.ctff:ComputedTorque",
 register("ctff-adaptive", "controllers.ctff:AdaptiveComputedTorque",
          "ctff with online payload and friction estimates (projected gradient laws) and the "
          "noise-scheduled PI gains ann uses")
+register("cascade", "controllers.cascade:CascadePP",
+         "the EMPS rig's cascaded law: a P position loop around a P velocity loop "
+         "(docs/emps.md)")
 
 
 _BUILTIN = tuple(_REGISTRY)  # the project's own, before any plug-in

@@ -214,7 +214,7 @@ def test_the_twin_config_runs(tmp_path, armsim_run):
     (tmp_path / "twin.json").write_text(json.dumps(cfg.to_dict()))
     code, out, err = armsim_run("run_arm.py", "--config", tmp_path / "twin.json", "--no-video",
                                 "--duration", "0.5", "--out", tmp_path / "run")
-    assert code == 0 and not err and "controllers.cascade:CascadePP" in out
+    assert code == 0 and not err and "cascade" in out
 
 
 def test_the_data_folder_is_ignored_by_git():

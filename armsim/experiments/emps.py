@@ -107,7 +107,7 @@ def twin_config(model: _emps.EmpsModel, record: _emps.EmpsRecord,
     law saturates on any step: kv kp = 39 kV/m against +-10 V)."""
     servo = model.servo(record.gtau_n_per_v, physics_dt_s, record.dt_s)
     return ExperimentConfig.from_dict({
-        "controller": "controllers.cascade:CascadePP",
+        "controller": "cascade",
         "options": {"kp": record.kp_per_s, "kv": record.kv_v_s_per_m,
                     "delay_samples": _emps.DELAY_SAMPLES},
         **servo.to_config(),
