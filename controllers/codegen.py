@@ -49,12 +49,15 @@ from armsim.errors import UserError
 from controllers import pid as pid_law
 from controllers.ann import network as ann_network
 from controllers.ann.policy import NeuralFeedforwardController
+from controllers.ann_adaptive import policy as ann_adaptive_policy
+from controllers.ann_adaptive.policy import AdaptiveNeuralController, basis_size
 from controllers.ann_mrc.policy import SAMPLE_EPS_S, ANNController
+from controllers.ctff import AdaptiveComputedTorque, ComputedTorque
 from controllers.pid import PID
 from controllers.pid2dof import PID2DOF
 from controllers.prefilter import ModelPrefilter
 
-EXPORTABLE = ("pid", "pid2dof", "ann", "ann-mrc")
+EXPORTABLE = ("pid", "pid2dof", "ann", "ann-mrc", "ann-adaptive", "ctff", "ctff-adaptive")
 PRECISIONS = ("float32", "float64")
 REST_TOLERANCE = 1e-9  # |C s - 1|, |C A_c s|, |C A_c^2 s + C A_c B_c| of a unit-gain model
 
@@ -337,8 +340,10 @@ def _emit_pid2dof(w: _Writer, c: PID2DOF) -> None:
     _clip_return(w)
 
 
-def _emit_ann(w: _Writer, c: NeuralFeedforwardController) -> None:
-    net = c.net
+def _network(w: _Writer, net, hidden_out: bool) -> None:
+    """The folded network of ``controllers.ann.network`` (``parts_of``) as the helper
+    ``network(z, [h,] &f0, &f1)``; with ``hidden_out`` it also writes the 2H hidden units into
+    ``h`` (``hidden_of``: ann-adaptive's basis), in the same sums."""
     h2 = 2 * net.hidden
     n_in = ann_network.N_INPUTS
     defaults = inspect.signature(ann_network.features).parameters
@@ -359,20 +364,27 @@ def _emit_ann(w: _Writer, c: NeuralFeedforwardController) -> None:
     w.array("AO1", ao[net.hidden:, 1], "of f1 (V/kg), the nonzero block of _ao[:, 1]")
     w.array("LO", net._lo, "the linear skip on the raw features (InverseDynamicsNet._lo)")
     w.array("CO", net._co, "the output offsets of f0 (V) and f1 (V/kg) (InverseDynamicsNet._co)")
-    r, f = w.real, w.fn
+    r, f, hid = w.real, w.fn, net.hidden
+    ta, tb = (("h[k]", f"h[k + {hid}]") if hidden_out else
+              (f"{f('tanh')}(a + BH[k])", f"{f('tanh')}(b + BH[k + {hid}])"))
     w.helpers.append("\n".join([
-        "/* controllers/ann/network.py InverseDynamicsNet.parts: f0 (V) and f1 (V/kg) */",
-        f"static void network(const {r} z[{n_in}], {r} *f0, {r} *f1)",
+        "/* controllers/ann/network.py InverseDynamicsNet.parts: f0 (V) and f1 (V/kg)"
+        + (";\n   h: the hidden units (network.hidden_of), f0's then f1's */" if hidden_out
+           else " */"),
+        f"static void network(const {r} z[{n_in}], "
+        + (f"{r} h[{h2}], " if hidden_out else "") + f"{r} *f0, {r} *f1)",
         "{",
         f"    {r} s0 = {w.lit(0)}, s1 = {w.lit(0)}, l0 = {w.lit(0)}, l1 = {w.lit(0)};",
-        f"    for (int k = 0; k < {net.hidden}; ++k) {{",
-        f"        {r} a = z[0] * WH[0][k], b = z[0] * WH[0][k + {net.hidden}];",
+        f"    for (int k = 0; k < {hid}; ++k) {{",
+        f"        {r} a = z[0] * WH[0][k], b = z[0] * WH[0][k + {hid}];",
         f"        for (int j = 1; j < {n_in}; ++j) {{",
         "            a += z[j] * WH[j][k];",
-        f"            b += z[j] * WH[j][k + {net.hidden}];",
+        f"            b += z[j] * WH[j][k + {hid}];",
         "        }",
-        f"        s0 += {f('tanh')}(a + BH[k]) * AO0[k];",
-        f"        s1 += {f('tanh')}(b + BH[k + {net.hidden}]) * AO1[k];",
+        *([f"        h[k] = {f('tanh')}(a + BH[k]);",
+           f"        h[k + {hid}] = {f('tanh')}(b + BH[k + {hid}]);"] if hidden_out else []),
+        f"        s0 += {ta} * AO0[k];",
+        f"        s1 += {tb} * AO1[k];",
         "    }",
         f"    for (int j = 0; j < {n_in}; ++j) {{",
         "        l0 += z[j] * LO[j][0];",
@@ -382,30 +394,21 @@ def _emit_ann(w: _Writer, c: NeuralFeedforwardController) -> None:
         "    *f1 = s1 + l1 + CO[1];",
         "}",
     ]))
-    sc = c.scalars
-    w.const("KP", c._kp, "proportional gain at no noise, V/rad (checkpoint scalars.kp)")
-    w.const("KI", c._ki, "integral gain at no noise, V/(rad*s) (scalars.ki)")
-    w.const("GAMMA_I", c._gamma_i, "payload adaptation rate on the integrator, kg/(V^2*s)")
-    w.const("GAMMA_E", c._gamma_e, "payload adaptation rate on the proportional term, "
-            "kg/(V^2*s)")
-    w.const("SIGMA0", c._sigma0_rad, "noise level at which the gains halve, rad")
-    w.const("KI_EXPONENT", c._ki_exponent, "the integral gain falls as g to this power")
-    w.const("ALPHA", c._alpha, f"noise filter 1 - exp(-dt / tau), tau = "
-            f"{float(sc['noise_tau_s'])!r} s (NeuralFeedforwardController._alpha)")
-    w.const("P0", c._p0, "initial payload estimate, kg")
-    w.const("P_MIN", c._p_lo, "payload estimate bounds, kg")
-    w.const("P_MAX", c._p_hi)
-    _prefilter(w, c.prefilter, "the reference model", angle=True)
-    w.field(f"{r} integral", "the integrator (V)")
-    w.field(f"{r} payload_kg", "the payload estimate (kg)")
+
+
+def _noise_schedule(w: _Writer, sigma0_rad: float, ki_exponent: float, alpha: float,
+                    tau_s: float, where: str) -> None:
+    """The noise-scheduled gains (``controllers.ann.policy.model_arm``,
+    ``controllers.ctff.NoiseSchedule``: the same statements); leaves ``g``, ``kp``, ``ki``."""
+    r, f = w.real, w.fn
+    w.const("SIGMA0", sigma0_rad, "noise level at which the gains halve, rad")
+    w.const("KI_EXPONENT", ki_exponent, "the integral gain falls as g to this power")
+    w.const("ALPHA", alpha, f"noise filter 1 - exp(-dt / tau), tau = {tau_s!r} s ({where})")
     w.field(f"{r} s2", "the noise variance estimate (rad^2)")
     w.field(f"{r} y1, y2", "the last two measured angles (rad)")
     w.field("int started", "0 until the first call")
-    w.reset.append("    s->payload_kg = P0;")
     y = "measured_rad"
     w.step += [
-        "    /* controllers/ann/policy.py NeuralFeedforwardController.compute */",
-        f"    const {r} a_m = (CV0 * s->x0 + CV1 * s->x1 - v_m) / DT;",
         "    if (!s->started) {",
         f"        s->y1 = s->y2 = {y};",
         "        s->started = 1;",
@@ -416,18 +419,224 @@ def _emit_ann(w: _Writer, c: NeuralFeedforwardController) -> None:
         f"    s->s2 = s->s2 + ALPHA * (d2 * d2 / {w.lit(6)} - s->s2);",
         f"    const {r} g = {w.lit(1)} / ({w.lit(1)} + {f('pow')}(s->s2, {w.lit(0.5)}) / SIGMA0);",
         f"    const {r} kp = KP * g, ki = KI * {f('pow')}(g, KI_EXPONENT);",
+    ]
+
+
+def _ann_model(w: _Writer, c: NeuralFeedforwardController, hidden_out: bool) -> None:
+    """ann's first half (``controllers.ann.policy.model_arm``, features, the network): leaves
+    ``y_m``, ``v_m``, ``a_m``, ``g``, ``kp``, ``ki``, ``z``, ``f0``, ``f1`` (and ``h``)."""
+    _network(w, c.net, hidden_out)
+    r, f = w.real, w.fn
+    sc = c.scalars
+    w.const("KP", c._kp, "proportional gain at no noise, V/rad (checkpoint scalars.kp)")
+    w.const("KI", c._ki, "integral gain at no noise, V/(rad*s) (scalars.ki)")
+    w.const("P0", c._p0, "initial payload estimate, kg")
+    w.const("P_MIN", c._p_lo, "payload estimate bounds, kg")
+    _prefilter(w, c.prefilter, "the reference model", angle=True)
+    w.field(f"{r} integral", "the integrator (V)")
+    w.field(f"{r} payload_kg", "the payload estimate (kg)")
+    w.reset.append("    s->payload_kg = P0;")
+    w.step += [
+        "    /* controllers/ann/policy.py model_arm */",
+        f"    const {r} a_m = (CV0 * s->x0 + CV1 * s->x1 - v_m) / DT;",
+    ]
+    _noise_schedule(w, c._sigma0_rad, c._ki_exponent, c._alpha, float(sc["noise_tau_s"]),
+                    "NeuralFeedforwardController._alpha")
+    n_in = ann_network.N_INPUTS
+    w.step += [
         f"    const {r} z[{n_in}] = {{{f('sin')}(y_m), {f('cos')}(y_m), v_m, "
         f"{f('tanh')}(v_m * INV_FRICTION_SPEED), a_m, FRICTION_FACTOR, RESISTANCE_FACTOR}};",
         f"    {r} f0, f1;",
-        "    network(z, &f0, &f1);",
+        *([f"    {r} phi[{basis_size(c.net.hidden)}];  /* the basis: h first */",
+           "    network(z, phi, &f0, &f1);"] if hidden_out else ["    network(z, &f0, &f1);"]),
+    ]
+
+
+def _ann_feedback(w: _Writer, feedforward: str, gamma_i: str, gamma_e: str, p_max: str) -> None:
+    """ann's second half (``controllers.ann.policy.feedback_arm``) with the feedforward
+    ``feedforward`` and the payload law's rates and upper bound (expressions); leaves ``u``
+    (V, before the clip) and ``e``."""
+    r, f = w.real, w.fn
+    w.step += [
+        "    /* controllers/ann/policy.py feedback_arm */",
         f"    const {r} e = y_err;",
         f"    const {r} inc = ki * e * DT;",
-        f"    const {r} u = f0 + s->payload_kg * f1 + kp * e + s->integral + inc;",
+        f"    const {r} u = {feedforward} + kp * e + s->integral + inc;",
         f"    if (!({f('fabs')}(u) > VMAX && inc * u > {w.lit(0)}))",
         "        s->integral = s->integral + inc;",
-        f"    const {r} p = s->payload_kg + DT * f1 * (GAMMA_I * s->integral + GAMMA_E * kp * e);",
-        "    s->payload_kg = p < P_MIN ? P_MIN : (p > P_MAX ? P_MAX : p);",
+        f"    const {r} p = s->payload_kg + DT * f1 * ({gamma_i} * s->integral + {gamma_e} * kp "
+        f"* e);",
+        f"    s->payload_kg = p < P_MIN ? P_MIN : (p > {p_max} ? {p_max} : p);",
     ]
+
+
+def _emit_ann(w: _Writer, c: NeuralFeedforwardController) -> None:
+    _ann_model(w, c, hidden_out=False)
+    w.const("GAMMA_I", c._gamma_i, "payload adaptation rate on the integrator, kg/(V^2*s)")
+    w.const("GAMMA_E", c._gamma_e, "payload adaptation rate on the proportional term, "
+            "kg/(V^2*s)")
+    w.const("P_MAX", c._p_hi)
+    _ann_feedback(w, "f0 + s->payload_kg * f1", "GAMMA_I", "GAMMA_E", "P_MAX")
+    _clip_return(w)
+
+
+def _emit_ann_adaptive(w: _Writer, c: AdaptiveNeuralController) -> None:
+    """``controllers.ann_adaptive.policy.adaptive_arm``; adapt=False is ann's law."""
+    if not c.adapt:
+        _emit_ann(w, c)
+        return
+    _ann_model(w, c, hidden_out=True)
+    ad = c.adaptive
+    rates = {key: float(ad[key]) for key in ann_adaptive_policy.ADAPTIVE}
+    r, f = w.real, w.fn
+    k, m = c.theta0.size, 2 * c.net.hidden
+    w.const("INV_SIGN_SPEED", 1.0 / float(ad["sign_speed_rad_s"]), "1 / v_s, the basis's "
+            "split by the sign of the model's speed, s/rad (adaptive sign_speed_rad_s)")
+    w.const("ADAPT_SPEED", ad["adapt_speed_rad_s"], "v_a, the weights' speed gate, rad/s")
+    w.const("RADIUS", ad["radius_v"], "rho, the projection's radius about THETA0, V")
+    w.const("P_MAX", ad["payload_max_adaptive_kg"], "the payload estimate's upper bound, kg")
+    w.const("GAMMA_TH", rates["gamma_theta"], "gamma, the weights' rate, 1/s")
+    w.const("BETA", rates["integral_share"], "beta, the integrator's share in their error")
+    w.const("LEAK", rates["leak_per_s"], "sigma, the leakage back to THETA0, 1/s")
+    w.const("NOISE_EXP", rates["noise_exponent"], "m: the rate falls as g to this power")
+    w.const("GAMMA_PI", rates["gamma_i_moving"], "payload rate on the integrator while "
+            "moving, kg/(V^2*s)")
+    w.const("GAMMA_PE", rates["gamma_e_adaptive"], "payload rate on the proportional term, "
+            "kg/(V^2*s)")
+    w.array("THETA0", c.theta0, f"the prior weights ({k},) (checkpoint theta0; "
+            f"AdaptiveNeuralController.theta0)")
+    w.field(f"{r} theta[{k}]", "the adapted weights")
+    w.reset.append(f"    for (int j = 0; j < {k}; ++j) s->theta[j] = THETA0[j];")
+    w.step += [
+        "    /* controllers/ann_adaptive/policy.py basis_of: the hidden units and a bias, split",
+        "       by the sign of the model's speed */",
+        f"    phi[{m}] = {w.lit(1)};",
+        f"    const {r} sv = {f('tanh')}(v_m * INV_SIGN_SPEED);",
+        f"    const {r} up = {w.lit(0.5)} + {w.lit(0.5)} * sv, "
+        f"down = {w.lit(0.5)} - {w.lit(0.5)} * sv;",
+        f"    for (int j = 0; j < {m + 1}; ++j) {{",
+        f"        phi[{m + 1} + j] = phi[j] * down;",
+        "        phi[j] = phi[j] * up;",
+        "    }",
+        f"    const {r} moving = {f('fabs')}(sv);",
+        "    /* adaptive_arm */",
+        f"    {r} learned = {w.lit(0)}, norm2 = {w.lit(1)};",
+        f"    for (int j = 0; j < {k}; ++j) {{",
+        "        learned += s->theta[j] * phi[j];",
+        "        norm2 += phi[j] * phi[j];",
+        "    }",
+    ]
+    _ann_feedback(w, "f0 + s->payload_kg * f1 + learned", "GAMMA_PI * moving", "GAMMA_PE",
+                  "P_MAX")
+    w.step += [
+        "    /* the weights: feedback-error learning, leakage, the projection onto the ball */",
+        f"    const {r} adapting = {f('tanh')}({f('fabs')}(v_m) / ADAPT_SPEED);",
+        f"    const {r} step = DT * GAMMA_TH * {f('pow')}(g, NOISE_EXP) * adapting / norm2 "
+        "* (kp * e + BETA * moving * s->integral);",
+        f"    const {r} leak = DT * LEAK;",
+        f"    {r} dist2 = {w.lit(0)};",
+        f"    for (int j = 0; j < {k}; ++j) {{",
+        f"        {r} d = s->theta[j] - THETA0[j];",
+        "        d = d + step * phi[j] - leak * d;",
+        "        s->theta[j] = d;",
+        "        dist2 += d * d;",
+        "    }",
+        f"    {r} scale = {w.lit(1)};",
+        "    if (dist2 > RADIUS * RADIUS)",
+        f"        scale = RADIUS / {f('sqrt')}(dist2);",
+        f"    for (int j = 0; j < {k}; ++j)",
+        "        s->theta[j] = THETA0[j] + scale * s->theta[j];",
+    ]
+    _clip_return(w)
+
+
+def _emit_ctff(w: _Writer, c: ComputedTorque) -> None:
+    """``controllers.ctff.ComputedTorque.compute`` (and ``AdaptiveComputedTorque``'s)."""
+    adaptive = isinstance(c, AdaptiveComputedTorque)
+    m, r, f = c.model, w.real, w.fn
+    w.const("J0", m.inertia_kg_m2, "the model (controllers/ctff.py ArmModel): J(0), kg*m^2")
+    w.const("JP", m.inertia_per_kg_m2, "dJ/dp, m^2")
+    w.const("G0", m.gravity_nm, "G(0), N*m")
+    w.const("GP", m.gravity_per_kg_nm, "dG/dp, N*m/kg")
+    w.const("VISC", m.viscous_nm_s_per_rad, "b, N*m*s/rad")
+    w.const("KT", m.torque_per_amp_nm_per_a, "N Kt, N*m/A")
+    w.const("ETA", m.efficiency, "the gear's efficiency")
+    w.const("RES", m.resistance_ohm, "R, ohm")
+    w.const("IND", m.inductance_h, "L, H")
+    w.const("KE", m.emf_v_s_per_rad, "Ke N, V*s/rad")
+    w.const("INV_FRICTION_SPEED", 1.0 / c.friction_speed_rad_s, f"1 / v_f, v_f = "
+            f"{c.friction_speed_rad_s!r} rad/s")
+    w.const("INV_GEAR_POWER", 1.0 / c.gear_power_w, f"1 / P_g, P_g = {c.gear_power_w!r} W")
+    w.const("KP", c.kp, "proportional gain, V/rad" + (" (at no noise)" if adaptive else ""))
+    w.const("KI", c.ki, "integral gain, V/(rad*s)" + (" (at no noise)" if adaptive else ""))
+    if adaptive:
+        w.const("P0", c.payload_kg, "the payload estimate's start, kg")
+        w.const("FC0", m.coulomb_nm, "the Coulomb estimate's start (the model's Fc), N*m")
+        w.const("P_MIN", c.payload_min_kg, "the payload estimate's bounds, kg")
+        w.const("P_MAX", c.payload_max_kg)
+        w.const("FC_MAX", c.coulomb_max_nm, "the Coulomb estimate's upper bound, N*m")
+        w.const("GAMMA_I", c.gamma_i, "payload rate on the integrator, kg/(V^2*s)")
+        w.const("GAMMA_E", c.gamma_e, "payload rate on the proportional term, kg/(V^2*s)")
+        w.const("GAMMA_F", c.gamma_f, "friction rate, N*m/(V^2*s)")
+        w.field(f"{r} payload_kg", "the payload estimate (kg)")
+        w.field(f"{r} coulomb_nm", "the Coulomb friction estimate (N*m)")
+        w.reset += ["    s->payload_kg = P0;", "    s->coulomb_nm = FC0;"]
+        p, fc = "s->payload_kg", "s->coulomb_nm"
+    else:
+        w.const("P", c.payload_kg, "the model's payload, kg")
+        w.const("FC", m.coulomb_nm, "Fc, N*m")
+        p, fc = "P", "FC"
+    _prefilter(w, c.prefilter, "the reference model", angle=True)
+    w.field(f"{r} integral", "the integrator (V)")
+    w.field(f"{r} current", "the feedforward's current at the last call (A)")
+    w.field("int ff_started", "0 until the first call")
+    w.step += [
+        "    /* controllers/ctff.py ComputedTorque.feedforward, ArmModel.feedforward */",
+        f"    const {r} a = (CV0 * s->x0 + CV1 * s->x1 - v_m) / DT;",
+        f"    const {r} sin_q = {f('sin')}(y_m), sgn_v = {f('tanh')}(v_m * INV_FRICTION_SPEED);",
+        f"    const {r} tau = (J0 + {p} * JP) * a + VISC * v_m + {fc} * sgn_v + (G0 + {p} * GP) "
+        "* sin_q;",
+        f"    const {r} blend = {w.lit(0.5)} + {w.lit(0.5)} * {f('tanh')}(tau * v_m * "
+        "INV_GEAR_POWER);",
+        f"    const {r} amps_per_nm = (blend / ETA + ({w.lit(1)} - blend) * ETA) / KT;",
+        f"    const {r} current = amps_per_nm * tau;",
+        "    if (!s->ff_started) {",
+        "        s->current = current;",
+        "        s->ff_started = 1;",
+        "    }",
+        f"    const {r} v_ff = RES * current + KE * v_m + IND * (current - s->current) / DT;",
+        "    s->current = current;",
+    ]
+    if adaptive:
+        w.step += [
+            f"    const {r} volts_per_nm = RES * amps_per_nm;",
+            f"    const {r} dv_dp = volts_per_nm * (JP * a + GP * sin_q);",
+            f"    const {r} dv_dfc = volts_per_nm * sgn_v;",
+            f"    const {r} moving = {f('fabs')}(sgn_v);",
+            "    /* NoiseSchedule.gain, AdaptiveComputedTorque._gains */",
+        ]
+        _noise_schedule(w, c.schedule.sigma0, c.ki_exponent, c.schedule._alpha,
+                        c.noise_tau_s, "controllers/ctff.py NoiseSchedule")
+    else:
+        w.step.append(f"    const {r} kp = KP, ki = KI;")
+    w.step += [
+        "    /* ComputedTorque.compute: the PI on the model's error, conditional integration */",
+        f"    const {r} e = y_err;",
+        f"    const {r} inc = ki * e * DT;",
+        f"    const {r} u = v_ff + kp * e + s->integral + inc;",
+        f"    if (!({f('fabs')}(u) > VMAX && inc * u > {w.lit(0)}))",
+        "        s->integral = s->integral + inc;",
+    ]
+    if adaptive:
+        w.step += [
+            "    /* AdaptiveComputedTorque._adapt: the projected gradient laws */",
+            f"    const {r} pv = kp * e;",
+            f"    const {r} p = s->payload_kg + DT * dv_dp * (GAMMA_I * moving * s->integral "
+            "+ GAMMA_E * pv);",
+            "    s->payload_kg = p < P_MIN ? P_MIN : (p > P_MAX ? P_MAX : p);",
+            f"    const {r} fc = s->coulomb_nm + DT * GAMMA_F * dv_dfc * (s->integral + pv);",
+            f"    s->coulomb_nm = fc < {w.lit(0)} ? {w.lit(0)} : (fc > FC_MAX ? FC_MAX : fc);",
+        ]
     _clip_return(w)
 
 
@@ -536,7 +745,8 @@ def generate(controller, precision: str = "float32", *, call_period_s: float | N
         ValueError: a bad precision or call period, a controller of several arms.
     """
     kinds = {PID: "pid", PID2DOF: "pid2dof", NeuralFeedforwardController: "ann",
-             ANNController: "ann-mrc"}
+             ANNController: "ann-mrc", AdaptiveNeuralController: "ann-adaptive",
+             ComputedTorque: "ctff", AdaptiveComputedTorque: "ctff-adaptive"}
     kind = kinds.get(type(controller))
     if kind is None:
         raise not_exportable(getattr(controller, "name", type(controller).__name__))
@@ -556,6 +766,8 @@ def generate(controller, precision: str = "float32", *, call_period_s: float | N
     w.const("DT", dt, "the law's sample time, s (dt_s)")
     w.const("VMAX", controller.voltage_limit_v, "output saturation +-VMAX, V (voltage_limit_v)")
     emitters = {"pid": _emit_pid, "pid2dof": _emit_pid2dof, "ann": _emit_ann,
+                "ann-adaptive": _emit_ann_adaptive, "ctff": _emit_ctff,
+                "ctff-adaptive": _emit_ctff,
                 "ann-mrc": lambda w, c: _emit_ann_mrc(w, c, ratio)}
     try:
         emitters[kind](w, controller)
