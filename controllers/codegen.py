@@ -57,7 +57,7 @@ from controllers.pid import PID
 from controllers.pid2dof import PID2DOF
 from controllers.prefilter import ModelPrefilter
 
-EXPORTABLE = ("pid", "pid2dof", "ann", "ann-mrc", "ann-adaptive", "ctff", "ctff-adaptive")
+EXPORTABLE = ("pid", "pid2dof", "ctff", "ctff-adaptive", "ann", "ann-adaptive", "ann-mrc")
 PRECISIONS = ("float32", "float64")
 REST_TOLERANCE = 1e-9  # |C s - 1|, |C A_c s|, |C A_c^2 s + C A_c B_c| of a unit-gain model
 

@@ -21,7 +21,9 @@ def test_the_list_holds_every_name_and_each_artifact_s_command(armsim_run):
     assert rows["pid-tuned"]["made by"] == ("python scripts/tune_pid.py --controller pid "
                                             "--name pid-tuned --out "
                                             "controllers/gains/pid-tuned.json --overwrite")
-    assert rows["ctff-adaptive-tuned"]["exports to C"] == "no"
+    assert rows["ctff-adaptive-tuned"]["exports to C"] == "yes"
+    assert rows["c:ctff-adaptive-tuned"]["exports to C"] == "yes"
+    assert rows["rl"]["exports to C"] == "no"
     assert rows["c:pid2dof-ff-tuned"]["exports to C"] == "yes"
 
 

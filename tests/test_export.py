@@ -25,7 +25,13 @@ from controllers import registry
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = ROOT / "scripts" / "export_controller.py"
-CASES = {"pid": {}, "pid2dof": {"gains": "pid2dof-ff-tuned"}, "ann": {}, "ann-mrc": {}}
+CASES = {"pid": {}, "pid2dof": {"gains": "pid2dof-ff-tuned"}, "ctff": {"gains": "ctff-tuned"},
+         "ctff-adaptive": {"gains": "ctff-adaptive-tuned"}, "ann": {}, "ann-adaptive": {},
+         "ann-mrc": {}}
+# the harness's bars (export.tolerance_v), restated: float32 ctff-adaptive's is wider (export.py
+# FLOAT32_TOLERANCE_V says why)
+BARS = {"float64": 1e-9, "float32": 1e-3}
+WIDER_FLOAT32 = {"ctff-adaptive": 5e-3}
 PRECISIONS = ("float64", "float32")
 
 
@@ -62,9 +68,12 @@ def test_the_c_code_matches_python_on_every_sample(exported, name, precision):
     code, _, exe = codes[precision]
     assert len(vectors) >= 20_000
     assert np.ptp(vectors.measured_rad) > 0.5  # the run moves
-    result = export.run_harness(exe, vpath, export.TOLERANCE_V[precision])
+    bar = WIDER_FLOAT32.get(name, BARS[precision]) if precision == "float32" else \
+        BARS[precision]
+    assert export.tolerance_v(name, precision) == bar
+    result = export.run_harness(exe, vpath, bar)
     assert result.passed, result.output
-    assert result.max_error_v <= {"float64": 1e-9, "float32": 1e-3}[precision]
+    assert result.max_error_v <= bar
     assert f"{len(vectors)} samples" in result.output
 
 
@@ -176,7 +185,8 @@ def test_the_registry_names_compiled_controllers():
     assert registry.is_vectorized("c:pid2dof")
     assert registry.spec("c:ann").checkpoint_format == registry.spec("ann").checkpoint_format
     with pytest.raises(UserError, match="controller rl is not exportable; exportable: pid, "
-                                        "pid2dof, ann, ann-mrc"):
+                                        "pid2dof, ctff, ctff-adaptive, ann, ann-adaptive, "
+                                        "ann-mrc"):
         registry.spec("c:rl")
     with pytest.raises(UserError, match="precision must be one of float32, float64"):
         registry.make_controller("c:pid", 1e-3, 24.0, options={"precision": "float16"})
@@ -190,7 +200,8 @@ def plugin_file(folder: Path) -> Path:
 
 
 def test_plugins_and_other_controllers_are_not_exportable(tmp_path, armsim_run):
-    message = "is not exportable; exportable: pid, pid2dof, ann, ann-mrc"
+    message = ("is not exportable; exportable: pid, pid2dof, ctff, ctff-adaptive, ann, "
+               "ann-adaptive, ann-mrc")
     for name in ("rl", "voltage"):
         with pytest.raises(UserError, match=f"controller {name} {message}"):
             export.source(name)
@@ -214,7 +225,8 @@ def test_the_script_refuses_a_plugin_with_exit_2(tmp_path):
                        cwd=tmp_path, env=env, timeout=120)
     assert p.returncode == 2, p.stderr
     assert p.stderr.strip() == (f"export_controller.py: error: controller {plugin}:Mine is not "
-                                f"exportable; exportable: pid, pid2dof, ann, ann-mrc")
+                                f"exportable; exportable: pid, pid2dof, ctff, ctff-adaptive, "
+                                f"ann, ann-adaptive, ann-mrc")
     assert not (tmp_path / "out").exists()
 
 

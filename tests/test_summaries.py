@@ -66,7 +66,8 @@ def test_raw_tracking_sits_beside_reference_model_mse():
 
 def test_which_controllers_export():
     assert exports_to_c("pid2dof") and exports_to_c("ann")
-    assert not exports_to_c("ctff-adaptive") and not exports_to_c("ann-adaptive")
+    assert exports_to_c("ctff-adaptive") and exports_to_c("ann-adaptive") and exports_to_c("ctff")
+    assert not exports_to_c("rl") and not exports_to_c("voltage")
 
 
 def test_the_scoreboard_markdown_holds_the_reader_sections(tmp_path):

@@ -46,6 +46,14 @@ from controllers import codegen, registry
 
 CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-O2")
 TOLERANCE_V = {"float64": 1e-9, "float32": 1e-3}  # the harness's bar per precision
+# A law whose float32 replay needs a wider bar, and why (measured on the default vectors):
+# ctff-adaptive's payload law integrates its integrator at gamma_i ~ 100 kg/(V^2*s), so float32's
+# rounding of the reference model's state at each step (about 1e-7 rad of model error for a
+# second, integrated by the PI and then by the payload law; open loop in a replay, where no
+# feedback pulls the estimate back) moves p_hat by about 0.01 kg over 20 s: 2.8e-3 V at most
+# (0.13 % of the run's largest voltage). Rounding the inputs alone to float32 moves the Python
+# law itself by 7.9e-4 V. float64 is exact (0 V).
+FLOAT32_TOLERANCE_V = {"ctff-adaptive": 5e-3}
 # the recorded run of the test vectors: random steps (RandomStepsReference's default seed 0),
 # 1e-3 rad of sensor noise (the scoreboard's noise-1e-3 variant), payload changes
 VECTOR_DURATION_S = 20.0
@@ -53,6 +61,13 @@ VECTOR_NOISE_STD_RAD = 1e-3
 VECTOR_PAYLOAD_KG = 0.5
 VECTOR_PAYLOAD_EVENTS = ((5.0, 1.2), (10.0, 0.0), (15.0, 1.5))
 COMPILER_TIMEOUT_S = 120
+
+
+def tolerance_v(controller: str, precision: str) -> float:
+    """The harness's bar (V) for a controller exported in ``precision``."""
+    if precision == "float32":
+        return FLOAT32_TOLERANCE_V.get(controller, TOLERANCE_V["float32"])
+    return TOLERANCE_V[precision]
 
 
 def exportable() -> tuple[str, ...]:
@@ -593,7 +608,7 @@ def export(src: Source, out: Path, precision: str = "float32", *,
     _write_sources(code, out)
     vpath = out / f"{name}_vectors.txt"
     write_vectors(vpath, vectors, src.name)
-    tol = TOLERANCE_V[precision]
+    tol = tolerance_v(src.name, precision)
     with tempfile.TemporaryDirectory(prefix="armsim-export-") as tmp:
         build = Path(tmp)
         _write_sources(code, build)
