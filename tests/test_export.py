@@ -258,3 +258,51 @@ def test_the_export_command_writes_and_checks_the_files(tmp_path):
     p = subprocess.run(["./t", "pid2dof_vectors.txt", "1e-9"], cwd=out, capture_output=True,
                        text=True)
     assert p.returncode == 0 and "3000 samples" in p.stdout
+
+
+@pytest.mark.parametrize("name", ["ctff-adaptive-tuned", "ann-adaptive", "ctff-tuned"])
+def test_the_new_laws_in_the_loop_follow_python_exactly_in_float64(name):
+    """c:NAME (float64) in the closed loop, noise and a payload change included, gives the
+    Python controller's trajectory: the same law, not a look-alike."""
+    from armsim.params import ArmParams, SensorParams, SimConfig
+    from armsim.plant import Plant
+    from armsim.references import RandomStepsReference
+
+    sim = SimConfig(duration_s=3.0, seed=5)
+    ref = RandomStepsReference(seed=5, min_hold_s=0.5, max_hold_s=1.0)
+    plant = Plant(ArmParams(payload_kg=1.2), sensor=SensorParams(noise_std_rad=1e-3),
+                  config=sim)
+    choice = registry.choice(name)
+    py = plant.run(registry.make_controller(choice.controller, 1e-3, 24.0,
+                                            options=choice.options), ref)
+    c = registry.make_controller(f"c:{choice.controller}", 1e-3, 24.0,
+                                 options={**choice.options, "precision": "float64"})
+    cc = plant.run(c, ref)
+    assert np.ptp(py.angle_rad) > 0.3
+    assert np.max(np.abs(cc.voltage_v - py.voltage_v)) < 1e-9
+    assert np.max(np.abs(cc.angle_rad - py.angle_rad)) < 1e-12
+
+
+def test_c_ctff_adaptive_tuned_and_c_ann_adaptive_score_within_1_percent(tmp_path):
+    """The issue's bar on a small board: c:ctff-adaptive-tuned and c:ann-adaptive (float32,
+    the default) within 1 % of their Python rows (mean ReferenceModelMSE) on a few seen
+    variants, short runs. The full board's numbers are in docs/deploy.md."""
+    import csv
+
+    from armsim.experiments import cli
+
+    names = ["ctff-adaptive-tuned", "ann-adaptive"]
+    out = tmp_path / "board"
+    assert cli.run(["--controllers", *[m for n in names for m in (n, f"c:{n}")], "--seeds",
+                    "900", "--payloads", "0.5", "1.5", "--duration", "4", "--variants",
+                    "nominal", "noise-1e-3", "friction-x2+resistance+30%", "--no-hold",
+                    "--no-figures", "--out", str(out)], "scoreboard.py") == 0
+    rows = [r for r in csv.DictReader((out / "scoreboard.csv").open())
+            if r["metric"] == "ReferenceModelMSE"]
+    mse = {(r["controller"], r["variant"]): float(r["mean"]) for r in rows}
+    variants = {"nominal", "noise-1e-3", "friction-x2+resistance+30%"}
+    assert variants <= {v for _, v in mse}
+    for name in names:
+        for v in variants:
+            python, c = mse[(name, v)], mse[(f"c:{name}", v)]
+            assert python > 0 and abs(c - python) <= 0.01 * python, (name, v, python, c)

@@ -456,3 +456,26 @@ def test_generated_c_that_does_not_compile_is_one_line_exit_1(tmp_path, monkeypa
     err = capsys.readouterr().err
     assert code == 1 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "c").exists()
+
+
+def test_extreme_ctff_adaptive_and_ann_adaptive_options_export_and_compile(tmp_path):
+    """Denormal and bound-edge rates of the adaptive laws: generated C that compiles with
+    -Werror in both precisions; a width whose inverse float32 cannot hold is one line."""
+    options = {"kp": 5e-324, "ki": 1e-320, "gamma_i": 1e6, "gamma_e": 1e-310,
+               "gamma_f": 0.0, "sigma0_rad": 1e-9, "ki_exponent": 10.0, "payload_kg": 0.0,
+               "gear_power_w": 1e-30}
+    ctff = registry.make_controller("ctff-adaptive", 1e-3, 24.0, options=options)
+    ann = registry.make_controller("ann-adaptive", 1e-3, 24.0)
+    for ctrl in (ctff, ann):
+        for precision in ("float64", "float32"):
+            code = codegen.generate(ctrl, precision)
+            for name, text in code.files.items():
+                (tmp_path / name).write_text(text)
+            _compiles(tmp_path, f"{code.name}.c", code.source)
+    slim = registry.make_controller("ctff", 1e-3, 24.0, options={"friction_speed_rad_s": 1e-300})
+    inverse = repr(1.0 / 1e-300)
+    with pytest.raises(UserError, match=rf"cannot export INV_FRICTION_SPEED = "
+                                        rf"{re.escape(inverse)} as float32 .*export with "
+                                        rf"--float64"):
+        codegen.generate(slim, "float32")
+    assert f"INV_FRICTION_SPEED = {inverse};" in codegen.generate(slim, "float64").source
