@@ -77,6 +77,21 @@ def test_the_c_code_matches_python_on_every_sample(exported, name, precision):
     assert f"{len(vectors)} samples" in result.output
 
 
+def test_a_gains_file_names_the_controller_to_export(tmp_path):
+    """``--controller ctff-adaptive-tuned`` exports ctff-adaptive with that file's gains; the
+    other shipped ctff gains files pass their harness (export raises ExportError if not)."""
+    src = export.source("ctff-adaptive-tuned")
+    assert src.name == "ctff-adaptive"
+    assert src.options == registry.choice("ctff-adaptive-tuned").options
+    assert any("ctff-adaptive-tuned.json" in line for line in src.provenance)
+    for gains in ("ctff-tuned", "ctff-adaptive-robust"):
+        (tmp_path / gains).mkdir()
+        report = export.export(export.source(gains), tmp_path / gains, "float32",
+                               log=lambda _: None)
+        row = report.rows[0]
+        assert row["max error vs Python (V)"] <= row["tolerance (V)"] <= 5e-3
+
+
 def test_the_recorded_run_has_noise_payload_changes_and_random_steps(exported):
     src, vectors, _, _ = exported["ann"]
     cfg = vectors.config

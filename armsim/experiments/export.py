@@ -51,8 +51,9 @@ TOLERANCE_V = {"float64": 1e-9, "float32": 1e-3}  # the harness's bar per precis
 # rounding of the reference model's state at each step (about 1e-7 rad of model error for a
 # second, integrated by the PI and then by the payload law; open loop in a replay, where no
 # feedback pulls the estimate back) moves p_hat by about 0.01 kg over 20 s: 2.8e-3 V at most
-# (0.13 % of the run's largest voltage). Rounding the inputs alone to float32 moves the Python
-# law itself by 7.9e-4 V. float64 is exact (0 V).
+# for ctff-adaptive-tuned, 3.6e-3 V for -robust (0.13 % of the run's largest voltage).
+# Rounding the inputs alone to float32 moves the Python law itself by 7.9e-4 V. float64 is
+# exact (0 V). In the loop the feedback closes it: c:ctff-adaptive-tuned scores within 0.2 %.
 FLOAT32_TOLERANCE_V = {"ctff-adaptive": 5e-3}
 # the recorded run of the test vectors: random steps (RandomStepsReference's default seed 0),
 # 1e-3 rad of sensor noise (the scoreboard's noise-1e-3 variant), payload changes
@@ -126,14 +127,22 @@ class Source:
 
 def source(name: str, *, gains: str | Path | None = None, checkpoint: str | Path | None = None,
            dt_s: float | None = None, voltage_limit_v: float | None = None) -> Source:
-    """The controller to export, checked: an exportable name, with a gains file (pid, pid2dof)
-    or a checkpoint (ann, ann-mrc).
+    """The controller to export, checked: an exportable name, with a gains file (pid, pid2dof,
+    ctff, ctff-adaptive) or a checkpoint (ann, ann-adaptive, ann-mrc); ``name`` may be a
+    gains file itself (``ctff-adaptive-tuned``), as everywhere a controller is named.
 
     Raises:
         UserError: a controller that is not exportable, a gains file of another controller,
             a checkpoint for a controller that reads none, a bad file.
     """
     g = None
+    if gains is None and name is not None and name not in exportable():
+        try:
+            named = registry.choice(name)
+        except UserError:  # not a controller at all: refused below, as not exportable
+            named = None
+        if named is not None and named.gains is not None:
+            gains, name = name, None
     if gains is not None:
         g = registry.choice(str(gains)).gains or registry.read_gains(gains)
         name = name or g.controller
