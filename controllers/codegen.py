@@ -1,10 +1,12 @@
-"""Dependency-free C99 from a built controller: ``pid``, ``pid2dof``, ``ann`` and ``ann-mrc``
-as one header and one source file for a microcontroller (text only; compiling and checking
-the code against Python is ``armsim.experiments.export``).
+"""Dependency-free C99 from a built controller: ``pid``, ``pid2dof``, ``ctff``,
+``ctff-adaptive``, ``ann``, ``ann-adaptive`` and ``ann-mrc`` as one header and one source file
+for a microcontroller (text only; compiling and checking the code against Python is
+``armsim.experiments.export``).
 
 :func:`generate` reads every constant from the controller object itself (the gains, the
 derivative filter, the prefilter's discrete matrices, the folded network weights, the
-saturation, the noise schedule, the payload-estimate bounds) and prints it with full
+saturation, the noise schedule, the payload-estimate bounds, ctff's arm model, ann-adaptive's
+prior weights and rates) and prints it with full
 precision (``repr``: the shortest text that reads back to the same double). The C code is
 the Python law statement by statement::
 
@@ -729,9 +731,12 @@ def generate(controller, precision: str = "float32", *, call_period_s: float | N
 
     Args:
         controller: a :class:`~controllers.pid.PID`, :class:`~controllers.pid2dof.PID2DOF`,
-            :class:`~controllers.ann.policy.NeuralFeedforwardController` (``ann``) or
-            :class:`~controllers.ann.policy.ANNController` (``ann-mrc``), exactly these
-            classes (a subclass may change the law).
+            :class:`~controllers.ctff.ComputedTorque` (``ctff``),
+            :class:`~controllers.ctff.AdaptiveComputedTorque` (``ctff-adaptive``),
+            :class:`~controllers.ann.policy.NeuralFeedforwardController` (``ann``),
+            :class:`~controllers.ann_adaptive.policy.AdaptiveNeuralController`
+            (``ann-adaptive``) or :class:`~controllers.ann.policy.ANNController`
+            (``ann-mrc``), exactly these classes (a subclass may change the law).
         precision: ``float32`` or ``float64`` (``NAME_real``).
         call_period_s: how often ``NAME_step`` is called (s). Default: the controller's
             ``dt_s``; for ann-mrc any divisor of its sample time (it holds its voltage in
