@@ -275,10 +275,13 @@ def test_the_export_command_writes_and_checks_the_files(tmp_path):
     assert p.returncode == 0 and "3000 samples" in p.stdout
 
 
-@pytest.mark.parametrize("name", ["ctff-adaptive-tuned", "ann-adaptive", "ctff-tuned"])
-def test_the_new_laws_in_the_loop_follow_python_exactly_in_float64(name):
-    """c:NAME (float64) in the closed loop, noise and a payload change included, gives the
-    Python controller's trajectory: the same law, not a look-alike."""
+@pytest.mark.parametrize(("name", "extra"), [
+    ("ctff-adaptive-tuned", {}), ("ctff-adaptive-robust", {}), ("ctff-tuned", {}),
+    ("ann-adaptive", {}), ("ann-adaptive", {"adapt": False}),
+    ("ctff-adaptive", {"payload_kg": 1.0, "gamma_f": 5.0, "friction_speed_rad_s": 1e-3})])
+def test_the_new_laws_in_the_loop_follow_python_exactly_in_float64(name, extra):
+    """c:NAME (float64) in the closed loop, noise included, gives the Python controller's
+    trajectory: the same law, not a look-alike (ann-adaptive with adapt=False: ann's law)."""
     from armsim.params import ArmParams, SensorParams, SimConfig
     from armsim.plant import Plant
     from armsim.references import RandomStepsReference
@@ -288,10 +291,11 @@ def test_the_new_laws_in_the_loop_follow_python_exactly_in_float64(name):
     plant = Plant(ArmParams(payload_kg=1.2), sensor=SensorParams(noise_std_rad=1e-3),
                   config=sim)
     choice = registry.choice(name)
-    py = plant.run(registry.make_controller(choice.controller, 1e-3, 24.0,
-                                            options=choice.options), ref)
+    options = {**choice.options, **extra}
+    py = plant.run(registry.make_controller(choice.controller, 1e-3, 24.0, options=options),
+                   ref)
     c = registry.make_controller(f"c:{choice.controller}", 1e-3, 24.0,
-                                 options={**choice.options, "precision": "float64"})
+                                 options={**options, "precision": "float64"})
     cc = plant.run(c, ref)
     assert np.ptp(py.angle_rad) > 0.3
     assert np.max(np.abs(cc.voltage_v - py.voltage_v)) < 1e-9
