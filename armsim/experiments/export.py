@@ -107,7 +107,8 @@ class Source:
     """The Python controller an export starts from.
 
     Attributes:
-        name: its registered name (``pid``, ``pid2dof``, ``ann``, ``ann-mrc``).
+        name: its registered name (``pid``, ``ctff-adaptive``, ``ann``, ... one of
+            ``controllers.codegen.EXPORTABLE``).
         options: its options (a gains file's, or ``checkpoint``).
         dt_s: the call period (s).
         voltage_limit_v: the supply (V).
