@@ -67,7 +67,8 @@ def test_raw_tracking_sits_beside_reference_model_mse():
 def test_which_controllers_export():
     assert exports_to_c("pid2dof") and exports_to_c("ann")
     assert exports_to_c("ctff-adaptive") and exports_to_c("ann-adaptive") and exports_to_c("ctff")
-    assert not exports_to_c("rl") and not exports_to_c("voltage")
+    assert exports_to_c("c:ctff-adaptive") and exports_to_c("c:ann-adaptive")
+    assert not exports_to_c("rl") and not exports_to_c("voltage") and not exports_to_c("c:rl")
 
 
 def test_the_scoreboard_markdown_holds_the_reader_sections(tmp_path):

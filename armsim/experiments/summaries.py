@@ -102,7 +102,9 @@ def raw_tracking(summary: dict, labels: list[str] | None = None, variant: str = 
 
 def exports_to_c(controller: str) -> bool:
     """Whether ``c:`` and ``armsim export`` take a registered controller (a gains file's or a
-    board entry's ``controller``)."""
+    board entry's ``controller``); ``c:NAME`` is NAME's C, so it exports as NAME does (as
+    ``armsim controllers`` lists it)."""
+    from armsim.config import COMPILED_PREFIX
     from controllers import codegen
 
-    return controller in codegen.EXPORTABLE
+    return controller.removeprefix(COMPILED_PREFIX) in codegen.EXPORTABLE
