@@ -25,7 +25,13 @@ from controllers import registry
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = ROOT / "scripts" / "export_controller.py"
-CASES = {"pid": {}, "pid2dof": {"gains": "pid2dof-ff-tuned"}, "ann": {}, "ann-mrc": {}}
+CASES = {"pid": {}, "pid2dof": {"gains": "pid2dof-ff-tuned"}, "ctff": {"gains": "ctff-tuned"},
+         "ctff-adaptive": {"gains": "ctff-adaptive-tuned"}, "ann": {}, "ann-adaptive": {},
+         "ann-mrc": {}}
+# the harness's bars (export.tolerance_v), restated: float32 ctff-adaptive's is wider (export.py
+# FLOAT32_TOLERANCE_V says why)
+BARS = {"float64": 1e-9, "float32": 1e-3}
+WIDER_FLOAT32 = {"ctff-adaptive": 5e-3}
 PRECISIONS = ("float64", "float32")
 
 
@@ -62,10 +68,28 @@ def test_the_c_code_matches_python_on_every_sample(exported, name, precision):
     code, _, exe = codes[precision]
     assert len(vectors) >= 20_000
     assert np.ptp(vectors.measured_rad) > 0.5  # the run moves
-    result = export.run_harness(exe, vpath, export.TOLERANCE_V[precision])
+    bar = WIDER_FLOAT32.get(name, BARS[precision]) if precision == "float32" else \
+        BARS[precision]
+    assert export.tolerance_v(name, precision) == bar
+    result = export.run_harness(exe, vpath, bar)
     assert result.passed, result.output
-    assert result.max_error_v <= {"float64": 1e-9, "float32": 1e-3}[precision]
+    assert result.max_error_v <= bar
     assert f"{len(vectors)} samples" in result.output
+
+
+def test_a_gains_file_names_the_controller_to_export(tmp_path):
+    """``--controller ctff-adaptive-tuned`` exports ctff-adaptive with that file's gains; the
+    other shipped ctff gains files pass their harness (export raises ExportError if not)."""
+    src = export.source("ctff-adaptive-tuned")
+    assert src.name == "ctff-adaptive"
+    assert src.options == registry.choice("ctff-adaptive-tuned").options
+    assert any("ctff-adaptive-tuned.json" in line for line in src.provenance)
+    for gains in ("ctff-tuned", "ctff-adaptive-robust"):
+        (tmp_path / gains).mkdir()
+        report = export.export(export.source(gains), tmp_path / gains, "float32",
+                               log=lambda _: None)
+        row = report.rows[0]
+        assert row["max error vs Python (V)"] <= row["tolerance (V)"] <= 5e-3
 
 
 def test_the_recorded_run_has_noise_payload_changes_and_random_steps(exported):
@@ -176,7 +200,8 @@ def test_the_registry_names_compiled_controllers():
     assert registry.is_vectorized("c:pid2dof")
     assert registry.spec("c:ann").checkpoint_format == registry.spec("ann").checkpoint_format
     with pytest.raises(UserError, match="controller rl is not exportable; exportable: pid, "
-                                        "pid2dof, ann, ann-mrc"):
+                                        "pid2dof, ctff, ctff-adaptive, ann, ann-adaptive, "
+                                        "ann-mrc"):
         registry.spec("c:rl")
     with pytest.raises(UserError, match="precision must be one of float32, float64"):
         registry.make_controller("c:pid", 1e-3, 24.0, options={"precision": "float16"})
@@ -190,7 +215,8 @@ def plugin_file(folder: Path) -> Path:
 
 
 def test_plugins_and_other_controllers_are_not_exportable(tmp_path, armsim_run):
-    message = "is not exportable; exportable: pid, pid2dof, ann, ann-mrc"
+    message = ("is not exportable; exportable: pid, pid2dof, ctff, ctff-adaptive, ann, "
+               "ann-adaptive, ann-mrc")
     for name in ("rl", "voltage"):
         with pytest.raises(UserError, match=f"controller {name} {message}"):
             export.source(name)
@@ -214,7 +240,8 @@ def test_the_script_refuses_a_plugin_with_exit_2(tmp_path):
                        cwd=tmp_path, env=env, timeout=120)
     assert p.returncode == 2, p.stderr
     assert p.stderr.strip() == (f"export_controller.py: error: controller {plugin}:Mine is not "
-                                f"exportable; exportable: pid, pid2dof, ann, ann-mrc")
+                                f"exportable; exportable: pid, pid2dof, ctff, ctff-adaptive, "
+                                f"ann, ann-adaptive, ann-mrc")
     assert not (tmp_path / "out").exists()
 
 
@@ -246,3 +273,55 @@ def test_the_export_command_writes_and_checks_the_files(tmp_path):
     p = subprocess.run(["./t", "pid2dof_vectors.txt", "1e-9"], cwd=out, capture_output=True,
                        text=True)
     assert p.returncode == 0 and "3000 samples" in p.stdout
+
+
+@pytest.mark.parametrize(("name", "extra"), [
+    ("ctff-adaptive-tuned", {}), ("ctff-adaptive-robust", {}), ("ctff-tuned", {}),
+    ("ann-adaptive", {}), ("ann-adaptive", {"adapt": False}),
+    ("ctff-adaptive", {"payload_kg": 1.0, "gamma_f": 5.0, "friction_speed_rad_s": 1e-3})])
+def test_the_new_laws_in_the_loop_follow_python_exactly_in_float64(name, extra):
+    """c:NAME (float64) in the closed loop, noise included, gives the Python controller's
+    trajectory: the same law, not a look-alike (ann-adaptive with adapt=False: ann's law)."""
+    from armsim.params import ArmParams, SensorParams, SimConfig
+    from armsim.plant import Plant
+    from armsim.references import RandomStepsReference
+
+    sim = SimConfig(duration_s=3.0, seed=5)
+    ref = RandomStepsReference(seed=5, min_hold_s=0.5, max_hold_s=1.0)
+    plant = Plant(ArmParams(payload_kg=1.2), sensor=SensorParams(noise_std_rad=1e-3),
+                  config=sim)
+    choice = registry.choice(name)
+    options = {**choice.options, **extra}
+    py = plant.run(registry.make_controller(choice.controller, 1e-3, 24.0, options=options),
+                   ref)
+    c = registry.make_controller(f"c:{choice.controller}", 1e-3, 24.0,
+                                 options={**options, "precision": "float64"})
+    cc = plant.run(c, ref)
+    assert np.ptp(py.angle_rad) > 0.3
+    assert np.max(np.abs(cc.voltage_v - py.voltage_v)) < 1e-9
+    assert np.max(np.abs(cc.angle_rad - py.angle_rad)) < 1e-12
+
+
+def test_c_ctff_adaptive_tuned_and_c_ann_adaptive_score_within_1_percent(tmp_path):
+    """The issue's bar on a small board: c:ctff-adaptive-tuned and c:ann-adaptive (float32,
+    the default) within 1 % of their Python rows (mean ReferenceModelMSE) on a few seen
+    variants, short runs. The full board's numbers are in docs/deploy.md."""
+    import csv
+
+    from armsim.experiments import cli
+
+    names = ["ctff-adaptive-tuned", "ann-adaptive"]
+    out = tmp_path / "board"
+    assert cli.run(["--controllers", *[m for n in names for m in (n, f"c:{n}")], "--seeds",
+                    "900", "--payloads", "0.5", "1.5", "--duration", "4", "--variants",
+                    "nominal", "noise-1e-3", "friction-x2+resistance+30%", "--no-hold",
+                    "--no-figures", "--out", str(out)], "scoreboard.py") == 0
+    rows = [r for r in csv.DictReader((out / "scoreboard.csv").open())
+            if r["metric"] == "ReferenceModelMSE"]
+    mse = {(r["controller"], r["variant"]): float(r["mean"]) for r in rows}
+    variants = {"nominal", "noise-1e-3", "friction-x2+resistance+30%"}
+    assert variants <= {v for _, v in mse}
+    for name in names:
+        for v in variants:
+            python, c = mse[(name, v)], mse[(f"c:{name}", v)]
+            assert python > 0 and abs(c - python) <= 0.01 * python, (name, v, python, c)
