@@ -305,7 +305,8 @@ def servo_tables(name: str) -> str:
     verdict = next(line for line in text.splitlines() if line.startswith("Friction model"))
     params = text.split("## Parameters\n\n", 1)[1].split("\n\n", 1)[0]
     errors = text.split("## RMS angle error per record\n\n", 1)[1].split("\n\n", 1)[0]
-    return f"{verdict}\n\n{errors}\n\n{params}"
+    search = next(line for line in text.splitlines() if line.startswith("CMA-ES:"))
+    return f"{verdict}\n\n{errors}\n\n{params}\n\n{search}"
 
 
 BLOCKS = {"servo fit table": lambda: servo_tables("xl330"), "adaptive table": adaptive_table,
