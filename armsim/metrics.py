@@ -306,13 +306,16 @@ def _hold_bounds(r: np.ndarray, min_step_rad: float = 1e-6) -> list[tuple[int, i
     return list(zip(bounds[:-1], bounds[1:], strict=True))
 
 
-def _limit_cycles(r: np.ndarray, y: np.ndarray, y_model: np.ndarray | None,
-                  i: np.ndarray | None, dt: float) -> dict:
-    ref = y_model if y_model is not None else r
-    x_all = y - ref
+def limit_cycle_windows(r: np.ndarray, y_model: np.ndarray | None,
+                        dt: float) -> list[tuple[int, int]]:
+    """The (start, end) sample indices of every hold window a limit cycle is looked for in
+    (the module docstring: ``LIMIT_CYCLE_SKIP_S`` after each hold starts, or once the
+    reference model ``y_model`` has settled within ``LIMIT_CYCLE_MODEL_BAND``, to the hold's
+    end; windows shorter than ``LIMIT_CYCLE_MIN_WINDOW_S`` left out). Finiteness of the
+    signal analysed is the caller's to check."""
     skip = int(round(LIMIT_CYCLE_SKIP_S / dt)) if dt > 0 else 0
     min_len = max(16, int(round(LIMIT_CYCLE_MIN_WINDOW_S / dt))) if dt > 0 else 1 << 62
-    analysed, found = 0, []
+    out = []
     for a, b in _hold_bounds(r):
         start = a + skip
         if y_model is not None and start < b:
@@ -321,7 +324,18 @@ def _limit_cycles(r: np.ndarray, y: np.ndarray, y_model: np.ndarray | None,
             outside = np.nonzero(np.abs(y_model[a:b] - level) > band)[0]
             if outside.size:
                 start = max(start, a + int(outside[-1]) + 1)
-        if b - start < min_len or not np.all(np.isfinite(x_all[start:b])):
+        if b - start >= min_len:
+            out.append((start, b))
+    return out
+
+
+def _limit_cycles(r: np.ndarray, y: np.ndarray, y_model: np.ndarray | None,
+                  i: np.ndarray | None, dt: float) -> dict:
+    ref = y_model if y_model is not None else r
+    x_all = y - ref
+    analysed, found = 0, []
+    for start, b in limit_cycle_windows(r, y_model, dt):
+        if not np.all(np.isfinite(x_all[start:b])):
             continue
         analysed += 1
         hit, f_hz, amp = detect_limit_cycle(x_all[start:b], dt)

@@ -20,17 +20,30 @@ robust baselines are tuned on, scored by :func:`tracking_loss`::
 the tracking of the reference model, the offset late in each hold (HoldOffset as
 ``armsim.metrics`` defines it), a penalty on voltage changes and one on current above 8 A;
 logarithms, so that a noise-free case (MSE near 1e-9) and a noisy one (near 1e-6) weigh alike.
+
+:data:`ROBUST_CASES` are the cases of the robust forms (issue 32): randomised cases like
+:data:`TUNING_CASES`, each on one of the plant structures :data:`TRAINING_STRUCTURES` (rigid,
+a flexible joint at 7 and 32 Hz, a 0.2 mrad gear free play, a 3 ms measurement delay; 32 Hz
+is about the stiffest joint MuJoCo steps stably at 1 ms with no payload), every one of them
+outside the scoreboard's unseen variants (flexible joints at 10-25 Hz, free play of 0.5 and
+2 mrad, delays of 1, 2 and 4 ms; ``tests/test_unseen.py``), scored by :func:`robust_loss`:
+:func:`tracking_loss` plus ``LIMIT_CYCLE_WEIGHT`` times the share of the hold windows in
+which the angle or the current oscillates (``armsim.metrics``'s limit-cycle test; the
+current's at ``CURRENT_CYCLE_MIN_A``), and a fixed ``UNSTABLE_LOSS`` for a run
+that leaves the finite numbers.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from armsim.errors import UserError
-from armsim.metrics import HOLD_END_WINDOW_S
-from armsim.randomization import CaseDistribution, Cases
+from armsim.metrics import HOLD_END_WINDOW_S, detect_limit_cycle, limit_cycle_windows
+from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
+from armsim.randomization import CaseDistribution, Cases, draw
 from armsim.references import RandomStepsReference
 
 TRAIN_SEEDS = tuple(range(100, 116))
@@ -40,6 +53,10 @@ USED_ELSEWHERE = (0, 2024, 12345, 23456, 34567)
 REFERENCE_RANGE_RAD = (-0.7, 0.7)
 REFERENCE_HOLD_S = (1.0, 3.0)
 TUNING_CASES = CaseDistribution(n_cases=24, seed=2024)
+ROBUST_CASES = CaseDistribution(n_cases=12, duration_s=10.0, seed=2032)
+LIMIT_CYCLE_WEIGHT = 8.0  # loss per unit share of hold windows that ring (8 decades of MSE)
+CURRENT_CYCLE_MIN_A = 0.5  # a sustained current oscillation of 0.5 A or more rings
+UNSTABLE_LOSS = 10.0  # the loss of a case whose run leaves the finite numbers
 LOSS_WEIGHTS = {"hold_offset": 0.25, "hold_offset_floor_rad": 2e-5,
                 "voltage_rate_per_kv_s": 0.02, "current_per_a": 0.1, "current_free_a": 8.0}
 
@@ -160,15 +177,108 @@ def seen_plants() -> dict[str, dict[str, tuple[float, float]]]:
     p = cfg.payload_kg if isinstance(cfg.payload_kg, tuple) else (cfg.payload_kg,) * 2
     out["armsim.training.rl (ArmPosition-v0)"] = _box(arm, motor, sensor, p,
                                                       noise_std_rad=(cfg.noise_std_rad,) * 2)
+    d = ROBUST_CASES
+    for st in TRAINING_STRUCTURES:
+        st_arm, st_sensor = st.apply(arm, sensor)
+        out[f"armsim.training.cases.ROBUST_CASES ({st.name})"] = _box(
+            st_arm, motor, st_sensor, d.payload_kg, d.friction_factor, d.resistance_factor,
+            d.noise_std_rad)
     return out
 
 
 def seen_ranges() -> dict[str, tuple[float, float]]:
     """The hull of :func:`seen_plants` per parameter: a value outside it is outside every
-    range any training, tuning or selection uses."""
+    range any training, tuning or selection uses. The robust forms' structures make the
+    hull of the structural parameters (joint stiffness and damping, free play, delay) span
+    the unseen values between them: a plant is unseen when it lies outside every family of
+    :func:`seen_plants` (``tests/test_unseen.py``), not only outside this hull."""
     hull: dict[str, tuple[float, float]] = {}
     for box in seen_plants().values():
         for k, (lo, hi) in box.items():
             a, b = hull.get(k, (lo, hi))
             hull[k] = (min(a, lo), max(b, hi))
     return hull
+
+
+# -- the robust forms' cases (issue 32) ---------------------------------------------------------
+@dataclass(frozen=True)
+class Structure:
+    """A plant structure training may see: a flexible joint, a gear free play or a
+    measurement delay on the randomised plant (each off by default: the rigid arm).
+
+    Attributes:
+        name: a label.
+        flex_hz: the flexible joint's locked-motor frequency at the nominal payload (Hz,
+            ``ArmParams.with_flexible_joint`` at its default damping ratio); None: rigid.
+        backlash_rad: gear free play (rad).
+        delay_s: measurement delay (s, a whole number of physics steps).
+    """
+
+    name: str
+    flex_hz: float | None = None
+    backlash_rad: float = 0.0
+    delay_s: float = 0.0
+
+    def apply(self, arm: ArmParams, sensor: SensorParams) -> tuple[ArmParams, SensorParams]:
+        """``arm`` and ``sensor`` with this structure (the flexible joint's stiffness set
+        against the nominal payload, as the scoreboard's variants set theirs)."""
+        if self.flex_hz is not None:
+            flex = arm.with_flexible_joint(self.flex_hz, payload_kg=ArmParams().payload_kg)
+            arm = replace(arm, joint_stiffness_nm_per_rad=flex.joint_stiffness_nm_per_rad,
+                          joint_damping_nm_s_per_rad=flex.joint_damping_nm_s_per_rad)
+        if self.backlash_rad:
+            arm = replace(arm, backlash_rad=self.backlash_rad)
+        if self.delay_s:
+            sensor = replace(sensor, delay_s=self.delay_s)
+        return arm, sensor
+
+
+TRAINING_STRUCTURES = (
+    Structure("rigid"),
+    Structure("flexible-joint-7Hz", flex_hz=7.0),
+    Structure("flexible-joint-32Hz", flex_hz=32.0),
+    Structure("backlash-0.2mrad", backlash_rad=2e-4),
+    Structure("delay-3ms", delay_s=3e-3),
+    Structure("rigid"),
+)
+
+
+def robust_cases(arm: ArmParams | None = None, motor: MotorParams | None = None,
+                 sensor: SensorParams | None = None, config: SimConfig | None = None,
+                 dist: CaseDistribution = ROBUST_CASES,
+                 structures: tuple[Structure, ...] = TRAINING_STRUCTURES) -> Cases:
+    """The cases of ``dist`` (``armsim.randomization.draw``), case j on structure
+    ``structures[j % len(structures)]``, labelled with its name."""
+    cases = draw(dist, arm, motor, sensor, config)
+    arms, sensors, labels = [], [], []
+    for j, (a, s) in enumerate(zip(cases.arms, cases.sensors, strict=True)):
+        st = structures[j % len(structures)]
+        a, s = st.apply(a, s)
+        arms.append(a)
+        sensors.append(s)
+        labels.append({**cases.labels[j], "structure": st.name})
+    return replace(cases, arms=arms, sensors=sensors, labels=labels)
+
+
+def robust_loss(cases: Cases, traj, y_model: np.ndarray) -> dict[str, np.ndarray]:
+    """:func:`tracking_loss` with the limit-cycle penalty of the robust forms (module
+    docstring): ``RingingFraction`` (the share of each case's hold windows where the angle's
+    error to the model, or the current, oscillates) and ``loss``, with tracking_loss's parts,
+    each an (n,) array."""
+    out = tracking_loss(cases, traj, y_model)
+    y, i = traj.columns["angle_rad"], traj.columns["current_a"]
+    r, dt = cases.references, cases.config.physics_dt_s
+    ringing = np.zeros(cases.n)
+    finite = np.all(np.isfinite(y), axis=0) & np.all(np.isfinite(i), axis=0)
+    for j in range(cases.n):
+        if not finite[j]:
+            continue
+        windows = limit_cycle_windows(r[:, j], y_model[:, j], dt)
+        hits = sum(detect_limit_cycle(y[a:b, j] - y_model[a:b, j], dt)[0]
+                   or detect_limit_cycle(i[a:b, j], dt, min_amplitude=CURRENT_CYCLE_MIN_A)[0]
+                   for a, b in windows)
+        ringing[j] = hits / len(windows) if windows else 0.0
+    loss = out["loss"] + LIMIT_CYCLE_WEIGHT * ringing
+    out["RingingFraction"] = ringing
+    out["loss"] = np.where(finite & np.isfinite(loss), loss, UNSTABLE_LOSS)
+    return out

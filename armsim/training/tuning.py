@@ -10,7 +10,11 @@ at each of ``payloads_kg`` on the nominal plant, ``duration_s`` each; or, with
 (``armsim.training.cases.TUNING_CASES``: friction x0.5-2.5, resistance x0.8-1.5, payloads
 switched inside a case, sensor noise, holds 1-6 s) and its loss (``TrackingLoss``,
 ``armsim.training.cases.tracking_loss``): a baseline tuned with the care the neural
-controller gets.
+controller gets; or, with ``cases="robust"``, the robust forms' cases
+(``armsim.training.cases.ROBUST_CASES``: randomised cases like those, each on one of the
+training structures, rigid, a flexible joint at 7 or 32 Hz, a 0.2 mrad free play or a 3 ms
+delay, all outside the scoreboard's unseen variants) and their loss (``RobustLoss``,
+``armsim.training.cases.robust_loss``: TrackingLoss plus a limit-cycle penalty).
 
 The optimiser is ``scipy.optimize.differential_evolution`` (seeded; ``vectorized=True``, so
 each generation's whole population is one call: one plant with one arm per candidate and
@@ -50,9 +54,14 @@ from armsim.plant import BYTES_PER_ARM_STEP
 from armsim.randomization import draw
 from armsim.resources import check_memory
 from armsim.training.cases import (
+    LIMIT_CYCLE_WEIGHT,
+    ROBUST_CASES,
     TRAIN_SEEDS,
+    TRAINING_STRUCTURES,
     TUNING_CASES,
     check_train_seeds,
+    robust_cases,
+    robust_loss,
     suite_reference,
     tracking_loss,
 )
@@ -65,8 +74,10 @@ MAX_ARMS = 20_000
 # s of response to a training reference's first step, at least (the reference model, wn = 3
 # rad/s and zeta = 1, moves a sixth of the step in that time)
 RESPONSE_S = 0.25
-CASE_SETS = ("suite", "randomized")
+CASE_SETS = ("suite", "randomized", "robust")
 RANDOM_METRIC = "TrackingLoss"  # tracking_loss on the randomised cases
+ROBUST_METRIC = "RobustLoss"  # robust_loss on the robust forms' cases
+CASE_METRICS = {"randomized": RANDOM_METRIC, "robust": ROBUST_METRIC}
 
 
 @dataclass(frozen=True)
@@ -85,8 +96,9 @@ class TuningSpec:
         maxiter: generations of differential evolution.
         popsize: population per tuned parameter (scipy's ``popsize``).
         seed: the optimiser's seed.
-        cases: ``"suite"`` (seeds x payloads on the nominal plant) or ``"randomized"``
-            (``TUNING_CASES``; ``seeds`` and ``payloads_kg`` unused, metric TrackingLoss).
+        cases: ``"suite"`` (seeds x payloads on the nominal plant), ``"randomized"``
+            (``TUNING_CASES``; ``seeds`` and ``payloads_kg`` unused, metric TrackingLoss) or
+            ``"robust"`` (``ROBUST_CASES`` on the training structures; metric RobustLoss).
     """
 
     controller: str = "pid"
@@ -132,9 +144,9 @@ class TuningSpec:
             raise bad(f"{', '.join(sorted(overlap))} both tuned and fixed")
         registry.check_options(self.controller, {**self.fixed, **self.fixed_bounds})
         if self.randomized:
-            if self.metric != RANDOM_METRIC:
-                raise bad(f"on randomized cases the metric is {RANDOM_METRIC}, got "
-                          f"{self.metric!r}")
+            if self.metric != CASE_METRICS[self.cases]:
+                raise bad(f"on {self.cases} cases the metric is {CASE_METRICS[self.cases]}, "
+                          f"got {self.metric!r}")
         elif self.metric not in SUMMARY_METRICS:
             raise bad(f"unknown metric {self.metric!r}; allowed: {', '.join(SUMMARY_METRICS)}")
         else:
@@ -182,12 +194,14 @@ class TuningSpec:
 
     @property
     def randomized(self) -> bool:
-        return self.cases == "randomized"
+        """Randomised cases (``"randomized"`` or ``"robust"``), scored by a loss."""
+        return self.cases in CASE_METRICS
 
     @property
     def n_cases(self) -> int:
-        return TUNING_CASES.n_cases if self.randomized else \
-            len(self.seeds) * len(self.payloads_kg)
+        if self.randomized:
+            return (ROBUST_CASES if self.cases == "robust" else TUNING_CASES).n_cases
+        return len(self.seeds) * len(self.payloads_kg)
 
     @property
     def population(self) -> int:
@@ -221,7 +235,9 @@ class Objective:
                  sim: SimConfig | None = None) -> None:
         self.spec = spec
         arm, motor, sensor = arm or ArmParams(), motor or MotorParams(), sensor or SensorParams()
-        if spec.randomized:
+        if spec.cases == "robust":
+            self.cases = robust_cases(arm, motor, sensor, sim)
+        elif spec.randomized:
             self.cases = draw(TUNING_CASES, arm, motor, sensor, sim)
         else:
             config = replace(sim or SimConfig(), duration_s=spec.duration_s,
@@ -263,7 +279,8 @@ class Objective:
             self._population = (tiled, plant, y_model)
         ev = evaluate(ctrl, tiled, plant, y_model=y_model, metrics=not spec.randomized)
         if spec.randomized:
-            values = tracking_loss(tiled, ev.trajectory, y_model)["loss"]
+            loss = robust_loss if spec.cases == "robust" else tracking_loss
+            values = loss(tiled, ev.trajectory, y_model)["loss"]
         else:
             values = np.array([r[spec.metric] for r in ev.rows])
         return values.reshape(n_cand, n_cases)
@@ -315,7 +332,9 @@ def tune(spec: TuningSpec, log: Callable[[str], None] | None = print,
                 f"{spec.sign * f:.4g} at {gains} ({time.perf_counter() - t0:.0f} s)")
 
     if log:
-        where = ("randomised training cases: armsim.training.cases.TUNING_CASES"
+        where = ("robust training cases: armsim.training.cases.ROBUST_CASES"
+                 if spec.cases == "robust" else
+                 "randomised training cases: armsim.training.cases.TUNING_CASES"
                  if spec.randomized else
                  f"training cases (seeds {', '.join(map(str, spec.seeds))} x payloads "
                  f"{', '.join(f'{p:g}' for p in spec.payloads_kg)} kg, {spec.duration_s:g} s)")
@@ -359,6 +378,15 @@ def gains_record(result: TuningResult, name: str, command: str,
                            "is tuned on)",
                  "loss": "armsim.training.cases.tracking_loss",
                  "plant": "randomised around armsim.params defaults, 1 ms physics and control"}
+    if spec.cases == "robust":
+        cases = {"kind": "robust", "distribution": ROBUST_CASES.to_dict(),
+                 "structures": [asdict(st) for st in TRAINING_STRUCTURES],
+                 "source": "armsim.training.cases.ROBUST_CASES (case j on structure "
+                           "TRAINING_STRUCTURES[j % len])",
+                 "loss": "armsim.training.cases.robust_loss",
+                 "limit_cycle_weight": LIMIT_CYCLE_WEIGHT,
+                 "plant": "randomised around armsim.params defaults with the training "
+                          "structures, 1 ms physics and control"}
     if plant is not None:
         cases["plant"] = {"source": "--config", **plant,
                           "note": "the payloads are the cases'; 1 ms physics and control"}

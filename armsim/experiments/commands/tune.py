@@ -34,11 +34,11 @@ RANGES = (("kp", "V/rad"), ("ki", "V/(rad*s)"), ("kd", "V/(rad/s), pid and pid2d
 def arguments(p: argparse.ArgumentParser) -> None:
     from armsim.training.cases import TRAIN_SEEDS
     from armsim.training.tuning import (
+        CASE_METRICS,
         CASE_SETS,
         DEFAULT_BOUNDS,
         DEFAULT_PAYLOADS_KG,
         DEFAULT_SEEDS,
-        RANDOM_METRIC,
         TuningSpec,
     )
 
@@ -49,10 +49,13 @@ def arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--metric", default=None,
                    help=f"metric to optimise, a key of armsim.metrics (default {d.metric}; "
                         f"SettledFraction is maximised, the others minimised); with --cases "
-                        f"randomized only {RANDOM_METRIC}, the default there")
+                        f"randomized only {CASE_METRICS['randomized']}, with --cases robust "
+                        f"only {CASE_METRICS['robust']}, the defaults there")
     p.add_argument("--cases", choices=CASE_SETS, default="suite",
                    help="suite: the seeds and payloads below on the plant (default); "
-                        "randomized: the neural controller's randomised tuning cases and loss")
+                        "randomized: the neural controller's randomised tuning cases and loss; "
+                        "robust: randomised cases on training structures (flexible joint, "
+                        "free play, delay) with a limit-cycle penalty (the robust forms)")
     p.add_argument("--config", type=path_arg,
                    help="JSON experiment config of the plant to tune on (e.g. a fitted.json "
                         "of `armsim identify`; default: the datasheet plant)")
@@ -113,8 +116,8 @@ def default_name(out: Path) -> str:
 def main(args) -> int:
     from armsim.config import ExperimentConfig
     from armsim.training.tuning import (
+        CASE_METRICS,
         DEFAULT_BOUNDS,
-        RANDOM_METRIC,
         Objective,
         TuningSpec,
         gains_record,
@@ -146,8 +149,7 @@ def main(args) -> int:
         if lo > hi:
             raise UserError(f"--{name.replace('_', '-')}-range {lo:g} {hi:g}: LO must not "
                             f"exceed HI")
-    metric = args.metric or (RANDOM_METRIC if args.cases == "randomized" else
-                             TuningSpec().metric)
+    metric = args.metric or CASE_METRICS.get(args.cases, TuningSpec().metric)
     spec = TuningSpec(controller=args.controller, metric=metric, bounds=bounds,
                       seeds=tuple(args.seeds), payloads_kg=tuple(args.payloads),
                       duration_s=args.duration, maxiter=args.maxiter, popsize=args.popsize,
