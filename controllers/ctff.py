@@ -77,6 +77,16 @@ so that a comparison isolates what its network adds, and a friction estimate:
   the noise level from the second difference of the reading, d2 = y[k] - 2 y[k-1] + y[k-2]
   (std sqrt(6) sigma for white noise of std sigma), s2 += (1 - exp(-h / tau_n)) (d2^2/6 - s2),
   g = 1 / (1 + sqrt(s2) / sigma0); kp g, ki g^q.
+* **Ring-scheduled gains** (off unless ``ring0_rad`` is given; :class:`RingSchedule`, issue
+  32): a loop that goes unstable on a joint resonance, a delay or a free play oscillates in
+  the reference-model error e = y_m - y at a few to some tens of Hz, where the tracking error
+  of a stable loop is small. The error band-passed to ``RING_BAND_HZ`` (3-40 Hz, first order
+  each side), its mean square over ``RING_RMS_TAU_S`` (50 ms), and the envelope a of its RMS
+  (instant attack, exponential release over ``ring_release_s``) give the factor
+  g_r = 1 / (1 + (a / a0)^2) on both gains (with the noise factor: g = g_n g_r), so the loop
+  keeps its full gains where nothing rings and drops them to a stable level once it does (an
+  auto-detuning of the kind servo drives do on a detected resonance). The linearisation
+  (``armsim analyze``) is about the converged state, a = 0: g_r = 1.
 
 **Stability** (the argument). (1) *Bounded, always*: the projections keep p_hat in
 [p_min, p_max] and Fc_hat in [0, Fc_max] whatever the excitation, noise or model error, and the
@@ -161,6 +171,12 @@ TUNING_BOUNDS = {"kp": (0.0, 200.0), "ki": (0.0, 400.0), "gamma_i": (0.0, 100.0)
                  "gamma_e": (0.0, 20.0), "gamma_f": (0.0, 20.0), "sigma0_rad": (1e-4, 1e-2),
                  "ki_exponent": (1.0, 2.0)}
 NOISE_TAU_S = 0.2  # the noise estimate's time constant (s), as ann's
+# The ring schedule's band (Hz): above the reference model's motion (3 rad/s), around the loop
+# resonances a detuned loop must avoid (the flexible joints at 0-1.5 kg span about 4-90 Hz)
+RING_BAND_HZ = (3.0, 40.0)
+RING_RMS_TAU_S = 0.05  # the band-passed error's mean square over 50 ms
+RING_RELEASE_S = 5.0  # the envelope's release time constant by default (s)
+RING_BOUNDS = {"ring0_rad": (1e-9, 10.0), "ring_release_s": (1e-3, 1e4)}
 PAYLOAD_RANGE_KG = (0.0, 2.5)  # p_hat's projection
 COULOMB_MAX_NM = 1.0  # Fc_hat's projection: [0, this] (5.6x the datasheet's 0.18 N*m)
 
@@ -332,6 +348,53 @@ class NoiseSchedule:
         return 1.0 / (1.0 + self.variance**0.5 / self.sigma0)
 
 
+class RingSchedule:
+    """The gain factor g_r = 1 / (1 + (a / a0)^2), a the envelope of the RMS of the
+    reference-model error band-passed to :data:`RING_BAND_HZ` (the module docstring).
+
+    Args:
+        ring0_rad: a0, the envelope at which g_r = 1/2 (rad; one value or one per arm; None:
+            g_r = 1 always).
+        dt_s: the sample time (s).
+        release_s: the envelope's release time constant (s; one value or one per arm).
+        n_arms: arms (floats for 1, arrays for more).
+    """
+
+    def __init__(self, ring0_rad, dt_s: float, release_s=RING_RELEASE_S,
+                 n_arms: int = 1) -> None:
+        self.n_arms, self._ops = n_arms, ops_for(n_arms)
+        self.ring0 = None if ring0_rad is None else per_arm(ring0_rad, n_arms, "ring0_rad")
+        lo, hi = (2 * math.pi * f * dt_s for f in RING_BAND_HZ)
+        self._hp = 1.0 / (1.0 + lo)  # x_hp += ... : tau / (tau + h), tau = 1 / (2 pi f)
+        self._lp = hi / (1.0 + hi)
+        self._ms = 1.0 - math.exp(-dt_s / RING_RMS_TAU_S)
+        self._decay = per_arm(np.exp(-dt_s / np.asarray(release_s, dtype=float)), n_arms,
+                              "ring_release_s")
+        self.reset()
+
+    def reset(self) -> None:
+        zeros = self._ops.zeros
+        self.envelope = zeros(self.n_arms)  # rad
+        self._e1 = None
+        self._high = self._band = self._mean_square = zeros(self.n_arms)
+
+    def gain(self, error_rad):
+        """Take an error sample (rad) into the envelope and return g_r (1.0 when off)."""
+        if self.ring0 is None:
+            return 1.0
+        if self._e1 is None:
+            self._e1 = error_rad
+        self._high = self._hp * (self._high + error_rad - self._e1)
+        self._e1 = error_rad
+        self._band = self._band + self._lp * (self._high - self._band)
+        self._mean_square = self._mean_square + self._ms * (self._band * self._band
+                                                            - self._mean_square)
+        rms, held = self._mean_square**0.5, self.envelope * self._decay
+        self.envelope = self._ops.where(rms > held, rms, held)
+        q = self.envelope / self.ring0
+        return 1.0 / (1.0 + q * q)
+
+
 def _positive(name: str, value) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float) or not (
             math.isfinite(value) and value > 0):
@@ -433,8 +496,8 @@ class ComputedTorque(Controller):
     def compute(self, t_s: float, reference_rad, measured_rad):
         ops, h = self._ops, self.dt_s
         y_m, v_ff, dv_dp, dv_dfc, moving = self.feedforward(reference_rad, measured_rad)
-        kp, ki = self._gains(self.schedule.gain(measured_rad))
         e = y_m - measured_rad
+        kp, ki = self._gains(self.schedule.gain(measured_rad) * self._ring_gain(e))
         inc = ki * e * h
         u = v_ff + kp * e + self._integral + inc
         vmax = self.voltage_limit_v
@@ -445,6 +508,10 @@ class ComputedTorque(Controller):
 
     def _gains(self, g) -> tuple:
         return self.kp, self.ki
+
+    def _ring_gain(self, error_rad):
+        """ctff has no ring schedule; ctff-adaptive may (``ring0_rad``)."""
+        return 1.0
 
     def _adapt(self, dv_dp, dv_dfc, proportional_v, moving) -> None:
         """ctff holds its model; ctff-adaptive adapts it."""
@@ -479,6 +546,9 @@ class AdaptiveComputedTorque(ComputedTorque):
         coulomb_max_nm: the friction estimate's projection is [0, this] (N*m); it starts at
             the model's Fc.
         noise_tau_s: the noise estimate's time constant (s).
+        ring0_rad: the ring schedule's a0 (rad; :class:`RingSchedule`; None, the default:
+            no ring schedule). ring_release_s: its envelope's release time constant (s).
+            Each one value or one per arm.
     """
 
     name = "ctff-adaptive"
@@ -496,7 +566,13 @@ class AdaptiveComputedTorque(ComputedTorque):
                  motor: MotorParams | None = None,
                  friction_speed_rad_s: float = FRICTION_SPEED_RAD_S,
                  gear_power_w: float = GEAR_POWER_W, model_wn_rad_s: float = 3.0,
-                 model_zeta: float = 1.0, n_arms: int = 1) -> None:
+                 model_zeta: float = 1.0, n_arms: int = 1, ring0_rad: float | None = None,
+                 ring_release_s: float = RING_RELEASE_S) -> None:
+        if ring0_rad is not None:
+            _in_range("ring0_rad", ring0_rad, *RING_BOUNDS["ring0_rad"])
+        _in_range("ring_release_s", ring_release_s, *RING_BOUNDS["ring_release_s"])
+        self.ring = RingSchedule(ring0_rad, dt_s, ring_release_s, n_arms)
+        self.ring_release_s = per_arm(ring_release_s, n_arms, "ring_release_s")
         rates = {"gamma_i": gamma_i, "gamma_e": gamma_e, "gamma_f": gamma_f,
                  "sigma0_rad": sigma0_rad, "ki_exponent": ki_exponent}
         for n, v in rates.items():
@@ -525,8 +601,15 @@ class AdaptiveComputedTorque(ComputedTorque):
     def _schedule(self) -> NoiseSchedule:
         return NoiseSchedule(self._sigma0, self.dt_s, self.noise_tau_s, self.n_arms)
 
+    def reset(self) -> None:
+        super().reset()
+        self.ring.reset()
+
     def _gains(self, g) -> tuple:
         return self.kp * g, self.ki * g**self.ki_exponent
+
+    def _ring_gain(self, error_rad):
+        return self.ring.gain(error_rad)
 
     def _adapt(self, dv_dp, dv_dfc, proportional_v, moving) -> None:
         clip, h, integral = self._ops.clip, self.dt_s, self._integral
@@ -544,5 +627,7 @@ class AdaptiveComputedTorque(ComputedTorque):
                 "gamma_f_nm_per_v2_s": _plain(self.gamma_f),
                 "sigma0_rad": _plain(self.schedule.sigma0),
                 "ki_exponent": _plain(self.ki_exponent), "noise_tau_s": self.noise_tau_s,
+                "ring0_rad": None if self.ring.ring0 is None else _plain(self.ring.ring0),
+                "ring_release_s": _plain(self.ring_release_s),
                 "payload_range_kg": [self.payload_min_kg, self.payload_max_kg],
                 "coulomb_range_nm": [0.0, self.coulomb_max_nm]}

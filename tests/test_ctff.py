@@ -393,3 +393,51 @@ def test_tune_takes_ctff_adaptive(tmp_path, monkeypatch, armsim_run):
     code, _, err = armsim_run("tune_pid.py", "--controller", "ctff", "--kd-range", "0", "1",
                               "--out", tmp_path / "h.json")
     assert code == 2 and "kd" in err
+
+
+# -- the ring schedule (issue 32) ---------------------------------------------------------------
+def _ring_response(schedule, error):
+    return np.array([schedule.gain(e) for e in error])
+
+
+def test_the_ring_schedule_is_off_by_default():
+    from controllers.ctff import AdaptiveComputedTorque
+
+    c = AdaptiveComputedTorque(1e-3, 24.0)
+    assert c.ring.ring0 is None
+    assert all(c.ring.gain(e) == 1.0 for e in (0.0, 0.1, -3.0))
+    assert c.describe()["ring0_rad"] is None
+
+
+def test_the_ring_schedule_cuts_the_gains_on_a_resonance_and_not_on_the_model_motion():
+    """A 15 Hz oscillation of 5 mrad in the error drives g_r below 0.2 within 0.2 s; a 0.5 Hz
+    error of the same amplitude (the reference model's band, a first-order high-pass at 3 Hz
+    passes a sixth of it) keeps g_r above 1/2; once the ringing stops the gains come back
+    with the release time constant."""
+    from controllers.ctff import RingSchedule
+
+    dt, a0 = 1e-3, 1e-3
+    t = np.arange(0.0, 1.0, dt)
+    ring = RingSchedule(a0, dt, release_s=0.5)
+    g = _ring_response(ring, 5e-3 * np.sin(2 * np.pi * 15.0 * t))
+    assert g[int(0.2 / dt):].max() < 0.2
+    env = ring.envelope
+    g_after = _ring_response(ring, np.zeros(int(0.5 / dt)))  # quiet for one release time
+    assert ring.envelope == pytest.approx(env * math.exp(-1.0), rel=0.05)
+    assert g_after[-1] > g[-1]
+    slow = RingSchedule(a0, dt, release_s=0.5)
+    assert _ring_response(slow, 5e-3 * np.sin(2 * np.pi * 0.5 * t)).min() > 0.5
+
+
+def test_the_ring_schedule_of_many_arms_is_that_of_each():
+    from controllers.ctff import RingSchedule
+
+    dt = 1e-3
+    rng = np.random.default_rng(3)
+    err = rng.normal(0.0, 2e-3, (300, 3))
+    a0, rel = np.array([1e-3, 3e-3, 1e-2]), np.array([0.5, 2.0, 20.0])
+    many = RingSchedule(a0, dt, rel, n_arms=3)
+    g_many = np.array([many.gain(e) for e in err])
+    for j in range(3):
+        one = RingSchedule(float(a0[j]), dt, float(rel[j]))
+        np.testing.assert_array_equal(_ring_response(one, err[:, j]), g_many[:, j])
