@@ -77,16 +77,17 @@ so that a comparison isolates what its network adds, and a friction estimate:
   the noise level from the second difference of the reading, d2 = y[k] - 2 y[k-1] + y[k-2]
   (std sqrt(6) sigma for white noise of std sigma), s2 += (1 - exp(-h / tau_n)) (d2^2/6 - s2),
   g = 1 / (1 + sqrt(s2) / sigma0); kp g, ki g^q.
-* **Ring-scheduled gains** (off unless ``ring0_rad`` is given; :class:`RingSchedule`, issue
-  32): a loop that goes unstable on a joint resonance, a delay or a free play oscillates in
-  the reference-model error e = y_m - y at a few to some tens of Hz, where the tracking error
-  of a stable loop is small. The error band-passed to ``RING_BAND_HZ`` (3-40 Hz, first order
-  each side), its mean square over ``RING_RMS_TAU_S`` (50 ms), and the envelope a of its RMS
-  (instant attack, exponential release over ``ring_release_s``) give the factor
-  g_r = 1 / (1 + (a / a0)^2) on both gains (with the noise factor: g = g_n g_r), so the loop
-  keeps its full gains where nothing rings and drops them to a stable level once it does (an
-  auto-detuning of the kind servo drives do on a detected resonance). The linearisation
-  (``armsim analyze``) is about the converged state, a = 0: g_r = 1.
+* **Ring-scheduled gains** (off unless ``ring0_rad`` is given; :class:`RingSchedule`): a
+  loop that goes unstable on a joint resonance, a delay or a free play oscillates in the
+  reference-model error e = y_m - y at a few to some tens of Hz, where the tracking error of a
+  stable loop is small. The error band-passed to ``RING_BAND_HZ`` (3-40 Hz, first order each
+  side), its mean square over ``ring_rms_s`` (50 ms by default; longer lets a short transient
+  pass and catches what is sustained), and the envelope a of its RMS (instant attack,
+  exponential release over ``ring_release_s``) give the factor g_r = 1 / (1 + (a / a0)^2) on
+  both gains (with the noise factor: g = g_n g_r), so the loop keeps its full gains where
+  nothing rings and drops them to a stable level once it does (an auto-detuning of the kind
+  servo drives do on a detected resonance). The linearisation (``armsim analyze``) is about
+  the converged state, a = 0: g_r = 1.
 
 **Stability** (the argument). (1) *Bounded, always*: the projections keep p_hat in
 [p_min, p_max] and Fc_hat in [0, Fc_max] whatever the excitation, noise or model error, and the
@@ -174,9 +175,10 @@ NOISE_TAU_S = 0.2  # the noise estimate's time constant (s), as ann's
 # The ring schedule's band (Hz): above the reference model's motion (3 rad/s), around the loop
 # resonances a detuned loop must avoid (the flexible joints at 0-1.5 kg span about 4-90 Hz)
 RING_BAND_HZ = (3.0, 40.0)
-RING_RMS_TAU_S = 0.05  # the band-passed error's mean square over 50 ms
+RING_RMS_S = 0.05  # the band-passed error's mean square over 50 ms by default
 RING_RELEASE_S = 5.0  # the envelope's release time constant by default (s)
-RING_BOUNDS = {"ring0_rad": (1e-9, 10.0), "ring_release_s": (1e-3, 1e4)}
+RING_BOUNDS = {"ring0_rad": (1e-9, 10.0), "ring_release_s": (1e-3, 1e4),
+               "ring_rms_s": (1e-3, 10.0)}
 PAYLOAD_RANGE_KG = (0.0, 2.5)  # p_hat's projection
 COULOMB_MAX_NM = 1.0  # Fc_hat's projection: [0, this] (5.6x the datasheet's 0.18 N*m)
 
@@ -358,16 +360,18 @@ class RingSchedule:
         dt_s: the sample time (s).
         release_s: the envelope's release time constant (s; one value or one per arm).
         n_arms: arms (floats for 1, arrays for more).
+        rms_s: the mean square's time constant (s; one value or one per arm).
     """
 
     def __init__(self, ring0_rad, dt_s: float, release_s=RING_RELEASE_S,
-                 n_arms: int = 1) -> None:
+                 n_arms: int = 1, rms_s=RING_RMS_S) -> None:
         self.n_arms, self._ops = n_arms, ops_for(n_arms)
         self.ring0 = None if ring0_rad is None else per_arm(ring0_rad, n_arms, "ring0_rad")
         lo, hi = (2 * math.pi * f * dt_s for f in RING_BAND_HZ)
         self._hp = 1.0 / (1.0 + lo)  # x_hp += ... : tau / (tau + h), tau = 1 / (2 pi f)
         self._lp = hi / (1.0 + hi)
-        self._ms = 1.0 - math.exp(-dt_s / RING_RMS_TAU_S)
+        self._ms = per_arm(1.0 - np.exp(-dt_s / np.asarray(rms_s, dtype=float)), n_arms,
+                           "ring_rms_s")
         self._decay = per_arm(np.exp(-dt_s / np.asarray(release_s, dtype=float)), n_arms,
                               "ring_release_s")
         self.reset()
@@ -548,7 +552,8 @@ class AdaptiveComputedTorque(ComputedTorque):
         noise_tau_s: the noise estimate's time constant (s).
         ring0_rad: the ring schedule's a0 (rad; :class:`RingSchedule`; None, the default:
             no ring schedule). ring_release_s: its envelope's release time constant (s).
-            Each one value or one per arm.
+            ring_rms_s: its mean square's time constant (s). Each one value or one per
+            arm.
     """
 
     name = "ctff-adaptive"
@@ -567,12 +572,15 @@ class AdaptiveComputedTorque(ComputedTorque):
                  friction_speed_rad_s: float = FRICTION_SPEED_RAD_S,
                  gear_power_w: float = GEAR_POWER_W, model_wn_rad_s: float = 3.0,
                  model_zeta: float = 1.0, n_arms: int = 1, ring0_rad: float | None = None,
-                 ring_release_s: float = RING_RELEASE_S) -> None:
+                 ring_release_s: float = RING_RELEASE_S, ring_rms_s: float = RING_RMS_S
+                 ) -> None:
         if ring0_rad is not None:
             _in_range("ring0_rad", ring0_rad, *RING_BOUNDS["ring0_rad"])
         _in_range("ring_release_s", ring_release_s, *RING_BOUNDS["ring_release_s"])
-        self.ring = RingSchedule(ring0_rad, dt_s, ring_release_s, n_arms)
+        _in_range("ring_rms_s", ring_rms_s, *RING_BOUNDS["ring_rms_s"])
+        self.ring = RingSchedule(ring0_rad, dt_s, ring_release_s, n_arms, ring_rms_s)
         self.ring_release_s = per_arm(ring_release_s, n_arms, "ring_release_s")
+        self.ring_rms_s = per_arm(ring_rms_s, n_arms, "ring_rms_s")
         rates = {"gamma_i": gamma_i, "gamma_e": gamma_e, "gamma_f": gamma_f,
                  "sigma0_rad": sigma0_rad, "ki_exponent": ki_exponent}
         for n, v in rates.items():
@@ -629,5 +637,6 @@ class AdaptiveComputedTorque(ComputedTorque):
                 "ki_exponent": _plain(self.ki_exponent), "noise_tau_s": self.noise_tau_s,
                 "ring0_rad": None if self.ring.ring0 is None else _plain(self.ring.ring0),
                 "ring_release_s": _plain(self.ring_release_s),
+                "ring_rms_s": _plain(self.ring_rms_s),
                 "payload_range_kg": [self.payload_min_kg, self.payload_max_kg],
                 "coulomb_range_nm": [0.0, self.coulomb_max_nm]}

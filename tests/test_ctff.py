@@ -436,8 +436,9 @@ def test_the_ring_schedule_of_many_arms_is_that_of_each():
     rng = np.random.default_rng(3)
     err = rng.normal(0.0, 2e-3, (300, 3))
     a0, rel = np.array([1e-3, 3e-3, 1e-2]), np.array([0.5, 2.0, 20.0])
-    many = RingSchedule(a0, dt, rel, n_arms=3)
+    rms = np.array([0.02, 0.05, 0.3])
+    many = RingSchedule(a0, dt, rel, n_arms=3, rms_s=rms)
     g_many = np.array([many.gain(e) for e in err])
     for j in range(3):
-        one = RingSchedule(float(a0[j]), dt, float(rel[j]))
+        one = RingSchedule(float(a0[j]), dt, float(rel[j]), rms_s=float(rms[j]))
         np.testing.assert_array_equal(_ring_response(one, err[:, j]), g_many[:, j])
