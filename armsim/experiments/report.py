@@ -93,7 +93,11 @@ def gains_table() -> str:
     for name, path in registry.shipped_gains().items():
         g = registry.read_gains(path)
         tc = g.data.get("training_cases", {})
-        cases = "randomised cases" if tc.get("kind") == "randomized" else \
+        kinds = {"randomized": "randomised cases",
+                 "robust": "randomised cases on training structures ("
+                           + ", ".join(dict.fromkeys(st["name"] for st in tc.get("structures", [])))
+                           + ")"}
+        cases = kinds.get(tc.get("kind")) or \
             (f"seeds {', '.join(map(str, tc.get('seeds', [])))} x "
              f"{', '.join(f'{x:g}' for x in tc.get('payloads_kg', []))} kg")
         rows.append({"gains file": f"`{name}`", "controller": f"`{g.controller}`",

@@ -68,8 +68,10 @@ PAYLOADS_KG = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5)
 DURATION_S = 20.0
 STUDY_ANN = "ann-mrc"  # the registered name of the study's neural controller
 NEW_ANN = "ann"
-TWO_DOF_BASELINES = ("pid2dof-tuned", "pid2dof-ff-tuned", "pid2dof-ff-robust")
-MODEL_BASED_BASELINES = ("ctff-tuned", "ctff-adaptive-tuned", "ctff-adaptive-robust")
+TWO_DOF_BASELINES = ("pid2dof-tuned", "pid2dof-ff-tuned", "pid2dof-ff-robust",
+                     "pid2dof-ff-structural")
+MODEL_BASED_BASELINES = ("ctff-tuned", "ctff-adaptive-tuned", "ctff-adaptive-robust",
+                         "ctff-adaptive-structural")
 DEFAULT_CONTROLLERS = ("pid", "pid-tuned", *TWO_DOF_BASELINES, *MODEL_BASED_BASELINES, STUDY_ANN,
                        "rl", NEW_ANN, "ann-adaptive")
 METRICS = SUMMARY_METRICS
@@ -98,9 +100,10 @@ class Variant:
         values: ``(field, value)`` pairs: a field set to the value.
         payloads_kg: payloads of its own instead of the suite's (then it stays out of the
             ``"all variants"`` aggregate).
-        unseen: at least one of its parameters lies outside every range that any training,
-            tuning or selection in the project uses (``armsim.training.cases.seen_ranges``;
-            ``tests/test_unseen.py`` checks it); reported in a section of its own.
+        unseen: outside every family of plants that any training, tuning or selection in
+            the project uses: some parameter outside each family's range
+            (``armsim.training.cases.seen_plants``; ``tests/test_unseen.py`` checks it);
+            reported in a section of its own.
     """
 
     name: str

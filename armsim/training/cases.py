@@ -21,7 +21,7 @@ the tracking of the reference model, the offset late in each hold (HoldOffset as
 ``armsim.metrics`` defines it), a penalty on voltage changes and one on current above 8 A;
 logarithms, so that a noise-free case (MSE near 1e-9) and a noisy one (near 1e-6) weigh alike.
 
-:data:`ROBUST_CASES` are the cases of the robust forms (issue 32): randomised cases like
+:data:`ROBUST_CASES` are the cases of the robust forms: randomised cases like
 :data:`TUNING_CASES`, each on one of the plant structures :data:`TRAINING_STRUCTURES` (rigid,
 a flexible joint at 7 and 32 Hz, a 0.2 mrad gear free play, a 3 ms measurement delay; 32 Hz
 is about the stiffest joint MuJoCo steps stably at 1 ms with no payload), every one of them
@@ -54,7 +54,7 @@ REFERENCE_RANGE_RAD = (-0.7, 0.7)
 REFERENCE_HOLD_S = (1.0, 3.0)
 TUNING_CASES = CaseDistribution(n_cases=24, seed=2024)
 ROBUST_CASES = CaseDistribution(n_cases=12, duration_s=10.0, seed=2032)
-LIMIT_CYCLE_WEIGHT = 8.0  # loss per unit share of hold windows that ring (8 decades of MSE)
+LIMIT_CYCLE_WEIGHT = 20.0  # loss per unit share of hold windows that ring
 CURRENT_CYCLE_MIN_A = 0.5  # a sustained current oscillation of 0.5 A or more rings
 UNSTABLE_LOSS = 10.0  # the loss of a case whose run leaves the finite numbers
 LOSS_WEIGHTS = {"hold_offset": 0.25, "hold_offset_floor_rad": 2e-5,
@@ -200,7 +200,7 @@ def seen_ranges() -> dict[str, tuple[float, float]]:
     return hull
 
 
-# -- the robust forms' cases (issue 32) ---------------------------------------------------------
+# -- the robust forms' cases -----------------------------------------------------------------
 @dataclass(frozen=True)
 class Structure:
     """A plant structure training may see: a flexible joint, a gear free play or a
