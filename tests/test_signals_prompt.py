@@ -76,3 +76,25 @@ def test_sigint_5_s_into_a_scoreboard_ends_it_within_1_s(tmp_path):
     assert took < 6.0, f"exited {took:.2f} s after SIGINT"
     assert err.strip().count("\n") == 0 and "interrupted" in err
     assert not out.exists() and not list(tmp_path.iterdir())
+
+
+@pytest.mark.slow
+def test_sigint_inside_one_long_compiled_rollout_acts_at_once(tmp_path):
+    """One arm, 3000 s simulated: a single compiled rollout of 3e6 steps (about 7 s here).
+    SIGINT 3 s in acts at the loop's next return to Python (every CHECK_ARM_STEPS steps,
+    0.06 s measured), not when the rollout ends (3.8 s measured with the returns disabled)."""
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL") or "egl"}
+    p = subprocess.Popen([sys.executable, str(ROOT / "scripts" / "run_arm.py"), "--controller",
+                          "pid", "--duration", "3000", "--no-video", "--out",
+                          str(tmp_path / "run")], cwd=tmp_path, env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(3.0)
+    assert p.poll() is None, "the run finished before the signal"
+    sent = time.perf_counter()
+    p.send_signal(signal.SIGINT)
+    said = p.stderr.readline()
+    acted = time.perf_counter() - sent
+    p.communicate(timeout=60)
+    assert p.returncode == 130 and "interrupted" in said, said
+    assert acted < 1.5, f"{acted:.2f} s after SIGINT"
+    assert not (tmp_path / "run").exists()
