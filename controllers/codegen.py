@@ -1,7 +1,7 @@
 """Dependency-free C99 from a built controller: ``pid``, ``pid2dof``, ``ctff``,
 ``ctff-adaptive``, ``ann``, ``ann-adaptive`` and ``ann-mrc`` as one header and one source file
-for a microcontroller (text only; compiling and checking the code against Python is
-``armsim.experiments.export``).
+for a microcontroller (text only; ``controllers.cloop`` compiles it into a controller, and
+the export command, ``scripts/export_controller.py``, checks it against Python).
 
 :func:`generate` reads every constant from the controller object itself (the gains, the
 derivative filter, the prefilter's discrete matrices, the folded network weights, the

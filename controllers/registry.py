@@ -7,7 +7,7 @@ A controller choice is one of:
   or a path ``*.json`` written by ``armsim tune`` (its controller with its options, labelled
   by the file's ``name``);
 * ``c:NAME`` or ``c:GAINS``: the controller exported to C and compiled
-  (``armsim.experiments.export``; ``NAME`` one of ``controllers.codegen.EXPORTABLE``), with
+  (``controllers.cloop``; ``NAME`` one of ``controllers.codegen.EXPORTABLE``), with
   ``NAME``'s options and ``precision`` (float32 or float64);
 * an entry point ``"package.module:Attr"`` or ``"path/to/file.py:Attr"``, ``Attr`` a
   Controller class or a factory function; other packages register theirs under the Python
@@ -49,7 +49,7 @@ ENTRY_POINT_GROUP = "armsim.controllers"
 GAINS_FORMAT = "armsim-gains/1"
 GAINS_DIR = Path(__file__).resolve().parent / "gains"
 _RESERVED = ("dt_s", "voltage_limit_v", "n_arms")
-COMPILED_FACTORIES = "armsim.experiments.export:COMPILED"
+COMPILED_FACTORIES = "controllers.cloop:COMPILED"
 
 
 class RegistryError(UserError):

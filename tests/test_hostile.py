@@ -449,9 +449,9 @@ def test_a_name_of_255_bytes_still_gets_its_temporary_folder(tmp_path):
 def test_generated_c_that_does_not_compile_is_one_line_exit_1(tmp_path, monkeypatch, capsys):
     """A generator bug (C the compiler refuses) is a runtime failure: one line, exit 1, no
     traceback, no results folder."""
-    from armsim.experiments import export
+    from controllers import cloop
 
-    monkeypatch.setattr(export, "compiler", lambda: "false")  # every compile fails
+    monkeypatch.setattr(cloop, "compiler", lambda: "false")  # every compile fails
     code = cli.run(["--controller", "pid", "--out", str(tmp_path / "c")], "export_controller.py")
     err = capsys.readouterr().err
     assert code == 1 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err

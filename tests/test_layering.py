@@ -47,10 +47,15 @@ def test_a_layer_imports_only_the_layers_below_it(layer):
 
 
 def test_controllers_import_no_orchestration_plots_video_or_pools():
+    """No plots, video, pools or processes in the control laws; the one process a controller
+    may start is the C compiler of the C-in-the-loop controller (controllers/cloop.py), which
+    lives beside the code generator it compiles."""
     banned = ("matplotlib", "imageio", "concurrent.futures", "multiprocessing", "ray",
               "subprocess")
+    allowed = {("controllers/cloop.py", "subprocess")}
     bad = [f"{p.relative_to(ROOT)}: {m}" for p in LAYERS["controllers"]
-           for m in sorted(imported(p)) if any(m == b or m.startswith(b + ".") for b in banned)]
+           for m in sorted(imported(p)) if any(m == b or m.startswith(b + ".") for b in banned)
+           and (str(p.relative_to(ROOT)), m) not in allowed]
     assert not bad
 
 
