@@ -1,7 +1,7 @@
 """The EMPS benchmark (``armsim.training.emps``): the rig's law against the Simulink model's
 blocks, the plant's replay against an exact simulation of the reference model, a closed-loop
 fit that recovers the parameters of a simulated record, the importer and the fetch's bad
-inputs; on the real records (data/emps/, which scripts/fetch_emps.py fills, or /tmp/emps/),
+inputs; on the real records (data/emps/, which scripts/fetch_emps.py fills),
 the recorded law, IDIM-LS and the reference model's replay."""
 
 from __future__ import annotations
@@ -26,10 +26,8 @@ TRUTH = em.EmpsModel(mass_kg=80.0, viscous_n_s_per_m=150.0, coulomb_n=15.0, offs
 
 
 def _data_dir() -> Path | None:
-    for d in (xemps.DATA_DIR, Path("/tmp/emps")):
-        if all((d / n).is_file() for n in xemps.FILES):
-            return d
-    return None
+    d = xemps.DATA_DIR
+    return d if all((d / n).is_file() for n in xemps.FILES) else None
 
 
 def _blank(duration_s: float = 3.0, pulses: bool = False) -> em.EmpsRecord:
