@@ -254,6 +254,17 @@ def faults_from_args(args: argparse.Namespace, duration_s: float, supply_v: floa
     return tuple(events)
 
 
+def add_search_args(p: argparse.ArgumentParser, generations: int, popsize: int,
+                    arms: str = "the arms of one plant") -> None:
+    """The flags of a fit's CMA-ES (``armsim.training.ann.cma_search``), with its defaults."""
+    p.add_argument("--generations", type=integer(1, 5000), default=generations,
+                   help=f"CMA-ES generations (default {generations})")
+    p.add_argument("--popsize", type=integer(4, 512), default=popsize,
+                   help=f"CMA-ES population: {arms} (default {popsize})")
+    p.add_argument("--seed", type=integer(0, 2**32 - 1), default=0,
+                   help="seed of the search (default 0)")
+
+
 def add_output_args(p: argparse.ArgumentParser, video: bool = True) -> None:
     g = p.add_argument_group("output")
     g.add_argument("--out", type=path_arg, metavar="DIR",

@@ -66,7 +66,7 @@ from armsim.faults import Faults, TorqueImpulse
 from armsim.io import input_file
 from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
 from armsim.plant import Plant
-from armsim.training.servo import SearchConfig, Servo
+from armsim.training.servo import SearchConfig, Servo, rms
 from controllers.cascade import CascadePP
 
 MAX_MAT_BYTES = 50_000_000
@@ -271,10 +271,6 @@ def replay(record: EmpsRecord, models: Sequence[EmpsModel], *,
     return Replay(position, force)
 
 
-def _rms(x: np.ndarray, axis=0) -> np.ndarray:
-    return np.sqrt(np.mean(np.square(x), axis=axis))
-
-
 @dataclass(frozen=True)
 class Score:
     """A twin's closed-loop simulation error on a record: RMS position (m) and force (N)
@@ -301,7 +297,7 @@ def scores_of(record: EmpsRecord, r: Replay) -> list[Score]:
     ep = (r.position_m - record.position_m[:, None])[keep]
     ef = (r.force_n - record.force_n[:, None])[keep]
     q, f = np.linalg.norm(record.position_m[keep]), np.linalg.norm(record.force_n[keep])
-    return [Score(float(_rms(ep[:, j])), float(_rms(ef[:, j])),
+    return [Score(float(rms(ep[:, j])), float(rms(ef[:, j])),
                   float(100 * np.linalg.norm(ep[:, j]) / q),
                   float(100 * np.linalg.norm(ef[:, j]) / f)) for j in range(ep.shape[1])]
 
@@ -341,11 +337,11 @@ def losses(record: EmpsRecord, models: Sequence[EmpsModel], loss: str = "force",
         return np.full(len(models), math.inf)
     keep = slice(BORDER - 1, None)
     if loss == "position":
-        return _rms((r.position_m - record.position_m[:, None])[keep]) * 1e6
+        return rms((r.position_m - record.position_m[:, None])[keep]) * 1e6
     err = (r.force_n - record.force_n[:, None])[keep]
     if loss == "force":
         err = matlab_decimate(err, DECIMATION)
-    return _rms(err)
+    return rms(err)
 
 
 @dataclass
@@ -553,7 +549,7 @@ def fit_exact(record: EmpsRecord, start: EmpsModel = REFERENCE, loss: str = "for
             return math.inf
         err = (simulate_exact(record, model, delay_samples).force_n
                - record.force_n[:, None])[BORDER - 1:]
-        return float(_rms(matlab_decimate(err, DECIMATION) if loss == "force" else err)[0])
+        return float(rms(matlab_decimate(err, DECIMATION) if loss == "force" else err)[0])
 
     x0 = np.array(list(start.as_dict().values()))
     res = minimize(objective, x0, method="Nelder-Mead",

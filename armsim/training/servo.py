@@ -316,7 +316,8 @@ class ServoFit:
     wall_s: float
 
 
-def _rms(x: np.ndarray, axis=0) -> np.ndarray:
+def rms(x: np.ndarray, axis=0) -> np.ndarray:
+    """Root mean square along ``axis``."""
     return np.sqrt(np.mean(np.square(x), axis=axis))
 
 
@@ -326,7 +327,7 @@ def score(records: Sequence[ServoRecord], servos: Sequence[Servo]) -> np.ndarray
     out = np.empty((len(records), len(servos)))
     for r, rec in enumerate(records):
         try:
-            out[r] = _rms(replay(rec, servos) - rec.angle_rad[:, None])
+            out[r] = rms(replay(rec, servos) - rec.angle_rad[:, None])
         except DivergenceError:
             out[r] = math.inf
     return out

@@ -21,13 +21,13 @@ from __future__ import annotations
 
 import argparse
 
-from armsim.experiments.cli import add_output_args, command_line, integer, path_arg
+from armsim.experiments.cli import add_output_args, add_search_args, command_line, path_arg
 
 SCRIPT = "fit_emps.py"
 
 
 def arguments(p: argparse.ArgumentParser) -> None:
-    from armsim.training.emps import LOSSES
+    from armsim.training.emps import FIT_SEARCH, LOSSES
 
     p.add_argument("--data", type=path_arg, default=None, metavar="DIR",
                    help="the folder with DATA_EMPS.mat and DATA_EMPS_PULSES.mat (default "
@@ -35,12 +35,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--loss", choices=LOSSES, default="force",
                    help="the fit's loss (default force: RMS force error through the "
                         "decimation filter, 0-40 Hz)")
-    p.add_argument("--generations", type=integer(1, 2000), default=40,
-                   help="CMA-ES generations (default 40)")
-    p.add_argument("--popsize", type=integer(4, 256), default=16,
-                   help="CMA-ES population: the arms of one plant (default 16)")
-    p.add_argument("--seed", type=integer(0, 2**32 - 1), default=0,
-                   help="seed of the search (default 0)")
+    add_search_args(p, FIT_SEARCH.generations, FIT_SEARCH.popsize)
     add_output_args(p, video=False)
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import argparse
 
-from armsim.experiments.cli import add_output_args, command_line, integer, path_arg
+from armsim.experiments.cli import add_output_args, add_search_args, command_line, path_arg
 
 SCRIPT = "fit_servo.py"
 
@@ -41,14 +41,9 @@ def arguments(p: argparse.ArgumentParser) -> None:
                         "record, e.g. bam-m1=arm_models/xl330_bam_m1.json")
     p.add_argument("--friction", choices=sorted(FRICTION_MODELS), default="stribeck-load",
                    help="the friction model fitted (default stribeck-load: Coulomb, Stribeck, "
-                        "viscous, the gear's efficiency and static loss, asymmetry)")
-    p.add_argument("--generations", type=integer(1, 5000), default=d.generations,
-                   help=f"CMA-ES generations (default {d.generations})")
-    p.add_argument("--popsize", type=integer(4, 512), default=d.popsize,
-                   help=f"CMA-ES population: the arms of one plant per record "
-                        f"(default {d.popsize})")
-    p.add_argument("--seed", type=integer(0, 2**32 - 1), default=0,
-                   help="seed of the search (default 0)")
+                        "viscous, the gear's efficiency and static loss; full adds the Stribeck "
+                        "exponent and the direction asymmetry)")
+    add_search_args(p, d.generations, d.popsize, "the arms of one plant per record")
     add_output_args(p, video=False)
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 
