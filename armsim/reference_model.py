@@ -12,20 +12,54 @@ far inside the 24 V supply, so the motor can follow the model at the nominal pay
 
 At sample k, with the model's state x_k: the output y_m[k] = C x_k (and its speed
 y_m' = C A_c x_k and acceleration y_m'' = C A_c^2 x_k + C A_c B_c r_k of the continuous
-realization (A_c, B_c, C), since C B_c = 0); then x_{k+1} = A x_k + B r_k. Written once, in
-:meth:`Coefficients.step`, for floats (one arm) and (N,) arrays alike, elementwise, so a
-batch's columns get the bits of single runs and the controllers' setpoint is the metric's
-model output to the bit.
+realization (A_c, B_c, C), since C B_c = 0); then x_{k+1} = A x_k + B r_k. Written once, as
+the functions :func:`step_of`, :func:`output_of`, ... on the coefficient vector (indices
+:data:`COEFFICIENT_NAMES`): Python runs them on floats (one arm) and (N,) arrays alike
+(:class:`Coefficients`), numba compiles them for the controllers' laws
+(``controllers.prefilter``) and the C export prints them, run on symbols
+(``controllers.codegen``); so a batch's columns get the bits of single runs and the
+controllers' setpoint is the metric's model output to the bit.
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 
 from armsim.params import _check
+
+# The coefficient vector: A (row by row), B, C, C A_c, C A_c^2, C A_c B_c, the rest state.
+COEFFICIENT_NAMES = ("A00", "A01", "A10", "A11", "B0", "B1", "C0", "C1", "CV0", "CV1", "CA0",
+                     "CA1", "CAR", "S0", "S1")
+A00, A01, A10, A11, B0, B1, C0, C1, CV0, CV1, CA0, CA1, CAR, S0, S1 = range(15)
+N_COEFFICIENTS = len(COEFFICIENT_NAMES)
+
+
+def rest_of(c, y):
+    """The state at rest at the output y: (I - A)^-1 B y."""
+    return c[S0] * y, c[S1] * y
+
+
+def step_of(c, x0, x1, r):
+    """x_{k+1} = A x_k + B r_k."""
+    return c[A00] * x0 + c[A01] * x1 + c[B0] * r, c[A10] * x0 + c[A11] * x1 + c[B1] * r
+
+
+def output_of(c, x0, x1):
+    """y_m = C x (rad)."""
+    return c[C0] * x0 + c[C1] * x1
+
+
+def velocity_of(c, x0, x1):
+    """y_m' = C A_c x (rad/s)."""
+    return c[CV0] * x0 + c[CV1] * x1
+
+
+def acceleration_of(c, x0, x1, r):
+    """y_m'' = C A_c^2 x + C A_c B_c r (rad/s^2)."""
+    return c[CA0] * x0 + c[CA1] * x1 + c[CAR] * r
 
 
 @dataclass(frozen=True)
@@ -43,25 +77,31 @@ class Coefficients:
     car: float
     rest: tuple[float, float]
 
+    @cached_property
+    def values(self) -> tuple[float, ...]:
+        """All of them as one tuple of floats, in the order of :data:`COEFFICIENT_NAMES`."""
+        return (*self.a, *self.b, *self.c, *self.cv, *self.ca, self.car, *self.rest)
+
+    def at_rest(self, y):
+        """The state at rest at the output y, for a float or an (N,) array."""
+        return rest_of(self.values, y)
+
     def step(self, x0, x1, r):
         """x_{k+1} = A x_k + B r_k, for floats or (N,) arrays."""
-        a00, a01, a10, a11 = self.a
-        b0, b1 = self.b
-        return a00 * x0 + a01 * x1 + b0 * r, a10 * x0 + a11 * x1 + b1 * r
+        return step_of(self.values, x0, x1, r)
 
     def output(self, x0, x1):
-        return self.c[0] * x0 + self.c[1] * x1
+        return output_of(self.values, x0, x1)
 
     def velocity(self, x0, x1):
-        return self.cv[0] * x0 + self.cv[1] * x1
+        return velocity_of(self.values, x0, x1)
 
     def acceleration(self, x0, x1, r):
-        return self.ca[0] * x0 + self.ca[1] * x1 + self.car * r
+        return acceleration_of(self.values, x0, x1, r)
 
     def vector(self) -> np.ndarray:
-        """All of them in one float64 array: a (4), b, c, cv, ca, car, rest (the layout of
-        ``controllers.prefilter``'s compiled recursion, the same expressions as above)."""
-        return np.array([*self.a, *self.b, *self.c, *self.cv, *self.ca, self.car, *self.rest])
+        """:attr:`values` as a float64 array (what the compiled laws read)."""
+        return np.array(self.values)
 
 
 @dataclass(frozen=True)
@@ -102,7 +142,7 @@ class ReferenceModel:
         y0 = r[0] if y0 is None else y0
         out = np.empty_like(r)
         rows = r.tolist() if r.ndim == 1 else r  # one arm: Python floats, fast
-        x0, x1 = k.rest[0] * y0, k.rest[1] * y0
+        x0, x1 = k.at_rest(y0)
         for i, ri in enumerate(rows):
             out[i] = k.output(x0, x1)
             x0, x1 = k.step(x0, x1, ri)

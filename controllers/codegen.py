@@ -47,6 +47,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from armsim import reference_model
 from armsim.errors import UserError
 from controllers import pid as pid_law
 from controllers.ann import network as ann_network
@@ -185,8 +186,42 @@ class _Writer:
         self.fields.append(f"    {decl};  /* {comment(note)} */")
 
 
+class _Expr(str):
+    """A C expression, built by running a law's Python function on symbols: ``+``, ``-`` and
+    ``*`` read alike (and left to right) in both languages, so the text is the function's
+    arithmetic operation for operation."""
+
+    def __add__(self, other):
+        return self if other == "0" else _Expr(f"{self} + {_grouped(other, ' + ', ' - ')}")
+
+    def __mul__(self, other):
+        if "0" in (self, other):
+            return _ZERO
+        return _Expr(f"{_grouped(self, ' + ', ' - ')} * {_grouped(other, ' + ', ' - ', ' * ')}")
+
+
+def _grouped(e: str, *ops: str) -> str:
+    return f"({e})" if any(op in e for op in ops) else str(e)
+
+
+_ZERO = _Expr("0")  # a term known to be zero: dropped from sums and products
+
+
+_PREFILTER_NOTES = {
+    "A00": "prefilter: the model's discrete A (zero-order hold at the control period), B, C; "
+           "armsim/reference_model.py Coefficients",
+    "A01": "A[0][1]", "A10": "A[1][0]", "A11": "A[1][1]", "B0": "B[0]", "B1": "B[1]",
+    "C0": "C[0]", "C1": "C[1]", "CV0": "C A_c: the model's velocity y' = C A_c x (1/s)",
+    "CA0": "C A_c^2: its acceleration y'' = C A_c^2 x + C A_c B_c r (1/s^2)",
+    "CAR": "C A_c B_c (1/s^2)", "S0": "the state at rest per radian, (I - A)^-1 B"}
+# the coefficients as C names, for armsim.reference_model's functions to print
+_C = tuple(_Expr(n) for n in reference_model.COEFFICIENT_NAMES)
+_X0, _X1, _Y, _R = (_Expr(n) for n in ("x0", "x1", "measured_rad", "reference_rad"))
+
+
 def _prefilter(w: _Writer, pf: ModelPrefilter, what: str, angle: bool) -> None:
-    """The reference-model prefilter (``controllers.prefilter.ModelPrefilter``).
+    """The reference-model prefilter (``controllers.prefilter.ModelPrefilter``): the C text of
+    ``armsim.reference_model``'s ``rest_of``, ``step_of``, ``output_of`` and ``velocity_of``.
 
     Leaves in the step: ``x0, x1`` (float64: the state; float32: its deviation from rest),
     ``y_err`` = y_m - measured (rad), ``v_m`` = y_m' (rad/s) and, with ``angle``, ``y_m``
@@ -194,50 +229,38 @@ def _prefilter(w: _Writer, pf: ModelPrefilter, what: str, angle: bool) -> None:
     s->x1``); y_m'' at this sample is :func:`_acceleration`.
     """
     k = pf.k  # armsim.reference_model.Coefficients
-    (a00, a01, a10, a11), (b0, b1), (c0, c1) = k.a, k.b, k.c
-    (cv0, cv1), (ca0, ca1), car, (s0, s1) = k.cv, k.ca, k.car, k.rest
-    w.const("A00", a00, "prefilter: the model's discrete A (zero-order hold at the control "
-            "period), B, C; armsim/reference_model.py Coefficients")
-    w.const("A01", a01, "A[0][1]")
-    w.const("A10", a10, "A[1][0]")
-    w.const("A11", a11, "A[1][1]")
-    w.const("B0", b0, "B[0]")
-    w.const("B1", b1, "B[1]")
-    w.const("C0", c0, "C[0]")
-    w.const("C1", c1, "C[1]")
-    w.const("CV0", cv0, "C A_c: the model's velocity y' = C A_c x (1/s)")
-    w.const("CV1", cv1)
-    w.const("CA0", ca0, "C A_c^2: its acceleration y'' = C A_c^2 x + C A_c B_c r (1/s^2)")
-    w.const("CA1", ca1)
-    w.const("CAR", car, "C A_c B_c (1/s^2)")
-    w.const("S0", s0, "the state at rest per radian, (I - A)^-1 B")
-    w.const("S1", s1)
+    for name, value in zip(reference_model.COEFFICIENT_NAMES, k.values, strict=True):
+        w.const(name, value, _PREFILTER_NOTES.get(name, ""))
     w.field(f"{w.real} x0, x1", "the reference model's state" + (
         " (float32: its deviation from rest at the last reference)" if w.f32 else ""))
     w.field("int pf_started", "0 until the first call (the model starts at rest there)")
-    y, r = "measured_rad", "reference_rad"
+    y, r = _Y, _R
+    y_m, v_m = reference_model.output_of(_C, _X0, _X1), reference_model.velocity_of(_C, _X0, _X1)
     if not w.f32:
+        rest, step = reference_model.rest_of(_C, y), reference_model.step_of(_C, _X0, _X1, r)
         w.step += [
             f"    /* {what}: controllers/prefilter.py ModelPrefilter.advance */",
             "    if (!s->pf_started) {",
-            f"        s->x0 = S0 * {y};",
-            f"        s->x1 = S1 * {y};",
+            f"        s->x0 = {rest[0]};",
+            f"        s->x1 = {rest[1]};",
             "        s->pf_started = 1;",
             "    }",
             f"    const {w.real} x0 = s->x0, x1 = s->x1;",
-            f"    s->x0 = A00 * x0 + A01 * x1 + B0 * {r};",
-            f"    s->x1 = A10 * x0 + A11 * x1 + B1 * {r};",
-            f"    const {w.real} y_m = C0 * x0 + C1 * x1;",
+            f"    s->x0 = {step[0]};",
+            f"    s->x1 = {step[1]};",
+            f"    const {w.real} y_m = {y_m};",
             f"    const {w.real} y_err = y_m - {y};",
-            f"    const {w.real} v_m = CV0 * x0 + CV1 * x1;",
+            f"    const {w.real} v_m = {v_m};",
         ]
         return
+    (c0, c1), (cv0, cv1), (ca0, ca1), car, (s0, s1) = k.c, k.cv, k.ca, k.car, k.rest
     cs = c0 * s0 + c1 * s1
     cvs = cv0 * s0 + cv1 * s1
     cas = ca0 * s0 + ca1 * s1 + car
     if max(abs(cs - 1.0), abs(cvs), abs(cas)) > REST_TOLERANCE:
         raise ValueError(f"the reference model is not at rest with unit gain (C s = {cs!r}, "
                          f"C A_c s = {cvs!r}); its float32 form does not apply")
+    (a00, _, _, a11) = k.a
     w.const("E00", a00 - 1.0, "A - I (float32: the deviation form, see the header)")
     w.const("E11", a11 - 1.0)
     w.field(f"{w.real} c0, c1", "the rounding errors of x0, x1 carried to the next addition")
@@ -253,33 +276,35 @@ def _prefilter(w: _Writer, pf: ModelPrefilter, what: str, angle: bool) -> None:
         "    *sum = t;",
         "}",
     ]))
+    rest, shift = reference_model.rest_of(_C, _Expr("dy")), reference_model.rest_of(_C, _Expr("dr"))
     w.step += [
         f"    /* {what}: controllers/prefilter.py ModelPrefilter.advance, written about the",
         "       model's rest at the reference (x - S r) so that float32 keeps its static gain */",
         "    if (!s->pf_started) {",
         f"        const {w.real} dy = {y} - {r};",
-        "        s->x0 = S0 * dy;",
-        "        s->x1 = S1 * dy;",
+        f"        s->x0 = {rest[0]};",
+        f"        s->x1 = {rest[1]};",
         "        s->pf_started = 1;",
         "    } else {",
         f"        const {w.real} dr = s->r_prev - {r};",
-        "        add(&s->x0, &s->c0, S0 * dr);",
-        "        add(&s->x1, &s->c1, S1 * dr);",
+        f"        add(&s->x0, &s->c0, {shift[0]});",
+        f"        add(&s->x1, &s->c1, {shift[1]});",
         "    }",
         f"    s->r_prev = {r};",
         f"    const {w.real} x0 = s->x0, x1 = s->x1;",
         "    add(&s->x0, &s->c0, E00 * x0 + A01 * x1);",
         "    add(&s->x1, &s->c1, A10 * x0 + E11 * x1);",
-        f"    const {w.real} y_dev = C0 * x0 + C1 * x1;  /* y_m - r */",
+        f"    const {w.real} y_dev = {y_m};  /* y_m - r */",
         *([f"    const {w.real} y_m = {r} + y_dev;"] if angle else []),
         f"    const {w.real} y_err = ({r} - {y}) + y_dev;",
-        f"    const {w.real} v_m = CV0 * x0 + CV1 * x1;",
+        f"    const {w.real} v_m = {v_m};",
     ]
 
 
 def _acceleration(w: _Writer) -> str:
-    """y_m'' at the sample (after :func:`_prefilter`), as a C expression."""
-    return "CA0 * x0 + CA1 * x1" + ("" if w.f32 else " + CAR * reference_rad")
+    """y_m'' at the sample (after :func:`_prefilter`), as a C expression (float32: on the
+    deviation from rest, where C A_c^2 s + C A_c B_c = 0 drops the reference's term)."""
+    return reference_model.acceleration_of(_C, _X0, _X1, _ZERO if w.f32 else _R)
 
 
 def _pid(w: _Writer, pid: PID, error: str, feedforward: str | None) -> None:

@@ -11,13 +11,13 @@ feedback loop follow a model: the feedback gains then only have to reject what t
 does not predict (gravity, friction, payload), and no reference step ever reaches them.
 This is the baseline a model-reference neural controller has to beat.
 
-The prefilter is discretised exactly at the control period (zero-order hold on r, by
-python-control's ``c2d`` of the model's own state space, ``ReferenceModel.discrete``), and
-at sample k it gives the setpoint y_m[k] = C x_k and then steps x_{k+1} = A x_k + B r_k: the
-same recursion as ``ReferenceModel.simulate``, which ReferenceModelMSE is measured against,
-so the setpoint *is* the model output the metric uses (at a control period equal to the
-physics step; ``tests/test_pid2dof.py``). Its state starts at rest at the first measured
-angle, as the metric's model starts at the first angle.
+The prefilter (``controllers.prefilter``) is discretised exactly at the control period
+(zero-order hold on r, python-control's ``c2d`` of the model's own state space,
+``ReferenceModel.coefficients``), and at sample k it gives the setpoint y_m[k] = C x_k and
+then steps x_{k+1} = A x_k + B r_k: the same recursion as ``ReferenceModel.simulate``, which
+ReferenceModelMSE is measured against, so the setpoint *is* the model output the metric uses
+(at a control period equal to the physics step; ``tests/test_pid2dof.py``). Its state starts
+at rest at the first measured angle, as the metric's model starts at the first angle.
 
 The feedback is :class:`controllers.pid.PID` itself (composed, not copied): derivative on
 the measurement through its filter, conditional-integration anti-windup, the same gains and

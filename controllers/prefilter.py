@@ -2,61 +2,47 @@
 
 The model y'' = -2 zeta wn y' - wn^2 y + wn^2 r (``armsim.reference_model.ReferenceModel``) is
 discretised exactly at the control period (zero-order hold on r, python-control's ``c2d`` of
-the model's own state space, ``ReferenceModel.discrete``). At sample k the prefilter gives the
-model's state x_k, from which the setpoint y_m[k] = C x_k (and its velocity y_m' = C A_c x_k
-and acceleration y_m'' = C A_c^2 x_k + C A_c B_c r_k of the continuous realization, since
-C B_c = 0), then steps x_{k+1} = A x_k + B r_k: the recursion of ``ReferenceModel.simulate``,
-which ReferenceModelMSE is measured against. Its state starts at rest at the first measured
-angle, as the metric's model starts at the first angle.
+the model's own state space, ``ReferenceModel.coefficients``). At sample k the prefilter gives
+the model's state x_k, from which the setpoint y_m[k] = C x_k (and its velocity and
+acceleration), then steps x_{k+1} = A x_k + B r_k: the recursion of
+``ReferenceModel.simulate``, which ReferenceModelMSE is measured against. Its state starts at
+rest at the first measured angle, as the metric's model starts at the first angle.
 
-The law is :func:`advance_arm` and the three read-outs (compiled, ``armsim.jit``), on the
-coefficient vector :attr:`ModelPrefilter.coefficients` and one arm's column of the state;
-controllers that filter their setpoint call them in their own compiled laws, and the methods
-here call the same functions from Python (floats for one arm, (N,) arrays for N arms).
+The recursion is ``armsim.reference_model``'s functions (``step_of``, ``output_of``, ...),
+compiled here (``armsim.jit``) on the coefficient vector :attr:`ModelPrefilter.coefficients`;
+:func:`advance_arm` keeps one arm's column of the state. Controllers that filter their
+setpoint call these in their own compiled laws, and the methods here call the same functions
+from Python (floats for one arm, (N,) arrays for N arms).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from armsim import reference_model as _rm
 from armsim.jit import kernel
 from armsim.reference_model import ReferenceModel
 
-# ModelPrefilter.coefficients entries
-A00, A01, A10, A11, B0, B1, C0, C1, CV0, CV1, CA0, CA1, CAR, S0, S1 = range(15)
-N_COEFFICIENTS = 15
+N_COEFFICIENTS = _rm.N_COEFFICIENTS  # the coefficient vector's length
 # state rows (one column per arm)
 X0, X1, STARTED = range(3)
 N_STATE = 3
+
+_rest_of, _step_of = kernel(_rm.rest_of), kernel(_rm.step_of)
+output_of = kernel(_rm.output_of)  # y_m = C x (rad)
+velocity_of = kernel(_rm.velocity_of)  # y_m' = C A_c x (rad/s)
+acceleration_of = kernel(_rm.acceleration_of)  # y_m'' = C A_c^2 x + C A_c B_c r (rad/s^2)
 
 
 @kernel
 def advance_arm(c, s, i, reference_rad, measured_rad):
     """Arm i's model state (x0, x1) at this sample; the state then steps with r."""
     if s[STARTED, i] == 0.0:  # at rest at the first reading
-        s[X0, i], s[X1, i], s[STARTED, i] = c[S0] * measured_rad, c[S1] * measured_rad, 1.0
+        s[X0, i], s[X1, i] = _rest_of(c, measured_rad)
+        s[STARTED, i] = 1.0
     x0, x1 = s[X0, i], s[X1, i]
-    s[X0, i] = c[A00] * x0 + c[A01] * x1 + c[B0] * reference_rad
-    s[X1, i] = c[A10] * x0 + c[A11] * x1 + c[B1] * reference_rad
+    s[X0, i], s[X1, i] = _step_of(c, x0, x1, reference_rad)
     return x0, x1
-
-
-@kernel
-def output_of(c, x0, x1):
-    """y_m = C x (rad)."""
-    return c[C0] * x0 + c[C1] * x1
-
-
-@kernel
-def velocity_of(c, x0, x1):
-    """y_m' = C A_c x (rad/s)."""
-    return c[CV0] * x0 + c[CV1] * x1
-
-
-@kernel
-def acceleration_of(c, x0, x1, reference_rad):
-    """y_m'' = C A_c^2 x + C A_c B_c r (rad/s^2)."""
-    return c[CA0] * x0 + c[CA1] * x1 + c[CAR] * reference_rad
 
 
 @kernel
@@ -76,7 +62,7 @@ class ModelPrefilter:
     def __init__(self, model: ReferenceModel, dt_s: float) -> None:
         self.model, self.dt_s = model, float(dt_s)
         self.k = model.coefficients(self.dt_s)  # the one recursion (armsim.reference_model)
-        self.coefficients = self.k.vector()  # in the order of A00 ... S1 above
+        self.coefficients = self.k.vector()  # reference_model.COEFFICIENT_NAMES
         # the state, one column per arm (sized at the first sample unless a controller that
         # composes this one points it into its own state)
         self.state = np.zeros((N_STATE, 0))

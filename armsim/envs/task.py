@@ -147,8 +147,8 @@ class Observer:
 
     def reset(self, measured_rad) -> None:
         """A new episode: the arm at rest, the reference model at rest at the reading."""
-        zero, rest = self._ops.zeros(self.n_arms), self._model.rest
-        self._x = (rest[0] * measured_rad + zero, rest[1] * measured_rad + zero)
+        zero = self._ops.zeros(self.n_arms)
+        self._x = tuple(x + zero for x in self._model.at_rest(measured_rad))
         self.model_rad = measured_rad + zero  # y_m[k] (a copy), then y_m[k+1] after observe
         self.model_rad_s = zero
         self._y_prev = measured_rad + zero
