@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from armsim.faults import Faults
-from armsim.metrics import tracking_metrics
+from armsim.metrics import holds, tracking_metrics
 from armsim.model import DEFAULT_XML
 from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
 from armsim.plant import Plant
@@ -99,11 +99,7 @@ class Cases:
     def hold_ends(self) -> list[list[tuple[int, int]]]:
         """Per case, (start, end) sample indices of each hold that follows a step."""
         if self._holds is None:
-            self._holds = []
-            for j in range(self.n):
-                jumps = np.nonzero(np.abs(np.diff(self.references[:, j])) > 1e-6)[0] + 1
-                bounds = [*jumps.tolist(), self.references.shape[0]]
-                self._holds.append(list(zip(bounds[:-1], bounds[1:], strict=True)))
+            self._holds = [holds(self.references[:, j])[1:] for j in range(self.n)]
         return self._holds
 
 

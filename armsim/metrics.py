@@ -167,13 +167,29 @@ NA_REASONS = {
 _STEP_KEYS = ("RiseTime", "SettlingTime", "Overshoot", "SteadyStateError")
 
 
+def holds(r: np.ndarray, min_step_rad: float = 1e-6) -> list[tuple[int, int]]:
+    """(start, end) indices of every interval of constant r, the initial hold first (the
+    segmentation every step and hold measure uses, the scoreboard's and the tuner's)."""
+    jumps = np.nonzero(np.abs(np.diff(r)) > min_step_rad)[0] + 1
+    bounds = [0, *jumps.tolist(), len(r)]
+    return list(zip(bounds[:-1], bounds[1:], strict=True))
+
+
 def step_segments(t: np.ndarray, r: np.ndarray, min_step_rad: float = 1e-6) -> list[tuple]:
     """(start index, end index, initial, final) of every jump of a piecewise-constant r."""
-    jumps = np.nonzero(np.abs(np.diff(r)) > min_step_rad)[0] + 1
-    bounds = list(jumps) + [len(r)]
-    return [(int(a), int(b), float(r[a - 1]), float(r[a])) for a, b in zip(bounds[:-1],
-                                                                         bounds[1:],
-                                                                         strict=True)]
+    return [(a, b, float(r[a - 1]), float(r[a])) for a, b in holds(r, min_step_rad)[1:]]
+
+
+def hold_offsets(y: np.ndarray, y_model: np.ndarray, segments, window_samples: int
+                 ) -> list[float]:
+    """Per hold ``(start, end, ...)`` of ``segments``, the mean |y - y_model| over its last
+    ``window_samples`` samples (the last half of a shorter hold, at least one sample): the
+    values HoldOffset averages (the module docstring)."""
+    out = []
+    for a, b, *_ in segments:
+        m = max(1, min(window_samples, (b - a) // 2))
+        out.append(float(np.mean(np.abs(y[b - m:b] - y_model[b - m:b]))))
+    return out
 
 
 def step_info(t: np.ndarray, y: np.ndarray, final: float) -> tuple[float, float, float]:
@@ -299,13 +315,6 @@ def detect_limit_cycle(x: np.ndarray, dt: float, *,
     return detected, f_hz, amp
 
 
-def _hold_bounds(r: np.ndarray, min_step_rad: float = 1e-6) -> list[tuple[int, int]]:
-    """(start, end) indices of every interval of constant r, the initial one included."""
-    jumps = np.nonzero(np.abs(np.diff(r)) > min_step_rad)[0] + 1
-    bounds = [0, *jumps.tolist(), len(r)]
-    return list(zip(bounds[:-1], bounds[1:], strict=True))
-
-
 def limit_cycle_windows(r: np.ndarray, y_model: np.ndarray | None,
                         dt: float) -> list[tuple[int, int]]:
     """The (start, end) sample indices of every hold window a limit cycle is looked for in
@@ -316,7 +325,7 @@ def limit_cycle_windows(r: np.ndarray, y_model: np.ndarray | None,
     skip = int(round(LIMIT_CYCLE_SKIP_S / dt)) if dt > 0 else 0
     min_len = max(16, int(round(LIMIT_CYCLE_MIN_WINDOW_S / dt))) if dt > 0 else 1 << 62
     out = []
-    for a, b in _hold_bounds(r):
+    for a, b in holds(r):
         start = a + skip
         if y_model is not None and start < b:
             level = r[a]
@@ -419,10 +428,8 @@ def tracking_metrics(t: np.ndarray, r: np.ndarray, y: np.ndarray, v: np.ndarray 
 
     if y_model is not None:
         out["ReferenceModelMSE"] = _nan_mean((y_model - y) ** 2)
-        offsets = []
-        for a, b, _, _ in segs:
-            m = max(1, min(int(round(hold_end_window_s / dt)) if dt > 0 else 1, (b - a) // 2))
-            offsets.append(float(np.mean(np.abs(y[b - m:b] - y_model[b - m:b]))))
+        offsets = hold_offsets(y, y_model, segs,
+                               int(round(hold_end_window_s / dt)) if dt > 0 else 1)
         out["HoldOffset"] = float(np.mean(offsets)) if offsets else math.nan
         out["HoldOffsetMax"] = float(np.max(offsets)) if offsets else math.nan
 

@@ -54,7 +54,9 @@ class RandomStepsReference:
 
     Like the study's (and MATLAB's model-reference example's) random steps held for 0.1-2 s;
     here held for [min_hold_s, max_hold_s]. The first level is ``initial_rad`` for the first
-    hold. The same seed gives the same signal.
+    hold. The same seed gives the same signal. The defaults, levels in +-0.7 rad held 1-3 s,
+    are the project's random steps: the scoreboard's and the tuner's
+    (``armsim.training.cases.suite_reference``), the eval commands' and the Gymnasium task's.
     """
 
     seed: int = 0

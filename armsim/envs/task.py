@@ -232,8 +232,10 @@ class ArmPositionConfig:
 
     payload_kg: float | tuple[float, float] = (0.0, 1.0)
     reference: object = "random_steps"
-    reference_range_rad: tuple[float, float] = (-0.7, 0.7)
-    reference_hold_s: tuple[float, float] = (1.0, 3.0)
+    reference_range_rad: tuple[float, float] = (RandomStepsReference.low_rad,
+                                                 RandomStepsReference.high_rad)
+    reference_hold_s: tuple[float, float] = (RandomStepsReference.min_hold_s,
+                                             RandomStepsReference.max_hold_s)
     duration_s: float = 10.0
     control_dt_s: float = 0.02
     physics_dt_s: float = 0.001

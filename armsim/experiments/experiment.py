@@ -36,10 +36,9 @@ STEP_REFERENCE = StepReference(0.0, 0.5, 0.5)
 
 
 def random_reference(seed: int = 2024) -> RandomStepsReference:
-    """The eval commands' random steps: levels in +-0.7 rad held 1-3 s (seed not used in
-    training)."""
-    return RandomStepsReference(seed=seed, low_rad=-0.7, high_rad=0.7, min_hold_s=1.0,
-                                max_hold_s=3.0)
+    """The eval commands' random steps: ``RandomStepsReference``'s own (levels in +-0.7 rad
+    held 1-3 s), at a seed not used in training."""
+    return RandomStepsReference(seed=seed)
 
 
 def load_config(path: Path | None) -> ExperimentConfig:

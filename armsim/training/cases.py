@@ -41,7 +41,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from armsim.errors import UserError
-from armsim.metrics import HOLD_END_WINDOW_S, detect_limit_cycle, limit_cycle_windows
+from armsim.metrics import (
+    HOLD_END_WINDOW_S,
+    detect_limit_cycle,
+    hold_offsets,
+    limit_cycle_windows,
+)
 from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
 from armsim.randomization import CaseDistribution, Cases, draw
 from armsim.references import RandomStepsReference
@@ -50,8 +55,6 @@ TRAIN_SEEDS = tuple(range(100, 116))
 TEST_SEEDS = (900, 901, 902, 903)
 SELECTION_SEEDS = tuple(range(2000, 2016))
 USED_ELSEWHERE = (0, 2024, 12345, 23456, 34567)
-REFERENCE_RANGE_RAD = (-0.7, 0.7)
-REFERENCE_HOLD_S = (1.0, 3.0)
 TUNING_CASES = CaseDistribution(n_cases=24, seed=2024)
 ROBUST_CASES = CaseDistribution(n_cases=12, duration_s=10.0, seed=2032)
 LIMIT_CYCLE_WEIGHT = 20.0  # loss per unit share of hold windows that ring
@@ -62,11 +65,9 @@ LOSS_WEIGHTS = {"hold_offset": 0.25, "hold_offset_floor_rad": 2e-5,
 
 
 def suite_reference(seed: int) -> RandomStepsReference:
-    """The scoreboard's (and the tuner's) reference for one seed: levels uniform in +-0.7 rad
-    held 1-3 s."""
-    return RandomStepsReference(seed=seed, low_rad=REFERENCE_RANGE_RAD[0],
-                                high_rad=REFERENCE_RANGE_RAD[1], min_hold_s=REFERENCE_HOLD_S[0],
-                                max_hold_s=REFERENCE_HOLD_S[1])
+    """The scoreboard's (and the tuner's) reference for one seed: ``RandomStepsReference``'s
+    own random steps (levels uniform in +-0.7 rad held 1-3 s)."""
+    return RandomStepsReference(seed=seed)
 
 
 def refuse_test_seeds(seeds, what: str = "training") -> None:
@@ -98,8 +99,7 @@ def tracking_loss(cases: Cases, traj, y_model: np.ndarray) -> dict[str, np.ndarr
     m = int(round(HOLD_END_WINDOW_S / dt))
     offset = np.empty(cases.n)
     for j, holds in enumerate(cases.hold_ends()):
-        vals = [float(np.mean(np.abs(err[b - max(1, min(m, (b - a) // 2)):b, j])))
-                for a, b in holds if b - a > 2]
+        vals = hold_offsets(y[:, j], y_model[:, j], [h for h in holds if h[1] - h[0] > 2], m)
         offset[j] = np.mean(vals) if vals else 0.0
     rate = np.sqrt(np.mean(np.diff(v, axis=0) ** 2, axis=0)) / dt
     peak = np.max(np.abs(i), axis=0)
