@@ -102,7 +102,7 @@ class Variant:
             ``"all variants"`` aggregate).
         unseen: outside every family of plants that any training, tuning or selection in
             the project uses: some parameter outside each family's range
-            (``armsim.training.cases.seen_plants``; ``tests/test_unseen.py`` checks it);
+            (``tests/test_unseen.py`` reads them from the training code and checks it);
             reported in a section of its own.
     """
 

@@ -35,7 +35,6 @@ that leaves the finite numbers.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -109,95 +108,6 @@ def tracking_loss(cases: Cases, traj, y_model: np.ndarray) -> dict[str, np.ndarr
             + w["current_per_a"] * np.maximum(0.0, peak - w["current_free_a"]))
     return {"ReferenceModelMSE": mse, "HoldOffset": offset, "VoltageRateRMS": rate,
             "PeakCurrent": peak, "loss": loss}
-
-
-# -- the plants training sees ------------------------------------------------------------------
-def plant_values(arm, motor, sensor) -> dict[str, float]:
-    """Every numeric parameter of a plant by name; a rigid joint's stiffness (None) is inf."""
-    from dataclasses import asdict
-
-    out = {}
-    for part in (arm, motor, sensor):
-        for k, v in asdict(part).items():
-            if v is None and k == "joint_stiffness_nm_per_rad":
-                v = math.inf
-            if isinstance(v, int | float) and not isinstance(v, bool):
-                out[k] = float(v)
-    return out
-
-
-def _box(arm, motor, sensor, payload_kg=(0.0, 0.0), friction=(1.0, 1.0),
-         resistance=(1.0, 1.0), noise_std_rad=(0.0, 0.0)) -> dict[str, tuple[float, float]]:
-    """Every parameter's range in a family of plants: the nominal values, with the payload,
-    the friction factor (on Coulomb and viscous friction), the resistance factor and the
-    noise ranging as given."""
-
-    box = {k: (v, v) for k, v in plant_values(arm, motor, sensor).items()}
-    for key in ("coulomb_friction_nm", "viscous_damping_nm_s_per_rad"):
-        box[key] = (friction[0] * box[key][0], friction[1] * box[key][1])
-    r = box["resistance_ohm"]
-    box["resistance_ohm"] = (resistance[0] * r[0], resistance[1] * r[1])
-    box["payload_kg"], box["noise_std_rad"] = tuple(payload_kg), tuple(noise_std_rad)
-    return box
-
-
-def seen_plants() -> dict[str, dict[str, tuple[float, float]]]:
-    """Every family of plants that a training, a tuning or a selection gate of the project
-    runs on, by where it is defined: ``{source: {parameter: (low, high)}}``, the parameters
-    those of ArmParams, MotorParams and SensorParams (a parameter no source varies is its
-    nominal value). Read from the objects the training code uses, so a widened range shows
-    here. The identification's random plants (``armsim.training.excite``) are left out: no
-    controller is trained or tuned on them (they test the fit)."""
-    from armsim.params import ArmParams, MotorParams, SensorParams
-    from armsim.training import ann
-    from armsim.training.ann_mrc.data import ExcitationConfig
-    from armsim.training.ann_mrc.train import TrainConfig as MrcConfig
-    from armsim.training.rl import RLTrainConfig
-    from armsim.training.tuning import DEFAULT_PAYLOADS_KG
-
-    arm, motor, sensor = ArmParams(), MotorParams(), SensorParams()
-    out = {}
-    for name, d in (("armsim.training.cases.TUNING_CASES", TUNING_CASES),
-                    ("armsim.training.ann.IDENT_CASES", ann.IDENT_CASES)):
-        out[name] = _box(arm, motor, sensor, d.payload_kg, d.friction_factor,
-                         d.resistance_factor, d.noise_std_rad)
-    gate_p = (min(ann.GATE_PAYLOADS_KG), max(ann.GATE_PAYLOADS_KG))
-    out["armsim.training.ann gates"] = _box(
-        arm, motor, sensor, gate_p, (min(ann.GATE_FRICTION), max(ann.GATE_FRICTION)),
-        (min(ann.GATE_RESISTANCE), max(ann.GATE_RESISTANCE)))
-    out["armsim.training.tuning (suite cases)"] = _box(
-        arm, motor, sensor, (min(DEFAULT_PAYLOADS_KG), max(DEFAULT_PAYLOADS_KG)))
-    for name, rng in (("armsim.training.ann_mrc data", ExcitationConfig().payload_range_kg),
-                      ("armsim.training.ann_mrc training", MrcConfig().payload_range_kg)):
-        out[name] = _box(arm, motor, sensor, rng)
-    env = RLTrainConfig().env
-    from armsim.envs.task import ArmPositionConfig
-
-    cfg = ArmPositionConfig(**env)
-    p = cfg.payload_kg if isinstance(cfg.payload_kg, tuple) else (cfg.payload_kg,) * 2
-    out["armsim.training.rl (ArmPosition-v0)"] = _box(arm, motor, sensor, p,
-                                                      noise_std_rad=(cfg.noise_std_rad,) * 2)
-    d = ROBUST_CASES
-    for st in TRAINING_STRUCTURES:
-        st_arm, st_sensor = st.apply(arm, sensor)
-        out[f"armsim.training.cases.ROBUST_CASES ({st.name})"] = _box(
-            st_arm, motor, st_sensor, d.payload_kg, d.friction_factor, d.resistance_factor,
-            d.noise_std_rad)
-    return out
-
-
-def seen_ranges() -> dict[str, tuple[float, float]]:
-    """The hull of :func:`seen_plants` per parameter: a value outside it is outside every
-    range any training, tuning or selection uses. The robust forms' structures make the
-    hull of the structural parameters (joint stiffness and damping, free play, delay) span
-    the unseen values between them: a plant is unseen when it lies outside every family of
-    :func:`seen_plants` (``tests/test_unseen.py``), not only outside this hull."""
-    hull: dict[str, tuple[float, float]] = {}
-    for box in seen_plants().values():
-        for k, (lo, hi) in box.items():
-            a, b = hull.get(k, (lo, hi))
-            hull[k] = (min(a, lo), max(b, hi))
-    return hull
 
 
 # -- the robust forms' cases -----------------------------------------------------------------
