@@ -23,7 +23,7 @@ same C entry:
 control instant between compiled stretches of physics.
 
 Why numba rather than C: the laws stay Python source, readable beside their docstrings and
-runnable as Python (``kernel.py_func``, ``tests/test_kernels.py``), with no build step; the
+runnable as Python (``kernel.py_func``), with no build step; the
 cost is the compile on a machine's first run and numba's start-up in every process (both in
 ``python scripts/bench.py``). One limit: a MuJoCo *error* (not a warning: NaN states and bad
 controls are warnings, which the loop reads) inside ``mj_step`` called from compiled code

@@ -1,10 +1,12 @@
-"""Closed loop against python-control's linear model; the study's PID; determinism."""
+"""Closed loop against python-control's linear model; the study's PID; determinism (the one
+test of it: same seed, same bits, faults included)."""
 
 import control as ct
 import numpy as np
 import pytest
 
 from armsim.errors import DivergenceError
+from armsim.faults import EncoderDropout, Faults, SensorNoise, SupplySag, TorqueImpulse
 from armsim.linear import pid_closed_loop, plant_ss
 from armsim.metrics import tracking_metrics
 from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
@@ -63,16 +65,27 @@ def test_study_gains_at_half_kg_settle_and_overshoot_is_bounded():
     assert np.all(np.abs(traj.angle_rad[traj.time_s > 0.5 + m["SettlingTime"]] - 0.5) < 0.01)
 
 
-def test_same_seed_same_trajectory_and_other_seed_differs():
-    def run(seed):
-        sim = Plant(sensor=SensorParams(noise_std_rad=1e-3),
-                     config=SimConfig(duration_s=3.0, seed=seed))
-        return sim.run(PID(1e-3, 24.0), RandomStepsReference(seed=seed, min_hold_s=0.5,
-                                                             max_hold_s=1.0)).data
+@pytest.mark.parametrize("faulty", [False, True])
+def test_same_seed_same_trajectory_and_other_seed_differs(faulty):
+    """Determinism, the one test of it: the same seed gives the same bits, on a plant reused
+    and on a new one, with sensor noise and with every kind of run-time fault; another seed
+    gives another run."""
+    faults = Faults((SensorNoise(0.05, 0.1, 0.02), EncoderDropout(0.2, 0.03),
+                     SupplySag(0.1, 0.1, 3.0), TorqueImpulse(0.3, 0.02, 1.0))) if faulty \
+        else Faults()
 
-    a, b, c = run(7), run(7), run(8)
-    assert np.array_equal(a, b)
-    assert not np.array_equal(a, c)
+    def plant(seed):
+        return Plant(sensor=SensorParams(noise_std_rad=1e-3),
+                     config=SimConfig(duration_s=1.0, seed=seed))
+
+    def run(sim, seed):
+        ref = RandomStepsReference(seed=seed, min_hold_s=0.05, max_hold_s=0.2)
+        return sim.run(PID(1e-3, 24.0), ref, faults=faults).data
+
+    sim = plant(7)
+    a, b, c, d = run(sim, 7), run(sim, 7), run(plant(7), 7), run(plant(8), 8)
+    assert np.array_equal(a, b) and np.array_equal(a, c)
+    assert not np.array_equal(a, d)
 
 
 def test_control_period_holds_voltage():

@@ -177,14 +177,6 @@ def test_payload_change_fault_equals_a_payload_event(sim):
     assert sim.payload_kg == 0.5
 
 
-def test_faulty_run_is_deterministic(sim):
-    f = Faults((SensorNoise(0.1, 0.5, 0.01), SupplySag(0.2, 0.2, 8.0),
-                TorqueImpulse(0.5, 0.05, 1.0), EncoderDropout(0.7, 0.05)))
-    a = sim.run(PID(1e-3, 24.0), StepReference(0, 0.5, 0.1), faults=f)
-    b = sim.run(PID(1e-3, 24.0), StepReference(0, 0.5, 0.1), faults=f)
-    assert np.array_equal(a.data, b.data)
-
-
 # -- numerical faults ----------------------------------------------------------------------
 @pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf, np.float64("nan")])
 def test_non_finite_controller_voltage_is_caught_naming_the_time(sim, value):

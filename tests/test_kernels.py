@@ -4,8 +4,8 @@ loop and from Python alike.
 * The compiled loop with a built-in controller sampled inside it gives the bits of the same
   plant calling the controller's ``compute`` from Python at every control instant, for every
   built-in law, one arm and N, with every fault kind and a payload change.
-* A law compiled and the same function run as Python on floats give the same bits (IEEE
-  arithmetic, no fast-math, no fused multiply-add).
+* The PID's compiled law is its documented difference equation (the motor's circuit step
+  against its closed forms: tests/test_core_motor.py).
 * The drive's clamped step is computed only for the arms that clamp: in a batch where some
   arms clamp, every arm follows a motor of its own to the bit.
 * The study's network compiled equals its formula written in numpy.
@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from armsim.faults import (
     EncoderDropout,
@@ -26,13 +24,12 @@ from armsim.faults import (
     SupplySag,
     TorqueImpulse,
 )
-from armsim.motor import ARMATURE0, D_U, CoupledMotor, held_speed_step
+from armsim.motor import ARMATURE0, D_U, CoupledMotor
 from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
 from armsim.plant import Plant, compiled_law
 from armsim.references import RandomStepsReference
 from controllers import registry
 from controllers.ann_mrc import load_controller
-from controllers.pid import pid_arm
 
 FAULTS = Faults((SensorNoise(0.2, 0.3, 0.01), EncoderDropout(0.4, 0.1),
                  EncoderDropout(0.6, 0.1, 0.3), SupplySag(0.3, 0.2, 3.0),
@@ -69,26 +66,28 @@ def test_compiled_loop_is_the_python_loop_to_the_bit(name, options, n):
         assert np.array_equal(runs[0].columns[c], runs[1].columns[c], equal_nan=True), c
 
 
-floats = st.floats(-50.0, 50.0)
-
-
-@settings(max_examples=200, deadline=None, derandomize=True)
-@given(floats, floats, floats, st.floats(0.1, 10.0), st.floats(0.0, 1.0), st.floats(0.0, 1.0),
-       st.floats(0.1, 20.0), st.floats(1.0, 48.0))
-def test_a_compiled_law_is_its_python_function_on_floats(i0, v, emf, r, decay, gain, lim, vmax):
-    i0 = max(-lim, min(lim, i0))
-    assert held_speed_step(i0, v, emf, r, decay, gain, lim, vmax) == \
-        held_speed_step.py_func(i0, v, emf, r, decay, gain, lim, vmax)
-
-
-def test_pid_compiled_and_python_function_agree():
-    ctrl = registry.make_controller("pid", 1e-3, 24.0, 1, {"kp": 40.0, "ki": 30.0, "kd": 2.0})
-    twin = registry.make_controller("pid", 1e-3, 24.0, 1, {"kp": 40.0, "ki": 30.0, "kd": 2.0})
+def test_the_pid_law_is_its_documented_difference_equation():
+    """The compiled PID (``PID.compute``) against controllers/pid.py's difference equation
+    written out here from its docstring (filtered derivative on y, forward-rectangle
+    integral, conditional integration), through saturation both ways."""
+    dt, vmax, kp, ki, kd, tau = 1e-3, 24.0, 40.0, 300.0, 2.0, 5e-3
+    ctrl = registry.make_controller("pid", dt, vmax, 1, {"kp": kp, "ki": ki, "kd": kd})
     rng = np.random.default_rng(0)
-    for r, y in rng.normal(0.0, 1.0, (300, 2)):
-        assert pid_arm(ctrl.params, ctrl.state, 0, r, y, 0.0) == \
-            pid_arm.py_func(twin.params, twin.state, 0, float(r), float(y), 0.0)
-    assert np.array_equal(ctrl.state, twin.state)
+    integral = d = 0.0
+    y_prev = None
+    saturated = 0
+    for k, (r, y) in enumerate(rng.normal(0.0, 0.3, (600, 2))):
+        e = r - y
+        d = tau / (tau + dt) * d - kd / (tau + dt) * (y - (y if y_prev is None else y_prev))
+        y_prev = y
+        inc = ki * e * dt
+        u = kp * e + integral + inc + d
+        if not (abs(u) > vmax and inc * u > 0):
+            integral += inc
+        saturated += abs(u) > vmax
+        assert ctrl.compute(k * dt, float(r), float(y)) == \
+            pytest.approx(max(-vmax, min(vmax, u)), rel=1e-12, abs=1e-12), k
+    assert 50 < saturated < 550  # both branches of the law ran
 
 
 def test_only_the_arms_that_clamp_take_the_clamped_step():

@@ -13,28 +13,22 @@
   balance that then holds is the steady one, v I = R I^2 + Ke N w I, once the current sits
   at the limit (the jump onto the limit is instantaneous, so its L/2 dI^2 has no voltage
   behind it); tested separately.
-* The PID output stays within +-saturation for any finite input sequence.
-* The same seed gives the same trajectory (with noise, random steps and faults).
+* The PID does not wind up: after any finite input sequence, a large enough error drives
+  it to that side's limit at once (determinism: tests/test_core_closed_loop.py).
 """
 
 from __future__ import annotations
 
 import math
 
-import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from armsim.faults import EncoderDropout, Faults, SensorNoise, SupplySag, TorqueImpulse
 from armsim.motor import DCMotor
-from armsim.params import MotorParams, SensorParams, SimConfig
-from armsim.plant import Plant
-from armsim.references import RandomStepsReference
+from armsim.params import MotorParams
 from controllers import PID
 
 FAST = settings(max_examples=60, derandomize=True, deadline=None,
-                suppress_health_check=[HealthCheck.too_slow])
-SLOW = settings(max_examples=6, derandomize=True, deadline=None,
                 suppress_health_check=[HealthCheck.too_slow])
 
 motors = st.builds(
@@ -135,26 +129,16 @@ finite = st.floats(-1e6, 1e6)
 
 
 @FAST
-@given(st.floats(1e-4, 0.1), st.floats(0.1, 1000.0), st.floats(0, 1e4), st.floats(0, 1e4),
-       st.floats(0, 1e4), st.floats(0.0, 1.0),
-       st.lists(st.tuples(finite, finite), min_size=1, max_size=60))
-def test_pid_output_stays_within_saturation(dt, vmax, kp, ki, kd, tau_d, seq):
-    pid = PID(dt, vmax, kp, ki, kd, tau_d)
+@given(st.floats(1e-4, 0.1), st.floats(0.1, 1000.0), st.floats(1e-3, 1e4), st.floats(0, 1e4),
+       st.floats(0.0, 1.0), st.lists(st.tuples(finite, finite), min_size=1, max_size=60),
+       st.booleans())
+def test_pid_does_not_wind_up(dt, vmax, kp, ki, tau_d, seq, up):
+    """Conditional integration keeps the integrator within the saturation (kd = 0: |I| <=
+    vmax after any history), so an error whose proportional part alone exceeds twice the
+    limit drives the output to that side's limit at once, however long the PID sat at the
+    other (a PID that winds up stays at the old side; the clip alone does not give this)."""
+    pid = PID(dt, vmax, kp, ki, 0.0, tau_d)
     for k, (r, y) in enumerate(seq):
-        u = pid.compute(k * dt, r, y)
-        assert math.isfinite(u) and -vmax <= u <= vmax
-
-
-@SLOW
-@given(st.integers(0, 2**32 - 1), st.floats(0.0, 0.01), st.booleans())
-def test_same_seed_same_trajectory(seed, noise, faulty):
-    cfg = SimConfig(duration_s=0.4, seed=seed)
-    sim = Plant(sensor=SensorParams(noise_std_rad=noise), config=cfg)
-    faults = Faults((SensorNoise(0.05, 0.1, 0.02), EncoderDropout(0.2, 0.03),
-                     SupplySag(0.1, 0.1, 3.0), TorqueImpulse(0.3, 0.02, 1.0))) if faulty \
-        else Faults()
-    ref = RandomStepsReference(seed=seed, min_hold_s=0.05, max_hold_s=0.2)
-    a = sim.run(PID(1e-3, 24.0), ref, faults=faults).data
-    b = Plant(sensor=SensorParams(noise_std_rad=noise), config=cfg).run(
-        PID(1e-3, 24.0), ref, faults=faults).data
-    assert np.array_equal(a, b)
+        pid.compute(k * dt, r, y)
+    e = math.copysign(2.5 * vmax / kp, 1.0 if up else -1.0)
+    assert pid.compute(len(seq) * dt, e, 0.0) == math.copysign(vmax, e)
