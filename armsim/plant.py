@@ -130,7 +130,7 @@ MAX_TORQUE_NM = mujoco.mjMAXVAL  # 1e10: MuJoCo zeroes a larger control (a "huge
 BYTES_PER_ARM_STEP = 5 * 8 + 8 + 20 * 8 + 8 * 8
 
 
-class Controller(Protocol):
+class ControllerProtocol(Protocol):
     """What a run needs of a controller (``controllers.base.Controller`` implements it): volts
     from the reference and the measured angle, floats for one arm, (N,) arrays for N arms."""
 
@@ -967,7 +967,7 @@ class Plant:
                           {c: cols[c] for c in ARM_COLUMNS})
 
     # -- the rollout -------------------------------------------------------------------------
-    def run(self, controller: Controller, reference: Reference | np.ndarray |
+    def run(self, controller: ControllerProtocol, reference: Reference | np.ndarray |
             Sequence[Reference], payload_events: Sequence[tuple[float, object]] = (),
             faults: Faults | Sequence[Faults] | None = None,
             seed: int | Sequence[int] | None = None, drive_enabled=None,

@@ -54,7 +54,7 @@ from controllers.ann import network as ann_network
 from controllers.ann.policy import NeuralFeedforwardController
 from controllers.ann_adaptive import policy as ann_adaptive_policy
 from controllers.ann_adaptive.policy import AdaptiveNeuralController, basis_size
-from controllers.ann_mrc.policy import SAMPLE_EPS_S, ANNController
+from controllers.ann_mrc.policy import SAMPLE_EPS_S, NeuralModelReferenceController
 from controllers.ctff import AdaptiveComputedTorque, ComputedTorque
 from controllers.pid import PID
 from controllers.pid2dof import PID2DOF
@@ -667,17 +667,18 @@ def _emit_ctff(w: _Writer, c: ComputedTorque) -> None:
     _clip_return(w)
 
 
-def _emit_ann_mrc(w: _Writer, c: ANNController, ratio: int) -> None:
+def _emit_ann_mrc(w: _Writer, c: NeuralModelReferenceController, ratio: int) -> None:
     nr, ny, nu = c.nr, c.ny, c.nu
     n, h = nr + ny + nu, c.hidden
     r, f = w.real, w.fn
     w.array("W1", c.w1, f"the hidden layer on the raw delays ({h}, {n}), the input scaling "
-            f"folded in (controllers/ann/checkpoint.py: w1 @ input_matrix; ANNController.w1)")
-    w.array("B1", c.b1, "its bias (ANNController.b1)")
-    w.array("W2", c.w2, "the output weights (ANNController.w2)")
-    w.const("B2", c.b2, "the output bias (ANNController.b2)")
+            f"folded in (controllers/ann_mrc/checkpoint.py: w1 @ input_matrix; "
+            f"NeuralModelReferenceController.w1)")
+    w.array("B1", c.b1, "its bias (NeuralModelReferenceController.b1)")
+    w.array("W2", c.w2, "the output weights (NeuralModelReferenceController.w2)")
+    w.const("B2", c.b2, "the output bias (NeuralModelReferenceController.b2)")
     w.const("SUPPLY", c.supply_voltage_v, "the supply the network's tanh output is scaled "
-            "to, V (ANNController.supply_voltage_v)")
+            "to, V (NeuralModelReferenceController.supply_voltage_v)")
     act = (f"{w.lit(0.5)} * ({w.lit(1)} + {f('tanh')}({w.lit(0.5)} * z))"
            if c.activation == "sigmoid" else f"{f('tanh')}(z)")
     w.field(f"{r} x[{n}]", f"the delays: r[k..k-{nr - 1}], y[k..k-{ny - 1}], "
@@ -686,7 +687,8 @@ def _emit_ann_mrc(w: _Writer, c: ANNController, ratio: int) -> None:
     w.field("int countdown", "calls left before the next sample")
     w.field("int started", "0 until the first sample")
     w.helpers.append("\n".join([
-        f"/* controllers/ann/policy.py ANNController.network ({c.activation} hidden layer) */",
+        f"/* controllers/ann_mrc/policy.py NeuralModelReferenceController.network ({c.activation} "
+        "hidden layer) */",
         f"static {r} network(const {r} x[{n}])",
         "{",
         f"    {r} out = {w.lit(0)};",
@@ -701,8 +703,9 @@ def _emit_ann_mrc(w: _Writer, c: ANNController, ratio: int) -> None:
         "}",
     ]))
     step = [
-        "    /* controllers/ann/policy.py ANNController.compute: a new voltage every",
-        f"       {ratio} calls (its sample time), the first call included; held in between */",
+        "    /* controllers/ann_mrc/policy.py NeuralModelReferenceController.compute: a new",
+        f"       voltage every {ratio} calls (its sample time), the first call included; held in",
+        "       between */",
         "    if (s->countdown > 0) {",
         "        s->countdown -= 1;",
         "        return s->held;",
@@ -729,7 +732,7 @@ def _emit_ann_mrc(w: _Writer, c: ANNController, ratio: int) -> None:
     w.step += step
 
 
-def _call_ratio(c: ANNController, call_period_s: float) -> int:
+def _call_ratio(c: NeuralModelReferenceController, call_period_s: float) -> int:
     """How many calls per sample of ann-mrc (the check of ``controllers.ann.from_checkpoint``)."""
     ratio = c.sample_time_s / call_period_s
     if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) * call_period_s > SAMPLE_EPS_S:
@@ -760,8 +763,9 @@ def generate(controller, precision: str = "float32", *, call_period_s: float | N
             :class:`~controllers.ctff.AdaptiveComputedTorque` (``ctff-adaptive``),
             :class:`~controllers.ann.policy.NeuralFeedforwardController` (``ann``),
             :class:`~controllers.ann_adaptive.policy.AdaptiveNeuralController`
-            (``ann-adaptive``) or :class:`~controllers.ann.policy.ANNController`
-            (``ann-mrc``), exactly these classes (a subclass may change the law).
+            (``ann-adaptive``) or
+            :class:`~controllers.ann_mrc.policy.NeuralModelReferenceController` (``ann-mrc``),
+            exactly these classes (a subclass may change the law).
         precision: ``float32`` or ``float64`` (``NAME_real``).
         call_period_s: how often ``NAME_step`` is called (s). Default: the controller's
             ``dt_s``; for ann-mrc any divisor of its sample time (it holds its voltage in
@@ -775,7 +779,7 @@ def generate(controller, precision: str = "float32", *, call_period_s: float | N
         ValueError: a bad precision or call period, a controller of several arms.
     """
     kinds = {PID: "pid", PID2DOF: "pid2dof", NeuralFeedforwardController: "ann",
-             ANNController: "ann-mrc", AdaptiveNeuralController: "ann-adaptive",
+             NeuralModelReferenceController: "ann-mrc", AdaptiveNeuralController: "ann-adaptive",
              ComputedTorque: "ctff", AdaptiveComputedTorque: "ctff-adaptive"}
     kind = kinds.get(type(controller))
     if kind is None:

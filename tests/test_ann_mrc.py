@@ -25,7 +25,12 @@ from armsim.training.ann_mrc.data import (
     load_dataset,
     save_dataset,
 )
-from controllers.ann_mrc import DEFAULT_CHECKPOINT, ANNController, CheckpointError, load_controller
+from controllers.ann_mrc import (
+    DEFAULT_CHECKPOINT,
+    CheckpointError,
+    NeuralModelReferenceController,
+    load_controller,
+)
 from controllers.ann_mrc.checkpoint import read_checkpoint, save_checkpoint
 from controllers.pid import PID
 
@@ -118,10 +123,10 @@ def test_shipped_plant_model_beats_holding_the_last_angle():
 
 # -- controller training -------------------------------------------------------------------
 def _tiny_train_config(**kw):
-    from armsim.training.ann_mrc.train import TrainConfig
+    from armsim.training.ann_mrc.train import AnnMrcTrainConfig
 
     kw.setdefault("epochs", 8)
-    return TrainConfig(n_sequences=8, batch_size=8, n_validation=4, sequence_s=1.0, hidden=5,
+    return AnnMrcTrainConfig(n_sequences=8, batch_size=8, n_validation=4, sequence_s=1.0, hidden=5,
                        **kw)
 
 
@@ -158,14 +163,14 @@ def test_tanh_activation_trains():
 
 
 def test_bad_train_config():
-    from armsim.training.ann_mrc.train import TrainConfig
+    from armsim.training.ann_mrc.train import AnnMrcTrainConfig
 
     with pytest.raises(ValueError, match="hidden"):
-        TrainConfig(hidden=0)
+        AnnMrcTrainConfig(hidden=0)
     with pytest.raises(ValueError, match="activation"):
-        TrainConfig(activation="relu")
+        AnnMrcTrainConfig(activation="relu")
     with pytest.raises(ValueError, match="payload range"):
-        TrainConfig(payload_range_kg=(1.0, 0.5))
+        AnnMrcTrainConfig(payload_range_kg=(1.0, 0.5))
 
 
 # -- run time ------------------------------------------------------------------------------
@@ -208,7 +213,7 @@ def test_controller_holds_between_samples():
 
 def test_default_checkpoint_loads_and_describes():
     ctrl = load_controller()
-    assert isinstance(ctrl, ANNController)
+    assert isinstance(ctrl, NeuralModelReferenceController)
     assert DEFAULT_CHECKPOINT.is_file() and DEFAULT_CHECKPOINT.with_suffix(".npz").is_file()
     assert ctrl.hidden == 15 and ctrl.activation == "sigmoid"
     assert ctrl.reference_model == ReferenceModel()

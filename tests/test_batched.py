@@ -24,7 +24,7 @@ from armsim.training.ann_mrc.bptt import (
 )
 from armsim.training.ann_mrc.narx import frozen_plant, plant_from_checkpoint
 from armsim.training.ann_mrc.net import ControllerNet, closed_loop
-from armsim.training.ann_mrc.train import TrainConfig, train_controller
+from armsim.training.ann_mrc.train import AnnMrcTrainConfig, train_controller
 from controllers.ann_mrc import DEFAULT_CHECKPOINT
 from controllers.ann_mrc.checkpoint import read_checkpoint
 
@@ -93,9 +93,9 @@ def test_clipping_is_per_point():
     np.testing.assert_allclose(grads["a"], [[0.6, 0.8], [0.3, 0.4]], rtol=1e-6)
 
 
-def _tiny(hidden: int, seed: int) -> TrainConfig:
+def _tiny(hidden: int, seed: int) -> AnnMrcTrainConfig:
     # two batches per epoch: per-point batch order, two steps of Adam per epoch
-    return TrainConfig(hidden=hidden, seed=seed, epochs=30, n_sequences=16, batch_size=8,
+    return AnnMrcTrainConfig(hidden=hidden, seed=seed, epochs=30, n_sequences=16, batch_size=8,
                        n_validation=4, sequence_s=1.0)
 
 
@@ -114,7 +114,7 @@ def test_a_group_trains_each_point_bit_for_bit_as_alone(plants):
 
 
 def test_a_group_refuses_points_that_differ_in_their_training():
-    cfgs = [_tiny(2, 0), TrainConfig(hidden=2, epochs=31, n_sequences=16, batch_size=8,
+    cfgs = [_tiny(2, 0), AnnMrcTrainConfig(hidden=2, epochs=31, n_sequences=16, batch_size=8,
                                      n_validation=4, sequence_s=1.0)]
     with pytest.raises(ValueError, match="share every training setting"):
         train_controllers([None, None], cfgs)

@@ -381,7 +381,7 @@ def test_tune_takes_ctff_adaptive(tmp_path, monkeypatch, armsim_run):
         options = {k: lo for k, (lo, _) in spec.bounds.items()}
         return tuning.TuningResult(spec, options, 0.0, 0, 0, [], 0.0)
 
-    monkeypatch.setattr(tuning, "tune", lower_bounds)
+    monkeypatch.setattr(tuning, "tune_gains", lower_bounds)
     out = tmp_path / "g.json"
     code, _, err = armsim_run("tune_pid.py", "--controller", "ctff-adaptive", "--gamma-i-range",
                               "1", "100", "--quiet", "--out", out)

@@ -305,7 +305,7 @@ def test_compare_runs_refuses_a_damaged_run_in_one_line(case, tmp_path, capsys):
 
 
 def test_a_damaged_scoreboard_folder_is_one_line(tmp_path):
-    from armsim.experiments.claims import Board
+    from armsim.experiments.claims import SavedBoard
 
     for board, cases in (("[" * 100_000, "[]"), ("[]", "[]"), (b"\xff", "[]"),
                          ('{"summary": {}, "suite": {}}', "{}")):
@@ -313,7 +313,7 @@ def test_a_damaged_scoreboard_folder_is_one_line(tmp_path):
                                                    else board.encode())
         (tmp_path / "cases.json").write_text(cases)
         with pytest.raises(UserError) as e:
-            Board(tmp_path)
+            SavedBoard(tmp_path)
         assert "\n" not in str(e.value)
 
 

@@ -92,12 +92,12 @@ def test_controllers_import_no_orchestration_plots_video_or_pools():
 
 
 @pytest.mark.parametrize("line", [
-    "from armsim.training.tuning import tune",
+    "from armsim.training.tuning import tune_gains",
     "import armsim.experiments.cli",
     "def f():\n    import importlib\n    return importlib.import_module('armsim.training.ann')",
     "import importlib\nm = importlib.import_module(f'armsim.experiments.commands.{1}')",
     "m = __import__('armsim.experiments')",
-    "ENTRY = 'armsim.training.tuning:tune'",
+    "ENTRY = 'armsim.training.tuning:tune_gains'",
 ])
 def test_the_layer_test_catches_a_crossing(tmp_path, line):
     """The checker itself, given a controller module that crosses upward (by statement, by

@@ -122,13 +122,13 @@ def test_no_seed_any_training_or_tuning_uses_is_a_test_seed():
     from armsim.experiments.experiment import random_reference
     from armsim.experiments.sweep import SweepConfig
     from armsim.randomization import SEED_LOW, draw
-    from armsim.training.ann import TrainConfig
+    from armsim.training.ann import AnnTrainConfig
     from armsim.training.tuning import TuningSpec
 
     test = set(seeds.TEST_SEEDS)
     assert not set(TuningSpec().seeds) & test
     assert set(TuningSpec().seeds) <= set(seeds.TRAIN_SEEDS)
-    assert not set(TrainConfig().gate_seeds) & test
+    assert not set(AnnTrainConfig().gate_seeds) & test
     cases = draw(seeds.TUNING_CASES)
     assert min(cases.column("reference_seed")) >= SEED_LOW and min(cases.seeds) >= SEED_LOW
     assert not ({random_reference().seed, *SweepConfig().eval_reference_seeds} & test)
@@ -160,9 +160,9 @@ def test_the_docs_document_every_metric():
 
 
 def test_claims_are_a_table_of_metric_cases_baseline_and_verdict(board):
-    from armsim.experiments.claims import Board, bars, claims_markdown, study_claims
+    from armsim.experiments.claims import SavedBoard, bars, claims_markdown, study_claims
 
-    b = Board(board)
+    b = SavedBoard(board)
     trend = {"plant_model_mse": True, "plant_model_mse_beyond_spread": False,
              "mujoco_reference_model_mse": False}
     claims = study_claims(b, trend)
@@ -181,23 +181,23 @@ def test_a_claim_verdict_follows_the_numbers(board, tmp_path):
     """Doctor the board: make ann-mrc 100x better than every PID and the first claim holds."""
     import shutil
 
-    from armsim.experiments.claims import Board, study_claims
+    from armsim.experiments.claims import SavedBoard, study_claims
 
     copy = tmp_path / "copy"
     shutil.copytree(board, copy)
     data = json.loads((copy / "scoreboard.json").read_text())
-    assert study_claims(Board(copy))[0]["holds"] == "no"
+    assert study_claims(SavedBoard(copy))[0]["holds"] == "no"
     best = min(data["summary"][k]["nominal"]["ReferenceModelMSE"]["mean"]
                for k in ("pid", "pid-tuned", "pid2dof-tuned"))
     data["summary"]["ann-mrc"]["nominal"]["ReferenceModelMSE"]["mean"] = best / 100
     (copy / "scoreboard.json").write_text(json.dumps(data))
-    assert study_claims(Board(copy))[0]["holds"] == "yes"
+    assert study_claims(SavedBoard(copy))[0]["holds"] == "yes"
 
 
 def test_the_neural_controller_bars_are_judged_one_by_one(board):
-    from armsim.experiments.claims import Board, bars
+    from armsim.experiments.claims import SavedBoard, bars
 
-    rows = bars(Board(board))
+    rows = bars(SavedBoard(board))
     assert [r["metric"].split()[0] for r in rows] == [
         "ReferenceModelMSE,", "HoldOffsetMax", "WrongWayKick", "LimitCycle,", "LimitCycle,",
         "PeakCurrent", "recovery"]

@@ -10,7 +10,7 @@ from armsim.errors import UserError
 from armsim.experiments import cli
 from armsim.training import tuning
 from armsim.training.cases import TEST_SEEDS, TRAIN_SEEDS, suite_reference
-from armsim.training.tuning import Objective, TuningSpec, tune
+from armsim.training.tuning import Objective, TuningSpec, tune_gains
 from controllers import registry
 
 # seed 113 steps at 1.14 s (the training seeds' first steps come at 1.1-3 s)
@@ -44,7 +44,7 @@ def test_same_command_same_file_byte_for_byte(tmp_path):
 def test_the_optimiser_improves_and_reports_the_best_candidate():
     spec = TuningSpec("pid", seeds=(113,), payloads_kg=(0.5,), duration_s=2.5, maxiter=3,
                       popsize=4)
-    res = tune(spec, log=None)
+    res = tune_gains(spec, log=None)
     assert [h["generation"] for h in res.history] == [1, 2, 3]
     best = [h["best"] for h in res.history]
     assert all(b2 <= b1 for b1, b2 in zip(best, best[1:], strict=False))
@@ -92,7 +92,7 @@ def test_tuning_never_sees_a_test_seed(monkeypatch):
         return real(seed)
 
     monkeypatch.setattr(tuning, "suite_reference", spy)
-    tune(TuningSpec(seeds=(102, 103), payloads_kg=(0.5,), duration_s=2.0, maxiter=1,
+    tune_gains(TuningSpec(seeds=(102, 103), payloads_kg=(0.5,), duration_s=2.0, maxiter=1,
                     popsize=2), log=None)
     assert seen and set(seen) <= set(TRAIN_SEEDS) and not set(seen) & set(TEST_SEEDS)
 

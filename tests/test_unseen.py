@@ -55,7 +55,7 @@ def seen_plants() -> dict[str, dict[str, tuple[float, float]]]:
     controller is trained or tuned on them (they test the fit)."""
     from armsim.training import ann
     from armsim.training.ann_mrc.data import ExcitationConfig
-    from armsim.training.ann_mrc.train import TrainConfig as MrcConfig
+    from armsim.training.ann_mrc.train import AnnMrcTrainConfig
     from armsim.training.rl import RLTrainConfig
     from armsim.training.tuning import DEFAULT_PAYLOADS_KG
 
@@ -72,7 +72,7 @@ def seen_plants() -> dict[str, dict[str, tuple[float, float]]]:
     out["armsim.training.tuning (suite cases)"] = _box(
         arm, motor, sensor, (min(DEFAULT_PAYLOADS_KG), max(DEFAULT_PAYLOADS_KG)))
     for name, rng in (("armsim.training.ann_mrc data", ExcitationConfig().payload_range_kg),
-                      ("armsim.training.ann_mrc training", MrcConfig().payload_range_kg)):
+                      ("armsim.training.ann_mrc training", AnnMrcTrainConfig().payload_range_kg)):
         out[name] = _box(arm, motor, sensor, rng)
     env = RLTrainConfig().env
     from armsim.envs.task import ArmPositionConfig

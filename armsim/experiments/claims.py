@@ -45,7 +45,7 @@ def fmt(x, digits: int = 3) -> str:
         f"{x:.{digits}g}"
 
 
-class Board:
+class SavedBoard:
     """A scoreboard folder, read back."""
 
     def __init__(self, folder: Path | str) -> None:
@@ -124,7 +124,7 @@ def _row(claim: str, metric: str, cases: str, baseline: str, values: str, holds)
             "values": values, "holds": verdict}
 
 
-def study_claims(b: Board, sweep_trend: dict | None = None) -> list[dict]:
+def study_claims(b: SavedBoard, sweep_trend: dict | None = None) -> list[dict]:
     """The study's three claims for its ANN (``ann-mrc``)."""
     out, ann = [], "ann-mrc"
     base = [lab for lab in STUDY_BASELINES if b.has(lab)]
@@ -160,7 +160,7 @@ def study_claims(b: Board, sweep_trend: dict | None = None) -> list[dict]:
     return out
 
 
-def family_claims(b: Board) -> list[dict]:
+def family_claims(b: SavedBoard) -> list[dict]:
     """The best neural controller against the best of every other family, on the seen
     variants and on the unseen-dynamics suite; the study's "copes better with unknown
     dynamics" for its ANN and for ``ann`` against the tuned adaptive model-based controller,
@@ -207,7 +207,7 @@ def family_claims(b: Board) -> list[dict]:
     return out
 
 
-def bars(b: Board, new: str = "ann") -> list[dict]:
+def bars(b: SavedBoard, new: str = "ann") -> list[dict]:
     """The neural controller's bars, each against the strongest tuned baseline on the board
     (the 2-DOF PIDs and the model-based controllers)."""
     two = [lab for lab in TWO_DOF + MODEL_BASED if b.has(lab)]

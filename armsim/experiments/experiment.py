@@ -58,7 +58,7 @@ def model_path(cfg: ExperimentConfig) -> Path:
     return DEFAULT_XML if cfg.model_xml is None else Path(cfg.model_xml)
 
 
-def make_controller(cfg: ExperimentConfig, n_arms: int = 1):
+def build_controller(cfg: ExperimentConfig, n_arms: int = 1):
     """The config's controller for N arms (``controllers.registry.make_controller``)."""
     return registry.make_controller(cfg.controller, cfg.sim.control_dt_s,
                                     cfg.motor.supply_voltage_v, n_arms, cfg.options)
@@ -111,7 +111,7 @@ def prepare(cfg: ExperimentConfig, label: str = "") -> Prepared:
     """
     plant = Plant(cfg.arm, cfg.motor, cfg.sensor, cfg.sim, model_path(cfg))
     plant.check_memory()  # a run too long for this machine is refused now, not half-way
-    return Prepared(cfg, plant, make_controller(cfg), label or cfg.controller)
+    return Prepared(cfg, plant, build_controller(cfg), label or cfg.controller)
 
 
 def run(prepared: Prepared) -> Result:
@@ -250,9 +250,9 @@ def payload_grid(base: ExperimentConfig, choices: list[str], payloads_kg: list[f
             faults=cfg.all_faults, xml_path=model_path(cfg))
         plant = ShardedPlant(cases.arms, cases.motors, cases.sensors, cfg.sim, model_path(cfg),
                              threads=threads, shard_arms=shard_arms or SHARD_ARMS)
-        ev = evaluate(lambda sl, cfg=cfg: make_controller(cfg, sl.stop - sl.start), cases,
+        ev = evaluate(lambda sl, cfg=cfg: build_controller(cfg, sl.stop - sl.start), cases,
                       plant, reference_model=cfg.reference_model
-                      or reference_model_of(make_controller(cfg)))
+                      or reference_model_of(build_controller(cfg)))
         rows += [{k: r.get(k, math.nan) for k in ("controller", "payload_kg", *TABLE_METRICS)}
                  for r in ev.rows]
     return rows

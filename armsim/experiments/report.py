@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from armsim.experiments.claims import (
-    Board,
+    SavedBoard,
     bars,
     claims_markdown,
     family_claims,
@@ -32,7 +32,7 @@ def _load(path: Path):
 
 def write_report(out: Path, commands: list[str], quick: bool, timings: dict) -> Path:
     """REPORT.md from the sub-folders scoreboard/, step/, load/, sweep/ and the PID figure."""
-    board = Board(out / "scoreboard")
+    board = SavedBoard(out / "scoreboard")
     trend = _load(out / "sweep" / "manifest.json").get("trend_holds", {})
     step = _load(out / "step" / "step_metrics.json")
     grid = _load(out / "load" / "payload_grid.json")
@@ -120,7 +120,7 @@ def metrics_table() -> str:
 RESULTS = ROOT / "results"  # the shipped results folders the docs quote
 
 
-def ringing(b: Board, label: str, variants) -> dict[str, str]:
+def ringing(b: SavedBoard, label: str, variants) -> dict[str, str]:
     """The variants of ``variants`` on which ``label`` limit-cycles in at least one case:
     variant -> "k/n" (cases with LimitCycle, cases where it is defined)."""
     out = {}
@@ -132,7 +132,7 @@ def ringing(b: Board, label: str, variants) -> dict[str, str]:
     return out
 
 
-def strongest(b: Board, family: str, rank_by_metric: bool = False) -> str | None:
+def strongest(b: SavedBoard, family: str, rank_by_metric: bool = False) -> str | None:
     """A family's strongest member: the lowest nominal score among its members that never
     limit-cycle on an unseen variant (all of them ring: the lowest of all); with
     ``rank_by_metric`` the lowest of all, ringing or not."""
@@ -154,7 +154,7 @@ def results_box(rank_by_metric: bool = False) -> str:
     from armsim.experiments.claims import FAMILIES
     from armsim.experiments.summaries import exports_to_c, two_means, variant_winners
 
-    b = Board(RESULTS / "scoreboard")
+    b = SavedBoard(RESULTS / "scoreboard")
     seen, unseen = b.main_variants(), b.unseen_variants()
     best = {f: strongest(b, f, rank_by_metric) for f in FAMILIES}
     nominal = {lab: b.stat(lab, "ReferenceModelMSE") for lab in best.values() if lab}
@@ -209,7 +209,7 @@ def adaptive_table() -> str:
     variant of the shipped scoreboard, with the bars (a seen variant: every payload cell at
     most ann's and ctff-adaptive-tuned's; an unseen one: at most half of
     ctff-adaptive-tuned's mean)."""
-    b = Board(RESULTS / "scoreboard")
+    b = SavedBoard(RESULTS / "scoreboard")
     new, ann, tuned, robust = labs = ("ann-adaptive", "ann", "ctff-adaptive-tuned",
                                       "ctff-adaptive-robust")
     unseen = set(b.unseen_variants())

@@ -39,11 +39,11 @@ from armsim.config import ExperimentConfig
 from armsim.errors import UserError
 from armsim.evaluate import Cases, cases_of, evaluate
 from armsim.experiments.experiment import (
+    build_controller,
     change_response,
     describe,
     for_controller,
     label_of,
-    make_controller,
 )
 from armsim.metrics import (
     HIGHER_IS_BETTER,
@@ -337,7 +337,7 @@ def run_board(choices: Sequence[str], suite: Suite | None = None, *,
     suite = suite or Suite()
     base = base or ExperimentConfig()
     cfgs = [for_controller(base, c, checkpoint) for c in choices]
-    descriptions = [describe(make_controller(cfg, 1)) for cfg in cfgs]
+    descriptions = [describe(build_controller(cfg, 1)) for cfg in cfgs]
     nominal_margins = [controller_margins(cfg) for cfg in cfgs]
     labels = _labels(choices)
     cases = suite_cases(suite, base)
@@ -349,7 +349,7 @@ def run_board(choices: Sequence[str], suite: Suite | None = None, *,
     entries = []
     for j, (choice, label, cfg) in enumerate(zip(choices, labels, cfgs, strict=True)):
         t1 = time.perf_counter()
-        ev = evaluate(make_controller(cfg, cases.n), cases, plant,
+        ev = evaluate(build_controller(cfg, cases.n), cases, plant,
                       reference_model=cfg.reference_model)
         traces = {key: {"time_s": ev.trajectory.time_s,
                         **{c: ev.trajectory.columns[c][:, k].copy() for c in
@@ -375,7 +375,7 @@ def controller_margins(cfg: ExperimentConfig) -> dict | None:
 
     if cfg.controller not in LAWS:
         return None
-    m = analyse(make_controller(cfg, 1), cfg.controller, cfg.arm, cfg.motor, cfg.sensor,
+    m = analyse(build_controller(cfg, 1), cfg.controller, cfg.arm, cfg.motor, cfg.sensor,
                 cfg.sim.control_dt_s).margins
     return {"Ms": m.sensitivity_peak, "delay_margin_s": m.delay_margin_s,
             "gain_margin_db": m.gain_margin_db, "phase_margin_deg": m.phase_margin_deg,
@@ -399,7 +399,7 @@ def run_hold(cfgs: Sequence[ExperimentConfig], hold: HoldCase, base: ExperimentC
     cases = cases_of([(replace(base.arm, payload_kg=0.0), base.motor, base.sensor)] * len(cfgs),
                      [StepReference(hold.angle_rad, hold.angle_rad, 0.0)] * len(cfgs), config,
                      payload_events=hold.events)
-    parts = [make_controller(cfg, 1) for cfg in cfgs]
+    parts = [build_controller(cfg, 1) for cfg in cfgs]
     ev = evaluate(Stacked(parts, [1] * len(parts)) if len(parts) > 1 else parts[0], cases,
                   metrics=False)
     out = []
@@ -700,10 +700,15 @@ def write_board(board: Board, out: Path, command: str = "python scripts/scoreboa
     w.writerows(rows)
     atomic_write_text(files[3], buf.getvalue())
     atomic_write_json(files[4], _plain(rows))
-    from armsim.experiments.claims import Board as Read
-    from armsim.experiments.claims import bars, claims_markdown, family_claims, study_claims
+    from armsim.experiments.claims import (
+        SavedBoard,
+        bars,
+        claims_markdown,
+        family_claims,
+        study_claims,
+    )
 
-    read = Read(out)
+    read = SavedBoard(out)
     claims = study_claims(read) + family_claims(read) + bars(read)
     atomic_write_text(files[0], markdown(board, command).replace(
         "## Every headline column", ("## Claims\n\n" + claims_markdown(claims) + "\n\n"

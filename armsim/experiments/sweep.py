@@ -46,7 +46,7 @@ class SweepConfig:
     epochs: int = 500
     seeds: tuple[int, ...] = (0, 1, 2)
     activation: str = "sigmoid"
-    n_sequences: int = 256  # controller training sequences (TrainConfig)
+    n_sequences: int = 256  # controller training sequences (AnnMrcTrainConfig)
     n_episodes: int = 40  # identification episodes (ExcitationConfig)
     plant_epochs: int = 40
     plant_rollout_epochs: int = 20
@@ -69,7 +69,7 @@ class SweepConfig:
         return asdict(self)
 
     def train_config(self, hidden: int, seed: int):
-        return trainer.TrainConfig(hidden=hidden, activation=self.activation,
+        return trainer.AnnMrcTrainConfig(hidden=hidden, activation=self.activation,
                                    epochs=self.epochs, seed=seed, n_sequences=self.n_sequences,
                                    batch_size=min(256, self.n_sequences),
                                    excitation=trainer.ExcitationConfig(

@@ -5,8 +5,8 @@ stages, bit for bit on the same software (docs/training.md):
    plants driven by a 2-DOF PI with feedforward; (angle, speed, acceleration, payload,
    friction and resistance factors) -> applied voltage, while the arm moves;
 2. the network V = f0(x) + p f1(x) (:func:`fit_network`, torch float64: Adam, then L-BFGS);
-3. the law's scalars (:func:`tune`) by CMA-ES (the ``cmaes`` library, seeded, on the unit box
-   of :data:`BOUNDS`) in the batched loop on ``TUNING_CASES``, scored by ``tracking_loss``;
+3. the law's scalars (:func:`tune_scalars`) by CMA-ES (the ``cmaes`` library, seeded, on the
+   unit box of :data:`BOUNDS`) in the batched loop on ``TUNING_CASES``, scored by ``tracking_loss``;
 4. selection (:func:`gate`, :func:`random_gate`): steps from rest and random steps on the
    selection seeds at 0-2 kg, rejected for a limit cycle or a wrong-way kick as the
    scoreboard's detectors see them; the earlier generations' means are tried, newest first.
@@ -54,7 +54,7 @@ DETECTORS = ("LimitCycle", "LimitCycleAmplitude", "WrongWayKick")  # what the ga
 
 
 @dataclass(frozen=True)
-class TrainConfig:
+class AnnTrainConfig:
     """One training run (defaults: the shipped checkpoint's).
 
     Attributes:
@@ -119,7 +119,7 @@ class TrainConfig:
 
 
 # -- 1. identification data -------------------------------------------------------------------
-def collect_identification(cfg: TrainConfig, arm: ArmParams | None = None,
+def collect_identification(cfg: AnnTrainConfig, arm: ArmParams | None = None,
                            motor: MotorParams | None = None,
                            log: Callable[[str], None] = print) -> tuple[np.ndarray, np.ndarray,
                                                                         dict]:
@@ -166,7 +166,7 @@ def torch_forward(params, x, p):
     return f0 + p * f1
 
 
-def fit_network(X: np.ndarray, Y: np.ndarray, cfg: TrainConfig,
+def fit_network(X: np.ndarray, Y: np.ndarray, cfg: AnnTrainConfig,
                 log: Callable[[str], None] = print) -> tuple[dict, dict]:
     """Fit V = f0(x) + p f1(x) to the samples (Adam, then L-BFGS); returns the arrays of
     ``controllers.ann.network.ARRAYS`` and a report (RMS per epoch, V)."""
@@ -259,7 +259,7 @@ class TuningObjective:
     """The loss of candidate scalars on the tuning cases, a whole population per batched
     plant run (the plant built once); ``last`` keeps the parts of the last call."""
 
-    def __init__(self, net: InverseDynamicsNet, cfg: TrainConfig, popsize: int,
+    def __init__(self, net: InverseDynamicsNet, cfg: AnnTrainConfig, popsize: int,
                  arm: ArmParams | None = None, motor: MotorParams | None = None) -> None:
         self.net, self.cfg, self.popsize = net, cfg, popsize
         self.cases = draw(cfg.tuning, arm, motor)
@@ -280,9 +280,9 @@ class TuningObjective:
         return self.last["loss"].mean(axis=1)
 
 
-def tune(net: InverseDynamicsNet, cfg: TrainConfig, arm: ArmParams | None = None,
-         motor: MotorParams | None = None, log: Callable[[str], None] = print
-         ) -> tuple[dict, list[dict]]:
+def tune_scalars(net: InverseDynamicsNet, cfg: AnnTrainConfig, arm: ArmParams | None = None,
+                 motor: MotorParams | None = None, log: Callable[[str], None] = print
+                 ) -> tuple[dict, list[dict]]:
     """CMA-ES over the scalars of ``TUNED`` (see the module docstring); returns the final
     mean and the history (each generation's mean, best and median loss)."""
     return cma_search(TuningObjective(net, cfg, cfg.popsize, arm, motor), TUNED, BOUNDS, START,
@@ -390,7 +390,7 @@ class Trained:
     reports: dict
 
 
-def train(cfg: TrainConfig, arm: ArmParams | None = None, motor: MotorParams | None = None,
+def train(cfg: AnnTrainConfig, arm: ArmParams | None = None, motor: MotorParams | None = None,
           log: Callable[[str], None] = print) -> Trained:
     """The four stages (module docstring); ``log`` gets one line per step of progress.
 
@@ -425,7 +425,7 @@ def train(cfg: TrainConfig, arm: ArmParams | None = None, motor: MotorParams | N
         f"({cfg.generations} generations x {cfg.popsize} candidates x {cfg.tuning.n_cases} "
         f"cases)")
     t2 = time.perf_counter()
-    final, history = tune(net, cfg, arm, motor, log)
+    final, history = tune_scalars(net, cfg, arm, motor, log)
     timings["tuning_s"] = time.perf_counter() - t2
     log("stage 4/4: selection gate (the scoreboard's limit-cycle and wrong-way-kick detectors)")
     t3 = time.perf_counter()

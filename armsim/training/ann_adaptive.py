@@ -6,9 +6,10 @@ four seeded stages on ``ann``'s trained network, bit for bit on the same softwar
    at payloads 0-1.5 kg, slow samples included (the network was fitted without them);
 2. the prior weights theta0 (:func:`fit_prior`): weighted ridge least squares of what the
    network misses, V - f0 - p f1, on the basis phi (``controllers.ann_adaptive.policy``);
-3. the adaptive layer's rates (:func:`tune`) by CMA-ES (``cmaes``, seeded, on the unit box of
-   :data:`BOUNDS`) with the adaptation running in the batched loop on ``TUNING_CASES`` (the
-   randomised plants ``ann``'s scalars were tuned on), scored by ``tracking_loss``;
+3. the adaptive layer's rates (:func:`tune_adaptation`) by CMA-ES (``cmaes``, seeded, on the
+   unit box of :data:`BOUNDS`) with the adaptation running in the batched loop on
+   ``TUNING_CASES`` (the randomised plants ``ann``'s scalars were tuned on), scored by
+   ``tracking_loss``;
 4. selection by ``ann``'s gate (``armsim.training.ann.gate``, ``random_gate``: steps from rest
    and random steps on the selection seeds at 0-2 kg, friction x1/x2, resistance x1/x1.3,
    rejected for a limit cycle or a wrong-way kick) on the final mean, then on it with its
@@ -64,7 +65,7 @@ SLOWED = ("gamma_theta", "gamma_i_moving", "gamma_e_adaptive")
 
 
 @dataclass(frozen=True)
-class TrainConfig:
+class AnnAdaptiveTrainConfig:
     """One training run (defaults: the shipped checkpoint's).
 
     Attributes:
@@ -149,7 +150,7 @@ def _probe_scalars() -> dict:
     return {**ann_training.START, **FIXED}
 
 
-def fit_prior(X: np.ndarray, Y: np.ndarray, net: InverseDynamicsNet, cfg: TrainConfig
+def fit_prior(X: np.ndarray, Y: np.ndarray, net: InverseDynamicsNet, cfg: AnnAdaptiveTrainConfig
               ) -> tuple[np.ndarray, dict]:
     """theta0 (K,): weighted ridge least squares of V - f0 - p f1 on phi (the module
     docstring), and a report (RMS before and after, V)."""
@@ -178,7 +179,7 @@ class TuningObjective:
     run (the plant built once)."""
 
     def __init__(self, net: InverseDynamicsNet, scalars: dict, theta0: np.ndarray,
-                 cfg: TrainConfig, popsize: int) -> None:
+                 cfg: AnnAdaptiveTrainConfig, popsize: int) -> None:
         self.net, self.scalars, self.theta0, self.cfg = net, scalars, theta0, cfg
         self.popsize = popsize
         self.cases = draw(cfg.tuning)
@@ -198,8 +199,9 @@ class TuningObjective:
         return loss.reshape(self.popsize, n).mean(axis=1)
 
 
-def tune(net: InverseDynamicsNet, scalars: dict, theta0: np.ndarray, cfg: TrainConfig,
-         log: Callable[[str], None] = print) -> tuple[dict, list[dict]]:
+def tune_adaptation(net: InverseDynamicsNet, scalars: dict, theta0: np.ndarray,
+                    cfg: AnnAdaptiveTrainConfig, log: Callable[[str], None] = print
+                    ) -> tuple[dict, list[dict]]:
     """CMA-ES over the rates of ``ADAPTIVE`` (the module docstring); returns the final mean and
     the history (each generation's mean, best and median loss)."""
     return ann_training.cma_search(TuningObjective(net, scalars, theta0, cfg, cfg.popsize),
@@ -208,7 +210,7 @@ def tune(net: InverseDynamicsNet, scalars: dict, theta0: np.ndarray, cfg: TrainC
 
 # -- 4. selection ----------------------------------------------------------------------------
 def selection(net: InverseDynamicsNet, scalars: dict, theta0: np.ndarray, rates: dict,
-              cfg: TrainConfig) -> dict:
+              cfg: AnnAdaptiveTrainConfig) -> dict:
     """``ann``'s gate on the adaptive controller of ``rates``: ``{"pass", "limit_cycles",
     "worst_kick_rad"[, "random_step_limit_cycles", "random_step_cases"]}``."""
     adaptive = {**rates, **cfg.fixed}
@@ -237,7 +239,7 @@ class Trained:
     reports: dict
 
 
-def train(cfg: TrainConfig, log: Callable[[str], None] = print) -> Trained:
+def train(cfg: AnnAdaptiveTrainConfig, log: Callable[[str], None] = print) -> Trained:
     """The four stages (module docstring); ``log`` gets one line per step of progress.
 
     Raises:
@@ -249,7 +251,7 @@ def train(cfg: TrainConfig, log: Callable[[str], None] = print) -> Trained:
     t0 = time.perf_counter()
     net, scalars, base_meta = load_base(cfg.base)
     log("stage 1/4: identification data of the datasheet plant (slow samples included)")
-    ident_cfg = replace(ann_training.TrainConfig(), ident=cfg.ident_cases, seed=0,
+    ident_cfg = replace(ann_training.AnnTrainConfig(), ident=cfg.ident_cases, seed=0,
                         stride=cfg.stride, min_speed_rad_s=cfg.min_speed_rad_s)
     X, Y, ident = ann_training.collect_identification(ident_cfg, log=log)
     timings["identification_s"] = time.perf_counter() - t0
@@ -264,7 +266,7 @@ def train(cfg: TrainConfig, log: Callable[[str], None] = print) -> Trained:
         f"loop ({cfg.generations} generations x {cfg.popsize} candidates x "
         f"{cfg.tuning.n_cases} cases)")
     t2 = time.perf_counter()
-    final, history = tune(net, scalars, theta0, cfg, log)
+    final, history = tune_adaptation(net, scalars, theta0, cfg, log)
     timings["tuning_s"] = time.perf_counter() - t2
     log("stage 4/4: selection gate (ann's: the scoreboard's limit-cycle and wrong-way-kick "
         "detectors)")

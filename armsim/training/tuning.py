@@ -1,7 +1,7 @@
 """Gain tuning on training cases only: scipy's differential evolution, a whole population per
 batched plant run (``armsim.evaluate``).
 
-:func:`tune` fits options of a vectorised controller (``pid``, ``pid2dof``, ``ctff``, ...) to
+:func:`tune_gains` fits options of a vectorised controller (``pid``, ``pid2dof``, ``ctff``, ...) to
 one metric of ``armsim.metrics.tracking_metrics`` (default ReferenceModelMSE; SettledFraction
 is maximised, every other metric minimised), averaged over the training cases: each of
 ``seeds`` (the scoreboard's kind of random steps, ``armsim.training.cases.suite_reference``)
@@ -165,7 +165,7 @@ class TuningSpec:
     def check_scorable(self) -> None:
         """Every training reference must step at least RESPONSE_S before the run ends: a run
         with no response to score gives every candidate the same cost, and the optimiser's
-        gains end anywhere (at their bounds). (:func:`tune` checks it; an objective may be
+        gains end anywhere (at their bounds). (:func:`tune_gains` checks it; an objective may be
         computed on any run.)
 
         Raises:
@@ -306,7 +306,7 @@ class TuningResult:
     wall_s: float
 
 
-def tune(spec: TuningSpec, log: Callable[[str], None] | None = print,
+def tune_gains(spec: TuningSpec, log: Callable[[str], None] | None = print,
          objective: Objective | None = None) -> TuningResult:
     """Differential evolution over the spec's bounds (see the module docstring).
 

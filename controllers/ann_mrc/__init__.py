@@ -8,13 +8,14 @@ from __future__ import annotations
 from pathlib import Path
 
 from controllers.ann_mrc.checkpoint import CheckpointError, controller_from_checkpoint
-from controllers.ann_mrc.policy import SAMPLE_EPS_S, ANNController
+from controllers.ann_mrc.policy import SAMPLE_EPS_S, NeuralModelReferenceController
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "default.json"
 
 
 def load_controller(path: Path | str | None = None, dt_s: float | None = None,
-                    voltage_limit_v: float | None = None, n_arms: int = 1) -> ANNController:
+                    voltage_limit_v: float | None = None, n_arms: int = 1
+                    ) -> NeuralModelReferenceController:
     """The neural controller of a checkpoint (default: the shipped one, 15 hidden units).
 
     Args:
@@ -34,7 +35,7 @@ def load_controller(path: Path | str | None = None, dt_s: float | None = None,
 
 
 def from_checkpoint(dt_s: float, voltage_limit_v: float, checkpoint: str | None = None,
-                    n_arms: int = 1) -> ANNController:
+                    n_arms: int = 1) -> NeuralModelReferenceController:
     """The registry's factory: the controller of ``checkpoint`` (default: the shipped one),
     called by the plant every ``dt_s``, which must divide the network's sample time (it
     holds its output between samples).
@@ -53,5 +54,5 @@ def from_checkpoint(dt_s: float, voltage_limit_v: float, checkpoint: str | None 
     return ctrl
 
 
-__all__ = ["ANNController", "CheckpointError", "DEFAULT_CHECKPOINT", "from_checkpoint",
-           "load_controller"]
+__all__ = ["NeuralModelReferenceController", "CheckpointError", "DEFAULT_CHECKPOINT",
+           "from_checkpoint", "load_controller"]

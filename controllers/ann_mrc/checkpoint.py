@@ -13,7 +13,7 @@ import numpy as np
 from armsim.errors import UserError, cut, short
 from armsim.reference_model import ReferenceModel
 from controllers import checkpoint_files as files
-from controllers.ann_mrc.policy import ACTIVATIONS, ANNController
+from controllers.ann_mrc.policy import ACTIVATIONS, NeuralModelReferenceController
 
 FORMAT = "armsim-ann-controller"
 FORMAT_VERSION = 1
@@ -130,8 +130,10 @@ def summary(meta: dict) -> dict:
 
 
 def controller_from_checkpoint(path: Path | str, voltage_limit_v: float | None = None,
-                               dt_s: float | None = None, n_arms: int = 1) -> ANNController:
-    """An :class:`ANNController` with the checkpoint's weights (see ``load_controller``)."""
+                               dt_s: float | None = None, n_arms: int = 1
+                               ) -> NeuralModelReferenceController:
+    """A :class:`NeuralModelReferenceController` with the checkpoint's weights (see
+    ``load_controller``)."""
     meta, arrays, json_path = read_checkpoint(path)
     c = meta["controller"]
     ts = float(meta["sample_time_s"])
@@ -143,7 +145,7 @@ def controller_from_checkpoint(path: Path | str, voltage_limit_v: float | None =
     w1 = arrays["controller.w1"] @ m
     delays = tuple(int(c["delays"][k]) for k in ("reference", "output", "control"))
     info = {"checkpoint": str(json_path), "checkpoint_meta": summary(meta)}
-    return ANNController(w1, arrays["controller.b1"], arrays["controller.w2"][0],
+    return NeuralModelReferenceController(w1, arrays["controller.b1"], arrays["controller.w2"][0],
                          float(arrays["controller.b2"][0]), delays, c["activation"], ts,
                          float(c["supply_voltage_v"]), voltage_limit_v,
                          ReferenceModel(**meta["reference_model"]), info, n_arms=n_arms)

@@ -13,8 +13,8 @@ where M is a fixed, invertible scaling map stored in the checkpoint (see
 product per sample remains.
 
 The run-time law is :func:`ann_mrc_step` (compiled, ``armsim.jit``): the plant's compiled loop
-samples it (:meth:`ANNController.compiled_law`) and ``compute`` calls it from Python;
-:meth:`ANNController.network` runs the same compiled network on many rows.
+samples it (:meth:`NeuralModelReferenceController.compiled_law`) and ``compute`` calls it from
+Python; :meth:`NeuralModelReferenceController.network` runs the same compiled network on many rows.
 """
 
 from __future__ import annotations
@@ -113,7 +113,7 @@ def _ann_mrc_entry(n, t_s, reference, measured, volts, params, state):
 _ANN_MRC_CFUNC = controller_cfunc(_ann_mrc_entry)
 
 
-class ANNController(Controller):
+class NeuralModelReferenceController(Controller):
     """Neural voltage controller; recomputes only at its sample instants, holds in between.
 
     The plant may call :meth:`compute` at any period that divides the sample time (1 ms, or

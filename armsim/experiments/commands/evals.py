@@ -160,11 +160,11 @@ def load_arguments(p: argparse.ArgumentParser) -> None:
 def load_main(args) -> int:
     from armsim.experiments.experiment import (
         STEP_REFERENCE,
+        build_controller,
         change_response,
         describe,
         for_controller,
         label_of,
-        make_controller,
         payload_grid,
         run_experiment,
         side_by_side_video,
@@ -199,7 +199,7 @@ def load_main(args) -> int:
         print((out / "payload_grid.md").read_text())
         train_range = None
         if "ann-mrc" in controllers:
-            meta = describe(make_controller(for_controller(base, "ann-mrc", args.checkpoint)))
+            meta = describe(build_controller(for_controller(base, "ann-mrc", args.checkpoint)))
             train_range = meta.get("checkpoint_meta", {}).get("payload_range_kg")
         files.append(out / "payload_grid.png")
         plots.against_payload(files[-1], rows, train_range)

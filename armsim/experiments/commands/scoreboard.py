@@ -81,7 +81,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
 
 
 def main(args) -> int:
-    from armsim.experiments.experiment import for_controller, load_config, make_controller
+    from armsim.experiments.experiment import build_controller, for_controller, load_config
     from armsim.experiments.scoreboard import (
         VARIANT_BY_NAME,
         VARIANTS,
@@ -106,7 +106,7 @@ def main(args) -> int:
               f"controllers have seen them", file=sys.stderr)
     base = load_config(args.config)
     for c in choices:  # a bad checkpoint, option or gains file fails before any output
-        make_controller(for_controller(base, c, args.checkpoint))
+        build_controller(for_controller(base, c, args.checkpoint))
     folder = ResultsFolder(args.out, "scoreboard-", args.overwrite)
     with folder:
         board = run_board(choices, suite, checkpoint=args.checkpoint, base=base,

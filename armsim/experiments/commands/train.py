@@ -99,7 +99,7 @@ def held_out(entries: list[tuple[str, str, dict]]) -> str:
 
     from armsim.config import ExperimentConfig
     from armsim.evaluate import evaluate
-    from armsim.experiments.experiment import make_controller
+    from armsim.experiments.experiment import build_controller
     from armsim.experiments.scoreboard import VARIANT_BY_NAME, Suite, suite_cases
     from armsim.results import markdown_table
 
@@ -107,7 +107,7 @@ def held_out(entries: list[tuple[str, str, dict]]) -> str:
     cases = suite_cases(Suite(variants=(VARIANT_BY_NAME["nominal"],), hold=None), base)
     plant, rows = cases.plant(), []
     for label, name, options in entries:
-        ev = evaluate(make_controller(base.with_(controller=name, options=options), cases.n),
+        ev = evaluate(build_controller(base.with_(controller=name, options=options), cases.n),
                       cases, plant)
         mean = {m: float(np.nanmean([r[m] for r in ev.rows])) for m in (
             "ReferenceModelMSE", "HoldOffset", "PeakCurrent", "VoltageTotalVariation")}
@@ -118,9 +118,9 @@ def held_out(entries: list[tuple[str, str, dict]]) -> str:
 
 # -- ann -------------------------------------------------------------------------------------
 def ann_arguments(p: argparse.ArgumentParser) -> None:
-    from armsim.training.ann import TrainConfig
+    from armsim.training.ann import AnnTrainConfig
 
-    d = TrainConfig()
+    d = AnnTrainConfig()
     p.add_argument("--seed", type=integer(0, 2**32 - 1), default=d.seed,
                    help=f"shifts the identification draw; seeds the network and the CMA-ES "
                         f"({d.seed})")
@@ -164,8 +164,8 @@ def ann_main(args) -> int:
     from controllers.ann.checkpoint import checkpoint_paths, save_checkpoint
 
     refuse_test_seeds(args.gate_seeds, "--gate-seeds")
-    d, dur = ann.TrainConfig(), args.case_duration
-    cfg = ann.TrainConfig(seed=args.seed, ident=replace(d.ident, n_cases=args.ident_cases,
+    d, dur = ann.AnnTrainConfig(), args.case_duration
+    cfg = ann.AnnTrainConfig(seed=args.seed, ident=replace(d.ident, n_cases=args.ident_cases,
                                                         duration_s=dur),
                           hidden=args.hidden, train_samples=args.train_samples,
                           epochs=args.epochs, lbfgs_iterations=args.lbfgs,
@@ -207,9 +207,9 @@ def _manifest(config: dict, summary: dict) -> dict:
 
 # -- ann-adaptive ----------------------------------------------------------------------------
 def adaptive_arguments(p: argparse.ArgumentParser) -> None:
-    from armsim.training.ann_adaptive import TrainConfig
+    from armsim.training.ann_adaptive import AnnAdaptiveTrainConfig
 
-    d = TrainConfig()
+    d = AnnAdaptiveTrainConfig()
     p.add_argument("--seed", type=integer(0, 2**32 - 1), default=d.seed,
                    help=f"shifts the identification draw; seeds the CMA-ES ({d.seed})")
     p.add_argument("--base", type=path_arg, default=None,
@@ -247,8 +247,8 @@ def adaptive_main(args) -> int:
     from controllers.ann_adaptive.checkpoint import checkpoint_paths, save_checkpoint
 
     refuse_test_seeds(args.gate_seeds, "--gate-seeds")
-    d, dur = ann_adaptive.TrainConfig(), args.case_duration
-    cfg = ann_adaptive.TrainConfig(
+    d, dur = ann_adaptive.AnnAdaptiveTrainConfig(), args.case_duration
+    cfg = ann_adaptive.AnnAdaptiveTrainConfig(
         seed=args.seed, base=None if args.base is None else str(args.base),
         ident=replace(d.ident, n_cases=args.ident_cases, duration_s=dur),
         generations=args.generations, popsize=args.popsize,
@@ -335,7 +335,7 @@ def mrc_main(args) -> int:
                                            ("batch_size", "batch_size"))
           if getattr(args, a) is not None}
     try:
-        cfg = trainer.TrainConfig(hidden=args.hidden, activation=args.activation,
+        cfg = trainer.AnnMrcTrainConfig(hidden=args.hidden, activation=args.activation,
                                   epochs=args.epochs, payload_range_kg=(lo, hi), seed=args.seed,
                                   excitation=trainer.ExcitationConfig(**exc),
                                   plant=replace(trainer.PlantConfig(), **plant), **kw)

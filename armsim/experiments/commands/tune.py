@@ -121,7 +121,7 @@ def main(args) -> int:
         Objective,
         TuningSpec,
         gains_record,
-        tune,
+        tune_gains,
     )
     from controllers.registry import options_of, write_gains
 
@@ -167,7 +167,7 @@ def main(args) -> int:
     name = args.name or default_name(out)
     plant = ExperimentConfig.from_file(args.config) if args.config else ExperimentConfig()
     objective = Objective(spec, plant.arm, plant.motor, plant.sensor, plant.sim)
-    result = tune(spec, log=None if args.quiet else (lambda s: print(s, flush=True)),
+    result = tune_gains(spec, log=None if args.quiet else (lambda s: print(s, flush=True)),
                   objective=objective)
     tuned_on = None if args.config is None else {
         k: getattr(plant, k).to_dict() for k in ("arm", "motor", "sensor")}

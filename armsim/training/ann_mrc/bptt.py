@@ -384,7 +384,7 @@ _group_key = attrgetter("epochs", "n_sequences", "batch_size", "n_validation", "
 
 def train_controllers(plants: Sequence, cfgs: Sequence, progress: bool = False
                       ) -> list[tuple[object, dict]]:
-    """Train one controller per ``TrainConfig``, each through its frozen ``NarxPlant`` (the
+    """Train one controller per ``AnnMrcTrainConfig``, each through its frozen ``NarxPlant`` (the
     same object may repeat), all at once; returns (``ControllerNet``, report) per config.
 
     The configs may differ in hidden size and seed only. Point i gets exactly what

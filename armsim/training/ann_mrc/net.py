@@ -103,7 +103,8 @@ def closed_loop(ctrl: ControllerNet, plant, r: torch.Tensor, payload: torch.Tens
     """Controller + plant model over r (B, T) from rest at 0: angles y[1..T] and volts u[0..T-1].
 
     Before the first sample the references and angles are held at their first values and the
-    past commands are 0, as :class:`~controllers.ann_mrc.policy.ANNController` assumes.
+    past commands are 0, as :class:`~controllers.ann_mrc.policy.NeuralModelReferenceController`
+    assumes.
     """
     nr, ny, nu = ctrl.delays
     bsz, t = r.shape

@@ -4,7 +4,7 @@ network in front of it into one recurrent network, and train the controller by
 backpropagation through time so that the plant model's output follows the reference model's
 output on random step references.
 
-Choices for this plant (documented in ``TrainConfig``):
+Choices for this plant (documented in ``AnnMrcTrainConfig``):
 
 * Sample time 20 ms. The motor and arm's mechanical time constant J/B is about 19 ms at
   0.5 kg (the electrical one 0.27 ms is far below a sample, so the current is quasi-static);
@@ -42,7 +42,7 @@ from controllers.ann_mrc.policy import ACTIVATIONS
 
 
 @dataclass(frozen=True)
-class TrainConfig:
+class AnnMrcTrainConfig:
     """The whole default training: data, plant model, controller.
 
     Attributes:
@@ -119,7 +119,7 @@ class TrainConfig:
         return asdict(self)
 
 
-def train_controller(plant: NarxPlant, cfg: TrainConfig, progress: bool = False
+def train_controller(plant: NarxPlant, cfg: AnnMrcTrainConfig, progress: bool = False
                      ) -> tuple[ControllerNet, dict]:
     """BPTT through the frozen plant model; returns the controller and its loss history.
 
@@ -130,7 +130,7 @@ def train_controller(plant: NarxPlant, cfg: TrainConfig, progress: bool = False
     return train_controllers([plant], [cfg], progress)[0]
 
 
-def identify_plant(cfg: TrainConfig, run_dir: Path | None, progress: bool = False,
+def identify_plant(cfg: AnnMrcTrainConfig, run_dir: Path | None, progress: bool = False,
                    log=print, provenance: dict | None = None) -> tuple[NarxPlant, dict, dict]:
     """Identification data and the NARX plant model. Returns (plant, plant report, dataset
     summary); with ``run_dir`` the dataset and its manifest (``provenance`` added) are written
@@ -158,7 +158,7 @@ def identify_plant(cfg: TrainConfig, run_dir: Path | None, progress: bool = Fals
     return plant, plant_report, ds
 
 
-def save_trained(checkpoint: Path, cfg: TrainConfig, ctrl: ControllerNet, plant: NarxPlant,
+def save_trained(checkpoint: Path, cfg: AnnMrcTrainConfig, ctrl: ControllerNet, plant: NarxPlant,
                  plant_report: dict, ctrl_report: dict, ds: dict,
                  provenance: dict | None = None) -> Path:
     """Write the checkpoint (controller + frozen plant weights, metadata; ``provenance``:
@@ -188,10 +188,10 @@ def save_trained(checkpoint: Path, cfg: TrainConfig, ctrl: ControllerNet, plant:
     return save_checkpoint(checkpoint, arrays, meta)
 
 
-def time_controller_epoch(cfg: TrainConfig | None = None) -> float:
+def time_controller_epoch(cfg: AnnMrcTrainConfig | None = None) -> float:
     """Seconds for one controller-training epoch at ``cfg`` (default settings), with an
     untrained plant model of the default size (the cost does not depend on its weights)."""
-    cfg = replace(cfg or TrainConfig(), epochs=1)
+    cfg = replace(cfg or AnnMrcTrainConfig(), epochs=1)
     untrained = NarxPlant(cfg.plant.hidden, cfg.plant.angle_delays, cfg.plant.voltage_delays)
     plant = frozen_plant(cfg.plant.to_dict(), untrained.double().state_dict())
     t0 = time.perf_counter()
