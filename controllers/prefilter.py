@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from armsim import reference_model as _rm
-from armsim.jit import kernel
+from armsim.jit import helper, kernel
 from armsim.reference_model import ReferenceModel
 
 N_COEFFICIENTS = _rm.N_COEFFICIENTS  # the coefficient vector's length
@@ -28,7 +28,7 @@ N_COEFFICIENTS = _rm.N_COEFFICIENTS  # the coefficient vector's length
 X0, X1, STARTED = range(3)
 N_STATE = 3
 
-_rest_of, _step_of = kernel(_rm.rest_of), kernel(_rm.step_of)
+_rest_of, _step_of = helper(_rm.rest_of), helper(_rm.step_of)  # inlined in advance_arm
 output_of = kernel(_rm.output_of)  # y_m = C x (rad)
 velocity_of = kernel(_rm.velocity_of)  # y_m' = C A_c x (rad/s)
 acceleration_of = kernel(_rm.acceleration_of)  # y_m'' = C A_c^2 x + C A_c B_c r (rad/s^2)
