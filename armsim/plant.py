@@ -475,11 +475,64 @@ class Plant:
         else:
             self._qadr, self._dadr, self._act = (np.asarray(a, dtype=np.int64)
                                                  for a in (qadr, dadr, act))
+        self._episode: Iterator | None = None
+        self._record: list | np.ndarray | None = None
+        self._set_parameters(sensor or SensorParams())
+
+    # Arm fields the model holds only through the coupled step and the friction row, which
+    # the plant rewrites every step (set_parameters may change them).
+    RUN_TIME_ARM_FIELDS = frozenset((
+        "viscous_damping_nm_s_per_rad", "coulomb_friction_nm", "static_friction_nm",
+        "stribeck_speed_rad_s", "stribeck_exponent", "friction_asymmetry", "offset_torque_nm"))
+
+    def set_parameters(self, arm: ArmParams | Sequence[ArmParams] | None = None,
+                       motor: MotorParams | Sequence[MotorParams] | None = None,
+                       sensor: SensorParams | Sequence[SensorParams] | None = None) -> None:
+        """New parameters for the arms without recompiling the MuJoCo model: the result is
+        the plant built with them, to the bit (``tests/test_plant.py``), for a search that runs
+        many candidates on one structure. ``None`` keeps a part as it is.
+
+        Only what the compiled model does not hold may change: every motor and sensor
+        parameter, and the arm's friction terms and offset torque
+        (:attr:`RUN_TIME_ARM_FIELDS`), on rigid arms (no flexible joint or backlash). The
+        reflected inertia the model does hold is written into the joints' armature and
+        MuJoCo's derived constants recomputed (``mj_setConst``), as at every episode's start.
+
+        Raises:
+            ParamError: another number of arms, an arm with a second hinge, or a change of an
+                arm's geometry, masses or joint.
+        """
+        n = self.n_arms
+        arms = self.arms if arm is None else _per_arm(arm, n, ArmParams, "ArmParams")
+        motors = self.motors if motor is None else _per_arm(motor, n, MotorParams,
+                                                             "MotorParams")
+        keep = [f for f in ArmParams.__dataclass_fields__ if f not in self.RUN_TIME_ARM_FIELDS]
+        for k, (old, new) in enumerate(zip(self.arms, arms, strict=True)):
+            if old.two_hinges or new.two_hinges:
+                raise ParamError("set_parameters takes rigid arms only (no flexible joint or "
+                                 "backlash): build a new Plant")
+            changed = [f for f in keep if getattr(old, f) != getattr(new, f)]
+            if changed:
+                raise ParamError(f"set_parameters cannot change {', '.join(changed)}"
+                                 f"{self._arm_label(k)}: the compiled model holds it; build "
+                                 f"a new Plant")
+        if self._episode is not None:
+            self._episode.close()
+            self._episode = None
+        self.arms, self.motors = arms, motors
+        self.model.dof_frictionloss[self._dadr] = self._per_arm_value(
+            [a.coulomb_friction_nm for a in arms])
+        self._set_parameters(self.encoder.sensors if sensor is None else sensor)
+
+    def _set_parameters(self, sensor) -> None:
+        """What follows from ``self.arms``, ``self.motors`` and ``sensor`` beside the model:
+        the coupled motor, the encoder, the checks, the speed bound and the payload."""
+        n = self.n_arms
         self._payload_kg = self._per_arm_value([a.payload_kg for a in self.arms])
         self.motor = CoupledMotor(self.motors if n > 1 else self.motors[0],
                                   self.arms if n > 1 else self.arms[0],
                                   self.config.physics_dt_s, self.coupled_inertia_kg_m2, n)
-        self.encoder = Encoder(sensor or SensorParams(), n, self.config.physics_dt_s)
+        self.encoder = Encoder(sensor, n, self.config.physics_dt_s)
         for k, (a, mp) in enumerate(zip(self.arms, self.motors, strict=True)):
             check_flexible_step(a, mp, self.config.physics_dt_s, self._arm_label(k))
         for k, mp in enumerate(self.motors):  # MuJoCo zeroes a control above mjMAXVAL
@@ -492,8 +545,7 @@ class Plant:
         # A physical bound on the joint speed: ten times the no-load speed.
         self.max_speed_rad_s = self._per_arm_value(
             [10.0 * p.no_load_speed_rad_s for p in self.motors])
-        self._episode: Iterator | None = None
-        self._record: list | np.ndarray | None = None
+        self._restore_armature()
         self.set_payload(self._per_arm_value([a.payload_kg for a in self.arms]))
 
     def _arm_label(self, k: int) -> str:

@@ -3,6 +3,7 @@ step API is the rollout's own stepping; the scalar and array forms of the laws a
 
 import math
 import shutil
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -21,6 +22,7 @@ from armsim.ops import ARRAY, SCALAR
 from armsim.params import ArmParams, MotorParams, ParamError, SensorParams, SimConfig
 from armsim.plant import Plant
 from armsim.references import RandomStepsReference, StepReference
+from armsim.trajectory import ARM_COLUMNS
 from controllers import PID
 from controllers.ann_mrc import load_controller
 
@@ -171,3 +173,33 @@ def test_scalar_and_array_ops_agree_to_the_bit(x):
         assert SCALAR.floor(float(v) / 0.3 + 0.5) == ARRAY.floor(xs / 0.3 + 0.5)[i]
     assert SCALAR.all_finite(x) and ARRAY.all_finite(xs)
     assert not SCALAR.all_finite(math.nan) and not ARRAY.all_finite(np.array([x, math.inf]))
+
+
+def test_set_parameters_is_a_new_plant_to_the_bit():
+    """A plant given new friction, motor and sensor parameters (set_parameters: no
+    recompiling) runs exactly as a plant built with them, payload change included; what the
+    compiled model holds (the link, a second hinge) is refused in one line."""
+    cfg = SimConfig(duration_s=0.6, control_dt_s=0.002)
+    a0, m0, s0 = ArmParams(), MotorParams(), SensorParams()
+    arms = [replace(a0, coulomb_friction_nm=0.05, static_friction_nm=0.02),
+            replace(a0, viscous_damping_nm_s_per_rad=0.05, friction_asymmetry=0.3)]
+    motors = [replace(m0, resistance_ohm=3.1, rotor_inertia_kg_m2=2e-6),
+              replace(m0, current_limit_a=2.0, gear_efficiency=0.7, gear_static_loss=0.4)]
+    sensors = [replace(s0, offset_rad=0.01), s0]
+    ref = StepReference(0.0, 0.8, 0.05)
+
+    def run(plant):
+        law = PID(cfg.control_dt_s, m0.supply_voltage_v, kp=30.0, ki=5.0, kd=0.5, n_arms=2)
+        cols = plant.run(law, ref, payload_events=[(0.3, 0.7)]).columns
+        return {**cols, "measured_rad": plant.observe().measured_rad}
+
+    reused = Plant([a0, a0], [m0, m0], [s0, s0], cfg)
+    run(reused)
+    reused.set_parameters(arms, motors, sensors)
+    got, want = run(reused), run(Plant(arms, motors, sensors, cfg))
+    for k in (*ARM_COLUMNS, "measured_rad"):
+        assert np.array_equal(got[k], want[k]), k
+    with pytest.raises(ParamError, match="link_length_m.*build a new Plant"):
+        reused.set_parameters(replace(a0, link_length_m=0.4))
+    with pytest.raises(ParamError, match="rigid arms only"):
+        reused.set_parameters(a0.with_flexible_joint(15.0, 0.05))

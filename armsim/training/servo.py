@@ -42,7 +42,7 @@ import numpy as np
 
 from armsim.errors import DivergenceError, UserError, cut
 from armsim.io import atomic_writer, input_file
-from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
+from armsim.params import ArmParams, MotorParams, ParamError, SensorParams, SimConfig
 from armsim.plant import Plant
 from controllers.pid import PID
 
@@ -183,6 +183,29 @@ class Servo:
                 "sim": {"physics_dt_s": self.physics_dt_s, "control_dt_s": self.control_dt_s}}
 
 
+_PLANTS: dict[tuple, Plant] = {}  # (config, N) -> a plant built once, reparameterised after
+_MAX_PLANTS = 32
+
+
+def _plant(cfg: SimConfig, arms, motors, sensors) -> Plant:
+    """A plant of these arms: one built before for this config and number of arms, given
+    the new parameters (``Plant.set_parameters``: bit-identical to a new one, without
+    recompiling the model: two thirds of a fit's time), else a new one."""
+    key = (cfg, len(arms))
+    plant = _PLANTS.pop(key, None)
+    if plant is not None:
+        try:
+            plant.set_parameters(arms, motors, sensors)
+        except ParamError:
+            plant = None
+    if plant is None:
+        plant = Plant(arms, motors, sensors, cfg, n_arms=len(arms))
+    _PLANTS[key] = plant  # the most recent last
+    while len(_PLANTS) > _MAX_PLANTS:
+        _PLANTS.pop(next(iter(_PLANTS)))
+    return plant
+
+
 def replay(record: ServoRecord, servos: Sequence[Servo]) -> np.ndarray:
     """The record's goal through the rig's law on one plant with an arm per servo: the
     readings at the record's times, (n_samples, N).
@@ -195,8 +218,8 @@ def replay(record: ServoRecord, servos: Sequence[Servo]) -> np.ndarray:
     n_steps = int(math.floor(record.duration_s / h)) + 2
     cfg = SimConfig(physics_dt_s=h, control_dt_s=s0.control_dt_s, duration_s=n_steps * h)
     n = len(servos)
-    plant = Plant([s.arm for s in servos], [s.motor for s in servos],
-                  [s.sensor for s in servos], cfg, n_arms=n)
+    plant = _plant(cfg, [s.arm for s in servos], [s.motor for s in servos],
+                   [s.sensor for s in servos])
     steps_t = np.arange(n_steps) * h
     goal = np.interp(steps_t, record.time_s, record.goal_rad)
     idx = np.clip(np.searchsorted(record.time_s, steps_t, side="right") - 1, 0, None)
