@@ -53,6 +53,22 @@ def test_bam_log_import(tmp_path):
     assert back.kp_v_per_rad == pytest.approx(rec.kp_v_per_rad, rel=1e-12)
 
 
+def test_a_replay_on_a_reused_plant_is_a_fresh_one(start):
+    """The replay keeps one plant per record length and arm count across a fit's
+    generations: a population replayed after another gives the bits of its own fresh plant,
+    drive switched off in part of the record included."""
+    rec = _record(start, duration_s=1.0)
+    rec = replace(rec, drive_enabled=rec.time_s < 0.6)
+    pops = [[sv.with_values(start, {"coulomb_friction_nm": f, "resistance_ohm": r})
+             for f, r in ((0.01, 3.0), (0.05, 4.0))],
+            [sv.with_values(start, {"gear_static_loss": g, "rotor_inertia_kg_m2": j})
+             for g, j in ((0.3, 2e-8), (0.0, 5e-8))]]
+    reused = [sv.replay(rec, pop) for pop in pops]
+    for pop, got in zip(pops, reused, strict=True):
+        sv._PLANTS.clear()
+        assert np.array_equal(sv.replay(rec, pop), got)
+
+
 def test_a_record_without_its_gain_is_refused(tmp_path):
     (tmp_path / "r.csv").write_text(",".join(sv.COLUMNS) + "\n" + "0,0,0,0,1,7\n" * 200)
     with pytest.raises(sv.ServoRecordError, match="kp_v_per_rad"):
