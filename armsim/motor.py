@@ -293,8 +293,8 @@ def coupling_coefficients(inertia_kg_m2, resistance_ohm, inductance_h, torque_pe
 # (set_inertia), then the fixed ones
 (M10, M11, L10, L11, U_I, U_V, C_W, E1, E2, E3, E4, MH_H, MB_H, D_U,
  K, B, F0, ARMATURE0, ILIM, DRIVEN, DGEAR, KE_N, R, DECAY, MEAN_GAIN, H,
- CURRENT_DRIVE, FS, VS, ALPHA, LS, ASYM, EXTRA_FRICTION) = range(33)
-N_CONSTS, N_INERTIA_CONSTS = 33, 14
+ CURRENT_DRIVE, FS, VS, ALPHA, LS, ASYM, EXTRA_FRICTION, TRANSMITTED) = range(34)
+N_CONSTS, N_INERTIA_CONSTS = 34, 14
 # CoupledMotor.state rows: the motor now, then the step started and not finished (pending)
 (CURRENT, F_EXT, VOLTAGE, TORQUE, DAMPING, SUPPLY,
  P_AI, P_MEFF, P_AF, P_IM, P_F, P_V, P_CLAMP, P_I0, P_ICL, ENABLED) = range(16)
@@ -322,6 +322,27 @@ def friction_nm(c, i, w, drives, size):
     sign = 1.0 if w > 0.0 else (-1.0 if w < 0.0 else 0.0)
     return (c[F0, i] * (1.0 + c[ASYM, i] * sign) + c[FS, i] * s
             + (gear + c[LS, i] * s * c[K, i]) * size)
+
+
+@helper
+def gear_load(c, s, i, current_a, w):
+    """(drives, size) of arm i's gear friction for a step from the speed ``w`` with the
+    motor's mean current ``current_a`` (A): 1.0 where the motor side drives the link (0.0:
+    the link drives it), and the load in amperes of the ideal gear's torque K.
+
+    ``gear_load = "current"``: the motor's torque K i. ``"transmitted"``: the torque the gear
+    passes to the link, K i less the rotor's inertial torque J_r a, with the step's
+    acceleration a = (K i - b w + F) / M predicted from the last step's external torque F:
+
+        tau_g = ((M - J_r) K i - J_r (F - b w)) / M
+
+    (K i at rest, where F = -K i; with the drive off, -J_r a: the rotor the link spins up)."""
+    if c[TRANSMITTED, i] == 0.0:
+        return (1.0 if current_a * w >= 0.0 else 0.0), abs(current_a)
+    h, b, jr, k = c[H, i], c[B, i], c[ARMATURE0, i], c[K, i]
+    m = c[MB_H, i] * h - h * b
+    tau = ((m - jr) * k * current_a - jr * (s[F_EXT, i] - b * w)) / m
+    return (1.0 if tau * w >= 0.0 else 0.0), abs(tau) / k
 
 
 @kernel
@@ -358,7 +379,7 @@ def start_arm(c, s, i, voltage_v, w):
     s[P_AI, i] = c[E1, i] * w + c[E2, i] * i0 + c[E4, i] * v
     s[P_MEFF, i], s[P_AF, i], s[P_IM, i], s[P_F, i], s[P_V, i] = (m_eff, m_eff * w + ctrl, i_m,
                                                                    f_ext, v)
-    drives = 1.0 if i_m * w >= 0.0 else 0.0
+    drives, size = gear_load(c, s, i, i_m, w)
     return ctrl, friction_nm(c, i, w, drives, size), clamped
 
 
@@ -377,8 +398,8 @@ def _held_start(c, s, i, command, w):
     s[P_AI, i] = i_h
     s[P_MEFF, i], s[P_AF, i], s[P_IM, i], s[P_F, i], s[P_V, i] = (m_eff, m_eff * w + ctrl, i_h,
                                                                    s[F_EXT, i], 0.0)
-    drives = 1.0 if i_h * w >= 0.0 else 0.0
-    return ctrl, friction_nm(c, i, w, drives, abs(i_h)), True
+    drives, size = gear_load(c, s, i, i_h, w)
+    return ctrl, friction_nm(c, i, w, drives, size), True
 
 
 @kernel
@@ -501,6 +522,7 @@ class CoupledMotor:
         c[ALPHA] = per_arm(lambda a: a.stribeck_exponent, alist)
         c[ASYM] = per_arm(lambda a: a.friction_asymmetry, alist)
         c[EXTRA_FRICTION] = ((c[FS] != 0) | (c[LS] != 0) | (c[ASYM] != 0)).astype(float)
+        c[TRANSMITTED] = per_arm(lambda p: float(p.gear_load == "transmitted"))
         self.state = np.zeros((N_STATE, n))
         self._out = np.zeros((3, n))
         self._pending = False

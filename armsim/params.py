@@ -64,6 +64,7 @@ class _Params:
 
 
 DRIVES = ("voltage", "current")
+GEAR_LOADS = ("current", "transmitted")
 
 
 @dataclass(frozen=True)
@@ -96,6 +97,10 @@ class MotorParams(_Params):
     # the transmitted torque N Kt |i| above its sliding level, decaying with the arm's
     # Stribeck curve (ArmParams.stribeck_speed_rad_s); 0: the efficiency alone
     gear_static_loss: float = 0.0
+    # the torque the gear's load-dependent friction grows with: "current", the motor's N Kt i;
+    # "transmitted", what the gear passes to the link, N Kt i less the rotor's inertial torque
+    # N^2 J_rotor a (the same at rest; with the drive off, the rotor's inertia alone)
+    gear_load: str = "current"
 
     def __post_init__(self) -> None:
         _check("resistance_ohm", self.resistance_ohm)
@@ -110,6 +115,9 @@ class MotorParams(_Params):
         if self.drive not in DRIVES:
             raise ParamError(f"drive must be one of {', '.join(DRIVES)}, got {short(self.drive)}")
         _check("gear_static_loss", self.gear_static_loss, low_open=False, high=10.0)
+        if self.gear_load not in GEAR_LOADS:
+            raise ParamError(f"gear_load must be one of {', '.join(GEAR_LOADS)}, got "
+                             f"{short(self.gear_load)}")
 
     @property
     def electrical_time_constant_s(self) -> float:

@@ -120,13 +120,16 @@ def test_static_gear_loss_raises_the_break_away_torque_with_the_load():
     assert moved[0] > 1e-3 and moved[1] < 1e-6
 
 
-@pytest.mark.parametrize("asym", [0.0, 0.6])
-def test_friction_never_adds_energy(asym):
-    """Coasting from 1.2 rad with Stribeck, asymmetric Coulomb and viscous friction: the
-    mechanical energy (kinetic + gravity) never rises by more than the step's rounding."""
+@pytest.mark.parametrize(("asym", "load"), [(0.0, "current"), (0.6, "current"),
+                                           (0.0, "transmitted")])
+def test_friction_never_adds_energy(asym, load):
+    """Coasting from 1.2 rad with Stribeck, asymmetric Coulomb and viscous friction (and the
+    gear's loss on the torque it transmits): the mechanical energy (kinetic + gravity) never
+    rises by more than the step's rounding."""
     arm = replace(ArmParams(), coulomb_friction_nm=0.05, static_friction_nm=0.08,
                   stribeck_speed_rad_s=0.2, friction_asymmetry=asym)
-    plant, traj = _run(arm, MotorParams(), 0.0, duration_s=4.0, angle=1.2, enabled=False)
+    plant, traj = _run(arm, MotorParams(gear_load=load), 0.0, duration_s=4.0, angle=1.2,
+                       enabled=False)
     th, w = traj.columns["angle_rad"], traj.columns["velocity_rad_s"]
     energy = 0.5 * plant.total_inertia_kg_m2 * w**2 + arm.gravity_moment_nm() * (1 - np.cos(th))
     assert np.max(np.diff(energy)) < 1e-6 * energy[0]
@@ -160,14 +163,16 @@ def test_encoder_offset_and_offset_torque():
 
 
 def test_a_batch_of_mixed_drives_matches_single_runs():
-    """Arms with a voltage drive, a current drive and Stribeck friction in one plant: each
-    matches its own single-arm run."""
-    arms = [FREE_ARM, replace(FREE_ARM, static_friction_nm=0.1, stribeck_speed_rad_s=0.1)]
-    motors = [MotorParams(), replace(MotorParams(), drive="current")]
+    """Arms with a voltage drive, a current drive and Stribeck friction, and a gear loss on
+    the transmitted torque, in one plant: each matches its own single-arm run."""
+    arms = [FREE_ARM, replace(FREE_ARM, static_friction_nm=0.1, stribeck_speed_rad_s=0.1),
+            FREE_ARM]
+    motors = [MotorParams(), replace(MotorParams(), drive="current"),
+              MotorParams(gear_load="transmitted", gear_static_loss=0.3)]
     cfg = SimConfig(duration_s=1.0)
     law = OpenLoopVoltage(cfg.control_dt_s, 1e9, profile=[[0.0, 1.0], [0.5, -2.0]])
     batch = Plant(arms, motors, EXACT, cfg).run(law, np.zeros(cfg.n_steps))
-    for k in range(2):
+    for k in range(3):
         one = Plant(arms[k], motors[k], EXACT, cfg).run(
             OpenLoopVoltage(cfg.control_dt_s, 1e9, profile=[[0.0, 1.0], [0.5, -2.0]]),
             np.zeros(cfg.n_steps))
@@ -182,3 +187,33 @@ def test_bad_drive_and_friction_values_are_refused():
         ArmParams(stribeck_speed_rad_s=0.0)
     with pytest.raises(ParamError, match="friction_asymmetry"):
         ArmParams(friction_asymmetry=1.5)
+
+
+def test_transmitted_gear_load_makes_the_rotor_heavier_through_a_lossy_gear():
+    """``gear_load = "transmitted"``, drive off, from rest at 0.5 rad, no other friction: the
+    gear passes only the rotor's inertial torque, so the link spinning the rotor up sees it as
+    J_r / eta and the rotor driving the link back as eta J_r (the textbook reflected inertia
+    of a lossy gear). The speed at the bottom and the angle reached beyond are those of energy
+    with those inertias; with ``gear_load = "current"`` (no current: no gear loss) the free
+    pendulum's."""
+    arm = ArmParams(link_length_m=0.1, link_mass_kg=0.001, payload_kg=0.49,
+                    payload_radius_m=0.001, viscous_damping_nm_s_per_rad=0.0,
+                    coulomb_friction_nm=0.0)
+    motor = MotorParams(resistance_ohm=2.8, torque_constant_nm_per_a=1.06e-3,
+                        back_emf_constant_v_s_per_rad=1.06e-3, rotor_inertia_kg_m2=2.3e-8,
+                        gear_ratio=288.35, gear_efficiency=0.6, supply_voltage_v=7.4,
+                        current_limit_a=2.0)
+    mgl, th0 = arm.gravity_moment_nm(), 0.5
+    j_l, j_r, eta = arm.link_inertia_about_joint_kg_m2(), motor.reflected_inertia_kg_m2, 0.6
+    for load, j_up, j_down in (("current", j_l + j_r, j_l + j_r),
+                               ("transmitted", j_l + j_r / eta, j_l + eta * j_r)):
+        _, traj = _run(arm, replace(motor, gear_load=load), 0.0, duration_s=0.6,
+                           angle=th0, enabled=False)
+        th, w = traj.columns["angle_rad"], traj.columns["velocity_rad_s"]
+        first = np.argmax(np.diff(np.sign(w[1:])) != 0) + 1  # the first turning point
+        w_bottom = math.sqrt(2 * mgl * (1 - math.cos(th0)) / j_up)
+        assert np.max(np.abs(w[:first])) == pytest.approx(w_bottom, rel=2e-3), load
+        th1 = math.acos(1 - j_down / j_up * (1 - math.cos(th0)))
+        assert -th[first] == pytest.approx(th1, rel=5e-3), load
+    with pytest.raises(ParamError, match="gear_load must be one of current, transmitted"):
+        MotorParams(gear_load="torque")
