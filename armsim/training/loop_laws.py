@@ -1,0 +1,98 @@
+"""The feedback laws of the controllers as discrete transfer functions, and the loop gains
+and sensitivity peaks of a controller on linearised plants: ``armsim analyze``'s laws
+(``armsim.experiments.margins``' docstring derives each) at the training layer, so that a
+tuner can hold a candidate to a margin (``armsim.training.tuning``'s ``max_ms``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import control as ct
+import numpy as np
+
+from armsim.errors import UserError
+from armsim.params import ArmParams
+
+LAWS = {"pid": "PID (derivative on the measurement)",
+        "pid2dof": "its PID (the prefilter and feedforward act outside the loop)",
+        "ctff": "its PI around the computed-torque feedforward",
+        "ctff-adaptive": "its PI and payload law, converged at a hold (noise gain 1, model at "
+                         "rest)",
+        "ann": "its PI and payload law around the network's feedforward, converged at a hold "
+               "(noise gain 1, model at rest)",
+        "ann-adaptive": "its PI and payload law, converged at a hold (noise gain 1, model at "
+                        "rest: the weights' speed gate shut)"}
+
+
+class NotLinearisable(UserError):
+    """A controller whose law has no linear form here."""
+
+
+def _discrete(num, den, dt_s: float) -> ct.StateSpace:
+    return ct.tf2ss(ct.tf(num, den, dt_s))
+
+
+def feedback_law(controller, name: str, arm: ArmParams, angle_rad: float
+                 ) -> tuple[ct.StateSpace, str]:
+    """The controller's feedback C(z) (u = -C y) and what it stands for.
+
+    Args:
+        controller: the built controller (one arm).
+        name: its registered name (a key of :data:`LAWS`).
+        arm: the plant's arm (ctff-adaptive's payload law at its payload).
+        angle_rad: the operating angle (rad).
+
+    Raises:
+        NotLinearisable: ``name`` is not one of :data:`LAWS`.
+    """
+    if name not in LAWS:
+        raise NotLinearisable(f"controller {name} has no linear form for analyze; supported: "
+                              f"{', '.join(LAWS)} (and their gains files)")
+    h = controller.dt_s
+    if name in ("pid", "pid2dof"):
+        pid = controller if name == "pid" else controller.pid
+        kp, ki, kd, tau = float(pid.kp), float(pid.ki), float(pid.kd), pid.tau_d
+        a = tau / (tau + h)
+        g = kd / (tau + h)
+        # kp + ki h z/(z-1) + g (z-1)/(z-a), over (z-1)(z-a)
+        num = np.polyadd(np.polyadd(kp * np.polymul([1, -1], [1, -a]),
+                                    ki * h * np.array([1.0, -a, 0.0])),
+                         g * np.polymul([1, -1], [1, -1]))
+        return _discrete(num, np.polymul([1, -1], [1, -a]), h), LAWS[name]
+    if name in ("ann", "ann-adaptive"):
+        return _ann_law(controller, name, angle_rad), LAWS[name]
+    kp, ki = float(controller.kp), float(controller.ki)
+    ka = 0.0
+    if name == "ctff-adaptive":
+        m = controller.model
+        _, dv_dp, _, _, _ = m.feedforward(arm.payload_kg, m.coulomb_nm, angle_rad, 0.0, 0.0,
+                                          math, controller.friction_speed_rad_s,
+                                          controller.gear_power_w)
+        ka = float(controller.gamma_e) * kp * dv_dp**2  # V/(rad*s)
+    if ka == 0.0:  # kp + ki h z/(z-1)
+        return _discrete([kp + ki * h, -kp], [1.0, -1.0], h), LAWS[name]
+    tau = m.inductance_h / m.resistance_ohm  # the feedforward's L di/dt (s)
+    # kp + ki h z/(z-1) + ka h/(z-1) + ka tau/z, over z (z-1)
+    return _discrete([kp + ki * h, -kp + ka * (h + tau), -ka * tau], [1.0, -1.0, 0.0],
+                     h), LAWS[name]
+
+
+def _ann_law(controller, name: str, angle_rad: float) -> ct.StateSpace:
+    """ann's and ann-adaptive's feedback at a hold (armsim.experiments.margins' docstring)."""
+    from controllers.ann.network import features
+
+    h, sc = controller.dt_s, controller.scalars
+    kp, ki = float(np.ravel(sc["kp"])[0]), float(np.ravel(sc["ki"])[0])
+    _, f1 = controller.net.parts(features(angle_rad, 0.0, 0.0))
+    f1 = float(f1[0])  # V/kg
+    if name == "ann-adaptive" and controller.adapt:
+        ge, gi = float(np.ravel(controller.adaptive["gamma_e_adaptive"])[0]), 0.0
+    else:
+        ge, gi = float(np.ravel(sc["gamma_e"])[0]), float(np.ravel(sc["gamma_i"])[0])
+    a, b = f1 * f1 * h * ge * kp, f1 * f1 * h * h * gi * ki
+    if b == 0.0:  # kp + ki h z/(z-1) + a/(z-1)
+        return _discrete([kp + ki * h, -kp + a], [1.0, -1.0], h)
+    # over (z-1)^2: kp (z-1)^2 + ki h z (z-1) + a (z-1) + b z
+    num = np.array([kp + ki * h, -2 * kp - ki * h + a + b, kp - a])
+    return _discrete(num, [1.0, -2.0, 1.0], h)
