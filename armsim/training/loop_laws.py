@@ -96,3 +96,67 @@ def _ann_law(controller, name: str, angle_rad: float) -> ct.StateSpace:
     # over (z-1)^2: kp (z-1)^2 + ki h z (z-1) + a (z-1) + b z
     num = np.array([kp + ki * h, -2 * kp - ki * h + a + b, kp - a])
     return _discrete(num, [1.0, -2.0, 1.0], h)
+
+
+# -- sensitivity peaks on the training structures -------------------------------------------
+MARGIN_PAYLOADS_KG = (0.0, 0.75, 1.5)  # the robust cases' payload range, ends and middle
+MS_GRID_POINTS = 4000  # log-spaced up to Nyquist: 0.35 % apart, a tenth of the 7 Hz mode's width
+
+
+def margin_plants(control_dt_s: float, structures=None, payloads_kg=MARGIN_PAYLOADS_KG,
+                  arm: ArmParams | None = None, motor=None, sensor=None
+                  ) -> list[tuple[str, ArmParams, ct.StateSpace]]:
+    """The sampled, linearised plants a tuner's margin constraint holds candidates to: each
+    structure (``armsim.training.cases.TRAINING_STRUCTURES`` by default; a free play is
+    linearised as rigid, so it adds nothing) at each payload, hanging at rest.
+
+    Returns:
+        ``(label, arm, plant)`` per distinct plant (``armsim.linear.sampled_plant``).
+    """
+    from armsim.linear import plant_ss, sampled_plant
+    from armsim.params import MotorParams, SensorParams
+    from armsim.training.cases import TRAINING_STRUCTURES
+
+    arm0, motor, sensor0 = arm or ArmParams(), motor or MotorParams(), sensor or SensorParams()
+    out, seen = [], set()
+    for st in structures or TRAINING_STRUCTURES:
+        key = (st.flex_hz, st.delay_s)
+        if key in seen:
+            continue
+        seen.add(key)
+        for p in payloads_kg:
+            from dataclasses import replace
+
+            a, s = st.apply(replace(arm0, payload_kg=p), sensor0)
+            label = ("rigid" if st.flex_hz is None and not st.delay_s else st.name)
+            out.append((f"{label} at {p:g} kg", a,
+                        sampled_plant(plant_ss(a, motor, 0.0), control_dt_s, s.delay_s)))
+    return out
+
+
+def sensitivity_peak(loop: ct.StateSpace, w_rad_s: np.ndarray) -> float:
+    """max |1 / (1 + L)| of the discrete loop gain ``loop`` over ``w_rad_s`` (rad/s); inf
+    when the closed loop u = -L y is unstable (a grid version of ``armsim.linear.margins``'
+    Ms, its response computed for all frequencies at once)."""
+    cl = ct.feedback(loop, 1)
+    # a pole on the unit circle to rounding is a mode the law cancels (kp (z-1)/(z-1) at ki 0)
+    if cl.nstates and np.max(np.abs(np.linalg.eigvals(np.asarray(cl.A)))) > 1.0 + 1e-9:
+        return math.inf
+    a, b, c, d = (np.asarray(x, dtype=complex) for x in (loop.A, loop.B, loop.C, loop.D))
+    z = np.exp(1j * w_rad_s * loop.dt)
+    x = np.linalg.solve(z[:, None, None] * np.eye(a.shape[0]) - a, b[None])
+    resp = (c[None] @ x)[:, 0, 0] + d[0, 0]
+    return float(np.max(1.0 / np.abs(1.0 + resp)))
+
+
+def sensitivity_peaks(controller, name: str, plants) -> list[float]:
+    """Ms of ``controller`` (registered ``name``, one arm) on each of ``plants``
+    (:func:`margin_plants`), the loop broken at the plant's input."""
+    from armsim.linear import frequency_grid
+
+    w = frequency_grid(controller.dt_s, MS_GRID_POINTS)
+    out = []
+    for _, arm, plant in plants:
+        law, _ = feedback_law(controller, name, arm, 0.0)
+        out.append(sensitivity_peak(ct.series(plant, law), w))
+    return out

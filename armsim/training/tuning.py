@@ -16,6 +16,15 @@ training structures, rigid, a flexible joint at 7 or 32 Hz, a 0.2 mrad free play
 delay, all outside the scoreboard's unseen variants) and their loss (``RobustLoss``,
 ``armsim.training.cases.robust_loss``: TrackingLoss plus a limit-cycle penalty).
 
+A margin constraint (``max_ms``): each candidate's feedback law
+(``armsim.training.loop_laws``, the laws ``armsim analyze`` reads) closed around the
+linearised training plants (``armsim.training.loop_laws.margin_plants``: every training
+structure at payloads 0, 0.75 and 1.5 kg, the sampled loop as analyze builds it) must have a
+sensitivity peak Ms of at most ``max_ms`` on each; a candidate over it pays
+``MS_WEIGHT`` per unit of its worst Ms beyond the bound, one whose loop is unstable on any
+of them ``MS_UNSTABLE_LOSS``: large against the losses' spread (a few units), so the
+optimiser's best lies inside the bound wherever the bounds hold a candidate that does.
+
 The optimiser is ``scipy.optimize.differential_evolution`` (seeded; ``vectorized=True``, so
 each generation's whole population is one call: one plant with one arm per candidate and
 case, per-arm options, built once and reset every generation; ``updating="deferred"``,
@@ -78,6 +87,8 @@ CASE_SETS = ("suite", "randomized", "robust")
 RANDOM_METRIC = "TrackingLoss"  # tracking_loss on the randomised cases
 ROBUST_METRIC = "RobustLoss"  # robust_loss on the robust forms' cases
 CASE_METRICS = {"randomized": RANDOM_METRIC, "robust": ROBUST_METRIC}
+MS_WEIGHT = 10.0  # cost per unit of the worst sensitivity peak beyond max_ms
+MS_UNSTABLE_LOSS = 50.0  # the cost added for a loop unstable on a margin plant
 
 
 @dataclass(frozen=True)
@@ -99,6 +110,8 @@ class TuningSpec:
         cases: ``"suite"`` (seeds x payloads on the nominal plant), ``"randomized"``
             (``TUNING_CASES``; ``seeds`` and ``payloads_kg`` unused, metric TrackingLoss) or
             ``"robust"`` (``ROBUST_CASES`` on the training structures; metric RobustLoss).
+        max_ms: the margin constraint (module docstring): the largest sensitivity peak a
+            candidate may have on the linearised training plants; None: none.
     """
 
     controller: str = "pid"
@@ -112,6 +125,7 @@ class TuningSpec:
     popsize: int = 10
     seed: int = 0
     cases: str = "suite"
+    max_ms: float | None = None
 
     def __post_init__(self) -> None:
         def bad(msg: str) -> UserError:
@@ -139,6 +153,14 @@ class TuningSpec:
                 raise bad(f"bounds of {k} must be finite with 0 <= LO <= HI, got {lo:g} {hi:g}")
         if not self.tuned:
             raise bad("nothing to tune (every bound has LO == HI)")
+        if self.max_ms is not None:
+            from armsim.training.loop_laws import LAWS
+
+            if not (isinstance(self.max_ms, int | float) and 1.0 < self.max_ms < math.inf):
+                raise bad(f"max_ms must be a number above 1, got {self.max_ms!r}")
+            if self.controller not in LAWS:
+                raise bad(f"controller {self.controller} has no linear form for the margin "
+                          f"constraint; those with one: {', '.join(LAWS)}")
         overlap = set(self.bounds) & set(self.fixed)
         if overlap:
             raise bad(f"{', '.join(sorted(overlap))} both tuned and fixed")
@@ -253,6 +275,31 @@ class Objective:
                      f"{steps:,} steps", "lower --popsize, --duration or the cases")
         self._population: tuple | None = None
         self.last: np.ndarray | None = None
+        self.last_ms: np.ndarray | None = None  # worst Ms per candidate of the last call
+        self.margin_plants = None
+        if spec.max_ms is not None:
+            from armsim.training.loop_laws import margin_plants
+
+            self.margin_plants = margin_plants(self.cases.config.control_dt_s, arm=arm,
+                                               motor=motor, sensor=sensor)
+
+    def worst_ms(self, x: np.ndarray) -> np.ndarray:
+        """The largest sensitivity peak of each candidate (columns of ``x``) over the margin
+        plants (inf: unstable on one)."""
+        from armsim.training.loop_laws import sensitivity_peaks
+
+        spec = self.spec
+        x = np.asarray(x, dtype=float)
+        x = x[:, None] if x.ndim == 1 else x
+        motor = self.cases.motors[0]
+        out = np.empty(x.shape[1])
+        for j in range(x.shape[1]):
+            options = {**spec.fixed, **spec.fixed_bounds,
+                       **{k: float(x[i, j]) for i, k in enumerate(spec.tuned)}}
+            ctrl = registry.make_controller(spec.controller, self.cases.config.control_dt_s,
+                                            motor.supply_voltage_v, 1, options)
+            out[j] = max(sensitivity_peaks(ctrl, spec.controller, self.margin_plants))
+        return out
 
     def population(self, n_candidates: int):
         """(cases tiled for the candidates, their plant, the model output: None until the
@@ -292,6 +339,11 @@ class Objective:
             count = finite.sum(axis=1)
             cost = np.where(count > 0, self.spec.sign * np.where(finite, m, 0.0).sum(axis=1)
                             / np.maximum(count, 1), np.inf)
+        if self.margin_plants is not None:
+            ms = self.last_ms = self.worst_ms(x)
+            over = np.where(np.isfinite(ms), MS_WEIGHT * np.maximum(0.0, ms - self.spec.max_ms),
+                            MS_UNSTABLE_LOSS)
+            cost = cost + over
         return cost if np.ndim(x) > 1 else float(cost[0])
 
 
@@ -353,10 +405,11 @@ def tune(spec: TuningSpec, log: Callable[[str], None] | None = print,
 
 
 def gains_record(result: TuningResult, name: str, command: str,
-                 plant: dict | None = None) -> dict:
+                 plant: dict | None = None, objective: Objective | None = None) -> dict:
     """The content of a gains file (``controllers.registry``) for a tuning result: nothing in
     it changes between runs of the same command on the same software. ``plant``: the arm,
-    motor and sensor tuned on where not the datasheet's (``armsim tune --config``)."""
+    motor and sensor tuned on where not the datasheet's (``armsim tune --config``);
+    ``objective``: the one tuned with (its margin plants for the record's Ms)."""
     import platform
     from importlib import metadata
 
@@ -387,6 +440,21 @@ def gains_record(result: TuningResult, name: str, command: str,
                  "limit_cycle_weight": LIMIT_CYCLE_WEIGHT,
                  "plant": "randomised around armsim.params defaults with the training "
                           "structures, 1 ms physics and control"}
+    if spec.max_ms is not None:
+        from armsim.training.loop_laws import sensitivity_peaks
+
+        obj = objective or Objective(spec)
+        ctrl = registry.make_controller(spec.controller, obj.cases.config.control_dt_s,
+                                        obj.cases.motors[0].supply_voltage_v, 1,
+                                        result.options)
+        ms = sensitivity_peaks(ctrl, spec.controller, obj.margin_plants)
+        cases["margin"] = {
+            "max_ms": spec.max_ms, "weight_per_unit_ms": MS_WEIGHT,
+            "unstable_loss": MS_UNSTABLE_LOSS,
+            "plants": "armsim.training.loop_laws.margin_plants (the training structures at "
+                      "payloads 0, 0.75, 1.5 kg, hanging at rest, sampled at the control step)",
+            "ms_at_result": {label: (v if math.isfinite(v) else None)
+                             for (label, _, _), v in zip(obj.margin_plants, ms, strict=True)}}
     if plant is not None:
         cases["plant"] = {"source": "--config", **plant,
                           "note": "the payloads are the cases'; 1 ms physics and control"}

@@ -71,6 +71,10 @@ def arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--range", nargs=3, action="append", default=None,
                    metavar=("OPTION", "LO", "HI"),
                    help="bounds of any other option of the controller (repeatable)")
+    p.add_argument("--max-ms", type=number(1, 100, low_open=True), default=None, metavar="MS",
+                   help="margin constraint: the largest sensitivity peak Ms allowed on the "
+                        "linearised training structures (armsim.training.loop_laws; e.g. 2); "
+                        "a candidate beyond it pays a large cost (default: none)")
     g = p.add_argument_group("training cases")
     g.add_argument("--seeds", nargs="+", type=integer(0, 2**63 - 1),
                    default=list(DEFAULT_SEEDS), metavar="SEED",
@@ -153,7 +157,7 @@ def main(args) -> int:
     spec = TuningSpec(controller=args.controller, metric=metric, bounds=bounds,
                       seeds=tuple(args.seeds), payloads_kg=tuple(args.payloads),
                       duration_s=args.duration, maxiter=args.maxiter, popsize=args.popsize,
-                      seed=args.seed, cases=args.cases)
+                      seed=args.seed, cases=args.cases, max_ms=args.max_ms)
     spec.check_scorable()  # before any plant is built
     out: Path = args.out
     if out.suffix.lower() != ".json":
@@ -172,7 +176,8 @@ def main(args) -> int:
     tuned_on = None if args.config is None else {
         k: getattr(plant, k).to_dict() for k in ("arm", "motor", "sensor")}
     argv = args.script_argv + ([] if args.name else ["--name", name])  # rerun: the same file
-    write_gains(out, gains_record(result, name, command_line(SCRIPT, argv), tuned_on))
+    write_gains(out, gains_record(result, name, command_line(SCRIPT, argv), tuned_on,
+                                        objective))
     gains = ", ".join(f"{k}={v:.6g}" for k, v in result.options.items())
     print(f"{name}: {gains}; {spec.metric} {result.value:.4g} on the training cases "
           f"({result.wall_s:.0f} s); wrote {out}")

@@ -1,0 +1,107 @@
+"""The tuners' margin constraint: the sensitivity peak of a candidate's feedback law on the
+linearised training structures (never an unseen variant), the penalty it pays beyond the
+bound, and the shipped forms that were tuned with it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from armsim.errors import UserError
+from armsim.experiments.scoreboard import VARIANTS
+from armsim.linear import margins
+from armsim.params import ArmParams, MotorParams, SensorParams
+from armsim.training.cases import TRAINING_STRUCTURES
+from armsim.training.loop_laws import (
+    MARGIN_PAYLOADS_KG,
+    feedback_law,
+    margin_plants,
+    sensitivity_peak,
+    sensitivity_peaks,
+)
+from armsim.training.tuning import MS_UNSTABLE_LOSS, MS_WEIGHT, Objective, TuningSpec
+from controllers import registry
+
+DT_S = 1e-3
+MARGIN_FORMS = ("ctff-structural",)
+
+
+def ctff(kp: float, ki: float):
+    return registry.make_controller("ctff", DT_S, MotorParams().supply_voltage_v, 1,
+                                    {"kp": kp, "ki": ki})
+
+
+def test_the_margin_plants_are_the_training_structures_only():
+    """Each plant is a training structure (tests/test_unseen.py keeps those off every unseen
+    variant) at a payload of the robust cases' range: the flexible joints' frequencies and the
+    delays are the structures' own, none an unseen variant's."""
+    plants = margin_plants(DT_S)
+    flex = {round(a.locked_motor_frequency_hz(0.5), 6) for _, a, _ in plants if a.flexible}
+    assert flex == {st.flex_hz for st in TRAINING_STRUCTURES if st.flex_hz is not None}
+    delays = {round(p.nstates - plants[0][2].nstates) for lab, a, p in plants
+              if not a.flexible}  # a 3 ms delay at 1 ms adds three states
+    assert delays == {0, 3}
+    assert {a.payload_kg for _, a, _ in plants} == set(MARGIN_PAYLOADS_KG)
+    unseen = [v.params(ArmParams(), MotorParams(), SensorParams()) for v in VARIANTS
+              if v.unseen]
+    unseen_hz = {round(a.locked_motor_frequency_hz(0.5), 6) for a, _, _ in unseen
+                 if a.flexible}
+    assert unseen_hz and not flex & unseen_hz
+    assert 3e-3 not in {s.delay_s for _, _, s in unseen}
+
+
+@pytest.mark.parametrize("flex_hz", [None, 7.0])
+def test_the_grid_peak_is_the_analysis_ms(flex_hz):
+    """The tuner's Ms (one grid, every frequency at once) is analyze's (grid and refinement)
+    to the grid's resolution, rigid and on a lightly damped joint."""
+    arm = ArmParams() if flex_hz is None else ArmParams().with_flexible_joint(flex_hz)
+    plants = [p for p in margin_plants(DT_S, payloads_kg=(0.5,))
+              if p[1].flexible == (flex_hz is not None) and not p[0].startswith("delay")]
+    c = ctff(8.0, 20.0)
+    law, _ = feedback_law(c, "ctff", arm, 0.0)
+    import control as ct
+
+    loop = ct.series(plants[0][2], law)
+    ms = margins(loop).sensitivity_peak
+    assert sensitivity_peak(loop, np.logspace(-2, math.log10(math.pi / DT_S), 4000)[:-1]) \
+        == pytest.approx(ms, rel=2e-3)
+
+
+def test_a_candidate_beyond_the_bound_pays_and_one_inside_does_not():
+    """ctff at kp 200 (ctff-tuned's gain) is unstable on the 7 Hz training joint; at kp 5,
+    ki 10 its worst Ms is under 2; one at kp 20, ki 100 is stable with Ms between 2 and 10."""
+    spec = TuningSpec("ctff", cases="robust", metric="RobustLoss", max_ms=2.0,
+                      bounds={"kp": (0, 200), "ki": (0, 400)})
+    obj = Objective(spec)
+    x = np.array([[200.0, 5.0, 20.0], [400.0, 10.0, 100.0]])
+    ms = obj.worst_ms(x)
+    assert math.isinf(ms[0]) and ms[1] < 2.0 and 2.0 < ms[2] < 10.0
+    base = TuningSpec("ctff", cases="robust", metric="RobustLoss",
+                      bounds={"kp": (0, 200), "ki": (0, 400)})
+    assert Objective(base).margin_plants is None
+    obj.metrics = lambda x: np.zeros((np.shape(x)[1], 1))  # the tracking part set aside
+    np.testing.assert_allclose(obj(x), [MS_UNSTABLE_LOSS, 0.0, MS_WEIGHT * (ms[2] - 2.0)])
+
+
+@pytest.mark.parametrize("bad", [1.0, 0.5, math.inf])
+def test_bad_margin_bounds_are_refused(bad):
+    with pytest.raises(UserError, match="above 1"):
+        TuningSpec("ctff", bounds={"kp": (0, 200)}, max_ms=bad)
+
+
+@pytest.mark.parametrize("name", MARGIN_FORMS)
+def test_the_margin_forms_keep_their_bound(name):
+    """A shipped form tuned with --max-ms 2 has Ms <= 2 on every training plant, as its file
+    records, recomputed here from its options."""
+    d = registry.read_gains(registry.shipped_gains()[name]).data
+    assert "--max-ms 2" in d["command"] and "--cases robust" in d["command"]
+    margin = d["training_cases"]["margin"]
+    plants = margin_plants(DT_S)
+    c = registry.make_controller(d["controller"], DT_S, MotorParams().supply_voltage_v, 1,
+                                 d["options"])
+    ms = sensitivity_peaks(c, d["controller"], plants)
+    assert max(ms) <= margin["max_ms"] == 2.0
+    assert list(margin["ms_at_result"]) == [lab for lab, _, _ in plants]
+    np.testing.assert_allclose(list(margin["ms_at_result"].values()), ms, rtol=1e-9)
