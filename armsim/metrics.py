@@ -56,7 +56,10 @@ Control effort and chatter
     PeakVoltage = max |v|, MeanAbsVoltage = mean |v|, VoltageTotalVariation =
     sum |v[k+1] - v[k]| / (t[-1] - t[0]) (V/s: a +-A square wave of frequency f gives
     4 A f); PeakCurrent = max |i|, RMSCurrent = sqrt(mean i^2), TimeAtCurrentLimit = the
-    fraction of samples with |i| >= current_limit_a * (1 - 1e-6) (NaN without a limit).
+    fraction of samples with |i| >= current_limit_a * (1 - 1e-6) (NaN without a limit);
+    PeakCurrentHeld = max |i| outside the first 50 ms of the run and after each step (a
+    step's own current transient may reach the drive's limit; anything later, such as a
+    limit cycle at the limit, shows here).
 
 Limit cycles (``detect_limit_cycle``)
     A sustained oscillation of the angle while the reference holds still. In each hold
@@ -97,6 +100,7 @@ import numpy as np
 
 HOLD_END_WINDOW_S = 0.2  # HoldOffset averages |y - y_model| over the last 0.2 s of each hold
 KICK_WINDOW_S = 0.5  # WrongWayKick looks at the first 0.5 s after each step
+STEP_CURRENT_S = 0.05  # PeakCurrentHeld leaves out the first 50 ms after each step
 WRONG_WAY_MIN_RAD = 1e-3  # a kick above 1 mrad counts in WrongWayFraction
 CURRENT_LIMIT_RTOL = 1e-6  # |i| >= limit * (1 - 1e-6) counts as at the limit
 
@@ -116,7 +120,7 @@ METRIC_UNITS = {
     "HoldOffset": "rad", "HoldOffsetMax": "rad",
     "WrongWayKick": "rad", "WrongWayKickMedian": "rad", "WrongWayFraction": "1",
     "PeakVoltage": "V", "MeanAbsVoltage": "V", "VoltageTotalVariation": "V/s",
-    "PeakCurrent": "A", "RMSCurrent": "A", "TimeAtCurrentLimit": "1",
+    "PeakCurrent": "A", "PeakCurrentHeld": "A", "RMSCurrent": "A", "TimeAtCurrentLimit": "1",
     "LimitCycle": "1", "LimitCycleFraction": "1", "LimitCycleFrequency": "Hz",
     "LimitCycleAmplitude": "rad", "LimitCycleCurrentAmplitude": "A",
 }
@@ -142,6 +146,7 @@ METRIC_DESCRIPTIONS = {
     "MeanAbsVoltage": "mean |V|",
     "VoltageTotalVariation": "sum |dV| / duration: chatter (a +-A square wave at f gives 4 A f)",
     "PeakCurrent": "max |i|",
+    "PeakCurrentHeld": "max |i| outside the first 50 ms of the run and after each step",
     "RMSCurrent": "root mean square current",
     "TimeAtCurrentLimit": "share of the run with |i| at the drive current limit",
     "LimitCycle": "1 if a sustained angle oscillation appears in a hold, else 0",
@@ -447,6 +452,11 @@ def tracking_metrics(t: np.ndarray, r: np.ndarray, y: np.ndarray, v: np.ndarray 
                                         if duration > 0 else math.nan)
     if i is not None:
         out["PeakCurrent"] = _nan_max(np.abs(i))
+        held = np.ones(n, dtype=bool)
+        m_step = int(round(STEP_CURRENT_S / dt)) if dt > 0 else 0
+        for a in [0] + [s[0] for s in step_segments(t, r)]:
+            held[a:a + m_step] = False
+        out["PeakCurrentHeld"] = _nan_max(np.abs(i[held]))
         out["RMSCurrent"] = math.sqrt(_nan_mean(i**2)) if n else math.nan
         out["TimeAtCurrentLimit"] = (
             _nan_mean(np.abs(i) >= current_limit_a * (1 - CURRENT_LIMIT_RTOL))

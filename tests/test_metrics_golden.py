@@ -37,6 +37,7 @@ GOLDEN = {
     'MeanAbsVoltage': 6.014277588203253,
     'VoltageTotalVariation': 94.7603651172832,
     'PeakCurrent': 10.0,
+    'PeakCurrentHeld': 10.0,
     'RMSCurrent': 7.8000233607480025,
     'TimeAtCurrentLimit': 0.3749687526039497,
     'LimitCycle': 1.0,

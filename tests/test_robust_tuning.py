@@ -23,7 +23,7 @@ from armsim.training.cases import (
 from armsim.training.tuning import ROBUST_METRIC, TuningSpec
 from controllers import registry
 
-ROBUST_FORMS = ("pid2dof-ff-structural", "ctff-adaptive-structural")
+ROBUST_FORMS = ("pid2dof-ff-structural", "ctff-structural", "ctff-adaptive-structural")
 
 
 def test_every_case_carries_its_structure():

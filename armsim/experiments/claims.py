@@ -27,7 +27,7 @@ from armsim.results import markdown_table
 TIE = 1.25
 CHANGED_DYNAMICS = ("friction-x2", "resistance+30%", "friction-x2+resistance+30%")
 TWO_DOF = ("pid2dof-tuned", "pid2dof-ff-tuned", "pid2dof-ff-robust", "pid2dof-ff-structural")
-MODEL_BASED = ("ctff-tuned", "ctff-adaptive-tuned", "ctff-adaptive-robust",
+MODEL_BASED = ("ctff-tuned", "ctff-structural", "ctff-adaptive-tuned", "ctff-adaptive-robust",
                "ctff-adaptive-structural", "ctff",
                "ctff-adaptive")
 STUDY_BASELINES = ("pid", "pid-tuned", "pid2dof-tuned")

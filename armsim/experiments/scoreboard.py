@@ -70,8 +70,8 @@ STUDY_ANN = "ann-mrc"  # the registered name of the study's neural controller
 NEW_ANN = "ann"
 TWO_DOF_BASELINES = ("pid2dof-tuned", "pid2dof-ff-tuned", "pid2dof-ff-robust",
                      "pid2dof-ff-structural")
-MODEL_BASED_BASELINES = ("ctff-tuned", "ctff-adaptive-tuned", "ctff-adaptive-robust",
-                         "ctff-adaptive-structural")
+MODEL_BASED_BASELINES = ("ctff-tuned", "ctff-structural", "ctff-adaptive-tuned",
+                         "ctff-adaptive-robust", "ctff-adaptive-structural")
 DEFAULT_CONTROLLERS = ("pid", "pid-tuned", *TWO_DOF_BASELINES, *MODEL_BASED_BASELINES, STUDY_ANN,
                        "rl", NEW_ANN, "ann-adaptive")
 METRICS = SUMMARY_METRICS

@@ -10,6 +10,13 @@ stages, bit for bit on the same software (docs/training.md):
 4. selection (:func:`gate`, :func:`random_gate`): steps from rest and random steps on the
    selection seeds at 0-2 kg, rejected for a limit cycle or a wrong-way kick as the
    scoreboard's detectors see them; the earlier generations' means are tried, newest first.
+
+Options for a robust form (``TrainConfig``): ``base``, an ``ann`` checkpoint whose network is
+kept (stages 1 and 2 skipped); ``cases="robust"``, the scalars tuned on the tuning cases on
+the training structures (``armsim.training.cases.robust_cases``) scored by ``robust_loss``
+(the limit-cycle penalty); ``max_ms``, the tuners' margin constraint on the law's sensitivity
+peak over the linearised training structures (``armsim.training.loop_laws``); ``bounds``, the
+CMA-ES box (a margin asks for a lower kp than :data:`BOUNDS` allows).
 """
 
 from __future__ import annotations
@@ -28,7 +35,13 @@ from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig, check
 from armsim.randomization import CaseDistribution, draw, scaled_plant
 from armsim.reference_model import ReferenceModel
 from armsim.references import RandomStepsReference
-from armsim.training.cases import SELECTION_SEEDS, TUNING_CASES, tracking_loss
+from armsim.training.cases import (
+    SELECTION_SEEDS,
+    TUNING_CASES,
+    robust_cases,
+    robust_loss,
+    tracking_loss,
+)
 from controllers.ann.network import NET_ARRAYS, InverseDynamicsNet, features
 from controllers.ann.policy import FIXED, TUNED, NeuralFeedforwardController
 from controllers.pid2dof import PID2DOF
@@ -72,6 +85,11 @@ class TrainConfig:
         gate_hold_s: the hold of each step of the selection gate (s).
         gate_seeds: the random-step references of the gate's second part (:func:`random_gate`;
             empty: none).
+        base: an ``ann`` checkpoint whose network is kept (None: identify and fit one).
+        cases: ``"randomized"`` (``tuning`` as drawn) or ``"robust"`` (``tuning`` on the
+            training structures, scored by ``robust_loss``).
+        max_ms: the margin constraint on the tuned law (None: none).
+        bounds: the CMA-ES box, name -> (low, high, log scale).
     """
 
     seed: int = 0
@@ -92,8 +110,24 @@ class TrainConfig:
     fixed: dict = field(default_factory=lambda: dict(FIXED))
     gate_hold_s: float = GATE_HOLD_S
     gate_seeds: tuple[int, ...] = SELECTION_SEEDS
+    base: str | None = None
+    cases: str = "randomized"
+    max_ms: float | None = None
+    bounds: dict = field(default_factory=lambda: dict(BOUNDS))
 
     def __post_init__(self) -> None:
+        if self.cases not in ("randomized", "robust"):
+            raise UserError(f"neural training: cases must be randomized or robust, got "
+                            f"{self.cases!r}")
+        if self.max_ms is not None and not (isinstance(self.max_ms, int | float)
+                                            and 1.0 < self.max_ms < math.inf):
+            raise UserError(f"neural training: max_ms must be a number above 1, got "
+                            f"{self.max_ms!r}")
+        if set(self.bounds) != set(BOUNDS) or any(
+                not (0 <= lo < hi < math.inf) or (log and lo <= 0)
+                for lo, hi, log in self.bounds.values()):
+            raise UserError(f"neural training: bounds must give {', '.join(BOUNDS)} as "
+                            f"(low, high, log) with 0 <= low < high (low > 0 on a log scale)")
         check_fields(self, "neural training", ints={
             "seed": (0, 2**32 - 1), "stride": (1, 10**6), "hidden": (1, 1000),
             "train_samples": (100, 10**9), "validation_samples": (1, 10**9), "epochs": (0, 10**6),
@@ -262,7 +296,14 @@ class TuningObjective:
     def __init__(self, net: InverseDynamicsNet, cfg: TrainConfig, popsize: int,
                  arm: ArmParams | None = None, motor: MotorParams | None = None) -> None:
         self.net, self.cfg, self.popsize = net, cfg, popsize
-        self.cases = draw(cfg.tuning, arm, motor)
+        self.cases = (robust_cases(arm, motor, dist=cfg.tuning) if cfg.cases == "robust" else
+                      draw(cfg.tuning, arm, motor))
+        self.margin_plants = None
+        if cfg.max_ms is not None:
+            from armsim.training.loop_laws import margin_plants
+
+            self.margin_plants = margin_plants(self.cases.config.control_dt_s, arm=arm,
+                                               motor=motor)
         self.all = self.cases.tiled(popsize)
         self.plant = self.all.plant(islands=True)
         self.y_model = model_outputs(self.all, ReferenceModel())
@@ -275,9 +316,25 @@ class TuningObjective:
             self.net, {**per_arm, **self.cfg.fixed}, self.all.config.control_dt_s,
             self.plant.motors[0].supply_voltage_v, n_arms=self.all.n)
         ev = evaluate(ctrl, self.all, self.plant, y_model=self.y_model, metrics=False)
-        parts = tracking_loss(self.all, ev.trajectory, self.y_model)
+        loss = robust_loss if self.cfg.cases == "robust" else tracking_loss
+        parts = loss(self.all, ev.trajectory, self.y_model)
         self.last = {k: v.reshape(self.popsize, n) for k, v in parts.items()}
-        return self.last["loss"].mean(axis=1)
+        if self.margin_plants is None:
+            return self.last["loss"].mean(axis=1)
+        from armsim.training.loop_laws import margin_penalty
+
+        ms = self.last["WorstMs"] = self.worst_ms(scalars)
+        return self.last["loss"].mean(axis=1) + margin_penalty(ms, self.cfg.max_ms)
+
+    def worst_ms(self, scalars: np.ndarray) -> np.ndarray:
+        """Each candidate's (rows of ``scalars``) largest sensitivity peak on the margin
+        plants (``armsim.training.loop_laws``; inf: unstable on one)."""
+        from armsim.training.loop_laws import sensitivity_peaks
+
+        return np.array([max(sensitivity_peaks(NeuralFeedforwardController(
+            self.net, {**dict(zip(TUNED, map(float, row), strict=True)), **self.cfg.fixed},
+            self.all.config.control_dt_s, self.plant.motors[0].supply_voltage_v, n_arms=1),
+            "ann", self.margin_plants)) for row in np.atleast_2d(scalars)])
 
 
 def tune(net: InverseDynamicsNet, cfg: TrainConfig, arm: ArmParams | None = None,
@@ -285,8 +342,13 @@ def tune(net: InverseDynamicsNet, cfg: TrainConfig, arm: ArmParams | None = None
          ) -> tuple[dict, list[dict]]:
     """CMA-ES over the scalars of ``TUNED`` (see the module docstring); returns the final
     mean and the history (each generation's mean, best and median loss)."""
-    return cma_search(TuningObjective(net, cfg, cfg.popsize, arm, motor), TUNED, BOUNDS, START,
-                      cfg, log)
+    def inside(k, v):  # START, or the box's centre where a narrowed box leaves it out
+        lo, hi, log = cfg.bounds[k]
+        return v if lo <= v <= hi else math.sqrt(lo * hi) if log else (lo + hi) / 2
+
+    start = {k: inside(k, v) for k, v in START.items()}
+    return cma_search(TuningObjective(net, cfg, cfg.popsize, arm, motor), TUNED, cfg.bounds,
+                      start, cfg, log)
 
 
 def cma_search(objective: Callable[[np.ndarray], np.ndarray], names, bounds: dict,
@@ -383,6 +445,18 @@ def random_gate(net: InverseDynamicsNet, scalars: dict, fixed: dict = FIXED,
 
 
 # -- all of it ---------------------------------------------------------------------------------
+def base_network(path: str) -> tuple[dict, dict, dict, float, int, range]:
+    """The network arrays of an ``ann`` checkpoint and its identification and fit reports, as
+    :func:`train` reports its own (``TrainConfig.base``)."""
+    from controllers.ann.checkpoint import read_checkpoint
+
+    meta, net, _ = read_checkpoint(path)
+    fit = dict(meta.get("network_fit", {}))
+    return (dict(net.arrays), meta.get("identification", {}), fit,
+            float(fit.get("validation_rms_v", math.nan)), int(fit.get("train_samples", 0)),
+            range(int(fit.get("validation_samples", 0))))
+
+
 @dataclass
 class Trained:
     arrays: dict
@@ -401,27 +475,33 @@ def train(cfg: TrainConfig, arm: ArmParams | None = None, motor: MotorParams | N
 
     timings = {}
     t0 = time.perf_counter()
-    log("stage 1/4: identification data from the batched plant")
-    X, Y, ident = collect_identification(cfg, arm, motor, log)
-    timings["identification_s"] = time.perf_counter() - t0
-    rng = np.random.default_rng(cfg.seed)
-    idx = rng.permutation(len(X))
-    n_train = min(cfg.train_samples, len(X) // 2)
-    tr, va = idx[:n_train], idx[n_train:n_train + cfg.validation_samples]
-    log(f"stage 2/4: the inverse-dynamics network on {n_train} of {len(X)} samples")
-    t1 = time.perf_counter()
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # deterministic, and the fastest for these tiny networks
-    try:
-        arrays, fit = fit_network(X[tr], Y[tr], cfg, log)
-    finally:
-        torch.set_num_threads(threads)
-    net = InverseDynamicsNet(arrays)
-    f0, f1 = net.parts(features(X[va, 0], X[va, 1], X[va, 2], X[va, 4], X[va, 5]))
-    val_rms = float(np.sqrt(np.mean((f0 + X[va, 3] * f1 - Y[va]) ** 2)))
-    log(f"network: validation RMS {val_rms * 1e3:.2f} mV on {len(va)} held-out samples")
-    timings["network_s"] = time.perf_counter() - t1
-    log(f"stage 3/4: CMA-ES over {', '.join(TUNED)} in the batched plant "
+    if cfg.base is not None:
+        arrays, ident, fit, val_rms, n_train, va = base_network(cfg.base)
+        net = InverseDynamicsNet(arrays)
+        log(f"stages 1-2/4: the network of {cfg.base} (its identification and fit kept)")
+    else:
+        log("stage 1/4: identification data from the batched plant")
+        X, Y, ident = collect_identification(cfg, arm, motor, log)
+        timings["identification_s"] = time.perf_counter() - t0
+        rng = np.random.default_rng(cfg.seed)
+        idx = rng.permutation(len(X))
+        n_train = min(cfg.train_samples, len(X) // 2)
+        tr, va = idx[:n_train], idx[n_train:n_train + cfg.validation_samples]
+        log(f"stage 2/4: the inverse-dynamics network on {n_train} of {len(X)} samples")
+        t1 = time.perf_counter()
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)  # deterministic, and the fastest for these tiny networks
+        try:
+            arrays, fit = fit_network(X[tr], Y[tr], cfg, log)
+        finally:
+            torch.set_num_threads(threads)
+        net = InverseDynamicsNet(arrays)
+        f0, f1 = net.parts(features(X[va, 0], X[va, 1], X[va, 2], X[va, 4], X[va, 5]))
+        val_rms = float(np.sqrt(np.mean((f0 + X[va, 3] * f1 - Y[va]) ** 2)))
+        log(f"network: validation RMS {val_rms * 1e3:.2f} mV on {len(va)} held-out samples")
+        timings["network_s"] = time.perf_counter() - t1
+    log(f"stage 3/4: CMA-ES over {', '.join(TUNED)} in the batched plant, {cfg.cases} cases"
+        + ("" if cfg.max_ms is None else f", Ms <= {cfg.max_ms:g}") + " "
         f"({cfg.generations} generations x {cfg.popsize} candidates x {cfg.tuning.n_cases} "
         f"cases)")
     t2 = time.perf_counter()
@@ -456,5 +536,6 @@ def train(cfg: TrainConfig, arm: ArmParams | None = None, motor: MotorParams | N
     reports = {"identification": ident, "network_fit": {**fit, "validation_rms_v": val_rms,
                                                         "train_samples": n_train,
                                                         "validation_samples": len(va)},
+               **({} if cfg.base is None else {"base": cfg.base}),
                "tuning_history": history, "gate": gates, "timings_s": timings}
     return Trained(arrays, {**chosen, **cfg.fixed}, reports)

@@ -101,6 +101,8 @@ def _ann_law(controller, name: str, angle_rad: float) -> ct.StateSpace:
 # -- sensitivity peaks on the training structures -------------------------------------------
 MARGIN_PAYLOADS_KG = (0.0, 0.75, 1.5)  # the robust cases' payload range, ends and middle
 MS_GRID_POINTS = 4000  # log-spaced up to Nyquist: 0.35 % apart, a tenth of the 7 Hz mode's width
+MS_WEIGHT = 10.0  # a tuner's cost per unit of the worst sensitivity peak beyond its bound
+MS_UNSTABLE_LOSS = 50.0  # the cost added for a loop unstable on a margin plant
 
 
 def margin_plants(control_dt_s: float, structures=None, payloads_kg=MARGIN_PAYLOADS_KG,
@@ -160,3 +162,12 @@ def sensitivity_peaks(controller, name: str, plants) -> list[float]:
         law, _ = feedback_law(controller, name, arm, 0.0)
         out.append(sensitivity_peak(ct.series(plant, law), w))
     return out
+
+
+def margin_penalty(worst_ms: np.ndarray, max_ms: float) -> np.ndarray:
+    """A tuner's cost for candidates' worst sensitivity peaks (``armsim.training.tuning``'s
+    docstring): ``MS_WEIGHT`` per unit beyond ``max_ms``, ``MS_UNSTABLE_LOSS`` where
+    unstable (inf)."""
+    worst_ms = np.asarray(worst_ms, dtype=float)
+    return np.where(np.isfinite(worst_ms), MS_WEIGHT * np.maximum(0.0, worst_ms - max_ms),
+                    MS_UNSTABLE_LOSS)

@@ -74,6 +74,7 @@ from armsim.training.cases import (
     suite_reference,
     tracking_loss,
 )
+from armsim.training.loop_laws import MS_UNSTABLE_LOSS, MS_WEIGHT, margin_penalty
 from controllers import registry
 
 DEFAULT_BOUNDS = {"kp": (0.0, 200.0), "ki": (0.0, 400.0), "kd": (0.0, 20.0)}
@@ -87,8 +88,6 @@ CASE_SETS = ("suite", "randomized", "robust")
 RANDOM_METRIC = "TrackingLoss"  # tracking_loss on the randomised cases
 ROBUST_METRIC = "RobustLoss"  # robust_loss on the robust forms' cases
 CASE_METRICS = {"randomized": RANDOM_METRIC, "robust": ROBUST_METRIC}
-MS_WEIGHT = 10.0  # cost per unit of the worst sensitivity peak beyond max_ms
-MS_UNSTABLE_LOSS = 50.0  # the cost added for a loop unstable on a margin plant
 
 
 @dataclass(frozen=True)
@@ -340,10 +339,8 @@ class Objective:
             cost = np.where(count > 0, self.spec.sign * np.where(finite, m, 0.0).sum(axis=1)
                             / np.maximum(count, 1), np.inf)
         if self.margin_plants is not None:
-            ms = self.last_ms = self.worst_ms(x)
-            over = np.where(np.isfinite(ms), MS_WEIGHT * np.maximum(0.0, ms - self.spec.max_ms),
-                            MS_UNSTABLE_LOSS)
-            cost = cost + over
+            self.last_ms = self.worst_ms(x)
+            cost = cost + margin_penalty(self.last_ms, self.spec.max_ms)
         return cost if np.ndim(x) > 1 else float(cost[0])
 
 

@@ -151,27 +151,61 @@ def ann_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tuning-cases", type=integer(1, 10_000), default=d.tuning.n_cases,
                    help=f"randomised tuning cases ({d.tuning.n_cases}; another number draws "
                         f"other cases)")
+    g = p.add_argument_group("a robust form")
+    g.add_argument("--base", type=path_arg, default=None,
+                   help="an ann checkpoint whose network is kept (identification and fit "
+                        "skipped; default: make one)")
+    g.add_argument("--cases", choices=("randomized", "robust"), default="randomized",
+                   help="robust: the scalars tuned on the robust forms' cases (the training "
+                        "structures, ROBUST_CASES, with the limit-cycle penalty; "
+                        "--tuning-cases and --case-duration do not change them)")
+    g.add_argument("--max-ms", type=number(1, 100, low_open=True), default=None, metavar="MS",
+                   help="margin constraint: the largest sensitivity peak Ms of the law on the "
+                        "linearised training structures (armsim.training.loop_laws)")
+    g.add_argument("--range", nargs=3, action="append", default=None,
+                   metavar=("SCALAR", "LO", "HI"),
+                   help="the CMA-ES box of one tuned scalar (its scale kept; repeatable)")
     p.add_argument("--no-check", action="store_true",
                    help="skip the held-out check after training")
     _output_arguments(p)
+
+
+def _ann_bounds(ranges) -> dict:
+    """ann's CMA-ES box with the ``--range`` entries applied."""
+    from armsim.training.ann import BOUNDS
+
+    bounds = dict(BOUNDS)
+    for name, lo, hi in ranges or ():
+        if name not in bounds:
+            raise UserError(f"--range {name}: not a tuned scalar of ann; those: "
+                            f"{', '.join(bounds)}")
+        try:
+            bounds[name] = (float(lo), float(hi), bounds[name][2])
+        except ValueError:
+            raise UserError(f"--range {name} {lo} {hi}: LO and HI must be numbers") from None
+    return bounds
 
 
 def ann_main(args) -> int:
     from armsim.io import atomic_write_json, atomic_write_text
     from armsim.reference_model import ReferenceModel
     from armsim.training import ann
-    from armsim.training.cases import refuse_test_seeds
+    from armsim.training.cases import ROBUST_CASES, refuse_test_seeds
     from controllers.ann.checkpoint import checkpoint_paths, save_checkpoint
 
     refuse_test_seeds(args.gate_seeds, "--gate-seeds")
     d, dur = ann.TrainConfig(), args.case_duration
+    tuning = (ROBUST_CASES if args.cases == "robust" else
+              replace(d.tuning, n_cases=args.tuning_cases, duration_s=dur))
     cfg = ann.TrainConfig(seed=args.seed, ident=replace(d.ident, n_cases=args.ident_cases,
                                                         duration_s=dur),
                           hidden=args.hidden, train_samples=args.train_samples,
                           epochs=args.epochs, lbfgs_iterations=args.lbfgs,
                           generations=args.generations, popsize=args.popsize,
-                          tuning=replace(d.tuning, n_cases=args.tuning_cases, duration_s=dur),
-                          gate_hold_s=args.gate_hold, gate_seeds=tuple(args.gate_seeds))
+                          tuning=tuning, gate_hold_s=args.gate_hold,
+                          gate_seeds=tuple(args.gate_seeds),
+                          base=None if args.base is None else str(args.base), cases=args.cases,
+                          max_ms=args.max_ms, bounds=_ann_bounds(args.range))
     checkpoint, folder, command, t0, log, lines = _start(args, "ann-", "train_ann.py",
                                                          checkpoint_paths)
 
