@@ -97,6 +97,11 @@ register("ann-adaptive", "controllers.ann_adaptive:from_checkpoint",
          "ann with its network's hidden layer as a basis whose output weights adapt online "
          "(feedback-error learning, leakage, projection); adapt=false: ann's law",
          checkpoint_format="armsim-ann-adaptive-controller")
+register("ann-structural", "controllers.ann.structural:from_checkpoint",
+         "ann with its scalars tuned on the training structures under a margin (Ms <= 2)")
+register("ann-adaptive-structural", "controllers.ann_adaptive.structural:from_checkpoint",
+         "ann-adaptive on ann-structural, its rates tuned on the training structures under a "
+         "margin (Ms <= 2)")
 register("ann-mrc", "controllers.ann_mrc:from_checkpoint",
          "the study's neural model-reference controller (NARX plant model + BPTT), kept as "
          "the study made it", checkpoint_format="armsim-ann-controller")

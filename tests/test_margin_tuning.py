@@ -4,7 +4,9 @@ bound, and the shipped forms that were tuned with it."""
 
 from __future__ import annotations
 
+import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -13,10 +15,11 @@ from armsim.errors import UserError
 from armsim.experiments.scoreboard import VARIANTS
 from armsim.linear import margins
 from armsim.params import ArmParams, MotorParams, SensorParams
-from armsim.training.cases import TRAINING_STRUCTURES
+from armsim.training.cases import ROBUST_CASES, TRAINING_STRUCTURES
 from armsim.training.loop_laws import (
     MARGIN_PAYLOADS_KG,
     feedback_law,
+    margin_penalty,
     margin_plants,
     sensitivity_peak,
     sensitivity_peaks,
@@ -91,17 +94,63 @@ def test_bad_margin_bounds_are_refused(bad):
         TuningSpec("ctff", bounds={"kp": (0, 200)}, max_ms=bad)
 
 
+def made_by(name: str) -> str:
+    """The command a shipped form was made by (its gains file's or its checkpoint's)."""
+    c = registry.choice(name)
+    if c.gains is not None:
+        return c.gains.data["command"]
+    return json.loads(registry.default_artifact(name).read_text())["command"]
+
+
 @pytest.mark.parametrize("name", MARGIN_FORMS)
 def test_the_margin_forms_keep_their_bound(name):
-    """A shipped form tuned with --max-ms 2 has Ms <= 2 on every training plant, as its file
-    records, recomputed here from its options."""
-    d = registry.read_gains(registry.shipped_gains()[name]).data
-    assert "--max-ms 2" in d["command"] and "--cases robust" in d["command"]
-    margin = d["training_cases"]["margin"]
+    """A shipped form made with --max-ms 2 has Ms <= 2 on every training plant, recomputed
+    here from the controller it builds (a gains file also records the values)."""
+    assert "--max-ms 2" in made_by(name) and "--cases robust" in made_by(name)
+    c = registry.choice(name)
+    ctrl = registry.make_controller(c.controller, DT_S, MotorParams().supply_voltage_v, 1,
+                                    c.options)
     plants = margin_plants(DT_S)
-    c = registry.make_controller(d["controller"], DT_S, MotorParams().supply_voltage_v, 1,
-                                 d["options"])
-    ms = sensitivity_peaks(c, d["controller"], plants)
-    assert max(ms) <= margin["max_ms"] == 2.0
-    assert list(margin["ms_at_result"]) == [lab for lab, _, _ in plants]
-    np.testing.assert_allclose(list(margin["ms_at_result"].values()), ms, rtol=1e-9)
+    ms = sensitivity_peaks(ctrl, c.controller, plants)
+    assert max(ms) <= 2.0
+    if c.gains is not None:
+        margin = c.gains.data["training_cases"]["margin"]
+        assert margin["max_ms"] == 2.0
+        assert list(margin["ms_at_result"]) == [lab for lab, _, _ in plants]
+        np.testing.assert_allclose(list(margin["ms_at_result"].values()), ms, rtol=1e-9)
+
+
+def test_the_neural_options_are_checked():
+    from armsim.training import ann, ann_adaptive
+
+    for bad in ({"cases": "rigid"}, {"max_ms": 0.9},
+                {"bounds": {**ann.BOUNDS, "kp": (50.0, 10.0, False)}},
+                {"bounds": {"kp": (1.0, 10.0, False)}}):
+        with pytest.raises(UserError):
+            ann.TrainConfig(**bad)
+    for bad in ({"cases": "rigid"}, {"max_ms": 1.0}):
+        with pytest.raises(UserError):
+            ann_adaptive.TrainConfig(**bad)
+
+
+def test_the_neural_tuning_holds_its_law_to_the_margin():
+    """ann's shipped scalars (kp 197) are unstable on the 7 Hz training joint, a kp of 5
+    with ki 20 is not: the first pays MS_UNSTABLE_LOSS on top of its robust loss."""
+    from armsim.training import ann
+    from controllers.ann import DEFAULT_CHECKPOINT
+    from controllers.ann.checkpoint import read_checkpoint
+
+    meta, net, _ = read_checkpoint(DEFAULT_CHECKPOINT)
+    cfg = ann.TrainConfig(cases="robust", max_ms=2.0,
+                          tuning=replace(ROBUST_CASES, n_cases=6))
+    obj = ann.TuningObjective(net, cfg, 2)
+    assert {lab["structure"] for lab in obj.cases.labels} == {st.name for st in
+                                                              TRAINING_STRUCTURES}
+    shipped = [meta["scalars"][k] for k in ann.TUNED]
+    low = [5.0, 20.0, *shipped[2:]]
+    ms = obj.worst_ms(np.array([shipped, low]))
+    assert math.isinf(ms[0]) and ms[1] < 10.0
+    cost = obj(np.array([shipped, low]))
+    np.testing.assert_allclose(cost - obj.last["loss"].mean(axis=1),
+                               margin_penalty(ms, 2.0))
+    assert cost[0] - obj.last["loss"][0].mean() == MS_UNSTABLE_LOSS

@@ -18,6 +18,11 @@ four seeded stages on ``ann``'s trained network, bit for bit on the same softwar
 
 ``ann``'s network and scalars are taken from its checkpoint unchanged (made by its own
 command), so that ``adapt=False`` is ``ann``.
+
+Options for a robust form (``TrainConfig``), as ``ann``'s: ``cases="robust"``, the rates
+tuned on the tuning cases on the training structures (``armsim.training.cases.robust_cases``)
+scored by ``robust_loss``; ``max_ms``, the tuners' margin constraint on the law at a hold
+(``armsim.training.loop_laws``).
 """
 
 from __future__ import annotations
@@ -36,7 +41,14 @@ from armsim.params import check_fields
 from armsim.randomization import CaseDistribution, draw
 from armsim.reference_model import ReferenceModel
 from armsim.training import ann as ann_training
-from armsim.training.cases import SELECTION_SEEDS, TUNING_CASES, refuse_test_seeds, tracking_loss
+from armsim.training.cases import (
+    SELECTION_SEEDS,
+    TUNING_CASES,
+    refuse_test_seeds,
+    robust_cases,
+    robust_loss,
+    tracking_loss,
+)
 from controllers.ann import DEFAULT_CHECKPOINT as ANN_CHECKPOINT
 from controllers.ann.checkpoint import read_checkpoint as read_ann
 from controllers.ann.network import InverseDynamicsNet, features
@@ -81,6 +93,9 @@ class TrainConfig:
         fixed: the adaptive layer's fixed settings (``ADAPTIVE_FIXED``).
         gate_hold_s, gate_seeds: ``ann``'s selection gate (seeds: its random-step part; empty:
             skip it).
+        cases: ``"randomized"`` (``tuning`` as drawn) or ``"robust"`` (``tuning`` on the
+            training structures, scored by ``robust_loss``).
+        max_ms: the margin constraint on the law (None: none).
     """
 
     seed: int = 0
@@ -98,8 +113,17 @@ class TrainConfig:
     fixed: dict = field(default_factory=lambda: dict(ADAPTIVE_FIXED))
     gate_hold_s: float = ann_training.GATE_HOLD_S
     gate_seeds: tuple[int, ...] = SELECTION_SEEDS
+    cases: str = "randomized"
+    max_ms: float | None = None
 
     def __post_init__(self) -> None:
+        if self.cases not in ("randomized", "robust"):
+            raise UserError(f"adaptive neural training: cases must be randomized or robust, "
+                            f"got {self.cases!r}")
+        if self.max_ms is not None and not (isinstance(self.max_ms, int | float)
+                                            and 1.0 < self.max_ms < math.inf):
+            raise UserError(f"adaptive neural training: max_ms must be a number above 1, got "
+                            f"{self.max_ms!r}")
         check_fields(self, "adaptive neural training", ints={
             "seed": (0, 2**32 - 1), "stride": (1, 10**6), "generations": (0, 10**6),
             "popsize": (2, 10**4)},
@@ -181,7 +205,12 @@ class TuningObjective:
                  cfg: TrainConfig, popsize: int) -> None:
         self.net, self.scalars, self.theta0, self.cfg = net, scalars, theta0, cfg
         self.popsize = popsize
-        self.cases = draw(cfg.tuning)
+        self.cases = robust_cases(dist=cfg.tuning) if cfg.cases == "robust" else draw(cfg.tuning)
+        self.margin_plants = None
+        if cfg.max_ms is not None:
+            from armsim.training.loop_laws import margin_plants
+
+            self.margin_plants = margin_plants(self.cases.config.control_dt_s)
         self.all = self.cases.tiled(popsize)
         self.plant = self.all.plant(islands=True)
         self.y_model = model_outputs(self.all, ReferenceModel())
@@ -194,8 +223,24 @@ class TuningObjective:
             self.all.config.control_dt_s, self.plant.motors[0].supply_voltage_v,
             n_arms=self.all.n)
         ev = evaluate(ctrl, self.all, self.plant, y_model=self.y_model, metrics=False)
-        loss = tracking_loss(self.all, ev.trajectory, self.y_model)["loss"]
-        return loss.reshape(self.popsize, n).mean(axis=1)
+        score = robust_loss if self.cfg.cases == "robust" else tracking_loss
+        loss = score(self.all, ev.trajectory, self.y_model)["loss"].reshape(self.popsize, n)
+        if self.margin_plants is None:
+            return loss.mean(axis=1)
+        from armsim.training.loop_laws import margin_penalty
+
+        return loss.mean(axis=1) + margin_penalty(self.worst_ms(rates), self.cfg.max_ms)
+
+    def worst_ms(self, rates: np.ndarray) -> np.ndarray:
+        """Each candidate's (rows of ``rates``) largest sensitivity peak on the margin plants
+        (``armsim.training.loop_laws``; inf: unstable on one)."""
+        from armsim.training.loop_laws import sensitivity_peaks
+
+        return np.array([max(sensitivity_peaks(AdaptiveNeuralController(
+            self.net, self.scalars,
+            {**dict(zip(ADAPTIVE, map(float, row), strict=True)), **self.cfg.fixed},
+            self.theta0, self.all.config.control_dt_s, self.plant.motors[0].supply_voltage_v,
+            n_arms=1), "ann-adaptive", self.margin_plants)) for row in np.atleast_2d(rates)])
 
 
 def tune(net: InverseDynamicsNet, scalars: dict, theta0: np.ndarray, cfg: TrainConfig,
@@ -261,7 +306,8 @@ def train(cfg: TrainConfig, log: Callable[[str], None] = print) -> Trained:
         f", |theta0| {prior['theta0_norm']:.3f}")
     timings["prior_s"] = time.perf_counter() - t1
     log(f"stage 3/4: CMA-ES over {', '.join(ADAPTIVE)} with the adaptation in the batched "
-        f"loop ({cfg.generations} generations x {cfg.popsize} candidates x "
+        f"loop, {cfg.cases} cases" + ("" if cfg.max_ms is None else f", Ms <= {cfg.max_ms:g}")
+        + f" ({cfg.generations} generations x {cfg.popsize} candidates x "
         f"{cfg.tuning.n_cases} cases)")
     t2 = time.perf_counter()
     final, history = tune(net, scalars, theta0, cfg, log)

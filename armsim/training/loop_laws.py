@@ -23,6 +23,9 @@ LAWS = {"pid": "PID (derivative on the measurement)",
                "(noise gain 1, model at rest)",
         "ann-adaptive": "its PI and payload law, converged at a hold (noise gain 1, model at "
                         "rest: the weights' speed gate shut)"}
+# registered forms whose law is another's (their own checkpoints)
+LAWS.update({"ann-structural": LAWS["ann"], "ann-adaptive-structural": LAWS["ann-adaptive"]})
+LAW_OF = {"ann-structural": "ann", "ann-adaptive-structural": "ann-adaptive"}
 
 
 class NotLinearisable(UserError):
@@ -49,6 +52,7 @@ def feedback_law(controller, name: str, arm: ArmParams, angle_rad: float
     if name not in LAWS:
         raise NotLinearisable(f"controller {name} has no linear form for analyze; supported: "
                               f"{', '.join(LAWS)} (and their gains files)")
+    what, name = LAWS[name], LAW_OF.get(name, name)
     h = controller.dt_s
     if name in ("pid", "pid2dof"):
         pid = controller if name == "pid" else controller.pid
@@ -59,9 +63,9 @@ def feedback_law(controller, name: str, arm: ArmParams, angle_rad: float
         num = np.polyadd(np.polyadd(kp * np.polymul([1, -1], [1, -a]),
                                     ki * h * np.array([1.0, -a, 0.0])),
                          g * np.polymul([1, -1], [1, -1]))
-        return _discrete(num, np.polymul([1, -1], [1, -a]), h), LAWS[name]
+        return _discrete(num, np.polymul([1, -1], [1, -a]), h), what
     if name in ("ann", "ann-adaptive"):
-        return _ann_law(controller, name, angle_rad), LAWS[name]
+        return _ann_law(controller, name, angle_rad), what
     kp, ki = float(controller.kp), float(controller.ki)
     ka = 0.0
     if name == "ctff-adaptive":
@@ -71,11 +75,11 @@ def feedback_law(controller, name: str, arm: ArmParams, angle_rad: float
                                           controller.gear_power_w)
         ka = float(controller.gamma_e) * kp * dv_dp**2  # V/(rad*s)
     if ka == 0.0:  # kp + ki h z/(z-1)
-        return _discrete([kp + ki * h, -kp], [1.0, -1.0], h), LAWS[name]
+        return _discrete([kp + ki * h, -kp], [1.0, -1.0], h), what
     tau = m.inductance_h / m.resistance_ohm  # the feedforward's L di/dt (s)
     # kp + ki h z/(z-1) + ka h/(z-1) + ka tau/z, over z (z-1)
     return _discrete([kp + ki * h, -kp + ka * (h + tau), -ka * tau], [1.0, -1.0, 0.0],
-                     h), LAWS[name]
+                     h), what
 
 
 def _ann_law(controller, name: str, angle_rad: float) -> ct.StateSpace:

@@ -268,6 +268,14 @@ def adaptive_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"random-step references of the gate's second part, never the "
                         f"scoreboard's test seeds ({d.gate_seeds[0]}-{d.gate_seeds[-1]}; "
                         f"none given: skip it)")
+    g = p.add_argument_group("a robust form")
+    g.add_argument("--cases", choices=("randomized", "robust"), default="randomized",
+                   help="robust: the rates tuned on the robust forms' cases (the training "
+                        "structures, ROBUST_CASES, with the limit-cycle penalty; "
+                        "--tuning-cases and --case-duration do not change them)")
+    g.add_argument("--max-ms", type=number(1, 100, low_open=True), default=None, metavar="MS",
+                   help="margin constraint: the largest sensitivity peak Ms of the law at a "
+                        "hold on the linearised training structures (armsim.training.loop_laws)")
     p.add_argument("--no-check", action="store_true",
                    help="skip the held-out check after training")
     _output_arguments(p)
@@ -277,7 +285,7 @@ def adaptive_main(args) -> int:
     from armsim.io import atomic_write_json, atomic_write_text
     from armsim.reference_model import ReferenceModel
     from armsim.training import ann_adaptive
-    from armsim.training.cases import refuse_test_seeds
+    from armsim.training.cases import ROBUST_CASES, refuse_test_seeds
     from controllers.ann_adaptive.checkpoint import checkpoint_paths, save_checkpoint
 
     refuse_test_seeds(args.gate_seeds, "--gate-seeds")
@@ -286,8 +294,10 @@ def adaptive_main(args) -> int:
         seed=args.seed, base=None if args.base is None else str(args.base),
         ident=replace(d.ident, n_cases=args.ident_cases, duration_s=dur),
         generations=args.generations, popsize=args.popsize,
-        tuning=replace(d.tuning, n_cases=args.tuning_cases, duration_s=dur),
-        gate_hold_s=args.gate_hold, gate_seeds=tuple(args.gate_seeds))
+        tuning=(ROBUST_CASES if args.cases == "robust" else
+                replace(d.tuning, n_cases=args.tuning_cases, duration_s=dur)),
+        gate_hold_s=args.gate_hold, gate_seeds=tuple(args.gate_seeds), cases=args.cases,
+        max_ms=args.max_ms)
     checkpoint, folder, command, t0, log, lines = _start(
         args, "ann-adaptive-", "train_ann_adaptive.py", checkpoint_paths)
 
