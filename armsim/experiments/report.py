@@ -100,6 +100,8 @@ def gains_table() -> str:
         cases = kinds.get(tc.get("kind")) or \
             (f"seeds {', '.join(map(str, tc.get('seeds', [])))} x "
              f"{', '.join(f'{x:g}' for x in tc.get('payloads_kg', []))} kg")
+        if "margin" in tc:
+            cases += f"; Ms <= {tc['margin']['max_ms']:g} on the linearised training structures"
         rows.append({"gains file": f"`{name}`", "controller": f"`{g.controller}`",
                      "options": ", ".join(f"{k} {v:.4g}" for k, v in g.options.items()),
                      "tuned on": f"{g.data.get('metric')}, {cases}",
@@ -245,7 +247,8 @@ def margins_table() -> str:
     plants = (("nominal", ArmParams()), ("flexible joint 15 Hz",
                                          ArmParams().with_flexible_joint()))
     rows = []
-    for name in ["pid", *registry.shipped_gains(), "ann", "ann-adaptive"]:
+    for name in ["pid", *registry.shipped_gains(), "ann", "ann-adaptive", "ann-structural",
+                 "ann-adaptive-structural"]:
         c = registry.choice(name)
         if c.controller not in LAWS:
             continue

@@ -9,7 +9,8 @@ stages, bit for bit on the same software (docs/training.md):
    of :data:`BOUNDS`) in the batched loop on ``TUNING_CASES``, scored by ``tracking_loss``;
 4. selection (:func:`gate`, :func:`random_gate`): steps from rest and random steps on the
    selection seeds at 0-2 kg, rejected for a limit cycle or a wrong-way kick as the
-   scoreboard's detectors see them; the earlier generations' means are tried, newest first.
+   scoreboard's detectors see them (and, with a margin, for an Ms beyond it); the earlier
+   generations' means are tried, newest first.
 
 Options for a robust form (``TrainConfig``): ``base``, an ``ann`` checkpoint whose network is
 kept (stages 1 and 2 skipped); ``cases="robust"``, the scalars tuned on the tuning cases on
@@ -512,7 +513,15 @@ def train(cfg: TrainConfig, arm: ArmParams | None = None, motor: MotorParams | N
     candidates = [("final mean", final)] + [(f"generation {h['generation']} mean", h["mean"])
                                             for h in reversed(history[:-1])]
     chosen, gates = None, []
+    margin = None if cfg.max_ms is None else TuningObjective(net, replace(cfg, popsize=2), 1,
+                                                             arm, motor)
     for name, c in candidates:
+        if margin is not None:  # the margin first: a candidate beyond it is rejected
+            ms = float(margin.worst_ms(np.array([[c[k] for k in TUNED]]))[0])
+            if not ms <= cfg.max_ms:
+                gates.append({"candidate": name, "pass": False, "worst_ms": ms})
+                log(f"gate: {name}: Ms {ms:.3g} > {cfg.max_ms:g} -> reject")
+                continue
         g = gate(net, c, cfg.fixed, arm, motor, hold_s=cfg.gate_hold_s)
         entry = {"candidate": name, **{k: g[k] for k in ("pass", "limit_cycles",
                                                          "worst_kick_rad")}}

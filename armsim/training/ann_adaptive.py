@@ -320,7 +320,14 @@ def train(cfg: TrainConfig, log: Callable[[str], None] = print) -> Trained:
          {**final, **{r: final[r] / 2 ** k for r in SLOWED}})
         for k in range(1, FALLBACK_HALVINGS + 1)]
     chosen, gates = None, []
+    margin = None if cfg.max_ms is None else TuningObjective(net, scalars, theta0, cfg, 1)
     for name, rates in candidates:
+        if margin is not None:  # the margin first: a candidate beyond it is rejected
+            ms = float(margin.worst_ms(np.array([[rates[k] for k in ADAPTIVE]]))[0])
+            if not ms <= cfg.max_ms:
+                gates.append({"candidate": name, "pass": False, "worst_ms": ms})
+                log(f"gate: {name}: Ms {ms:.3g} > {cfg.max_ms:g} -> reject")
+                continue
         entry = {"candidate": name, **selection(net, scalars, theta0, rates, cfg)}
         gates.append(entry)
         log(f"gate: {name}: steps from rest: {entry['limit_cycles']} limit cycles, worst kick "
