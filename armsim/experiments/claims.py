@@ -32,7 +32,8 @@ MODEL_BASED = ("ctff-tuned", "ctff-structural", "ctff-adaptive-tuned", "ctff-ada
                "ctff-adaptive")
 STUDY_BASELINES = ("pid", "pid-tuned", "pid2dof-tuned")
 FAMILIES = {"PID": ("pid", "pid-tuned"), "2-DOF PID": TWO_DOF,
-            "model-based": MODEL_BASED, "neural": ("ann", "ann-adaptive", "ann-mrc"),
+            "model-based": MODEL_BASED, "neural": ("ann", "ann-adaptive", "ann-structural",
+                                                       "ann-adaptive-structural", "ann-mrc"),
             "reinforcement learning": ("rl",)}
 # the adaptive model-based controller, tuned on the training seeds and on the randomised cases:
 # per variant the better of the two is the baseline
