@@ -128,10 +128,10 @@ def test_the_neural_options_are_checked():
                 {"bounds": {**ann.BOUNDS, "kp": (50.0, 10.0, False)}},
                 {"bounds": {"kp": (1.0, 10.0, False)}}):
         with pytest.raises(UserError):
-            ann.TrainConfig(**bad)
+            ann.AnnTrainConfig(**bad)
     for bad in ({"cases": "rigid"}, {"max_ms": 1.0}):
         with pytest.raises(UserError):
-            ann_adaptive.TrainConfig(**bad)
+            ann_adaptive.AnnAdaptiveTrainConfig(**bad)
 
 
 def test_the_neural_tuning_holds_its_law_to_the_margin():
@@ -142,7 +142,7 @@ def test_the_neural_tuning_holds_its_law_to_the_margin():
     from controllers.ann.checkpoint import read_checkpoint
 
     meta, net, _ = read_checkpoint(DEFAULT_CHECKPOINT)
-    cfg = ann.TrainConfig(cases="robust", max_ms=2.0,
+    cfg = ann.AnnTrainConfig(cases="robust", max_ms=2.0,
                           tuning=replace(ROBUST_CASES, n_cases=6))
     obj = ann.TuningObjective(net, cfg, 2)
     assert {lab["structure"] for lab in obj.cases.labels} == {st.name for st in
