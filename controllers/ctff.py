@@ -142,18 +142,32 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, astuple, dataclass
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
+from numba import carray
 
-from armsim.ops import ops_for, per_arm
+from armsim.jit import CompiledLaw, LawCall, address_of, clip, controller_cfunc, f8_array, kernel
+from armsim.ops import per_arm
 from armsim.params import ArmParams, MotorParams, ParamError
 from armsim.reference_model import ReferenceModel
+from controllers import prefilter as _pf
 from controllers.base import Controller
-from controllers.pid import check_gain
+from controllers.pid import check_gain, model_pi
 from controllers.prefilter import ModelPrefilter
+from controllers.schedules import (
+    N_NOISE_STATE,
+    N_RING_STATE,
+    RING_BAND_HZ,
+    RING_RELEASE_S,
+    RING_RMS_S,
+    NoiseSchedule,
+    RingSchedule,
+    noise_gain_arm,
+    ring_gain_arm,
+    scheduled_gains,
+)
 
 FRICTION_SPEED_RAD_S = 1e-4  # v_f: width of the Coulomb term's smooth sign (rad/s)
 GEAR_POWER_W = 1e-6  # P_g: width of the gear's quadrant blend, in tau * v (W)
@@ -172,18 +186,104 @@ TUNING_BOUNDS = {"kp": (0.0, 200.0), "ki": (0.0, 400.0), "gamma_i": (0.0, 100.0)
                  "gamma_e": (0.0, 20.0), "gamma_f": (0.0, 20.0), "sigma0_rad": (1e-4, 1e-2),
                  "ki_exponent": (1.0, 2.0)}
 NOISE_TAU_S = 0.2  # the noise estimate's time constant (s), as ann's
-# The ring schedule's band (Hz): above the reference model's motion (3 rad/s), around the loop
-# resonances a detuned loop must avoid (the flexible joints at 0-1.5 kg span about 4-90 Hz)
-RING_BAND_HZ = (3.0, 40.0)
-RING_RMS_S = 0.05  # the band-passed error's mean square over 50 ms by default
-RING_RELEASE_S = 5.0  # the envelope's release time constant by default (s)
+__all__ = ["RING_BAND_HZ", "NoiseSchedule", "RingSchedule"]  # (controllers.schedules')
 RING_BOUNDS = {"ring0_rad": (1e-9, 10.0), "ring_release_s": (1e-3, 1e4),
                "ring_rms_s": (1e-3, 10.0)}
 PAYLOAD_RANGE_KG = (0.0, 2.5)  # p_hat's projection
 COULOMB_MAX_NM = 1.0  # Fc_hat's projection: [0, this] (5.6x the datasheet's 0.18 N*m)
 
-_MATH = {"scalar": SimpleNamespace(sin=math.sin, tanh=math.tanh),
-         "array": SimpleNamespace(sin=np.sin, tanh=np.tanh)}
+# ArmModel.vector(): the model's numbers in the order of its fields
+(M_J0, M_JP, M_G0, M_GP, M_VISC, M_FC, M_KT, M_ETA, M_RES, M_IND, M_KE, M_PAYLOAD) = range(12)
+N_MODEL = 12
+
+
+@kernel
+def feedforward_of(k, payload_kg, coulomb_nm, q, v, a, inv_friction_speed, inv_gear_power):
+    """:meth:`ArmModel.feedforward` on the model vector ``k`` (``ArmModel.vector``), with
+    1 / v_f and 1 / P_g."""
+    sin_q, sgn_v = math.sin(q), math.tanh(v * inv_friction_speed)
+    tau = ((k[M_J0] + payload_kg * k[M_JP]) * a + k[M_VISC] * v + coulomb_nm * sgn_v
+           + (k[M_G0] + payload_kg * k[M_GP]) * sin_q)
+    s = 0.5 + 0.5 * math.tanh(tau * v * inv_gear_power)
+    eta = k[M_ETA]
+    amps_per_nm = (s / eta + (1.0 - s) * eta) / k[M_KT]
+    current = amps_per_nm * tau
+    volts_per_nm = k[M_RES] * amps_per_nm
+    dv_dp = volts_per_nm * (k[M_JP] * a + k[M_GP] * sin_q)
+    return (k[M_RES] * current + k[M_KE] * v, dv_dp, volts_per_nm * sgn_v, current,
+            abs(sgn_v))
+
+
+# The flat params array: these settings, the model (ArmModel.vector), the prefilter's
+# coefficients, then the per-arm rows (one column per arm)
+(S_DT, S_VMAX, S_INV_VF, S_INV_PG, S_ADAPTIVE, S_RING, S_P_LO, S_P_HI, S_FC_HI, S_ALPHA, S_HP,
+ S_LP) = range(12)
+N_SETTINGS = 12
+R_KP, R_KI, R_GAMMA_I, R_GAMMA_E, R_GAMMA_F, R_SIGMA0, R_KI_EXP, R_RING0, R_MS, R_DECAY = range(10)
+N_ROWS = 10
+# state rows: the prefilter's, these, the noise schedule's, the ring schedule's
+INTEGRAL, P_HAT, FC_HAT, CURRENT, FF_STARTED = range(_pf.N_STATE, _pf.N_STATE + 5)
+NOISE = _pf.N_STATE + 5
+RING = NOISE + N_NOISE_STATE
+N_STATE = RING + N_RING_STATE
+
+
+@kernel
+def ctff_arm(g, k, c, p, s, i, reference_rad, measured_rad):
+    """Arm i's voltage (V) for one sample: the module docstring's law (``ctff``, or
+    ``ctff-adaptive`` where ``g[S_ADAPTIVE]``), on the settings ``g``, the model ``k``, the
+    prefilter's coefficients ``c``, the per-arm rows ``p`` and the state ``s``."""
+    dt = g[S_DT]
+    x0, x1 = _pf.advance_arm(c, s, i, reference_rad, measured_rad)
+    y_m, v_m = _pf.output_of(c, x0, x1), _pf.velocity_of(c, x0, x1)
+    a = (_pf.velocity_of(c, s[_pf.X0, i], s[_pf.X1, i]) - v_m) / dt
+    v_ff, dv_dp, dv_dfc, current, moving = feedforward_of(
+        k, s[P_HAT, i], s[FC_HAT, i], y_m, v_m, a, g[S_INV_VF], g[S_INV_PG])
+    if s[FF_STARTED, i] == 0.0:
+        s[CURRENT, i], s[FF_STARTED, i] = current, 1.0
+    v_ff = v_ff + k[M_IND] * (current - s[CURRENT, i]) / dt
+    s[CURRENT, i] = current
+    e = y_m - measured_rad
+    kp, ki = p[R_KP, i], p[R_KI, i]
+    adaptive = g[S_ADAPTIVE] != 0.0
+    if adaptive:
+        gain = noise_gain_arm(s, NOISE, i, measured_rad, g[S_ALPHA], p[R_SIGMA0, i])
+        if g[S_RING] != 0.0:
+            gain = gain * ring_gain_arm(s, RING, i, e, g[S_HP], g[S_LP], p[R_MS, i],
+                                        p[R_DECAY, i], p[R_RING0, i])
+        kp, ki = scheduled_gains(kp, ki, gain, p[R_KI_EXP, i])
+    vmax = g[S_VMAX]
+    u, integral = model_pi(s[INTEGRAL, i], e, kp, ki, dt, vmax, v_ff)
+    s[INTEGRAL, i] = integral
+    if adaptive:  # the projected gradient laws
+        pv = kp * e
+        s[P_HAT, i] = clip(s[P_HAT, i] + dt * dv_dp * (p[R_GAMMA_I, i] * moving * integral
+                                                       + p[R_GAMMA_E, i] * pv),
+                           g[S_P_LO], g[S_P_HI])
+        s[FC_HAT, i] = clip(s[FC_HAT, i] + dt * p[R_GAMMA_F, i] * dv_dfc * (integral + pv),
+                            0.0, g[S_FC_HI])
+    return clip(u, -vmax, vmax)
+
+
+@kernel
+def _ctff_all(g, k, c, p, s, reference, measured, out) -> None:
+    for i in range(out.size):
+        out[i] = ctff_arm(g, k, c, p, s, i, reference[i], measured[i])
+
+
+def _ctff_entry(n, t_s, reference, measured, volts, params, state):
+    a = address_of(params)
+    g = f8_array(a, N_SETTINGS)
+    a += 8 * N_SETTINGS
+    k = f8_array(a, N_MODEL)
+    a += 8 * N_MODEL
+    c = f8_array(a, _pf.N_COEFFICIENTS)
+    a += 8 * _pf.N_COEFFICIENTS
+    _ctff_all(g, k, c, f8_array(a, (N_ROWS, n)), carray(state, (N_STATE, n)),
+              carray(reference, n), carray(measured, n), carray(volts, n))
+
+
+_CTFF_CFUNC = controller_cfunc(_ctff_entry)
 
 
 @dataclass(frozen=True)
@@ -257,33 +357,29 @@ class ArmModel:
                 raise ValueError(f"model file {p}: {key}: {exc}") from None
         return cls.from_params(parts["arm"], parts["motor"])
 
-    def feedforward(self, payload_kg, coulomb_nm, angle_rad, velocity_rad_s,
-                    acceleration_rad_s2, m, friction_speed_rad_s: float = FRICTION_SPEED_RAD_S,
+    def vector(self) -> np.ndarray:
+        """The model's numbers in the order of its fields (the compiled law's ``k``)."""
+        return np.array(astuple(self), dtype=float)
+
+    def feedforward(self, payload_kg: float, coulomb_nm: float, angle_rad: float,
+                    velocity_rad_s: float, acceleration_rad_s2: float,
+                    friction_speed_rad_s: float = FRICTION_SPEED_RAD_S,
                     gear_power_w: float = GEAR_POWER_W) -> tuple:
         """The voltage that moves the model along (angle, velocity, acceleration), without the
-        winding's L di/dt (it needs the last sample's current), and its regressors.
+        winding's L di/dt (it needs the last sample's current), and its regressors (the law's
+        own compiled function, :func:`feedforward_of`).
 
         Args:
-            payload_kg, coulomb_nm: the payload and Coulomb friction to use (floats or
-                arrays). m: the math namespace (``sin``, ``tanh``) for floats or arrays.
+            payload_kg, coulomb_nm: the payload and Coulomb friction to use.
 
         Returns:
             (R i + Ke N v in V, dV/dp in V/kg, dV/dFc in V/(N*m), the current i in A, and
             |tanh(v / v_f)|: 1 while the model moves, 0 at rest).
         """
-        q, v, a = angle_rad, velocity_rad_s, acceleration_rad_s2
-        sin_q, sgn_v = m.sin(q), m.tanh(v * (1.0 / friction_speed_rad_s))
-        tau = ((self.inertia_kg_m2 + payload_kg * self.inertia_per_kg_m2) * a
-               + self.viscous_nm_s_per_rad * v + coulomb_nm * sgn_v
-               + (self.gravity_nm + payload_kg * self.gravity_per_kg_nm) * sin_q)
-        s = 0.5 + 0.5 * m.tanh(tau * v * (1.0 / gear_power_w))
-        eta = self.efficiency
-        amps_per_nm = (s / eta + (1.0 - s) * eta) / self.torque_per_amp_nm_per_a
-        current = amps_per_nm * tau
-        volts_per_nm = self.resistance_ohm * amps_per_nm
-        dv_dp = volts_per_nm * (self.inertia_per_kg_m2 * a + self.gravity_per_kg_nm * sin_q)
-        return (self.resistance_ohm * current + self.emf_v_s_per_rad * v, dv_dp,
-                volts_per_nm * sgn_v, current, abs(sgn_v))
+        return feedforward_of(self.vector(), float(payload_kg), float(coulomb_nm),
+                              float(angle_rad), float(velocity_rad_s),
+                              float(acceleration_rad_s2), 1.0 / friction_speed_rad_s,
+                              1.0 / gear_power_w)
 
     def hold_polynomial(self, payload_kg: float, angle_rad: float, kp: float, ki: float,
                         gamma_i: float = 0.0, gamma_e: float = 0.0, gamma_f: float = 0.0,
@@ -314,89 +410,6 @@ def routh_stable(coefficients) -> bool:
     a4, a3, a2, a1, a0 = (float(c) for c in coefficients)
     return bool(min(a4, a3, a2, a1, a0) > 0 and a3 * a2 > a4 * a1
                 and a3 * a2 * a1 > a4 * a1 * a1 + a3 * a3 * a0)
-
-
-class NoiseSchedule:
-    """The gain factor g = 1 / (1 + sigma / sigma0), sigma the noise estimated from the second
-    difference of the reading (the module docstring; the schedule ``ann`` uses).
-
-    Args:
-        sigma0_rad: the noise at which g = 1/2 (one value or one per arm; None: g = 1 always).
-        dt_s: the sample time (s). tau_s: the estimate's time constant (s).
-        n_arms: arms (floats for 1, arrays for more).
-    """
-
-    def __init__(self, sigma0_rad, dt_s: float, tau_s: float = NOISE_TAU_S,
-                 n_arms: int = 1) -> None:
-        self.n_arms, self._ops = n_arms, ops_for(n_arms)
-        self.sigma0 = None if sigma0_rad is None else per_arm(sigma0_rad, n_arms, "sigma0_rad")
-        self._alpha = 1.0 - math.exp(-dt_s / tau_s)
-        self.reset()
-
-    def reset(self) -> None:
-        self.variance = self._ops.zeros(self.n_arms)  # rad^2
-        self._y1 = self._y2 = None
-
-    def gain(self, measured_rad):
-        """Take a reading into the noise estimate and return g (1.0 when unscheduled)."""
-        if self.sigma0 is None:
-            return 1.0
-        y = measured_rad
-        if self._y1 is None:
-            self._y1 = self._y2 = y
-        d2 = y - 2.0 * self._y1 + self._y2
-        self._y2, self._y1 = self._y1, y
-        self.variance = self.variance + self._alpha * (d2 * d2 / 6.0 - self.variance)
-        return 1.0 / (1.0 + self.variance**0.5 / self.sigma0)
-
-
-class RingSchedule:
-    """The gain factor g_r = 1 / (1 + (a / a0)^2), a the envelope of the RMS of the
-    reference-model error band-passed to :data:`RING_BAND_HZ` (the module docstring).
-
-    Args:
-        ring0_rad: a0, the envelope at which g_r = 1/2 (rad; one value or one per arm; None:
-            g_r = 1 always).
-        dt_s: the sample time (s).
-        release_s: the envelope's release time constant (s; one value or one per arm).
-        n_arms: arms (floats for 1, arrays for more).
-        rms_s: the mean square's time constant (s; one value or one per arm).
-    """
-
-    def __init__(self, ring0_rad, dt_s: float, release_s=RING_RELEASE_S,
-                 n_arms: int = 1, rms_s=RING_RMS_S) -> None:
-        self.n_arms, self._ops = n_arms, ops_for(n_arms)
-        self.ring0 = None if ring0_rad is None else per_arm(ring0_rad, n_arms, "ring0_rad")
-        lo, hi = (2 * math.pi * f * dt_s for f in RING_BAND_HZ)
-        self._hp = 1.0 / (1.0 + lo)  # x_hp += ... : tau / (tau + h), tau = 1 / (2 pi f)
-        self._lp = hi / (1.0 + hi)
-        self._ms = per_arm(1.0 - np.exp(-dt_s / np.asarray(rms_s, dtype=float)), n_arms,
-                           "ring_rms_s")
-        self._decay = per_arm(np.exp(-dt_s / np.asarray(release_s, dtype=float)), n_arms,
-                              "ring_release_s")
-        self.reset()
-
-    def reset(self) -> None:
-        zeros = self._ops.zeros
-        self.envelope = zeros(self.n_arms)  # rad
-        self._e1 = None
-        self._high = self._band = self._mean_square = zeros(self.n_arms)
-
-    def gain(self, error_rad):
-        """Take an error sample (rad) into the envelope and return g_r (1.0 when off)."""
-        if self.ring0 is None:
-            return 1.0
-        if self._e1 is None:
-            self._e1 = error_rad
-        self._high = self._hp * (self._high + error_rad - self._e1)
-        self._e1 = error_rad
-        self._band = self._band + self._lp * (self._high - self._band)
-        self._mean_square = self._mean_square + self._ms * (self._band * self._band
-                                                            - self._mean_square)
-        rms, held = self._mean_square**0.5, self.envelope * self._decay
-        self.envelope = self._ops.where(rms > held, rms, held)
-        q = self.envelope / self.ring0
-        return 1.0 / (1.0 + q * q)
 
 
 def _positive(name: str, value) -> float:
@@ -456,8 +469,6 @@ class ComputedTorque(Controller):
         p0 = self.model.payload_kg if payload_kg is None else payload_kg
         _in_range("payload_kg", p0, 0.0, 100.0, scalar=True)
         self.n_arms = n_arms
-        self._ops = ops_for(n_arms)
-        self._m = _MATH[self._ops.name]
         self.kp, self.ki = per_arm(kp, n_arms, "kp"), per_arm(ki, n_arms, "ki")
         self.payload_kg = float(p0)
         self.friction_speed_rad_s = _positive("friction_speed_rad_s", friction_speed_rad_s)
@@ -465,60 +476,82 @@ class ComputedTorque(Controller):
         self.reference_model = ReferenceModel(model_wn_rad_s, model_zeta)
         self.prefilter = ModelPrefilter(self.reference_model, self.dt_s)
         self.schedule = self._schedule()
+        self.ring = self._ring()
+        self.params = self._params()
+        self.state = np.zeros((N_STATE, n_arms))
+        self._share_state()
+        self._call: LawCall | None = None  # compute's entry, made at its first call
         self.reset()
 
     def _schedule(self) -> NoiseSchedule:
-        return NoiseSchedule(None, self.dt_s, n_arms=self.n_arms)
+        return NoiseSchedule(None, self.dt_s, NOISE_TAU_S, self.n_arms)
+
+    def _ring(self) -> RingSchedule:
+        return RingSchedule(None, self.dt_s, n_arms=self.n_arms)
+
+    def _rows(self) -> dict:
+        """The per-arm rows of the params (ctff: its gains; the rest unused)."""
+        return {R_KP: self.kp, R_KI: self.ki, R_SIGMA0: 1.0, R_KI_EXP: 1.0, R_RING0: 1.0,
+                R_MS: 0.0, R_DECAY: 0.0}
+
+    def _settings(self) -> dict:
+        return {S_P_LO: self.payload_kg, S_P_HI: self.payload_kg,
+                S_FC_HI: self.model.coulomb_nm}
+
+    def _params(self) -> np.ndarray:
+        g = np.zeros(N_SETTINGS)
+        g[S_DT], g[S_VMAX] = self.dt_s, self.voltage_limit_v
+        g[S_INV_VF] = 1.0 / self.friction_speed_rad_s
+        g[S_INV_PG] = 1.0 / self.gear_power_w
+        for key, value in self._settings().items():
+            g[key] = value
+        rows = np.zeros((N_ROWS, self.n_arms))
+        for key, value in self._rows().items():
+            rows[key] = value
+        return np.concatenate([g, self.model.vector(), self.prefilter.coefficients,
+                               rows.ravel()])
+
+    def _share_state(self) -> None:
+        self.prefilter.state = self.state[:_pf.N_STATE]
+        self.schedule.state = self.state[NOISE:NOISE + N_NOISE_STATE]
+        self.ring.state = self.state[RING:RING + N_RING_STATE]
+
+    def __setstate__(self, state: dict) -> None:  # unpickled views are copies: share again
+        self.__dict__.update(state)
+        self._share_state()
 
     def reset(self) -> None:
-        ops, n = self._ops, self.n_arms
-        self.prefilter.reset()
-        self.schedule.reset()
-        self._integral = ops.zeros(n)  # V
-        self.payload_estimate_kg = ops.full(n, self.payload_kg)
-        self.coulomb_estimate_nm = ops.full(n, self.model.coulomb_nm)
-        self._current = None  # the feedforward's current at the last sample (A)
+        self.state[:] = 0.0  # the prefilter at rest at the first reading, no readings yet
+        self.state[P_HAT] = self.payload_kg
+        self.state[FC_HAT] = self.model.coulomb_nm
 
-    def feedforward(self, reference_rad, measured_rad) -> tuple:
-        """Advance the prefilter one sample.
+    def _row(self, row: int):
+        x = self.state[row]
+        return float(x[0]) if self.n_arms == 1 else x.copy()
 
-        Returns:
-            (y_m in rad, V_ff in V, dV_ff/dp in V/kg, dV_ff/dFc in V/(N*m), 1 while the model
-            moves and 0 at rest) at this sample.
-        """
-        pf, h, model = self.prefilter, self.dt_s, self.model
-        x0, x1 = pf.advance(reference_rad, measured_rad)
-        y_m, v_m = pf.output(x0, x1), pf.velocity(x0, x1)
-        a = (pf.next_velocity() - v_m) / h
-        v_ff, dv_dp, dv_dfc, current, moving = model.feedforward(
-            self.payload_estimate_kg, self.coulomb_estimate_nm, y_m, v_m, a, self._m,
-            self.friction_speed_rad_s, self.gear_power_w)
-        last = current if self._current is None else self._current
-        self._current = current
-        return y_m, v_ff + model.inductance_h * (current - last) / h, dv_dp, dv_dfc, moving
+    @property
+    def payload_estimate_kg(self):
+        """The payload estimate p_hat now (kg; ctff: the model's)."""
+        return self._row(P_HAT)
+
+    @property
+    def coulomb_estimate_nm(self):
+        """The Coulomb friction estimate now (N*m; ctff: the model's)."""
+        return self._row(FC_HAT)
+
+    @property
+    def _integral(self):
+        """The integrator (V)."""
+        return self._row(INTEGRAL)
 
     def compute(self, t_s: float, reference_rad, measured_rad):
-        ops, h = self._ops, self.dt_s
-        y_m, v_ff, dv_dp, dv_dfc, moving = self.feedforward(reference_rad, measured_rad)
-        e = y_m - measured_rad
-        kp, ki = self._gains(self.schedule.gain(measured_rad) * self._ring_gain(e))
-        inc = ki * e * h
-        u = v_ff + kp * e + self._integral + inc
-        vmax = self.voltage_limit_v
-        blocked = (abs(u) > vmax) & (inc * u > 0)  # would deepen the saturation
-        self._integral = self._integral + ops.where(blocked, 0.0, inc)
-        self._adapt(dv_dp, dv_dfc, kp * e, moving)
-        return ops.clip(u, -vmax, vmax)
+        if self._call is None:
+            self._call = LawCall(self.compiled_law(), self.n_arms)
+        return self._call(t_s, reference_rad, measured_rad)
 
-    def _gains(self, g) -> tuple:
-        return self.kp, self.ki
-
-    def _ring_gain(self, error_rad):
-        """ctff has no ring schedule; ctff-adaptive may (``ring0_rad``)."""
-        return 1.0
-
-    def _adapt(self, dv_dp, dv_dfc, proportional_v, moving) -> None:
-        """ctff holds its model; ctff-adaptive adapts it."""
+    def compiled_law(self) -> CompiledLaw:
+        """:func:`ctff_arm` for the plant's compiled loop, on this controller's arrays."""
+        return CompiledLaw(_CTFF_CFUNC(), self.params, self.state)
 
     def describe(self) -> dict:
         return {**super().describe(), "kp_v_per_rad": _plain(self.kp),
@@ -578,7 +611,7 @@ class AdaptiveComputedTorque(ComputedTorque):
             _in_range("ring0_rad", ring0_rad, *RING_BOUNDS["ring0_rad"])
         _in_range("ring_release_s", ring_release_s, *RING_BOUNDS["ring_release_s"])
         _in_range("ring_rms_s", ring_rms_s, *RING_BOUNDS["ring_rms_s"])
-        self.ring = RingSchedule(ring0_rad, dt_s, ring_release_s, n_arms, ring_rms_s)
+        self._ring_schedule = RingSchedule(ring0_rad, dt_s, ring_release_s, n_arms, ring_rms_s)
         self.ring_release_s = per_arm(ring_release_s, n_arms, "ring_release_s")
         self.ring_rms_s = per_arm(ring_rms_s, n_arms, "ring_rms_s")
         rates = {"gamma_i": gamma_i, "gamma_e": gamma_e, "gamma_f": gamma_f,
@@ -609,25 +642,21 @@ class AdaptiveComputedTorque(ComputedTorque):
     def _schedule(self) -> NoiseSchedule:
         return NoiseSchedule(self._sigma0, self.dt_s, self.noise_tau_s, self.n_arms)
 
-    def reset(self) -> None:
-        super().reset()
-        self.ring.reset()
+    def _ring(self) -> RingSchedule:
+        return self._ring_schedule
 
-    def _gains(self, g) -> tuple:
-        return self.kp * g, self.ki * g**self.ki_exponent
+    def _rows(self) -> dict:
+        ring = self.ring
+        return {**super()._rows(), R_GAMMA_I: self.gamma_i, R_GAMMA_E: self.gamma_e,
+                R_GAMMA_F: self.gamma_f, R_SIGMA0: self.schedule.sigma0,
+                R_KI_EXP: self.ki_exponent, R_MS: ring.ms_rate, R_DECAY: ring.decay,
+                **({} if ring.ring0 is None else {R_RING0: ring.ring0})}
 
-    def _ring_gain(self, error_rad):
-        return self.ring.gain(error_rad)
-
-    def _adapt(self, dv_dp, dv_dfc, proportional_v, moving) -> None:
-        clip, h, integral = self._ops.clip, self.dt_s, self._integral
-        self.payload_estimate_kg = clip(
-            self.payload_estimate_kg
-            + h * dv_dp * (self.gamma_i * moving * integral + self.gamma_e * proportional_v),
-            self.payload_min_kg, self.payload_max_kg)
-        self.coulomb_estimate_nm = clip(
-            self.coulomb_estimate_nm + h * self.gamma_f * dv_dfc * (integral + proportional_v),
-            0.0, self.coulomb_max_nm)
+    def _settings(self) -> dict:
+        return {S_ADAPTIVE: 1.0, S_RING: float(self.ring.ring0 is not None),
+                S_P_LO: self.payload_min_kg, S_P_HI: self.payload_max_kg,
+                S_FC_HI: self.coulomb_max_nm, S_ALPHA: self.schedule.alpha,
+                S_HP: self.ring.hp, S_LP: self.ring.lp}
 
     def describe(self) -> dict:
         return {**super().describe(), "gamma_i_kg_per_v2_s": _plain(self.gamma_i),

@@ -26,7 +26,7 @@ import math
 import numpy as np
 from numba import carray
 
-from armsim.jit import CompiledLaw, LawCall, clip, controller_cfunc, kernel
+from armsim.jit import CompiledLaw, LawCall, clip, controller_cfunc, helper, kernel
 from armsim.ops import per_arm
 from controllers.base import Controller
 
@@ -41,6 +41,25 @@ INTEGRAL, DERIVATIVE, Y_PREV, STARTED = range(4)
 N_STATE = 4
 
 
+@helper
+def integrate(integral, inc, u, vmax):
+    """Conditional integration: the integrator after a sample whose output before the clip is
+    ``u`` and whose increment is ``inc``; it holds while the output saturates and the
+    increment would deepen the saturation. Every law with an integrator here uses it (and
+    the C export prints it from this source)."""
+    blocked = abs(u) > vmax and inc * u > 0  # would deepen the saturation
+    return integral + (0.0 if blocked else inc)
+
+
+@helper
+def model_pi(integral, e, kp, ki, dt, vmax, feedforward_v):
+    """The PI on a model's error ``e`` around a feedforward (``ctff``, ``ann``): (u before
+    the clip, the integrator after), u = feedforward + kp e + I + ki e dt."""
+    inc = ki * e * dt
+    u = feedforward_v + kp * e + integral + inc
+    return u, integrate(integral, inc, u, vmax)
+
+
 @kernel
 def pid_arm(p, s, i, reference_rad, measured_rad, feedforward_v):
     """Arm i's voltage for one sample (V): the law of the module docstring on the params
@@ -52,8 +71,7 @@ def pid_arm(p, s, i, reference_rad, measured_rad, feedforward_v):
     inc = p[KI, i] * e * p[DT, i]
     u = p[KP, i] * e + s[INTEGRAL, i] + inc + d + feedforward_v
     vmax = p[VMAX, i]
-    blocked = abs(u) > vmax and inc * u > 0  # would deepen the saturation
-    s[INTEGRAL, i] = s[INTEGRAL, i] + (0.0 if blocked else inc)
+    s[INTEGRAL, i] = integrate(s[INTEGRAL, i], inc, u, vmax)
     return clip(u, -vmax, vmax)
 
 

@@ -1,9 +1,8 @@
 """The model-based controllers ``ctff`` and ``ctff-adaptive`` (controllers.ctff): the
 feedforward against closed forms of the datasheet arm, the feedforward alone following the
 reference model, the payload estimate converging at the rate the hold's linearisation
-predicts and staying in its bounds, the PI against ``controllers.pid``, the noise schedule
-against ``ann``'s, one arm against a batch, the shipped gains against the Routh conditions,
-and bad options."""
+predicts and staying in its bounds, one arm against a batch, the shipped gains against the
+Routh conditions, and bad options."""
 
 from __future__ import annotations
 
@@ -19,8 +18,6 @@ from armsim.plant import Plant
 from armsim.reference_model import ReferenceModel
 from armsim.references import RandomStepsReference
 from controllers import registry
-from controllers.ann.network import InverseDynamicsNet, shapes
-from controllers.ann.policy import NeuralFeedforwardController
 from controllers.ctff import (
     TUNING_BOUNDS,
     AdaptiveComputedTorque,
@@ -28,7 +25,6 @@ from controllers.ctff import (
     ComputedTorque,
     routh_stable,
 )
-from controllers.pid import PID
 
 H = 1e-3  # s, the control period here
 G = 9.81
@@ -75,18 +71,15 @@ def test_holding_voltage_is_mid_band_and_quadrants_are_the_gears(payload, angle)
     static band; creeping up (the motor drives) R (G sin y + Fc + b v) / (eta N Kt) + Ke N v,
     creeping down (back-driven) R eta (G sin y - Fc + b v) / (N Kt) + Ke N v."""
     m = ArmModel.from_params()
-    import controllers.ctff as ctff
-
-    math_ns = ctff._MATH["scalar"]
     grav = _gravity(payload) * math.sin(angle)
-    rest, _, dv_dfc, _, moving = m.feedforward(payload, FC, angle, 0.0, 0.0, math_ns)
+    rest, _, dv_dfc, _, moving = m.feedforward(payload, FC, angle, 0.0, 0.0)
     assert rest == pytest.approx(R * grav * (1 / ETA + ETA) / 2 / K, rel=1e-12, abs=1e-15)
     # the static band of |i| that holds the arm, the sign of i that of the load
     band = (ETA * (abs(grav) - FC) / K, (abs(grav) + FC) / (ETA * K))
     assert band[0] < abs(rest) / R < band[1] and rest * grav >= 0
     assert dv_dfc == 0.0 and moving == 0.0  # no friction regressor, no learning from I
     for v in (1e-2, -1e-2):  # sliding slowly either way: the gear's quadrant decides
-        volts, *_ = m.feedforward(payload, FC, angle, v, 0.0, math_ns)
+        volts, *_ = m.feedforward(payload, FC, angle, v, 0.0)
         torque = grav + math.copysign(FC, v) + B * v
         amps = torque / (ETA * K) if torque * v > 0 else ETA * torque / K
         assert volts == pytest.approx(R * amps + KE_N * v, rel=1e-9)
@@ -95,11 +88,9 @@ def test_holding_voltage_is_mid_band_and_quadrants_are_the_gears(payload, angle)
 def test_inertia_and_payload_regressor():
     """Accelerating while sliding forward: V = R (J(p) a + b v + Fc + G sin y) / (eta N Kt)
     + Ke N v, and dV/dp = R (dJ/dp a + g l sin y) / (eta N Kt)."""
-    import controllers.ctff as ctff
-
-    m, ns = ArmModel.from_params(), ctff._MATH["scalar"]
+    m = ArmModel.from_params()
     p, y, v, a = 0.8, 0.4, 1.1, 5.0
-    volts, dv_dp, dv_dfc, current, moving = m.feedforward(p, FC, y, v, a, ns)
+    volts, dv_dp, dv_dfc, current, moving = m.feedforward(p, FC, y, v, a)
     torque = _inertia(p) * a + B * v + FC + _gravity(p) * math.sin(y)
     assert current == pytest.approx(torque / (ETA * K), rel=1e-12)
     assert volts == pytest.approx(R * torque / (ETA * K) + KE_N * v, rel=1e-12)
@@ -228,47 +219,9 @@ def _readings(n: int = 1500, noise: float = 0.0, seed: int = 3):
     return r, y
 
 
-def test_pi_is_controllers_pid_with_the_feedforward():
-    """ctff's feedback = controllers.pid.PID (kd 0) on the model's output, its feedforward
-    added before the saturation: equal to 1e-12 V, through saturation and anti-windup."""
-    r, y = _readings()
-    y = y + 0.3 * np.sin(np.arange(y.size) * 0.01)  # large errors: the output saturates
-    a = ComputedTorque(H, 24.0, kp=150.0, ki=300.0)
-    twin = ComputedTorque(H, 24.0, kp=150.0, ki=300.0)
-    pid = PID(H, 24.0, kp=150.0, ki=300.0, kd=0.0)
-    saturated = 0
-    for k in range(r.size):
-        y_m, v_ff, *_ = twin.feedforward(r[k], y[k])
-        want = pid.compute(k * H, y_m, y[k], v_ff)
-        assert a.compute(k * H, r[k], y[k]) == pytest.approx(want, abs=1e-12)
-        saturated += abs(want) >= 24.0
-    assert saturated > 50
-
-
-def test_noise_schedule_is_anns():
-    """ctff-adaptive's scheduled PI minus its feedforward = ann's law with a zero network
-    (the same noise estimate, gains kp g and ki g^q, integrator), to 1e-12 V."""
-    arrays = {k: np.zeros(s) for k, s in shapes(2).items()}
-    arrays["sd"], arrays["vscale"] = np.ones(7), np.array(1.0)
-    scalars = {"kp": 120.0, "ki": 250.0, "gamma_i": 0.0, "gamma_e": 0.0, "sigma0_rad": 1e-3,
-               "ki_exponent": 1.3, "noise_tau_s": 0.2, "initial_payload_kg": 0.5,
-               "payload_min_kg": 0.0, "payload_max_kg": 2.0}
-    ann = NeuralFeedforwardController(InverseDynamicsNet(arrays), scalars, H, 24.0)
-    opts = {"kp": 120.0, "ki": 250.0, "gamma_i": 0.0, "gamma_e": 0.0, "gamma_f": 0.0,
-            "sigma0_rad": 1e-3, "ki_exponent": 1.3}
-    ours, twin = AdaptiveComputedTorque(H, 24.0, **opts), AdaptiveComputedTorque(H, 24.0, **opts)
-    r, y = _readings(noise=2e-3)
-    diffs = []
-    for k in range(r.size):
-        _, v_ff, *_ = twin.feedforward(r[k], y[k])
-        diffs.append(ours.compute(k * H, r[k], y[k]) - v_ff - ann.compute(k * H, r[k], y[k]))
-    assert np.max(np.abs(diffs)) < 1e-12
-    assert ours.schedule.variance > (1e-3) ** 2  # the schedule was active
-
-
 def test_one_arm_equals_arm_k_of_a_batch():
     """Per-arm gains and rates: each arm of a batch gives what a single-arm controller
-    gives on the same readings (voltages and estimates to 1e-12)."""
+    gives on the same readings (voltages and estimates, to the bit: one compiled law)."""
     r, y = _readings(noise=1e-3)
     per = {"kp": [50.0, 120.0, 200.0], "ki": [100.0, 250.0, 400.0],
            "gamma_i": [1.0, 30.0, 90.0], "gamma_e": [0.0, 5.0, 18.0],
@@ -285,11 +238,11 @@ def test_one_arm_equals_arm_k_of_a_batch():
         u = batch.compute(k * H, r[k], ys[k])
         uf = fixed.compute(k * H, r[k], ys[k])
         for j in range(3):
-            assert abs(singles[j].compute(k * H, r[k], ys[k, j]) - u[j]) < 1e-12
-            assert abs(fixed1[j].compute(k * H, r[k], ys[k, j]) - uf[j]) < 1e-12
+            assert singles[j].compute(k * H, r[k], ys[k, j]) == u[j]
+            assert fixed1[j].compute(k * H, r[k], ys[k, j]) == uf[j]
     for j in range(3):
-        assert abs(singles[j].payload_estimate_kg - batch.payload_estimate_kg[j]) < 1e-12
-        assert abs(singles[j].coulomb_estimate_nm - batch.coulomb_estimate_nm[j]) < 1e-12
+        assert singles[j].payload_estimate_kg == batch.payload_estimate_kg[j]
+        assert singles[j].coulomb_estimate_nm == batch.coulomb_estimate_nm[j]
 
 
 # -- the stability argument ----------------------------------------------------------------

@@ -119,7 +119,7 @@ def feedback_law(controller, name: str, arm: ArmParams, angle_rad: float
     if name == "ctff-adaptive":
         m = controller.model
         _, dv_dp, _, _, _ = m.feedforward(arm.payload_kg, m.coulomb_nm, angle_rad, 0.0, 0.0,
-                                          math, controller.friction_speed_rad_s,
+                                          controller.friction_speed_rad_s,
                                           controller.gear_power_w)
         ka = float(controller.gamma_e) * kp * dv_dp**2  # V/(rad*s)
     if ka == 0.0:  # kp + ki h z/(z-1)

@@ -49,7 +49,9 @@ from armsim.reference_model import ReferenceModel
 from controllers import prefilter as _pf
 from controllers.ann.network import N_INPUTS, InverseDynamicsNet, features_of, parts_of
 from controllers.base import Controller
+from controllers.pid import model_pi
 from controllers.prefilter import ModelPrefilter
+from controllers.schedules import N_NOISE_STATE, noise_gain_arm, scheduled_gains
 
 # The tuned scalars: name -> (unit, what)
 TUNED = {
@@ -75,9 +77,9 @@ G_HIDDEN, G_ALPHA, G_P_LO, G_P_HI, G_DT, G_VMAX = range(6)
 N_SETTINGS = 6
 KP, KI, GAMMA_I, GAMMA_E, SIGMA0, KI_EXPONENT = range(6)
 N_TUNED = 6
-# state rows: the prefilter's, then these
-INTEGRAL, P_HAT, S2, Y1, Y2, STARTED = range(_pf.N_STATE, _pf.N_STATE + 6)
-N_STATE = _pf.N_STATE + 6
+# state rows: the prefilter's, then these, then the noise schedule's (controllers.schedules)
+INTEGRAL, P_HAT, NOISE = range(_pf.N_STATE, _pf.N_STATE + 3)
+N_STATE = NOISE + N_NOISE_STATE
 
 
 @kernel
@@ -89,14 +91,9 @@ def model_arm(g, c, p, s, i, reference_rad, measured_rad):
     x0, x1 = _pf.advance_arm(c, s, i, reference_rad, y)
     y_m, v_m = _pf.output_of(c, x0, x1), _pf.velocity_of(c, x0, x1)
     a_m = (_pf.velocity_of(c, s[_pf.X0, i], s[_pf.X1, i]) - v_m) / dt
-    if s[STARTED, i] == 0.0:
-        s[Y1, i], s[Y2, i], s[STARTED, i] = y, y, 1.0
-    d2 = y - 2.0 * s[Y1, i] + s[Y2, i]
-    s[Y2, i], s[Y1, i] = s[Y1, i], y
-    s2 = s[S2, i] + g[G_ALPHA] * (d2 * d2 / 6.0 - s[S2, i])
-    s[S2, i] = s2
-    gain = 1.0 / (1.0 + s2**0.5 / p[SIGMA0, i])
-    return y_m, v_m, a_m, gain, p[KP, i] * gain, p[KI, i] * gain ** p[KI_EXPONENT, i]
+    gain = noise_gain_arm(s, NOISE, i, y, g[G_ALPHA], p[SIGMA0, i])
+    kp, ki = scheduled_gains(p[KP, i], p[KI, i], gain, p[KI_EXPONENT, i])
+    return y_m, v_m, a_m, gain, kp, ki
 
 
 @kernel
@@ -105,15 +102,11 @@ def feedback_arm(g, s, i, feedforward_v, f1, e, kp, ki, gamma_i, gamma_e, p_lo, 
     payload law p_hat += dt f1 (gamma_i I + gamma_e kp e) clipped to [p_lo, p_hi]; returns
     the clipped voltage."""
     dt = g[G_DT]
-    inc = ki * e * dt
-    u = feedforward_v + kp * e + s[INTEGRAL, i] + inc
-    vmax = g[G_VMAX]
-    blocked = abs(u) > vmax and inc * u > 0  # would deepen the saturation
-    integral = s[INTEGRAL, i] + (0.0 if blocked else inc)
+    u, integral = model_pi(s[INTEGRAL, i], e, kp, ki, dt, g[G_VMAX], feedforward_v)
     s[INTEGRAL, i] = integral
     s[P_HAT, i] = clip(s[P_HAT, i] + dt * f1 * (gamma_i * integral + gamma_e * kp * e),
                        p_lo, p_hi)
-    return clip(u, -vmax, vmax)
+    return clip(u, -g[G_VMAX], g[G_VMAX])
 
 
 @kernel
