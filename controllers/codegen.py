@@ -39,9 +39,11 @@ over a transient (about 1e-7 rad, which a replay's integrators, open loop, carry
 
 from __future__ import annotations
 
+import ast
 import inspect
 import math
 import re
+import textwrap
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -58,6 +60,7 @@ from controllers.ctff import AdaptiveComputedTorque, ComputedTorque
 from controllers.pid import PID
 from controllers.pid2dof import PID2DOF
 from controllers.prefilter import ModelPrefilter
+from controllers.schedules import noise_gain, scheduled_gains
 
 EXPORTABLE = ("pid", "pid2dof", "ctff", "ctff-adaptive", "ann", "ann-adaptive", "ann-mrc")
 PRECISIONS = ("float32", "float64")
@@ -183,6 +186,94 @@ class _Writer:
 
     def field(self, decl: str, note: str) -> None:
         self.fields.append(f"    {decl};  /* {comment(note)} */")
+
+
+_C_OPS = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/", ast.Lt: "<", ast.Gt: ">",
+          ast.LtE: "<=", ast.GtE: ">=", ast.Eq: "==", ast.NotEq: "!=", ast.And: "&&",
+          ast.Or: "||"}
+_C_FUNCTIONS = {"abs": "fabs", "sqrt": "sqrt", "tanh": "tanh", "sin": "sin", "cos": "cos",
+                "exp": "exp"}
+
+
+def inline(w: _Writer, law, args: Sequence[str], outs: Sequence[str]) -> list[str]:
+    """C statements, one block, that compute the compiled helper ``law`` (a ``@helper`` of
+    straight-line float arithmetic: assignments, ``a if c else b``, comparisons, ``and``/
+    ``or``, ``abs``, ``math`` functions, ``**``, calls to other such helpers) on the C
+    expressions ``args`` and assign its return values to the C lvalues ``outs``: the C form of
+    a law printed from the law's own Python source, so there is no second copy of it.
+
+    Raises:
+        ValueError: a construct outside that subset.
+    """
+    py = getattr(law, "py_func", law)
+    fdef = ast.parse(textwrap.dedent(inspect.getsource(py))).body[0]
+    prefix = f"{py.__name__}_"
+    names: dict[str, str] = {}
+    body: list[str] = []
+
+    def fail(node) -> ValueError:
+        return ValueError(f"cannot print {py.__name__} as C: {ast.unparse(node)!r}")
+
+    def expr(node) -> str:
+        if isinstance(node, ast.Constant) and isinstance(node.value, int | float) and \
+                not isinstance(node.value, bool):
+            return w.lit(node.value)
+        if isinstance(node, ast.Name):
+            if node.id in names:
+                return names[node.id]
+            raise fail(node)
+        if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Pow):
+            return f"{w.fn('pow')}({expr(node.left)}, {expr(node.right)})"
+        if isinstance(node, ast.BinOp) and type(node.op) in _C_OPS:
+            return f"({expr(node.left)} {_C_OPS[type(node.op)]} {expr(node.right)})"
+        if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub):
+            return f"(-{expr(node.operand)})"
+        if isinstance(node, ast.Compare) and len(node.ops) == 1 and type(node.ops[0]) in _C_OPS:
+            return f"({expr(node.left)} {_C_OPS[type(node.ops[0])]} {expr(node.comparators[0])})"
+        if isinstance(node, ast.BoolOp) and type(node.op) in _C_OPS:
+            return "(" + f" {_C_OPS[type(node.op)]} ".join(expr(v) for v in node.values) + ")"
+        if isinstance(node, ast.IfExp):
+            return f"({expr(node.test)} ? {expr(node.body)} : {expr(node.orelse)})"
+        if isinstance(node, ast.Call) and not node.keywords:
+            fname = node.func.attr if isinstance(node.func, ast.Attribute) else \
+                getattr(node.func, "id", None)
+            target = py.__globals__.get(fname)
+            if hasattr(target, "py_func"):  # another helper: its value into a local
+                local = f"{prefix}{fname}_{len(body)}"
+                body.append(f"    {w.real} {local};")
+                body.extend("    " + line for line in
+                            inline(w, target, [expr(a) for a in node.args], [local]))
+                return local
+            if fname in _C_FUNCTIONS:
+                return f"{w.fn(_C_FUNCTIONS[fname])}({', '.join(expr(a) for a in node.args)})"
+        raise fail(node)
+
+    def kind(node) -> str:
+        return "int" if isinstance(node, ast.Compare | ast.BoolOp) else w.real
+
+    for name, arg in zip([a.arg for a in fdef.args.args], args, strict=True):
+        names[name] = prefix + name
+        body.append(f"    {w.real} {prefix}{name} = {arg};")
+    for stmt in fdef.body:
+        if isinstance(stmt, ast.Expr) and isinstance(stmt.value, ast.Constant):
+            continue  # the docstring
+        if isinstance(stmt, ast.Assign) and len(stmt.targets) == 1 and \
+                isinstance(stmt.targets[0], ast.Name):
+            name, value = stmt.targets[0].id, expr(stmt.value)
+            if name in names:
+                body.append(f"    {names[name]} = {value};")
+            else:
+                names[name] = prefix + name
+                body.append(f"    {kind(stmt.value)} {names[name]} = {value};")
+        elif isinstance(stmt, ast.Return) and stmt.value is not None:
+            values = stmt.value.elts if isinstance(stmt.value, ast.Tuple) else [stmt.value]
+            if len(values) != len(outs):
+                raise ValueError(f"{py.__name__} returns {len(values)} values, not {len(outs)}")
+            results = [expr(v) for v in values]
+            body.extend(f"    {out} = {res};" for out, res in zip(outs, results, strict=True))
+        else:
+            raise fail(stmt)
+    return [f"{{  /* {py.__module__}.{py.__name__} */", *body, "}"]
 
 
 def _prefilter(w: _Writer, pf: ModelPrefilter, what: str, angle: bool) -> None:
@@ -311,8 +402,8 @@ def _pid(w: _Writer, pid: PID, error: str, feedforward: str | None) -> None:
         f"    s->y_prev = {y};",
         f"    const {w.real} inc = KI * e * DT;",
         f"    const {w.real} u = KP * e + s->integral + inc + s->d{ff};",
-        f"    if (!({w.fn('fabs')}(u) > VMAX && inc * u > {w.lit(0)}))",
-        "        s->integral = s->integral + inc;",
+        *("    " + line for line in inline(w, pid_law.integrate, ["s->integral", "inc", "u",
+                                                                 "VMAX"], ["s->integral"])),
     ]
 
 
@@ -400,27 +491,23 @@ def _network(w: _Writer, net, hidden_out: bool) -> None:
 
 def _noise_schedule(w: _Writer, sigma0_rad: float, ki_exponent: float, alpha: float,
                     tau_s: float, where: str) -> None:
-    """The noise-scheduled gains (``controllers.ann.policy.model_arm``,
-    ``controllers.ctff.NoiseSchedule``: the same statements); leaves ``g``, ``kp``, ``ki``."""
-    r, f = w.real, w.fn
+    """The noise-scheduled gains (``controllers.schedules.noise_gain`` and
+    ``scheduled_gains``, printed from their source); leaves ``g``, ``kp``, ``ki``."""
+    r = w.real
     w.const("SIGMA0", sigma0_rad, "noise level at which the gains halve, rad")
     w.const("KI_EXPONENT", ki_exponent, "the integral gain falls as g to this power")
     w.const("ALPHA", alpha, f"noise filter 1 - exp(-dt / tau), tau = {tau_s!r} s ({where})")
     w.field(f"{r} s2", "the noise variance estimate (rad^2)")
     w.field(f"{r} y1, y2", "the last two measured angles (rad)")
     w.field("int started", "0 until the first call")
-    y = "measured_rad"
     w.step += [
-        "    if (!s->started) {",
-        f"        s->y1 = s->y2 = {y};",
-        "        s->started = 1;",
-        "    }",
-        f"    const {r} d2 = {y} - {w.lit(2)} * s->y1 + s->y2;",
-        "    s->y2 = s->y1;",
-        f"    s->y1 = {y};",
-        f"    s->s2 = s->s2 + ALPHA * (d2 * d2 / {w.lit(6)} - s->s2);",
-        f"    const {r} g = {w.lit(1)} / ({w.lit(1)} + {f('pow')}(s->s2, {w.lit(0.5)}) / SIGMA0);",
-        f"    const {r} kp = KP * g, ki = KI * {f('pow')}(g, KI_EXPONENT);",
+        f"    {r} g, kp, ki;",
+        *("    " + line for line in inline(
+            w, noise_gain, ["s->s2", "s->y1", "s->y2", "s->started", "measured_rad", "ALPHA",
+                            "SIGMA0"], ["s->s2", "s->y1", "s->y2", "g"])),
+        "    s->started = 1;",
+        *("    " + line for line in inline(w, scheduled_gains, ["KP", "KI", "g", "KI_EXPONENT"],
+                                            ["kp", "ki"])),
     ]
 
 
@@ -458,14 +545,13 @@ def _ann_feedback(w: _Writer, feedforward: str, gamma_i: str, gamma_e: str, p_ma
     """ann's second half (``controllers.ann.policy.feedback_arm``) with the feedforward
     ``feedforward`` and the payload law's rates and upper bound (expressions); leaves ``u``
     (V, before the clip) and ``e``."""
-    r, f = w.real, w.fn
+    r = w.real
     w.step += [
         "    /* controllers/ann/policy.py feedback_arm */",
         f"    const {r} e = y_err;",
-        f"    const {r} inc = ki * e * DT;",
-        f"    const {r} u = {feedforward} + kp * e + s->integral + inc;",
-        f"    if (!({f('fabs')}(u) > VMAX && inc * u > {w.lit(0)}))",
-        "        s->integral = s->integral + inc;",
+        f"    {r} u;",
+        *("    " + line for line in inline(w, pid_law.model_pi, [
+            "s->integral", "e", "kp", "ki", "DT", "VMAX", feedforward], ["u", "s->integral"])),
         f"    const {r} p = s->payload_kg + DT * f1 * ({gamma_i} * s->integral + {gamma_e} * kp "
         f"* e);",
         f"    s->payload_kg = p < P_MIN ? P_MIN : (p > {p_max} ? {p_max} : p);",
@@ -553,7 +639,7 @@ def _emit_ann_adaptive(w: _Writer, c: AdaptiveNeuralController) -> None:
 
 
 def _emit_ctff(w: _Writer, c: ComputedTorque) -> None:
-    """``controllers.ctff.ComputedTorque.compute`` (and ``AdaptiveComputedTorque``'s)."""
+    """``controllers.ctff.ctff_arm`` (``ctff`` and ``ctff-adaptive``)."""
     adaptive = isinstance(c, AdaptiveComputedTorque)
     m, r, f = c.model, w.real, w.fn
     w.const("J0", m.inertia_kg_m2, "the model (controllers/ctff.py ArmModel): J(0), kg*m^2")
@@ -593,7 +679,7 @@ def _emit_ctff(w: _Writer, c: ComputedTorque) -> None:
     w.field(f"{r} current", "the feedforward's current at the last call (A)")
     w.field("int ff_started", "0 until the first call")
     w.step += [
-        "    /* controllers/ctff.py ComputedTorque.feedforward, ArmModel.feedforward */",
+        "    /* controllers/ctff.py ctff_arm, feedforward_of */",
         f"    const {r} a = (CV0 * s->x0 + CV1 * s->x1 - v_m) / DT;",
         f"    const {r} sin_q = {f('sin')}(y_m), sgn_v = {f('tanh')}(v_m * INV_FRICTION_SPEED);",
         f"    const {r} tau = (J0 + {p} * JP) * a + VISC * v_m + {fc} * sgn_v + (G0 + {p} * GP) "
@@ -615,23 +701,21 @@ def _emit_ctff(w: _Writer, c: ComputedTorque) -> None:
             f"    const {r} dv_dp = volts_per_nm * (JP * a + GP * sin_q);",
             f"    const {r} dv_dfc = volts_per_nm * sgn_v;",
             f"    const {r} moving = {f('fabs')}(sgn_v);",
-            "    /* NoiseSchedule.gain, AdaptiveComputedTorque._gains */",
         ]
-        _noise_schedule(w, c.schedule.sigma0, c.ki_exponent, c.schedule._alpha,
+        _noise_schedule(w, c.schedule.sigma0, c.ki_exponent, c.schedule.alpha,
                         c.noise_tau_s, "controllers/ctff.py NoiseSchedule")
     else:
         w.step.append(f"    const {r} kp = KP, ki = KI;")
     w.step += [
-        "    /* ComputedTorque.compute: the PI on the model's error, conditional integration */",
+        "    /* controllers/ctff.py ctff_arm: the PI on the model's error */",
         f"    const {r} e = y_err;",
-        f"    const {r} inc = ki * e * DT;",
-        f"    const {r} u = v_ff + kp * e + s->integral + inc;",
-        f"    if (!({f('fabs')}(u) > VMAX && inc * u > {w.lit(0)}))",
-        "        s->integral = s->integral + inc;",
+        f"    {r} u;",
+        *("    " + line for line in inline(w, pid_law.model_pi, [
+            "s->integral", "e", "kp", "ki", "DT", "VMAX", "v_ff"], ["u", "s->integral"])),
     ]
     if adaptive:
         w.step += [
-            "    /* AdaptiveComputedTorque._adapt: the projected gradient laws */",
+            "    /* ctff_arm: the projected gradient laws */",
             f"    const {r} pv = kp * e;",
             f"    const {r} p = s->payload_kg + DT * dv_dp * (GAMMA_I * moving * s->integral "
             "+ GAMMA_E * pv);",
