@@ -23,6 +23,11 @@ import time
 from pathlib import Path
 
 TABLES = ("main", "scaling", "peers")
+# the single-arm coupled loops of the main table: controller -> what the row calls it
+COUPLED = (("pid", "PID"), ("ann-mrc", "ann-mrc (the study's ANN)"),
+           ("ann", "ann (neural feedforward)"),
+           ("ctff-adaptive", "ctff-adaptive (adaptive computed torque)"),
+           ("ann-adaptive", "ann-adaptive (adaptive neural feedforward)"))
 
 
 def median_rate(fn, units: float, repeats: int) -> float:
@@ -373,7 +378,7 @@ def main_rows(rows: dict, args) -> None:
     r, st = args.repeats, args.steps
     fns = {"bare": bare_loop(st)}
     units: dict = {"bare": st}
-    for name in ("pid", "ann-mrc", "ann"):
+    for name, _ in COUPLED:
         fns[name], units[name] = single_run(controller(name), st), st
     for n in args.batch_sizes:
         k = max(500, 16 * st // max(16, n))
@@ -382,8 +387,7 @@ def main_rows(rows: dict, args) -> None:
     bare = rates["bare"]
     rows["bare mj_step loop, one arm (timed in turn with the loops below)"] = (bare, "steps/s",
                                                                                1.0)
-    for name, what in (("pid", "PID"), ("ann-mrc", "ann-mrc (the study's ANN)"),
-                       ("ann", "ann (neural feedforward)")):
+    for name, what in COUPLED:
         rows[f"coupled loop, {what}"] = (rates[name], "steps/s", rates[name] / bare)
     for n in args.batch_sizes:
         rows[f"batched PID, N={n}, {args.threads} thread(s)"] = (rates[n], "arm-steps/s",
