@@ -34,6 +34,7 @@ import numpy as np
 
 from armsim.errors import UserError
 from armsim.faults import Faults, PayloadChange, fault_from_dict
+from armsim.jit import clip, helper, kernel
 from armsim.ops import ops_for
 from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
 from armsim.plant import MAX_PAYLOAD_KG, Plant
@@ -130,56 +131,106 @@ class ObservationSpec:
         return cls(**d)
 
 
+# Observer.state rows (one column per arm): the reference model's state, its output and
+# speed at the next sample, the last reading, the last action, the error integral
+O_X0, O_X1, O_YM, O_VM, O_Y_PREV, O_ACTION, O_INTEGRAL = range(7)
+N_OBSERVER_STATE = 7
+N_OBSERVED = 8  # the features a controller can observe (OBS_FEATURES)
+# Coefficients.vector()'s entries
+_A00, _A01, _A10, _A11, _B0, _B1, _C0, _C1, _CV0, _CV1 = range(10)
+_S0, _S1 = 13, 14
+
+
+@helper
+def reset_observer_arm(k, s, row, i, measured_rad) -> None:
+    """Arm i's observer at rest at the reading (``k``: ``Coefficients.vector()``; its rows of
+    the state ``s`` from ``row``)."""
+    y = measured_rad
+    s[row + O_X0, i], s[row + O_X1, i] = k[_S0] * y, k[_S1] * y
+    s[row + O_YM, i], s[row + O_VM, i], s[row + O_Y_PREV, i] = y, 0.0, y
+    s[row + O_ACTION, i], s[row + O_INTEGRAL, i] = 0.0, 0.0
+
+
+@helper
+def observe_arm(k, s, row, i, reference_rad, measured_rad, dt, limit, out) -> None:
+    """Arm i's observation (:data:`OBS_FEATURES`) into ``out`` (8,); the reference model steps
+    one sample."""
+    y, r = measured_rad, reference_rad
+    ym = s[row + O_YM, i]
+    integral = clip(s[row + O_INTEGRAL, i] + (ym - y) * dt, -limit, limit)
+    speed = (y - s[row + O_Y_PREV, i]) / dt
+    x0, x1 = s[row + O_X0, i], s[row + O_X1, i]
+    x0, x1 = k[_A00] * x0 + k[_A01] * x1 + k[_B0] * r, k[_A10] * x0 + k[_A11] * x1 + k[_B1] * r
+    ym_next, vm_next = k[_C0] * x0 + k[_C1] * x1, k[_CV0] * x0 + k[_CV1] * x1
+    s[row + O_X0, i], s[row + O_X1, i], s[row + O_YM, i] = x0, x1, ym_next
+    s[row + O_VM, i], s[row + O_Y_PREV, i], s[row + O_INTEGRAL, i] = vm_next, y, integral
+    out[0], out[1], out[2], out[3] = y, r, ym_next, vm_next
+    out[4], out[5], out[6], out[7] = ym_next - y, speed, s[row + O_ACTION, i], integral
+
+
+@kernel
+def _reset_all(k, s, measured) -> None:
+    for i in range(measured.size):
+        reset_observer_arm(k, s, 0, i, measured[i])
+
+
+@kernel
+def _observe_all(k, s, reference, measured, dt, limit, out) -> None:
+    for i in range(measured.size):
+        observe_arm(k, s, 0, i, reference[i], measured[i], dt, limit, out[i])
+
+
 class Observer:
     """The observation of one arm (floats) or N arms (arrays) from the reference, the
     encoder reading and the controller's own past action (see the module docstring).
 
     Call :meth:`reset` at the start of an episode, :meth:`observe` once at every control
-    sample, and :meth:`act` with the action chosen from that observation.
+    sample, and :meth:`act` with the action chosen from that observation. The law is
+    :func:`observe_arm` (compiled, ``armsim.jit``), which ``controllers.rl`` samples inside
+    the plant's compiled loop.
     """
 
     def __init__(self, spec: ObservationSpec, n_arms: int = 1) -> None:
         self.spec, self.n_arms = spec, n_arms
         self.dt = spec.sample_time_s
-        self._ops = ops_for(n_arms)
-        self._model = spec.reference_model.coefficients(self.dt)  # the one recursion
+        self.coefficients = spec.reference_model.coefficients(self.dt).vector()
+        self.state = np.zeros((N_OBSERVER_STATE, n_arms))
         self.reset(0.0)
+
+    def _arms(self, value) -> np.ndarray:
+        return np.ascontiguousarray(np.broadcast_to(np.asarray(value, dtype=float),
+                                                    (self.n_arms,)))
+
+    def _row(self, row: int):
+        x = self.state[row]
+        return float(x[0]) if self.n_arms == 1 else x.copy()
+
+    model_rad = property(lambda self: self._row(O_YM),
+                         doc="y_m at the next sample (after observe; at reset the reading)")
+    model_rad_s = property(lambda self: self._row(O_VM), doc="y_m' at the next sample")
+    previous_action = property(lambda self: self._row(O_ACTION), doc="the last action")
+    integral = property(lambda self: self._row(O_INTEGRAL), doc="the error integral (rad*s)")
 
     def reset(self, measured_rad) -> None:
         """A new episode: the arm at rest, the reference model at rest at the reading."""
-        zero, rest = self._ops.zeros(self.n_arms), self._model.rest
-        self._x = (rest[0] * measured_rad + zero, rest[1] * measured_rad + zero)
-        self.model_rad = measured_rad + zero  # y_m[k] (a copy), then y_m[k+1] after observe
-        self.model_rad_s = zero
-        self._y_prev = measured_rad + zero
-        self.previous_action = zero
-        self.integral = zero
-        self._first = True
+        _reset_all(self.coefficients, self.state, self._arms(measured_rad))
 
     def observe(self, reference_rad, measured_rad, true_speed_rad_s=None, current_a=None
                 ) -> np.ndarray:
         """The observation at this sample, (n,) for one arm, (N, n) for N; advances the
         reference model by one sample."""
-        dt, lim = self.dt, self.spec.integral_limit_rad_s
-        k = self._model
-        y, r, ym = measured_rad, reference_rad, self.model_rad
-        self.integral = self._ops.clip(self.integral + (ym - y) * dt, -lim, lim)
-        speed = (y - self._y_prev) / dt
-        self._x = k.step(*self._x, r)
-        self.model_rad = ym_next = k.output(*self._x)
-        self.model_rad_s = vm_next = k.velocity(*self._x)
-        self._y_prev = y
-        values = [y, r, ym_next, vm_next, ym_next - y, speed, self.previous_action,
-                  self.integral]
+        out = np.zeros((self.n_arms, N_OBSERVED))
+        _observe_all(self.coefficients, self.state, self._arms(reference_rad),
+                     self._arms(measured_rad), self.dt, self.spec.integral_limit_rad_s, out)
         if self.spec.privileged:
             if true_speed_rad_s is None or current_a is None:
                 raise ValueError("a privileged observation needs the true speed and current")
-            values += [true_speed_rad_s, current_a]
-        return np.ascontiguousarray(np.array(values, dtype=np.float64).T)
+            out = np.column_stack([out, self._arms(true_speed_rad_s), self._arms(current_a)])
+        return out[0] if self.n_arms == 1 else out
 
     def act(self, action) -> None:
         """Record the (clipped, normalised) action taken after the last observation."""
-        self.previous_action = action
+        self.state[O_ACTION] = action
 
 
 @dataclass(frozen=True)

@@ -8,6 +8,12 @@ Gaussian), applied to the observation normalised with the training statistics::
     h = act(W_i h + b_i) for each hidden layer (act: tanh, or relu),  a = W_out h + b_out
     u = clip(a, -1, 1)            (or tanh(a) for a squashed actor such as SAC's)
     volts = clip(u * supply, -voltage_limit, +voltage_limit)
+
+The law is :func:`rl_arm` (compiled, ``armsim.jit``): the hold between samples, the
+observer's compiled step (``armsim.envs.task.observe_arm``) and the network
+(:func:`mlp_of`, the one form of the actor: :meth:`MLPPolicy.__call__` calls it too); the
+plant's compiled loop samples it (:meth:`RLController.compiled_law`) and ``compute`` calls the
+same entry from Python.
 """
 
 from __future__ import annotations
@@ -17,9 +23,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numba import carray
 
+from armsim.envs import task as _task
 from armsim.envs.task import ObservationSpec, Observer
 from armsim.errors import UserError
+from armsim.jit import CompiledLaw, LawCall, address_of, clip, controller_cfunc, f8_array, kernel
 from controllers import checkpoint_files as files
 from controllers.base import Controller
 
@@ -27,11 +36,46 @@ FORMAT = "armsim-rl-policy"
 FORMAT_VERSION = 1
 SAMPLE_EPS_S = 1e-6  # a call within this of the next sample instant counts as on it
 OUTPUTS = ("clip", "tanh")
-# Rows per matrix product: a (168, 64) x (64, 64) product made OpenBLAS start its threads,
-# and on a busy 2-core machine that took 2-15 ms instead of 0.1 ms; blocks of 16 rows stay
-# single-threaded.
-ROW_BLOCK = 16
-ACTIVATIONS = {"tanh": np.tanh, "relu": lambda x: np.maximum(x, 0.0)}
+ACTIVATIONS = ("tanh", "relu")
+
+
+@kernel
+def mlp_of(net, x, a, b) -> float:
+    """The actor's action for one observation ``x`` (n,), on the flat network ``net`` (see
+    :meth:`MLPPolicy.flat`); ``a``, ``b`` scratch of the widest layer."""
+    n_in, n_layers = int(net[0]), int(net[1])
+    clip_obs, tanh_out, relu = net[2], net[3] != 0.0, net[4] != 0.0
+    at = 5
+    for j in range(n_in):  # the normalisation: mean, then 1 / sqrt(var + eps)
+        a[j] = clip((x[j] - net[at + j]) * net[at + n_in + j], -clip_obs, clip_obs)
+    at += 2 * n_in
+    width = n_in
+    for layer in range(n_layers):
+        out = int(net[at])
+        at += 1
+        for o in range(out):
+            z = 0.0
+            for j in range(width):
+                z += net[at + o * width + j] * a[j]
+            z += net[at + out * width + o]
+            if layer == n_layers - 1:
+                b[o] = z
+            elif relu:
+                b[o] = z if z > 0.0 else 0.0
+            else:
+                b[o] = math.tanh(z)
+        at += out * width + out
+        width = out
+        for o in range(out):
+            a[o] = b[o]
+    return math.tanh(a[0]) if tanh_out else clip(a[0], -1.0, 1.0)
+
+
+@kernel
+def _mlp_rows(net, x, width, out) -> None:
+    a, b = np.empty(width), np.empty(width)
+    for r in range(out.size):
+        out[r] = mlp_of(net, x[r], a, b)
 
 
 class PolicyError(UserError):
@@ -68,6 +112,7 @@ class MLPPolicy:
         if n != 1:
             raise ValueError(f"the last layer must give one action, gives {n}")
         object.__setattr__(self, "_scale", 1.0 / np.sqrt(self.obs_var + self.epsilon))
+        object.__setattr__(self, "_flat", self.flat())
 
     @property
     def n_inputs(self) -> int:
@@ -77,24 +122,83 @@ class MLPPolicy:
     def hidden(self) -> list[int]:
         return [w.shape[0] for w in self.weights[:-1]]
 
+    @property
+    def width(self) -> int:
+        """The widest layer (the compiled form's scratch)."""
+        return max(self.n_inputs, *(w.shape[0] for w in self.weights))
+
+    def flat(self) -> np.ndarray:
+        """The network as :func:`mlp_of` reads it: (n_in, layers, clip_obs, tanh output, relu),
+        the mean and 1 / sqrt(var + eps), then per layer (its width, W row by row, b)."""
+        head = [self.n_inputs, len(self.weights), self.clip_obs, self.output == "tanh",
+                self.activation == "relu"]
+        parts = [np.array(head, dtype=float), self.obs_mean, self._scale]
+        for w, b in zip(self.weights, self.biases, strict=True):
+            parts += [np.array([w.shape[0]], dtype=float), np.ravel(w), b]
+        return np.ascontiguousarray(np.concatenate(parts), dtype=float)
+
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """Actions in [-1, 1], (N,) for observations (N, n) (or (1,) for one of (n,))."""
-        x = np.atleast_2d(obs)
-        if x.shape[0] > ROW_BLOCK:
-            return np.concatenate([self(x[i:i + ROW_BLOCK])
-                                   for i in range(0, x.shape[0], ROW_BLOCK)])
-        x = np.clip((x - self.obs_mean) * self._scale, -self.clip_obs, self.clip_obs)
-        act = ACTIVATIONS[self.activation]
-        for w, b in zip(self.weights[:-1], self.biases[:-1], strict=True):
-            x = act(x @ w.T + b)
-        a = (x @ self.weights[-1].T + self.biases[-1])[:, 0]
-        return np.tanh(a) if self.output == "tanh" else np.clip(a, -1.0, 1.0)
+        x = np.ascontiguousarray(np.atleast_2d(obs), dtype=float)
+        out = np.zeros(x.shape[0])
+        _mlp_rows(self._flat, x, self.width, out)
+        return out
 
     def arrays(self) -> dict[str, np.ndarray]:
         out = {"obs_mean": self.obs_mean, "obs_var": self.obs_var}
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             out[f"w{i}"], out[f"b{i}"] = w, b
         return out
+
+
+# RLController.params: these settings, the observer's reference-model coefficients
+# (Coefficients.vector()), then the network (MLPPolicy.flat); its state: these rows, then the
+# observer's (armsim.envs.task), one column per arm
+G_T, G_EPS, G_SUPPLY, G_VMAX, G_LIMIT, G_WIDTH, G_NET = range(7)
+N_SETTINGS = 7
+N_COEFFICIENTS = 15
+S_K, S_HELD = range(2)  # the index of the next sample, the voltage held until it
+OBS = 2
+N_STATE = OBS + _task.N_OBSERVER_STATE
+
+
+@kernel
+def rl_arm(g, k, net, s, i, t_s, reference_rad, measured_rad, x, a, b):
+    """Arm i's voltage (V) at ``t_s``: held until the next sample instant; there the
+    observation (``armsim.envs.task.observe_arm``), the actor (:func:`mlp_of`) and the
+    voltage. ``x`` (8,), ``a``, ``b`` scratch."""
+    if t_s < s[S_K, i] * g[G_T] - g[G_EPS]:
+        return s[S_HELD, i]
+    if s[S_K, i] == 0.0:
+        _task.reset_observer_arm(k, s, OBS, i, measured_rad)
+    s[S_K, i] = max(s[S_K, i] + 1.0, math.floor(t_s / g[G_T] + 1e-9) + 1.0)
+    _task.observe_arm(k, s, OBS, i, reference_rad, measured_rad, g[G_T], g[G_LIMIT], x)
+    u = mlp_of(net, x, a, b)
+    s[OBS + _task.O_ACTION, i] = u
+    volts = clip(u * g[G_SUPPLY], -g[G_VMAX], g[G_VMAX])
+    s[S_HELD, i] = volts
+    return volts
+
+
+@kernel
+def _rl_all(g, k, net, s, t_s, reference, measured, out) -> None:
+    width = int(g[G_WIDTH])
+    x, a, b = np.empty(_task.N_OBSERVED), np.empty(width), np.empty(width)
+    for i in range(out.size):
+        out[i] = rl_arm(g, k, net, s, i, t_s, reference[i], measured[i], x, a, b)
+
+
+def _rl_entry(n, t_s, reference, measured, volts, params, state):
+    a = address_of(params)
+    g = f8_array(a, N_SETTINGS)
+    a += 8 * N_SETTINGS
+    k = f8_array(a, N_COEFFICIENTS)
+    a += 8 * N_COEFFICIENTS
+    _rl_all(g, k, f8_array(a, int(g[G_NET])), carray(state, (N_STATE, n)), t_s,
+            carray(reference, n), carray(measured, n), carray(volts, n))
+
+
+_RL_CFUNC = controller_cfunc(_rl_entry)
 
 
 def policy_paths(path: Path | str) -> tuple[Path, Path]:
@@ -181,26 +285,33 @@ class RLController(Controller):
         self.info = dict(info or {})
         self.n_arms = int(n_arms)
         self.observer = Observer(spec, self.n_arms)
+        if self.observer.spec.privileged or self.observer.coefficients.size != N_COEFFICIENTS:
+            raise PolicyError("the compiled law takes the controller's observation only")
+        net = policy.flat()
+        settings = [self.sample_time_s, SAMPLE_EPS_S, self.supply_voltage_v,
+                    self.voltage_limit_v, spec.integral_limit_rad_s, policy.width, net.size]
+        self.params = np.concatenate([np.array(settings, dtype=float),
+                                      self.observer.coefficients, net])
+        self.state = np.zeros((N_STATE, self.n_arms))
+        self.observer.state = self.state[OBS:]  # shared (again after unpickling)
+        self._call: LawCall | None = None  # compute's entry, made at its first call
         self.reset()
 
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self.observer.state = self.state[OBS:]
+
     def reset(self) -> None:
-        self._k = 0  # index of the next sample
-        self._held = 0.0 if self.n_arms == 1 else np.zeros(self.n_arms)
+        self.state[:] = 0.0  # no sample yet (the observer starts at the first reading)
 
     def compute(self, t_s: float, reference_rad, measured_rad):
-        if t_s < self._k * self.sample_time_s - SAMPLE_EPS_S:
-            return self._held
-        if self._k == 0:
-            self.observer.reset(measured_rad)
-        self._k = max(self._k + 1, math.floor(t_s / self.sample_time_s + 1e-9) + 1)
-        u = self.policy(self.observer.observe(reference_rad, measured_rad))
-        if self.n_arms == 1:
-            u = float(u[0])
-        self.observer.act(u)
-        vmax = self.voltage_limit_v
-        volts = np.clip(u * self.supply_voltage_v, -vmax, vmax)
-        self._held = float(volts) if self.n_arms == 1 else volts
-        return self._held
+        if self._call is None:
+            self._call = LawCall(self.compiled_law(), self.n_arms)
+        return self._call(t_s, reference_rad, measured_rad)
+
+    def compiled_law(self) -> CompiledLaw:
+        """:func:`rl_arm` for the plant's compiled loop, on this controller's arrays."""
+        return CompiledLaw(_RL_CFUNC(), self.params, self.state)
 
     def describe(self) -> dict:
         return {**super().describe(), "sample_time_s": self.sample_time_s,
