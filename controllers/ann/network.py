@@ -51,16 +51,24 @@ def features_of(angle_rad, velocity_rad_s, acceleration_rad_s2, friction_factor,
 
 
 @kernel
-def parts_of(wh, bh, ao, lo, co, z):
-    """(f0 (V), f1 (V/kg)) of one row of raw features z (7,), from the folded arrays."""
-    out0, out1 = 0.0, 0.0
+def hidden_of(wh, bh, z, h) -> None:
+    """The hidden layer of one row of raw features z (7,) into ``h`` (2H,): tanh(wh^T z + bh),
+    both networks' units, from the folded arrays (``controllers.ann_adaptive`` uses them as
+    its basis)."""
     for j in range(bh.size):
         acc = 0.0
         for k in range(z.size):
             acc += z[k] * wh[k, j]
-        t = np.tanh(acc + bh[j])
-        out0 += t * ao[j, 0]
-        out1 += t * ao[j, 1]
+        h[j] = np.tanh(acc + bh[j])
+
+
+@kernel
+def outputs_of(h, ao, lo, co, z):
+    """(f0 (V), f1 (V/kg)) from the hidden units ``h`` (its first 2H) and the raw features z."""
+    out0, out1 = 0.0, 0.0
+    for j in range(ao.shape[0]):
+        out0 += h[j] * ao[j, 0]
+        out1 += h[j] * ao[j, 1]
     skip0, skip1 = 0.0, 0.0
     for k in range(z.size):
         skip0 += z[k] * lo[k, 0]
@@ -69,15 +77,11 @@ def parts_of(wh, bh, ao, lo, co, z):
 
 
 @kernel
-def hidden_of(wh, bh, z, h) -> None:
-    """The hidden layer of one row of raw features z (7,) into ``h`` (2H,): tanh(wh^T z + bh),
-    both networks' units, from the folded arrays (the sums of :func:`parts_of`, in its order;
-    ``controllers.ann_adaptive`` uses them as its basis)."""
-    for j in range(bh.size):
-        acc = 0.0
-        for k in range(z.size):
-            acc += z[k] * wh[k, j]
-        h[j] = np.tanh(acc + bh[j])
+def parts_of(wh, bh, ao, lo, co, z, h):
+    """(f0 (V), f1 (V/kg)) of one row of raw features z (7,), from the folded arrays; ``h``
+    (2H,) scratch for the hidden units."""
+    hidden_of(wh, bh, z, h)
+    return outputs_of(h, ao, lo, co, z)
 
 
 @kernel
@@ -88,8 +92,9 @@ def _features_rows(th, w, acc, fs, rs, z) -> None:
 
 @kernel
 def _parts_rows(wh, bh, ao, lo, co, z, out) -> None:
+    h = np.empty(bh.size)
     for i in range(z.shape[0]):
-        out[0, i], out[1, i] = parts_of(wh, bh, ao, lo, co, z[i])
+        out[0, i], out[1, i] = parts_of(wh, bh, ao, lo, co, z[i], h)
 
 
 def features(angle_rad, velocity_rad_s, acceleration_rad_s2, friction_factor=1.0,

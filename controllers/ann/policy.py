@@ -110,20 +110,21 @@ def feedback_arm(g, s, i, feedforward_v, f1, e, kp, ki, gamma_i, gamma_e, p_lo, 
 
 
 @kernel
-def ann_arm(g, c, p, wh, bh, ao, lo, co, s, i, reference_rad, measured_rad, z):
-    """Arm i's voltage (V) for one sample (the module docstring's law); ``z`` (7,) scratch."""
+def ann_arm(g, c, p, wh, bh, ao, lo, co, s, i, reference_rad, measured_rad, z, h):
+    """Arm i's voltage (V) for one sample (the module docstring's law); ``z`` (7,) and ``h``
+    (2H,) scratch."""
     y_m, v_m, a_m, _, kp, ki = model_arm(g, c, p, s, i, reference_rad, measured_rad)
     features_of(y_m, v_m, a_m, 1.0, 1.0, z)
-    f0, f1 = parts_of(wh, bh, ao, lo, co, z)
+    f0, f1 = parts_of(wh, bh, ao, lo, co, z, h)
     return feedback_arm(g, s, i, f0 + s[P_HAT, i] * f1, f1, y_m - measured_rad, kp, ki,
                         p[GAMMA_I, i], p[GAMMA_E, i], g[G_P_LO], g[G_P_HI])
 
 
 @kernel
 def _ann_all(g, c, p, wh, bh, ao, lo, co, s, reference, measured, out) -> None:
-    z = np.empty(N_INPUTS)
+    z, h = np.empty(N_INPUTS), np.empty(bh.size)
     for i in range(out.size):
-        out[i] = ann_arm(g, c, p, wh, bh, ao, lo, co, s, i, reference[i], measured[i], z)
+        out[i] = ann_arm(g, c, p, wh, bh, ao, lo, co, s, i, reference[i], measured[i], z, h)
 
 
 def _ann_entry(n, t_s, reference, measured, volts, params, state):

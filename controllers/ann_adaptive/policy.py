@@ -67,7 +67,13 @@ from armsim.ops import per_arm
 from armsim.reference_model import ReferenceModel
 from controllers import prefilter as _pf
 from controllers.ann import policy as _ann
-from controllers.ann.network import N_INPUTS, InverseDynamicsNet, features_of, hidden_of, parts_of
+from controllers.ann.network import (
+    N_INPUTS,
+    InverseDynamicsNet,
+    features_of,
+    hidden_of,
+    outputs_of,
+)
 
 # The adaptive layer's tuned scalars: name -> (unit, what)
 ADAPTIVE = {
@@ -107,8 +113,14 @@ def basis_size(hidden: int) -> int:
 def basis_of(wh, bh, z, sign_speed_rad_s, v_m, phi):
     """The basis phi (K,) of one row of raw features z at the model's speed v_m; returns
     |s|, s = tanh(v_m / v_s) (1 while the model moves, 0 at rest)."""
-    m = bh.size
     hidden_of(wh, bh, z, phi)  # the hidden units into phi[:2H]
+    return split_basis(phi, bh.size, sign_speed_rad_s, v_m)
+
+
+@kernel
+def split_basis(phi, m, sign_speed_rad_s, v_m):
+    """The hidden units phi[:m] and a bias, split by the sign of the model's speed, into the
+    basis phi (K,); returns |s| (:func:`basis_of`)."""
     phi[m] = 1.0
     sv = np.tanh(v_m * (1.0 / sign_speed_rad_s))
     up, down = 0.5 + 0.5 * sv, 0.5 - 0.5 * sv
@@ -125,13 +137,14 @@ def adaptive_arm(g, c, p, wh, bh, ao, lo, co, ag, ap, theta0, s, i, reference_ra
     ``phi`` (K,) scratch."""
     y_m, v_m, a_m, gain, kp, ki = _ann.model_arm(g, c, p, s, i, reference_rad, measured_rad)
     features_of(y_m, v_m, a_m, 1.0, 1.0, z)
-    f0, f1 = parts_of(wh, bh, ao, lo, co, z)
+    hidden_of(wh, bh, z, phi)  # the hidden units into phi[:2H], once for both uses
+    f0, f1 = outputs_of(phi, ao, lo, co, z)
     e = y_m - measured_rad
     if ag[A_ON] == 0.0:  # ann's law
         return _ann.feedback_arm(g, s, i, f0 + s[_ann.P_HAT, i] * f1, f1, e, kp, ki,
                                  p[_ann.GAMMA_I, i], p[_ann.GAMMA_E, i], g[_ann.G_P_LO],
                                  g[_ann.G_P_HI])
-    moving = basis_of(wh, bh, z, ag[A_SIGN_SPEED], v_m, phi)
+    moving = split_basis(phi, bh.size, ag[A_SIGN_SPEED], v_m)
     k = phi.size
     learned, norm2 = 0.0, 1.0
     for j in range(k):
