@@ -134,8 +134,13 @@ exponent q in [1, 2] (q >= 1: ki / kp does not grow with the noise, so the secon
 never worsens); the nominal cases have no noise, so sigma0 and q are tuned on the randomised
 cases only.
 
-Floats for one arm, (N,) arrays for N arms (one law, ``armsim.ops``); kp, ki, gamma_i,
-gamma_e, gamma_f, sigma0_rad and ki_exponent may be one value per arm (a tuner's population).
+The law is :func:`ctff_arm` (compiled, ``armsim.jit``), one arm at a time: the prefilter's
+compiled functions, :func:`feedforward_of` (``ArmModel.feedforward`` calls it), the schedules
+of ``controllers.schedules`` and the PI of ``controllers.pid`` (``model_pi``); the plant's
+compiled loop samples it (:meth:`ComputedTorque.compiled_law`) and ``compute`` calls it from
+Python (floats for one arm, (N,) arrays for N arms). kp, ki, gamma_i, gamma_e, gamma_f,
+sigma0_rad, ki_exponent and the ring settings may be one value per arm (a tuner's
+population).
 """
 
 from __future__ import annotations

@@ -101,7 +101,7 @@ register("ann-mrc", "controllers.ann_mrc:from_checkpoint",
          "the study's neural model-reference controller (NARX plant model + BPTT), kept as "
          "the study made it", checkpoint_format="armsim-ann-controller")
 register("rl", "controllers.rl:from_policy",
-         "a PPO policy trained by reward on armsim/ArmPosition-v0 (numpy inference, 20 ms)")
+         "a PPO policy trained by reward on armsim/ArmPosition-v0 (compiled inference, 20 ms)")
 register("ctff", "controllers.ctff:ComputedTorque",
          "computed-torque feedforward from the datasheet model (inertia, gravity, friction, "
          "4-quadrant gear, winding) with a 2-DOF PI on the reference model's error")

@@ -38,7 +38,8 @@ FAULTS = Faults((SensorNoise(0.2, 0.3, 0.01), EncoderDropout(0.4, 0.1),
                  EncoderDropout(0.6, 0.1, 0.3), SupplySag(0.3, 0.2, 3.0),
                  TorqueImpulse(0.5, 0.1, 4.0), PayloadChange(0.7, 1.5)))
 CONTROLLERS = [("pid", {}), ("pid2dof", {"kff_vel": 2.0, "kff_acc": 0.05}), ("ann", {}),
-               ("ann-mrc", {})]
+               ("ann-mrc", {}), ("ann-adaptive", {}), ("ctff", {}),
+               ("ctff-adaptive", {"ring0_rad": 2e-3}), ("rl", {})]
 
 
 def _as_python(controller):

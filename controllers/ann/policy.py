@@ -1,4 +1,4 @@
-"""The neural-feedforward controller at run time: plain numpy, one law for one arm (floats) and
+"""The neural-feedforward controller at run time: compiled, one law for one arm (floats) and
 N arms ((N,) arrays).
 
 At each sample, with y the encoder reading and dt the control period::

@@ -1,4 +1,4 @@
-"""The RL policy at run time: plain numpy (no torch, no stable-baselines3), sampled at its own
+"""The RL policy at run time: compiled (no torch, no stable-baselines3), sampled at its own
 period, its observation built by ``armsim.envs.task.Observer`` exactly as in training.
 
 The network is the deterministic actor of the trained agent (for PPO: the mean of its
