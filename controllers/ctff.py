@@ -77,17 +77,16 @@ so that a comparison isolates what its network adds, and a friction estimate:
   the noise level from the second difference of the reading, d2 = y[k] - 2 y[k-1] + y[k-2]
   (std sqrt(6) sigma for white noise of std sigma), s2 += (1 - exp(-h / tau_n)) (d2^2/6 - s2),
   g = 1 / (1 + sqrt(s2) / sigma0); kp g, ki g^q.
-* **Ring-scheduled gains** (off unless ``ring0_rad`` is given; :class:`RingSchedule`): a
-  loop that goes unstable on a joint resonance, a delay or a free play oscillates in the
-  reference-model error e = y_m - y at a few to some tens of Hz, where the tracking error of a
-  stable loop is small. The error band-passed to ``RING_BAND_HZ`` (3-40 Hz, first order each
-  side), its mean square over ``ring_rms_s`` (50 ms by default; longer lets a short transient
-  pass and catches what is sustained), and the envelope a of its RMS (instant attack,
-  exponential release over ``ring_release_s``) give the factor g_r = 1 / (1 + (a / a0)^2) on
-  both gains (with the noise factor: g = g_n g_r), so the loop keeps its full gains where
-  nothing rings and drops them to a stable level once it does (an auto-detuning of the kind
-  servo drives do on a detected resonance). The linearisation (``armsim analyze``) is about
-  the converged state, a = 0: g_r = 1.
+* **Ring-scheduled gains** (off unless ``ring0_rad`` is given; :class:`RingSchedule`): a loop that
+  goes unstable on a joint resonance, a delay or a free play oscillates in the reference-model
+  error e = y_m - y at a few to some tens of Hz, where the tracking error of a stable loop is
+  small. The error band-passed to ``schedules.RING_BAND_HZ`` (3-40 Hz, first order each side), its
+  mean square over ``ring_rms_s`` (50 ms by default; longer lets a short transient pass and
+  catches what is sustained), and the envelope a of its RMS (instant attack, exponential release
+  over ``ring_release_s``) give the factor g_r = 1 / (1 + (a / a0)^2) on both gains (with the
+  noise factor: g = g_n g_r), so the loop keeps its full gains where nothing rings and drops them
+  to a stable level once it does (an auto-detuning of the kind servo drives do on a detected
+  resonance). The linearisation (``armsim analyze``) is about the converged state, a = 0: g_r = 1.
 
 **Stability** (the argument). (1) *Bounded, always*: the projections keep p_hat in
 [p_min, p_max] and Fc_hat in [0, Fc_max] whatever the excitation, noise or model error, and the
@@ -164,7 +163,6 @@ from controllers.prefilter import ModelPrefilter
 from controllers.schedules import (
     N_NOISE_STATE,
     N_RING_STATE,
-    RING_BAND_HZ,
     RING_RELEASE_S,
     RING_RMS_S,
     NoiseSchedule,
@@ -191,7 +189,6 @@ TUNING_BOUNDS = {"kp": (0.0, 200.0), "ki": (0.0, 400.0), "gamma_i": (0.0, 100.0)
                  "gamma_e": (0.0, 20.0), "gamma_f": (0.0, 20.0), "sigma0_rad": (1e-4, 1e-2),
                  "ki_exponent": (1.0, 2.0)}
 NOISE_TAU_S = 0.2  # the noise estimate's time constant (s), as ann's
-__all__ = ["RING_BAND_HZ", "NoiseSchedule", "RingSchedule"]  # (controllers.schedules')
 RING_BOUNDS = {"ring0_rad": (1e-9, 10.0), "ring_release_s": (1e-3, 1e4),
                "ring_rms_s": (1e-3, 10.0)}
 PAYLOAD_RANGE_KG = (0.0, 2.5)  # p_hat's projection
