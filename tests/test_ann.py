@@ -133,19 +133,18 @@ def _smooth(n: int):
 
 
 def test_gate_rejects_a_limit_cycle_and_a_kick_and_passes_a_smooth_controller():
-    from armsim.training.ann import GATE_FRICTION, GATE_PAYLOADS_KG, gate
+    from armsim.training.population import gate
 
-    n = len(GATE_FRICTION) * len(GATE_PAYLOADS_KG)
-    wobble = gate(None, {}, controller=_Wobble(n), hold_s=3.0)
+    wobble = gate(_Wobble, hold_s=3.0)
     assert not wobble["pass"] and wobble["limit_cycles"] > 0
-    kick = gate(None, {}, controller=_Kicker(n), hold_s=3.0)
+    kick = gate(_Kicker, hold_s=3.0)
     assert not kick["pass"] and kick["worst_kick_rad"] > 1e-3
-    ok = gate(None, {}, controller=_smooth(n), hold_s=3.0)
+    ok = gate(_smooth, hold_s=3.0)
     assert ok["pass"] and ok["limit_cycles"] == 0 and ok["worst_kick_rad"] <= 1e-3
 
 
 def test_random_step_gate_rejects_a_limit_cycle_and_refuses_test_seeds(tmp_path):
-    from armsim.training.ann import (
+    from armsim.training.population import (
         GATE_FRICTION,
         GATE_PAYLOADS_KG,
         GATE_RESISTANCE,
@@ -153,9 +152,9 @@ def test_random_step_gate_rejects_a_limit_cycle_and_refuses_test_seeds(tmp_path)
     )
 
     n = len(GATE_FRICTION) * len(GATE_RESISTANCE) * len(GATE_PAYLOADS_KG)
-    wobble = random_gate(None, {}, seeds=(2003,), controller=_Wobble(n))
+    wobble = random_gate(_Wobble, seeds=(2003,))
     assert not wobble["pass"] and wobble["limit_cycles"] > 0 and len(wobble["cases"]) == n
-    ok = random_gate(None, {}, seeds=(2003,), controller=_smooth(n))
+    ok = random_gate(_smooth, seeds=(2003,))
     assert ok["pass"] and ok["limit_cycles"] == 0
     code = cli.run(["--gate-seeds", "2000", "901", "--out", str(tmp_path / "x.json")],
                    "train_ann.py")

@@ -7,7 +7,7 @@ stages, bit for bit on the same software (docs/training.md):
 2. the network V = f0(x) + p f1(x) (:func:`fit_network`, torch float64: Adam, then L-BFGS);
 3. the law's scalars (:func:`tune`) by CMA-ES (the ``cmaes`` library, seeded, on the unit box
    of :data:`BOUNDS`) in the batched loop on ``TUNING_CASES``, scored by ``tracking_loss``;
-4. selection (:func:`gate`, :func:`random_gate`): steps from rest and random steps on the
+4. selection (``armsim.training.population.select``): steps from rest and random steps on the
    selection seeds at 0-2 kg, rejected for a limit cycle or a wrong-way kick as the
    scoreboard's detectors see them; the earlier generations' means are tried, newest first.
 """
@@ -22,13 +22,11 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 
 from armsim.errors import TrainingError, UserError
-from armsim.evaluate import cases_of, evaluate, model_outputs
-from armsim.metrics import WRONG_WAY_MIN_RAD
-from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig, check_fields
-from armsim.randomization import CaseDistribution, draw, scaled_plant
+from armsim.params import ArmParams, MotorParams, check_fields
+from armsim.randomization import CaseDistribution, draw
 from armsim.reference_model import ReferenceModel
-from armsim.references import RandomStepsReference
 from armsim.training.cases import SELECTION_SEEDS, TUNING_CASES, tracking_loss
+from armsim.training.population import GATE_HOLD_S, PopulationObjective, Problem, select
 from controllers.ann.network import NET_ARRAYS, InverseDynamicsNet, features
 from controllers.ann.policy import FIXED, TUNED, NeuralFeedforwardController
 from controllers.pid2dof import PID2DOF
@@ -44,13 +42,6 @@ BOUNDS = {"kp": (20.0, 200.0, False), "ki": (0.0, 400.0, False),
           "sigma0_rad": (1e-4, 1e-1, True), "ki_exponent": (0.0, 2.0, False)}
 START = {"kp": 180.0, "ki": 350.0, "gamma_i": 10.0, "gamma_e": 50.0, "sigma0_rad": 1e-3,
          "ki_exponent": 1.2}
-GATE_LEVELS_RAD = (0.0, -0.4, 0.55, -0.1, 0.35)  # steps from rest, 4 s holds
-GATE_HOLD_S = 4.0
-GATE_PAYLOADS_KG = (0.0, 0.5, 1.0, 1.5, 2.0)
-GATE_FRICTION = (1.0, 2.0)
-GATE_RESISTANCE = (1.0, 1.3)  # the random-step gate's resistance factors
-GATE_DURATION_S = 20.0  # each random-step reference of the gate (the scoreboard's length)
-DETECTORS = ("LimitCycle", "LimitCycleAmplitude", "WrongWayKick")  # what the gate reads
 
 
 @dataclass(frozen=True)
@@ -70,8 +61,8 @@ class TrainConfig:
         generations, popsize, step: the CMA-ES (step: its initial sigma in the unit box).
         fixed: the law's fixed scalars (``controllers.ann.policy.FIXED``).
         gate_hold_s: the hold of each step of the selection gate (s).
-        gate_seeds: the random-step references of the gate's second part (:func:`random_gate`;
-            empty: none).
+        gate_seeds: the random-step references of the gate's second part
+            (``armsim.training.population.random_gate``; empty: none).
     """
 
     seed: int = 0
@@ -255,38 +246,53 @@ def to_unit(values: dict, names=TUNED, bounds=BOUNDS) -> np.ndarray:
     return np.array(out)
 
 
-class TuningObjective:
-    """The loss of candidate scalars on the tuning cases, a whole population per batched
-    plant run (the plant built once); ``last`` keeps the parts of the last call."""
+class TunedLaw:
+    """ann's controller factory: in the search (``armsim.training.population.Problem``),
+    ``factory(per_arm, n_arms)``, the law of ``net`` with the searched scalars per arm and
+    ``fixed``; in the gate, ``factory(n_arms)``, the law with ``fixed`` alone."""
 
-    def __init__(self, net: InverseDynamicsNet, cfg: TrainConfig, popsize: int,
-                 arm: ArmParams | None = None, motor: MotorParams | None = None) -> None:
-        self.net, self.cfg, self.popsize = net, cfg, popsize
-        self.cases = draw(cfg.tuning, arm, motor)
-        self.all = self.cases.tiled(popsize)
-        self.plant = self.all.plant(islands=True)
-        self.y_model = model_outputs(self.all, ReferenceModel())
-        self.last: dict | None = None
+    def __init__(self, net: InverseDynamicsNet, fixed: dict, control_dt_s: float,
+                 supply_voltage_v: float) -> None:
+        self.net, self.fixed = net, dict(fixed)
+        self.control_dt_s, self.supply_voltage_v = control_dt_s, supply_voltage_v
 
-    def __call__(self, scalars: np.ndarray) -> np.ndarray:
-        n = self.cases.n
-        per_arm = {k: np.repeat(scalars[:, j], n) for j, k in enumerate(TUNED)}
-        ctrl = NeuralFeedforwardController(
-            self.net, {**per_arm, **self.cfg.fixed}, self.all.config.control_dt_s,
-            self.plant.motors[0].supply_voltage_v, n_arms=self.all.n)
-        ev = evaluate(ctrl, self.all, self.plant, y_model=self.y_model, metrics=False)
-        parts = tracking_loss(self.all, ev.trajectory, self.y_model)
-        self.last = {k: v.reshape(self.popsize, n) for k, v in parts.items()}
-        return self.last["loss"].mean(axis=1)
+    def __call__(self, per_arm: dict | int, n_arms: int | None = None
+                 ) -> NeuralFeedforwardController:
+        if n_arms is None:  # the gate: factory(n_arms)
+            per_arm, n_arms = {}, per_arm
+        return NeuralFeedforwardController(self.net, {**per_arm, **self.fixed},
+                                           self.control_dt_s, self.supply_voltage_v,
+                                           n_arms=n_arms)
+
+
+def loss_of(cases, ev, y_model) -> np.ndarray:
+    """The search's score of every arm: ``tracking_loss``."""
+    return tracking_loss(cases, ev.trajectory, y_model)["loss"]
+
+
+def tuning_problem(cases, factory, names) -> Problem:
+    """The neural trainings' search problem: ``cases`` (randomised, each arm its own
+    constraint island) scored by ``tracking_loss`` against the reference model."""
+    return Problem(cases, tuple(names), factory, loss_of, metrics=False, islands=True,
+                   reference_model=ReferenceModel())
+
+
+def mean_loss(objective: PopulationObjective) -> Callable[[np.ndarray], np.ndarray]:
+    """Each candidate's loss, the mean over the cases."""
+    return lambda values: objective(values).mean(axis=1)
 
 
 def tune(net: InverseDynamicsNet, cfg: TrainConfig, arm: ArmParams | None = None,
-         motor: MotorParams | None = None, log: Callable[[str], None] = print
-         ) -> tuple[dict, list[dict]]:
-    """CMA-ES over the scalars of ``TUNED`` (see the module docstring); returns the final
-    mean and the history (each generation's mean, best and median loss)."""
-    return cma_search(TuningObjective(net, cfg, cfg.popsize, arm, motor), TUNED, BOUNDS, START,
-                      cfg, log)
+         motor: MotorParams | None = None, log: Callable[[str], None] = print,
+         executor=None, shards: int = 1) -> tuple[dict, list[dict]]:
+    """CMA-ES over the scalars of ``TUNED`` (see the module docstring), each generation in
+    ``shards`` plants run by ``executor`` (``armsim.training.population``); returns the
+    final mean and the history (each generation's mean, best and median loss)."""
+    cases = draw(cfg.tuning, arm, motor)
+    factory = TunedLaw(net, cfg.fixed, cases.config.control_dt_s,
+                       cases.motors[0].supply_voltage_v)
+    objective = PopulationObjective(tuning_problem(cases, factory, TUNED), shards, executor)
+    return cma_search(mean_loss(objective), TUNED, BOUNDS, START, cfg, log)
 
 
 def cma_search(objective: Callable[[np.ndarray], np.ndarray], names, bounds: dict,
@@ -318,70 +324,6 @@ def cma_search(objective: Callable[[np.ndarray], np.ndarray], names, bounds: dic
 
 
 # -- 4. selection ----------------------------------------------------------------------------
-def gate_cases(arm: ArmParams | None = None, motor: MotorParams | None = None,
-               control_dt_s: float = 1e-3, hold_s: float = GATE_HOLD_S):
-    """The gate's steps from rest at every payload of ``GATE_PAYLOADS_KG`` on every friction
-    factor of ``GATE_FRICTION``, no sensor noise (``armsim.evaluate.Cases``)."""
-    arm, motor = arm or ArmParams(), motor or MotorParams()
-    grid = [(f, p) for f in GATE_FRICTION for p in GATE_PAYLOADS_KG]
-    config = SimConfig(duration_s=hold_s * len(GATE_LEVELS_RAD), control_dt_s=control_dt_s)
-    t = np.arange(config.n_steps) * config.physics_dt_s
-    r = np.asarray(GATE_LEVELS_RAD)[np.minimum((t // hold_s).astype(int),
-                                               len(GATE_LEVELS_RAD) - 1)]
-    return cases_of([(*scaled_plant(replace(arm, payload_kg=p), motor, f), SensorParams())
-                     for f, p in grid], np.repeat(r[:, None], len(grid), axis=1), config,
-                    [{"friction_factor": f, "payload_kg": p} for f, p in grid])
-
-
-def _detectors(cases, net, scalars: dict, controller=None) -> list[dict]:
-    """Per case its label and the scoreboard's detectors (LimitCycle, LimitCycleAmplitude,
-    WrongWayKick) for ``controller`` (default: the law of ``net`` and ``scalars``)."""
-    ctrl = controller or NeuralFeedforwardController(
-        net, scalars, cases.config.control_dt_s, cases.motors[0].supply_voltage_v,
-        n_arms=cases.n)
-    rows = evaluate(ctrl, cases).rows
-    return [{**lab, **{name: r[name] for name in DETECTORS}}
-            for lab, r in zip(cases.labels, rows, strict=True)]
-
-
-def gate(net: InverseDynamicsNet, scalars: dict, fixed: dict = FIXED,
-         arm: ArmParams | None = None, motor: MotorParams | None = None,
-         controller=None, hold_s: float = GATE_HOLD_S) -> dict:
-    """The selection gate (see the module docstring): ``{"pass", "limit_cycles",
-    "worst_kick_rad", "cases"}``. ``controller``: any controller for the gate's arms instead
-    of the one of ``net`` and ``scalars`` (for the test that it rejects a bad one)."""
-    rows = _detectors(gate_cases(arm, motor, hold_s=hold_s), net, {**scalars, **fixed},
-                      controller)
-    cycles = sum(1 for r in rows if r["LimitCycle"] == 1.0)
-    worst = max(r["WrongWayKick"] for r in rows)
-    return {"pass": bool(cycles == 0 and worst <= WRONG_WAY_MIN_RAD), "limit_cycles": cycles,
-            "worst_kick_rad": float(worst), "cases": rows}
-
-
-def random_gate(net: InverseDynamicsNet, scalars: dict, fixed: dict = FIXED,
-                arm: ArmParams | None = None, motor: MotorParams | None = None,
-                seeds=SELECTION_SEEDS, controller=None) -> dict:
-    """The gate's second part: the scoreboard's kind of random-step references (seeds
-    ``seeds``, ``armsim.training.cases.SELECTION_SEEDS`` by default: neither the scoreboard's
-    training nor its test seeds), 20 s each, at every payload of ``GATE_PAYLOADS_KG`` on
-    friction x ``GATE_FRICTION`` and resistance x ``GATE_RESISTANCE``, no sensor noise, in one
-    batched plant; rejected for any limit cycle as the scoreboard's detector sees it (a rare
-    one, in one hold of one reference, that the steps from rest miss). ``{"pass",
-    "limit_cycles", "cases"}``."""
-    arm, motor = arm or ArmParams(), motor or MotorParams()
-    grid = [(f, rf, p, seed) for f in GATE_FRICTION for rf in GATE_RESISTANCE
-            for p in GATE_PAYLOADS_KG for seed in seeds]
-    cases = cases_of([(*scaled_plant(replace(arm, payload_kg=p), motor, f, rf), SensorParams())
-                      for f, rf, p, _ in grid],
-                     [RandomStepsReference(seed=seed) for *_, seed in grid],
-                     SimConfig(duration_s=GATE_DURATION_S),
-                     [{"friction_factor": f, "resistance_factor": rf, "payload_kg": p,
-                       "seed": seed} for f, rf, p, seed in grid])
-    rows = _detectors(cases, net, {**scalars, **fixed}, controller)
-    cycles = sum(1 for r in rows if r["LimitCycle"] == 1.0)
-    return {"pass": cycles == 0, "limit_cycles": cycles, "cases": rows}
-
-
 # -- all of it ---------------------------------------------------------------------------------
 @dataclass
 class Trained:
@@ -431,24 +373,10 @@ def train(cfg: TrainConfig, arm: ArmParams | None = None, motor: MotorParams | N
     t3 = time.perf_counter()
     candidates = [("final mean", final)] + [(f"generation {h['generation']} mean", h["mean"])
                                             for h in reversed(history[:-1])]
-    chosen, gates = None, []
-    for name, c in candidates:
-        g = gate(net, c, cfg.fixed, arm, motor, hold_s=cfg.gate_hold_s)
-        entry = {"candidate": name, **{k: g[k] for k in ("pass", "limit_cycles",
-                                                         "worst_kick_rad")}}
-        text = (f"steps from rest: {g['limit_cycles']} limit cycles, worst kick "
-                f"{g['worst_kick_rad'] * 1e3:.3f} mrad")
-        if g["pass"] and cfg.gate_seeds:
-            rg = random_gate(net, c, cfg.fixed, arm, motor, cfg.gate_seeds)
-            entry.update({"pass": rg["pass"], "random_step_limit_cycles": rg["limit_cycles"],
-                          "random_step_cases": len(rg["cases"])})
-            text += (f"; random steps: {rg['limit_cycles']} limit cycles in "
-                     f"{len(rg['cases'])} cases")
-        gates.append(entry)
-        log(f"gate: {name}: {text} -> {'pass' if entry['pass'] else 'reject'}")
-        if entry["pass"]:
-            chosen = c
-            break
+    supply_v = (motor or MotorParams()).supply_voltage_v
+    chosen, gates = select(candidates,
+                           lambda c: TunedLaw(net, {**c, **cfg.fixed}, 1e-3, supply_v),
+                           arm, motor, hold_s=cfg.gate_hold_s, seeds=cfg.gate_seeds, log=log)
     timings["gate_s"] = time.perf_counter() - t3
     if chosen is None:
         raise TrainingError("no candidate passed the selection gate (limit cycle or "

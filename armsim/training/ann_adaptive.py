@@ -9,7 +9,7 @@ four seeded stages on ``ann``'s trained network, bit for bit on the same softwar
 3. the adaptive layer's rates (:func:`tune`) by CMA-ES (``cmaes``, seeded, on the unit box of
    :data:`BOUNDS`) with the adaptation running in the batched loop on ``TUNING_CASES`` (the
    randomised plants ``ann``'s scalars were tuned on), scored by ``tracking_loss``;
-4. selection by ``ann``'s gate (``armsim.training.ann.gate``, ``random_gate``: steps from rest
+4. selection by ``ann``'s gate (``armsim.training.population.select``: steps from rest
    and random steps on the selection seeds at 0-2 kg, friction x1/x2, resistance x1/x1.3,
    rejected for a limit cycle or a wrong-way kick) on the final mean, then on it with its
    adaptation rates (:data:`SLOWED`) halved, up to :data:`FALLBACK_HALVINGS` times (the gate
@@ -31,12 +31,11 @@ from pathlib import Path
 import numpy as np
 
 from armsim.errors import TrainingError, UserError
-from armsim.evaluate import evaluate, model_outputs
 from armsim.params import check_fields
 from armsim.randomization import CaseDistribution, draw
-from armsim.reference_model import ReferenceModel
 from armsim.training import ann as ann_training
-from armsim.training.cases import SELECTION_SEEDS, TUNING_CASES, refuse_test_seeds, tracking_loss
+from armsim.training.cases import SELECTION_SEEDS, TUNING_CASES, refuse_test_seeds
+from armsim.training.population import GATE_HOLD_S, PopulationObjective, select
 from controllers.ann import DEFAULT_CHECKPOINT as ANN_CHECKPOINT
 from controllers.ann.checkpoint import read_checkpoint as read_ann
 from controllers.ann.network import InverseDynamicsNet, features
@@ -96,7 +95,7 @@ class TrainConfig:
     popsize: int = 8
     step: float = 0.25
     fixed: dict = field(default_factory=lambda: dict(ADAPTIVE_FIXED))
-    gate_hold_s: float = ann_training.GATE_HOLD_S
+    gate_hold_s: float = GATE_HOLD_S
     gate_seeds: tuple[int, ...] = SELECTION_SEEDS
 
     def __post_init__(self) -> None:
@@ -173,58 +172,41 @@ def fit_prior(X: np.ndarray, Y: np.ndarray, net: InverseDynamicsNet, cfg: TrainC
 
 
 # -- 3. the rates --------------------------------------------------------------------------------
-class TuningObjective:
-    """The loss of candidate rates on the tuning cases, a whole population per batched plant
-    run (the plant built once)."""
+class AdaptiveLaw:
+    """ann-adaptive's controller factory in the search (``armsim.training.population``):
+    the adaptive law on ``net``, ``scalars`` and ``theta0`` with the searched rates per arm
+    and ``fixed``; called with ``per_arm`` None (the gate's form), every arm has the rates
+    of ``rates``."""
 
-    def __init__(self, net: InverseDynamicsNet, scalars: dict, theta0: np.ndarray,
-                 cfg: TrainConfig, popsize: int) -> None:
-        self.net, self.scalars, self.theta0, self.cfg = net, scalars, theta0, cfg
-        self.popsize = popsize
-        self.cases = draw(cfg.tuning)
-        self.all = self.cases.tiled(popsize)
-        self.plant = self.all.plant(islands=True)
-        self.y_model = model_outputs(self.all, ReferenceModel())
+    def __init__(self, net: InverseDynamicsNet, scalars: dict, theta0: np.ndarray, fixed: dict,
+                 control_dt_s: float = 1e-3, supply_voltage_v: float = 24.0,
+                 rates: dict | None = None) -> None:
+        self.net, self.scalars, self.theta0, self.fixed = net, scalars, theta0, dict(fixed)
+        self.control_dt_s, self.supply_voltage_v = control_dt_s, supply_voltage_v
+        self.rates = rates or {}
 
-    def __call__(self, rates: np.ndarray) -> np.ndarray:
-        n = self.cases.n
-        per_arm = {k: np.repeat(rates[:, j], n) for j, k in enumerate(ADAPTIVE)}
-        ctrl = AdaptiveNeuralController(
-            self.net, self.scalars, {**per_arm, **self.cfg.fixed}, self.theta0,
-            self.all.config.control_dt_s, self.plant.motors[0].supply_voltage_v,
-            n_arms=self.all.n)
-        ev = evaluate(ctrl, self.all, self.plant, y_model=self.y_model, metrics=False)
-        loss = tracking_loss(self.all, ev.trajectory, self.y_model)["loss"]
-        return loss.reshape(self.popsize, n).mean(axis=1)
+    def __call__(self, per_arm: dict | int, n_arms: int | None = None
+                 ) -> AdaptiveNeuralController:
+        if n_arms is None:  # the gate: factory(n_arms)
+            per_arm, n_arms = self.rates, per_arm
+        return AdaptiveNeuralController(self.net, self.scalars, {**per_arm, **self.fixed},
+                                        self.theta0, self.control_dt_s, self.supply_voltage_v,
+                                        n_arms=n_arms)
 
 
 def tune(net: InverseDynamicsNet, scalars: dict, theta0: np.ndarray, cfg: TrainConfig,
-         log: Callable[[str], None] = print) -> tuple[dict, list[dict]]:
-    """CMA-ES over the rates of ``ADAPTIVE`` (the module docstring); returns the final mean and
-    the history (each generation's mean, best and median loss)."""
-    return ann_training.cma_search(TuningObjective(net, scalars, theta0, cfg, cfg.popsize),
-                                   ADAPTIVE, BOUNDS, START, cfg, log)
-
-
-# -- 4. selection ----------------------------------------------------------------------------
-def selection(net: InverseDynamicsNet, scalars: dict, theta0: np.ndarray, rates: dict,
-              cfg: TrainConfig) -> dict:
-    """``ann``'s gate on the adaptive controller of ``rates``: ``{"pass", "limit_cycles",
-    "worst_kick_rad"[, "random_step_limit_cycles", "random_step_cases"]}``."""
-    adaptive = {**rates, **cfg.fixed}
-
-    def controller(n: int) -> AdaptiveNeuralController:
-        return AdaptiveNeuralController(net, scalars, adaptive, theta0, 1e-3, 24.0, n_arms=n)
-
-    n_steps = len(ann_training.GATE_FRICTION) * len(ann_training.GATE_PAYLOADS_KG)
-    g = ann_training.gate(None, {}, controller=controller(n_steps), hold_s=cfg.gate_hold_s)
-    out = {k: g[k] for k in ("pass", "limit_cycles", "worst_kick_rad")}
-    if g["pass"] and cfg.gate_seeds:
-        n = n_steps * len(ann_training.GATE_RESISTANCE) * len(cfg.gate_seeds)
-        rg = ann_training.random_gate(None, {}, seeds=cfg.gate_seeds, controller=controller(n))
-        out.update({"pass": rg["pass"], "random_step_limit_cycles": rg["limit_cycles"],
-                    "random_step_cases": len(rg["cases"])})
-    return out
+         log: Callable[[str], None] = print, executor=None, shards: int = 1
+         ) -> tuple[dict, list[dict]]:
+    """CMA-ES over the rates of ``ADAPTIVE`` (the module docstring), each generation in
+    ``shards`` plants run by ``executor`` (``armsim.training.population``); returns the
+    final mean and the history (each generation's mean, best and median loss)."""
+    cases = draw(cfg.tuning)
+    factory = AdaptiveLaw(net, scalars, theta0, cfg.fixed, cases.config.control_dt_s,
+                          cases.motors[0].supply_voltage_v)
+    objective = PopulationObjective(ann_training.tuning_problem(cases, factory, ADAPTIVE),
+                                    shards, executor)
+    return ann_training.cma_search(ann_training.mean_loss(objective), ADAPTIVE, BOUNDS, START,
+                                   cfg, log)
 
 
 # -- all of it ---------------------------------------------------------------------------------
@@ -273,18 +255,9 @@ def train(cfg: TrainConfig, log: Callable[[str], None] = print) -> Trained:
         (f"final mean, adaptation rates / {2 ** k}",
          {**final, **{r: final[r] / 2 ** k for r in SLOWED}})
         for k in range(1, FALLBACK_HALVINGS + 1)]
-    chosen, gates = None, []
-    for name, rates in candidates:
-        entry = {"candidate": name, **selection(net, scalars, theta0, rates, cfg)}
-        gates.append(entry)
-        log(f"gate: {name}: steps from rest: {entry['limit_cycles']} limit cycles, worst kick "
-            f"{entry['worst_kick_rad'] * 1e3:.3f} mrad"
-            + (f"; random steps: {entry['random_step_limit_cycles']} limit cycles in "
-               f"{entry['random_step_cases']} cases" if "random_step_cases" in entry else "")
-            + f" -> {'pass' if entry['pass'] else 'reject'}")
-        if entry["pass"]:
-            chosen = rates
-            break
+    chosen, gates = select(
+        candidates, lambda rates: AdaptiveLaw(net, scalars, theta0, cfg.fixed, rates=rates),
+        hold_s=cfg.gate_hold_s, seeds=cfg.gate_seeds, log=log)
     timings["gate_s"] = time.perf_counter() - t3
     if chosen is None:
         raise TrainingError("no candidate passed the selection gate (limit cycle or "

@@ -149,7 +149,7 @@ def seen_plants() -> dict[str, dict[str, tuple[float, float]]]:
     here. The identification's random plants (``armsim.training.excite``) are left out: no
     controller is trained or tuned on them (they test the fit)."""
     from armsim.params import ArmParams, MotorParams, SensorParams
-    from armsim.training import ann
+    from armsim.training import ann, population
     from armsim.training.ann_mrc.data import ExcitationConfig
     from armsim.training.ann_mrc.train import TrainConfig as MrcConfig
     from armsim.training.rl import RLTrainConfig
@@ -161,10 +161,11 @@ def seen_plants() -> dict[str, dict[str, tuple[float, float]]]:
                     ("armsim.training.ann.IDENT_CASES", ann.IDENT_CASES)):
         out[name] = _box(arm, motor, sensor, d.payload_kg, d.friction_factor,
                          d.resistance_factor, d.noise_std_rad)
-    gate_p = (min(ann.GATE_PAYLOADS_KG), max(ann.GATE_PAYLOADS_KG))
+    gate_p = (min(population.GATE_PAYLOADS_KG), max(population.GATE_PAYLOADS_KG))
     out["armsim.training.ann gates"] = _box(
-        arm, motor, sensor, gate_p, (min(ann.GATE_FRICTION), max(ann.GATE_FRICTION)),
-        (min(ann.GATE_RESISTANCE), max(ann.GATE_RESISTANCE)))
+        arm, motor, sensor, gate_p,
+        (min(population.GATE_FRICTION), max(population.GATE_FRICTION)),
+        (min(population.GATE_RESISTANCE), max(population.GATE_RESISTANCE)))
     out["armsim.training.tuning (suite cases)"] = _box(
         arm, motor, sensor, (min(DEFAULT_PAYLOADS_KG), max(DEFAULT_PAYLOADS_KG)))
     for name, rng in (("armsim.training.ann_mrc data", ExcitationConfig().payload_range_kg),

@@ -47,7 +47,7 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 
 from armsim.errors import UserError
-from armsim.evaluate import cases_of, evaluate, model_outputs, reference_model_of
+from armsim.evaluate import cases_of
 from armsim.metrics import HIGHER_IS_BETTER, SUMMARY_METRICS
 from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
 from armsim.plant import BYTES_PER_ARM_STEP
@@ -65,6 +65,7 @@ from armsim.training.cases import (
     suite_reference,
     tracking_loss,
 )
+from armsim.training.population import PopulationObjective, Problem
 from controllers import registry
 
 DEFAULT_BOUNDS = {"kp": (0.0, 200.0), "ki": (0.0, 400.0), "kd": (0.0, 20.0)}
@@ -219,20 +220,48 @@ class TuningSpec:
         return d
 
 
+class TunedController:
+    """The tuner's controller factory (``armsim.training.population.Problem``): the spec's
+    controller with the searched options per arm and the others fixed."""
+
+    def __init__(self, spec: TuningSpec, control_dt_s: float, supply_voltage_v: float) -> None:
+        self.name, self.fixed = spec.controller, {**spec.fixed, **spec.fixed_bounds}
+        self.control_dt_s, self.supply_voltage_v = control_dt_s, supply_voltage_v
+
+    def __call__(self, per_arm: dict, n_arms: int):
+        return registry.make_controller(self.name, self.control_dt_s, self.supply_voltage_v,
+                                        n_arms, self.fixed, per_arm=per_arm)
+
+
+class CaseScore:
+    """The tuner's score of every arm: the spec's metric (suite cases) or the loss of the
+    randomised or robust cases."""
+
+    def __init__(self, spec: TuningSpec) -> None:
+        self.metric, self.cases = spec.metric, spec.cases
+
+    def __call__(self, cases, ev, y_model) -> np.ndarray:
+        if self.cases in CASE_METRICS:
+            loss = robust_loss if self.cases == "robust" else tracking_loss
+            return loss(cases, ev.trajectory, y_model)["loss"]
+        return np.array([r[self.metric] for r in ev.rows])
+
+
 class Objective:
-    """The tuning cost of candidates, one batched plant run per call: ``x`` of shape
-    (n_tuned, S) (scipy's vectorised form; a 1-D ``x`` is one candidate) gives the S costs,
-    the mean of the metric over the training cases where it is defined (negated where higher
-    is better; ``inf`` where it is defined nowhere). ``last`` holds the per-candidate,
-    per-case values of the last call.
+    """The tuning cost of candidates (``armsim.training.population.PopulationObjective``):
+    ``x`` of shape (n_tuned, S) (scipy's vectorised form; a 1-D ``x`` is one candidate) gives
+    the S costs, the mean of the metric over the training cases where it is defined (negated
+    where higher is better; ``inf`` where it is defined nowhere). ``last`` holds the
+    per-candidate, per-case values of the last call.
 
     Plants as the shipped gains were tuned with: the suite's cases in one plant with one
     friction solve for all arms, the randomised cases each their own constraint island
-    (``armsim.plant.Plant``'s ``islands``)."""
+    (``armsim.plant.Plant``'s ``islands``); ``shards`` plants per generation (1: the whole
+    population in one), run where ``executor`` says (None: here)."""
 
     def __init__(self, spec: TuningSpec, arm: ArmParams | None = None,
                  motor: MotorParams | None = None, sensor: SensorParams | None = None,
-                 sim: SimConfig | None = None) -> None:
+                 sim: SimConfig | None = None, shards: int = 1, executor=None) -> None:
         self.spec = spec
         arm, motor, sensor = arm or ArmParams(), motor or MotorParams(), sensor or SensorParams()
         if spec.cases == "robust":
@@ -251,42 +280,24 @@ class Objective:
         check_memory(arms * steps * (8 + BYTES_PER_ARM_STEP),  # the tiled references, the record
                      f"a population of {spec.population} candidates x {self.cases.n} cases x "
                      f"{steps:,} steps", "lower --popsize, --duration or the cases")
-        self._population: tuple | None = None
-        self.last: np.ndarray | None = None
+        problem = Problem(self.cases, tuple(spec.tuned),
+                          TunedController(spec, self.cases.config.control_dt_s,
+                                          self.cases.motors[0].supply_voltage_v),
+                          CaseScore(spec), metrics=not spec.randomized, islands=spec.randomized)
+        self.population = PopulationObjective(problem, shards, executor)
 
-    def population(self, n_candidates: int):
-        """(cases tiled for the candidates, their plant, the model output: None until the
-        first call knows the controller's reference model)."""
-        if self._population is None or self._population[0].n != n_candidates * self.cases.n:
-            tiled = self.cases.tiled(n_candidates)
-            self._population = (tiled, tiled.plant(islands=self.spec.randomized), None)
-        return self._population
+    @property
+    def last(self) -> np.ndarray | None:
+        return self.population.last
 
     def metrics(self, x: np.ndarray) -> np.ndarray:
         """The metric of every candidate (rows) on every case (columns)."""
-        spec = self.spec
         x = np.asarray(x, dtype=float)
         x = x[:, None] if x.ndim == 1 else x
-        n_cand, n_cases = x.shape[1], self.cases.n
-        tiled, plant, y_model = self.population(n_cand)
-        per_arm = {k: np.repeat(x[j], n_cases) for j, k in enumerate(spec.tuned)}
-        ctrl = registry.make_controller(spec.controller, tiled.config.control_dt_s,
-                                        tiled.motors[0].supply_voltage_v, tiled.n,
-                                        {**spec.fixed, **spec.fixed_bounds}, per_arm=per_arm)
-        if y_model is None:
-            rm = reference_model_of(ctrl)
-            y_model = model_outputs(tiled, rm)
-            self._population = (tiled, plant, y_model)
-        ev = evaluate(ctrl, tiled, plant, y_model=y_model, metrics=not spec.randomized)
-        if spec.randomized:
-            loss = robust_loss if spec.cases == "robust" else tracking_loss
-            values = loss(tiled, ev.trajectory, y_model)["loss"]
-        else:
-            values = np.array([r[spec.metric] for r in ev.rows])
-        return values.reshape(n_cand, n_cases)
+        return self.population(x.T)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
-        m = self.last = self.metrics(x)
+        m = self.metrics(x)
         with np.errstate(invalid="ignore"):
             finite = np.isfinite(m)
             count = finite.sum(axis=1)
