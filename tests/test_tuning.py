@@ -63,7 +63,7 @@ def test_a_population_runs_in_one_batched_plant():
     x = np.array([[10.0, 25.0, 40.0], [5.0, 17.0, 30.0], [1.0, 11.0, 3.0]])
     m = obj.metrics(x)
     assert m.shape == (3, 4)
-    assert obj.population(3)[1].n_arms == 12
+    assert obj.population.plant_of(3).n_arms == 12
     # candidate 1 is the study PID: its cost equals the study PID's own runs, case by case
     from armsim.metrics import tracking_metrics
     from armsim.params import ArmParams, SimConfig

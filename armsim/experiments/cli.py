@@ -14,6 +14,7 @@ so a bug stays visible). Results folders are complete or absent
 from __future__ import annotations
 
 import argparse
+import contextlib
 import errno
 import importlib
 import json
@@ -320,6 +321,59 @@ def args_for_manifest(args: argparse.Namespace) -> dict:
 
 
 OUTPUT_FLAGS = ("--out", "--overwrite", "--quiet")
+# where a command runs never changes its numbers: not part of the command that remakes them
+EXECUTOR_FLAGS = ("--executor", "--jobs", "--address")
+VALUED_FLAGS = ("--out", "--run-dir", "--executor", "--jobs", "--address")
+
+
+def add_executor_args(p: argparse.ArgumentParser, points: str, shards: bool = False) -> None:
+    """``--executor``, ``--jobs`` and ``--address`` (``armsim.executors``): where the
+    command's ``points`` run; with ``shards``, ``--shards`` too (the plants of each
+    generation of a population search, ``armsim.training.population``)."""
+    from armsim.executors import EXECUTORS
+
+    g = p.add_argument_group("where it runs (the same numbers on any executor and any number "
+                             "of workers)")
+    g.add_argument("--executor", choices=EXECUTORS, default="local",
+                   help=f"local: this machine (default); ray: Ray tasks, one per {points}")
+    g.add_argument("--jobs", type=integer(1, 256), default=1,
+                   help="local worker processes, or the CPUs of a Ray instance started here "
+                        "(default 1: in this process)")
+    g.add_argument("--address", default=None, metavar="auto|HOST:PORT",
+                   help="a running Ray cluster (with --executor ray; default: start a local "
+                        "Ray instance)")
+    if shards:
+        g.add_argument("--shards", type=integer(1, 1000), default=1,
+                       help="plants per generation: the population split into this many "
+                            "groups of candidates, each one batched plant that a worker runs "
+                            "(it sets the bits, the executor does not; default 1, the whole "
+                            "population in one plant, as the shipped files were made)")
+
+
+@contextlib.contextmanager
+def executor_of(args: argparse.Namespace):
+    """The executor of ``add_executor_args``'s flags, started (a cluster that does not
+    answer fails here, one line), shut down on leaving; None for one local job (the
+    command's own loop, in this process).
+
+    Raises:
+        UserError: --address without --executor ray, or Ray cannot be started or reached.
+    """
+    from armsim.executors import make_executor
+
+    if args.address and args.executor != "ray":
+        raise UserError("--address needs --executor ray")
+    if args.executor == "local" and args.jobs == 1:
+        yield None
+        return
+    executor = make_executor(args.executor, args.jobs, args.address)
+    try:
+        if hasattr(executor, "start"):
+            executor.start()
+        yield executor
+    finally:
+        if hasattr(executor, "shutdown"):
+            executor.shutdown()
 
 
 def command_line(script: str, argv: list[str], drop: tuple[str, ...] = OUTPUT_FLAGS) -> str:
@@ -334,7 +388,7 @@ def command_line(script: str, argv: list[str], drop: tuple[str, ...] = OUTPUT_FL
             continue
         flag = a.split("=", 1)[0]
         if flag in drop:
-            skip = flag in ("--out", "--run-dir") and "=" not in a
+            skip = flag in VALUED_FLAGS and "=" not in a
             continue
         kept.append(a)
     return " ".join(["python", f"scripts/{script}", *map(shlex.quote, kept)])

@@ -324,15 +324,49 @@ def trace_cases(suite: Suite) -> dict[str, int]:
             "light": find[Case(v0, suite.seeds[0], float(min(payloads)))]}
 
 
+# a worker's suite cases and their plant, built once per board (and reset for every run)
+_SUITE_PLANTS: dict = {}
+
+
+def _suite_plant(key: str, suite: Suite, base: ExperimentConfig):
+    if key not in _SUITE_PLANTS:
+        _SUITE_PLANTS.clear()
+        cases = suite_cases(suite, base)
+        _SUITE_PLANTS[key] = (cases, cases.plant())
+    return _SUITE_PLANTS[key]
+
+
+def board_point(spec: dict) -> dict:
+    """One controller on the whole suite, in one batched plant (an executor's point, or
+    this process's loop): its rows, its traces and its wall time."""
+    t1 = time.perf_counter()
+    cases, plant = _suite_plant(spec["key"], spec["suite"], spec["base"])
+    cfg = spec["config"]
+    ev = evaluate(make_controller(cfg, cases.n), cases, plant,
+                  reference_model=cfg.reference_model)
+    traces = {key: {"time_s": ev.trajectory.time_s,
+                    **{c: ev.trajectory.columns[c][:, k].copy() for c in
+                       ("reference_rad", "angle_rad", "voltage_v", "current_a")},
+                    "model_rad": ev.y_model[:, k]} for key, k in spec["keep"].items()}
+    rows = [{"controller": spec["label"], **r} for r in ev.rows]
+    return {"rows": rows, "traces": traces, "wall_s": time.perf_counter() - t1}
+
+
 def run_board(choices: Sequence[str], suite: Suite | None = None, *,
               checkpoint: Path | None = None, base: ExperimentConfig | None = None,
-              log: Callable[[str], None] = print) -> Board:
+              log: Callable[[str], None] = print, executor=None) -> Board:
     """Every controller choice (a registered name, an entry point or a gains file) on the
-    suite. Builds every controller first, so a bad choice fails before anything runs.
+    suite. Builds every controller first, so a bad choice fails before anything runs. Each
+    controller runs the whole suite in one batched plant (:func:`board_point`), here or, with
+    an ``executor`` (``armsim.executors``), one point per controller on its workers: the
+    same rows either way.
 
     Raises:
         UserError: a bad controller, option, checkpoint or gains file.
+        TrainingError: a controller's point failed on the executor.
     """
+    import uuid
+
     t0 = time.perf_counter()
     suite = suite or Suite()
     base = base or ExperimentConfig()
@@ -340,26 +374,33 @@ def run_board(choices: Sequence[str], suite: Suite | None = None, *,
     descriptions = [describe(make_controller(cfg, 1)) for cfg in cfgs]
     nominal_margins = [controller_margins(cfg) for cfg in cfgs]
     labels = _labels(choices)
-    cases = suite_cases(suite, base)
-    log(f"scoreboard: {len(choices)} controllers x {cases.n} cases ({len(suite.seeds)} "
+    n_cases = len(suite.cases)
+    log(f"scoreboard: {len(choices)} controllers x {n_cases} cases ({len(suite.seeds)} "
         f"reference seeds x payloads x {len(suite.variants)} variants, {suite.duration_s:g} s "
         f"each) + the hold case")
-    plant = cases.plant()
-    keep = trace_cases(suite)
-    entries = []
-    for j, (choice, label, cfg) in enumerate(zip(choices, labels, cfgs, strict=True)):
-        t1 = time.perf_counter()
-        ev = evaluate(make_controller(cfg, cases.n), cases, plant,
-                      reference_model=cfg.reference_model)
-        traces = {key: {"time_s": ev.trajectory.time_s,
-                        **{c: ev.trajectory.columns[c][:, k].copy() for c in
-                           ("reference_rad", "angle_rad", "voltage_v", "current_a")},
-                        "model_rad": ev.y_model[:, k]} for key, k in keep.items()}
-        rows = [{"controller": label, **r} for r in ev.rows]
-        entries.append(Entry(label, choice, cfg, descriptions[j], rows, [], traces,
-                             time.perf_counter() - t1, nominal_margins[j]))
-        del ev
-        log(f"[{j + 1}/{len(choices)}] {label}: {time.perf_counter() - t1:.1f} s")
+    key, keep = uuid.uuid4().hex, trace_cases(suite)
+    specs = [{"index": j, "key": key, "suite": suite, "base": base, "config": cfg,
+              "label": label, "keep": keep}
+             for j, (label, cfg) in enumerate(zip(labels, cfgs, strict=True))]
+    if executor is None:
+        points = ((spec, board_point(spec)) for spec in specs)
+    else:
+        points = executor.run(board_point, specs, retries=0)
+    done: dict[int, dict] = {}
+    try:
+        for spec, got in points:
+            if not isinstance(got, dict):  # armsim.executors.PointFailed
+                from armsim.errors import TrainingError
+
+                raise TrainingError(f"scoreboard: {spec['label']}: {got.error}")
+            done[spec["index"]] = got
+            log(f"[{len(done)}/{len(choices)}] {spec['label']}: {got['wall_s']:.1f} s")
+    finally:
+        _SUITE_PLANTS.clear()
+    entries = [Entry(label, choice, cfg, descriptions[j], done[j]["rows"], [],
+                     done[j]["traces"], done[j]["wall_s"], nominal_margins[j])
+               for j, (choice, label, cfg) in enumerate(zip(choices, labels, cfgs,
+                                                              strict=True))]
     if suite.hold is not None:
         t1 = time.perf_counter()
         for e, rows in zip(entries, run_hold(cfgs, suite.hold, base), strict=True):

@@ -140,6 +140,10 @@ class PopulationObjective:
     def n_cases(self) -> int:
         return self.problem.cases.n
 
+    def plant_of(self, n_candidates: int):
+        """The batched plant this process runs a group of ``n_candidates`` on."""
+        return _group(self.problem, self.key, n_candidates)[1]
+
     def __call__(self, values: np.ndarray) -> np.ndarray:
         values = np.atleast_2d(np.asarray(values, dtype=float))
         parts = shard_bounds(values.shape[0], self.shards)

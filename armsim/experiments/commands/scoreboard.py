@@ -19,9 +19,13 @@ import time
 
 from armsim.errors import UserError
 from armsim.experiments.cli import (
+    EXECUTOR_FLAGS,
+    OUTPUT_FLAGS,
+    add_executor_args,
     add_output_args,
     command_line,
     controller_choice,
+    executor_of,
     integer,
     number,
     path_arg,
@@ -77,6 +81,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
                    help=f"length of each reference, s (default {DURATION_S:g})")
     p.add_argument("--no-hold", action="store_true", help="skip the pick-up and drop case")
     p.add_argument("--no-figures", action="store_true", help="skip the PNGs")
+    add_executor_args(p, "controller")
     add_output_args(p, video=False)
 
 
@@ -107,15 +112,18 @@ def main(args) -> int:
     base = load_config(args.config)
     for c in choices:  # a bad checkpoint, option or gains file fails before any output
         make_controller(for_controller(base, c, args.checkpoint))
-    folder = ResultsFolder(args.out, "scoreboard-", args.overwrite)
-    with folder:
-        board = run_board(choices, suite, checkpoint=args.checkpoint, base=base,
-                          log=lambda s: print(s, flush=True))
-        stage("simulated")
-        board.wall_s = time.perf_counter() - t0  # the whole command, imports included
-        files = write_board(board, folder.path, command_line(SCRIPT, args.script_argv),
-                            {"args": {k: str(v) for k, v in vars(args).items()
-                                      if not callable(v)}}, figures=not args.no_figures)
-        print((folder.path / "scoreboard.md").read_text().split("## Every headline")[0])
+    with executor_of(args) as executor:  # a cluster that does not answer: before any file
+        folder = ResultsFolder(args.out, "scoreboard-", args.overwrite)
+        with folder:
+            board = run_board(choices, suite, checkpoint=args.checkpoint, base=base,
+                              log=lambda s: print(s, flush=True), executor=executor)
+            stage("simulated")
+            board.wall_s = time.perf_counter() - t0  # the whole command, imports included
+            # where it ran is no part of the command that remakes it (the same numbers)
+            command = command_line(SCRIPT, args.script_argv, OUTPUT_FLAGS + EXECUTOR_FLAGS)
+            files = write_board(board, folder.path, command,
+                                {"args": {k: str(v) for k, v in vars(args).items()
+                                          if not callable(v)}}, figures=not args.no_figures)
+            print((folder.path / "scoreboard.md").read_text().split("## Every headline")[0])
     print(f"wrote {len(files)} files to {folder.final}/ ({board.wall_s:.0f} s)")
     return 0
