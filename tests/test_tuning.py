@@ -146,3 +146,27 @@ def test_shipped_gains_files_are_valid_and_say_how_they_were_made():
                      d["optimiser"]["popsize"], d["optimiser"]["seed"],
                      json.dumps(d["training_cases"])))
     assert len(budgets) == 1  # the same budget, bounds and cases for both: a fair comparison
+
+
+def test_the_plants_per_generation_set_the_numbers_not_the_workers():
+    """--shards fixes the layout (groups of candidates, one plant each); where the groups run
+    (this process, two worker processes) leaves every bit."""
+    from armsim.executors import LocalExecutor
+
+    spec = TuningSpec("pid", seeds=(113,), payloads_kg=(0.5,), duration_s=1.5, maxiter=1,
+                      popsize=2)
+    x = np.array([[10.0, 25.0, 40.0, 60.0], [5.0, 17.0, 30.0, 2.0], [1.0, 11.0, 3.0, 0.5]])
+    here = Objective(spec, shards=2)(x)
+    pool = LocalExecutor(2)
+    there = Objective(spec, shards=2, executor=pool)(x)
+    np.testing.assert_array_equal(here, there)
+    assert np.all(np.isfinite(here))
+
+
+def test_where_it_ran_is_no_part_of_the_recorded_command():
+    from armsim.experiments.cli import EXECUTOR_FLAGS, OUTPUT_FLAGS, command_line
+
+    line = command_line("tune_pid.py", ["--maxiter", "2", "--executor", "ray", "--address",
+                                        "auto", "--jobs=4", "--shards", "2", "--out", "x.json"],
+                        OUTPUT_FLAGS + EXECUTOR_FLAGS)
+    assert line == "python scripts/tune_pid.py --maxiter 2 --shards 2"

@@ -333,8 +333,10 @@ class Trained:
 
 
 def train(cfg: TrainConfig, arm: ArmParams | None = None, motor: MotorParams | None = None,
-          log: Callable[[str], None] = print) -> Trained:
-    """The four stages (module docstring); ``log`` gets one line per step of progress.
+          log: Callable[[str], None] = print, executor=None, shards: int = 1) -> Trained:
+    """The four stages (module docstring); ``log`` gets one line per step of progress; each
+    CMA-ES generation in ``shards`` plants, run by ``executor`` (``armsim.executors``; None:
+    here; ``armsim.training.population``).
 
     Raises:
         TrainingError: no candidate passed the gate (no checkpoint should be written).
@@ -367,7 +369,7 @@ def train(cfg: TrainConfig, arm: ArmParams | None = None, motor: MotorParams | N
         f"({cfg.generations} generations x {cfg.popsize} candidates x {cfg.tuning.n_cases} "
         f"cases)")
     t2 = time.perf_counter()
-    final, history = tune(net, cfg, arm, motor, log)
+    final, history = tune(net, cfg, arm, motor, log, executor, shards)
     timings["tuning_s"] = time.perf_counter() - t2
     log("stage 4/4: selection gate (the scoreboard's limit-cycle and wrong-way-kick detectors)")
     t3 = time.perf_counter()
@@ -385,4 +387,6 @@ def train(cfg: TrainConfig, arm: ArmParams | None = None, motor: MotorParams | N
                                                         "train_samples": n_train,
                                                         "validation_samples": len(va)},
                "tuning_history": history, "gate": gates, "timings_s": timings}
+    if shards != 1:  # the shipped checkpoints' layout, 1, is not written (their bytes stay)
+        reports["plants_per_generation"] = shards
     return Trained(arrays, {**chosen, **cfg.fixed}, reports)

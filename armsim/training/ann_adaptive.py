@@ -219,8 +219,11 @@ class Trained:
     reports: dict
 
 
-def train(cfg: TrainConfig, log: Callable[[str], None] = print) -> Trained:
-    """The four stages (module docstring); ``log`` gets one line per step of progress.
+def train(cfg: TrainConfig, log: Callable[[str], None] = print, executor=None,
+          shards: int = 1) -> Trained:
+    """The four stages (module docstring); ``log`` gets one line per step of progress; each
+    CMA-ES generation in ``shards`` plants, run by ``executor`` (``armsim.executors``; None:
+    here; ``armsim.training.population``).
 
     Raises:
         TrainingError: no candidate passed the selection gate (no checkpoint should be
@@ -246,7 +249,7 @@ def train(cfg: TrainConfig, log: Callable[[str], None] = print) -> Trained:
         f"loop ({cfg.generations} generations x {cfg.popsize} candidates x "
         f"{cfg.tuning.n_cases} cases)")
     t2 = time.perf_counter()
-    final, history = tune(net, scalars, theta0, cfg, log)
+    final, history = tune(net, scalars, theta0, cfg, log, executor, shards)
     timings["tuning_s"] = time.perf_counter() - t2
     log("stage 4/4: selection gate (ann's: the scoreboard's limit-cycle and wrong-way-kick "
         "detectors)")
@@ -266,4 +269,6 @@ def train(cfg: TrainConfig, log: Callable[[str], None] = print) -> Trained:
     where = "controllers/ann/checkpoints/default.json" if cfg.base is None else str(cfg.base)
     reports = {"base": {"checkpoint": where, **base}, "identification": ident,
                "prior": prior, "tuning_history": history, "gate": gates, "timings_s": timings}
+    if shards != 1:  # the shipped checkpoint's layout, 1, is not written (its bytes stay)
+        reports["plants_per_generation"] = shards
     return Trained(dict(net.arrays), scalars, theta0, {**chosen, **cfg.fixed}, reports)

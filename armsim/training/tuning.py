@@ -364,10 +364,12 @@ def tune(spec: TuningSpec, log: Callable[[str], None] | None = print,
 
 
 def gains_record(result: TuningResult, name: str, command: str,
-                 plant: dict | None = None) -> dict:
+                 plant: dict | None = None, shards: int = 1) -> dict:
     """The content of a gains file (``controllers.registry``) for a tuning result: nothing in
     it changes between runs of the same command on the same software. ``plant``: the arm,
-    motor and sensor tuned on where not the datasheet's (``armsim tune --config``)."""
+    motor and sensor tuned on where not the datasheet's (``armsim tune --config``);
+    ``shards``: the plants per generation (recorded where not 1, the layout of every shipped
+    file)."""
     import platform
     from importlib import metadata
 
@@ -414,7 +416,8 @@ def gains_record(result: TuningResult, name: str, command: str,
                       "population": spec.population, "generations": result.generations,
                       "candidates_evaluated": spec.population * (result.generations + 1),
                       "init": "latinhypercube", "updating": "deferred", "vectorized": True,
-                      "polish": False, "tol": 0.0},
+                      "polish": False, "tol": 0.0,
+                      **({"plants_per_generation": shards} if shards != 1 else {})},
         "history": result.history,
         "command": command,
         "versions": versions,

@@ -46,7 +46,8 @@ def arguments(p: argparse.ArgumentParser) -> None:
                         f"(default: the available cores, {available_cores()})")
     p.add_argument("--executor", choices=["local", "ray"], default="local",
                    help="local: a process pool on this machine (default); ray: Ray tasks")
-    p.add_argument("--ray-address", default=None, metavar="auto|HOST:PORT",
+    p.add_argument("--ray-address", "--address", dest="ray_address", default=None,
+                   metavar="auto|HOST:PORT",
                    help="a running Ray cluster (default: start a local Ray instance); --out "
                         "must be on a file system every node mounts")
     p.add_argument("--out", type=path_arg, default=Path("runs") / "sweep_network_size",

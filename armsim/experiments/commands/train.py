@@ -20,7 +20,15 @@ from dataclasses import replace
 from pathlib import Path
 
 from armsim.errors import UserError
-from armsim.experiments.cli import command_line, integer, number, path_arg
+from armsim.experiments.cli import (
+    EXECUTOR_FLAGS,
+    add_executor_args,
+    command_line,
+    executor_of,
+    integer,
+    number,
+    path_arg,
+)
 
 
 def _output_arguments(p: argparse.ArgumentParser) -> None:
@@ -88,7 +96,7 @@ def _command(script: str, argv: list[str]) -> str:
     """The command line that rewrites the checkpoint (where the reports go is not part of it)."""
     kept = [a for i, a in enumerate(argv)
             if not (a.split("=")[0] == "--run-dir" or (i and argv[i - 1] == "--run-dir"))]
-    return command_line(script, kept, drop=("--overwrite", "--quiet"))
+    return command_line(script, kept, drop=("--overwrite", "--quiet", *EXECUTOR_FLAGS))
 
 
 def held_out(entries: list[tuple[str, str, dict]]) -> str:
@@ -153,6 +161,7 @@ def ann_arguments(p: argparse.ArgumentParser) -> None:
                         f"other cases)")
     p.add_argument("--no-check", action="store_true",
                    help="skip the held-out check after training")
+    add_executor_args(p, "group of CMA-ES candidates (--shards)", shards=True)
     _output_arguments(p)
 
 
@@ -175,8 +184,8 @@ def ann_main(args) -> int:
     checkpoint, folder, command, t0, log, lines = _start(args, "ann-", "train_ann.py",
                                                          checkpoint_paths)
 
-    with folder:
-        trained = ann.train(cfg, log=log)
+    with executor_of(args) as executor, folder:
+        trained = ann.train(cfg, log=log, executor=executor, shards=args.shards)
         reports = {k: v for k, v in trained.reports.items() if k != "timings_s"}
         path = save_checkpoint(checkpoint or folder.path / "controller.json", trained.arrays,
                                trained.scalars, 1e-3, ReferenceModel(),
@@ -236,6 +245,7 @@ def adaptive_arguments(p: argparse.ArgumentParser) -> None:
                         f"none given: skip it)")
     p.add_argument("--no-check", action="store_true",
                    help="skip the held-out check after training")
+    add_executor_args(p, "group of CMA-ES candidates (--shards)", shards=True)
     _output_arguments(p)
 
 
@@ -257,8 +267,8 @@ def adaptive_main(args) -> int:
     checkpoint, folder, command, t0, log, lines = _start(
         args, "ann-adaptive-", "train_ann_adaptive.py", checkpoint_paths)
 
-    with folder:
-        trained = ann_adaptive.train(cfg, log=log)
+    with executor_of(args) as executor, folder:
+        trained = ann_adaptive.train(cfg, log=log, executor=executor, shards=args.shards)
         reports = {k: v for k, v in trained.reports.items() if k != "timings_s"}
         path = save_checkpoint(checkpoint or folder.path / "controller.json", trained.arrays,
                                trained.theta0, trained.scalars, trained.adaptive, 1e-3,

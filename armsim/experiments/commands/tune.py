@@ -21,7 +21,16 @@ import argparse
 from pathlib import Path
 
 from armsim.errors import UserError
-from armsim.experiments.cli import command_line, integer, number, path_arg
+from armsim.experiments.cli import (
+    EXECUTOR_FLAGS,
+    OUTPUT_FLAGS,
+    add_executor_args,
+    command_line,
+    executor_of,
+    integer,
+    number,
+    path_arg,
+)
 
 SCRIPT = "tune_pid.py"
 RANGES = (("kp", "V/rad"), ("ki", "V/(rad*s)"), ("kd", "V/(rad/s), pid and pid2dof"),
@@ -88,6 +97,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
                    help=f"population per tuned option (default {d.popsize})")
     g.add_argument("--seed", type=integer(0, 2**32 - 1), default=d.seed,
                    help=f"optimiser seed (default {d.seed})")
+    add_executor_args(p, "group of candidates (--shards)", shards=True)
     g = p.add_argument_group("output")
     g.add_argument("--name", default=None,
                    help="the label in tables (default: the --out file's name, never a shipped "
@@ -166,13 +176,16 @@ def main(args) -> int:
         raise UserError(f"--out {out}: the folder {out.parent} does not exist")
     name = args.name or default_name(out)
     plant = ExperimentConfig.from_file(args.config) if args.config else ExperimentConfig()
-    objective = Objective(spec, plant.arm, plant.motor, plant.sensor, plant.sim)
-    result = tune(spec, log=None if args.quiet else (lambda s: print(s, flush=True)),
-                  objective=objective)
+    with executor_of(args) as executor:
+        objective = Objective(spec, plant.arm, plant.motor, plant.sensor, plant.sim,
+                              shards=args.shards, executor=executor)
+        result = tune(spec, log=None if args.quiet else (lambda s: print(s, flush=True)),
+                      objective=objective)
     tuned_on = None if args.config is None else {
         k: getattr(plant, k).to_dict() for k in ("arm", "motor", "sensor")}
     argv = args.script_argv + ([] if args.name else ["--name", name])  # rerun: the same file
-    write_gains(out, gains_record(result, name, command_line(SCRIPT, argv), tuned_on))
+    command = command_line(SCRIPT, argv, OUTPUT_FLAGS + EXECUTOR_FLAGS)
+    write_gains(out, gains_record(result, name, command, tuned_on, args.shards))
     gains = ", ".join(f"{k}={v:.6g}" for k, v in result.options.items())
     print(f"{name}: {gains}; {spec.metric} {result.value:.4g} on the training cases "
           f"({result.wall_s:.0f} s); wrote {out}")
