@@ -10,7 +10,9 @@ script does.
 
 Ratios are computed within this run only: these machines vary about 20 % from run to run.
 Tables: the single-arm and batched loops, renders and training ("main"); threads
-1..cores for batched PID at N = 256 and 1024, timed in turn ("scaling"); with
+1..cores for batched PID at N = 256 and 1024, timed in turn, then the machine's ceiling (as
+many independent processes as threads against one) and the threads' speed-up as a fraction
+of it ("scaling"); with
 gym-electric-motor installed (``pip install -e '.[peers]'``), its DC-motor speed-control
 environment beside our loop ("peers").
 """
@@ -142,6 +144,60 @@ def bench_scaling(sizes: list[int], steps: int, repeats: int, max_threads: int
             fn()
             times[k].append(time.perf_counter() - t0)
     return {k: units[k] / statistics.median(v) for k, v in times.items()}
+
+
+CEILING_WORKER = """
+import sys, time
+from armsim.experiments.bench import batch_run
+fn = batch_run(int(sys.argv[1]), int(sys.argv[2]), 1)
+fn()
+print("ready", flush=True)
+for _ in sys.stdin:
+    t0 = time.perf_counter()
+    fn()
+    print(time.perf_counter() - t0, flush=True)
+"""
+
+
+def bench_ceiling(n_arms: int, steps: int, repeats: int, processes: int = 2) -> float:
+    """The machine's ceiling for ``processes`` workers: the summed arm-steps per second of
+    that many independent processes, each running the one-thread batched PID of N arms at
+    once, over one such process alone (each repeat times the one, then all of them; the
+    median of the ratios). Nothing is shared between them (no GIL, no pool, no pickling),
+    so no scheme of threads or workers can beat it on this machine."""
+    import os
+    import subprocess
+    import sys
+
+    import armsim
+
+    root = str(Path(armsim.__file__).resolve().parent.parent)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [root, *filter(None, [os.environ.get("PYTHONPATH")])]), "OMP_NUM_THREADS": "1"}
+    procs = [subprocess.Popen([sys.executable, "-c", CEILING_WORKER, str(n_arms), str(steps)],
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
+             for _ in range(processes)]
+    try:
+        for p in procs:
+            if p.stdout.readline().strip() != "ready":
+                raise RuntimeError("a ceiling worker did not start")
+
+        def timed(group) -> list[float]:
+            for p in group:
+                p.stdin.write("run\n")
+                p.stdin.flush()
+            return [float(p.stdout.readline()) for p in group]
+
+        ratios = []
+        for _ in range(repeats):
+            (alone,) = timed(procs[:1])
+            together = timed(procs)
+            ratios.append(sum(alone / t for t in together))
+        return statistics.median(ratios)
+    finally:
+        for p in procs:
+            p.stdin.close()
+            p.wait(30)
 
 
 def bench_peer(steps: int, repeats: int) -> dict | None:
@@ -342,6 +398,15 @@ def run(args) -> dict[str, tuple[float, str, float]]:
                 what = "threads" if how == "threads" else "worker processes"
                 rows[f"scaling: speed-up, N={n}, {t} {what} / 1 thread"] = (
                     rate / rates[(n, 1, "threads")], "ratio", math.nan)
+        if args.threads > 1:
+            t = args.threads
+            for n in args.scaling_sizes:
+                ceiling = bench_ceiling(n, max(1000, 16 * st // n), r, t)
+                rows[f"ceiling: N={n}, {t} independent processes / 1 (summed arm-steps/s)"] = (
+                    ceiling, "ratio", math.nan)
+                speedup = rates[(n, t, "threads")] / rates[(n, 1, "threads")]
+                rows[f"scaling: N={n}, {t} threads' speed-up / the {t}-process ceiling"] = (
+                    speedup / ceiling, "fraction", math.nan)
     if "peers" in args.only:
         peer_rows(rows, st, r)
     return rows
