@@ -112,7 +112,7 @@ from armsim.params import (
     SimConfig,
     check_flexible_step,
 )
-from armsim.resources import check_memory
+from armsim.resources import check_memory, note_arm_steps
 from armsim.sensor import Encoder, delayed_angle, read_arm, record_angle
 from armsim.trajectory import ARM_COLUMNS, Trajectory
 
@@ -992,6 +992,7 @@ class Plant:
         self._controller_name = controller_words(controller)
         try:
             self._measured = next(self._episode)  # the whole episode
+            note_arm_steps(self._n_recorded * self.n_arms, self.config.physics_dt_s)
             return self.trajectory()
         finally:
             self._episode.close()

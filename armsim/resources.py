@@ -97,3 +97,40 @@ def die_with_parent(parent_pid: int) -> None:
         pass
     if os.getppid() != parent_pid:  # the parent died before the request took effect
         os._exit(128 + signal.SIGTERM)
+
+
+ARM_STEPS_LOG = "ARMSIM_ARM_STEPS_LOG"  # where every Plant.run appends what it simulated
+
+
+def note_arm_steps(arm_steps: int, physics_dt_s: float) -> None:
+    """Append ``ARM_STEPS SIMULATED_ARM_SECONDS`` to the file the environment variable
+    ``ARMSIM_ARM_STEPS_LOG`` names (nothing where it is unset): each closed-loop run of a
+    plant says what it simulated, from any process (pool and Ray workers inherit the
+    variable), one short line per run written in one append (the reproduction's per-step
+    time table sums them)."""
+    path = os.environ.get(ARM_STEPS_LOG)
+    if not path:
+        return
+    line = f"{int(arm_steps)} {arm_steps * physics_dt_s!r}\n".encode()
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        try:
+            os.write(fd, line)
+        finally:
+            os.close(fd)
+    except OSError:
+        pass  # a count is a report, never a reason for a run to fail
+
+
+def read_arm_steps(path: Path | str) -> tuple[int, float]:
+    """(arm-steps, arm-seconds) summed over a ``note_arm_steps`` file (0, 0.0 if none)."""
+    steps, seconds = 0, 0.0
+    try:
+        text = Path(path).read_text()
+    except OSError:
+        return 0, 0.0
+    for line in text.splitlines():
+        parts = line.split()
+        if len(parts) == 2:
+            steps, seconds = steps + int(parts[0]), seconds + float(parts[1])
+    return steps, seconds

@@ -96,3 +96,13 @@ def test_reproduce_paper_smoke(tmp_path):
                 "load/payload_grid.png", "load/payload_change.png",
                 "scoreboard/scoreboard.png", "scoreboard/step_detail.png"):
         assert (out / rel).is_file(), rel
+    # where the time went: every step's wall time and the arm-seconds its plants simulated
+    times = {r["step"]: r for r in json.loads((out / "manifest.json").read_text())["step_times"]}
+    assert set(times) == {"PID figure", "scoreboard", "step", "sweep", "load",
+                          "total (steps side by side)"}
+    assert times["PID figure"]["arm_seconds"] == pytest.approx(8.0)  # one arm, 8 s
+    assert all(r["arm_seconds"] > 0 and r["wall_s"] > 0 for r in times.values())
+    total = times.pop("total (steps side by side)")
+    assert total["arm_seconds"] == pytest.approx(sum(r["arm_seconds"] for r in times.values()))
+    assert "| scoreboard |" in (out / "step_times.md").read_text()
+    assert not (out / "arm-steps").exists()

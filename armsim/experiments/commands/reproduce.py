@@ -87,11 +87,16 @@ def pid_figure(out: Path) -> None:
 
 
 def run_side_by_side(out: Path, steps, commands: list[str], timings: dict,
-                     grace_s: float = 30.0) -> None:
+                     grace_s: float = 30.0, counts: Path | None = None) -> None:
     """Run the commands at once, each its own process, its output in ``out/NAME.log`` and
     printed when it ends; the first failure stops the others. A signal here goes on to every
-    child (it cleans up as any command does) and is waited for, so none outlives this one."""
+    child (it cleans up as any command does) and is waited for, so none outlives this one.
+    ``counts``: a folder where each command's plants note what they simulate
+    (``counts/NAME.arm-steps``, ``armsim.resources.note_arm_steps``)."""
+    import os
+
     from armsim.io import signals_deferred
+    from armsim.resources import ARM_STEPS_LOG
 
     script_of = {tuple(v): k for k, v in SCRIPTS.items()}
     running = {}
@@ -100,9 +105,12 @@ def run_side_by_side(out: Path, steps, commands: list[str], timings: dict,
             shown = f"python scripts/{script_of[tuple(line)]} " + shlex.join(flags)
             commands.append(shown)
             log = (out / f"{name}.log").open("w")
+            env = None if counts is None else {
+                **os.environ, ARM_STEPS_LOG: str(counts / f"{name}.arm-steps")}
             with signals_deferred():  # known to the cleanup below before a signal can cut in
                 proc = subprocess.Popen([sys.executable, "-m", "armsim.experiments.cli",
-                                         *line, *flags], stdout=log, stderr=subprocess.STDOUT)
+                                         *line, *flags], stdout=log, stderr=subprocess.STDOUT,
+                                        env=env)
                 running[name] = (proc, time.perf_counter(), log, shown)
         stage("children started")
         while running:
@@ -134,9 +142,42 @@ def run_side_by_side(out: Path, steps, commands: list[str], timings: dict,
             log.close()
 
 
+def step_times(timings: dict, counts: Path) -> list[dict]:
+    """Per step of the reproduction (and in all): its wall time, the arm-seconds its plants
+    simulated and the arm-steps per second of wall time (``counts/NAME.arm-steps``)."""
+    from armsim.resources import read_arm_steps
+
+    rows, steps_all, seconds_all = [], 0, 0.0
+    for name, wall in timings.items():
+        if name == "total":
+            continue
+        steps, seconds = read_arm_steps(counts / f"{name}.arm-steps")
+        steps_all, seconds_all = steps_all + steps, seconds_all + seconds
+        rows.append({"step": name, "wall_s": wall, "arm_seconds": seconds,
+                     "arm_steps_per_s": steps / wall if wall > 0 else 0.0})
+    wall = timings.get("total", sum(r["wall_s"] for r in rows))
+    rows.append({"step": "total (steps side by side)", "wall_s": wall,
+                 "arm_seconds": seconds_all,
+                 "arm_steps_per_s": steps_all / wall if wall > 0 else 0.0})
+    return rows
+
+
+def step_times_markdown(rows: list[dict]) -> str:
+    """The per-step time table."""
+    lines = ["| step | wall (s) | arm-seconds simulated | arm-steps per second |",
+             "|---|---:|---:|---:|"]
+    lines += [f"| {r['step']} | {r['wall_s']:.1f} | {r['arm_seconds']:,.0f} | "
+              f"{r['arm_steps_per_s']:,.0f} |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
 def main(args) -> int:
+    import os
+    import shutil
+
     from armsim.experiments.report import write_report
-    from armsim.io import atomic_write_json
+    from armsim.io import atomic_write_json, atomic_write_text
+    from armsim.resources import ARM_STEPS_LOG
     from armsim.results import ResultsFolder, manifest
 
     folder = ResultsFolder(args.out or Path("runs") / ("paper-quick" if args.quick else "paper"),
@@ -164,19 +205,36 @@ def main(args) -> int:
             board += ["--seeds", "900", "--payloads", "0", "1.5", "--duration", "3",
                       "--variants", "nominal", "friction-x2", "long-link"]
         commands, timings = [], {}
+        counts = out / "arm-steps"  # each step's plants note what they simulate here
+        shutil.rmtree(counts, ignore_errors=True)  # a resumed run counts afresh
+        counts.mkdir()
         t0 = time.perf_counter()
-        pid_figure(out)
+        before = os.environ.get(ARM_STEPS_LOG)
+        os.environ[ARM_STEPS_LOG] = str(counts / "PID figure.arm-steps")
+        try:
+            pid_figure(out)
+        finally:
+            if before is None:
+                os.environ.pop(ARM_STEPS_LOG, None)
+            else:
+                os.environ[ARM_STEPS_LOG] = before
         timings["PID figure"] = time.perf_counter() - t0
         run_side_by_side(out, (("scoreboard", ["scoreboard"], board),
                                ("step", ["eval", "step"], step), ("sweep", ["sweep"], sweep),
-                               ("load", ["eval", "load"], load)), commands, timings)
+                               ("load", ["eval", "load"], load)), commands, timings,
+                         counts=counts)
         timings["total"] = time.perf_counter() - t0
+        times = step_times(timings, counts)
+        shutil.rmtree(counts)
+        table = step_times_markdown(times)
+        atomic_write_text(out / "step_times.md", "# Where the time goes\n\n" + table)
+        print("\n" + table, flush=True)
         commands = [c.replace(str(out), str(folder.final)) for c in commands]
         commands.insert(0, f"python scripts/reproduce_paper.py{' --quick' if args.quick else ''}"
                            f"   # runs all of the following")
         report = write_report(out, commands, args.quick, timings)
         atomic_write_json(out / "manifest.json", manifest(
             {k: str(v) for k, v in vars(args).items() if not callable(v)}, commands=commands,
-            timings_s=timings))
+            timings_s=timings, step_times=times))
     print(f"\nwrote {folder.final / report.name} ({timings['total']:.0f} s)")
     return 0
