@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
@@ -36,6 +37,7 @@ IDENT_CASES = CaseDistribution(n_cases=192, max_switches=2, hold_s=(0.3, 6.0),
                                noise_free_fraction=1.0, seed=12345)
 IDENT_DRIVER = {"kp": 200.0, "ki": 400.0, "kd": 0.0, "kff_vel": 1.4, "kff_acc": 0.015}
 IDENT_CHUNK = 48  # arms per identification plant (memory: about 260 MB per run)
+IDENT_THREADS = 2  # identification plants run at a time (each its own; bits: the same)
 # CMA-ES search box of the tuned scalars: (low, high, log scale)
 BOUNDS = {"kp": (20.0, 200.0, False), "ki": (0.0, 400.0, False),
           "gamma_i": (1.0, 1000.0, True), "gamma_e": (0.0, 100.0, False),
@@ -118,11 +120,12 @@ def collect_identification(cfg: TrainConfig, arm: ArmParams | None = None,
     factor, resistance factor), Y (n,) the applied voltage, and a summary."""
     cases = draw(cfg.ident_cases, arm, motor)
     dt = cases.config.physics_dt_s
-    X, Y = [], []
     n_steps = cases.config.n_steps
     keep = np.arange(0, n_steps - 1, cfg.stride)
-    for start in range(0, cases.n, IDENT_CHUNK):
-        sel = slice(start, min(cases.n, start + IDENT_CHUNK))
+    chunks = [slice(start, min(cases.n, start + IDENT_CHUNK))
+              for start in range(0, cases.n, IDENT_CHUNK)]
+
+    def collect(sel: slice):
         part = cases.subset(sel)
         t0 = time.perf_counter()
         plant = part.plant(islands=True)
@@ -136,10 +139,19 @@ def collect_identification(cfg: TrainConfig, arm: ArmParams | None = None,
         fs = np.broadcast_to(part.column("friction_factor"), th.shape)
         rs = np.broadcast_to(part.column("resistance_factor"), th.shape)
         moving = np.abs(w) > cfg.min_speed_rad_s
-        X.append(np.stack([th, w, acc, p, fs, rs], axis=-1)[moving])
-        Y.append(v[moving])
-        log(f"identification: arms {sel.start + 1}-{sel.stop} of {cases.n}, "
-            f"{int(moving.sum())} samples ({time.perf_counter() - t0:.1f} s)")
+        return (np.stack([th, w, acc, p, fs, rs], axis=-1)[moving], v[moving],
+                time.perf_counter() - t0)
+
+    # Each chunk is a plant of its own (the layout is IDENT_CHUNK's, never the threads'), and
+    # its compiled rollout holds no GIL: two chunks at a time use two cores, the same bits.
+    X, Y = [], []
+    threads = min(IDENT_THREADS, len(chunks))
+    with ThreadPoolExecutor(threads) as pool:
+        for sel, (x, y, wall) in zip(chunks, pool.map(collect, chunks), strict=True):
+            X.append(x)
+            Y.append(y)
+            log(f"identification: arms {sel.start + 1}-{sel.stop} of {cases.n}, "
+                f"{len(y)} samples ({wall:.1f} s)")
     X, Y = np.concatenate(X), np.concatenate(Y)
     return X, Y, {"samples": len(X), "cases": cases.n, "voltage_range_v": [float(Y.min()),
                                                                           float(Y.max())]}

@@ -157,8 +157,10 @@ def fit_prior(X: np.ndarray, Y: np.ndarray, net: InverseDynamicsNet, cfg: TrainC
     residual = Y - f0 - p * f1
     phi = basis_rows(net, th, w, acc, float(cfg.fixed["sign_speed_rad_s"]))
     weight = np.where(np.abs(w) > cfg.rest_speed_rad_s, 1.0, cfg.rest_weight)
-    a = (phi * weight[:, None]).T @ phi + cfg.ridge * weight.sum() * np.eye(phi.shape[1])
-    theta0 = np.linalg.solve(a, (phi * weight[:, None]).T @ residual)
+    weighted = phi * weight[:, None]  # once (about 250 MB at the shipped sample count)
+    a = weighted.T @ phi + cfg.ridge * weight.sum() * np.eye(phi.shape[1])
+    theta0 = np.linalg.solve(a, weighted.T @ residual)
+    del weighted
     after = residual - phi @ theta0
 
     def rms(v, sel=slice(None)):

@@ -196,19 +196,23 @@ def random_gate_cases(arm: ArmParams | None = None, motor: MotorParams | None = 
                       "seed": seed} for f, rf, p, seed in grid])
 
 
-def _detectors(cases: Cases, factory: Callable[[int], object]) -> list[dict]:
-    """Per case its label and the scoreboard's detectors (``DETECTORS``)."""
-    rows = evaluate(factory(cases.n), cases).rows
+def _detectors(cases: Cases, factory: Callable[[int], object], plant=None) -> list[dict]:
+    """Per case its label and the scoreboard's detectors (``DETECTORS``), on ``plant`` (the
+    cases' own, built once by the caller and reset by every run; None: a new one)."""
+    rows = evaluate(factory(cases.n), cases, plant).rows
     return [{**lab, **{name: r[name] for name in DETECTORS}}
             for lab, r in zip(cases.labels, rows, strict=True)]
 
 
 def gate(factory: Callable[[int], object], arm: ArmParams | None = None,
-         motor: MotorParams | None = None, hold_s: float = GATE_HOLD_S) -> dict:
+         motor: MotorParams | None = None, hold_s: float = GATE_HOLD_S, *,
+         plant: tuple | None = None) -> dict:
     """The steps from rest (:func:`gate_cases`) of the controller ``factory(n_arms)`` makes:
     ``{"pass", "limit_cycles", "worst_kick_rad", "cases"}``, passed with no limit cycle and
-    no wrong-way kick over ``armsim.metrics.WRONG_WAY_MIN_RAD``."""
-    rows = _detectors(gate_cases(arm, motor, hold_s=hold_s), factory)
+    no wrong-way kick over ``armsim.metrics.WRONG_WAY_MIN_RAD``. ``plant``: (those cases,
+    their plant) built once for several candidates."""
+    cases, built = plant or (gate_cases(arm, motor, hold_s=hold_s), None)
+    rows = _detectors(cases, factory, built)
     cycles = sum(1 for r in rows if r["LimitCycle"] == 1.0)
     worst = max(r["WrongWayKick"] for r in rows)
     return {"pass": bool(cycles == 0 and worst <= WRONG_WAY_MIN_RAD), "limit_cycles": cycles,
@@ -216,12 +220,14 @@ def gate(factory: Callable[[int], object], arm: ArmParams | None = None,
 
 
 def random_gate(factory: Callable[[int], object], arm: ArmParams | None = None,
-                motor: MotorParams | None = None, seeds: Sequence[int] = SELECTION_SEEDS
-                ) -> dict:
+                motor: MotorParams | None = None, seeds: Sequence[int] = SELECTION_SEEDS, *,
+                plant: tuple | None = None) -> dict:
     """The gate's second part (:func:`random_gate_cases`, in one batched plant), rejected for
     any limit cycle as the scoreboard's detector sees it (a rare one, in one hold of one
-    reference, that the steps from rest miss): ``{"pass", "limit_cycles", "cases"}``."""
-    rows = _detectors(random_gate_cases(arm, motor, seeds), factory)
+    reference, that the steps from rest miss): ``{"pass", "limit_cycles", "cases"}``.
+    ``plant``: (those cases, their plant) built once for several candidates."""
+    cases, built = plant or (random_gate_cases(arm, motor, seeds), None)
+    rows = _detectors(cases, factory, built)
     cycles = sum(1 for r in rows if r["LimitCycle"] == 1.0)
     return {"pass": cycles == 0, "limit_cycles": cycles, "cases": rows}
 
@@ -233,17 +239,27 @@ def select(candidates: Sequence[tuple[str, dict]], factory_of: Callable[[dict], 
     """The gate on each ``(name, values)`` candidate in turn (the steps from rest, then, where
     they pass and ``seeds`` is not empty, the random steps), ``factory_of(values)`` giving
     the candidate's factory ``n_arms -> controller``. Returns the first candidate that passes
-    (None: none did) and one entry per candidate tried."""
-    chosen, entries = None, []
+    (None: none did) and one entry per candidate tried. Each part's plant is built once and
+    reset for every candidate."""
+    chosen, entries, plants = None, [], {}
+
+    def plant_of(part: str, make) -> tuple:
+        if part not in plants:
+            cases = make()
+            plants[part] = (cases, cases.plant())
+        return plants[part]
+
     for name, values in candidates:
         factory = factory_of(values)
-        g = gate(factory, arm, motor, hold_s=hold_s)
+        g = gate(factory, plant=plant_of("steps", lambda: gate_cases(arm, motor,
+                                                                      hold_s=hold_s)))
         entry = {"candidate": name, **{k: g[k] for k in ("pass", "limit_cycles",
                                                          "worst_kick_rad")}}
         text = (f"steps from rest: {g['limit_cycles']} limit cycles, worst kick "
                 f"{g['worst_kick_rad'] * 1e3:.3f} mrad")
         if g["pass"] and seeds:
-            rg = random_gate(factory, arm, motor, seeds)
+            rg = random_gate(factory, plant=plant_of(
+                "random", lambda: random_gate_cases(arm, motor, seeds)))
             entry.update({"pass": rg["pass"], "random_step_limit_cycles": rg["limit_cycles"],
                           "random_step_cases": len(rg["cases"])})
             text += (f"; random steps: {rg['limit_cycles']} limit cycles in "
