@@ -240,3 +240,16 @@ def test_a_plug_in_controller_runs_on_the_board(tmp_path):
     assert list(data["controllers"]) == ["pid", "p-only"]  # labelled by its class's name
     assert data["controllers"]["p-only"]["choice"] == f"{plug}:P"
     assert data["summary"]["p-only"]["nominal"]["ReferenceModelMSE"]["mean"] > 0
+
+
+@pytest.mark.slow
+def test_worker_processes_give_the_serial_csv_bytes(tmp_path):
+    """One point per controller on two local worker processes: the rows of the serial run,
+    byte for byte (a two-node Ray cluster: tests/test_ray_cluster.py)."""
+    small = ["--controllers", "pid", "pid2dof-tuned", "ctff", "--seeds", "901", "--variants",
+             "nominal", "friction-x2", "--no-hold", "--no-figures"]
+    serial = _board(tmp_path / "serial", *small)
+    pooled = _board(tmp_path / "pooled", *small, "--jobs", "2")
+    for name in ("scoreboard.csv", "cases.csv"):
+        assert (serial / name).read_bytes() == (pooled / name).read_bytes(), name
+    assert "--jobs" not in (pooled / "scoreboard.md").read_text()
