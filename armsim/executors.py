@@ -93,12 +93,23 @@ class PointFailed(RuntimeError):
 
 
 class LocalExecutor:
-    """``jobs`` worker processes (1 runs in this process, which keeps tracebacks simple)."""
+    """``jobs`` worker processes (1 runs in this process, which keeps tracebacks simple).
+    ``persistent``: the workers live from the first :meth:`run` to :meth:`shutdown` (what a
+    worker caches between points, such as a population's plants, is kept); otherwise each
+    :meth:`run` has a pool of its own."""
 
     name = "local"
 
-    def __init__(self, jobs: int = 1) -> None:
+    def __init__(self, jobs: int = 1, persistent: bool = False) -> None:
         self.jobs = max(1, int(jobs))
+        self.persistent = persistent
+        self._pool: ProcessPoolExecutor | None = None
+
+    def shutdown(self) -> None:
+        """Stop the persistent workers (if any)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
 
     def run(self, fn: Callable[[dict], dict], specs: Iterable[dict], retries: int = 1
             ) -> Iterator[tuple[dict, dict | PointFailed]]:
@@ -117,9 +128,10 @@ class LocalExecutor:
             pending = yield from self._pool_round(fn, pending, retries)
 
     def _pool_round(self, fn, queue, retries):
-        retry = []
-        pool = ProcessPoolExecutor(self.jobs, initializer=_init_worker,
-                                   initargs=(os.getpid(),))
+        retry, broke = [], False
+        pool = self._pool or ProcessPoolExecutor(self.jobs, initializer=_init_worker,
+                                                 initargs=(os.getpid(),))
+        self._pool = pool if self.persistent else None
         futures: dict[Future, tuple[dict, int]] = {}
         try:
             for s, t in queue:
@@ -133,7 +145,7 @@ class LocalExecutor:
                         continue
                     except BrokenProcessPool as exc:
                         error: Exception = exc
-                        broken = True
+                        broken = broke = True
                     except Exception as exc:  # noqa: BLE001 - reported, then retried
                         error, broken = exc, False
                     if tries >= retries:
@@ -143,9 +155,12 @@ class LocalExecutor:
                     else:
                         futures[pool.submit(_run_point, fn, spec)] = (spec, tries + 1)
         except BaseException:  # Ctrl-C, SIGTERM, or the caller stopped the generator
+            self._pool = None
             _stop_pool(pool)
             raise
-        pool.shutdown(wait=True)
+        if broke or not self.persistent:  # a broken pool is never used again
+            self._pool = None
+            pool.shutdown(wait=True)
         return retry
 
 
@@ -245,10 +260,12 @@ def _ray_call(fn, spec):
 EXECUTORS = ("local", "ray")
 
 
-def make_executor(name: str = "local", jobs: int = 1, address: str | None = None):
-    """``local`` (a process pool of ``jobs``) or ``ray`` (see :class:`RayExecutor`)."""
+def make_executor(name: str = "local", jobs: int = 1, address: str | None = None,
+                  persistent: bool = False):
+    """``local`` (a process pool of ``jobs``; ``persistent``: kept until ``shutdown``) or
+    ``ray`` (see :class:`RayExecutor`)."""
     if name == "local":
-        return LocalExecutor(jobs)
+        return LocalExecutor(jobs, persistent)
     if name == "ray":
         return RayExecutor(jobs, address)
     raise ValueError(f"unknown executor {name!r}; allowed: {', '.join(EXECUTORS)}")

@@ -29,6 +29,10 @@ def always_fails(spec: dict) -> dict:
     return square(spec)
 
 
+def pid_of(spec: dict) -> dict:
+    return {"x": spec["x"], "pid": os.getpid()}
+
+
 def _results(executor, fn, specs):
     return {s["x"]: r for s, r in executor.run(fn, specs)}
 
@@ -45,6 +49,21 @@ def test_failing_point_is_reported_and_others_finish(jobs):
     out = _results(LocalExecutor(jobs), always_fails, [{"x": x} for x in range(3)])
     assert isinstance(out[1], PointFailed) and "{'x': 1}" in str(out[1])
     assert out[0]["y"] == 0 and out[2]["y"] == 4
+
+
+@pytest.mark.slow
+def test_a_persistent_pool_keeps_its_workers_between_runs():
+    ex = LocalExecutor(2, persistent=True)
+    try:
+        first = {r["pid"] for r in _results(ex, pid_of, [{"x": x} for x in range(4)]).values()}
+        again = {r["pid"] for r in _results(ex, pid_of, [{"x": x} for x in range(4)]).values()}
+        assert again <= first and os.getpid() not in first
+    finally:
+        ex.shutdown()
+    other = LocalExecutor(2)  # not persistent: a pool per run
+    one = {r["pid"] for r in _results(other, pid_of, [{"x": x} for x in range(2)]).values()}
+    two = {r["pid"] for r in _results(other, pid_of, [{"x": x} for x in range(2)]).values()}
+    assert not one & two
 
 
 def test_unknown_executor():

@@ -366,7 +366,7 @@ def executor_of(args: argparse.Namespace):
     if args.executor == "local" and args.jobs == 1:
         yield None
         return
-    executor = make_executor(args.executor, args.jobs, args.address)
+    executor = make_executor(args.executor, args.jobs, args.address, persistent=True)
     try:
         if hasattr(executor, "start"):
             executor.start()
