@@ -1,8 +1,11 @@
-"""Where sweep points run: a local process pool (default) or a Ray cluster.
+"""Where points run: a local process pool (default) or a Ray cluster.
 
-A sweep point is a pure function of its small, JSON-able spec (config and seed); it writes
-its large artefacts (checkpoints, trajectories) into the results folder itself and returns a
-small record. Records stream back as points finish, in completion order.
+A point is a pure function of its spec: a sweep point (config and seed: it writes its large
+artefacts into the results folder itself and returns a small record), a scoreboard
+controller (``armsim.experiments.scoreboard.board_point``) or a group of a population's
+candidates (``armsim.training.population``). Records stream back as points finish, in
+completion order; the callers put them back in their order, so the numbers never depend on
+where or how many at a time the points ran.
 """
 
 from __future__ import annotations
