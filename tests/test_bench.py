@@ -25,11 +25,13 @@ def test_bench_scaling_and_peers_tables(tmp_path):
         assert results[f"scaling: batched PID, N={n}, 2 worker processes"]["value"] > 0
         assert results[f"scaling: speed-up, N={n}, 2 worker processes / 1 thread"]["unit"] \
             == "ratio"
-        ceiling = results[f"ceiling: N={n}, 2 independent processes / 1 (summed arm-steps/s)"]
-        assert 0 < ceiling["value"] < 4  # at most two cores' worth, with timing noise
-        share = results[f"scaling: N={n}, 2 threads' speed-up / the 2-process ceiling"]
-        speedup = results[f"scaling: speed-up, N={n}, 2 threads / 1 thread"]["value"]
-        assert share["value"] == speedup / ceiling["value"]
+    # the ceiling at the first size: two independent processes against one
+    ceiling = results["ceiling: N=4, 2 independent processes / 1 (summed arm-steps/s)"]
+    assert 0 < ceiling["value"] < 4  # at most two cores' worth, with timing noise
+    share = results["scaling: N=4, 2 threads' speed-up / the 2-process ceiling"]
+    speedup = results["scaling: speed-up, N=4, 2 threads / 1 thread"]["value"]
+    assert share["value"] == speedup / ceiling["value"]
+    assert "ceiling: N=10" not in p.stdout
     assert "| scaling: batched PID, N=10, 2 thread(s) |" in p.stdout
     if importlib.util.find_spec("gym_electric_motor") is None:
         assert "gym-electric-motor is not installed" in p.stdout

@@ -10,9 +10,9 @@ script does.
 
 Ratios are computed within this run only: these machines vary about 20 % from run to run.
 Tables: the single-arm and batched loops, renders and training ("main"); threads
-1..cores for batched PID at N = 256 and 1024, timed in turn, then the machine's ceiling (as
-many independent processes as threads against one) and the threads' speed-up as a fraction
-of it ("scaling"); with
+1..cores for batched PID at N = 256 and 1024, timed in turn, then at N = 256 the machine's
+ceiling (as many independent processes as threads against one) and the threads' speed-up
+as a fraction of it ("scaling"); with
 gym-electric-motor installed (``pip install -e '.[peers]'``), its DC-motor speed-control
 environment beside our loop ("peers").
 """
@@ -398,9 +398,9 @@ def run(args) -> dict[str, tuple[float, str, float]]:
                 what = "threads" if how == "threads" else "worker processes"
                 rows[f"scaling: speed-up, N={n}, {t} {what} / 1 thread"] = (
                     rate / rates[(n, 1, "threads")], "ratio", math.nan)
-        if args.threads > 1:
+        if args.threads > 1:  # at the first size (256 by default: the target's)
             t = args.threads
-            for n in args.scaling_sizes:
+            for n in args.scaling_sizes[:1]:
                 ceiling = bench_ceiling(n, max(1000, 16 * st // n), r, t)
                 rows[f"ceiling: N={n}, {t} independent processes / 1 (summed arm-steps/s)"] = (
                     ceiling, "ratio", math.nan)
