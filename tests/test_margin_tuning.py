@@ -15,7 +15,7 @@ from armsim.errors import UserError
 from armsim.experiments.scoreboard import VARIANTS
 from armsim.linear import margins
 from armsim.params import ArmParams, MotorParams, SensorParams
-from armsim.training.cases import ROBUST_CASES, TRAINING_STRUCTURES
+from armsim.training.cases import ROBUST_CASES, TRAINING_STRUCTURES, robust_cases
 from armsim.training.loop_laws import (
     MARGIN_PAYLOADS_KG,
     feedback_law,
@@ -24,6 +24,7 @@ from armsim.training.loop_laws import (
     sensitivity_peak,
     sensitivity_peaks,
 )
+from armsim.training.population import PopulationObjective
 from armsim.training.tuning import MS_UNSTABLE_LOSS, MS_WEIGHT, Objective, TuningSpec
 from controllers import registry
 
@@ -144,14 +145,20 @@ def test_the_neural_tuning_holds_its_law_to_the_margin():
     meta, net, _ = read_checkpoint(DEFAULT_CHECKPOINT)
     cfg = ann.AnnTrainConfig(cases="robust", max_ms=2.0,
                           tuning=replace(ROBUST_CASES, n_cases=6))
-    obj = ann.TuningObjective(net, cfg, 2)
-    assert {lab["structure"] for lab in obj.cases.labels} == {st.name for st in
-                                                              TRAINING_STRUCTURES}
+    cases = robust_cases(dist=cfg.tuning)
+    assert {lab["structure"] for lab in cases.labels} == {st.name for st in
+                                                          TRAINING_STRUCTURES}
+    factory = ann.TunedLaw(net, cfg.fixed, cases.config.control_dt_s,
+                           cases.motors[0].supply_voltage_v)
+    objective = PopulationObjective(ann.tuning_problem(cases, factory, ann.TUNED, robust=True))
+    penalty, screen = ann.margin_screen(factory, "ann", ann.TUNED, cases.config.control_dt_s,
+                                        cfg.max_ms)
     shipped = [meta["scalars"][k] for k in ann.TUNED]
     low = [5.0, 20.0, *shipped[2:]]
-    ms = obj.worst_ms(np.array([shipped, low]))
+    values = np.array([shipped, low])
+    ms = np.array([screen(dict(zip(ann.TUNED, row, strict=True))) for row in values])
     assert math.isinf(ms[0]) and ms[1] < 10.0
-    cost = obj(np.array([shipped, low]))
-    np.testing.assert_allclose(cost - obj.last["loss"].mean(axis=1),
-                               margin_penalty(ms, 2.0))
-    assert cost[0] - obj.last["loss"][0].mean() == MS_UNSTABLE_LOSS
+    cost = ann.mean_loss(objective, penalty)(values)
+    loss = objective.last.mean(axis=1)
+    np.testing.assert_allclose(cost - loss, margin_penalty(ms, 2.0))
+    assert cost[0] - loss[0] == MS_UNSTABLE_LOSS

@@ -7,7 +7,7 @@ stages, bit for bit on the same software (docs/training.md):
 2. the network V = f0(x) + p f1(x) (:func:`fit_network`, torch float64: Adam, then L-BFGS);
 3. the law's scalars (:func:`tune_scalars`) by CMA-ES (the ``cmaes`` library, seeded, on the
    unit box of :data:`BOUNDS`) in the batched loop on ``TUNING_CASES``, scored by ``tracking_loss``;
-4. selection (:func:`gate`, :func:`random_gate`): steps from rest and random steps on the
+4. selection (``armsim.training.population.select``): steps from rest and random steps on the
    selection seeds at 0-2 kg, rejected for a limit cycle or a wrong-way kick as the
    scoreboard's detectors see them (and, with a margin, for an Ms beyond it); the earlier
    generations' means are tried, newest first.
@@ -25,17 +25,15 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
 from armsim.errors import TrainingError, UserError
-from armsim.evaluate import cases_of, evaluate, model_outputs
-from armsim.metrics import WRONG_WAY_MIN_RAD
-from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig, check_fields
-from armsim.randomization import CaseDistribution, draw, scaled_plant
+from armsim.params import ArmParams, MotorParams, check_fields
+from armsim.randomization import CaseDistribution, draw
 from armsim.reference_model import ReferenceModel
-from armsim.references import RandomStepsReference
 from armsim.training.cases import (
     SELECTION_SEEDS,
     TUNING_CASES,
@@ -43,6 +41,7 @@ from armsim.training.cases import (
     robust_loss,
     tracking_loss,
 )
+from armsim.training.population import GATE_HOLD_S, PopulationObjective, Problem, select
 from controllers.ann.network import NET_ARRAYS, InverseDynamicsNet, features
 from controllers.ann.policy import FIXED, TUNED, NeuralFeedforwardController
 from controllers.pid2dof import PID2DOF
@@ -52,19 +51,13 @@ IDENT_CASES = CaseDistribution(n_cases=192, max_switches=2, hold_s=(0.3, 6.0),
                                noise_free_fraction=1.0, seed=12345)
 IDENT_DRIVER = {"kp": 200.0, "ki": 400.0, "kd": 0.0, "kff_vel": 1.4, "kff_acc": 0.015}
 IDENT_CHUNK = 48  # arms per identification plant (memory: about 260 MB per run)
+IDENT_THREADS = 2  # identification plants run at a time (each its own; bits: the same)
 # CMA-ES search box of the tuned scalars: (low, high, log scale)
 BOUNDS = {"kp": (20.0, 200.0, False), "ki": (0.0, 400.0, False),
           "gamma_i": (1.0, 1000.0, True), "gamma_e": (0.0, 100.0, False),
           "sigma0_rad": (1e-4, 1e-1, True), "ki_exponent": (0.0, 2.0, False)}
 START = {"kp": 180.0, "ki": 350.0, "gamma_i": 10.0, "gamma_e": 50.0, "sigma0_rad": 1e-3,
          "ki_exponent": 1.2}
-GATE_LEVELS_RAD = (0.0, -0.4, 0.55, -0.1, 0.35)  # steps from rest, 4 s holds
-GATE_HOLD_S = 4.0
-GATE_PAYLOADS_KG = (0.0, 0.5, 1.0, 1.5, 2.0)
-GATE_FRICTION = (1.0, 2.0)
-GATE_RESISTANCE = (1.0, 1.3)  # the random-step gate's resistance factors
-GATE_DURATION_S = 20.0  # each random-step reference of the gate (the scoreboard's length)
-DETECTORS = ("LimitCycle", "LimitCycleAmplitude", "WrongWayKick")  # what the gate reads
 
 
 @dataclass(frozen=True)
@@ -84,8 +77,8 @@ class AnnTrainConfig:
         generations, popsize, step: the CMA-ES (step: its initial sigma in the unit box).
         fixed: the law's fixed scalars (``controllers.ann.policy.FIXED``).
         gate_hold_s: the hold of each step of the selection gate (s).
-        gate_seeds: the random-step references of the gate's second part (:func:`random_gate`;
-            empty: none).
+        gate_seeds: the random-step references of the gate's second part
+            (``armsim.training.population.random_gate``; empty: none).
         base: an ``ann`` checkpoint whose network is kept (None: identify and fit one).
         cases: ``"randomized"`` (``tuning`` as drawn) or ``"robust"`` (``tuning`` on the
             training structures, scored by ``robust_loss``).
@@ -162,11 +155,12 @@ def collect_identification(cfg: AnnTrainConfig, arm: ArmParams | None = None,
     factor, resistance factor), Y (n,) the applied voltage, and a summary."""
     cases = draw(cfg.ident_cases, arm, motor)
     dt = cases.config.physics_dt_s
-    X, Y = [], []
     n_steps = cases.config.n_steps
     keep = np.arange(0, n_steps - 1, cfg.stride)
-    for start in range(0, cases.n, IDENT_CHUNK):
-        sel = slice(start, min(cases.n, start + IDENT_CHUNK))
+    chunks = [slice(start, min(cases.n, start + IDENT_CHUNK))
+              for start in range(0, cases.n, IDENT_CHUNK)]
+
+    def collect(sel: slice):
         part = cases.subset(sel)
         t0 = time.perf_counter()
         plant = part.plant(islands=True)
@@ -180,10 +174,19 @@ def collect_identification(cfg: AnnTrainConfig, arm: ArmParams | None = None,
         fs = np.broadcast_to(part.column("friction_factor"), th.shape)
         rs = np.broadcast_to(part.column("resistance_factor"), th.shape)
         moving = np.abs(w) > cfg.min_speed_rad_s
-        X.append(np.stack([th, w, acc, p, fs, rs], axis=-1)[moving])
-        Y.append(v[moving])
-        log(f"identification: arms {sel.start + 1}-{sel.stop} of {cases.n}, "
-            f"{int(moving.sum())} samples ({time.perf_counter() - t0:.1f} s)")
+        return (np.stack([th, w, acc, p, fs, rs], axis=-1)[moving], v[moving],
+                time.perf_counter() - t0)
+
+    # Each chunk is a plant of its own (the layout is IDENT_CHUNK's, never the threads'), and
+    # its compiled rollout holds no GIL: two chunks at a time use two cores, the same bits.
+    X, Y = [], []
+    threads = min(IDENT_THREADS, len(chunks))
+    with ThreadPoolExecutor(threads) as pool:
+        for sel, (x, y, wall) in zip(chunks, pool.map(collect, chunks), strict=True):
+            X.append(x)
+            Y.append(y)
+            log(f"identification: arms {sel.start + 1}-{sel.stop} of {cases.n}, "
+                f"{len(y)} samples ({wall:.1f} s)")
     X, Y = np.concatenate(X), np.concatenate(Y)
     return X, Y, {"samples": len(X), "cases": cases.n, "voltage_range_v": [float(Y.min()),
                                                                           float(Y.max())]}
@@ -290,66 +293,99 @@ def to_unit(values: dict, names=TUNED, bounds=BOUNDS) -> np.ndarray:
     return np.array(out)
 
 
-class TuningObjective:
-    """The loss of candidate scalars on the tuning cases, a whole population per batched
-    plant run (the plant built once); ``last`` keeps the parts of the last call."""
+class TunedLaw:
+    """ann's controller factory: in the search (``armsim.training.population.Problem``),
+    ``factory(per_arm, n_arms)``, the law of ``net`` with the searched scalars per arm and
+    ``fixed``; in the gate, ``factory(n_arms)``, the law with ``fixed`` alone."""
 
-    def __init__(self, net: InverseDynamicsNet, cfg: AnnTrainConfig, popsize: int,
-                 arm: ArmParams | None = None, motor: MotorParams | None = None) -> None:
-        self.net, self.cfg, self.popsize = net, cfg, popsize
-        self.cases = (robust_cases(arm, motor, dist=cfg.tuning) if cfg.cases == "robust" else
-                      draw(cfg.tuning, arm, motor))
-        self.margin_plants = None
-        if cfg.max_ms is not None:
-            from armsim.training.loop_laws import margin_plants
+    def __init__(self, net: InverseDynamicsNet, fixed: dict, control_dt_s: float,
+                 supply_voltage_v: float) -> None:
+        self.net, self.fixed = net, dict(fixed)
+        self.control_dt_s, self.supply_voltage_v = control_dt_s, supply_voltage_v
 
-            self.margin_plants = margin_plants(self.cases.config.control_dt_s, arm=arm,
-                                               motor=motor)
-        self.all = self.cases.tiled(popsize)
-        self.plant = self.all.plant(islands=True)
-        self.y_model = model_outputs(self.all, ReferenceModel())
-        self.last: dict | None = None
+    def __call__(self, per_arm: dict | int, n_arms: int | None = None
+                 ) -> NeuralFeedforwardController:
+        if n_arms is None:  # the gate: factory(n_arms)
+            per_arm, n_arms = {}, per_arm
+        return NeuralFeedforwardController(self.net, {**per_arm, **self.fixed},
+                                           self.control_dt_s, self.supply_voltage_v,
+                                           n_arms=n_arms)
 
-    def __call__(self, scalars: np.ndarray) -> np.ndarray:
-        n = self.cases.n
-        per_arm = {k: np.repeat(scalars[:, j], n) for j, k in enumerate(TUNED)}
-        ctrl = NeuralFeedforwardController(
-            self.net, {**per_arm, **self.cfg.fixed}, self.all.config.control_dt_s,
-            self.plant.motors[0].supply_voltage_v, n_arms=self.all.n)
-        ev = evaluate(ctrl, self.all, self.plant, y_model=self.y_model, metrics=False)
-        loss = robust_loss if self.cfg.cases == "robust" else tracking_loss
-        parts = loss(self.all, ev.trajectory, self.y_model)
-        self.last = {k: v.reshape(self.popsize, n) for k, v in parts.items()}
-        if self.margin_plants is None:
-            return self.last["loss"].mean(axis=1)
-        from armsim.training.loop_laws import margin_penalty
 
-        ms = self.last["WorstMs"] = self.worst_ms(scalars)
-        return self.last["loss"].mean(axis=1) + margin_penalty(ms, self.cfg.max_ms)
+class CaseLoss:
+    """The search's score of every arm: ``tracking_loss``, or ``robust_loss`` on the
+    training structures (``robust``)."""
 
-    def worst_ms(self, scalars: np.ndarray) -> np.ndarray:
-        """Each candidate's (rows of ``scalars``) largest sensitivity peak on the margin
-        plants (``armsim.training.loop_laws``; inf: unstable on one)."""
-        from armsim.training.loop_laws import sensitivity_peaks
+    def __init__(self, robust: bool = False) -> None:
+        self.robust = robust
 
-        return np.array([max(sensitivity_peaks(NeuralFeedforwardController(
-            self.net, {**dict(zip(TUNED, map(float, row), strict=True)), **self.cfg.fixed},
-            self.all.config.control_dt_s, self.plant.motors[0].supply_voltage_v, n_arms=1),
-            "ann", self.margin_plants)) for row in np.atleast_2d(scalars)])
+    def __call__(self, cases, ev, y_model) -> np.ndarray:
+        loss = robust_loss if self.robust else tracking_loss
+        return loss(cases, ev.trajectory, y_model)["loss"]
+
+
+def tuning_problem(cases, factory, names, robust: bool = False) -> Problem:
+    """The neural trainings' search problem: ``cases`` (randomised, each arm its own
+    constraint island) scored by :class:`CaseLoss` against the reference model."""
+    return Problem(cases, tuple(names), factory, CaseLoss(robust), metrics=False, islands=True,
+                   reference_model=ReferenceModel())
+
+
+def worst_ms(factory, law: str, names, margin_plants, values: np.ndarray) -> np.ndarray:
+    """Each candidate's (rows of ``values``) largest sensitivity peak on the margin plants
+    (``armsim.training.loop_laws``; inf: unstable on one), its one-arm law from ``factory``."""
+    from armsim.training.loop_laws import sensitivity_peaks
+
+    return np.array([max(sensitivity_peaks(
+        factory(dict(zip(names, map(float, row), strict=True)), 1), law, margin_plants))
+        for row in np.atleast_2d(values)])
+
+
+def mean_loss(objective: PopulationObjective, margin: Callable | None = None
+              ) -> Callable[[np.ndarray], np.ndarray]:
+    """Each candidate's loss, the mean over the cases, plus ``margin(values)`` (the margin
+    constraint's penalty) where given."""
+    def cost(values: np.ndarray) -> np.ndarray:
+        loss = objective(values).mean(axis=1)
+        return loss if margin is None else loss + margin(values)
+    return cost
+
+
+def margin_screen(factory, law: str, names, dt_s: float, max_ms: float | None,
+                  arm: ArmParams | None = None, motor: MotorParams | None = None):
+    """(the search's penalty ``values -> cost``, the gate's ``values dict -> worst Ms``) of the
+    margin constraint ``max_ms`` on the training structures; (None, None) without one."""
+    if max_ms is None:
+        return None, None
+    from armsim.training.loop_laws import margin_penalty, margin_plants
+
+    plants = margin_plants(dt_s, arm=arm, motor=motor)
+    return (lambda values: margin_penalty(worst_ms(factory, law, names, plants, values),
+                                          max_ms),
+            lambda c: float(worst_ms(factory, law, names, plants,
+                                     np.array([[c[k] for k in names]]))[0]))
 
 
 def tune_scalars(net: InverseDynamicsNet, cfg: AnnTrainConfig, arm: ArmParams | None = None,
-                 motor: MotorParams | None = None, log: Callable[[str], None] = print
-                 ) -> tuple[dict, list[dict]]:
-    """CMA-ES over the scalars of ``TUNED`` (see the module docstring); returns the final
-    mean and the history (each generation's mean, best and median loss)."""
+                 motor: MotorParams | None = None, log: Callable[[str], None] = print,
+                 executor=None, shards: int = 1) -> tuple[dict, list[dict]]:
+    """CMA-ES over the scalars of ``TUNED`` (see the module docstring), each generation in
+    ``shards`` plants run by ``executor`` (``armsim.training.population``); returns the
+    final mean and the history (each generation's mean, best and median loss)."""
     def inside(k, v):  # START, or the box's centre where a narrowed box leaves it out
         lo, hi, log = cfg.bounds[k]
         return v if lo <= v <= hi else math.sqrt(lo * hi) if log else (lo + hi) / 2
 
+    robust = cfg.cases == "robust"
+    cases = robust_cases(arm, motor, dist=cfg.tuning) if robust else draw(cfg.tuning, arm, motor)
+    factory = TunedLaw(net, cfg.fixed, cases.config.control_dt_s,
+                       cases.motors[0].supply_voltage_v)
+    objective = PopulationObjective(tuning_problem(cases, factory, TUNED, robust), shards,
+                                    executor)
+    penalty, _ = margin_screen(factory, "ann", TUNED, cases.config.control_dt_s, cfg.max_ms,
+                               arm, motor)
     start = {k: inside(k, v) for k, v in START.items()}
-    return cma_search(TuningObjective(net, cfg, cfg.popsize, arm, motor), TUNED, cfg.bounds,
-                      start, cfg, log)
+    return cma_search(mean_loss(objective, penalty), TUNED, cfg.bounds, start, cfg, log)
 
 
 def cma_search(objective: Callable[[np.ndarray], np.ndarray], names, bounds: dict,
@@ -381,70 +417,6 @@ def cma_search(objective: Callable[[np.ndarray], np.ndarray], names, bounds: dic
 
 
 # -- 4. selection ----------------------------------------------------------------------------
-def gate_cases(arm: ArmParams | None = None, motor: MotorParams | None = None,
-               control_dt_s: float = 1e-3, hold_s: float = GATE_HOLD_S):
-    """The gate's steps from rest at every payload of ``GATE_PAYLOADS_KG`` on every friction
-    factor of ``GATE_FRICTION``, no sensor noise (``armsim.evaluate.Cases``)."""
-    arm, motor = arm or ArmParams(), motor or MotorParams()
-    grid = [(f, p) for f in GATE_FRICTION for p in GATE_PAYLOADS_KG]
-    config = SimConfig(duration_s=hold_s * len(GATE_LEVELS_RAD), control_dt_s=control_dt_s)
-    t = np.arange(config.n_steps) * config.physics_dt_s
-    r = np.asarray(GATE_LEVELS_RAD)[np.minimum((t // hold_s).astype(int),
-                                               len(GATE_LEVELS_RAD) - 1)]
-    return cases_of([(*scaled_plant(replace(arm, payload_kg=p), motor, f), SensorParams())
-                     for f, p in grid], np.repeat(r[:, None], len(grid), axis=1), config,
-                    [{"friction_factor": f, "payload_kg": p} for f, p in grid])
-
-
-def _detectors(cases, net, scalars: dict, controller=None) -> list[dict]:
-    """Per case its label and the scoreboard's detectors (LimitCycle, LimitCycleAmplitude,
-    WrongWayKick) for ``controller`` (default: the law of ``net`` and ``scalars``)."""
-    ctrl = controller or NeuralFeedforwardController(
-        net, scalars, cases.config.control_dt_s, cases.motors[0].supply_voltage_v,
-        n_arms=cases.n)
-    rows = evaluate(ctrl, cases).rows
-    return [{**lab, **{name: r[name] for name in DETECTORS}}
-            for lab, r in zip(cases.labels, rows, strict=True)]
-
-
-def gate(net: InverseDynamicsNet, scalars: dict, fixed: dict = FIXED,
-         arm: ArmParams | None = None, motor: MotorParams | None = None,
-         controller=None, hold_s: float = GATE_HOLD_S) -> dict:
-    """The selection gate (see the module docstring): ``{"pass", "limit_cycles",
-    "worst_kick_rad", "cases"}``. ``controller``: any controller for the gate's arms instead
-    of the one of ``net`` and ``scalars`` (for the test that it rejects a bad one)."""
-    rows = _detectors(gate_cases(arm, motor, hold_s=hold_s), net, {**scalars, **fixed},
-                      controller)
-    cycles = sum(1 for r in rows if r["LimitCycle"] == 1.0)
-    worst = max(r["WrongWayKick"] for r in rows)
-    return {"pass": bool(cycles == 0 and worst <= WRONG_WAY_MIN_RAD), "limit_cycles": cycles,
-            "worst_kick_rad": float(worst), "cases": rows}
-
-
-def random_gate(net: InverseDynamicsNet, scalars: dict, fixed: dict = FIXED,
-                arm: ArmParams | None = None, motor: MotorParams | None = None,
-                seeds=SELECTION_SEEDS, controller=None) -> dict:
-    """The gate's second part: the scoreboard's kind of random-step references (seeds
-    ``seeds``, ``armsim.training.cases.SELECTION_SEEDS`` by default: neither the scoreboard's
-    training nor its test seeds), 20 s each, at every payload of ``GATE_PAYLOADS_KG`` on
-    friction x ``GATE_FRICTION`` and resistance x ``GATE_RESISTANCE``, no sensor noise, in one
-    batched plant; rejected for any limit cycle as the scoreboard's detector sees it (a rare
-    one, in one hold of one reference, that the steps from rest miss). ``{"pass",
-    "limit_cycles", "cases"}``."""
-    arm, motor = arm or ArmParams(), motor or MotorParams()
-    grid = [(f, rf, p, seed) for f in GATE_FRICTION for rf in GATE_RESISTANCE
-            for p in GATE_PAYLOADS_KG for seed in seeds]
-    cases = cases_of([(*scaled_plant(replace(arm, payload_kg=p), motor, f, rf), SensorParams())
-                      for f, rf, p, _ in grid],
-                     [RandomStepsReference(seed=seed) for *_, seed in grid],
-                     SimConfig(duration_s=GATE_DURATION_S),
-                     [{"friction_factor": f, "resistance_factor": rf, "payload_kg": p,
-                       "seed": seed} for f, rf, p, seed in grid])
-    rows = _detectors(cases, net, {**scalars, **fixed}, controller)
-    cycles = sum(1 for r in rows if r["LimitCycle"] == 1.0)
-    return {"pass": cycles == 0, "limit_cycles": cycles, "cases": rows}
-
-
 # -- all of it ---------------------------------------------------------------------------------
 def base_network(path: str) -> tuple[dict, dict, dict, float, int, range]:
     """The network arrays of an ``ann`` checkpoint and its identification and fit reports, as
@@ -466,8 +438,10 @@ class Trained:
 
 
 def train(cfg: AnnTrainConfig, arm: ArmParams | None = None, motor: MotorParams | None = None,
-          log: Callable[[str], None] = print) -> Trained:
-    """The four stages (module docstring); ``log`` gets one line per step of progress.
+          log: Callable[[str], None] = print, executor=None, shards: int = 1) -> Trained:
+    """The four stages (module docstring); ``log`` gets one line per step of progress; each
+    CMA-ES generation in ``shards`` plants, run by ``executor`` (``armsim.executors``; None:
+    here; ``armsim.training.population``).
 
     Raises:
         TrainingError: no candidate passed the gate (no checkpoint should be written).
@@ -506,38 +480,19 @@ def train(cfg: AnnTrainConfig, arm: ArmParams | None = None, motor: MotorParams 
         f"({cfg.generations} generations x {cfg.popsize} candidates x {cfg.tuning.n_cases} "
         f"cases)")
     t2 = time.perf_counter()
-    final, history = tune_scalars(net, cfg, arm, motor, log)
+    final, history = tune_scalars(net, cfg, arm, motor, log, executor, shards)
     timings["tuning_s"] = time.perf_counter() - t2
     log("stage 4/4: selection gate (the scoreboard's limit-cycle and wrong-way-kick detectors)")
     t3 = time.perf_counter()
     candidates = [("final mean", final)] + [(f"generation {h['generation']} mean", h["mean"])
                                             for h in reversed(history[:-1])]
-    chosen, gates = None, []
-    margin = None if cfg.max_ms is None else TuningObjective(net, replace(cfg, popsize=2), 1,
-                                                             arm, motor)
-    for name, c in candidates:
-        if margin is not None:  # the margin first: a candidate beyond it is rejected
-            ms = float(margin.worst_ms(np.array([[c[k] for k in TUNED]]))[0])
-            if not ms <= cfg.max_ms:
-                gates.append({"candidate": name, "pass": False, "worst_ms": ms})
-                log(f"gate: {name}: Ms {ms:.3g} > {cfg.max_ms:g} -> reject")
-                continue
-        g = gate(net, c, cfg.fixed, arm, motor, hold_s=cfg.gate_hold_s)
-        entry = {"candidate": name, **{k: g[k] for k in ("pass", "limit_cycles",
-                                                         "worst_kick_rad")}}
-        text = (f"steps from rest: {g['limit_cycles']} limit cycles, worst kick "
-                f"{g['worst_kick_rad'] * 1e3:.3f} mrad")
-        if g["pass"] and cfg.gate_seeds:
-            rg = random_gate(net, c, cfg.fixed, arm, motor, cfg.gate_seeds)
-            entry.update({"pass": rg["pass"], "random_step_limit_cycles": rg["limit_cycles"],
-                          "random_step_cases": len(rg["cases"])})
-            text += (f"; random steps: {rg['limit_cycles']} limit cycles in "
-                     f"{len(rg['cases'])} cases")
-        gates.append(entry)
-        log(f"gate: {name}: {text} -> {'pass' if entry['pass'] else 'reject'}")
-        if entry["pass"]:
-            chosen = c
-            break
+    supply_v = (motor or MotorParams()).supply_voltage_v
+    _, screen = margin_screen(TunedLaw(net, cfg.fixed, 1e-3, supply_v), "ann", TUNED, 1e-3,
+                              cfg.max_ms, arm, motor)
+    chosen, gates = select(candidates,
+                           lambda c: TunedLaw(net, {**c, **cfg.fixed}, 1e-3, supply_v),
+                           arm, motor, hold_s=cfg.gate_hold_s, seeds=cfg.gate_seeds, log=log,
+                           screen=screen, max_ms=cfg.max_ms)
     timings["gate_s"] = time.perf_counter() - t3
     if chosen is None:
         raise TrainingError("no candidate passed the selection gate (limit cycle or "
@@ -547,4 +502,6 @@ def train(cfg: AnnTrainConfig, arm: ArmParams | None = None, motor: MotorParams 
                                                         "validation_samples": len(va)},
                **({} if cfg.base is None else {"base": cfg.base}),
                "tuning_history": history, "gate": gates, "timings_s": timings}
+    if shards != 1:  # the shipped checkpoints' layout, 1, is not written (their bytes stay)
+        reports["plants_per_generation"] = shards
     return Trained(arrays, {**chosen, **cfg.fixed}, reports)

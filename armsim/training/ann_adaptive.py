@@ -10,7 +10,7 @@ four seeded stages on ``ann``'s trained network, bit for bit on the same softwar
    unit box of :data:`BOUNDS`) with the adaptation running in the batched loop on
    ``TUNING_CASES`` (the randomised plants ``ann``'s scalars were tuned on), scored by
    ``tracking_loss``;
-4. selection by ``ann``'s gate (``armsim.training.ann.gate``, ``random_gate``: steps from rest
+4. selection by ``ann``'s gate (``armsim.training.population.select``: steps from rest
    and random steps on the selection seeds at 0-2 kg, friction x1/x2, resistance x1/x1.3,
    rejected for a limit cycle or a wrong-way kick) on the final mean, then on it with its
    adaptation rates (:data:`SLOWED`) halved, up to :data:`FALLBACK_HALVINGS` times (the gate
@@ -37,19 +37,16 @@ from pathlib import Path
 import numpy as np
 
 from armsim.errors import TrainingError, UserError
-from armsim.evaluate import evaluate, model_outputs
 from armsim.params import check_fields
 from armsim.randomization import CaseDistribution, draw
-from armsim.reference_model import ReferenceModel
 from armsim.training import ann as ann_training
 from armsim.training.cases import (
     SELECTION_SEEDS,
     TUNING_CASES,
     refuse_test_seeds,
     robust_cases,
-    robust_loss,
-    tracking_loss,
 )
+from armsim.training.population import GATE_HOLD_S, PopulationObjective, select
 from controllers.ann import DEFAULT_CHECKPOINT as ANN_CHECKPOINT
 from controllers.ann.checkpoint import read_checkpoint as read_ann
 from controllers.ann.network import InverseDynamicsNet, features
@@ -112,7 +109,7 @@ class AnnAdaptiveTrainConfig:
     popsize: int = 8
     step: float = 0.25
     fixed: dict = field(default_factory=lambda: dict(ADAPTIVE_FIXED))
-    gate_hold_s: float = ann_training.GATE_HOLD_S
+    gate_hold_s: float = GATE_HOLD_S
     gate_seeds: tuple[int, ...] = SELECTION_SEEDS
     cases: str = "randomized"
     max_ms: float | None = None
@@ -183,8 +180,10 @@ def fit_prior(X: np.ndarray, Y: np.ndarray, net: InverseDynamicsNet, cfg: AnnAda
     residual = Y - f0 - p * f1
     phi = basis_rows(net, th, w, acc, float(cfg.fixed["sign_speed_rad_s"]))
     weight = np.where(np.abs(w) > cfg.rest_speed_rad_s, 1.0, cfg.rest_weight)
-    a = (phi * weight[:, None]).T @ phi + cfg.ridge * weight.sum() * np.eye(phi.shape[1])
-    theta0 = np.linalg.solve(a, (phi * weight[:, None]).T @ residual)
+    weighted = phi * weight[:, None]  # once (about 250 MB at the shipped sample count)
+    a = weighted.T @ phi + cfg.ridge * weight.sum() * np.eye(phi.shape[1])
+    theta0 = np.linalg.solve(a, weighted.T @ residual)
+    del weighted
     after = residual - phi @ theta0
 
     def rms(v, sel=slice(None)):
@@ -198,80 +197,44 @@ def fit_prior(X: np.ndarray, Y: np.ndarray, net: InverseDynamicsNet, cfg: AnnAda
 
 
 # -- 3. the rates --------------------------------------------------------------------------------
-class TuningObjective:
-    """The loss of candidate rates on the tuning cases, a whole population per batched plant
-    run (the plant built once)."""
+class AdaptiveLaw:
+    """ann-adaptive's controller factory in the search (``armsim.training.population``):
+    the adaptive law on ``net``, ``scalars`` and ``theta0`` with the searched rates per arm
+    and ``fixed``; called with ``per_arm`` None (the gate's form), every arm has the rates
+    of ``rates``."""
 
-    def __init__(self, net: InverseDynamicsNet, scalars: dict, theta0: np.ndarray,
-                 cfg: AnnAdaptiveTrainConfig, popsize: int) -> None:
-        self.net, self.scalars, self.theta0, self.cfg = net, scalars, theta0, cfg
-        self.popsize = popsize
-        self.cases = robust_cases(dist=cfg.tuning) if cfg.cases == "robust" else draw(cfg.tuning)
-        self.margin_plants = None
-        if cfg.max_ms is not None:
-            from armsim.training.loop_laws import margin_plants
+    def __init__(self, net: InverseDynamicsNet, scalars: dict, theta0: np.ndarray, fixed: dict,
+                 control_dt_s: float = 1e-3, supply_voltage_v: float = 24.0,
+                 rates: dict | None = None) -> None:
+        self.net, self.scalars, self.theta0, self.fixed = net, scalars, theta0, dict(fixed)
+        self.control_dt_s, self.supply_voltage_v = control_dt_s, supply_voltage_v
+        self.rates = rates or {}
 
-            self.margin_plants = margin_plants(self.cases.config.control_dt_s)
-        self.all = self.cases.tiled(popsize)
-        self.plant = self.all.plant(islands=True)
-        self.y_model = model_outputs(self.all, ReferenceModel())
-
-    def __call__(self, rates: np.ndarray) -> np.ndarray:
-        n = self.cases.n
-        per_arm = {k: np.repeat(rates[:, j], n) for j, k in enumerate(ADAPTIVE)}
-        ctrl = AdaptiveNeuralController(
-            self.net, self.scalars, {**per_arm, **self.cfg.fixed}, self.theta0,
-            self.all.config.control_dt_s, self.plant.motors[0].supply_voltage_v,
-            n_arms=self.all.n)
-        ev = evaluate(ctrl, self.all, self.plant, y_model=self.y_model, metrics=False)
-        score = robust_loss if self.cfg.cases == "robust" else tracking_loss
-        loss = score(self.all, ev.trajectory, self.y_model)["loss"].reshape(self.popsize, n)
-        if self.margin_plants is None:
-            return loss.mean(axis=1)
-        from armsim.training.loop_laws import margin_penalty
-
-        return loss.mean(axis=1) + margin_penalty(self.worst_ms(rates), self.cfg.max_ms)
-
-    def worst_ms(self, rates: np.ndarray) -> np.ndarray:
-        """Each candidate's (rows of ``rates``) largest sensitivity peak on the margin plants
-        (``armsim.training.loop_laws``; inf: unstable on one)."""
-        from armsim.training.loop_laws import sensitivity_peaks
-
-        return np.array([max(sensitivity_peaks(AdaptiveNeuralController(
-            self.net, self.scalars,
-            {**dict(zip(ADAPTIVE, map(float, row), strict=True)), **self.cfg.fixed},
-            self.theta0, self.all.config.control_dt_s, self.plant.motors[0].supply_voltage_v,
-            n_arms=1), "ann-adaptive", self.margin_plants)) for row in np.atleast_2d(rates)])
+    def __call__(self, per_arm: dict | int, n_arms: int | None = None
+                 ) -> AdaptiveNeuralController:
+        if n_arms is None:  # the gate: factory(n_arms)
+            per_arm, n_arms = self.rates, per_arm
+        return AdaptiveNeuralController(self.net, self.scalars, {**per_arm, **self.fixed},
+                                        self.theta0, self.control_dt_s, self.supply_voltage_v,
+                                        n_arms=n_arms)
 
 
 def tune_adaptation(net: InverseDynamicsNet, scalars: dict, theta0: np.ndarray,
-                    cfg: AnnAdaptiveTrainConfig, log: Callable[[str], None] = print
-                    ) -> tuple[dict, list[dict]]:
-    """CMA-ES over the rates of ``ADAPTIVE`` (the module docstring); returns the final mean and
-    the history (each generation's mean, best and median loss)."""
-    return ann_training.cma_search(TuningObjective(net, scalars, theta0, cfg, cfg.popsize),
-                                   ADAPTIVE, BOUNDS, START, cfg, log)
-
-
-# -- 4. selection ----------------------------------------------------------------------------
-def selection(net: InverseDynamicsNet, scalars: dict, theta0: np.ndarray, rates: dict,
-              cfg: AnnAdaptiveTrainConfig) -> dict:
-    """``ann``'s gate on the adaptive controller of ``rates``: ``{"pass", "limit_cycles",
-    "worst_kick_rad"[, "random_step_limit_cycles", "random_step_cases"]}``."""
-    adaptive = {**rates, **cfg.fixed}
-
-    def controller(n: int) -> AdaptiveNeuralController:
-        return AdaptiveNeuralController(net, scalars, adaptive, theta0, 1e-3, 24.0, n_arms=n)
-
-    n_steps = len(ann_training.GATE_FRICTION) * len(ann_training.GATE_PAYLOADS_KG)
-    g = ann_training.gate(None, {}, controller=controller(n_steps), hold_s=cfg.gate_hold_s)
-    out = {k: g[k] for k in ("pass", "limit_cycles", "worst_kick_rad")}
-    if g["pass"] and cfg.gate_seeds:
-        n = n_steps * len(ann_training.GATE_RESISTANCE) * len(cfg.gate_seeds)
-        rg = ann_training.random_gate(None, {}, seeds=cfg.gate_seeds, controller=controller(n))
-        out.update({"pass": rg["pass"], "random_step_limit_cycles": rg["limit_cycles"],
-                    "random_step_cases": len(rg["cases"])})
-    return out
+                    cfg: AnnAdaptiveTrainConfig, log: Callable[[str], None] = print,
+                    executor=None, shards: int = 1) -> tuple[dict, list[dict]]:
+    """CMA-ES over the rates of ``ADAPTIVE`` (the module docstring), each generation in
+    ``shards`` plants run by ``executor`` (``armsim.training.population``); returns the
+    final mean and the history (each generation's mean, best and median loss)."""
+    robust = cfg.cases == "robust"
+    cases = robust_cases(dist=cfg.tuning) if robust else draw(cfg.tuning)
+    factory = AdaptiveLaw(net, scalars, theta0, cfg.fixed, cases.config.control_dt_s,
+                          cases.motors[0].supply_voltage_v)
+    objective = PopulationObjective(ann_training.tuning_problem(cases, factory, ADAPTIVE,
+                                                                robust), shards, executor)
+    penalty, _ = ann_training.margin_screen(factory, "ann-adaptive", ADAPTIVE,
+                                            cases.config.control_dt_s, cfg.max_ms)
+    return ann_training.cma_search(ann_training.mean_loss(objective, penalty), ADAPTIVE, BOUNDS,
+                                   START, cfg, log)
 
 
 # -- all of it ---------------------------------------------------------------------------------
@@ -284,8 +247,11 @@ class Trained:
     reports: dict
 
 
-def train(cfg: AnnAdaptiveTrainConfig, log: Callable[[str], None] = print) -> Trained:
-    """The four stages (module docstring); ``log`` gets one line per step of progress.
+def train(cfg: AnnAdaptiveTrainConfig, log: Callable[[str], None] = print, executor=None,
+          shards: int = 1) -> Trained:
+    """The four stages (module docstring); ``log`` gets one line per step of progress; each
+    CMA-ES generation in ``shards`` plants, run by ``executor`` (``armsim.executors``; None:
+    here; ``armsim.training.population``).
 
     Raises:
         TrainingError: no candidate passed the selection gate (no checkpoint should be
@@ -312,7 +278,7 @@ def train(cfg: AnnAdaptiveTrainConfig, log: Callable[[str], None] = print) -> Tr
         + f" ({cfg.generations} generations x {cfg.popsize} candidates x "
         f"{cfg.tuning.n_cases} cases)")
     t2 = time.perf_counter()
-    final, history = tune_adaptation(net, scalars, theta0, cfg, log)
+    final, history = tune_adaptation(net, scalars, theta0, cfg, log, executor, shards)
     timings["tuning_s"] = time.perf_counter() - t2
     log("stage 4/4: selection gate (ann's: the scoreboard's limit-cycle and wrong-way-kick "
         "detectors)")
@@ -321,25 +287,12 @@ def train(cfg: AnnAdaptiveTrainConfig, log: Callable[[str], None] = print) -> Tr
         (f"final mean, adaptation rates / {2 ** k}",
          {**final, **{r: final[r] / 2 ** k for r in SLOWED}})
         for k in range(1, FALLBACK_HALVINGS + 1)]
-    chosen, gates = None, []
-    margin = None if cfg.max_ms is None else TuningObjective(net, scalars, theta0, cfg, 1)
-    for name, rates in candidates:
-        if margin is not None:  # the margin first: a candidate beyond it is rejected
-            ms = float(margin.worst_ms(np.array([[rates[k] for k in ADAPTIVE]]))[0])
-            if not ms <= cfg.max_ms:
-                gates.append({"candidate": name, "pass": False, "worst_ms": ms})
-                log(f"gate: {name}: Ms {ms:.3g} > {cfg.max_ms:g} -> reject")
-                continue
-        entry = {"candidate": name, **selection(net, scalars, theta0, rates, cfg)}
-        gates.append(entry)
-        log(f"gate: {name}: steps from rest: {entry['limit_cycles']} limit cycles, worst kick "
-            f"{entry['worst_kick_rad'] * 1e3:.3f} mrad"
-            + (f"; random steps: {entry['random_step_limit_cycles']} limit cycles in "
-               f"{entry['random_step_cases']} cases" if "random_step_cases" in entry else "")
-            + f" -> {'pass' if entry['pass'] else 'reject'}")
-        if entry["pass"]:
-            chosen = rates
-            break
+    _, screen = ann_training.margin_screen(AdaptiveLaw(net, scalars, theta0, cfg.fixed),
+                                           "ann-adaptive", ADAPTIVE, 1e-3, cfg.max_ms)
+    chosen, gates = select(
+        candidates, lambda rates: AdaptiveLaw(net, scalars, theta0, cfg.fixed, rates=rates),
+        hold_s=cfg.gate_hold_s, seeds=cfg.gate_seeds, log=log, screen=screen,
+        max_ms=cfg.max_ms)
     timings["gate_s"] = time.perf_counter() - t3
     if chosen is None:
         raise TrainingError("no candidate passed the selection gate (limit cycle or "
@@ -348,4 +301,6 @@ def train(cfg: AnnAdaptiveTrainConfig, log: Callable[[str], None] = print) -> Tr
     where = "controllers/ann/checkpoints/default.json" if cfg.base is None else str(cfg.base)
     reports = {"base": {"checkpoint": where, **base}, "identification": ident,
                "prior": prior, "tuning_history": history, "gate": gates, "timings_s": timings}
+    if shards != 1:  # the shipped checkpoint's layout, 1, is not written (its bytes stay)
+        reports["plants_per_generation"] = shards
     return Trained(dict(net.arrays), scalars, theta0, {**chosen, **cfg.fixed}, reports)
