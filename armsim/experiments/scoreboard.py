@@ -326,9 +326,10 @@ def trace_cases(suite: Suite) -> dict[str, int]:
 
 def run_board(choices: Sequence[str], suite: Suite | None = None, *,
               checkpoint: Path | None = None, base: ExperimentConfig | None = None,
-              log: Callable[[str], None] = print) -> Board:
+              log: Callable[[str], None] = print, options: dict | None = None) -> Board:
     """Every controller choice (a registered name, an entry point or a gains file) on the
     suite. Builds every controller first, so a bad choice fails before anything runs.
+    ``options``: choice -> options added to its own (a plant's artifacts and model).
 
     Raises:
         UserError: a bad controller, option, checkpoint or gains file.
@@ -337,6 +338,8 @@ def run_board(choices: Sequence[str], suite: Suite | None = None, *,
     suite = suite or Suite()
     base = base or ExperimentConfig()
     cfgs = [for_controller(base, c, checkpoint) for c in choices]
+    cfgs = [cfg.with_(options={**cfg.options, **(options or {}).get(c, {})}) if
+            (options or {}).get(c) else cfg for c, cfg in zip(choices, cfgs, strict=True)]
     descriptions = [describe(make_controller(cfg, 1)) for cfg in cfgs]
     nominal_margins = [controller_margins(cfg) for cfg in cfgs]
     labels = _labels(choices)

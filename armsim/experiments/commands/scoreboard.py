@@ -3,6 +3,7 @@
     python scripts/scoreboard.py                       # the default controllers, test seeds
     python scripts/scoreboard.py --seeds 7 8 9 10      # on references nobody tuned to
     python scripts/scoreboard.py --controllers pid ann my-gains.json --variants nominal
+    python scripts/scoreboard.py --plant xl330         # the XL330 twin (armsim prepare first)
 
 The suite (armsim/experiments/scoreboard.py): random-step references on the test seeds,
 payloads 0-1.5 kg, the nominal plant and its variants, and a hold with a 1.2 kg pick-up and
@@ -30,14 +31,14 @@ from armsim.experiments.cli import (
 SCRIPT = "scoreboard.py"
 
 
-def variant_name(text: str) -> str:
+def variant_name(text: str, by_name: dict | None = None) -> str:
     from armsim.experiments.scoreboard import VARIANT_BY_NAME
     from controllers.registry import did_you_mean
 
-    if text not in VARIANT_BY_NAME:
-        raise argparse.ArgumentTypeError(f"unknown variant {text!r}"
-                                         f"{did_you_mean(text, VARIANT_BY_NAME)}; allowed: "
-                                         f"{', '.join(VARIANT_BY_NAME)}")
+    by_name = VARIANT_BY_NAME if by_name is None else by_name
+    if text not in by_name:
+        raise UserError(f"--variants: unknown variant {text!r}{did_you_mean(text, by_name)}; "
+                        f"allowed: {', '.join(by_name)}")
     return text
 
 
@@ -50,11 +51,14 @@ def arguments(p: argparse.ArgumentParser) -> None:
     )
     from armsim.training.cases import TEST_SEEDS, TRAIN_SEEDS
 
+    from armsim.experiments.plants import add_plant_arg
+
     p.add_argument("--controllers", nargs="+", type=controller_choice,
-                   default=list(DEFAULT_CONTROLLERS), metavar="NAME",
+                   default=None, metavar="NAME",
                    help="controllers, in this order: registered names, gains files (a path, "
                         "or a shipped name) or entry points 'module:Class' / 'file.py:Class' "
-                        f"(default: {' '.join(DEFAULT_CONTROLLERS)})")
+                        f"(default: the plant's; re40: {' '.join(DEFAULT_CONTROLLERS)})")
+    add_plant_arg(p)
     p.add_argument("--gains", nargs="+", type=controller_choice, default=[], metavar="FILE",
                    help="gains files to add after --controllers")
     p.add_argument("--checkpoint", type=path_arg,
@@ -68,10 +72,11 @@ def arguments(p: argparse.ArgumentParser) -> None:
                         f"{' '.join(map(str, TEST_SEEDS))}; the training seeds "
                         f"{TRAIN_SEEDS[0]}-{TRAIN_SEEDS[-1]} are flagged")
     p.add_argument("--payloads", nargs="+", type=number(0, 100), metavar="KG",
-                   default=list(PAYLOADS_KG),
-                   help=f"payloads, kg (default {' '.join(f'{x:g}' for x in PAYLOADS_KG)})")
-    p.add_argument("--variants", nargs="+", type=variant_name, default=None, metavar="NAME",
-                   help="plant variants (default: all): " + "; ".join(
+                   default=None,
+                   help=f"payloads, kg (default: the plant's; re40: "
+                        f"{' '.join(f'{x:g}' for x in PAYLOADS_KG)})")
+    p.add_argument("--variants", nargs="+", default=None, metavar="NAME",
+                   help="plant variants (default: all of the plant's); re40's: " + "; ".join(
                        f"{v.name}: {v.description}" for v in VARIANTS).replace("%", "%%"))
     p.add_argument("--duration", type=number(1, 3600), default=DURATION_S, metavar="S",
                    help=f"length of each reference, s (default {DURATION_S:g})")
@@ -82,35 +87,39 @@ def arguments(p: argparse.ArgumentParser) -> None:
 
 def main(args) -> int:
     from armsim.experiments.experiment import for_controller, load_config, make_controller
-    from armsim.experiments.scoreboard import (
-        VARIANT_BY_NAME,
-        VARIANTS,
-        HoldCase,
-        Suite,
-        run_board,
-        write_board,
-    )
+    from armsim.experiments.plants import base_config, plant
+    from armsim.experiments.scoreboard import Suite, run_board, write_board
     from armsim.results import ResultsFolder, stage
 
     t0 = time.perf_counter()
     if len(set(args.seeds)) != len(args.seeds):
         raise UserError(f"--seeds: each seed once, got {' '.join(map(str, args.seeds))}")
-    variants = VARIANTS if args.variants is None else tuple(
-        VARIANT_BY_NAME[v] for v in dict.fromkeys(args.variants))
-    suite = Suite(seeds=tuple(args.seeds), payloads_kg=tuple(dict.fromkeys(args.payloads)),
+    spec = plant(args.plant)
+    by_name = {v.name: v for v in spec.variants}
+    variants = spec.variants if args.variants is None else tuple(
+        by_name[variant_name(v, by_name)] for v in dict.fromkeys(args.variants))
+    payloads = spec.payloads_kg if args.payloads is None else args.payloads
+    suite = Suite(seeds=tuple(args.seeds), payloads_kg=tuple(dict.fromkeys(payloads)),
                   variants=variants, duration_s=args.duration,
-                  hold=None if args.no_hold else HoldCase())
-    choices = list(dict.fromkeys(args.controllers + args.gains))
+                  hold=None if args.no_hold else spec.hold)
+    given = list(spec.controllers) if args.controllers is None else args.controllers
+    resolved = [spec.resolve(c) for c in dict.fromkeys(given + args.gains)]
+    choices = [c for c, _ in resolved]
+    options = {c: {**({} if c.lower().endswith(".json") else
+                      spec.model_options(for_controller(spec.config, c).controller)), **o}
+               for c, o in resolved}
     if suite.uses_train_seeds:
         print(f"warning: seeds {suite.uses_train_seeds} are training seeds: tuned "
               f"controllers have seen them", file=sys.stderr)
-    base = load_config(args.config)
+    base = base_config(spec, load_config(args.config) if args.config else None)
     for c in choices:  # a bad checkpoint, option or gains file fails before any output
-        make_controller(for_controller(base, c, args.checkpoint))
+        cfg = for_controller(base, c, args.checkpoint)
+        make_controller(cfg.with_(options={**cfg.options, **options[c]}))
     folder = ResultsFolder(args.out, "scoreboard-", args.overwrite)
     with folder:
         board = run_board(choices, suite, checkpoint=args.checkpoint, base=base,
-                          log=lambda s: print(s, flush=True))
+                          log=lambda s: print(s, flush=True),
+                          options={c: o for c, o in options.items() if o})
         stage("simulated")
         board.wall_s = time.perf_counter() - t0  # the whole command, imports included
         files = write_board(board, folder.path, command_line(SCRIPT, args.script_argv),
