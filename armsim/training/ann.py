@@ -121,11 +121,12 @@ class TrainConfig:
 # -- 1. identification data -------------------------------------------------------------------
 def collect_identification(cfg: TrainConfig, arm: ArmParams | None = None,
                            motor: MotorParams | None = None,
-                           log: Callable[[str], None] = print) -> tuple[np.ndarray, np.ndarray,
-                                                                        dict]:
+                           log: Callable[[str], None] = print, sim: SimConfig | None = None
+                           ) -> tuple[np.ndarray, np.ndarray, dict]:
     """The identification samples: X (n, 6) = (angle, speed, acceleration, payload, friction
-    factor, resistance factor), Y (n,) the applied voltage, and a summary."""
-    cases = draw(cfg.ident_cases, arm, motor)
+    factor, resistance factor), Y (n,) the applied voltage, and a summary. ``sim``: the
+    physics step and control period (default 1 ms both)."""
+    cases = draw(cfg.ident_cases, arm, motor, config=sim)
     dt = cases.config.physics_dt_s
     X, Y = [], []
     n_steps = cases.config.n_steps
@@ -260,9 +261,10 @@ class TuningObjective:
     plant run (the plant built once); ``last`` keeps the parts of the last call."""
 
     def __init__(self, net: InverseDynamicsNet, cfg: TrainConfig, popsize: int,
-                 arm: ArmParams | None = None, motor: MotorParams | None = None) -> None:
+                 arm: ArmParams | None = None, motor: MotorParams | None = None,
+                 sim: SimConfig | None = None) -> None:
         self.net, self.cfg, self.popsize = net, cfg, popsize
-        self.cases = draw(cfg.tuning, arm, motor)
+        self.cases = draw(cfg.tuning, arm, motor, config=sim)
         self.all = self.cases.tiled(popsize)
         self.plant = self.all.plant(islands=True)
         self.y_model = model_outputs(self.all, ReferenceModel())
@@ -281,12 +283,12 @@ class TuningObjective:
 
 
 def tune(net: InverseDynamicsNet, cfg: TrainConfig, arm: ArmParams | None = None,
-         motor: MotorParams | None = None, log: Callable[[str], None] = print
-         ) -> tuple[dict, list[dict]]:
+         motor: MotorParams | None = None, log: Callable[[str], None] = print,
+         sim: SimConfig | None = None) -> tuple[dict, list[dict]]:
     """CMA-ES over the scalars of ``TUNED`` (see the module docstring); returns the final
     mean and the history (each generation's mean, best and median loss)."""
-    return cma_search(TuningObjective(net, cfg, cfg.popsize, arm, motor), TUNED, BOUNDS, START,
-                      cfg, log)
+    return cma_search(TuningObjective(net, cfg, cfg.popsize, arm, motor, sim), TUNED, BOUNDS,
+                      START, cfg, log)
 
 
 def cma_search(objective: Callable[[np.ndarray], np.ndarray], names, bounds: dict,
@@ -319,11 +321,12 @@ def cma_search(objective: Callable[[np.ndarray], np.ndarray], names, bounds: dic
 
 # -- 4. selection ----------------------------------------------------------------------------
 def gate_cases(arm: ArmParams | None = None, motor: MotorParams | None = None,
-               control_dt_s: float = 1e-3, hold_s: float = GATE_HOLD_S):
-    """The gate's steps from rest at every payload of ``GATE_PAYLOADS_KG`` on every friction
+               control_dt_s: float = 1e-3, hold_s: float = GATE_HOLD_S,
+               payloads_kg=GATE_PAYLOADS_KG):
+    """The gate's steps from rest at every payload of ``payloads_kg`` on every friction
     factor of ``GATE_FRICTION``, no sensor noise (``armsim.evaluate.Cases``)."""
     arm, motor = arm or ArmParams(), motor or MotorParams()
-    grid = [(f, p) for f in GATE_FRICTION for p in GATE_PAYLOADS_KG]
+    grid = [(f, p) for f in GATE_FRICTION for p in payloads_kg]
     config = SimConfig(duration_s=hold_s * len(GATE_LEVELS_RAD), control_dt_s=control_dt_s)
     t = np.arange(config.n_steps) * config.physics_dt_s
     r = np.asarray(GATE_LEVELS_RAD)[np.minimum((t // hold_s).astype(int),
@@ -346,12 +349,13 @@ def _detectors(cases, net, scalars: dict, controller=None) -> list[dict]:
 
 def gate(net: InverseDynamicsNet, scalars: dict, fixed: dict = FIXED,
          arm: ArmParams | None = None, motor: MotorParams | None = None,
-         controller=None, hold_s: float = GATE_HOLD_S) -> dict:
+         controller=None, hold_s: float = GATE_HOLD_S, control_dt_s: float = 1e-3,
+         payloads_kg=GATE_PAYLOADS_KG) -> dict:
     """The selection gate (see the module docstring): ``{"pass", "limit_cycles",
     "worst_kick_rad", "cases"}``. ``controller``: any controller for the gate's arms instead
     of the one of ``net`` and ``scalars`` (for the test that it rejects a bad one)."""
-    rows = _detectors(gate_cases(arm, motor, hold_s=hold_s), net, {**scalars, **fixed},
-                      controller)
+    rows = _detectors(gate_cases(arm, motor, control_dt_s, hold_s, payloads_kg), net,
+                      {**scalars, **fixed}, controller)
     cycles = sum(1 for r in rows if r["LimitCycle"] == 1.0)
     worst = max(r["WrongWayKick"] for r in rows)
     return {"pass": bool(cycles == 0 and worst <= WRONG_WAY_MIN_RAD), "limit_cycles": cycles,
@@ -360,7 +364,8 @@ def gate(net: InverseDynamicsNet, scalars: dict, fixed: dict = FIXED,
 
 def random_gate(net: InverseDynamicsNet, scalars: dict, fixed: dict = FIXED,
                 arm: ArmParams | None = None, motor: MotorParams | None = None,
-                seeds=SELECTION_SEEDS, controller=None) -> dict:
+                seeds=SELECTION_SEEDS, controller=None, control_dt_s: float = 1e-3,
+                payloads_kg=GATE_PAYLOADS_KG) -> dict:
     """The gate's second part: the scoreboard's kind of random-step references (seeds
     ``seeds``, ``armsim.training.cases.SELECTION_SEEDS`` by default: neither the scoreboard's
     training nor its test seeds), 20 s each, at every payload of ``GATE_PAYLOADS_KG`` on
@@ -370,11 +375,11 @@ def random_gate(net: InverseDynamicsNet, scalars: dict, fixed: dict = FIXED,
     "limit_cycles", "cases"}``."""
     arm, motor = arm or ArmParams(), motor or MotorParams()
     grid = [(f, rf, p, seed) for f in GATE_FRICTION for rf in GATE_RESISTANCE
-            for p in GATE_PAYLOADS_KG for seed in seeds]
+            for p in payloads_kg for seed in seeds]
     cases = cases_of([(*scaled_plant(replace(arm, payload_kg=p), motor, f, rf), SensorParams())
                       for f, rf, p, _ in grid],
                      [RandomStepsReference(seed=seed) for *_, seed in grid],
-                     SimConfig(duration_s=GATE_DURATION_S),
+                     SimConfig(duration_s=GATE_DURATION_S, control_dt_s=control_dt_s),
                      [{"friction_factor": f, "resistance_factor": rf, "payload_kg": p,
                        "seed": seed} for f, rf, p, seed in grid])
     rows = _detectors(cases, net, {**scalars, **fixed}, controller)
@@ -391,8 +396,11 @@ class Trained:
 
 
 def train(cfg: TrainConfig, arm: ArmParams | None = None, motor: MotorParams | None = None,
-          log: Callable[[str], None] = print) -> Trained:
+          log: Callable[[str], None] = print, sim: SimConfig | None = None,
+          gate_payloads_kg=GATE_PAYLOADS_KG) -> Trained:
     """The four stages (module docstring); ``log`` gets one line per step of progress.
+    ``arm``, ``motor``, ``sim``: the plant and its timing (default: the datasheet's, 1 ms);
+    ``gate_payloads_kg``: the gate's payloads.
 
     Raises:
         TrainingError: no candidate passed the gate (no checkpoint should be written).
@@ -402,7 +410,7 @@ def train(cfg: TrainConfig, arm: ArmParams | None = None, motor: MotorParams | N
     timings = {}
     t0 = time.perf_counter()
     log("stage 1/4: identification data from the batched plant")
-    X, Y, ident = collect_identification(cfg, arm, motor, log)
+    X, Y, ident = collect_identification(cfg, arm, motor, log, sim)
     timings["identification_s"] = time.perf_counter() - t0
     rng = np.random.default_rng(cfg.seed)
     idx = rng.permutation(len(X))
@@ -425,7 +433,7 @@ def train(cfg: TrainConfig, arm: ArmParams | None = None, motor: MotorParams | N
         f"({cfg.generations} generations x {cfg.popsize} candidates x {cfg.tuning.n_cases} "
         f"cases)")
     t2 = time.perf_counter()
-    final, history = tune(net, cfg, arm, motor, log)
+    final, history = tune(net, cfg, arm, motor, log, sim)
     timings["tuning_s"] = time.perf_counter() - t2
     log("stage 4/4: selection gate (the scoreboard's limit-cycle and wrong-way-kick detectors)")
     t3 = time.perf_counter()
@@ -433,13 +441,16 @@ def train(cfg: TrainConfig, arm: ArmParams | None = None, motor: MotorParams | N
                                             for h in reversed(history[:-1])]
     chosen, gates = None, []
     for name, c in candidates:
-        g = gate(net, c, cfg.fixed, arm, motor, hold_s=cfg.gate_hold_s)
+        dt = 1e-3 if sim is None else sim.control_dt_s
+        g = gate(net, c, cfg.fixed, arm, motor, hold_s=cfg.gate_hold_s, control_dt_s=dt,
+                 payloads_kg=gate_payloads_kg)
         entry = {"candidate": name, **{k: g[k] for k in ("pass", "limit_cycles",
                                                          "worst_kick_rad")}}
         text = (f"steps from rest: {g['limit_cycles']} limit cycles, worst kick "
                 f"{g['worst_kick_rad'] * 1e3:.3f} mrad")
         if g["pass"] and cfg.gate_seeds:
-            rg = random_gate(net, c, cfg.fixed, arm, motor, cfg.gate_seeds)
+            rg = random_gate(net, c, cfg.fixed, arm, motor, cfg.gate_seeds, control_dt_s=dt,
+                             payloads_kg=gate_payloads_kg)
             entry.update({"pass": rg["pass"], "random_step_limit_cycles": rg["limit_cycles"],
                           "random_step_cases": len(rg["cases"])})
             text += (f"; random steps: {rg['limit_cycles']} limit cycles in "

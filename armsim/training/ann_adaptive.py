@@ -178,10 +178,11 @@ class TuningObjective:
     run (the plant built once)."""
 
     def __init__(self, net: InverseDynamicsNet, scalars: dict, theta0: np.ndarray,
-                 cfg: TrainConfig, popsize: int) -> None:
+                 cfg: TrainConfig, popsize: int, plant: tuple = (None, None, None)) -> None:
         self.net, self.scalars, self.theta0, self.cfg = net, scalars, theta0, cfg
         self.popsize = popsize
-        self.cases = draw(cfg.tuning)
+        arm, motor, sim = plant
+        self.cases = draw(cfg.tuning, arm, motor, config=sim)
         self.all = self.cases.tiled(popsize)
         self.plant = self.all.plant(islands=True)
         self.y_model = model_outputs(self.all, ReferenceModel())
@@ -199,29 +200,38 @@ class TuningObjective:
 
 
 def tune(net: InverseDynamicsNet, scalars: dict, theta0: np.ndarray, cfg: TrainConfig,
-         log: Callable[[str], None] = print) -> tuple[dict, list[dict]]:
+         log: Callable[[str], None] = print, plant: tuple = (None, None, None)
+         ) -> tuple[dict, list[dict]]:
     """CMA-ES over the rates of ``ADAPTIVE`` (the module docstring); returns the final mean and
-    the history (each generation's mean, best and median loss)."""
-    return ann_training.cma_search(TuningObjective(net, scalars, theta0, cfg, cfg.popsize),
-                                   ADAPTIVE, BOUNDS, START, cfg, log)
+    the history (each generation's mean, best and median loss). ``plant``: (arm, motor, sim),
+    None for the datasheet's (1 ms)."""
+    return ann_training.cma_search(TuningObjective(net, scalars, theta0, cfg, cfg.popsize,
+                                                   plant), ADAPTIVE, BOUNDS, START, cfg, log)
 
 
 # -- 4. selection ----------------------------------------------------------------------------
 def selection(net: InverseDynamicsNet, scalars: dict, theta0: np.ndarray, rates: dict,
-              cfg: TrainConfig) -> dict:
+              cfg: TrainConfig, plant: tuple = (None, None, None),
+              payloads_kg=ann_training.GATE_PAYLOADS_KG) -> dict:
     """``ann``'s gate on the adaptive controller of ``rates``: ``{"pass", "limit_cycles",
     "worst_kick_rad"[, "random_step_limit_cycles", "random_step_cases"]}``."""
     adaptive = {**rates, **cfg.fixed}
+    arm, motor, sim = plant
+    dt = 1e-3 if sim is None else sim.control_dt_s
+    volts = 24.0 if motor is None else motor.supply_voltage_v
 
     def controller(n: int) -> AdaptiveNeuralController:
-        return AdaptiveNeuralController(net, scalars, adaptive, theta0, 1e-3, 24.0, n_arms=n)
+        return AdaptiveNeuralController(net, scalars, adaptive, theta0, dt, volts, n_arms=n)
 
-    n_steps = len(ann_training.GATE_FRICTION) * len(ann_training.GATE_PAYLOADS_KG)
-    g = ann_training.gate(None, {}, controller=controller(n_steps), hold_s=cfg.gate_hold_s)
+    n_steps = len(ann_training.GATE_FRICTION) * len(payloads_kg)
+    g = ann_training.gate(None, {}, arm=arm, motor=motor, controller=controller(n_steps),
+                          hold_s=cfg.gate_hold_s, control_dt_s=dt, payloads_kg=payloads_kg)
     out = {k: g[k] for k in ("pass", "limit_cycles", "worst_kick_rad")}
     if g["pass"] and cfg.gate_seeds:
         n = n_steps * len(ann_training.GATE_RESISTANCE) * len(cfg.gate_seeds)
-        rg = ann_training.random_gate(None, {}, seeds=cfg.gate_seeds, controller=controller(n))
+        rg = ann_training.random_gate(None, {}, arm=arm, motor=motor, seeds=cfg.gate_seeds,
+                                      controller=controller(n), control_dt_s=dt,
+                                      payloads_kg=payloads_kg)
         out.update({"pass": rg["pass"], "random_step_limit_cycles": rg["limit_cycles"],
                     "random_step_cases": len(rg["cases"])})
     return out
@@ -237,8 +247,11 @@ class Trained:
     reports: dict
 
 
-def train(cfg: TrainConfig, log: Callable[[str], None] = print) -> Trained:
+def train(cfg: TrainConfig, log: Callable[[str], None] = print, plant: tuple = (None, None, None),
+          gate_payloads_kg=ann_training.GATE_PAYLOADS_KG) -> Trained:
     """The four stages (module docstring); ``log`` gets one line per step of progress.
+    ``plant``: (arm, motor, sim), None for the datasheet's (1 ms); ``gate_payloads_kg``: the
+    gate's payloads.
 
     Raises:
         TrainingError: no candidate passed the selection gate (no checkpoint should be
@@ -251,7 +264,8 @@ def train(cfg: TrainConfig, log: Callable[[str], None] = print) -> Trained:
     log("stage 1/4: identification data of the datasheet plant (slow samples included)")
     ident_cfg = replace(ann_training.TrainConfig(), ident=cfg.ident_cases, seed=0,
                         stride=cfg.stride, min_speed_rad_s=cfg.min_speed_rad_s)
-    X, Y, ident = ann_training.collect_identification(ident_cfg, log=log)
+    X, Y, ident = ann_training.collect_identification(ident_cfg, plant[0], plant[1], log=log,
+                                                      sim=plant[2])
     timings["identification_s"] = time.perf_counter() - t0
     t1 = time.perf_counter()
     theta0, prior = fit_prior(X, Y, net, cfg)
@@ -264,7 +278,7 @@ def train(cfg: TrainConfig, log: Callable[[str], None] = print) -> Trained:
         f"loop ({cfg.generations} generations x {cfg.popsize} candidates x "
         f"{cfg.tuning.n_cases} cases)")
     t2 = time.perf_counter()
-    final, history = tune(net, scalars, theta0, cfg, log)
+    final, history = tune(net, scalars, theta0, cfg, log, plant)
     timings["tuning_s"] = time.perf_counter() - t2
     log("stage 4/4: selection gate (ann's: the scoreboard's limit-cycle and wrong-way-kick "
         "detectors)")
@@ -275,7 +289,8 @@ def train(cfg: TrainConfig, log: Callable[[str], None] = print) -> Trained:
         for k in range(1, FALLBACK_HALVINGS + 1)]
     chosen, gates = None, []
     for name, rates in candidates:
-        entry = {"candidate": name, **selection(net, scalars, theta0, rates, cfg)}
+        entry = {"candidate": name, **selection(net, scalars, theta0, rates, cfg, plant,
+                                                gate_payloads_kg)}
         gates.append(entry)
         log(f"gate: {name}: steps from rest: {entry['limit_cycles']} limit cycles, worst kick "
             f"{entry['worst_kick_rad'] * 1e3:.3f} mrad"

@@ -388,8 +388,12 @@ def gains_record(result: TuningResult, name: str, command: str,
                  "plant": "randomised around armsim.params defaults with the training "
                           "structures, 1 ms physics and control"}
     if plant is not None:
+        sim = plant.pop("sim", None)
         cases["plant"] = {"source": "--config", **plant,
-                          "note": "the payloads are the cases'; 1 ms physics and control"}
+                          "note": "the payloads are the cases'; " + (
+                              "1 ms physics and control" if sim is None else
+                              f"{sim['physics_dt_s'] * 1e3:g} ms physics, "
+                              f"{sim['control_dt_s'] * 1e3:g} ms control")}
     return {
         "name": name, "controller": spec.controller, "options": result.options,
         "metric": spec.metric,

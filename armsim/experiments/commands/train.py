@@ -32,6 +32,24 @@ def _output_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--overwrite", action="store_true",
                    help="allow replacing an existing checkpoint or results folder")
     g.add_argument("--quiet", action="store_true", help="no progress on the terminal")
+    from armsim.experiments.plants import add_plant_arg
+
+    add_plant_arg(p)
+
+
+def _plant(args):
+    """The plant of ``--plant`` and its (arm, motor, sim): None each for re40 (the trainers'
+    own defaults, 1 ms)."""
+    from armsim.experiments.plants import plant
+
+    spec = plant(args.plant)
+    c = spec.config
+    return spec, (None, None, None) if spec.source is None else (c.arm, c.motor, c.sim)
+
+
+def _payload_range(spec) -> dict:
+    """The randomised cases' payload range on a twin (re40: the distributions' own)."""
+    return {} if spec.source is None else {"payload_kg": spec.payload_range_kg}
 
 
 def _outputs(args, prefix: str, paths) -> tuple[Path | None, object]:
@@ -164,29 +182,32 @@ def ann_main(args) -> int:
     from controllers.ann.checkpoint import checkpoint_paths, save_checkpoint
 
     refuse_test_seeds(args.gate_seeds, "--gate-seeds")
-    d, dur = ann.TrainConfig(), args.case_duration
+    spec, (arm, motor, sim) = _plant(args)
+    d, dur, pr = ann.TrainConfig(), args.case_duration, _payload_range(spec)
     cfg = ann.TrainConfig(seed=args.seed, ident=replace(d.ident, n_cases=args.ident_cases,
-                                                        duration_s=dur),
+                                                        duration_s=dur, **pr),
                           hidden=args.hidden, train_samples=args.train_samples,
                           epochs=args.epochs, lbfgs_iterations=args.lbfgs,
                           generations=args.generations, popsize=args.popsize,
-                          tuning=replace(d.tuning, n_cases=args.tuning_cases, duration_s=dur),
+                          tuning=replace(d.tuning, n_cases=args.tuning_cases, duration_s=dur,
+                                         **pr),
                           gate_hold_s=args.gate_hold, gate_seeds=tuple(args.gate_seeds))
     checkpoint, folder, command, t0, log, lines = _start(args, "ann-", "train_ann.py",
                                                          checkpoint_paths)
 
     with folder:
-        trained = ann.train(cfg, log=log)
+        gates = {} if spec.source is None else {"gate_payloads_kg": spec.payloads_kg}
+        trained = ann.train(cfg, arm, motor, log=log, sim=sim, **gates)
         reports = {k: v for k, v in trained.reports.items() if k != "timings_s"}
         path = save_checkpoint(checkpoint or folder.path / "controller.json", trained.arrays,
-                               trained.scalars, 1e-3, ReferenceModel(),
-                               _metadata(command, cfg, reports))
+                               trained.scalars, 1e-3 if sim is None else sim.control_dt_s,
+                               ReferenceModel(), _metadata(command, cfg, reports))
         log(f"wrote {path}; scalars " + ", ".join(f"{k}={v:.4g}"
                                                   for k, v in trained.scalars.items()))
         summary = {"checkpoint": str(path), "command": command,
                    "timings_s": {**trained.reports["timings_s"],
                                  "total_s": time.perf_counter() - t0}, **reports}
-        if not args.no_check:
+        if not args.no_check and spec.source is None:
             from controllers.registry import choice
 
             table = held_out([("ann", "ann", {"checkpoint": str(path)})] + [
@@ -247,28 +268,38 @@ def adaptive_main(args) -> int:
     from controllers.ann_adaptive.checkpoint import checkpoint_paths, save_checkpoint
 
     refuse_test_seeds(args.gate_seeds, "--gate-seeds")
-    d, dur = ann_adaptive.TrainConfig(), args.case_duration
+    spec, plant = _plant(args)
+    d, dur, pr = ann_adaptive.TrainConfig(), args.case_duration, _payload_range(spec)
+    base = args.base
+    if base is None and spec.source is not None:  # the plant's own ann
+        step = spec.step("ann")
+        base = spec.artifact(step)
+        if not base.is_file():
+            raise UserError(f"ann-adaptive on plant {spec.name} starts from its ann ({base}); "
+                            f"make it first: `{spec.command(step)}`")
     cfg = ann_adaptive.TrainConfig(
-        seed=args.seed, base=None if args.base is None else str(args.base),
-        ident=replace(d.ident, n_cases=args.ident_cases, duration_s=dur),
+        seed=args.seed, base=None if base is None else str(base),
+        ident=replace(d.ident, n_cases=args.ident_cases, duration_s=dur, **pr),
         generations=args.generations, popsize=args.popsize,
-        tuning=replace(d.tuning, n_cases=args.tuning_cases, duration_s=dur),
+        tuning=replace(d.tuning, n_cases=args.tuning_cases, duration_s=dur, **pr),
         gate_hold_s=args.gate_hold, gate_seeds=tuple(args.gate_seeds))
     checkpoint, folder, command, t0, log, lines = _start(
         args, "ann-adaptive-", "train_ann_adaptive.py", checkpoint_paths)
 
     with folder:
-        trained = ann_adaptive.train(cfg, log=log)
+        gates = {} if spec.source is None else {"gate_payloads_kg": spec.payloads_kg}
+        trained = ann_adaptive.train(cfg, log=log, plant=plant, **gates)
         reports = {k: v for k, v in trained.reports.items() if k != "timings_s"}
+        dt = 1e-3 if plant[2] is None else plant[2].control_dt_s
         path = save_checkpoint(checkpoint or folder.path / "controller.json", trained.arrays,
-                               trained.theta0, trained.scalars, trained.adaptive, 1e-3,
+                               trained.theta0, trained.scalars, trained.adaptive, dt,
                                ReferenceModel(), _metadata(command, cfg, reports))
         log(f"wrote {path}; adaptive scalars " + ", ".join(
             f"{k}={v:.4g}" for k, v in trained.adaptive.items()))
         summary = {"checkpoint": str(path), "command": command,
                    "timings_s": {**trained.reports["timings_s"],
                                  "total_s": time.perf_counter() - t0}, **reports}
-        if not args.no_check:
+        if not args.no_check and spec.source is None:
             from controllers.registry import choice
 
             table = held_out([("ann-adaptive", "ann-adaptive", {"checkpoint": str(path)}),
@@ -303,7 +334,8 @@ def mrc_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--batch-size", type=integer(1, 100_000), default=None,
                    help="sequences per step (256)")
     p.add_argument("--payload-range", nargs=2, type=number(0, 100), metavar=("LO", "HI"),
-                   default=(0.0, 1.0), help="payload range in kg, 0 <= LO <= HI <= 100 (0 1)")
+                   default=None, help="payload range in kg, 0 <= LO <= HI <= 100 (the "
+                                      "plant's; re40: 0 1)")
     p.add_argument("--seed", type=integer(0, 2**32 - 1), default=0,
                    help="seed for numpy and torch (0)")
     p.add_argument("--threads", "--jobs", type=integer(1, 256), default=1, dest="threads",
@@ -322,7 +354,9 @@ def mrc_main(args) -> int:
     from armsim.training.ann_mrc import train as trainer
     from controllers.ann_mrc.checkpoint import checkpoint_paths
 
-    lo, hi = args.payload_range
+    spec, (arm, motor, _) = _plant(args)
+    lo, hi = args.payload_range or ((0.0, 1.0) if spec.source is None else
+                                    spec.payload_range_kg)
     if not lo <= hi:
         raise UserError(f"--payload-range {lo:g} {hi:g}: LO must not exceed HI")
     exc = {"payload_range_kg": (lo, hi), "seed": args.seed}
@@ -335,6 +369,8 @@ def mrc_main(args) -> int:
                                            ("batch_size", "batch_size"))
           if getattr(args, a) is not None}
     try:
+        if arm is not None:
+            kw.update(arm=arm, motor=motor)
         cfg = trainer.TrainConfig(hidden=args.hidden, activation=args.activation,
                                   epochs=args.epochs, payload_range_kg=(lo, hi), seed=args.seed,
                                   excitation=trainer.ExcitationConfig(**exc),
@@ -356,11 +392,13 @@ def mrc_main(args) -> int:
         path = trainer.save_trained(checkpoint or out / "controller.json", cfg, ctrl,
                                     plant_model, plant_report, report, ds,
                                     provenance=provenance())
-        base = ExperimentConfig().with_(arm={"payload_kg": 0.5}, sim={"duration_s": 20.0},
-                                        reference=RandomStepsReference(seed=12345))
+        base = (ExperimentConfig() if spec.source is None else spec.config).with_(
+            arm={"payload_kg": 0.5 if spec.source is None else spec.config.arm.payload_kg},
+            sim={"duration_s": 20.0}, reference=RandomStepsReference(seed=12345))
         check = {c: run_experiment(for_controller(base, c, path)).metrics["ReferenceModelMSE"]
                  for c in ("ann-mrc", "pid")}
-        print(f"MuJoCo check (0.5 kg, RandomStepsReference(seed=12345), 20 s): "
+        print(f"MuJoCo check ({base.arm.payload_kg:g} kg, RandomStepsReference(seed=12345), "
+              f"20 s): "
               f"ReferenceModelMSE ann-mrc {check['ann-mrc']:.3g}, pid {check['pid']:.3g} rad^2")
         atomic_write_json(out / "losses.json", {"plant": plant_report, "controller": report})
         plot_losses(plant_report, report, out / "losses.png")
@@ -407,7 +445,7 @@ def rl_arguments(p: argparse.ArgumentParser) -> None:
                    help="hidden layers of actor and critic (64 64)")
     g = p.add_argument_group("environment (ArmPosition-v0 options)")
     g.add_argument("--payload-range", nargs=2, type=number(0, 100), metavar=("LO", "HI"),
-                   default=(0.0, 1.0), help="payload drawn per episode, kg (0 1)")
+                   default=None, help="payload drawn per episode, kg (the plant's; re40: 0 1)")
     g.add_argument("--duration", type=number(0.02, 3600), default=10.0, metavar="S",
                    help="episode length, s (10)")
     g.add_argument("--control-dt", type=number(1e-3, 1.0), default=0.02, metavar="S",
@@ -439,9 +477,12 @@ def rl_main(args) -> int:
     from armsim.training.rl import RLTrainConfig, learn, rl_versions
     from controllers.rl.policy import policy_paths, save_policy
 
-    lo, hi = args.payload_range
+    spec, (arm, motor, _) = _plant(args)
+    lo, hi = args.payload_range or ((0.0, 1.0) if spec.source is None else
+                                    spec.payload_range_kg)
     if not lo <= hi:
         raise UserError(f"--payload-range {lo:g} {hi:g}: LO must not exceed HI")
+    parts = {} if arm is None else {"arm": arm.to_dict(), "motor": motor.to_dict()}
     cfg = RLTrainConfig(total_timesteps=args.timesteps, n_envs=args.envs, seed=args.seed,
                         learning_rate=args.learning_rate, n_steps=args.n_steps,
                         batch_size=args.batch_size, n_epochs=args.epochs,
@@ -449,7 +490,7 @@ def rl_main(args) -> int:
                         env={"payload_kg": (lo, hi), "duration_s": args.duration,
                              "control_dt_s": args.control_dt, "noise_std_rad": args.noise_std,
                              "effort_weight": args.effort_weight,
-                             "rate_weight": args.rate_weight})
+                             "rate_weight": args.rate_weight, **parts})
     torch.set_num_threads(args.threads)
     policy_json, folder = _outputs(args, "rl-", policy_paths)
     command = shlex.join(["python", "scripts/train_rl.py", *args.script_argv])
@@ -465,7 +506,7 @@ def rl_main(args) -> int:
         print(f"wrote {path} (trained {seconds:.0f} s, {steps} steps)")
         summary = {"policy": str(path), "training_s": seconds, "total_timesteps": steps,
                    "return_history": history}
-        if not args.no_eval:
+        if not args.no_eval and spec.source is None:
             table = held_out([("rl", "rl", {"policy": str(path)}), ("pid", "pid", {})])
             summary["held_out"] = table
             print(table)

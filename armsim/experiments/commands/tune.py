@@ -59,6 +59,9 @@ def arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", type=path_arg,
                    help="JSON experiment config of the plant to tune on (e.g. a fitted.json "
                         "of `armsim identify`; default: the datasheet plant)")
+    from armsim.experiments.plants import add_plant_arg
+
+    add_plant_arg(p)
     g = p.add_argument_group("bounds (LO == HI fixes an option; see armsim/training/tuning.py "
                              "for why these defaults)")
     for name, unit in RANGES:
@@ -77,8 +80,9 @@ def arguments(p: argparse.ArgumentParser) -> None:
                    help=f"training reference seeds, from {TRAIN_SEEDS[0]}-{TRAIN_SEEDS[-1]} "
                         f"(default {' '.join(map(str, DEFAULT_SEEDS))})")
     g.add_argument("--payloads", nargs="+", type=number(0, 100), metavar="KG",
-                   default=list(DEFAULT_PAYLOADS_KG),
-                   help=f"payloads, kg (default {' '.join(f'{x:g}' for x in DEFAULT_PAYLOADS_KG)})")
+                   default=None,
+                   help=f"payloads, kg (default: the plant's; re40: "
+                        f"{' '.join(f'{x:g}' for x in DEFAULT_PAYLOADS_KG)})")
     g.add_argument("--duration", type=number(1, 3600), default=d.duration_s, metavar="S",
                    help=f"length of each training reference, s (default {d.duration_s:g})")
     g = p.add_argument_group("optimiser (scipy.optimize.differential_evolution)")
@@ -149,9 +153,19 @@ def main(args) -> int:
         if lo > hi:
             raise UserError(f"--{name.replace('_', '-')}-range {lo:g} {hi:g}: LO must not "
                             f"exceed HI")
+    from armsim.experiments.plants import plant as plant_of
+
+    if args.plant is not None and args.config is not None:
+        raise UserError("give the plant as --plant or as --config, not both")
+    pspec = plant_of(args.plant)
+    if pspec.source is not None and args.cases != "suite":
+        raise UserError(f"--cases {args.cases}: the randomised cases are the datasheet "
+                        f"plant's; on plant {pspec.name} tune on the suite cases")
     metric = args.metric or CASE_METRICS.get(args.cases, TuningSpec().metric)
+    payloads = pspec.train_payloads_kg if args.payloads is None else args.payloads
     spec = TuningSpec(controller=args.controller, metric=metric, bounds=bounds,
-                      seeds=tuple(args.seeds), payloads_kg=tuple(args.payloads),
+                      fixed=pspec.model_options(args.controller),
+                      seeds=tuple(args.seeds), payloads_kg=tuple(payloads),
                       duration_s=args.duration, maxiter=args.maxiter, popsize=args.popsize,
                       seed=args.seed, cases=args.cases)
     spec.check_scorable()  # before any plant is built
@@ -165,15 +179,16 @@ def main(args) -> int:
     if not (out.parent if str(out.parent) else Path(".")).is_dir():
         raise UserError(f"--out {out}: the folder {out.parent} does not exist")
     name = args.name or default_name(out)
-    plant = ExperimentConfig.from_file(args.config) if args.config else ExperimentConfig()
+    plant = ExperimentConfig.from_file(args.config) if args.config else pspec.config
     objective = Objective(spec, plant.arm, plant.motor, plant.sensor, plant.sim)
     result = tune(spec, log=None if args.quiet else (lambda s: print(s, flush=True)),
                   objective=objective)
-    tuned_on = None if args.config is None else {
-        k: getattr(plant, k).to_dict() for k in ("arm", "motor", "sensor")}
+    tuned_on = None if args.config is None and pspec.source is None else {
+        k: getattr(plant, k).to_dict() for k in ("arm", "motor", "sensor", "sim")}
     argv = args.script_argv + ([] if args.name else ["--name", name])  # rerun: the same file
     write_gains(out, gains_record(result, name, command_line(SCRIPT, argv), tuned_on))
-    gains = ", ".join(f"{k}={v:.6g}" for k, v in result.options.items())
+    gains = ", ".join(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}"
+                      for k, v in result.options.items())
     print(f"{name}: {gains}; {spec.metric} {result.value:.4g} on the training cases "
           f"({result.wall_s:.0f} s); wrote {out}")
     return 0
