@@ -296,14 +296,35 @@ def add_comparison_args(p: argparse.ArgumentParser, default=("pid", "ann-mrc")) 
     p.add_argument("--config", type=path_arg,
                    help="JSON experiment config: the plant, sensor and timing of every run "
                         "(see `armsim run --help`)")
+    from armsim.experiments.plants import add_plant_arg
+
+    add_plant_arg(p)
     p.add_argument("--checkpoint", type=path_arg,
                    help="a checkpoint for the controllers that read its format (ann or "
                         "ann-mrc; default: each one's shipped checkpoint)")
 
 
 def comparison_controllers(args: argparse.Namespace) -> list[str]:
-    """--controllers then --gains, each once."""
-    return list(dict.fromkeys(list(args.controllers) + list(getattr(args, "gains", []) or [])))
+    """--controllers then --gains, each once; on a ``--plant``, its gains files for the names
+    it has (``armsim.experiments.plants``), a checkpoint-reading name only with --checkpoint,
+    and a model-based law only as its tuned gains (the model is the plant's)."""
+    given = list(dict.fromkeys(list(args.controllers) + list(getattr(args, "gains", []) or [])))
+    if getattr(args, "plant", None) is None:
+        return given
+    from armsim.experiments.plants import plant
+    from controllers.registry import choice
+
+    spec, out = plant(args.plant), []
+    for c in given:
+        text, extra = spec.resolve(c)
+        if extra and args.checkpoint is None:
+            raise UserError(f"{c} on plant {spec.name}: give its artifact as --checkpoint "
+                            f"{next(iter(extra.values()))}")
+        if not text.endswith(".json") and spec.model_options(choice(text).controller):
+            raise UserError(f"{c} on plant {spec.name}: a model-based law needs the plant's "
+                            f"model; compare its tuned gains ({c}-tuned)")
+        out.append(text)
+    return out
 
 
 def args_for_manifest(args: argparse.Namespace) -> dict:

@@ -58,6 +58,7 @@ class Step:
         script: the ``scripts/NAME.py`` that makes it.
         argv: that script's arguments, without ``--plant`` and ``--out``.
         option: the controller option that reads it (None: a gains file).
+        quick: arguments appended by ``armsim prepare --quick`` (a smoke test's budget).
     """
 
     name: str
@@ -65,6 +66,7 @@ class Step:
     script: str
     argv: tuple[str, ...]
     option: str | None = None
+    quick: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -113,12 +115,13 @@ class PlantSpec:
         sub = "gains" if step.option is None else "checkpoints"
         return self.artifacts / sub / f"{step.name}.json"
 
-    def command(self, step: Step) -> str:
+    def command(self, step: Step, quick: bool = False) -> str:
         """The printed command of ``step``."""
-        return shlex.join(["python", f"scripts/{step.script}", *self.argv(step)])
+        return shlex.join(["python", f"scripts/{step.script}", *self.argv(step, quick)])
 
-    def argv(self, step: Step) -> list[str]:
-        return [*step.argv, "--plant", self.plant_arg, "--out", _shown(self.artifact(step))]
+    def argv(self, step: Step, quick: bool = False) -> list[str]:
+        return [*step.argv, *(step.quick if quick else ()), "--plant", self.plant_arg,
+                "--out", _shown(self.artifact(step))]
 
     @property
     def plant_arg(self) -> str:
@@ -148,8 +151,8 @@ class PlantSpec:
                                 f"); make it with `{self.command(step)}` or `armsim prepare "
                                 f"--plant {self.plant_arg}`")
             if step.option is None:
-                return str(path), {}
-            return step.controller, {step.option: str(path)}
+                return _shown(path), {}
+            return step.controller, {step.option: _shown(path)}
         if choice in registry.shipped_gains() or (
                 choice in registry.names() and registry.default_artifact(choice) is not None):
             raise UserError(f"{choice} has no artifact for plant {self.name}: its shipped one "
@@ -168,6 +171,9 @@ def _shown(path: Path) -> str:
 
 # -- the rules of a twin -------------------------------------------------------------------
 TUNE = ("--seeds", "100", "101", "102", "--maxiter", "12", "--popsize", "5", "--quiet")
+QUICK_TUNE = ("--seeds", "100", "--maxiter", "1", "--popsize", "2", "--duration", "5")
+QUICK_NEURAL = ("--ident-cases", "4", "--generations", "1", "--popsize", "2",
+                "--tuning-cases", "2", "--case-duration", "5")
 
 
 def twin_steps() -> tuple[Step, ...]:
@@ -175,32 +181,34 @@ def twin_steps() -> tuple[Step, ...]:
     runs them; a new family adds one line)."""
     return (
         Step("pid-tuned", "pid", "tune_pid.py", ("--controller", "pid", *TUNE,
-                                                 "--name", "pid-tuned")),
+                                                 "--name", "pid-tuned"), quick=QUICK_TUNE),
         Step("pid2dof-tuned", "pid2dof", "tune_pid.py",
-             ("--controller", "pid2dof", *TUNE, "--name", "pid2dof-tuned")),
+             ("--controller", "pid2dof", *TUNE, "--name", "pid2dof-tuned"), quick=QUICK_TUNE),
         Step("pid2dof-ff-tuned", "pid2dof", "tune_pid.py",
              ("--controller", "pid2dof", "--kff-vel-range", "0", "3", "--kff-acc-range", "0",
-              "0.2", *TUNE, "--name", "pid2dof-ff-tuned")),
+              "0.2", *TUNE, "--name", "pid2dof-ff-tuned"), quick=QUICK_TUNE),
         Step("ctff-tuned", "ctff", "tune_pid.py", ("--controller", "ctff", *TUNE,
-                                                   "--name", "ctff-tuned")),
+                                                   "--name", "ctff-tuned"), quick=QUICK_TUNE),
         Step("ctff-adaptive-tuned", "ctff-adaptive", "tune_pid.py",
              ("--controller", "ctff-adaptive", "--gamma-i-range", "0", "100",
               "--gamma-e-range", "0", "20", "--gamma-f-range", "0", "20", *TUNE,
-              "--name", "ctff-adaptive-tuned")),
+              "--name", "ctff-adaptive-tuned"), quick=QUICK_TUNE),
         Step("ann", "ann", "train_ann.py",
              ("--ident-cases", "48", "--epochs", "30", "--lbfgs", "20", "--generations", "6",
               "--popsize", "6", "--tuning-cases", "8", "--gate-seeds", "--no-check",
-              "--quiet"), "checkpoint"),
+              "--quiet"), "checkpoint", (*QUICK_NEURAL, "--epochs", "1", "--lbfgs", "0")),
         Step("ann-adaptive", "ann-adaptive", "train_ann_adaptive.py",
              ("--ident-cases", "32", "--generations", "4", "--popsize", "6",
               "--tuning-cases", "8", "--gate-seeds", "--no-check", "--quiet"),
-             "checkpoint"),
+             "checkpoint", QUICK_NEURAL),
         Step("ann-mrc", "ann-mrc", "train_ann_mrc.py",
              ("--episodes", "16", "--plant-epochs", "20", "--plant-rollout-epochs", "5",
               "--epochs", "60", "--sequences", "64", "--batch-size", "64", "--quiet"),
-             "checkpoint"),
+             "checkpoint", ("--episodes", "2", "--plant-epochs", "1", "--plant-rollout-epochs",
+                            "0", "--epochs", "1", "--sequences", "4", "--batch-size", "4")),
         Step("rl", "rl", "train_rl.py", ("--timesteps", "60000", "--no-eval", "--quiet"),
-             "policy"),
+             "policy", ("--timesteps", "2048", "--n-steps", "64", "--batch-size", "64",
+                        "--envs", "4")),
     )
 
 

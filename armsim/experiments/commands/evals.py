@@ -31,8 +31,13 @@ from armsim.experiments.cli import (
 
 def _base(args):
     from armsim.experiments.experiment import load_config
+    from armsim.experiments.plants import plant
 
-    return load_config(args.config)
+    if getattr(args, "plant", None) is None:
+        return load_config(args.config)
+    if args.config is not None:
+        raise UserError("give the plant as --plant or as --config, not both")
+    return plant(args.plant).config
 
 
 def _check(base, controllers, checkpoint, video: bool, width: int, height: int, **changes):

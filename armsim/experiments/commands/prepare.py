@@ -27,6 +27,9 @@ def arguments(p: argparse.ArgumentParser) -> None:
                    help="only these artifacts (by the board's names, e.g. pid-tuned ann)")
     p.add_argument("--redo", action="store_true", help="make each artifact again")
     p.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
+    p.add_argument("--quick", action="store_true",
+                   help="each step on a smoke test's budget (artifacts that run, not ones "
+                        "to report)")
 
 
 def main(args) -> int:
@@ -59,18 +62,19 @@ def main(args) -> int:
         if path.is_file() and not args.redo:
             print(f"{head} done ({path}), skipped", flush=True)
             continue
-        print(f"{head} {spec.command(step)}", flush=True)
+        print(f"{head} {spec.command(step, args.quick)}", flush=True)
         if args.dry_run:
             continue
         path.parent.mkdir(parents=True, exist_ok=True)
         t1 = time.perf_counter()
-        code = run([*spec.argv(step), *(["--overwrite"] if args.redo else [])], step.script)
+        code = run([*spec.argv(step, args.quick), *(["--overwrite"] if args.redo else [])],
+                   step.script)
         if code:
             print(f"prepare: {step.name} failed (exit {code}); the artifacts made so far are "
                   f"kept, run again to go on")
             return code
         timings[step.name] = {"seconds": round(time.perf_counter() - t1, 1),
-                              "command": spec.command(step)}
+                              "command": spec.command(step, args.quick)}
         atomic_write_json(timings_path, timings)
         print(f"{head} {timings[step.name]['seconds']:.0f} s", flush=True)
     if not args.dry_run:

@@ -51,6 +51,9 @@ def arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gains", type=controller_choice, metavar="FILE",
                    help="a gains file (`armsim tune`): its controller and options; flags such "
                         "as --kp override them")
+    from armsim.experiments.plants import add_plant_arg
+
+    add_plant_arg(p)
     p.add_argument("--config", type=path_arg, help="JSON file with any of: controller, "
                    "options, arm, motor, sensor, sim, reference, payload_events, faults, "
                    "reference_model, model_xml")
@@ -155,10 +158,18 @@ def config_from_args(args):
     """The experiment of the flags over the --config file, and its label; every check names
     its flag."""
     from armsim.experiments.experiment import load_config
+    from armsim.experiments.plants import plant
     from armsim.references import CsvReference, RandomStepsReference, StepReference
     from controllers import registry
 
-    cfg = load_config(args.config)
+    spec, extra = None, {}
+    if getattr(args, "plant", None) is not None:
+        if args.config is not None:
+            raise UserError("give the plant as --plant or as --config, not both")
+        spec = plant(args.plant)
+        if args.controller is not None:
+            args.controller, extra = spec.resolve(args.controller)
+    cfg = load_config(args.config) if spec is None else spec.config
     label = None
     for flag, text in (("--gains", args.gains), ("--controller", args.controller)):
         if text is None:
@@ -179,6 +190,9 @@ def config_from_args(args):
         if flag == "--controller" and args.gains is None:
             label = c.label
     controller, options = cfg.controller, dict(cfg.options)
+    if spec is not None:
+        options = {**({} if args.gains or str(args.controller).endswith(".json") else
+                      spec.model_options(controller)), **extra, **options}
     known = registry.options_of(controller)
     for flag, dest, key in SHORTHANDS:
         value = getattr(args, dest)

@@ -43,6 +43,7 @@ def variant_name(text: str, by_name: dict | None = None) -> str:
 
 
 def arguments(p: argparse.ArgumentParser) -> None:
+    from armsim.experiments.plants import add_plant_arg
     from armsim.experiments.scoreboard import (
         DEFAULT_CONTROLLERS,
         DURATION_S,
@@ -50,8 +51,6 @@ def arguments(p: argparse.ArgumentParser) -> None:
         VARIANTS,
     )
     from armsim.training.cases import TEST_SEEDS, TRAIN_SEEDS
-
-    from armsim.experiments.plants import add_plant_arg
 
     p.add_argument("--controllers", nargs="+", type=controller_choice,
                    default=None, metavar="NAME",
