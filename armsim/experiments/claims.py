@@ -95,8 +95,11 @@ class Board:
             return "its defaults" if not c["options"] else "options given"
         from controllers import registry
 
+        choice = c["choice"]  # a plant's gains file: relative to the repository
+        if choice.endswith(".json") and (registry.ROOT / choice).is_file():
+            choice = str(registry.ROOT / choice)
         try:
-            g = registry.choice(c["choice"]).gains
+            g = registry.choice(choice).gains
         except Exception:  # noqa: BLE001 - a gains file gone since the run
             return f"gains file {c['choice']}"
         tc = g.data.get("training_cases", {})

@@ -172,7 +172,7 @@ def _shown(path: Path) -> str:
 # -- the rules of a twin -------------------------------------------------------------------
 TUNE = ("--seeds", "100", "101", "102", "--maxiter", "12", "--popsize", "5", "--quiet")
 QUICK_TUNE = ("--seeds", "100", "--maxiter", "1", "--popsize", "2", "--duration", "5")
-QUICK_NEURAL = ("--ident-cases", "4", "--generations", "1", "--popsize", "2",
+QUICK_NEURAL = ("--ident-cases", "4", "--generations", "1", "--popsize", "4",
                 "--tuning-cases", "2", "--case-duration", "5")
 
 

@@ -313,10 +313,50 @@ def servo_tables(name: str) -> str:
     return f"{verdict}\n\n{errors}\n\n{params}\n\n{search}"
 
 
+PLANT_BOARDS = (("re40", "scoreboard"), ("xl330", "scoreboard-xl330"))  # plant, results/ folder
+
+
+def plants_table() -> str:
+    """Per plant (its shipped board, :data:`PLANT_BOARDS`), the strongest controller of each
+    family (:func:`strongest`) and its score on the nominal, seen and unseen variants."""
+    from armsim.experiments.claims import FAMILIES
+
+    rows = []
+    for plant, folder in PLANT_BOARDS:
+        b = Board(RESULTS / folder)
+        seen, unseen = b.main_variants(), b.unseen_variants()
+        best = {f: strongest(b, f) for f in FAMILIES}
+        for family, lab in sorted(((f, lab) for f, lab in best.items() if lab),
+                                  key=lambda kv: b.score(kv[1], ["nominal"])):
+            rows.append({"plant": plant, "family": family, "strongest": f"`{lab}`",
+                         "nominal (rad^2)": fmt(b.score(lab, ["nominal"])),
+                         "seen variants (rad^2)": fmt(b.score(lab, seen)),
+                         "unseen dynamics (rad^2)": fmt(b.score(lab, unseen)) if unseen
+                         else "-",
+                         "limit cycles (unseen)": ", ".join(
+                             f"{v} {n}" for v, n in ringing(b, lab, unseen).items()) or "none"})
+    return "\n".join([markdown_table(rows), "", "Each plant's board: "
+                      + ", ".join(f"[{p}](../results/{f}/scoreboard.md)"
+                                  for p, f in PLANT_BOARDS)
+                      + "; seen and unseen: the geometric mean over the variants of each "
+                        "variant's mean ReferenceModelMSE; the strongest as in the results "
+                        "box."])
+
+
+def plant_claims() -> str:
+    """The study's claims and the families' on every plant's shipped board."""
+    rows = []
+    for plant, folder in PLANT_BOARDS:
+        b = Board(RESULTS / folder)
+        rows += [{"plant": plant, **r} for r in study_claims(b) + family_claims(b)]
+    return markdown_table(rows, ["plant", "claim", "cases", "baseline", "values", "holds"])
+
+
 BLOCKS = {"servo fit table": lambda: servo_tables("xl330"), "adaptive table": adaptive_table,
           "bench table": bench_table, "run time": run_time, "gains table": gains_table,
           "margins table": margins_table, "metrics table": metrics_table,
-          "results box": results_box,
+          "results box": results_box, "plants table": plants_table,
+          "plant claims": plant_claims,
           "variants table": variants_table}
 _BLOCK = re.compile(r"(<!-- (?P<name>[a-z ]+):[^>]*-->\n)(?P<body>.*?)(<!-- /(?P=name) -->)",
                     re.S)

@@ -350,15 +350,16 @@ def _detectors(cases, net, scalars: dict, controller=None) -> list[dict]:
 def gate(net: InverseDynamicsNet, scalars: dict, fixed: dict = FIXED,
          arm: ArmParams | None = None, motor: MotorParams | None = None,
          controller=None, hold_s: float = GATE_HOLD_S, control_dt_s: float = 1e-3,
-         payloads_kg=GATE_PAYLOADS_KG) -> dict:
+         payloads_kg=GATE_PAYLOADS_KG, kick_bar_rad: float = WRONG_WAY_MIN_RAD) -> dict:
     """The selection gate (see the module docstring): ``{"pass", "limit_cycles",
     "worst_kick_rad", "cases"}``. ``controller``: any controller for the gate's arms instead
-    of the one of ``net`` and ``scalars`` (for the test that it rejects a bad one)."""
+    of the one of ``net`` and ``scalars`` (for the test that it rejects a bad one);
+    ``kick_bar_rad``: the largest wrong-way kick that passes."""
     rows = _detectors(gate_cases(arm, motor, control_dt_s, hold_s, payloads_kg), net,
                       {**scalars, **fixed}, controller)
     cycles = sum(1 for r in rows if r["LimitCycle"] == 1.0)
     worst = max(r["WrongWayKick"] for r in rows)
-    return {"pass": bool(cycles == 0 and worst <= WRONG_WAY_MIN_RAD), "limit_cycles": cycles,
+    return {"pass": bool(cycles == 0 and worst <= kick_bar_rad), "limit_cycles": cycles,
             "worst_kick_rad": float(worst), "cases": rows}
 
 
@@ -397,10 +398,11 @@ class Trained:
 
 def train(cfg: TrainConfig, arm: ArmParams | None = None, motor: MotorParams | None = None,
           log: Callable[[str], None] = print, sim: SimConfig | None = None,
-          gate_payloads_kg=GATE_PAYLOADS_KG) -> Trained:
+          gate_payloads_kg=GATE_PAYLOADS_KG, gate_kick_rad: float = WRONG_WAY_MIN_RAD
+          ) -> Trained:
     """The four stages (module docstring); ``log`` gets one line per step of progress.
     ``arm``, ``motor``, ``sim``: the plant and its timing (default: the datasheet's, 1 ms);
-    ``gate_payloads_kg``: the gate's payloads.
+    ``gate_payloads_kg``, ``gate_kick_rad``: the gate's payloads and wrong-way-kick bar.
 
     Raises:
         TrainingError: no candidate passed the gate (no checkpoint should be written).
@@ -443,7 +445,7 @@ def train(cfg: TrainConfig, arm: ArmParams | None = None, motor: MotorParams | N
     for name, c in candidates:
         dt = 1e-3 if sim is None else sim.control_dt_s
         g = gate(net, c, cfg.fixed, arm, motor, hold_s=cfg.gate_hold_s, control_dt_s=dt,
-                 payloads_kg=gate_payloads_kg)
+                 payloads_kg=gate_payloads_kg, kick_bar_rad=gate_kick_rad)
         entry = {"candidate": name, **{k: g[k] for k in ("pass", "limit_cycles",
                                                          "worst_kick_rad")}}
         text = (f"steps from rest: {g['limit_cycles']} limit cycles, worst kick "

@@ -212,7 +212,8 @@ def tune(net: InverseDynamicsNet, scalars: dict, theta0: np.ndarray, cfg: TrainC
 # -- 4. selection ----------------------------------------------------------------------------
 def selection(net: InverseDynamicsNet, scalars: dict, theta0: np.ndarray, rates: dict,
               cfg: TrainConfig, plant: tuple = (None, None, None),
-              payloads_kg=ann_training.GATE_PAYLOADS_KG) -> dict:
+              payloads_kg=ann_training.GATE_PAYLOADS_KG,
+              kick_bar_rad: float = ann_training.WRONG_WAY_MIN_RAD) -> dict:
     """``ann``'s gate on the adaptive controller of ``rates``: ``{"pass", "limit_cycles",
     "worst_kick_rad"[, "random_step_limit_cycles", "random_step_cases"]}``."""
     adaptive = {**rates, **cfg.fixed}
@@ -225,7 +226,8 @@ def selection(net: InverseDynamicsNet, scalars: dict, theta0: np.ndarray, rates:
 
     n_steps = len(ann_training.GATE_FRICTION) * len(payloads_kg)
     g = ann_training.gate(None, {}, arm=arm, motor=motor, controller=controller(n_steps),
-                          hold_s=cfg.gate_hold_s, control_dt_s=dt, payloads_kg=payloads_kg)
+                          hold_s=cfg.gate_hold_s, control_dt_s=dt, payloads_kg=payloads_kg,
+                          kick_bar_rad=kick_bar_rad)
     out = {k: g[k] for k in ("pass", "limit_cycles", "worst_kick_rad")}
     if g["pass"] and cfg.gate_seeds:
         n = n_steps * len(ann_training.GATE_RESISTANCE) * len(cfg.gate_seeds)
@@ -248,10 +250,11 @@ class Trained:
 
 
 def train(cfg: TrainConfig, log: Callable[[str], None] = print, plant: tuple = (None, None, None),
-          gate_payloads_kg=ann_training.GATE_PAYLOADS_KG) -> Trained:
+          gate_payloads_kg=ann_training.GATE_PAYLOADS_KG,
+          gate_kick_rad: float = ann_training.WRONG_WAY_MIN_RAD) -> Trained:
     """The four stages (module docstring); ``log`` gets one line per step of progress.
-    ``plant``: (arm, motor, sim), None for the datasheet's (1 ms); ``gate_payloads_kg``: the
-    gate's payloads.
+    ``plant``: (arm, motor, sim), None for the datasheet's (1 ms); ``gate_payloads_kg``,
+    ``gate_kick_rad``: the gate's payloads and wrong-way-kick bar.
 
     Raises:
         TrainingError: no candidate passed the selection gate (no checkpoint should be
@@ -290,7 +293,7 @@ def train(cfg: TrainConfig, log: Callable[[str], None] = print, plant: tuple = (
     chosen, gates = None, []
     for name, rates in candidates:
         entry = {"candidate": name, **selection(net, scalars, theta0, rates, cfg, plant,
-                                                gate_payloads_kg)}
+                                                gate_payloads_kg, gate_kick_rad)}
         gates.append(entry)
         log(f"gate: {name}: steps from rest: {entry['limit_cycles']} limit cycles, worst kick "
             f"{entry['worst_kick_rad'] * 1e3:.3f} mrad"

@@ -47,6 +47,21 @@ def _plant(args):
     return spec, (None, None, None) if spec.source is None else (c.arm, c.motor, c.sim)
 
 
+def _gate(spec) -> dict:
+    """The selection gate on a twin: its board's payloads, and a wrong-way kick of up to two
+    encoder counts (at least ``armsim.metrics.WRONG_WAY_MIN_RAD``: a count of a coarse encoder
+    is more than that; re40: the gate's own)."""
+    import math
+
+    from armsim.metrics import WRONG_WAY_MIN_RAD
+
+    if spec.source is None:
+        return {}
+    count_rad = 2 * math.pi / spec.config.sensor.counts_per_rev
+    return {"gate_payloads_kg": spec.payloads_kg,
+            "gate_kick_rad": max(WRONG_WAY_MIN_RAD, 2 * count_rad)}
+
+
 def _payload_range(spec) -> dict:
     """The randomised cases' payload range on a twin (re40: the distributions' own)."""
     return {} if spec.source is None else {"payload_kg": spec.payload_range_kg}
@@ -196,7 +211,7 @@ def ann_main(args) -> int:
                                                          checkpoint_paths)
 
     with folder:
-        gates = {} if spec.source is None else {"gate_payloads_kg": spec.payloads_kg}
+        gates = _gate(spec)
         trained = ann.train(cfg, arm, motor, log=log, sim=sim, **gates)
         reports = {k: v for k, v in trained.reports.items() if k != "timings_s"}
         path = save_checkpoint(checkpoint or folder.path / "controller.json", trained.arrays,
@@ -287,7 +302,7 @@ def adaptive_main(args) -> int:
         args, "ann-adaptive-", "train_ann_adaptive.py", checkpoint_paths)
 
     with folder:
-        gates = {} if spec.source is None else {"gate_payloads_kg": spec.payloads_kg}
+        gates = _gate(spec)
         trained = ann_adaptive.train(cfg, log=log, plant=plant, **gates)
         reports = {k: v for k, v in trained.reports.items() if k != "timings_s"}
         dt = 1e-3 if plant[2] is None else plant[2].control_dt_s
