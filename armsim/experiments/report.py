@@ -336,8 +336,7 @@ def plants_table() -> str:
                          "limit cycles (unseen)": ", ".join(
                              f"{v} {n}" for v, n in ringing(b, lab, unseen).items()) or "none"})
     return "\n".join([markdown_table(rows), "", "Each plant's board: "
-                      + ", ".join(f"[{p}](../results/{f}/scoreboard.md)"
-                                  for p, f in PLANT_BOARDS)
+                      + ", ".join(f"{p} `results/{f}`" for p, f in PLANT_BOARDS)
                       + "; seen and unseen: the geometric mean over the variants of each "
                         "variant's mean ReferenceModelMSE; the strongest as in the results "
                         "box."])
