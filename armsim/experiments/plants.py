@@ -19,7 +19,8 @@ The encoder offset a fit finds (``sensor.offset_rad``) is the rig's calibration,
 plant's: every plant here reads the angle with a zero offset.
 
 ``armsim prepare --plant NAME`` runs every :class:`Step` of the plant whose artifact is
-missing; a new family adds its step to :func:`twin_steps` (one line).
+missing; a new family adds its step to :func:`twin_steps` (one line), which also puts it on
+a twin's board.
 """
 
 from __future__ import annotations
@@ -100,10 +101,6 @@ class PlantSpec:
     controllers: tuple[str, ...]
     steps: tuple[Step, ...] = ()
     artifacts: Path | None = None
-
-    @property
-    def slug(self) -> str:
-        return self.name if self.source is None or self.name in PLANTS else Path(self.name).stem
 
     def step(self, name: str) -> Step | None:
         return next((s for s in self.steps if s.name == name), None)
@@ -212,8 +209,7 @@ def twin_steps() -> tuple[Step, ...]:
     )
 
 
-TWIN_CONTROLLERS = ("pid", "pid-tuned", "pid2dof-tuned", "pid2dof-ff-tuned", "ctff-tuned",
-                    "ctff-adaptive-tuned", "ann-mrc", "rl", "ann", "ann-adaptive")
+TWIN_CONTROLLERS = ("pid", *(s.name for s in twin_steps()))  # the study's PID, then each artifact
 
 
 def twin_variants(cfg: ExperimentConfig, flex_hz: float,
@@ -278,12 +274,11 @@ def twin(name: str, description: str, path: Path, control_dt_s: float | None = N
 
 
 def re40() -> PlantSpec:
-    """The datasheet plant: today's board, artifacts at today's paths."""
-    steps = tuple(Step(name, registry.read_gains(path).controller, "tune_pid.py", ())
-                  for name, path in registry.shipped_gains().items())
+    """The datasheet plant: today's board, artifacts at today's paths (made by the commands
+    each records, ``armsim controllers``)."""
     return PlantSpec("re40", "the datasheet arm: maxon RE 40, 0.3 m link (armsim.params)",
                      ExperimentConfig(), None, PAYLOADS_KG, (0.0, 0.5, 1.0), (0.0, 1.5),
-                     VARIANTS, HoldCase(), DEFAULT_CONTROLLERS, steps, None)
+                     VARIANTS, HoldCase(), DEFAULT_CONTROLLERS, (), None)
 
 
 def xl330() -> PlantSpec:
