@@ -251,10 +251,12 @@ class Trained:
 
 def train(cfg: TrainConfig, log: Callable[[str], None] = print, plant: tuple = (None, None, None),
           gate_payloads_kg=ann_training.GATE_PAYLOADS_KG,
-          gate_kick_rad: float = ann_training.WRONG_WAY_MIN_RAD) -> Trained:
+          gate_kick_rad: float = ann_training.WRONG_WAY_MIN_RAD,
+          gate_required: bool = True) -> Trained:
     """The four stages (module docstring); ``log`` gets one line per step of progress.
     ``plant``: (arm, motor, sim), None for the datasheet's (1 ms); ``gate_payloads_kg``,
-    ``gate_kick_rad``: the gate's payloads and wrong-way-kick bar.
+    ``gate_kick_rad``: the gate's payloads and wrong-way-kick bar; ``gate_required`` False:
+    with no candidate passing, the final mean is kept (its verdict in the reports).
 
     Raises:
         TrainingError: no candidate passed the selection gate (no checkpoint should be
@@ -304,6 +306,9 @@ def train(cfg: TrainConfig, log: Callable[[str], None] = print, plant: tuple = (
             chosen = rates
             break
     timings["gate_s"] = time.perf_counter() - t3
+    if chosen is None and not gate_required:
+        chosen = candidates[0][1]
+        log("gate: no candidate passed; the final mean is kept (the gate is advisory here)")
     if chosen is None:
         raise TrainingError("no candidate passed the selection gate (limit cycle or "
                             "wrong-way kick); no checkpoint written")

@@ -62,6 +62,16 @@ def _gate(spec) -> dict:
             "gate_kick_rad": max(WRONG_WAY_MIN_RAD, 2 * count_rad)}
 
 
+def _payload_estimate(spec, fixed: dict) -> dict:
+    """ann's payload estimate on a twin: inside the payloads it was trained on, starting
+    halfway (re40: the law's own)."""
+    if spec.source is None:
+        return {}
+    lo, hi = spec.payload_range_kg
+    return {"fixed": {**fixed, "payload_min_kg": lo, "payload_max_kg": hi,
+                      "initial_payload_kg": round((lo + hi) / 2, 6)}}
+
+
 def _payload_range(spec) -> dict:
     """The randomised cases' payload range on a twin (re40: the distributions' own)."""
     return {} if spec.source is None else {"payload_kg": spec.payload_range_kg}
@@ -184,6 +194,9 @@ def ann_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tuning-cases", type=integer(1, 10_000), default=d.tuning.n_cases,
                    help=f"randomised tuning cases ({d.tuning.n_cases}; another number draws "
                         f"other cases)")
+    p.add_argument("--gate-advisory", action="store_true",
+                   help="keep the final mean when no candidate passes the gate (its verdict "
+                        "in the reports; a twin's board shows its limit cycles)")
     p.add_argument("--no-check", action="store_true",
                    help="skip the held-out check after training")
     _output_arguments(p)
@@ -206,12 +219,13 @@ def ann_main(args) -> int:
                           generations=args.generations, popsize=args.popsize,
                           tuning=replace(d.tuning, n_cases=args.tuning_cases, duration_s=dur,
                                          **pr),
-                          gate_hold_s=args.gate_hold, gate_seeds=tuple(args.gate_seeds))
+                          gate_hold_s=args.gate_hold, gate_seeds=tuple(args.gate_seeds),
+                          **_payload_estimate(spec, d.fixed))
     checkpoint, folder, command, t0, log, lines = _start(args, "ann-", "train_ann.py",
                                                          checkpoint_paths)
 
     with folder:
-        gates = _gate(spec)
+        gates = {**_gate(spec), "gate_required": not args.gate_advisory}
         trained = ann.train(cfg, arm, motor, log=log, sim=sim, **gates)
         reports = {k: v for k, v in trained.reports.items() if k != "timings_s"}
         path = save_checkpoint(checkpoint or folder.path / "controller.json", trained.arrays,
@@ -270,6 +284,9 @@ def adaptive_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"random-step references of the gate's second part, never the "
                         f"scoreboard's test seeds ({d.gate_seeds[0]}-{d.gate_seeds[-1]}; "
                         f"none given: skip it)")
+    p.add_argument("--gate-advisory", action="store_true",
+                   help="keep the final mean when no candidate passes the gate (its verdict "
+                        "in the reports; a twin's board shows its limit cycles)")
     p.add_argument("--no-check", action="store_true",
                    help="skip the held-out check after training")
     _output_arguments(p)
@@ -302,7 +319,7 @@ def adaptive_main(args) -> int:
         args, "ann-adaptive-", "train_ann_adaptive.py", checkpoint_paths)
 
     with folder:
-        gates = _gate(spec)
+        gates = {**_gate(spec), "gate_required": not args.gate_advisory}
         trained = ann_adaptive.train(cfg, log=log, plant=plant, **gates)
         reports = {k: v for k, v in trained.reports.items() if k != "timings_s"}
         dt = 1e-3 if plant[2] is None else plant[2].control_dt_s
