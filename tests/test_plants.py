@@ -61,7 +61,7 @@ def test_xl330_follows_the_servo_and_its_unseen_variants_lie_outside_its_trainin
     names = [v.name for v in p.variants]
     unseen = [v.name for v in p.variants if v.unseen]
     assert names[0] == "nominal"
-    assert unseen == ["bam-m1", "flexible-joint-10Hz", "delay-5ms", "delay-10ms"]
+    assert unseen == ["bam-m1", "supply-70%", "delay-5ms", "delay-10ms"]
     d = CaseDistribution()  # the trainers' factors: the seen variants lie inside them
     for v in p.variants:
         if not v.unseen:

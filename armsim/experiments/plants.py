@@ -9,7 +9,7 @@ variants, where its artifacts (gains files, checkpoints) live and the commands t
   a Stribeck and load-dependent gear friction, a 4096-count encoder, a 7.5 V PWM drive), run at
   the servo's bus period of 5 ms (the logs are 5.3 ms apart). Its unseen variants: BAM's
   Coulomb + viscous model of the same logs (``arm_models/xl330_bam_m1.json``, fitted to the same
-  records and used by no tuning), a joint compliance at 10 Hz and a bus delay of one and two
+  records and used by no tuning), the supply at 70 % and a bus delay of one and two
   periods.
 * a config FILE (``fitted.json`` of ``armsim identify`` / ``fit-servo``, or any experiment
   config): the same rules as ``xl330`` around its parameters and control period; its
@@ -40,7 +40,6 @@ from armsim.experiments.scoreboard import (
     Variant,
     friction,
 )
-from armsim.params import FLEX_DAMPING_RATIO
 from controllers import registry
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -160,6 +159,7 @@ class PlantSpec:
 
 
 def _shown(path: Path) -> str:
+    """``path`` relative to the repository where inside it (as commands print it)."""
     try:
         return str(Path(path).resolve().relative_to(ROOT))
     except ValueError:
@@ -200,11 +200,10 @@ def twin_steps() -> tuple[Step, ...]:
               "--tuning-cases", "8", "--gate-seeds", "--gate-advisory", "--no-check", "--quiet"),
              "checkpoint", QUICK_NEURAL),
         Step("ann-mrc", "ann-mrc", "train_ann_mrc.py",
-             ("--episodes", "16", "--plant-epochs", "20", "--plant-rollout-epochs", "5",
-              "--epochs", "60", "--sequences", "64", "--batch-size", "64", "--quiet"),
+             ("--epochs", "300", "--quiet"),
              "checkpoint", ("--episodes", "2", "--plant-epochs", "1", "--plant-rollout-epochs",
                             "0", "--epochs", "1", "--sequences", "4", "--batch-size", "4")),
-        Step("rl", "rl", "train_rl.py", ("--timesteps", "60000", "--no-eval", "--quiet"),
+        Step("rl", "rl", "train_rl.py", ("--timesteps", "500000", "--no-eval", "--quiet"),
              "policy", ("--timesteps", "2048", "--n-steps", "64", "--batch-size", "64",
                         "--envs", "4")),
     )
@@ -213,15 +212,18 @@ def twin_steps() -> tuple[Step, ...]:
 TWIN_CONTROLLERS = ("pid", *(s.name for s in twin_steps()))  # the study's PID, then each artifact
 
 
-def twin_variants(cfg: ExperimentConfig, flex_hz: float,
+def twin_variants(cfg: ExperimentConfig,
                   other_models: tuple[tuple[str, str, ExperimentConfig], ...] = ()
                   ) -> tuple[Variant, ...]:
     """The variants of a twin: seen (the nominal twin; 1e-3 rad of noise; friction x2 and
     resistance +30 %, the twin's parameter uncertainty, inside the trainers' randomisation)
-    and unseen (each other model fitted to the same records, all its parameters; a joint
-    compliance at ``flex_hz``; the angle one and two control periods late)."""
+    and unseen (each other model fitted to the same records, all its parameters; the supply
+    at 70 %; the angle one and two control periods late, a bus delay).
+
+    No joint compliance: MuJoCo's explicit spring step is checked at the bare link
+    (``armsim.params.check_flexible_step``), and a servo's horn is too light for any spring
+    that would matter under its load at a 1 ms physics step."""
     dt = cfg.sim.control_dt_s
-    flex = cfg.arm.with_flexible_joint(flex_hz, FLEX_DAMPING_RATIO)
     out = [Variant("nominal", "the nominal twin"),
            Variant("noise-1e-3", "sensor noise, 1e-3 rad std on every reading",
                    values=(("noise_std_rad", 1e-3),)),
@@ -237,12 +239,10 @@ def twin_variants(cfg: ExperimentConfig, flex_hz: float,
             values += [(k, v) for k, v in theirs.items()
                        if k != "payload_kg" and mine.get(k) != v and v is not None]
         out.append(Variant(name, what, values=tuple(values), unseen=True))
-    out.append(Variant(f"flexible-joint-{flex_hz:g}Hz", f"a torsional spring and damper "
-                       f"between gearbox and link: {flex_hz:g} Hz against a held motor at the "
-                       f"nominal payload, damping ratio {FLEX_DAMPING_RATIO:g}", values=(
-                           ("joint_stiffness_nm_per_rad", flex.joint_stiffness_nm_per_rad),
-                           ("joint_damping_nm_s_per_rad", flex.joint_damping_nm_s_per_rad)),
-                       unseen=True))
+    out.append(Variant("supply-70%", f"the supply at 70 % "
+                       f"({0.7 * cfg.motor.supply_voltage_v:.3g} V; the controllers are told "
+                       f"{cfg.motor.supply_voltage_v:g} V)",
+                       scale=(("supply_voltage_v", 0.7),), unseen=True))
     for k in (1, 2):
         out.append(Variant(f"delay-{k * dt * 1e3:g}ms", f"the angle measured {k} control "
                            f"period{'s' if k > 1 else ''} ({k * dt * 1e3:g} ms) late",
@@ -251,7 +251,7 @@ def twin_variants(cfg: ExperimentConfig, flex_hz: float,
 
 
 def twin(name: str, description: str, path: Path, control_dt_s: float | None = None,
-         artifacts: Path | None = None, flex_hz: float = 10.0,
+         artifacts: Path | None = None,
          other_models: tuple[tuple[str, str, Path], ...] = ()) -> PlantSpec:
     """The plant of a config file (a fitted twin): its parameters and sensor (offset zeroed),
     ``control_dt_s`` (default: the file's), payloads from none to its own (5 steps), the
@@ -269,7 +269,7 @@ def twin(name: str, description: str, path: Path, control_dt_s: float | None = N
     hold_kg = round(0.8 * p, 6)
     return PlantSpec(name, description, cfg, Path(path), payloads,
                      (0.0, round(p / 2, 6), p), (0.0, round(1.25 * p, 6)),
-                     twin_variants(cfg, flex_hz, others),
+                     twin_variants(cfg, others),
                      HoldCase(angle_rad=0.6, pick_up_kg=hold_kg), TWIN_CONTROLLERS,
                      twin_steps(), artifacts or Path(path).parent / f"{Path(path).stem}-prepared")
 

@@ -34,7 +34,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
 
 def main(args) -> int:
     from armsim.experiments.cli import run
-    from armsim.experiments.plants import plant
+    from armsim.experiments.plants import _shown, plant
     from armsim.io import atomic_write_json
 
     spec = plant(args.plant)
@@ -60,7 +60,7 @@ def main(args) -> int:
         path = spec.artifact(step)
         head = f"[{k}/{len(steps)}] {step.name}:"
         if path.is_file() and not args.redo:
-            print(f"{head} done ({path}), skipped", flush=True)
+            print(f"{head} done ({_shown(path)}), skipped", flush=True)
             continue
         print(f"{head} {spec.command(step, args.quick)}", flush=True)
         if args.dry_run:
