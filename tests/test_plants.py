@@ -124,3 +124,33 @@ def test_your_fitted_twin_and_a_plugin_go_through_prepare_and_the_board(tmp_path
         mse = board["summary"][lab]["nominal"]["ReferenceModelMSE"]["mean"]
         assert math.isfinite(mse) and mse < 0.05
     assert "--plant" in board["command"]
+
+
+def _tokens(command: str) -> list[str]:
+    """A command's arguments without where it writes and how loudly."""
+    import shlex
+
+    argv, out, skip = shlex.split(command), [], False
+    for a in argv:
+        if skip:
+            skip = False
+        elif a == "--out":
+            skip = True
+        elif a not in ("--quiet", "--overwrite"):
+            out.append(a)
+    return out
+
+
+def test_the_shipped_xl330_artifacts_are_what_prepare_prints():
+    """Every artifact of the xl330 board is shipped, and each records the command that
+    `armsim prepare --plant xl330` prints for it (ann-mrc keeps its command in its run's
+    training.json instead)."""
+    from armsim.experiments.plants import plant
+
+    p = plant("xl330")
+    timings = json.loads((p.artifacts / "timings.json").read_text())
+    for step in p.steps:
+        data = json.loads(p.artifact(step).read_text())
+        assert timings[step.name]["command"] == p.command(step)
+        if "command" in data:
+            assert _tokens(data["command"]) == _tokens(p.command(step)), step.name

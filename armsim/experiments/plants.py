@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import shlex
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 from armsim.config import ExperimentConfig
@@ -319,14 +319,4 @@ def add_plant_arg(p) -> None:
                    help=f"the plant: {', '.join(PLANTS)} (default re40, the datasheet arm) "
                         f"or a config file such as a fitted.json; its parameters, control "
                         f"period, variants and artifacts (armsim/experiments/plants.py)")
-
-
-def base_config(spec: PlantSpec, config: ExperimentConfig | None = None) -> ExperimentConfig:
-    """``config`` (default: the plant's) with the plant's arm, motor, sensor and timing."""
-    if config is None or spec.source is None:
-        return config or spec.config
-    return config.with_(arm=spec.config.arm, motor=spec.config.motor,
-                        sensor=spec.config.sensor,
-                        sim=replace(config.sim, control_dt_s=spec.config.sim.control_dt_s,
-                                    physics_dt_s=spec.config.sim.physics_dt_s))
 

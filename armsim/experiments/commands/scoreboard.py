@@ -86,7 +86,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
 
 def main(args) -> int:
     from armsim.experiments.experiment import for_controller, load_config, make_controller
-    from armsim.experiments.plants import base_config, plant
+    from armsim.experiments.plants import plant
     from armsim.experiments.scoreboard import Suite, run_board, write_board
     from armsim.results import ResultsFolder, stage
 
@@ -110,7 +110,9 @@ def main(args) -> int:
     if suite.uses_train_seeds:
         print(f"warning: seeds {suite.uses_train_seeds} are training seeds: tuned "
               f"controllers have seen them", file=sys.stderr)
-    base = base_config(spec, load_config(args.config) if args.config else None)
+    if args.plant is not None and args.config is not None:
+        raise UserError("give the plant as --plant or as --config, not both")
+    base = load_config(args.config) if args.plant is None else spec.config
     for c in choices:  # a bad checkpoint, option or gains file fails before any output
         cfg = for_controller(base, c, args.checkpoint)
         make_controller(cfg.with_(options={**cfg.options, **options[c]}))
