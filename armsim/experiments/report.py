@@ -343,12 +343,13 @@ def plants_table() -> str:
 
 
 def plant_claims() -> str:
-    """The study's claims and the families' on every plant's shipped board."""
+    """The study's claims and the families' on every plant's shipped board (each board's
+    claims table names the cases and how every baseline was tuned)."""
     rows = []
     for plant, folder in PLANT_BOARDS:
         b = Board(RESULTS / folder)
         rows += [{"plant": plant, **r} for r in study_claims(b) + family_claims(b)]
-    return markdown_table(rows, ["plant", "claim", "cases", "baseline", "values", "holds"])
+    return markdown_table(rows, ["plant", "claim", "values", "holds"])
 
 
 BLOCKS = {"servo fit table": lambda: servo_tables("xl330"), "adaptive table": adaptive_table,
