@@ -354,12 +354,14 @@ def board_point(spec: dict) -> dict:
 
 def run_board(choices: Sequence[str], suite: Suite | None = None, *,
               checkpoint: Path | None = None, base: ExperimentConfig | None = None,
-              log: Callable[[str], None] = print, executor=None) -> Board:
+              log: Callable[[str], None] = print, executor=None,
+              options: dict | None = None) -> Board:
     """Every controller choice (a registered name, an entry point or a gains file) on the
     suite. Builds every controller first, so a bad choice fails before anything runs. Each
     controller runs the whole suite in one batched plant (:func:`board_point`), here or, with
     an ``executor`` (``armsim.executors``), one point per controller on its workers: the
-    same rows either way.
+    same rows either way. ``options``: choice -> options added to its own (a plant's
+    artifacts and model).
 
     Raises:
         UserError: a bad controller, option, checkpoint or gains file.
@@ -371,6 +373,8 @@ def run_board(choices: Sequence[str], suite: Suite | None = None, *,
     suite = suite or Suite()
     base = base or ExperimentConfig()
     cfgs = [for_controller(base, c, checkpoint) for c in choices]
+    cfgs = [cfg.with_(options={**cfg.options, **(options or {}).get(c, {})}) if
+            (options or {}).get(c) else cfg for c, cfg in zip(choices, cfgs, strict=True)]
     descriptions = [describe(build_controller(cfg, 1)) for cfg in cfgs]
     nominal_margins = [controller_margins(cfg) for cfg in cfgs]
     labels = _labels(choices)

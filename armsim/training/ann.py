@@ -31,7 +31,8 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 
 from armsim.errors import TrainingError, UserError
-from armsim.params import ArmParams, MotorParams, check_fields
+from armsim.metrics import WRONG_WAY_MIN_RAD
+from armsim.params import ArmParams, MotorParams, SimConfig, check_fields
 from armsim.randomization import CaseDistribution, draw
 from armsim.reference_model import ReferenceModel
 from armsim.training.cases import (
@@ -41,7 +42,13 @@ from armsim.training.cases import (
     robust_loss,
     tracking_loss,
 )
-from armsim.training.population import GATE_HOLD_S, PopulationObjective, Problem, select
+from armsim.training.population import (
+    GATE_HOLD_S,
+    GATE_PAYLOADS_KG,
+    PopulationObjective,
+    Problem,
+    select,
+)
 from controllers.ann.network import NET_ARRAYS, InverseDynamicsNet, features
 from controllers.ann.policy import FIXED, TUNED, NeuralFeedforwardController
 from controllers.pid2dof import PID2DOF
@@ -149,11 +156,12 @@ class AnnTrainConfig:
 # -- 1. identification data -------------------------------------------------------------------
 def collect_identification(cfg: AnnTrainConfig, arm: ArmParams | None = None,
                            motor: MotorParams | None = None,
-                           log: Callable[[str], None] = print) -> tuple[np.ndarray, np.ndarray,
-                                                                        dict]:
+                           log: Callable[[str], None] = print, sim: SimConfig | None = None
+                           ) -> tuple[np.ndarray, np.ndarray, dict]:
     """The identification samples: X (n, 6) = (angle, speed, acceleration, payload, friction
-    factor, resistance factor), Y (n,) the applied voltage, and a summary."""
-    cases = draw(cfg.ident_cases, arm, motor)
+    factor, resistance factor), Y (n,) the applied voltage, and a summary. ``sim``: the
+    physics step and control period (default 1 ms both)."""
+    cases = draw(cfg.ident_cases, arm, motor, config=sim)
     dt = cases.config.physics_dt_s
     n_steps = cases.config.n_steps
     keep = np.arange(0, n_steps - 1, cfg.stride)
@@ -368,16 +376,19 @@ def margin_screen(factory, law: str, names, dt_s: float, max_ms: float | None,
 
 def tune_scalars(net: InverseDynamicsNet, cfg: AnnTrainConfig, arm: ArmParams | None = None,
                  motor: MotorParams | None = None, log: Callable[[str], None] = print,
-                 executor=None, shards: int = 1) -> tuple[dict, list[dict]]:
+                 executor=None, shards: int = 1, sim: SimConfig | None = None
+                 ) -> tuple[dict, list[dict]]:
     """CMA-ES over the scalars of ``TUNED`` (see the module docstring), each generation in
-    ``shards`` plants run by ``executor`` (``armsim.training.population``); returns the
-    final mean and the history (each generation's mean, best and median loss)."""
+    ``shards`` plants run by ``executor`` (``armsim.training.population``), the plant's
+    timing ``sim`` (None: 1 ms); returns the final mean and the history (each generation's
+    mean, best and median loss)."""
     def inside(k, v):  # START, or the box's centre where a narrowed box leaves it out
         lo, hi, log = cfg.bounds[k]
         return v if lo <= v <= hi else math.sqrt(lo * hi) if log else (lo + hi) / 2
 
     robust = cfg.cases == "robust"
-    cases = robust_cases(arm, motor, dist=cfg.tuning) if robust else draw(cfg.tuning, arm, motor)
+    cases = (robust_cases(arm, motor, config=sim, dist=cfg.tuning) if robust else
+             draw(cfg.tuning, arm, motor, config=sim))
     factory = TunedLaw(net, cfg.fixed, cases.config.control_dt_s,
                        cases.motors[0].supply_voltage_v)
     objective = PopulationObjective(tuning_problem(cases, factory, TUNED, robust), shards,
@@ -438,10 +449,15 @@ class Trained:
 
 
 def train(cfg: AnnTrainConfig, arm: ArmParams | None = None, motor: MotorParams | None = None,
-          log: Callable[[str], None] = print, executor=None, shards: int = 1) -> Trained:
+          log: Callable[[str], None] = print, sim: SimConfig | None = None,
+          gate_payloads_kg=GATE_PAYLOADS_KG, gate_kick_rad: float = WRONG_WAY_MIN_RAD,
+          gate_required: bool = True, executor=None, shards: int = 1) -> Trained:
     """The four stages (module docstring); ``log`` gets one line per step of progress; each
     CMA-ES generation in ``shards`` plants, run by ``executor`` (``armsim.executors``; None:
-    here; ``armsim.training.population``).
+    here; ``armsim.training.population``). ``arm``, ``motor``, ``sim``: the plant and its
+    timing (default: the datasheet's, 1 ms); ``gate_payloads_kg``, ``gate_kick_rad``: the
+    gate's payloads and wrong-way-kick bar; ``gate_required`` False: with no candidate
+    passing, the final mean is kept (its verdict in the reports).
 
     Raises:
         TrainingError: no candidate passed the gate (no checkpoint should be written).
@@ -456,7 +472,7 @@ def train(cfg: AnnTrainConfig, arm: ArmParams | None = None, motor: MotorParams 
         log(f"stages 1-2/4: the network of {cfg.base} (its identification and fit kept)")
     else:
         log("stage 1/4: identification data from the batched plant")
-        X, Y, ident = collect_identification(cfg, arm, motor, log)
+        X, Y, ident = collect_identification(cfg, arm, motor, log, sim)
         timings["identification_s"] = time.perf_counter() - t0
         rng = np.random.default_rng(cfg.seed)
         idx = rng.permutation(len(X))
@@ -480,20 +496,25 @@ def train(cfg: AnnTrainConfig, arm: ArmParams | None = None, motor: MotorParams 
         f"({cfg.generations} generations x {cfg.popsize} candidates x {cfg.tuning.n_cases} "
         f"cases)")
     t2 = time.perf_counter()
-    final, history = tune_scalars(net, cfg, arm, motor, log, executor, shards)
+    final, history = tune_scalars(net, cfg, arm, motor, log, executor, shards, sim)
     timings["tuning_s"] = time.perf_counter() - t2
     log("stage 4/4: selection gate (the scoreboard's limit-cycle and wrong-way-kick detectors)")
     t3 = time.perf_counter()
     candidates = [("final mean", final)] + [(f"generation {h['generation']} mean", h["mean"])
                                             for h in reversed(history[:-1])]
     supply_v = (motor or MotorParams()).supply_voltage_v
-    _, screen = margin_screen(TunedLaw(net, cfg.fixed, 1e-3, supply_v), "ann", TUNED, 1e-3,
+    dt = 1e-3 if sim is None else sim.control_dt_s
+    _, screen = margin_screen(TunedLaw(net, cfg.fixed, dt, supply_v), "ann", TUNED, dt,
                               cfg.max_ms, arm, motor)
     chosen, gates = select(candidates,
-                           lambda c: TunedLaw(net, {**c, **cfg.fixed}, 1e-3, supply_v),
+                           lambda c: TunedLaw(net, {**c, **cfg.fixed}, dt, supply_v),
                            arm, motor, hold_s=cfg.gate_hold_s, seeds=cfg.gate_seeds, log=log,
-                           screen=screen, max_ms=cfg.max_ms)
+                           screen=screen, max_ms=cfg.max_ms, control_dt_s=dt,
+                           payloads_kg=gate_payloads_kg, kick_bar_rad=gate_kick_rad)
     timings["gate_s"] = time.perf_counter() - t3
+    if chosen is None and not gate_required:
+        chosen = candidates[0][1]
+        log("gate: no candidate passed; the final mean is kept (the gate is advisory here)")
     if chosen is None:
         raise TrainingError("no candidate passed the selection gate (limit cycle or "
                             "wrong-way kick); no checkpoint written")

@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from armsim.errors import TrainingError, UserError
+from armsim.metrics import WRONG_WAY_MIN_RAD
 from armsim.params import check_fields
 from armsim.randomization import CaseDistribution, draw
 from armsim.training import ann as ann_training
@@ -46,7 +47,7 @@ from armsim.training.cases import (
     refuse_test_seeds,
     robust_cases,
 )
-from armsim.training.population import GATE_HOLD_S, PopulationObjective, select
+from armsim.training.population import GATE_HOLD_S, GATE_PAYLOADS_KG, PopulationObjective, select
 from controllers.ann import DEFAULT_CHECKPOINT as ANN_CHECKPOINT
 from controllers.ann.checkpoint import read_checkpoint as read_ann
 from controllers.ann.network import InverseDynamicsNet, features
@@ -221,18 +222,22 @@ class AdaptiveLaw:
 
 def tune_adaptation(net: InverseDynamicsNet, scalars: dict, theta0: np.ndarray,
                     cfg: AnnAdaptiveTrainConfig, log: Callable[[str], None] = print,
-                    executor=None, shards: int = 1) -> tuple[dict, list[dict]]:
+                    executor=None, shards: int = 1, plant: tuple = (None, None, None)
+                    ) -> tuple[dict, list[dict]]:
     """CMA-ES over the rates of ``ADAPTIVE`` (the module docstring), each generation in
     ``shards`` plants run by ``executor`` (``armsim.training.population``); returns the
-    final mean and the history (each generation's mean, best and median loss)."""
+    final mean and the history (each generation's mean, best and median loss). ``plant``:
+    (arm, motor, sim), None for the datasheet's (1 ms)."""
     robust = cfg.cases == "robust"
-    cases = robust_cases(dist=cfg.tuning) if robust else draw(cfg.tuning)
+    arm, motor, sim = plant
+    cases = (robust_cases(arm, motor, config=sim, dist=cfg.tuning) if robust else
+             draw(cfg.tuning, arm, motor, config=sim))
     factory = AdaptiveLaw(net, scalars, theta0, cfg.fixed, cases.config.control_dt_s,
                           cases.motors[0].supply_voltage_v)
     objective = PopulationObjective(ann_training.tuning_problem(cases, factory, ADAPTIVE,
                                                                 robust), shards, executor)
     penalty, _ = ann_training.margin_screen(factory, "ann-adaptive", ADAPTIVE,
-                                            cases.config.control_dt_s, cfg.max_ms)
+                                            cases.config.control_dt_s, cfg.max_ms, arm, motor)
     return ann_training.cma_search(ann_training.mean_loss(objective, penalty), ADAPTIVE, BOUNDS,
                                    START, cfg, log)
 
@@ -247,11 +252,16 @@ class Trained:
     reports: dict
 
 
-def train(cfg: AnnAdaptiveTrainConfig, log: Callable[[str], None] = print, executor=None,
-          shards: int = 1) -> Trained:
+def train(cfg: AnnAdaptiveTrainConfig, log: Callable[[str], None] = print,
+          plant: tuple = (None, None, None), gate_payloads_kg=GATE_PAYLOADS_KG,
+          gate_kick_rad: float = WRONG_WAY_MIN_RAD, gate_required: bool = True,
+          executor=None, shards: int = 1) -> Trained:
     """The four stages (module docstring); ``log`` gets one line per step of progress; each
     CMA-ES generation in ``shards`` plants, run by ``executor`` (``armsim.executors``; None:
-    here; ``armsim.training.population``).
+    here; ``armsim.training.population``). ``plant``: (arm, motor, sim), None for the
+    datasheet's (1 ms); ``gate_payloads_kg``, ``gate_kick_rad``: the gate's payloads and
+    wrong-way-kick bar; ``gate_required`` False: with no candidate passing, the final mean is
+    kept (its verdict in the reports).
 
     Raises:
         TrainingError: no candidate passed the selection gate (no checkpoint should be
@@ -264,7 +274,8 @@ def train(cfg: AnnAdaptiveTrainConfig, log: Callable[[str], None] = print, execu
     log("stage 1/4: identification data of the datasheet plant (slow samples included)")
     ident_cfg = replace(ann_training.AnnTrainConfig(), ident=cfg.ident_cases, seed=0,
                         stride=cfg.stride, min_speed_rad_s=cfg.min_speed_rad_s)
-    X, Y, ident = ann_training.collect_identification(ident_cfg, log=log)
+    X, Y, ident = ann_training.collect_identification(ident_cfg, plant[0], plant[1], log=log,
+                                                      sim=plant[2])
     timings["identification_s"] = time.perf_counter() - t0
     t1 = time.perf_counter()
     theta0, prior = fit_prior(X, Y, net, cfg)
@@ -278,7 +289,7 @@ def train(cfg: AnnAdaptiveTrainConfig, log: Callable[[str], None] = print, execu
         + f" ({cfg.generations} generations x {cfg.popsize} candidates x "
         f"{cfg.tuning.n_cases} cases)")
     t2 = time.perf_counter()
-    final, history = tune_adaptation(net, scalars, theta0, cfg, log, executor, shards)
+    final, history = tune_adaptation(net, scalars, theta0, cfg, log, executor, shards, plant)
     timings["tuning_s"] = time.perf_counter() - t2
     log("stage 4/4: selection gate (ann's: the scoreboard's limit-cycle and wrong-way-kick "
         "detectors)")
@@ -287,13 +298,22 @@ def train(cfg: AnnAdaptiveTrainConfig, log: Callable[[str], None] = print, execu
         (f"final mean, adaptation rates / {2 ** k}",
          {**final, **{r: final[r] / 2 ** k for r in SLOWED}})
         for k in range(1, FALLBACK_HALVINGS + 1)]
-    _, screen = ann_training.margin_screen(AdaptiveLaw(net, scalars, theta0, cfg.fixed),
-                                           "ann-adaptive", ADAPTIVE, 1e-3, cfg.max_ms)
+    arm, motor, sim = plant
+    dt = 1e-3 if sim is None else sim.control_dt_s
+    volts = 24.0 if motor is None else motor.supply_voltage_v
+    _, screen = ann_training.margin_screen(
+        AdaptiveLaw(net, scalars, theta0, cfg.fixed, dt, volts), "ann-adaptive", ADAPTIVE, dt,
+        cfg.max_ms, arm, motor)
     chosen, gates = select(
-        candidates, lambda rates: AdaptiveLaw(net, scalars, theta0, cfg.fixed, rates=rates),
-        hold_s=cfg.gate_hold_s, seeds=cfg.gate_seeds, log=log, screen=screen,
-        max_ms=cfg.max_ms)
+        candidates,
+        lambda rates: AdaptiveLaw(net, scalars, theta0, cfg.fixed, dt, volts, rates=rates),
+        arm, motor, hold_s=cfg.gate_hold_s, seeds=cfg.gate_seeds, log=log, screen=screen,
+        max_ms=cfg.max_ms, control_dt_s=dt, payloads_kg=gate_payloads_kg,
+        kick_bar_rad=gate_kick_rad)
     timings["gate_s"] = time.perf_counter() - t3
+    if chosen is None and not gate_required:
+        chosen = candidates[0][1]
+        log("gate: no candidate passed; the final mean is kept (the gate is advisory here)")
     if chosen is None:
         raise TrainingError("no candidate passed the selection gate (limit cycle or "
                             "wrong-way kick); no checkpoint written")

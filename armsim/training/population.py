@@ -166,11 +166,12 @@ class PopulationObjective:
 
 # -- the selection gate ----------------------------------------------------------------------
 def gate_cases(arm: ArmParams | None = None, motor: MotorParams | None = None,
-               control_dt_s: float = 1e-3, hold_s: float = GATE_HOLD_S) -> Cases:
-    """The gate's steps from rest at every payload of ``GATE_PAYLOADS_KG`` on every friction
+               control_dt_s: float = 1e-3, hold_s: float = GATE_HOLD_S,
+               payloads_kg: Sequence[float] = GATE_PAYLOADS_KG) -> Cases:
+    """The gate's steps from rest at every payload of ``payloads_kg`` on every friction
     factor of ``GATE_FRICTION``, no sensor noise."""
     arm, motor = arm or ArmParams(), motor or MotorParams()
-    grid = [(f, p) for f in GATE_FRICTION for p in GATE_PAYLOADS_KG]
+    grid = [(f, p) for f in GATE_FRICTION for p in payloads_kg]
     config = SimConfig(duration_s=hold_s * len(GATE_LEVELS_RAD), control_dt_s=control_dt_s)
     t = np.arange(config.n_steps) * config.physics_dt_s
     r = np.asarray(GATE_LEVELS_RAD)[np.minimum((t // hold_s).astype(int),
@@ -181,17 +182,18 @@ def gate_cases(arm: ArmParams | None = None, motor: MotorParams | None = None,
 
 
 def random_gate_cases(arm: ArmParams | None = None, motor: MotorParams | None = None,
-                      seeds: Sequence[int] = SELECTION_SEEDS) -> Cases:
+                      seeds: Sequence[int] = SELECTION_SEEDS, control_dt_s: float = 1e-3,
+                      payloads_kg: Sequence[float] = GATE_PAYLOADS_KG) -> Cases:
     """The gate's second part's cases: the scoreboard's kind of random-step references
-    (``seeds``), 20 s each, at every payload of ``GATE_PAYLOADS_KG`` on friction x
+    (``seeds``), 20 s each, at every payload of ``payloads_kg`` on friction x
     ``GATE_FRICTION`` and resistance x ``GATE_RESISTANCE``, no sensor noise."""
     arm, motor = arm or ArmParams(), motor or MotorParams()
     grid = [(f, rf, p, seed) for f in GATE_FRICTION for rf in GATE_RESISTANCE
-            for p in GATE_PAYLOADS_KG for seed in seeds]
+            for p in payloads_kg for seed in seeds]
     return cases_of([(*scaled_plant(replace(arm, payload_kg=p), motor, f, rf), SensorParams())
                      for f, rf, p, _ in grid],
                     [RandomStepsReference(seed=seed) for *_, seed in grid],
-                    SimConfig(duration_s=GATE_DURATION_S),
+                    SimConfig(duration_s=GATE_DURATION_S, control_dt_s=control_dt_s),
                     [{"friction_factor": f, "resistance_factor": rf, "payload_kg": p,
                       "seed": seed} for f, rf, p, seed in grid])
 
@@ -206,16 +208,17 @@ def _detectors(cases: Cases, factory: Callable[[int], object], plant=None) -> li
 
 def gate(factory: Callable[[int], object], arm: ArmParams | None = None,
          motor: MotorParams | None = None, hold_s: float = GATE_HOLD_S, *,
-         plant: tuple | None = None) -> dict:
+         plant: tuple | None = None, kick_bar_rad: float = WRONG_WAY_MIN_RAD) -> dict:
     """The steps from rest (:func:`gate_cases`) of the controller ``factory(n_arms)`` makes:
     ``{"pass", "limit_cycles", "worst_kick_rad", "cases"}``, passed with no limit cycle and
-    no wrong-way kick over ``armsim.metrics.WRONG_WAY_MIN_RAD``. ``plant``: (those cases,
-    their plant) built once for several candidates."""
+    no wrong-way kick over ``kick_bar_rad`` (``armsim.metrics.WRONG_WAY_MIN_RAD``; a coarse
+    encoder's twin: two counts). ``plant``: (those cases, their plant) built once for several
+    candidates."""
     cases, built = plant or (gate_cases(arm, motor, hold_s=hold_s), None)
     rows = _detectors(cases, factory, built)
     cycles = sum(1 for r in rows if r["LimitCycle"] == 1.0)
     worst = max(r["WrongWayKick"] for r in rows)
-    return {"pass": bool(cycles == 0 and worst <= WRONG_WAY_MIN_RAD), "limit_cycles": cycles,
+    return {"pass": bool(cycles == 0 and worst <= kick_bar_rad), "limit_cycles": cycles,
             "worst_kick_rad": float(worst), "cases": rows}
 
 
@@ -236,13 +239,17 @@ def select(candidates: Sequence[tuple[str, dict]], factory_of: Callable[[dict], 
            arm: ArmParams | None = None, motor: MotorParams | None = None,
            hold_s: float = GATE_HOLD_S, seeds: Sequence[int] = SELECTION_SEEDS,
            log: Callable[[str], None] = print, screen: Callable[[dict], float] | None = None,
-           max_ms: float | None = None) -> tuple[dict | None, list[dict]]:
+           max_ms: float | None = None, control_dt_s: float = 1e-3,
+           payloads_kg: Sequence[float] = GATE_PAYLOADS_KG,
+           kick_bar_rad: float = WRONG_WAY_MIN_RAD) -> tuple[dict | None, list[dict]]:
     """The gate on each ``(name, values)`` candidate in turn (the steps from rest, then, where
     they pass and ``seeds`` is not empty, the random steps), ``factory_of(values)`` giving
     the candidate's factory ``n_arms -> controller``. Returns the first candidate that passes
     (None: none did) and one entry per candidate tried. Each part's plant is built once and
     reset for every candidate. With a margin constraint, ``screen(values)`` (the worst
-    sensitivity peak) above ``max_ms`` rejects a candidate before its gate."""
+    sensitivity peak) above ``max_ms`` rejects a candidate before its gate. ``control_dt_s``,
+    ``payloads_kg``, ``kick_bar_rad``: the plant's control period, the gate's payloads and its
+    wrong-way-kick bar (a twin's)."""
     chosen, entries, plants = None, [], {}
 
     def plant_of(part: str, make) -> tuple:
@@ -259,15 +266,16 @@ def select(candidates: Sequence[tuple[str, dict]], factory_of: Callable[[dict], 
                 log(f"gate: {name}: Ms {ms:.3g} > {max_ms:g} -> reject")
                 continue
         factory = factory_of(values)
-        g = gate(factory, plant=plant_of("steps", lambda: gate_cases(arm, motor,
-                                                                      hold_s=hold_s)))
+        g = gate(factory, kick_bar_rad=kick_bar_rad, plant=plant_of(
+            "steps", lambda: gate_cases(arm, motor, control_dt_s, hold_s, payloads_kg)))
         entry = {"candidate": name, **{k: g[k] for k in ("pass", "limit_cycles",
                                                          "worst_kick_rad")}}
         text = (f"steps from rest: {g['limit_cycles']} limit cycles, worst kick "
                 f"{g['worst_kick_rad'] * 1e3:.3f} mrad")
         if g["pass"] and seeds:
             rg = random_gate(factory, plant=plant_of(
-                "random", lambda: random_gate_cases(arm, motor, seeds)))
+                "random", lambda: random_gate_cases(arm, motor, seeds, control_dt_s,
+                                                    payloads_kg)))
             entry.update({"pass": rg["pass"], "random_step_limit_cycles": rg["limit_cycles"],
                           "random_step_cases": len(rg["cases"])})
             text += (f"; random steps: {rg['limit_cycles']} limit cycles in "
