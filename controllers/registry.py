@@ -97,6 +97,11 @@ register("ann-adaptive", "controllers.ann_adaptive:from_checkpoint",
          "ann with its network's hidden layer as a basis whose output weights adapt online "
          "(feedback-error learning, leakage, projection); adapt=false: ann's law",
          checkpoint_format="armsim-ann-adaptive-controller")
+register("neural-fly", "controllers.neural_fly:from_checkpoint",
+         "Neural-Fly: ctff-adaptive's feedback, the datasheet model plus a residual on "
+         "features meta-learned across training plants (DAIML), its last layer adapted by the "
+         "composite law (gain matrix P); adapt=false: the prior alone",
+         checkpoint_format="armsim-neural-fly-controller")
 register("ann-mrc", "controllers.ann_mrc:from_checkpoint",
          "the study's neural model-reference controller (NARX plant model + BPTT), kept as "
          "the study made it", checkpoint_format="armsim-ann-controller")

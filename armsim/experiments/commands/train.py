@@ -3,6 +3,7 @@
     python scripts/train_ann.py --out controllers/ann/checkpoints/default.json
     python scripts/train_ann_adaptive.py --out controllers/ann_adaptive/checkpoints/default.json
     python scripts/train_ann_mrc.py --out controllers/ann_mrc/checkpoints/default.json
+    python scripts/train_neural_fly.py --out controllers/neural_fly/checkpoints/default.json
     python scripts/train_rl.py --out controllers/rl/policies/default.json
 
 ``--out`` is a checkpoint ``NAME.json`` (its ``NAME.npz`` beside it) or a folder; the run's
@@ -281,6 +282,60 @@ def adaptive_main(args) -> int:
         atomic_write_json(folder.path / "training.json", _manifest(cfg.to_dict(), summary))
     return 0
 
+# -- neural-fly ------------------------------------------------------------------------------
+def neural_fly_arguments(p: argparse.ArgumentParser) -> None:
+    from armsim.training.neural_fly import DEFAULT_GAINS, TrainConfig
+
+    d = TrainConfig()
+    p.add_argument("--seed", type=integer(0, 2**31 - 1), default=d.seed,
+                   help=f"seeds torch and the batches; shifts the data draw ({d.seed})")
+    p.add_argument("--steps", type=integer(0, 10**7), default=d.steps,
+                   help=f"DAIML steps ({d.steps})")
+    p.add_argument("--conditions", type=integer(2, 10_000), default=d.data.n_cases,
+                   help=f"training conditions (randomised plants, {d.data.n_cases})")
+    p.add_argument("--gains", default=DEFAULT_GAINS,
+                   help=f"the feedback's ctff-adaptive gains file, a shipped name or a path "
+                        f"({DEFAULT_GAINS})")
+    p.add_argument("--no-check", action="store_true",
+                   help="skip the held-out check after training")
+    _output_arguments(p)
+
+
+def neural_fly_main(args) -> int:
+    from armsim.io import atomic_write_json, atomic_write_text
+    from armsim.training import neural_fly
+    from controllers.neural_fly.checkpoint import checkpoint_paths, save_checkpoint
+
+    d = neural_fly.TrainConfig()
+    cfg = neural_fly.TrainConfig(seed=args.seed, steps=args.steps,
+                                 data=replace(d.data, n_cases=args.conditions))
+    plant = neural_fly.PlantDescription(gains=args.gains)
+    checkpoint, folder, command, t0, log, lines = _start(
+        args, "neural-fly-", "train_neural_fly.py", checkpoint_paths)
+    with folder:
+        trained = neural_fly.train(plant, cfg, log=log)
+        reports = {k: v for k, v in trained.reports.items() if k != "timings_s"}
+        path = save_checkpoint(checkpoint or folder.path / "controller.json", trained.features,
+                               trained.a0, trained.law, trained.feedback, plant.arm,
+                               plant.motor, 1e-3, {**_metadata(command, cfg, reports),
+                                                   "feedback_gains": args.gains})
+        log(f"wrote {path}; law " + ", ".join(f"{k}={v:.4g}" for k, v in trained.law.items()))
+        summary = {"checkpoint": str(path), "command": command,
+                   "timings_s": {**trained.reports["timings_s"],
+                                 "total_s": time.perf_counter() - t0}, **reports}
+        if not args.no_check:
+            from controllers.registry import choice
+
+            table = held_out([("neural-fly", "neural-fly", {"checkpoint": str(path)}),
+                              ("neural-fly, adapt off", "neural-fly",
+                               {"checkpoint": str(path), "adapt": False})] + [
+                (g, choice(g).controller, choice(g).options) for g in (args.gains,)])
+            summary["held_out"] = table
+            log("held-out check (scoreboard test seeds, nominal, 0-1.5 kg):\n" + table)
+        atomic_write_text(folder.path / "progress.log", "\n".join(lines) + "\n")
+        atomic_write_json(folder.path / "training.json", _manifest(cfg.to_dict(), summary))
+    return 0
+
 
 # -- ann-mrc -----------------------------------------------------------------------------------
 def mrc_arguments(p: argparse.ArgumentParser) -> None:
@@ -481,5 +536,8 @@ SUBCOMMANDS = {
                      "of the adaptation rates, ann's selection gate"),
     "ann-mrc": (mrc_arguments, mrc_main, "the study's model-reference ANN: NARX plant model, "
                                          "controller by BPTT through it"),
+    "neural-fly": (neural_fly_arguments, neural_fly_main, "Neural-Fly: features meta-learned "
+                   "across randomised and structural training plants (DAIML), the last layer "
+                   "adapted online by the composite law"),
     "rl": (rl_arguments, rl_main, "a PPO policy on armsim/ArmPosition-v0 (the rl extra)"),
 }
