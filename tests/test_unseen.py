@@ -21,6 +21,10 @@ from armsim.training.cases import (
     seen_plants,
     seen_ranges,
 )
+from armsim.training.neural_fly import STRUCTURES as NEURAL_FLY_STRUCTURES
+
+# every structure a training or tuning runs on: the robust forms' and neural-fly's
+ALL_STRUCTURES = TRAINING_STRUCTURES + NEURAL_FLY_STRUCTURES
 
 STRUCTURAL = ("joint_stiffness_nm_per_rad", "joint_damping_nm_s_per_rad", "backlash_rad",
               "delay_s")
@@ -56,6 +60,7 @@ def test_the_seen_plants_come_from_every_trainer():
     sources = seen_plants()
     assert len(sources) >= 6
     assert any("ROBUST_CASES" in name for name in sources)
+    assert any("neural_fly.DATA_CASES" in name for name in sources)
     hull = seen_ranges()
     assert hull["payload_kg"] == (0.0, 2.0)  # the ann gate's 2 kg is the heaviest seen
     assert hull["coulomb_friction_nm"][1] == pytest.approx(2.5 * 0.18)
@@ -75,7 +80,7 @@ def test_no_structural_training_value_is_an_unseen_one(variant):
     unseen = {k: x for k, x in values(variant, PAYLOADS_KG[0]).items() if k in STRUCTURAL}
     nominal = plant_values(ArmParams(), MotorParams(), SensorParams())
     changed = {k: x for k, x in unseen.items() if x != nominal[k]}
-    for st in TRAINING_STRUCTURES:
+    for st in ALL_STRUCTURES:
         st_arm, st_sensor = st.apply(ArmParams(), SensorParams())
         seen = plant_values(st_arm, MotorParams(), st_sensor)
         for k, x in changed.items():
@@ -85,11 +90,12 @@ def test_no_structural_training_value_is_an_unseen_one(variant):
 def test_the_training_structures_stay_off_the_unseen_spans():
     """Flexible joints outside the unseen 10-25 Hz, free play below the unseen 0.5 mrad,
     delays none of the unseen 1, 2, 4 ms: the check can fail (a 15 Hz structure would)."""
-    for st in TRAINING_STRUCTURES:
+    for st in ALL_STRUCTURES:
         assert st.flex_hz is None or not 10.0 <= st.flex_hz <= 25.0, st
         assert st.backlash_rad < 0.3e-3, st
         assert all(abs(st.delay_s - d) > 0.4e-3 for d in (1e-3, 2e-3, 4e-3)), st
-    assert {st.flex_hz is not None for st in TRAINING_STRUCTURES} == {True, False}
+    for structures in (TRAINING_STRUCTURES, NEURAL_FLY_STRUCTURES):
+        assert {st.flex_hz is not None for st in structures} == {True, False}
 
 
 @pytest.mark.parametrize("variant", SEEN_VARIANTS, ids=lambda v: v.name)

@@ -117,7 +117,8 @@ def weights_run(controller, run: SwitchingRun) -> dict:
             "payload_estimate_kg": rec.payload, "trajectory": tr, "summary": summary}
 
 
-def plot_weights(path, result: dict, run: SwitchingRun, title: str = "") -> None:
+def plot_weights(path, result: dict, run: SwitchingRun, title: str = "",
+                 name: str = "ann-adaptive") -> None:
     """The weights' distance from the prior and their norm (a log axis: the distance is
     orders below the norm), and the payload (true and estimated), against time."""
     from armsim import plots
@@ -125,7 +126,7 @@ def plot_weights(path, result: dict, run: SwitchingRun, title: str = "") -> None
     t, tr = result["time_s"], result["trajectory"]
     s = result["summary"]
     with plots.figure(path, 2, 1, title or (
-            f"ann-adaptive weights over {run.duration_s:g} s: payload switched every "
+            f"{name} weights over {run.duration_s:g} s: payload switched every "
             f"{run.switch_every_s:g} s, noise {run.noise_std_rad:g} rad"),
             figsize=(10, 6), sharex=True) as (_, axes):
         ax = axes[0, 0]

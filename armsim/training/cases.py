@@ -183,6 +183,18 @@ def seen_plants() -> dict[str, dict[str, tuple[float, float]]]:
         out[f"armsim.training.cases.ROBUST_CASES ({st.name})"] = _box(
             st_arm, motor, st_sensor, d.payload_kg, d.friction_factor, d.resistance_factor,
             d.noise_std_rad)
+    from armsim.training import neural_fly
+
+    for label, d in (("DATA_CASES", neural_fly.DATA_CASES),
+                     ("SELECTION_CASES", neural_fly.SELECTION_CASES)):
+        for st in neural_fly.STRUCTURES:
+            st_arm, st_sensor = st.apply(arm, sensor)
+            box = _box(st_arm, motor, st_sensor, d.payload_kg, d.friction_factor,
+                       d.resistance_factor, d.noise_std_rad)
+            # Stribeck on some of its cases: static friction up to Fc's top plus the excess
+            box["static_friction_nm"] = (0.0, box["coulomb_friction_nm"][1]
+                                         + neural_fly.STRIBECK_STATIC_NM[1])
+            out[f"armsim.training.neural_fly.{label} ({st.name})"] = box
     return out
 
 

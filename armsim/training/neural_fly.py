@@ -236,7 +236,7 @@ def daiml(data: dict, cfg: TrainConfig, log: Callable[[str], None] = print
         eye = torch.eye(cfg.features + N_KNOWN + 1, dtype=torch.float64)
         history = []
         for step in range(cfg.steps):
-            picked = gen.choice(n_cond, cfg.conditions_per_step, replace=False)
+            picked = gen.choice(n_cond, min(cfg.conditions_per_step, n_cond), replace=False)
             loss, feats, labels = 0.0, [], []
             for c in picked:
                 idx = gen.choice(rows[c], 2 * cfg.batch, replace=False)

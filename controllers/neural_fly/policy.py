@@ -127,21 +127,24 @@ class StateFilter:
         m = np.zeros((3, 3))
         m[:2, :2], m[1, 2] = a * dt_s, w * w * dt_s
         e = _expm(m)
-        self.ad, self.bd, self.w, self.n = e[:2, :2], e[:2, 2], w, n
+        self.ad, self.bd, self.w, self.n, self.h = e[:2, :2], e[:2, 2], w, n, float(dt_s)
         self.reset()
 
     def reset(self) -> None:
         self.x = None
 
     def step(self, signal: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Take this sample in; returns (x_f, x_f', x_f'') after it."""
+        """Take this sample in, held for a step; returns the state after it (x_f, x_f') and
+        the step's mean acceleration (x_f'[k+1] - x_f'[k]) / h (as ``ctff`` takes the
+        model's: a held staircase input ripples the end-of-step acceleration, its mean is
+        exact)."""
         u = np.broadcast_to(np.asarray(signal, dtype=float), (self.n,))
         if self.x is None:  # at rest at the first sample
             self.x = np.stack([u.copy(), np.zeros(self.n)])
-        else:
-            self.x = self.ad @ self.x + self.bd[:, None] * u
+        v0 = self.x[1]
+        self.x = self.ad @ self.x + self.bd[:, None] * u
         x, v = self.x
-        return x, v, self.w * self.w * (u - x) - 2.0 * self.w * v
+        return x, v, (v - v0) / self.h
 
 
 def _expm(m: np.ndarray) -> np.ndarray:

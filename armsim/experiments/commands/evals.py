@@ -309,8 +309,10 @@ def adaptation_arguments(p: argparse.ArgumentParser) -> None:
     from armsim.experiments.adaptation import SwitchingRun
 
     d = SwitchingRun()
+    p.add_argument("--controller", choices=("ann-adaptive", "neural-fly"),
+                   default="ann-adaptive", help="whose weights (ann-adaptive)")
     p.add_argument("--checkpoint", type=path_arg, default=None,
-                   help="an ann-adaptive checkpoint (default: the shipped one)")
+                   help="a checkpoint of that controller (default: the shipped one)")
     p.add_argument("--duration", type=number(1, 7200), default=d.duration_s, metavar="S",
                    help=f"length of the run, s ({d.duration_s:g})")
     p.add_argument("--switch-every", type=number(0.01, 3600), default=d.switch_every_s,
@@ -329,7 +331,10 @@ def adaptation_main(args) -> int:
     from armsim.experiments.adaptation import SwitchingRun, plot_weights, weights_run
     from armsim.io import atomic_write_json, atomic_write_text
     from armsim.results import ResultsFolder
-    from controllers.ann_adaptive import from_checkpoint
+    if args.controller == "neural-fly":
+        from controllers.neural_fly import from_checkpoint
+    else:
+        from controllers.ann_adaptive import from_checkpoint
 
     run = SwitchingRun(duration_s=args.duration, switch_every_s=args.switch_every,
                        payload_range_kg=tuple(args.payload_range),
@@ -348,7 +353,7 @@ def adaptation_main(args) -> int:
                 result["norm"][::every], result["payload_estimate_kg"][::every], strict=True)]
         files = [out / "weights.csv", out / "weights.png", out / "summary.json"]
         atomic_write_text(files[0], "\n".join(rows) + "\n")
-        plot_weights(files[1], result, run)
+        plot_weights(files[1], result, run, name=args.controller)
         atomic_write_json(files[2], {"run": run.to_dict(), **s})
         print(f"weights over {run.duration_s:g} s ({s['switches']} payload switches, noise "
               f"{run.noise_std_rad:g} rad): |theta - theta0| at most {s['max_distance']:.4g} "
@@ -369,6 +374,7 @@ SUBCOMMANDS = {
                                         "dropped during a run"),
     "faults": (faults_arguments, faults_main, "each controller through each plant fault: "
                                               "deviation from its fault-free run, recovery"),
-    "adaptation": (adaptation_arguments, adaptation_main, "ann-adaptive's weights over a long "
+    "adaptation": (adaptation_arguments, adaptation_main, "ann-adaptive's (or neural-fly's) "
+                   "weights over a long "
                    "run with payload switches and noise: their norm against time (PNG)"),
 }
