@@ -181,3 +181,21 @@ def test_registered_and_routed():
     d = c.describe()
     assert d["adapt"] is True and d["basis_size"] == c.theta0.size
     assert d["gamma_i_kg_per_v2_s"] == 0.0  # the model's own estimates are off
+
+
+def test_analyze_linearises_it_as_its_pi():
+    """At a hold both speed gates are shut and a is frozen: the loop is ctff's PI with the
+    same gains (the model's own rates are off), so the margins are that PI's."""
+    import control as ct
+
+    from armsim.experiments.margins import feedback_law
+    from controllers.ctff import ComputedTorque
+
+    c = registry.make_controller("neural-fly", H, 24.0)
+    mine, what = feedback_law(c, "neural-fly", ArmParams(), 0.3)
+    pi, _ = feedback_law(ComputedTorque(H, 24.0, kp=float(c.kp), ki=float(c.ki)), "ctff",
+                         ArmParams(), 0.3)
+    assert "frozen" in what
+    w = np.array([0.1, 10.0, 300.0])
+    assert np.allclose(ct.frequency_response(mine, w).fresp,
+                       ct.frequency_response(pi, w).fresp, rtol=1e-12)

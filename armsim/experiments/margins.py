@@ -72,7 +72,9 @@ LAWS = {"pid": "PID (derivative on the measurement)",
         "ann": "its PI and payload law around the network's feedforward, converged at a hold "
                "(noise gain 1, model at rest)",
         "ann-adaptive": "its PI and payload law, converged at a hold (noise gain 1, model at "
-                        "rest: the weights' speed gate shut)"}
+                        "rest: the weights' speed gate shut)",
+        "neural-fly": "its PI (ctff-adaptive's gains, the model's own rates off), converged at "
+                      "a hold (noise gain 1, model at rest: both speed gates shut, a frozen)"}
 GRID_POINTS = 20000  # frequency grid per loop, log-spaced up to the Nyquist frequency
 LOWEST_HZ = 1e-3
 

@@ -321,7 +321,8 @@ def select_law(plant: PlantDescription, features: Features, a0: np.ndarray, cfg:
         scores.append({"tracking_gain": float(kg), "r0_v2_s": float(r0),
                        "loss": float(np.mean(out["loss"])),
                        "ringing": float(np.mean(out["RingingFraction"]))})
-        log(f"stage 4/4: tracking gain {kg:g}, R0 {r0:g} V^2*s: robust loss {scores[-1]['loss']:.4f}, ringing "
+        log(f"stage 4/4: tracking gain {kg:g}, R0 {r0:g} V^2*s: robust loss "
+            f"{scores[-1]['loss']:.4f}, ringing "
             f"{scores[-1]['ringing']:.3f}")
     best = min(range(len(scores)), key=lambda j: scores[j]["loss"])
     return {**cfg.law, "tracking_gain": scores[best]["tracking_gain"],

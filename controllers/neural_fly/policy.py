@@ -15,7 +15,8 @@ At each control sample k (period h), for N arms at once::
     composite law:    e_p = phi(x_f) . a - y_r   (prediction error),  s_v = u - u_ff (the
                       feedback's voltage: the tracking error in volts)
                       r = w_f g^2 / R0,  w_f = tanh(|v_f| / v_a)  (the speed gate, noise)
-                      P <- P + h (Q I - 2 lambda P);   P <- P - h r P phi phi^T P / (1 + h r phi^T P phi)
+                      P <- P + h (Q I - 2 lambda P)
+                      P <- P - h r P phi phi^T P / (1 + h r phi^T P phi)
                       a <- a - h r P phi e_p / (1 + h r phi^T P phi)
                            + h k_s g^m w_m P phi_m s_v - h lambda (a - a0)
                       a <- a0 + (a - a0) min(1, rho / |a - a0|)          (projection)
@@ -28,9 +29,9 @@ the P step is the exact rank-one (Sherman-Morrison) update of the information fo
 symmetric positive definite for any step. The stability argument and its assumptions are in
 docs/neural-fly.md.
 
-**The features** phi(x) = (net(z(x)), dV/dp(x), dV/dFc(x), 1): a small tanh network whose weights were meta-learned
-across training plants (``armsim.training.neural_fly``: DAIML), on the inputs
-``inputs_of(q, v, a)``, beside the datasheet model's own regressors (its payload and Coulomb
+**The features** phi(x) = (net(z(x)), dV/dp(x), dV/dFc(x), 1): a small tanh network whose
+weights were meta-learned across training plants (``armsim.training.neural_fly``: DAIML), on
+the inputs ``inputs_of(q, v, a)``, beside the datasheet model's own regressors (its payload and Coulomb
 terms, ``controllers.ctff.ArmModel.feedforward``) and a constant; the layers arrive with
 spectral normalisation already folded in.
 """
