@@ -31,8 +31,8 @@ docs/neural-fly.md.
 
 **The features** phi(x) = (net(z(x)), dV/dp(x), dV/dFc(x), 1): a small tanh network whose
 weights were meta-learned across training plants (``armsim.training.neural_fly``: DAIML), on
-the inputs ``inputs_of(q, v, a)``, beside the datasheet model's own regressors (its payload and Coulomb
-terms, ``controllers.ctff.ArmModel.feedforward``) and a constant; the layers arrive with
+the inputs ``inputs_of(q, v, a)``, beside the datasheet model's own regressors (its payload and
+Coulomb terms, ``controllers.ctff.ArmModel.feedforward``) and a constant; the layers arrive with
 spectral normalisation already folded in.
 """
 
