@@ -32,7 +32,7 @@ MODEL_BASED = ("ctff-tuned", "ctff-adaptive-tuned", "ctff-adaptive-robust",
                "ctff-adaptive")
 STUDY_BASELINES = ("pid", "pid-tuned", "pid2dof-tuned")
 FAMILIES = {"PID": ("pid", "pid-tuned"), "2-DOF PID": TWO_DOF,
-            "model-based": MODEL_BASED, "neural": ("ann", "ann-adaptive", "ann-mrc"),
+            "model-based": MODEL_BASED, "neural": ("ann", "ann-adaptive", "neural-fly", "ann-mrc"),
             "reinforcement learning": ("rl",)}
 # the adaptive model-based controller, tuned on the training seeds and on the randomised cases:
 # per variant the better of the two is the baseline
@@ -188,7 +188,7 @@ def family_claims(b: Board) -> list[dict]:
     unseen = b.unseen_variants()
     base = [lab for lab in ADAPTIVE_BASELINES if b.has(lab)]
     if unseen and base:
-        for ann in ("ann-mrc", "ann", "ann-adaptive"):
+        for ann in ("ann-mrc", "ann", "ann-adaptive", "neural-fly"):
             if not b.has(ann):
                 continue
             ratios = {v: b.stat(ann, "ReferenceModelMSE", v)

@@ -73,7 +73,7 @@ TWO_DOF_BASELINES = ("pid2dof-tuned", "pid2dof-ff-tuned", "pid2dof-ff-robust",
 MODEL_BASED_BASELINES = ("ctff-tuned", "ctff-adaptive-tuned", "ctff-adaptive-robust",
                          "ctff-adaptive-structural")
 DEFAULT_CONTROLLERS = ("pid", "pid-tuned", *TWO_DOF_BASELINES, *MODEL_BASED_BASELINES, STUDY_ANN,
-                       "rl", NEW_ANN, "ann-adaptive")
+                       "rl", NEW_ANN, "ann-adaptive", "neural-fly")
 METRICS = SUMMARY_METRICS
 
 
