@@ -199,3 +199,18 @@ def test_analyze_linearises_it_as_its_pi():
     w = np.array([0.1, 10.0, 300.0])
     assert np.allclose(ct.frequency_response(mine, w).fresp,
                        ct.frequency_response(pi, w).fresp, rtol=1e-12)
+
+
+@pytest.mark.slow
+def test_coefficients_stay_bounded_through_payload_switches_and_noise():
+    """A shorter version of the 10-minute safety run (armsim eval adaptation --controller
+    neural-fly): 40 s, a new payload every 5 s, 5e-3 rad of noise. The coefficients stay well
+    inside the projection's ball and the arm keeps following."""
+    from armsim.experiments.adaptation import SwitchingRun, weights_run
+
+    result = weights_run(from_checkpoint(H, 24.0), SwitchingRun(duration_s=40.0))
+    s, d = result["summary"], result["distance"]
+    assert s["switches"] == 7 and s["projection_active_fraction"] == 0.0
+    assert s["max_distance"] < 0.25 * s["radius_v"]
+    assert np.all(np.isfinite(d)) and d.max() == s["max_distance"]
+    assert s["model_error_rms_rad"] < 3e-3
