@@ -102,6 +102,11 @@ register("ann-structural", "controllers.ann.structural:from_checkpoint",
 register("ann-adaptive-structural", "controllers.ann_adaptive.structural:from_checkpoint",
          "ann-adaptive on ann-structural, its rates tuned on the training structures under a "
          "margin (Ms <= 2)")
+register("neural-fly", "controllers.neural_fly:from_checkpoint",
+         "Neural-Fly: ctff-adaptive's feedback, the datasheet model plus a residual on "
+         "features meta-learned across training plants (DAIML), its last layer adapted by the "
+         "composite law (gain matrix P); adapt=false: the prior alone",
+         checkpoint_format="armsim-neural-fly-controller")
 register("ann-mrc", "controllers.ann_mrc:from_checkpoint",
          "the study's neural model-reference controller (NARX plant model + BPTT), kept as "
          "the study made it", checkpoint_format="armsim-ann-controller")

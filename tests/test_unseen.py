@@ -17,6 +17,10 @@ import pytest
 from armsim.experiments.scoreboard import PAYLOADS_KG, SEEN_VARIANTS, UNSEEN_VARIANTS
 from armsim.params import ArmParams, MotorParams, SensorParams
 from armsim.training.cases import ROBUST_CASES, TRAINING_STRUCTURES, TUNING_CASES
+from armsim.training.neural_fly import STRUCTURES as NEURAL_FLY_STRUCTURES
+
+# every structure a training or tuning runs on: the robust forms' and neural-fly's
+ALL_STRUCTURES = TRAINING_STRUCTURES + NEURAL_FLY_STRUCTURES
 
 
 def plant_values(arm, motor, sensor) -> dict[str, float]:
@@ -88,6 +92,18 @@ def seen_plants() -> dict[str, dict[str, tuple[float, float]]]:
         out[f"armsim.training.cases.ROBUST_CASES ({st.name})"] = _box(
             st_arm, motor, st_sensor, d.payload_kg, d.friction_factor, d.resistance_factor,
             d.noise_std_rad)
+    from armsim.training import neural_fly
+
+    for label, d in (("DATA_CASES", neural_fly.DATA_CASES),
+                     ("SELECTION_CASES", neural_fly.SELECTION_CASES)):
+        for st in neural_fly.STRUCTURES:
+            st_arm, st_sensor = st.apply(arm, sensor)
+            box = _box(st_arm, motor, st_sensor, d.payload_kg, d.friction_factor,
+                       d.resistance_factor, d.noise_std_rad)
+            # Stribeck on some of its cases: static friction up to Fc's top plus the excess
+            box["static_friction_nm"] = (0.0, box["coulomb_friction_nm"][1]
+                                         + neural_fly.STRIBECK_STATIC_NM[1])
+            out[f"armsim.training.neural_fly.{label} ({st.name})"] = box
     return out
 
 
@@ -139,6 +155,7 @@ def test_the_seen_plants_come_from_every_trainer():
     sources = seen_plants()
     assert len(sources) >= 6
     assert any("ROBUST_CASES" in name for name in sources)
+    assert any("neural_fly.DATA_CASES" in name for name in sources)
     hull = seen_ranges()
     assert hull["payload_kg"] == (0.0, 2.0)  # the ann gate's 2 kg is the heaviest seen
     assert hull["coulomb_friction_nm"][1] == pytest.approx(2.5 * 0.18)
@@ -158,7 +175,7 @@ def test_no_structural_training_value_is_an_unseen_one(variant):
     unseen = {k: x for k, x in values(variant, PAYLOADS_KG[0]).items() if k in STRUCTURAL}
     nominal = plant_values(ArmParams(), MotorParams(), SensorParams())
     changed = {k: x for k, x in unseen.items() if x != nominal[k]}
-    for st in TRAINING_STRUCTURES:
+    for st in ALL_STRUCTURES:
         st_arm, st_sensor = st.apply(ArmParams(), SensorParams())
         seen = plant_values(st_arm, MotorParams(), st_sensor)
         for k, x in changed.items():
@@ -168,11 +185,12 @@ def test_no_structural_training_value_is_an_unseen_one(variant):
 def test_the_training_structures_stay_off_the_unseen_spans():
     """Flexible joints outside the unseen 10-25 Hz, free play below the unseen 0.5 mrad,
     delays none of the unseen 1, 2, 4 ms: the check can fail (a 15 Hz structure would)."""
-    for st in TRAINING_STRUCTURES:
+    for st in ALL_STRUCTURES:
         assert st.flex_hz is None or not 10.0 <= st.flex_hz <= 25.0, st
         assert st.backlash_rad < 0.3e-3, st
         assert all(abs(st.delay_s - d) > 0.4e-3 for d in (1e-3, 2e-3, 4e-3)), st
-    assert {st.flex_hz is not None for st in TRAINING_STRUCTURES} == {True, False}
+    for structures in (TRAINING_STRUCTURES, NEURAL_FLY_STRUCTURES):
+        assert {st.flex_hz is not None for st in structures} == {True, False}
 
 
 @pytest.mark.parametrize("variant", SEEN_VARIANTS, ids=lambda v: v.name)

@@ -33,7 +33,8 @@ MODEL_BASED = ("ctff-tuned", "ctff-structural", "ctff-adaptive-tuned", "ctff-ada
 STUDY_BASELINES = ("pid", "pid-tuned", "pid2dof-tuned")
 FAMILIES = {"PID": ("pid", "pid-tuned"), "2-DOF PID": TWO_DOF,
             "model-based": MODEL_BASED, "neural": ("ann", "ann-adaptive", "ann-structural",
-                                                       "ann-adaptive-structural", "ann-mrc"),
+                                                       "ann-adaptive-structural", "neural-fly",
+                                                       "ann-mrc"),
             "reinforcement learning": ("rl",)}
 # the adaptive model-based controller, tuned on the training seeds and on the randomised cases:
 # per variant the better of the two is the baseline
@@ -192,7 +193,7 @@ def family_claims(b: SavedBoard) -> list[dict]:
     unseen = b.unseen_variants()
     base = [lab for lab in ADAPTIVE_BASELINES if b.has(lab)]
     if unseen and base:
-        for ann in ("ann-mrc", "ann", "ann-adaptive"):
+        for ann in ("ann-mrc", "ann", "ann-adaptive", "neural-fly"):
             if not b.has(ann):
                 continue
             ratios = {v: b.stat(ann, "ReferenceModelMSE", v)

@@ -22,7 +22,9 @@ LAWS = {"pid": "PID (derivative on the measurement)",
         "ann": "its PI and payload law around the network's feedforward, converged at a hold "
                "(noise gain 1, model at rest)",
         "ann-adaptive": "its PI and payload law, converged at a hold (noise gain 1, model at "
-                        "rest: the weights' speed gate shut)"}
+                        "rest: the weights' speed gate shut)",
+        "neural-fly": "its PI (ctff-adaptive's gains, the model's own rates off), converged at "
+                      "a hold (noise gain 1, model at rest: both speed gates shut, a frozen)"}
 # registered forms whose law is another's (their own checkpoints)
 LAWS.update({"ann-structural": LAWS["ann"], "ann-adaptive-structural": LAWS["ann-adaptive"]})
 LAW_OF = {"ann-structural": "ann", "ann-adaptive-structural": "ann-adaptive"}
