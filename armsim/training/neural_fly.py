@@ -299,7 +299,8 @@ def fit_prior(features: Features, data: dict, ridge: float) -> tuple[np.ndarray,
 
 
 # -- 4. the law ------------------------------------------------------------------------------
-def select_law(plant: PlantDescription, features: Features, a0: np.ndarray, cfg: NeuralFlyTrainConfig,
+def select_law(plant: PlantDescription, features: Features, a0: np.ndarray,
+               cfg: NeuralFlyTrainConfig,
                log: Callable[[str], None] = print) -> tuple[dict, list[dict]]:
     """Stage 4: ``cfg.law`` with the pair (tracking gain, R0) of ``cfg.tracking_gains`` x
     ``cfg.r0s`` whose mean robust loss on the selection cases is lowest (ties: the first);
