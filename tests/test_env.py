@@ -24,7 +24,7 @@ from armsim.params import ArmParams, SimConfig  # noqa: E402
 from armsim.plant import Plant  # noqa: E402
 from armsim.reference_model import ReferenceModel  # noqa: E402
 from armsim.references import RandomStepsReference  # noqa: E402
-from controllers.rl import DEFAULT_POLICY, PolicyError, from_policy, load_controller  # noqa: E402
+from controllers.rl import DEFAULT_POLICY, CheckpointError, from_policy, load_controller  # noqa: E402
 from controllers.rl.policy import MLPPolicy, RLController, save_policy  # noqa: E402
 
 SHORT = {"duration_s": 0.6, "noise_std_rad": 2e-4}  # 30 steps
@@ -241,10 +241,10 @@ def test_controller_is_vectorised_holds_between_samples_and_checks_its_period(tm
             pytest.approx(v[k], abs=1e-12)
     held = [one.compute(t, 0.3, 0.0) for t in (0.0, 0.001, 0.01)]
     assert held[0] == held[1] == held[2]
-    with pytest.raises(PolicyError, match="does not divide"):
+    with pytest.raises(CheckpointError, match="does not divide"):
         from_policy(0.003, 24.0, str(path))
     priv = ObservationSpec(privileged=True)
-    with pytest.raises(PolicyError, match="privileged"):
+    with pytest.raises(CheckpointError, match="privileged"):
         RLController(random_policy(priv), priv, 24.0)
 
 
@@ -253,10 +253,10 @@ def test_a_damaged_policy_file_is_one_line(tmp_path):
     path = save_policy(tmp_path / "p.json", random_policy(spec), spec, 24.0, {})
     npz = path.with_suffix(".npz")
     npz.write_bytes(npz.read_bytes()[:-10])
-    with pytest.raises(PolicyError, match="SHA-256") as exc:
+    with pytest.raises(CheckpointError, match="SHA-256") as exc:
         load_controller(path)
     assert "\n" not in str(exc.value)
-    with pytest.raises(PolicyError, match="not found"):
+    with pytest.raises(CheckpointError, match="not found"):
         load_controller(tmp_path / "missing.json")
 
 

@@ -1,7 +1,7 @@
-"""Checkpoints of the adaptive neural controller: ``ann``'s network arrays and the prior
-weights ``theta0`` in an npz (no pickles) beside a JSON file holding ``ann``'s scalars, the
-adaptive layer's scalars, the control period, the reference model, how it was made and the
-npz's SHA-256 (files and their shared checks: ``controllers.checkpoint_files``).
+"""The checkpoint format of the adaptive neural controller (its :data:`SCHEMA` for
+``controllers.checkpoint``): ``ann``'s network arrays and the prior weights ``theta0`` in the
+npz, and in the JSON ``ann``'s scalars, the adaptive layer's scalars, the control period, the
+reference model, how it was made and the npz's SHA-256.
 
 Loading needs numpy only (no torch).
 """
@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
-from armsim.errors import UserError, cut, short
+from armsim.errors import short
 from armsim.reference_model import ReferenceModel
-from controllers import checkpoint_files as files
-from controllers.ann.checkpoint import check_timing, network_of
+from controllers import checkpoint as ckpt
+from controllers.ann.checkpoint import check_timing, network_of, numbers
 from controllers.ann.network import ARRAYS, FEATURES, FRICTION_SPEED_RAD_S, InverseDynamicsNet
 from controllers.ann.policy import FIXED, TUNED, check_scalars
 from controllers.ann_adaptive.policy import (
@@ -25,21 +25,43 @@ from controllers.ann_adaptive.policy import (
     basis_size,
     check_adaptive,
 )
+from controllers.checkpoint import CheckpointError
 
-FORMAT = "armsim-ann-adaptive-controller"
-FORMAT_VERSION = 1
-DEFAULT_NAME = "controller"
-SAMPLE_EPS_S = 1e-9
+__all__ = ["CheckpointError", "SCHEMA", "checkpoint_paths", "controller_from_checkpoint",
+           "read_checkpoint", "save_checkpoint"]
+
 BASIS = "the network's hidden units and a bias, split by the sign of the model's speed"
 
 
-class CheckpointError(UserError):
-    """A checkpoint that cannot be used; the one-line message names the file and the problem."""
+def _check(meta: dict, arrays: dict, fail: ckpt.Fail) -> tuple[InverseDynamicsNet, np.ndarray]:
+    net = network_of(meta, arrays, fail)
+    k = basis_size(net.hidden)
+    theta0 = arrays.get("theta0")
+    if theta0 is None or np.shape(theta0) != (k,) or not np.all(np.isfinite(theta0)):
+        got = "none" if theta0 is None else f"shape {np.shape(theta0)}"
+        raise fail(f"weights need theta0: {k} finite numbers (the basis of {net.hidden} "
+                   f"hidden units per part), got {got}")
+    if not (isinstance(meta["basis"], dict) and meta["basis"].get("size") == k):
+        raise fail(f"basis {short(meta['basis'])} does not match the weights (size {k})")
+    numbers(meta, "scalars", check_scalars, fail)
+    numbers(meta, "adaptive", check_adaptive, fail)
+    check_timing(meta, fail)
+    return net, np.asarray(theta0, dtype=float)
+
+
+SCHEMA = ckpt.Schema(
+    format="armsim-ann-adaptive-controller", version=1, default_name="controller",
+    required=("network", "basis", "scalars", "adaptive", "control_dt_s", "reference_model"),
+    summary=("created_utc", "git_commit", "control_dt_s", "reference_model", "scalars",
+             "adaptive", "weights_sha256", "command", "seed", "base"),
+    period_key="control_dt_s", period_noun="control period", period_binds="equal",
+    period_why="its noise estimate, reference model and rates are sampled at", check=_check)
+FORMAT = SCHEMA.format
 
 
 def checkpoint_paths(path: Path | str) -> tuple[Path, Path]:
     """(json, npz) of ``NAME.json``, ``NAME.npz``, ``NAME`` or a folder (``folder/controller``)."""
-    return files.checkpoint_paths(path, DEFAULT_NAME)
+    return ckpt.paths(SCHEMA, path)
 
 
 def save_checkpoint(path: Path | str, arrays: dict[str, np.ndarray], theta0: np.ndarray,
@@ -62,7 +84,6 @@ def save_checkpoint(path: Path | str, arrays: dict[str, np.ndarray], theta0: np.
     theta0 = np.asarray(theta0, dtype=float)
     if theta0.shape != (basis_size(net.hidden),) or not np.all(np.isfinite(theta0)):
         raise ValueError(f"theta0 must be {basis_size(net.hidden)} finite numbers")
-    json_path, npz_path = checkpoint_paths(path)
     body = {"network": {"hidden": net.hidden, "features": list(FEATURES),
                         "friction_speed_rad_s": FRICTION_SPEED_RAD_S},
             "basis": {"size": int(theta0.size), "what": BASIS},
@@ -71,17 +92,7 @@ def save_checkpoint(path: Path | str, arrays: dict[str, np.ndarray], theta0: np.
             "control_dt_s": float(control_dt_s),
             "reference_model": reference_model.to_dict()}
     body = {**body, **{k: v for k, v in meta.items() if k not in body}}
-    return files.write_checkpoint(json_path, npz_path,
-                                  {**{k: arrays[k] for k in ARRAYS}, "theta0": theta0}, body,
-                                  FORMAT, FORMAT_VERSION)
-
-
-def _numbers(meta: dict, key: str, fail) -> dict:
-    d = meta[key]
-    if not isinstance(d, dict) or any(isinstance(v, bool) or not isinstance(v, int | float)
-                                      for v in d.values()):
-        raise fail(f"{key} must be an object of numbers, got {short(d)}")
-    return d
+    return ckpt.save(SCHEMA, path, {**{k: arrays[k] for k in ARRAYS}, "theta0": theta0}, body)
 
 
 def read_checkpoint(path: Path | str) -> tuple[dict, InverseDynamicsNet, np.ndarray, Path]:
@@ -92,38 +103,8 @@ def read_checkpoint(path: Path | str) -> tuple[dict, InverseDynamicsNet, np.ndar
             arrays of the wrong shapes or with NaN, scalars missing or out of range, a bad
             control period or reference model.
     """
-    json_path, _ = checkpoint_paths(path)
-
-    def fail(msg: str) -> CheckpointError:
-        return CheckpointError(f"{cut(json_path)}: {msg}")
-
-    meta, arrays = files.read_checkpoint_files(
-        json_path, FORMAT, FORMAT_VERSION, ("network", "basis", "scalars", "adaptive",
-                                            "control_dt_s", "reference_model"),
-        CheckpointError)
-    net = network_of(meta, arrays, fail)
-    k = basis_size(net.hidden)
-    theta0 = arrays.get("theta0")
-    if theta0 is None or np.shape(theta0) != (k,) or not np.all(np.isfinite(theta0)):
-        got = "none" if theta0 is None else f"shape {np.shape(theta0)}"
-        raise fail(f"weights need theta0: {k} finite numbers (the basis of {net.hidden} "
-                   f"hidden units per part), got {got}")
-    if not (isinstance(meta["basis"], dict) and meta["basis"].get("size") == k):
-        raise fail(f"basis {short(meta['basis'])} does not match the weights (size {k})")
-    for key, check in (("scalars", check_scalars), ("adaptive", check_adaptive)):
-        try:
-            check(_numbers(meta, key, fail))
-        except ValueError as exc:
-            raise fail(str(exc)) from None
-    check_timing(meta, fail)
-    return meta, net, np.asarray(theta0, dtype=float), json_path
-
-
-def summary(meta: dict) -> dict:
-    """The metadata a run manifest needs."""
-    keys = ("created_utc", "git_commit", "control_dt_s", "reference_model", "scalars",
-            "adaptive", "weights_sha256", "command", "seed", "base")
-    return {k: meta[k] for k in keys if k in meta}
+    ck = ckpt.load(SCHEMA, path)
+    return ck.meta, *ck.built, ck.json_path
 
 
 def controller_from_checkpoint(path: Path | str, dt_s: float, voltage_limit_v: float,
@@ -134,13 +115,10 @@ def controller_from_checkpoint(path: Path | str, dt_s: float, voltage_limit_v: f
     Raises:
         CheckpointError: as :func:`read_checkpoint`, or another control period.
     """
-    meta, net, theta0, json_path = read_checkpoint(path)
-    tuned_dt = float(meta["control_dt_s"])
-    if abs(dt_s - tuned_dt) > SAMPLE_EPS_S:
-        raise CheckpointError(f"{cut(json_path)}: tuned at a control period of {tuned_dt:g} "
-                              f"s; it cannot run at {dt_s:g} s (its noise estimate, reference "
-                              f"model and rates are sampled at {tuned_dt:g} s)")
-    info = {"checkpoint": str(json_path), "checkpoint_meta": summary(meta)}
+    ck = ckpt.load(SCHEMA, path)
+    ckpt.check_period(ck, dt_s)
+    meta, (net, theta0) = ck.meta, ck.built
+    info = {"checkpoint": str(ck.json_path), "checkpoint_meta": ckpt.summary(SCHEMA, meta)}
     return AdaptiveNeuralController(net, meta["scalars"], meta["adaptive"], theta0, dt_s,
                                     voltage_limit_v, ReferenceModel(**meta["reference_model"]),
                                     info, n_arms, adapt)

@@ -8,7 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from controllers.ann_mrc.checkpoint import CheckpointError, controller_from_checkpoint
-from controllers.ann_mrc.policy import SAMPLE_EPS_S, NeuralModelReferenceController
+from controllers.ann_mrc.policy import NeuralModelReferenceController
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "default.json"
 
@@ -44,14 +44,8 @@ def from_checkpoint(dt_s: float, voltage_limit_v: float, checkpoint: str | None 
         CheckpointError: as :func:`load_controller`, or a call period that does not divide
             the sample time (the network would run at the wrong rate).
     """
-    ctrl = load_controller(checkpoint, voltage_limit_v=voltage_limit_v, n_arms=n_arms)
-    ratio = ctrl.sample_time_s / dt_s
-    if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) * dt_s > SAMPLE_EPS_S:
-        raise CheckpointError(f"the control period {dt_s:g} s does not divide the network's "
-                              f"sample time {ctrl.sample_time_s:g} s "
-                              f"({ctrl.info.get('checkpoint', 'checkpoint')}); use a control "
-                              f"period of {ctrl.sample_time_s:g} s or a divisor of it")
-    return ctrl
+    return controller_from_checkpoint(DEFAULT_CHECKPOINT if checkpoint is None else checkpoint,
+                                      voltage_limit_v, dt_s, n_arms, binds="divides")
 
 
 __all__ = ["NeuralModelReferenceController", "CheckpointError", "DEFAULT_CHECKPOINT",

@@ -19,12 +19,10 @@ from pathlib import Path
 import numpy as np
 
 from armsim.envs.task import ObservationSpec, Observer
-from armsim.errors import UserError
-from controllers import checkpoint_files as files
+from controllers import checkpoint as ckpt
 from controllers.base import Controller
+from controllers.checkpoint import CheckpointError
 
-FORMAT = "armsim-rl-policy"
-FORMAT_VERSION = 1
 SAMPLE_EPS_S = 1e-6  # a call within this of the next sample instant counts as on it
 OUTPUTS = ("clip", "tanh")
 # Rows per matrix product: a (168, 64) x (64, 64) product made OpenBLAS start its threads,
@@ -32,10 +30,6 @@ OUTPUTS = ("clip", "tanh")
 # single-threaded.
 ROW_BLOCK = 16
 ACTIVATIONS = {"tanh": np.tanh, "relu": lambda x: np.maximum(x, 0.0)}
-
-
-class PolicyError(UserError):
-    """A policy file that cannot be used (one line: the file and the problem)."""
 
 
 @dataclass(frozen=True)
@@ -97,34 +91,7 @@ class MLPPolicy:
         return out
 
 
-def policy_paths(path: Path | str) -> tuple[Path, Path]:
-    """(json, npz) of a policy given as ``NAME.json``, ``NAME.npz``, ``NAME`` or a folder
-    (then ``folder/policy.*``)."""
-    return files.checkpoint_paths(path, "policy")
-
-
-def save_policy(path: Path | str, policy: MLPPolicy, spec: ObservationSpec,
-                supply_voltage_v: float, meta: dict) -> Path:
-    """Write the weights, then the metadata (``checkpoint_files``); returns the JSON path."""
-    json_path, npz_path = policy_paths(path)
-    return files.write_checkpoint(json_path, npz_path, policy.arrays(), {
-        "observation": spec.to_dict(), "supply_voltage_v": float(supply_voltage_v),
-        "network": {"hidden": policy.hidden, "activation": policy.activation,
-                    "output": policy.output, "epsilon": policy.epsilon,
-                    "clip_obs": policy.clip_obs, "layers": len(policy.weights)}, **meta},
-        FORMAT, FORMAT_VERSION)
-
-
-def load_policy(path: Path | str) -> tuple[MLPPolicy, ObservationSpec, dict]:
-    """Read and check a policy file: (network, observation spec, metadata).
-
-    Raises:
-        PolicyError: missing, damaged or altered files, or not an armsim RL policy.
-    """
-    json_path, _ = policy_paths(path)
-    meta, arrays = files.read_checkpoint_files(json_path, FORMAT, FORMAT_VERSION,
-                                               ("network", "observation", "supply_voltage_v"),
-                                               PolicyError)
+def _check(meta: dict, arrays: dict, fail: ckpt.Fail) -> tuple[MLPPolicy, ObservationSpec]:
     try:
         net = meta["network"]
         n = int(net["layers"])
@@ -136,13 +103,49 @@ def load_policy(path: Path | str) -> tuple[MLPPolicy, ObservationSpec, dict]:
         spec = ObservationSpec.from_dict(meta["observation"])
         supply = float(meta["supply_voltage_v"])
     except (KeyError, TypeError, ValueError) as exc:
-        raise PolicyError(f"{json_path}: damaged policy: {type(exc).__name__}: {exc}") from None
+        raise fail(f"damaged policy: {type(exc).__name__}: {exc}") from None
     if spec.size != policy.n_inputs:
-        raise PolicyError(f"{json_path}: the network takes {policy.n_inputs} inputs, the "
-                          f"observation has {spec.size}")
+        raise fail(f"the network takes {policy.n_inputs} inputs, the observation has "
+                   f"{spec.size}")
     if not (math.isfinite(supply) and supply > 0):
-        raise PolicyError(f"{json_path}: supply_voltage_v must be > 0, got {supply!r}")
-    return policy, spec, {**meta, "policy_file": str(json_path)}
+        raise fail(f"supply_voltage_v must be > 0, got {supply!r}")
+    ckpt.check_number({"sample_time_s": spec.sample_time_s}, "sample_time_s", 10.0, fail)
+    return policy, spec
+
+
+SCHEMA = ckpt.Schema(
+    format="armsim-rl-policy", version=1, default_name="policy",
+    required=("network", "observation", "supply_voltage_v"),
+    summary=("algorithm", "total_timesteps"),
+    period_key="observation.sample_time_s", period_noun="policy's sample time",
+    period_binds="divides", period_why="its observation is sampled at", check=_check)
+FORMAT = SCHEMA.format
+
+
+def policy_paths(path: Path | str) -> tuple[Path, Path]:
+    """(json, npz) of a policy given as ``NAME.json``, ``NAME.npz``, ``NAME`` or a folder
+    (then ``folder/policy.*``)."""
+    return ckpt.paths(SCHEMA, path)
+
+
+def save_policy(path: Path | str, policy: MLPPolicy, spec: ObservationSpec,
+                supply_voltage_v: float, meta: dict) -> Path:
+    """Write the weights, then the metadata (``controllers.checkpoint``); returns the JSON
+    path."""
+    return ckpt.save(SCHEMA, path, policy.arrays(), {
+        "observation": spec.to_dict(), "supply_voltage_v": float(supply_voltage_v),
+        "network": {"hidden": policy.hidden, "activation": policy.activation,
+                    "output": policy.output, "epsilon": policy.epsilon,
+                    "clip_obs": policy.clip_obs, "layers": len(policy.weights)}, **meta})
+
+
+def load_policy(path: Path | str) -> ckpt.Checkpoint:
+    """Read and check a policy file; its ``built`` is (network, observation spec).
+
+    Raises:
+        CheckpointError: missing, damaged or altered files, or not an armsim RL policy.
+    """
+    return ckpt.load(SCHEMA, path)
 
 
 class RLController(Controller):
@@ -158,7 +161,7 @@ class RLController(Controller):
         info: what :meth:`describe` adds.
 
     Raises:
-        PolicyError: a policy trained on privileged observations (true speed and current),
+        CheckpointError: a policy trained on privileged observations (true speed and current),
             which a controller does not get.
     """
 
@@ -169,10 +172,10 @@ class RLController(Controller):
                  n_arms: int = 1) -> None:
         super().__init__(spec.sample_time_s, voltage_limit_v or supply_voltage_v)
         if spec.privileged:
-            raise PolicyError("this policy was trained with privileged observations (true "
+            raise CheckpointError("this policy was trained with privileged observations (true "
                               "speed and current); a controller sees only the encoder")
         if policy.n_inputs != spec.size:
-            raise PolicyError(f"the network takes {policy.n_inputs} inputs, the observation "
+            raise CheckpointError(f"the network takes {policy.n_inputs} inputs, the observation "
                               f"has {spec.size}")
         self.policy, self.spec = policy, spec
         self.sample_time_s = spec.sample_time_s
