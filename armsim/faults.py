@@ -33,6 +33,7 @@ from typing import ClassVar
 import numpy as np
 
 from armsim.params import ParamError, _check
+from armsim.quantity import PAYLOAD_MASS
 
 MAX_TIME_S = 1e5  # as SimConfig.duration_s
 
@@ -114,7 +115,8 @@ class PayloadChange:
 
     def __post_init__(self) -> None:
         _check("payload_change time_s", self.time_s, low_open=False, high=MAX_TIME_S)
-        _check("payload_change payload_kg", self.payload_kg, low_open=False, high=100.0)
+        _check("payload_change payload_kg", self.payload_kg, low_open=False,
+               high=PAYLOAD_MASS.high)
 
 
 FAULT_TYPES = {c.kind: c for c in (SensorNoise, EncoderDropout, SupplySag, TorqueImpulse,

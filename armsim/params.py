@@ -10,6 +10,7 @@ import math
 from dataclasses import asdict, dataclass, fields, replace
 
 from armsim.errors import UserError, short
+from armsim.quantity import PAYLOAD_MASS
 
 GRAVITY_M_S2 = 9.81  # matches <option gravity="0 0 -9.81"> in arm_models/scene.xml
 
@@ -230,7 +231,7 @@ class ArmParams(_Params):
             object.__setattr__(self, "joint_stiffness_nm_per_rad", None)
         _check("link_length_m", self.link_length_m, high=10.0)
         _check("link_mass_kg", self.link_mass_kg, high=100.0)
-        _check("payload_kg", self.payload_kg, low_open=False, high=100.0)
+        _check("payload_kg", self.payload_kg, low_open=False, high=PAYLOAD_MASS.high)
         _check("payload_radius_m", self.payload_radius_m, high=1.0)
         _check("viscous_damping_nm_s_per_rad", self.viscous_damping_nm_s_per_rad,
                low_open=False, high=1e3)

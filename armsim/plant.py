@@ -112,6 +112,7 @@ from armsim.params import (
     SimConfig,
     check_flexible_step,
 )
+from armsim.quantity import PAYLOAD_MASS
 from armsim.resources import check_memory
 from armsim.sensor import Encoder, delayed_angle, read_arm, record_angle
 from armsim.trajectory import ARM_COLUMNS, Trajectory
@@ -122,7 +123,7 @@ RECORDED = ("angle_rad", "velocity_rad_s", "voltage_v", "current_a", "torque_nm"
 # for the slowest compiled law on 2 cores), so that a signal acts at once (the main thread runs
 # its handler there; a shard's thread stops there once the handler has noted it).
 CHECK_ARM_STEPS = 50_000
-MAX_PAYLOAD_KG = 100.0
+MAX_PAYLOAD_KG = PAYLOAD_MASS.high
 MAX_TORQUE_NM = mujoco.mjMAXVAL  # 1e10: MuJoCo zeroes a larger control (a "huge value" warning)
 # Memory of a recorded episode, per physics step and arm: the record (5 x 8 bytes) and the
 # reference row (8), then the trajectory's 8 columns and the metrics' working arrays (about

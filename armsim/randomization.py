@@ -29,6 +29,7 @@ import numpy as np
 
 from armsim.evaluate import Cases
 from armsim.params import ArmParams, MotorParams, ParamError, SensorParams, SimConfig
+from armsim.quantity import PAYLOAD_MASS
 from armsim.references import RandomStepsReference
 
 SEED_LOW = 2**32  # reference and noise seeds of random cases are drawn from [2^32, 2^62)
@@ -87,7 +88,8 @@ class CaseDistribution:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name, low, high in (("payload_kg", 0.0, 100.0), ("friction_factor", 0.0, 100.0),
+        for name, low, high in (("payload_kg", 0.0, PAYLOAD_MASS.high),
+                                ("friction_factor", 0.0, 100.0),
                                 ("resistance_factor", 1e-3, 100.0), ("noise_std_rad", 0.0, 1.0),
                                 ("level_rad", -math.pi, math.pi), ("hold_s", 1e-3, 1e4)):
             object.__setattr__(self, name, _range(name, getattr(self, name), low, high))

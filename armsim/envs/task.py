@@ -36,7 +36,8 @@ from armsim.errors import UserError
 from armsim.faults import Faults, PayloadChange, fault_from_dict
 from armsim.ops import ops_for
 from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
-from armsim.plant import MAX_PAYLOAD_KG, Plant
+from armsim.plant import Plant
+from armsim.quantity import PAYLOAD_MASS, check, declare, quantity_of
 from armsim.reference_model import ReferenceModel
 from armsim.references import (
     REFERENCE_TYPES,
@@ -72,25 +73,17 @@ def _fail(msg: str) -> EnvConfigError:
     return EnvConfigError(f"{ENV_NAME}: {msg}")
 
 
-def _number(name: str, value, low: float = -math.inf, high: float = math.inf,
-            low_open: bool = False) -> float:
-    ok = isinstance(value, int | float) and not isinstance(value, bool) \
-        and math.isfinite(value) and (value > low if low_open else value >= low) \
-        and value <= high
-    if not ok:
-        lo = "(" if low_open else "["
-        raise _fail(f"{name} must be a number in {lo}{low:g}, {high:g}], got {value!r}")
-    return float(value)
-
-
-def _pair(name: str, value, low: float, high: float, what: str) -> tuple[float, float]:
+def _pair(name: str, value, q) -> tuple[float, float]:
+    """A pair (LO, HI) of the quantity ``q``, LO <= HI (each checked later by its bounds)."""
     if not (isinstance(value, Sequence) and not isinstance(value, str) and len(value) == 2):
-        raise _fail(f"{name} must be a pair (LO, HI) of {what} in [{low:g}, {high:g}], "
+        raise _fail(f"{name} must be a pair (LO, HI) ({q.unit}) in {q.bounds_text}, "
                     f"got {value!r}")
-    lo, hi = (_number(name, v, low, high) for v in value)
-    if lo > hi:
+    problem = q.problem(value[0]) or q.problem(value[1])
+    if problem:
+        raise _fail(f"{name} {problem}")
+    if value[0] > value[1]:
         raise _fail(f"{name} must have LO <= HI, got {value!r}")
-    return lo, hi
+    return float(value[0]), float(value[1])
 
 
 @dataclass(frozen=True)
@@ -227,27 +220,43 @@ def _params(cls, value, name: str):
 
 @dataclass(frozen=True)
 class ArmPositionConfig:
-    """The options of ``ArmPosition-v0``, checked on construction (see the env's docstring
-    for each one's meaning). Bad values raise :class:`EnvConfigError` with one line."""
+    """The options of ``ArmPosition-v0``, each declared once with its unit, bounds and help
+    (the table of docs/gymnasium.md and the flags of ``armsim train rl`` come from here),
+    checked on construction. Bad values raise :class:`EnvConfigError` with one line."""
 
-    payload_kg: float | tuple[float, float] = (0.0, 1.0)
+    payload_kg: float | tuple[float, float] = declare(
+        (0.0, 1.0), quantity=PAYLOAD_MASS.with_(help="tip payload: a number (fixed) or a range "
+                                                "(LO, HI) drawn per episode"))
     reference: object = "random_steps"
-    reference_range_rad: tuple[float, float] = (RandomStepsReference.low_rad,
-                                                 RandomStepsReference.high_rad)
-    reference_hold_s: tuple[float, float] = (RandomStepsReference.min_hold_s,
-                                             RandomStepsReference.max_hold_s)
-    duration_s: float = 10.0
-    control_dt_s: float = 0.02
-    physics_dt_s: float = 0.001
-    noise_std_rad: float = 0.0
-    encoder_counts: int = SensorParams().counts_per_rev
+    reference_range_rad: tuple[float, float] = declare(
+        (RandomStepsReference.low_rad, RandomStepsReference.high_rad), unit="rad",
+        bounds=(-math.pi, math.pi),
+        help="levels (LO, HI) of the random steps / the step")
+    reference_hold_s: tuple[float, float] = declare(
+        (RandomStepsReference.min_hold_s, RandomStepsReference.max_hold_s), unit="s",
+        bounds=(1e-3, 1e4),
+        help="hold (LO, HI) of each random step (\"step\": its time)")
+    duration_s: float = declare(10.0, unit="s", bounds=(0, 3600), low_open=True,
+                                help="episode length (a whole number of control periods)")
+    control_dt_s: float = declare(0.02, unit="s", bounds=(0, 1.0), low_open=True,
+                                  help="control period (a whole multiple of physics_dt_s)")
+    physics_dt_s: float = declare(0.001, unit="s", bounds=(1e-5, 0.01),
+                                  help="MuJoCo and motor step")
+    noise_std_rad: float = declare(0.0, unit="rad", bounds=(0, 1.0),
+                                   help="Gaussian encoder noise")
+    encoder_counts: int = declare(SensorParams().counts_per_rev, bounds=(0, 10**9),
+                                  help="encoder counts per joint revolution (0: exact)")
     faults: object = ()
-    initial_angle_rad: float = 0.0
+    initial_angle_rad: float = declare(0.0, unit="rad", bounds=(-math.pi, math.pi),
+                                       help="starting angle")
     privileged: bool = False
-    error_scale_rad: float = 0.1
-    effort_weight: float = 0.01
-    rate_weight: float = 0.0
-    integral_limit_rad_s: float = 0.2
+    error_scale_rad: float = declare(0.1, unit="rad", bounds=(0, 10.0), low_open=True,
+                                     help="reward: the error that costs 1 per step")
+    effort_weight: float = declare(0.01, bounds=(0, 1e3), help="reward weight of u^2")
+    rate_weight: float = declare(0.0, bounds=(0, 1e3),
+                                 help="reward weight of (u - u_prev)^2, against chatter")
+    integral_limit_rad_s: float = declare(0.2, unit="rad*s", bounds=(0, 100.0),
+                                          help="bound of the error integral")
     reference_model: object = field(default_factory=ReferenceModel)
     arm: object = None
     motor: object = None
@@ -256,46 +265,26 @@ class ArmPositionConfig:
         def put(name, value):
             object.__setattr__(self, name, value)
 
-        p = self.payload_kg
-        if isinstance(p, int | float) and not isinstance(p, bool):
-            put("payload_kg", _number("payload_kg", p, 0.0, MAX_PAYLOAD_KG))
-        else:
-            put("payload_kg", _pair("payload_kg", p, 0.0, MAX_PAYLOAD_KG,
-                                    "masses (kg), or one mass,"))
+        for name in ("payload_kg", "reference_range_rad", "reference_hold_s"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and not isinstance(value, bool)
+                    and name == "payload_kg"):
+                put(name, _pair(name, value, quantity_of(type(self), name)))
+        check(self, ENV_NAME, EnvConfigError, coerce=True)
         put("reference", _reference_option(self.reference))
-        put("reference_range_rad", _pair("reference_range_rad", self.reference_range_rad,
-                                         -math.pi, math.pi, "angles (rad)"))
         if self.reference_range_rad[0] == self.reference_range_rad[1]:
             raise _fail(f"reference_range_rad must have LO < HI, got "
                         f"{self.reference_range_rad!r}")
-        put("reference_hold_s", _pair("reference_hold_s", self.reference_hold_s, 1e-3, 1e4,
-                                      "hold times (s)"))
-        put("physics_dt_s", _number("physics_dt_s", self.physics_dt_s, 1e-5, 0.01))
-        put("control_dt_s", _number("control_dt_s", self.control_dt_s, self.physics_dt_s, 1.0))
         ratio = self.control_dt_s / self.physics_dt_s
-        if abs(ratio - round(ratio)) > 1e-6:
+        if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
             raise _fail(f"control_dt_s ({self.control_dt_s:g} s) must be a whole multiple of "
                         f"physics_dt_s ({self.physics_dt_s:g} s)")
-        put("duration_s", _number("duration_s", self.duration_s, 0.0, 3600.0, low_open=True))
         periods = self.duration_s / self.control_dt_s
         if periods < 1 - 1e-9 or abs(periods - round(periods)) > 1e-6:
             raise _fail(f"duration_s ({self.duration_s:g} s) must be a whole number (>= 1) of "
                         f"control periods ({self.control_dt_s:g} s)")
-        put("noise_std_rad", _number("noise_std_rad", self.noise_std_rad, 0.0, 1.0))
-        if not (isinstance(self.encoder_counts, int) and not isinstance(self.encoder_counts, bool)
-                and 0 <= self.encoder_counts <= 10**9):
-            raise _fail(f"encoder_counts must be an integer in [0, 1e9] (0: exact), got "
-                        f"{self.encoder_counts!r}")
-        put("initial_angle_rad", _number("initial_angle_rad", self.initial_angle_rad,
-                                         -math.pi, math.pi))
         if not isinstance(self.privileged, bool):
             raise _fail(f"privileged must be true or false, got {self.privileged!r}")
-        put("error_scale_rad", _number("error_scale_rad", self.error_scale_rad, 0.0, 10.0,
-                                       low_open=True))
-        for name in ("effort_weight", "rate_weight"):
-            put(name, _number(name, getattr(self, name), 0.0, 1e3))
-        put("integral_limit_rad_s", _number("integral_limit_rad_s",
-                                            self.integral_limit_rad_s, 0.0, 100.0))
         rm = self.reference_model
         if isinstance(rm, dict):
             try:
@@ -398,8 +387,10 @@ def check_reset_options(options: dict | None) -> dict:
                     f"{', '.join(RESET_OPTIONS)}")
     out = {}
     if "payload_kg" in options:
-        out["payload_kg"] = _number("reset option payload_kg", options["payload_kg"], 0.0,
-                                    MAX_PAYLOAD_KG)
+        problem = PAYLOAD_MASS.problem(options["payload_kg"])
+        if problem:
+            raise _fail(f"reset option payload_kg {problem}")
+        out["payload_kg"] = float(options["payload_kg"])
     if "reference" in options:
         out["reference"] = _reference_option(options["reference"])
     return out

@@ -17,6 +17,7 @@ import numpy as np
 from armsim.errors import UserError
 from armsim.params import ArmParams, SensorParams, SimConfig
 from armsim.plant import Plant
+from armsim.quantity import PAYLOAD_MASS
 from armsim.training.cases import TEST_SEEDS, suite_reference
 
 
@@ -39,8 +40,9 @@ class SwitchingRun:
 
     def __post_init__(self) -> None:
         lo, hi = self.payload_range_kg
-        if not 0 <= lo <= hi <= 100:
-            raise UserError(f"payload range must satisfy 0 <= low <= high <= 100 kg, got "
+        if not 0 <= lo <= hi <= PAYLOAD_MASS.high:
+            raise UserError(f"payload range must satisfy 0 <= low <= high <= "
+                            f"{PAYLOAD_MASS.high:g} kg, got "
                             f"{self.payload_range_kg}")
         if not 0 < self.switch_every_s < self.duration_s:
             raise UserError(f"the payload switches every {self.switch_every_s:g} s: need 0 < "

@@ -60,6 +60,7 @@ from armsim.params import (
     SensorParams,
     SimConfig,
 )
+from armsim.quantity import PAYLOAD_MASS
 from armsim.references import StepReference
 from armsim.training.cases import SELECTION_SEEDS, TEST_SEEDS, TRAIN_SEEDS, suite_reference
 from controllers.registry import Stacked
@@ -244,8 +245,9 @@ class Suite:
         if not self.seeds or len(set(self.seeds)) != len(self.seeds) or any(
                 not (isinstance(s, int) and 0 <= s < 2**63) for s in self.seeds):
             raise UserError(f"seeds must be distinct integers >= 0, got {list(self.seeds)}")
-        if not self.payloads_kg or any(not 0 <= p <= 100 for p in self.payloads_kg):
-            raise UserError(f"payloads must be in [0, 100] kg, got {list(self.payloads_kg)}")
+        if not self.payloads_kg or any(PAYLOAD_MASS.problem(p) for p in self.payloads_kg):
+            raise UserError(f"payloads must be in {PAYLOAD_MASS.bounds_text} kg, got "
+                            f"{list(self.payloads_kg)}")
         if not self.variants or len({v.name for v in self.variants}) != len(self.variants):
             raise UserError("need at least one variant, each once")
         SimConfig(duration_s=self.duration_s)  # checks the duration

@@ -51,6 +51,7 @@ from armsim.evaluate import cases_of, evaluate, model_outputs, reference_model_o
 from armsim.metrics import HIGHER_IS_BETTER, SUMMARY_METRICS
 from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
 from armsim.plant import BYTES_PER_ARM_STEP
+from armsim.quantity import PAYLOAD_MASS
 from armsim.randomization import draw
 from armsim.resources import check_memory
 from armsim.training.cases import (
@@ -151,8 +152,9 @@ class TuningSpec:
             raise bad(f"unknown metric {self.metric!r}; allowed: {', '.join(SUMMARY_METRICS)}")
         else:
             check_train_seeds(self.seeds)
-        if not self.payloads_kg or any(not 0 <= p <= 100 for p in self.payloads_kg):
-            raise bad(f"payloads must be in [0, 100] kg, got {list(self.payloads_kg)}")
+        if not self.payloads_kg or any(PAYLOAD_MASS.problem(p) for p in self.payloads_kg):
+            raise bad(f"payloads must be in {PAYLOAD_MASS.bounds_text} kg, got "
+                      f"{list(self.payloads_kg)}")
         SimConfig(duration_s=self.duration_s)
         for name, v, lo in (("maxiter", self.maxiter, 0), ("popsize", self.popsize, 1),
                             ("seed", self.seed, 0)):

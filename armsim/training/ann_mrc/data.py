@@ -28,6 +28,7 @@ from armsim.errors import UserError
 from armsim.io import atomic_write_bytes, atomic_write_json, npz_problem
 from armsim.params import ArmParams, MotorParams, ParamError, SimConfig
 from armsim.plant import Plant
+from armsim.quantity import PAYLOAD_MASS
 from armsim.reference_model import ReferenceModel
 from controllers.base import Controller
 from controllers.pid import PID
@@ -85,7 +86,8 @@ class ExcitationConfig:
                 ("episode_s", lambda v: fin(v) and v >= 10 * ts, "be at least 10 samples long"),
                 *((n, lambda v: len(v) == 2 and fin(v[0]) and fin(v[1]) and 0.0 <= v[0] <= v[1],
                    "be (low, high) with 0.0 <= low <= high") for n in ranges),
-                ("payload_range_kg", lambda v: v[1] <= 100.0, "lie in [0, 100] kg"),
+                ("payload_range_kg", lambda v: v[1] <= PAYLOAD_MASS.high,
+                 f"lie in {PAYLOAD_MASS.bounds_text} kg"),
                 ("reference_range_rad", lambda v: 0 < v <= math.pi, "be in (0, pi]"),
                 ("smooth_fraction", lambda v: 0 <= v <= 1, "be in [0, 1]"),
                 ("perturbation_v", lambda v: fin(v) and 0 <= v <= 1000.0,

@@ -27,6 +27,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from armsim.params import ArmParams, MotorParams
+from armsim.quantity import PAYLOAD_MASS
 from armsim.reference_model import ReferenceModel
 from armsim.training.ann_mrc.bptt import train_controllers
 from armsim.training.ann_mrc.data import (
@@ -98,8 +99,9 @@ class AnnMrcTrainConfig:
             raise ValueError(f"activation must be one of {', '.join(ACTIVATIONS)}, got "
                              f"{self.activation!r}")
         lo, hi = self.payload_range_kg
-        if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi <= 100):
-            raise ValueError(f"payload range must satisfy 0 <= low <= high <= 100 kg, got "
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi <= PAYLOAD_MASS.high):
+            raise ValueError(f"payload range must satisfy 0 <= low <= high <= "
+                             f"{PAYLOAD_MASS.high:g} kg, got "
                              f"{lo} {hi}")
         if not (math.isfinite(self.sequence_s)
                 and self.sequence_s >= 10 * self.sample_time_s):
