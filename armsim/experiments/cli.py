@@ -122,6 +122,45 @@ def integer(low: int, high: int) -> Callable[[str], int]:
     return number(low, high, integer=True)
 
 
+def quantity_type(q) -> Callable[[str], float]:
+    """The argparse type of a declared ``armsim.quantity.Quantity`` (its bounds)."""
+    return number(q.low, q.high, low_open=q.low_open, integer=q.integer)
+
+
+def payload_kg(text: str) -> float:
+    """An argparse type: a payload mass, kg, within the project's one bound
+    (``armsim.quantity.PAYLOAD_MASS``)."""
+    from armsim.quantity import PAYLOAD_MASS
+
+    return quantity_type(PAYLOAD_MASS)(text)
+
+
+def add_flag(p, flag: str, source, name: str | None = None, *, default=None,
+             help: str | None = None, **kw) -> None:
+    """The flag of a declared quantity: ``source`` a ``Quantity``, or a dataclass whose field
+    ``name`` (default: the flag's name) declares one (then the default is the field's). Type,
+    bounds, unit and help come from the declaration; ``help`` replaces its text, ``kw`` goes
+    to ``add_argument`` (nargs, metavar, dest)."""
+    from armsim.quantity import Quantity, default_of, quantity_of
+
+    if isinstance(source, Quantity):
+        q = source
+    else:
+        name = name or flag.lstrip("-").replace("-", "_")
+        q = quantity_of(source, name)
+        default = default_of(source, name) if default is None else default
+    if isinstance(default, tuple):
+        default = list(default)
+    if isinstance(default, list):
+        shown = " ".join(f"{v:g}" for v in default) if len(default) <= 4 else \
+            f"{default[0]:g} ... {default[-1]:g}, {len(default)} values"
+    else:
+        shown = "none" if default is None else f"{default:g}"
+    unit = f", {q.unit}" if q.unit else ""
+    p.add_argument(flag, type=quantity_type(q), default=default,
+                   help=f"{help or q.help}{unit} ({shown})", **kw)
+
+
 def path_arg(text: str) -> Path:
     """An argparse type for a file or folder path (refuses what no file system takes)."""
     problem = path_problem(text)
@@ -148,8 +187,11 @@ def payload_change(text: str) -> tuple[float, float]:
         t, kg = (float(x) for x in text.split(":"))
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected T:KG, e.g. 3:1.5, got {text!r}") from None
-    if not (math.isfinite(t) and math.isfinite(kg) and 0 <= t <= 1e5 and 0 <= kg <= 100):
-        raise argparse.ArgumentTypeError(f"{text!r}: need T in [0, 1e5] s and KG in [0, 100]")
+    from armsim.quantity import PAYLOAD_MASS
+
+    if not (math.isfinite(t) and 0 <= t <= 1e5) or PAYLOAD_MASS.problem(kg):
+        raise argparse.ArgumentTypeError(f"{text!r}: need T in [0, 1e5] s and KG in "
+                                         f"{PAYLOAD_MASS.bounds_text}")
     return t, kg
 
 

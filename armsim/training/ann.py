@@ -24,7 +24,8 @@ import numpy as np
 from armsim.errors import TrainingError, UserError
 from armsim.evaluate import cases_of, evaluate, model_outputs
 from armsim.metrics import WRONG_WAY_MIN_RAD
-from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig, check_fields
+from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
+from armsim.quantity import SEED, Quantity, check, declare
 from armsim.randomization import CaseDistribution, draw, scaled_plant
 from armsim.reference_model import ReferenceModel
 from armsim.references import RandomStepsReference
@@ -51,6 +52,14 @@ GATE_FRICTION = (1.0, 2.0)
 GATE_RESISTANCE = (1.0, 1.3)  # the random-step gate's resistance factors
 GATE_DURATION_S = 20.0  # each random-step reference of the gate (the scoreboard's length)
 DETECTORS = ("LimitCycle", "LimitCycleAmplitude", "WrongWayKick")  # what the gate reads
+# Declared once for both neural trainings (``ann``, ``ann-adaptive``) and their flags
+GENERATIONS = Quantity("CMA-ES generations", integer=True, low=0, high=10_000)
+POPSIZE = Quantity("CMA-ES candidates per generation", integer=True, low=2, high=1000)
+GATE_HOLD = Quantity("hold of each step of the selection gate", "s", 1.0, 3600.0)
+GATE_SEEDS = SEED.with_(help="random-step references of the gate's second part, never the "
+                             "scoreboard's test seeds (none: skip it)")
+CASES = Quantity("randomised cases", integer=True, low=1, high=10_000)
+CASE_DURATION = Quantity("length of each identification and tuning case", "s", 5.0, 3600.0)
 
 
 @dataclass(frozen=True)
@@ -74,39 +83,35 @@ class AnnTrainConfig:
             empty: none).
     """
 
-    seed: int = 0
+    seed: int = declare(0, quantity=SEED.with_(
+        help="shifts the identification draw; seeds the network and the CMA-ES"))
     ident: CaseDistribution = IDENT_CASES
-    stride: int = 5
-    min_speed_rad_s: float = 0.02
-    hidden: int = 16
-    train_samples: int = 200_000
-    validation_samples: int = 100_000
-    epochs: int = 100
-    batch_size: int = 2048
-    learning_rate: float = 3e-3
-    lbfgs_iterations: int = 60
+    stride: int = declare(5, bounds=(1, 10**6), help="keep every STRIDE-th step")
+    min_speed_rad_s: float = declare(0.02, unit="rad/s", bounds=(0, math.inf), low_open=True,
+                                     help="slower samples are dropped")
+    hidden: int = declare(16, bounds=(1, 1000), help="tanh units per part of the network")
+    train_samples: int = declare(200_000, bounds=(100, 10**8),
+                                 help="samples the network is fitted on")
+    validation_samples: int = declare(100_000, bounds=(1, 10**9),
+                                      help="samples of the validation RMS")
+    epochs: int = declare(100, bounds=(0, 100_000), help="Adam epochs")
+    batch_size: int = declare(2048, bounds=(1, 10**9), help="Adam minibatch")
+    learning_rate: float = declare(3e-3, bounds=(0, math.inf), low_open=True,
+                                   help="Adam learning rate")
+    lbfgs_iterations: int = declare(60, bounds=(0, 100_000), help="L-BFGS iterations after Adam")
     tuning: CaseDistribution = TUNING_CASES
-    generations: int = 16
-    popsize: int = 10
-    step: float = 0.25
+    generations: int = declare(16, quantity=GENERATIONS)
+    popsize: int = declare(10, quantity=POPSIZE)
+    step: float = declare(0.25, bounds=(0, math.inf), low_open=True,
+                          help="CMA-ES initial sigma in the unit box")
     fixed: dict = field(default_factory=lambda: dict(FIXED))
-    gate_hold_s: float = GATE_HOLD_S
-    gate_seeds: tuple[int, ...] = SELECTION_SEEDS
+    gate_hold_s: float = declare(GATE_HOLD_S, quantity=GATE_HOLD)
+    gate_seeds: tuple[int, ...] = declare(SELECTION_SEEDS, quantity=GATE_SEEDS)
 
     def __post_init__(self) -> None:
-        check_fields(self, "neural training", ints={
-            "seed": (0, 2**32 - 1), "stride": (1, 10**6), "hidden": (1, 1000),
-            "train_samples": (100, 10**9), "validation_samples": (1, 10**9), "epochs": (0, 10**6),
-            "batch_size": (1, 10**9), "lbfgs_iterations": (0, 10**6),
-            "generations": (0, 10**6), "popsize": (2, 10**4)},
-            numbers={k: (0, math.inf) for k in ("min_speed_rad_s", "learning_rate", "step",
-                                                "gate_hold_s")})
+        check(self, "neural training")
         if set(self.fixed) != set(FIXED):
             raise UserError(f"neural training: fixed must set {', '.join(FIXED)}")
-        if not all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v < 2**32
-                   for v in self.gate_seeds):
-            raise UserError(f"neural training: gate_seeds must be integers in [0, 2^32), got "
-                            f"{self.gate_seeds!r}")
 
     @property
     def ident_cases(self) -> CaseDistribution:

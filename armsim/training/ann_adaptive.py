@@ -33,7 +33,7 @@ import numpy as np
 
 from armsim.errors import TrainingError, UserError
 from armsim.evaluate import evaluate, model_outputs
-from armsim.params import check_fields
+from armsim.quantity import SEED, check, declare
 from armsim.randomization import CaseDistribution, draw
 from armsim.reference_model import ReferenceModel
 from armsim.training import ann as ann_training
@@ -84,36 +84,33 @@ class AnnAdaptiveTrainConfig:
             skip it).
     """
 
-    seed: int = 0
+    seed: int = declare(0, quantity=SEED.with_(
+        help="shifts the identification draw; seeds the CMA-ES"))
     base: str | None = None
     ident: CaseDistribution = PRIOR_CASES
-    stride: int = 2
-    min_speed_rad_s: float = 1e-4
-    rest_speed_rad_s: float = 1e-3
-    rest_weight: float = 0.1
-    ridge: float = 1e-6
+    stride: int = declare(2, bounds=(1, 10**6), help="keep every STRIDE-th step")
+    min_speed_rad_s: float = declare(1e-4, unit="rad/s", bounds=(0, math.inf), low_open=True,
+                                     help="slower samples are dropped")
+    rest_speed_rad_s: float = declare(1e-3, unit="rad/s", bounds=(0, math.inf),
+                                      low_open=True, help="slower samples are at rest")
+    rest_weight: float = declare(0.1, bounds=(0, math.inf), low_open=True,
+                                 help="weight of a sample at rest in the prior's fit")
+    ridge: float = declare(1e-6, bounds=(0, math.inf), low_open=True,
+                           help="the prior's ridge, relative to the summed weights")
     tuning: CaseDistribution = TUNING_CASES
-    generations: int = 6
-    popsize: int = 8
-    step: float = 0.25
+    generations: int = declare(6, quantity=ann_training.GENERATIONS)
+    popsize: int = declare(8, quantity=ann_training.POPSIZE)
+    step: float = declare(0.25, bounds=(0, math.inf), low_open=True,
+                          help="CMA-ES initial sigma in the unit box")
     fixed: dict = field(default_factory=lambda: dict(ADAPTIVE_FIXED))
-    gate_hold_s: float = ann_training.GATE_HOLD_S
-    gate_seeds: tuple[int, ...] = SELECTION_SEEDS
+    gate_hold_s: float = declare(ann_training.GATE_HOLD_S, quantity=ann_training.GATE_HOLD)
+    gate_seeds: tuple[int, ...] = declare(SELECTION_SEEDS, quantity=ann_training.GATE_SEEDS)
 
     def __post_init__(self) -> None:
-        check_fields(self, "adaptive neural training", ints={
-            "seed": (0, 2**32 - 1), "stride": (1, 10**6), "generations": (0, 10**6),
-            "popsize": (2, 10**4)},
-            numbers={k: (0, math.inf) for k in ("min_speed_rad_s", "rest_speed_rad_s",
-                                                "rest_weight", "ridge", "step",
-                                                "gate_hold_s")})
+        check(self, "adaptive neural training")
         if set(self.fixed) != set(ADAPTIVE_FIXED):
             raise UserError(f"adaptive neural training: fixed must set "
                             f"{', '.join(ADAPTIVE_FIXED)}")
-        if not all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v < 2**32
-                   for v in self.gate_seeds):
-            raise UserError(f"adaptive neural training: gate_seeds must be integers in "
-                            f"[0, 2^32), got {self.gate_seeds!r}")
         refuse_test_seeds(self.gate_seeds, "adaptive neural training: gate_seeds")
 
     @property

@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from armsim.experiments.cli import add_output_args, controller_choice, number, path_arg
+from armsim.experiments.cli import add_output_args, controller_choice, number, path_arg, payload_kg
 
 
 def arguments(p: argparse.ArgumentParser) -> None:
@@ -30,7 +30,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
                         "(control_dt_s), controller and options (see `armsim run --help`)")
     p.add_argument("--angle", type=number(-math.pi / 2, math.pi / 2), default=0.0,
                    metavar="RAD", help="operating angle, rad; 0 hangs down (default 0)")
-    p.add_argument("--payload", type=number(0, 100), metavar="KG",
+    p.add_argument("--payload", type=payload_kg, metavar="KG",
                    help="payload at the operating point, kg (default: the config's, 0.5)")
     p.add_argument("--delay", type=number(0, 1), metavar="S",
                    help="measurement delay, s (default: the config's sensor delay_s, 0)")

@@ -26,6 +26,7 @@ from armsim.experiments.cli import (
     integer,
     number,
     path_arg,
+    payload_kg,
 )
 
 
@@ -57,7 +58,7 @@ def _finish(folder, files, config: dict, **extra) -> None:
 # -- eval step -------------------------------------------------------------------------------
 def step_arguments(p: argparse.ArgumentParser) -> None:
     add_comparison_args(p)
-    p.add_argument("--payload", type=number(0, 100), default=0.5, metavar="KG",
+    p.add_argument("--payload", type=payload_kg, default=0.5, metavar="KG",
                    help="tip payload, kg (0.5)")
     p.add_argument("--step-to", type=number(-3.14, 3.14), default=0.5, metavar="RAD",
                    help="target of the step from 0 rad at 0.5 s (0.5)")
@@ -134,7 +135,7 @@ def load_arguments(p: argparse.ArgumentParser) -> None:
     from armsim.io import available_cores
 
     add_comparison_args(p)
-    p.add_argument("--payloads", type=number(0, 100), nargs="+", metavar="KG",
+    p.add_argument("--payloads", type=payload_kg, nargs="+", metavar="KG",
                    default=[0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0],
                    help="payload grid, kg (default 0 to 2 in 0.25 steps)")
     p.add_argument("--step-to", type=number(-math.pi, math.pi), default=0.5, metavar="RAD",
@@ -227,7 +228,7 @@ def load_main(args) -> int:
 # -- eval faults -----------------------------------------------------------------------------
 def faults_arguments(p: argparse.ArgumentParser) -> None:
     add_comparison_args(p)
-    p.add_argument("--payload", type=number(0, 100), default=0.5, metavar="KG",
+    p.add_argument("--payload", type=payload_kg, default=0.5, metavar="KG",
                    help="tip payload, kg (0.5)")
     p.add_argument("--step-to", type=number(-math.pi, math.pi), default=0.5, metavar="RAD",
                    help="target of the step from 0 rad (0.5, the study's step)")
@@ -315,7 +316,7 @@ def adaptation_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"length of the run, s ({d.duration_s:g})")
     p.add_argument("--switch-every", type=number(0.01, 3600), default=d.switch_every_s,
                    metavar="S", help=f"time between payload changes, s ({d.switch_every_s:g})")
-    p.add_argument("--payload-range", nargs=2, type=number(0, 100), metavar=("LO", "HI"),
+    p.add_argument("--payload-range", nargs=2, type=payload_kg, metavar=("LO", "HI"),
                    default=d.payload_range_kg, help="each new payload uniform in this range, kg "
                                                     "(0 2)")
     p.add_argument("--noise-std", type=number(0, 1), default=d.noise_std_rad, metavar="RAD",

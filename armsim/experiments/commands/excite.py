@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import argparse
 
-from armsim.experiments.cli import integer, number, path_arg
+from armsim.experiments.cli import integer, number, path_arg, payload_kg
 
 
 def arguments(p: argparse.ArgumentParser) -> None:
@@ -68,7 +68,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
                    help="draw the true plant from ranges around the config's (R "
                         "x0.8-1.5, Kt x0.9-1.1, friction x0.5-3, efficiency 0.55-0.9, payload "
                         "0-2 kg) with --seed")
-    g.add_argument("--payload", type=number(0, 100), metavar="KG",
+    g.add_argument("--payload", type=payload_kg, metavar="KG",
                    help="the true payload, kg (default: the config's, 0.5)")
     g.add_argument("--noise-std", type=number(0, 1), default=1e-3, metavar="RAD",
                    help="encoder noise, rad (default 0.001)")

@@ -32,6 +32,7 @@ from armsim.experiments.cli import (
     option_value,
     path_arg,
     payload_change,
+    payload_kg,
 )
 
 SHORTHANDS = (("--kp", "kp", "kp"), ("--ki", "ki", "ki"), ("--kd", "kd", "kd"),
@@ -58,7 +59,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
                    help="MJCF scene with the joint 'shoulder', bodies 'link', 'payload', "
                         "'ghost', actuator 'motor', camera 'side' (default arm_models/scene.xml)")
     g = p.add_argument_group("plant")
-    g.add_argument("--payload", type=number(0, 100), metavar="KG",
+    g.add_argument("--payload", type=payload_kg, metavar="KG",
                    help="tip payload in kg, 0-100 (default 0.5)")
     g.add_argument("--payload-change", type=payload_change, action="append", default=None,
                    metavar="T:KG", help="change the payload to KG at time T s during the run "

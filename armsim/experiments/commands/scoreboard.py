@@ -25,6 +25,7 @@ from armsim.experiments.cli import (
     integer,
     number,
     path_arg,
+    payload_kg,
 )
 
 SCRIPT = "scoreboard.py"
@@ -67,7 +68,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
                    help=f"reference seeds, replacing the test seeds "
                         f"{' '.join(map(str, TEST_SEEDS))}; the training seeds "
                         f"{TRAIN_SEEDS[0]}-{TRAIN_SEEDS[-1]} are flagged")
-    p.add_argument("--payloads", nargs="+", type=number(0, 100), metavar="KG",
+    p.add_argument("--payloads", nargs="+", type=payload_kg, metavar="KG",
                    default=list(PAYLOADS_KG),
                    help=f"payloads, kg (default {' '.join(f'{x:g}' for x in PAYLOADS_KG)})")
     p.add_argument("--variants", nargs="+", type=variant_name, default=None, metavar="NAME",

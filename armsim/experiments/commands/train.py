@@ -20,7 +20,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from armsim.errors import UserError
-from armsim.experiments.cli import command_line, integer, number, path_arg
+from armsim.experiments.cli import add_flag, command_line, integer, number, path_arg, payload_kg
 
 
 def _output_arguments(p: argparse.ArgumentParser) -> None:
@@ -116,62 +116,59 @@ def held_out(entries: list[tuple[str, str, dict]]) -> str:
     return markdown_table(rows)
 
 
-# -- ann -------------------------------------------------------------------------------------
-def ann_arguments(p: argparse.ArgumentParser) -> None:
-    from armsim.training.ann import AnnTrainConfig
+# -- ann and ann-adaptive ---------------------------------------------------------------------
+def _neural_arguments(p: argparse.ArgumentParser, cfg) -> None:
+    """The flags both neural trainings share, from the declarations of their training config
+    (``cfg``, its defaults) and of ``armsim.training.ann``."""
+    from armsim.training import ann
 
-    d = AnnTrainConfig()
-    p.add_argument("--seed", type=integer(0, 2**32 - 1), default=d.seed,
-                   help=f"shifts the identification draw; seeds the network and the CMA-ES "
-                        f"({d.seed})")
-    p.add_argument("--ident-cases", type=integer(1, 10_000), default=d.ident.n_cases,
-                   help=f"identification arms of 20 s ({d.ident.n_cases})")
-    p.add_argument("--hidden", type=integer(1, 1000), default=d.hidden,
-                   help=f"tanh units per part of the network ({d.hidden})")
-    p.add_argument("--train-samples", type=integer(100, 10**8), default=d.train_samples,
-                   help=f"samples the network is fitted on ({d.train_samples})")
-    p.add_argument("--epochs", type=integer(0, 100_000), default=d.epochs,
-                   help=f"Adam epochs ({d.epochs})")
-    p.add_argument("--lbfgs", type=integer(0, 100_000), default=d.lbfgs_iterations,
-                   help=f"L-BFGS iterations after Adam ({d.lbfgs_iterations})")
-    p.add_argument("--generations", type=integer(0, 10_000), default=d.generations,
-                   help=f"CMA-ES generations ({d.generations})")
-    p.add_argument("--popsize", type=integer(2, 1000), default=d.popsize,
-                   help=f"CMA-ES candidates per generation ({d.popsize})")
-    p.add_argument("--case-duration", type=number(5, 3600), default=d.ident.duration_s,
-                   metavar="S", help=f"length of each identification and tuning case, s "
-                                     f"({d.ident.duration_s:g})")
-    p.add_argument("--gate-hold", type=number(1, 3600), default=d.gate_hold_s, metavar="S",
-                   help=f"hold of each step of the selection gate, s ({d.gate_hold_s:g})")
-    p.add_argument("--gate-seeds", type=integer(0, 2**32 - 1), nargs="*",
-                   default=list(d.gate_seeds), metavar="SEED",
-                   help=f"random-step references of the gate's second part, never the "
-                        f"scoreboard's test seeds ({d.gate_seeds[0]}-{d.gate_seeds[-1]}; "
-                        f"none given: skip it)")
-    p.add_argument("--tuning-cases", type=integer(1, 10_000), default=d.tuning.n_cases,
-                   help=f"randomised tuning cases ({d.tuning.n_cases}; another number draws "
-                        f"other cases)")
+    add_flag(p, "--seed", type(cfg))
+    add_flag(p, "--ident-cases", ann.CASES, default=cfg.ident.n_cases,
+             help="identification arms")
+    add_flag(p, "--generations", type(cfg))
+    add_flag(p, "--popsize", type(cfg))
+    add_flag(p, "--case-duration", ann.CASE_DURATION, default=cfg.ident.duration_s,
+             metavar="S")
+    add_flag(p, "--tuning-cases", ann.CASES, default=cfg.tuning.n_cases,
+             help="randomised tuning cases (another number draws other cases)")
+    add_flag(p, "--gate-hold", type(cfg), "gate_hold_s", metavar="S")
+    add_flag(p, "--gate-seeds", type(cfg), nargs="*", metavar="SEED")
     p.add_argument("--no-check", action="store_true",
                    help="skip the held-out check after training")
     _output_arguments(p)
+
+
+def _neural_config(args, cls, **more):
+    """The training config ``cls`` of the shared flags (:func:`_neural_arguments`) and
+    ``more``; the gate seeds checked against the scoreboard's test seeds."""
+    from armsim.training.cases import refuse_test_seeds
+
+    refuse_test_seeds(args.gate_seeds, "--gate-seeds")
+    d, dur = cls(), args.case_duration
+    return cls(seed=args.seed, ident=replace(d.ident, n_cases=args.ident_cases, duration_s=dur),
+               generations=args.generations, popsize=args.popsize,
+               tuning=replace(d.tuning, n_cases=args.tuning_cases, duration_s=dur),
+               gate_hold_s=args.gate_hold, gate_seeds=tuple(args.gate_seeds), **more)
+
+
+def ann_arguments(p: argparse.ArgumentParser) -> None:
+    from armsim.training.ann import AnnTrainConfig
+
+    for flag, name in (("--hidden", "hidden"), ("--train-samples", "train_samples"),
+                       ("--epochs", "epochs"), ("--lbfgs", "lbfgs_iterations")):
+        add_flag(p, flag, AnnTrainConfig, name)
+    _neural_arguments(p, AnnTrainConfig())
 
 
 def ann_main(args) -> int:
     from armsim.io import atomic_write_json, atomic_write_text
     from armsim.reference_model import ReferenceModel
     from armsim.training import ann
-    from armsim.training.cases import refuse_test_seeds
     from controllers.ann.checkpoint import checkpoint_paths, save_checkpoint
 
-    refuse_test_seeds(args.gate_seeds, "--gate-seeds")
-    d, dur = ann.AnnTrainConfig(), args.case_duration
-    cfg = ann.AnnTrainConfig(seed=args.seed, ident=replace(d.ident, n_cases=args.ident_cases,
-                                                        duration_s=dur),
-                          hidden=args.hidden, train_samples=args.train_samples,
-                          epochs=args.epochs, lbfgs_iterations=args.lbfgs,
-                          generations=args.generations, popsize=args.popsize,
-                          tuning=replace(d.tuning, n_cases=args.tuning_cases, duration_s=dur),
-                          gate_hold_s=args.gate_hold, gate_seeds=tuple(args.gate_seeds))
+    cfg = _neural_config(args, ann.AnnTrainConfig, hidden=args.hidden,
+                         train_samples=args.train_samples, epochs=args.epochs,
+                         lbfgs_iterations=args.lbfgs)
     checkpoint, folder, command, t0, log, lines = _start(args, "ann-", "train_ann.py",
                                                          checkpoint_paths)
 
@@ -209,51 +206,20 @@ def _manifest(config: dict, summary: dict) -> dict:
 def adaptive_arguments(p: argparse.ArgumentParser) -> None:
     from armsim.training.ann_adaptive import AnnAdaptiveTrainConfig
 
-    d = AnnAdaptiveTrainConfig()
-    p.add_argument("--seed", type=integer(0, 2**32 - 1), default=d.seed,
-                   help=f"shifts the identification draw; seeds the CMA-ES ({d.seed})")
     p.add_argument("--base", type=path_arg, default=None,
                    help="ann's checkpoint whose network and scalars it adapts (default: the "
                         "shipped one)")
-    p.add_argument("--ident-cases", type=integer(1, 10_000), default=d.ident.n_cases,
-                   help=f"identification arms of the datasheet plant ({d.ident.n_cases})")
-    p.add_argument("--generations", type=integer(0, 10_000), default=d.generations,
-                   help=f"CMA-ES generations ({d.generations})")
-    p.add_argument("--popsize", type=integer(2, 1000), default=d.popsize,
-                   help=f"CMA-ES candidates per generation ({d.popsize})")
-    p.add_argument("--case-duration", type=number(5, 3600), default=d.ident.duration_s,
-                   metavar="S", help=f"length of each identification and tuning case, s "
-                                     f"({d.ident.duration_s:g})")
-    p.add_argument("--tuning-cases", type=integer(1, 10_000), default=d.tuning.n_cases,
-                   help=f"randomised tuning cases ({d.tuning.n_cases}; another number draws "
-                        f"other cases)")
-    p.add_argument("--gate-hold", type=number(1, 3600), default=d.gate_hold_s, metavar="S",
-                   help=f"hold of each step of the selection gate, s ({d.gate_hold_s:g})")
-    p.add_argument("--gate-seeds", type=integer(0, 2**32 - 1), nargs="*",
-                   default=list(d.gate_seeds), metavar="SEED",
-                   help=f"random-step references of the gate's second part, never the "
-                        f"scoreboard's test seeds ({d.gate_seeds[0]}-{d.gate_seeds[-1]}; "
-                        f"none given: skip it)")
-    p.add_argument("--no-check", action="store_true",
-                   help="skip the held-out check after training")
-    _output_arguments(p)
+    _neural_arguments(p, AnnAdaptiveTrainConfig())
 
 
 def adaptive_main(args) -> int:
     from armsim.io import atomic_write_json, atomic_write_text
     from armsim.reference_model import ReferenceModel
     from armsim.training import ann_adaptive
-    from armsim.training.cases import refuse_test_seeds
     from controllers.ann_adaptive.checkpoint import checkpoint_paths, save_checkpoint
 
-    refuse_test_seeds(args.gate_seeds, "--gate-seeds")
-    d, dur = ann_adaptive.AnnAdaptiveTrainConfig(), args.case_duration
-    cfg = ann_adaptive.AnnAdaptiveTrainConfig(
-        seed=args.seed, base=None if args.base is None else str(args.base),
-        ident=replace(d.ident, n_cases=args.ident_cases, duration_s=dur),
-        generations=args.generations, popsize=args.popsize,
-        tuning=replace(d.tuning, n_cases=args.tuning_cases, duration_s=dur),
-        gate_hold_s=args.gate_hold, gate_seeds=tuple(args.gate_seeds))
+    cfg = _neural_config(args, ann_adaptive.AnnAdaptiveTrainConfig,
+                         base=None if args.base is None else str(args.base))
     checkpoint, folder, command, t0, log, lines = _start(
         args, "ann-adaptive-", "train_ann_adaptive.py", checkpoint_paths)
 
@@ -302,7 +268,7 @@ def mrc_arguments(p: argparse.ArgumentParser) -> None:
                    help="controller training reference sequences of 6 s (256)")
     p.add_argument("--batch-size", type=integer(1, 100_000), default=None,
                    help="sequences per step (256)")
-    p.add_argument("--payload-range", nargs=2, type=number(0, 100), metavar=("LO", "HI"),
+    p.add_argument("--payload-range", nargs=2, type=payload_kg, metavar=("LO", "HI"),
                    default=(0.0, 1.0), help="payload range in kg, 0 <= LO <= HI <= 100 (0 1)")
     p.add_argument("--seed", type=integer(0, 2**32 - 1), default=0,
                    help="seed for numpy and torch (0)")
@@ -385,7 +351,14 @@ def plot_losses(plant_report: dict, ctrl_report: dict, path: Path) -> None:
 
 
 # -- rl ---------------------------------------------------------------------------------------
+# the environment flags of ``train rl``: (flag, ArmPositionConfig option, metavar)
+ENV_FLAGS = (("--payload-range", "payload_kg", ("LO", "HI")), ("--duration", "duration_s", "S"),
+             ("--control-dt", "control_dt_s", "S"), ("--noise-std", "noise_std_rad", "RAD"),
+             ("--effort-weight", "effort_weight", None), ("--rate-weight", "rate_weight", None))
+
+
 def rl_arguments(p: argparse.ArgumentParser) -> None:
+    from armsim.envs.task import ArmPositionConfig
     from armsim.training.rl import TRAINING_ENV, RLTrainConfig
 
     d = RLTrainConfig()
@@ -406,19 +379,12 @@ def rl_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--hidden", type=integer(1, 1024), nargs="+", default=list(d.hidden),
                    help="hidden layers of actor and critic (64 64)")
     g = p.add_argument_group("environment (ArmPosition-v0 options)")
-    g.add_argument("--payload-range", nargs=2, type=number(0, 100), metavar=("LO", "HI"),
-                   default=(0.0, 1.0), help="payload drawn per episode, kg (0 1)")
-    g.add_argument("--duration", type=number(0.02, 3600), default=10.0, metavar="S",
-                   help="episode length, s (10)")
-    g.add_argument("--control-dt", type=number(1e-3, 1.0), default=0.02, metavar="S",
-                   help="control period, s (0.02)")
-    g.add_argument("--noise-std", type=number(0, 1), default=0.0, metavar="RAD",
-                   help="encoder noise, rad (0)")
-    g.add_argument("--effort-weight", type=number(0, 1e3), default=0.01,
-                   help="reward weight of u^2 (0.01)")
-    g.add_argument("--rate-weight", type=number(0, 1e3), default=TRAINING_ENV["rate_weight"],
-                   help=f"reward weight of (u - u_prev)^2, against chatter "
-                        f"({TRAINING_ENV['rate_weight']}; the env's own default is 0)")
+    for flag, name, metavar in ENV_FLAGS:
+        add_flag(g, flag, ArmPositionConfig, name, metavar=metavar,
+                 **({"nargs": 2} if name == "payload_kg" else {}),
+                 **({"default": TRAINING_ENV[name], "help": "reward weight of (u - u_prev)^2, "
+                     "against chatter; the env's own default is 0"}
+                    if name in TRAINING_ENV else {}))
     p.add_argument("--threads", type=integer(1, 256), default=1,
                    help="torch threads (1 is fastest for these small networks)")
     p.add_argument("--no-eval", action="store_true", help="skip the held-out evaluation")
@@ -446,10 +412,8 @@ def rl_main(args) -> int:
                         learning_rate=args.learning_rate, n_steps=args.n_steps,
                         batch_size=args.batch_size, n_epochs=args.epochs,
                         hidden=tuple(args.hidden),
-                        env={"payload_kg": (lo, hi), "duration_s": args.duration,
-                             "control_dt_s": args.control_dt, "noise_std_rad": args.noise_std,
-                             "effort_weight": args.effort_weight,
-                             "rate_weight": args.rate_weight})
+                        env={name: getattr(args, flag[2:].replace("-", "_"))
+                             for flag, name, _ in ENV_FLAGS} | {"payload_kg": (lo, hi)})
     torch.set_num_threads(args.threads)
     policy_json, folder = _outputs(args, "rl-", policy_paths)
     command = shlex.join(["python", "scripts/train_rl.py", *args.script_argv])

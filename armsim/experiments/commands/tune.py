@@ -21,7 +21,7 @@ import argparse
 from pathlib import Path
 
 from armsim.errors import UserError
-from armsim.experiments.cli import command_line, integer, number, path_arg
+from armsim.experiments.cli import command_line, integer, number, path_arg, payload_kg
 
 SCRIPT = "tune_pid.py"
 RANGES = (("kp", "V/rad"), ("ki", "V/(rad*s)"), ("kd", "V/(rad/s), pid and pid2dof"),
@@ -76,7 +76,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
                    default=list(DEFAULT_SEEDS), metavar="SEED",
                    help=f"training reference seeds, from {TRAIN_SEEDS[0]}-{TRAIN_SEEDS[-1]} "
                         f"(default {' '.join(map(str, DEFAULT_SEEDS))})")
-    g.add_argument("--payloads", nargs="+", type=number(0, 100), metavar="KG",
+    g.add_argument("--payloads", nargs="+", type=payload_kg, metavar="KG",
                    default=list(DEFAULT_PAYLOADS_KG),
                    help=f"payloads, kg (default {' '.join(f'{x:g}' for x in DEFAULT_PAYLOADS_KG)})")
     g.add_argument("--duration", type=number(1, 3600), default=d.duration_s, metavar="S",
