@@ -118,22 +118,17 @@ class ArmPositionEnv(gym.Env):
     `gymnasium.make("armsim/ArmPosition-v0", **options)` after `import armsim` (or
     `ArmPositionEnv(**options)`; `config=ArmPositionConfig(...)` also works):
 
+    The numeric options (`payload_kg`, `reference_range_rad`, `reference_hold_s`,
+    `duration_s`, `control_dt_s`, `physics_dt_s`, `noise_std_rad`, `encoder_counts`,
+    `initial_angle_rad`, `error_scale_rad`, `effort_weight`, `rate_weight`,
+    `integral_limit_rad_s`) are declared with their units, bounds and defaults in
+    `ArmPositionConfig`; their table is in docs/gymnasium.md. The others:
+
     | option | default | meaning |
     |--------|---------|---------|
-    | `payload_kg` | `(0.0, 1.0)` | tip payload, kg: a number (fixed) or a range drawn per episode |
     | `reference` | `"random_steps"` | `"random_steps"`, `"step"`, or a fixed Reference |
-    | `reference_range_rad` | `(-0.7, 0.7)` | levels of the random steps / the step, rad |
-    | `reference_hold_s` | `(1.0, 3.0)` | hold of each random step, s (`"step"`: its time) |
-    | `duration_s` | `10.0` | episode length, s (a whole number of control periods) |
-    | `control_dt_s` | `0.02` | control period, s (a whole multiple of `physics_dt_s`) |
-    | `physics_dt_s` | `0.001` | MuJoCo and motor step, s |
-    | `noise_std_rad` | `0.0` | Gaussian encoder noise, rad |
-    | `encoder_counts` | `88064` | encoder counts per joint revolution (0: exact) |
     | `faults` | `()` | plant faults every episode (`armsim.faults` objects or their dicts) |
-    | `initial_angle_rad` | `0.0` | starting angle, rad |
     | `privileged` | `False` | append the true speed and current to the observation |
-    | `error_scale_rad`, `effort_weight`, `rate_weight` | `0.1`, `0.01`, `0` | reward terms |
-    | `integral_limit_rad_s` | `0.2` | bound of the error integral, rad*s |
     | `reference_model` | wn 3 rad/s, zeta 1 | `ReferenceModel` or its dict |
     | `arm`, `motor` | datasheet values | `ArmParams`, `MotorParams` or dicts |
     | `render_mode` | `None` | `"rgb_array"`: 640x480 frames from `armsim.render` |

@@ -111,6 +111,14 @@ def gains_table() -> str:
 ROOT = Path(__file__).resolve().parents[2]
 
 
+def env_options_table() -> str:
+    """The numeric options of ArmPosition-v0, from their declarations (``ArmPositionConfig``)."""
+    from armsim.envs.task import ArmPositionConfig
+    from armsim.quantity import table
+
+    return table(ArmPositionConfig)
+
+
 def metrics_table() -> str:
     from armsim.experiments.scoreboard import metrics_markdown
 
@@ -316,7 +324,7 @@ def servo_tables(name: str) -> str:
 BLOCKS = {"servo fit table": lambda: servo_tables("xl330"), "adaptive table": adaptive_table,
           "bench table": bench_table, "run time": run_time, "gains table": gains_table,
           "margins table": margins_table, "metrics table": metrics_table,
-          "results box": results_box,
+          "results box": results_box, "env options table": env_options_table,
           "variants table": variants_table}
 _BLOCK = re.compile(r"(<!-- (?P<name>[a-z ]+):[^>]*-->\n)(?P<body>.*?)(<!-- /(?P=name) -->)",
                     re.S)
