@@ -1,0 +1,64 @@
+"""Each configurable quantity declared once: the dataclass's check, the command-line flag and
+the docs table all read the same declaration, so they cannot drift apart."""
+
+import math
+
+import pytest
+
+from armsim.envs.task import ArmPositionConfig, EnvConfigError
+from armsim.experiments.cli import build_parser
+from armsim.params import ArmParams, ParamError
+from armsim.quantity import PAYLOAD_MASS, Quantity, declared, quantity_of, table
+from armsim.training import ann, ann_adaptive
+
+# (command line, flag, the dataclass that declares it, its field)
+FLAGS = [(["train", "ann"], "--popsize", ann.TrainConfig, "popsize"),
+         (["train", "ann"], "--epochs", ann.TrainConfig, "epochs"),
+         (["train", "ann"], "--lbfgs", ann.TrainConfig, "lbfgs_iterations"),
+         (["train", "ann"], "--generations", ann.TrainConfig, "generations"),
+         (["train", "ann"], "--hidden", ann.TrainConfig, "hidden"),
+         (["train", "ann"], "--train-samples", ann.TrainConfig, "train_samples"),
+         (["train", "ann-adaptive"], "--popsize", ann_adaptive.TrainConfig, "popsize"),
+         (["train", "ann-adaptive"], "--generations", ann_adaptive.TrainConfig, "generations"),
+         (["train", "ann-adaptive"], "--gate-hold", ann_adaptive.TrainConfig, "gate_hold_s"),
+         (["train", "rl"], "--duration", ArmPositionConfig, "duration_s"),
+         (["train", "rl"], "--noise-std", ArmPositionConfig, "noise_std_rad"),
+         (["train", "rl"], "--effort-weight", ArmPositionConfig, "effort_weight")]
+
+
+@pytest.mark.parametrize(("line", "flag", "cls", "name"), FLAGS,
+                         ids=[f"{x[0][-1]} {x[1]}" for x in FLAGS])
+def test_a_flag_and_its_config_take_the_same_bounds(line, flag, cls, name, capsys):
+    q = quantity_of(cls, name)
+    parser = build_parser(line)
+    high, beyond = (int(q.high), int(q.high) + 1) if q.integer else (q.high, q.high * 1.5)
+    with pytest.raises(SystemExit):
+        parser.parse_args([flag, str(beyond)])
+    assert "is outside" in capsys.readouterr().err
+    assert getattr(parser.parse_args([flag, str(high)]), flag[2:].replace("-", "_")) == high
+    with pytest.raises((ParamError, EnvConfigError), match=f"{name} must be"):
+        cls(**{name: beyond})
+
+
+def test_the_payload_bound_is_one_number():
+    assert PAYLOAD_MASS.high == 100.0
+    for flags in (["run", "--payload", "100.5"], ["train", "rl", "--payload-range", "0", "101"]):
+        with pytest.raises(SystemExit):
+            build_parser().parse_args(flags)
+    with pytest.raises(ParamError, match="payload_kg"):
+        ArmParams(payload_kg=100.5)
+    with pytest.raises(EnvConfigError, match=r"payload_kg must be a number in \[0, 100\]"):
+        ArmPositionConfig(payload_kg=(0.0, 100.5))
+    ArmPositionConfig(payload_kg=100.0)
+
+
+def test_quantity_checks_and_table():
+    q = Quantity("a count", integer=True, low=1, high=5)
+    assert q.problem(3) is None
+    assert q.problem(True) and q.problem(3.0) and q.problem(6) and q.problem(0)
+    r = Quantity("a rate", "1/s", 0.0, math.inf, low_open=True)
+    assert r.problem(0.0) == "must be a number in (0, inf], got 0.0"
+    assert r.problem(math.nan) and r.problem("1") and r.problem(10**400) and not r.problem(2)
+    text = table(ArmPositionConfig)
+    assert len(text.splitlines()) == 2 + len(declared(ArmPositionConfig))
+    assert "| `duration_s` | 10 | s | (0, 3600] |" in text
