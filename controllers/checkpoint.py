@@ -47,23 +47,12 @@ Fail = Callable[[str], CheckpointError]
 
 @dataclass(frozen=True)
 class Schema:
-    """One checkpoint format.
-
-    Attributes:
-        format: the JSON's ``format`` value; version: its ``format_version``.
-        default_name: the file stem read from a folder (``folder/DEFAULT_NAME.json``).
-        required: metadata keys a file must hold (beyond the reserved ones).
-        summary: what a run manifest keeps of the metadata, in order: a key, or (key, subkeys)
-            for part of an object; absent keys are left out.
-        period_key: the metadata key of the period the weights were made for (s; a dotted
-            key names one inside an object).
-        period_noun: how a message names that period ("control period", "sample time").
-        period_binds: "equal" (the controller must be called at that period) or "divides"
-            (at any period that divides it: the controller holds its output in between).
-        period_why: why the period binds, said in the message of a period refused.
-        check: the format's own check of (metadata, arrays, fail); returns what the format's
-            reader builds from them (a network, a policy), raising ``fail(message)``.
-    """
+    """One checkpoint format: its ``format`` and ``version``, the file stem read from a folder,
+    the metadata keys it requires, what a run manifest keeps (``summary``: a key, or (key,
+    subkeys)), the period its weights were made for (``period_key``, dotted for one inside an
+    object; named ``period_noun``; ``period_binds`` "equal" or "divides", because
+    ``period_why``), and ``check(meta, arrays, fail)``, its own check, which returns what the
+    format's reader builds (a network, a policy) or raises ``fail(message)``."""
 
     format: str
     version: int

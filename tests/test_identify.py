@@ -222,6 +222,7 @@ def test_a_fit_with_current_recovers_every_parameter(command_fit):
     fitted = ExperimentConfig.from_file(out / "fitted.json")  # an experiment config
     man = json.loads((out / "manifest.json").read_text())
     assert man["fit"]["free"] == list(DEFAULT_FREE) and man["record"]["current"]
+    assert man["fit"]["converged"] and not man["fit"]["failed"]
     for k in DEFAULT_FREE:
         true, got = value_of(arm, motor, k), value_of(fitted.arm, fitted.motor, k)
         off = value_of(start.arm, start.motor, k)
@@ -357,10 +358,12 @@ def test_tune_pid_tunes_on_a_config_plant(tmp_path):
 
 # -- six random plants (slow) ------------------------------------------------------------------
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("seed", range(1, 6))
 def test_six_random_plants_8_s_records(seed):
     """Every free parameter of six random plants from 8 s records, as the fast fit (a 20 s
-    record, the excitation's default, costs 2.5x the time)."""
+    record, the excitation's default, costs 2.5x the time). Plant 0's two fits are the
+    command's (``command_fit``: :func:`test_a_fit_with_current_recovers_every_parameter`,
+    :func:`test_a_fit_without_current_names_what_it_cannot_separate`), not made twice."""
     arm, motor, rec, _ = make_record(seed, 8.0)
     res = fit(rec, log=None)
     assert res.converged

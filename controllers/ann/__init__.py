@@ -8,8 +8,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from controllers.ann.checkpoint import CheckpointError, controller_from_checkpoint
+from controllers.ann.checkpoint import controller_from_checkpoint
 from controllers.ann.policy import NeuralFeedforwardController
+from controllers.checkpoint import CheckpointError
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "default.json"
 

@@ -16,10 +16,6 @@ from armsim.reference_model import ReferenceModel
 from controllers import checkpoint as ckpt
 from controllers.ann.network import ARRAYS, FEATURES, FRICTION_SPEED_RAD_S, InverseDynamicsNet
 from controllers.ann.policy import FIXED, TUNED, NeuralFeedforwardController, check_scalars
-from controllers.checkpoint import CheckpointError
-
-__all__ = ["CheckpointError", "SCHEMA", "checkpoint_paths", "controller_from_checkpoint",
-           "read_checkpoint", "save_checkpoint"]
 
 
 def network_of(meta: dict, arrays: dict, fail: ckpt.Fail) -> InverseDynamicsNet:

@@ -8,8 +8,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from controllers.ann_adaptive.checkpoint import CheckpointError, controller_from_checkpoint
+from controllers.ann_adaptive.checkpoint import controller_from_checkpoint
 from controllers.ann_adaptive.policy import AdaptiveNeuralController
+from controllers.checkpoint import CheckpointError
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "default.json"
 

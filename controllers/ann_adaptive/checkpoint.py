@@ -25,10 +25,6 @@ from controllers.ann_adaptive.policy import (
     basis_size,
     check_adaptive,
 )
-from controllers.checkpoint import CheckpointError
-
-__all__ = ["CheckpointError", "SCHEMA", "checkpoint_paths", "controller_from_checkpoint",
-           "read_checkpoint", "save_checkpoint"]
 
 BASIS = "the network's hidden units and a bias, split by the sign of the model's speed"
 

@@ -7,8 +7,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from controllers.ann_mrc.checkpoint import CheckpointError, controller_from_checkpoint
+from controllers.ann_mrc.checkpoint import controller_from_checkpoint
 from controllers.ann_mrc.policy import NeuralModelReferenceController
+from controllers.checkpoint import CheckpointError
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "default.json"
 

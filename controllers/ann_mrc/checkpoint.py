@@ -16,9 +16,6 @@ from controllers import checkpoint as ckpt
 from controllers.ann_mrc.policy import ACTIVATIONS, NeuralModelReferenceController
 from controllers.checkpoint import CheckpointError
 
-__all__ = ["CheckpointError", "SCHEMA", "checkpoint_paths", "controller_from_checkpoint",
-           "read_checkpoint", "save_checkpoint"]
-
 CONTROLLER_ARRAYS = ("controller.w1", "controller.b1", "controller.w2", "controller.b2")
 TRAINING_PHYSICS_DT_S = 1e-3  # the physics step of the identification data (data.py)
 
