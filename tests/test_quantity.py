@@ -6,10 +6,12 @@ import math
 import pytest
 
 from armsim.envs.task import ArmPositionConfig, EnvConfigError
+from armsim.errors import UserError
 from armsim.experiments.cli import build_parser
 from armsim.params import ArmParams, ParamError
 from armsim.quantity import PAYLOAD_MASS, Quantity, declared, quantity_of, table
 from armsim.training import ann, ann_adaptive
+from armsim.training.rl import RLTrainConfig
 
 # (command line, flag, the dataclass that declares it, its field)
 FLAGS = [(["train", "ann"], "--popsize", ann.TrainConfig, "popsize"),
@@ -23,7 +25,9 @@ FLAGS = [(["train", "ann"], "--popsize", ann.TrainConfig, "popsize"),
          (["train", "ann-adaptive"], "--gate-hold", ann_adaptive.TrainConfig, "gate_hold_s"),
          (["train", "rl"], "--duration", ArmPositionConfig, "duration_s"),
          (["train", "rl"], "--noise-std", ArmPositionConfig, "noise_std_rad"),
-         (["train", "rl"], "--effort-weight", ArmPositionConfig, "effort_weight")]
+         (["train", "rl"], "--effort-weight", ArmPositionConfig, "effort_weight"),
+         (["train", "rl"], "--epochs", RLTrainConfig, "n_epochs"),
+         (["train", "rl"], "--envs", RLTrainConfig, "n_envs")]
 
 
 @pytest.mark.parametrize(("line", "flag", "cls", "name"), FLAGS,
@@ -36,7 +40,7 @@ def test_a_flag_and_its_config_take_the_same_bounds(line, flag, cls, name, capsy
         parser.parse_args([flag, str(beyond)])
     assert "is outside" in capsys.readouterr().err
     assert getattr(parser.parse_args([flag, str(high)]), flag[2:].replace("-", "_")) == high
-    with pytest.raises((ParamError, EnvConfigError), match=f"{name} must be"):
+    with pytest.raises(UserError, match=f"{name} must be"):
         cls(**{name: beyond})
 
 

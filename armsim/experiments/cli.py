@@ -151,11 +151,14 @@ def add_flag(p, flag: str, source, name: str | None = None, *, default=None,
         default = default_of(source, name) if default is None else default
     if isinstance(default, tuple):
         default = list(default)
+    def fmt(v) -> str:
+        return str(v) if isinstance(v, int) else f"{v:g}"
+
     if isinstance(default, list):
-        shown = " ".join(f"{v:g}" for v in default) if len(default) <= 4 else \
-            f"{default[0]:g} ... {default[-1]:g}, {len(default)} values"
+        shown = " ".join(map(fmt, default)) if len(default) <= 4 else \
+            f"{fmt(default[0])} ... {fmt(default[-1])}, {len(default)} values"
     else:
-        shown = "none" if default is None else f"{default:g}"
+        shown = "none" if default is None else fmt(default)
     unit = f", {q.unit}" if q.unit else ""
     p.add_argument(flag, type=quantity_type(q), default=default,
                    help=f"{help or q.help}{unit} ({shown})", **kw)

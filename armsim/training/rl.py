@@ -18,6 +18,7 @@ import numpy as np
 
 from armsim.envs.task import ArmPositionConfig
 from armsim.errors import UserError
+from armsim.quantity import SEED, check, declare
 from controllers.rl.policy import MLPPolicy
 
 # The training's reward adds a rate term to the env's default: without it the policy
@@ -41,41 +42,31 @@ class RLTrainConfig:
             :data:`TRAINING_ENV`, the env's defaults otherwise).
     """
 
-    total_timesteps: int = 2_000_000
-    n_envs: int = 32
-    seed: int = 0
-    n_steps: int = 256
-    batch_size: int = 1024
-    n_epochs: int = 10
-    learning_rate: float = 3e-4
-    gamma: float = 0.99
-    gae_lambda: float = 0.95
-    clip_range: float = 0.2
-    ent_coef: float = 0.0
-    log_std_init: float = -1.0
-    hidden: tuple[int, ...] = (64, 64)
+    total_timesteps: int = declare(2_000_000, bounds=(1, 10**9),
+                                   help="environment steps over all arms")
+    n_envs: int = declare(32, bounds=(1, 4096), help="arms in the native vector environment")
+    seed: int = declare(0, quantity=SEED.with_(help="seed of torch, the agent and the "
+                                                    "environment"))
+    n_steps: int = declare(256, bounds=(2, 100_000), help="PPO rollout steps per arm")
+    batch_size: int = declare(1024, bounds=(2, 10**6), help="PPO minibatch")
+    n_epochs: int = declare(10, bounds=(1, 1000), help="PPO epochs per rollout")
+    learning_rate: float = declare(3e-4, bounds=(0, 1), low_open=True,
+                                   help="PPO learning rate")
+    gamma: float = declare(0.99, bounds=(0, 1), low_open=True, help="PPO discount")
+    gae_lambda: float = declare(0.95, bounds=(0, 1), low_open=True, help="PPO GAE lambda")
+    clip_range: float = declare(0.2, bounds=(0, 10), low_open=True, help="PPO clip range")
+    ent_coef: float = declare(0.0, bounds=(0, 1), help="PPO entropy coefficient")
+    log_std_init: float = declare(-1.0, bounds=(-10, 2), help="PPO initial log std")
+    hidden: tuple[int, ...] = declare((64, 64), bounds=(1, 1024),
+                                      help="hidden layers of actor and critic (tanh)")
     env: dict = field(default_factory=lambda: dict(TRAINING_ENV))
 
     def __post_init__(self) -> None:
-        def bad(msg: str) -> UserError:
-            return UserError(f"RL training: {msg}")
-
-        for name, low in (("total_timesteps", 1), ("n_envs", 1), ("n_steps", 2),
-                          ("batch_size", 2), ("n_epochs", 1)):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and not isinstance(v, bool) and v >= low):
-                raise bad(f"{name} must be an integer >= {low}, got {v!r}")
-        if not (isinstance(self.seed, int) and 0 <= self.seed < 2**32):
-            raise bad(f"seed must be an integer in [0, 2^32), got {self.seed!r}")
-        for name, lo, hi, closed in (("learning_rate", 0, 1, False), ("gamma", 0, 1, False),
-                                     ("gae_lambda", 0, 1, False), ("clip_range", 0, 10, False),
-                                     ("ent_coef", 0, 1, True), ("log_std_init", -10, 2, True)):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and (lo <= v if closed else lo < v) and v <= hi):
-                raise bad(f"{name} must be in {'[' if closed else '('}{lo}, {hi}], got {v!r}")
-        if not (self.hidden and all(isinstance(h, int) and 1 <= h <= 1024 for h in self.hidden)):
-            raise bad(f"hidden must be 1 to 1024 units per layer, got {self.hidden!r}")
-        object.__setattr__(self, "hidden", tuple(self.hidden))
+        if isinstance(self.hidden, list):
+            object.__setattr__(self, "hidden", tuple(self.hidden))
+        if not self.hidden:
+            raise UserError("RL training: hidden must hold at least one layer")
+        check(self, "RL training", UserError)
         self.env_config  # noqa: B018 - the env's options are checked now
 
     @property

@@ -20,7 +20,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from armsim.errors import UserError
-from armsim.experiments.cli import add_flag, command_line, integer, number, path_arg, payload_kg
+from armsim.experiments.cli import add_flag, command_line, integer, path_arg, payload_kg
 
 
 def _output_arguments(p: argparse.ArgumentParser) -> None:
@@ -361,23 +361,12 @@ def rl_arguments(p: argparse.ArgumentParser) -> None:
     from armsim.envs.task import ArmPositionConfig
     from armsim.training.rl import TRAINING_ENV, RLTrainConfig
 
-    d = RLTrainConfig()
-    p.add_argument("--timesteps", type=integer(1000, 10**9), default=d.total_timesteps,
-                   help=f"environment steps over all arms ({d.total_timesteps})")
-    p.add_argument("--envs", type=integer(1, 4096), default=d.n_envs,
-                   help=f"arms in the native vector environment ({d.n_envs})")
-    p.add_argument("--seed", type=integer(0, 2**32 - 1), default=d.seed,
-                   help="seed of torch, the agent and the environment (0)")
-    p.add_argument("--learning-rate", type=number(0, 1, low_open=True),
-                   default=d.learning_rate, help=f"PPO learning rate ({d.learning_rate})")
-    p.add_argument("--n-steps", type=integer(2, 100_000), default=d.n_steps,
-                   help=f"PPO rollout steps per arm ({d.n_steps})")
-    p.add_argument("--batch-size", type=integer(2, 10**6), default=d.batch_size,
-                   help=f"PPO minibatch ({d.batch_size})")
-    p.add_argument("--epochs", type=integer(1, 1000), default=d.n_epochs,
-                   help=f"PPO epochs per rollout ({d.n_epochs})")
-    p.add_argument("--hidden", type=integer(1, 1024), nargs="+", default=list(d.hidden),
-                   help="hidden layers of actor and critic (64 64)")
+    for flag, name in (("--timesteps", "total_timesteps"), ("--envs", "n_envs"),
+                       ("--seed", "seed"), ("--learning-rate", "learning_rate"),
+                       ("--n-steps", "n_steps"), ("--batch-size", "batch_size"),
+                       ("--epochs", "n_epochs")):
+        add_flag(p, flag, RLTrainConfig, name)
+    add_flag(p, "--hidden", RLTrainConfig, nargs="+")
     g = p.add_argument_group("environment (ArmPosition-v0 options)")
     for flag, name, metavar in ENV_FLAGS:
         add_flag(g, flag, ArmPositionConfig, name, metavar=metavar,
