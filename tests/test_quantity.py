@@ -11,6 +11,8 @@ from armsim.experiments.cli import build_parser
 from armsim.params import ArmParams, ParamError
 from armsim.quantity import PAYLOAD_MASS, Quantity, declared, quantity_of, table
 from armsim.training import ann, ann_adaptive
+from armsim.training.ann_mrc import train as mrc
+from armsim.training.ann_mrc.narx import PlantConfig
 from armsim.training.rl import RLTrainConfig
 
 # (command line, flag, the dataclass that declares it, its field)
@@ -27,7 +29,10 @@ FLAGS = [(["train", "ann"], "--popsize", ann.TrainConfig, "popsize"),
          (["train", "rl"], "--noise-std", ArmPositionConfig, "noise_std_rad"),
          (["train", "rl"], "--effort-weight", ArmPositionConfig, "effort_weight"),
          (["train", "rl"], "--epochs", RLTrainConfig, "n_epochs"),
-         (["train", "rl"], "--envs", RLTrainConfig, "n_envs")]
+         (["train", "rl"], "--envs", RLTrainConfig, "n_envs"),
+         (["train", "ann-mrc"], "--epochs", mrc.TrainConfig, "epochs"),
+         (["train", "ann-mrc"], "--sequences", mrc.TrainConfig, "n_sequences"),
+         (["train", "ann-mrc"], "--plant-hidden", PlantConfig, "hidden")]
 
 
 @pytest.mark.parametrize(("line", "flag", "cls", "name"), FLAGS,
@@ -39,7 +44,8 @@ def test_a_flag_and_its_config_take_the_same_bounds(line, flag, cls, name, capsy
     with pytest.raises(SystemExit):
         parser.parse_args([flag, str(beyond)])
     assert "is outside" in capsys.readouterr().err
-    assert getattr(parser.parse_args([flag, str(high)]), flag[2:].replace("-", "_")) == high
+    dest = next(a.dest for a in parser._actions if flag in a.option_strings)
+    assert getattr(parser.parse_args([flag, str(high)]), dest) == high
     with pytest.raises(UserError, match=f"{name} must be"):
         cls(**{name: beyond})
 

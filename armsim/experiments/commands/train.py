@@ -20,7 +20,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from armsim.errors import UserError
-from armsim.experiments.cli import add_flag, command_line, integer, path_arg, payload_kg
+from armsim.experiments.cli import add_flag, command_line, integer, path_arg
 
 
 def _output_arguments(p: argparse.ArgumentParser) -> None:
@@ -250,28 +250,23 @@ def adaptive_main(args) -> int:
 
 # -- ann-mrc -----------------------------------------------------------------------------------
 def mrc_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--hidden", type=integer(1, 1000), default=15,
-                   help="controller hidden units, 1-1000 (15)")
+    from armsim.training.ann_mrc.narx import PlantConfig
+    from armsim.training.ann_mrc.train import TrainConfig
+
+    add_flag(p, "--hidden", TrainConfig)
     p.add_argument("--activation", choices=["sigmoid", "tanh"], default="sigmoid",
                    help="controller hidden activation (sigmoid, the study's equation 4)")
-    p.add_argument("--epochs", type=integer(1, 100_000), default=500,
-                   help="controller epochs, 1-100000 (500)")
-    p.add_argument("--plant-epochs", type=integer(0, 100_000), default=None,
-                   help="plant one-step epochs (40); a free-run phase follows")
-    p.add_argument("--plant-rollout-epochs", type=integer(0, 100_000), default=None,
-                   help="plant free-run (multi-step loss) epochs (20)")
-    p.add_argument("--plant-hidden", type=integer(1, 1000), default=None,
-                   help="plant hidden units (24)")
+    add_flag(p, "--epochs", TrainConfig)
+    for flag, name in (("--plant-epochs", "epochs"), ("--plant-rollout-epochs",
+                                                      "rollout_epochs"),
+                       ("--plant-hidden", "hidden")):
+        add_flag(p, flag, PlantConfig, name)
     p.add_argument("--episodes", type=integer(2, 10_000), default=None,
                    help="identification episodes of 20 s, 2-10000 (40)")
-    p.add_argument("--sequences", type=integer(1, 100_000), default=None,
-                   help="controller training reference sequences of 6 s (256)")
-    p.add_argument("--batch-size", type=integer(1, 100_000), default=None,
-                   help="sequences per step (256)")
-    p.add_argument("--payload-range", nargs=2, type=payload_kg, metavar=("LO", "HI"),
-                   default=(0.0, 1.0), help="payload range in kg, 0 <= LO <= HI <= 100 (0 1)")
-    p.add_argument("--seed", type=integer(0, 2**32 - 1), default=0,
-                   help="seed for numpy and torch (0)")
+    add_flag(p, "--sequences", TrainConfig, "n_sequences")
+    add_flag(p, "--batch-size", TrainConfig)
+    add_flag(p, "--payload-range", TrainConfig, "payload_range_kg", nargs=2, metavar=("LO", "HI"))
+    add_flag(p, "--seed", TrainConfig)
     p.add_argument("--threads", "--jobs", type=integer(1, 256), default=1, dest="threads",
                    help="torch threads, 1-256 (1 is fastest for these tiny networks)")
     _output_arguments(p)

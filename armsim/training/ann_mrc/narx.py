@@ -26,6 +26,7 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
+from armsim.quantity import check, declare
 from armsim.training.ann_mrc.bptt import Adam, cosine_lr
 
 
@@ -45,27 +46,22 @@ class PlantConfig:
         validation_fraction: share of the episodes held out for validation.
     """
 
-    hidden: int = 24
-    angle_delays: int = 3
-    voltage_delays: int = 3
-    epochs: int = 40
-    batch_size: int = 256
-    learning_rate: float = 3e-3
-    rollout_epochs: int = 20
-    rollout_steps: int = 50
+    hidden: int = declare(24, bounds=(1, 1000), help="plant hidden units")
+    angle_delays: int = declare(3, bounds=(2, 10**6),
+                                help="delayed angles (at least two: the speed needs them)")
+    voltage_delays: int = declare(3, bounds=(1, 10**6), help="delayed voltages")
+    epochs: int = declare(40, bounds=(0, 100_000),
+                          help="plant one-step epochs; a free-run phase follows")
+    batch_size: int = declare(256, bounds=(1, 10**6), help="samples per step")
+    learning_rate: float = declare(3e-3, bounds=(0, math.inf), low_open=True,
+                                   help="Adam's step size")
+    rollout_epochs: int = declare(20, bounds=(0, 100_000),
+                                  help="plant free-run (multi-step loss) epochs")
+    rollout_steps: int = declare(50, bounds=(1, 10**6), help="horizon of the multi-step loss")
     validation_fraction: float = 0.2
 
     def __post_init__(self) -> None:
-        for name, low in (("hidden", 1), ("angle_delays", 1), ("voltage_delays", 1),
-                          ("batch_size", 1), ("rollout_steps", 1), ("epochs", 0),
-                          ("rollout_epochs", 0)):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and v >= low):
-                raise ValueError(f"plant {name} must be an integer >= {low}, got {v!r}")
-        if self.angle_delays < 2:
-            raise ValueError("plant angle_delays must be >= 2 (the speed needs two angles)")
-        if not (math.isfinite(self.learning_rate) and self.learning_rate > 0):
-            raise ValueError(f"plant learning_rate must be > 0, got {self.learning_rate!r}")
+        check(self, "plant")
         if not 0 < self.validation_fraction < 1:
             raise ValueError(f"validation_fraction must be in (0, 1), got "
                              f"{self.validation_fraction!r}")

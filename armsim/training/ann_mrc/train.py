@@ -27,7 +27,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from armsim.params import ArmParams, MotorParams
-from armsim.quantity import PAYLOAD_MASS
+from armsim.quantity import PAYLOAD_MASS, SEED, check, declare
 from armsim.reference_model import ReferenceModel
 from armsim.training.ann_mrc.bptt import train_controllers
 from armsim.training.ann_mrc.data import (
@@ -66,50 +66,44 @@ class AnnMrcTrainConfig:
             network's output bound is the motor's supply).
     """
 
-    hidden: int = 15
+    hidden: int = declare(15, bounds=(1, 1000), help="controller hidden units")
     activation: str = "sigmoid"
-    epochs: int = 500
+    epochs: int = declare(500, bounds=(1, 100_000), help="controller epochs")
     sample_time_s: float = 0.02
-    payload_range_kg: tuple[float, float] = (0.0, 1.0)
-    seed: int = 0
-    reference_delays: int = 2
-    output_delays: int = 2
-    control_delays: int = 1
-    n_sequences: int = 256
-    batch_size: int = 256
+    payload_range_kg: tuple[float, float] = declare(
+        (0.0, 1.0), quantity=PAYLOAD_MASS.with_(help="payload range (LO, HI)"))
+    seed: int = declare(0, quantity=SEED.with_(help="seed for numpy and torch"))
+    reference_delays: int = declare(2, bounds=(1, 10**6), help="delayed references")
+    output_delays: int = declare(2, bounds=(1, 10**6), help="delayed outputs")
+    control_delays: int = declare(1, bounds=(0, 10**6), help="delayed controls")
+    n_sequences: int = declare(256, bounds=(1, 100_000),
+                               help="controller training reference sequences")
+    batch_size: int = declare(256, bounds=(1, 100_000), help="sequences per step")
     sequence_s: float = 6.0
-    reference_range_rad: float = 0.8
+    reference_range_rad: float = declare(0.8, unit="rad", bounds=(0, math.inf), low_open=True,
+                                         help="step levels uniform in +-this")
     hold_range_s: tuple[float, float] = (0.2, 3.0)
-    learning_rate: float = 1e-2
-    grad_clip: float = 1.0
-    n_validation: int = 64
+    learning_rate: float = declare(1e-2, bounds=(0, math.inf), low_open=True,
+                                   help="Adam's step size")
+    grad_clip: float = declare(1.0, bounds=(0, math.inf), low_open=True,
+                               help="clip on the gradient norm")
+    n_validation: int = declare(64, bounds=(1, 10**6), help="validation reference sequences")
     excitation: ExcitationConfig = field(default_factory=ExcitationConfig)
     plant: PlantConfig = field(default_factory=PlantConfig)
     arm: ArmParams = field(default_factory=ArmParams)
     motor: MotorParams = field(default_factory=MotorParams)
 
     def __post_init__(self) -> None:
-        for name, low in (("hidden", 1), ("epochs", 1), ("n_sequences", 1), ("batch_size", 1),
-                          ("n_validation", 1), ("reference_delays", 1), ("output_delays", 1),
-                          ("control_delays", 0), ("seed", 0)):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and not isinstance(v, bool) and v >= low):
-                raise ValueError(f"{name} must be an integer >= {low}, got {v!r}")
+        check(self)
         if self.activation not in ACTIVATIONS:
             raise ValueError(f"activation must be one of {', '.join(ACTIVATIONS)}, got "
                              f"{self.activation!r}")
         lo, hi = self.payload_range_kg
-        if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi <= PAYLOAD_MASS.high):
-            raise ValueError(f"payload range must satisfy 0 <= low <= high <= "
-                             f"{PAYLOAD_MASS.high:g} kg, got "
-                             f"{lo} {hi}")
+        if not lo <= hi:
+            raise ValueError(f"payload range must satisfy low <= high, got {lo} {hi}")
         if not (math.isfinite(self.sequence_s)
                 and self.sequence_s >= 10 * self.sample_time_s):
             raise ValueError(f"sequence_s must be at least 10 samples, got {self.sequence_s!r}")
-        for name in ("learning_rate", "grad_clip", "reference_range_rad"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be > 0, got {v!r}")
         if abs(self.excitation.sample_time_s - self.sample_time_s) > 1e-12:
             raise ValueError("the data's sample time must equal the controller's")
 
