@@ -88,18 +88,34 @@ class Checkpoint:
         return CheckpointError(f"{cut(self.json_path)}: {msg}")
 
 
-def paths(schema: Schema, path: Path | str) -> tuple[Path, Path]:
+def paths(schema: Schema | str, path: Path | str) -> tuple[Path, Path]:
     """(json, npz) of a checkpoint given as ``NAME.json``, ``NAME.npz``, ``NAME`` or a folder
-    (then ``folder/DEFAULT_NAME.*``)."""
+    (then ``folder/DEFAULT_NAME.*``, the schema's or the name given)."""
     path = Path(path)
     try:
         if path.is_dir():
-            path = path / schema.default_name
+            path = path / getattr(schema, "default_name", schema)
     except (OSError, ValueError):  # a name too long, a NUL byte: reading it will say so
         pass
     if path.suffix in (".json", ".npz"):
         path = path.with_suffix("")
     return Path(f"{path}.json"), Path(f"{path}.npz")
+
+
+def declared_format(path: Path | str, default_name: str = "controller") -> str | None:
+    """The ``"format"`` a checkpoint's JSON declares (found as :func:`paths` finds it), or
+    None when it cannot be read (then the format's own reader says why)."""
+    import json
+
+    try:
+        p = paths(default_name, path)[0]
+        if not p.is_file() or p.stat().st_size > 10_000_000:
+            return None
+        data = json.loads(p.read_text(encoding="utf-8-sig"))
+    except (OSError, ValueError):  # a name too long, a NUL byte, not JSON or not UTF-8
+        return None
+    fmt = data.get("format") if isinstance(data, dict) else None
+    return fmt if isinstance(fmt, str) else None
 
 
 def save(schema: Schema, path: Path | str, arrays: dict[str, np.ndarray], meta: dict) -> Path:

@@ -376,21 +376,10 @@ def _module_from_file(path: Path):
 def checkpoint_format(path: Path | str) -> str | None:
     """The ``"format"`` a checkpoint's JSON declares (``NAME.json``, ``NAME.npz``, ``NAME`` or
     a folder holding ``controller.json``), or None when it cannot be read (then the
-    controller's own loader says why)."""
-    p = Path(path)
-    try:
-        if p.is_dir():
-            p = p / "controller"
-        if p.suffix in (".json", ".npz"):
-            p = p.with_suffix("")
-        p = Path(f"{p}.json")
-        if not p.is_file() or p.stat().st_size > 10_000_000:
-            return None
-        data = json.loads(p.read_text(encoding="utf-8-sig"))
-    except (OSError, ValueError):  # a name too long, a NUL byte, not JSON or not UTF-8
-        return None
-    fmt = data.get("format") if isinstance(data, dict) else None
-    return fmt if isinstance(fmt, str) else None
+    controller's own loader says why; ``controllers.checkpoint.declared_format``)."""
+    from controllers.checkpoint import declared_format
+
+    return declared_format(path)
 
 
 def reads_checkpoint(name: str, path: Path | str) -> bool:
