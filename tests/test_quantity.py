@@ -16,22 +16,23 @@ from armsim.training.ann_mrc.narx import PlantConfig
 from armsim.training.rl import RLTrainConfig
 
 # (command line, flag, the dataclass that declares it, its field)
-FLAGS = [(["train", "ann"], "--popsize", ann.TrainConfig, "popsize"),
-         (["train", "ann"], "--epochs", ann.TrainConfig, "epochs"),
-         (["train", "ann"], "--lbfgs", ann.TrainConfig, "lbfgs_iterations"),
-         (["train", "ann"], "--generations", ann.TrainConfig, "generations"),
-         (["train", "ann"], "--hidden", ann.TrainConfig, "hidden"),
-         (["train", "ann"], "--train-samples", ann.TrainConfig, "train_samples"),
-         (["train", "ann-adaptive"], "--popsize", ann_adaptive.TrainConfig, "popsize"),
-         (["train", "ann-adaptive"], "--generations", ann_adaptive.TrainConfig, "generations"),
-         (["train", "ann-adaptive"], "--gate-hold", ann_adaptive.TrainConfig, "gate_hold_s"),
+ADAPTIVE = ann_adaptive.AnnAdaptiveTrainConfig
+FLAGS = [(["train", "ann"], "--popsize", ann.AnnTrainConfig, "popsize"),
+         (["train", "ann"], "--epochs", ann.AnnTrainConfig, "epochs"),
+         (["train", "ann"], "--lbfgs", ann.AnnTrainConfig, "lbfgs_iterations"),
+         (["train", "ann"], "--generations", ann.AnnTrainConfig, "generations"),
+         (["train", "ann"], "--hidden", ann.AnnTrainConfig, "hidden"),
+         (["train", "ann"], "--train-samples", ann.AnnTrainConfig, "train_samples"),
+         (["train", "ann-adaptive"], "--popsize", ADAPTIVE, "popsize"),
+         (["train", "ann-adaptive"], "--generations", ADAPTIVE, "generations"),
+         (["train", "ann-adaptive"], "--gate-hold", ADAPTIVE, "gate_hold_s"),
          (["train", "rl"], "--duration", ArmPositionConfig, "duration_s"),
          (["train", "rl"], "--noise-std", ArmPositionConfig, "noise_std_rad"),
          (["train", "rl"], "--effort-weight", ArmPositionConfig, "effort_weight"),
          (["train", "rl"], "--epochs", RLTrainConfig, "n_epochs"),
          (["train", "rl"], "--envs", RLTrainConfig, "n_envs"),
-         (["train", "ann-mrc"], "--epochs", mrc.TrainConfig, "epochs"),
-         (["train", "ann-mrc"], "--sequences", mrc.TrainConfig, "n_sequences"),
+         (["train", "ann-mrc"], "--epochs", mrc.AnnMrcTrainConfig, "epochs"),
+         (["train", "ann-mrc"], "--sequences", mrc.AnnMrcTrainConfig, "n_sequences"),
          (["train", "ann-mrc"], "--plant-hidden", PlantConfig, "hidden")]
 
 

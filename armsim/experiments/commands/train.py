@@ -251,22 +251,22 @@ def adaptive_main(args) -> int:
 # -- ann-mrc -----------------------------------------------------------------------------------
 def mrc_arguments(p: argparse.ArgumentParser) -> None:
     from armsim.training.ann_mrc.narx import PlantConfig
-    from armsim.training.ann_mrc.train import TrainConfig
+    from armsim.training.ann_mrc.train import AnnMrcTrainConfig as Config
 
-    add_flag(p, "--hidden", TrainConfig)
+    add_flag(p, "--hidden", Config)
     p.add_argument("--activation", choices=["sigmoid", "tanh"], default="sigmoid",
                    help="controller hidden activation (sigmoid, the study's equation 4)")
-    add_flag(p, "--epochs", TrainConfig)
+    add_flag(p, "--epochs", Config)
     for flag, name in (("--plant-epochs", "epochs"), ("--plant-rollout-epochs",
                                                       "rollout_epochs"),
                        ("--plant-hidden", "hidden")):
         add_flag(p, flag, PlantConfig, name)
     p.add_argument("--episodes", type=integer(2, 10_000), default=None,
                    help="identification episodes of 20 s, 2-10000 (40)")
-    add_flag(p, "--sequences", TrainConfig, "n_sequences")
-    add_flag(p, "--batch-size", TrainConfig)
-    add_flag(p, "--payload-range", TrainConfig, "payload_range_kg", nargs=2, metavar=("LO", "HI"))
-    add_flag(p, "--seed", TrainConfig)
+    add_flag(p, "--sequences", Config, "n_sequences")
+    add_flag(p, "--batch-size", Config)
+    add_flag(p, "--payload-range", Config, "payload_range_kg", nargs=2, metavar=("LO", "HI"))
+    add_flag(p, "--seed", Config)
     p.add_argument("--threads", "--jobs", type=integer(1, 256), default=1, dest="threads",
                    help="torch threads, 1-256 (1 is fastest for these tiny networks)")
     _output_arguments(p)
