@@ -30,6 +30,8 @@ CASES = {"pid": {}, "pid2dof": {"gains": "pid2dof-ff-tuned"}, "ctff": {"gains": 
          "ann-mrc": {}}
 # the harness's bars (export.tolerance_v), restated: float32 ctff-adaptive's is wider (export.py
 # FLOAT32_TOLERANCE_V says why)
+# one worker builds the module's exports once (``exported``), not each worker its own copy
+pytestmark = pytest.mark.xdist_group("export")
 BARS = {"float64": 1e-9, "float32": 1e-3}
 WIDER_FLOAT32 = {"ctff-adaptive": 5e-3}
 PRECISIONS = ("float64", "float32")

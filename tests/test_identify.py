@@ -205,6 +205,10 @@ def test_arms_of_one_batched_replay_match_single_runs():
 
 
 # -- the fit ----------------------------------------------------------------------------------
+# the tests of the command's fit run on one worker, which makes the fit once
+COMMAND_FIT = pytest.mark.xdist_group("identify-command-fit")
+
+
 @pytest.fixture(scope="module")
 def command_fit(tmp_path_factory):
     """identify.py (in-process) on an 8 s record with current of random plant 0."""
@@ -216,6 +220,7 @@ def command_fit(tmp_path_factory):
     return arm, motor, read_record(path), d / "out"
 
 
+@COMMAND_FIT
 def test_a_fit_with_current_recovers_every_parameter(command_fit):
     arm, motor, rec, out = command_fit
     start = ExperimentConfig()
@@ -272,6 +277,7 @@ def test_link_mass_payload_and_rotor_inertia_are_reported_inseparable():
 
 
 @pytest.mark.slow
+@COMMAND_FIT
 def test_a_fit_without_current_names_what_it_cannot_separate(command_fit):
     arm, motor, rec, _ = command_fit
     no_current = Record(rec.time_s, rec.voltage_v, rec.angle_rad, None, rec.source)
@@ -562,6 +568,7 @@ def check_right_or_failed(fit_: dict, arm, motor) -> dict:
     return wrong
 
 
+@COMMAND_FIT
 def test_a_fit_at_the_noise_floor_says_so(command_fit):
     _, _, _, out = command_fit
     man = json.loads((out / "manifest.json").read_text())["fit"]
