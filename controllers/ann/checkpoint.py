@@ -71,17 +71,12 @@ SCHEMA = ckpt.Schema(
 FORMAT = SCHEMA.format
 
 
-def checkpoint_paths(path: Path | str) -> tuple[Path, Path]:
-    """(json, npz) of ``NAME.json``, ``NAME.npz``, ``NAME`` or a folder (``folder/controller``)."""
-    return ckpt.paths(SCHEMA, path)
-
-
 def save_checkpoint(path: Path | str, arrays: dict[str, np.ndarray], scalars: dict,
                     control_dt_s: float, reference_model: ReferenceModel, meta: dict) -> Path:
     """Write a checkpoint; returns the JSON path.
 
     Args:
-        path: see :func:`checkpoint_paths`.
+        path: see ``controllers.checkpoint.paths``.
         arrays: the network's arrays (``controllers.ann.network.ARRAYS``).
         scalars: the law's scalars (every name of ``TUNED`` and ``FIXED``, plain floats).
         control_dt_s: the control period the scalars were tuned at (s).

@@ -55,18 +55,13 @@ SCHEMA = ckpt.Schema(
 FORMAT = SCHEMA.format
 
 
-def checkpoint_paths(path: Path | str) -> tuple[Path, Path]:
-    """(json, npz) of ``NAME.json``, ``NAME.npz``, ``NAME`` or a folder (``folder/controller``)."""
-    return ckpt.paths(SCHEMA, path)
-
-
 def save_checkpoint(path: Path | str, arrays: dict[str, np.ndarray], theta0: np.ndarray,
                     scalars: dict, adaptive: dict, control_dt_s: float,
                     reference_model: ReferenceModel, meta: dict) -> Path:
     """Write a checkpoint; returns the JSON path.
 
     Args:
-        path: see :func:`checkpoint_paths`.
+        path: see ``controllers.checkpoint.paths``.
         arrays: the network's arrays (``controllers.ann.network.ARRAYS``).
         theta0: the prior weights (K,).
         scalars: ``ann``'s scalars; adaptive: the adaptive layer's (plain floats).

@@ -86,16 +86,10 @@ SCHEMA = ckpt.Schema(
 FORMAT = SCHEMA.format
 
 
-def checkpoint_paths(path: Path | str) -> tuple[Path, Path]:
-    """(json, npz) of a checkpoint given as ``NAME.json``, ``NAME.npz``, ``NAME`` or a folder
-    (then ``folder/controller.*``)."""
-    return ckpt.paths(SCHEMA, path)
-
-
 def save_checkpoint(path: Path | str, arrays: dict[str, np.ndarray], meta: dict) -> Path:
     """Write ``arrays`` (name -> float64 array, at least ``CONTROLLER_ARRAYS``) and then
     ``meta`` (JSON-serialisable; the format and weights keys are set here) at ``path`` (see
-    :func:`checkpoint_paths`); returns the JSON path."""
+    ``controllers.checkpoint.paths``); returns the JSON path."""
     return ckpt.save(SCHEMA, path, arrays, meta)
 
 

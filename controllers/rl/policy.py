@@ -122,12 +122,6 @@ SCHEMA = ckpt.Schema(
 FORMAT = SCHEMA.format
 
 
-def policy_paths(path: Path | str) -> tuple[Path, Path]:
-    """(json, npz) of a policy given as ``NAME.json``, ``NAME.npz``, ``NAME`` or a folder
-    (then ``folder/policy.*``)."""
-    return ckpt.paths(SCHEMA, path)
-
-
 def save_policy(path: Path | str, policy: MLPPolicy, spec: ObservationSpec,
                 supply_voltage_v: float, meta: dict) -> Path:
     """Write the weights, then the metadata (``controllers.checkpoint``); returns the JSON

@@ -34,14 +34,15 @@ def _output_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--quiet", action="store_true", help="no progress on the terminal")
 
 
-def _outputs(args, prefix: str, paths) -> tuple[Path | None, object]:
+def _outputs(args, prefix: str, schema) -> tuple[Path | None, object]:
     """(the checkpoint's JSON outside the run folder, or None for one inside it, the run's
-    ``ResultsFolder``); ``paths(out)`` gives a checkpoint's files."""
+    ``ResultsFolder``); ``schema``: the checkpoint's format (``controllers.checkpoint``)."""
     from armsim.results import ResultsFolder
+    from controllers.checkpoint import paths
 
     out = args.out
     if out is not None and out.suffix in (".json", ".npz"):
-        existing = [p for p in paths(out) if p.exists()]
+        existing = [p for p in paths(schema, out) if p.exists()]
         if existing and not args.overwrite:
             raise UserError(f"checkpoint {existing[0]} already exists; pass --overwrite to "
                             f"replace it, or choose another --out")
@@ -65,10 +66,10 @@ def _timed_log(t0: float, quiet: bool):
     return log, lines
 
 
-def _start(args, prefix: str, script: str, paths):
+def _start(args, prefix: str, script: str, schema):
     """A neural training command's outputs (:func:`_outputs`), its command line, its start
     time and its timed logger with the lines it keeps."""
-    checkpoint, folder = _outputs(args, prefix, paths)
+    checkpoint, folder = _outputs(args, prefix, schema)
     t0 = time.perf_counter()
     log, lines = _timed_log(t0, args.quiet)
     return checkpoint, folder, _command(script, args.script_argv), t0, log, lines
@@ -164,13 +165,13 @@ def ann_main(args) -> int:
     from armsim.io import atomic_write_json, atomic_write_text
     from armsim.reference_model import ReferenceModel
     from armsim.training import ann
-    from controllers.ann.checkpoint import checkpoint_paths, save_checkpoint
+    from controllers.ann.checkpoint import SCHEMA, save_checkpoint
 
     cfg = _neural_config(args, ann.AnnTrainConfig, hidden=args.hidden,
                          train_samples=args.train_samples, epochs=args.epochs,
                          lbfgs_iterations=args.lbfgs)
     checkpoint, folder, command, t0, log, lines = _start(args, "ann-", "train_ann.py",
-                                                         checkpoint_paths)
+                                                         SCHEMA)
 
     with folder:
         trained = ann.train(cfg, log=log)
@@ -216,12 +217,12 @@ def adaptive_main(args) -> int:
     from armsim.io import atomic_write_json, atomic_write_text
     from armsim.reference_model import ReferenceModel
     from armsim.training import ann_adaptive
-    from controllers.ann_adaptive.checkpoint import checkpoint_paths, save_checkpoint
+    from controllers.ann_adaptive.checkpoint import SCHEMA, save_checkpoint
 
     cfg = _neural_config(args, ann_adaptive.AnnAdaptiveTrainConfig,
                          base=None if args.base is None else str(args.base))
     checkpoint, folder, command, t0, log, lines = _start(
-        args, "ann-adaptive-", "train_ann_adaptive.py", checkpoint_paths)
+        args, "ann-adaptive-", "train_ann_adaptive.py", SCHEMA)
 
     with folder:
         trained = ann_adaptive.train(cfg, log=log)
@@ -281,7 +282,7 @@ def mrc_main(args) -> int:
     from armsim.references import RandomStepsReference
     from armsim.results import stage
     from armsim.training.ann_mrc import train as trainer
-    from controllers.ann_mrc.checkpoint import checkpoint_paths
+    from controllers.ann_mrc.checkpoint import SCHEMA
 
     lo, hi = args.payload_range
     if not lo <= hi:
@@ -303,7 +304,7 @@ def mrc_main(args) -> int:
     except ValueError as exc_:  # the configs' own checks (ValueError or ParamError)
         raise UserError(str(exc_)) from None
     torch.set_num_threads(args.threads)
-    checkpoint, folder = _outputs(args, "ann-mrc-", checkpoint_paths)
+    checkpoint, folder = _outputs(args, "ann-mrc-", SCHEMA)
     t0 = time.perf_counter()
     with folder:
         out = folder.path
@@ -387,7 +388,7 @@ def rl_main(args) -> int:
 
     from armsim.io import atomic_write_json, provenance
     from armsim.training.rl import RLTrainConfig, learn, rl_versions
-    from controllers.rl.policy import policy_paths, save_policy
+    from controllers.rl.policy import SCHEMA, save_policy
 
     lo, hi = args.payload_range
     if not lo <= hi:
@@ -399,7 +400,7 @@ def rl_main(args) -> int:
                         env={name: getattr(args, flag[2:].replace("-", "_"))
                              for flag, name, _ in ENV_FLAGS} | {"payload_kg": (lo, hi)})
     torch.set_num_threads(args.threads)
-    policy_json, folder = _outputs(args, "rl-", policy_paths)
+    policy_json, folder = _outputs(args, "rl-", SCHEMA)
     command = shlex.join(["python", "scripts/train_rl.py", *args.script_argv])
     with folder:
         policy, steps, history, seconds = learn(cfg, not args.quiet, print)
