@@ -205,6 +205,10 @@ def test_arms_of_one_batched_replay_match_single_runs():
 
 
 # -- the fit ----------------------------------------------------------------------------------
+# the tests of the command's fit run on one worker, which makes the fit once
+COMMAND_FIT = pytest.mark.xdist_group("identify-command-fit")
+
+
 @pytest.fixture(scope="module")
 def command_fit(tmp_path_factory):
     """identify.py (in-process) on an 8 s record with current of random plant 0."""
@@ -216,12 +220,14 @@ def command_fit(tmp_path_factory):
     return arm, motor, read_record(path), d / "out"
 
 
+@COMMAND_FIT
 def test_a_fit_with_current_recovers_every_parameter(command_fit):
     arm, motor, rec, out = command_fit
     start = ExperimentConfig()
     fitted = ExperimentConfig.from_file(out / "fitted.json")  # an experiment config
     man = json.loads((out / "manifest.json").read_text())
     assert man["fit"]["free"] == list(DEFAULT_FREE) and man["record"]["current"]
+    assert man["fit"]["converged"] and not man["fit"]["failed"]
     for k in DEFAULT_FREE:
         true, got = value_of(arm, motor, k), value_of(fitted.arm, fitted.motor, k)
         off = value_of(start.arm, start.motor, k)
@@ -271,6 +277,7 @@ def test_link_mass_payload_and_rotor_inertia_are_reported_inseparable():
 
 
 @pytest.mark.slow
+@COMMAND_FIT
 def test_a_fit_without_current_names_what_it_cannot_separate(command_fit):
     arm, motor, rec, _ = command_fit
     no_current = Record(rec.time_s, rec.voltage_v, rec.angle_rad, None, rec.source)
@@ -357,10 +364,12 @@ def test_tune_pid_tunes_on_a_config_plant(tmp_path):
 
 # -- six random plants (slow) ------------------------------------------------------------------
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("seed", range(1, 6))
 def test_six_random_plants_8_s_records(seed):
     """Every free parameter of six random plants from 8 s records, as the fast fit (a 20 s
-    record, the excitation's default, costs 2.5x the time)."""
+    record, the excitation's default, costs 2.5x the time). Plant 0's two fits are the
+    command's (``command_fit``: :func:`test_a_fit_with_current_recovers_every_parameter`,
+    :func:`test_a_fit_without_current_names_what_it_cannot_separate`), not made twice."""
     arm, motor, rec, _ = make_record(seed, 8.0)
     res = fit(rec, log=None)
     assert res.converged
@@ -559,6 +568,7 @@ def check_right_or_failed(fit_: dict, arm, motor) -> dict:
     return wrong
 
 
+@COMMAND_FIT
 def test_a_fit_at_the_noise_floor_says_so(command_fit):
     _, _, _, out = command_fit
     man = json.loads((out / "manifest.json").read_text())["fit"]

@@ -27,13 +27,11 @@ from numba import carray
 
 from armsim.envs import task as _task
 from armsim.envs.task import ObservationSpec, Observer
-from armsim.errors import UserError
 from armsim.jit import CompiledLaw, LawCall, address_of, clip, controller_cfunc, f8_array, kernel
-from controllers import checkpoint_files as files
+from controllers import checkpoint as ckpt
 from controllers.base import Controller
+from controllers.checkpoint import CheckpointError
 
-FORMAT = "armsim-rl-policy"
-FORMAT_VERSION = 1
 SAMPLE_EPS_S = 1e-6  # a call within this of the next sample instant counts as on it
 OUTPUTS = ("clip", "tanh")
 ACTIVATIONS = ("tanh", "relu")
@@ -76,10 +74,6 @@ def _mlp_rows(net, x, width, out) -> None:
     a, b = np.empty(width), np.empty(width)
     for r in range(out.size):
         out[r] = mlp_of(net, x[r], a, b)
-
-
-class PolicyError(UserError):
-    """A policy file that cannot be used (one line: the file and the problem)."""
 
 
 @dataclass(frozen=True)
@@ -201,34 +195,7 @@ def _rl_entry(n, t_s, reference, measured, volts, params, state):
 _RL_CFUNC = controller_cfunc(_rl_entry)
 
 
-def policy_paths(path: Path | str) -> tuple[Path, Path]:
-    """(json, npz) of a policy given as ``NAME.json``, ``NAME.npz``, ``NAME`` or a folder
-    (then ``folder/policy.*``)."""
-    return files.checkpoint_paths(path, "policy")
-
-
-def save_policy(path: Path | str, policy: MLPPolicy, spec: ObservationSpec,
-                supply_voltage_v: float, meta: dict) -> Path:
-    """Write the weights, then the metadata (``checkpoint_files``); returns the JSON path."""
-    json_path, npz_path = policy_paths(path)
-    return files.write_checkpoint(json_path, npz_path, policy.arrays(), {
-        "observation": spec.to_dict(), "supply_voltage_v": float(supply_voltage_v),
-        "network": {"hidden": policy.hidden, "activation": policy.activation,
-                    "output": policy.output, "epsilon": policy.epsilon,
-                    "clip_obs": policy.clip_obs, "layers": len(policy.weights)}, **meta},
-        FORMAT, FORMAT_VERSION)
-
-
-def load_policy(path: Path | str) -> tuple[MLPPolicy, ObservationSpec, dict]:
-    """Read and check a policy file: (network, observation spec, metadata).
-
-    Raises:
-        PolicyError: missing, damaged or altered files, or not an armsim RL policy.
-    """
-    json_path, _ = policy_paths(path)
-    meta, arrays = files.read_checkpoint_files(json_path, FORMAT, FORMAT_VERSION,
-                                               ("network", "observation", "supply_voltage_v"),
-                                               PolicyError)
+def _check(meta: dict, arrays: dict, fail: ckpt.Fail) -> tuple[MLPPolicy, ObservationSpec]:
     try:
         net = meta["network"]
         n = int(net["layers"])
@@ -240,13 +207,43 @@ def load_policy(path: Path | str) -> tuple[MLPPolicy, ObservationSpec, dict]:
         spec = ObservationSpec.from_dict(meta["observation"])
         supply = float(meta["supply_voltage_v"])
     except (KeyError, TypeError, ValueError) as exc:
-        raise PolicyError(f"{json_path}: damaged policy: {type(exc).__name__}: {exc}") from None
+        raise fail(f"damaged policy: {type(exc).__name__}: {exc}") from None
     if spec.size != policy.n_inputs:
-        raise PolicyError(f"{json_path}: the network takes {policy.n_inputs} inputs, the "
-                          f"observation has {spec.size}")
+        raise fail(f"the network takes {policy.n_inputs} inputs, the observation has "
+                   f"{spec.size}")
     if not (math.isfinite(supply) and supply > 0):
-        raise PolicyError(f"{json_path}: supply_voltage_v must be > 0, got {supply!r}")
-    return policy, spec, {**meta, "policy_file": str(json_path)}
+        raise fail(f"supply_voltage_v must be > 0, got {supply!r}")
+    ckpt.check_number({"sample_time_s": spec.sample_time_s}, "sample_time_s", 10.0, fail)
+    return policy, spec
+
+
+SCHEMA = ckpt.Schema(
+    format="armsim-rl-policy", version=1, default_name="policy",
+    required=("network", "observation", "supply_voltage_v"),
+    summary=("algorithm", "total_timesteps"),
+    period_key="observation.sample_time_s", period_noun="policy's sample time",
+    period_binds="divides", period_why="its observation is sampled at", check=_check)
+FORMAT = SCHEMA.format
+
+
+def save_policy(path: Path | str, policy: MLPPolicy, spec: ObservationSpec,
+                supply_voltage_v: float, meta: dict) -> Path:
+    """Write the weights, then the metadata (``controllers.checkpoint``); returns the JSON
+    path."""
+    return ckpt.save(SCHEMA, path, policy.arrays(), {
+        "observation": spec.to_dict(), "supply_voltage_v": float(supply_voltage_v),
+        "network": {"hidden": policy.hidden, "activation": policy.activation,
+                    "output": policy.output, "epsilon": policy.epsilon,
+                    "clip_obs": policy.clip_obs, "layers": len(policy.weights)}, **meta})
+
+
+def load_policy(path: Path | str) -> ckpt.Checkpoint:
+    """Read and check a policy file; its ``built`` is (network, observation spec).
+
+    Raises:
+        CheckpointError: missing, damaged or altered files, or not an armsim RL policy.
+    """
+    return ckpt.load(SCHEMA, path)
 
 
 class RLController(Controller):
@@ -262,7 +259,7 @@ class RLController(Controller):
         info: what :meth:`describe` adds.
 
     Raises:
-        PolicyError: a policy trained on privileged observations (true speed and current),
+        CheckpointError: a policy trained on privileged observations (true speed and current),
             which a controller does not get.
     """
 
@@ -273,10 +270,10 @@ class RLController(Controller):
                  n_arms: int = 1) -> None:
         super().__init__(spec.sample_time_s, voltage_limit_v or supply_voltage_v)
         if spec.privileged:
-            raise PolicyError("this policy was trained with privileged observations (true "
+            raise CheckpointError("this policy was trained with privileged observations (true "
                               "speed and current); a controller sees only the encoder")
         if policy.n_inputs != spec.size:
-            raise PolicyError(f"the network takes {policy.n_inputs} inputs, the observation "
+            raise CheckpointError(f"the network takes {policy.n_inputs} inputs, the observation "
                               f"has {spec.size}")
         self.policy, self.spec = policy, spec
         self.sample_time_s = spec.sample_time_s
@@ -286,7 +283,7 @@ class RLController(Controller):
         self.n_arms = int(n_arms)
         self.observer = Observer(spec, self.n_arms)
         if self.observer.spec.privileged or self.observer.coefficients.size != N_COEFFICIENTS:
-            raise PolicyError("the compiled law takes the controller's observation only")
+            raise CheckpointError("the compiled law takes the controller's observation only")
         net = policy.flat()
         settings = [self.sample_time_s, SAMPLE_EPS_S, self.supply_voltage_v,
                     self.voltage_limit_v, spec.integral_limit_rad_s, policy.width, net.size]

@@ -30,6 +30,7 @@ from armsim.experiments.cli import (
     integer,
     number,
     path_arg,
+    payload_kg,
 )
 
 SCRIPT = "scoreboard.py"
@@ -74,7 +75,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
                    help=f"reference seeds, replacing the test seeds "
                         f"{' '.join(map(str, TEST_SEEDS))}; the training seeds "
                         f"{TRAIN_SEEDS[0]}-{TRAIN_SEEDS[-1]} are flagged")
-    p.add_argument("--payloads", nargs="+", type=number(0, 100), metavar="KG",
+    p.add_argument("--payloads", nargs="+", type=payload_kg, metavar="KG",
                    default=None,
                    help=f"payloads, kg (default: the plant's; re40: "
                         f"{' '.join(f'{x:g}' for x in PAYLOADS_KG)})")

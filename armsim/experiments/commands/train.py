@@ -24,6 +24,7 @@ from armsim.errors import UserError
 from armsim.experiments.cli import (
     EXECUTOR_FLAGS,
     add_executor_args,
+    add_flag,
     command_line,
     executor_of,
     integer,
@@ -86,14 +87,15 @@ def _payload_range(spec) -> dict:
     return {} if spec.source is None else {"payload_kg": spec.payload_range_kg}
 
 
-def _outputs(args, prefix: str, paths) -> tuple[Path | None, object]:
+def _outputs(args, prefix: str, schema) -> tuple[Path | None, object]:
     """(the checkpoint's JSON outside the run folder, or None for one inside it, the run's
-    ``ResultsFolder``); ``paths(out)`` gives a checkpoint's files."""
+    ``ResultsFolder``); ``schema``: the checkpoint's format (``controllers.checkpoint``)."""
     from armsim.results import ResultsFolder
+    from controllers.checkpoint import paths
 
     out = args.out
     if out is not None and out.suffix in (".json", ".npz"):
-        existing = [p for p in paths(out) if p.exists()]
+        existing = [p for p in paths(schema, out) if p.exists()]
         if existing and not args.overwrite:
             raise UserError(f"checkpoint {existing[0]} already exists; pass --overwrite to "
                             f"replace it, or choose another --out")
@@ -117,10 +119,10 @@ def _timed_log(t0: float, quiet: bool):
     return log, lines
 
 
-def _start(args, prefix: str, script: str, paths):
+def _start(args, prefix: str, script: str, schema):
     """A neural training command's outputs (:func:`_outputs`), its command line, its start
     time and its timed logger with the lines it keeps."""
-    checkpoint, folder = _outputs(args, prefix, paths)
+    checkpoint, folder = _outputs(args, prefix, schema)
     t0 = time.perf_counter()
     log, lines = _timed_log(t0, args.quiet)
     return checkpoint, folder, _command(script, args.script_argv), t0, log, lines
@@ -168,55 +170,32 @@ def held_out(entries: list[tuple[str, str, dict]]) -> str:
     return markdown_table(rows)
 
 
-# -- ann -------------------------------------------------------------------------------------
-def ann_arguments(p: argparse.ArgumentParser) -> None:
-    from armsim.training.ann import AnnTrainConfig
+# -- ann and ann-adaptive ---------------------------------------------------------------------
+def _neural_arguments(p: argparse.ArgumentParser, cfg) -> None:
+    """The flags both neural trainings share, from the declarations of their training config
+    (``cfg``, its defaults) and of ``armsim.training.ann``."""
+    from armsim.training import ann
 
-    d = AnnTrainConfig()
-    p.add_argument("--seed", type=integer(0, 2**32 - 1), default=d.seed,
-                   help=f"shifts the identification draw; seeds the network and the CMA-ES "
-                        f"({d.seed})")
-    p.add_argument("--ident-cases", type=integer(1, 10_000), default=d.ident.n_cases,
-                   help=f"identification arms of 20 s ({d.ident.n_cases})")
-    p.add_argument("--hidden", type=integer(1, 1000), default=d.hidden,
-                   help=f"tanh units per part of the network ({d.hidden})")
-    p.add_argument("--train-samples", type=integer(100, 10**8), default=d.train_samples,
-                   help=f"samples the network is fitted on ({d.train_samples})")
-    p.add_argument("--epochs", type=integer(0, 100_000), default=d.epochs,
-                   help=f"Adam epochs ({d.epochs})")
-    p.add_argument("--lbfgs", type=integer(0, 100_000), default=d.lbfgs_iterations,
-                   help=f"L-BFGS iterations after Adam ({d.lbfgs_iterations})")
-    p.add_argument("--generations", type=integer(0, 10_000), default=d.generations,
-                   help=f"CMA-ES generations ({d.generations})")
-    p.add_argument("--popsize", type=integer(2, 1000), default=d.popsize,
-                   help=f"CMA-ES candidates per generation ({d.popsize})")
-    p.add_argument("--case-duration", type=number(5, 3600), default=d.ident.duration_s,
-                   metavar="S", help=f"length of each identification and tuning case, s "
-                                     f"({d.ident.duration_s:g})")
-    p.add_argument("--gate-hold", type=number(1, 3600), default=d.gate_hold_s, metavar="S",
-                   help=f"hold of each step of the selection gate, s ({d.gate_hold_s:g})")
-    p.add_argument("--gate-seeds", type=integer(0, 2**32 - 1), nargs="*",
-                   default=list(d.gate_seeds), metavar="SEED",
-                   help=f"random-step references of the gate's second part, never the "
-                        f"scoreboard's test seeds ({d.gate_seeds[0]}-{d.gate_seeds[-1]}; "
-                        f"none given: skip it)")
-    p.add_argument("--tuning-cases", type=integer(1, 10_000), default=d.tuning.n_cases,
-                   help=f"randomised tuning cases ({d.tuning.n_cases}; another number draws "
-                        f"other cases)")
+    add_flag(p, "--seed", type(cfg))
+    add_flag(p, "--ident-cases", ann.CASES, default=cfg.ident.n_cases,
+             help="identification arms")
+    add_flag(p, "--generations", type(cfg))
+    add_flag(p, "--popsize", type(cfg))
+    add_flag(p, "--case-duration", ann.CASE_DURATION, default=cfg.ident.duration_s,
+             metavar="S")
+    add_flag(p, "--tuning-cases", ann.CASES, default=cfg.tuning.n_cases,
+             help="randomised tuning cases (another number draws other cases)")
+    add_flag(p, "--gate-hold", type(cfg), "gate_hold_s", metavar="S")
+    add_flag(p, "--gate-seeds", type(cfg), nargs="*", metavar="SEED")
     g = p.add_argument_group("a robust form")
-    g.add_argument("--base", type=path_arg, default=None,
-                   help="an ann checkpoint whose network is kept (identification and fit "
-                        "skipped; default: make one)")
     g.add_argument("--cases", choices=("randomized", "robust"), default="randomized",
-                   help="robust: the scalars tuned on the robust forms' cases (the training "
-                        "structures, ROBUST_CASES, with the limit-cycle penalty; "
-                        "--tuning-cases and --case-duration do not change them)")
+                   help="robust: the scalars (ann) or rates (ann-adaptive) tuned on the robust "
+                        "forms' cases (the training structures, ROBUST_CASES, with the "
+                        "limit-cycle penalty; --tuning-cases and --case-duration do not change "
+                        "them)")
     g.add_argument("--max-ms", type=number(1, 100, low_open=True), default=None, metavar="MS",
-                   help="margin constraint: the largest sensitivity peak Ms of the law on the "
-                        "linearised training structures (armsim.training.loop_laws)")
-    g.add_argument("--range", nargs=3, action="append", default=None,
-                   metavar=("SCALAR", "LO", "HI"),
-                   help="the CMA-ES box of one tuned scalar (its scale kept; repeatable)")
+                   help="margin constraint: the largest sensitivity peak Ms of the law (at a "
+                        "hold) on the linearised training structures (armsim.training.loop_laws)")
     p.add_argument("--gate-advisory", action="store_true",
                    help="keep the final mean when no candidate passes the gate (its verdict "
                         "in the reports; a twin's board shows its limit cycles)")
@@ -242,30 +221,53 @@ def _ann_bounds(ranges) -> dict:
     return bounds
 
 
+def _neural_config(args, cls, spec, **more):
+    """The training config ``cls`` of the shared flags (:func:`_neural_arguments`) on the
+    plant ``spec`` and ``more``; the gate seeds checked against the scoreboard's test seeds."""
+    from armsim.training.cases import ROBUST_CASES, refuse_test_seeds
+
+    refuse_test_seeds(args.gate_seeds, "--gate-seeds")
+    d, dur, pr = cls(), args.case_duration, _payload_range(spec)
+    tuning = (ROBUST_CASES if args.cases == "robust" else
+              replace(d.tuning, n_cases=args.tuning_cases, duration_s=dur, **pr))
+    return cls(seed=args.seed, ident=replace(d.ident, n_cases=args.ident_cases, duration_s=dur,
+                                             **pr),
+               generations=args.generations, popsize=args.popsize, tuning=tuning,
+               gate_hold_s=args.gate_hold, gate_seeds=tuple(args.gate_seeds),
+               cases=args.cases, max_ms=args.max_ms, **more)
+
+
+def ann_arguments(p: argparse.ArgumentParser) -> None:
+    from armsim.training.ann import AnnTrainConfig
+
+    for flag, name in (("--hidden", "hidden"), ("--train-samples", "train_samples"),
+                       ("--epochs", "epochs"), ("--lbfgs", "lbfgs_iterations")):
+        add_flag(p, flag, AnnTrainConfig, name)
+    _neural_arguments(p, AnnTrainConfig())
+    g = p.add_argument_group("a robust form (ann)")
+    g.add_argument("--base", type=path_arg, default=None,
+                   help="an ann checkpoint whose network is kept (identification and fit "
+                        "skipped; default: make one)")
+    g.add_argument("--range", nargs=3, action="append", default=None,
+                   metavar=("SCALAR", "LO", "HI"),
+                   help="the CMA-ES box of one tuned scalar (its scale kept; repeatable)")
+
+
 def ann_main(args) -> int:
     from armsim.io import atomic_write_json, atomic_write_text
     from armsim.reference_model import ReferenceModel
     from armsim.training import ann
-    from armsim.training.cases import ROBUST_CASES, refuse_test_seeds
-    from controllers.ann.checkpoint import checkpoint_paths, save_checkpoint
+    from controllers.ann.checkpoint import SCHEMA, save_checkpoint
 
-    refuse_test_seeds(args.gate_seeds, "--gate-seeds")
     spec, (arm, motor, sim) = _plant(args)
-    d, dur, pr = ann.AnnTrainConfig(), args.case_duration, _payload_range(spec)
-    tuning = (ROBUST_CASES if args.cases == "robust" else
-              replace(d.tuning, n_cases=args.tuning_cases, duration_s=dur, **pr))
-    cfg = ann.AnnTrainConfig(seed=args.seed, ident=replace(d.ident, n_cases=args.ident_cases,
-                                                           duration_s=dur, **pr),
-                             hidden=args.hidden, train_samples=args.train_samples,
-                             epochs=args.epochs, lbfgs_iterations=args.lbfgs,
-                             generations=args.generations, popsize=args.popsize,
-                             tuning=tuning, gate_hold_s=args.gate_hold,
-                             gate_seeds=tuple(args.gate_seeds),
-                             base=None if args.base is None else str(args.base),
-                             cases=args.cases, max_ms=args.max_ms,
-                             bounds=_ann_bounds(args.range), **_payload_estimate(spec, d.fixed))
+    cfg = _neural_config(args, ann.AnnTrainConfig, spec, hidden=args.hidden,
+                         train_samples=args.train_samples, epochs=args.epochs,
+                         lbfgs_iterations=args.lbfgs,
+                         base=None if args.base is None else str(args.base),
+                         bounds=_ann_bounds(args.range),
+                         **_payload_estimate(spec, ann.AnnTrainConfig().fixed))
     checkpoint, folder, command, t0, log, lines = _start(args, "ann-", "train_ann.py",
-                                                         checkpoint_paths)
+                                                         SCHEMA)
 
     with executor_of(args) as executor, folder:
         gates = {**_gate(spec), "gate_required": not args.gate_advisory}
@@ -303,58 +305,19 @@ def _manifest(config: dict, summary: dict) -> dict:
 def adaptive_arguments(p: argparse.ArgumentParser) -> None:
     from armsim.training.ann_adaptive import AnnAdaptiveTrainConfig
 
-    d = AnnAdaptiveTrainConfig()
-    p.add_argument("--seed", type=integer(0, 2**32 - 1), default=d.seed,
-                   help=f"shifts the identification draw; seeds the CMA-ES ({d.seed})")
     p.add_argument("--base", type=path_arg, default=None,
                    help="ann's checkpoint whose network and scalars it adapts (default: the "
                         "shipped one)")
-    p.add_argument("--ident-cases", type=integer(1, 10_000), default=d.ident.n_cases,
-                   help=f"identification arms of the datasheet plant ({d.ident.n_cases})")
-    p.add_argument("--generations", type=integer(0, 10_000), default=d.generations,
-                   help=f"CMA-ES generations ({d.generations})")
-    p.add_argument("--popsize", type=integer(2, 1000), default=d.popsize,
-                   help=f"CMA-ES candidates per generation ({d.popsize})")
-    p.add_argument("--case-duration", type=number(5, 3600), default=d.ident.duration_s,
-                   metavar="S", help=f"length of each identification and tuning case, s "
-                                     f"({d.ident.duration_s:g})")
-    p.add_argument("--tuning-cases", type=integer(1, 10_000), default=d.tuning.n_cases,
-                   help=f"randomised tuning cases ({d.tuning.n_cases}; another number draws "
-                        f"other cases)")
-    p.add_argument("--gate-hold", type=number(1, 3600), default=d.gate_hold_s, metavar="S",
-                   help=f"hold of each step of the selection gate, s ({d.gate_hold_s:g})")
-    p.add_argument("--gate-seeds", type=integer(0, 2**32 - 1), nargs="*",
-                   default=list(d.gate_seeds), metavar="SEED",
-                   help=f"random-step references of the gate's second part, never the "
-                        f"scoreboard's test seeds ({d.gate_seeds[0]}-{d.gate_seeds[-1]}; "
-                        f"none given: skip it)")
-    g = p.add_argument_group("a robust form")
-    g.add_argument("--cases", choices=("randomized", "robust"), default="randomized",
-                   help="robust: the rates tuned on the robust forms' cases (the training "
-                        "structures, ROBUST_CASES, with the limit-cycle penalty; "
-                        "--tuning-cases and --case-duration do not change them)")
-    g.add_argument("--max-ms", type=number(1, 100, low_open=True), default=None, metavar="MS",
-                   help="margin constraint: the largest sensitivity peak Ms of the law at a "
-                        "hold on the linearised training structures (armsim.training.loop_laws)")
-    p.add_argument("--gate-advisory", action="store_true",
-                   help="keep the final mean when no candidate passes the gate (its verdict "
-                        "in the reports; a twin's board shows its limit cycles)")
-    p.add_argument("--no-check", action="store_true",
-                   help="skip the held-out check after training")
-    add_executor_args(p, "group of CMA-ES candidates (--shards)", shards=True)
-    _output_arguments(p)
+    _neural_arguments(p, AnnAdaptiveTrainConfig())
 
 
 def adaptive_main(args) -> int:
     from armsim.io import atomic_write_json, atomic_write_text
     from armsim.reference_model import ReferenceModel
     from armsim.training import ann_adaptive
-    from armsim.training.cases import ROBUST_CASES, refuse_test_seeds
-    from controllers.ann_adaptive.checkpoint import checkpoint_paths, save_checkpoint
+    from controllers.ann_adaptive.checkpoint import SCHEMA, save_checkpoint
 
-    refuse_test_seeds(args.gate_seeds, "--gate-seeds")
     spec, plant = _plant(args)
-    d, dur, pr = ann_adaptive.AnnAdaptiveTrainConfig(), args.case_duration, _payload_range(spec)
     base = args.base
     if base is None and spec.source is not None:  # the plant's own ann
         step = spec.step("ann")
@@ -362,16 +325,10 @@ def adaptive_main(args) -> int:
         if not base.is_file():
             raise UserError(f"ann-adaptive on plant {spec.name} starts from its ann ({base}); "
                             f"make it first: `{spec.command(step)}`")
-    cfg = ann_adaptive.AnnAdaptiveTrainConfig(
-        seed=args.seed, base=None if base is None else str(base),
-        ident=replace(d.ident, n_cases=args.ident_cases, duration_s=dur, **pr),
-        generations=args.generations, popsize=args.popsize,
-        tuning=(ROBUST_CASES if args.cases == "robust" else
-                replace(d.tuning, n_cases=args.tuning_cases, duration_s=dur, **pr)),
-        gate_hold_s=args.gate_hold, gate_seeds=tuple(args.gate_seeds), cases=args.cases,
-        max_ms=args.max_ms)
+    cfg = _neural_config(args, ann_adaptive.AnnAdaptiveTrainConfig, spec,
+                         base=None if base is None else str(base))
     checkpoint, folder, command, t0, log, lines = _start(
-        args, "ann-adaptive-", "train_ann_adaptive.py", checkpoint_paths)
+        args, "ann-adaptive-", "train_ann_adaptive.py", SCHEMA)
 
     with executor_of(args) as executor, folder:
         gates = {**_gate(spec), "gate_required": not args.gate_advisory}
@@ -457,29 +414,24 @@ def neural_fly_main(args) -> int:
 
 # -- ann-mrc -----------------------------------------------------------------------------------
 def mrc_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--hidden", type=integer(1, 1000), default=15,
-                   help="controller hidden units, 1-1000 (15)")
+    from armsim.training.ann_mrc.narx import PlantConfig
+    from armsim.training.ann_mrc.train import AnnMrcTrainConfig as Config
+
+    add_flag(p, "--hidden", Config)
     p.add_argument("--activation", choices=["sigmoid", "tanh"], default="sigmoid",
                    help="controller hidden activation (sigmoid, the study's equation 4)")
-    p.add_argument("--epochs", type=integer(1, 100_000), default=500,
-                   help="controller epochs, 1-100000 (500)")
-    p.add_argument("--plant-epochs", type=integer(0, 100_000), default=None,
-                   help="plant one-step epochs (40); a free-run phase follows")
-    p.add_argument("--plant-rollout-epochs", type=integer(0, 100_000), default=None,
-                   help="plant free-run (multi-step loss) epochs (20)")
-    p.add_argument("--plant-hidden", type=integer(1, 1000), default=None,
-                   help="plant hidden units (24)")
+    add_flag(p, "--epochs", Config)
+    for flag, name in (("--plant-epochs", "epochs"), ("--plant-rollout-epochs",
+                                                      "rollout_epochs"),
+                       ("--plant-hidden", "hidden")):
+        add_flag(p, flag, PlantConfig, name)
     p.add_argument("--episodes", type=integer(2, 10_000), default=None,
                    help="identification episodes of 20 s, 2-10000 (40)")
-    p.add_argument("--sequences", type=integer(1, 100_000), default=None,
-                   help="controller training reference sequences of 6 s (256)")
-    p.add_argument("--batch-size", type=integer(1, 100_000), default=None,
-                   help="sequences per step (256)")
-    p.add_argument("--payload-range", nargs=2, type=number(0, 100), metavar=("LO", "HI"),
-                   default=None, help="payload range in kg, 0 <= LO <= HI <= 100 (the "
-                                      "plant's; re40: 0 1)")
-    p.add_argument("--seed", type=integer(0, 2**32 - 1), default=0,
-                   help="seed for numpy and torch (0)")
+    add_flag(p, "--sequences", Config, "n_sequences")
+    add_flag(p, "--batch-size", Config)
+    add_flag(p, "--payload-range", Config, "payload_range_kg", nargs=2, metavar=("LO", "HI"),
+             default=None, help="payload range in kg (the plant's; re40: 0 1)")
+    add_flag(p, "--seed", Config)
     p.add_argument("--threads", "--jobs", type=integer(1, 256), default=1, dest="threads",
                    help="torch threads, 1-256 (1 is fastest for these tiny networks)")
     _output_arguments(p)
@@ -494,7 +446,7 @@ def mrc_main(args) -> int:
     from armsim.references import RandomStepsReference
     from armsim.results import stage
     from armsim.training.ann_mrc import train as trainer
-    from controllers.ann_mrc.checkpoint import checkpoint_paths
+    from controllers.ann_mrc.checkpoint import SCHEMA
 
     spec, (arm, motor, _) = _plant(args)
     lo, hi = args.payload_range or ((0.0, 1.0) if spec.source is None else
@@ -520,7 +472,7 @@ def mrc_main(args) -> int:
     except ValueError as exc_:  # the configs' own checks (ValueError or ParamError)
         raise UserError(str(exc_)) from None
     torch.set_num_threads(args.threads)
-    checkpoint, folder = _outputs(args, "ann-mrc-", checkpoint_paths)
+    checkpoint, folder = _outputs(args, "ann-mrc-", SCHEMA)
     t0 = time.perf_counter()
     with folder:
         out = folder.path
@@ -565,40 +517,31 @@ def plot_losses(plant_report: dict, ctrl_report: dict, path: Path) -> None:
 
 
 # -- rl ---------------------------------------------------------------------------------------
+# the environment flags of ``train rl``: (flag, ArmPositionConfig option, metavar)
+ENV_FLAGS = (("--payload-range", "payload_kg", ("LO", "HI")), ("--duration", "duration_s", "S"),
+             ("--control-dt", "control_dt_s", "S"), ("--noise-std", "noise_std_rad", "RAD"),
+             ("--effort-weight", "effort_weight", None), ("--rate-weight", "rate_weight", None))
+
+
 def rl_arguments(p: argparse.ArgumentParser) -> None:
+    from armsim.envs.task import ArmPositionConfig
     from armsim.training.rl import TRAINING_ENV, RLTrainConfig
 
-    d = RLTrainConfig()
-    p.add_argument("--timesteps", type=integer(1000, 10**9), default=d.total_timesteps,
-                   help=f"environment steps over all arms ({d.total_timesteps})")
-    p.add_argument("--envs", type=integer(1, 4096), default=d.n_envs,
-                   help=f"arms in the native vector environment ({d.n_envs})")
-    p.add_argument("--seed", type=integer(0, 2**32 - 1), default=d.seed,
-                   help="seed of torch, the agent and the environment (0)")
-    p.add_argument("--learning-rate", type=number(0, 1, low_open=True),
-                   default=d.learning_rate, help=f"PPO learning rate ({d.learning_rate})")
-    p.add_argument("--n-steps", type=integer(2, 100_000), default=d.n_steps,
-                   help=f"PPO rollout steps per arm ({d.n_steps})")
-    p.add_argument("--batch-size", type=integer(2, 10**6), default=d.batch_size,
-                   help=f"PPO minibatch ({d.batch_size})")
-    p.add_argument("--epochs", type=integer(1, 1000), default=d.n_epochs,
-                   help=f"PPO epochs per rollout ({d.n_epochs})")
-    p.add_argument("--hidden", type=integer(1, 1024), nargs="+", default=list(d.hidden),
-                   help="hidden layers of actor and critic (64 64)")
+    for flag, name in (("--timesteps", "total_timesteps"), ("--envs", "n_envs"),
+                       ("--seed", "seed"), ("--learning-rate", "learning_rate"),
+                       ("--n-steps", "n_steps"), ("--batch-size", "batch_size"),
+                       ("--epochs", "n_epochs")):
+        add_flag(p, flag, RLTrainConfig, name)
+    add_flag(p, "--hidden", RLTrainConfig, nargs="+")
     g = p.add_argument_group("environment (ArmPosition-v0 options)")
-    g.add_argument("--payload-range", nargs=2, type=number(0, 100), metavar=("LO", "HI"),
-                   default=None, help="payload drawn per episode, kg (the plant's; re40: 0 1)")
-    g.add_argument("--duration", type=number(0.02, 3600), default=10.0, metavar="S",
-                   help="episode length, s (10)")
-    g.add_argument("--control-dt", type=number(1e-3, 1.0), default=0.02, metavar="S",
-                   help="control period, s (0.02)")
-    g.add_argument("--noise-std", type=number(0, 1), default=0.0, metavar="RAD",
-                   help="encoder noise, rad (0)")
-    g.add_argument("--effort-weight", type=number(0, 1e3), default=0.01,
-                   help="reward weight of u^2 (0.01)")
-    g.add_argument("--rate-weight", type=number(0, 1e3), default=TRAINING_ENV["rate_weight"],
-                   help=f"reward weight of (u - u_prev)^2, against chatter "
-                        f"({TRAINING_ENV['rate_weight']}; the env's own default is 0)")
+    for flag, name, metavar in ENV_FLAGS:
+        add_flag(g, flag, ArmPositionConfig, name, metavar=metavar,
+                 **({"nargs": 2, "default": None,
+                     "help": "payload drawn per episode, kg (the plant's; re40: 0 1)"}
+                    if name == "payload_kg" else {}),
+                 **({"default": TRAINING_ENV[name], "help": "reward weight of (u - u_prev)^2, "
+                     "against chatter; the env's own default is 0"}
+                    if name in TRAINING_ENV else {}))
     p.add_argument("--threads", type=integer(1, 256), default=1,
                    help="torch threads (1 is fastest for these small networks)")
     p.add_argument("--no-eval", action="store_true", help="skip the held-out evaluation")
@@ -617,7 +560,7 @@ def rl_main(args) -> int:
 
     from armsim.io import atomic_write_json, provenance
     from armsim.training.rl import RLTrainConfig, learn, rl_versions
-    from controllers.rl.policy import policy_paths, save_policy
+    from controllers.rl.policy import SCHEMA, save_policy
 
     spec, (arm, motor, _) = _plant(args)
     lo, hi = args.payload_range or ((0.0, 1.0) if spec.source is None else
@@ -629,12 +572,10 @@ def rl_main(args) -> int:
                         learning_rate=args.learning_rate, n_steps=args.n_steps,
                         batch_size=args.batch_size, n_epochs=args.epochs,
                         hidden=tuple(args.hidden),
-                        env={"payload_kg": (lo, hi), "duration_s": args.duration,
-                             "control_dt_s": args.control_dt, "noise_std_rad": args.noise_std,
-                             "effort_weight": args.effort_weight,
-                             "rate_weight": args.rate_weight, **parts})
+                        env={name: getattr(args, flag[2:].replace("-", "_"))
+                             for flag, name, _ in ENV_FLAGS} | {"payload_kg": (lo, hi), **parts})
     torch.set_num_threads(args.threads)
-    policy_json, folder = _outputs(args, "rl-", policy_paths)
+    policy_json, folder = _outputs(args, "rl-", SCHEMA)
     command = shlex.join(["python", "scripts/train_rl.py", *args.script_argv])
     with folder:
         policy, steps, history, seconds = learn(cfg, not args.quiet, print)

@@ -30,6 +30,7 @@ from armsim.experiments.cli import (
     integer,
     number,
     path_arg,
+    payload_kg,
 )
 
 SCRIPT = "tune_pid.py"
@@ -92,7 +93,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
                    default=list(DEFAULT_SEEDS), metavar="SEED",
                    help=f"training reference seeds, from {TRAIN_SEEDS[0]}-{TRAIN_SEEDS[-1]} "
                         f"(default {' '.join(map(str, DEFAULT_SEEDS))})")
-    g.add_argument("--payloads", nargs="+", type=number(0, 100), metavar="KG",
+    g.add_argument("--payloads", nargs="+", type=payload_kg, metavar="KG",
                    default=None,
                    help=f"payloads, kg (default: the plant's; re40: "
                         f"{' '.join(f'{x:g}' for x in DEFAULT_PAYLOADS_KG)})")
