@@ -10,10 +10,15 @@ default), never from the measurement::
     joint torque:       tau = J(p) a + b v_m + Fc tanh(v_m / v_f) + G(p) sin(y_m)
     gear (4 quadrants): s = (1 + tanh(tau v_m / P_g)) / 2          (1: the motor drives)
                         i = tau (s / eta + (1 - s) eta) / (N Kt)
-    winding:            V_ff = R i + L (i[k] - i[k-1]) / h + Ke N v_m
+    winding:            V_ff = R i + L (i[k] - i[k-1]) / h + Ke N v_m (+ V_add)
     PI on model error:  e = y_m - y,  u = V_ff + kp e + I + ki e h
     anti-windup:        I += ki e h unless |u| > V_max and the step deepens it
     output:             clip(u, -V_max, V_max)
+
+V_add is a voltage a law built on this one adds to the feedforward (``neural-fly``'s learned
+residual, ``controllers.neural_fly``; 0 here): an input row of the state (``FF_ADDED``), as the
+feedforward voltage and the noise factor of the last sample are output rows (``FF_VOLTS``,
+``NOISE_FACTOR``).
 
 J(p) = m_link l^2 / 3 + p (l^2 + 2/5 r^2) + N^2 J_rotor and G(p) = g (m_link l / 2 + p l)
 (``armsim.params``: ``link_inertia_about_joint_kg_m2``, ``reflected_inertia_kg_m2``,
@@ -223,11 +228,25 @@ def feedforward_of(k, payload_kg, coulomb_nm, q, v, a, inv_friction_speed, inv_g
 N_SETTINGS = 12
 R_KP, R_KI, R_GAMMA_I, R_GAMMA_E, R_GAMMA_F, R_SIGMA0, R_KI_EXP, R_RING0, R_MS, R_DECAY = range(10)
 N_ROWS = 10
-# state rows: the prefilter's, these, the noise schedule's, the ring schedule's
-INTEGRAL, P_HAT, FC_HAT, CURRENT, FF_STARTED = range(_pf.N_STATE, _pf.N_STATE + 5)
-NOISE = _pf.N_STATE + 5
+# state rows: the prefilter's, these, the noise schedule's, the ring schedule's. FF_ADDED: the
+# voltage a composing law adds to the feedforward (an input, V); FF_VOLTS, NOISE_FACTOR: the
+# last sample's feedforward (V, V_add in it) and noise factor g (outputs)
+(INTEGRAL, P_HAT, FC_HAT, CURRENT, FF_STARTED, FF_ADDED, FF_VOLTS,
+ NOISE_FACTOR) = range(_pf.N_STATE, _pf.N_STATE + 8)
+NOISE = _pf.N_STATE + 8
 RING = NOISE + N_NOISE_STATE
 N_STATE = RING + N_RING_STATE
+
+
+@kernel
+def model_state_arm(c, s, i, reference_rad, measured_rad, dt):
+    """Arm i's reference-model state at this sample, (y_m, v_m, the step's mean acceleration
+    a), from the prefilter's coefficients ``c`` and its rows of the state ``s``, which then
+    step with r (``controllers.prefilter.advance_arm``)."""
+    x0, x1 = _pf.advance_arm(c, s, i, reference_rad, measured_rad)
+    v_m = _pf.velocity_of(c, x0, x1)
+    return (_pf.output_of(c, x0, x1), v_m,
+            (_pf.velocity_of(c, s[_pf.X0, i], s[_pf.X1, i]) - v_m) / dt)
 
 
 @kernel
@@ -236,20 +255,19 @@ def ctff_arm(g, k, c, p, s, i, reference_rad, measured_rad):
     ``ctff-adaptive`` where ``g[S_ADAPTIVE]``), on the settings ``g``, the model ``k``, the
     prefilter's coefficients ``c``, the per-arm rows ``p`` and the state ``s``."""
     dt = g[S_DT]
-    x0, x1 = _pf.advance_arm(c, s, i, reference_rad, measured_rad)
-    y_m, v_m = _pf.output_of(c, x0, x1), _pf.velocity_of(c, x0, x1)
-    a = (_pf.velocity_of(c, s[_pf.X0, i], s[_pf.X1, i]) - v_m) / dt
+    y_m, v_m, a = model_state_arm(c, s, i, reference_rad, measured_rad, dt)
     v_ff, dv_dp, dv_dfc, current, moving = feedforward_of(
         k, s[P_HAT, i], s[FC_HAT, i], y_m, v_m, a, g[S_INV_VF], g[S_INV_PG])
     if s[FF_STARTED, i] == 0.0:
         s[CURRENT, i], s[FF_STARTED, i] = current, 1.0
-    v_ff = v_ff + k[M_IND] * (current - s[CURRENT, i]) / dt
-    s[CURRENT, i] = current
+    v_ff = v_ff + k[M_IND] * (current - s[CURRENT, i]) / dt + s[FF_ADDED, i]
+    s[CURRENT, i], s[FF_VOLTS, i] = current, v_ff
     e = y_m - measured_rad
     kp, ki = p[R_KP, i], p[R_KI, i]
     adaptive = g[S_ADAPTIVE] != 0.0
     if adaptive:
         gain = noise_gain_arm(s, NOISE, i, measured_rad, g[S_ALPHA], p[R_SIGMA0, i])
+        s[NOISE_FACTOR, i] = gain
         if g[S_RING] != 0.0:
             gain = gain * ring_gain_arm(s, RING, i, e, g[S_HP], g[S_LP], p[R_MS, i],
                                         p[R_DECAY, i], p[R_RING0, i])

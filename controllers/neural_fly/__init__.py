@@ -1,14 +1,15 @@
 """Neural-Fly for the arm (``neural-fly``): ``ctff-adaptive``'s feedback around the datasheet
 model plus a residual phi(x) . a, phi meta-learned across training plants (DAIML), a adapted
 online by the composite law with a gain matrix. Modules: ``policy`` (the law), ``checkpoint``
-(its files). Run time is numpy only; the training is ``armsim.training.neural_fly``
+(its files). Run time is numpy and numba only; the training is ``armsim.training.neural_fly``
 (``armsim train neural-fly``); docs/neural-fly.md."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from controllers.neural_fly.checkpoint import CheckpointError, controller_from_checkpoint
+from controllers.checkpoint import CheckpointError
+from controllers.neural_fly.checkpoint import controller_from_checkpoint
 from controllers.neural_fly.policy import NeuralFlyController
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "default.json"

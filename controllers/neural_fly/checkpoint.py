@@ -1,7 +1,7 @@
-"""Checkpoints of ``neural-fly``: the feature network's layers and the prior coefficients a0 in
-an npz (no pickles) beside a JSON file with the law's settings, the feedback's options, the
-model's arm and motor, the control period, how it was made and the npz's SHA-256 (files and
-their shared checks: ``controllers.checkpoint_files``). Loading needs numpy only.
+"""The checkpoint format of ``neural-fly`` (its :data:`SCHEMA` for ``controllers.checkpoint``):
+the feature network's layers and the prior coefficients a0 in the npz (no pickles), and in the
+JSON the law's settings, the feedback's options, the model's arm and motor, the control
+period, how it was made and the npz's SHA-256. Loading needs numpy only.
 """
 
 from __future__ import annotations
@@ -10,24 +10,12 @@ from pathlib import Path
 
 import numpy as np
 
-from armsim.errors import UserError, cut, short
+from armsim.errors import cut, short
 from armsim.params import ArmParams, MotorParams, ParamError
-from controllers import checkpoint_files as files
+from controllers import checkpoint as ckpt
 from controllers.neural_fly.policy import LAW, Features, NeuralFlyController, check_law
 
-FORMAT = "armsim-neural-fly-controller"
-FORMAT_VERSION = 1
-DEFAULT_NAME = "controller"
-SAMPLE_EPS_S = 1e-9
-
-
-class CheckpointError(UserError):
-    """A checkpoint that cannot be used; the one-line message names the file and the problem."""
-
-
-def checkpoint_paths(path: Path | str) -> tuple[Path, Path]:
-    """(json, npz) of ``NAME.json``, ``NAME.npz``, ``NAME`` or a folder (``folder/controller``)."""
-    return files.checkpoint_paths(path, DEFAULT_NAME)
+MAX_LAYERS = 16
 
 
 def layer_arrays(features: Features) -> dict[str, np.ndarray]:
@@ -38,43 +26,18 @@ def layer_arrays(features: Features) -> dict[str, np.ndarray]:
     return out
 
 
-def save_checkpoint(path: Path | str, features: Features, a0: np.ndarray, law: dict,
-                    feedback: dict, arm: ArmParams, motor: MotorParams, control_dt_s: float,
-                    meta: dict) -> Path:
-    """Write a checkpoint; returns the JSON path (``meta``: training configuration, history,
-    provenance)."""
-    check_law(law)
-    a0 = np.asarray(a0, dtype=float)
-    if a0.shape != (features.size,) or not np.all(np.isfinite(a0)):
-        raise ValueError(f"a0 must be {features.size} finite numbers")
-    json_path, npz_path = checkpoint_paths(path)
-    body = {"features": {"layers": len(features.layers), "size": features.size,
-                         "inputs": "controllers.neural_fly.policy.inputs_of"},
-            "law": {k: float(law[k]) for k in LAW}, "feedback": dict(feedback),
-            "model": {"arm": arm.to_dict(), "motor": motor.to_dict()},
-            "control_dt_s": float(control_dt_s)}
-    body = {**body, **{k: v for k, v in meta.items() if k not in body}}
-    return files.write_checkpoint(json_path, npz_path, {**layer_arrays(features), "a0": a0},
-                                  body, FORMAT, FORMAT_VERSION)
+def model_of(meta: dict, fail: ckpt.Fail) -> tuple[ArmParams, MotorParams]:
+    """The checkpoint's model (arm, motor), or raises ``fail(message)``."""
+    model = meta["model"]
+    try:
+        return ArmParams.from_dict(model["arm"]), MotorParams.from_dict(model["motor"])
+    except (KeyError, TypeError, ParamError) as exc:
+        raise fail(f"bad model: {cut(exc, 200)}") from None
 
 
-def read_checkpoint(path: Path | str) -> tuple[dict, Features, np.ndarray, Path]:
-    """Read and validate a checkpoint: (metadata, features, a0, json path).
-
-    Raises:
-        CheckpointError: missing or damaged files, not one of ours, another format version,
-            layers of the wrong shapes or with NaN, a bad law, model or control period.
-    """
-    json_path, _ = checkpoint_paths(path)
-
-    def fail(msg: str) -> CheckpointError:
-        return CheckpointError(f"{cut(json_path)}: {msg}")
-
-    meta, arrays = files.read_checkpoint_files(
-        json_path, FORMAT, FORMAT_VERSION, ("features", "law", "feedback", "model",
-                                            "control_dt_s"), CheckpointError)
+def _check(meta: dict, arrays: dict, fail: ckpt.Fail) -> tuple[Features, np.ndarray]:
     n = meta["features"].get("layers") if isinstance(meta["features"], dict) else None
-    if not isinstance(n, int) or isinstance(n, bool) or not 1 <= n <= 16 or any(
+    if not isinstance(n, int) or isinstance(n, bool) or not 1 <= n <= MAX_LAYERS or any(
             f"{x}{j}" not in arrays for j in range(n) for x in "Wb"):
         raise fail(f"features {short(meta['features'])} do not match the weights")
     try:
@@ -98,23 +61,46 @@ def read_checkpoint(path: Path | str) -> tuple[dict, Features, np.ndarray, Path]
     dt = meta["control_dt_s"]
     if isinstance(dt, bool) or not isinstance(dt, int | float) or not 0 < dt < 1:
         raise fail(f"control_dt_s must be a number in (0, 1) s, got {short(dt)}")
-    return meta, features, np.asarray(a0, dtype=float), json_path
+    return features, np.asarray(a0, dtype=float)
 
 
-def model_of(meta: dict, fail) -> tuple[ArmParams, MotorParams]:
-    """The checkpoint's model (arm, motor), or raises ``fail(message)``."""
-    model = meta["model"]
-    try:
-        return ArmParams.from_dict(model["arm"]), MotorParams.from_dict(model["motor"])
-    except (KeyError, TypeError, ParamError) as exc:
-        raise fail(f"bad model: {cut(exc, 200)}") from None
+SCHEMA = ckpt.Schema(
+    format="armsim-neural-fly-controller", version=1, default_name="controller",
+    required=("features", "law", "feedback", "model", "control_dt_s"),
+    summary=("created_utc", "git_commit", "control_dt_s", "law", "feedback", "weights_sha256",
+             "command", "seed"),
+    period_key="control_dt_s", period_noun="control period", period_binds="equal",
+    period_why="its state filter, reference model and rates are sampled at", check=_check)
+FORMAT = SCHEMA.format
 
 
-def summary(meta: dict) -> dict:
-    """The metadata a run manifest needs."""
-    keys = ("created_utc", "git_commit", "control_dt_s", "law", "feedback", "weights_sha256",
-            "command", "seed")
-    return {k: meta[k] for k in keys if k in meta}
+def save_checkpoint(path: Path | str, features: Features, a0: np.ndarray, law: dict,
+                    feedback: dict, arm: ArmParams, motor: MotorParams, control_dt_s: float,
+                    meta: dict) -> Path:
+    """Write a checkpoint; returns the JSON path (``path``: see ``controllers.checkpoint.paths``;
+    ``meta``: training configuration, history, provenance)."""
+    check_law(law)
+    a0 = np.asarray(a0, dtype=float)
+    if a0.shape != (features.size,) or not np.all(np.isfinite(a0)):
+        raise ValueError(f"a0 must be {features.size} finite numbers")
+    body = {"features": {"layers": len(features.layers), "size": features.size,
+                         "inputs": "controllers.neural_fly.policy.inputs_of"},
+            "law": {k: float(law[k]) for k in LAW}, "feedback": dict(feedback),
+            "model": {"arm": arm.to_dict(), "motor": motor.to_dict()},
+            "control_dt_s": float(control_dt_s)}
+    body = {**body, **{k: v for k, v in meta.items() if k not in body}}
+    return ckpt.save(SCHEMA, path, {**layer_arrays(features), "a0": a0}, body)
+
+
+def read_checkpoint(path: Path | str) -> tuple[dict, Features, np.ndarray, Path]:
+    """Read and validate a checkpoint: (metadata, features, a0, json path).
+
+    Raises:
+        CheckpointError: missing or damaged files, not one of ours, another format version,
+            layers of the wrong shapes or with NaN, a bad law, model or control period.
+    """
+    ck = ckpt.load(SCHEMA, path)
+    return ck.meta, *ck.built, ck.json_path
 
 
 def controller_from_checkpoint(path: Path | str, dt_s: float, voltage_limit_v: float,
@@ -125,15 +111,13 @@ def controller_from_checkpoint(path: Path | str, dt_s: float, voltage_limit_v: f
     Raises:
         CheckpointError: as :func:`read_checkpoint`, or another control period.
     """
-    meta, features, a0, json_path = read_checkpoint(path)
-    made_dt = float(meta["control_dt_s"])
-    if abs(dt_s - made_dt) > SAMPLE_EPS_S:
-        raise CheckpointError(f"{cut(json_path)}: made at a control period of {made_dt:g} s; "
-                              f"it cannot run at {dt_s:g} s")
-    arm, motor = model_of(meta, lambda m: CheckpointError(f"{cut(json_path)}: {m}"))
-    info = {"checkpoint": str(json_path), "checkpoint_meta": summary(meta)}
+    ck = ckpt.load(SCHEMA, path)
+    ckpt.check_period(ck, dt_s)
+    meta, (features, a0) = ck.meta, ck.built
+    arm, motor = model_of(meta, ck.fail)
+    info = {"checkpoint": str(ck.json_path), "checkpoint_meta": ckpt.summary(SCHEMA, meta)}
     try:
         return NeuralFlyController(features, a0, meta["law"], meta["feedback"], dt_s,
                                    voltage_limit_v, n_arms, arm, motor, adapt, info)
     except (TypeError, ValueError) as exc:
-        raise CheckpointError(f"{cut(json_path)}: {cut(exc, 200)}") from None
+        raise ck.fail(cut(exc, 200)) from None

@@ -22,7 +22,7 @@ At each control sample k (period h), for N arms at once::
                       a <- a0 + (a - a0) min(1, rho / |a - a0|)          (projection)
 
 with phi = phi(x_f), phi_m = phi(x_m), w_m = tanh(|v_m| / v_a) and g the noise factor of
-``controllers.ctff.NoiseSchedule`` (1 without noise, falling as the measured noise grows: the
+``controllers.schedules.noise_gain`` (1 without noise, falling as the measured noise grows: the
 rate schedule). The continuous law it discretises is Neural-Fly's
 a' = -lambda a - P phi^T R^-1 (phi a - y) + P phi^T s,  P' = -2 lambda P + Q - P phi^T R^-1 phi P;
 the P step is the exact rank-one (Sherman-Morrison) update of the information form, so P stays
@@ -34,6 +34,15 @@ weights were meta-learned across training plants (``armsim.training.neural_fly``
 the inputs ``inputs_of(q, v, a)``, beside the datasheet model's own regressors (its payload and
 Coulomb terms, ``controllers.ctff.ArmModel.feedforward``) and a constant; the layers arrive with
 spectral normalisation already folded in.
+
+**Where each piece lives.** The reference model, the feedforward, the PI and the schedules are
+``ctff-adaptive``'s compiled law itself (``controllers.ctff.ctff_arm``), called once per
+sample with the learned part phi(x_m) . a as its added feedforward (its ``FF_ADDED`` row); the
+model's state x_m of the sample comes from the same compiled step on a copy of the
+prefilter's rows (``ctff.model_state_arm``), the model's voltage V_nom and regressors from
+``ctff.feedforward_of``, and the feedforward the law applied and its noise factor g from its
+output rows. What is neural-fly's own (the features, the state filter, the composite law) is
+numpy here, so the plant runs it as a Python controller.
 """
 
 from __future__ import annotations
@@ -42,7 +51,10 @@ import math
 
 import numpy as np
 
-from controllers.ctff import _MATH, AdaptiveComputedTorque, _in_range
+from armsim.jit import kernel
+from controllers import ctff
+from controllers import prefilter as _pf
+from controllers.ctff import AdaptiveComputedTorque, _in_range
 
 # the network's inputs: z(q, v, a), scaled to order one on the suite's moves
 VELOCITY_SCALE_RAD_S = 1.0
@@ -161,6 +173,29 @@ def _expm(m: np.ndarray) -> np.ndarray:
     return out
 
 
+@kernel
+def _model_states(c, s, reference, measured, dt, out) -> None:
+    """Every arm's (y_m, v_m, a) of this sample into ``out`` (3, N), stepping ``s`` (a copy
+    of the prefilter's rows)."""
+    for i in range(reference.size):
+        out[0, i], out[1, i], out[2, i] = ctff.model_state_arm(c, s, i, reference[i],
+                                                               measured[i], dt)
+
+
+@kernel
+def _feedforwards(k, payload, coulomb, q, v, a, inv_friction_speed, inv_gear_power,
+                  out) -> None:
+    """``ctff.feedforward_of`` for every arm: (V, dV/dp, dV/dFc, i, moving) rows of ``out``
+    (5, N)."""
+    for i in range(q.size):
+        (out[0, i], out[1, i], out[2, i], out[3, i], out[4, i]) = ctff.feedforward_of(
+            k, payload[i], coulomb[i], q[i], v[i], a[i], inv_friction_speed, inv_gear_power)
+
+
+def _column(x, n: int) -> np.ndarray:
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), (n,)))
+
+
 def check_law(law: dict) -> None:
     """Every name of :data:`LAW` present, a finite number within its bounds.
 
@@ -214,6 +249,7 @@ class NeuralFlyController(AdaptiveComputedTorque):
         # the projection's radius, named as ann-adaptive's (armsim.experiments.adaptation)
         self.adaptive = {"radius_v": float(law["radius"])}
         self.record = None  # set to a list to collect (x_f, y_r, w_f) rows (training)
+        self._model_vector = self.model.vector()
 
     @property
     def theta0(self) -> np.ndarray:
@@ -235,50 +271,48 @@ class NeuralFlyController(AdaptiveComputedTorque):
         """a now: (K,) for one arm, (K, N) for N."""
         return self.coefficients[0].copy() if self.n_arms == 1 else self.coefficients.T.copy()
 
-    def _model_state(self):
-        pf = self.prefilter
-        return np.zeros(self.n_arms) if pf.state.shape[1] == 0 else \
-            np.atleast_1d(pf.next_velocity()).astype(float)
-
-    def feedforward(self, reference_rad, measured_rad) -> tuple:
-        v_m = self._model_state()  # this sample's model speed (before the prefilter steps)
-        y_m, v_ff, dv_dp, dv_dfc, moving = super().feedforward(reference_rad, measured_rad)
-        a_m = (np.atleast_1d(self.prefilter.next_velocity()) - v_m) / self.dt_s
-        phi_m = self.features.at(y_m, v_m, a_m, dv_dp, dv_dfc)
-        self._phi_m = phi_m
-        self._moving_m = np.tanh(np.abs(v_m) / self.law["adapt_speed_rad_s"])
-        learned = np.einsum("nk,nk->n", phi_m, self.coefficients)
-        self._u_ff = np.atleast_1d(v_ff) + learned
-        return y_m, (float(self._u_ff[0]) if self.n_arms == 1 else self._u_ff), dv_dp, \
-            dv_dfc, moving
+    def _nominal(self, angle_rad, velocity_rad_s, acceleration_rad_s2) -> np.ndarray:
+        """(5, N): the model's (V_nom, dV/dp, dV/dFc, i, moving) at these states, at its
+        payload and friction estimates now (``ctff.feedforward_of``)."""
+        n, s = self.n_arms, self.state
+        out = np.empty((5, n))
+        _feedforwards(self._model_vector, _column(s[ctff.P_HAT], n),
+                      _column(s[ctff.FC_HAT], n), _column(angle_rad, n),
+                      _column(velocity_rad_s, n), _column(acceleration_rad_s2, n),
+                      1.0 / self.friction_speed_rad_s, 1.0 / self.gear_power_w, out)
+        return out
 
     def compute(self, t_s: float, reference_rad, measured_rad):
-        u = super().compute(t_s, reference_rad, measured_rad)
+        n, s = self.n_arms, self.state
+        r, y = _column(reference_rad, n), _column(measured_rad, n)
+        # this sample's model state (the law itself steps the prefilter: here a copy does)
+        x_m = np.empty((3, n))
+        _model_states(self.prefilter.coefficients, np.array(s[:_pf.N_STATE]), r, y,
+                      self.dt_s, x_m)
+        y_m, v_m, a_m = x_m
+        _, dv_dp, dv_dfc = self._nominal(y_m, v_m, a_m)[:3]
+        self._phi_m = self.features.at(y_m, v_m, a_m, dv_dp, dv_dfc)
+        self._moving_m = np.tanh(np.abs(v_m) / self.law["adapt_speed_rad_s"])
+        s[ctff.FF_ADDED] = np.einsum("nk,nk->n", self._phi_m, self.coefficients)
+        u = super().compute(t_s, reference_rad, measured_rad)  # ctff-adaptive's law
         ua = np.atleast_1d(np.asarray(u, dtype=float))
-        y = np.atleast_1d(np.asarray(measured_rad, dtype=float))
         # the measured state and the voltage that acted since the last sample, filtered alike
         qf, vf, af = self.filter.step(y)
         uf = self.volt_filter.step(ua if self._u_last is None else self._u_last)[0]
         self._u_last = ua.copy()
-        m = _MATH["array"]
-        nominal, dp, dfc = self.model.feedforward(
-            self.payload_estimate_kg, self.coulomb_estimate_nm, qf, vf, af, m,
-            self.friction_speed_rad_s, self.gear_power_w)[:3]
+        nominal, dp, dfc = self._nominal(qf, vf, af)[:3]
         residual = uf - nominal
         gate_f = np.tanh(np.abs(vf) / self.law["adapt_speed_rad_s"])
         phi = self.features.at(qf, vf, af, dp, dfc)
         if self.record is not None:
             self.record.append(np.column_stack([qf, vf, af, residual, gate_f, dp, dfc]))
         if self.adapt:
-            self._composite(phi, residual, gate_f, ua - self._u_ff)
+            self._composite(phi, residual, gate_f, ua - s[ctff.FF_VOLTS])
         return u
 
     def noise_factor(self) -> np.ndarray:
-        """g (N,): the noise schedule's factor at the last sample (1 without a schedule)."""
-        s = self.schedule
-        if s.sigma0 is None:
-            return np.ones(self.n_arms)
-        return np.atleast_1d(1.0 / (1.0 + np.sqrt(s.variance) / s.sigma0))
+        """g (N,): the noise schedule's factor at the last sample (ctff-adaptive's law's)."""
+        return self.state[ctff.NOISE_FACTOR].copy()
 
     def _composite(self, phi, residual, gate_f, feedback_v) -> None:
         law, h = self.law, self.dt_s

@@ -379,14 +379,14 @@ def neural_fly_arguments(p: argparse.ArgumentParser) -> None:
 def neural_fly_main(args) -> int:
     from armsim.io import atomic_write_json, atomic_write_text
     from armsim.training import neural_fly
-    from controllers.neural_fly.checkpoint import checkpoint_paths, save_checkpoint
+    from controllers.neural_fly.checkpoint import SCHEMA, save_checkpoint
 
     d = neural_fly.NeuralFlyTrainConfig()
     cfg = neural_fly.NeuralFlyTrainConfig(seed=args.seed, steps=args.steps,
                                  data=replace(d.data, n_cases=args.conditions))
     plant = neural_fly.PlantDescription(gains=args.gains)
     checkpoint, folder, command, t0, log, lines = _start(
-        args, "neural-fly-", "train_neural_fly.py", checkpoint_paths)
+        args, "neural-fly-", "train_neural_fly.py", SCHEMA)
     with folder:
         trained = neural_fly.train(plant, cfg, log=log)
         reports = {k: v for k, v in trained.reports.items() if k != "timings_s"}
