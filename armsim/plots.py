@@ -3,7 +3,7 @@ the figure beside every video (``armsim.render``). Each takes plain records: one
 ``Trajectory`` objects, the reference model's output, rows of metrics.
 
 Every controller has one look in every figure (:func:`styles`): a colour and a line style
-(a hatch for bars past the twenty-second) from its place among the shipped names
+(a hatch for bars past the twenty-third) from its place among the shipped names
 (:func:`set_names`, called by the experiment layer with the registry's names), a plug-in's
 from a hash of its label; ``c:NAME`` takes NAME's colour, dotted. Legends lie outside the
 axes; an axis whose values span more than two decades is logarithmic (:func:`log_if_wide`)."""
@@ -23,9 +23,9 @@ from armsim.io import atomic_savefig
 from armsim.metrics import METRIC_UNITS
 
 COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
-           "#7f7f7f", "#bcbd22", "#17becf",  # matplotlib's tab10, then twelve hues apart from it
+           "#7f7f7f", "#bcbd22", "#17becf",  # matplotlib's tab10, then 13 hues apart from it
            "#000075", "#800000", "#469990", "#9acd32", "#f032e6", "#d4a017", "#4b0082",
-           "#a0522d", "#2f4f4f", "#ff4500", "#808000", "#c71585")
+           "#a0522d", "#2f4f4f", "#ff4500", "#808000", "#c71585", "#006400")
 LINES = ("-", "--", "-.", (0, (1, 1)))
 HATCHES = ("", "//", "..", "xx")
 COMPILED = "c:"
@@ -59,11 +59,12 @@ def set_names(names: Iterable[str]) -> None:
 
 
 def _style(k: int) -> Style:
-    """Style k: the first len(COLOURS) (22) differ in colour, and neighbours in line style
-    too; k and k + 22 share a colour, never a line style (or a hatch)."""
+    """Style k: the first len(COLOURS) (23) differ in colour, and neighbours in line style
+    too; k and k + 23 share a colour, never a line style (or a hatch)."""
     k %= N_STYLES
     turn = k // len(COLOURS)
-    return Style(COLOURS[k % len(COLOURS)], LINES[(k + turn) % len(LINES)], HATCHES[turn])
+    j = k % len(COLOURS)
+    return Style(COLOURS[j], LINES[(j + turn) % len(LINES)], HATCHES[turn])
 
 
 def styles(labels: Sequence[str]) -> dict[str, Style]:
