@@ -219,7 +219,7 @@ def plugin_file(folder: Path) -> Path:
 def test_plugins_and_other_controllers_are_not_exportable(tmp_path, armsim_run):
     message = ("is not exportable; exportable: pid, pid2dof, ctff, ctff-adaptive, ann, "
                "ann-adaptive, ann-mrc")
-    for name in ("rl", "voltage"):
+    for name in ("rl", "voltage", "neural-fly"):
         with pytest.raises(UserError, match=f"controller {name} {message}"):
             export.source(name)
     plugin = plugin_file(tmp_path)
