@@ -33,21 +33,6 @@ def _check(name: str, value: float, *, low: float = 0.0, low_open: bool = True,
         raise ParamError(f"{name} must be in {lo}{low}, {high}], got {short(value)}")
 
 
-def check_fields(obj, what: str, ints: dict | None = None, numbers: dict | None = None) -> None:
-    """A config's fields in range, naming ``what``: ``ints`` name -> (low, high) inclusive,
-    integers only; ``numbers`` name -> (low, high), finite, low exclusive."""
-    for name, (lo, hi) in (ints or {}).items():
-        v = getattr(obj, name)
-        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
-            raise ParamError(f"{what}: {name} must be an integer in [{lo}, {hi}], got "
-                             f"{short(v)}")
-    for name, (lo, hi) in (numbers or {}).items():
-        try:
-            _check(name, getattr(obj, name), low=lo, high=hi)
-        except ParamError as exc:
-            raise ParamError(f"{what}: {exc}") from None
-
-
 class _Params:
     """Mixin: dict view for manifests."""
 

@@ -173,6 +173,15 @@ def test_bad_checkpoints_are_refused_in_one_line(tmp_path):
         registry.make_controller("neural-fly", H, 24.0, 1, {"adapt": "no"})
 
 
+def test_training_refuses_another_plant_in_one_line(tmp_path, capsys):
+    """It trains for the datasheet arm only; --plant xl330 is refused before anything runs."""
+    code = cli.run([*TINY, "--plant", "xl330", "--out", str(tmp_path / "ck.json")],
+                   "train_neural_fly.py")
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "re40 only" in err and len(err.splitlines()) == 1
+    assert not list(tmp_path.iterdir())
+
+
 def test_registered_and_routed():
     assert registry.spec("neural-fly").checkpoint_format == FORMAT
     assert registry.reads_checkpoint("neural-fly", DEFAULT_CHECKPOINT)

@@ -10,7 +10,7 @@ from armsim.errors import UserError
 from armsim.experiments.cli import build_parser
 from armsim.params import ArmParams, ParamError
 from armsim.quantity import PAYLOAD_MASS, Quantity, declared, quantity_of, table
-from armsim.training import ann, ann_adaptive
+from armsim.training import ann, ann_adaptive, neural_fly
 from armsim.training.ann_mrc import train as mrc
 from armsim.training.ann_mrc.narx import PlantConfig
 from armsim.training.rl import RLTrainConfig
@@ -33,7 +33,9 @@ FLAGS = [(["train", "ann"], "--popsize", ann.AnnTrainConfig, "popsize"),
          (["train", "rl"], "--envs", RLTrainConfig, "n_envs"),
          (["train", "ann-mrc"], "--epochs", mrc.AnnMrcTrainConfig, "epochs"),
          (["train", "ann-mrc"], "--sequences", mrc.AnnMrcTrainConfig, "n_sequences"),
-         (["train", "ann-mrc"], "--plant-hidden", PlantConfig, "hidden")]
+         (["train", "ann-mrc"], "--plant-hidden", PlantConfig, "hidden"),
+         (["train", "neural-fly"], "--seed", neural_fly.NeuralFlyTrainConfig, "seed"),
+         (["train", "neural-fly"], "--steps", neural_fly.NeuralFlyTrainConfig, "steps")]
 
 
 @pytest.mark.parametrize(("line", "flag", "cls", "name"), FLAGS,

@@ -27,6 +27,7 @@ None of it sees a scoreboard reference seed or an unseen variant's value
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
@@ -35,7 +36,8 @@ import numpy as np
 
 from armsim.errors import UserError
 from armsim.evaluate import evaluate, model_outputs
-from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig, check_fields
+from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
+from armsim.quantity import SEED, Quantity, check, declare
 from armsim.randomization import CaseDistribution
 from armsim.reference_model import ReferenceModel
 from armsim.training.cases import ROBUST_CASES, Structure, robust_cases, robust_loss
@@ -71,6 +73,9 @@ DEFAULT_LAW = {"leak_per_s": 0.02, "q_per_s": 0.5, "r0_v2_s": 0.02, "p0": 5.0,
                "adapt_speed_rad_s": 0.05, "filter_hz": 4.0,
                "model_rates": 0.0}
 DEFAULT_GAINS = "ctff-adaptive-structural"
+CONDITIONS = Quantity("training conditions (randomised plants)", integer=True, low=2,
+                      high=10_000)
+POSITIVE = {"bounds": (0, math.inf), "low_open": True}
 
 
 @dataclass(frozen=True)
@@ -111,30 +116,28 @@ class NeuralFlyTrainConfig:
         selection: the selection's cases.
     """
 
-    seed: int = 0
+    seed: int = declare(0, quantity=SEED.with_(
+        high=2**31 - 1, help="seeds torch and the batches; shifts the data draw"))
     data: CaseDistribution = DATA_CASES
-    stride: int = 4
-    skip_s: float = 0.5
-    hidden: int = 32
-    features: int = 8
-    steps: int = 2000
-    conditions_per_step: int = 4
-    batch: int = 32
-    ridge: float = 1e-3
-    alpha: float = 0.01
-    discriminator_every: int = 2
-    lr: float = 3e-3
+    stride: int = declare(4, bounds=(1, 10**6), help="keep every STRIDE-th sample")
+    skip_s: float = declare(0.5, unit="s", **POSITIVE, help="each case's first seconds dropped")
+    hidden: int = declare(32, bounds=(1, 4096), help="tanh units per hidden layer")
+    features: int = declare(8, bounds=(1, 256), help="the network's outputs (K - 3)")
+    steps: int = declare(2000, bounds=(0, 10**7), help="DAIML steps")
+    conditions_per_step: int = declare(4, bounds=(1, 10**4), help="conditions per DAIML step")
+    batch: int = declare(32, bounds=(2, 10**6), help="samples per least-squares batch")
+    ridge: float = declare(1e-3, **POSITIVE, help="the per-condition least squares' ridge")
+    alpha: float = declare(0.01, **POSITIVE, help="the discriminator's weight")
+    discriminator_every: int = declare(2, bounds=(1, 10**6),
+                                       help="the discriminator's update period (steps)")
+    lr: float = declare(3e-3, **POSITIVE, help="Adam's step")
     law: dict = field(default_factory=lambda: dict(DEFAULT_LAW))
     tracking_gains: tuple[float, ...] = TRACKING_GAINS
     r0s: tuple[float, ...] = PREDICTION_WEIGHTS_V2_S
     selection: CaseDistribution = SELECTION_CASES
 
     def __post_init__(self) -> None:
-        check_fields(self, "neural-fly training", ints={
-            "seed": (0, 2**31 - 1), "stride": (1, 10**6), "hidden": (1, 4096),
-            "features": (1, 256), "steps": (0, 10**7), "conditions_per_step": (1, 10**4),
-            "batch": (2, 10**6), "discriminator_every": (1, 10**6)},
-            numbers={k: (0, float("inf")) for k in ("skip_s", "ridge", "alpha", "lr")})
+        check(self, "neural-fly training")
 
     def to_dict(self) -> dict:
         d = asdict(self)

@@ -359,15 +359,11 @@ def adaptive_main(args) -> int:
 
 # -- neural-fly ------------------------------------------------------------------------------
 def neural_fly_arguments(p: argparse.ArgumentParser) -> None:
-    from armsim.training.neural_fly import DEFAULT_GAINS, NeuralFlyTrainConfig
+    from armsim.training.neural_fly import CONDITIONS, DEFAULT_GAINS, NeuralFlyTrainConfig
 
-    d = NeuralFlyTrainConfig()
-    p.add_argument("--seed", type=integer(0, 2**31 - 1), default=d.seed,
-                   help=f"seeds torch and the batches; shifts the data draw ({d.seed})")
-    p.add_argument("--steps", type=integer(0, 10**7), default=d.steps,
-                   help=f"DAIML steps ({d.steps})")
-    p.add_argument("--conditions", type=integer(2, 10_000), default=d.data.n_cases,
-                   help=f"training conditions (randomised plants, {d.data.n_cases})")
+    add_flag(p, "--seed", NeuralFlyTrainConfig)
+    add_flag(p, "--steps", NeuralFlyTrainConfig)
+    add_flag(p, "--conditions", CONDITIONS, default=NeuralFlyTrainConfig().data.n_cases)
     p.add_argument("--gains", default=DEFAULT_GAINS,
                    help=f"the feedback's ctff-adaptive gains file, a shipped name or a path "
                         f"({DEFAULT_GAINS})")
@@ -381,9 +377,13 @@ def neural_fly_main(args) -> int:
     from armsim.training import neural_fly
     from controllers.neural_fly.checkpoint import SCHEMA, save_checkpoint
 
+    spec, _ = _plant(args)
+    if spec.source is not None:
+        raise UserError(f"--plant {args.plant}: neural-fly trains for re40 only (the "
+                        f"datasheet arm; docs/neural-fly.md)")
     d = neural_fly.NeuralFlyTrainConfig()
     cfg = neural_fly.NeuralFlyTrainConfig(seed=args.seed, steps=args.steps,
-                                 data=replace(d.data, n_cases=args.conditions))
+                                          data=replace(d.data, n_cases=args.conditions))
     plant = neural_fly.PlantDescription(gains=args.gains)
     checkpoint, folder, command, t0, log, lines = _start(
         args, "neural-fly-", "train_neural_fly.py", SCHEMA)
