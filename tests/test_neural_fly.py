@@ -81,6 +81,22 @@ def test_adaptation_off_keeps_the_prior():
     assert np.array_equal(ctrl.weights, ctrl.theta0)
 
 
+def test_ctff_adds_the_added_feedforward_and_reports_what_it_applied():
+    """The row neural-fly writes its learned residual into: ctff-adaptive's voltage moves by
+    exactly that (no plant in the loop, no saturation), and its feedforward row says so."""
+    from controllers import ctff
+
+    r, y = _inputs(800)
+    plain, added = ctff.AdaptiveComputedTorque(H, 24.0), ctff.AdaptiveComputedTorque(H, 24.0)
+    for k in range(r.size):
+        added.state[ctff.FF_ADDED] = 0.125
+        u0, u1 = plain.compute(k * H, r[k], y[k]), added.compute(k * H, r[k], y[k])
+        assert abs(u1) < 24.0 and u1 - u0 == pytest.approx(0.125, abs=1e-12)
+        assert added.state[ctff.FF_VOLTS, 0] - plain.state[ctff.FF_VOLTS, 0] == \
+            pytest.approx(0.125, abs=1e-12)
+    assert 0.0 < plain.state[ctff.NOISE_FACTOR, 0] < 1.0  # the noise schedule's factor
+
+
 def test_batched_arms_equal_single_runs():
     r, y = _inputs(1200)
     r2, y2 = _inputs(1200, seed=5)
