@@ -31,9 +31,11 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 
+import controllers.neural_fly as neural_fly_package
 from armsim.errors import UserError
 from armsim.evaluate import evaluate, model_outputs
 from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
@@ -72,7 +74,10 @@ DEFAULT_LAW = {"leak_per_s": 0.02, "q_per_s": 0.5, "r0_v2_s": 0.02, "p0": 5.0,
                "tracking_gain": 1.0, "noise_exponent": 2.0, "radius": 20.0,
                "adapt_speed_rad_s": 0.05, "filter_hz": 4.0,
                "model_rates": 0.0}
-DEFAULT_GAINS = "ctff-adaptive-structural"
+# The feedback it was made with: ctff-adaptive-structural's gains as tuned before that form
+# was remade under a margin (controllers/neural_fly/feedback.json, its command inside)
+DEFAULT_GAINS = "neural-fly-feedback"
+FEEDBACK_FILE = Path(neural_fly_package.__file__).parent / "feedback.json"
 CONDITIONS = Quantity("training conditions (randomised plants)", integer=True, low=2,
                       high=10_000)
 POSITIVE = {"bounds": (0, math.inf), "low_open": True}
@@ -90,7 +95,8 @@ class PlantDescription:
     gains: str = DEFAULT_GAINS
 
     def feedback(self) -> dict:
-        g = read_gains(shipped_gains().get(self.gains, self.gains))
+        g = read_gains(FEEDBACK_FILE if self.gains == DEFAULT_GAINS else
+                       shipped_gains().get(self.gains, self.gains))
         if g.controller != "ctff-adaptive":
             raise UserError(f"neural-fly: the gains file {self.gains} is for {g.controller}; "
                             f"it needs one for ctff-adaptive")

@@ -404,7 +404,9 @@ def neural_fly_main(args) -> int:
             table = held_out([("neural-fly", "neural-fly", {"checkpoint": str(path)}),
                               ("neural-fly, adapt off", "neural-fly",
                                {"checkpoint": str(path), "adapt": False})] + [
-                (g, choice(g).controller, choice(g).options) for g in (args.gains,)])
+                (args.gains, choice(g).controller, choice(g).options) for g in (
+                    str(neural_fly.FEEDBACK_FILE) if args.gains == neural_fly.DEFAULT_GAINS
+                    else args.gains,)])
             summary["held_out"] = table
             log("held-out check (scoreboard test seeds, nominal, 0-1.5 kg):\n" + table)
         atomic_write_text(folder.path / "progress.log", "\n".join(lines) + "\n")
