@@ -25,6 +25,7 @@ from armsim.io import read_json
 from armsim.results import markdown_table
 
 TIE = 1.25
+MAX_CASES_BYTES = 200_000_000  # every case of every controller (about 0.5 MB per controller)
 CHANGED_DYNAMICS = ("friction-x2", "resistance+30%", "friction-x2+resistance+30%")
 TWO_DOF = ("pid2dof-tuned", "pid2dof-ff-tuned", "pid2dof-ff-robust", "pid2dof-ff-structural")
 MODEL_BASED = ("ctff-tuned", "ctff-structural", "ctff-adaptive-tuned", "ctff-adaptive-robust",
@@ -53,7 +54,8 @@ class SavedBoard:
     def __init__(self, folder: Path | str) -> None:
         folder = Path(folder)
         self.data = read_json(folder / "scoreboard.json", what="scoreboard file")
-        self.cases = read_json(folder / "cases.json", what="scoreboard cases file")
+        self.cases = read_json(folder / "cases.json", what="scoreboard cases file",
+                               max_bytes=MAX_CASES_BYTES)
         if not (isinstance(self.data, dict) and isinstance(self.data.get("summary"), dict)
                 and "suite" in self.data and isinstance(self.cases, list)):
             raise UserError(f"{cut(folder)}: not a scoreboard folder (scoreboard.json needs "
