@@ -138,20 +138,25 @@ def payload_kg(text: str) -> float:
     return quantity_type(PAYLOAD_MASS)(text)
 
 
-def add_flag(p, flag: str, source, name: str | None = None, *, default=None,
+FIELD_DEFAULT = object()  # add_flag's default: the declaring field's (None: no default)
+
+
+def add_flag(p, flag: str, source, name: str | None = None, *, default=FIELD_DEFAULT,
              help: str | None = None, **kw) -> None:
     """The flag of a declared quantity: ``source`` a ``Quantity``, or a dataclass whose field
-    ``name`` (default: the flag's name) declares one (then the default is the field's). Type,
-    bounds, unit and help come from the declaration; ``help`` replaces its text, ``kw`` goes
-    to ``add_argument`` (nargs, metavar, dest)."""
+    ``name`` (default: the flag's name) declares one (then the default is the field's unless
+    ``default`` is given; None: the flag's value is None when it is not given, e.g. "the
+    plant's"). Type, bounds, unit and help come from the declaration; ``help`` replaces its
+    text, ``kw`` goes to ``add_argument`` (nargs, metavar, dest)."""
     from armsim.quantity import Quantity, default_of, quantity_of
 
     if isinstance(source, Quantity):
         q = source
+        default = None if default is FIELD_DEFAULT else default
     else:
         name = name or flag.lstrip("-").replace("-", "_")
         q = quantity_of(source, name)
-        default = default_of(source, name) if default is None else default
+        default = default_of(source, name) if default is FIELD_DEFAULT else default
     if isinstance(default, tuple):
         default = list(default)
     def fmt(v) -> str:
