@@ -42,7 +42,12 @@ from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
 from armsim.quantity import SEED, Quantity, check, declare
 from armsim.randomization import CaseDistribution
 from armsim.reference_model import ReferenceModel
-from armsim.training.cases import ROBUST_CASES, Structure, robust_cases, robust_loss
+from armsim.training.cases import (
+    ROBUST_CASES,
+    TRAINING_STRUCTURES,
+    robust_cases,
+    robust_loss,
+)
 from controllers.neural_fly.policy import (
     N_INPUTS,
     N_KNOWN,
@@ -52,15 +57,9 @@ from controllers.neural_fly.policy import (
 )
 from controllers.registry import read_gains, shipped_gains
 
-# The training plants' structures (every one outside the scoreboard's unseen variants)
-STRUCTURES = (
-    Structure("rigid"),
-    Structure("flexible-joint-7Hz", flex_hz=7.0),
-    Structure("flexible-joint-32Hz", flex_hz=32.0),
-    Structure("backlash-0.2mrad", backlash_rad=2e-4),
-    Structure("delay-3ms", delay_s=3e-3),
-    Structure("rigid"),
-)
+# The training plants' structures: the robust forms' (every one outside the scoreboard's
+# unseen variants)
+STRUCTURES = TRAINING_STRUCTURES
 # Stribeck friction on every STRIBECK_EVERY-th case: static friction in this range (N*m)
 STRIBECK_EVERY = 3
 STRIBECK_STATIC_NM = (0.05, 0.2)

@@ -246,7 +246,7 @@ class NeuralFlyController(AdaptiveComputedTorque):
         self.filter = StateFilter(law["filter_hz"], dt_s, n_arms)
         self.volt_filter = StateFilter(law["filter_hz"], dt_s, n_arms)
         super().__init__(dt_s, voltage_limit_v, arm=arm, motor=motor, n_arms=n_arms, **fb)
-        # the projection's radius, named as ann-adaptive's (armsim.experiments.adaptation)
+        # the projection's radius, named as ann-adaptive's (the adaptation run reads it)
         self.adaptive = {"radius_v": float(law["radius"])}
         self.record = None  # set to a list to collect (x_f, y_r, w_f) rows (training)
         self._model_vector = self.model.vector()
