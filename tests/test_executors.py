@@ -57,7 +57,8 @@ def test_a_persistent_pool_keeps_its_workers_between_runs():
     try:
         first = {r["pid"] for r in _results(ex, pid_of, [{"x": x} for x in range(4)]).values()}
         again = {r["pid"] for r in _results(ex, pid_of, [{"x": x} for x in range(4)]).values()}
-        assert again <= first and os.getpid() not in first
+        # the same two workers serve both runs (either may take all of a run's points)
+        assert len(first | again) <= 2 and os.getpid() not in first | again
     finally:
         ex.shutdown()
     other = LocalExecutor(2)  # not persistent: a pool per run
