@@ -41,6 +41,12 @@ class Controller(abc.ABC):
     def compute(self, t_s: float, reference_rad, measured_rad):
         """Armature voltage (V), within +-voltage_limit_v."""
 
+    def _row(self, row: int):
+        """Row ``row`` of a compiled law's state (``self.state``, one column per arm): a float
+        for one arm, a copy for N."""
+        x = self.state[row]
+        return float(x[0]) if self.n_arms == 1 else x.copy()
+
     def describe(self) -> dict:
         """Configuration for the manifest."""
         return {"name": self.name, "dt_s": self.dt_s, "voltage_limit_v": self.voltage_limit_v}

@@ -545,10 +545,6 @@ class ComputedTorque(Controller):
         self.state[P_HAT] = self.payload_kg
         self.state[FC_HAT] = self.model.coulomb_nm
 
-    def _row(self, row: int):
-        x = self.state[row]
-        return float(x[0]) if self.n_arms == 1 else x.copy()
-
     @property
     def payload_estimate_kg(self):
         """The payload estimate p_hat now (kg; ctff: the model's)."""

@@ -235,10 +235,6 @@ class NeuralFeedforwardController(Controller):
         self.state[:] = 0.0  # the prefilter at rest at the first reading, no readings yet
         self.state[P_HAT] = self._p0
 
-    def _row(self, row: int):
-        x = self.state[row]
-        return float(x[0]) if self.n_arms == 1 else x.copy()
-
     @property
     def payload_estimate_kg(self):
         """The payload estimate p_hat now (kg)."""
