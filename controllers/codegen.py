@@ -51,6 +51,7 @@ import numpy as np
 
 from armsim import reference_model
 from armsim.errors import UserError
+from controllers import ctff
 from controllers import pid as pid_law
 from controllers.ann import network as ann_network
 from controllers.ann.policy import NeuralFeedforwardController
@@ -61,7 +62,7 @@ from controllers.ctff import AdaptiveComputedTorque, ComputedTorque
 from controllers.pid import PID
 from controllers.pid2dof import PID2DOF
 from controllers.prefilter import ModelPrefilter
-from controllers.schedules import noise_gain, scheduled_gains
+from controllers.schedules import RING_BAND_HZ, noise_gain, ring_gain, scheduled_gains
 
 EXPORTABLE = ("pid", "pid2dof", "ctff", "ctff-adaptive", "ann", "ann-adaptive", "ann-mrc")
 PRECISIONS = ("float32", "float64")
@@ -227,12 +228,17 @@ _C_FUNCTIONS = {"abs": "fabs", "sqrt": "sqrt", "tanh": "tanh", "sin": "sin", "co
                 "exp": "exp"}
 
 
-def inline(w: _Writer, law, args: Sequence[str], outs: Sequence[str]) -> list[str]:
+def inline(w: _Writer, law, args: Sequence[str | Sequence[str]],
+           outs: Sequence[str]) -> list[str]:
     """C statements, one block, that compute the compiled helper ``law`` (a ``@helper`` of
     straight-line float arithmetic: assignments, ``a if c else b``, comparisons, ``and``/
     ``or``, ``abs``, ``math`` functions, ``**``, calls to other such helpers) on the C
     expressions ``args`` and assign its return values to the C lvalues ``outs``: the C form of
     a law printed from the law's own Python source, so there is no second copy of it.
+
+    An argument given as a sequence of C expressions is an array the law reads at constant
+    indices (``k[M_J0]``: an integer literal or a module-level integer of the law's module),
+    each read printed as that element's expression.
 
     Raises:
         ValueError: a construct outside that subset.
@@ -241,7 +247,15 @@ def inline(w: _Writer, law, args: Sequence[str], outs: Sequence[str]) -> list[st
     fdef = ast.parse(textwrap.dedent(inspect.getsource(py))).body[0]
     prefix = f"{py.__name__}_"
     names: dict[str, str] = {}
+    arrays: dict[str, Sequence[str]] = {}
     body: list[str] = []
+
+    def index(node) -> int:
+        value = node.value if isinstance(node, ast.Constant) else \
+            py.__globals__.get(node.id) if isinstance(node, ast.Name) else None
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise fail(node)
+        return value
 
     def fail(node) -> ValueError:
         return ValueError(f"cannot print {py.__name__} as C: {ast.unparse(node)!r}")
@@ -254,6 +268,13 @@ def inline(w: _Writer, law, args: Sequence[str], outs: Sequence[str]) -> list[st
             if node.id in names:
                 return names[node.id]
             raise fail(node)
+        if isinstance(node, ast.Subscript) and isinstance(node.value, ast.Name) and \
+                node.value.id in arrays:
+            elements = arrays[node.value.id]
+            j = index(node.slice)
+            if not 0 <= j < len(elements):
+                raise fail(node)
+            return elements[j]
         if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Pow):
             return f"{w.fn('pow')}({expr(node.left)}, {expr(node.right)})"
         if isinstance(node, ast.BinOp) and type(node.op) in _C_OPS:
@@ -284,6 +305,9 @@ def inline(w: _Writer, law, args: Sequence[str], outs: Sequence[str]) -> list[st
         return "int" if isinstance(node, ast.Compare | ast.BoolOp) else w.real
 
     for name, arg in zip([a.arg for a in fdef.args.args], args, strict=True):
+        if not isinstance(arg, str):
+            arrays[name] = tuple(arg)
+            continue
         names[name] = prefix + name
         body.append(f"    {w.real} {prefix}{name} = {arg};")
     for stmt in fdef.body:
@@ -297,6 +321,17 @@ def inline(w: _Writer, law, args: Sequence[str], outs: Sequence[str]) -> list[st
             else:
                 names[name] = prefix + name
                 body.append(f"    {kind(stmt.value)} {names[name]} = {value};")
+        elif isinstance(stmt, ast.Assign) and len(stmt.targets) == 1 and \
+                isinstance(stmt.targets[0], ast.Tuple) and isinstance(stmt.value, ast.Tuple) \
+                and len(stmt.targets[0].elts) == len(stmt.value.elts) and all(
+                    isinstance(t, ast.Name) and t.id not in names
+                    for t in stmt.targets[0].elts):
+            # a, b = x, y onto new names: x and y read nothing a or b names
+            values = [(t.id, v, expr(v)) for t, v in zip(stmt.targets[0].elts,
+                                                         stmt.value.elts, strict=True)]
+            for name, node, value in values:
+                names[name] = prefix + name
+                body.append(f"    {kind(node)} {names[name]} = {value};")
         elif isinstance(stmt, ast.Return) and stmt.value is not None:
             values = stmt.value.elts if isinstance(stmt.value, ast.Tuple) else [stmt.value]
             if len(values) != len(outs):
@@ -513,9 +548,11 @@ def _network(w: _Writer, net, hidden_out: bool) -> None:
 
 
 def _noise_schedule(w: _Writer, sigma0_rad: float, ki_exponent: float, alpha: float,
-                    tau_s: float, where: str) -> None:
+                    tau_s: float, where: str, factor=None) -> None:
     """The noise-scheduled gains (``controllers.schedules.noise_gain`` and
-    ``scheduled_gains``, printed from their source); leaves ``g``, ``kp``, ``ki``."""
+    ``scheduled_gains``, printed from their source); leaves ``g``, ``kp``, ``ki``.
+    ``factor(w)``, where given, prints a second factor on the gains between the two and
+    returns the C name of the product (``g`` stays the noise factor)."""
     r = w.real
     w.const("SIGMA0", sigma0_rad, "noise level at which the gains halve, rad")
     w.const("KI_EXPONENT", ki_exponent, "the integral gain falls as g to this power")
@@ -529,9 +566,39 @@ def _noise_schedule(w: _Writer, sigma0_rad: float, ki_exponent: float, alpha: fl
             w, noise_gain, ["s->s2", "s->y1", "s->y2", "s->started", "measured_rad", "ALPHA",
                             "SIGMA0"], ["s->s2", "s->y1", "s->y2", "g"])),
         "    s->started = 1;",
-        *("    " + line for line in inline(w, scheduled_gains, ["KP", "KI", "g", "KI_EXPONENT"],
+    ]
+    gain = "g" if factor is None else factor(w)
+    w.step += [
+        *("    " + line for line in inline(w, scheduled_gains, ["KP", "KI", gain, "KI_EXPONENT"],
                                             ["kp", "ki"])),
     ]
+
+
+def _ring_schedule(w: _Writer, ring, error: str) -> str:
+    """The ring schedule's factor g_r (``controllers.schedules.ring_gain``, printed from its
+    source) on the error sample ``error``, times the noise factor ``g``; returns the product's
+    C name (``controllers.ctff.ctff_arm``: gain = g_n g_r)."""
+    r = w.real
+    w.const("RING_HP", ring.hp, f"the ring band's high-pass memory (controllers/schedules.py "
+            f"RingSchedule.hp; the band {RING_BAND_HZ!r} Hz)")
+    w.const("RING_LP", ring.lp, "its low-pass rate (RingSchedule.lp)")
+    w.const("RING_MS_RATE", ring.ms_rate, "the mean square's rate (RingSchedule.ms_rate)")
+    w.const("RING_DECAY", ring.decay, "the envelope's release per call (RingSchedule.decay)")
+    w.const("RING0", ring.ring0, "a0, the envelope at which the gains halve, rad")
+    fields = ("ring_e1", "ring_high", "ring_band", "ring_ms", "ring_envelope")
+    w.field(f"{r} {', '.join(fields)}", "the ring schedule: the last error, its high-pass, "
+            "band-pass, mean square and envelope")
+    w.field("int ring_started", "0 until the first call")
+    state = [f"s->{f}" for f in fields]
+    w.step += [
+        f"    {r} g_r;",
+        *("    " + line for line in inline(
+            w, ring_gain, [*state, "s->ring_started", error, "RING_HP", "RING_LP",
+                           "RING_MS_RATE", "RING_DECAY", "RING0"], [*state, "g_r"])),
+        "    s->ring_started = 1;",
+        f"    const {r} g_all = g * g_r;",
+    ]
+    return "g_all"
 
 
 def _ann_model(w: _Writer, c: NeuralFeedforwardController, hidden_out: bool) -> None:
@@ -663,8 +730,18 @@ def _emit_ann_adaptive(w: _Writer, c: AdaptiveNeuralController) -> None:
 
 def _emit_ctff(w: _Writer, c: ComputedTorque) -> None:
     """``controllers.ctff.ctff_arm`` (``ctff`` and ``ctff-adaptive``)."""
+    _ctff_law(w, c)
+    _clip_return(w)
+
+
+def _ctff_law(w: _Writer, c: ComputedTorque, added=None) -> None:
+    """``controllers.ctff.ctff_arm`` up to its clip: leaves ``u`` (V, before the clip),
+    ``v_ff`` (its feedforward, the added voltage in it: the law's ``FF_VOLTS``), ``e``, ``kp``
+    and, adaptive, ``g`` (the noise factor: ``NOISE_FACTOR``). ``added(w)``, where given,
+    prints the voltage a composing law adds to the feedforward (the law's ``FF_ADDED``) from
+    ``y_m``, ``v_m``, ``a``, ``dv_dp``, ``dv_dfc`` and returns its C name."""
     adaptive = isinstance(c, AdaptiveComputedTorque)
-    m, r, f = c.model, w.real, w.fn
+    m, r = c.model, w.real
     w.const("J0", m.inertia_kg_m2, "the model (controllers/ctff.py ArmModel): J(0), kg*m^2")
     w.const("JP", m.inertia_per_kg_m2, "dJ/dp, m^2")
     w.const("G0", m.gravity_nm, "G(0), N*m")
@@ -675,6 +752,8 @@ def _emit_ctff(w: _Writer, c: ComputedTorque) -> None:
     w.const("RES", m.resistance_ohm, "R, ohm")
     w.const("IND", m.inductance_h, "L, H")
     w.const("KE", m.emf_v_s_per_rad, "Ke N, V*s/rad")
+    w.const("FC_MODEL", m.coulomb_nm, "the model's Fc, N*m")
+    w.const("P_MODEL", m.payload_kg, "the model's payload, kg")
     w.const("INV_FRICTION_SPEED", 1.0 / c.friction_speed_rad_s, f"1 / v_f, v_f = "
             f"{c.friction_speed_rad_s!r} rad/s")
     w.const("INV_GEAR_POWER", 1.0 / c.gear_power_w, f"1 / P_g, P_g = {c.gear_power_w!r} W")
@@ -702,32 +781,29 @@ def _emit_ctff(w: _Writer, c: ComputedTorque) -> None:
     w.field(f"{r} current", "the feedforward's current at the last call (A)")
     w.field("int ff_started", "0 until the first call")
     w.step += [
-        "    /* controllers/ctff.py ctff_arm, feedforward_of */",
+        "    /* controllers/ctff.py ctff_arm */",
         f"    const {r} a = (CV0 * s->x0 + CV1 * s->x1 - v_m) / DT;",
-        f"    const {r} sin_q = {f('sin')}(y_m), sgn_v = {f('tanh')}(v_m * INV_FRICTION_SPEED);",
-        f"    const {r} tau = (J0 + {p} * JP) * a + VISC * v_m + {fc} * sgn_v + (G0 + {p} * GP) "
-        "* sin_q;",
-        f"    const {r} blend = {w.lit(0.5)} + {w.lit(0.5)} * {f('tanh')}(tau * v_m * "
-        "INV_GEAR_POWER);",
-        f"    const {r} amps_per_nm = (blend / ETA + ({w.lit(1)} - blend) * ETA) / KT;",
-        f"    const {r} current = amps_per_nm * tau;",
+        f"    {r} v_nom, dv_dp, dv_dfc, current, moving;",
+        *("    " + line for line in _feedforward(w, p, fc, "y_m", "v_m", "a",
+                                                 ["v_nom", "dv_dp", "dv_dfc", "current",
+                                                  "moving"])),
         "    if (!s->ff_started) {",
         "        s->current = current;",
         "        s->ff_started = 1;",
         "    }",
-        f"    const {r} v_ff = RES * current + KE * v_m + IND * (current - s->current) / DT;",
+    ]
+    extra = "" if added is None else f" + {added(w)}"
+    w.step += [
+        f"    const {r} v_ff = v_nom + IND * (current - s->current) / DT{extra};",
         "    s->current = current;",
     ]
     if adaptive:
-        w.step += [
-            f"    const {r} volts_per_nm = RES * amps_per_nm;",
-            f"    const {r} dv_dp = volts_per_nm * (JP * a + GP * sin_q);",
-            f"    const {r} dv_dfc = volts_per_nm * sgn_v;",
-            f"    const {r} moving = {f('fabs')}(sgn_v);",
-        ]
+        ring = c.ring.ring0 is not None
         _noise_schedule(w, c.schedule.sigma0, c.ki_exponent, c.schedule.alpha,
-                        c.noise_tau_s, "controllers/ctff.py NoiseSchedule")
+                        c.noise_tau_s, "controllers/ctff.py NoiseSchedule",
+                        (lambda w: _ring_schedule(w, c.ring, "y_err")) if ring else None)
     else:
+        w.step.append("    (void)dv_dp, (void)dv_dfc, (void)moving;  /* ctff: no estimates */")
         w.step.append(f"    const {r} kp = KP, ki = KI;")
     w.step += [
         "    /* controllers/ctff.py ctff_arm: the PI on the model's error */",
@@ -746,7 +822,20 @@ def _emit_ctff(w: _Writer, c: ComputedTorque) -> None:
             f"    const {r} fc = s->coulomb_nm + DT * GAMMA_F * dv_dfc * (s->integral + pv);",
             f"    s->coulomb_nm = fc < {w.lit(0)} ? {w.lit(0)} : (fc > FC_MAX ? FC_MAX : fc);",
         ]
-    _clip_return(w)
+
+
+# ArmModel.vector()'s numbers as the C constants _ctff_law declares (controllers.ctff M_*)
+_MODEL_CONSTANTS = ("J0", "JP", "G0", "GP", "VISC", "FC_MODEL", "KT", "ETA", "RES", "IND", "KE",
+                    "P_MODEL")
+
+
+def _feedforward(w: _Writer, payload: str, coulomb: str, q: str, v: str, a: str,
+                 outs: Sequence[str]) -> list[str]:
+    """``controllers.ctff.feedforward_of`` printed from its source on the model's constants
+    (:data:`_MODEL_CONSTANTS`): (V without L di/dt, dV/dp, dV/dFc, i, |sgn v|) into ``outs``."""
+    return inline(w, ctff.feedforward_of, [
+        _MODEL_CONSTANTS, payload, coulomb, q, v, a, "INV_FRICTION_SPEED", "INV_GEAR_POWER"],
+        outs)
 
 
 def _emit_ann_mrc(w: _Writer, c: NeuralModelReferenceController, ratio: int) -> None:
