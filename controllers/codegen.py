@@ -1,12 +1,13 @@
 """Dependency-free C99 from a built controller: ``pid``, ``pid2dof``, ``ctff``,
-``ctff-adaptive``, ``ann``, ``ann-adaptive`` and ``ann-mrc`` as one header and one source file
-for a microcontroller (text only; ``controllers.cloop`` compiles it into a controller, and
-the export command, ``scripts/export_controller.py``, checks it against Python).
+``ctff-adaptive``, ``ann``, ``ann-adaptive``, ``ann-mrc`` and ``neural-fly`` as one header and
+one source file for a microcontroller (text only; ``controllers.cloop`` compiles it into a
+controller, and the export command, ``scripts/export_controller.py``, checks it against Python).
 
 :func:`generate` reads every constant from the controller object itself (the gains, the
 derivative filter, the prefilter's discrete matrices, the folded network weights, the
-saturation, the noise schedule, the payload-estimate bounds, ctff's arm model, ann-adaptive's
-prior weights and rates) and prints it with full
+saturation, the noise and ring schedules, the payload-estimate bounds, ctff's arm model,
+ann-adaptive's prior weights and rates, neural-fly's feature layers, prior coefficients, state
+filter and composite law's settings) and prints it with full
 precision (``repr``: the shortest text that reads back to the same double). The C code is
 the Python law statement by statement::
 
@@ -59,12 +60,15 @@ from controllers.ann_adaptive import policy as ann_adaptive_policy
 from controllers.ann_adaptive.policy import AdaptiveNeuralController, basis_size
 from controllers.ann_mrc.policy import SAMPLE_EPS_S, NeuralModelReferenceController
 from controllers.ctff import AdaptiveComputedTorque, ComputedTorque
+from controllers.neural_fly import policy as nf_policy
+from controllers.neural_fly.policy import NeuralFlyController
 from controllers.pid import PID
 from controllers.pid2dof import PID2DOF
 from controllers.prefilter import ModelPrefilter
 from controllers.schedules import RING_BAND_HZ, noise_gain, ring_gain, scheduled_gains
 
-EXPORTABLE = ("pid", "pid2dof", "ctff", "ctff-adaptive", "ann", "ann-adaptive", "ann-mrc")
+EXPORTABLE = ("pid", "pid2dof", "ctff", "ctff-adaptive", "ann", "ann-adaptive", "ann-mrc",
+              "neural-fly")
 PRECISIONS = ("float32", "float64")
 REST_TOLERANCE = 1e-9  # |C s - 1|, |C A_c s|, |C A_c^2 s + C A_c B_c| of a unit-gain model
 
@@ -838,6 +842,184 @@ def _feedforward(w: _Writer, payload: str, coulomb: str, q: str, v: str, a: str,
         outs)
 
 
+def _nf_features(w: _Writer, c: NeuralFlyController) -> int:
+    """``controllers.neural_fly.policy.Features.at`` (with ``inputs_of``) as the helper
+    ``features(q, v, acc, dv_dp, dv_dfc, phi)``; returns K, the basis's size."""
+    r, f = w.real, w.fn
+    layers = c.features.layers
+    w.const("NF_VELOCITY_SCALE", nf_policy.VELOCITY_SCALE_RAD_S, "the inputs' velocity scale, "
+            "rad/s (controllers/neural_fly/policy.py inputs_of)")
+    w.const("NF_ACCELERATION_SCALE", nf_policy.ACCELERATION_SCALE_RAD_S2,
+            "their acceleration scale, rad/s^2")
+    w.const("NF_SIGN_SPEED", nf_policy.SIGN_SPEED_RAD_S, "their smooth sign's width, rad/s")
+    for j, (wj, bj) in enumerate(layers):
+        w.array(f"NF_W{j}", wj, f"feature layer {j}: W {wj.shape} (spectral normalisation "
+                f"folded in; the checkpoint's W{j}, Features.layers[{j}])")
+        w.array(f"NF_B{j}", bj, f"its bias b{j}")
+    k = c.features.size
+    n_in = nf_policy.N_INPUTS
+    lines = [
+        "/* controllers/neural_fly/policy.py Features.at: phi = (the network of inputs_of(q, v,",
+        "   acc), dV/dp, dV/dFc, 1); tanh on every layer but the last */",
+        f"static void features({r} q, {r} v, {r} acc, {r} dv_dp, {r} dv_dfc, {r} phi[{k}])",
+        "{",
+        f"    const {r} h0[{n_in}] = {{{f('sin')}(q), {f('cos')}(q), v / NF_VELOCITY_SCALE, "
+        f"acc / NF_ACCELERATION_SCALE, {f('tanh')}(v / NF_SIGN_SPEED)}};",
+    ]
+    for j, (wj, _) in enumerate(layers):
+        n, m = wj.shape
+        last = j == len(layers) - 1
+        out = "phi" if last else f"h{j + 1}"
+        if not last:
+            lines.append(f"    {r} {out}[{m}];")
+        lines += [
+            f"    for (int k = 0; k < {m}; ++k) {{",
+            f"        {r} z = h{j}[0] * NF_W{j}[0][k];",
+            f"        for (int i = 1; i < {n}; ++i)",
+            f"            z += h{j}[i] * NF_W{j}[i][k];",
+            f"        {out}[k] = " + (f"z + NF_B{j}[k];" if last else
+                                     f"{f('tanh')}(z + NF_B{j}[k]);"),
+            "    }",
+        ]
+    m = layers[-1][0].shape[1]
+    lines += [f"    phi[{m}] = dv_dp;", f"    phi[{m + 1}] = dv_dfc;",
+              f"    phi[{m + 2}] = {w.lit(1)};", "}"]
+    w.helpers.append("\n".join(lines))
+    return k
+
+
+def _emit_neural_fly(w: _Writer, c: NeuralFlyController) -> None:
+    """``controllers.neural_fly.policy.NeuralFlyController``: ``ctff-adaptive``'s law
+    (:func:`_ctff_law`) with phi(x_m) . a as its added feedforward, then (adapt) the state
+    filters and the composite law (``_composite``)."""
+    r, f, law = w.real, w.fn, c.law
+    k = _nf_features(w, c)
+    w.array("NF_A0", c.a0, f"a0, the prior coefficients ({k},) (the checkpoint's a0)")
+    w.field(f"{r} coef[{k}]", "a, the coefficients")
+    w.reset.append(f"    for (int j = 0; j < {k}; ++j) s->coef[j] = NF_A0[j];")
+
+    def added(w: _Writer) -> str:
+        w.step += [
+            "    /* controllers/neural_fly/policy.py NeuralFlyController.compute: the features at",
+            "       the model's state, phi_m . a added to the feedforward (ctff's FF_ADDED) */",
+            f"    {r} phi_m[{k}];",
+            "    features(y_m, v_m, a, dv_dp, dv_dfc, phi_m);",
+            f"    {r} ff_added = {w.lit(0)};",
+            f"    for (int j = 0; j < {k}; ++j)",
+            "        ff_added += phi_m[j] * s->coef[j];",
+        ]
+        return "ff_added"
+
+    _ctff_law(w, c, added)
+    if not c.adapt:
+        _clip_return(w)
+        return
+    fl = c.filter
+    for name, value in zip(("NF_AD00", "NF_AD01", "NF_AD10", "NF_AD11"), fl.ad.ravel(),
+                           strict=True):
+        w.const(name, value, "" if name != "NF_AD00" else
+                f"the state filter w^2 / (s^2 + 2 w s + w^2), {law['filter_hz']!r} Hz, at "
+                f"the control period: exp(A h) (StateFilter.ad), then its input column")
+    w.const("NF_BD0", fl.bd[0], "StateFilter.bd[0]")
+    w.const("NF_BD1", fl.bd[1], "StateFilter.bd[1]")
+    w.const("NF_LEAK", law["leak_per_s"], "lambda, the leakage to a0 (and P's), 1/s")
+    w.const("NF_Q", law["q_per_s"], "Q = q I, the gain matrix's growth, 1/s")
+    w.const("NF_R0", law["r0_v2_s"], "R0: the prediction error's weight is 1 / R0, V^2*s")
+    w.const("NF_P0", law["p0"], "P's start, p0 I")
+    w.const("NF_TRACK", law["tracking_gain"], "k_s, the tracking term's weight, 1/V")
+    w.const("NF_NOISE_EXP", law["noise_exponent"], "m: the tracking term falls as g^m")
+    w.const("NF_RADIUS", law["radius"], "rho, the projection's radius around a0")
+    w.const("NF_ADAPT_SPEED", law["adapt_speed_rad_s"], "v_a, the speed gates' width, rad/s")
+    w.const("NF_TINY", 1e-300, "the projection's floor on |a - a0|")
+    w.field(f"{r} gain[{k}][{k}]", "P, the gain matrix (symmetric)")
+    w.field(f"{r} xq, xv", "the measured angle's state filter: (q_f, q_f')")
+    w.field(f"{r} uq, uv", "the voltage's state filter: (u_f, u_f')")
+    w.field(f"{r} u_last", "the voltage of the last call (V)")
+    w.field("int nf_started", "0 until the first call (the filters start at rest there)")
+    w.reset.append(f"    for (int i = 0; i < {k}; ++i) s->gain[i][i] = NF_P0;")
+    w.step += [
+        "    const " + r + " u_out = u < -VMAX ? -VMAX : (u > VMAX ? VMAX : u);",
+        "    /* compute: the measured state and the voltage that acted since the last sample,",
+        "       filtered alike (StateFilter.step: at rest at the first sample) */",
+        "    if (!s->nf_started) {",
+        "        s->xq = measured_rad;",
+        "        s->uq = u_out;",
+        "        s->u_last = u_out;",
+        "        s->nf_started = 1;",
+        "    }",
+        f"    const {r} xq0 = s->xq, xv0 = s->xv;",
+        "    s->xq = NF_AD00 * xq0 + NF_AD01 * xv0 + NF_BD0 * measured_rad;",
+        "    s->xv = NF_AD10 * xq0 + NF_AD11 * xv0 + NF_BD1 * measured_rad;",
+        f"    const {r} q_f = s->xq, v_f = s->xv, a_f = (v_f - xv0) / DT;",
+        f"    const {r} uq0 = s->uq, uv0 = s->uv;",
+        "    s->uq = NF_AD00 * uq0 + NF_AD01 * uv0 + NF_BD0 * s->u_last;",
+        "    s->uv = NF_AD10 * uq0 + NF_AD11 * uv0 + NF_BD1 * s->u_last;",
+        "    s->u_last = u_out;",
+        "    /* the measured residual: the filtered voltage less the model's at the filtered",
+        "       state (at the estimates after this sample's update) */",
+        f"    {r} v_nom_f, dv_dp_f, dv_dfc_f, current_f, moving_f;",
+        *("    " + line for line in _feedforward(
+            w, "s->payload_kg", "s->coulomb_nm", "q_f", "v_f", "a_f",
+            ["v_nom_f", "dv_dp_f", "dv_dfc_f", "current_f", "moving_f"])),
+        "    (void)current_f, (void)moving_f;",
+        f"    const {r} residual = s->uq - v_nom_f;",
+        f"    const {r} gate_f = {f('tanh')}({f('fabs')}(v_f) / NF_ADAPT_SPEED);",
+        f"    const {r} gate_m = {f('tanh')}({f('fabs')}(v_m) / NF_ADAPT_SPEED);",
+        f"    {r} phi[{k}];",
+        "    features(q_f, v_f, a_f, dv_dp_f, dv_dfc_f, phi);",
+        "    /* NeuralFlyController._composite: P's growth and leakage, the prediction error's",
+        "       rank-one step, the tracking term on phi_m, the leakage, the projection */",
+        f"    const {r} keep = {w.lit(1)} - {w.lit(2)} * NF_LEAK * DT, grow = DT * NF_Q;",
+        f"    for (int i = 0; i < {k}; ++i) {{",
+        f"        for (int j = 0; j < {k}; ++j)",
+        "            s->gain[i][j] = s->gain[i][j] * keep;",
+        "        s->gain[i][i] = s->gain[i][i] + grow;",
+        "    }",
+        f"    const {r} rate = gate_f * g * g / NF_R0;",
+        f"    {r} p_phi[{k}], p_phi_m[{k}], quad = {w.lit(0)}, pred = {w.lit(0)};",
+        f"    for (int i = 0; i < {k}; ++i) {{",
+        "        p_phi[i] = s->gain[i][0] * phi[0];",
+        "        p_phi_m[i] = s->gain[i][0] * phi_m[0];",
+        f"        for (int j = 1; j < {k}; ++j) {{",
+        "            p_phi[i] += s->gain[i][j] * phi[j];",
+        "            p_phi_m[i] += s->gain[i][j] * phi_m[j];",
+        "        }",
+        "    }",
+        f"    for (int i = 0; i < {k}; ++i) {{",
+        "        quad += phi[i] * p_phi[i];",
+        "        pred += phi[i] * s->coef[i];",
+        "    }",
+        f"    const {r} denom = {w.lit(1)} + DT * rate * quad;",
+        f"    const {r} step = DT * rate * (pred - residual) / denom;",
+        f"    const {r} track = DT * NF_TRACK * {f('pow')}(g, NF_NOISE_EXP) * gate_m * "
+        "(u_out - v_ff);",
+        f"    const {r} leak = DT * NF_LEAK;",
+        f"    for (int i = 0; i < {k}; ++i) {{",
+        f"        {r} ai = s->coef[i] - step * p_phi[i];",
+        "        ai = ai + track * p_phi_m[i];",
+        "        s->coef[i] = ai - leak * (ai - NF_A0[i]);",
+        "    }",
+        f"    const {r} shrink = DT * rate / denom;",
+        f"    for (int i = 0; i < {k}; ++i)",
+        f"        for (int j = i; j < {k}; ++j) {{",
+        f"            const {r} pij = s->gain[i][j] - shrink * p_phi[i] * p_phi[j];",
+        f"            const {r} pji = s->gain[j][i] - shrink * p_phi[j] * p_phi[i];",
+        f"            s->gain[i][j] = s->gain[j][i] = {w.lit(0.5)} * (pij + pji);",
+        "        }",
+        f"    {r} dist2 = {w.lit(0)};",
+        f"    for (int i = 0; i < {k}; ++i) {{",
+        f"        const {r} d = s->coef[i] - NF_A0[i];",
+        "        dist2 += d * d;",
+        "    }",
+        f"    const {r} dist = {f('sqrt')}(dist2);",
+        f"    {r} scale = NF_RADIUS / (dist > NF_TINY ? dist : NF_TINY);",
+        f"    scale = scale < {w.lit(1)} ? scale : {w.lit(1)};",
+        f"    for (int i = 0; i < {k}; ++i)",
+        "        s->coef[i] = NF_A0[i] + (s->coef[i] - NF_A0[i]) * scale;",
+        "    return u_out;",
+    ]
+
+
 def _emit_ann_mrc(w: _Writer, c: NeuralModelReferenceController, ratio: int) -> None:
     nr, ny, nu = c.nr, c.ny, c.nu
     n, h = nr + ny + nu, c.hidden
@@ -934,8 +1116,9 @@ def generate(controller, precision: str = "float32", *, call_period_s: float | N
             :class:`~controllers.ctff.AdaptiveComputedTorque` (``ctff-adaptive``),
             :class:`~controllers.ann.policy.NeuralFeedforwardController` (``ann``),
             :class:`~controllers.ann_adaptive.policy.AdaptiveNeuralController`
-            (``ann-adaptive``) or
-            :class:`~controllers.ann_mrc.policy.NeuralModelReferenceController` (``ann-mrc``),
+            (``ann-adaptive``),
+            :class:`~controllers.ann_mrc.policy.NeuralModelReferenceController` (``ann-mrc``) or
+            :class:`~controllers.neural_fly.policy.NeuralFlyController` (``neural-fly``),
             exactly these classes (a subclass may change the law).
         precision: ``float32`` or ``float64`` (``NAME_real``).
         call_period_s: how often ``NAME_step`` is called (s). Default: the controller's
@@ -951,7 +1134,8 @@ def generate(controller, precision: str = "float32", *, call_period_s: float | N
     """
     kinds = {PID: "pid", PID2DOF: "pid2dof", NeuralFeedforwardController: "ann",
              NeuralModelReferenceController: "ann-mrc", AdaptiveNeuralController: "ann-adaptive",
-             ComputedTorque: "ctff", AdaptiveComputedTorque: "ctff-adaptive"}
+             ComputedTorque: "ctff", AdaptiveComputedTorque: "ctff-adaptive",
+             NeuralFlyController: "neural-fly"}
     kind = kinds.get(type(controller))
     if kind is None:
         raise not_exportable(getattr(controller, "name", type(controller).__name__))
@@ -972,7 +1156,7 @@ def generate(controller, precision: str = "float32", *, call_period_s: float | N
     w.const("VMAX", controller.voltage_limit_v, "output saturation +-VMAX, V (voltage_limit_v)")
     emitters = {"pid": _emit_pid, "pid2dof": _emit_pid2dof, "ann": _emit_ann,
                 "ann-adaptive": _emit_ann_adaptive, "ctff": _emit_ctff,
-                "ctff-adaptive": _emit_ctff,
+                "ctff-adaptive": _emit_ctff, "neural-fly": _emit_neural_fly,
                 "ann-mrc": lambda w, c: _emit_ann_mrc(w, c, ratio)}
     try:
         emitters[kind](w, controller)

@@ -59,7 +59,11 @@ TOLERANCE_V = {"float64": 1e-9, "float32": 1e-3}  # the harness's bar per precis
 # for ctff-adaptive-tuned, 3.6e-3 V for -robust (0.13 % of the run's largest voltage).
 # Rounding the inputs alone to float32 moves the Python law itself by 7.9e-4 V. float64 is
 # exact (0 V). In the loop the feedback closes it: c:ctff-adaptive-tuned scores within 0.2 %.
-FLOAT32_TOLERANCE_V = {"ctff-adaptive": 5e-3}
+# neural-fly's coefficients integrate the same rounding through the composite law (its tracking
+# term on the feedback's voltage, its prediction error on the filtered signals): 6.9e-3 V at most
+# on the default vectors (0.02 s filter and features alike; float64 1.5e-13 V); rounding the
+# inputs alone to float32 moves the Python law by 1.9e-3 V.
+FLOAT32_TOLERANCE_V = {"ctff-adaptive": 5e-3, "neural-fly": 1e-2}
 # the recorded run of the test vectors: random steps (RandomStepsReference's default seed 0),
 # 1e-3 rad of sensor noise (the scoreboard's noise-1e-3 variant), payload changes
 VECTOR_DURATION_S = 20.0
@@ -107,8 +111,8 @@ class Source:
 def source(name: str, *, gains: str | Path | None = None, checkpoint: str | Path | None = None,
            dt_s: float | None = None, voltage_limit_v: float | None = None) -> Source:
     """The controller to export, checked: an exportable name, with a gains file (pid, pid2dof,
-    ctff, ctff-adaptive) or a checkpoint (ann, ann-adaptive, ann-mrc); ``name`` may be a
-    gains file itself (``ctff-adaptive-tuned``), as everywhere a controller is named.
+    ctff, ctff-adaptive) or a checkpoint (ann, ann-adaptive, ann-mrc, neural-fly); ``name`` may
+    be a gains file itself (``ctff-adaptive-tuned``), as everywhere a controller is named.
 
     Raises:
         UserError: a controller that is not exportable, a gains file of another controller,

@@ -9,9 +9,9 @@ the microcontroller), NAME_test.c and NAME_vectors.txt (a harness and the inputs
 outputs of a closed-loop run: random steps, payload changes, sensor noise), NAME_batch.c
 (host-side entry points for armsim), report.{md,json} (the harness's largest error, flash,
 RAM and time per call) and manifest.json. The harness is compiled with the system's cc and
-run; exportable: pid, pid2dof, ctff, ctff-adaptive, ann, ann-adaptive, ann-mrc, their gains
-files (``--controller ctff-adaptive-tuned``) and checkpoints (docs/deploy.md). In any comparison,
-``c:NAME`` (or ``c:GAINS``) runs the compiled C in the loop.
+run; exportable: pid, pid2dof, ctff, ctff-adaptive, ann, ann-adaptive, ann-mrc, neural-fly,
+their gains files (``--controller ctff-adaptive-tuned``) and checkpoints (docs/deploy.md). In any
+comparison, ``c:NAME`` (or ``c:GAINS``) runs the compiled C in the loop.
 """
 
 from __future__ import annotations
@@ -23,14 +23,15 @@ from armsim.experiments.cli import add_output_args, controller_choice, integer, 
 
 def arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--controller", default=None, metavar="NAME",
-                   help="pid, pid2dof, ctff, ctff-adaptive, ann, ann-adaptive or ann-mrc, or "
-                        "a shipped gains file's name (default: the --gains file's)")
+                   help="pid, pid2dof, ctff, ctff-adaptive, ann, ann-adaptive, ann-mrc or "
+                        "neural-fly, or a shipped gains file's name (default: the --gains "
+                        "file's)")
     p.add_argument("--gains", type=controller_choice, metavar="FILE",
                    help="a gains file of pid, pid2dof, ctff or ctff-adaptive (a path, or a "
                         "shipped name such as ctff-adaptive-tuned)")
     p.add_argument("--checkpoint", type=path_arg, metavar="FILE",
-                   help="a checkpoint of ann, ann-adaptive or ann-mrc (default: the shipped "
-                        "one)")
+                   help="a checkpoint of ann, ann-adaptive, ann-mrc or neural-fly (default: the "
+                        "shipped one)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--float32", dest="precision", action="store_const", const="float32",
                    default="float32", help="NAME_real is float (the default)")
