@@ -219,7 +219,7 @@ def plugin_file(folder: Path) -> Path:
 def test_plugins_and_other_controllers_are_not_exportable(tmp_path, armsim_run):
     message = ("is not exportable; exportable: pid, pid2dof, ctff, ctff-adaptive, ann, "
                "ann-adaptive, ann-mrc")
-    for name in ("rl", "voltage", "neural-fly"):
+    for name in ("rl", "voltage"):
         with pytest.raises(UserError, match=f"controller {name} {message}"):
             export.source(name)
     plugin = plugin_file(tmp_path)
@@ -243,7 +243,7 @@ def test_the_script_refuses_a_plugin_with_exit_2(tmp_path):
     assert p.returncode == 2, p.stderr
     assert p.stderr.strip() == (f"export_controller.py: error: controller {plugin}:Mine is not "
                                 f"exportable; exportable: pid, pid2dof, ctff, ctff-adaptive, "
-                                f"ann, ann-adaptive, ann-mrc")
+                                f"ann, ann-adaptive, ann-mrc, neural-fly")
     assert not (tmp_path / "out").exists()
 
 
