@@ -172,3 +172,35 @@ def test_the_export_command_writes_neural_fly(tmp_path, armsim_run):
     assert {"neural_fly.h", "neural_fly.c", "neural_fly_test.c", "neural_fly_vectors.txt",
             "report.json", "manifest.json"} <= {f.name for f in out.iterdir()}
     assert "2000 samples" in stdout and "pass" in stdout
+
+
+def test_the_models_own_rates_and_no_ring_schedule_export_too():
+    """A law with the model's payload and friction estimates running (model_rates 1) and a
+    feedback without the ring schedule: the other branches of the printed law."""
+    from controllers import codegen
+    from controllers.cloop import CController
+    from controllers.neural_fly import DEFAULT_CHECKPOINT
+    from controllers.neural_fly.checkpoint import model_of, read_checkpoint
+    from controllers.neural_fly.policy import NeuralFlyController
+
+    meta, features, a0, _ = read_checkpoint(DEFAULT_CHECKPOINT)
+    arm, motor = model_of(meta, ValueError)
+    feedback = {k: v for k, v in meta["feedback"].items() if not k.startswith("ring")}
+
+    def build():
+        return NeuralFlyController(features, a0, {**meta["law"], "model_rates": 1.0}, feedback,
+                                   1e-3, 24.0, arm=arm, motor=motor)
+
+    ctrl = build()
+    assert ctrl.ring.ring0 is None and ctrl.gamma_i > 0
+    code = codegen.generate(ctrl, "float64")
+    assert "ring_gain" not in code.source and "GAMMA_I" in code.source
+    sim = SimConfig(duration_s=3.0, seed=7)
+    ref = RandomStepsReference(seed=7, min_hold_s=0.5, max_hold_s=1.0)
+    plant = Plant(ArmParams(payload_kg=1.2), sensor=SensorParams(noise_std_rad=1e-3),
+                  config=sim)
+    py = plant.run(ctrl, ref)
+    c = plant.run(CController(code, 1, build()), ref)
+    assert abs(ctrl.payload_estimate_kg - 0.5) > 1e-3  # the model's estimate moved
+    assert np.max(np.abs(c.voltage_v - py.voltage_v)) < LOOP_V
+    assert np.max(np.abs(c.angle_rad - py.angle_rad)) < LOOP_RAD
