@@ -61,8 +61,8 @@ TOLERANCE_V = {"float64": 1e-9, "float32": 1e-3}  # the harness's bar per precis
 # exact (0 V). In the loop the feedback closes it: c:ctff-adaptive-tuned scores within 0.2 %.
 # neural-fly's coefficients integrate the same rounding through the composite law (its tracking
 # term on the feedback's voltage, its prediction error on the filtered signals): 6.9e-3 V at most
-# on the default vectors (0.02 s filter and features alike; float64 1.5e-13 V); rounding the
-# inputs alone to float32 moves the Python law by 1.9e-3 V.
+# on the default vectors (seed 0; 2.0e-3 and 9.9e-4 V on seeds 1 and 2; float64 1.5e-13 V);
+# rounding the inputs alone to float32 moves the Python law by 1.9e-3 V on seed 0's.
 FLOAT32_TOLERANCE_V = {"ctff-adaptive": 5e-3, "neural-fly": 1e-2}
 # the recorded run of the test vectors: random steps (RandomStepsReference's default seed 0),
 # 1e-3 rad of sensor noise (the scoreboard's noise-1e-3 variant), payload changes
