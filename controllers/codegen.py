@@ -1,12 +1,13 @@
 """Dependency-free C99 from a built controller: ``pid``, ``pid2dof``, ``ctff``,
-``ctff-adaptive``, ``ann``, ``ann-adaptive`` and ``ann-mrc`` as one header and one source file
-for a microcontroller (text only; ``controllers.cloop`` compiles it into a controller, and
-the export command, ``scripts/export_controller.py``, checks it against Python).
+``ctff-adaptive``, ``ann``, ``ann-adaptive``, ``ann-mrc`` and ``neural-fly`` as one header and
+one source file for a microcontroller (text only; ``controllers.cloop`` compiles it into a
+controller, and the export command, ``scripts/export_controller.py``, checks it against Python).
 
 :func:`generate` reads every constant from the controller object itself (the gains, the
 derivative filter, the prefilter's discrete matrices, the folded network weights, the
-saturation, the noise schedule, the payload-estimate bounds, ctff's arm model, ann-adaptive's
-prior weights and rates) and prints it with full
+saturation, the noise and ring schedules, the payload-estimate bounds, ctff's arm model,
+ann-adaptive's prior weights and rates, neural-fly's feature layers, prior coefficients, state
+filter and composite law's settings) and prints it with full
 precision (``repr``: the shortest text that reads back to the same double). The C code is
 the Python law statement by statement::
 
@@ -51,6 +52,7 @@ import numpy as np
 
 from armsim import reference_model
 from armsim.errors import UserError
+from controllers import ctff
 from controllers import pid as pid_law
 from controllers.ann import network as ann_network
 from controllers.ann.policy import NeuralFeedforwardController
@@ -58,12 +60,15 @@ from controllers.ann_adaptive import policy as ann_adaptive_policy
 from controllers.ann_adaptive.policy import AdaptiveNeuralController, basis_size
 from controllers.ann_mrc.policy import SAMPLE_EPS_S, NeuralModelReferenceController
 from controllers.ctff import AdaptiveComputedTorque, ComputedTorque
+from controllers.neural_fly import policy as nf_policy
+from controllers.neural_fly.policy import NeuralFlyController
 from controllers.pid import PID
 from controllers.pid2dof import PID2DOF
 from controllers.prefilter import ModelPrefilter
-from controllers.schedules import noise_gain, scheduled_gains
+from controllers.schedules import RING_BAND_HZ, noise_gain, ring_gain, scheduled_gains
 
-EXPORTABLE = ("pid", "pid2dof", "ctff", "ctff-adaptive", "ann", "ann-adaptive", "ann-mrc")
+EXPORTABLE = ("pid", "pid2dof", "ctff", "ctff-adaptive", "ann", "ann-adaptive", "ann-mrc",
+              "neural-fly")
 PRECISIONS = ("float32", "float64")
 REST_TOLERANCE = 1e-9  # |C s - 1|, |C A_c s|, |C A_c^2 s + C A_c B_c| of a unit-gain model
 
@@ -227,12 +232,17 @@ _C_FUNCTIONS = {"abs": "fabs", "sqrt": "sqrt", "tanh": "tanh", "sin": "sin", "co
                 "exp": "exp"}
 
 
-def inline(w: _Writer, law, args: Sequence[str], outs: Sequence[str]) -> list[str]:
+def inline(w: _Writer, law, args: Sequence[str | Sequence[str]],
+           outs: Sequence[str]) -> list[str]:
     """C statements, one block, that compute the compiled helper ``law`` (a ``@helper`` of
     straight-line float arithmetic: assignments, ``a if c else b``, comparisons, ``and``/
     ``or``, ``abs``, ``math`` functions, ``**``, calls to other such helpers) on the C
     expressions ``args`` and assign its return values to the C lvalues ``outs``: the C form of
     a law printed from the law's own Python source, so there is no second copy of it.
+
+    An argument given as a sequence of C expressions is an array the law reads at constant
+    indices (``k[M_J0]``: an integer literal or a module-level integer of the law's module),
+    each read printed as that element's expression.
 
     Raises:
         ValueError: a construct outside that subset.
@@ -241,7 +251,15 @@ def inline(w: _Writer, law, args: Sequence[str], outs: Sequence[str]) -> list[st
     fdef = ast.parse(textwrap.dedent(inspect.getsource(py))).body[0]
     prefix = f"{py.__name__}_"
     names: dict[str, str] = {}
+    arrays: dict[str, Sequence[str]] = {}
     body: list[str] = []
+
+    def index(node) -> int:
+        value = node.value if isinstance(node, ast.Constant) else \
+            py.__globals__.get(node.id) if isinstance(node, ast.Name) else None
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise fail(node)
+        return value
 
     def fail(node) -> ValueError:
         return ValueError(f"cannot print {py.__name__} as C: {ast.unparse(node)!r}")
@@ -254,6 +272,13 @@ def inline(w: _Writer, law, args: Sequence[str], outs: Sequence[str]) -> list[st
             if node.id in names:
                 return names[node.id]
             raise fail(node)
+        if isinstance(node, ast.Subscript) and isinstance(node.value, ast.Name) and \
+                node.value.id in arrays:
+            elements = arrays[node.value.id]
+            j = index(node.slice)
+            if not 0 <= j < len(elements):
+                raise fail(node)
+            return elements[j]
         if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Pow):
             return f"{w.fn('pow')}({expr(node.left)}, {expr(node.right)})"
         if isinstance(node, ast.BinOp) and type(node.op) in _C_OPS:
@@ -284,6 +309,9 @@ def inline(w: _Writer, law, args: Sequence[str], outs: Sequence[str]) -> list[st
         return "int" if isinstance(node, ast.Compare | ast.BoolOp) else w.real
 
     for name, arg in zip([a.arg for a in fdef.args.args], args, strict=True):
+        if not isinstance(arg, str):
+            arrays[name] = tuple(arg)
+            continue
         names[name] = prefix + name
         body.append(f"    {w.real} {prefix}{name} = {arg};")
     for stmt in fdef.body:
@@ -297,6 +325,17 @@ def inline(w: _Writer, law, args: Sequence[str], outs: Sequence[str]) -> list[st
             else:
                 names[name] = prefix + name
                 body.append(f"    {kind(stmt.value)} {names[name]} = {value};")
+        elif isinstance(stmt, ast.Assign) and len(stmt.targets) == 1 and \
+                isinstance(stmt.targets[0], ast.Tuple) and isinstance(stmt.value, ast.Tuple) \
+                and len(stmt.targets[0].elts) == len(stmt.value.elts) and all(
+                    isinstance(t, ast.Name) and t.id not in names
+                    for t in stmt.targets[0].elts):
+            # a, b = x, y onto new names: x and y read nothing a or b names
+            values = [(t.id, v, expr(v)) for t, v in zip(stmt.targets[0].elts,
+                                                         stmt.value.elts, strict=True)]
+            for name, node, value in values:
+                names[name] = prefix + name
+                body.append(f"    {kind(node)} {names[name]} = {value};")
         elif isinstance(stmt, ast.Return) and stmt.value is not None:
             values = stmt.value.elts if isinstance(stmt.value, ast.Tuple) else [stmt.value]
             if len(values) != len(outs):
@@ -513,9 +552,11 @@ def _network(w: _Writer, net, hidden_out: bool) -> None:
 
 
 def _noise_schedule(w: _Writer, sigma0_rad: float, ki_exponent: float, alpha: float,
-                    tau_s: float, where: str) -> None:
+                    tau_s: float, where: str, factor=None) -> None:
     """The noise-scheduled gains (``controllers.schedules.noise_gain`` and
-    ``scheduled_gains``, printed from their source); leaves ``g``, ``kp``, ``ki``."""
+    ``scheduled_gains``, printed from their source); leaves ``g``, ``kp``, ``ki``.
+    ``factor(w)``, where given, prints a second factor on the gains between the two and
+    returns the C name of the product (``g`` stays the noise factor)."""
     r = w.real
     w.const("SIGMA0", sigma0_rad, "noise level at which the gains halve, rad")
     w.const("KI_EXPONENT", ki_exponent, "the integral gain falls as g to this power")
@@ -529,9 +570,39 @@ def _noise_schedule(w: _Writer, sigma0_rad: float, ki_exponent: float, alpha: fl
             w, noise_gain, ["s->s2", "s->y1", "s->y2", "s->started", "measured_rad", "ALPHA",
                             "SIGMA0"], ["s->s2", "s->y1", "s->y2", "g"])),
         "    s->started = 1;",
-        *("    " + line for line in inline(w, scheduled_gains, ["KP", "KI", "g", "KI_EXPONENT"],
+    ]
+    gain = "g" if factor is None else factor(w)
+    w.step += [
+        *("    " + line for line in inline(w, scheduled_gains, ["KP", "KI", gain, "KI_EXPONENT"],
                                             ["kp", "ki"])),
     ]
+
+
+def _ring_schedule(w: _Writer, ring, error: str) -> str:
+    """The ring schedule's factor g_r (``controllers.schedules.ring_gain``, printed from its
+    source) on the error sample ``error``, times the noise factor ``g``; returns the product's
+    C name (``controllers.ctff.ctff_arm``: gain = g_n g_r)."""
+    r = w.real
+    w.const("RING_HP", ring.hp, f"the ring band's high-pass memory (controllers/schedules.py "
+            f"RingSchedule.hp; the band {RING_BAND_HZ!r} Hz)")
+    w.const("RING_LP", ring.lp, "its low-pass rate (RingSchedule.lp)")
+    w.const("RING_MS_RATE", ring.ms_rate, "the mean square's rate (RingSchedule.ms_rate)")
+    w.const("RING_DECAY", ring.decay, "the envelope's release per call (RingSchedule.decay)")
+    w.const("RING0", ring.ring0, "a0, the envelope at which the gains halve, rad")
+    fields = ("ring_e1", "ring_high", "ring_band", "ring_ms", "ring_envelope")
+    w.field(f"{r} {', '.join(fields)}", "the ring schedule: the last error, its high-pass, "
+            "band-pass, mean square and envelope")
+    w.field("int ring_started", "0 until the first call")
+    state = [f"s->{f}" for f in fields]
+    w.step += [
+        f"    {r} g_r;",
+        *("    " + line for line in inline(
+            w, ring_gain, [*state, "s->ring_started", error, "RING_HP", "RING_LP",
+                           "RING_MS_RATE", "RING_DECAY", "RING0"], [*state, "g_r"])),
+        "    s->ring_started = 1;",
+        f"    const {r} g_all = g * g_r;",
+    ]
+    return "g_all"
 
 
 def _ann_model(w: _Writer, c: NeuralFeedforwardController, hidden_out: bool) -> None:
@@ -663,8 +734,18 @@ def _emit_ann_adaptive(w: _Writer, c: AdaptiveNeuralController) -> None:
 
 def _emit_ctff(w: _Writer, c: ComputedTorque) -> None:
     """``controllers.ctff.ctff_arm`` (``ctff`` and ``ctff-adaptive``)."""
+    _ctff_law(w, c)
+    _clip_return(w)
+
+
+def _ctff_law(w: _Writer, c: ComputedTorque, added=None) -> None:
+    """``controllers.ctff.ctff_arm`` up to its clip: leaves ``u`` (V, before the clip),
+    ``v_ff`` (its feedforward, the added voltage in it: the law's ``FF_VOLTS``), ``e``, ``kp``
+    and, adaptive, ``g`` (the noise factor: ``NOISE_FACTOR``). ``added(w)``, where given,
+    prints the voltage a composing law adds to the feedforward (the law's ``FF_ADDED``) from
+    ``y_m``, ``v_m``, ``a``, ``dv_dp``, ``dv_dfc`` and returns its C name."""
     adaptive = isinstance(c, AdaptiveComputedTorque)
-    m, r, f = c.model, w.real, w.fn
+    m, r = c.model, w.real
     w.const("J0", m.inertia_kg_m2, "the model (controllers/ctff.py ArmModel): J(0), kg*m^2")
     w.const("JP", m.inertia_per_kg_m2, "dJ/dp, m^2")
     w.const("G0", m.gravity_nm, "G(0), N*m")
@@ -675,6 +756,8 @@ def _emit_ctff(w: _Writer, c: ComputedTorque) -> None:
     w.const("RES", m.resistance_ohm, "R, ohm")
     w.const("IND", m.inductance_h, "L, H")
     w.const("KE", m.emf_v_s_per_rad, "Ke N, V*s/rad")
+    w.const("FC_MODEL", m.coulomb_nm, "the model's Fc, N*m")
+    w.const("P_MODEL", m.payload_kg, "the model's payload, kg")
     w.const("INV_FRICTION_SPEED", 1.0 / c.friction_speed_rad_s, f"1 / v_f, v_f = "
             f"{c.friction_speed_rad_s!r} rad/s")
     w.const("INV_GEAR_POWER", 1.0 / c.gear_power_w, f"1 / P_g, P_g = {c.gear_power_w!r} W")
@@ -702,32 +785,29 @@ def _emit_ctff(w: _Writer, c: ComputedTorque) -> None:
     w.field(f"{r} current", "the feedforward's current at the last call (A)")
     w.field("int ff_started", "0 until the first call")
     w.step += [
-        "    /* controllers/ctff.py ctff_arm, feedforward_of */",
+        "    /* controllers/ctff.py ctff_arm */",
         f"    const {r} a = (CV0 * s->x0 + CV1 * s->x1 - v_m) / DT;",
-        f"    const {r} sin_q = {f('sin')}(y_m), sgn_v = {f('tanh')}(v_m * INV_FRICTION_SPEED);",
-        f"    const {r} tau = (J0 + {p} * JP) * a + VISC * v_m + {fc} * sgn_v + (G0 + {p} * GP) "
-        "* sin_q;",
-        f"    const {r} blend = {w.lit(0.5)} + {w.lit(0.5)} * {f('tanh')}(tau * v_m * "
-        "INV_GEAR_POWER);",
-        f"    const {r} amps_per_nm = (blend / ETA + ({w.lit(1)} - blend) * ETA) / KT;",
-        f"    const {r} current = amps_per_nm * tau;",
+        f"    {r} v_nom, dv_dp, dv_dfc, current, moving;",
+        *("    " + line for line in _feedforward(w, p, fc, "y_m", "v_m", "a",
+                                                 ["v_nom", "dv_dp", "dv_dfc", "current",
+                                                  "moving"])),
         "    if (!s->ff_started) {",
         "        s->current = current;",
         "        s->ff_started = 1;",
         "    }",
-        f"    const {r} v_ff = RES * current + KE * v_m + IND * (current - s->current) / DT;",
+    ]
+    extra = "" if added is None else f" + {added(w)}"
+    w.step += [
+        f"    const {r} v_ff = v_nom + IND * (current - s->current) / DT{extra};",
         "    s->current = current;",
     ]
     if adaptive:
-        w.step += [
-            f"    const {r} volts_per_nm = RES * amps_per_nm;",
-            f"    const {r} dv_dp = volts_per_nm * (JP * a + GP * sin_q);",
-            f"    const {r} dv_dfc = volts_per_nm * sgn_v;",
-            f"    const {r} moving = {f('fabs')}(sgn_v);",
-        ]
+        ring = c.ring.ring0 is not None
         _noise_schedule(w, c.schedule.sigma0, c.ki_exponent, c.schedule.alpha,
-                        c.noise_tau_s, "controllers/ctff.py NoiseSchedule")
+                        c.noise_tau_s, "controllers/ctff.py NoiseSchedule",
+                        (lambda w: _ring_schedule(w, c.ring, "y_err")) if ring else None)
     else:
+        w.step.append("    (void)dv_dp, (void)dv_dfc, (void)moving;  /* ctff: no estimates */")
         w.step.append(f"    const {r} kp = KP, ki = KI;")
     w.step += [
         "    /* controllers/ctff.py ctff_arm: the PI on the model's error */",
@@ -746,7 +826,198 @@ def _emit_ctff(w: _Writer, c: ComputedTorque) -> None:
             f"    const {r} fc = s->coulomb_nm + DT * GAMMA_F * dv_dfc * (s->integral + pv);",
             f"    s->coulomb_nm = fc < {w.lit(0)} ? {w.lit(0)} : (fc > FC_MAX ? FC_MAX : fc);",
         ]
-    _clip_return(w)
+
+
+# ArmModel.vector()'s numbers as the C constants _ctff_law declares (controllers.ctff M_*)
+_MODEL_CONSTANTS = ("J0", "JP", "G0", "GP", "VISC", "FC_MODEL", "KT", "ETA", "RES", "IND", "KE",
+                    "P_MODEL")
+
+
+def _feedforward(w: _Writer, payload: str, coulomb: str, q: str, v: str, a: str,
+                 outs: Sequence[str]) -> list[str]:
+    """``controllers.ctff.feedforward_of`` printed from its source on the model's constants
+    (:data:`_MODEL_CONSTANTS`): (V without L di/dt, dV/dp, dV/dFc, i, |sgn v|) into ``outs``."""
+    return inline(w, ctff.feedforward_of, [
+        _MODEL_CONSTANTS, payload, coulomb, q, v, a, "INV_FRICTION_SPEED", "INV_GEAR_POWER"],
+        outs)
+
+
+def _nf_features(w: _Writer, c: NeuralFlyController) -> int:
+    """``controllers.neural_fly.policy.Features.at`` (with ``inputs_of``) as the helper
+    ``features(q, v, acc, dv_dp, dv_dfc, phi)``; returns K, the basis's size."""
+    r, f = w.real, w.fn
+    layers = c.features.layers
+    w.const("NF_VELOCITY_SCALE", nf_policy.VELOCITY_SCALE_RAD_S, "the inputs' velocity scale, "
+            "rad/s (controllers/neural_fly/policy.py inputs_of)")
+    w.const("NF_ACCELERATION_SCALE", nf_policy.ACCELERATION_SCALE_RAD_S2,
+            "their acceleration scale, rad/s^2")
+    w.const("NF_SIGN_SPEED", nf_policy.SIGN_SPEED_RAD_S, "their smooth sign's width, rad/s")
+    for j, (wj, bj) in enumerate(layers):
+        w.array(f"NF_W{j}", wj, f"feature layer {j}: W {wj.shape} (spectral normalisation "
+                f"folded in; the checkpoint's W{j}, Features.layers[{j}])")
+        w.array(f"NF_B{j}", bj, f"its bias b{j}")
+    k = c.features.size
+    n_in = nf_policy.N_INPUTS
+    lines = [
+        "/* controllers/neural_fly/policy.py Features.at: phi = (the network of inputs_of(q, v,",
+        "   acc), dV/dp, dV/dFc, 1); tanh on every layer but the last */",
+        f"static void features({r} q, {r} v, {r} acc, {r} dv_dp, {r} dv_dfc, {r} phi[{k}])",
+        "{",
+        f"    const {r} h0[{n_in}] = {{{f('sin')}(q), {f('cos')}(q), v / NF_VELOCITY_SCALE, "
+        f"acc / NF_ACCELERATION_SCALE, {f('tanh')}(v / NF_SIGN_SPEED)}};",
+    ]
+    for j, (wj, _) in enumerate(layers):
+        n, m = wj.shape
+        last = j == len(layers) - 1
+        out = "phi" if last else f"h{j + 1}"
+        if not last:
+            lines.append(f"    {r} {out}[{m}];")
+        lines += [
+            f"    for (int k = 0; k < {m}; ++k) {{",
+            f"        {r} z = h{j}[0] * NF_W{j}[0][k];",
+            f"        for (int i = 1; i < {n}; ++i)",
+            f"            z += h{j}[i] * NF_W{j}[i][k];",
+            f"        {out}[k] = " + (f"z + NF_B{j}[k];" if last else
+                                     f"{f('tanh')}(z + NF_B{j}[k]);"),
+            "    }",
+        ]
+    m = layers[-1][0].shape[1]
+    lines += [f"    phi[{m}] = dv_dp;", f"    phi[{m + 1}] = dv_dfc;",
+              f"    phi[{m + 2}] = {w.lit(1)};", "}"]
+    w.helpers.append("\n".join(lines))
+    return k
+
+
+def _emit_neural_fly(w: _Writer, c: NeuralFlyController) -> None:
+    """``controllers.neural_fly.policy.NeuralFlyController``: ``ctff-adaptive``'s law
+    (:func:`_ctff_law`) with phi(x_m) . a as its added feedforward, then (adapt) the state
+    filters and the composite law (``_composite``)."""
+    r, f, law = w.real, w.fn, c.law
+    k = _nf_features(w, c)
+    w.array("NF_A0", c.a0, f"a0, the prior coefficients ({k},) (the checkpoint's a0)")
+    w.field(f"{r} coef[{k}]", "a, the coefficients")
+    w.reset.append(f"    for (int j = 0; j < {k}; ++j) s->coef[j] = NF_A0[j];")
+
+    def added(w: _Writer) -> str:
+        w.step += [
+            "    /* controllers/neural_fly/policy.py NeuralFlyController.compute: the features at",
+            "       the model's state, phi_m . a added to the feedforward (ctff's FF_ADDED) */",
+            f"    {r} phi_m[{k}];",
+            "    features(y_m, v_m, a, dv_dp, dv_dfc, phi_m);",
+            f"    {r} ff_added = {w.lit(0)};",
+            f"    for (int j = 0; j < {k}; ++j)",
+            "        ff_added += phi_m[j] * s->coef[j];",
+        ]
+        return "ff_added"
+
+    _ctff_law(w, c, added)
+    if not c.adapt:
+        _clip_return(w)
+        return
+    fl = c.filter
+    for name, value in zip(("NF_AD00", "NF_AD01", "NF_AD10", "NF_AD11"), fl.ad.ravel(),
+                           strict=True):
+        w.const(name, value, "" if name != "NF_AD00" else
+                f"the state filter w^2 / (s^2 + 2 w s + w^2), {law['filter_hz']!r} Hz, at "
+                f"the control period: exp(A h) (StateFilter.ad), then its input column")
+    w.const("NF_BD0", fl.bd[0], "StateFilter.bd[0]")
+    w.const("NF_BD1", fl.bd[1], "StateFilter.bd[1]")
+    w.const("NF_LEAK", law["leak_per_s"], "lambda, the leakage to a0 (and P's), 1/s")
+    w.const("NF_Q", law["q_per_s"], "Q = q I, the gain matrix's growth, 1/s")
+    w.const("NF_R0", law["r0_v2_s"], "R0: the prediction error's weight is 1 / R0, V^2*s")
+    w.const("NF_P0", law["p0"], "P's start, p0 I")
+    w.const("NF_TRACK", law["tracking_gain"], "k_s, the tracking term's weight, 1/V")
+    w.const("NF_NOISE_EXP", law["noise_exponent"], "m: the tracking term falls as g^m")
+    w.const("NF_RADIUS", law["radius"], "rho, the projection's radius around a0")
+    w.const("NF_ADAPT_SPEED", law["adapt_speed_rad_s"], "v_a, the speed gates' width, rad/s")
+    w.const("NF_TINY", 1e-300, "the projection's floor on |a - a0|")
+    w.field(f"{r} gain[{k}][{k}]", "P, the gain matrix (symmetric)")
+    w.field(f"{r} xq, xv", "the measured angle's state filter: (q_f, q_f')")
+    w.field(f"{r} uq, uv", "the voltage's state filter: (u_f, u_f')")
+    w.field(f"{r} u_last", "the voltage of the last call (V)")
+    w.field("int nf_started", "0 until the first call (the filters start at rest there)")
+    w.reset.append(f"    for (int i = 0; i < {k}; ++i) s->gain[i][i] = NF_P0;")
+    w.step += [
+        "    const " + r + " u_out = u < -VMAX ? -VMAX : (u > VMAX ? VMAX : u);",
+        "    /* compute: the measured state and the voltage that acted since the last sample,",
+        "       filtered alike (StateFilter.step: at rest at the first sample) */",
+        "    if (!s->nf_started) {",
+        "        s->xq = measured_rad;",
+        "        s->uq = u_out;",
+        "        s->u_last = u_out;",
+        "        s->nf_started = 1;",
+        "    }",
+        f"    const {r} xq0 = s->xq, xv0 = s->xv;",
+        "    s->xq = NF_AD00 * xq0 + NF_AD01 * xv0 + NF_BD0 * measured_rad;",
+        "    s->xv = NF_AD10 * xq0 + NF_AD11 * xv0 + NF_BD1 * measured_rad;",
+        f"    const {r} q_f = s->xq, v_f = s->xv, a_f = (v_f - xv0) / DT;",
+        f"    const {r} uq0 = s->uq, uv0 = s->uv;",
+        "    s->uq = NF_AD00 * uq0 + NF_AD01 * uv0 + NF_BD0 * s->u_last;",
+        "    s->uv = NF_AD10 * uq0 + NF_AD11 * uv0 + NF_BD1 * s->u_last;",
+        "    s->u_last = u_out;",
+        "    /* the measured residual: the filtered voltage less the model's at the filtered",
+        "       state (at the estimates after this sample's update) */",
+        f"    {r} v_nom_f, dv_dp_f, dv_dfc_f, current_f, moving_f;",
+        *("    " + line for line in _feedforward(
+            w, "s->payload_kg", "s->coulomb_nm", "q_f", "v_f", "a_f",
+            ["v_nom_f", "dv_dp_f", "dv_dfc_f", "current_f", "moving_f"])),
+        "    (void)current_f, (void)moving_f;",
+        f"    const {r} residual = s->uq - v_nom_f;",
+        f"    const {r} gate_f = {f('tanh')}({f('fabs')}(v_f) / NF_ADAPT_SPEED);",
+        f"    const {r} gate_m = {f('tanh')}({f('fabs')}(v_m) / NF_ADAPT_SPEED);",
+        f"    {r} phi[{k}];",
+        "    features(q_f, v_f, a_f, dv_dp_f, dv_dfc_f, phi);",
+        "    /* NeuralFlyController._composite: P's growth and leakage, the prediction error's",
+        "       rank-one step, the tracking term on phi_m, the leakage, the projection */",
+        f"    const {r} keep = {w.lit(1)} - {w.lit(2)} * NF_LEAK * DT, grow = DT * NF_Q;",
+        f"    for (int i = 0; i < {k}; ++i) {{",
+        f"        for (int j = 0; j < {k}; ++j)",
+        "            s->gain[i][j] = s->gain[i][j] * keep;",
+        "        s->gain[i][i] = s->gain[i][i] + grow;",
+        "    }",
+        f"    const {r} rate = gate_f * g * g / NF_R0;",
+        f"    {r} p_phi[{k}], p_phi_m[{k}], quad = {w.lit(0)}, pred = {w.lit(0)};",
+        f"    for (int i = 0; i < {k}; ++i) {{",
+        "        p_phi[i] = s->gain[i][0] * phi[0];",
+        "        p_phi_m[i] = s->gain[i][0] * phi_m[0];",
+        f"        for (int j = 1; j < {k}; ++j) {{",
+        "            p_phi[i] += s->gain[i][j] * phi[j];",
+        "            p_phi_m[i] += s->gain[i][j] * phi_m[j];",
+        "        }",
+        "    }",
+        f"    for (int i = 0; i < {k}; ++i) {{",
+        "        quad += phi[i] * p_phi[i];",
+        "        pred += phi[i] * s->coef[i];",
+        "    }",
+        f"    const {r} denom = {w.lit(1)} + DT * rate * quad;",
+        f"    const {r} step = DT * rate * (pred - residual) / denom;",
+        f"    const {r} track = DT * NF_TRACK * {f('pow')}(g, NF_NOISE_EXP) * gate_m * "
+        "(u_out - v_ff);",
+        f"    const {r} leak = DT * NF_LEAK;",
+        f"    for (int i = 0; i < {k}; ++i) {{",
+        f"        {r} ai = s->coef[i] - step * p_phi[i];",
+        "        ai = ai + track * p_phi_m[i];",
+        "        s->coef[i] = ai - leak * (ai - NF_A0[i]);",
+        "    }",
+        f"    const {r} shrink = DT * rate / denom;",
+        f"    for (int i = 0; i < {k}; ++i)",
+        f"        for (int j = i; j < {k}; ++j) {{",
+        f"            const {r} pij = s->gain[i][j] - shrink * p_phi[i] * p_phi[j];",
+        f"            const {r} pji = s->gain[j][i] - shrink * p_phi[j] * p_phi[i];",
+        f"            s->gain[i][j] = s->gain[j][i] = {w.lit(0.5)} * (pij + pji);",
+        "        }",
+        f"    {r} dist2 = {w.lit(0)};",
+        f"    for (int i = 0; i < {k}; ++i) {{",
+        f"        const {r} d = s->coef[i] - NF_A0[i];",
+        "        dist2 += d * d;",
+        "    }",
+        f"    const {r} dist = {f('sqrt')}(dist2);",
+        f"    {r} scale = NF_RADIUS / (dist > NF_TINY ? dist : NF_TINY);",
+        f"    scale = scale < {w.lit(1)} ? scale : {w.lit(1)};",
+        f"    for (int i = 0; i < {k}; ++i)",
+        "        s->coef[i] = NF_A0[i] + (s->coef[i] - NF_A0[i]) * scale;",
+        "    return u_out;",
+    ]
 
 
 def _emit_ann_mrc(w: _Writer, c: NeuralModelReferenceController, ratio: int) -> None:
@@ -845,8 +1116,9 @@ def generate(controller, precision: str = "float32", *, call_period_s: float | N
             :class:`~controllers.ctff.AdaptiveComputedTorque` (``ctff-adaptive``),
             :class:`~controllers.ann.policy.NeuralFeedforwardController` (``ann``),
             :class:`~controllers.ann_adaptive.policy.AdaptiveNeuralController`
-            (``ann-adaptive``) or
-            :class:`~controllers.ann_mrc.policy.NeuralModelReferenceController` (``ann-mrc``),
+            (``ann-adaptive``),
+            :class:`~controllers.ann_mrc.policy.NeuralModelReferenceController` (``ann-mrc``) or
+            :class:`~controllers.neural_fly.policy.NeuralFlyController` (``neural-fly``),
             exactly these classes (a subclass may change the law).
         precision: ``float32`` or ``float64`` (``NAME_real``).
         call_period_s: how often ``NAME_step`` is called (s). Default: the controller's
@@ -862,7 +1134,8 @@ def generate(controller, precision: str = "float32", *, call_period_s: float | N
     """
     kinds = {PID: "pid", PID2DOF: "pid2dof", NeuralFeedforwardController: "ann",
              NeuralModelReferenceController: "ann-mrc", AdaptiveNeuralController: "ann-adaptive",
-             ComputedTorque: "ctff", AdaptiveComputedTorque: "ctff-adaptive"}
+             ComputedTorque: "ctff", AdaptiveComputedTorque: "ctff-adaptive",
+             NeuralFlyController: "neural-fly"}
     kind = kinds.get(type(controller))
     if kind is None:
         raise not_exportable(getattr(controller, "name", type(controller).__name__))
@@ -883,7 +1156,7 @@ def generate(controller, precision: str = "float32", *, call_period_s: float | N
     w.const("VMAX", controller.voltage_limit_v, "output saturation +-VMAX, V (voltage_limit_v)")
     emitters = {"pid": _emit_pid, "pid2dof": _emit_pid2dof, "ann": _emit_ann,
                 "ann-adaptive": _emit_ann_adaptive, "ctff": _emit_ctff,
-                "ctff-adaptive": _emit_ctff,
+                "ctff-adaptive": _emit_ctff, "neural-fly": _emit_neural_fly,
                 "ann-mrc": lambda w, c: _emit_ann_mrc(w, c, ratio)}
     try:
         emitters[kind](w, controller)
