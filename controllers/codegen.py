@@ -61,7 +61,7 @@ from controllers.ctff import AdaptiveComputedTorque, ComputedTorque
 from controllers.pid import PID
 from controllers.pid2dof import PID2DOF
 from controllers.prefilter import ModelPrefilter
-from controllers.schedules import noise_gain, scheduled_gains
+from controllers.schedules import RingSchedule, noise_gain, ring_gain, scheduled_gains
 
 EXPORTABLE = ("pid", "pid2dof", "ctff", "ctff-adaptive", "ann", "ann-adaptive", "ann-mrc")
 PRECISIONS = ("float32", "float64")
@@ -513,9 +513,10 @@ def _network(w: _Writer, net, hidden_out: bool) -> None:
 
 
 def _noise_schedule(w: _Writer, sigma0_rad: float, ki_exponent: float, alpha: float,
-                    tau_s: float, where: str) -> None:
+                    tau_s: float, where: str, ring: RingSchedule | None = None) -> None:
     """The noise-scheduled gains (``controllers.schedules.noise_gain`` and
-    ``scheduled_gains``, printed from their source); leaves ``g``, ``kp``, ``ki``."""
+    ``scheduled_gains``, printed from their source), with ``ring``'s factor
+    (``controllers.schedules.ring_gain``) where it is on; leaves ``g``, ``kp``, ``ki``."""
     r = w.real
     w.const("SIGMA0", sigma0_rad, "noise level at which the gains halve, rad")
     w.const("KI_EXPONENT", ki_exponent, "the integral gain falls as g to this power")
@@ -529,8 +530,45 @@ def _noise_schedule(w: _Writer, sigma0_rad: float, ki_exponent: float, alpha: fl
             w, noise_gain, ["s->s2", "s->y1", "s->y2", "s->started", "measured_rad", "ALPHA",
                             "SIGMA0"], ["s->s2", "s->y1", "s->y2", "g"])),
         "    s->started = 1;",
+    ]
+    if ring is not None and ring.ring0 is not None:
+        _ring_schedule(w, ring)
+    w.step += [
         *("    " + line for line in inline(w, scheduled_gains, ["KP", "KI", "g", "KI_EXPONENT"],
                                             ["kp", "ki"])),
+    ]
+
+
+def _ring_schedule(w: _Writer, ring: RingSchedule) -> None:
+    """The ring factor (``controllers.schedules.ring_gain``, printed from its source) on the
+    model's error ``y_err``, multiplied into ``g``."""
+    r = w.real
+    w.const("RING0", ring.ring0, "a0, rad (controllers/schedules.py RingSchedule.ring0)")
+    w.const("RING_HP", ring.hp, "the band's high-pass coefficient (RingSchedule.hp)")
+    w.const("RING_LP", ring.lp, "the band's low-pass coefficient (RingSchedule.lp)")
+    w.const("RING_MS_RATE", ring.ms_rate, "the mean square's rate per sample "
+            "(RingSchedule.ms_rate)")
+    w.const("RING_DECAY", ring.decay, "the release per sample (RingSchedule.decay)")
+    w.const("RING_RATE", ring.rate, "the ratchet's rate per sample; 0: the envelope law "
+            "(RingSchedule.rate)")
+    w.const("RING_DETUNE_MAX", ring.detune_max, "the ratchet's largest d "
+            "(RingSchedule.detune_max)")
+    w.const("RING_BAND_NOISE", ring.noise_gain * ring.noise_factor, "the noise variance's "
+            "share of the band's mean square, times the noise factor (RingSchedule)")
+    w.field(f"{r} ring_e1, ring_high, ring_band, ring_ms", "the ring band's filters")
+    w.field(f"{r} ring_envelope", "the envelope (rad) or the ratchet's detune level d")
+    w.field("int ring_started", "0 until the first call")
+    w.step += [
+        f"    {r} g_r;",
+        *("    " + line for line in inline(
+            w, ring_gain, ["s->ring_e1", "s->ring_high", "s->ring_band", "s->ring_ms",
+                           "s->ring_envelope", "s->ring_started", "y_err", "RING_HP", "RING_LP",
+                           "RING_MS_RATE", "RING_DECAY", "RING0", "RING_RATE",
+                           "RING_BAND_NOISE * s->s2", "RING_DETUNE_MAX"],
+            ["s->ring_e1", "s->ring_high", "s->ring_band", "s->ring_ms", "s->ring_envelope",
+             "g_r"])),
+        "    s->ring_started = 1;",
+        "    g = g * g_r;",
     ]
 
 
@@ -726,7 +764,7 @@ def _emit_ctff(w: _Writer, c: ComputedTorque) -> None:
             f"    const {r} moving = {f('fabs')}(sgn_v);",
         ]
         _noise_schedule(w, c.schedule.sigma0, c.ki_exponent, c.schedule.alpha,
-                        c.noise_tau_s, "controllers/ctff.py NoiseSchedule")
+                        c.noise_tau_s, "controllers/ctff.py NoiseSchedule", c.ring)
     else:
         w.step.append(f"    const {r} kp = KP, ki = KI;")
     w.step += [

@@ -168,6 +168,9 @@ from controllers.prefilter import ModelPrefilter
 from controllers.schedules import (
     N_NOISE_STATE,
     N_RING_STATE,
+    N_S2,
+    RING_FLOOR,
+    RING_NOISE_FACTOR,
     RING_RELEASE_S,
     RING_RMS_S,
     NoiseSchedule,
@@ -195,7 +198,8 @@ TUNING_BOUNDS = {"kp": (0.0, 200.0), "ki": (0.0, 400.0), "gamma_i": (0.0, 100.0)
                  "ki_exponent": (1.0, 2.0)}
 NOISE_TAU_S = 0.2  # the noise estimate's time constant (s), as ann's
 RING_BOUNDS = {"ring0_rad": (1e-9, 10.0), "ring_release_s": (1e-3, 1e4),
-               "ring_rms_s": (1e-3, 10.0)}
+               "ring_rms_s": (1e-3, 10.0), "ring_rate_per_s": (1e-6, 1e6),
+               "ring_floor": (1e-6, 1.0), "ring_noise_factor": (0.0, 1e3)}
 PAYLOAD_RANGE_KG = (0.0, 2.5)  # p_hat's projection
 COULOMB_MAX_NM = 1.0  # Fc_hat's projection: [0, this] (5.6x the datasheet's 0.18 N*m)
 
@@ -226,8 +230,9 @@ def feedforward_of(k, payload_kg, coulomb_nm, q, v, a, inv_friction_speed, inv_g
 (S_DT, S_VMAX, S_INV_VF, S_INV_PG, S_ADAPTIVE, S_RING, S_P_LO, S_P_HI, S_FC_HI, S_ALPHA, S_HP,
  S_LP) = range(12)
 N_SETTINGS = 12
-R_KP, R_KI, R_GAMMA_I, R_GAMMA_E, R_GAMMA_F, R_SIGMA0, R_KI_EXP, R_RING0, R_MS, R_DECAY = range(10)
-N_ROWS = 10
+(R_KP, R_KI, R_GAMMA_I, R_GAMMA_E, R_GAMMA_F, R_SIGMA0, R_KI_EXP, R_RING0, R_MS, R_DECAY,
+ R_RATE, R_DETUNE_MAX, R_BAND_NOISE) = range(13)
+N_ROWS = 13
 # state rows: the prefilter's, these, the noise schedule's, the ring schedule's. FF_ADDED: the
 # voltage a composing law adds to the feedforward (an input, V); FF_VOLTS, NOISE_FACTOR: the
 # last sample's feedforward (V, V_add in it) and noise factor g (outputs)
@@ -270,7 +275,9 @@ def ctff_arm(g, k, c, p, s, i, reference_rad, measured_rad):
         s[NOISE_FACTOR, i] = gain
         if g[S_RING] != 0.0:
             gain = gain * ring_gain_arm(s, RING, i, e, g[S_HP], g[S_LP], p[R_MS, i],
-                                        p[R_DECAY, i], p[R_RING0, i])
+                                        p[R_DECAY, i], p[R_RING0, i], p[R_RATE, i],
+                                        p[R_BAND_NOISE, i] * s[NOISE + N_S2, i],
+                                        p[R_DETUNE_MAX, i])
         kp, ki = scheduled_gains(kp, ki, gain, p[R_KI_EXP, i])
     vmax = g[S_VMAX]
     u, integral = model_pi(s[INTEGRAL, i], e, kp, ki, dt, vmax, v_ff)
@@ -512,7 +519,7 @@ class ComputedTorque(Controller):
     def _rows(self) -> dict:
         """The per-arm rows of the params (ctff: its gains; the rest unused)."""
         return {R_KP: self.kp, R_KI: self.ki, R_SIGMA0: 1.0, R_KI_EXP: 1.0, R_RING0: 1.0,
-                R_MS: 0.0, R_DECAY: 0.0}
+                R_MS: 0.0, R_DECAY: 0.0, R_RATE: 0.0, R_DETUNE_MAX: 0.0, R_BAND_NOISE: 0.0}
 
     def _settings(self) -> dict:
         return {S_P_LO: self.payload_kg, S_P_HI: self.payload_kg,
@@ -601,8 +608,10 @@ class AdaptiveComputedTorque(ComputedTorque):
         noise_tau_s: the noise estimate's time constant (s).
         ring0_rad: the ring schedule's a0 (rad; :class:`RingSchedule`; None, the default:
             no ring schedule). ring_release_s: its envelope's release time constant (s).
-            ring_rms_s: its mean square's time constant (s). Each one value or one per
-            arm.
+            ring_rms_s: its mean square's time constant (s). ring_rate_per_s: the ratchet
+            law's rate (1/s; None, the default: the envelope law). ring_floor: its smallest
+            g_r. ring_noise_factor: how many times the sensor noise's share of the band's mean
+            square it subtracts. Each one value or one per arm.
     """
 
     name = "ctff-adaptive"
@@ -621,13 +630,27 @@ class AdaptiveComputedTorque(ComputedTorque):
                  friction_speed_rad_s: float = FRICTION_SPEED_RAD_S,
                  gear_power_w: float = GEAR_POWER_W, model_wn_rad_s: float = 3.0,
                  model_zeta: float = 1.0, n_arms: int = 1, ring0_rad: float | None = None,
-                 ring_release_s: float = RING_RELEASE_S, ring_rms_s: float = RING_RMS_S
-                 ) -> None:
+                 ring_release_s: float = RING_RELEASE_S, ring_rms_s: float = RING_RMS_S,
+                 ring_rate_per_s: float | None = None, ring_floor: float = RING_FLOOR,
+                 ring_noise_factor: float = RING_NOISE_FACTOR) -> None:
         if ring0_rad is not None:
             _in_range("ring0_rad", ring0_rad, *RING_BOUNDS["ring0_rad"])
         _in_range("ring_release_s", ring_release_s, *RING_BOUNDS["ring_release_s"])
         _in_range("ring_rms_s", ring_rms_s, *RING_BOUNDS["ring_rms_s"])
-        self._ring_schedule = RingSchedule(ring0_rad, dt_s, ring_release_s, n_arms, ring_rms_s)
+        if ring_rate_per_s is not None:
+            if ring0_rad is None:
+                raise ValueError("ring_rate_per_s needs ring0_rad (the RMS above which the "
+                                 "ratchet detunes)")
+            _in_range("ring_rate_per_s", ring_rate_per_s, *RING_BOUNDS["ring_rate_per_s"])
+        _in_range("ring_floor", ring_floor, *RING_BOUNDS["ring_floor"])
+        _in_range("ring_noise_factor", ring_noise_factor, *RING_BOUNDS["ring_noise_factor"])
+        self._ring_schedule = RingSchedule(ring0_rad, dt_s, ring_release_s, n_arms, ring_rms_s,
+                                           rate_per_s=ring_rate_per_s, floor=ring_floor,
+                                           noise_factor=ring_noise_factor)
+        self.ring_floor = per_arm(ring_floor, n_arms, "ring_floor")
+        self.ring_noise_factor = per_arm(ring_noise_factor, n_arms, "ring_noise_factor")
+        self.ring_rate_per_s = None if ring_rate_per_s is None else \
+            per_arm(ring_rate_per_s, n_arms, "ring_rate_per_s")
         self.ring_release_s = per_arm(ring_release_s, n_arms, "ring_release_s")
         self.ring_rms_s = per_arm(ring_rms_s, n_arms, "ring_rms_s")
         rates = {"gamma_i": gamma_i, "gamma_e": gamma_e, "gamma_f": gamma_f,
@@ -666,6 +689,8 @@ class AdaptiveComputedTorque(ComputedTorque):
         return {**super()._rows(), R_GAMMA_I: self.gamma_i, R_GAMMA_E: self.gamma_e,
                 R_GAMMA_F: self.gamma_f, R_SIGMA0: self.schedule.sigma0,
                 R_KI_EXP: self.ki_exponent, R_MS: ring.ms_rate, R_DECAY: ring.decay,
+                R_RATE: ring.rate, R_DETUNE_MAX: ring.detune_max,
+                R_BAND_NOISE: ring.noise_gain * ring.noise_factor,
                 **({} if ring.ring0 is None else {R_RING0: ring.ring0})}
 
     def _settings(self) -> dict:
@@ -683,5 +708,8 @@ class AdaptiveComputedTorque(ComputedTorque):
                 "ring0_rad": None if self.ring.ring0 is None else _plain(self.ring.ring0),
                 "ring_release_s": _plain(self.ring_release_s),
                 "ring_rms_s": _plain(self.ring_rms_s),
+                "ring_rate_per_s": None if self.ring_rate_per_s is None else
+                _plain(self.ring_rate_per_s), "ring_floor": _plain(self.ring_floor),
+                "ring_noise_factor": _plain(self.ring_noise_factor),
                 "payload_range_kg": [self.payload_min_kg, self.payload_max_kg],
                 "coulomb_range_nm": [0.0, self.coulomb_max_nm]}
