@@ -92,6 +92,33 @@ so that a comparison isolates what its network adds, and a friction estimate:
   noise factor: g = g_n g_r), so the loop keeps its full gains where nothing rings and drops them
   to a stable level once it does (an auto-detuning of the kind servo drives do on a detected
   resonance). The linearisation (``armsim analyze``) is about the converged state, a = 0: g_r = 1.
+  *Its weakness*: g_r is a function of the amplitude now, so a loop unstable at the full gains
+  has a describing-function equilibrium, a sustained oscillation at the RMS a* where the
+  detuned gain is the critical one, kp g_r(a*) = k_c: a* = a0 sqrt(kp / k_c - 1), above the
+  limit-cycle detector's 0.5 mrad whenever a0 is of that order; a release lets the gain come
+  back and the ring restart.
+* **The ratchet law** (``ring_rate_per_s`` given; off by default): the same band and mean
+  square, and a detune level d that integrates the excess of the band's RMS over a0, after
+  the sensor noise's share is taken out::
+
+      rms_x = sqrt(max(0, ms - c kappa s2)),   d += h rate max(0, rms_x / a0 - 1),
+      d <- min(d, 1 / g_min - 1),   d decays over ring_release_s,   g_r = 1 / (1 + d)
+
+  with s2 the noise schedule's variance estimate, kappa the band filter's white-noise
+  variance gain (:func:`controllers.schedules.band_noise_gain`, 0.10 at 1 ms) and c
+  ``ring_noise_factor`` (the mean square over a few tens of ms of band-limited noise scatters
+  by about its mean, so c > 1), g_min ``ring_floor``. *Stability*: d is an integral of the
+  excess, so its only equilibria have rms_x <= a0: there is no sustained oscillation of band
+  RMS above a0 at any gain (the envelope law's a* does not exist). A loop unstable at kp
+  grows until rms_x crosses a0, then d rises, past d_c = kp / k_c - 1 (the mean square lags,
+  so it overshoots), the loop is linearly stable at the gain kp / (1 + d), and the ring
+  decays exponentially instead of settling: d only stops growing once rms_x < a0, and with
+  a release long against the run d stays above d_c. The floor bounds what a false trigger
+  costs and keeps some feedback for the adaptation (its rates use the scheduled kp); it is
+  stable where kp g_min is (the training structures' margins decide it, by the tuning).
+  ``tests/test_ctff.py`` checks d's rate against the band filter's closed-form gain, the cap,
+  the release, and on a linear resonant plant at twice its critical gain (from its
+  eigenvalues) that the envelope law sustains an oscillation and the ratchet's does not.
 
 **Stability** (the argument). (1) *Bounded, always*: the projections keep p_hat in
 [p_min, p_max] and Fc_hat in [0, Fc_max] whatever the excitation, noise or model error, and the

@@ -395,3 +395,117 @@ def test_the_ring_schedule_of_many_arms_is_that_of_each():
     for j in range(3):
         one = RingSchedule(float(a0[j]), dt, float(rel[j]), rms_s=float(rms[j]))
         np.testing.assert_array_equal(_ring_response(one, err[:, j]), g_many[:, j])
+
+
+# -- the ring schedule's ratchet law ------------------------------------------------------------
+def test_the_band_noise_gain_is_the_band_filters_white_noise_variance():
+    """noise_gain (a sum of the band filter's squared impulse response) against the variance
+    of white noise run through the schedule's own band state (Monte Carlo, 4 % at 400 k
+    samples)."""
+    from controllers.ctff import RingSchedule
+
+    dt = 1e-3
+    ring = RingSchedule(1.0, dt)
+    x = np.random.default_rng(7).normal(0.0, 1.0, 400_000)
+    band = np.empty(x.size)
+    for k, e in enumerate(x):
+        ring.gain(e)
+        band[k] = ring.state[2, 0]
+    assert np.var(band[2000:]) == pytest.approx(ring.noise_gain, rel=0.04)
+    assert 0.05 < ring.noise_gain < 0.2  # about (40 - 3) pi / 2 Hz of a 500 Hz band
+
+
+def test_the_ratchet_grows_at_its_closed_form_rate_caps_at_the_floor_and_releases():
+    """A sinusoid of band RMS a > a0 (amplitude A at 15 Hz through the band filter's gain
+    |H|, from its difference equations) raises d by rate * (a / a0 - 1) per
+    second once the mean square has settled; d stops at 1 / floor - 1 (g_r = floor); quiet,
+    d decays with the release; below a0, d never moves; the noise share is subtracted."""
+    from controllers.ctff import RingSchedule
+
+    dt, f, amp, a0, rate = 1e-3, 15.0, 2e-3, 5e-4, 2.0
+    probe = RingSchedule(1.0, dt)
+    hp, lp, z = probe.hp, probe.lp, np.exp(2j * np.pi * f * dt)
+    # the band's transfer function from its difference equations, at f
+    gain_f = abs(hp * (1 - 1 / z) / (1 - hp / z) * lp / (1 - (1 - lp) / z))
+    a = gain_f * amp / math.sqrt(2.0)
+    t = np.arange(0.0, 2.0, dt)
+    sine = amp * np.sin(2 * np.pi * f * t)
+    ring = RingSchedule(a0, dt, release_s=1e4, rms_s=0.2, rate_per_s=rate, floor=0.01)
+    _ring_response(ring, sine[:1000])  # the mean square settles (5 time constants)
+    d1 = ring.envelope
+    _ring_response(ring, sine[1000:])
+    assert (ring.envelope - d1) / 1.0 == pytest.approx(rate * (a / a0 - 1.0), rel=0.02)
+    capped = RingSchedule(a0, dt, release_s=1e4, rate_per_s=1e4, floor=0.1)
+    g = _ring_response(capped, sine)
+    assert capped.envelope == pytest.approx(9.0) and g[-1] == pytest.approx(0.1)
+    released = RingSchedule(a0, dt, release_s=0.5, rate_per_s=1e4, floor=0.1)
+    _ring_response(released, sine)
+    _ring_response(released, np.zeros(500))  # the mean square falls below a0^2 (10 of its tau)
+    d = released.envelope
+    _ring_response(released, np.zeros(500))
+    assert released.envelope == pytest.approx(d * math.exp(-1.0), rel=0.01)
+    quiet = RingSchedule(1.2 * a, dt, rate_per_s=1e4)
+    assert _ring_response(quiet, sine[:1000]).min() == 1.0 and quiet.envelope == 0.0
+    noisy = RingSchedule(0.8 * a, dt, rate_per_s=1e4, noise_factor=1.0)
+    assert np.all([noisy.gain(e, (a / 0.8) ** 2 / noisy.noise_gain) == 1.0 for e in sine])
+
+
+def _resonant_loop(kp: float, ring=None, n: int = 6000):
+    """A linear resonant plant (a 15 Hz mode, damping ratio 0.05, 3 samples of delay, 1 kHz)
+    under u = -kp g_r y from a 1 mrad start: the output, and the closed loop's spectral radius
+    at a gain, from its companion matrix."""
+    dt, w, z, delay = 1e-3, 2 * np.pi * 15.0, 0.05, 3
+    # zero-order-hold discretisation of w^2 / (s^2 + 2 z w s + w^2), by the matrix exponential
+    a = np.array([[0.0, 1.0], [-w * w, -2 * z * w]])
+    b = np.array([0.0, w * w])
+    m = np.zeros((3, 3))
+    m[:2, :2], m[:2, 2] = a * dt, b * dt
+    from scipy.linalg import expm
+
+    e = expm(m)
+    ad, bd = e[:2, :2], e[:2, 2]
+
+    def radius(k):
+        size = 2 + delay
+        cl = np.zeros((size, size))
+        cl[:2, :2] = ad
+        cl[:2, 2 + delay - 1] = bd  # the oldest queued input acts
+        cl[2, 0] = -k  # u[k] = -k y[k] enters the queue
+        for j in range(1, delay):
+            cl[2 + j, 2 + j - 1] = 1.0
+        return max(abs(np.linalg.eigvals(cl)))
+
+    x, queue, y = np.array([1e-3, 0.0]), [0.0] * delay, np.empty(n)
+    for k in range(n):
+        y[k] = x[0]
+        g = 1.0 if ring is None else ring.gain(-x[0])
+        queue.append(-kp * g * x[0])
+        x = ad @ x + bd * queue.pop(0)
+    return y, radius
+
+
+def test_a_loop_above_its_critical_gain_does_not_sustain_an_oscillation_with_the_ratchet():
+    """The describing-function argument in the module docstring, on a linear plant: at twice
+    its critical gain (found from the closed loop's eigenvalues) the fixed-gain loop grows, the
+    envelope law with a0 well above the detector's 0.5 mrad settles into a sustained
+    oscillation near a0 sqrt(k / k_c - 1) (its equilibrium), and the ratchet's loop ends with
+    a gain below k_c and its oscillation decayed to nothing."""
+    from scipy.optimize import brentq
+
+    from controllers.ctff import RingSchedule
+
+    _, radius = _resonant_loop(0.0, n=1)
+    k_c = brentq(lambda k: radius(k) - 1.0, 1e-3, 50.0)
+    kp = 2.0 * k_c
+    assert radius(kp) > 1.0 > radius(0.9 * k_c)
+    grown, _ = _resonant_loop(kp)
+    assert np.abs(grown[-500:]).max() > 10 * 1e-3
+    env = RingSchedule(2e-3, 1e-3, release_s=1.0)
+    held, _ = _resonant_loop(kp, env)
+    late = np.abs(held[-2000:]).max()
+    assert late > 0.5e-3  # sustained at the detector's threshold and above
+    ratchet = RingSchedule(2e-3, 1e-3, release_s=1e4, rate_per_s=200.0, floor=0.05)
+    quiet, _ = _resonant_loop(kp, ratchet)
+    g_end = 1.0 / (1.0 + ratchet.envelope)
+    assert kp * g_end < k_c and radius(kp * g_end) < 1.0
+    assert np.abs(quiet[-1000:]).max() < 1e-3 * np.abs(quiet).max()

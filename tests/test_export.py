@@ -281,7 +281,7 @@ def test_the_export_command_writes_and_checks_the_files(tmp_path):
     ("ctff-adaptive-tuned", {}), ("ctff-adaptive-robust", {}), ("ctff-tuned", {}),
     ("ann-adaptive", {}), ("ann-adaptive", {"adapt": False}),
     ("ctff-adaptive", {"payload_kg": 1.0, "gamma_f": 5.0, "friction_speed_rad_s": 1e-3}),
-    ("ctff-adaptive-structural", {}),  # the ring schedule's envelope law
+    ("ctff-adaptive-structural", {}), ("ctff-adaptive-ringsafe", {}),  # the ring schedule
     ("ctff-adaptive", {"ring0_rad": 2e-4, "ring_rate_per_s": 300.0, "ring_release_s": 2.0,
                        "ring_floor": 0.1, "ring_noise_factor": 3.0})])  # its ratchet law
 def test_the_new_laws_in_the_loop_follow_python_exactly_in_float64(name, extra):

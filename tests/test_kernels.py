@@ -36,7 +36,9 @@ FAULTS = Faults((SensorNoise(0.2, 0.3, 0.01), EncoderDropout(0.4, 0.1),
                  TorqueImpulse(0.5, 0.1, 4.0), PayloadChange(0.7, 1.5)))
 CONTROLLERS = [("pid", {}), ("pid2dof", {"kff_vel": 2.0, "kff_acc": 0.05}), ("ann", {}),
                ("ann-mrc", {}), ("ann-adaptive", {}), ("ctff", {}),
-               ("ctff-adaptive", {"ring0_rad": 2e-3}), ("rl", {})]
+               ("ctff-adaptive", {"ring0_rad": 2e-3}),
+               ("ctff-adaptive", {"ring0_rad": 3e-4, "ring_rate_per_s": 250.0,
+                                  "ring_floor": 0.1, "ring_noise_factor": 5.0}), ("rl", {})]
 
 
 def _as_python(controller):

@@ -72,7 +72,8 @@ NEW_ANN = "ann"
 TWO_DOF_BASELINES = ("pid2dof-tuned", "pid2dof-ff-tuned", "pid2dof-ff-robust",
                      "pid2dof-ff-structural")
 MODEL_BASED_BASELINES = ("ctff-tuned", "ctff-structural", "ctff-adaptive-tuned",
-                         "ctff-adaptive-robust", "ctff-adaptive-structural")
+                         "ctff-adaptive-robust", "ctff-adaptive-structural",
+                         "ctff-adaptive-ringsafe")
 DEFAULT_CONTROLLERS = ("pid", "pid-tuned", *TWO_DOF_BASELINES, *MODEL_BASED_BASELINES, STUDY_ANN,
                        "rl", NEW_ANN, "ann-adaptive", "ann-structural", "ann-adaptive-structural",
                        "neural-fly")
