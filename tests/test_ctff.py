@@ -400,17 +400,17 @@ def test_the_ring_schedule_of_many_arms_is_that_of_each():
 # -- the ring schedule's ratchet law ------------------------------------------------------------
 def test_the_band_noise_gain_is_the_band_filters_white_noise_variance():
     """noise_gain (a sum of the band filter's squared impulse response) against the variance
-    of white noise run through the schedule's own band state (Monte Carlo, 4 % at 400 k
-    samples)."""
+    of white noise run through the schedule's own band state (Monte Carlo over 40 arms of
+    10 k samples each, the first 2 s left out: 4 %)."""
     from controllers.ctff import RingSchedule
 
-    dt = 1e-3
-    ring = RingSchedule(1.0, dt)
-    x = np.random.default_rng(7).normal(0.0, 1.0, 400_000)
-    band = np.empty(x.size)
+    dt, arms = 1e-3, 40
+    ring = RingSchedule(1.0, dt, n_arms=arms)
+    x = np.random.default_rng(7).normal(0.0, 1.0, (10_000, arms))
+    band = np.empty(x.shape)
     for k, e in enumerate(x):
         ring.gain(e)
-        band[k] = ring.state[2, 0]
+        band[k] = ring.state[2]
     assert np.var(band[2000:]) == pytest.approx(ring.noise_gain, rel=0.04)
     assert 0.05 < ring.noise_gain < 0.2  # about (40 - 3) pi / 2 Hz of a 500 Hz band
 
