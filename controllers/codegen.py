@@ -65,7 +65,7 @@ from controllers.neural_fly.policy import NeuralFlyController
 from controllers.pid import PID
 from controllers.pid2dof import PID2DOF
 from controllers.prefilter import ModelPrefilter
-from controllers.schedules import RING_BAND_HZ, noise_gain, ring_gain, scheduled_gains
+from controllers.schedules import RING_BAND_HZ, RingSchedule, noise_gain, ring_gain, scheduled_gains
 
 EXPORTABLE = ("pid", "pid2dof", "ctff", "ctff-adaptive", "ann", "ann-adaptive", "ann-mrc",
               "neural-fly")
@@ -578,27 +578,36 @@ def _noise_schedule(w: _Writer, sigma0_rad: float, ki_exponent: float, alpha: fl
     ]
 
 
-def _ring_schedule(w: _Writer, ring, error: str) -> str:
+def _ring_schedule(w: _Writer, ring: RingSchedule, error: str) -> str:
     """The ring schedule's factor g_r (``controllers.schedules.ring_gain``, printed from its
-    source) on the error sample ``error``, times the noise factor ``g``; returns the product's
-    C name (``controllers.ctff.ctff_arm``: gain = g_n g_r)."""
+    source; the envelope law or the ratchet) on the error sample ``error``, times the noise
+    factor ``g``; returns the product's C name (``controllers.ctff.ctff_arm``: gain =
+    g_n g_r)."""
     r = w.real
-    w.const("RING_HP", ring.hp, f"the ring band's high-pass memory (controllers/schedules.py "
-            f"RingSchedule.hp; the band {RING_BAND_HZ!r} Hz)")
-    w.const("RING_LP", ring.lp, "its low-pass rate (RingSchedule.lp)")
-    w.const("RING_MS_RATE", ring.ms_rate, "the mean square's rate (RingSchedule.ms_rate)")
-    w.const("RING_DECAY", ring.decay, "the envelope's release per call (RingSchedule.decay)")
-    w.const("RING0", ring.ring0, "a0, the envelope at which the gains halve, rad")
+    w.const("RING0", ring.ring0, "a0, rad (controllers/schedules.py RingSchedule.ring0)")
+    w.const("RING_HP", ring.hp, f"the band's high-pass coefficient (RingSchedule.hp; the band "
+            f"{RING_BAND_HZ!r} Hz)")
+    w.const("RING_LP", ring.lp, "the band's low-pass coefficient (RingSchedule.lp)")
+    w.const("RING_MS_RATE", ring.ms_rate, "the mean square's rate per sample "
+            "(RingSchedule.ms_rate)")
+    w.const("RING_DECAY", ring.decay, "the release per sample (RingSchedule.decay)")
+    w.const("RING_RATE", ring.rate, "the ratchet's rate per sample; 0: the envelope law "
+            "(RingSchedule.rate)")
+    w.const("RING_DETUNE_MAX", ring.detune_max, "the ratchet's largest d "
+            "(RingSchedule.detune_max)")
+    w.const("RING_BAND_NOISE", ring.noise_gain * ring.noise_factor, "the noise variance's "
+            "share of the band's mean square, times the noise factor (RingSchedule)")
     fields = ("ring_e1", "ring_high", "ring_band", "ring_ms", "ring_envelope")
-    w.field(f"{r} {', '.join(fields)}", "the ring schedule: the last error, its high-pass, "
-            "band-pass, mean square and envelope")
+    w.field(f"{r} ring_e1, ring_high, ring_band, ring_ms", "the ring band's filters")
+    w.field(f"{r} ring_envelope", "the envelope (rad) or the ratchet's detune level d")
     w.field("int ring_started", "0 until the first call")
     state = [f"s->{f}" for f in fields]
     w.step += [
         f"    {r} g_r;",
         *("    " + line for line in inline(
             w, ring_gain, [*state, "s->ring_started", error, "RING_HP", "RING_LP",
-                           "RING_MS_RATE", "RING_DECAY", "RING0"], [*state, "g_r"])),
+                           "RING_MS_RATE", "RING_DECAY", "RING0", "RING_RATE",
+                           "RING_BAND_NOISE * s->s2", "RING_DETUNE_MAX"], [*state, "g_r"])),
         "    s->ring_started = 1;",
         f"    const {r} g_all = g * g_r;",
     ]
