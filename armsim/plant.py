@@ -481,10 +481,12 @@ class Plant:
         self._set_parameters(sensor or SensorParams())
 
     # Arm fields the model holds only through the coupled step and the friction row, which
-    # the plant rewrites every step (set_parameters may change them).
+    # the plant rewrites every step, and the payload, which every episode writes at its start
+    # (set_payload) (set_parameters may change them).
     RUN_TIME_ARM_FIELDS = frozenset((
         "viscous_damping_nm_s_per_rad", "coulomb_friction_nm", "static_friction_nm",
-        "stribeck_speed_rad_s", "stribeck_exponent", "friction_asymmetry", "offset_torque_nm"))
+        "stribeck_speed_rad_s", "stribeck_exponent", "friction_asymmetry", "offset_torque_nm",
+        "payload_kg"))
 
     def set_parameters(self, arm: ArmParams | Sequence[ArmParams] | None = None,
                        motor: MotorParams | Sequence[MotorParams] | None = None,
@@ -494,10 +496,12 @@ class Plant:
         many candidates on one structure. ``None`` keeps a part as it is.
 
         Only what the compiled model does not hold may change: every motor and sensor
-        parameter, and the arm's friction terms and offset torque
+        parameter, and the arm's friction terms, offset torque and payload
         (:attr:`RUN_TIME_ARM_FIELDS`), on rigid arms (no flexible joint or backlash). The
-        reflected inertia the model does hold is written into the joints' armature and
-        MuJoCo's derived constants recomputed (``mj_setConst``), as at every episode's start.
+        reflected inertia and the payload the model does hold are written into the joints'
+        armature and the payload bodies and MuJoCo's derived constants recomputed
+        (``mj_setConst``), as at every episode's start; so are the two statistics the compiler
+        takes from them (``stat.meaninertia``, the solver's scale, and ``stat.meanmass``).
 
         Raises:
             ParamError: another number of arms, an arm with a second hinge, or a change of an
@@ -524,6 +528,20 @@ class Plant:
         self.model.dof_frictionloss[self._dadr] = self._per_arm_value(
             [a.coulomb_friction_nm for a in arms])
         self._set_parameters(self.encoder.sensors if sensor is None else sensor)
+        # as the compiler: the mean of M's diagonal at qpos0 (the physical armature), the
+        # mean mass of the bodies but the world
+        m, s = self.model, self._scratch
+        mujoco.mj_resetData(m, s)
+        mujoco.mj_forward(m, s)
+        full = np.zeros((m.nv, m.nv))
+        mujoco.mj_fullM(m, s, full)
+        trace = 0.0
+        for i in range(m.nv):
+            trace += full[i, i]
+        mass = 0.0
+        for b in range(1, m.nbody):
+            mass += m.body_mass[b]
+        m.stat.meaninertia, m.stat.meanmass = trace / m.nv, mass / (m.nbody - 1)
 
     def _set_parameters(self, sensor) -> None:
         """What follows from ``self.arms``, ``self.motors`` and ``sensor`` beside the model:

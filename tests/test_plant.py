@@ -176,13 +176,15 @@ def test_scalar_and_array_ops_agree_to_the_bit(x):
 
 
 def test_set_parameters_is_a_new_plant_to_the_bit():
-    """A plant given new friction, motor and sensor parameters (set_parameters: no
-    recompiling) runs exactly as a plant built with them, payload change included; what the
-    compiled model holds (the link, a second hinge) is refused in one line."""
+    """A plant given new friction, payload, motor and sensor parameters (set_parameters: no
+    recompiling) runs exactly as a plant built with them, payload change included, and holds
+    the compiler's statistics of the new masses and armature; what the compiled model holds
+    (the link, a second hinge) is refused in one line."""
     cfg = SimConfig(duration_s=0.6, control_dt_s=0.002)
     a0, m0, s0 = ArmParams(), MotorParams(), SensorParams()
-    arms = [replace(a0, coulomb_friction_nm=0.05, static_friction_nm=0.02),
-            replace(a0, viscous_damping_nm_s_per_rad=0.05, friction_asymmetry=0.3)]
+    arms = [replace(a0, coulomb_friction_nm=0.05, static_friction_nm=0.02, payload_kg=0.0),
+            replace(a0, viscous_damping_nm_s_per_rad=0.05, friction_asymmetry=0.3,
+                    payload_kg=1.3)]
     motors = [replace(m0, resistance_ohm=3.1, rotor_inertia_kg_m2=2e-6),
               replace(m0, current_limit_a=2.0, gear_efficiency=0.7, gear_static_loss=0.4)]
     sensors = [replace(s0, offset_rad=0.01), s0]
@@ -196,9 +198,13 @@ def test_set_parameters_is_a_new_plant_to_the_bit():
     reused = Plant([a0, a0], [m0, m0], [s0, s0], cfg)
     run(reused)
     reused.set_parameters(arms, motors, sensors)
-    got, want = run(reused), run(Plant(arms, motors, sensors, cfg))
+    fresh = Plant(arms, motors, sensors, cfg)
+    got, want = run(reused), run(fresh)
     for k in (*ARM_COLUMNS, "measured_rad"):
         assert np.array_equal(got[k], want[k]), k
+    for k in ("meaninertia", "meanmass"):  # the solver's scale follows M
+        assert getattr(reused.model.stat, k) == getattr(fresh.model.stat, k), k
+    assert np.array_equal(reused.model.body_mass, fresh.model.body_mass)
     with pytest.raises(ParamError, match="link_length_m.*build a new Plant"):
         reused.set_parameters(replace(a0, link_length_m=0.4))
     with pytest.raises(ParamError, match="rigid arms only"):

@@ -71,7 +71,7 @@ import numpy as np
 from armsim.errors import DivergenceError, UserError, cut
 from armsim.io import atomic_writer, input_file
 from armsim.model import DEFAULT_XML
-from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
+from armsim.params import ArmParams, MotorParams, ParamError, SensorParams, SimConfig
 from armsim.plant import MAX_PAYLOAD_KG, Plant
 from controllers.voltage import OpenLoopVoltage
 
@@ -447,21 +447,35 @@ class Replay:
 
 
 def simulate(replay: Replay, arms: Sequence[ArmParams], motors: Sequence[MotorParams],
-             xml_path: Path | str = DEFAULT_XML) -> tuple[np.ndarray, np.ndarray]:
+             xml_path: Path | str = DEFAULT_XML, plants: dict[int, Plant] | None = None
+             ) -> tuple[np.ndarray, np.ndarray]:
     """The record's voltage through one plant with an arm per parameter set (the arms
     start at rest at the record's initial angle): angle (rad) and current (A) at the
     record's times, each (n_samples, N).
+
+    ``plants`` (a dict kept by the caller for this replay and ``xml_path``): the plant of N
+    arms built before is given the new parameters (``Plant.set_parameters``, bit-identical
+    to a new plant, without compiling the model again), else a new one is built and kept.
 
     Raises:
         DivergenceError: a parameter set whose run blows up.
     """
     h = replay.dt_s
-    sim = SimConfig(physics_dt_s=h, control_dt_s=h, duration_s=replay.rows * h,
-                    initial_angle_rad=float(np.clip(replay.record.initial_angle_rad(),
-                                                    -math.pi, math.pi)))
     n = len(arms)
-    plant = Plant(list(arms) if n > 1 else arms[0], list(motors) if n > 1 else motors[0],
-                  SensorParams(counts_per_rev=0), sim)
+    arm_s, motor_s = (list(arms), list(motors)) if n > 1 else (arms[0], motors[0])
+    plant = None if plants is None else plants.get(n)
+    if plant is not None:
+        try:
+            plant.set_parameters(arm_s, motor_s)
+        except ParamError:  # a change of what the model holds (the link, masses): build anew
+            plant = None
+    if plant is None:
+        sim = SimConfig(physics_dt_s=h, control_dt_s=h, duration_s=replay.rows * h,
+                        initial_angle_rad=float(np.clip(replay.record.initial_angle_rad(),
+                                                        -math.pi, math.pi)))
+        plant = Plant(arm_s, motor_s, SensorParams(counts_per_rev=0), sim, xml_path)
+        if plants is not None:
+            plants[n] = plant
     supply = max(m.supply_voltage_v for m in motors)
     traj = plant.run(replay.driver(supply), np.zeros(replay.rows))
     angle = traj.columns["angle_rad"]
@@ -694,6 +708,7 @@ class _Problem:
         self.record, self.coords, self.arm, self.motor = record, coords, arm, motor
         self.replay = Replay(record, physics_dt_s)
         self.xml_path = xml_path
+        self.plants: dict[int, Plant] = {}  # by number of arms, reparameterised per run
         self.data = [record.angle_rad] + ([record.current_a] if record.has_current else [])
         self.sigma = np.ones(len(self.data))
         self.runs = 0
@@ -710,7 +725,7 @@ class _Problem:
         self.runs += 1
         try:
             out = simulate(self.replay, [p[0] for p in params], [p[1] for p in params],
-                           self.xml_path)
+                           self.xml_path, self.plants)
         except DivergenceError:
             return None
         return [o - d[:, None] for o, d in zip(out, self.data, strict=False)]
