@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
@@ -132,14 +132,24 @@ def test_measured_residual_is_small_on_the_model_and_large_off_it():
     assert wrong > 10 * exact
 
 
+@dataclass(frozen=True)
+class _TinySelection(nf.NeuralFlyTrainConfig):
+    """The training's config with a selection of two candidates (of the default's nine)."""
+
+    tracking_gains: tuple[float, ...] = (1.0,)
+    r0s: tuple[float, ...] = (0.005, 0.02)
+
+
 @pytest.mark.slow
 def test_training_is_deterministic_on_a_tiny_budget(tmp_path, monkeypatch):
+    """Two tiny trainings (3 DAIML steps, 2 conditions, the law chosen of two candidates)
+    write the same weights and law."""
+    monkeypatch.setattr(nf, "NeuralFlyTrainConfig", _TinySelection)
     blobs = []
     for name in ("a", "b"):
         d = tmp_path / name
         d.mkdir()
         monkeypatch.chdir(d)
-        monkeypatch.setattr(nf, "TRACKING_GAINS", (1.0,))
         assert cli.run([*TINY, "--out", "ck.json"], "train_neural_fly.py") == 0
         blobs.append(((d / "ck.json").read_bytes(), (d / "ck.npz").read_bytes()))
     assert blobs[0][1] == blobs[1][1]
@@ -147,6 +157,7 @@ def test_training_is_deterministic_on_a_tiny_budget(tmp_path, monkeypatch):
     for m in metas:
         m.pop("created_utc", None)
     assert metas[0]["weights_sha256"] == metas[1]["weights_sha256"]
+    assert metas[0]["law"] == metas[1]["law"] and metas[0]["law"]["r0_v2_s"] in (0.005, 0.02)
     assert metas[0]["command"].startswith("python scripts/train_neural_fly.py --steps 3")
     ctrl = from_checkpoint(H, 24.0, str(tmp_path / "a" / "ck.json"))
     assert abs(ctrl.compute(0.0, 0.1, 0.0)) <= 24.0

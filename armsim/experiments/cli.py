@@ -629,6 +629,17 @@ def build_parser(line: list[str] | None = None, prog: str = "armsim") -> Argumen
     return top
 
 
+def _command_line(argv: list[str]) -> list[str] | None:
+    """The command (and subcommand) ``argv`` starts with, e.g. ``["eval", "step"]``; None
+    where it names none."""
+    if not argv or argv[0] not in COMMANDS:
+        return None
+    module = importlib.import_module(f"armsim.experiments.commands.{COMMANDS[argv[0]][0]}")
+    if not hasattr(module, "SUBCOMMANDS"):
+        return argv[:1]
+    return argv[:2] if len(argv) > 1 and argv[1] in module.SUBCOMMANDS else None
+
+
 def run(argv: list[str], prog: str | None = None) -> int:
     """Parse and run one command line in this process; the exit code of the module
     docstring. ``prog``: a ``scripts/NAME.py`` (its subcommand, help under its name), else
@@ -642,7 +653,11 @@ def run(argv: list[str], prog: str | None = None) -> int:
         if prog in SCRIPTS:
             args = build_parser(SCRIPTS[prog], prog).parse_args(argv)
             args.script_argv = list(argv)
-        else:
+        elif line := _command_line(argv):  # one command's parser: its imports only
+            args = build_parser(line, " ".join([runner.prog, *line])).parse_args(
+                argv[len(line):])
+            args.script_argv = list(argv[len(line):])
+        else:  # --help, or a command line the full parser's error names
             args = build_parser(prog=runner.prog).parse_args(argv)
             args.script_argv = list(argv[1 + ("subcommand" in vars(args)):])
         return args.main(args)
