@@ -1,4 +1,9 @@
-"""Open-loop voltage: a constant, or a profile of (time_s, volts) held piecewise constant."""
+"""Open-loop voltage: a constant, or a profile of (time_s, volts) held piecewise constant.
+
+The law is :func:`_voltage_entry`, compiled: the plant's compiled loop samples it
+(:meth:`OpenLoopVoltage.compiled_law`), so a run of a long profile (a record replayed by
+``armsim.training.identify``) never returns to Python, and :meth:`OpenLoopVoltage.compute`
+calls it."""
 
 from __future__ import annotations
 
@@ -6,8 +11,31 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+from numba import carray
 
+from armsim.jit import CompiledLaw, LawCall, controller_cfunc
 from controllers.base import Controller
+
+LIMIT, VOLTS, N_POINTS = range(3)  # params: these, then the profile's times and volts
+
+
+def _voltage_entry(n, t_s, reference, measured, volts, params, state):
+    head = carray(params, 3)
+    m = int(head[N_POINTS])
+    v = head[VOLTS]
+    if m > 0:
+        p = carray(params, 3 + 2 * m)
+        k = np.searchsorted(p[3:3 + m], t_s, side="right") - 1
+        v = 0.0 if k < 0 else p[3 + m + k]
+    lim = head[LIMIT]
+    v = v if v < lim else lim  # max(-lim, min(lim, v)) as Python's (NaN gives lim)
+    v = v if v > -lim else -lim
+    out = carray(volts, n)
+    for i in range(n):
+        out[i] = v
+
+
+_VOLTAGE_CFUNC = controller_cfunc(_voltage_entry)
 
 
 class OpenLoopVoltage(Controller):
@@ -33,17 +61,23 @@ class OpenLoopVoltage(Controller):
             if arr.ndim != 2 or arr.shape[1] != 2 or np.any(np.diff(arr[:, 0]) <= 0):
                 raise ValueError("profile must be (time_s, volts) pairs with increasing times")
             self.profile = arr
+        self._call: LawCall | None = None
 
     def reset(self) -> None:
         pass
 
     def compute(self, t_s: float, reference_rad: float, measured_rad: float) -> float:
-        if self.profile is None:
-            v = self.volts
-        else:
-            k = int(np.searchsorted(self.profile[:, 0], t_s, side="right")) - 1
-            v = 0.0 if k < 0 else float(self.profile[k, 1])
-        return max(-self.voltage_limit_v, min(self.voltage_limit_v, v))
+        """The law's voltage at ``t_s`` (one for every arm)."""
+        if self._call is None:
+            self._call = LawCall(self.compiled_law(), 1)
+        return self._call(t_s, 0.0, 0.0)
+
+    def compiled_law(self) -> CompiledLaw:
+        """:func:`_voltage_entry` on this controller's limit, constant and profile."""
+        prof = np.zeros((0, 2)) if self.profile is None else self.profile
+        params = np.concatenate([[self.voltage_limit_v, self.volts, len(prof)],
+                                 prof[:, 0], prof[:, 1]])
+        return CompiledLaw(_VOLTAGE_CFUNC(), np.ascontiguousarray(params), np.zeros(1))
 
     def describe(self) -> dict:
         prof = None if self.profile is None else self.profile.tolist()

@@ -67,6 +67,27 @@ def test_compiled_loop_is_the_python_loop_to_the_bit(name, options, n):
         assert np.array_equal(runs[0].columns[c], runs[1].columns[c], equal_nan=True), c
 
 
+@pytest.mark.parametrize("n", [1, 3])
+def test_the_open_loop_voltage_compiled_is_its_python_form_to_the_bit(n):
+    """A profile (a change at a control instant exactly, one beyond the supply: clipped) and
+    a constant, one voltage for every arm, under faults (a supply sag clamps it further)."""
+    from controllers.voltage import OpenLoopVoltage
+
+    cfg = SimConfig(duration_s=1.0, control_dt_s=2e-3)
+    arms = [ArmParams(payload_kg=p) for p in (0.3, 1.1, 0.0)[:n]]
+    for law in (OpenLoopVoltage(2e-3, 24.0, profile=[[0.0, 5.0], [0.3, -30.0], [0.6, 12.0]]),
+                OpenLoopVoltage(2e-3, 9.0, volts=-11.0)):
+        runs = []
+        for python in (False, True):
+            assert (compiled_law(law) is None) is python
+            plant = Plant(arms, config=cfg, n_arms=n)
+            runs.append(plant.run(law, np.zeros(cfg.n_steps), faults=[FAULTS] * n))
+            law = _as_python(law)
+        assert law.compute(0.4, 0.0, 0.0) == (-24.0 if law.profile is not None else -9.0)
+        for c in runs[0].columns:
+            assert np.array_equal(runs[0].columns[c], runs[1].columns[c], equal_nan=True), c
+
+
 def test_the_pid_law_is_its_documented_difference_equation():
     """The compiled PID (``PID.compute``) against controllers/pid.py's difference equation
     written out here from its docstring (filtered derivative on y, forward-rectangle
