@@ -16,8 +16,8 @@ realization (A_c, B_c, C), since C B_c = 0); then x_{k+1} = A x_k + B r_k. Writt
 the functions :func:`step_of`, :func:`output_of`, ... on the coefficient vector (indices
 :data:`COEFFICIENT_NAMES`): Python runs them on floats (one arm) and (N,) arrays alike
 (:class:`Coefficients`), numba compiles them for the controllers' laws
-(``controllers.prefilter``) and the C export prints them, run on symbols
-(``controllers.codegen``); so a batch's columns get the bits of single runs and the
+(``controllers.prefilter``) and the C export prints them from their source
+(``controllers.codegen.inline``); so a batch's columns get the bits of single runs and the
 controllers' setpoint is the metric's model output to the bit.
 """
 

@@ -194,27 +194,6 @@ class _Writer:
         self.fields.append(f"    {decl};  /* {comment(note)} */")
 
 
-class _Expr(str):
-    """A C expression, built by running a law's Python function on symbols: ``+``, ``-`` and
-    ``*`` read alike (and left to right) in both languages, so the text is the function's
-    arithmetic operation for operation."""
-
-    def __add__(self, other):
-        return self if other == "0" else _Expr(f"{self} + {_grouped(other, ' + ', ' - ')}")
-
-    def __mul__(self, other):
-        if "0" in (self, other):
-            return _ZERO
-        return _Expr(f"{_grouped(self, ' + ', ' - ')} * {_grouped(other, ' + ', ' - ', ' * ')}")
-
-
-def _grouped(e: str, *ops: str) -> str:
-    return f"({e})" if any(op in e for op in ops) else str(e)
-
-
-_ZERO = _Expr("0")  # a term known to be zero: dropped from sums and products
-
-
 _PREFILTER_NOTES = {
     "A00": "prefilter: the model's discrete A (zero-order hold at the control period), B, C; "
            "armsim/reference_model.py Coefficients",
@@ -222,9 +201,9 @@ _PREFILTER_NOTES = {
     "C0": "C[0]", "C1": "C[1]", "CV0": "C A_c: the model's velocity y' = C A_c x (1/s)",
     "CA0": "C A_c^2: its acceleration y'' = C A_c^2 x + C A_c B_c r (1/s^2)",
     "CAR": "C A_c B_c (1/s^2)", "S0": "the state at rest per radian, (I - A)^-1 B"}
-# the coefficients as C names, for armsim.reference_model's functions to print
-_C = tuple(_Expr(n) for n in reference_model.COEFFICIENT_NAMES)
-_X0, _X1, _Y, _R = (_Expr(n) for n in ("x0", "x1", "measured_rad", "reference_rad"))
+# the coefficients as C names (an argument ``c`` of armsim.reference_model's functions)
+_C = reference_model.COEFFICIENT_NAMES
+ZERO = None  # an argument of inline known to be 0: dropped from sums and products
 _C_OPS = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/", ast.Lt: "<", ast.Gt: ">",
           ast.LtE: "<=", ast.GtE: ">=", ast.Eq: "==", ast.NotEq: "!=", ast.And: "&&",
           ast.Or: "||"}
@@ -243,6 +222,8 @@ def inline(w: _Writer, law, args: Sequence[str | Sequence[str]],
     An argument given as a sequence of C expressions is an array the law reads at constant
     indices (``k[M_J0]``: an integer literal or a module-level integer of the law's module),
     each read printed as that element's expression.
+    An argument given as :data:`ZERO` is a value known to be 0: a product with it, and its
+    term in a sum, are left out.
 
     Raises:
         ValueError: a construct outside that subset.
@@ -265,6 +246,13 @@ def inline(w: _Writer, law, args: Sequence[str | Sequence[str]],
         return ValueError(f"cannot print {py.__name__} as C: {ast.unparse(node)!r}")
 
     def expr(node) -> str:
+        out = term(node)
+        if out is ZERO:  # only sums and products know what a zero does
+            raise fail(node)
+        return out
+
+    def term(node) -> str | None:
+        """``node`` as C, or ZERO."""
         if isinstance(node, ast.Constant) and isinstance(node.value, int | float) and \
                 not isinstance(node.value, bool):
             return w.lit(node.value)
@@ -282,7 +270,16 @@ def inline(w: _Writer, law, args: Sequence[str | Sequence[str]],
         if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Pow):
             return f"{w.fn('pow')}({expr(node.left)}, {expr(node.right)})"
         if isinstance(node, ast.BinOp) and type(node.op) in _C_OPS:
-            return f"({expr(node.left)} {_C_OPS[type(node.op)]} {expr(node.right)})"
+            left, right = term(node.left), term(node.right)
+            if isinstance(node.op, ast.Mult) and ZERO in (left, right):
+                return ZERO
+            if isinstance(node.op, ast.Add | ast.Sub) and right is ZERO:
+                return left
+            if isinstance(node.op, ast.Add) and left is ZERO:
+                return right
+            if ZERO in (left, right):
+                raise fail(node)
+            return f"({left} {_C_OPS[type(node.op)]} {right})"
         if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub):
             return f"(-{expr(node.operand)})"
         if isinstance(node, ast.Compare) and len(node.ops) == 1 and type(node.ops[0]) in _C_OPS:
@@ -309,6 +306,9 @@ def inline(w: _Writer, law, args: Sequence[str | Sequence[str]],
         return "int" if isinstance(node, ast.Compare | ast.BoolOp) else w.real
 
     for name, arg in zip([a.arg for a in fdef.args.args], args, strict=True):
+        if arg is ZERO:
+            names[name] = ZERO
+            continue
         if not isinstance(arg, str):
             arrays[name] = tuple(arg)
             continue
@@ -340,7 +340,7 @@ def inline(w: _Writer, law, args: Sequence[str | Sequence[str]],
             values = stmt.value.elts if isinstance(stmt.value, ast.Tuple) else [stmt.value]
             if len(values) != len(outs):
                 raise ValueError(f"{py.__name__} returns {len(values)} values, not {len(outs)}")
-            results = [expr(v) for v in values]
+            results = [w.lit(0.0) if r is ZERO else r for r in map(term, values)]
             body.extend(f"    {out} = {res};" for out, res in zip(outs, results, strict=True))
         else:
             raise fail(stmt)
@@ -349,7 +349,8 @@ def inline(w: _Writer, law, args: Sequence[str | Sequence[str]],
 
 def _prefilter(w: _Writer, pf: ModelPrefilter, what: str, angle: bool) -> None:
     """The reference-model prefilter (``controllers.prefilter.ModelPrefilter``): the C text of
-    ``armsim.reference_model``'s ``rest_of``, ``step_of``, ``output_of`` and ``velocity_of``.
+    ``armsim.reference_model``'s ``rest_of``, ``step_of``, ``output_of`` and ``velocity_of``
+    (:func:`inline`).
 
     Leaves in the step: ``x0, x1`` (float64: the state; float32: its deviation from rest),
     ``y_err`` = y_m - measured (rad), ``v_m`` = y_m' (rad/s) and, with ``angle``, ``y_m``
@@ -362,23 +363,24 @@ def _prefilter(w: _Writer, pf: ModelPrefilter, what: str, angle: bool) -> None:
     w.field(f"{w.real} x0, x1", "the reference model's state" + (
         " (float32: its deviation from rest at the last reference)" if w.f32 else ""))
     w.field("int pf_started", "0 until the first call (the model starts at rest there)")
-    y, r = _Y, _R
-    y_m, v_m = reference_model.output_of(_C, _X0, _X1), reference_model.velocity_of(_C, _X0, _X1)
+    rm, y, r, real = reference_model, "measured_rad", "reference_rad", w.real
+
+    def law(fn, args, outs, indent="    ") -> list[str]:
+        return [indent + line for line in inline(w, fn, [_C, *args], outs)]
+
     if not w.f32:
-        rest, step = reference_model.rest_of(_C, y), reference_model.step_of(_C, _X0, _X1, r)
         w.step += [
             f"    /* {what}: controllers/prefilter.py ModelPrefilter.advance */",
             "    if (!s->pf_started) {",
-            f"        s->x0 = {rest[0]};",
-            f"        s->x1 = {rest[1]};",
+            *law(rm.rest_of, [y], ["s->x0", "s->x1"], "        "),
             "        s->pf_started = 1;",
             "    }",
-            f"    const {w.real} x0 = s->x0, x1 = s->x1;",
-            f"    s->x0 = {step[0]};",
-            f"    s->x1 = {step[1]};",
-            f"    const {w.real} y_m = {y_m};",
-            f"    const {w.real} y_err = y_m - {y};",
-            f"    const {w.real} v_m = {v_m};",
+            f"    const {real} x0 = s->x0, x1 = s->x1;",
+            *law(rm.step_of, ["x0", "x1", r], ["s->x0", "s->x1"]),
+            f"    {real} y_m, v_m;",
+            *law(rm.output_of, ["x0", "x1"], ["y_m"]),
+            f"    const {real} y_err = y_m - {y};",
+            *law(rm.velocity_of, ["x0", "x1"], ["v_m"]),
         ]
         return
     (c0, c1), (cv0, cv1), (ca0, ca1), car, (s0, s1) = k.c, k.cv, k.ca, k.car, k.rest
@@ -391,48 +393,50 @@ def _prefilter(w: _Writer, pf: ModelPrefilter, what: str, angle: bool) -> None:
     (a00, _, _, a11) = k.a
     w.const("E00", a00 - 1.0, "A - I (float32: the deviation form, see the header)")
     w.const("E11", a11 - 1.0)
-    w.field(f"{w.real} c0, c1", "the rounding errors of x0, x1 carried to the next addition")
-    w.field(f"{w.real} r_prev", "the reference of the last call (rad)")
+    w.field(f"{real} c0, c1", "the rounding errors of x0, x1 carried to the next addition")
+    w.field(f"{real} r_prev", "the reference of the last call (rad)")
     w.helpers.append("\n".join([
         "/* *sum += x, compensated (Kahan): the rounding error of each addition is carried in",
         "   *carry into the next, so that a state that moves by small steps keeps them all */",
-        f"static void add({w.real} *sum, {w.real} *carry, {w.real} x)",
+        f"static void add({real} *sum, {real} *carry, {real} x)",
         "{",
-        f"    const {w.real} y = x - *carry;",
-        f"    const {w.real} t = *sum + y;",
+        f"    const {real} y = x - *carry;",
+        f"    const {real} t = *sum + y;",
         "    *carry = (t - *sum) - y;",
         "    *sum = t;",
         "}",
     ]))
-    rest, shift = reference_model.rest_of(_C, _Expr("dy")), reference_model.rest_of(_C, _Expr("dr"))
     w.step += [
         f"    /* {what}: controllers/prefilter.py ModelPrefilter.advance, written about the",
         "       model's rest at the reference (x - S r) so that float32 keeps its static gain */",
         "    if (!s->pf_started) {",
-        f"        const {w.real} dy = {y} - {r};",
-        f"        s->x0 = {rest[0]};",
-        f"        s->x1 = {rest[1]};",
+        f"        const {real} dy = {y} - {r};",
+        *law(rm.rest_of, ["dy"], ["s->x0", "s->x1"], "        "),
         "        s->pf_started = 1;",
         "    } else {",
-        f"        const {w.real} dr = s->r_prev - {r};",
-        f"        add(&s->x0, &s->c0, {shift[0]});",
-        f"        add(&s->x1, &s->c1, {shift[1]});",
+        f"        const {real} dr = s->r_prev - {r};",
+        f"        {real} shift0, shift1;",
+        *law(rm.rest_of, ["dr"], ["shift0", "shift1"], "        "),
+        "        add(&s->x0, &s->c0, shift0);",
+        "        add(&s->x1, &s->c1, shift1);",
         "    }",
         f"    s->r_prev = {r};",
-        f"    const {w.real} x0 = s->x0, x1 = s->x1;",
+        f"    const {real} x0 = s->x0, x1 = s->x1;",
         "    add(&s->x0, &s->c0, E00 * x0 + A01 * x1);",
         "    add(&s->x1, &s->c1, A10 * x0 + E11 * x1);",
-        f"    const {w.real} y_dev = {y_m};  /* y_m - r */",
-        *([f"    const {w.real} y_m = {r} + y_dev;"] if angle else []),
-        f"    const {w.real} y_err = ({r} - {y}) + y_dev;",
-        f"    const {w.real} v_m = {v_m};",
+        f"    {real} y_dev, v_m;  /* y_m - r, y_m' */",
+        *law(rm.output_of, ["x0", "x1"], ["y_dev"]),
+        *([f"    const {real} y_m = {r} + y_dev;"] if angle else []),
+        f"    const {real} y_err = ({r} - {y}) + y_dev;",
+        *law(rm.velocity_of, ["x0", "x1"], ["v_m"]),
     ]
 
 
-def _acceleration(w: _Writer) -> str:
-    """y_m'' at the sample (after :func:`_prefilter`), as a C expression (float32: on the
-    deviation from rest, where C A_c^2 s + C A_c B_c = 0 drops the reference's term)."""
-    return reference_model.acceleration_of(_C, _X0, _X1, _ZERO if w.f32 else _R)
+def _acceleration(w: _Writer, out: str) -> list[str]:
+    """Statements that set ``out`` to y_m'' at the sample (after :func:`_prefilter`; float32:
+    on the deviation from rest, where C A_c^2 s + C A_c B_c = 0 drops the reference's term)."""
+    return ["    " + line for line in inline(w, reference_model.acceleration_of, [
+        _C, "x0", "x1", ZERO if w.f32 else "reference_rad"], [out])]
 
 
 def _pid(w: _Writer, pid: PID, error: str, feedforward: str | None) -> None:
@@ -486,8 +490,8 @@ def _emit_pid2dof(w: _Writer, c: PID2DOF) -> None:
                 "(controllers/pid2dof.py PID2DOF.kff_vel)")
         w.const("KFF_ACC", c.kff_acc, "feedforward of its acceleration, V/(rad/s^2) "
                 "(PID2DOF.kff_acc)")
-        w.step.append(f"    const {w.real} ff = KFF_VEL * v_m + KFF_ACC * "
-                      f"({_acceleration(w)});")
+        w.step += [f"    {w.real} a_m;", *_acceleration(w, "a_m"),
+                   f"    const {w.real} ff = KFF_VEL * v_m + KFF_ACC * a_m;"]
         ff = "ff"
     else:
         w.step.append("    (void)v_m;  /* no feedforward (kff_vel = kff_acc = 0) */")
