@@ -377,26 +377,21 @@ def test_cases_and_shards_mix_plants():
 
 
 @pytest.mark.slow
-def test_run_arm_takes_a_flexible_delayed_config(tmp_path):
-    """End to end: ``scripts/run_arm.py --config`` with the new fields runs; a bad delay
-    exits 2 with one line naming the file."""
-    import subprocess
-    import sys
-
-    script = MODEL_DIR.parent / "scripts" / "run_arm.py"
+def test_run_arm_takes_a_flexible_delayed_config(tmp_path, armsim_run):
+    """run_arm.py --config (in process) with the new fields runs; a bad delay exits 2 with
+    one line naming the file."""
     good = tmp_path / "flex.json"
     good.write_text(json.dumps({"arm": FLEX_ARM.to_dict(), "sensor": {"delay_s": 0.002},
                                 "sim": {"duration_s": 1.0}}))
-    p = subprocess.run([sys.executable, str(script), "--config", str(good), "--no-video",
-                        "--out", str(tmp_path / "out")], capture_output=True, text=True,
-                       timeout=300)
-    assert p.returncode == 0, p.stderr
+    code, _, err = armsim_run("run_arm.py", "--config", good, "--no-video", "--out",
+                              tmp_path / "out")
+    assert code == 0, err
     manifest = json.loads((tmp_path / "out" / "manifest.json").read_text())
     assert json.dumps(FLEX_ARM.joint_stiffness_nm_per_rad) in json.dumps(manifest)
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"sensor": {"delay_s": 0.0005}, "sim": {"physics_dt_s": 1e-3}}))
-    p = subprocess.run([sys.executable, str(script), "--config", str(bad), "--no-video",
-                        "--out", str(tmp_path / "bad")], capture_output=True, text=True,
-                       timeout=300)
-    assert p.returncode == 2 and "bad.json" in p.stderr and "delay_s" in p.stderr
-    assert len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr
+    code, _, err = armsim_run("run_arm.py", "--config", bad, "--no-video", "--out",
+                              tmp_path / "bad")
+    assert code == 2 and "bad.json" in err and "delay_s" in err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert not (tmp_path / "bad").exists()

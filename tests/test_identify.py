@@ -19,8 +19,6 @@ errors, a parameter at its bound is named; records into the current limit and ov
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -47,7 +45,6 @@ from armsim.training.identify import (
 )
 from controllers.voltage import OpenLoopVoltage
 
-ROOT = Path(__file__).resolve().parent.parent
 SENSOR = SensorParams(noise_std_rad=1e-3)  # with the default quantisation
 CURRENT_NOISE_A = 0.01
 FRICTION = ("coulomb_friction_nm", "viscous_damping_nm_s_per_rad")
@@ -145,15 +142,14 @@ def test_every_malformed_record_gives_one_line_naming_the_file(tmp_path):
         assert "\n" not in msg and phrase in msg and str(path) in msg, (name, msg)
 
 
-def test_the_script_exits_2_with_one_line_and_writes_nothing(tmp_path):
+def test_the_command_exits_2_with_one_line_and_writes_nothing(tmp_path, armsim_run):
     bad, _ = _bad_files(tmp_path)["missing_column"]
     out = tmp_path / "fit"
-    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "identify.py"), str(bad),
-                        "--out", str(out)], capture_output=True, text=True, timeout=120)
-    assert p.returncode == 2
-    lines = p.stderr.strip().splitlines()
-    assert len(lines) == 1 and "missing column voltage_v" in lines[0], p.stderr
-    assert "Traceback" not in p.stderr and not out.exists()
+    code, _, err = armsim_run("identify.py", bad, "--out", out)
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "missing column voltage_v" in lines[0], err
+    assert "Traceback" not in err and not out.exists()
 
 
 def test_bad_flags_exit_2_before_any_work(tmp_path, capsys):
