@@ -167,7 +167,8 @@ def response(loop: ct.LTI, w_rad_s) -> np.ndarray:
     s = np.exp(1j * w * loop.dt) if loop.isdtime(strict=True) else 1j * w
     a, b, c, d = (np.asarray(x) for x in (loop.A, loop.B, loop.C, loop.D))
     eye = np.eye(a.shape[0])
-    return np.array([(c @ np.linalg.solve(si * eye - a, b) + d)[0, 0] for si in s])
+    x = np.linalg.solve(s[:, None, None] * eye - a, np.broadcast_to(b, (len(s), *b.shape)))
+    return (c @ x + d)[:, 0, 0]  # one solve per frequency, as numpy's loop over the stack
 
 
 def _roots(f, w: np.ndarray, values: np.ndarray) -> list[float]:
