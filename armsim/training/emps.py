@@ -65,8 +65,7 @@ from armsim.errors import DivergenceError, UserError, cut
 from armsim.faults import Faults, TorqueImpulse
 from armsim.io import input_file
 from armsim.params import ArmParams, MotorParams, SensorParams, SimConfig
-from armsim.plant import Plant
-from armsim.training.servo import SearchConfig, Servo, rms
+from armsim.training.servo import SearchConfig, Servo, _plant, rms
 from controllers.cascade import CascadePP
 
 MAX_MAT_BYTES = 50_000_000
@@ -256,8 +255,9 @@ def replay(record: EmpsRecord, models: Sequence[EmpsModel], *,
     n, n_arms = len(record.time_s), len(models)
     servos = [m.servo(record.gtau_n_per_v, h, dt) for m in models]
     cfg = SimConfig(physics_dt_s=h, control_dt_s=spc * h, duration_s=n * spc * h)
-    plant = Plant([s.arm for s in servos], [s.motor for s in servos],
-                  [s.sensor for s in servos], cfg, n_arms=n_arms)
+    # one plant per config and number of arms, reparameterised (servo's: bit-identical)
+    plant = _plant(cfg, [s.arm for s in servos], [s.motor for s in servos],
+                   [s.sensor for s in servos])
     law = rig_law(record, n_arms, delay_samples)
     faults = pulse_faults(record)
     traj = plant.run(law, np.repeat(record.reference_m, spc), faults=faults or None,
