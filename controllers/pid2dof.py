@@ -127,7 +127,6 @@ class PID2DOF(Controller):
         arm[KFF_VEL], arm[KFF_ACC] = self.kff_vel, self.kff_acc
         self.params[N_ARM_PARAMS * n:-1] = self.prefilter.coefficients
         self.params[-1] = float(self._feedforward)
-        self._arm_params = arm
         self.state = np.zeros((N_STATE, n))
         self._share_state()
         self._call: LawCall | None = None  # compute's entry, made at its first call

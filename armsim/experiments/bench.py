@@ -90,10 +90,6 @@ def bench_pid(steps: int, repeats: int) -> float:
     return _single(controller("pid"), steps, repeats)
 
 
-def bench_ann(steps: int, repeats: int, name: str = "ann-mrc") -> float:
-    return _single(controller(name), steps, repeats)
-
-
 def batch_run(n_arms: int, steps: int, threads: int, processes: bool = False):
     """A function running N arms (shards of ``armsim.shards``) ``steps`` steps, a PID on
     every arm, the shards in ``threads`` threads (or worker processes)."""

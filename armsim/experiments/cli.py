@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import errno
 import importlib
 import json
 import math
@@ -39,7 +38,6 @@ from armsim.errors import (
 from armsim.results import path_problem
 
 MAX_MESSAGE = 2000  # characters of an error line; a long value inside is cut to its start
-DISK_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
 MUJOCO_GL_VALUES = ("", "egl", "osmesa", "glfw", "glx", "enable", "enabled", "on", "true",
                     "1", "disable", "disabled", "off", "false", "0")
 # subcommand -> (module under armsim.experiments.commands, one line of help)
