@@ -83,6 +83,7 @@ def ray_executor(ray_session):
     ex.shutdown()  # leaves the shared session running
 
 
+@pytest.mark.slow  # a local Ray instance: its processes start in seconds
 @pytest.mark.xdist_group("sweep")
 def test_an_executor_leaves_a_session_it_did_not_start(ray_session):
     ex = make_executor("ray", jobs=2)
@@ -91,12 +92,14 @@ def test_an_executor_leaves_a_session_it_did_not_start(ray_session):
     assert ray_session.is_initialized()
 
 
+@pytest.mark.slow  # a local Ray instance: its processes start in seconds
 @pytest.mark.xdist_group("sweep")
 def test_ray_gives_the_local_records(ray_executor):
     specs = [{"x": x} for x in range(5)]
     assert _results(ray_executor, square, specs) == _results(LocalExecutor(2), square, specs)
 
 
+@pytest.mark.slow  # a local Ray instance: its processes start in seconds
 @pytest.mark.xdist_group("sweep")
 def test_ray_retries_a_killed_worker(ray_executor, tmp_path):
     specs = [{"x": x, "dir": str(tmp_path)} for x in range(4)]
@@ -105,6 +108,7 @@ def test_ray_retries_a_killed_worker(ray_executor, tmp_path):
     assert (tmp_path / "seen-2").exists()
 
 
+@pytest.mark.slow  # a local Ray instance: its processes start in seconds
 @pytest.mark.xdist_group("sweep")
 def test_ray_reports_a_failing_point(ray_executor):
     out = _results(ray_executor, always_fails, [{"x": x} for x in range(3)])
