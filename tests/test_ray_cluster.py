@@ -58,8 +58,7 @@ finally:
 """
 
 
-@pytest.mark.slow
-@pytest.mark.xdist_group("sweep")
+@pytest.mark.slow  # not in the Ray tests' xdist group: it shares nothing with them
 def test_two_node_cluster_gives_the_local_bytes(tmp_path):
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(
         [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])}
