@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import errno
 import importlib
 import json
 import math
@@ -39,7 +38,6 @@ from armsim.errors import (
 from armsim.results import path_problem
 
 MAX_MESSAGE = 2000  # characters of an error line; a long value inside is cut to its start
-DISK_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
 MUJOCO_GL_VALUES = ("", "egl", "osmesa", "glfw", "glx", "enable", "enabled", "on", "true",
                     "1", "disable", "disabled", "off", "false", "0")
 # subcommand -> (module under armsim.experiments.commands, one line of help)
@@ -629,6 +627,17 @@ def build_parser(line: list[str] | None = None, prog: str = "armsim") -> Argumen
     return top
 
 
+def _command_line(argv: list[str]) -> list[str] | None:
+    """The command (and subcommand) ``argv`` starts with, e.g. ``["eval", "step"]``; None
+    where it names none."""
+    if not argv or argv[0] not in COMMANDS:
+        return None
+    module = importlib.import_module(f"armsim.experiments.commands.{COMMANDS[argv[0]][0]}")
+    if not hasattr(module, "SUBCOMMANDS"):
+        return argv[:1]
+    return argv[:2] if len(argv) > 1 and argv[1] in module.SUBCOMMANDS else None
+
+
 def run(argv: list[str], prog: str | None = None) -> int:
     """Parse and run one command line in this process; the exit code of the module
     docstring. ``prog``: a ``scripts/NAME.py`` (its subcommand, help under its name), else
@@ -642,7 +651,11 @@ def run(argv: list[str], prog: str | None = None) -> int:
         if prog in SCRIPTS:
             args = build_parser(SCRIPTS[prog], prog).parse_args(argv)
             args.script_argv = list(argv)
-        else:
+        elif line := _command_line(argv):  # one command's parser: its imports only
+            args = build_parser(line, " ".join([runner.prog, *line])).parse_args(
+                argv[len(line):])
+            args.script_argv = list(argv[len(line):])
+        else:  # --help, or a command line the full parser's error names
             args = build_parser(prog=runner.prog).parse_args(argv)
             args.script_argv = list(argv[1 + ("subcommand" in vars(args)):])
         return args.main(args)
