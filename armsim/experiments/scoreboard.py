@@ -27,6 +27,7 @@ the cases where the metric is defined) and the **worst** case (the largest; the 
 from __future__ import annotations
 
 import math
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -37,7 +38,7 @@ import numpy as np
 from armsim import plots
 from armsim.config import ExperimentConfig
 from armsim.errors import UserError
-from armsim.evaluate import Cases, cases_of, evaluate
+from armsim.evaluate import Cases, cases_of, evaluate, model_outputs, reference_model_of
 from armsim.experiments.experiment import (
     build_controller,
     change_response,
@@ -45,6 +46,7 @@ from armsim.experiments.experiment import (
     for_controller,
     label_of,
 )
+from armsim.io import available_cores
 from armsim.metrics import (
     HIGHER_IS_BETTER,
     METRIC_DESCRIPTIONS,
@@ -327,26 +329,44 @@ def trace_cases(suite: Suite) -> dict[str, int]:
             "light": find[Case(v0, suite.seeds[0], float(min(payloads)))]}
 
 
-# a worker's suite cases and their plant, built once per board (and reset for every run)
+# a worker's suite cases (shared by its threads, with the reference model's output on them)
+# and one plant per thread, built once per board (and reset for every run)
+_SUITE_CASES: dict = {}
 _SUITE_PLANTS: dict = {}
+_SUITE_LOCK = threading.Lock()
 
 
 def _suite_plant(key: str, suite: Suite, base: ExperimentConfig):
-    if key not in _SUITE_PLANTS:
-        _SUITE_PLANTS.clear()
-        cases = suite_cases(suite, base)
-        _SUITE_PLANTS[key] = (cases, cases.plant())
-    return _SUITE_PLANTS[key]
+    """(the suite's cases, this thread's plant of them, the models' outputs by model)."""
+    with _SUITE_LOCK:  # the first thread of a board makes the cases, the others wait
+        if key not in _SUITE_CASES:
+            _SUITE_CASES.clear()
+            _SUITE_PLANTS.clear()
+            _SUITE_CASES[key] = (suite_cases(suite, base), {})
+        cases, outputs = _SUITE_CASES[key]
+    slot = (key, threading.get_ident())
+    if slot not in _SUITE_PLANTS:  # built outside the lock: the threads build side by side
+        _SUITE_PLANTS[slot] = cases.plant()
+    return cases, _SUITE_PLANTS[slot], outputs
 
 
 def board_point(spec: dict) -> dict:
-    """One controller on the whole suite, in one batched plant (an executor's point, or
-    this process's loop): its rows, its traces and its wall time."""
+    """One controller on the whole suite, in one batched plant (an executor's point, or one
+    of this process's threads): its rows, its traces and its wall time. The reference
+    model's output is computed once per model and board, whichever controller needs it first
+    (the same bits as each computing its own)."""
     t1 = time.perf_counter()
-    cases, plant = _suite_plant(spec["key"], spec["suite"], spec["base"])
+    cases, plant, outputs = _suite_plant(spec["key"], spec["suite"], spec["base"])
     cfg = spec["config"]
-    ev = evaluate(build_controller(cfg, cases.n), cases, plant,
-                  reference_model=cfg.reference_model)
+    controller = build_controller(cfg, cases.n)
+    rm = cfg.reference_model or reference_model_of(controller)
+    try:
+        y_model = outputs.get(rm)
+    except TypeError:  # a plug-in's model that cannot be a key: its own output
+        y_model = rm = None
+    if y_model is None and rm is not None:
+        y_model = outputs[rm] = model_outputs(cases, rm)
+    ev = evaluate(controller, cases, plant, reference_model=rm, y_model=y_model)
     traces = {key: {"time_s": ev.trajectory.time_s,
                     **{c: ev.trajectory.columns[c][:, k].copy() for c in
                        ("reference_rad", "angle_rad", "voltage_v", "current_a")},
@@ -355,16 +375,36 @@ def board_point(spec: dict) -> dict:
     return {"rows": rows, "traces": traces, "wall_s": time.perf_counter() - t1}
 
 
+def _in_threads(specs: list[dict], threads: int):
+    """``(spec, board_point(spec))`` as the points finish, ``threads`` at a time in this
+    process (each thread its own plant; a compiled rollout holds no GIL). The first failure
+    cancels the points not yet started and is raised once the running ones have ended."""
+    from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+
+    pool = ThreadPoolExecutor(threads, thread_name_prefix="armsim-board")
+    try:
+        pending = {pool.submit(board_point, spec): spec for spec in specs}
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                spec = pending.pop(fut)
+                yield spec, fut.result()
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
 def run_board(choices: Sequence[str], suite: Suite | None = None, *,
               checkpoint: Path | None = None, base: ExperimentConfig | None = None,
               log: Callable[[str], None] = print, executor=None,
-              options: dict | None = None) -> Board:
+              options: dict | None = None, threads: int | None = None) -> Board:
     """Every controller choice (a registered name, an entry point or a gains file) on the
     suite. Builds every controller first, so a bad choice fails before anything runs. Each
     controller runs the whole suite in one batched plant (:func:`board_point`), here or, with
     an ``executor`` (``armsim.executors``), one point per controller on its workers: the
-    same rows either way. ``options``: choice -> options added to its own (a plant's
-    artifacts and model).
+    same rows either way. Without one, ``threads`` controllers at a time run in this process
+    (default: the available cores), the slowest kinds first (laws sampled from Python, then
+    the neural ones). ``options``: choice -> options added to its own (a plant's artifacts
+    and model).
 
     Raises:
         UserError: a bad controller, option, checkpoint or gains file.
@@ -389,7 +429,10 @@ def run_board(choices: Sequence[str], suite: Suite | None = None, *,
     specs = [{"index": j, "key": key, "suite": suite, "base": base, "config": cfg,
               "label": label, "keep": keep}
              for j, (label, cfg) in enumerate(zip(labels, cfgs, strict=True))]
-    if executor is None:
+    threads = min(len(specs), threads or available_cores())
+    if executor is None and threads > 1:
+        points = _in_threads(sorted(specs, key=lambda sp: _cost_rank(sp["config"])), threads)
+    elif executor is None:
         points = ((spec, board_point(spec)) for spec in specs)
     else:
         points = executor.run(board_point, specs, retries=0)
@@ -403,7 +446,9 @@ def run_board(choices: Sequence[str], suite: Suite | None = None, *,
             done[spec["index"]] = got
             log(f"[{len(done)}/{len(choices)}] {spec['label']}: {got['wall_s']:.1f} s")
     finally:
-        _SUITE_PLANTS.clear()
+        with _SUITE_LOCK:
+            _SUITE_CASES.clear()
+            _SUITE_PLANTS.clear()
     entries = [Entry(label, choice, cfg, descriptions[j], done[j]["rows"], [],
                      done[j]["traces"], done[j]["wall_s"], nominal_margins[j])
                for j, (choice, label, cfg) in enumerate(zip(choices, labels, cfgs,
@@ -414,6 +459,17 @@ def run_board(choices: Sequence[str], suite: Suite | None = None, *,
             e.hold = rows
         log(f"hold case: {len(cfgs)} controllers in {time.perf_counter() - t1:.1f} s")
     return Board(suite, entries, time.perf_counter() - t0)
+
+
+def _cost_rank(cfg: ExperimentConfig) -> int:
+    """Which controllers to start first so that two threads end together (the longest
+    first): 0 for a law sampled from Python, 1 for a neural one (the slowest compiled laws
+    measured), 2 for the others."""
+    from armsim.plant import compiled_law
+
+    if compiled_law(build_controller(cfg, 1)) is None:
+        return 0
+    return 1 if cfg.controller.startswith(("ann", "neural", "rl")) else 2
 
 
 def controller_margins(cfg: ExperimentConfig) -> dict | None:
