@@ -334,6 +334,7 @@ def trace_cases(suite: Suite) -> dict[str, int]:
 _SUITE_CASES: dict = {}
 _SUITE_PLANTS: dict = {}
 _SUITE_LOCK = threading.Lock()
+SWITCH_INTERVAL_S = 2e-4  # the GIL's switch interval while the board's threads run
 
 
 def _suite_plant(key: str, suite: Suite, base: ExperimentConfig):
@@ -375,13 +376,36 @@ def board_point(spec: dict) -> dict:
     return {"rows": rows, "traces": traces, "wall_s": time.perf_counter() - t1}
 
 
+def one_blas_thread() -> None:
+    """This thread's BLAS products on one core (OpenBLAS's thread-local setting, where numpy
+    has it): the board's threads already keep the cores busy, and a product split over
+    threads that wait on busy cores ran neural-fly's feature network 5x slower. OpenBLAS
+    splits a product by rows and columns, never along its sums: the same bits."""
+    import ctypes
+    import glob
+    import os
+
+    libs = os.path.join(os.path.dirname(np.__file__), os.pardir, "numpy.libs")
+    for path in glob.glob(os.path.join(libs, "lib*openblas*.so*")):
+        try:
+            ctypes.CDLL(path).openblas_set_num_threads_local(1)
+        except (OSError, AttributeError):  # another BLAS, or an OpenBLAS before 0.3.27
+            pass
+
+
 def _in_threads(specs: list[dict], threads: int):
     """``(spec, board_point(spec))`` as the points finish, ``threads`` at a time in this
     process (each thread its own plant; a compiled rollout holds no GIL). The first failure
     cancels the points not yet started and is raised once the running ones have ended."""
+    import sys
     from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 
-    pool = ThreadPoolExecutor(threads, thread_name_prefix="armsim-board")
+    pool = ThreadPoolExecutor(threads, thread_name_prefix="armsim-board",
+                              initializer=one_blas_thread)
+    interval = sys.getswitchinterval()
+    # A law sampled from Python takes the GIL back after each compiled control period; let
+    # it have it soon while another thread computes metrics (the default 5 ms, each sample)
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     try:
         pending = {pool.submit(board_point, spec): spec for spec in specs}
         while pending:
@@ -391,6 +415,7 @@ def _in_threads(specs: list[dict], threads: int):
                 yield spec, fut.result()
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
+        sys.setswitchinterval(interval)
 
 
 def run_board(choices: Sequence[str], suite: Suite | None = None, *,
