@@ -6,7 +6,8 @@ tables that puts the study's numbers beside ours and judges its claims.
 
 Runs side by side, and lists in the report: the scoreboard (every controller on held-out
 references; the claims are judged from it), eval step (the PID step, cf. Figure 4; random
-steps, cf. Figure 9), the network-size sweep (Table 2) and eval load (load robustness). The
+steps, cf. Figure 9), the network-size sweep at the study's sizes (Table 2) and eval load
+(load robustness). The
 sweep is resumable: rerunning after a stop continues it.
 """
 
@@ -176,6 +177,7 @@ def main(args) -> int:
     import shutil
 
     from armsim.experiments.report import write_report
+    from armsim.experiments.sweep import STUDY_TABLE2
     from armsim.io import atomic_write_json, atomic_write_text
     from armsim.resources import ARM_STEPS_LOG
     from armsim.results import ResultsFolder, manifest
@@ -187,7 +189,9 @@ def main(args) -> int:
         video = ["--no-video"] if args.no_video else []
         step = ["--out", f"{out}/step", "--overwrite", *video]
         load = ["--out", f"{out}/load", "--overwrite", "--threads", str(args.threads), *video]
-        sweep = ["--out", f"{out}/sweep", "--jobs", str(args.jobs), "--quiet"]
+        # the study's sizes (its Table 2 and the claim judged from it; `sweep` alone runs 1-20)
+        sweep = ["--out", f"{out}/sweep", "--jobs", str(args.jobs), "--quiet",
+                 "--hidden", *map(str, STUDY_TABLE2)]
         board = ["--out", f"{out}/scoreboard", "--overwrite"]
         if args.quick:
             step += ["--random-duration", "20"]
