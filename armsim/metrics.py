@@ -95,6 +95,7 @@ for a short, constant or non-finite signal; signals of different lengths raise V
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 
@@ -251,10 +252,25 @@ def _detrend(x: np.ndarray) -> np.ndarray:
     return x - x.mean() - slope * k
 
 
-def _amplitude_at(x: np.ndarray, dt: float, f_hz: float) -> float:
-    """Amplitude of x's component at f_hz (a lock-in over the whole of x)."""
-    ph = np.exp(-2j * np.pi * f_hz * dt * np.arange(len(x)))
+def _phasor(n: int, dt: float, f_hz: float) -> np.ndarray:
+    """exp(-2 pi i f dt k), k = 0..n-1 (a shorter signal's is its first entries, bit for bit)."""
+    return np.exp(-2j * np.pi * f_hz * dt * np.arange(n))
+
+
+def _amplitude_at(x: np.ndarray, dt: float, f_hz: float, ph: np.ndarray | None = None
+                  ) -> float:
+    """Amplitude of x's component at f_hz (a lock-in over the whole of x); ``ph``: a
+    :func:`_phasor` at least as long as x, made once for several signals."""
+    ph = _phasor(len(x), dt, f_hz) if ph is None else ph[:len(x)]
     return 2.0 * abs(complex(x @ ph)) / len(x)
+
+
+@lru_cache(maxsize=64)
+def _hanning(n: int) -> np.ndarray:
+    """np.hanning(n), made once per length (read-only)."""
+    w = np.hanning(n)
+    w.flags.writeable = False
+    return w
 
 
 def detect_limit_cycle(x: np.ndarray, dt: float, *,
@@ -286,7 +302,7 @@ def detect_limit_cycle(x: np.ndarray, dt: float, *,
     if n < 16 or dt <= 0 or not np.all(np.isfinite(x)):
         return none
     xd = _detrend(x)
-    w = np.hanning(n)
+    w = _hanning(n)
     p = np.abs(np.fft.rfft(xd * w)) ** 2
     span_s = n * dt  # bin k is at k / span_s Hz
     k_lo = max(int(math.ceil(min_cycles)), int(math.ceil(min_frequency_hz * span_s)), 3)
@@ -312,7 +328,9 @@ def detect_limit_cycle(x: np.ndarray, dt: float, *,
     if not total > 0:  # nothing moves at and above the band
         return none
     power_fraction = lobe / total
-    thirds = [_amplitude_at(seg, dt, f_hz) for seg in np.array_split(xd, 3)]
+    segments = np.array_split(xd, 3)  # the first is the longest
+    ph = _phasor(len(segments[0]), dt, f_hz)
+    thirds = [_amplitude_at(seg, dt, f_hz, ph) for seg in segments]
     sustained = min(thirds) >= min_sustain * max(thirds)
     enough = f_hz * span_s >= min_cycles and f_hz >= min_frequency_hz  # on the refined f
     detected = bool(enough and amp >= min_amplitude and power_fraction >= min_power_fraction
