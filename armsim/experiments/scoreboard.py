@@ -393,29 +393,48 @@ def one_blas_thread() -> None:
             pass
 
 
-def _in_threads(specs: list[dict], threads: int):
-    """``(spec, board_point(spec))`` as the points finish, ``threads`` at a time in this
-    process (each thread its own plant; a compiled rollout holds no GIL). The first failure
-    cancels the points not yet started and is raised once the running ones have ended."""
-    import sys
-    from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+class _Threads:
+    """The board's threads in this process, ``threads`` of them (each with its own plant: a
+    compiled rollout holds no GIL): :meth:`submit` queues a call, :meth:`finished` yields
+    ``(spec, result)`` of the points as they finish (the first failure raised), :meth:`close`
+    cancels what has not started and waits for the rest."""
 
-    pool = ThreadPoolExecutor(threads, thread_name_prefix="armsim-board",
-                              initializer=one_blas_thread)
-    interval = sys.getswitchinterval()
-    # A law sampled from Python takes the GIL back after each compiled control period; let
-    # it have it soon while another thread computes metrics (the default 5 ms, each sample)
-    sys.setswitchinterval(SWITCH_INTERVAL_S)
-    try:
-        pending = {pool.submit(board_point, spec): spec for spec in specs}
-        while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+    def __init__(self, threads: int) -> None:
+        import sys
+        from concurrent.futures import ThreadPoolExecutor
+
+        self.pool = ThreadPoolExecutor(threads, thread_name_prefix="armsim-board",
+                                       initializer=one_blas_thread)
+        self.pending: dict = {}
+        # A law sampled from Python takes the GIL back after each compiled control period;
+        # let it have it soon while another thread computes metrics (default: 5 ms a sample)
+        self.interval = sys.getswitchinterval()
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
+
+    def submit(self, fn: Callable, *args, spec: dict | None = None):
+        fut = self.pool.submit(fn, *args)
+        if spec is not None:
+            self.pending[fut] = spec
+        return fut
+
+    def finished(self):
+        from concurrent.futures import FIRST_COMPLETED, wait
+
+        while self.pending:
+            done, _ = wait(self.pending, return_when=FIRST_COMPLETED)
             for fut in done:
-                spec = pending.pop(fut)
-                yield spec, fut.result()
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
-        sys.setswitchinterval(interval)
+                yield self.pending.pop(fut), fut.result()
+
+    def close(self) -> None:
+        import sys
+
+        self.pool.shutdown(wait=True, cancel_futures=True)
+        sys.setswitchinterval(self.interval)
+
+
+def _timed(fn: Callable, *args):
+    t = time.perf_counter()
+    return fn(*args), time.perf_counter() - t
 
 
 def run_board(choices: Sequence[str], suite: Suite | None = None, *,
@@ -428,7 +447,7 @@ def run_board(choices: Sequence[str], suite: Suite | None = None, *,
     an ``executor`` (``armsim.executors``), one point per controller on its workers: the
     same rows either way. Without one, ``threads`` controllers at a time run in this process
     (default: the available cores), the slowest kinds first (laws sampled from Python, then
-    the neural ones). ``options``: choice -> options added to its own (a plant's artifacts
+    the neural ones), the margins computed meanwhile and the hold case last. ``options``: choice -> options added to its own (a plant's artifacts
     and model).
 
     Raises:
@@ -444,7 +463,6 @@ def run_board(choices: Sequence[str], suite: Suite | None = None, *,
     cfgs = [cfg.with_(options={**cfg.options, **(options or {}).get(c, {})}) if
             (options or {}).get(c) else cfg for c, cfg in zip(choices, cfgs, strict=True)]
     descriptions = [describe(build_controller(cfg, 1)) for cfg in cfgs]
-    nominal_margins = [controller_margins(cfg) for cfg in cfgs]
     labels = _labels(choices)
     n_cases = len(suite.cases)
     log(f"scoreboard: {len(choices)} controllers x {n_cases} cases ({len(suite.seeds)} "
@@ -455,14 +473,22 @@ def run_board(choices: Sequence[str], suite: Suite | None = None, *,
               "label": label, "keep": keep}
              for j, (label, cfg) in enumerate(zip(labels, cfgs, strict=True))]
     threads = min(len(specs), threads or available_cores())
-    if executor is None and threads > 1:
-        points = _in_threads(sorted(specs, key=lambda sp: _cost_rank(sp["config"])), threads)
-    elif executor is None:
-        points = ((spec, board_point(spec)) for spec in specs)
-    else:
-        points = executor.run(board_point, specs, retries=0)
+    pool = _Threads(threads) if executor is None and threads > 1 else None
+    hold = None
     done: dict[int, dict] = {}
     try:
+        if pool is not None:  # the slowest first; the hold case last, beside the board's tail
+            for spec in sorted(specs, key=lambda sp: _cost_rank(sp["config"])):
+                pool.submit(board_point, spec, spec=spec)
+            if suite.hold is not None:
+                hold = pool.submit(_timed, run_hold, cfgs, suite.hold, base)
+            points = pool.finished()
+        elif executor is None:
+            points = ((spec, board_point(spec)) for spec in specs)
+        else:
+            points = executor.run(board_point, specs, retries=0)
+        # the margins here, while the threads run the board (the same numbers)
+        nominal_margins = [controller_margins(cfg) for cfg in cfgs]
         for spec, got in points:
             if not isinstance(got, dict):  # armsim.executors.PointFailed
                 from armsim.errors import TrainingError
@@ -470,7 +496,12 @@ def run_board(choices: Sequence[str], suite: Suite | None = None, *,
                 raise TrainingError(f"scoreboard: {spec['label']}: {got.error}")
             done[spec["index"]] = got
             log(f"[{len(done)}/{len(choices)}] {spec['label']}: {got['wall_s']:.1f} s")
+        if suite.hold is not None:
+            hold_rows, hold_s = hold.result() if hold is not None else \
+                _timed(run_hold, cfgs, suite.hold, base)
     finally:
+        if pool is not None:
+            pool.close()
         with _SUITE_LOCK:
             _SUITE_CASES.clear()
             _SUITE_PLANTS.clear()
@@ -479,10 +510,9 @@ def run_board(choices: Sequence[str], suite: Suite | None = None, *,
                for j, (choice, label, cfg) in enumerate(zip(choices, labels, cfgs,
                                                               strict=True))]
     if suite.hold is not None:
-        t1 = time.perf_counter()
-        for e, rows in zip(entries, run_hold(cfgs, suite.hold, base), strict=True):
+        for e, rows in zip(entries, hold_rows, strict=True):
             e.hold = rows
-        log(f"hold case: {len(cfgs)} controllers in {time.perf_counter() - t1:.1f} s")
+        log(f"hold case: {len(cfgs)} controllers in {hold_s:.1f} s")
     return Board(suite, entries, time.perf_counter() - t0)
 
 
