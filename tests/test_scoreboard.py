@@ -253,3 +253,20 @@ def test_worker_processes_give_the_serial_csv_bytes(tmp_path):
     for name in ("scoreboard.csv", "cases.csv"):
         assert (serial / name).read_bytes() == (pooled / name).read_bytes(), name
     assert "--jobs" not in (pooled / "scoreboard.md").read_text()
+
+
+def test_threads_give_the_rows_of_one_at_a_time():
+    """Controllers two at a time in threads (the default on two cores; a law sampled from
+    Python among them, the hold case beside them): every row, hold, margin and trace of one
+    at a time, bit for bit."""
+    v = sb.VARIANT_BY_NAME
+    suite = sb.Suite(seeds=(901,), payloads_kg=(0.0, 1.5), duration_s=2.0,
+                     variants=(v["nominal"], v["delay-2ms"]))
+    choices = ["pid", "ctff-adaptive-tuned", "neural-fly"]
+    one, two = (sb.run_board(choices, suite, log=lambda s: None, threads=k) for k in (1, 2))
+    for a, b in zip(one.entries, two.entries, strict=True):
+        assert a.label == b.label
+        assert json.dumps([a.cases, a.hold, a.margins]) == json.dumps([b.cases, b.hold, b.margins])
+        for key in a.traces:
+            for col, x in a.traces[key].items():
+                assert np.array_equal(x, b.traces[key][col]), (a.label, key, col)
