@@ -376,23 +376,6 @@ def board_point(spec: dict) -> dict:
     return {"rows": rows, "traces": traces, "wall_s": time.perf_counter() - t1}
 
 
-def one_blas_thread() -> None:
-    """This thread's BLAS products on one core (OpenBLAS's thread-local setting, where numpy
-    has it): the board's threads already keep the cores busy, and a product split over
-    threads that wait on busy cores ran neural-fly's feature network 5x slower. OpenBLAS
-    splits a product by rows and columns, never along its sums: the same bits."""
-    import ctypes
-    import glob
-    import os
-
-    libs = os.path.join(os.path.dirname(np.__file__), os.pardir, "numpy.libs")
-    for path in glob.glob(os.path.join(libs, "lib*openblas*.so*")):
-        try:
-            ctypes.CDLL(path).openblas_set_num_threads_local(1)
-        except (OSError, AttributeError):  # another BLAS, or an OpenBLAS before 0.3.27
-            pass
-
-
 class _Threads:
     """The board's threads in this process, ``threads`` of them (each with its own plant: a
     compiled rollout holds no GIL): :meth:`submit` queues a call, :meth:`finished` yields
@@ -403,8 +386,9 @@ class _Threads:
         import sys
         from concurrent.futures import ThreadPoolExecutor
 
-        self.pool = ThreadPoolExecutor(threads, thread_name_prefix="armsim-board",
-                                       initializer=one_blas_thread)
+        # (BLAS keeps its own threads: one per core changes the last bits of neural-fly's
+        # feature network at the board's 516 arms, measured)
+        self.pool = ThreadPoolExecutor(threads, thread_name_prefix="armsim-board")
         self.pending: dict = {}
         # A law sampled from Python takes the GIL back after each compiled control period;
         # let it have it soon while another thread computes metrics (default: 5 ms a sample)
@@ -447,8 +431,8 @@ def run_board(choices: Sequence[str], suite: Suite | None = None, *,
     an ``executor`` (``armsim.executors``), one point per controller on its workers: the
     same rows either way. Without one, ``threads`` controllers at a time run in this process
     (default: the available cores), the slowest kinds first (laws sampled from Python, then
-    the neural ones), the margins computed meanwhile and the hold case last. ``options``: choice -> options added to its own (a plant's artifacts
-    and model).
+    the neural ones), the margins computed meanwhile and the hold case last. ``options``:
+    choice -> options added to its own (a plant's artifacts and model).
 
     Raises:
         UserError: a bad controller, option, checkpoint or gains file.
