@@ -396,7 +396,7 @@ def args_for_manifest(args: argparse.Namespace) -> dict:
 OUTPUT_FLAGS = ("--out", "--overwrite", "--quiet")
 # where a command runs never changes its numbers: not part of the command that remakes them
 EXECUTOR_FLAGS = ("--executor", "--jobs", "--address")
-VALUED_FLAGS = ("--out", "--run-dir", "--executor", "--jobs", "--address")
+VALUED_FLAGS = ("--out", "--run-dir", "--executor", "--jobs", "--address", "--threads")
 
 
 def add_executor_args(p: argparse.ArgumentParser, points: str, shards: bool = False) -> None:

@@ -87,6 +87,10 @@ def arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-hold", action="store_true", help="skip the pick-up and drop case")
     p.add_argument("--no-figures", action="store_true", help="skip the PNGs")
     add_executor_args(p, "controller")
+    p.add_argument("--threads", type=integer(1, 256), default=None, metavar="N",
+                   help="without --executor ray or --jobs: controllers side by side in this "
+                        "process, each its own plant (default: the available cores; the same "
+                        "numbers with any)")
     add_output_args(p, video=False)
 
 
@@ -127,11 +131,13 @@ def main(args) -> int:
         with folder:
             board = run_board(choices, suite, checkpoint=args.checkpoint, base=base,
                               log=lambda s: print(s, flush=True), executor=executor,
-                              options={c: o for c, o in options.items() if o})
+                              options={c: o for c, o in options.items() if o},
+                              threads=args.threads)
             stage("simulated")
             board.wall_s = time.perf_counter() - t0  # the whole command, imports included
             # where it ran is no part of the command that remakes it (the same numbers)
-            command = command_line(SCRIPT, args.script_argv, OUTPUT_FLAGS + EXECUTOR_FLAGS)
+            command = command_line(SCRIPT, args.script_argv,
+                                   (*OUTPUT_FLAGS, *EXECUTOR_FLAGS, "--threads"))
             files = write_board(board, folder.path, command,
                                 {"args": {k: str(v) for k, v in vars(args).items()
                                           if not callable(v)}}, figures=not args.no_figures)
