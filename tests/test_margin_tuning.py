@@ -29,7 +29,7 @@ from armsim.training.tuning import MS_UNSTABLE_LOSS, MS_WEIGHT, Objective, Tunin
 from controllers import registry
 
 DT_S = 1e-3
-MARGIN_FORMS = ("pid2dof-ff-structural", "ctff-structural", "ann-structural",
+MARGIN_FORMS = ("pid-structural", "pid2dof-ff-structural", "ctff-structural", "ann-structural",
                 "ann-adaptive-structural")
 
 

@@ -29,10 +29,9 @@ MAX_CASES_BYTES = 200_000_000  # every case of every controller (about 0.5 MB pe
 CHANGED_DYNAMICS = ("friction-x2", "resistance+30%", "friction-x2+resistance+30%")
 TWO_DOF = ("pid2dof-tuned", "pid2dof-ff-tuned", "pid2dof-ff-robust", "pid2dof-ff-structural")
 MODEL_BASED = ("ctff-tuned", "ctff-structural", "ctff-adaptive-tuned", "ctff-adaptive-robust",
-               "ctff-adaptive-structural", "ctff",
-               "ctff-adaptive")
+               "ctff-adaptive-structural", "ctff-adaptive-ringsafe", "ctff", "ctff-adaptive")
 STUDY_BASELINES = ("pid", "pid-tuned", "pid2dof-tuned")
-FAMILIES = {"PID": ("pid", "pid-tuned"), "2-DOF PID": TWO_DOF,
+FAMILIES = {"PID": ("pid", "pid-tuned", "pid-structural"), "2-DOF PID": TWO_DOF,
             "model-based": MODEL_BASED, "neural": ("ann", "ann-adaptive", "ann-structural",
                                                        "ann-adaptive-structural", "neural-fly",
                                                        "ann-mrc"),
