@@ -109,6 +109,18 @@ def test_batched_arms_equal_single_runs():
     assert np.allclose(both.weights[:, 1], two.weights, rtol=1e-10, atol=1e-12)
 
 
+def test_a_batch_row_of_the_features_is_that_row_alone_bit_for_bit():
+    """The features of arm k in a board-sized batch are those of arm k alone, to the bit: no
+    row's sums depend on the batch (a BLAS matrix product blocks a 516-row batch its own way
+    and, threaded, by the machine's cores, which changed the board's last bits)."""
+    feats = read_checkpoint(DEFAULT_CHECKPOINT)[1]
+    rng = np.random.default_rng(0)
+    z, known = rng.normal(size=(516, N_INPUTS)), rng.normal(size=(516, 2))
+    batch = feats(z, known)
+    for k in (0, 3, 257, 515):
+        assert np.array_equal(batch[k], feats(z[k:k + 1], known[k:k + 1])[0])
+
+
 def _residual_rms(arm: ArmParams) -> float:
     """The speed-gated RMS of the measured residual over 6 s of random steps, learned part
     off (what training records)."""

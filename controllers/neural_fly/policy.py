@@ -116,8 +116,8 @@ class Features:
 
     def __call__(self, z: np.ndarray, known: np.ndarray) -> np.ndarray:
         h = z
-        for j, (w, b) in enumerate(self.layers):
-            h = h @ w + b
+        for j, (w, b) in enumerate(self.layers):  # einsum's own loop, not BLAS: each row's
+            h = np.einsum("ni,ij->nj", h, w) + b  # sums in one order, whatever the threads
             if j < len(self.layers) - 1:
                 h = np.tanh(h)
         return np.concatenate([h, known, np.ones((h.shape[0], 1))], axis=1)
@@ -155,7 +155,7 @@ class StateFilter:
         if self.x is None:  # at rest at the first sample
             self.x = np.stack([u.copy(), np.zeros(self.n)])
         v0 = self.x[1]
-        self.x = self.ad @ self.x + self.bd[:, None] * u
+        self.x = np.einsum("ij,jn->in", self.ad, self.x) + self.bd[:, None] * u
         x, v = self.x
         return x, v, (v - v0) / self.h
 
