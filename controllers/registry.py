@@ -112,6 +112,9 @@ register("ann-mrc", "controllers.ann_mrc:from_checkpoint",
          "the study made it", checkpoint_format="armsim-ann-controller")
 register("rl", "controllers.rl:from_policy",
          "a PPO policy trained by reward on armsim/ArmPosition-v0 (compiled inference, 20 ms)")
+register("rl-structural", "controllers.rl:from_structural_policy",
+         "rl trained with each arm of the vector env on one of the training structures "
+         "(flexible joints at 7 and 32 Hz, 0.2 mrad free play, 3 ms delay, rigid)")
 register("ctff", "controllers.ctff:ComputedTorque",
          "computed-torque feedforward from the datasheet model (inertia, gravity, friction, "
          "4-quadrant gear, winding) with a 2-DOF PI on the reference model's error")

@@ -312,6 +312,7 @@ class ArmPositionConfig:
     reference_model: object = field(default_factory=ReferenceModel)
     arm: object = None
     motor: object = None
+    structures: tuple = ()
 
     def __post_init__(self) -> None:
         def put(name, value):
@@ -367,6 +368,7 @@ class ArmPositionConfig:
             raise _fail("faults: a payload change at 0 s; set the starting payload with "
                         "payload_kg")
         put("faults", faults)
+        put("structures", _structures(self.structures, self.arm))
         try:
             self.sim_config  # noqa: B018 - SimConfig checks the steps
         except ValueError as exc:
@@ -417,7 +419,49 @@ class ArmPositionConfig:
                 "effort_weight": self.effort_weight, "rate_weight": self.rate_weight,
                 "integral_limit_rad_s": self.integral_limit_rad_s,
                 "reference_model": self.reference_model.to_dict(),
-                "arm": self.arm.to_dict(), "motor": self.motor.to_dict()}
+                "arm": self.arm.to_dict(), "motor": self.motor.to_dict(),
+                **({"structures": [dict(s) for s in self.structures]}
+                   if self.structures else {})}
+
+    def arm_structure(self, k: int, sensor: SensorParams) -> tuple[ArmParams, SensorParams]:
+        """Arm ``k``'s parameters and sensor: ``arm`` and ``sensor`` with
+        ``structures[k % len(structures)]`` applied (unchanged without structures)."""
+        if not self.structures:
+            return self.arm, sensor
+        st = dict(self.structures[k % len(self.structures)])
+        st.pop("name", None)
+        delay = st.pop("delay_s", 0.0)
+        arm = replace(self.arm, **st)
+        return arm, (replace(sensor, delay_s=delay) if delay else sensor)
+
+
+STRUCTURE_KEYS = ("name", "joint_stiffness_nm_per_rad", "joint_damping_nm_s_per_rad",
+                  "backlash_rad", "delay_s")
+
+
+def _structures(value, arm: ArmParams) -> tuple:
+    """The ``structures`` option checked: a sequence of dicts with keys among
+    :data:`STRUCTURE_KEYS` (arm i of an N-arm task takes entry ``i % len``), as a tuple of
+    sorted (key, value) tuples; each must make valid ArmParams and SensorParams."""
+    if not isinstance(value, list | tuple):
+        raise _fail(f"structures must be a list of dicts, got {value!r}")
+    out = []
+    for d in value:
+        d = dict(d) if isinstance(d, dict | tuple) else d
+        if not isinstance(d, dict):
+            raise _fail(f"structures: each entry must be a dict, got {d!r}")
+        unknown = sorted(set(d) - set(STRUCTURE_KEYS))
+        if unknown:
+            raise _fail(f"structures: unknown key(s) {', '.join(unknown)}; allowed: "
+                        f"{', '.join(STRUCTURE_KEYS)}")
+        rest = {k: v for k, v in d.items() if k not in ("name", "delay_s")}
+        try:
+            replace(arm, **rest)
+            SensorParams(delay_s=d.get("delay_s", 0.0))
+        except (TypeError, ValueError) as exc:
+            raise _fail(f"structures: {exc}") from None
+        out.append(tuple(sorted(d.items())))
+    return tuple(out)
 
 
 RESET_OPTIONS = ("payload_kg", "reference")
@@ -487,7 +531,12 @@ class ArmTask:
         self.config, self.n_arms, self.record = config, n_arms, record
         sensor = SensorParams(counts_per_rev=config.encoder_counts,
                               noise_std_rad=config.noise_std_rad)
-        self.plant = Plant(config.arm, config.motor, sensor, config.sim_config, n_arms=n_arms)
+        arm = config.arm
+        if config.structures:  # one structure per arm, cycled
+            pairs = [config.arm_structure(k, sensor) for k in range(n_arms)]
+            arm, sensor = [a for a, _ in pairs], [s for _, s in pairs]
+            arm, sensor = (arm[0], sensor[0]) if n_arms == 1 else (arm, sensor)
+        self.plant = Plant(arm, config.motor, sensor, config.sim_config, n_arms=n_arms)
         self.observer = Observer(config.observation_spec, n_arms)
         self.supply_v = config.motor.supply_voltage_v
         self._ops = ops_for(n_arms)

@@ -35,7 +35,7 @@ FAMILIES = {"PID": ("pid", "pid-tuned", "pid-structural"), "2-DOF PID": TWO_DOF,
             "model-based": MODEL_BASED, "neural": ("ann", "ann-adaptive", "ann-structural",
                                                        "ann-adaptive-structural", "neural-fly",
                                                        "ann-mrc"),
-            "reinforcement learning": ("rl",)}
+            "reinforcement learning": ("rl", "rl-structural")}
 # the adaptive model-based controller, tuned on the training seeds and on the randomised cases:
 # per variant the better of the two is the baseline
 ADAPTIVE_BASELINES = ("ctff-adaptive-tuned", "ctff-adaptive-robust")

@@ -77,8 +77,8 @@ MODEL_BASED_BASELINES = ("ctff-tuned", "ctff-structural", "ctff-adaptive-tuned",
                          "ctff-adaptive-robust", "ctff-adaptive-structural",
                          "ctff-adaptive-ringsafe")
 DEFAULT_CONTROLLERS = ("pid", "pid-tuned", "pid-structural", *TWO_DOF_BASELINES,
-                       *MODEL_BASED_BASELINES, STUDY_ANN, "rl", NEW_ANN, "ann-adaptive",
-                       "ann-structural", "ann-adaptive-structural", "neural-fly")
+                       *MODEL_BASED_BASELINES, STUDY_ANN, "rl", "rl-structural", NEW_ANN,
+                       "ann-adaptive", "ann-structural", "ann-adaptive-structural", "neural-fly")
 METRICS = SUMMARY_METRICS
 
 

@@ -18,7 +18,9 @@ import numpy as np
 
 from armsim.envs.task import ArmPositionConfig
 from armsim.errors import UserError
+from armsim.params import ArmParams, SensorParams
 from armsim.quantity import SEED, check, declare
+from armsim.training.cases import TRAINING_STRUCTURES
 from controllers.rl.policy import MLPPolicy
 
 # The training's reward adds a rate term to the env's default: without it the policy
@@ -77,6 +79,26 @@ class RLTrainConfig:
         d = asdict(self)
         d["env"] = self.env_config.describe()
         return d
+
+
+def structure_options(arm: ArmParams | None = None) -> list[dict]:
+    """The env's ``structures`` option for the robust cases' :data:`TRAINING_STRUCTURES`
+    (``armsim.training.cases``), each applied to ``arm`` (default: the datasheet arm) by
+    ``Structure.apply``: arm i of the vector env on structure ``i % 6``."""
+    base, sensor = arm or ArmParams(), SensorParams()
+    out = []
+    for st in TRAINING_STRUCTURES:
+        a, s = st.apply(base, sensor)
+        d = {"name": st.name}
+        if a.flexible:
+            d["joint_stiffness_nm_per_rad"] = a.joint_stiffness_nm_per_rad
+            d["joint_damping_nm_s_per_rad"] = a.joint_damping_nm_s_per_rad
+        if a.backlash_rad:
+            d["backlash_rad"] = a.backlash_rad
+        if s.delay_s:
+            d["delay_s"] = s.delay_s
+        out.append(d)
+    return out
 
 
 def make_vec_env(venv):

@@ -4,7 +4,9 @@ Trained by reward on the Gymnasium environment ``armsim/ArmPosition-v0`` with
 stable-baselines3 (``scripts/train_rl.py``, the ``rl`` extra), then exported to a numpy
 network (``controllers.rl.policy``): running it needs neither torch nor gymnasium. The
 shipped policy ``controllers/rl/policies/default.{json,npz}`` says in its JSON the command
-that made it.
+that made it. ``rl-structural`` is the same law with the policy
+``controllers/rl/policies/structural.{json,npz}``, trained with each arm of the vector env on
+one of the robust cases' training structures (``--structures training``).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from controllers.checkpoint import CheckpointError
 from controllers.rl.policy import MLPPolicy, RLController, load_policy, save_policy
 
 DEFAULT_POLICY = Path(__file__).resolve().parent / "policies" / "default.json"
+STRUCTURAL_POLICY = DEFAULT_POLICY.with_name("structural.json")
 
 
 def load_controller(path: Path | str | None = None, voltage_limit_v: float | None = None,
@@ -39,5 +42,12 @@ def from_policy(dt_s: float, voltage_limit_v: float, policy: str | None = None,
     return load_controller(policy, voltage_limit_v, n_arms, dt_s)
 
 
-__all__ = ["DEFAULT_POLICY", "CheckpointError", "MLPPolicy", "RLController", "from_policy",
+def from_structural_policy(dt_s: float, voltage_limit_v: float, policy: str | None = None,
+                           n_arms: int = 1) -> RLController:
+    """The registry's factory of ``rl-structural``: :func:`from_policy` with the shipped
+    structural policy as its default."""
+    return load_controller(policy or STRUCTURAL_POLICY, voltage_limit_v, n_arms, dt_s)
+
+
+__all__ = ["DEFAULT_POLICY", "STRUCTURAL_POLICY", "from_structural_policy", "CheckpointError", "MLPPolicy", "RLController", "from_policy",
            "load_controller", "load_policy", "save_policy"]

@@ -544,6 +544,10 @@ def rl_arguments(p: argparse.ArgumentParser) -> None:
                  **({"default": TRAINING_ENV[name], "help": "reward weight of (u - u_prev)^2, "
                      "against chatter; the env's own default is 0"}
                     if name in TRAINING_ENV else {}))
+    g.add_argument("--structures", choices=("none", "training"), default="none",
+                   help="training: arm i of the vector env on the robust cases' training "
+                        "structure i (cycled: rigid, flexible joints at 7 and 32 Hz, 0.2 mrad "
+                        "free play, 3 ms delay); none: every arm rigid")
     p.add_argument("--threads", type=integer(1, 256), default=1,
                    help="torch threads (1 is fastest for these small networks)")
     p.add_argument("--no-eval", action="store_true", help="skip the held-out evaluation")
@@ -561,7 +565,7 @@ def rl_main(args) -> int:
     import torch
 
     from armsim.io import atomic_write_json, provenance
-    from armsim.training.rl import RLTrainConfig, learn, rl_versions
+    from armsim.training.rl import RLTrainConfig, learn, rl_versions, structure_options
     from controllers.rl.policy import SCHEMA, save_policy
 
     spec, (arm, motor, _) = _plant(args)
@@ -570,6 +574,8 @@ def rl_main(args) -> int:
     if not lo <= hi:
         raise UserError(f"--payload-range {lo:g} {hi:g}: LO must not exceed HI")
     parts = {} if arm is None else {"arm": arm.to_dict(), "motor": motor.to_dict()}
+    if args.structures == "training":
+        parts["structures"] = structure_options(arm)
     cfg = RLTrainConfig(total_timesteps=args.timesteps, n_envs=args.envs, seed=args.seed,
                         learning_rate=args.learning_rate, n_steps=args.n_steps,
                         batch_size=args.batch_size, n_epochs=args.epochs,
