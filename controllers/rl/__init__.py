@@ -49,5 +49,6 @@ def from_structural_policy(dt_s: float, voltage_limit_v: float, policy: str | No
     return load_controller(policy or STRUCTURAL_POLICY, voltage_limit_v, n_arms, dt_s)
 
 
-__all__ = ["DEFAULT_POLICY", "STRUCTURAL_POLICY", "from_structural_policy", "CheckpointError", "MLPPolicy", "RLController", "from_policy",
-           "load_controller", "load_policy", "save_policy"]
+__all__ = ["DEFAULT_POLICY", "STRUCTURAL_POLICY", "CheckpointError", "MLPPolicy", "RLController",
+           "from_policy", "from_structural_policy", "load_controller", "load_policy",
+           "save_policy"]
