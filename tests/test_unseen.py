@@ -86,6 +86,13 @@ def seen_plants() -> dict[str, dict[str, tuple[float, float]]]:
     p = cfg.payload_kg if isinstance(cfg.payload_kg, tuple) else (cfg.payload_kg,) * 2
     out["armsim.training.rl (ArmPosition-v0)"] = _box(arm, motor, sensor, p,
                                                       noise_std_rad=(cfg.noise_std_rad,) * 2)
+    from armsim.training.rl import structure_options
+
+    structural = ArmPositionConfig(**env, structures=structure_options())
+    for k, st in enumerate(structural.structures):  # rl-structural's arms (--structures)
+        st_arm, st_sensor = structural.arm_structure(k, sensor)
+        out[f"armsim.training.rl --structures training ({dict(st)['name']})"] = _box(
+            st_arm, motor, st_sensor, p, noise_std_rad=(cfg.noise_std_rad,) * 2)
     d = ROBUST_CASES
     for st in TRAINING_STRUCTURES:
         st_arm, st_sensor = st.apply(arm, sensor)
@@ -180,6 +187,19 @@ def test_no_structural_training_value_is_an_unseen_one(variant):
         seen = plant_values(st_arm, MotorParams(), st_sensor)
         for k, x in changed.items():
             assert seen[k] != pytest.approx(x, rel=0.1), (variant.name, st.name, k)
+
+
+def test_the_rl_training_structures_are_the_robust_forms_ones():
+    """``train rl --structures training`` puts arm k on TRAINING_STRUCTURES[k % 6] with the
+    values Structure.apply gives (so the checks on ALL_STRUCTURES cover rl-structural)."""
+    from armsim.envs.task import ArmPositionConfig
+    from armsim.training.rl import structure_options
+
+    cfg = ArmPositionConfig(structures=structure_options())
+    assert len(cfg.structures) == len(TRAINING_STRUCTURES)
+    for k in range(2 * len(TRAINING_STRUCTURES)):
+        st = TRAINING_STRUCTURES[k % len(TRAINING_STRUCTURES)]
+        assert cfg.arm_structure(k, SensorParams()) == st.apply(ArmParams(), SensorParams())
 
 
 def test_the_training_structures_stay_off_the_unseen_spans():
