@@ -23,10 +23,10 @@ from armsim.io import atomic_savefig
 from armsim.metrics import METRIC_UNITS
 
 COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
-           "#7f7f7f", "#bcbd22", "#17becf",  # matplotlib's tab10, then 15 hues apart from it
+           "#7f7f7f", "#bcbd22", "#17becf",  # matplotlib's tab10, then 16 hues apart from it
            "#000075", "#800000", "#469990", "#9acd32", "#f032e6", "#d4a017", "#4b0082",
            "#a0522d", "#2f4f4f", "#ff4500", "#808000", "#c71585", "#006400", "#6a5acd",
-           "#b8860b")
+           "#b8860b", "#bc8f8f")
 LINES = ("-", "--", "-.", (0, (1, 1)))
 HATCHES = ("", "//", "..", "xx")
 COMPILED = "c:"
@@ -60,7 +60,7 @@ def set_names(names: Iterable[str]) -> None:
 
 
 def _style(k: int) -> Style:
-    """Style k: the first len(COLOURS) (25) differ in colour, and neighbours in line style
+    """Style k: the first len(COLOURS) (26) differ in colour, and neighbours in line style
     too; k and k + 23 share a colour, never a line style (or a hatch)."""
     k %= N_STYLES
     turn = k // len(COLOURS)
