@@ -37,3 +37,10 @@ def test_bench_scaling_and_peers_tables(tmp_path):
         assert "gym-electric-motor is not installed" in p.stdout
     else:
         assert results["ours / gym-electric-motor, simulated time"]["value"] > 0
+    # the folder carries its manifest, so the documented command can replace it
+    assert json.loads((out / "manifest.json").read_text())["config"]["only"] == ["scaling",
+                                                                                "peers"]
+    again = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench.py"), "--only",
+                            "peers", "--steps", "1000", "--repeats", "1", "--out", str(out),
+                            "--overwrite"], capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr

@@ -8,7 +8,7 @@ Ratios are computed within this run only: these machines vary about 20 % from ru
 Tables: the single-arm and batched loops, renders and training ("main"); threads
 1..cores for batched PID at N = 256 and 1024, timed in turn ("scaling"); with
 gym-electric-motor installed (``pip install -e '.[peers]'``), its DC-motor speed-control
-environment beside our loop ("peers"). Writes bench.json to --out.
+environment beside our loop ("peers"). Writes bench.json and manifest.json to --out.
 """
 
 from __future__ import annotations
@@ -54,10 +54,12 @@ def main(args) -> int:
         for name, (value, unit, ratio) in rows.items():
             print(f"| {name} | {value:,.4g} | {unit} | "
                   f"{'' if math.isnan(ratio) else f'{ratio:.3f}'} |")
-        atomic_write_json(folder.path / "bench.json", manifest(
-            {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()
-             if not callable(v)}, results={
-                k: {"value": v, "unit": u, "ratio_to_bare": None if math.isnan(x) else x}
-                for k, (v, u, x) in rows.items()}))
+        config = {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()
+                  if not callable(v)}
+        atomic_write_json(folder.path / "bench.json", manifest(config, results={
+            k: {"value": v, "unit": u, "ratio_to_bare": None if math.isnan(x) else x}
+            for k, (v, u, x) in rows.items()}))
+        # the folder's own manifest, which lets --overwrite replace it next time
+        atomic_write_json(folder.path / "manifest.json", manifest(config))
     print(f"\nwrote {folder.final / 'bench.json'}")
     return 0
