@@ -245,8 +245,8 @@ def test_analyze_linearises_it_as_its_pi():
                          ArmParams(), 0.3)
     assert "frozen" in what
     w = np.array([0.1, 10.0, 300.0])
-    assert np.allclose(ct.frequency_response(mine, w).fresp,
-                       ct.frequency_response(pi, w).fresp, rtol=1e-12)
+    assert np.allclose(ct.frequency_response(mine, w).frdata,
+                       ct.frequency_response(pi, w).frdata, rtol=1e-12)
 
 
 @pytest.mark.slow
