@@ -177,7 +177,7 @@ def test_cli_delay_and_payload_flags(tmp_path):
 
 
 @pytest.mark.parametrize("name", ["pid", "pid2dof-ff-tuned", "ctff-tuned", "ctff-adaptive-robust",
-                                  "ann", "ann-adaptive"])
+                                  "ctff-adaptive-ringsafe", "ann", "ann-adaptive"])
 def test_the_linear_law_is_the_controllers_small_signal_response(name):
     """Each law's C(z) against the controller's own code: held at 0.5 rad (reference and
     reading at rest there), a reading perturbed by a small random sequence changes the
@@ -197,3 +197,14 @@ def test_the_linear_law_is_the_controllers_small_signal_response(name):
     du = volts(delta) - volts(np.zeros(n))
     want = -ct.forced_response(law, np.arange(n) * h, delta).outputs
     np.testing.assert_allclose(du, want, rtol=0, atol=1e-4 * np.max(np.abs(want)))
+
+
+def test_a_ring_scheduled_law_says_what_its_linearisation_leaves_out():
+    """A law with a ring schedule is linearised with the schedule at 1, and says so; one
+    without says nothing of it."""
+    notes = {}
+    for name in ("ctff-adaptive-ringsafe", "ctff-adaptive-robust"):
+        ctrl, law_name = _shipped(name)
+        notes[name] = feedback_law(ctrl, law_name, ArmParams(), 0.5)[1]
+    assert "ring schedule at 1" in notes["ctff-adaptive-ringsafe"]
+    assert "ring" not in notes["ctff-adaptive-robust"]

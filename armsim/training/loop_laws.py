@@ -70,6 +70,9 @@ def feedback_law(controller, name: str, arm: ArmParams, angle_rad: float
         return _ann_law(controller, name, angle_rad), what
     kp, ki = float(controller.kp), float(controller.ki)
     ka = 0.0
+    if getattr(getattr(controller, "ring", None), "ring0", None) is not None:
+        what += ("; its ring schedule at 1 (nothing rings): the detuning it makes of a loop "
+                 "that rings is a nonlinearity this linearisation leaves out")
     if name == "ctff-adaptive":
         m = controller.model
         _, dv_dp, _, _, _ = m.feedforward(arm.payload_kg, m.coulomb_nm, angle_rad, 0.0, 0.0,
