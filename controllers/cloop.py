@@ -33,7 +33,7 @@ COMPILER_TIMEOUT_S = 120
 
 
 def exportable() -> tuple[str, ...]:
-    return codegen.EXPORTABLE
+    return registry.exportable()
 
 
 def compiler() -> str:

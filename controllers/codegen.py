@@ -103,7 +103,10 @@ def comment(text) -> str:
 
 def not_exportable(name: str) -> UserError:
     """The one-line error for a controller :func:`generate` cannot export."""
-    return UserError(f"controller {name} is not exportable; exportable: {', '.join(EXPORTABLE)}")
+    from controllers.registry import exportable
+
+    return UserError(f"controller {name} is not exportable; exportable: "
+                     f"{', '.join(exportable())}")
 
 
 @dataclass(frozen=True)

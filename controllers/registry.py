@@ -102,6 +102,9 @@ register("ann-structural", "controllers.ann.structural:from_checkpoint",
 register("ann-adaptive-structural", "controllers.ann_adaptive.structural:from_checkpoint",
          "ann-adaptive on ann-structural, its rates tuned on the training structures under a "
          "margin (Ms <= 2)")
+# registered forms whose law is another's, read from their own checkpoints (analyze linearises
+# and export prints them as that law)
+LAW_OF = {"ann-structural": "ann", "ann-adaptive-structural": "ann-adaptive"}
 register("neural-fly", "controllers.neural_fly:from_checkpoint",
          "Neural-Fly: ctff-adaptive's feedback, the datasheet model plus a residual on "
          "features meta-learned across training plants (DAIML), its last layer adapted by the "
@@ -180,11 +183,20 @@ def spec(name: str) -> ControllerSpec:
                         f"'package.module:Class' or 'file.py:Class'")
 
 
+def exportable() -> tuple[str, ...]:
+    """The names ``c:`` and export take: the exportable laws (``controllers.codegen``) and the
+    registered forms of them read from their own checkpoints (:data:`LAW_OF`)."""
+    from controllers import codegen
+
+    return codegen.EXPORTABLE + tuple(n for n, law in LAW_OF.items()
+                                      if law in codegen.EXPORTABLE)
+
+
 def _compiled_spec(name: str) -> ControllerSpec:
     from controllers import codegen
 
     source = name[len(COMPILED_PREFIX):]
-    if source not in codegen.EXPORTABLE:
+    if source not in exportable():
         raise codegen.not_exportable(source)
     return ControllerSpec(name, f"{COMPILED_FACTORIES}.{source.replace('-', '_')}",
                           f"{source} exported to C and compiled (option precision: float32 "
@@ -228,7 +240,7 @@ def catalogue() -> list[dict]:
         path = None if spec(name).summary == "plug-in" else default_artifact(name)
         rows.append({"name": name, "family": name if name in _BUILTIN else "plug-in",
                      "artifact": _shown(path) if path else "", "made_by": _made_by(path),
-                     "exportable": name in codegen.EXPORTABLE})
+                     "exportable": name in exportable()})
     for name, path in shipped_gains().items():
         g = read_gains(path)
         command = g.data.get("command", "")

@@ -243,7 +243,8 @@ def test_the_script_refuses_a_plugin_with_exit_2(tmp_path):
     assert p.returncode == 2, p.stderr
     assert p.stderr.strip() == (f"export_controller.py: error: controller {plugin}:Mine is not "
                                 f"exportable; exportable: pid, pid2dof, ctff, ctff-adaptive, "
-                                f"ann, ann-adaptive, ann-mrc, neural-fly")
+                                f"ann, ann-adaptive, ann-mrc, neural-fly, ann-structural, "
+                                f"ann-adaptive-structural")
     assert not (tmp_path / "out").exists()
 
 
@@ -330,3 +331,19 @@ def test_c_ctff_adaptive_tuned_and_c_ann_adaptive_score_within_1_percent(tmp_pat
         for v in variants:
             python, c = mse[(name, v)], mse[(f"c:{name}", v)]
             assert python > 0 and abs(c - python) <= 0.01 * python, (name, v, python, c)
+
+
+@pytest.mark.parametrize("form", sorted(registry.LAW_OF))
+def test_a_registered_form_exports_as_its_law_on_its_own_checkpoint(form):
+    """``ann-structural`` and ``ann-adaptive-structural`` export by their names: the C of
+    their law built on their own checkpoint, the same text as naming the law and the
+    checkpoint, and not the text of the law's default checkpoint."""
+    from controllers.codegen import generate
+
+    law, artifact = registry.LAW_OF[form], registry.default_artifact(form)
+    by_name = generate(export.source(form).build())
+    by_law = generate(export.source(law, checkpoint=artifact).build())
+    default = generate(export.source(law).build())
+    assert by_name.files == by_law.files
+    assert by_name.files != default.files
+    assert form in registry.exportable() and f"c:{form}" in registry.spec(f"c:{form}").name

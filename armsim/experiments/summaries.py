@@ -105,6 +105,6 @@ def exports_to_c(controller: str) -> bool:
     board entry's ``controller``); ``c:NAME`` is NAME's C, so it exports as NAME does (as
     ``armsim controllers`` lists it)."""
     from armsim.config import COMPILED_PREFIX
-    from controllers import codegen
+    from controllers.cloop import exportable
 
-    return controller.removeprefix(COMPILED_PREFIX) in codegen.EXPORTABLE
+    return controller.removeprefix(COMPILED_PREFIX) in exportable()

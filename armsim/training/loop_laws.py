@@ -13,6 +13,7 @@ import numpy as np
 
 from armsim.errors import UserError
 from armsim.params import ArmParams
+from controllers.registry import LAW_OF
 
 LAWS = {"pid": "PID (derivative on the measurement)",
         "pid2dof": "its PID (the prefilter and feedforward act outside the loop)",
@@ -27,7 +28,6 @@ LAWS = {"pid": "PID (derivative on the measurement)",
                       "a hold (noise gain 1, model at rest: both speed gates shut, a frozen)"}
 # registered forms whose law is another's (their own checkpoints)
 LAWS.update({"ann-structural": LAWS["ann"], "ann-adaptive-structural": LAWS["ann-adaptive"]})
-LAW_OF = {"ann-structural": "ann", "ann-adaptive-structural": "ann-adaptive"}
 
 
 class NotLinearisable(UserError):
