@@ -48,16 +48,18 @@ def test_coming_back_to_python_often_changes_no_number(name, monkeypatch):
         np.testing.assert_array_equal(whole.columns[col], chunked.columns[col], err_msg=col)
 
 
-def test_sigint_5_s_into_a_scoreboard_ends_it_within_1_s(tmp_path):
-    """The neural controllers on the default suite: ann's batch (348 cases of 20 s, about 8 s
-    in one call of the compiled loop) is running when the signal comes."""
+def test_sigint_inside_a_scoreboards_batches_ends_it_promptly(tmp_path):
+    """The neural controllers on the default suite: their batches (516 cases of 20 s each,
+    side by side in the board's threads, about 17 s in one call of the compiled loop each) are
+    running when the signal comes, 9 s in: after the imports, a cold numba cache's compiles
+    and the plants' MuJoCo compile (a signal during that C call waits for it to return)."""
     out = tmp_path / "board"
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL") or "egl"}
     p = subprocess.Popen([sys.executable, str(ROOT / "scripts" / "scoreboard.py"),
                           "--controllers", "ann", "ann-adaptive", "--no-figures", "--out",
                           str(out)], cwd=tmp_path, env=env, stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True)
-    time.sleep(5.0)
+    time.sleep(9.0)
     assert p.poll() is None, "the board finished before the signal"
     sent = time.perf_counter()
     p.send_signal(signal.SIGINT)
