@@ -231,6 +231,18 @@ def check_number(meta: dict, key: str, high: float, fail: Fail) -> float:
     return float(v)
 
 
+def check_numbers(meta: dict, key: str, check, fail: Fail) -> None:
+    """``meta[key]``, an object of numbers, passed to ``check`` (a ValueError fails)."""
+    d = meta[key]
+    if not isinstance(d, dict) or any(isinstance(v, bool) or not isinstance(v, int | float)
+                                      for v in d.values()):
+        raise fail(f"{key} must be an object of numbers, got {short(d)}")
+    try:
+        check(d)
+    except ValueError as exc:
+        raise fail(str(exc)) from None
+
+
 def check_reference_model(value, fail: Fail) -> None:
     """A checkpoint's ``reference_model`` entry must build a ReferenceModel; else raises
     ``fail(message)``."""

@@ -36,18 +36,6 @@ def network_of(meta: dict, arrays: dict, fail: ckpt.Fail) -> InverseDynamicsNet:
     return net
 
 
-def numbers(meta: dict, key: str, check, fail: ckpt.Fail) -> None:
-    """``meta[key]``, an object of numbers, passed to ``check`` (a ValueError fails)."""
-    d = meta[key]
-    if not isinstance(d, dict) or any(isinstance(v, bool) or not isinstance(v, int | float)
-                                      for v in d.values()):
-        raise fail(f"{key} must be an object of numbers, got {short(d)}")
-    try:
-        check(d)
-    except ValueError as exc:
-        raise fail(str(exc)) from None
-
-
 def check_timing(meta: dict, fail: ckpt.Fail) -> None:
     """A checkpoint's control period (s, in (0, 1]) and reference model, checked."""
     ckpt.check_number(meta, "control_dt_s", 1.0, fail)
@@ -56,7 +44,7 @@ def check_timing(meta: dict, fail: ckpt.Fail) -> None:
 
 def _check(meta: dict, arrays: dict, fail: ckpt.Fail) -> InverseDynamicsNet:
     net = network_of(meta, arrays, fail)
-    numbers(meta, "scalars", check_scalars, fail)
+    ckpt.check_numbers(meta, "scalars", check_scalars, fail)
     check_timing(meta, fail)
     return net
 

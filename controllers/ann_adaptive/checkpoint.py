@@ -15,7 +15,7 @@ import numpy as np
 from armsim.errors import short
 from armsim.reference_model import ReferenceModel
 from controllers import checkpoint as ckpt
-from controllers.ann.checkpoint import check_timing, network_of, numbers
+from controllers.ann.checkpoint import check_timing, network_of
 from controllers.ann.network import ARRAYS, FEATURES, FRICTION_SPEED_RAD_S, InverseDynamicsNet
 from controllers.ann.policy import FIXED, TUNED, check_scalars
 from controllers.ann_adaptive.policy import (
@@ -39,8 +39,8 @@ def _check(meta: dict, arrays: dict, fail: ckpt.Fail) -> tuple[InverseDynamicsNe
                    f"hidden units per part), got {got}")
     if not (isinstance(meta["basis"], dict) and meta["basis"].get("size") == k):
         raise fail(f"basis {short(meta['basis'])} does not match the weights (size {k})")
-    numbers(meta, "scalars", check_scalars, fail)
-    numbers(meta, "adaptive", check_adaptive, fail)
+    ckpt.check_numbers(meta, "scalars", check_scalars, fail)
+    ckpt.check_numbers(meta, "adaptive", check_adaptive, fail)
     check_timing(meta, fail)
     return net, np.asarray(theta0, dtype=float)
 

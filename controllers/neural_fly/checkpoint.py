@@ -47,14 +47,7 @@ def _check(meta: dict, arrays: dict, fail: ckpt.Fail) -> tuple[Features, np.ndar
     a0 = arrays.get("a0")
     if a0 is None or np.shape(a0) != (features.size,) or not np.all(np.isfinite(a0)):
         raise fail(f"a0 must be {features.size} finite numbers")
-    law = meta["law"]
-    if not isinstance(law, dict) or any(isinstance(v, bool) or not isinstance(v, int | float)
-                                        for v in law.values()):
-        raise fail(f"law must be an object of numbers, got {short(law)}")
-    try:
-        check_law(law)
-    except ValueError as exc:
-        raise fail(str(exc)) from None
+    ckpt.check_numbers(meta, "law", check_law, fail)
     if not isinstance(meta["feedback"], dict):
         raise fail(f"feedback must be an object, got {short(meta['feedback'])}")
     model_of(meta, fail)
